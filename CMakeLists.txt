@@ -1,0 +1,53 @@
+cmake_minimum_required(VERSION 3.22)
+project(emloc VERSION 0.1.0 LANGUAGES C CXX)
+
+# EM-LOC: efficient multi-modal 6-DoF localisation. Layers (nothing points upward):
+#   emloc::core  (Eigen, Protobuf)                      -- no DDS
+#   emloc::<algorithm libraries>, mapping               -- no DDS
+#   emloc::msg + emloc::runtime (Cyclone DDS)
+#   components/<name>/<name>_component.cc, thin mains in build/bin
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+# Every executable lands in build/bin, libraries in build/lib.
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+
+option(EMLOC_BUILD_TESTS "Build the gtest suites" ON)
+option(EMLOC_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(Protobuf REQUIRED)
+find_package(ZLIB REQUIRED)
+find_package(CycloneDDS REQUIRED)
+find_package(yaml-cpp REQUIRED)
+find_package(Threads REQUIRED)
+
+if(EMLOC_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+endif()
+if(EMLOC_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+endif()
+
+list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+include(EmlocHelpers)
+
+# Where the shared real data sets live (tests skip themselves when absent).
+set(EMLOC_SHARED_DATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared/data" CACHE PATH
+    "Directory of the shared real data sets (ilc/, corridor/, middlebury/)")
+
+add_subdirectory(idl)
+add_subdirectory(components)
+add_subdirectory(mapping)
+if(EMLOC_BUILD_TESTS)
+  add_subdirectory(tests)
+endif()

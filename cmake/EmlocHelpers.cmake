@@ -1,0 +1,48 @@
+# Helpers shared by every module's CMakeLists.txt.
+
+# Warnings for project targets only (never global).
+function(emloc_set_warnings target)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wno-unused-parameter)
+endfunction()
+
+# emloc_add_library(<module> SOURCES ... [PUBLIC_LIBS ...] [PRIVATE_LIBS ...] [SHARED])
+# Creates emloc_<module> with the alias emloc::<module>; headers are included as
+# "components/<module>/x.h" style paths relative to the project root.
+function(emloc_add_library module)
+  cmake_parse_arguments(ARG "SHARED" "" "SOURCES;PUBLIC_LIBS;PRIVATE_LIBS" ${ARGN})
+  if(ARG_SHARED)
+    add_library(emloc_${module} SHARED ${ARG_SOURCES})
+  else()
+    add_library(emloc_${module} ${ARG_SOURCES})
+  endif()
+  add_library(emloc::${module} ALIAS emloc_${module})
+  target_include_directories(emloc_${module} PUBLIC
+    $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>
+    $<BUILD_INTERFACE:${PROJECT_BINARY_DIR}>)
+  target_link_libraries(emloc_${module} PUBLIC ${ARG_PUBLIC_LIBS} PRIVATE ${ARG_PRIVATE_LIBS})
+  emloc_set_warnings(emloc_${module})
+endfunction()
+
+# emloc_add_test(<module/name> SOURCES ... [LIBS ...] [LABELS ...] [TIMEOUT s])
+# One gtest executable per *_test.cc, linked with the shared test main (fixed seed),
+# registered with ctest as <module/name> and the given labels (default: unit).
+function(emloc_add_test name)
+  if(NOT EMLOC_BUILD_TESTS)
+    return()
+  endif()
+  cmake_parse_arguments(ARG "" "TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
+  string(REPLACE "/" "_" exe ${name})
+  add_executable(${exe} ${ARG_SOURCES})
+  set_target_properties(${exe} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin/tests)
+  target_link_libraries(${exe} PRIVATE ${ARG_LIBS} emloc::gtest_main)
+  emloc_set_warnings(${exe})
+  if(NOT ARG_LABELS)
+    set(ARG_LABELS unit)
+  endif()
+  if(NOT ARG_TIMEOUT)
+    set(ARG_TIMEOUT 300)
+  endif()
+  add_test(NAME ${name} COMMAND ${exe})
+  set_tests_properties(${name} PROPERTIES LABELS "${ARG_LABELS}" TIMEOUT ${ARG_TIMEOUT}
+    ENVIRONMENT "EMLOC_SHARED_DATA=${EMLOC_SHARED_DATA_DIR};EMLOC_SOURCE_DIR=${PROJECT_SOURCE_DIR};EMLOC_BIN_DIR=${CMAKE_BINARY_DIR}/bin")
+endfunction()

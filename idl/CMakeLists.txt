@@ -1,0 +1,2 @@
+# DDS topic types (idl/msg) and the map file schema (idl/map).
+add_subdirectory(map)

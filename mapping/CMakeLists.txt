@@ -1,0 +1,1 @@
+# emloc::mapping and emloc_map

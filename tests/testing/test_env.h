@@ -1,0 +1,53 @@
+#pragma once
+
+// Test environment shared by every gtest executable: where the shared real data
+// sets live, where the project sources and the built binaries are, and a fixed
+// random seed (set by the shared test main, as COLMAP's util/gtest_main.cc does).
+
+#include <cstdint>
+#include <filesystem>
+#include <string>
+
+#include <gtest/gtest.h>
+
+namespace emloc::testing {
+
+// The seed every test should use for its random generators.
+constexpr uint32_t kRandomSeed = 20261213;
+
+// ../shared/data (or $EMLOC_SHARED_DATA); empty path when it is absent.
+std::filesystem::path SharedDataDir();
+
+// The project's source root ($EMLOC_SOURCE_DIR, set by ctest).
+std::filesystem::path SourceDir();
+
+// build/bin ($EMLOC_BIN_DIR, set by ctest).
+std::filesystem::path BinDir();
+
+// A fresh, empty temporary directory unique to the running test; removed when
+// the returned object goes out of scope.
+class TempDir {
+ public:
+  TempDir();
+  ~TempDir();
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+  const std::filesystem::path& path() const { return path_; }
+
+ private:
+  std::filesystem::path path_;
+};
+
+}  // namespace emloc::testing
+
+// Skips the current test, naming the reason, when the shared data set (or the
+// given sub-path of it) is absent, as on a user's fresh clone.
+#define EMLOC_REQUIRE_SHARED_DATA(subpath)                                        \
+  do {                                                                            \
+    const auto emloc_dir__ = ::emloc::testing::SharedDataDir();                   \
+    if (emloc_dir__.empty() ||                                                    \
+        !std::filesystem::exists(emloc_dir__ / (subpath))) {                      \
+      GTEST_SKIP() << "shared data set absent: ../shared/data/" << (subpath)      \
+                   << " (tests on real data run where ../shared/data exists)";    \
+    }                                                                             \
+  } while (0)
