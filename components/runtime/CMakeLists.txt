@@ -1,1 +1,11 @@
-# emloc::runtime
+# emloc::runtime -- the only layer (with emloc::msg) that links Cyclone DDS:
+# DDS wrappers, QoS profiles, sample validation (dds.cmake), and the component
+# base, lifecycle, parameters, registry and launcher (component.cmake).
+add_library(emloc_runtime SHARED)
+add_library(emloc::runtime ALIAS emloc_runtime)
+target_include_directories(emloc_runtime PUBLIC ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
+target_link_libraries(emloc_runtime PUBLIC emloc::msg CycloneDDS::ddsc yaml-cpp Threads::Threads)
+emloc_set_warnings(emloc_runtime)
+
+include(${CMAKE_CURRENT_SOURCE_DIR}/dds.cmake)
+include(${CMAKE_CURRENT_SOURCE_DIR}/component.cmake)

@@ -1,0 +1,1 @@
+# DDS wrappers: target_sources(emloc_runtime PRIVATE ...) and their tests
