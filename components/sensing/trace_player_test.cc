@@ -1,0 +1,82 @@
+#include "components/sensing/trace_player.h"
+
+#include "tests/testing/test_env.h"
+
+namespace emloc::sensing {
+namespace {
+
+SensorTrace MakeTrace() {
+  SensorTrace t;
+  for (int64_t s : {1, 3}) {
+    ImuSample imu;
+    imu.stamp_ns = s * 1'000'000'000;
+    t.imu.push_back(imu);
+  }
+  MagneticSample mag;
+  mag.stamp_ns = 2'000'000'000;
+  t.magnetic.push_back(mag);
+  for (int64_t s : {1, 5}) {
+    WifiScan scan;
+    scan.stamp_ns = s * 1'000'000'000;
+    t.wifi.push_back(scan);
+  }
+  Waypoint wp;
+  wp.stamp_ns = 4'000'000'000;
+  t.waypoints.push_back(wp);
+  return t;
+}
+
+TEST(TracePlayerTest, MergesStreamsInTimeOrder) {
+  const SensorTrace trace = MakeTrace();
+  TracePlayer player(trace, TracePlayerOptions{});
+  ASSERT_EQ(player.events().size(), 6u);
+  int64_t last = 0;
+  std::vector<TraceEventKind> kinds;
+  while (!player.Done()) {
+    const TraceEvent& e = player.Pop();
+    EXPECT_GE(e.stamp_ns, last);
+    last = e.stamp_ns;
+    kinds.push_back(e.kind);
+  }
+  // Same stamp (1 s): IMU before WiFi.
+  EXPECT_EQ(kinds[0], TraceEventKind::kImu);
+  EXPECT_EQ(kinds[1], TraceEventKind::kWifi);
+  EXPECT_EQ(kinds.back(), TraceEventKind::kWifi);
+  EXPECT_EQ(player.Played(), 6u);
+}
+
+TEST(TracePlayerTest, SpeedScalesDueTimes) {
+  const SensorTrace trace = MakeTrace();
+  TracePlayerOptions options;
+  options.speed = 4.0;
+  TracePlayer player(trace, options);
+  EXPECT_DOUBLE_EQ(player.DurationSeconds(), 1.0);  // 4 s of trace at 4x
+  EXPECT_DOUBLE_EQ(player.DueSeconds(player.events()[2]), 0.25);
+}
+
+TEST(TracePlayerTest, StreamSelectionAndOptionChecks) {
+  const SensorTrace trace = MakeTrace();
+  TracePlayerOptions options;
+  options.imu = false;
+  options.waypoints = false;
+  TracePlayer player(trace, options);
+  EXPECT_EQ(player.events().size(), 3u);
+  std::string error;
+  EXPECT_TRUE(options.Check(&error));
+  options.speed = 0.0;
+  EXPECT_FALSE(options.Check(&error));
+  EXPECT_NE(error.find("speed"), std::string::npos);
+  options.speed = 1.0;
+  options.magnetic = options.wifi = false;
+  EXPECT_FALSE(options.Check(&error));
+}
+
+TEST(TracePlayerTest, EmptyTrace) {
+  SensorTrace trace;
+  TracePlayer player(trace, TracePlayerOptions{});
+  EXPECT_TRUE(player.Done());
+  EXPECT_DOUBLE_EQ(player.DurationSeconds(), 0.0);
+}
+
+}  // namespace
+}  // namespace emloc::sensing
