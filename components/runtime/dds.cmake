@@ -1,1 +1,23 @@
-# DDS wrappers: target_sources(emloc_runtime PRIVATE ...) and their tests
+# DDS wrappers, QoS profiles, sample validation and the logger (owned by the
+# DDS engineer; component.cmake holds the component base and launcher).
+target_sources(emloc_runtime PRIVATE
+  ${CMAKE_CURRENT_LIST_DIR}/dds.cc
+  ${CMAKE_CURRENT_LIST_DIR}/log.cc
+  ${CMAKE_CURRENT_LIST_DIR}/qos.cc
+  ${CMAKE_CURRENT_LIST_DIR}/validate.cc)
+
+# Helper process for the cross-process tests and the latency benchmark.
+add_executable(emloc_dds_peer ${CMAKE_CURRENT_LIST_DIR}/dds_peer_main.cc)
+target_link_libraries(emloc_dds_peer PRIVATE emloc::runtime)
+emloc_set_warnings(emloc_dds_peer)
+
+emloc_add_test(runtime/validate_test SOURCES ${CMAKE_CURRENT_LIST_DIR}/validate_test.cc
+  LIBS emloc::runtime LABELS unit)
+emloc_add_test(runtime/dds_test SOURCES ${CMAKE_CURRENT_LIST_DIR}/dds_test.cc
+  LIBS emloc::runtime LABELS unit dds TIMEOUT 120)
+emloc_add_test(runtime/dds_two_process_test SOURCES ${CMAKE_CURRENT_LIST_DIR}/dds_two_process_test.cc
+  LIBS emloc::runtime LABELS dds TIMEOUT 120)
+if(TARGET runtime_dds_two_process_test)
+  # The test spawns build/bin/emloc_dds_peer.
+  add_dependencies(runtime_dds_two_process_test emloc_dds_peer)
+endif()
