@@ -4,3 +4,13 @@ add_library(emloc::gtest_main ALIAS emloc_gtest_main)
 target_include_directories(emloc_gtest_main PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(emloc_gtest_main PUBLIC GTest::gtest)
 emloc_set_warnings(emloc_gtest_main)
+
+add_subdirectory(benchmarks)
+
+emloc_add_test(tests/demo_replay_test SOURCES demo_replay_test.cc LIBS emloc::sensing LABELS dds)
+
+# The algorithm libraries must not link Cyclone DDS (checked on the built binaries).
+add_test(NAME tests/layering COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.sh ${CMAKE_BINARY_DIR}/bin)
+set_tests_properties(tests/layering PROPERTIES LABELS unit)
+emloc_add_test(tests/sensing_components_test SOURCES sensing_components_test.cc
+  LIBS emloc::runtime LABELS dds)

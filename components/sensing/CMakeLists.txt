@@ -7,3 +7,6 @@ emloc_add_library(sensing
 
 emloc_add_test(sensing/ilc_reader_test SOURCES ilc_reader_test.cc LIBS emloc::sensing ZLIB::ZLIB)
 emloc_add_test(sensing/trace_player_test SOURCES trace_player_test.cc LIBS emloc::sensing)
+
+emloc_add_component(sensor_replay SOURCES sensor_replay_component.cc LIBS emloc::sensing)
+emloc_add_component(sensor_monitor SOURCES sensor_monitor_component.cc LIBS emloc::sensing)

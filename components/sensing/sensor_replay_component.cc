@@ -1,0 +1,259 @@
+// sensor_replay: publishes a recorded trace (an ILC path file) as one device, in
+// real time or faster. A thin adapter: the reader and the player are
+// emloc::sensing; this file converts their records to DDS samples.
+//
+// Parameters:
+//   file               ILC path file, plain or .gz (required; relative paths are
+//                      tried against the working directory, then the launch file's)
+//   speed              replay speed, 1 = real time (default 1)
+//   topic_prefix       default "emloc" (topics in sensor_topics.h)
+//   imu, magnetic, wifi, ground_truth   streams to publish (default all true)
+//   start_delay_ms     wait before the first sample so subscribers can match (default 500)
+//   shutdown_when_done end the launch after the last sample (default false)
+
+#include <atomic>
+#include <chrono>
+#include <filesystem>
+#include <memory>
+#include <mutex>
+#include <optional>
+
+#include "components/runtime/component.h"
+#include "components/runtime/dds.h"
+#include "components/runtime/qos.h"
+#include "components/runtime/registry.h"
+#include "components/runtime/stamp.h"
+#include "components/runtime/topic_types.h"
+#include "components/sensing/ilc_reader.h"
+#include "components/sensing/sensor_topics.h"
+#include "components/sensing/trace_player.h"
+#include "emloc.h"
+#include "geometry_msgs.h"
+#include "sensor_msgs.h"
+
+namespace emloc::sensing {
+namespace {
+
+namespace fs = std::filesystem;
+using runtime::Status;
+
+struct SensorReplayOptions {
+  std::string file;                   // ILC path file to replay
+  std::string topic_prefix = "emloc";  // ROS 2 namespace of the topics
+  TracePlayerOptions player;          // speed and streams
+  int64_t start_delay_ms = 500;       // time for subscribers to match first
+  bool shutdown_when_done = false;    // end the launch after the last sample
+
+  bool Check(std::string* error) const {
+    if (file.empty()) {
+      *error = "file must name a trace file";
+      return false;
+    }
+    if (start_delay_ms < 0 || start_delay_ms > 60000) {
+      *error = "start_delay_ms must be in [0, 60000]";
+      return false;
+    }
+    return player.Check(error);
+  }
+};
+
+class SensorReplay : public runtime::Component {
+ public:
+  using Component::Component;
+
+ protected:
+  Status OnConfigure() override {
+    auto& p = parameters();
+    p.Require("file", &options_.file);
+    p.Get("topic_prefix", &options_.topic_prefix);
+    p.Get("speed", &options_.player.speed);
+    p.Get("imu", &options_.player.imu);
+    p.Get("magnetic", &options_.player.magnetic);
+    p.Get("wifi", &options_.player.wifi);
+    p.Get("ground_truth", &options_.player.waypoints);
+    p.Get("start_delay_ms", &options_.start_delay_ms);
+    p.Get("shutdown_when_done", &options_.shutdown_when_done);
+    if (!p.status().ok()) return p.status();
+    std::string error;
+    if (!options_.Check(&error)) return Status::Error(p.Where("file") + ": " + error);
+    if (device_id().empty()) return Status::Error("sensor_replay '" + name() + "' needs a device_id");
+
+    const fs::path path = Resolve(options_.file);
+    if (!ReadIlcPathFile(path, &trace_, &error)) return Status::Error(error);
+    if (trace_.Empty()) return Status::Error(path.string() + ": no usable records");
+    for (const auto& problem : trace_.stats.problems) LogWarn(problem);
+    player_ = std::make_unique<TracePlayer>(trace_, options_.player);
+
+    auto& participant = this->participant();
+    const std::string& dev = device_id();
+    const std::string& prefix = options_.topic_prefix;
+    imu_writer_.emplace(participant, runtime::RosTopicName(ImuTopic(prefix, dev)),
+                        runtime::QosProfile::Sensor(kSensorDepth));
+    mag_writer_.emplace(participant, runtime::RosTopicName(MagneticTopic(prefix, dev)),
+                        runtime::QosProfile::Sensor(kSensorDepth));
+    gt_writer_.emplace(participant, runtime::RosTopicName(GroundTruthTopic(prefix, dev)),
+                       runtime::QosProfile::State(10));
+    wifi_writer_.emplace(participant, runtime::RosTopicName(WifiTopic(prefix)),
+                         runtime::QosProfile::State(kWifiDepth));
+    LogInfo("loaded " + path.filename().string() + ": " + std::to_string(trace_.imu.size()) +
+            " IMU, " + std::to_string(trace_.magnetic.size()) + " magnetometer, " +
+            std::to_string(trace_.wifi.size()) + " WiFi scans, " +
+            std::to_string(trace_.waypoints.size()) + " waypoints; " +
+            FormatSeconds(player_->DurationSeconds()) + " at speed " +
+            FormatSeconds(options_.player.speed).substr(0, 4));
+    return Status::Ok();
+  }
+
+  Status OnActivate() override {
+    start_ = std::chrono::steady_clock::now() + std::chrono::milliseconds(options_.start_delay_ms);
+    done_reported_ = false;
+    StartTimer(std::chrono::milliseconds(2), [this] { Tick(); });
+    return Status::Ok();
+  }
+
+  Status OnDeactivate() override {
+    LogInfo("published " + std::to_string(player_->Played()) + " of " +
+            std::to_string(player_->events().size()) + " samples");
+    return Status::Ok();
+  }
+
+  Status OnCleanup() override {
+    imu_writer_.reset();
+    mag_writer_.reset();
+    gt_writer_.reset();
+    wifi_writer_.reset();
+    player_.reset();
+    trace_ = SensorTrace{};
+    return Status::Ok();
+  }
+
+ private:
+  fs::path Resolve(const fs::path& file) const {
+    std::error_code ec;
+    if (file.is_absolute() || fs::exists(file, ec)) return file;
+    const fs::path config_dir = fs::path(context().parameters.file()).parent_path();
+    const fs::path beside = config_dir / file;
+    if (fs::exists(beside, ec)) return beside;
+    return file;
+  }
+
+  static std::string FormatSeconds(double s) {
+    char buf[32];
+    std::snprintf(buf, sizeof(buf), "%.1f s", s);
+    return buf;
+  }
+
+  void Tick() {
+    const double now_s =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+    if (now_s < 0.0) return;
+    while (!player_->Done() && player_->DueSeconds(player_->Peek()) <= now_s) {
+      Publish(player_->Pop());
+    }
+    if (player_->Done() && !done_reported_) {
+      done_reported_ = true;
+      LogInfo("replay finished: " + std::to_string(player_->Played()) + " samples");
+      if (options_.shutdown_when_done) RequestShutdown("replay of " + name() + " finished");
+    }
+  }
+
+  std::string FrameId(const char* sensor) const { return device_id() + "/" + sensor; }
+
+  void Publish(const TraceEvent& event) {
+    switch (event.kind) {
+      case TraceEventKind::kImu: return PublishImu(trace_.imu[event.index]);
+      case TraceEventKind::kMagnetic: return PublishMagnetic(trace_.magnetic[event.index]);
+      case TraceEventKind::kWifi: return PublishWifi(trace_.wifi[event.index]);
+      case TraceEventKind::kWaypoint: return PublishWaypoint(trace_.waypoints[event.index]);
+    }
+  }
+
+  void PublishImu(const ImuSample& s) {
+    sensor_msgs_msg_dds__Imu_ msg{};
+    const std::string frame = FrameId("imu");
+    msg.header.stamp = runtime::ToRosTime(s.stamp_ns);
+    msg.header.frame_id = const_cast<char*>(frame.c_str());
+    if (s.world_from_device) {
+      msg.orientation = {s.world_from_device->x(), s.world_from_device->y(),
+                         s.world_from_device->z(), s.world_from_device->w()};
+    } else {
+      msg.orientation = {0.0, 0.0, 0.0, 1.0};
+      msg.orientation_covariance[0] = -1.0;  // ROS 2: no orientation estimate
+    }
+    if (s.has_angular_velocity) {
+      msg.angular_velocity = {s.angular_velocity_radps.x(), s.angular_velocity_radps.y(),
+                              s.angular_velocity_radps.z()};
+    } else {
+      msg.angular_velocity_covariance[0] = -1.0;
+    }
+    msg.linear_acceleration = {s.linear_acceleration_mps2.x(), s.linear_acceleration_mps2.y(),
+                               s.linear_acceleration_mps2.z()};
+    imu_writer_->Write(msg);
+  }
+
+  void PublishMagnetic(const MagneticSample& s) {
+    sensor_msgs_msg_dds__MagneticField_ msg{};
+    const std::string frame = FrameId("magnetometer");
+    msg.header.stamp = runtime::ToRosTime(s.stamp_ns);
+    msg.header.frame_id = const_cast<char*>(frame.c_str());
+    const Eigen::Vector3d tesla = s.field_ut * 1e-6;  // ROS 2 carries tesla
+    msg.magnetic_field = {tesla.x(), tesla.y(), tesla.z()};
+    mag_writer_->Write(msg);
+  }
+
+  void PublishWifi(const WifiScan& scan) {
+    std::vector<emloc_msg_dds__WifiReading_> readings;
+    const size_t n = std::min<size_t>(scan.observations.size(), emloc_msg_dds__kMaxAccessPoints);
+    if (n < scan.observations.size()) {
+      LogWarn("scan with " + std::to_string(scan.observations.size()) + " APs truncated to " +
+              std::to_string(n));
+    }
+    readings.resize(n);
+    for (size_t i = 0; i < n; ++i) {
+      const WifiObservation& o = scan.observations[i];
+      emloc_msg_dds__WifiReading_& r = readings[i];
+      r.bssid = o.bssid;
+      runtime::CopyBounded(o.ssid, r.ssid);
+      r.rssi_dbm = o.rssi_dbm;
+      r.frequency_mhz = o.frequency_mhz;
+      r.last_seen_ns = o.last_seen_ns;
+    }
+    emloc_msg_dds__WifiScan_ msg{};
+    runtime::CopyBounded(device_id(), msg.device_id);
+    const std::string frame = FrameId("wifi");
+    msg.header.stamp = runtime::ToRosTime(scan.stamp_ns);
+    msg.header.frame_id = const_cast<char*>(frame.c_str());
+    msg.readings._length = msg.readings._maximum = static_cast<uint32_t>(n);
+    msg.readings._buffer = readings.data();
+    msg.readings._release = false;
+    wifi_writer_->Write(msg);
+  }
+
+  void PublishWaypoint(const Waypoint& w) {
+    geometry_msgs_msg_dds__PoseWithCovarianceStamped_ msg{};
+    std::string frame = "map";
+    msg.header.stamp = runtime::ToRosTime(w.stamp_ns);
+    msg.header.frame_id = frame.data();
+    msg.pose.pose.position = {w.position_m.x(), w.position_m.y(), 0.0};
+    msg.pose.pose.orientation = {0.0, 0.0, 0.0, 1.0};
+    // Surveyed waypoints: ~0.1 m horizontal; height and orientation unknown.
+    const double var[6] = {0.01, 0.01, 1e6, 1e6, 1e6, 1e6};
+    for (int i = 0; i < 6; ++i) msg.pose.covariance[i * 6 + i] = var[i];
+    gt_writer_->Write(msg);
+  }
+
+  SensorReplayOptions options_;
+  SensorTrace trace_;
+  std::unique_ptr<TracePlayer> player_;
+  std::optional<runtime::Writer<sensor_msgs_msg_dds__Imu_>> imu_writer_;
+  std::optional<runtime::Writer<sensor_msgs_msg_dds__MagneticField_>> mag_writer_;
+  std::optional<runtime::Writer<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>> gt_writer_;
+  std::optional<runtime::Writer<emloc_msg_dds__WifiScan_>> wifi_writer_;
+  std::chrono::steady_clock::time_point start_;
+  bool done_reported_ = false;
+};
+
+}  // namespace
+}  // namespace emloc::sensing
+
+EMLOC_REGISTER_COMPONENT(emloc::sensing::SensorReplay, "sensor_replay")

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Layering check (DESIGN.md): the algorithm libraries and their tests build and
+# run without Cyclone DDS. Fails when a DDS-free binary links libddsc, or when
+# the runtime does not (so the check itself is known to bite).
+#   check_layering.sh BIN_DIR
+set -euo pipefail
+BIN="${1:?usage: check_layering.sh BIN_DIR}"
+LIB="$BIN/../lib"
+status=0
+
+dds_free=(
+  "$BIN/tests/core_geometry_test"
+  "$BIN/tests/core_camera_test"
+  "$BIN/tests/core_map_test"
+  "$BIN/tests/core_map_io_test"
+  "$BIN/tests/sensing_ilc_reader_test"
+  "$BIN/tests/sensing_trace_player_test"
+  "$BIN/tests/mapping_map_cli_test"
+  "$BIN/emloc_map"
+)
+for exe in "${dds_free[@]}"; do
+  if [ ! -x "$exe" ]; then
+    echo "FAIL missing binary: $exe"; status=1; continue
+  fi
+  if ldd "$exe" | grep -q 'libddsc'; then
+    echo "FAIL links Cyclone DDS: $exe"; status=1
+  else
+    echo "ok   no DDS: $(basename "$exe")"
+  fi
+done
+
+for must in "$LIB/libemloc_runtime.so" "$BIN/emloc_launch"; do
+  if ldd "$must" | grep -q 'libddsc'; then
+    echo "ok   links DDS (as it should): $(basename "$must")"
+  else
+    echo "FAIL expected to link Cyclone DDS: $must"; status=1
+  fi
+done
+exit $status
