@@ -1,1 +1,28 @@
-# emloc::core
+# emloc::core: geometry, time, camera models, the map model and the map file I/O.
+# Depends on Eigen, Protobuf (through emloc::map_proto) and zlib; never on Cyclone DDS.
+emloc_add_library(core
+  SOURCES
+    camera.cc
+    geometry.cc
+    map.cc
+    map_format.cc
+    map_io.cc
+    map_proto_convert.cc
+    synthetic_map.cc
+  PUBLIC_LIBS Eigen3::Eigen
+  PRIVATE_LIBS emloc::map_proto ZLIB::ZLIB)
+
+emloc_add_test(core/geometry_test SOURCES geometry_test.cc LIBS emloc::core LABELS unit)
+emloc_add_test(core/camera_test SOURCES camera_test.cc LIBS emloc::core LABELS unit)
+emloc_add_test(core/map_test SOURCES map_test.cc LIBS emloc::core LABELS unit)
+emloc_add_test(core/map_io_test SOURCES map_io_test.cc
+  LIBS emloc::core emloc::map_proto LABELS unit)
+emloc_add_test(core/map_io_large_test SOURCES map_io_large_test.cc
+  LIBS emloc::core LABELS slow TIMEOUT 900)
+
+# Map I/O throughput (Google Benchmark): build/bin/emloc_map_io_benchmark.
+if(EMLOC_BUILD_BENCHMARKS)
+  add_executable(emloc_map_io_benchmark map_io_benchmark.cc)
+  target_link_libraries(emloc_map_io_benchmark PRIVATE emloc::core benchmark::benchmark)
+  emloc_set_warnings(emloc_map_io_benchmark)
+endif()

@@ -1,0 +1,82 @@
+#pragma once
+
+// Rigid and similarity transforms. A transform is named target_from_source: applying
+// `world_from_camera` to `point_in_camera` gives `point_in_world`, and composition reads
+// right to left: `world_from_node * node_from_camera == world_from_camera`.
+// Quaternions are Eigen's Hamilton (w, x, y, z) and are expected to be unit norm; translations are
+// in map units (metres in a metric map).
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+
+namespace emloc::core {
+
+using Matrix3x4d = Eigen::Matrix<double, 3, 4>;
+using Matrix6d = Eigen::Matrix<double, 6, 6>;
+
+// Default tolerance on | |q| - 1 | for a quaternion to count as a rotation.
+constexpr double kQuaternionNormTolerance = 1e-6;
+
+bool IsUnitQuaternion(const Eigen::Quaterniond& q, double tolerance = kQuaternionNormTolerance);
+
+template <typename Derived>
+bool AllFinite(const Eigen::MatrixBase<Derived>& m) {
+  return m.allFinite();
+}
+
+// x = rotation * x_source + translation.
+struct Rigid3d {
+  Eigen::Quaterniond rotation = Eigen::Quaterniond::Identity();
+  Eigen::Vector3d translation = Eigen::Vector3d::Zero();
+
+  Rigid3d() = default;
+  Rigid3d(const Eigen::Quaterniond& rotation, const Eigen::Vector3d& translation)
+      : rotation(rotation), translation(translation) {}
+
+  // source_from_target for a target_from_source transform.
+  Rigid3d Inverse() const;
+  // [R | t].
+  Matrix3x4d ToMatrix() const;
+  // Finite coefficients and a unit quaternion.
+  bool IsValid(double tolerance = kQuaternionNormTolerance) const;
+  bool AllFinite() const;
+};
+
+// target_from_source * point_in_source.
+inline Eigen::Vector3d operator*(const Rigid3d& t, const Eigen::Vector3d& point) {
+  return t.rotation * point + t.translation;
+}
+// (a_from_b * b_from_c) == a_from_c.
+Rigid3d operator*(const Rigid3d& a_from_b, const Rigid3d& b_from_c);
+// Exact coefficient equality (for round-trip tests); use ApproxEqual for numerics.
+bool operator==(const Rigid3d& a, const Rigid3d& b);
+inline bool operator!=(const Rigid3d& a, const Rigid3d& b) { return !(a == b); }
+// Rotation angle between the two (rad) <= max_angle_rad and translation distance <= max_distance.
+bool ApproxEqual(const Rigid3d& a, const Rigid3d& b, double max_angle_rad, double max_distance);
+
+// x = scale * rotation * x_source + translation; scale > 0.
+struct Sim3d {
+  double scale = 1.0;
+  Eigen::Quaterniond rotation = Eigen::Quaterniond::Identity();
+  Eigen::Vector3d translation = Eigen::Vector3d::Zero();
+
+  Sim3d() = default;
+  Sim3d(double scale, const Eigen::Quaterniond& rotation, const Eigen::Vector3d& translation)
+      : scale(scale), rotation(rotation), translation(translation) {}
+
+  Sim3d Inverse() const;
+  // [s R | t].
+  Matrix3x4d ToMatrix() const;
+  bool IsValid(double tolerance = kQuaternionNormTolerance) const;
+  // For this = target_from_source, maps a rigid pose source_from_x to target_from_x: the frame x
+  // keeps its own (unscaled) axes, its origin moves to this * origin. Used to re-express camera
+  // poses after a 7-DoF alignment.
+  Rigid3d TransformPose(const Rigid3d& source_from_x) const;
+};
+
+inline Eigen::Vector3d operator*(const Sim3d& t, const Eigen::Vector3d& point) {
+  return t.scale * (t.rotation * point) + t.translation;
+}
+Sim3d operator*(const Sim3d& a_from_b, const Sim3d& b_from_c);
+
+}  // namespace emloc::core
