@@ -23,6 +23,10 @@ function(emloc_add_library module)
   emloc_set_warnings(emloc_${module})
 endfunction()
 
+# DDS tests talk over loopback only (no multicast, no other interface).
+set(EMLOC_TEST_CYCLONEDDS_URI "file://${PROJECT_SOURCE_DIR}/launch_configs/cyclonedds_loopback.xml"
+    CACHE STRING "CYCLONEDDS_URI for the tests")
+
 # emloc_add_test(<module/name> SOURCES ... [LIBS ...] [LABELS ...] [TIMEOUT s])
 # One gtest executable per *_test.cc, linked with the shared test main (fixed seed),
 # registered with ctest as <module/name> and the given labels (default: unit).
@@ -44,5 +48,5 @@ function(emloc_add_test name)
   endif()
   add_test(NAME ${name} COMMAND ${exe})
   set_tests_properties(${name} PROPERTIES LABELS "${ARG_LABELS}" TIMEOUT ${ARG_TIMEOUT}
-    ENVIRONMENT "EMLOC_SHARED_DATA=${EMLOC_SHARED_DATA_DIR};EMLOC_SOURCE_DIR=${PROJECT_SOURCE_DIR};EMLOC_BIN_DIR=${CMAKE_BINARY_DIR}/bin")
+    ENVIRONMENT "EMLOC_SHARED_DATA=${EMLOC_SHARED_DATA_DIR};EMLOC_SOURCE_DIR=${PROJECT_SOURCE_DIR};EMLOC_BIN_DIR=${CMAKE_BINARY_DIR}/bin;CYCLONEDDS_URI=${EMLOC_TEST_CYCLONEDDS_URI}")
 endfunction()

@@ -5,6 +5,8 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 BIN=build/bin
+# The demo stays on this machine: Cyclone DDS on loopback only.
+export CYCLONEDDS_URI="${CYCLONEDDS_URI:-file://$ROOT/launch_configs/cyclonedds_loopback.xml}"
 
 echo "== 1. Live sensing over DDS: three real ILC phone walks (data/sample/ilc) replayed at 4x"
 echo "==    as three devices; a monitor component validates and summarises every sample."
@@ -12,7 +14,7 @@ echo "==    as three devices; a monitor component validates and summarises every
 
 echo
 echo "== 2. The map file: a SYNTHETIC map (random points and descriptors, no real data),"
-echo "==    written with checksummed chunks, then summarised. Real maps come from emloc_map build."
+echo "==    written with checksummed chunks, then summarised. The image-only mapping path (COLMAP) is the next capability."
 TMP="$(mktemp -d)"
 trap 'rm -rf "$TMP"' EXIT
 "$BIN/emloc_map" synth --nodes 200 --points 20000 "$TMP/synthetic.emloc"

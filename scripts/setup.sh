@@ -65,6 +65,7 @@ case "$MODE" in
     install_packages
     build
     log "running the tests"
+    export CYCLONEDDS_URI="${CYCLONEDDS_URI:-file://$ROOT/launch_configs/cyclonedds_loopback.xml}"
     cd build
     # shellcheck disable=SC2086
     exec ctest --output-on-failure --timeout 900 -j "$JOBS" ${EMLOC_CTEST_ARGS:-}
