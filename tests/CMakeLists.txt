@@ -1,10 +1,15 @@
-# Shared test main (fixed seed, data locations) and the integration tests.
+# Test support without gtest (child processes; benchmarks use it too), the shared
+# test main (fixed seed, data locations) and the integration tests.
+add_library(emloc_test_support STATIC testing/child_process.cc)
+add_library(emloc::test_support ALIAS emloc_test_support)
+target_include_directories(emloc_test_support PUBLIC ${PROJECT_SOURCE_DIR})
+emloc_set_warnings(emloc_test_support)
+
 add_library(emloc_gtest_main STATIC testing/gtest_main.cc)
 add_library(emloc::gtest_main ALIAS emloc_gtest_main)
 target_include_directories(emloc_gtest_main PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(emloc_gtest_main PUBLIC GTest::gtest)
+target_link_libraries(emloc_gtest_main PUBLIC GTest::gtest emloc::test_support)
 emloc_set_warnings(emloc_gtest_main)
-
 add_subdirectory(benchmarks)
 
 emloc_add_test(tests/demo_replay_test SOURCES demo_replay_test.cc LIBS emloc::sensing LABELS dds)

@@ -13,6 +13,7 @@
 #include <sstream>
 
 #include "components/sensing/ilc_reader.h"
+#include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc {
@@ -20,22 +21,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-struct RunResult {
-  int exit_code = -1;
-  std::string output;
-};
-
-RunResult RunCommand(const std::string& command) {
-  RunResult result;
-  FILE* pipe = popen((command + " 2>&1").c_str(), "r");
-  if (pipe == nullptr) return result;
-  std::array<char, 4096> buf;
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), pipe)) > 0) result.output.append(buf.data(), n);
-  const int status = pclose(pipe);
-  result.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return result;
-}
+using testing::RunCommand;
 
 TEST(DemoReplayTest, MonitorReceivesEverySampleOfTheBundledWalks) {
   const fs::path source = testing::SourceDir();
@@ -54,7 +40,7 @@ TEST(DemoReplayTest, MonitorReceivesEverySampleOfTheBundledWalks) {
   const fs::path config_path = dir.path() / "demo.yaml";
   std::ofstream(config_path) << config;
 
-  const RunResult run = RunCommand((testing::BinDir() / "emloc_launch").string() + " " + config_path.string());
+  const testing::CommandResult run = RunCommand((testing::BinDir() / "emloc_launch").string() + " " + config_path.string());
   ASSERT_EQ(run.exit_code, 0) << run.output;
 
   // Expected counts straight from the files.

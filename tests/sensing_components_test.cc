@@ -20,6 +20,7 @@
 #include "components/runtime/qos.h"
 #include "components/runtime/stamp.h"
 #include "sensor_msgs.h"
+#include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc {
@@ -27,22 +28,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-struct RunResult {
-  int exit_code = -1;
-  std::string output;
-};
-
-RunResult RunCommand(const std::string& command) {
-  RunResult result;
-  FILE* pipe = popen((command + " 2>&1").c_str(), "r");
-  if (pipe == nullptr) return result;
-  std::array<char, 4096> buf;
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), pipe)) > 0) result.output.append(buf.data(), n);
-  const int status = pclose(pipe);
-  result.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return result;
-}
+using testing::RunCommand;
 
 std::string Launch(const fs::path& config) {
   return (testing::BinDir() / "emloc_launch").string() + " " + config.string();
@@ -75,7 +61,7 @@ TEST(SensorReplayBadInputTest, MissingFileFailsWithOneErrorLine) {
   testing::TempDir dir;
   const fs::path config = dir.path() / "replay.yaml";
   std::ofstream(config) << ReplayConfig((dir.path() / "absent.txt.gz").string(), "    device_id: p\n");
-  const RunResult run = RunCommand(Launch(config));
+  const testing::CommandResult run = RunCommand(Launch(config));
   EXPECT_EQ(run.exit_code, 1) << run.output;
   EXPECT_EQ(CountLines(run.output, "emloc_launch: error:"), 1u) << run.output;
   EXPECT_NE(run.output.find("absent.txt.gz"), std::string::npos) << run.output;
@@ -90,7 +76,7 @@ TEST(SensorReplayBadInputTest, CorruptGzipFailsCleanly) {
   fs::resize_file(cut, fs::file_size(walk) / 2);
   const fs::path config = dir.path() / "replay.yaml";
   std::ofstream(config) << ReplayConfig(cut.string(), "    device_id: p\n");
-  const RunResult run = RunCommand(Launch(config));
+  const testing::CommandResult run = RunCommand(Launch(config));
   EXPECT_EQ(run.exit_code, 1) << run.output;
   EXPECT_EQ(CountLines(run.output, "emloc_launch: error:"), 1u) << run.output;
   EXPECT_NE(run.output.find("cut.txt.gz"), std::string::npos) << run.output;
@@ -101,7 +87,7 @@ TEST(SensorReplayBadInputTest, MissingDeviceIdIsAnError) {
   const fs::path walk = testing::SourceDir() / "data/sample/ilc/site1_F3/5dda687c9191710006b5748d.txt.gz";
   const fs::path config = dir.path() / "replay.yaml";
   std::ofstream(config) << ReplayConfig(walk.string(), "");
-  const RunResult run = RunCommand(Launch(config));
+  const testing::CommandResult run = RunCommand(Launch(config));
   EXPECT_EQ(run.exit_code, 1) << run.output;
   EXPECT_NE(run.output.find("device_id"), std::string::npos) << run.output;
 }
@@ -114,7 +100,7 @@ TEST(SensorReplayBadInputTest, MalformedLinesAreSkippedAndReported) {
                          "1574569091291\tTYPE_ACCELEROMETER\t0\t0\t9.8\t2\n";
   const fs::path config = dir.path() / "replay.yaml";
   std::ofstream(config) << ReplayConfig(walk.string(), "    device_id: p\n");
-  const RunResult run = RunCommand(Launch(config));
+  const testing::CommandResult run = RunCommand(Launch(config));
   EXPECT_EQ(run.exit_code, 0) << run.output;
   EXPECT_NE(run.output.find("walk.txt:2:"), std::string::npos) << run.output;
   EXPECT_NE(run.output.find("published 2 of 2 samples"), std::string::npos) << run.output;
@@ -150,6 +136,9 @@ TEST(SensorMonitorBadSampleTest, MalformedSamplesAreDroppedAndCounted) {
   runtime::Writer<sensor_msgs_msg_dds__Imu_> writer(
       participant, runtime::RosTopicName(prefix + "/dev/imu"), runtime::QosProfile::Sensor(50));
   const bool matched = writer.WaitForReaders(1, std::chrono::seconds(20));
+  // Discovery is asymmetric: the writer may see the reader before the reader
+  // sees the writer, and a best-effort sample sent in between is lost.
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
   std::string frame = "dev/imu";
   auto make = [&](int i) {
     sensor_msgs_msg_dds__Imu_ msg{};

@@ -21,6 +21,8 @@
 
 #include <gtest/gtest.h>
 
+#include "tests/testing/inbox.h"
+
 namespace emloc::runtime {
 namespace {
 
@@ -37,28 +39,15 @@ std::string UniqueTopic(const std::string& name) {
 
 // Copies of received samples (callbacks get loans), filled on the listener
 // thread, read by the test thread.
+// Waits with the test's default timeout.
 template <typename Item>
-class Inbox {
+class Inbox : public emloc::testing::Inbox<Item> {
  public:
-  void Push(Item item) {
-    std::lock_guard<std::mutex> lock(mutex_);
-    items_.push_back(std::move(item));
-    cv_.notify_all();
-  }
   bool WaitFor(size_t n, std::chrono::milliseconds timeout = kTimeout) {
-    std::unique_lock<std::mutex> lock(mutex_);
-    return cv_.wait_for(lock, timeout, [&] { return items_.size() >= n; });
+    return emloc::testing::Inbox<Item>::WaitFor(n, timeout);
   }
-  std::vector<Item> items() {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return items_;
-  }
-
- private:
-  std::mutex mutex_;
-  std::condition_variable cv_;
-  std::vector<Item> items_;
 };
+
 
 template <typename Stats>
 bool WaitUntil(const Stats& condition, std::chrono::milliseconds timeout = kTimeout) {

@@ -25,9 +25,10 @@
 #include <gtest/gtest.h>
 
 #include "components/runtime/dds.h"
+#include "tests/testing/child_process.h"
+#include "tests/testing/inbox.h"
 #include "tests/testing/test_env.h"
 
-extern char** environ;
 
 namespace emloc::runtime {
 namespace {
@@ -40,86 +41,8 @@ std::string UniqueTopic(const std::string& name) {
                       std::to_string(counter++));
 }
 
-// A child process with its stdout on a pipe.
-class ChildProcess {
- public:
-  explicit ChildProcess(std::vector<std::string> args) {
-    int fds[2];
-    if (pipe(fds) != 0) throw std::runtime_error("pipe: " + std::string(std::strerror(errno)));
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_adddup2(&actions, fds[1], STDOUT_FILENO);
-    posix_spawn_file_actions_addclose(&actions, fds[0]);
-    std::vector<char*> argv;
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    const int rc = posix_spawn(&pid_, args[0].c_str(), &actions, nullptr, argv.data(), environ);
-    posix_spawn_file_actions_destroy(&actions);
-    close(fds[1]);
-    stdout_ = fds[0];
-    if (rc != 0) {
-      close(stdout_);
-      throw std::runtime_error("posix_spawn " + args[0] + ": " + std::strerror(rc));
-    }
-    fcntl(stdout_, F_SETFL, fcntl(stdout_, F_GETFL) | O_NONBLOCK);
-  }
-
-  ~ChildProcess() {
-    if (!exit_status_) Stop(2s);
-    close(stdout_);
-  }
-
-  // True when `line` appeared on the child's stdout within the timeout.
-  bool WaitForLine(const std::string& line, std::chrono::milliseconds timeout) {
-    const auto deadline = std::chrono::steady_clock::now() + timeout;
-    for (;;) {
-      if (output_.find(line + "\n") != std::string::npos) return true;
-      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
-          deadline - std::chrono::steady_clock::now());
-      if (left.count() <= 0) return false;
-      pollfd pfd{stdout_, POLLIN, 0};
-      if (poll(&pfd, 1, static_cast<int>(std::min<int64_t>(left.count(), 100))) > 0) {
-        char buffer[256];
-        const ssize_t n = read(stdout_, buffer, sizeof(buffer));
-        if (n == 0) return output_.find(line + "\n") != std::string::npos;  // EOF: exited
-        if (n > 0) output_.append(buffer, static_cast<size_t>(n));
-      }
-    }
-  }
-
-  // The exit code when the child exits within the timeout (-signal if killed).
-  std::optional<int> Wait(std::chrono::milliseconds timeout) {
-    const auto deadline = std::chrono::steady_clock::now() + timeout;
-    while (!exit_status_) {
-      int status = 0;
-      const pid_t r = waitpid(pid_, &status, WNOHANG);
-      if (r == pid_) {
-        exit_status_ = WIFEXITED(status) ? WEXITSTATUS(status) : -WTERMSIG(status);
-        break;
-      }
-      if (std::chrono::steady_clock::now() > deadline) break;
-      std::this_thread::sleep_for(5ms);
-    }
-    return exit_status_;
-  }
-
-  // SIGTERM, then SIGKILL after `grace`; returns the exit code.
-  std::optional<int> Stop(std::chrono::milliseconds grace) {
-    if (exit_status_) return exit_status_;
-    kill(pid_, SIGTERM);
-    if (Wait(grace)) return exit_status_;
-    kill(pid_, SIGKILL);
-    return Wait(5s);
-  }
-
-  const std::string& output() const { return output_; }
-
- private:
-  pid_t pid_ = -1;
-  int stdout_ = -1;
-  std::string output_;
-  std::optional<int> exit_status_;
-};
+using emloc::testing::ChildProcess;
+using emloc::testing::Inbox;
 
 // build/bin/emloc_dds_peer: from EMLOC_BIN_DIR (ctest), else next to
 // build/bin/tests/<this test> when run by hand.
@@ -132,28 +55,6 @@ std::string PeerPath() {
   return (bin / "emloc_dds_peer").string();
 }
 
-template <typename Item>
-class Inbox {
- public:
-  void Push(Item item) {
-    std::lock_guard<std::mutex> lock(mutex_);
-    items_.push_back(std::move(item));
-    cv_.notify_all();
-  }
-  bool WaitFor(size_t n, std::chrono::milliseconds timeout) {
-    std::unique_lock<std::mutex> lock(mutex_);
-    return cv_.wait_for(lock, timeout, [&] { return items_.size() >= n; });
-  }
-  std::vector<Item> items() {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return items_;
-  }
-
- private:
-  std::mutex mutex_;
-  std::condition_variable cv_;
-  std::vector<Item> items_;
-};
 
 class DdsTwoProcessTest : public ::testing::Test {
  protected:

@@ -23,10 +23,7 @@
 // round trip (wait:blocking) or one batch of 100 (wait:listener).
 // Compare with ddsperf in the same run: tests/benchmarks/dds_latency_vs_ddsperf.sh
 
-#include <fcntl.h>
-#include <poll.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -45,8 +42,8 @@
 #include <benchmark/benchmark.h>
 
 #include "components/runtime/dds.h"
+#include "tests/testing/child_process.h"
 
-extern char** environ;
 
 namespace emloc::runtime {
 namespace {
@@ -75,60 +72,16 @@ std::filesystem::path PeerPath() {
   return std::filesystem::read_symlink("/proc/self/exe").parent_path() / "emloc_dds_peer";
 }
 
-// The echo process: spawned with its stdout on a pipe, SIGTERM then SIGKILL.
+// The echo process: build/bin/emloc_dds_peer in echo mode, ready once it says so.
 class EchoProcess {
  public:
-  EchoProcess(const std::string& ping_topic, const std::string& pong_topic) {
-    int fds[2];
-    if (pipe(fds) != 0) throw std::runtime_error("pipe failed");
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_adddup2(&actions, fds[1], STDOUT_FILENO);
-    posix_spawn_file_actions_addclose(&actions, fds[0]);
-    const std::string path = PeerPath().string();
-    std::vector<std::string> args = {path, "echo", ping_topic, pong_topic, "600000"};
-    std::vector<char*> argv;
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    const int rc = posix_spawn(&pid_, path.c_str(), &actions, nullptr, argv.data(), environ);
-    posix_spawn_file_actions_destroy(&actions);
-    close(fds[1]);
-    stdout_ = fds[0];
-    if (rc != 0) {
-      close(stdout_);
-      throw std::runtime_error("posix_spawn " + path + ": " + std::strerror(rc));
-    }
-    // Wait (bounded) for "ready".
-    std::string text;
-    const auto deadline = std::chrono::steady_clock::now() + 10s;
-    while (text.find("ready\n") == std::string::npos) {
-      if (std::chrono::steady_clock::now() > deadline) throw std::runtime_error("echo peer not ready");
-      pollfd pfd{stdout_, POLLIN, 0};
-      if (poll(&pfd, 1, 100) > 0) {
-        char buffer[256];
-        const ssize_t n = read(stdout_, buffer, sizeof(buffer));
-        if (n <= 0) throw std::runtime_error("echo peer exited early");
-        text.append(buffer, static_cast<size_t>(n));
-      }
-    }
-  }
-  ~EchoProcess() {
-    kill(pid_, SIGTERM);
-    for (int i = 0; i < 300; ++i) {
-      if (waitpid(pid_, nullptr, WNOHANG) == pid_) {
-        close(stdout_);
-        return;
-      }
-      std::this_thread::sleep_for(10ms);
-    }
-    kill(pid_, SIGKILL);
-    waitpid(pid_, nullptr, 0);
-    close(stdout_);
+  EchoProcess(const std::string& ping_topic, const std::string& pong_topic)
+      : child_({PeerPath().string(), "echo", ping_topic, pong_topic, "600000"}) {
+    if (!child_.WaitForLine("ready", 10s)) throw std::runtime_error("echo peer not ready");
   }
 
  private:
-  pid_t pid_ = -1;
-  int stdout_ = -1;
+  emloc::testing::ChildProcess child_;
 };
 
 // The ping side, plus (in process) the echo side on its own participant.

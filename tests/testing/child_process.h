@@ -1,0 +1,59 @@
+#pragma once
+
+// Child processes for tests and benchmarks: spawn a program with its stdout on a
+// pipe, wait for a line, wait for the exit with a bound, and always reap it
+// (SIGTERM, then SIGKILL). No gtest dependency, so benchmarks use it too.
+
+#include <sys/types.h>
+
+#include <chrono>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace emloc::testing {
+
+class ChildProcess {
+ public:
+  // Spawns args[0] with args; stderr too goes to the pipe when merge_stderr.
+  // Throws std::runtime_error when the program cannot be started.
+  explicit ChildProcess(std::vector<std::string> args, bool merge_stderr = false);
+  // Stops the child (SIGTERM, 2 s, SIGKILL) if it is still running.
+  ~ChildProcess();
+  ChildProcess(const ChildProcess&) = delete;
+  ChildProcess& operator=(const ChildProcess&) = delete;
+
+  // True when `line` (a whole line) appeared on the child's output within the timeout.
+  bool WaitForLine(const std::string& line, std::chrono::milliseconds timeout);
+  // Reads what the child wrote until it closes its output or the timeout expires.
+  void DrainOutput(std::chrono::milliseconds timeout);
+  // The exit code when the child exits within the timeout (-signal if killed).
+  std::optional<int> Wait(std::chrono::milliseconds timeout);
+  // Sends `signal` to the child.
+  void Signal(int signal);
+  // SIGTERM, then SIGKILL after `grace`; returns the exit code.
+  std::optional<int> Stop(std::chrono::milliseconds grace);
+
+  pid_t pid() const { return pid_; }
+  const std::string& output() const { return output_; }
+
+ private:
+  // Appends what is readable within `timeout`; false at end of output.
+  bool ReadSome(std::chrono::milliseconds timeout);
+
+  pid_t pid_ = -1;
+  int stdout_ = -1;
+  bool eof_ = false;
+  std::string output_;
+  std::optional<int> exit_status_;
+};
+
+struct CommandResult {
+  int exit_code = -1;   // -1 when the command did not exit normally
+  std::string output;   // stdout and stderr together
+};
+
+// Runs a shell command to completion, capturing stdout and stderr.
+CommandResult RunCommand(const std::string& command);
+
+}  // namespace emloc::testing
