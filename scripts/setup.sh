@@ -21,7 +21,7 @@ PACKAGES=(
   cyclonedds-dev cyclonedds-tools libddsc0debian
   colmap
   libopencv-dev libeigen3-dev libceres-dev libflann-dev
-  libprotobuf-dev protobuf-compiler zlib1g-dev
+  libprotobuf-dev protobuf-compiler zlib1g-dev libsqlite3-dev
   libyaml-cpp-dev libgtest-dev libgmock-dev libbenchmark-dev
   libfastrtps-dev libfastcdr-dev
 )
