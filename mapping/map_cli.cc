@@ -1,6 +1,8 @@
 #include "mapping/map_cli.h"
 
 #include <chrono>
+#include <cmath>
+#include <cstdlib>
 #include <cstdio>
 #include <exception>
 #include <optional>
@@ -8,8 +10,11 @@
 #include <string>
 #include <vector>
 
+#include <fstream>
+
 #include "components/core/map_io.h"
 #include "components/core/synthetic_map.h"
+#include "mapping/mapping_pipeline.h"
 
 namespace emloc::mapping {
 namespace {
@@ -23,6 +28,8 @@ constexpr char kUsage[] =
     "  info MAP [--json]                  print counts and statistics of a map\n"
     "  verify MAP                         read the whole map, checking every chunk and reference\n"
     "  synth --nodes N --points M OUT     write a SYNTHETIC map (demos, benchmarks, tests)\n"
+    "  build --images DIR --workspace WS --out MAP   build a map from images with COLMAP\n"
+    "  export MAP --ply OUT.ply           write points and camera centres as ASCII PLY\n"
     "\n"
     "Run `emloc_map <command> --help` for a command's options.\n"
     "Exit codes: 0 success, 1 runtime error, 2 usage error.\n";
@@ -58,6 +65,46 @@ constexpr char kSynthUsage[] =
     "  --seed S            random seed (default 20261213)\n"
     "  --max-visible K     cap on visible points per node (default 1000)\n"
     "  --no-fingerprints   omit the side-channel fingerprints\n";
+
+constexpr char kBuildUsage[] =
+    "usage: emloc_map build --images DIR [--images DIR2 ...] --workspace WS --out MAP\n"
+    "                       [--scale none|known:IMG_A,IMG_B,METRES] [--every N]\n"
+    "                       [--max-features N] [--peak-threshold X]\n"
+    "                       [--matcher auto|sequential|exhaustive] [--overlap N]\n"
+    "                       [--vocab-tree FILE] [--init-min-tri-angle DEG]\n"
+    "                       [--init-min-num-inliers N] [--camera-model NAME] [--threads N]\n"
+    "                       [--dsp] [--affine] [--colmap PATH]\n"
+    "\n"
+    "Builds a map from image folders (one folder = one trace, images in file-name order) with\n"
+    "the colmap binary (CPU): feature extraction, matching, incremental mapping; then the graph\n"
+    "(node per registered image, odometry edges, points with the track-medoid SIFT descriptor,\n"
+    "visibility from the SfM observations; dense ray-casting is not implemented yet).\n"
+    "COLMAP's database, models and full logs stay in WS (logs in WS/logs/). The map is written\n"
+    "atomically: on failure no map file is left.\n"
+    "\n"
+    "  --images DIR             a trace folder (repeatable)\n"
+    "  --workspace WS           work folder (created)\n"
+    "  --out MAP                map file to write\n"
+    "  --scale S                none (default; units unknown) or known:IMG_A,IMG_B,METRES\n"
+    "                           (the two camera centres are METRES apart)\n"
+    "  --every N                use every N-th image of each folder (default 1)\n"
+    "  --max-features N         SIFT features per image (default 8192)\n"
+    "  --peak-threshold X       SIFT peak threshold (default 0.00667; lower for low texture)\n"
+    "  --matcher M              auto (exhaustive up to 40 images), sequential or exhaustive\n"
+    "  --overlap N              sequential matching overlap (default 10)\n"
+    "  --vocab-tree FILE        enables loop detection in sequential matching\n"
+    "  --init-min-tri-angle D   initial pair triangulation angle, degrees (default 16)\n"
+    "  --init-min-num-inliers N initial pair inliers (default 100)\n"
+    "  --camera-model NAME      COLMAP camera model (default SIMPLE_RADIAL)\n"
+    "  --threads N              threads per COLMAP stage (default 2)\n"
+    "  --dsp, --affine          domain-size pooling / affine-shape SIFT (slower)\n"
+    "  --colmap PATH            the colmap executable (default: colmap in PATH)\n";
+
+constexpr char kExportUsage[] =
+    "usage: emloc_map export MAP --ply OUT.ply\n"
+    "\n"
+    "Writes the map's points (their colour, grey without one) and the camera centres of its\n"
+    "nodes (red) as an ASCII PLY file, viewable in MeshLab.\n";
 
 // A usage error: printed with a hint, exit code 2.
 struct UsageError {
@@ -251,6 +298,157 @@ int RunSynth(const std::vector<std::string>& args, std::ostream& out, std::ostre
   return kExitSuccess;
 }
 
+double ParseDouble(const std::string& flag, const std::string& text) {
+  char* end = nullptr;
+  const double value = std::strtod(text.c_str(), &end);
+  if (text.empty() || end != text.c_str() + text.size() || !std::isfinite(value)) {
+    throw UsageError{flag + " needs a number, got \"" + text + "\""};
+  }
+  return value;
+}
+
+std::string CommandLine(const std::string& command, const std::vector<std::string>& args) {
+  std::string line = "emloc_map " + command;
+  for (const std::string& a : args) line += " " + a;
+  return line;
+}
+
+int RunBuild(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
+  MappingPipelineOptions options;
+  std::string scale_text = "none";
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& arg = args[i];
+    if (IsHelp(arg)) {
+      out << kBuildUsage;
+      return kExitSuccess;
+    }
+    auto value = [&]() -> const std::string& {
+      if (i + 1 >= args.size()) throw UsageError{"build: " + arg + " needs a value"};
+      return args[++i];
+    };
+    auto count = [&](uint64_t max) { return static_cast<int>(ParseCount(arg, value(), max)); };
+    if (arg == "--images") {
+      options.image_dirs.emplace_back(value());
+    } else if (arg == "--workspace") {
+      options.workspace = value();
+    } else if (arg == "--out") {
+      options.output = value();
+    } else if (arg == "--scale") {
+      scale_text = value();
+    } else if (arg == "--every") {
+      options.every = count(1000000);
+    } else if (arg == "--max-features") {
+      options.colmap.max_num_features = count(1000000);
+    } else if (arg == "--peak-threshold") {
+      options.colmap.peak_threshold = ParseDouble(arg, value());
+    } else if (arg == "--matcher") {
+      const auto matcher = ColmapMatcherFromName(value());
+      if (!matcher) throw UsageError{"build: --matcher must be auto, sequential or exhaustive"};
+      options.colmap.matcher = *matcher;
+    } else if (arg == "--overlap") {
+      options.colmap.sequential_overlap = count(100000);
+    } else if (arg == "--vocab-tree") {
+      options.colmap.vocab_tree_path = value();
+    } else if (arg == "--init-min-tri-angle") {
+      options.colmap.init_min_tri_angle = ParseDouble(arg, value());
+    } else if (arg == "--init-min-num-inliers") {
+      options.colmap.init_min_num_inliers = count(1000000);
+    } else if (arg == "--camera-model") {
+      options.colmap.camera_model = value();
+    } else if (arg == "--threads") {
+      options.colmap.num_threads = count(1024);
+    } else if (arg == "--dsp") {
+      options.colmap.domain_size_pooling = true;
+    } else if (arg == "--affine") {
+      options.colmap.estimate_affine_shape = true;
+    } else if (arg == "--colmap") {
+      options.colmap.colmap_binary = value();
+    } else {
+      throw UsageError{"build: unknown argument " + arg};
+    }
+  }
+  if (options.image_dirs.empty()) throw UsageError{"build: --images is required"};
+  if (options.workspace.empty()) throw UsageError{"build: --workspace is required"};
+  if (options.output.empty()) throw UsageError{"build: --out is required"};
+  std::string error;
+  const auto scale = ParseScaleSpec(scale_text, &error);
+  if (!scale) throw UsageError{"build: " + error};
+  options.graph.scale = *scale;
+  options.graph.command = CommandLine("build", args);
+  if (!options.Check(&error)) throw UsageError{"build: " + error};
+  const MappingPipelineResult result = RunMappingPipeline(options, out);
+  if (!result.ok) return Error(err, "build: " + result.error, kExitRuntimeError);
+  out << "built " << options.output.string() << ": " << result.graph.nodes << " nodes ("
+      << result.registered_images << "/" << result.input_images << " images registered), "
+      << result.graph.points << " points, " << result.graph.edges << " edges, "
+      << result.graph.models << " model(s)\n";
+  return kExitSuccess;
+}
+
+int RunExport(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
+  std::optional<std::string> path, ply;
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& arg = args[i];
+    if (IsHelp(arg)) {
+      out << kExportUsage;
+      return kExitSuccess;
+    }
+    if (arg == "--ply") {
+      if (i + 1 >= args.size()) throw UsageError{"export: --ply needs a value"};
+      ply = args[++i];
+    } else if (!arg.empty() && arg[0] == '-') {
+      throw UsageError{"export: unknown option " + arg};
+    } else if (path) {
+      throw UsageError{"export: more than one MAP given"};
+    } else {
+      path = arg;
+    }
+  }
+  if (!path) throw UsageError{"export: missing MAP"};
+  if (!ply) throw UsageError{"export: --ply OUT.ply is required"};
+  std::string error;
+  const std::optional<core::Map> map = core::ReadMap(*path, &error);
+  if (!map) return Error(err, error, kExitRuntimeError);
+  // Written next to the target and renamed, so a failed export leaves no partial file.
+  const std::string temporary = *ply + ".tmp";
+  {
+    std::ofstream file(temporary, std::ios::trunc);
+    if (!file) return Error(err, *ply + ": cannot write", kExitRuntimeError);
+    file << "ply\nformat ascii 1.0\ncomment EM-LOC map " << *path
+         << " (points; camera centres in red)\nelement vertex "
+         << map->points.size() + map->nodes.size()
+         << "\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\n"
+            "property uchar green\nproperty uchar blue\nend_header\n";
+    char line[160];
+    for (const core::Point& p : map->points) {
+      const core::Rgb rgb = p.rgb.value_or(core::Rgb{200, 200, 200});
+      std::snprintf(line, sizeof(line), "%.7g %.7g %.7g %u %u %u\n", p.point_in_world.x(),
+                    p.point_in_world.y(), p.point_in_world.z(), unsigned{rgb.r}, unsigned{rgb.g},
+                    unsigned{rgb.b});
+      file << line;
+    }
+    for (const core::Node& n : map->nodes) {
+      const Eigen::Vector3d& c = n.world_from_camera.translation;
+      std::snprintf(line, sizeof(line), "%.7g %.7g %.7g 255 0 0\n", c.x(), c.y(), c.z());
+      file << line;
+    }
+    file.flush();
+    if (!file) {
+      std::remove(temporary.c_str());
+      return Error(err, *ply + ": write failed", kExitRuntimeError);
+    }
+  }
+  std::error_code ec;
+  std::filesystem::rename(temporary, *ply, ec);
+  if (ec) {
+    std::remove(temporary.c_str());
+    return Error(err, *ply + ": cannot rename into place: " + ec.message(), kExitRuntimeError);
+  }
+  out << "wrote " << *ply << ": " << map->points.size() << " points, " << map->nodes.size()
+      << " camera centres\n";
+  return kExitSuccess;
+}
+
 }  // namespace
 
 std::string SummaryToJson(const core::MapSummary& s) {
@@ -280,6 +478,8 @@ int RunMapCli(int argc, const char* const* argv, std::ostream& out, std::ostream
     if (command == "info") return RunInfo(rest, out, err);
     if (command == "verify") return RunVerify(rest, out, err);
     if (command == "synth") return RunSynth(rest, out, err);
+    if (command == "build") return RunBuild(rest, out, err);
+    if (command == "export") return RunExport(rest, out, err);
     return Error(err, "unknown command \"" + command + "\" (see emloc_map --help)", kExitUsage);
   } catch (const UsageError& e) {
     return Error(err, e.message + " (see emloc_map --help)", kExitUsage);

@@ -4,6 +4,8 @@
 //   emloc_map info MAP [--json]                 counts and statistics of a map file
 //   emloc_map verify MAP                        full read: every CRC, entity and reference
 //   emloc_map synth --nodes N --points M OUT    writes a synthetic map (demos, benchmarks)
+//   emloc_map build --images DIR ... --workspace WS --out MAP   COLMAP SfM -> map (mapping_pipeline.h)
+//   emloc_map export MAP --ply OUT.ply          points + camera centres as ASCII PLY
 // Exit codes: 0 success, 1 runtime error (bad file, I/O), 2 usage error. Errors are one line on
 // `err`: "emloc_map: error: <message>".
 

@@ -1,0 +1,259 @@
+#include "mapping/mapping_pipeline.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <set>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "components/core/map_io.h"
+#include "mapping/colmap_database.h"
+#include "mapping/colmap_model.h"
+
+namespace emloc::mapping {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+bool SetError(std::string* error, const std::string& message) {
+  if (error) *error = message;
+  return false;
+}
+
+double Since(Clock::time_point start) {
+  return std::chrono::duration<double>(Clock::now() - start).count();
+}
+
+std::string Seconds(double s) {
+  char buffer[32];
+  std::snprintf(buffer, sizeof(buffer), "%.1f s", s);
+  return buffer;
+}
+
+std::string Lower(std::string s) {
+  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+std::string JoinNames(const std::vector<std::string>& names, size_t max = 5) {
+  std::string out;
+  for (size_t i = 0; i < names.size() && i < max; ++i) out += (i ? ", " : "") + names[i];
+  if (names.size() > max) out += ", ... (" + std::to_string(names.size()) + " in all)";
+  return out;
+}
+
+}  // namespace
+
+bool MappingPipelineOptions::Check(std::string* error) const {
+  if (image_dirs.empty()) return SetError(error, "no --images folder given");
+  if (workspace.empty()) return SetError(error, "no --workspace given");
+  if (output.empty()) return SetError(error, "no --out map given");
+  if (every < 1) return SetError(error, "--every must be >= 1");
+  if (!colmap.Check(error)) return false;
+  return graph.Check(error);
+}
+
+std::vector<std::string> ListImageFiles(const std::filesystem::path& dir, std::string* error) {
+  static const std::set<std::string> kExtensions = {".jpg", ".jpeg", ".png", ".bmp",
+                                                    ".tif", ".tiff", ".pgm", ".ppm"};
+  std::vector<std::string> names;
+  std::error_code ec;
+  if (!std::filesystem::is_directory(dir, ec)) {
+    SetError(error, dir.string() + ": not a folder");
+    return names;
+  }
+  for (std::filesystem::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    if (!it->is_regular_file(ec)) continue;
+    if (kExtensions.count(Lower(it->path().extension().string()))) {
+      names.push_back(it->path().filename().string());
+    }
+  }
+  if (ec) SetError(error, dir.string() + ": cannot list: " + ec.message());
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
+                                         std::ostream& progress) {
+  MappingPipelineResult result;
+  const Clock::time_point pipeline_start = Clock::now();
+  auto say = [&](const std::string& stage, const std::string& message) {
+    progress << "[" << stage << "] " << message << " (elapsed " << Seconds(Since(pipeline_start))
+             << ")\n"
+             << std::flush;
+  };
+  auto warn = [&](const std::string& message) {
+    result.warnings.push_back(message);
+    progress << "warning: " << message << "\n" << std::flush;
+  };
+  auto fail = [&](const std::string& message) {
+    result.error = message;
+    return result;
+  };
+  if (!options.Check(&result.error)) return result;
+
+  // --- scan ---------------------------------------------------------------------------------
+  Clock::time_point start = Clock::now();
+  say("scan", "checking images in " + std::to_string(options.image_dirs.size()) + " folder(s)");
+  const std::filesystem::path image_root = options.workspace / "images";
+  std::error_code ec;
+  std::filesystem::create_directories(options.workspace, ec);
+  if (ec) return fail("scan: cannot create workspace " + options.workspace.string() + ": " +
+                      ec.message());
+  std::filesystem::remove_all(image_root, ec);
+  std::vector<TraceInput> traces;
+  std::set<std::string> folder_names;
+  for (const std::filesystem::path& dir : options.image_dirs) {
+    std::string error;
+    const std::vector<std::string> files = ListImageFiles(dir, &error);
+    if (!error.empty()) return fail("scan: " + error);
+    if (files.empty()) return fail("scan: " + dir.string() + ": no images (jpg, png, ...) in it");
+    TraceInput trace;
+    // The trace's folder name under WS/images: the input folder's name, made unique.
+    std::string folder = std::filesystem::absolute(dir).lexically_normal().filename().string();
+    if (folder.empty()) folder = std::filesystem::absolute(dir).parent_path().filename().string();
+    if (folder.empty()) folder = "trace";
+    const std::string base = folder;
+    for (int k = 1; folder_names.count(folder); ++k) folder = base + "_" + std::to_string(k);
+    folder_names.insert(folder);
+    trace.folder = folder;
+    trace.name = folder;
+    trace.frame_names = files;
+    std::filesystem::create_directories(image_root / folder, ec);
+    if (ec) return fail("scan: cannot create " + (image_root / folder).string() + ": " + ec.message());
+    size_t kept = 0;
+    for (size_t i = 0; i < files.size(); i += static_cast<size_t>(options.every)) {
+      const std::filesystem::path path = std::filesystem::absolute(dir / files[i]);
+      // A reduced decode is enough to tell a readable image from a broken one.
+      cv::Mat image;
+      try {
+        image = cv::imread(path.string(), cv::IMREAD_REDUCED_GRAYSCALE_4);
+      } catch (const cv::Exception&) {
+        image.release();
+      }
+      if (image.empty()) {
+        result.skipped_images.push_back(path.string());
+        continue;
+      }
+      std::filesystem::create_symlink(path, image_root / folder / files[i], ec);
+      if (ec) return fail("scan: cannot link " + path.string() + ": " + ec.message());
+      ++kept;
+    }
+    result.input_images += kept;
+    say("scan", dir.string() + ": " + std::to_string(files.size()) + " images, " +
+                    std::to_string(kept) + " kept (every " + std::to_string(options.every) + ")");
+    traces.push_back(std::move(trace));
+  }
+  if (!result.skipped_images.empty()) {
+    warn("skipped " + std::to_string(result.skipped_images.size()) +
+         " unreadable or corrupt image(s): " + JoinNames(result.skipped_images));
+  }
+  if (result.input_images < 2) {
+    return fail("scan: " + std::to_string(result.input_images) +
+                " readable image(s) in total; SfM needs at least 2" +
+                (result.skipped_images.empty()
+                     ? std::string()
+                     : " (unreadable: " + JoinNames(result.skipped_images) + ")"));
+  }
+  result.timings.push_back({"scan", Since(start), std::to_string(result.input_images) + " images"});
+
+  // --- COLMAP -------------------------------------------------------------------------------
+  ColmapDriver driver(options.colmap);
+  ColmapRunRequest request;
+  request.image_root = image_root;
+  request.num_images = result.input_images;
+  request.workspace = options.workspace;
+  say(kStageFeatures, "running COLMAP on " + std::to_string(result.input_images) +
+                          " images, matcher " +
+                          ColmapMatcherName(driver.ChooseMatcher(result.input_images)) +
+                          ", logs in " + (options.workspace / "logs").string());
+  const ColmapRunResult colmap = driver.Run(request, say);
+  for (const ColmapStageResult& s : colmap.stages) {
+    std::string detail = "exit " + std::to_string(s.exit_code);
+    if (s.stage == kStageFeatures) detail = std::to_string(colmap.num_features_images) + " images";
+    if (s.stage == kStageMatching) detail = ColmapMatcherName(colmap.matcher_used);
+    if (s.stage == kStageMapper) {
+      detail = "largest model " + std::to_string(colmap.max_registered_images) + " images";
+    }
+    result.timings.push_back({s.stage, s.seconds, detail});
+    say(s.stage, "done: " + detail + " in " + Seconds(s.seconds));
+  }
+  if (!colmap.ok) return fail(colmap.error);
+
+  // --- import -------------------------------------------------------------------------------
+  start = Clock::now();
+  std::string error;
+  auto models = ReadColmapModels(colmap.sparse_dir, &error);
+  if (!models) return fail("import: " + error);
+  ColmapDatabase database;
+  if (!database.Open(colmap.database, &error)) return fail("import: " + error);
+  GraphBuildInput input;
+  uint64_t observations = 0;
+  for (const ColmapModel& model : *models) {
+    PointDescriptorStats stats;
+    auto descriptors = ComputePointDescriptors(model, database, &error, &stats);
+    if (!descriptors) return fail("import: " + error);
+    observations += stats.observations;
+    input.descriptors.push_back(std::move(*descriptors));
+    result.registered_images += model.images.size();
+  }
+  input.models = std::move(*models);
+  input.traces = traces;
+  const double registered_fraction =
+      static_cast<double>(result.registered_images) / static_cast<double>(result.input_images);
+  say("import", std::to_string(input.models.size()) + " sub-model(s), " +
+                    std::to_string(result.registered_images) + "/" +
+                    std::to_string(result.input_images) + " images registered (" +
+                    std::to_string(static_cast<int>(100.0 * registered_fraction + 0.5)) + " %), " +
+                    std::to_string(observations) + " observations");
+  if (registered_fraction < 0.8) {
+    warn("only " + std::to_string(result.registered_images) + " of " +
+         std::to_string(result.input_images) + " images registered; see " +
+         (options.workspace / "logs" / "mapper.log").string());
+  }
+  result.timings.push_back({"import", Since(start),
+                            std::to_string(result.registered_images) + "/" +
+                                std::to_string(result.input_images) + " registered"});
+
+  // --- graph --------------------------------------------------------------------------------
+  start = Clock::now();
+  GraphBuilderOptions graph_options = options.graph;
+  for (const auto& dir : options.image_dirs) graph_options.source_traces.push_back(dir.string());
+  auto map = BuildGraph(input, graph_options, &error, &result.graph);
+  if (!map) return fail("graph: " + error);
+  for (const std::string& w : result.graph.warnings) warn(w);
+  const std::string graph_detail =
+      std::to_string(result.graph.nodes) + " nodes, " + std::to_string(result.graph.points) +
+      " points, " + std::to_string(result.graph.edges) + " edges, " +
+      std::to_string(result.graph.models) + " model(s)";
+  const int mean_visible = static_cast<int>(result.graph.mean_visible_points_per_node + 0.5);
+  say("graph", graph_detail + "; visibility from SfM observations (no ray-casting yet), mean " +
+                   std::to_string(mean_visible) + " points per node");
+  result.timings.push_back({"graph", Since(start), graph_detail});
+
+  // --- write --------------------------------------------------------------------------------
+  start = Clock::now();
+  if (!core::WriteMap(*map, options.output, &error)) return fail("write: " + error);
+  const uintmax_t bytes = std::filesystem::file_size(options.output, ec);
+  say("write", "wrote " + options.output.string() + " (" + std::to_string(bytes) + " bytes)");
+  result.timings.push_back({"write", Since(start), std::to_string(bytes) + " bytes"});
+
+  // --- table --------------------------------------------------------------------------------
+  progress << "\nstage               time      detail\n";
+  double total = 0.0;
+  for (const StageTiming& t : result.timings) {
+    char line[256];
+    std::snprintf(line, sizeof(line), "%-18s %8.1f s  %s\n", t.stage.c_str(), t.seconds,
+                  t.detail.c_str());
+    progress << line;
+    total += t.seconds;
+  }
+  char line[128];
+  std::snprintf(line, sizeof(line), "%-18s %8.1f s\n", "total", total);
+  progress << line << std::flush;
+  result.ok = true;
+  return result;
+}
+
+}  // namespace emloc::mapping

@@ -1,0 +1,65 @@
+#pragma once
+
+// `emloc_map build`: image folders in, a map file out (DESIGN.md stage 1 without dense stereo and
+// ray-casting yet). Stages, each timed and reported:
+//   scan      list each folder's images (sorted), keep every N-th, check each with cv::imread
+//             (unreadable/corrupt ones are skipped with a warning naming them; fewer than 2 left
+//             is an error), link them into WS/images/<trace>/ (one sub-folder per trace)
+//   feature_extractor, matcher, mapper   COLMAP (ColmapDriver), logs in WS/logs/
+//   import    read every sub-model WS/sparse/<k> and the track-medoid descriptors from the
+//             database
+//   graph     BuildGraph (nodes, odometry edges, points, SfM visibility, scale)
+//   write     WriteMap (temporary + fsync + rename: no partial map file on failure)
+
+#include <filesystem>
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "mapping/colmap_driver.h"
+#include "mapping/graph_builder.h"
+
+namespace emloc::mapping {
+
+struct MappingPipelineOptions {
+  // One folder per trace (an ordered walk); at least one.
+  std::vector<std::filesystem::path> image_dirs;
+  // Work folder (created); COLMAP's database, models and logs live here.
+  std::filesystem::path workspace;
+  // The map file to write.
+  std::filesystem::path output;
+  // Keep every N-th image of each folder (in sorted order); >= 1.
+  int every = 1;
+  ColmapDriverOptions colmap;
+  GraphBuilderOptions graph;
+
+  bool Check(std::string* error) const;
+};
+
+struct StageTiming {
+  std::string stage;
+  double seconds = 0.0;
+  std::string detail;  // counts, e.g. "38/40 images registered"
+};
+
+struct MappingPipelineResult {
+  bool ok = false;
+  std::string error;  // one line: the stage and the reason
+  std::vector<StageTiming> timings;
+  std::vector<std::string> warnings;
+  std::vector<std::string> skipped_images;  // unreadable or corrupt (paths)
+  size_t input_images = 0;                  // after --every and the readability check
+  size_t registered_images = 0;             // over all sub-models
+  GraphBuildStats graph;
+};
+
+// Image files (by extension: jpg, jpeg, png, bmp, tif, tiff, pgm, ppm; any case) in `dir`,
+// sorted by name. Not recursive.
+std::vector<std::string> ListImageFiles(const std::filesystem::path& dir, std::string* error);
+
+// Runs every stage, printing progress to `progress` ("[stage] message (elapsed 12.3 s)") and, at
+// the end, the table of time per stage. Never throws on bad input or COLMAP failures.
+MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
+                                         std::ostream& progress);
+
+}  // namespace emloc::mapping
