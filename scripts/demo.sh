@@ -19,3 +19,15 @@ TMP="$(mktemp -d)"
 trap 'rm -rf "$TMP"' EXIT
 "$BIN/emloc_map" synth --nodes 200 --points 20000 "$TMP/synthetic.emloc"
 "$BIN/emloc_map" info "$TMP/synthetic.emloc"
+
+echo
+TEMPLE="$ROOT/../shared/data/middlebury/templeRing"
+if [ -d "$TEMPLE" ]; then
+  echo "== 3. Image-only mapping: 8 real Middlebury templeRing views -> COLMAP (CPU) -> map file."
+  mkdir -p "$TMP/temple"
+  for i in 13 15 17 19 21 23 25 27; do cp "$TEMPLE/templeR00$i.png" "$TMP/temple/"; done
+  "$BIN/emloc_map" build --images "$TMP/temple" --workspace "$TMP/ws" --out "$TMP/temple.emloc"
+  "$BIN/emloc_map" info "$TMP/temple.emloc"
+else
+  echo "== 3. (skipped) Image-only mapping needs ../shared/data/middlebury, which is not bundled."
+fi
