@@ -1,0 +1,19 @@
+# emloc::sidechannel (no DDS) -- the ILC floor protocol, WiFi and magnetic fingerprints and
+# likelihoods (Clark et al., Sec. Measurement), and the radio-only graph.
+emloc_add_library(sidechannel
+  SOURCES floor_protocol.cc wifi.cc magnetic.cc radio_graph.cc ranking.cc
+  PUBLIC_LIBS emloc::sensing emloc::core Eigen3::Eigen)
+
+emloc_add_test(sidechannel/floor_protocol_test SOURCES floor_protocol_test.cc LIBS emloc::sidechannel)
+emloc_add_test(sidechannel/wifi_test SOURCES wifi_test.cc LIBS emloc::sidechannel)
+emloc_add_test(sidechannel/magnetic_test SOURCES magnetic_test.cc LIBS emloc::sidechannel)
+emloc_add_test(sidechannel/radio_graph_test SOURCES radio_graph_test.cc LIBS emloc::sidechannel)
+# Includes a run on a few real site1/F3 paths (skipped without ../shared/data; ~3 s).
+emloc_add_test(sidechannel/ranking_test SOURCES ranking_test.cc LIBS emloc::sidechannel)
+
+# Likelihood of one query against 10,000 nodes (WiFi, magnetic); reported, never asserted.
+if(EMLOC_BUILD_BENCHMARKS)
+  add_executable(emloc_sidechannel_benchmark ${PROJECT_SOURCE_DIR}/tests/benchmarks/sidechannel_benchmark.cc)
+  target_link_libraries(emloc_sidechannel_benchmark PRIVATE emloc::sidechannel benchmark::benchmark)
+  emloc_set_warnings(emloc_sidechannel_benchmark)
+endif()
