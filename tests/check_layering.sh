@@ -16,7 +16,13 @@ dds_free=(
   "$BIN/tests/sensing_ilc_reader_test"
   "$BIN/tests/sensing_trace_player_test"
   "$BIN/tests/mapping_map_cli_test"
+  "$BIN/tests/mapping_graph_builder_test"
+  "$BIN/tests/sidechannel_wifi_test"
+  "$BIN/tests/sidechannel_ranking_test"
+  "$BIN/tests/odometry_pdr_test"
+  "$BIN/tests/eval_eval_ranking_test"
   "$BIN/emloc_map"
+  "$BIN/emloc_eval"
 )
 for exe in "${dds_free[@]}"; do
   if [ ! -x "$exe" ]; then

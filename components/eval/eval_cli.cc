@@ -1,0 +1,57 @@
+#include "components/eval/eval_cli.h"
+
+#include <exception>
+#include <iomanip>
+
+namespace emloc::eval {
+
+// Each subcommand's entry point, defined in its eval_<name>.cc.
+// (Add one declaration and one table row per subcommand.)
+int RunPdrEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
+int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
+
+const std::vector<EvalCommand>& EvalCommands() {
+  static const std::vector<EvalCommand> commands = {
+      {"pdr", "calibrate PDR (step length, heading offset) on map paths, score test paths", RunPdrEval},
+      {"ranking", "rank radio-graph nodes per WiFi scan by WiFi, magnetic, product (A2)", RunRankingEval},
+  };
+  return commands;
+}
+
+namespace {
+
+void PrintUsage(std::ostream& out) {
+  out << "usage: emloc_eval <command> [options]   (emloc_eval <command> --help for its options)\n\n"
+         "commands:\n";
+  for (const EvalCommand& c : EvalCommands()) {
+    out << "  " << std::left << std::setw(14) << c.name << c.summary << "\n";
+  }
+}
+
+}  // namespace
+
+int RunEvalCli(int argc, const char* const* argv, std::ostream& out, std::ostream& err) {
+  if (argc < 2) {
+    PrintUsage(err);
+    return 2;
+  }
+  const std::string name = argv[1];
+  if (name == "-h" || name == "--help" || name == "help") {
+    PrintUsage(out);
+    return 0;
+  }
+  for (const EvalCommand& c : EvalCommands()) {
+    if (name != c.name) continue;
+    EvalArgs args(argv + 2, argv + argc);
+    try {
+      return c.run(args, out, err);
+    } catch (const std::exception& e) {
+      err << "emloc_eval: error: " << name << ": " << e.what() << "\n";
+      return 1;
+    }
+  }
+  err << "emloc_eval: error: unknown command '" << name << "' (see emloc_eval --help)\n";
+  return 2;
+}
+
+}  // namespace emloc::eval
