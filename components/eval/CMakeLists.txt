@@ -1,7 +1,7 @@
 # emloc::eval_cli -- the evaluation tool's subcommands (no DDS), and emloc_eval.
 # Each subcommand: eval_<name>.cc here, one row in eval_cli.cc.
 emloc_add_library(eval_cli
-  SOURCES eval_cli.cc
+  SOURCES eval_cli.cc eval_util.cc
   PUBLIC_LIBS)
 
 add_executable(emloc_eval emloc_eval_main.cc)

@@ -29,6 +29,7 @@
 #include <vector>
 
 #include "components/eval/eval_cli.h"
+#include "components/eval/eval_util.h"
 #include "components/odometry/heading.h"
 #include "components/odometry/motion.h"
 #include "components/odometry/pdr.h"
@@ -53,19 +54,7 @@ constexpr const char* kUsage =
     "  --json OUT       where to write the results (JSON)\n"
     "  --max-paths N    use only the first N path files of the sorted list\n";
 
-int UsageError(std::ostream& err, const std::string& what) {
-  err << "emloc_eval: error: pdr: " << what << " (see emloc_eval pdr --help)\n";
-  return 2;
-}
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return std::nan("");
-  const size_t mid = v.size() / 2;
-  std::nth_element(v.begin(), v.begin() + mid, v.end());
-  const double hi = v[mid];
-  if (v.size() % 2 == 1) return hi;
-  return 0.5 * (hi + *std::max_element(v.begin(), v.begin() + mid));
-}
+int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "pdr", what); }
 
 struct PathRun {
   std::string name;
@@ -87,28 +76,6 @@ std::vector<PdrStep> ApplyModel(const std::vector<PdrStep>& steps, const odometr
   return out;
 }
 
-std::string JsonNumber(double v) {
-  if (!std::isfinite(v)) return "null";
-  std::ostringstream os;
-  os << std::setprecision(6) << v;
-  return os.str();
-}
-
-std::string JsonString(const std::string& s) {
-  std::string out = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\') {
-      out += '\\';
-      out += c;
-    } else if (static_cast<unsigned char>(c) < 0x20) {
-      out += ' ';
-    } else {
-      out += c;
-    }
-  }
-  return out + "\"";
-}
-
 }  // namespace
 
 int RunPdrEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
@@ -116,11 +83,7 @@ int RunPdrEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   long max_paths = -1;
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
-    auto value = [&](std::string* v) {
-      if (i + 1 >= args.size()) return false;
-      *v = args[++i];
-      return true;
-    };
+    auto value = [&](std::string* v) { return NextValue(args, &i, v); };
     std::string v;
     if (a == "-h" || a == "--help") {
       out << kUsage;
@@ -316,20 +279,9 @@ int RunPdrEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
        << "  \"heading_error_deg_median\": " << JsonNumber(Median(heading_err_deg)) << "\n"
        << "}\n";
 
-  // Write to a temporary and rename, so a reader never sees half a file.
-  const fs::path tmp = json_path.string() + ".tmp";
-  {
-    std::ofstream f(tmp);
-    f << json.str();
-    f.close();
-    if (!f) {
-      err << "emloc_eval: error: pdr: cannot write " << tmp.string() << "\n";
-      return 1;
-    }
-  }
-  fs::rename(tmp, json_path, ec);
-  if (ec) {
-    err << "emloc_eval: error: pdr: cannot rename to " << json_path.string() << ": " << ec.message() << "\n";
+  std::string write_error;
+  if (!WriteFileAtomically(json_path, json.str(), &write_error)) {
+    err << "emloc_eval: error: pdr: " << write_error << "\n";
     return 1;
   }
   err << "pdr: wrote " << json_path.string() << "\n";

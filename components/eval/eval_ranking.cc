@@ -24,6 +24,7 @@
 #include <vector>
 
 #include "components/eval/eval_cli.h"
+#include "components/eval/eval_util.h"
 #include "components/sensing/ilc_reader.h"
 #include "components/sidechannel/floor_protocol.h"
 #include "components/sidechannel/radio_graph.h"
@@ -52,10 +53,7 @@ constexpr const char* kUsage =
     "  3 m of a mapping walk). --calibrate instead queries the mapping paths leave-one-path-out\n"
     "  and sweeps the magnetic scale (see the header of eval_ranking.cc).\n";
 
-int UsageError(std::ostream& err, const std::string& what) {
-  err << "emloc_eval: error: ranking: " << what << " (see emloc_eval ranking --help)\n";
-  return 2;
-}
+int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "ranking", what); }
 
 bool ParsePositive(const std::string& text, double* value) {
   char* end = nullptr;
@@ -82,56 +80,31 @@ bool ReadPaths(const std::vector<fs::path>& paths, const char* what, std::vector
   return true;
 }
 
-std::string Num(double v) {
-  if (!std::isfinite(v)) return "null";
-  std::ostringstream s;
-  s << std::setprecision(6) << v;
-  return s.str();
-}
-
 void WriteResult(std::ostream& j, const sc::RankingResult& r, const sc::RankingOptions& options,
                  const std::string& indent) {
   j << indent << "\"scans\": " << r.scans << ",\n";
   j << indent << "\"covered_scans\": " << r.covered << ",\n";
-  j << indent << "\"coverage\": " << Num(r.Coverage()) << ",\n";
+  j << indent << "\"coverage\": " << JsonNumber(r.Coverage()) << ",\n";
   j << indent << "\"covered_scans_without_magnetic\": " << r.no_magnetic << ",\n";
   j << indent << "\"hit_rate\": {";
   for (int m = 0; m < sc::kNumModalities; ++m) {
     j << (m ? ", " : "") << "\"" << sc::ModalityName(m) << "\": {";
     for (size_t k = 0; k < options.ks.size(); ++k) {
-      j << (k ? ", " : "") << "\"" << options.ks[k] << "\": " << Num(r.HitRate(m, k));
+      j << (k ? ", " : "") << "\"" << options.ks[k] << "\": " << JsonNumber(r.HitRate(m, k));
     }
     j << "}";
   }
   j << "},\n";
   j << indent << "\"median_error_m\": {";
   for (int m = 0; m < sc::kNumModalities; ++m) {
-    j << (m ? ", " : "") << "\"" << sc::ModalityName(m) << "\": " << Num(r.MedianError(m));
+    j << (m ? ", " : "") << "\"" << sc::ModalityName(m) << "\": " << JsonNumber(r.MedianError(m));
   }
   j << "},\n";
   j << indent << "\"ms_per_scan\": {";
   for (int m = 0; m < sc::kNumModalities; ++m) {
-    j << (m ? ", " : "") << "\"" << sc::ModalityName(m) << "\": " << Num(r.MedianMs(m));
+    j << (m ? ", " : "") << "\"" << sc::ModalityName(m) << "\": " << JsonNumber(r.MedianMs(m));
   }
   j << "}";
-}
-
-bool WriteFileAtomically(const fs::path& path, const std::string& text, std::string* error) {
-  const fs::path tmp = path.string() + ".tmp";
-  {
-    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    if (!f || !(f << text) || !f.flush()) {
-      *error = "cannot write " + tmp.string();
-      return false;
-    }
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    *error = "cannot rename " + tmp.string() + " to " + path.string() + ": " + ec.message();
-    return false;
-  }
-  return true;
 }
 
 }  // namespace
@@ -145,11 +118,7 @@ int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   std::vector<std::pair<std::string, std::string>> overrides;
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
-    auto value = [&](std::string* v) {
-      if (i + 1 >= args.size()) return false;
-      *v = args[++i];
-      return true;
-    };
+    auto value = [&](std::string* v) { return NextValue(args, &i, v); };
     std::string v;
     if (a == "-h" || a == "--help") {
       out << kUsage;
@@ -290,12 +259,12 @@ int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
         best_hit = r.HitRate(sc::kProduct, 0);
         best_scale = grid[g];
       }
-      j << "    {\"magnetic_scale\": " << Num(grid[g]) << ",\n";
+      j << "    {\"magnetic_scale\": " << JsonNumber(grid[g]) << ",\n";
       WriteResult(j, r, options, "     ");
       j << "}" << (g + 1 < grid.size() ? "," : "") << "\n";
     }
-    j << "  ],\n  \"best_magnetic_scale\": " << Num(best_scale) << ",\n";
-    j << "  \"best_product_hit_rate_1\": " << Num(best_hit) << "\n}\n";
+    j << "  ],\n  \"best_magnetic_scale\": " << JsonNumber(best_scale) << ",\n";
+    j << "  \"best_product_hit_rate_1\": " << JsonNumber(best_hit) << "\n}\n";
   } else {
     size_t done = 0;
     sc::RankingResult total;
@@ -307,8 +276,8 @@ int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
           << r.covered << "/" << r.scans << " scans covered\n";
     }
     total.nodes = graph.nodes.size();
-    j << "  \"wifi_scale\": " << Num(wifi_scale) << ",\n";
-    j << "  \"magnetic_scale\": " << Num(magnetic_scale) << ",\n";
+    j << "  \"wifi_scale\": " << JsonNumber(wifi_scale) << ",\n";
+    j << "  \"magnetic_scale\": " << JsonNumber(magnetic_scale) << ",\n";
     WriteResult(j, total, options, "  ");
     j << "\n}\n";
     err << "ranking: product top-1/5/10 " << total.HitRate(sc::kProduct, 0) << " / "

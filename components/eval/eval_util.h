@@ -1,0 +1,34 @@
+#pragma once
+
+// Small helpers shared by the emloc_eval subcommands: usage errors in the
+// tool's one-line format, JSON scalars, medians and atomic result files.
+
+#include <filesystem>
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "components/eval/eval_cli.h"
+
+namespace emloc::eval {
+
+// Prints `emloc_eval: error: <command>: <what> (see emloc_eval <command> --help)`; returns 2.
+int UsageError(std::ostream& err, const std::string& command, const std::string& what);
+
+// The value after option args[*i] (advancing *i); false when it is missing.
+bool NextValue(const EvalArgs& args, size_t* i, std::string* value);
+
+// A JSON number with 6 significant digits; "null" for NaN/Inf.
+std::string JsonNumber(double v);
+// A quoted JSON string; control characters become spaces.
+std::string JsonString(const std::string& s);
+
+// Median (mean of the two middle values for even sizes); NaN when empty.
+double Median(std::vector<double> v);
+
+// Writes `<path>.tmp` and renames it over `path`, so a reader never sees a
+// partial result file.
+bool WriteFileAtomically(const std::filesystem::path& path, const std::string& text,
+                         std::string* error);
+
+}  // namespace emloc::eval
