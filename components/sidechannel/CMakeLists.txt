@@ -1,8 +1,12 @@
 # emloc::sidechannel (no DDS) -- the ILC floor protocol, WiFi and magnetic fingerprints and
-# likelihoods (Clark et al., Sec. Measurement), and the radio-only graph.
+# likelihoods (Clark et al., Sec. Measurement), the radio-only graph, and a robust 2D pose graph
+# (switchable constraints, Ceres kept private).
+find_package(Ceres REQUIRED)
+
 emloc_add_library(sidechannel
-  SOURCES floor_protocol.cc wifi.cc magnetic.cc radio_graph.cc ranking.cc
-  PUBLIC_LIBS emloc::sensing emloc::core Eigen3::Eigen)
+  SOURCES floor_protocol.cc wifi.cc magnetic.cc radio_graph.cc ranking.cc pose_graph.cc
+  PUBLIC_LIBS emloc::sensing emloc::core Eigen3::Eigen
+  PRIVATE_LIBS Ceres::ceres)
 
 emloc_add_test(sidechannel/floor_protocol_test SOURCES floor_protocol_test.cc LIBS emloc::sidechannel)
 emloc_add_test(sidechannel/wifi_test SOURCES wifi_test.cc LIBS emloc::sidechannel)
@@ -10,6 +14,7 @@ emloc_add_test(sidechannel/magnetic_test SOURCES magnetic_test.cc LIBS emloc::si
 emloc_add_test(sidechannel/radio_graph_test SOURCES radio_graph_test.cc LIBS emloc::sidechannel)
 # Includes a run on a few real site1/F3 paths (skipped without ../shared/data; ~3 s).
 emloc_add_test(sidechannel/ranking_test SOURCES ranking_test.cc LIBS emloc::sidechannel)
+emloc_add_test(sidechannel/pose_graph_test SOURCES pose_graph_test.cc LIBS emloc::sidechannel LABELS unit)
 
 # Likelihood of one query against 10,000 nodes (WiFi, magnetic); reported, never asserted.
 if(EMLOC_BUILD_BENCHMARKS)

@@ -1,0 +1,261 @@
+#include "components/sidechannel/pose_graph.h"
+
+#include <algorithm>
+#include <cmath>
+#include <iostream>
+#include <limits>
+#include <random>
+#include <stdexcept>
+#include <vector>
+
+#include "tests/testing/test_env.h"
+
+namespace emloc::sidechannel {
+namespace {
+
+// 'b' in the frame of 'a'.
+Pose2d Between(const Pose2d& a, const Pose2d& b) {
+  const double c = std::cos(a.theta), s = std::sin(a.theta);
+  const double dx = b.x - a.x, dy = b.y - a.y;
+  return {c * dx + s * dy, -s * dx + c * dy, WrapAngle(b.theta - a.theta)};
+}
+
+// a composed with the relative pose d (d in a's frame).
+Pose2d Compose(const Pose2d& a, const Pose2d& d) {
+  const double c = std::cos(a.theta), s = std::sin(a.theta);
+  return {a.x + c * d.x - s * d.y, a.y + s * d.x + c * d.y, WrapAngle(a.theta + d.theta)};
+}
+
+double RmsPositionError(const std::vector<Pose2d>& est, const std::vector<Pose2d>& truth) {
+  double sum = 0.0;
+  for (size_t i = 0; i < truth.size(); ++i)
+    sum += std::pow(est[i].x - truth[i].x, 2) + std::pow(est[i].y - truth[i].y, 2);
+  return std::sqrt(sum / truth.size());
+}
+
+Eigen::Matrix3d DiagInformation(double sigma_xy, double sigma_theta) {
+  return Eigen::Vector3d(1 / (sigma_xy * sigma_xy), 1 / (sigma_xy * sigma_xy),
+                         1 / (sigma_theta * sigma_theta))
+      .asDiagonal();
+}
+
+// Two laps of a 5 m x 5 m square at 1 m steps (40 nodes, heading along the side), noisy and
+// drifting odometry (a heading bias turns the square into a spiral), and co-location links
+// between node i and i + 20 (the same place on the second lap, true relative pose identity).
+struct Scenario {
+  static constexpr int kLap = 20;
+  static constexpr int kNodes = 2 * kLap;
+  // True odometry noise, and the sigmas stated in its information (the heading one covers the
+  // bias too, as a calibrated odometry model would).
+  static constexpr double kOdomSigmaXy = 0.05, kOdomSigmaTheta = 0.02;
+  static constexpr double kOdomStatedSigmaXy = 0.05, kOdomStatedSigmaTheta = 0.04;
+  static constexpr double kLinkSigmaXy = 0.2, kLinkSigmaTheta = 0.1;
+
+  std::vector<Pose2d> truth;
+  std::vector<Pose2d> odometry;       // dead reckoning from node 0 (= truth[0])
+  std::vector<PoseGraphEdge> odom_edges;
+  std::vector<PoseGraphEdge> links;   // correct co-location links, switchable
+
+  explicit Scenario(std::mt19937& rng) {
+    const double corner[4][2] = {{0, 0}, {5, 0}, {5, 5}, {0, 5}};
+    const double dir[4][2] = {{1, 0}, {0, 1}, {-1, 0}, {0, -1}};
+    for (int i = 0; i < kNodes; ++i) {
+      const int k = i % kLap, side = k / 5, t = k % 5;
+      truth.push_back({corner[side][0] + t * dir[side][0], corner[side][1] + t * dir[side][1],
+                       WrapAngle(side * M_PI / 2)});
+    }
+    std::normal_distribution<double> n01(0.0, 1.0);
+    const double heading_bias = 0.012;  // rad per step: systematic drift
+    odometry.push_back(truth[0]);
+    for (int i = 0; i + 1 < kNodes; ++i) {
+      Pose2d d = Between(truth[i], truth[i + 1]);
+      d.x += kOdomSigmaXy * n01(rng);
+      d.y += kOdomSigmaXy * n01(rng);
+      d.theta = WrapAngle(d.theta + heading_bias + kOdomSigmaTheta * n01(rng));
+      odometry.push_back(Compose(odometry.back(), d));
+      odom_edges.push_back(
+          {i, i + 1, d, DiagInformation(kOdomStatedSigmaXy, kOdomStatedSigmaTheta), false});
+    }
+    for (int i = 0; i < kLap; ++i) links.push_back(ColocationLink(i, i + kLap, rng));
+  }
+
+  // A link claiming nodes a and b are at the same place; its true noise is a quarter of the
+  // stated sigma (a conservative co-location detector).
+  PoseGraphEdge ColocationLink(int a, int b, std::mt19937& rng) const {
+    std::normal_distribution<double> n01(0.0, 1.0);
+    const Pose2d z{0.25 * kLinkSigmaXy * n01(rng), 0.25 * kLinkSigmaXy * n01(rng),
+                   0.25 * kLinkSigmaTheta * n01(rng)};
+    return {a, b, z, DiagInformation(kLinkSigmaXy, kLinkSigmaTheta), true};
+  }
+
+  std::vector<PoseGraphEdge> Edges(const std::vector<PoseGraphEdge>& l) const {
+    std::vector<PoseGraphEdge> e = odom_edges;
+    e.insert(e.end(), l.begin(), l.end());
+    return e;
+  }
+};
+
+struct Outlier {
+  std::vector<PoseGraphEdge> links;  // same order as Scenario::links
+  std::vector<bool> wrong;
+};
+
+// Replaces 30 % of the links by wrong ones between random node pairs > 3 m apart.
+Outlier WithWrongLinks(const Scenario& sc, std::mt19937& rng) {
+  Outlier o{sc.links, std::vector<bool>(sc.links.size(), false)};
+  std::vector<int> idx(sc.links.size());
+  for (size_t i = 0; i < idx.size(); ++i) idx[i] = static_cast<int>(i);
+  std::shuffle(idx.begin(), idx.end(), rng);
+  const int n_wrong = static_cast<int>(std::lround(0.3 * sc.links.size()));
+  std::uniform_int_distribution<int> node(0, Scenario::kNodes - 1);
+  for (int w = 0; w < n_wrong; ++w) {
+    int a, b;
+    do {
+      a = node(rng);
+      b = node(rng);
+    } while (a == b || std::hypot(sc.truth[a].x - sc.truth[b].x,
+                                  sc.truth[a].y - sc.truth[b].y) < 3.0);
+    o.links[idx[w]] = sc.ColocationLink(a, b, rng);
+    o.wrong[idx[w]] = true;
+  }
+  return o;
+}
+
+class PoseGraphTest : public ::testing::Test {
+ protected:
+  PoseGraphTest() : rng_(emloc::testing::kRandomSeed), sc_(rng_) {}
+  std::mt19937 rng_;
+  Scenario sc_;
+  PoseGraphOptions options_;
+};
+
+TEST_F(PoseGraphTest, CorrectLinksReduceDrift) {
+  const PoseGraphResult r = OptimizePoseGraph(sc_.odometry, sc_.Edges(sc_.links), options_);
+  ASSERT_TRUE(r.usable) << r.message;
+  ASSERT_EQ(r.poses.size(), sc_.truth.size());
+  ASSERT_EQ(r.switches.size(), sc_.links.size());
+  const double raw = RmsPositionError(sc_.odometry, sc_.truth);
+  const double opt = RmsPositionError(r.poses, sc_.truth);
+  double mean_s = 0;
+  for (double s : r.switches) mean_s += s / r.switches.size();
+  std::cout << "[pose_graph] RMS raw odometry = " << raw << " m, correct links = " << opt
+            << " m (switch mean " << mean_s << ", " << r.iterations << " iterations)\n";
+  EXPECT_LT(opt, raw / 2.0);
+  EXPECT_GT(mean_s, 0.7);
+  // The gauge: node 0 is held where it started.
+  EXPECT_DOUBLE_EQ(r.poses[0].x, sc_.odometry[0].x);
+  EXPECT_DOUBLE_EQ(r.poses[0].y, sc_.odometry[0].y);
+  EXPECT_DOUBLE_EQ(r.poses[0].theta, sc_.odometry[0].theta);
+}
+
+TEST_F(PoseGraphTest, SwitchesRejectWrongLinks) {
+  const PoseGraphResult good = OptimizePoseGraph(sc_.odometry, sc_.Edges(sc_.links), options_);
+  ASSERT_TRUE(good.usable);
+  const double good_rms = RmsPositionError(good.poses, sc_.truth);
+
+  const Outlier o = WithWrongLinks(sc_, rng_);
+  // Baseline of a perfect rejector: the remaining correct links alone.
+  std::vector<PoseGraphEdge> kept;
+  for (size_t i = 0; i < o.links.size(); ++i)
+    if (!o.wrong[i]) kept.push_back(o.links[i]);
+  const PoseGraphResult kept_r = OptimizePoseGraph(sc_.odometry, sc_.Edges(kept), options_);
+  ASSERT_TRUE(kept_r.usable);
+  const double kept_rms = RmsPositionError(kept_r.poses, sc_.truth);
+
+  const PoseGraphResult r = OptimizePoseGraph(sc_.odometry, sc_.Edges(o.links), options_);
+  ASSERT_TRUE(r.usable) << r.message;
+  ASSERT_EQ(r.switches.size(), o.links.size());
+  const double rms = RmsPositionError(r.poses, sc_.truth);
+  double wrong_mean = 0, right_mean = 0;
+  int n_wrong = 0, n_right = 0;
+  for (size_t i = 0; i < o.links.size(); ++i) {
+    if (o.wrong[i]) {
+      wrong_mean += r.switches[i];
+      ++n_wrong;
+    } else {
+      right_mean += r.switches[i];
+      ++n_right;
+    }
+  }
+  wrong_mean /= n_wrong;
+  right_mean /= n_right;
+
+  // Without switches: the very same links, all trusted (plain least squares).
+  std::vector<PoseGraphEdge> plain = o.links;
+  for (PoseGraphEdge& e : plain) e.switchable = false;
+  const PoseGraphResult p = OptimizePoseGraph(sc_.odometry, sc_.Edges(plain), options_);
+  ASSERT_TRUE(p.usable) << p.message;
+  EXPECT_TRUE(p.switches.empty());
+  const double plain_rms = RmsPositionError(p.poses, sc_.truth);
+
+  std::cout << "[pose_graph] " << n_wrong << "/" << o.links.size() << " wrong links: RMS with "
+            << "switches = " << rms << " m (all-correct " << good_rms << " m, remaining-correct-only "
+            << kept_rms << " m), without switches = " << plain_rms << " m; switch mean wrong = "
+            << wrong_mean << ", correct = " << right_mean << "\n";
+  // Against the oracle that drops exactly the wrong links (the 14 remaining correct ones): the
+  // 6 replaced links are information lost, so the 20-link error is only printed, not a bound.
+  EXPECT_LE(rms, 1.2 * kept_rms);
+  EXPECT_LT(wrong_mean, 0.3);
+  EXPECT_GT(right_mean, 0.7);
+  // The non-robust graph is bent by the wrong links: this is what the switches buy.
+  EXPECT_GT(plain_rms, 3.0 * rms);
+}
+
+TEST_F(PoseGraphTest, BadInputThrows) {
+  const std::vector<PoseGraphEdge> ok = sc_.Edges(sc_.links);
+  auto expect_throw_naming = [&](std::vector<PoseGraphEdge> edges, size_t bad) {
+    try {
+      OptimizePoseGraph(sc_.odometry, edges, options_);
+      ADD_FAILURE() << "no throw for edge " << bad;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("edge " + std::to_string(bad)), std::string::npos)
+          << e.what();
+    }
+  };
+  const size_t i = ok.size() - 1;
+  auto e = ok;
+  e[i].to = Scenario::kNodes;  // out of range
+  expect_throw_naming(e, i);
+  e = ok;
+  e[3].from = -1;
+  expect_throw_naming(e, 3);
+  e = ok;
+  e[5].to = e[5].from;
+  expect_throw_naming(e, 5);
+  e = ok;
+  e[7].from_from_to.theta = std::numeric_limits<double>::quiet_NaN();
+  expect_throw_naming(e, 7);
+  e = ok;
+  e[8].information(1, 1) = std::numeric_limits<double>::infinity();
+  expect_throw_naming(e, 8);
+  e = ok;
+  e[9].information(2, 2) = -1.0;  // not positive definite
+  expect_throw_naming(e, 9);
+  e = ok;
+  e[10].information(0, 1) = 5.0;  // not symmetric
+  expect_throw_naming(e, 10);
+  e = ok;
+  e[11].information = Eigen::Matrix3d::Zero();  // singular
+  expect_throw_naming(e, 11);
+
+  auto bad_initial = sc_.odometry;
+  bad_initial[2].x = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THROW(OptimizePoseGraph(bad_initial, ok, options_), std::invalid_argument);
+  PoseGraphOptions bad_options;
+  bad_options.switch_prior_sigma = 0.0;
+  std::string error;
+  EXPECT_FALSE(bad_options.Check(&error));
+  EXPECT_FALSE(error.empty());
+  EXPECT_TRUE(options_.Check(nullptr));
+  EXPECT_THROW(OptimizePoseGraph(sc_.odometry, ok, bad_options), std::invalid_argument);
+}
+
+TEST(PoseGraph, WrapAngle) {
+  EXPECT_NEAR(WrapAngle(3 * M_PI / 2), -M_PI / 2, 1e-12);
+  EXPECT_NEAR(WrapAngle(-3 * M_PI / 2), M_PI / 2, 1e-12);
+  EXPECT_NEAR(WrapAngle(0.3 + 4 * M_PI), 0.3, 1e-12);
+  EXPECT_NEAR(WrapAngle(M_PI), -M_PI, 1e-12);
+}
+
+}  // namespace
+}  // namespace emloc::sidechannel
