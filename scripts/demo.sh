@@ -14,7 +14,7 @@ echo "==    as three devices; a monitor component validates and summarises every
 
 echo
 echo "== 2. The map file: a SYNTHETIC map (random points and descriptors, no real data),"
-echo "==    written with checksummed chunks, then summarised. The image-only mapping path (COLMAP) is the next capability."
+echo "==    written with checksummed chunks, then summarised (real maps: emloc_map build, step 3)."
 TMP="$(mktemp -d)"
 trap 'rm -rf "$TMP"' EXIT
 "$BIN/emloc_map" synth --nodes 200 --points 20000 "$TMP/synthetic.emloc"
