@@ -28,6 +28,12 @@ TEST(MapIoLarge, MapLargerThanTwoGibibytesLoadsOneShardLazily) {
   options.with_rgb = false;
   testing::TempDir dir;
   const fs::path path = dir.path() / "large.emloc";
+  // The file is ~2.7 GB: on a nearly full disk the test says so instead of failing.
+  std::error_code space_error;
+  const fs::space_info space = fs::space(dir.path(), space_error);
+  if (!space_error && space.available < (uintmax_t{4} << 30)) {
+    GTEST_SKIP() << "needs 4 GiB free in " << dir.path() << ", has " << (space.available >> 20) << " MiB";
+  }
 
   std::string error;
   const auto write_start = std::chrono::steady_clock::now();
