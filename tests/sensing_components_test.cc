@@ -92,6 +92,20 @@ TEST(SensorReplayBadInputTest, MissingDeviceIdIsAnError) {
   EXPECT_NE(run.output.find("device_id"), std::string::npos) << run.output;
 }
 
+TEST(SensorReplayBadInputTest, InvalidSpeedNamesComponentAndOption) {
+  testing::TempDir dir;
+  const fs::path walk = testing::SourceDir() / "data/sample/ilc/site1_F3/5dda687c9191710006b5748d.txt.gz";
+  const fs::path config = dir.path() / "replay.yaml";
+  std::string text = ReplayConfig(walk.string(), "    device_id: p\n");
+  text.replace(text.find("speed: 50.0"), 11, "speed: 0.0");
+  std::ofstream(config) << text;
+  const testing::CommandResult run = RunCommand(Launch(config));
+  EXPECT_EQ(run.exit_code, 1) << run.output;
+  EXPECT_EQ(CountLines(run.output, "emloc_launch: error:"), 1u) << run.output;
+  EXPECT_NE(run.output.find("component 'replay'"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("speed must be"), std::string::npos) << run.output;
+}
+
 TEST(SensorReplayBadInputTest, MalformedLinesAreSkippedAndReported) {
   testing::TempDir dir;
   const fs::path walk = dir.path() / "walk.txt";

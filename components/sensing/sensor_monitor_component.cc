@@ -89,7 +89,7 @@ class SensorMonitor : public runtime::Component {
     p.Get("shutdown_when_idle_s", &options_.shutdown_when_idle_s);
     if (!p.status().ok()) return p.status();
     std::string error;
-    if (!options_.Check(&error)) return Status::Error(p.Where("devices") + ": " + error);
+    if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
 
     auto& participant = this->participant();
     const std::string& prefix = options_.topic_prefix;

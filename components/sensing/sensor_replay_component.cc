@@ -75,7 +75,7 @@ class SensorReplay : public runtime::Component {
     p.Get("shutdown_when_done", &options_.shutdown_when_done);
     if (!p.status().ok()) return p.status();
     std::string error;
-    if (!options_.Check(&error)) return Status::Error(p.Where("file") + ": " + error);
+    if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
     if (device_id().empty()) return Status::Error("sensor_replay '" + name() + "' needs a device_id");
 
     const fs::path path = Resolve(options_.file);
