@@ -8,6 +8,7 @@ emloc_add_library(core
     map_format.cc
     map_io.cc
     map_proto_convert.cc
+    statistics.cc
     synthetic_map.cc
   PUBLIC_LIBS Eigen3::Eigen
   PRIVATE_LIBS emloc::map_proto ZLIB::ZLIB)
@@ -26,3 +27,4 @@ if(EMLOC_BUILD_BENCHMARKS)
   target_link_libraries(emloc_map_io_benchmark PRIVATE emloc::core benchmark::benchmark)
   emloc_set_warnings(emloc_map_io_benchmark)
 endif()
+emloc_add_test(core/statistics_test SOURCES statistics_test.cc LIBS emloc::core LABELS unit)

@@ -2,7 +2,7 @@
 # Each subcommand: eval_<name>.cc here, one row in eval_cli.cc.
 emloc_add_library(eval_cli
   SOURCES eval_cli.cc eval_util.cc
-  PUBLIC_LIBS)
+  PUBLIC_LIBS emloc::core)
 
 add_executable(emloc_eval emloc_eval_main.cc)
 target_link_libraries(emloc_eval PRIVATE emloc::eval_cli)

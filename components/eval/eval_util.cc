@@ -44,15 +44,6 @@ std::string JsonString(const std::string& s) {
   return out + "\"";
 }
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return std::nan("");
-  const size_t mid = v.size() / 2;
-  std::nth_element(v.begin(), v.begin() + mid, v.end());
-  const double hi = v[mid];
-  if (v.size() % 2 == 1) return hi;
-  return 0.5 * (hi + *std::max_element(v.begin(), v.begin() + mid));
-}
-
 bool WriteFileAtomically(const fs::path& path, const std::string& text, std::string* error) {
   const fs::path tmp = path.string() + ".tmp";
   {

@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "components/core/statistics.h"
 #include "components/eval/eval_cli.h"
 
 namespace emloc::eval {
@@ -23,8 +24,7 @@ std::string JsonNumber(double v);
 // A quoted JSON string; control characters become spaces.
 std::string JsonString(const std::string& s);
 
-// Median (mean of the two middle values for even sizes); NaN when empty.
-double Median(std::vector<double> v);
+using core::Median;  // components/core/statistics.h
 
 // Writes `<path>.tmp` and renames it over `path`, so a reader never sees a
 // partial result file.

@@ -46,15 +46,6 @@ bool RankingOptions::Check(std::string* error) const {
   return true;
 }
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
-  const size_t mid = v.size() / 2;
-  std::nth_element(v.begin(), v.begin() + static_cast<long>(mid), v.end());
-  if (v.size() % 2) return v[mid];
-  const double hi = v[mid];
-  return 0.5 * (hi + *std::max_element(v.begin(), v.begin() + static_cast<long>(mid)));
-}
-
 double RankingResult::HitRate(int m, size_t k_index) const {
   if (covered == 0 || k_index >= modality[m].hits.size()) return 0.0;
   return double(modality[m].hits[k_index]) / double(covered);

@@ -14,6 +14,8 @@
 #include <string>
 #include <vector>
 
+#include "components/core/statistics.h"
+
 #include "components/sensing/sensor_trace.h"
 #include "components/sidechannel/floor_protocol.h"
 #include "components/sidechannel/magnetic.h"
@@ -82,6 +84,6 @@ std::vector<uint32_t> TopK(const std::vector<double>& values, size_t k);
 void FuseDivergences(const std::vector<double>& a, double sa, const std::vector<double>& b, double sb,
                      std::vector<double>* fused);
 
-double Median(std::vector<double> v);
+using core::Median;  // components/core/statistics.h
 
 }  // namespace emloc::sidechannel

@@ -1,0 +1,17 @@
+#include "components/core/statistics.h"
+
+#include <algorithm>
+#include <limits>
+
+namespace emloc::core {
+
+double Median(std::vector<double> values) {
+  if (values.empty()) return std::numeric_limits<double>::quiet_NaN();
+  const auto mid = values.begin() + static_cast<long>(values.size() / 2);
+  std::nth_element(values.begin(), mid, values.end());
+  if (values.size() % 2 == 1) return *mid;
+  // nth_element leaves the lower half before `mid`: its largest is the other middle value.
+  return 0.5 * (*mid + *std::max_element(values.begin(), mid));
+}
+
+}  // namespace emloc::core
