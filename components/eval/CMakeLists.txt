@@ -1,8 +1,12 @@
 # emloc::eval_cli -- the evaluation tool's subcommands (no DDS), and emloc_eval.
 # Each subcommand: eval_<name>.cc here, one row in eval_cli.cc.
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+
 emloc_add_library(eval_cli
-  SOURCES eval_cli.cc eval_util.cc
-  PUBLIC_LIBS emloc::core)
+  SOURCES eval_cli.cc eval_util.cc eval_floor.cc eval_plot.cc
+  PUBLIC_LIBS emloc::core emloc::sensing
+  PRIVATE_LIBS ${OpenCV_LIBS})
+target_include_directories(emloc_eval_cli SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 add_executable(emloc_eval emloc_eval_main.cc)
 target_link_libraries(emloc_eval PRIVATE emloc::eval_cli)
@@ -17,3 +21,8 @@ emloc_add_test(eval/eval_pdr_test SOURCES eval_pdr_test.cc LIBS emloc::eval_cli)
 target_sources(emloc_eval_cli PRIVATE eval_ranking.cc)
 target_link_libraries(emloc_eval_cli PRIVATE emloc::sidechannel)
 emloc_add_test(eval/eval_ranking_test SOURCES eval_ranking_test.cc LIBS emloc::eval_cli)
+
+# colocation: co-location links across mapping paths + robust pose-graph verification (issue 4).
+target_sources(emloc_eval_cli PRIVATE eval_colocation.cc)
+emloc_add_test(eval/eval_colocation_test SOURCES eval_colocation_test.cc LIBS emloc::eval_cli)
+emloc_add_test(eval/eval_plot_test SOURCES eval_plot_test.cc LIBS emloc::eval_cli LABELS unit)

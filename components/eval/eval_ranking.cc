@@ -24,6 +24,7 @@
 #include <vector>
 
 #include "components/eval/eval_cli.h"
+#include "components/eval/eval_floor.h"
 #include "components/eval/eval_util.h"
 #include "components/sensing/ilc_reader.h"
 #include "components/sidechannel/floor_protocol.h"
@@ -60,23 +61,6 @@ bool ParsePositive(const std::string& text, double* value) {
   const double v = std::strtod(text.c_str(), &end);
   if (end == text.c_str() || *end != '\0' || !(v > 0.0) || !std::isfinite(v)) return false;
   *value = v;
-  return true;
-}
-
-bool ReadPaths(const std::vector<fs::path>& paths, const char* what, std::vector<sensing::SensorTrace>* out,
-               std::ostream& err, std::string* error) {
-  for (size_t i = 0; i < paths.size(); ++i) {
-    sensing::SensorTrace trace;
-    if (!sensing::ReadIlcPathFile(paths[i], &trace, error)) return false;
-    trace.name = paths[i].filename().string();
-    if (trace.stats.malformed > 0) {
-      err << "ranking: " << trace.name << ": " << trace.stats.malformed << " malformed line(s) skipped\n";
-    }
-    out->push_back(std::move(trace));
-    if ((i + 1) % 10 == 0 || i + 1 == paths.size()) {
-      err << "ranking: read " << (i + 1) << "/" << paths.size() << " " << what << " paths\n";
-    }
-  }
   return true;
 }
 
@@ -163,8 +147,8 @@ int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   if (max_map && split->map_paths.size() > max_map) split->map_paths.resize(max_map);
   if (max_test && split->test_paths.size() > max_test) split->test_paths.resize(max_test);
   std::vector<sensing::SensorTrace> map_traces, test_traces;
-  if (!ReadPaths(split->map_paths, "map", &map_traces, err, &error) ||
-      (!calibrate && !ReadPaths(split->test_paths, "test", &test_traces, err, &error))) {
+  if (!ReadFloorPaths(split->map_paths, "ranking", "map", &map_traces, err, &error) ||
+      (!calibrate && !ReadFloorPaths(split->test_paths, "ranking", "test", &test_traces, err, &error))) {
     err << "emloc_eval: error: ranking: " << error << "\n";
     return 1;
   }

@@ -11,6 +11,7 @@ int64_t SensorTrace::StartNs() const {
   if (!magnetic.empty()) start = std::min(start, magnetic.front().stamp_ns);
   if (!wifi.empty()) start = std::min(start, wifi.front().stamp_ns);
   if (!waypoints.empty()) start = std::min(start, waypoints.front().stamp_ns);
+  if (!images.empty()) start = std::min(start, images.front().stamp_ns);
   return start == std::numeric_limits<int64_t>::max() ? 0 : start;
 }
 
@@ -20,6 +21,7 @@ int64_t SensorTrace::EndNs() const {
   if (!magnetic.empty()) end = std::max(end, magnetic.back().stamp_ns);
   if (!wifi.empty()) end = std::max(end, wifi.back().stamp_ns);
   if (!waypoints.empty()) end = std::max(end, waypoints.back().stamp_ns);
+  if (!images.empty()) end = std::max(end, images.back().stamp_ns);
   return end;
 }
 

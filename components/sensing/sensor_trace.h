@@ -43,6 +43,12 @@ struct WifiScan {
   std::vector<WifiObservation> observations;
 };
 
+// A camera frame of the walk, by reference (the image file is not loaded here).
+struct ImageRef {
+  int64_t stamp_ns = 0;
+  std::string path;  // relative to the trace file's folder, or absolute
+};
+
 struct Waypoint {
   int64_t stamp_ns = 0;
   Eigen::Vector2d position_m = Eigen::Vector2d::Zero();  // ground truth, floor metres
@@ -65,12 +71,15 @@ struct SensorTrace {
   std::vector<MagneticSample> magnetic;
   std::vector<WifiScan> wifi;
   std::vector<Waypoint> waypoints;
+  std::vector<ImageRef> images;
   TraceReadStats stats;
 
   // First and last stamp of any record; 0 when the trace is empty.
   int64_t StartNs() const;
   int64_t EndNs() const;
-  bool Empty() const { return imu.empty() && magnetic.empty() && wifi.empty() && waypoints.empty(); }
+  bool Empty() const {
+    return imu.empty() && magnetic.empty() && wifi.empty() && waypoints.empty() && images.empty();
+  }
 };
 
 // Parses a MAC address "aa:bb:cc:dd:ee:ff" into its 48-bit value.

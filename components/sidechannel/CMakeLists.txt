@@ -5,6 +5,7 @@ find_package(Ceres REQUIRED)
 
 emloc_add_library(sidechannel
   SOURCES floor_protocol.cc wifi.cc magnetic.cc radio_graph.cc ranking.cc pose_graph.cc
+          colocation.cc
   PUBLIC_LIBS emloc::sensing emloc::core Eigen3::Eigen
   PRIVATE_LIBS Ceres::ceres)
 
@@ -14,6 +15,7 @@ emloc_add_test(sidechannel/magnetic_test SOURCES magnetic_test.cc LIBS emloc::si
 emloc_add_test(sidechannel/radio_graph_test SOURCES radio_graph_test.cc LIBS emloc::sidechannel)
 # Includes a run on a few real site1/F3 paths (skipped without ../shared/data; ~3 s).
 emloc_add_test(sidechannel/ranking_test SOURCES ranking_test.cc LIBS emloc::sidechannel)
+emloc_add_test(sidechannel/colocation_test SOURCES colocation_test.cc LIBS emloc::sidechannel)
 emloc_add_test(sidechannel/pose_graph_test SOURCES pose_graph_test.cc LIBS emloc::sidechannel LABELS unit)
 
 # Likelihood of one query against 10,000 nodes (WiFi, magnetic); reported, never asserted.

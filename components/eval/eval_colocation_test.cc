@@ -1,0 +1,109 @@
+#include <cmath>
+#include <fstream>
+#include <regex>
+#include <sstream>
+
+#include "components/eval/eval_cli.h"
+#include "tests/testing/test_env.h"
+
+namespace emloc::eval {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string ReadAll(const fs::path& p) {
+  std::ifstream f(p, std::ios::binary);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+double NumberAfter(const std::string& text, const std::string& key) {
+  const size_t at = text.find("\"" + key + "\":");
+  if (at == std::string::npos) return -1e300;
+  const std::string rest = text.substr(at + key.size() + 3);
+  if (rest.rfind(" null", 0) == 0) return std::nan("");
+  return std::stod(rest);
+}
+
+int RunColocation(const std::vector<std::string>& args, std::string* out, std::string* err) {
+  std::ostringstream o, e;
+  int rc = -1;
+  for (const EvalCommand& c : EvalCommands()) {
+    if (std::string(c.name) == "colocation") rc = c.run(args, o, e);
+  }
+  *out = o.str();
+  *err = e.str();
+  return rc;
+}
+
+// Fewer than four path files: all are mapping paths (index % 4 != 3), so the bundled sample's
+// three walks of one floor are linked among themselves.
+TEST(EvalColocationTest, WritesTheReportAndThePlotOnTheBundledSample) {
+  testing::TempDir tmp;
+  const fs::path json = tmp.path() / "coloc.json", png = tmp.path() / "coloc.png";
+  std::string out, err;
+  ASSERT_EQ(RunColocation({"--floor", (testing::SourceDir() / "data/sample/ilc/site1_F3").string(), "--json", json.string(),
+                 "--plot", png.string(), "--sweep", "3"},
+                &out, &err),
+            0)
+      << err;
+  const std::string j = ReadAll(json);
+  EXPECT_EQ(NumberAfter(j, "map_paths"), 3);
+  EXPECT_GT(NumberAfter(j, "nodes"), 50);
+  for (const char* key : {"links", "precision", "recall", "candidates", "meeting_pairs", "curve"}) {
+    EXPECT_NE(j.find(std::string("\"") + key + "\""), std::string::npos) << key;
+  }
+  const double links = NumberAfter(j, "links"), candidates = NumberAfter(j, "candidates");
+  EXPECT_LE(links, candidates);
+  const double p = NumberAfter(j, "precision");
+  if (links > 0) {
+    EXPECT_TRUE(p >= 0 && p <= 1) << p;
+  }
+  const std::string png_bytes = ReadAll(png);
+  ASSERT_GT(png_bytes.size(), 1000u);
+  EXPECT_EQ(png_bytes.substr(1, 3), "PNG");
+  EXPECT_NE(out.find("colocation: "), std::string::npos);
+}
+
+TEST(EvalColocationTest, BadArgumentsAreOneLineUsageErrors) {
+  std::string out, err;
+  EXPECT_EQ(RunColocation({"--json", "/tmp/x.json"}, &out, &err), 2);
+  EXPECT_NE(err.find("--floor is required"), std::string::npos) << err;
+  EXPECT_EQ(RunColocation({"--floor", "/x", "--json", "/tmp/x.json", "--tau-divergence", "nan"}, &out, &err), 2);
+  EXPECT_EQ(RunColocation({"--floor", "/nonexistent/floor", "--json", "/tmp/x.json"}, &out, &err), 1);
+  EXPECT_NE(err.find("emloc_eval: error: colocation:"), std::string::npos) << err;
+  EXPECT_EQ(RunColocation({"--help"}, &out, &err), 0);
+  EXPECT_NE(out.find("usage: emloc_eval colocation"), std::string::npos);
+}
+
+// Real floor, first 12 mapping paths (about 10 s): the tightest links are far more often right
+// than all candidates (side channels carry location information; the values are in the JSON).
+TEST(EvalColocationTest, TightLinksOnRealSite1F3AreMoreOftenRightThanAll) {
+  EMLOC_REQUIRE_SHARED_DATA("ilc/site1/F3");
+  testing::TempDir tmp;
+  const fs::path json = tmp.path() / "coloc.json";
+  std::string out, err;
+  ASSERT_EQ(RunColocation({"--floor", (testing::SharedDataDir() / "ilc/site1/F3").string(), "--json",
+                           json.string(), "--max-map-paths", "12", "--sweep", "4"},
+                          &out, &err),
+            0)
+      << err;
+  const std::string j = ReadAll(json);
+  EXPECT_EQ(NumberAfter(j, "map_paths"), 12);
+  EXPECT_GT(NumberAfter(j, "meeting_pairs"), 5) << j;
+  // Curve rows, tightest first: "before": {"links": L, "correct": C, ...
+  const std::regex row("\"before\": \\{\"links\": ([0-9]+), \"correct\": ([0-9]+)");
+  std::vector<std::pair<double, double>> rows;
+  for (auto it = std::sregex_iterator(j.begin(), j.end(), row); it != std::sregex_iterator(); ++it) {
+    rows.push_back({std::stod((*it)[1]), std::stod((*it)[2])});
+  }
+  ASSERT_EQ(rows.size(), 4u) << j;
+  ASSERT_GT(rows.front().first, 0);
+  ASSERT_GT(rows.back().first, rows.front().first);
+  const double tight = rows.front().second / rows.front().first, all = rows.back().second / rows.back().first;
+  EXPECT_GT(tight, 2.0 * all) << j;
+}
+
+}  // namespace
+}  // namespace emloc::eval

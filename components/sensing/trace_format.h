@@ -1,0 +1,38 @@
+#pragma once
+
+// The project's own recorded-trace format (`.emtrace`, documented in TRACE_FORMAT.md beside this
+// file): one walk of one device as UTF-8 text lines, `RECORD stamp_ns values...` separated by
+// single spaces, after a `emloc-trace 1` header line. Records: IMU, MAG, WIFI (one line per
+// access point; lines with one stamp form one scan), IMAGE, GT (ground-truth waypoint).
+// Readers skip unknown record types (counted) and report malformed lines with file and line
+// number (counted, never fatal); the writer is lossless (integers exact, doubles with 17
+// significant digits) and atomic (temporary file + rename).
+
+#include <filesystem>
+#include <istream>
+#include <ostream>
+#include <string>
+
+#include "components/sensing/sensor_trace.h"
+
+namespace emloc::sensing {
+
+constexpr int kTraceFormatVersion = 1;
+
+// Reads a trace file. False with a one-line `error` when the file cannot be opened, lacks the
+// header or has an unsupported version; problems with single lines land in trace->stats.
+bool ReadTraceFile(const std::filesystem::path& path, SensorTrace* trace, std::string* error);
+
+// Parses trace text; `source_name` names the source in problems and errors.
+bool ParseTraceText(std::istream& in, const std::string& source_name, SensorTrace* trace, std::string* error);
+
+// Writes the trace's records in time order per record kind (IMU, MAG, WIFI, IMAGE, GT).
+// Throws std::invalid_argument for a value the format cannot hold (non-finite numbers, an image
+// path or SSID with a newline).
+void WriteTraceText(const SensorTrace& trace, std::ostream& out);
+
+// WriteTraceText into `path` atomically; false with `error` when the file cannot be written
+// (an existing file is then left unchanged).
+bool WriteTraceFile(const SensorTrace& trace, const std::filesystem::path& path, std::string* error);
+
+}  // namespace emloc::sensing

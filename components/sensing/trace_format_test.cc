@@ -1,0 +1,137 @@
+#include "components/sensing/trace_format.h"
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+#include "tests/testing/test_env.h"
+
+namespace emloc::sensing {
+namespace {
+
+namespace fs = std::filesystem;
+
+SensorTrace MakeTrace() {
+  SensorTrace t;
+  t.name = "walk one";
+  ImuSample imu;
+  imu.stamp_ns = 1'600'000'000'123'456'789;
+  imu.linear_acceleration_mps2 = {0.1, -0.2, 9.80665};
+  imu.angular_velocity_radps = {1e-3, 2.5e-7, -0.3};
+  imu.has_angular_velocity = true;
+  imu.world_from_device = Eigen::Quaterniond(Eigen::AngleAxisd(0.3, Eigen::Vector3d(1, 2, 3).normalized()));
+  t.imu.push_back(imu);
+  imu.stamp_ns += 20'000'000;
+  imu.world_from_device.reset();
+  t.imu.push_back(imu);
+  t.magnetic.push_back({imu.stamp_ns, {12.5, -30.25, 40.125}});
+  WifiScan scan;
+  scan.stamp_ns = imu.stamp_ns + 5;
+  scan.observations.push_back({0x1a2b3c4d5e6fULL, "Cafe Wifi 2", -61.0f, 2412, scan.stamp_ns - 1000});
+  scan.observations.push_back({0x000000000001ULL, "", -90.5f, 5180, scan.stamp_ns});
+  t.wifi.push_back(scan);
+  t.images.push_back({imu.stamp_ns + 7, "images/frame 0001.jpg"});
+  t.waypoints.push_back({imu.stamp_ns, {1.0 / 3.0, -2e10}});
+  return t;
+}
+
+TEST(TraceFormatTest, RoundTripIsLossless) {
+  const SensorTrace t = MakeTrace();
+  std::stringstream text;
+  WriteTraceText(t, text);
+  SensorTrace r;
+  std::string error;
+  ASSERT_TRUE(ParseTraceText(text, "mem", &r, &error)) << error;
+  EXPECT_EQ(r.stats.malformed, 0u) << (r.stats.problems.empty() ? "" : r.stats.problems[0]);
+  EXPECT_EQ(r.stats.records, 7u);  // 2 IMU, 1 MAG, 2 WIFI lines, 1 IMAGE, 1 GT
+  ASSERT_EQ(r.imu.size(), 2u);
+  EXPECT_EQ(r.imu[0].stamp_ns, t.imu[0].stamp_ns);
+  EXPECT_EQ(r.imu[0].linear_acceleration_mps2, t.imu[0].linear_acceleration_mps2);
+  EXPECT_EQ(r.imu[0].angular_velocity_radps, t.imu[0].angular_velocity_radps);
+  ASSERT_TRUE(r.imu[0].world_from_device.has_value());
+  EXPECT_NEAR(r.imu[0].world_from_device->angularDistance(*t.imu[0].world_from_device), 0.0, 1e-12);
+  EXPECT_FALSE(r.imu[1].world_from_device.has_value());
+  ASSERT_EQ(r.magnetic.size(), 1u);
+  EXPECT_EQ(r.magnetic[0].field_ut, t.magnetic[0].field_ut);
+  ASSERT_EQ(r.wifi.size(), 1u);
+  ASSERT_EQ(r.wifi[0].observations.size(), 2u);
+  EXPECT_EQ(r.wifi[0].observations[0].bssid, 0x1a2b3c4d5e6fULL);
+  EXPECT_EQ(r.wifi[0].observations[0].ssid, "Cafe Wifi 2");
+  EXPECT_EQ(r.wifi[0].observations[0].rssi_dbm, -61.0f);
+  EXPECT_EQ(r.wifi[0].observations[0].frequency_mhz, 2412u);
+  EXPECT_EQ(r.wifi[0].observations[0].last_seen_ns, t.wifi[0].observations[0].last_seen_ns);
+  EXPECT_EQ(r.wifi[0].observations[1].ssid, "");
+  EXPECT_EQ(r.wifi[0].observations[1].rssi_dbm, -90.5f);
+  ASSERT_EQ(r.images.size(), 1u);
+  EXPECT_EQ(r.images[0].path, "images/frame 0001.jpg");
+  ASSERT_EQ(r.waypoints.size(), 1u);
+  EXPECT_EQ(r.waypoints[0].position_m, t.waypoints[0].position_m);
+}
+
+TEST(TraceFormatTest, MalformedLinesAreReportedWithLineNumbersAndSkipped) {
+  std::stringstream text(
+      "# a comment\n"
+      "emloc-trace 1\n"
+      "IMU 100 0 0 9.8 0 0 0\n"
+      "IMU 200 0 nan 9.8 0 0 0\n"           // line 4: NaN
+      "IMU 300 0 0 9.8 0 0\n"               // line 5: too few
+      "MAG x 1 2 3\n"                        // line 6: bad stamp
+      "WIFI 400 zz:00:00:00:00:01 -50 2412 400\n"  // line 7: bad MAC
+      "FUTURE_SENSOR 500 1 2 3\n"           // unknown: skipped
+      "IMU 600 0 0 9.8 0 0 0 2 0 0 0\n"     // line 9: not a unit quaternion
+      "GT 700 1 inf\n"                       // line 10: non-finite
+      "IMAGE 800\n"                          // line 11: no path
+      "GT 50 1 2\n");                        // out of order: sorted
+  SensorTrace r;
+  std::string error;
+  ASSERT_TRUE(ParseTraceText(text, "bad.emtrace", &r, &error)) << error;
+  EXPECT_EQ(r.imu.size(), 1u);
+  EXPECT_EQ(r.stats.malformed, 7u);
+  EXPECT_EQ(r.stats.skipped_unknown, 1u);
+  ASSERT_EQ(r.stats.problems.size(), 7u);
+  EXPECT_EQ(r.stats.problems[0].rfind("bad.emtrace:4: ", 0), 0u) << r.stats.problems[0];
+  EXPECT_EQ(r.stats.problems[6].rfind("bad.emtrace:11: ", 0), 0u) << r.stats.problems[6];
+  ASSERT_EQ(r.waypoints.size(), 1u);
+  EXPECT_EQ(r.waypoints[0].stamp_ns, 50);
+}
+
+TEST(TraceFormatTest, HeaderVersionAndMissingFilesFailWithOneLine) {
+  std::string error;
+  SensorTrace r;
+  std::stringstream empty("");
+  EXPECT_FALSE(ParseTraceText(empty, "empty.emtrace", &r, &error));
+  EXPECT_NE(error.find("empty.emtrace"), std::string::npos) << error;
+  std::stringstream wrong("timestamp\tTYPE_ACCELEROMETER 1 2 3\n");
+  EXPECT_FALSE(ParseTraceText(wrong, "ilc.txt", &r, &error));
+  EXPECT_NE(error.find("not an emloc trace"), std::string::npos) << error;
+  std::stringstream future("emloc-trace 2\nIMU 1 0 0 0 0 0 0\n");
+  EXPECT_FALSE(ParseTraceText(future, "v2", &r, &error));
+  EXPECT_NE(error.find("version 2"), std::string::npos) << error;
+  EXPECT_FALSE(ReadTraceFile("/nonexistent/x.emtrace", &r, &error));
+  EXPECT_NE(error.find("cannot open"), std::string::npos);
+}
+
+TEST(TraceFormatTest, WriteIsAtomicAndRejectsUnrepresentableValues) {
+  testing::TempDir tmp;
+  const fs::path path = tmp.path() / "walk.emtrace";
+  std::string error;
+  ASSERT_TRUE(WriteTraceFile(MakeTrace(), path, &error)) << error;
+  SensorTrace r;
+  ASSERT_TRUE(ReadTraceFile(path, &r, &error)) << error;
+  EXPECT_EQ(r.imu.size(), 2u);
+  const auto size = fs::file_size(path);
+
+  SensorTrace bad = MakeTrace();
+  bad.magnetic[0].field_ut.x() = std::nan("");
+  EXPECT_FALSE(WriteTraceFile(bad, path, &error));
+  EXPECT_NE(error.find("non-finite"), std::string::npos) << error;
+  EXPECT_EQ(fs::file_size(path), size);  // the old file is intact
+  EXPECT_FALSE(fs::exists(path.string() + ".tmp"));
+  bad = MakeTrace();
+  bad.images[0].path = "a\nb";
+  EXPECT_FALSE(WriteTraceFile(bad, path, &error));
+  EXPECT_FALSE(WriteTraceFile(MakeTrace(), tmp.path() / "no/such/dir/x.emtrace", &error));
+}
+
+}  // namespace
+}  // namespace emloc::sensing
