@@ -11,6 +11,7 @@ target_include_directories(emloc_gtest_main PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(emloc_gtest_main PUBLIC GTest::gtest emloc::test_support)
 emloc_set_warnings(emloc_gtest_main)
 add_subdirectory(benchmarks)
+add_subdirectory(interop)
 
 emloc_add_test(tests/demo_replay_test SOURCES demo_replay_test.cc LIBS emloc::sensing LABELS dds)
 
