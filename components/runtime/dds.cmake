@@ -4,6 +4,7 @@ target_sources(emloc_runtime PRIVATE
   ${CMAKE_CURRENT_LIST_DIR}/dds.cc
   ${CMAKE_CURRENT_LIST_DIR}/log.cc
   ${CMAKE_CURRENT_LIST_DIR}/qos.cc
+  ${CMAKE_CURRENT_LIST_DIR}/security.cc
   ${CMAKE_CURRENT_LIST_DIR}/validate.cc)
 
 # Helper process for the cross-process tests and the latency benchmark.
@@ -21,3 +22,6 @@ if(TARGET runtime_dds_two_process_test)
   # The test spawns build/bin/emloc_dds_peer.
   add_dependencies(runtime_dds_two_process_test emloc_dds_peer)
 endif()
+# DDS Security: credentials from scripts/make_security.sh (needs openssl), real plugins.
+emloc_add_test(runtime/security_test SOURCES ${CMAKE_CURRENT_LIST_DIR}/security_test.cc
+  LIBS emloc::runtime LABELS dds TIMEOUT 120)

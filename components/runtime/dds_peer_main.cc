@@ -11,8 +11,13 @@
 //   emloc_dds_peer echo <ping_topic> <pong_topic> <lifetime_ms>
 //       writes back every CompressedImage received on ping_topic to
 //       pong_topic (state QoS), until SIGTERM/SIGINT or the lifetime ends.
+//   emloc_dds_peer listen <topic> <lifetime_ms>
+//       prints "received x=<x>" for every PoseWithCovarianceStamped on topic
+//       (state QoS) until SIGTERM/SIGINT or the lifetime ends.
 // The domain is EMLOC_DDS_DOMAIN when set, else the default one, as in the
-// parent (the environment is inherited).
+// parent (the environment is inherited). With EMLOC_SECURITY_DIR and
+// EMLOC_SECURITY_IDENTITY set the participant uses DDS Security with those
+// credentials (scripts/make_security.sh; EMLOC_DDS_DOMAIN is then required).
 
 #include <csignal>
 #include <cmath>
@@ -20,10 +25,12 @@
 #include <cstdlib>
 #include <cstring>
 #include <exception>
+#include <memory>
 #include <string>
 #include <thread>
 
 #include "components/runtime/dds.h"
+#include "components/runtime/security.h"
 
 namespace {
 
@@ -42,6 +49,18 @@ void Status(const char* line) {
   std::fflush(stdout);
 }
 
+// The participant, with DDS Security when the environment names credentials.
+std::unique_ptr<Participant> MakeParticipant() {
+  const char* dir = std::getenv("EMLOC_SECURITY_DIR");
+  const char* identity = std::getenv("EMLOC_SECURITY_IDENTITY");
+  if (dir && *dir) {
+    if (!std::getenv("EMLOC_DDS_DOMAIN")) throw std::invalid_argument("EMLOC_SECURITY_DIR needs EMLOC_DDS_DOMAIN");
+    return std::make_unique<Participant>(DomainFromEnvironment(),
+                                         emloc::runtime::SecurityConfig({dir, identity ? identity : ""}));
+  }
+  return std::make_unique<Participant>(DomainFromEnvironment());
+}
+
 void SleepUntilStopped(long lifetime_ms) {
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(lifetime_ms);
   while (!g_stop && std::chrono::steady_clock::now() < deadline) {
@@ -53,7 +72,8 @@ int RunPose(int argc, char** argv) {
   if (argc != 8) throw std::invalid_argument("pose: expected <topic> <x> <y> <z> <yaw_rad> <timeout_ms>");
   const std::string topic = argv[2];
   const auto timeout = std::chrono::milliseconds(std::stol(argv[7]));
-  Participant participant(DomainFromEnvironment());
+  const auto owned = MakeParticipant();
+  Participant& participant = *owned;
   Writer<geometry_msgs_msg_dds__PoseWithCovarianceStamped_> writer(participant, topic,
                                                                    QosProfile::State());
   Status("ready");
@@ -116,6 +136,20 @@ int RunEcho(int argc, char** argv) {
 
 }  // namespace
 
+int RunListen(int argc, char** argv) {
+  if (argc != 4) throw std::invalid_argument("listen: expected <topic> <lifetime_ms>");
+  const auto owned = MakeParticipant();
+  Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_> reader(
+      *owned, argv[2], QosProfile::State(),
+      [](const geometry_msgs_msg_dds__PoseWithCovarianceStamped_& pose, const dds_sample_info_t&) {
+        std::printf("received x=%.17g\n", pose.pose.pose.position.x);
+        std::fflush(stdout);
+      });
+  Status("ready");
+  SleepUntilStopped(std::stol(argv[3]));
+  return 0;
+}
+
 int main(int argc, char** argv) {
   std::signal(SIGTERM, OnSignal);
   std::signal(SIGINT, OnSignal);
@@ -124,7 +158,8 @@ int main(int argc, char** argv) {
     if (mode == "pose") return RunPose(argc, argv);
     if (mode == "map") return RunMap(argc, argv);
     if (mode == "echo") return RunEcho(argc, argv);
-    std::fprintf(stderr, "usage: emloc_dds_peer pose|map|echo ... (see dds_peer_main.cc)\n");
+    if (mode == "listen") return RunListen(argc, argv);
+    std::fprintf(stderr, "usage: emloc_dds_peer pose|map|echo|listen ... (see dds_peer_main.cc)\n");
     return 2;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "emloc_dds_peer: %s\n", e.what());

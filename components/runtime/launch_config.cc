@@ -172,9 +172,22 @@ class Parser {
                                Shown(value));
         }
         config->log_level = value.Scalar();
+      } else if (key == "security_dir" || key == "security_identity") {
+        if (!value.IsScalar() || value.Scalar().empty()) {
+          return Status::Error(where + ": expected a non-empty string, got " + Shown(value));
+        }
+        (key == "security_dir" ? config->security_dir : config->security_identity) = value.Scalar();
       } else {
-        return Status::Error(where + ": unknown key (expected domain_id, shutdown_timeout_s, log_level)");
+        return Status::Error(where +
+                             ": unknown key (expected domain_id, shutdown_timeout_s, log_level, security_dir, "
+                             "security_identity)");
       }
+    }
+    if (config->security_dir.empty() != config->security_identity.empty()) {
+      return Status::Error(At(file_, node.Mark()) + ": launch: security_dir and security_identity go together");
+    }
+    if (!config->security_dir.empty() && !config->domain_id) {
+      return Status::Error(At(file_, node.Mark()) + ": launch: security_dir needs an explicit domain_id");
     }
     return Status::Ok();
   }

@@ -60,6 +60,11 @@ struct LaunchConfig {
   double shutdown_timeout_s = 2.0;
   // "debug" | "info" | "warn" | "error"; empty keeps the environment's level.
   std::string log_level;
+  // DDS Security (security.h): the credentials folder of scripts/make_security.sh and this
+  // process's identity in it; both empty = no security. Relative dirs are relative to the
+  // launch config's folder. Needs domain_id (the governance names the domain).
+  std::string security_dir;
+  std::string security_identity;
   // In file order.
   std::vector<ComponentConfig> components;
 

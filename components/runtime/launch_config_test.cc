@@ -60,6 +60,19 @@ components:
     type: replay
 )";
 
+TEST_F(LaunchConfigTest, SecurityKeysGoTogetherAndNeedADomain) {
+  LaunchConfig config;
+  ASSERT_TRUE(Parse("launch:\n  domain_id: 3\n  security_dir: sec\n  security_identity: robot1\ncomponents:\n  replay:\n    type: replay\n",
+                    &config)
+                  .ok());
+  EXPECT_EQ(config.security_dir, "sec");
+  EXPECT_EQ(config.security_identity, "robot1");
+  ExpectError("launch:\n  domain_id: 3\n  security_dir: sec\ncomponents:\n  replay:\n    type: replay\n", "", "go together");
+  ExpectError("launch:\n  security_dir: sec\n  security_identity: r\ncomponents:\n  replay:\n    type: replay\n", "", "domain_id");
+  ExpectError("launch:\n  domain_id: 3\n  security_dir: [a]\n  security_identity: r\ncomponents:\n  replay:\n    type: replay\n", "",
+              "security_dir");
+}
+
 TEST_F(LaunchConfigTest, ValidConfigParses) {
   LaunchConfig config;
   const Status s = Parse(kValid, &config);

@@ -24,6 +24,7 @@
 
 #include <gtest/gtest.h>
 
+#include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
 
 extern char** environ;
@@ -214,6 +215,31 @@ TEST_F(LaunchTest, PingPongWithCountEndsItself) {
   EXPECT_NE(out.find("[launch] shut down pong (pong)"), std::string::npos) << out;
   // Teardown runs in reverse order of start-up.
   EXPECT_LT(out.find("shut down ping"), out.find("shut down pong")) << out;
+}
+
+// The same launch with DDS Security on (credentials from scripts/make_security.sh): the two
+// components authenticate, get access to their topic (under rt/emloc/, as the permissions
+// allow) and exchange encrypted samples.
+TEST_F(LaunchTest, PingPongWithDdsSecurity) {
+  testing::TempDir tmp;
+  const auto made = testing::RunCommand("bash " + (testing::SourceDir() / "scripts/make_security.sh").string() + " " +
+                                        (tmp.path() / "sec").string() + " robot1 --domain 18 2>&1");
+  ASSERT_EQ(made.exit_code, 0) << made.output;
+  std::string config = ShippedConfig("ping_pong.yaml", "\n      count: 5\n      report_every: 0");
+  std::ifstream in(config);
+  std::stringstream text;
+  text << in.rdbuf();
+  std::string yaml = std::regex_replace(text.str(), std::regex("topic: (\\S+)"), "topic: emloc/$1");
+  yaml = std::regex_replace(yaml, std::regex("launch:\n"),
+                            "launch:\n  domain_id: 18\n  security_dir: " + (tmp.path() / "sec").string() +
+                                "\n  security_identity: robot1\n");
+  config = WriteConfig("secure_ping_pong.yaml", yaml);
+  Child child({launch_, config});
+  ASSERT_TRUE(child.WaitExit(60s)) << child.output();
+  const std::string out = child.output();
+  EXPECT_EQ(child.exit_code(), 0) << out;
+  EXPECT_NE(out.find("DDS Security on: identity 'robot1'"), std::string::npos) << out;
+  EXPECT_NE(out.find("requested by ping: 5 echoes received"), std::string::npos) << out;
 }
 
 TEST_F(LaunchTest, SigintStopsSingleProcessLaunch) {

@@ -14,6 +14,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <exception>
+#include <filesystem>
 #include <iostream>
 #include <memory>
 #include <mutex>
@@ -23,6 +24,7 @@
 
 #include "components/runtime/dds.h"
 #include "components/runtime/registry.h"
+#include "components/runtime/security.h"
 
 extern char** environ;
 
@@ -273,8 +275,16 @@ int RunProcess(const LaunchConfig& config, const std::string& process,
   };
 
   try {
-    participant = std::make_shared<Participant>(
-        config.domain_id ? static_cast<dds_domainid_t>(*config.domain_id) : DDS_DOMAIN_DEFAULT);
+    const dds_domainid_t domain =
+        config.domain_id ? static_cast<dds_domainid_t>(*config.domain_id) : DDS_DOMAIN_DEFAULT;
+    if (config.security_dir.empty()) {
+      participant = std::make_shared<Participant>(domain);
+    } else {
+      std::filesystem::path dir = config.security_dir;
+      if (dir.is_relative()) dir = std::filesystem::path(config.file).parent_path() / dir;
+      participant = std::make_shared<Participant>(domain, SecurityConfig({dir.string(), config.security_identity}));
+      Log(LogLevel::kInfo, "launch", "DDS Security on: identity '" + config.security_identity + "' from " + dir.string());
+    }
   } catch (const std::exception& e) {
     return fail(config.file + ": cannot create the DDS participant: " + e.what());
   }
