@@ -4,6 +4,7 @@
 add_subdirectory(core)
 add_subdirectory(sidechannel)
 add_subdirectory(odometry)
+add_subdirectory(localizer)
 add_subdirectory(runtime)
 add_subdirectory(sensing)
 add_subdirectory(eval)

@@ -1,0 +1,18 @@
+# emloc::localizer (no DDS) -- the EM-LOC Rao-Blackwellised particle filter over graph nodes,
+# the localisation policy (paper Alg. 1), and the baselines A2 (product ranking) and A3 (SVM).
+find_package(OpenCV REQUIRED COMPONENTS core ml)
+
+emloc_add_library(localizer
+  SOURCES localizer.cc product_ranking.cc svm_ranking.cc synthetic_floor.cc
+  PUBLIC_LIBS emloc::sidechannel emloc::odometry Eigen3::Eigen
+  PRIVATE_LIBS opencv_core opencv_ml)
+
+emloc_add_test(localizer/localizer_test SOURCES localizer_test.cc LIBS emloc::localizer LABELS unit)
+emloc_add_test(localizer/baselines_test SOURCES baselines_test.cc LIBS emloc::localizer LABELS unit)
+
+# One filter update with 2,000 particles on a 10,000-node graph; reported, never asserted.
+if(EMLOC_BUILD_BENCHMARKS)
+  add_executable(emloc_localizer_benchmark ${PROJECT_SOURCE_DIR}/tests/benchmarks/localizer_benchmark.cc)
+  target_link_libraries(emloc_localizer_benchmark PRIVATE emloc::localizer benchmark::benchmark)
+  emloc_set_warnings(emloc_localizer_benchmark)
+endif()

@@ -1,0 +1,234 @@
+#pragma once
+
+// The EM-LOC localiser (issue 5; Clark et al., Stage 2): a Rao-Blackwellised particle filter over
+// the nodes of a map graph, driven by motion increments (PDR steps or robot odometry) and the
+// side-channel likelihoods, and the localisation policy of the paper's Alg. 1.
+//
+// State. A particle is a node id n plus an EKF (mean, covariance) of the planar pose of the
+// device relative to that node, x = (dx, dy, yaw): position offset from the node in metres, along
+// the MAP axes (radio-graph nodes carry the identity rotation, so the node frame is the map frame
+// moved to the node), and the yaw of the device's walking direction, counter-clockwise from the
+// map's +x. The discrete part (which node) is sampled; the continuous part is carried in closed
+// form by each particle's EKF. A 6-DoF fix (camera pose of the device relative to a node) projects
+// onto this state by keeping x, y and the yaw of the body's +x about +z, and the matching 3x3
+// block (indices 0, 1, 5 of a 6x6 covariance over x, y, z, roll, pitch, yaw): ProjectFix().
+//
+// Models.
+//  - Motion: the increment (previous body frame, odometry/motion.h) is composed with each
+//    particle's yaw; its covariance enters the EKF through the composition's Jacobians. Then a
+//    hand-over: while a neighbour of the particle's node (graph edges plus nodes within
+//    `neighbour_radius_m`) is closer to the particle's pose, the particle moves to it (its mean
+//    re-expressed relative to the new node). Then the map constraint w <- w * e^(-d / s_d), d the
+//    distance from the pose to its node (the paper's re-weighting), and a weak EKF pseudo-
+//    measurement "the device is near its node" (sigma `attach_sigma_m`) that bounds each EKF's
+//    covariance.
+//  - Side channels: log w += temper * (-(D_wifi / s_wifi) - (D_mag / s_mag)) with the
+//    union-normalised KL divergence and the banded DTW of components/sidechannel (likelihoods
+//    exp(-D/s), raised to `temper` < 1 so one noisy scan cannot collapse the filter). A node
+//    without a fingerprint takes the worst divergence among the evaluated nodes.
+//  - Resampling: systematic, when N_eff = 1 / sum w^2 < resample_fraction * N. Copies of one
+//    particle are spread by a draw from their EKF covariance (times `jitter_scale`) so duplicates
+//    do not stay identical forever (regularised resampling).
+//  - Policy (Alg. 1): when N_eff > tau_eff * N, propose the k nodes holding the most weight.
+//  - Fix: ApplyFix(node, pose, covariance) is one EKF measurement (H = I) for every particle of
+//    that node, whose weights also take the fix's innovation likelihood.
+//  - Recovery: see RecoveryOptions.
+//
+// Output: Estimate() gives the mixture's mean and covariance in the map frame, the top-k node
+// belief, N_eff and a status (localised / coarse / lost).
+
+#include <cstdint>
+#include <optional>
+#include <random>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "components/odometry/motion.h"
+#include "components/sidechannel/magnetic.h"
+#include "components/sidechannel/radio_graph.h"
+#include "components/sidechannel/wifi.h"
+
+namespace emloc::localizer {
+
+// The graph the filter runs on: node positions (map metres), neighbour lists for the hand-over
+// and per-node side-channel fingerprints.
+struct LocalizerMapOptions {
+  double neighbour_radius_m = 2.0;  // nodes closer than this are neighbours (besides graph edges)
+  int max_neighbours = 24;          // keep at most this many nearest neighbours per node
+  bool Check(std::string* error) const;
+};
+
+class LocalizerMap {
+ public:
+  // Positions of the nodes; edges as (from, to) node index pairs (ids must be < positions.size()).
+  // Throws std::invalid_argument on non-finite positions, bad edges or invalid options.
+  LocalizerMap(std::vector<Eigen::Vector2d> positions_m, const std::vector<std::pair<uint32_t, uint32_t>>& edges,
+               std::vector<sidechannel::WifiFingerprint> wifi, std::vector<std::vector<float>> magnetic,
+               const LocalizerMapOptions& options = {});
+
+  // From the radio-only graph (its nodes, edges and fingerprints).
+  static LocalizerMap FromRadioGraph(const sidechannel::RadioGraph& graph, const LocalizerMapOptions& options = {});
+
+  size_t NumNodes() const { return positions_m_.size(); }
+  const Eigen::Vector2d& Position(uint32_t node) const { return positions_m_[node]; }
+  const std::vector<uint32_t>& Neighbours(uint32_t node) const { return neighbours_[node]; }
+  const sidechannel::WifiFingerprint& Wifi(uint32_t node) const { return wifi_[node]; }
+  const std::vector<float>& Magnetic(uint32_t node) const { return magnetic_[node]; }
+  // The node nearest to a map position (linear scan; for tests and evaluation).
+  uint32_t NearestNode(const Eigen::Vector2d& position_m) const;
+
+ private:
+  std::vector<Eigen::Vector2d> positions_m_;
+  std::vector<std::vector<uint32_t>> neighbours_;
+  std::vector<sidechannel::WifiFingerprint> wifi_;
+  std::vector<std::vector<float>> magnetic_;
+};
+
+// Likelihood collapse detection and re-injection (kidnapping, wrong convergence).
+// Trigger: at every observation with WiFi, the filter compares the mixture's WiFi log-likelihood
+// log sum_i w_i exp(l_i) with the best log-likelihood over ALL nodes of the map (l = -temper D/s).
+// The gap (<= ~0 when the particles sit where the scan fits best) is smoothed by an exponential
+// average; when the average falls below -collapse_gap (the particles explain the scan much worse
+// than some other place does) a share `inject_fraction` of the particles is replaced by particles
+// drawn at the `inject_top_nodes` best nodes of that scan (weights by likelihood), and the
+// average is reset. Status reports kLost while the average is below -collapse_gap.
+struct RecoveryOptions {
+  bool enabled = true;             // run the collapse check (costs one WiFi scoring of all nodes)
+  double collapse_gap = 1.5;       // nats (tempered), threshold on the smoothed gap
+  double smoothing = 0.3;          // weight of the newest gap in the exponential average
+  double inject_fraction = 0.5;    // share of the particles replaced on a collapse
+  int inject_top_nodes = 30;       // re-injected particles are drawn among this many best nodes
+  bool Check(std::string* error) const;
+};
+
+struct LocalizerOptions {
+  int num_particles = 2000;            // N
+  uint32_t seed = 1;                   // random generator seed (init, resampling, injection)
+  double init_position_sigma_m = 0.5;  // spread of a new particle around its node
+  double init_yaw_sigma_rad = 0.5;     // spread around a known heading (uniform yaw without one)
+  double distance_scale_m = 1.0;       // s_d of the re-weighting e^(-d / s_d)
+  double attach_sigma_m = 3.0;         // node-attachment pseudo-measurement sigma (<= 0: off)
+  double min_yaw_process_sigma_rad = 0.02;  // added to every increment's yaw variance (drift)
+  double wifi_scale = 1.0;             // s_wifi (nats per AP; sidechannel calibration)
+  double magnetic_scale = 2.0;         // s_mag (uT per DTW sample; sidechannel calibration)
+  double temper = 0.5;                 // exponent of the side-channel likelihoods (0, 1]
+  int magnetic_band = 3;               // Sakoe-Chiba half-width of the DTW
+  double resample_fraction = 0.5;      // resample when N_eff < this * N
+  double jitter_scale = 0.5;           // regularisation of resampled copies (times the EKF sigma)
+  double tau_eff = 0.3;                // policy: propose when N_eff > tau_eff * N
+  double localised_sigma_m = 3.0;      // status localised: position sigma (largest axis) below this
+  double coarse_sigma_m = 10.0;        // status coarse below this, lost above
+  double off_map_distance_m = 2.5;     // weighted mean distance to the node above this -> at most coarse
+  sidechannel::WifiLikelihoodOptions wifi;  // "not seen" model of the WiFi divergence (scale ignored)
+  RecoveryOptions recovery;
+  bool Check(std::string* error) const;
+};
+
+struct Particle {
+  uint32_t node = 0;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();  // (dx, dy, yaw) relative to the node, map axes
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Identity();
+  double weight = 0.0;  // normalised
+};
+
+// What one instant of the side channels offers; either part may be absent (an outage).
+struct SideChannelObservation {
+  int64_t stamp_ns = 0;
+  std::optional<sidechannel::WifiFingerprint> wifi;  // empty fingerprint = absent
+  std::vector<float> magnetic;                       // empty = absent (resampled |B| segment)
+};
+
+enum class LocalizerStatus { kLocalised, kCoarse, kLost };
+const char* StatusName(LocalizerStatus status);  // "localised", "coarse", "lost"
+
+struct NodeBelief {
+  uint32_t node = 0;
+  double probability = 0.0;  // sum of the weights of the node's particles
+};
+
+struct LocalizerEstimate {
+  Eigen::Vector2d position_m = Eigen::Vector2d::Zero();  // map frame
+  double yaw_rad = 0.0;                                  // circular mean
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();  // of (x, y, yaw), mixture
+  std::vector<NodeBelief> top_nodes;                     // most probable first
+  double n_eff = 0.0;
+  LocalizerStatus status = LocalizerStatus::kLost;
+  double mean_node_distance_m = 0.0;  // weighted mean distance of the poses to their nodes
+};
+
+struct LocalizerStats {
+  size_t predictions = 0;
+  size_t updates = 0;
+  size_t resamplings = 0;
+  size_t handovers = 0;
+  size_t recoveries = 0;  // collapse triggers
+  size_t fixes = 0;
+};
+
+class Localizer {
+ public:
+  // Throws std::invalid_argument when options.Check() fails or the map has no node.
+  Localizer(const LocalizerMap& map, const LocalizerOptions& options);
+
+  // Uniform over the nodes; yaw ~ N(heading, init_yaw_sigma) when given, else uniform.
+  void InitUniform(std::optional<double> yaw_rad = std::nullopt);
+  // From a prior over the nodes (non-negative weights, one per node, not all zero).
+  void InitFromPrior(const std::vector<double>& node_weights, std::optional<double> yaw_rad = std::nullopt);
+  // From the side channels alone: nodes drawn by their tempered likelihood for `observation`.
+  // Returns false (and initialises uniformly) when the observation holds no data.
+  bool InitFromObservation(const SideChannelObservation& observation, std::optional<double> yaw_rad = std::nullopt);
+
+  // Motion update. Throws std::invalid_argument on a non-finite increment or covariance.
+  void Predict(const odometry::MotionIncrement& increment);
+  // Side-channel update (+ resampling, + recovery check). Throws std::invalid_argument on
+  // non-finite RSSI / magnitudes. An observation without data changes nothing.
+  void Update(const SideChannelObservation& observation);
+
+  // Policy (paper Alg. 1): the k most probable nodes when N_eff > tau_eff * N, else empty.
+  std::vector<NodeBelief> Propose(size_t k) const;
+  // A 6-DoF fix from the pose matcher at `node`, already projected (ProjectFix). Updates the
+  // EKFs of all particles of that node. Returns false when no particle is at that node.
+  // Throws std::invalid_argument on a bad node id, non-finite pose or non-PD covariance.
+  bool ApplyFix(uint32_t node, const odometry::Pose2& node_from_device, const Eigen::Matrix3d& covariance);
+
+  LocalizerEstimate Estimate(size_t top_k = 10) const;
+  double NEff() const;
+  const std::vector<Particle>& particles() const { return particles_; }
+  const LocalizerStats& stats() const { return stats_; }
+  const LocalizerOptions& options() const { return options_; }
+  // Smoothed collapse gap of the recovery check (0 before the first WiFi observation).
+  double collapse_gap() const { return gap_average_; }
+
+ private:
+  Particle NewParticle(uint32_t node, std::optional<double> yaw_rad);
+  void Normalise();
+  void Resample();
+  void HandOver(Particle* p);
+  // Tempered log-likelihood of each node in nodes_ (unique particle nodes), into node_ll_.
+  void ScoreOccupiedNodes(const SideChannelObservation& observation);
+  void Recover(const SideChannelObservation& observation, const std::vector<double>& wifi_ll_of_particle);
+
+  const LocalizerMap& map_;
+  LocalizerOptions options_;
+  std::mt19937 rng_;
+  std::vector<Particle> particles_;
+  sidechannel::WifiIndex wifi_index_;  // all nodes, for the recovery check
+  std::optional<double> last_heading_rad_;  // last absolute heading of a PDR step (re-injection)
+  double gap_average_ = 0.0;
+  bool have_gap_ = false;
+  LocalizerStats stats_;
+  // Scratch.
+  std::vector<int32_t> node_slot_;  // node -> index into occupied_ or -1
+  std::vector<uint32_t> occupied_;
+  std::vector<double> occupied_wifi_, occupied_mag_;
+  std::vector<double> global_wifi_;
+};
+
+// Projects a 6-DoF fix (node_from_device as position + quaternion, covariance 6x6 over x, y, z,
+// roll, pitch, yaw) onto the filter's planar state (file comment).
+void ProjectFix(const Eigen::Vector3d& position_in_node_m, const Eigen::Quaterniond& node_from_device,
+                const Eigen::Matrix<double, 6, 6>& covariance, odometry::Pose2* pose, Eigen::Matrix3d* planar_cov);
+
+}  // namespace emloc::localizer

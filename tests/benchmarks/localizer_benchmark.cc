@@ -1,0 +1,86 @@
+// One EM-LOC filter update (issue 5: <= 2 ms): 2,000 particles on a 10,000-node graph (a SIMULATED
+// 100 x 100 m lattice, synthetic_floor.h, 1,000 simulated APs of which ~60 are heard per node like
+// ILC site1/F3 nodes, magnetic segments of 21 samples). "Update" = one PDR step (Predict, with
+// hand-over and resampling checks) + one side-channel observation (Update: WiFi + magnetic
+// likelihoods of the particles' nodes, resampling, the recovery check that scores the scan against
+// all 10,000 nodes). The particles are re-spread uniformly before each timed update (worst case:
+// 2,000 distinct nodes), outside the timing.
+// Run: build/bin/emloc_localizer_benchmark --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+#include <random>
+
+#include <benchmark/benchmark.h>
+
+#include "components/localizer/localizer.h"
+#include "components/localizer/synthetic_floor.h"
+
+namespace emloc::localizer {
+namespace {
+
+struct Fixture {
+  SyntheticFloor floor;
+  LocalizerMap map;
+  SideChannelObservation observation;
+  static Fixture Make() {
+    SyntheticFloorOptions o;
+    o.grid_rows = 100;
+    o.grid_cols = 100;
+    o.num_aps = 1000;
+    o.detect_dbm = -67.0;
+    SyntheticFloor floor = MakeSyntheticFloor(o);
+    std::mt19937 rng(20261213);
+    std::normal_distribution<float> mag(0.0f, 3.0f);
+    std::vector<sidechannel::WifiFingerprint> wifi;
+    std::vector<std::vector<float>> magnetic;
+    for (const auto& p : floor.node_positions_m) {
+      wifi.push_back(floor.Observe(p, nullptr));
+      std::vector<float> seg(21);
+      for (float& v : seg) v = mag(rng);
+      magnetic.push_back(seg);
+    }
+    LocalizerMap map(floor.node_positions_m, floor.edges, std::move(wifi), std::move(magnetic));
+    SideChannelObservation obs;
+    obs.wifi = floor.Observe({50.0, 50.0}, &rng);
+    obs.magnetic.resize(21);
+    for (float& v : obs.magnetic) v = mag(rng);
+    return {std::move(floor), std::move(map), std::move(obs)};
+  }
+};
+
+void BM_FilterUpdate(benchmark::State& state) {
+  static const Fixture f = Fixture::Make();
+  LocalizerOptions o;
+  o.num_particles = 2000;
+  o.recovery.enabled = state.range(0) != 0;
+  Localizer filter(f.map, o);
+  odometry::MotionIncrement step;
+  step.delta_position_m = {0.7, 0.0};
+  step.delta_heading_rad = 0.02;
+  step.covariance = Eigen::Vector3d(0.02, 0.01, 0.01).asDiagonal();
+  size_t heard = f.observation.wifi->aps.size();
+  for (auto _ : state) {
+    state.PauseTiming();
+    filter.InitUniform();
+    state.ResumeTiming();
+    filter.Predict(step);
+    filter.Update(f.observation);
+    benchmark::DoNotOptimize(filter.particles().data());
+  }
+  state.counters["nodes"] = static_cast<double>(f.map.NumNodes());
+  state.counters["particles"] = o.num_particles;
+  state.counters["query_aps"] = static_cast<double>(heard);
+}
+BENCHMARK(BM_FilterUpdate)->Arg(1)->Arg(0)->ArgName("recovery")->Unit(benchmark::kMillisecond);
+
+void BM_Estimate(benchmark::State& state) {
+  static const Fixture f = Fixture::Make();
+  LocalizerOptions o;
+  o.num_particles = 2000;
+  Localizer filter(f.map, o);
+  for (auto _ : state) benchmark::DoNotOptimize(filter.Estimate(10));
+}
+BENCHMARK(BM_Estimate)->Unit(benchmark::kMillisecond);
+
+}  // namespace
+}  // namespace emloc::localizer
+
+BENCHMARK_MAIN();
