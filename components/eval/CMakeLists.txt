@@ -17,3 +17,10 @@ emloc_add_test(eval/eval_pdr_test SOURCES eval_pdr_test.cc LIBS emloc::eval_cli)
 target_sources(emloc_eval_cli PRIVATE eval_ranking.cc)
 target_link_libraries(emloc_eval_cli PRIVATE emloc::sidechannel)
 emloc_add_test(eval/eval_ranking_test SOURCES eval_ranking_test.cc LIBS emloc::eval_cli)
+
+# sidechannel: PDR + EM-LOC particle filter replay of the test paths, vs A2 and A3 (issue 5).
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+target_sources(emloc_eval_cli PRIVATE eval_sidechannel.cc)
+target_link_libraries(emloc_eval_cli PRIVATE emloc::localizer emloc::sidechannel emloc::odometry
+  opencv_core opencv_imgproc opencv_imgcodecs)
+emloc_add_test(eval/eval_sidechannel_test SOURCES eval_sidechannel_test.cc LIBS emloc::eval_cli)

@@ -135,6 +135,7 @@ bool RecoveryOptions::Check(std::string* error) const {
     return Fail(error, "recovery.inject_fraction must be in (0, 1]");
   }
   if (inject_top_nodes < 1) return Fail(error, "recovery.inject_top_nodes must be >= 1");
+  if (check_every < 1) return Fail(error, "recovery.check_every must be >= 1");
   return true;
 }
 
@@ -200,6 +201,25 @@ Localizer::Localizer(const LocalizerMap& map, const LocalizerOptions& options)
                   options.wifi) {
   if (map.NumNodes() == 0) throw std::invalid_argument("Localizer: the map has no node");
   node_slot_.assign(map.NumNodes(), -1);
+  const double mm = options_.wifi.missing_rssi_dbm, mv = options_.wifi.missing_variance_db2;
+  for (uint32_t i = 0; i < map.NumNodes(); ++i) {
+    for (const auto& ap : map.Wifi(i).aps) ap_bssids_.push_back(ap.bssid);
+  }
+  std::sort(ap_bssids_.begin(), ap_bssids_.end());
+  ap_bssids_.erase(std::unique(ap_bssids_.begin(), ap_bssids_.end()), ap_bssids_.end());
+  query_of_ap_.assign(ap_bssids_.size(), -1);
+  node_ap_offset_.push_back(0);
+  for (uint32_t i = 0; i < map.NumNodes(); ++i) {
+    double total = 0.0;
+    for (const auto& ap : map.Wifi(i).aps) {
+      const float miss = static_cast<float>(sidechannel::GaussianKl(mm, mv, ap.mean_dbm, ap.variance_db2));
+      const auto id = static_cast<uint32_t>(std::lower_bound(ap_bssids_.begin(), ap_bssids_.end(), ap.bssid) - ap_bssids_.begin());
+      node_aps_.push_back({id, ap.mean_dbm, ap.variance_db2, std::log(ap.variance_db2), miss});
+      total += miss;
+    }
+    node_missing_total_.push_back(total);
+    node_ap_offset_.push_back(static_cast<uint32_t>(node_aps_.size()));
+  }
   InitUniform();
 }
 
@@ -350,9 +370,44 @@ void Localizer::ScoreOccupiedNodes(const SideChannelObservation& observation) {
     }
   };
   if (has_wifi) {
-    for (size_t i = 0; i < occupied_.size(); ++i) {
-      occupied_wifi_[i] = sidechannel::WifiDivergence(*observation.wifi, map_.Wifi(occupied_[i]), options_.wifi);
+    // D = sum over the union of APs of KL(query AP || node AP), one-sided APs against the "not
+    // seen" Gaussian, divided by the union's size (wifi.h). Totals of the one-sided costs are
+    // precomputed; each shared AP swaps its two one-sided terms for the two-sided one. The query's
+    // APs are marked in a dense table over the map's APs, so each node costs one array read per
+    // node AP.
+    const auto& q = observation.wifi->aps;
+    const double mm = options_.wifi.missing_rssi_dbm, mv = options_.wifi.missing_variance_db2;
+    std::vector<double> q_miss(q.size()), q_log_var(q.size());
+    std::vector<uint32_t> marked;
+    double query_missing = 0.0;
+    for (size_t a = 0; a < q.size(); ++a) {
+      q_miss[a] = sidechannel::GaussianKl(q[a].mean_dbm, q[a].variance_db2, mm, mv);
+      q_log_var[a] = std::log(static_cast<double>(q[a].variance_db2));
+      query_missing += q_miss[a];
+      const auto it = std::lower_bound(ap_bssids_.begin(), ap_bssids_.end(), q[a].bssid);
+      if (it == ap_bssids_.end() || *it != q[a].bssid) continue;
+      const auto id = static_cast<uint32_t>(it - ap_bssids_.begin());
+      query_of_ap_[id] = static_cast<int32_t>(a);
+      marked.push_back(id);
     }
+    for (size_t i = 0; i < occupied_.size(); ++i) {
+      const uint32_t node = occupied_[i];
+      double delta = 0.0;
+      size_t shared = 0;
+      for (uint32_t k = node_ap_offset_[node]; k < node_ap_offset_[node + 1]; ++k) {
+        const NodeAp& ap = node_aps_[k];
+        const int32_t qa = query_of_ap_[ap.ap];
+        if (qa < 0) continue;
+        const size_t a = static_cast<size_t>(qa);
+        const double d = static_cast<double>(q[a].mean_dbm) - ap.mean_dbm;
+        const double kl = 0.5 * (ap.log_variance - q_log_var[a] + (q[a].variance_db2 + d * d) / ap.variance_db2 - 1.0);
+        delta += kl - q_miss[a] - ap.missing_cost;
+        ++shared;
+      }
+      const size_t n_union = q.size() + (node_ap_offset_[node + 1] - node_ap_offset_[node]) - shared;
+      occupied_wifi_[i] = n_union ? (query_missing + node_missing_total_[node] + delta) / static_cast<double>(n_union) : kInf;
+    }
+    for (uint32_t id : marked) query_of_ap_[id] = -1;
     fill_worst(&occupied_wifi_);
   }
   if (has_mag) {
@@ -393,7 +448,9 @@ void Localizer::Update(const SideChannelObservation& observation) {
   for (uint32_t n : occupied_) node_slot_[n] = -1;
   for (size_t i = 0; i < particles_.size(); ++i) particles_[i].weight *= std::exp(ll[i] - max_ll);
   Normalise();
-  if (has_wifi && options_.recovery.enabled) Recover(observation, wifi_ll);
+  if (has_wifi && options_.recovery.enabled && (wifi_checks_++ % options_.recovery.check_every) == 0) {
+    Recover(observation, wifi_ll);
+  }
   if (NEff() < options_.resample_fraction * options_.num_particles) Resample();
 }
 

@@ -87,7 +87,7 @@ class LocalizerMap {
 };
 
 // Likelihood collapse detection and re-injection (kidnapping, wrong convergence).
-// Trigger: at every observation with WiFi, the filter compares the mixture's WiFi log-likelihood
+// Trigger: at every (check_every-th) observation with WiFi, the filter compares the mixture's WiFi log-likelihood
 // log sum_i w_i exp(l_i) with the best log-likelihood over ALL nodes of the map (l = -temper D/s).
 // The gap (<= ~0 when the particles sit where the scan fits best) is smoothed by an exponential
 // average; when the average falls below -collapse_gap (the particles explain the scan much worse
@@ -95,10 +95,11 @@ class LocalizerMap {
 // drawn at the `inject_top_nodes` best nodes of that scan (weights by likelihood), and the
 // average is reset. Status reports kLost while the average is below -collapse_gap.
 struct RecoveryOptions {
-  bool enabled = true;             // run the collapse check (costs one WiFi scoring of all nodes)
+  bool enabled = true;             // run the collapse check
   double collapse_gap = 1.5;       // nats (tempered), threshold on the smoothed gap
   double smoothing = 0.3;          // weight of the newest gap in the exponential average
   double inject_fraction = 0.5;    // share of the particles replaced on a collapse
+  int check_every = 1;             // run the check on every n-th WiFi observation (it scores all nodes)
   int inject_top_nodes = 30;       // re-injected particles are drawn among this many best nodes
   bool Check(std::string* error) const;
 };
@@ -215,6 +216,19 @@ class Localizer {
   std::mt19937 rng_;
   std::vector<Particle> particles_;
   sidechannel::WifiIndex wifi_index_;  // all nodes, for the recovery check
+  // Per node, its APs flattened (bssid, mean, variance, log variance, KL(missing || AP)) for the
+  // particles' nodes: the same divergence as sidechannel::WifiDivergence without logarithms in
+  // the inner loop (ScoreOccupiedNodes).
+  struct NodeAp {
+    uint32_t ap;  // dense id (index into ap_bssids_)
+    float mean_dbm, variance_db2, log_variance, missing_cost;
+  };
+  std::vector<uint64_t> ap_bssids_;  // sorted bssids of the map's APs
+  std::vector<int32_t> query_of_ap_;  // scratch: dense AP id -> query AP index or -1
+  std::vector<NodeAp> node_aps_;
+  std::vector<uint32_t> node_ap_offset_;  // node i: node_aps_[offset[i], offset[i+1])
+  std::vector<double> node_missing_total_;
+  size_t wifi_checks_ = 0;  // WiFi observations seen (recovery check cadence)
   std::optional<double> last_heading_rad_;  // last absolute heading of a PDR step (re-injection)
   double gap_average_ = 0.0;
   bool have_gap_ = false;

@@ -173,6 +173,30 @@ TEST(LocalizerTest, FixUpdatesAllParticlesOfTheNode) {
   EXPECT_THROW(filter.ApplyFix(5, fix, -r), std::invalid_argument);
 }
 
+TEST(LocalizerTest, ParticleWifiLikelihoodMatchesTheSidechannelDivergence) {
+  // One particle per node (prior on a single node each time): the weight change of an update
+  // must follow exp(-temper * WifiDivergence / scale) of the sidechannel module.
+  const SyntheticFloor floor = MakeSyntheticFloor({});
+  const LocalizerMap map = floor.MakeMap();
+  LocalizerOptions o = TestOptions();
+  o.num_particles = 2;
+  o.resample_fraction = 0.0;
+  o.recovery.enabled = false;
+  Localizer filter(map, o);
+  std::vector<double> prior(map.NumNodes(), 0.0);
+  prior[3] = prior[60] = 1.0;
+  filter.InitFromPrior(prior, 0.0);
+  std::mt19937 rng(testing::kRandomSeed);
+  SideChannelObservation obs;
+  obs.wifi = floor.Observe(map.Position(3), &rng);
+  filter.Update(obs);
+  const auto& ps = filter.particles();
+  if (ps[0].node == ps[1].node) GTEST_SKIP() << "both particles drew one node";
+  const double d0 = sidechannel::WifiDivergence(*obs.wifi, map.Wifi(ps[0].node), o.wifi);
+  const double d1 = sidechannel::WifiDivergence(*obs.wifi, map.Wifi(ps[1].node), o.wifi);
+  EXPECT_NEAR(std::log(ps[0].weight / ps[1].weight), -o.temper * (d0 - d1) / o.wifi_scale, 1e-4);
+}
+
 TEST(LocalizerTest, ProjectsA6DofFixOntoThePlanarState) {
   Eigen::Matrix<double, 6, 6> cov = Eigen::Matrix<double, 6, 6>::Zero();
   for (int i = 0; i < 6; ++i) cov(i, i) = i + 1;

@@ -61,15 +61,17 @@ void BM_FilterUpdate(benchmark::State& state) {
     state.PauseTiming();
     filter.InitUniform();
     state.ResumeTiming();
-    filter.Predict(step);
-    filter.Update(f.observation);
+    if (state.range(1) & 1) filter.Predict(step);
+    if (state.range(1) & 2) filter.Update(f.observation);
     benchmark::DoNotOptimize(filter.particles().data());
   }
   state.counters["nodes"] = static_cast<double>(f.map.NumNodes());
   state.counters["particles"] = o.num_particles;
   state.counters["query_aps"] = static_cast<double>(heard);
 }
-BENCHMARK(BM_FilterUpdate)->Arg(1)->Arg(0)->ArgName("recovery")->Unit(benchmark::kMillisecond);
+// Args: recovery check on/off; parts timed (1 predict, 2 side-channel update, 3 both).
+BENCHMARK(BM_FilterUpdate)->Args({1, 3})->Args({0, 3})->Args({0, 1})->Args({0, 2})
+    ->ArgNames({"recovery", "parts"})->Unit(benchmark::kMillisecond);
 
 void BM_Estimate(benchmark::State& state) {
   static const Fixture f = Fixture::Make();

@@ -1,0 +1,654 @@
+// emloc_eval sidechannel: replays every test path of an ILC floor through PDR + the EM-LOC
+// particle filter (components/localizer) on the radio-only graph of the floor's mapping paths,
+// under the fixed protocol (components/sidechannel/floor_protocol.h), and scores the baselines
+// A2 (product ranking at the instant) and A3 (SVM over WiFi features) on the same inputs.
+// Real data (ILC).
+//
+// Per test path: PDR with the step length (alpha, b) and heading offset calibrated on the MAP
+// paths (as `emloc_eval pdr` does); the magnetic query segment is resampled over PDR distance
+// (no ground truth); each WiFi scan is one SideChannelObservation (the scan alone + the segment
+// walked before it). The filter starts at the first scan, from that scan's tempered likelihood
+// over the nodes (initialisation from a prior), yaw around the PDR heading.
+// Scores (at each WiFi scan, after its update):
+//  - median_error_m / p75_error_m: |mixture mean - ground truth| over covered scans, after the
+//    filter first reports "localised" on that path; converge_s: median time from the path's
+//    first scan to that moment (paths that never converge are counted in paths_never_converged).
+//  - uncovered_localised: share of uncovered scans (after convergence) reported "localised".
+//  - proposal_hit.emloc.k: fraction of policy decisions (N_eff > tau_eff, covered scans) where
+//    one of the k proposed nodes lies within 3 m of ground truth; A2 and A3 at the same instants
+//    (proposal_hit), and A2 / A3 / EM-LOC over every covered scan (hit_all_scans).
+//  - kidnapping: each test path's first half spliced onto the second half of the next test path
+//    (another part of the floor); recovery_s = walking time after the splice until the error is
+//    <= 3 m at two consecutive scans; only splices whose filter had converged before the splice.
+//  - wifi_outage: WiFi dropped for 30 s from 40 % of each path long enough (>= 30 s + 20 s after);
+//    covariance growth over the outage and the error within 20 s after WiFi returns.
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "components/eval/eval_cli.h"
+#include "components/eval/eval_util.h"
+#include "components/localizer/localizer.h"
+#include "components/localizer/product_ranking.h"
+#include "components/localizer/svm_ranking.h"
+#include "components/odometry/heading.h"
+#include "components/odometry/pdr.h"
+#include "components/odometry/step_length.h"
+#include "components/sensing/ilc_reader.h"
+#include "components/sidechannel/floor_protocol.h"
+#include "components/sidechannel/magnetic.h"
+#include "components/sidechannel/radio_graph.h"
+
+namespace emloc::eval {
+
+namespace fs = std::filesystem;
+namespace sc = emloc::sidechannel;
+namespace lc = emloc::localizer;
+
+namespace {
+
+constexpr double kHitRadiusM = 3.0;
+constexpr double kMinSegmentM = 2.0;
+constexpr int64_t kNsPerS = 1'000'000'000;
+const std::vector<size_t> kKs = {1, 5, 10};
+
+constexpr const char* kUsage =
+    "usage: emloc_eval sidechannel --floor DIR --json OUT [--plots DIR] [--max-test-paths N]\n"
+    "                              [--max-map-paths N] [--particles N] [--seed N] [--set key=value]...\n"
+    "  Replays the floor's test paths (sorted path files, index % 4 == 3) through PDR and the\n"
+    "  EM-LOC particle filter on the radio-only graph of its mapping paths, and scores A2 (product\n"
+    "  ranking) and A3 (SVM) at the same instants. Accuracy over covered positions (within 3 m of a\n"
+    "  mapping walk); also a kidnapping (spliced paths) and a 30 s WiFi outage. See the header of\n"
+    "  eval_sidechannel.cc for every definition.\n"
+    "  --plots DIR   writes error_cdf.png and path.png (one path's estimate vs ground truth)\n"
+    "  --set keys: temper, wifi_scale, magnetic_scale, distance_scale_m, attach_sigma_m,\n"
+    "    init_yaw_sigma_rad, tau_eff, collapse_gap, inject_fraction, resample_fraction,\n"
+    "    jitter_scale, localised_sigma_m, svm_cell_m, svm_c, svm_gamma, no_magnetic (0/1)\n";
+
+int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "sidechannel", what); }
+
+bool ParseCount(const std::string& text, size_t* value) {
+  char* end = nullptr;
+  const long v = std::strtol(text.c_str(), &end, 10);
+  if (end == text.c_str() || *end != '\0' || v < 1) return false;
+  *value = static_cast<size_t>(v);
+  return true;
+}
+
+double Quantile(std::vector<double> v, double q) {
+  if (v.empty()) return std::nan("");
+  std::sort(v.begin(), v.end());
+  const double pos = q * static_cast<double>(v.size() - 1);
+  const size_t i = static_cast<size_t>(pos);
+  const double f = pos - static_cast<double>(i);
+  return i + 1 < v.size() ? v[i] * (1.0 - f) + v[i + 1] * f : v[i];
+}
+
+// One test path ready for replay: PDR steps and per-scan observations with ground truth.
+struct Event {
+  int64_t stamp_ns = 0;
+  bool is_step = false;
+  odometry::MotionIncrement increment;  // steps
+  lc::SideChannelObservation observation;  // scans
+  std::optional<Eigen::Vector2d> truth;   // scans
+  bool covered = false;
+  std::optional<double> heading_rad;     // steps: PDR map heading
+};
+
+struct PreparedPath {
+  std::string name;
+  std::vector<Event> events;  // time order
+};
+
+PreparedPath Prepare(const sensing::SensorTrace& trace, const odometry::PdrOptions& pdr,
+                     const sc::RadioGraphOptions& graph_options, const sc::Coverage& coverage, bool use_magnetic) {
+  PreparedPath out;
+  out.name = trace.name;
+  const std::vector<odometry::PdrStep> steps = odometry::RunPdr(trace, pdr);
+  // PDR walked distance at any time: piecewise linear through the step ends.
+  std::vector<int64_t> t;
+  std::vector<double> walked;
+  double sum = 0.0;
+  for (const auto& s : steps) {
+    sum += s.length_m;
+    t.push_back(s.increment.stamp_ns);
+    walked.push_back(sum);
+  }
+  auto walked_at = [&](int64_t stamp) -> double {
+    if (t.empty() || stamp <= t.front()) return 0.0;
+    if (stamp >= t.back()) return walked.back();
+    const size_t i = static_cast<size_t>(std::upper_bound(t.begin(), t.end(), stamp) - t.begin());
+    const double f = double(stamp - t[i - 1]) / double(std::max<int64_t>(1, t[i] - t[i - 1]));
+    return walked[i - 1] + f * (walked[i] - walked[i - 1]);
+  };
+  sc::MagneticTrack track;
+  for (const auto& m : trace.magnetic) {
+    if (!m.field_ut.allFinite()) continue;
+    track.axis.push_back(walked_at(m.stamp_ns));
+    track.magnitude_ut.push_back(static_cast<float>(m.field_ut.norm()));
+  }
+  for (const auto& s : steps) {
+    Event e;
+    e.stamp_ns = s.increment.stamp_ns;
+    e.is_step = true;
+    e.increment = s.increment;
+    e.heading_rad = s.heading_map_rad;
+    out.events.push_back(e);
+  }
+  for (const auto& scan : trace.wifi) {
+    Event e;
+    e.stamp_ns = scan.stamp_ns;
+    e.observation.stamp_ns = scan.stamp_ns;
+    e.observation.wifi = sc::BuildWifiFingerprint(trace.wifi, scan.stamp_ns, scan.stamp_ns, graph_options.wifi);
+    if (use_magnetic && !track.axis.empty()) {
+      e.observation.magnetic = sc::ExtractMagneticSegment(track, walked_at(scan.stamp_ns), graph_options.magnetic);
+    }
+    e.truth = sc::InterpolateGroundTruth(trace.waypoints, scan.stamp_ns);
+    e.covered = e.truth && coverage.Covered(*e.truth);
+    out.events.push_back(e);
+  }
+  std::stable_sort(out.events.begin(), out.events.end(),
+                   [](const Event& a, const Event& b) { return a.stamp_ns < b.stamp_ns; });
+  return out;
+}
+
+struct ScanRecord {
+  int64_t stamp_ns = 0;
+  bool has_truth = false, covered = false;
+  Eigen::Vector2d truth = Eigen::Vector2d::Zero();
+  lc::LocalizerEstimate estimate;
+  double error_m = std::nan("");
+  std::vector<lc::NodeBelief> proposal;  // empty: no decision (N_eff <= tau_eff)
+  std::vector<uint32_t> a2, a3;
+  bool wifi_dropped = false;
+};
+
+// Replays events through a fresh filter. Scans in [drop_begin, drop_end) lose their WiFi.
+std::vector<ScanRecord> Replay(const lc::LocalizerMap& map, const lc::LocalizerOptions& options,
+                               const std::vector<Event>& events, const lc::ProductRanking* a2,
+                               const lc::SvmRanking* a3, int64_t drop_begin = 0, int64_t drop_end = 0) {
+  lc::Localizer filter(map, options);
+  bool started = false;
+  std::optional<double> heading;
+  std::vector<ScanRecord> out;
+  for (const Event& e : events) {
+    if (e.is_step) {
+      if (e.heading_rad) heading = e.heading_rad;
+      if (started) filter.Predict(e.increment);
+      continue;
+    }
+    lc::SideChannelObservation obs = e.observation;
+    const bool dropped = e.stamp_ns >= drop_begin && e.stamp_ns < drop_end;
+    if (dropped) obs.wifi.reset();
+    if (!started) {
+      if (!filter.InitFromObservation(obs, heading)) continue;
+      started = true;
+    } else {
+      filter.Update(obs);
+    }
+    ScanRecord r;
+    r.stamp_ns = e.stamp_ns;
+    r.wifi_dropped = dropped;
+    r.has_truth = e.truth.has_value();
+    r.covered = e.covered;
+    r.estimate = filter.Estimate(kKs.back());
+    if (r.has_truth) {
+      r.truth = *e.truth;
+      r.error_m = (r.estimate.position_m - r.truth).norm();
+    }
+    r.proposal = filter.Propose(kKs.back());
+    if (a2) r.a2 = a2->Rank(obs, kKs.back());
+    if (a3) r.a3 = a3->Rank(obs, kKs.back());
+    out.push_back(std::move(r));
+  }
+  return out;
+}
+
+bool Hit(const lc::LocalizerMap& map, const std::vector<uint32_t>& nodes, size_t k, const Eigen::Vector2d& truth) {
+  for (size_t i = 0; i < std::min(k, nodes.size()); ++i) {
+    if ((map.Position(nodes[i]) - truth).norm() <= kHitRadiusM) return true;
+  }
+  return false;
+}
+
+std::vector<uint32_t> Nodes(const std::vector<lc::NodeBelief>& b) {
+  std::vector<uint32_t> out;
+  for (const auto& x : b) out.push_back(x.node);
+  return out;
+}
+
+// Plots (OpenCV drawing): the error CDFs and one path over the floor image.
+void PlotCdf(const fs::path& file, const std::vector<std::pair<std::string, std::vector<double>>>& curves) {
+  const int w = 640, h = 420, left = 60, bottom = 50, right = 20, top = 20;
+  cv::Mat img(h, w, CV_8UC3, cv::Scalar(255, 255, 255));
+  const double max_x = 20.0;
+  auto px = [&](double x, double y) {
+    return cv::Point(left + static_cast<int>((w - left - right) * std::min(x, max_x) / max_x),
+                     h - bottom - static_cast<int>((h - top - bottom) * y));
+  };
+  cv::rectangle(img, px(0, 0), px(max_x, 1), cv::Scalar(0, 0, 0), 1);
+  for (int x = 0; x <= 20; x += 5) {
+    cv::putText(img, std::to_string(x), px(x, 0) + cv::Point(-6, 18), cv::FONT_HERSHEY_SIMPLEX, 0.45, {0, 0, 0});
+  }
+  for (int y = 0; y <= 4; ++y) {
+    cv::putText(img, cv::format("%.2f", y / 4.0), px(0, y / 4.0) + cv::Point(-45, 5), cv::FONT_HERSHEY_SIMPLEX, 0.4, {0, 0, 0});
+  }
+  cv::putText(img, "error (m)", cv::Point(w / 2 - 30, h - 12), cv::FONT_HERSHEY_SIMPLEX, 0.5, {0, 0, 0});
+  const cv::Scalar colours[] = {{200, 60, 0}, {0, 140, 0}, {0, 0, 220}};
+  for (size_t c = 0; c < curves.size(); ++c) {
+    std::vector<double> v = curves[c].second;
+    std::sort(v.begin(), v.end());
+    std::vector<cv::Point> pts;
+    for (size_t i = 0; i < v.size(); ++i) pts.push_back(px(v[i], double(i + 1) / v.size()));
+    if (pts.size() > 1) cv::polylines(img, pts, false, colours[c % 3], 2);
+    cv::putText(img, curves[c].first, cv::Point(w - 200, h - bottom - 20 - 20 * static_cast<int>(c)),
+                cv::FONT_HERSHEY_SIMPLEX, 0.5, colours[c % 3]);
+  }
+  cv::imwrite(file.string(), img);
+}
+
+void PlotPath(const fs::path& file, const fs::path& floor_dir, const lc::LocalizerMap& map,
+              const std::vector<ScanRecord>& scans, const std::string& name) {
+  cv::Mat img = cv::imread((floor_dir / "floor_image.png").string(), cv::IMREAD_COLOR);
+  double width_m = 0, height_m = 0;
+  {
+    std::ifstream in(floor_dir / "floor_info.json");
+    std::stringstream ss;
+    ss << in.rdbuf();
+    const std::string s = ss.str();
+    auto number_after = [&](const std::string& key) {
+      const size_t p = s.find("\"" + key + "\"");
+      return p == std::string::npos ? 0.0 : std::strtod(s.c_str() + s.find(':', p) + 1, nullptr);
+    };
+    width_m = number_after("width");
+    height_m = number_after("height");
+  }
+  if (img.empty() || !(width_m > 0) || !(height_m > 0)) {
+    // No floor image: a white canvas over the nodes' bounding box.
+    width_m = height_m = 1.0;
+    for (uint32_t i = 0; i < map.NumNodes(); ++i) {
+      width_m = std::max(width_m, map.Position(i).x() + 5);
+      height_m = std::max(height_m, map.Position(i).y() + 5);
+    }
+    img = cv::Mat(600, static_cast<int>(600 * width_m / height_m), CV_8UC3, cv::Scalar(255, 255, 255));
+  }
+  // Floor metres: x right, y up (ILC), image rows downwards.
+  auto px = [&](const Eigen::Vector2d& p) {
+    return cv::Point(static_cast<int>(p.x() / width_m * img.cols), static_cast<int>(img.rows - p.y() / height_m * img.rows));
+  };
+  for (uint32_t i = 0; i < map.NumNodes(); ++i) cv::circle(img, px(map.Position(i)), 1, cv::Scalar(180, 180, 180), -1);
+  std::vector<cv::Point> gt, est;
+  for (const auto& r : scans) {
+    if (!r.has_truth) continue;
+    gt.push_back(px(r.truth));
+    est.push_back(px(r.estimate.position_m));
+    cv::line(img, gt.back(), est.back(), cv::Scalar(160, 160, 255), 1);
+  }
+  if (gt.size() > 1) cv::polylines(img, gt, false, cv::Scalar(0, 150, 0), 2);
+  if (est.size() > 1) cv::polylines(img, est, false, cv::Scalar(0, 0, 220), 2);
+  cv::putText(img, name + ": green ground truth, red EM-LOC estimate", cv::Point(10, 20), cv::FONT_HERSHEY_SIMPLEX,
+              0.45, cv::Scalar(0, 0, 0));
+  cv::imwrite(file.string(), img);
+}
+
+}  // namespace
+
+int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
+  fs::path floor_dir, json_path, plots_dir;
+  size_t max_test = 0, max_map = 0, particles = 2000, seed = 1;
+  std::vector<std::pair<std::string, std::string>> overrides;
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    std::string v;
+    auto value = [&]() { return NextValue(args, &i, &v); };
+    if (a == "-h" || a == "--help") {
+      out << kUsage;
+      return 0;
+    } else if (a == "--floor") {
+      if (!value()) return UsageError(err, "--floor needs a directory");
+      floor_dir = v;
+    } else if (a == "--json") {
+      if (!value()) return UsageError(err, "--json needs a file");
+      json_path = v;
+    } else if (a == "--plots") {
+      if (!value()) return UsageError(err, "--plots needs a directory");
+      plots_dir = v;
+    } else if (a == "--max-test-paths" || a == "--max-map-paths" || a == "--particles" || a == "--seed") {
+      size_t n = 0;
+      if (!value() || !ParseCount(v, &n)) return UsageError(err, a + " needs a positive integer");
+      (a == "--max-test-paths" ? max_test : a == "--max-map-paths" ? max_map : a == "--particles" ? particles : seed) = n;
+    } else if (a == "--set") {
+      if (!value() || v.find('=') == std::string::npos) return UsageError(err, "--set needs key=value");
+      overrides.emplace_back(v.substr(0, v.find('=')), v.substr(v.find('=') + 1));
+    } else {
+      return UsageError(err, "unknown option '" + a + "'");
+    }
+  }
+  if (floor_dir.empty()) return UsageError(err, "--floor is required");
+  if (json_path.empty()) return UsageError(err, "--json is required");
+
+  lc::LocalizerOptions options;
+  options.num_particles = static_cast<int>(particles);
+  options.seed = static_cast<uint32_t>(seed);
+  lc::SvmRankingOptions svm_options;
+  bool use_magnetic = true;
+  for (const auto& [key, text] : overrides) {
+    char* end = nullptr;
+    const double x = std::strtod(text.c_str(), &end);
+    if (end == text.c_str() || *end != '\0' || !std::isfinite(x)) return UsageError(err, "--set " + key + ": not a number");
+    if (key == "temper") options.temper = x;
+    else if (key == "wifi_scale") options.wifi_scale = x;
+    else if (key == "magnetic_scale") options.magnetic_scale = x;
+    else if (key == "distance_scale_m") options.distance_scale_m = x;
+    else if (key == "attach_sigma_m") options.attach_sigma_m = x;
+    else if (key == "init_yaw_sigma_rad") options.init_yaw_sigma_rad = x;
+    else if (key == "tau_eff") options.tau_eff = x;
+    else if (key == "collapse_gap") options.recovery.collapse_gap = x;
+    else if (key == "inject_fraction") options.recovery.inject_fraction = x;
+    else if (key == "resample_fraction") options.resample_fraction = x;
+    else if (key == "jitter_scale") options.jitter_scale = x;
+    else if (key == "localised_sigma_m") options.localised_sigma_m = x;
+    else if (key == "svm_cell_m") svm_options.cell_size_m = x;
+    else if (key == "svm_c") svm_options.c = x;
+    else if (key == "svm_gamma") svm_options.gamma = x;
+    else if (key == "no_magnetic") use_magnetic = x == 0.0;
+    else return UsageError(err, "--set: unknown key '" + key + "'");
+  }
+  std::string error;
+  if (!options.Check(&error)) return UsageError(err, "--set: " + error);
+  if (!svm_options.Check(&error)) return UsageError(err, "--set: " + error);
+
+  const sc::FloorProtocolOptions protocol;
+  auto split = sc::SplitFloor(floor_dir, protocol, &error);
+  if (!split) {
+    err << "emloc_eval: error: sidechannel: " << error << "\n";
+    return 1;
+  }
+  if (max_map && split->map_paths.size() > max_map) split->map_paths.resize(max_map);
+  if (max_test && split->test_paths.size() > max_test) split->test_paths.resize(max_test);
+  if (split->test_paths.empty()) {
+    err << "emloc_eval: error: sidechannel: the floor has no test path (needs at least 4 path files)\n";
+    return 1;
+  }
+  auto read = [&](const std::vector<fs::path>& paths, const char* what, std::vector<sensing::SensorTrace>* traces) {
+    for (size_t i = 0; i < paths.size(); ++i) {
+      sensing::SensorTrace t;
+      if (!sensing::ReadIlcPathFile(paths[i], &t, &error)) return false;
+      t.name = paths[i].filename().string();
+      traces->push_back(std::move(t));
+      if ((i + 1) % 20 == 0 || i + 1 == paths.size()) err << "sidechannel: read " << (i + 1) << "/" << paths.size() << " " << what << " paths\n";
+    }
+    return true;
+  };
+  std::vector<sensing::SensorTrace> map_traces, test_traces;
+  if (!read(split->map_paths, "map", &map_traces) || !read(split->test_paths, "test", &test_traces)) {
+    err << "emloc_eval: error: sidechannel: " << error << "\n";
+    return 1;
+  }
+
+  // PDR calibration on the map paths (step length, then heading offset), as emloc_eval pdr.
+  odometry::PdrOptions pdr;
+  {
+    std::vector<std::vector<odometry::PdrStep>> runs;
+    std::vector<odometry::StepLengthSegment> segments;
+    for (const auto& t : map_traces) {
+      runs.push_back(odometry::RunPdr(t, pdr));
+      for (const auto& s : odometry::SegmentsFromWaypoints(runs.back(), t.waypoints)) {
+        segments.push_back({s.gt_displacement_m.norm(), s.step_frequencies_hz});
+      }
+    }
+    if (const auto c = odometry::CalibrateStepLength(segments)) {
+      pdr.step_length.alpha_m_per_hz = c->alpha_m_per_hz;
+      pdr.step_length.b_m = c->b_m;
+    } else {
+      err << "sidechannel: step-length calibration failed; default model kept\n";
+    }
+    std::vector<Eigen::Vector2d> pdr_d, gt_d;
+    for (size_t i = 0; i < runs.size(); ++i) {
+      std::vector<odometry::PdrStep> steps = runs[i];
+      for (auto& s : steps) {
+        s.length_m = pdr.step_length.LengthM(s.event.frequency_hz);
+        s.displacement_map_m = s.length_m * Eigen::Vector2d(std::cos(s.heading_map_rad), std::sin(s.heading_map_rad));
+      }
+      for (const auto& s : odometry::SegmentsFromWaypoints(steps, map_traces[i].waypoints)) {
+        if (s.gt_displacement_m.norm() < kMinSegmentM || s.step_frequencies_hz.empty()) continue;
+        pdr_d.push_back(s.pdr_displacement_m);
+        gt_d.push_back(s.gt_displacement_m);
+      }
+    }
+    pdr.map_from_north_rad = odometry::EstimateHeadingOffsetRad(pdr_d, gt_d).value_or(0.0);
+    err << "sidechannel: PDR alpha " << pdr.step_length.alpha_m_per_hz << " m/Hz, b " << pdr.step_length.b_m
+        << " m, map_from_north " << pdr.map_from_north_rad * 180.0 / M_PI << " deg\n";
+  }
+
+  // Map: radio graph, filter map, A2, A3 (trained on the map paths' scans at ground truth).
+  const sc::RadioGraphOptions graph_options;
+  const sc::RadioGraph graph = sc::BuildRadioGraph(map_traces, graph_options);
+  if (graph.nodes.empty()) {
+    err << "emloc_eval: error: sidechannel: the map paths give no node (no waypoints?)\n";
+    return 1;
+  }
+  const lc::LocalizerMap map = lc::LocalizerMap::FromRadioGraph(graph);
+  lc::ProductRankingOptions a2_options;
+  a2_options.wifi_scale = options.wifi_scale;
+  a2_options.magnetic_scale = options.magnetic_scale;
+  a2_options.magnetic_band = options.magnetic_band;
+  a2_options.wifi = options.wifi;
+  const lc::ProductRanking a2(map, a2_options);
+  std::vector<lc::SvmTrainingSample> training;
+  for (const auto& t : map_traces) {
+    for (const auto& scan : t.wifi) {
+      const auto truth = sc::InterpolateGroundTruth(t.waypoints, scan.stamp_ns);
+      if (!truth) continue;
+      training.push_back({sc::BuildWifiFingerprint(t.wifi, scan.stamp_ns, scan.stamp_ns, graph_options.wifi), *truth});
+    }
+  }
+  err << "sidechannel: graph " << graph.nodes.size() << " nodes; training A3 on " << training.size() << " scans\n";
+  const lc::SvmRanking a3(map, training, svm_options);
+  err << "sidechannel: A3 has " << a3.NumCells() << " cells\n";
+
+  std::vector<std::vector<sensing::Waypoint>> walks;
+  for (const auto& t : map_traces) walks.push_back(t.waypoints);
+  const sc::Coverage coverage(walks, protocol.coverage_radius_m);
+
+  // Main replay.
+  std::vector<PreparedPath> prepared;
+  for (const auto& t : test_traces) prepared.push_back(Prepare(t, pdr, graph_options, coverage, use_magnetic));
+  std::vector<double> errors, converge_s, errors_a2;
+  size_t scans = 0, covered_scans = 0, never = 0, uncovered_after = 0, uncovered_localised = 0;
+  std::map<std::string, std::vector<size_t>> hits;  // method -> per k
+  size_t decisions = 0, all_covered = 0;
+  for (const char* m : {"emloc", "A2", "A3", "all_emloc", "all_A2", "all_A3"}) hits[m].assign(kKs.size(), 0);
+  std::vector<std::vector<ScanRecord>> records;
+  for (size_t p = 0; p < prepared.size(); ++p) {
+    records.push_back(Replay(map, options, prepared[p].events, &a2, &a3));
+    const auto& rs = records.back();
+    std::optional<int64_t> converged_at;
+    for (const ScanRecord& r : rs) {
+      if (!r.has_truth) continue;
+      ++scans;
+      covered_scans += r.covered;
+      if (!converged_at && r.estimate.status == lc::LocalizerStatus::kLocalised) {
+        converged_at = r.stamp_ns;
+        converge_s.push_back(double(r.stamp_ns - rs.front().stamp_ns) / kNsPerS);
+      }
+      if (r.covered) {
+        ++all_covered;
+        if (!r.a2.empty()) errors_a2.push_back((map.Position(r.a2[0]) - r.truth).norm());
+        for (size_t k = 0; k < kKs.size(); ++k) {
+          hits["all_emloc"][k] += Hit(map, Nodes(r.estimate.top_nodes), kKs[k], r.truth);
+          hits["all_A2"][k] += Hit(map, r.a2, kKs[k], r.truth);
+          hits["all_A3"][k] += Hit(map, r.a3, kKs[k], r.truth);
+        }
+        if (!r.proposal.empty()) {
+          ++decisions;
+          for (size_t k = 0; k < kKs.size(); ++k) {
+            hits["emloc"][k] += Hit(map, Nodes(r.proposal), kKs[k], r.truth);
+            hits["A2"][k] += Hit(map, r.a2, kKs[k], r.truth);
+            hits["A3"][k] += Hit(map, r.a3, kKs[k], r.truth);
+          }
+        }
+      }
+      if (!converged_at) continue;
+      if (r.covered) {
+        errors.push_back(r.error_m);
+      } else {
+        ++uncovered_after;
+        uncovered_localised += r.estimate.status == lc::LocalizerStatus::kLocalised;
+      }
+    }
+    if (!converged_at) ++never;
+    err << "sidechannel: test path " << (p + 1) << "/" << prepared.size() << " " << prepared[p].name << ": " << rs.size()
+        << " scans, " << (converged_at ? "converged" : "never converged") << "\n";
+  }
+
+  // Kidnapping: first half of path p spliced onto the second half of path p+1.
+  std::vector<double> recovery_s;
+  size_t splices = 0, not_recovered = 0;
+  for (size_t p = 0; prepared.size() > 1 && p < prepared.size(); ++p) {
+    const auto& a = prepared[p].events;
+    const auto& b = prepared[(p + 1) % prepared.size()].events;
+    if (a.size() < 10 || b.size() < 10) continue;
+    std::vector<Event> spliced(a.begin(), a.begin() + static_cast<long>(a.size() / 2));
+    const int64_t splice_ns = spliced.back().stamp_ns + kNsPerS / 2;
+    const size_t b0 = b.size() / 2;
+    const int64_t shift = splice_ns - b[b0].stamp_ns;
+    for (size_t i = b0; i < b.size(); ++i) {
+      Event e = b[i];
+      e.stamp_ns += shift;
+      e.observation.stamp_ns += shift;
+      e.increment.stamp_ns += shift;
+      e.increment.prev_stamp_ns += shift;
+      spliced.push_back(std::move(e));
+    }
+    const auto rs = Replay(map, options, spliced, nullptr, nullptr);
+    // Only splices whose filter was converged (error <= 3 m) at the last scan before, and whose
+    // second part goes more than 10 m from that place (a real kidnapping).
+    const ScanRecord* before = nullptr;
+    for (const auto& r : rs) {
+      if (r.stamp_ns < splice_ns && r.has_truth) before = &r;
+    }
+    if (!before || !(before->error_m <= kHitRadiusM)) continue;
+    std::optional<double> rec;
+    const ScanRecord* prev = nullptr;
+    bool far = false;
+    for (const auto& r : rs) {
+      if (r.stamp_ns < splice_ns || !r.has_truth) continue;
+      far |= (r.truth - before->truth).norm() > 10.0;
+      if (prev && prev->error_m <= kHitRadiusM && r.error_m <= kHitRadiusM) {
+        rec = double(prev->stamp_ns - splice_ns) / kNsPerS;
+        break;
+      }
+      prev = &r;
+    }
+    if (!far) continue;
+    ++splices;
+    if (rec) {
+      recovery_s.push_back(*rec);
+    } else {
+      ++not_recovered;
+    }
+  }
+  err << "sidechannel: kidnapping: " << splices << " splices, " << recovery_s.size() << " recovered\n";
+
+  // WiFi outage: 30 s from 40 % of each long-enough path.
+  size_t outages = 0, outage_grew = 0, outage_back = 0;
+  std::vector<double> outage_ratio;
+  for (const auto& p : prepared) {
+    if (p.events.empty()) continue;
+    const int64_t t0 = p.events.front().stamp_ns, t1 = p.events.back().stamp_ns;
+    if (t1 - t0 < 50 * kNsPerS) continue;
+    const int64_t begin = t0 + (t1 - t0) * 2 / 5;
+    const int64_t end = begin + 30 * kNsPerS;
+    if (t1 - end < 20 * kNsPerS) continue;
+    const auto rs = Replay(map, options, p.events, nullptr, nullptr, begin, end);
+    const ScanRecord* at_begin = nullptr;
+    const ScanRecord* at_end = nullptr;
+    bool back = false;
+    for (const auto& r : rs) {
+      if (r.stamp_ns < begin) at_begin = &r;
+      if (r.stamp_ns < end) at_end = &r;
+      if (r.stamp_ns >= end && r.stamp_ns < end + 20 * kNsPerS && r.has_truth && r.error_m < 5.0) back = true;
+    }
+    if (!at_begin || !at_end || at_begin == at_end) continue;
+    ++outages;
+    const double c0 = at_begin->estimate.covariance.topLeftCorner<2, 2>().trace();
+    const double c1 = at_end->estimate.covariance.topLeftCorner<2, 2>().trace();
+    outage_ratio.push_back(c1 / std::max(c0, 1e-9));
+    outage_grew += c1 > c0;
+    outage_back += back;
+  }
+  err << "sidechannel: WiFi outage: " << outages << " paths\n";
+
+  // JSON.
+  auto rate = [&](const char* m, size_t k, size_t total) { return total ? double(hits[m][k]) / double(total) : 0.0; };
+  std::ostringstream j;
+  j << "{\n  \"data\": \"real (ILC)\",\n  \"floor\": " << JsonString(floor_dir.generic_string()) << ",\n";
+  j << "  \"map_paths\": " << map_traces.size() << ",\n  \"nodes\": " << graph.nodes.size() << ",\n";
+  j << "  \"paths\": " << prepared.size() << ",\n  \"particles\": " << options.num_particles << ",\n";
+  j << "  \"settings\": {";
+  for (size_t i = 0; i < overrides.size(); ++i) j << (i ? ", " : "") << JsonString(overrides[i].first) << ": " << JsonString(overrides[i].second);
+  j << "},\n";
+  j << "  \"pdr\": {\"alpha_m_per_hz\": " << JsonNumber(pdr.step_length.alpha_m_per_hz) << ", \"b_m\": "
+    << JsonNumber(pdr.step_length.b_m) << ", \"map_from_north_deg\": " << JsonNumber(pdr.map_from_north_rad * 180 / M_PI) << "},\n";
+  j << "  \"scans\": " << scans << ",\n  \"covered_scans\": " << covered_scans << ",\n";
+  j << "  \"coverage\": " << JsonNumber(scans ? double(covered_scans) / scans : 0.0) << ",\n";
+  j << "  \"median_error_m\": " << JsonNumber(Quantile(errors, 0.5)) << ",\n";
+  j << "  \"p75_error_m\": " << JsonNumber(Quantile(errors, 0.75)) << ",\n";
+  j << "  \"errors_counted\": " << errors.size() << ",\n";
+  j << "  \"a2_top1_median_error_m\": " << JsonNumber(Quantile(errors_a2, 0.5)) << ",\n";
+  j << "  \"converge_s\": " << JsonNumber(Quantile(converge_s, 0.5)) << ",\n";
+  j << "  \"paths_never_converged\": " << never << ",\n";
+  j << "  \"uncovered_localised\": " << JsonNumber(uncovered_after ? double(uncovered_localised) / uncovered_after : 0.0) << ",\n";
+  j << "  \"uncovered_scans_after_convergence\": " << uncovered_after << ",\n";
+  j << "  \"decisions\": " << decisions << ",\n";
+  auto write_hits = [&](const char* key, const std::vector<std::pair<const char*, const char*>>& methods, size_t total) {
+    j << "  \"" << key << "\": {";
+    for (size_t m = 0; m < methods.size(); ++m) {
+      j << (m ? ", " : "") << "\"" << methods[m].first << "\": {";
+      for (size_t k = 0; k < kKs.size(); ++k) j << (k ? ", " : "") << "\"" << kKs[k] << "\": " << JsonNumber(rate(methods[m].second, k, total));
+      j << "}";
+    }
+    j << "},\n";
+  };
+  write_hits("proposal_hit", {{"emloc", "emloc"}, {"A2", "A2"}, {"A3", "A3"}}, decisions);
+  j << "  \"covered_scans_all\": " << all_covered << ",\n";
+  write_hits("hit_all_scans", {{"emloc", "all_emloc"}, {"A2", "all_A2"}, {"A3", "all_A3"}}, all_covered);
+  j << "  \"kidnapping\": {\"splices\": " << splices << ", \"recovered\": " << recovery_s.size()
+    << ", \"median_recovery_s\": " << JsonNumber(Quantile(recovery_s, 0.5))
+    << ", \"max_recovery_s\": " << JsonNumber(recovery_s.empty() ? std::nan("") : *std::max_element(recovery_s.begin(), recovery_s.end()))
+    << ", \"not_recovered\": " << not_recovered << "},\n";
+  j << "  \"wifi_outage\": {\"paths\": " << outages << ", \"covariance_grew\": " << outage_grew
+    << ", \"median_covariance_ratio\": " << JsonNumber(Quantile(outage_ratio, 0.5))
+    << ", \"error_under_5m_within_20s\": " << outage_back << "}\n}\n";
+  if (!WriteFileAtomically(json_path, j.str(), &error)) {
+    err << "emloc_eval: error: sidechannel: " << error << "\n";
+    return 1;
+  }
+  if (!plots_dir.empty()) {
+    std::error_code ec;
+    fs::create_directories(plots_dir, ec);
+    PlotCdf(plots_dir / "error_cdf.png", {{"EM-LOC (mean)", errors}, {"A2 top-1", errors_a2}});
+    size_t best = 0;
+    for (size_t p = 0; p < records.size(); ++p) {
+      if (records[p].size() > records[best].size()) best = p;
+    }
+    PlotPath(plots_dir / "path.png", floor_dir, map, records[best], prepared[best].name);
+  }
+  err << "sidechannel: median " << Quantile(errors, 0.5) << " m, p75 " << Quantile(errors, 0.75) << " m, hit@1 emloc "
+      << rate("emloc", 0, decisions) << " A2 " << rate("A2", 0, decisions) << " A3 " << rate("A3", 0, decisions) << "\n";
+  return 0;
+}
+
+}  // namespace emloc::eval
