@@ -62,6 +62,9 @@ constexpr double kHitRadiusM = 3.0;
 constexpr double kMinSegmentM = 2.0;
 constexpr int64_t kNsPerS = 1'000'000'000;
 const std::vector<size_t> kKs = {1, 5, 10};
+// A3's RBF width: the best of gamma 0.05 / 0.5 (/ 2) on site1/F3 (top-1 0.122 / 0.154), so the
+// baseline gets its best setting.
+constexpr double kSvmGamma = 0.5;
 
 constexpr const char* kUsage =
     "usage: emloc_eval sidechannel --floor DIR --json OUT [--plots DIR] [--max-test-paths N]\n"
@@ -73,7 +76,7 @@ constexpr const char* kUsage =
     "  eval_sidechannel.cc for every definition.\n"
     "  --plots DIR   writes error_cdf.png and path.png (one path's estimate vs ground truth)\n"
     "  --set keys: temper, wifi_scale, magnetic_scale, distance_scale_m, attach_sigma_m,\n"
-    "    init_yaw_sigma_rad, tau_eff, collapse_gap, inject_fraction, resample_fraction,\n"
+    "    init_yaw_sigma_rad, tau_eff, proposal_separation_m, collapse_gap, inject_fraction, resample_fraction,\n"
     "    jitter_scale, localised_sigma_m, svm_cell_m, svm_c, svm_gamma, no_magnetic (0/1)\n";
 
 int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "sidechannel", what); }
@@ -342,6 +345,7 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   options.num_particles = static_cast<int>(particles);
   options.seed = static_cast<uint32_t>(seed);
   lc::SvmRankingOptions svm_options;
+  svm_options.gamma = kSvmGamma;
   bool use_magnetic = true;
   for (const auto& [key, text] : overrides) {
     char* end = nullptr;
@@ -354,6 +358,7 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
     else if (key == "attach_sigma_m") options.attach_sigma_m = x;
     else if (key == "init_yaw_sigma_rad") options.init_yaw_sigma_rad = x;
     else if (key == "tau_eff") options.tau_eff = x;
+    else if (key == "proposal_separation_m") options.proposal_separation_m = x;
     else if (key == "collapse_gap") options.recovery.collapse_gap = x;
     else if (key == "inject_fraction") options.recovery.inject_fraction = x;
     else if (key == "resample_fraction") options.resample_fraction = x;

@@ -155,6 +155,7 @@ bool LocalizerOptions::Check(std::string* error) const {
   if (!(resample_fraction >= 0.0 && resample_fraction <= 1.0)) return Fail(error, "resample_fraction must be in [0, 1]");
   if (!non_negative(jitter_scale)) return Fail(error, "jitter_scale must be >= 0");
   if (!(tau_eff >= 0.0 && tau_eff <= 1.0)) return Fail(error, "tau_eff must be in [0, 1]");
+  if (!non_negative(proposal_separation_m)) return Fail(error, "proposal_separation_m must be >= 0");
   if (!positive(localised_sigma_m) || !(coarse_sigma_m >= localised_sigma_m)) {
     return Fail(error, "need 0 < localised_sigma_m <= coarse_sigma_m");
   }
@@ -610,17 +611,31 @@ LocalizerEstimate Localizer::Estimate(size_t top_k) const {
   e.covariance = cov;
   e.n_eff = NEff();
   e.mean_node_distance_m = dist;
-  // Node belief: weight per node.
-  std::unordered_map<uint32_t, double> belief;
-  for (const Particle& p : particles_) belief[p.node] += p.weight;
+  // Node belief: weight per node, then smoothed over each node's neighbours (NodeBelief).
+  std::unordered_map<uint32_t, double> own;
+  for (const Particle& p : particles_) own[p.node] += p.weight;
   std::vector<NodeBelief> nodes;
-  nodes.reserve(belief.size());
-  for (const auto& [n, w] : belief) nodes.push_back({n, w});
-  const size_t k = std::min(top_k, nodes.size());
-  std::partial_sort(nodes.begin(), nodes.begin() + static_cast<long>(k), nodes.end(), [](const NodeBelief& a, const NodeBelief& b) {
+  nodes.reserve(own.size());
+  for (const auto& [n, w] : own) {
+    double mass = w;
+    for (uint32_t m : map_.Neighbours(n)) {
+      const auto it = own.find(m);
+      if (it != own.end()) mass += it->second;
+    }
+    nodes.push_back({n, mass});
+  }
+  std::sort(nodes.begin(), nodes.end(), [](const NodeBelief& a, const NodeBelief& b) {
     return a.probability > b.probability || (a.probability == b.probability && a.node < b.node);
   });
-  nodes.resize(k);
+  std::vector<NodeBelief> picked;
+  const double sep2 = options_.proposal_separation_m * options_.proposal_separation_m;
+  for (const NodeBelief& b : nodes) {
+    if (picked.size() >= top_k) break;
+    bool clear = true;
+    for (const NodeBelief& q : picked) clear &= (map_.Position(q.node) - map_.Position(b.node)).squaredNorm() >= sep2;
+    if (clear) picked.push_back(b);
+  }
+  nodes = std::move(picked);
   e.top_nodes = std::move(nodes);
   // Status from the position spread (largest axis), N_eff, distance to the map, recovery state.
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(cov.topLeftCorner<2, 2>());

@@ -109,7 +109,7 @@ struct LocalizerOptions {
   uint32_t seed = 1;                   // random generator seed (init, resampling, injection)
   double init_position_sigma_m = 0.5;  // spread of a new particle around its node
   double init_yaw_sigma_rad = 0.5;     // spread around a known heading (uniform yaw without one)
-  double distance_scale_m = 1.0;       // s_d of the re-weighting e^(-d / s_d)
+  double distance_scale_m = 2.0;       // s_d of the re-weighting e^(-d / s_d) (eval_sidechannel.cc)
   double attach_sigma_m = 3.0;         // node-attachment pseudo-measurement sigma (<= 0: off)
   double min_yaw_process_sigma_rad = 0.02;  // added to every increment's yaw variance (drift)
   double wifi_scale = 1.0;             // s_wifi (nats per AP; sidechannel calibration)
@@ -119,6 +119,7 @@ struct LocalizerOptions {
   double resample_fraction = 0.5;      // resample when N_eff < this * N
   double jitter_scale = 0.5;           // regularisation of resampled copies (times the EKF sigma)
   double tau_eff = 0.3;                // policy: propose when N_eff > tau_eff * N
+  double proposal_separation_m = 2.0;  // proposed / top nodes lie at least this far apart (0: off)
   double localised_sigma_m = 3.0;      // status localised: position sigma (largest axis) below this
   double coarse_sigma_m = 10.0;        // status coarse below this, lost above
   double off_map_distance_m = 2.5;     // weighted mean distance to the node above this -> at most coarse
@@ -144,9 +145,12 @@ struct SideChannelObservation {
 enum class LocalizerStatus { kLocalised, kCoarse, kLost };
 const char* StatusName(LocalizerStatus status);  // "localised", "coarse", "lost"
 
+// Node belief: the weight of the particles at the node and at its neighbours (LocalizerMap
+// neighbour lists), so a mode spread over several nodes 1 m apart counts as one. The top nodes
+// are picked greedily by that mass, each at least proposal_separation_m from those before it.
 struct NodeBelief {
   uint32_t node = 0;
-  double probability = 0.0;  // sum of the weights of the node's particles
+  double probability = 0.0;  // weight of the particles at the node and its neighbours
 };
 
 struct LocalizerEstimate {

@@ -119,6 +119,13 @@ SvmRanking::SvmRanking(const LocalizerMap& map, const std::vector<SvmTrainingSam
     svm->setKernel(cv::ml::SVM::RBF);
     svm->setC(options.c);
     svm->setGamma(options.gamma);
+    // One cell against all others is heavily imbalanced; without class weights the SVMs learn
+    // "never this cell" and their decision values rank cells by bias alone.
+    int positives = 0;
+    for (size_t r = 0; r < rows.size(); ++r) positives += label[rows[r]] == static_cast<int>(c);
+    cv::Mat weights = (cv::Mat_<double>(2, 1) << 1.0,
+                       double(rows.size() - positives) / std::max(1, positives));  // labels -1, +1
+    svm->setClassWeights(weights);
     svm->setTermCriteria(cv::TermCriteria(cv::TermCriteria::MAX_ITER + cv::TermCriteria::EPS, 1000, 1e-3));
     svm->train(x, cv::ml::ROW_SAMPLE, y);
     // Orientation of the raw decision value: larger must mean "this cell".

@@ -9,7 +9,8 @@
 // a mapping trace, at its ground-truth position) is labelled with its cell, and cells with fewer
 // than `min_samples_per_cell` scans are dropped. One-vs-rest: one two-class SVM per cell, whose
 // decision value ranks the cells; a cell stands for the map node nearest to the centroid of its
-// training scans, so the top-k cells give k proposed nodes. (Travi-Navi classifies with one
+// training scans, so the top-k cells give k proposed nodes. Each SVM weighs its positive class
+// by (negatives / positives), so the imbalance of one cell against all does not dominate. (Travi-Navi classifies with one
 // multi-class SVM; one-vs-rest keeps a score per cell, which ranking needs.)
 
 #include <cstdint>
