@@ -17,8 +17,8 @@
 //  - proposal_hit.emloc.k: fraction of policy decisions (N_eff > tau_eff, covered scans) where
 //    one of the k proposed nodes lies within 3 m of ground truth; A2 and A3 at the same instants
 //    (proposal_hit), and A2 / A3 / EM-LOC over every covered scan (hit_all_scans).
-//  - kidnapping: each test path's first half spliced onto the second half of the next test path
-//    (another part of the floor); recovery_s = walking time after the splice until the error is
+//  - kidnapping: each test path's first half spliced onto the whole next test path (another
+//    part of the floor); recovery_s = walking time after the splice until the error is
 //    <= 3 m at two consecutive scans; only splices whose filter had converged before the splice.
 //  - wifi_outage: WiFi dropped for 30 s from 40 % of each path long enough (>= 30 s + 20 s after);
 //    covariance growth over the outage and the error within 20 s after WiFi returns.
@@ -518,7 +518,7 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
         << " scans, " << (converged_at ? "converged" : "never converged") << "\n";
   }
 
-  // Kidnapping: first half of path p spliced onto the second half of path p+1.
+  // Kidnapping: first half of path p spliced onto path p+1.
   std::vector<double> recovery_s;
   size_t splices = 0, not_recovered = 0;
   for (size_t p = 0; prepared.size() > 1 && p < prepared.size(); ++p) {
@@ -527,7 +527,7 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
     if (a.size() < 10 || b.size() < 10) continue;
     std::vector<Event> spliced(a.begin(), a.begin() + static_cast<long>(a.size() / 2));
     const int64_t splice_ns = spliced.back().stamp_ns + kNsPerS / 2;
-    const size_t b0 = b.size() / 2;
+    const size_t b0 = 0;  // all of the next path: ILC paths are short (~20-60 s)
     const int64_t shift = splice_ns - b[b0].stamp_ns;
     for (size_t i = b0; i < b.size(); ++i) {
       Event e = b[i];
