@@ -3,8 +3,9 @@
 // ILC site1/F3 nodes, magnetic segments of 21 samples). "Update" = one PDR step (Predict, with
 // hand-over and resampling checks) + one side-channel observation (Update: WiFi + magnetic
 // likelihoods of the particles' nodes, resampling, the recovery check that scores the scan against
-// all 10,000 nodes). The particles are re-spread uniformly before each timed update (worst case:
-// 2,000 distinct nodes), outside the timing.
+// all 10,000 nodes). BM_FilterUpdate re-spreads the particles uniformly before each timed update
+// (worst case: ~2,000 distinct nodes), BM_FilterUpdateConverged within 10 m of one place; both
+// outside the timing.
 // Run: build/bin/emloc_localizer_benchmark --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
 #include <random>
 
@@ -72,6 +73,31 @@ void BM_FilterUpdate(benchmark::State& state) {
 // Args: recovery check on/off; parts timed (1 predict, 2 side-channel update, 3 both).
 BENCHMARK(BM_FilterUpdate)->Args({1, 3})->Args({0, 3})->Args({0, 1})->Args({0, 2})
     ->ArgNames({"recovery", "parts"})->Unit(benchmark::kMillisecond);
+
+// The same update once the filter has converged: particles start within 10 m of the scan's place
+// (~300 nodes occupied), as on ILC paths after the first scans.
+void BM_FilterUpdateConverged(benchmark::State& state) {
+  static const Fixture f = Fixture::Make();
+  LocalizerOptions o;
+  o.num_particles = 2000;
+  o.recovery.enabled = state.range(0) != 0;
+  Localizer filter(f.map, o);
+  std::vector<double> prior(f.map.NumNodes(), 0.0);
+  for (uint32_t i = 0; i < f.map.NumNodes(); ++i) prior[i] = (f.map.Position(i) - Eigen::Vector2d(50, 50)).norm() < 10.0;
+  odometry::MotionIncrement step;
+  step.delta_position_m = {0.7, 0.0};
+  step.delta_heading_rad = 0.02;
+  step.covariance = Eigen::Vector3d(0.02, 0.01, 0.01).asDiagonal();
+  for (auto _ : state) {
+    state.PauseTiming();
+    filter.InitFromPrior(prior);
+    state.ResumeTiming();
+    filter.Predict(step);
+    filter.Update(f.observation);
+    benchmark::DoNotOptimize(filter.particles().data());
+  }
+}
+BENCHMARK(BM_FilterUpdateConverged)->Arg(1)->Arg(0)->ArgName("recovery")->Unit(benchmark::kMillisecond);
 
 void BM_Estimate(benchmark::State& state) {
   static const Fixture f = Fixture::Make();
