@@ -21,6 +21,8 @@ dds_free=(
   "$BIN/tests/sidechannel_ranking_test"
   "$BIN/tests/odometry_pdr_test"
   "$BIN/tests/eval_eval_ranking_test"
+  "$BIN/tests/localizer_localizer_test"
+  "$BIN/emloc_localizer_benchmark"
   "$BIN/emloc_map"
   "$BIN/emloc_eval"
 )
@@ -28,7 +30,8 @@ for exe in "${dds_free[@]}"; do
   if [ ! -x "$exe" ]; then
     echo "FAIL missing binary: $exe"; status=1; continue
   fi
-  if ldd "$exe" | grep -q 'libddsc'; then
+  # (ldd output captured first: with pipefail, grep -q closing the pipe early can fail ldd)
+  if [[ "$(ldd "$exe")" == *libddsc* ]]; then
     echo "FAIL links Cyclone DDS: $exe"; status=1
   else
     echo "ok   no DDS: $(basename "$exe")"
@@ -36,7 +39,7 @@ for exe in "${dds_free[@]}"; do
 done
 
 for must in "$LIB/libemloc_runtime.so" "$BIN/emloc_launch"; do
-  if ldd "$must" | grep -q 'libddsc'; then
+  if [[ "$(ldd "$must")" == *libddsc* ]]; then
     echo "ok   links DDS (as it should): $(basename "$must")"
   else
     echo "FAIL expected to link Cyclone DDS: $must"; status=1

@@ -26,3 +26,8 @@ emloc_add_test(eval/eval_ranking_test SOURCES eval_ranking_test.cc LIBS emloc::e
 target_sources(emloc_eval_cli PRIVATE eval_colocation.cc)
 emloc_add_test(eval/eval_colocation_test SOURCES eval_colocation_test.cc LIBS emloc::eval_cli)
 emloc_add_test(eval/eval_plot_test SOURCES eval_plot_test.cc LIBS emloc::eval_cli LABELS unit)
+
+# sidechannel: PDR + EM-LOC particle filter replay of the test paths, vs A2 and A3 (issue 5).
+target_sources(emloc_eval_cli PRIVATE eval_sidechannel.cc)
+target_link_libraries(emloc_eval_cli PRIVATE emloc::localizer emloc::sidechannel emloc::odometry)
+emloc_add_test(eval/eval_sidechannel_test SOURCES eval_sidechannel_test.cc LIBS emloc::eval_cli)
