@@ -86,7 +86,7 @@ bool WritePlotPng(const std::filesystem::path& path, const PlotOptions& options,
   if (!(y1 > y0)) y1 = y0 + 1.0;
 
   const int w = std::max(options.width, 200), h = std::max(options.height, 150);
-  const int left = 80, right = 20, top = 40, bottom = 60;
+  const int left = 80, right = 20, top = 58, bottom = 60;
   int pw = w - left - right, ph = h - top - bottom;
   if (options.equal_aspect) {
     const double scale = std::min(pw / (x1 - x0), ph / (y1 - y0));
@@ -115,7 +115,7 @@ bool WritePlotPng(const std::filesystem::path& path, const PlotOptions& options,
                 cv::LINE_AA);
   }
   cv::rectangle(img, px(x0, y1), px(x1, y0), black, 1);
-  cv::putText(img, options.title, cv::Point(left, 25), font, 0.6, black, 1, cv::LINE_AA);
+  cv::putText(img, options.title, cv::Point(left, 24), font, 0.6, black, 1, cv::LINE_AA);
   cv::putText(img, options.x_label, cv::Point(left + pw / 2 - 4 * static_cast<int>(options.x_label.size()), h - 15),
               font, 0.5, black, 1, cv::LINE_AA);
   cv::putText(img, options.y_label, cv::Point(5, top - 8), font, 0.5, black, 1, cv::LINE_AA);
