@@ -21,13 +21,10 @@ trap 'rm -rf "$TMP"' EXIT
 "$BIN/emloc_map" info "$TMP/synthetic.emloc"
 
 echo
-TEMPLE="$ROOT/../shared/data/middlebury/templeRing"
-if [ -d "$TEMPLE" ]; then
-  echo "== 3. Image-only mapping: 8 real Middlebury templeRing views -> COLMAP (CPU) -> map file."
-  mkdir -p "$TMP/temple"
-  for i in 13 15 17 19 21 23 25 27; do cp "$TEMPLE/templeR00$i.png" "$TMP/temple/"; done
-  "$BIN/emloc_map" build --images "$TMP/temple" --workspace "$TMP/ws" --out "$TMP/temple.emloc"
-  "$BIN/emloc_map" info "$TMP/temple.emloc"
-else
-  echo "== 3. (skipped) Image-only mapping needs ../shared/data/middlebury, which is not bundled."
-fi
+echo "== 3. Image-only mapping: 8 real Middlebury templeRing views (data/sample/templeRing)"
+echo "==    -> COLMAP (CPU) -> map file, then its summary (metric scale from two GT camera centres)."
+mkdir -p "$TMP/temple"
+cp data/sample/templeRing/*.png "$TMP/temple/"
+"$BIN/emloc_map" build --images "$TMP/temple" --workspace "$TMP/ws" --out "$TMP/temple.emloc" \
+  --max-features 4000 --scale known:templeR0013.png,templeR0015.png,0.15  # GT: 0.150 m apart
+"$BIN/emloc_map" info "$TMP/temple.emloc"
