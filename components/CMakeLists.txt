@@ -3,6 +3,7 @@
 # linking every component registered above.
 add_subdirectory(core)
 add_subdirectory(sidechannel)
+add_subdirectory(matcher)
 add_subdirectory(odometry)
 add_subdirectory(runtime)
 add_subdirectory(sensing)

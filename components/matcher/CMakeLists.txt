@@ -1,0 +1,15 @@
+# emloc::matcher: query images (guarded decoding), SIFT query features in COLMAP's descriptor
+# convention, per-node FLANN matching with an LRU cache, PnP RANSAC + refinement + covariance, and
+# the node-selection baselines (issue 6). OpenCV (features2d, flann, calib3d), Eigen; no DDS.
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs features2d flann calib3d)
+
+emloc_add_library(matcher
+  SOURCES features.cc image_input.cc localize.cc node_matcher.cc pose_estimator.cc
+  PUBLIC_LIBS emloc::core ${OpenCV_LIBS})
+target_include_directories(emloc_matcher SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+
+emloc_add_test(matcher/image_input_test SOURCES image_input_test.cc LIBS emloc::matcher LABELS unit)
+emloc_add_test(matcher/pose_estimator_test SOURCES pose_estimator_test.cc LIBS emloc::matcher
+  LABELS unit)
+emloc_add_test(matcher/node_matcher_test SOURCES node_matcher_test.cc LIBS emloc::matcher
+  LABELS unit)

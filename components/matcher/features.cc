@@ -1,0 +1,78 @@
+#include "components/matcher/features.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+#include <opencv2/features2d.hpp>
+#include <opencv2/imgproc.hpp>
+
+namespace emloc::matcher {
+
+bool FeatureExtractorOptions::Check(std::string* error) const {
+  auto fail = [&](const std::string& what) {
+    if (error) *error = what;
+    return false;
+  };
+  if (max_image_size < 32) return fail("max_image_size must be >= 32");
+  if (max_num_features < 1) return fail("max_num_features must be >= 1");
+  if (!(contrast_threshold > 0.0)) return fail("contrast_threshold must be > 0");
+  if (!(edge_threshold > 0.0)) return fail("edge_threshold must be > 0");
+  return true;
+}
+
+core::SiftDescriptor ColmapDescriptor(const float* d, size_t size) {
+  if (size != core::kSiftDescriptorSize) {
+    throw std::invalid_argument("ColmapDescriptor: descriptor size " + std::to_string(size) +
+                                " != 128");
+  }
+  double l1 = 0.0;
+  for (size_t i = 0; i < size; ++i) l1 += std::abs(d[i]);
+  core::SiftDescriptor out{};
+  if (l1 <= 0.0) return out;
+  for (size_t i = 0; i < size; ++i) {
+    // L1-root, then COLMAP's FeatureDescriptorsToUnsignedByte: round(512 x), clamp to 255.
+    const double root = std::sqrt(std::abs(d[i]) / l1);
+    out[i] = static_cast<uint8_t>(std::min(255.0, std::round(512.0 * root)));
+  }
+  return out;
+}
+
+QueryFeatures ExtractFeatures(const cv::Mat& gray, const FeatureExtractorOptions& options) {
+  std::string why;
+  if (!options.Check(&why)) throw std::invalid_argument("FeatureExtractorOptions: " + why);
+  if (gray.empty() || gray.type() != CV_8UC1) {
+    throw std::invalid_argument("ExtractFeatures: needs a non-empty 8-bit single-channel image");
+  }
+  QueryFeatures features;
+  features.image_width = gray.cols;
+  features.image_height = gray.rows;
+  cv::Mat image = gray;
+  const int longer = std::max(gray.cols, gray.rows);
+  if (longer > options.max_image_size) {
+    features.scale = static_cast<double>(options.max_image_size) / longer;
+    cv::resize(gray, image, cv::Size(), features.scale, features.scale, cv::INTER_AREA);
+  }
+  cv::Ptr<cv::SIFT> sift = cv::SIFT::create(options.max_num_features, 3, options.contrast_threshold,
+                                            options.edge_threshold, 1.6);
+  std::vector<cv::KeyPoint> keypoints;
+  cv::Mat descriptors;
+  sift->detectAndCompute(image, cv::noArray(), keypoints, descriptors);
+  // OpenCV may return a few more than nfeatures (ties in response); keep the bound strict.
+  if (static_cast<int>(keypoints.size()) > options.max_num_features) {
+    keypoints.resize(options.max_num_features);
+    descriptors = descriptors.rowRange(0, options.max_num_features).clone();
+  }
+  features.keypoints.reserve(keypoints.size());
+  features.descriptors.create(static_cast<int>(keypoints.size()), 128, CV_8U);
+  for (size_t i = 0; i < keypoints.size(); ++i) {
+    // OpenCV puts the top-left pixel centre at (0, 0), COLMAP at (0.5, 0.5).
+    features.keypoints.emplace_back((keypoints[i].pt.x + 0.5) / features.scale,
+                                    (keypoints[i].pt.y + 0.5) / features.scale);
+    const core::SiftDescriptor d = ColmapDescriptor(descriptors.ptr<float>(static_cast<int>(i)));
+    std::copy(d.begin(), d.end(), features.descriptors.ptr<uint8_t>(static_cast<int>(i)));
+  }
+  return features;
+}
+
+}  // namespace emloc::matcher
