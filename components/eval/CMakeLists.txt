@@ -17,3 +17,8 @@ emloc_add_test(eval/eval_pdr_test SOURCES eval_pdr_test.cc LIBS emloc::eval_cli)
 target_sources(emloc_eval_cli PRIVATE eval_ranking.cc)
 target_link_libraries(emloc_eval_cli PRIVATE emloc::sidechannel)
 emloc_add_test(eval/eval_ranking_test SOURCES eval_ranking_test.cc LIBS emloc::eval_cli)
+
+# visual: the pose matcher on real images, k = 1 / exhaustive / negatives / COLMAP (issue 6).
+target_sources(emloc_eval_cli PRIVATE eval_visual.cc)
+target_link_libraries(emloc_eval_cli PRIVATE emloc::matcher emloc::mapping)
+emloc_add_test(eval/eval_visual_test SOURCES eval_visual_test.cc LIBS emloc::eval_cli)

@@ -9,11 +9,13 @@ namespace emloc::eval {
 // (Add one declaration and one table row per subcommand.)
 int RunPdrEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
+int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 
 const std::vector<EvalCommand>& EvalCommands() {
   static const std::vector<EvalCommand> commands = {
       {"pdr", "calibrate PDR (step length, heading offset) on map paths, score test paths", RunPdrEval},
       {"ranking", "rank radio-graph nodes per WiFi scan by WiFi, magnetic, product (A2)", RunRankingEval},
+      {"visual", "pose matcher on real images: k = 1, exhaustive, negatives, vs COLMAP", RunVisualEval},
   };
   return commands;
 }
