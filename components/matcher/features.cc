@@ -9,6 +9,13 @@
 
 namespace emloc::matcher {
 
+namespace {
+
+// OpenCV SIFT keypoint coordinate -> COLMAP convention, in pixels of the extraction image.
+constexpr double kOpenCvToColmapPx = 0.25;
+
+}  // namespace
+
 bool FeatureExtractorOptions::Check(std::string* error) const {
   auto fail = [&](const std::string& what) {
     if (error) *error = what;
@@ -66,9 +73,11 @@ QueryFeatures ExtractFeatures(const cv::Mat& gray, const FeatureExtractorOptions
   features.keypoints.reserve(keypoints.size());
   features.descriptors.create(static_cast<int>(keypoints.size()), 128, CV_8U);
   for (size_t i = 0; i < keypoints.size(); ++i) {
-    // OpenCV puts the top-left pixel centre at (0, 0), COLMAP at (0.5, 0.5).
-    features.keypoints.emplace_back((keypoints[i].pt.x + 0.5) / features.scale,
-                                    (keypoints[i].pt.y + 0.5) / features.scale);
+    // OpenCV puts the top-left pixel centre at (0, 0), COLMAP at (0.5, 0.5); OpenCV's SIFT also
+    // maps keypoints from its 2x upsampled first octave back by halving, which shifts them by
+    // +0.25 px. Measured against COLMAP's keypoints of the same image (features_test): +0.25.
+    features.keypoints.emplace_back((keypoints[i].pt.x + kOpenCvToColmapPx) / features.scale,
+                                    (keypoints[i].pt.y + kOpenCvToColmapPx) / features.scale);
     const core::SiftDescriptor d = ColmapDescriptor(descriptors.ptr<float>(static_cast<int>(i)));
     std::copy(d.begin(), d.end(), features.descriptors.ptr<uint8_t>(static_cast<int>(i)));
   }

@@ -12,7 +12,9 @@
 // the same image.
 //
 // Keypoint coordinates are in pixels of the original image in COLMAP's convention (the centre of
-// the top-left pixel is (0.5, 0.5)), so they project with core::Camera directly.
+// the top-left pixel is (0.5, 0.5)), so they project with core::Camera directly. Measured on
+// templeRing (features_test): co-located keypoints of the two extractors agree to < 0.01 px median
+// and their descriptors are 45 apart (L2, uint8 units) against 440 for unrelated ones.
 
 #include <cstdint>
 #include <string>
