@@ -51,6 +51,7 @@ constexpr const char* kUsage =
     "usage: emloc_eval visual --map MAP --queries DIR [--reference MODEL|PAR.txt] --json OUT\n"
     "                         [--every N] [--max-queries N] [--colmap-workspace WS]\n"
     "                         [--leave-one-out] [--exhaustive both|nodes|global|none]\n"
+    "                         [--exhaustive-every N]\n"
     "                         [--solver epnp|ap3p|p3p|usac] [--min-inliers N]\n"
     "                         [--min-inlier-ratio X] [--max-features N] [--contrast-threshold X]\n"
     "                         [--correct-rotation-deg D] [--correct-translation-frac F]\n"
@@ -67,6 +68,7 @@ constexpr const char* kUsage =
     "  --leave-one-out            queries are the map's own images; each query's node and the\n"
     "                             points only it sees are removed from the map for that query\n"
     "  --exhaustive M             both (default), nodes, global or none\n"
+    "  --exhaustive-every N       the exhaustive baselines on every N-th query only (default 1)\n"
     "  --solver S                 PnP RANSAC solver (default epnp)\n"
     "  --min-inliers N            success threshold (default 8, the paper)\n"
     "  --min-inlier-ratio X       success also needs inliers/correspondences >= X (default 0)\n"
@@ -440,7 +442,7 @@ struct Rule {
 int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   fs::path map_path, query_dir, reference_path, json_path, colmap_ws, colmap_out;
   std::string colmap = "colmap", exhaustive = "both";
-  uint64_t every = 1, max_queries = 0, neighbours_per_query = 5;
+  uint64_t every = 1, max_queries = 0, neighbours_per_query = 5, exhaustive_every = 1;
   bool leave_one_out = false;
   matcher::PoseEstimatorOptions pose_options;
   matcher::FeatureExtractorOptions feature_options;
@@ -496,7 +498,7 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       if (!s) return Usage(err, "--solver must be epnp, ap3p, p3p or usac, got \"" + v + "\"");
       pose_options.solver = *s;
     } else if (a == "--every" || a == "--max-queries" || a == "--min-inliers" ||
-               a == "--max-features" || a == "--colmap-neighbours") {
+               a == "--max-features" || a == "--colmap-neighbours" || a == "--exhaustive-every") {
       if (!need("a count")) return 2;
       if (!ParseUint(v, &n) || (a != "--max-queries" && n == 0)) {
         return Usage(err, a + " needs a positive integer, got \"" + v + "\"");
@@ -506,6 +508,7 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       if (a == "--min-inliers") pose_options.min_inliers = static_cast<int>(n);
       if (a == "--max-features") feature_options.max_num_features = static_cast<int>(n);
       if (a == "--colmap-neighbours") neighbours_per_query = n;
+      if (a == "--exhaustive-every") exhaustive_every = n;
     } else if (a == "--min-inlier-ratio" || a == "--contrast-threshold" ||
                a == "--correct-rotation-deg" || a == "--correct-translation-frac") {
       if (!need("a number")) return 2;
@@ -734,12 +737,13 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
     Score(matcher::LocalizeAgainstNodes(*nm, features, {nearest->node_id}, camera, raw_options),
           alignment, ref_pose, bounds, &q.k1);
     apply_rule(&q.k1);
-    if (exhaustive == "both" || exhaustive == "nodes") {
+    const bool run_exhaustive = qi % exhaustive_every == 0;
+    if (run_exhaustive && (exhaustive == "both" || exhaustive == "nodes")) {
       Score(matcher::LocalizeAgainstNodes(*nm, features, matcher::AllNodeIds(*m), camera, raw_options),
             alignment, ref_pose, bounds, &q.nodes);
       apply_rule(&q.nodes);
     }
-    if (exhaustive == "both" || exhaustive == "global") {
+    if (run_exhaustive && (exhaustive == "both" || exhaustive == "global")) {
       Score(matcher::LocalizeGlobal(*nm, features, camera, raw_options), alignment, ref_pose, bounds,
             &q.global);
       apply_rule(&q.global);
@@ -786,12 +790,18 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   auto ratio_of = [](const std::vector<double>& a, const std::vector<double>& b) {
     return Median(a) / Median(b);
   };
-  std::vector<double> k1_match_ransac, nodes_match_ransac, global_match_ransac;
+  std::vector<double> nodes_match_ransac, global_match_ransac, k1_paired, k1_paired_global;
   for (const QueryRecord& q : records) {
     if (!q.rejected.empty()) continue;
-    k1_match_ransac.push_back(q.k1.match_ms + q.k1.ransac_ms);
-    if (q.nodes.ran) nodes_match_ransac.push_back(q.nodes.match_ms + q.nodes.ransac_ms);
-    if (q.global.ran) global_match_ransac.push_back(q.global.match_ms + q.global.ransac_ms);
+    // Ratios on the same queries (the exhaustive baselines may run on a subset).
+    if (q.nodes.ran) {
+      nodes_match_ransac.push_back(q.nodes.match_ms + q.nodes.ransac_ms);
+      k1_paired.push_back(q.k1.match_ms + q.k1.ransac_ms);
+    }
+    if (q.global.ran) {
+      global_match_ransac.push_back(q.global.match_ms + q.global.ransac_ms);
+      k1_paired_global.push_back(q.k1.match_ms + q.k1.ransac_ms);
+    }
   }
 
   // Acceptance rules for the negatives: share of negatives accepted vs k = 1 correct rate.
@@ -869,10 +879,10 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
     << "  \"exhaustive_global\": " << (global.queries ? SummaryJson(global, extract, extent, "  ") : "null")
     << ",\n"
     << "  \"speedup_match_ransac_k1_vs_exhaustive\": "
-    << JsonNumber(nodes_match_ransac.empty() ? std::nan("") : ratio_of(nodes_match_ransac, k1_match_ransac))
+    << JsonNumber(nodes_match_ransac.empty() ? std::nan("") : ratio_of(nodes_match_ransac, k1_paired))
     << ",\n"
     << "  \"speedup_match_ransac_k1_vs_exhaustive_global\": "
-    << JsonNumber(global_match_ransac.empty() ? std::nan("") : ratio_of(global_match_ransac, k1_match_ransac))
+    << JsonNumber(global_match_ransac.empty() ? std::nan("") : ratio_of(global_match_ransac, k1_paired_global))
     << ",\n"
     << "  \"negatives\": {\"queries\": " << negative.queries << ", \"accepted_rate\": "
     << Rate(negative.success, negative.queries) << ", \"median_inliers\": " << JsonNumber(Median(negative.inliers))
