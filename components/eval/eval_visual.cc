@@ -51,7 +51,7 @@ constexpr const char* kUsage =
     "usage: emloc_eval visual --map MAP --queries DIR [--reference MODEL|PAR.txt] --json OUT\n"
     "                         [--every N] [--max-queries N] [--colmap-workspace WS]\n"
     "                         [--leave-one-out] [--exhaustive both|nodes|global|none]\n"
-    "                         [--exhaustive-every N]\n"
+    "                         [--exhaustive-every N] [--colmap-every N]\n"
     "                         [--solver epnp|ap3p|p3p|usac] [--min-inliers N]\n"
     "                         [--min-inlier-ratio X] [--max-features N] [--contrast-threshold X]\n"
     "                         [--correct-rotation-deg D] [--correct-translation-frac F]\n"
@@ -81,6 +81,7 @@ constexpr const char* kUsage =
     "                             registration of the same queries for comparison\n"
     "  --colmap-neighbours N      map images matched per query by COLMAP (default 5, nearest by\n"
     "                             reference pose)\n"
+    "  --colmap-every N           COLMAP registers every N-th query only (default 1)\n"
     "  --colmap-out DIR           COLMAP comparison work folder (default OUT.colmap_ws)\n"
     "  --colmap PATH              colmap executable (default colmap)\n";
 
@@ -442,7 +443,7 @@ struct Rule {
 int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   fs::path map_path, query_dir, reference_path, json_path, colmap_ws, colmap_out;
   std::string colmap = "colmap", exhaustive = "both";
-  uint64_t every = 1, max_queries = 0, neighbours_per_query = 5, exhaustive_every = 1;
+  uint64_t every = 1, max_queries = 0, neighbours_per_query = 5, exhaustive_every = 1, colmap_every = 1;
   bool leave_one_out = false;
   matcher::PoseEstimatorOptions pose_options;
   matcher::FeatureExtractorOptions feature_options;
@@ -498,7 +499,8 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       if (!s) return Usage(err, "--solver must be epnp, ap3p, p3p or usac, got \"" + v + "\"");
       pose_options.solver = *s;
     } else if (a == "--every" || a == "--max-queries" || a == "--min-inliers" ||
-               a == "--max-features" || a == "--colmap-neighbours" || a == "--exhaustive-every") {
+               a == "--max-features" || a == "--colmap-neighbours" || a == "--exhaustive-every" ||
+               a == "--colmap-every") {
       if (!need("a count")) return 2;
       if (!ParseUint(v, &n) || (a != "--max-queries" && n == 0)) {
         return Usage(err, a + " needs a positive integer, got \"" + v + "\"");
@@ -509,6 +511,7 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       if (a == "--max-features") feature_options.max_num_features = static_cast<int>(n);
       if (a == "--colmap-neighbours") neighbours_per_query = n;
       if (a == "--exhaustive-every") exhaustive_every = n;
+      if (a == "--colmap-every") colmap_every = n;
     } else if (a == "--min-inlier-ratio" || a == "--contrast-threshold" ||
                a == "--correct-rotation-deg" || a == "--correct-translation-frac") {
       if (!need("a number")) return 2;
@@ -632,6 +635,8 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   };
   const std::optional<core::Sim3d> ref_from_map = align_without("");
   double alignment_rms = std::nan("");
+  // Rotation error of the map's own nodes after the alignment: the floor under any query's error.
+  std::vector<double> node_rotation_errors;
   if (ref_from_map) {
     double sum = 0.0;
     size_t count = 0;
@@ -642,6 +647,12 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       ++count;
     }
     alignment_rms = std::sqrt(sum / std::max<size_t>(1, count));
+    for (const core::Node& n : map.nodes) {
+      const auto it = reference.find(n.image_name);
+      if (it == reference.end()) continue;
+      const core::Rigid3d aligned = ref_from_map->TransformPose(n.world_from_camera);
+      node_rotation_errors.push_back(aligned.rotation.angularDistance(it->second.rotation) * 180.0 / M_PI);
+    }
   }
   // Nodes in walk order with their reference centres.
   std::vector<const core::Node*> walk;
@@ -839,7 +850,9 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   ColmapComparison colmap_result;
   if (!colmap_ws.empty()) {
     if (colmap_out.empty()) colmap_out = json_path.string() + ".colmap_ws";
-    colmap_result = RunColmap(colmap_ws, colmap_out, colmap, records, reference, colmap_neighbours,
+    std::vector<QueryRecord> subset;
+    for (size_t i = 0; i < records.size(); i += colmap_every) subset.push_back(records[i]);
+    colmap_result = RunColmap(colmap_ws, colmap_out, colmap, subset, reference, colmap_neighbours,
                               feature_options.max_num_features, feature_options.contrast_threshold / 6.0, bounds, query_dir, err);
     if (!colmap_result.error.empty()) err << "visual: colmap comparison: " << colmap_result.error << "\n";
   }
@@ -857,6 +870,7 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
     << ", \"min_inlier_ratio\": " << JsonNumber(pose_options.min_inlier_ratio) << "},\n"
     << "  \"walk_extent\": " << JsonNumber(extent) << ",\n"
     << "  \"alignment_rms\": " << JsonNumber(alignment_rms) << ",\n"
+    << "  \"map_node_median_rotation_error_deg\": " << JsonNumber(Median(node_rotation_errors)) << ",\n"
     << "  \"correct_bounds\": {\"rotation_deg\": " << JsonNumber(bounds.rotation_deg)
     << ", \"translation\": " << JsonNumber(bounds.translation) << ", \"translation_frac_extent\": "
     << JsonNumber(translation_frac) << ", \"loose_rotation_deg\": " << JsonNumber(bounds.loose_rotation_deg)
