@@ -22,3 +22,9 @@ emloc_add_test(eval/eval_ranking_test SOURCES eval_ranking_test.cc LIBS emloc::e
 target_sources(emloc_eval_cli PRIVATE eval_visual.cc)
 target_link_libraries(emloc_eval_cli PRIVATE emloc::matcher emloc::mapping)
 emloc_add_test(eval/eval_visual_test SOURCES eval_visual_test.cc LIBS emloc::eval_cli)
+# End-to-end on 11 real templeRing views with the colmap binary (map build + COLMAP registration).
+emloc_add_test(eval/eval_visual_colmap_test SOURCES eval_visual_colmap_test.cc
+  LIBS emloc::eval_cli LABELS colmap TIMEOUT 600)
+if(TARGET eval_eval_visual_colmap_test)
+  add_dependencies(eval_eval_visual_colmap_test emloc_map)
+endif()
