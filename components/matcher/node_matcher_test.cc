@@ -125,6 +125,30 @@ TEST(NodeMatcherTest, CacheStaysWithinItsMemoryBound) {
   EXPECT_EQ(stats.cache_misses, 0u);
 }
 
+TEST(NodeMatcherTest, EvictsTheLeastRecentlyUsedNode) {
+  const core::Map map = SmallMap();
+  const QueryFeatures query = QueryFromNode(map, map.nodes[0], 10);
+  const uint32_t a = map.nodes[1].node_id, b = map.nodes[2].node_id, c = map.nodes[3].node_id;
+  auto bytes_of = [&](uint32_t id) {
+    NodeMatcher m(map, {});
+    m.Match(query, {id});
+    return m.cached_bytes();
+  };
+  NodeMatcherOptions options;
+  options.cache_bytes = bytes_of(a) + std::max(bytes_of(b), bytes_of(c));
+  NodeMatcher matcher(map, options);
+  MatchStats stats;
+  for (uint32_t id : {a, b, a, c}) matcher.Match(query, {id}, &stats);
+  EXPECT_EQ(matcher.cached_nodes(), 2u);
+  EXPECT_LE(matcher.cached_bytes(), options.cache_bytes);
+  matcher.Match(query, {a}, &stats);  // recently used: kept
+  EXPECT_EQ(stats.cache_hits, 1u);
+  matcher.Match(query, {c}, &stats);  // just built: kept
+  EXPECT_EQ(stats.cache_hits, 1u);
+  matcher.Match(query, {b}, &stats);  // least recently used: was evicted
+  EXPECT_EQ(stats.cache_misses, 1u);
+}
+
 TEST(NodeMatcherTest, RejectsUnknownNodesAndBadOptions) {
   const core::Map map = SmallMap();
   NodeMatcher matcher(map, {});
