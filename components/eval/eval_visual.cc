@@ -37,7 +37,9 @@
 #include "components/matcher/features.h"
 #include "components/matcher/image_input.h"
 #include "components/matcher/localize.h"
+#include "mapping/colmap_database.h"
 #include "mapping/colmap_driver.h"
+#include "mapping/graph_builder.h"
 #include "mapping/colmap_model.h"
 
 namespace emloc::eval {
@@ -56,6 +58,7 @@ constexpr const char* kUsage =
     "                         [--min-inlier-ratio X] [--max-features N] [--contrast-threshold X]\n"
     "                         [--correct-rotation-deg D] [--correct-translation-frac F]\n"
     "                         [--colmap-neighbours N] [--colmap-out DIR] [--colmap PATH]\n"
+    "                         [--map-from-model MODEL --map-database DB [--map-every N]]\n"
     "  Localises query images against an EM-LOC map with the pose matcher: k = 1 (the true\n"
     "  nearest node by reference pose), exhaustive (every node, and one global index) and\n"
     "  negatives (one node far away on the walk); optionally the same queries through COLMAP.\n"
@@ -83,7 +86,10 @@ constexpr const char* kUsage =
     "                             reference pose)\n"
     "  --colmap-every N           COLMAP registers every N-th query only (default 1)\n"
     "  --colmap-out DIR           COLMAP comparison work folder (default OUT.colmap_ws)\n"
-    "  --colmap PATH              colmap executable (default colmap)\n";
+    "  --colmap PATH              colmap executable (default colmap)\n"
+    "  --map-from-model MODEL     instead of --map: a map from every N-th image (--map-every,\n"
+    "                             default 2) of a COLMAP model with the descriptors of DB\n"
+    "  --map-database DB          (--map-database, extracted with the model's SIFT settings)\n";
 
 int Usage(std::ostream& err, const std::string& what) { return UsageError(err, "visual", what); }
 
@@ -433,6 +439,90 @@ ColmapComparison RunColmap(const fs::path& map_ws, const fs::path& work, const s
   return c;
 }
 
+// A map from an existing COLMAP model restricted to every `every`-th of its images (by name) with
+// descriptors from a database that holds those images' features: used when a reconstruction of all
+// frames exists (the corridor reference) and a database extracted the map frames with the same
+// SIFT settings. COLMAP's CPU SIFT is deterministic, so keypoint row i of the database is point2D
+// i of the model; this is checked (every point2D within 0.01 px of its keypoint) and the map is
+// refused otherwise. The points keep the model's positions (triangulated with all its images).
+std::optional<core::Map> MapFromModel(const fs::path& model_dir, const fs::path& database_path,
+                                      uint64_t every, std::string* summary, std::string* error) {
+  auto models = mapping::ReadColmapModels(model_dir, error);
+  if (!models) return std::nullopt;
+  mapping::ColmapModel model = models->front();
+  for (const auto& m : *models) {
+    if (m.images.size() > model.images.size()) model = m;
+  }
+  mapping::ColmapDatabase database;
+  if (!database.Open(database_path, error)) return std::nullopt;
+  const auto db_images = database.ReadImages(error);
+  if (!db_images) return std::nullopt;
+  std::map<std::string, mapping::ColmapDatabaseImage> db_by_leaf;
+  for (const auto& image : *db_images) db_by_leaf[fs::path(image.name).filename().string()] = image;
+  std::vector<std::pair<std::string, uint32_t>> by_name;
+  for (const auto& [id, image] : model.images) by_name.emplace_back(fs::path(image.name).filename().string(), id);
+  std::sort(by_name.begin(), by_name.end());
+  mapping::ColmapModel kept;
+  kept.name = model.name;
+  kept.cameras = model.cameras;
+  std::map<uint32_t, uint32_t> new_id;  // model image id -> database image id
+  double worst = 0.0;
+  for (size_t i = 0; i < by_name.size(); i += every) {
+    const auto db = db_by_leaf.find(by_name[i].first);
+    if (db == db_by_leaf.end()) {
+      *error = database_path.string() + ": no image " + by_name[i].first;
+      return std::nullopt;
+    }
+    mapping::ColmapImage image = model.images.at(by_name[i].second);
+    const auto keypoints = database.ReadKeypoints(db->second.image_id, error);
+    if (!keypoints) return std::nullopt;
+    if (keypoints->rows != image.points2d.size()) {
+      *error = by_name[i].first + ": database has " + std::to_string(keypoints->rows) +
+               " keypoints, the model " + std::to_string(image.points2d.size()) +
+               " points2D (different SIFT settings?)";
+      return std::nullopt;
+    }
+    for (size_t k = 0; k < image.points2d.size(); ++k) {
+      const Eigen::Vector2d xy(keypoints->data[k * keypoints->cols], keypoints->data[k * keypoints->cols + 1]);
+      worst = std::max(worst, (xy - image.points2d[k].xy).norm());
+    }
+    new_id[image.image_id] = db->second.image_id;
+    image.image_id = db->second.image_id;
+    image.name = db->second.name;
+    kept.images[image.image_id] = image;
+  }
+  if (worst > 0.01) {
+    *error = "database keypoints differ from the model's points2D by up to " + std::to_string(worst) + " px";
+    return std::nullopt;
+  }
+  for (auto [id, point] : model.points3d) {
+    std::vector<mapping::ColmapTrackElement> track;
+    for (const auto& t : point.track) {
+      const auto it = new_id.find(t.image_id);
+      if (it != new_id.end()) track.push_back({it->second, t.point2d_idx});
+    }
+    if (track.empty()) continue;
+    point.track = track;
+    kept.points3d[id] = point;
+  }
+  if (!mapping::ValidateColmapModel(kept, error)) return std::nullopt;
+  mapping::PointDescriptorStats stats;
+  auto descriptors = mapping::ComputePointDescriptors(kept, database, error, &stats);
+  if (!descriptors) return std::nullopt;
+  mapping::GraphBuildInput input;
+  input.models.push_back(kept);
+  input.descriptors.push_back(std::move(descriptors));
+  mapping::GraphBuilderOptions options;
+  options.command = "emloc_eval visual --map-from-model " + model_dir.string();
+  auto map = mapping::BuildGraph(input, options, error);
+  if (map) {
+    *summary = std::to_string(kept.images.size()) + " of " + std::to_string(model.images.size()) +
+               " model images (every " + std::to_string(every) + "), " + std::to_string(kept.points3d.size()) +
+               " points; keypoints identical to the model's (max " + std::to_string(worst) + " px)";
+  }
+  return map;
+}
+
 struct Rule {
   int min_inliers;
   double min_ratio;
@@ -441,9 +531,9 @@ struct Rule {
 }  // namespace
 
 int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
-  fs::path map_path, query_dir, reference_path, json_path, colmap_ws, colmap_out;
+  fs::path map_path, map_model, map_database, query_dir, reference_path, json_path, colmap_ws, colmap_out;
   std::string colmap = "colmap", exhaustive = "both";
-  uint64_t every = 1, max_queries = 0, neighbours_per_query = 5, exhaustive_every = 1, colmap_every = 1;
+  uint64_t every = 1, max_queries = 0, neighbours_per_query = 5, exhaustive_every = 1, colmap_every = 1, map_every = 2;
   bool leave_one_out = false;
   matcher::PoseEstimatorOptions pose_options;
   matcher::FeatureExtractorOptions feature_options;
@@ -479,6 +569,12 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
     } else if (a == "--colmap-workspace") {
       if (!need("a folder")) return 2;
       colmap_ws = v;
+    } else if (a == "--map-from-model") {
+      if (!need("a model folder")) return 2;
+      map_model = v;
+    } else if (a == "--map-database") {
+      if (!need("a database")) return 2;
+      map_database = v;
     } else if (a == "--colmap-out") {
       if (!need("a folder")) return 2;
       colmap_out = v;
@@ -500,7 +596,7 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       pose_options.solver = *s;
     } else if (a == "--every" || a == "--max-queries" || a == "--min-inliers" ||
                a == "--max-features" || a == "--colmap-neighbours" || a == "--exhaustive-every" ||
-               a == "--colmap-every") {
+               a == "--colmap-every" || a == "--map-every") {
       if (!need("a count")) return 2;
       if (!ParseUint(v, &n) || (a != "--max-queries" && n == 0)) {
         return Usage(err, a + " needs a positive integer, got \"" + v + "\"");
@@ -512,6 +608,7 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       if (a == "--colmap-neighbours") neighbours_per_query = n;
       if (a == "--exhaustive-every") exhaustive_every = n;
       if (a == "--colmap-every") colmap_every = n;
+      if (a == "--map-every") map_every = n;
     } else if (a == "--min-inlier-ratio" || a == "--contrast-threshold" ||
                a == "--correct-rotation-deg" || a == "--correct-translation-frac") {
       if (!need("a number")) return 2;
@@ -524,7 +621,8 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       return Usage(err, "unknown option " + a);
     }
   }
-  if (map_path.empty()) return Usage(err, "--map is required");
+  if (map_path.empty() == map_model.empty()) return Usage(err, "--map (or --map-from-model) is required");
+  if (!map_model.empty() && map_database.empty()) return Usage(err, "--map-from-model needs --map-database");
   if (query_dir.empty()) return Usage(err, "--queries is required");
   if (json_path.empty()) return Usage(err, "--json is required");
   std::string error;
@@ -535,8 +633,21 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   }
   if (!fs::is_directory(query_dir)) return Usage(err, "--queries: not a folder: " + query_dir.string());
 
-  err << "visual: reading " << map_path << "\n";
-  std::optional<core::Map> full_map = core::ReadMap(map_path, &error);
+  std::optional<core::Map> full_map;
+  std::string map_source = "file";
+  if (!map_model.empty()) {
+    err << "visual: building the map from " << map_model << " and " << map_database << "\n";
+    std::string summary;
+    full_map = MapFromModel(map_model, map_database, map_every, &summary, &error);
+    if (full_map) {
+      err << "visual: map: " << summary << "\n";
+      map_source = "model " + map_model.string() + " + database " + map_database.string() + ": " + summary;
+      map_path = map_model;
+    }
+  } else {
+    err << "visual: reading " << map_path << "\n";
+    full_map = core::ReadMap(map_path, &error);
+  }
   if (!full_map) {
     err << "emloc_eval: error: visual: " << error << "\n";
     return 1;
@@ -860,6 +971,7 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   std::ostringstream j;
   j << "{\n"
     << "  \"map\": " << JsonString(map_path.string()) << ",\n"
+    << "  \"map_source\": " << JsonString(map_source) << ",\n"
     << "  \"queries_dir\": " << JsonString(query_dir.string()) << ",\n"
     << "  \"reference\": " << JsonString(reference_path.string()) << ",\n"
     << "  \"leave_one_out\": " << (leave_one_out ? "true" : "false") << ",\n"

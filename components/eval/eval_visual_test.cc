@@ -29,7 +29,7 @@ TEST(EvalVisualTest, HelpAndUsageErrors) {
   EXPECT_EQ(RunVisual({"--help"}, &out, &err), 0);
   EXPECT_NE(out.find("usage: emloc_eval visual"), std::string::npos);
   EXPECT_EQ(RunVisual({"--queries", "/tmp", "--json", "/tmp/x.json"}, &out, &err), 2);
-  EXPECT_NE(err.find("--map is required"), std::string::npos) << err;
+  EXPECT_NE(err.find("--map (or --map-from-model) is required"), std::string::npos) << err;
   EXPECT_EQ(RunVisual({"--map", "m", "--queries", "/tmp", "--json", "x", "--solver", "dlt"}, &out, &err), 2);
   EXPECT_NE(err.find("--solver must be"), std::string::npos) << err;
   EXPECT_EQ(RunVisual({"--map", "m", "--queries", "/tmp", "--json", "x", "--every", "0"}, &out, &err), 2);
