@@ -148,9 +148,17 @@ std::vector<Correspondence> NodeMatcher::Match(const QueryFeatures& query,
     ++s->nodes;
     Search(query, *index, &best, s);
   }
+  // A keypoint images one point: over several nodes it may have passed the ratio test against a
+  // different point in each (a small node index has no close second neighbour), so keep only its
+  // closest point. Without this, pooling over many nodes buries the right matches in outliers.
+  std::unordered_map<uint32_t, const Correspondence*> per_keypoint;
+  for (const auto& [id, c] : best) {
+    auto [it, inserted] = per_keypoint.try_emplace(c.keypoint_index, &c);
+    if (!inserted && c.distance < it->second->distance) it->second = &c;
+  }
   std::vector<Correspondence> out;
-  out.reserve(best.size());
-  for (auto& [id, c] : best) out.push_back(c);
+  out.reserve(per_keypoint.size());
+  for (const auto& [k, c] : per_keypoint) out.push_back(*c);
   std::sort(out.begin(), out.end(),
             [](const Correspondence& a, const Correspondence& b) { return a.point_id < b.point_id; });
   s->correspondences = out.size();

@@ -4,7 +4,8 @@
 // nodes (paper: "Pose Estimation using 3D features"). Each node gets a FLANN kd-tree over its
 // visible points' descriptors, built when the node is first asked for and kept in an LRU cache
 // bounded in bytes; Lowe's ratio test filters the two nearest neighbours; correspondences are
-// pooled over the nodes and deduplicated by point id (the closest match is kept). The exhaustive
+// pooled over the nodes and deduplicated by point id and by query keypoint (the closest match is
+// kept in both cases). The exhaustive
 // baseline is either every node through the same path or one global kd-tree over all points.
 //
 // The matcher borrows the map (it must outlive the matcher) and is not thread-safe (the cache).
@@ -52,7 +53,7 @@ struct MatchStats {
   size_t nodes = 0;            // nodes matched against
   size_t points_searched = 0;  // sum of the nodes' visible points (with repetitions)
   size_t ratio_accepted = 0;   // matches passing the ratio test, before deduplication
-  size_t correspondences = 0;  // after deduplication by point id
+  size_t correspondences = 0;  // after deduplication by point id and keypoint
   size_t cache_hits = 0;
   size_t cache_misses = 0;     // indices built
   double build_ms = 0.0;       // building indices (cache misses)
@@ -67,7 +68,8 @@ class NodeMatcher {
   NodeMatcher(const NodeMatcher&) = delete;
   NodeMatcher& operator=(const NodeMatcher&) = delete;
 
-  // Matches against the visible points of each node in `node_ids` (duplicates ignored). Throws
+  // Matches against the visible points of each node in `node_ids` (duplicates ignored); at most
+  // one correspondence per point and per query keypoint. Throws
   // std::invalid_argument for a node id the map does not have.
   std::vector<Correspondence> Match(const QueryFeatures& query, const std::vector<uint32_t>& node_ids,
                                     MatchStats* stats = nullptr);

@@ -101,8 +101,11 @@ TEST(NodeMatcherTest, PoolsOverNodesAndDeduplicatesPointIds) {
       &three);
   EXPECT_EQ(three.nodes, 3u);
   EXPECT_GE(b.size(), a.size());
-  std::set<uint32_t> ids;
-  for (const Correspondence& c : b) EXPECT_TRUE(ids.insert(c.point_id).second) << c.point_id;
+  std::set<uint32_t> ids, keypoints;
+  for (const Correspondence& c : b) {
+    EXPECT_TRUE(ids.insert(c.point_id).second) << c.point_id;
+    EXPECT_TRUE(keypoints.insert(c.keypoint_index).second) << c.keypoint_index;
+  }
   // Shared points (nodes 4 and 6 see many of node 5's points) are pooled once.
   EXPECT_LT(three.correspondences, three.ratio_accepted);
 }
