@@ -313,6 +313,59 @@ std::string SummaryJson(const Summary& s, const std::vector<double>& extract, do
   return j.str();
 }
 
+template <typename T>
+void Put(std::ofstream& out, T value) {
+  out.write(reinterpret_cast<const char*>(&value), sizeof(T));
+}
+
+// COLMAP's binary model layout (mapping/colmap_model.h), little endian as this machine.
+bool WriteColmapModelBinary(const mapping::ColmapModel& model, const fs::path& dir, std::string* error) {
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  std::ofstream cameras(dir / "cameras.bin", std::ios::binary), images(dir / "images.bin", std::ios::binary),
+      points(dir / "points3D.bin", std::ios::binary);
+  Put<uint64_t>(cameras, model.cameras.size());
+  for (const auto& [id, c] : model.cameras) {
+    Put<uint32_t>(cameras, c.camera_id);
+    Put<int32_t>(cameras, c.model_id);
+    Put<uint64_t>(cameras, c.width);
+    Put<uint64_t>(cameras, c.height);
+    for (double p : c.params) Put<double>(cameras, p);
+  }
+  Put<uint64_t>(images, model.images.size());
+  for (const auto& [id, im] : model.images) {
+    Put<uint32_t>(images, im.image_id);
+    const Eigen::Quaterniond& q = im.cam_from_world.rotation;
+    for (double v : {q.w(), q.x(), q.y(), q.z()}) Put<double>(images, v);
+    for (int k = 0; k < 3; ++k) Put<double>(images, im.cam_from_world.translation[k]);
+    Put<uint32_t>(images, im.camera_id);
+    images.write(im.name.c_str(), im.name.size() + 1);
+    Put<uint64_t>(images, im.points2d.size());
+    for (const auto& p : im.points2d) {
+      Put<double>(images, p.xy.x());
+      Put<double>(images, p.xy.y());
+      Put<uint64_t>(images, p.point3d_id);
+    }
+  }
+  Put<uint64_t>(points, model.points3d.size());
+  for (const auto& [id, p] : model.points3d) {
+    Put<uint64_t>(points, p.point3d_id);
+    for (int k = 0; k < 3; ++k) Put<double>(points, p.xyz[k]);
+    for (int k = 0; k < 3; ++k) Put<uint8_t>(points, p.rgb[k]);
+    Put<double>(points, p.error);
+    Put<uint64_t>(points, p.track.size());
+    for (const auto& t : p.track) {
+      Put<uint32_t>(points, t.image_id);
+      Put<uint32_t>(points, t.point2d_idx);
+    }
+  }
+  if (!cameras || !images || !points) {
+    *error = dir.string() + ": cannot write the COLMAP model";
+    return false;
+  }
+  return true;
+}
+
 struct ColmapComparison {
   bool ran = false;
   std::string error;
@@ -330,7 +383,8 @@ ColmapComparison RunColmap(const fs::path& map_ws, const fs::path& work, const s
                            const std::map<std::string, core::Rigid3d>& reference,
                            const std::map<std::string, std::vector<std::string>>& neighbours,
                            int max_features, double peak_threshold, const Bounds& bounds,
-                           const fs::path& query_dir, std::ostream& err) {
+                           const fs::path& query_dir, const mapping::ColmapModel* model_override,
+                           std::ostream& err) {
   ColmapComparison c;
   std::error_code ec;
   fs::remove_all(work, ec);
@@ -345,14 +399,18 @@ ColmapComparison RunColmap(const fs::path& map_ws, const fs::path& work, const s
       if (fs::exists(map_ws / f)) fs::copy_file(map_ws / f, work / f, ec);
     }
   }
-  const auto models = mapping::ReadColmapModels(map_ws / "sparse", &error);
-  if (!models) {
-    c.error = error;
-    return c;
-  }
-  const mapping::ColmapModel* largest = &models->front();
-  for (const auto& m : *models) {
-    if (m.images.size() > largest->images.size()) largest = &m;
+  std::optional<std::vector<mapping::ColmapModel>> models;
+  const mapping::ColmapModel* largest = model_override;
+  if (largest == nullptr) {
+    models = mapping::ReadColmapModels(map_ws / "sparse", &error);
+    if (!models) {
+      c.error = error;
+      return c;
+    }
+    largest = &models->front();
+    for (const auto& m : *models) {
+      if (m.images.size() > largest->images.size()) largest = &m;
+    }
   }
   for (const auto& [id, image] : largest->images) {
     folder = fs::path(image.name).parent_path().string();
@@ -378,7 +436,14 @@ ColmapComparison RunColmap(const fs::path& map_ws, const fs::path& work, const s
   }
   list.close();
   pairs.close();
-  fs::copy(largest->name, work / "sparse_in", fs::copy_options::recursive, ec);
+  if (model_override != nullptr) {
+    if (!WriteColmapModelBinary(*model_override, work / "sparse_in", &error)) {
+      c.error = error;
+      return c;
+    }
+  } else {
+    fs::copy(largest->name, work / "sparse_in", fs::copy_options::recursive, ec);
+  }
   fs::create_directories(work / "sparse_out", ec);
   const std::vector<std::string> env = {"QT_QPA_PLATFORM=offscreen"};
   const std::string db = (work / "database.db").string();
@@ -446,7 +511,8 @@ ColmapComparison RunColmap(const fs::path& map_ws, const fs::path& work, const s
 // i of the model; this is checked (every point2D within 0.01 px of its keypoint) and the map is
 // refused otherwise. The points keep the model's positions (triangulated with all its images).
 std::optional<core::Map> MapFromModel(const fs::path& model_dir, const fs::path& database_path,
-                                      uint64_t every, std::string* summary, std::string* error) {
+                                      uint64_t every, std::string* summary, std::string* error,
+                                      mapping::ColmapModel* kept_out) {
   auto models = mapping::ReadColmapModels(model_dir, error);
   if (!models) return std::nullopt;
   mapping::ColmapModel model = models->front();
@@ -506,6 +572,10 @@ std::optional<core::Map> MapFromModel(const fs::path& model_dir, const fs::path&
     kept.points3d[id] = point;
   }
   if (!mapping::ValidateColmapModel(kept, error)) return std::nullopt;
+  // Points whose observations in the kept images were dropped still list them in the images:
+  // every points2D of a kept image keeps its point (its track has that observation), so the
+  // model is consistent; hand it out for COLMAP's own registration.
+  *kept_out = kept;
   mapping::PointDescriptorStats stats;
   auto descriptors = mapping::ComputePointDescriptors(kept, database, error, &stats);
   if (!descriptors) return std::nullopt;
@@ -635,10 +705,11 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
 
   std::optional<core::Map> full_map;
   std::string map_source = "file";
+  mapping::ColmapModel model_from_map;  // --map-from-model: the map images' model, for COLMAP
   if (!map_model.empty()) {
     err << "visual: building the map from " << map_model << " and " << map_database << "\n";
     std::string summary;
-    full_map = MapFromModel(map_model, map_database, map_every, &summary, &error);
+    full_map = MapFromModel(map_model, map_database, map_every, &summary, &error, &model_from_map);
     if (full_map) {
       err << "visual: map: " << summary << "\n";
       map_source = "model " + map_model.string() + " + database " + map_database.string() + ": " + summary;
@@ -964,7 +1035,8 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
     std::vector<QueryRecord> subset;
     for (size_t i = 0; i < records.size(); i += colmap_every) subset.push_back(records[i]);
     colmap_result = RunColmap(colmap_ws, colmap_out, colmap, subset, reference, colmap_neighbours,
-                              feature_options.max_num_features, feature_options.contrast_threshold / 6.0, bounds, query_dir, err);
+                              feature_options.max_num_features, feature_options.contrast_threshold / 6.0, bounds, query_dir,
+                              map_model.empty() ? nullptr : &model_from_map, err);
     if (!colmap_result.error.empty()) err << "visual: colmap comparison: " << colmap_result.error << "\n";
   }
 
