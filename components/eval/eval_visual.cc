@@ -56,6 +56,7 @@ constexpr const char* kUsage =
     "                         [--exhaustive-every N] [--colmap-every N]\n"
     "                         [--solver epnp|ap3p|p3p|usac] [--min-inliers N]\n"
     "                         [--min-inlier-ratio X] [--max-features N] [--contrast-threshold X]\n"
+    "                         [--max-image-size N]\n"
     "                         [--correct-rotation-deg D] [--correct-translation-frac F]\n"
     "                         [--colmap-neighbours N] [--colmap-out DIR] [--colmap PATH]\n"
     "                         [--map-from-model MODEL --map-database DB [--map-every N]]\n"
@@ -76,6 +77,7 @@ constexpr const char* kUsage =
     "  --min-inliers N            success threshold (default 8, the paper)\n"
     "  --min-inlier-ratio X       success also needs inliers/correspondences >= X (default 0)\n"
     "  --max-features N           SIFT features per query (default 4096)\n"
+    "  --max-image-size N         queries scaled down to at most N pixels per side (default 1600)\n"
     "  --contrast-threshold X     OpenCV SIFT contrast threshold (default 0.04 = COLMAP's\n"
     "                             peak_threshold 0.00667; 0.012 = COLMAP's 0.002)\n"
     "  --correct-rotation-deg D   correct: rotation error <= D (default 2)\n"
@@ -666,7 +668,7 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       pose_options.solver = *s;
     } else if (a == "--every" || a == "--max-queries" || a == "--min-inliers" ||
                a == "--max-features" || a == "--colmap-neighbours" || a == "--exhaustive-every" ||
-               a == "--colmap-every" || a == "--map-every") {
+               a == "--colmap-every" || a == "--map-every" || a == "--max-image-size") {
       if (!need("a count")) return 2;
       if (!ParseUint(v, &n) || (a != "--max-queries" && n == 0)) {
         return Usage(err, a + " needs a positive integer, got \"" + v + "\"");
@@ -679,6 +681,7 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       if (a == "--exhaustive-every") exhaustive_every = n;
       if (a == "--colmap-every") colmap_every = n;
       if (a == "--map-every") map_every = n;
+      if (a == "--max-image-size") feature_options.max_image_size = static_cast<int>(std::min<uint64_t>(n, 1 << 20));
     } else if (a == "--min-inlier-ratio" || a == "--contrast-threshold" ||
                a == "--correct-rotation-deg" || a == "--correct-translation-frac") {
       if (!need("a number")) return 2;
