@@ -31,3 +31,14 @@ emloc_add_test(eval/eval_plot_test SOURCES eval_plot_test.cc LIBS emloc::eval_cl
 target_sources(emloc_eval_cli PRIVATE eval_sidechannel.cc)
 target_link_libraries(emloc_eval_cli PRIVATE emloc::localizer emloc::sidechannel emloc::odometry)
 emloc_add_test(eval/eval_sidechannel_test SOURCES eval_sidechannel_test.cc LIBS emloc::eval_cli)
+
+# visual: the pose matcher on real images, k = 1 / exhaustive / negatives / COLMAP (issue 6).
+target_sources(emloc_eval_cli PRIVATE eval_visual.cc)
+target_link_libraries(emloc_eval_cli PRIVATE emloc::matcher emloc::mapping)
+emloc_add_test(eval/eval_visual_test SOURCES eval_visual_test.cc LIBS emloc::eval_cli)
+# End-to-end on 11 real templeRing views with the colmap binary (map build + COLMAP registration).
+emloc_add_test(eval/eval_visual_colmap_test SOURCES eval_visual_colmap_test.cc
+  LIBS emloc::eval_cli LABELS colmap TIMEOUT 600)
+if(TARGET eval_eval_visual_colmap_test)
+  add_dependencies(eval_eval_visual_colmap_test emloc_map)
+endif()

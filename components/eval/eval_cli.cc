@@ -11,6 +11,7 @@ int RunPdrEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
+int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 
 const std::vector<EvalCommand>& EvalCommands() {
   static const std::vector<EvalCommand> commands = {
@@ -18,6 +19,7 @@ const std::vector<EvalCommand>& EvalCommands() {
       {"ranking", "rank radio-graph nodes per WiFi scan by WiFi, magnetic, product (A2)", RunRankingEval},
       {"colocation", "co-location links across mapping paths, verified by the robust pose graph", RunColocationEval},
       {"sidechannel", "replay test paths through PDR + the EM-LOC filter; score vs A2, A3", RunSidechannelEval},
+      {"visual", "pose matcher on real images: k = 1, exhaustive, negatives, vs COLMAP", RunVisualEval},
   };
   return commands;
 }
