@@ -1,15 +1,16 @@
 # emloc::map_cli (the `emloc_map` command line as a tested library) and the emloc_map executable.
 # The COLMAP driver, stereo, graph builder and pose graph join this folder as their own libraries.
 find_package(SQLite3 REQUIRED)
-find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
+find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc calib3d)
 
 # COLMAP import, driver and the graph builder (no DDS).
 emloc_add_library(mapping
   SOURCES colmap_model.cc colmap_database.cc colmap_driver.cc graph_builder.cc
-          mapping_pipeline.cc
-  PUBLIC_LIBS emloc::core
-  PRIVATE_LIBS SQLite::SQLite3 ${OpenCV_LIBS})
-target_include_directories(emloc_mapping SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+          mapping_pipeline.cc dense_stereo.cc visibility.cc
+  PUBLIC_LIBS emloc::core ${OpenCV_LIBS}
+  PRIVATE_LIBS SQLite::SQLite3)
+# dense_stereo.h exposes cv::Mat (depth maps).
+target_include_directories(emloc_mapping SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 
 emloc_add_library(map_cli
   SOURCES map_cli.cc
@@ -24,6 +25,10 @@ emloc_add_test(mapping/map_cli_test SOURCES map_cli_test.cc LIBS emloc::map_cli 
 emloc_add_test(mapping/colmap_model_test SOURCES colmap_model_test.cc LIBS emloc::mapping
   LABELS unit)
 emloc_add_test(mapping/graph_builder_test SOURCES graph_builder_test.cc LIBS emloc::mapping
+  LABELS unit)
+emloc_add_test(mapping/dense_stereo_test SOURCES dense_stereo_test.cc LIBS emloc::mapping
+  LABELS unit)
+emloc_add_test(mapping/visibility_test SOURCES visibility_test.cc LIBS emloc::mapping
   LABELS unit)
 emloc_add_test(mapping/colmap_driver_test SOURCES colmap_driver_test.cc LIBS emloc::mapping
   LABELS unit)
