@@ -237,6 +237,159 @@ bool PairDepth(const core::Map& map, const core::Node& reference, const cv::Mat&
   return true;
 }
 
+
+// Undistorted, downscaled float image of a node in the pinhole camera `k` (OpenCV convention).
+cv::Mat UndistortedFloat(const cv::Mat& grey, const core::Camera& camera, const cv::Size& size,
+                         cv::Mat* k) {
+  cv::Mat distortion, small, undistorted, out;
+  OpenCvIntrinsics(camera, static_cast<double>(size.width) / static_cast<double>(camera.width),
+                   static_cast<double>(size.height) / static_cast<double>(camera.height), k,
+                   &distortion);
+  cv::resize(grey, small, size, 0, 0, cv::INTER_AREA);
+  cv::undistort(small, undistorted, *k, distortion, *k);
+  undistorted.convertTo(out, CV_32F, 1.0 / 255.0);
+  return out;
+}
+
+// Plane sweep (see dense_stereo.h): depth of `reference` in its depth-map grid (0 = none).
+bool SweepDepth(const core::Map& map, const core::Node& reference, const cv::Mat& reference_grey,
+                const std::vector<const core::Node*>& neighbors,
+                const std::vector<cv::Mat>& neighbor_greys, const std::vector<double>& sfm_depths,
+                const DenseStereoOptions& options, const cv::Size& size, cv::Mat* depth,
+                std::string* reason) {
+  const core::Camera& cam_r = CameraOf(map, reference);
+  cv::Mat k_r;
+  const cv::Mat ref = UndistortedFloat(reference_grey, cam_r, size, &k_r);
+  const cv::Size window(options.sweep_window, options.sweep_window);
+  cv::Mat mean_r, sq_r, var_r;
+  cv::boxFilter(ref, mean_r, CV_32F, window);
+  cv::boxFilter(ref.mul(ref), sq_r, CV_32F, window);
+  var_r = sq_r - mean_r.mul(mean_r);
+  const double z_lo = Quantile(sfm_depths, 0.02) * (1.0 - options.depth_range_margin);
+  const double z_hi = Quantile(sfm_depths, 0.98) * (1.0 + options.depth_range_margin);
+  if (!(z_lo > 0.0) || !(z_hi > z_lo)) return SetError(reason, "no SfM depth range");
+  const int planes = options.sweep_planes;
+  // Inverse depth of plane k: from 1/z_hi (k = 0) to 1/z_lo (k = planes - 1).
+  auto inverse_depth = [&](double k) {
+    return 1.0 / z_hi + (1.0 / z_lo - 1.0 / z_hi) * k / (planes - 1);
+  };
+  const Eigen::Matrix3d k_r_e = CvToEigen3(k_r);
+  const Eigen::Matrix3d k_r_inv = k_r_e.inverse();
+  const int n_views = static_cast<int>(neighbors.size());
+  std::vector<cv::Mat> nb(n_views);
+  std::vector<Eigen::Matrix3d> k_n(n_views), rotation(n_views);
+  std::vector<Eigen::Vector3d> translation(n_views);
+  cv::Mat parallax_ok(size, CV_8U, cv::Scalar(1));
+  for (int i = 0; i < n_views; ++i) {
+    cv::Mat k;
+    nb[i] = UndistortedFloat(neighbor_greys[i], CameraOf(map, *neighbors[i]),
+                             ScaledSize(CameraOf(map, *neighbors[i]), options.max_width), &k);
+    k_n[i] = CvToEigen3(k);
+    const core::Rigid3d n_from_r =
+        neighbors[i]->world_from_camera.Inverse() * reference.world_from_camera;
+    rotation[i] = n_from_r.rotation.toRotationMatrix();
+    translation[i] = n_from_r.translation;
+    // Image motion of each pixel between the nearest and the farthest plane.
+    for (int v = 0; v < size.height; ++v) {
+      uint8_t* ok = parallax_ok.ptr<uint8_t>(v);
+      for (int u = 0; u < size.width; ++u) {
+        const Eigen::Vector3d ray = k_r_inv * Eigen::Vector3d(u, v, 1.0);
+        const Eigen::Vector3d near_p = k_n[i] * (rotation[i] * (ray * z_lo) + translation[i]);
+        const Eigen::Vector3d far_p = k_n[i] * (rotation[i] * (ray * z_hi) + translation[i]);
+        if (near_p.z() <= 0.0 || far_p.z() <= 0.0 ||
+            (near_p.hnormalized() - far_p.hnormalized()).norm() < options.sweep_min_parallax_px) {
+          ok[u] = 0;
+        }
+      }
+    }
+  }
+  const float kNone = -10.0f;
+  cv::Mat best(size, CV_32F, cv::Scalar(kNone)), best_k(size, CV_32S, cv::Scalar(-1));
+  cv::Mat c_minus(size, CV_32F, cv::Scalar(kNone)), c_plus(size, CV_32F, cv::Scalar(kNone));
+  cv::Mat previous(size, CV_32F, cv::Scalar(kNone));
+  std::vector<cv::Mat> own_best(n_views), own_k(n_views);
+  for (int i = 0; i < n_views; ++i) {
+    own_best[i] = cv::Mat(size, CV_32F, cv::Scalar(kNone));
+    own_k[i] = cv::Mat(size, CV_32S, cv::Scalar(-1));
+  }
+  for (int k = 0; k < planes; ++k) {
+    const double w = inverse_depth(k);
+    cv::Mat total(size, CV_32F, cv::Scalar(0.0f));
+    cv::Mat coverage(size, CV_32F, cv::Scalar(1.0f));
+    for (int i = 0; i < n_views; ++i) {
+      // X_n = (R + T n^T w) X_r on the plane z = 1 / w (n = (0, 0, 1)).
+      Eigen::Matrix3d plane = rotation[i];
+      plane.col(2) += translation[i] * w;
+      const Eigen::Matrix3d h = k_n[i] * plane * k_r_inv;
+      const cv::Mat h_cv = EigenToCv(h);
+      cv::Mat warped, inside;
+      cv::warpPerspective(nb[i], warped, h_cv, size, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
+                          cv::BORDER_CONSTANT, 0);
+      cv::warpPerspective(cv::Mat(nb[i].size(), CV_32F, cv::Scalar(1.0f)), inside, h_cv, size,
+                          cv::INTER_NEAREST | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT, 0);
+      cv::Mat mean_w, sq_w, cross;
+      cv::boxFilter(warped, mean_w, CV_32F, window);
+      cv::boxFilter(warped.mul(warped), sq_w, CV_32F, window);
+      cv::boxFilter(ref.mul(warped), cross, CV_32F, window);
+      const cv::Mat var_w = sq_w - mean_w.mul(mean_w);
+      const cv::Mat cov = cross - mean_r.mul(mean_w);
+      cv::Mat denominator;
+      cv::sqrt(cv::max(var_r.mul(var_w), 1e-10), denominator);
+      cv::Mat ncc = cov / denominator;
+      // Flat patches carry no information.
+      ncc.setTo(-1.0f, (var_r < 1e-5) | (var_w < 1e-5) | (inside < 0.5f));
+      total += ncc;
+      for (int v = 0; v < size.height; ++v) {
+        const float* c = ncc.ptr<float>(v);
+        float* ob = own_best[i].ptr<float>(v);
+        int* ok = own_k[i].ptr<int>(v);
+        for (int u = 0; u < size.width; ++u) {
+          if (c[u] > ob[u]) ob[u] = c[u], ok[u] = k;
+        }
+      }
+    }
+    for (int v = 0; v < size.height; ++v) {
+      const float* t = total.ptr<float>(v);
+      float* b = best.ptr<float>(v);
+      int* bk = best_k.ptr<int>(v);
+      float* cm = c_minus.ptr<float>(v);
+      float* cp = c_plus.ptr<float>(v);
+      float* pr = previous.ptr<float>(v);
+      for (int u = 0; u < size.width; ++u) {
+        if (t[u] > b[u]) {
+          b[u] = t[u], bk[u] = k, cm[u] = pr[u], cp[u] = kNone;
+        } else if (bk[u] == k - 1) {
+          cp[u] = t[u];
+        }
+        pr[u] = t[u];
+      }
+    }
+  }
+  *depth = cv::Mat::zeros(size, CV_32F);
+  for (int v = 0; v < size.height; ++v) {
+    for (int u = 0; u < size.width; ++u) {
+      const int k = best_k.at<int>(v, u);
+      if (k <= 0 || k >= planes - 1) continue;  // at the range's ends: unreliable
+      if (!parallax_ok.at<uint8_t>(v, u)) continue;
+      if (best.at<float>(v, u) < options.sweep_min_ncc * n_views) continue;
+      if (n_views == 2 &&
+          std::abs(own_k[0].at<int>(v, u) - own_k[1].at<int>(v, u)) >
+              options.sweep_max_plane_disagreement) {
+        continue;
+      }
+      // Parabola through (k-1, k, k+1).
+      const double a = c_minus.at<float>(v, u), b = best.at<float>(v, u), c = c_plus.at<float>(v, u);
+      double offset = 0.0;
+      const double curvature = a - 2.0 * b + c;
+      if (a > kNone && c > kNone && curvature < 0.0) offset = std::clamp(0.5 * (a - c) / curvature, -0.5, 0.5);
+      const double z = 1.0 / inverse_depth(k + offset);
+      depth->at<float>(v, u) = static_cast<float>(z);
+    }
+  }
+  if (cv::countNonZero(*depth) == 0) return SetError(reason, "plane sweep: no confident depth");
+  return true;
+}
+
 }  // namespace
 
 bool DenseStereoOptions::Check(std::string* error) const {
@@ -265,6 +418,20 @@ bool DenseStereoOptions::Check(std::string* error) const {
   if (!(multiview_tolerance > 0.0)) return SetError(error, "dense multiview_tolerance must be > 0");
   if (!(depth_range_margin >= 0.0) || depth_range_margin >= 1.0) {
     return SetError(error, "dense depth_range_margin must be in [0, 1)");
+  }
+  if (!(sweep_min_baseline_ratio > 0.0) || !(sweep_max_baseline_ratio > sweep_min_baseline_ratio)) {
+    return SetError(error, "dense sweep baseline ratios need 0 < min < max");
+  }
+  if (sweep_planes < 3) return SetError(error, "dense sweep_planes must be >= 3");
+  if (sweep_window < 3 || sweep_window % 2 == 0) {
+    return SetError(error, "dense sweep_window must be odd and >= 3");
+  }
+  if (!(sweep_min_ncc >= -1.0) || sweep_min_ncc > 1.0) {
+    return SetError(error, "dense sweep_min_ncc must be in [-1, 1]");
+  }
+  if (!(sweep_min_parallax_px >= 0.0)) return SetError(error, "dense sweep_min_parallax_px must be >= 0");
+  if (sweep_max_plane_disagreement < 0) {
+    return SetError(error, "dense sweep_max_plane_disagreement must be >= 0");
   }
   return true;
 }
@@ -353,11 +520,46 @@ std::vector<uint32_t> SelectStereoNeighbors(const core::Map& map, const core::No
   return ids;
 }
 
+std::vector<uint32_t> SelectSweepNeighbors(const core::Map& map, const core::Node& node,
+                                           const DenseStereoOptions& options) {
+  const std::vector<double> depths = SfmDepths(map, node);
+  if (depths.empty()) return {};
+  const double z_median = Quantile(depths, 0.5);
+  const Eigen::Vector3d centre = node.world_from_camera.translation;
+  const Eigen::Vector3d axis = OpticalAxis(node);
+  std::vector<std::pair<double, uint32_t>> ranked;
+  for (const core::Node& other : map.nodes) {
+    if (other.node_id == node.node_id || other.model_id != node.model_id) continue;
+    const double ratio = (other.world_from_camera.translation - centre).norm() / z_median;
+    if (ratio < options.sweep_min_baseline_ratio || ratio > options.sweep_max_baseline_ratio) {
+      continue;
+    }
+    if (Deg(std::acos(std::clamp(axis.dot(OpticalAxis(other)), -1.0, 1.0))) >
+        options.max_view_angle_deg) {
+      continue;
+    }
+    std::vector<uint32_t> shared;
+    std::set_intersection(node.visible_point_ids.begin(), node.visible_point_ids.end(),
+                          other.visible_point_ids.begin(), other.visible_point_ids.end(),
+                          std::back_inserter(shared));
+    if (static_cast<int>(shared.size()) < options.min_shared_points) continue;
+    ranked.emplace_back(std::abs(std::log(ratio / options.sweep_target_baseline_ratio)),
+                        other.node_id);
+  }
+  std::sort(ranked.begin(), ranked.end());
+  std::vector<uint32_t> ids;
+  for (size_t i = 0; i < ranked.size() && static_cast<int>(i) < options.num_neighbors; ++i) {
+    ids.push_back(ranked[i].second);
+  }
+  return ids;
+}
+
 std::optional<DepthMap> ComputeDepthMap(const core::Map& map, const core::Node& reference,
                                         const cv::Mat& reference_image,
                                         const std::vector<const core::Node*>& neighbors,
                                         const std::vector<cv::Mat>& neighbor_images,
-                                        const DenseStereoOptions& options, std::string* reason) {
+                                        const DenseStereoOptions& options, std::string* reason,
+                                        bool plane_sweep) {
   std::string check;
   if (!options.Check(&check)) throw std::invalid_argument(check);
   if (neighbors.empty() || neighbors.size() != neighbor_images.size() || neighbors.size() > 2) {
@@ -388,7 +590,17 @@ std::optional<DepthMap> ComputeDepthMap(const core::Map& map, const core::Node& 
   const cv::Mat grey = ToGrey(reference_image);
   std::vector<cv::Mat> pair_depths;
   std::string last_reason;
-  for (size_t i = 0; i < neighbors.size(); ++i) {
+  if (plane_sweep) {
+    std::vector<cv::Mat> greys;
+    for (const cv::Mat& image : neighbor_images) greys.push_back(ToGrey(image));
+    cv::Mat depth;
+    if (!SweepDepth(map, reference, grey, neighbors, greys, depths, options, size, &depth,
+                    reason)) {
+      return std::nullopt;
+    }
+    pair_depths.push_back(depth);
+  }
+  for (size_t i = 0; i < neighbors.size() && !plane_sweep; ++i) {
     cv::Mat depth;
     if (PairDepth(map, reference, grey, *neighbors[i], ToGrey(neighbor_images[i]), depths, options,
                   size, &depth, &last_reason)) {
@@ -401,6 +613,7 @@ std::optional<DepthMap> ComputeDepthMap(const core::Map& map, const core::Node& 
   }
   DepthMap out;
   out.node_id = reference.node_id;
+  out.plane_sweep = plane_sweep;
   for (const core::Node* n : neighbors) out.neighbor_node_ids.push_back(n->node_id);
   const double sx = static_cast<double>(size.width) / static_cast<double>(camera.width);
   const double sy = static_cast<double>(size.height) / static_cast<double>(camera.height);
@@ -469,7 +682,9 @@ std::vector<DepthMap> ComputeDepthMaps(
   const size_t step = std::max<size_t>(1, map.nodes.size() / 10);
   for (size_t i = 0; i < map.nodes.size(); ++i) {
     const core::Node& node = map.nodes[i];
-    const std::vector<uint32_t> ids = SelectStereoNeighbors(map, node, options);
+    std::vector<uint32_t> ids = SelectStereoNeighbors(map, node, options);
+    const bool sweep = ids.empty() && options.plane_sweep;
+    if (sweep) ids = SelectSweepNeighbors(map, node, options);
     if (ids.empty()) {
       ++local.nodes_without_neighbor;
     } else {
@@ -485,9 +700,10 @@ std::vector<DepthMap> ComputeDepthMaps(
       if (!reference.empty() && !neighbors.empty()) {
         std::string reason;
         std::optional<DepthMap> depth =
-            ComputeDepthMap(map, node, reference, neighbors, neighbor_images, options, &reason);
+            ComputeDepthMap(map, node, reference, neighbors, neighbor_images, options, &reason, sweep);
         if (depth) {
           if (depth->neighbor_node_ids.size() == 1) ++local.nodes_single_neighbor;
+          if (sweep) ++local.nodes_plane_sweep;
           local.mean_coverage += depth->Coverage();
           out.push_back(std::move(*depth));
         } else {

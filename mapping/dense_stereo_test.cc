@@ -8,6 +8,7 @@
 #include <Eigen/Geometry>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <iostream>
 #include <random>
 
 #include "components/core/statistics.h"
@@ -146,8 +147,11 @@ DepthErrors Compare(const core::Map& map, const DepthMap& depth) {
 class DenseStereoPlane : public ::testing::TestWithParam<int> {};
 
 TEST_P(DenseStereoPlane, RecoversRenderedDepth) {
-  // Axis 0: neighbours left and right; 1: above and below (vertical rectification).
-  const Eigen::Vector3d step = GetParam() == 0 ? Eigen::Vector3d(0.8, 0, 0) : Eigen::Vector3d(0, 0.8, 0);
+  // 0: neighbours left and right; 1: above and below (vertical rectification); 2: ahead and
+  // behind (forward motion: no rectifiable pair, the plane sweep takes over).
+  Eigen::Vector3d step = Eigen::Vector3d::Zero();
+  step[GetParam()] = 0.8;
+  const bool sweep = GetParam() == 2;
   core::Map map = MakeMap({Eigen::Vector3d::Zero(), step, -step});
   const cv::Mat texture = Texture();
   testing::TempDir dir;
@@ -157,8 +161,8 @@ TEST_P(DenseStereoPlane, RecoversRenderedDepth) {
   DenseStereoOptions options;
   options.max_width = 240;
   options.min_shared_points = 10;
-  const std::vector<uint32_t> neighbors = SelectStereoNeighbors(map, map.nodes[0], options);
-  ASSERT_EQ(neighbors.size(), 2u);
+  EXPECT_EQ(SelectStereoNeighbors(map, map.nodes[0], options).size(), sweep ? 0u : 2u);
+  EXPECT_EQ(SelectSweepNeighbors(map, map.nodes[0], options).size(), 2u);
   DenseStereoStats stats;
   std::vector<std::string> lines;
   const std::vector<DepthMap> depth = ComputeDepthMaps(
@@ -168,17 +172,22 @@ TEST_P(DenseStereoPlane, RecoversRenderedDepth) {
   ASSERT_EQ(depth.size(), 3u) << (stats.warnings.empty() ? "" : stats.warnings[0]);
   EXPECT_EQ(stats.depth_maps, 3u);
   EXPECT_EQ(stats.images_unreadable, 0u);
+  EXPECT_EQ(stats.nodes_plane_sweep, sweep ? 3u : 0u);
   for (const DepthMap& d : depth) {
+    EXPECT_EQ(d.plane_sweep, sweep);
     EXPECT_EQ(d.camera.width, 240u);
     EXPECT_EQ(d.camera.height, 180u);
     const DepthErrors e = Compare(map, d);
-    EXPECT_GT(e.coverage, 0.3) << "node " << d.node_id;
-    EXPECT_LT(e.median_relative, 0.01) << "node " << d.node_id;
-    EXPECT_LT(e.p95_relative, 0.05) << "node " << d.node_id;
+    std::cout << "node " << d.node_id << ": coverage " << e.coverage << ", median relative error "
+              << e.median_relative << ", p95 " << e.p95_relative << "\n";
+    // The sweep has no depth near the epipole (image centre) and 64 discrete planes.
+    EXPECT_GT(e.coverage, sweep ? 0.2 : 0.3) << "node " << d.node_id;
+    EXPECT_LT(e.median_relative, sweep ? 0.02 : 0.01) << "node " << d.node_id;
+    EXPECT_LT(e.p95_relative, sweep ? 0.08 : 0.05) << "node " << d.node_id;
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(Baselines, DenseStereoPlane, ::testing::Values(0, 1));
+INSTANTIATE_TEST_SUITE_P(Baselines, DenseStereoPlane, ::testing::Values(0, 1, 2));
 
 TEST(DenseStereo, NeighbourSelectionAvoidsForwardMotionAndFarViews) {
   // Node 1 sideways (good), node 2 straight ahead (forward motion), node 3 far sideways (angle

@@ -29,6 +29,8 @@ constexpr char kUsage[] =
     "  verify MAP                         read the whole map, checking every chunk and reference\n"
     "  synth --nodes N --points M OUT     write a SYNTHETIC map (demos, benchmarks, tests)\n"
     "  build --images DIR --workspace WS --out MAP   build a map from images with COLMAP\n"
+    "  densify --map IN --workspace WS --out OUT     dense depth + ray-cast visibility for a\n"
+    "                                     map built with SfM visibility only\n"
     "  export MAP --ply OUT.ply           write points and camera centres as ASCII PLY\n"
     "\n"
     "Run `emloc_map <command> --help` for a command's options.\n"
@@ -73,12 +75,14 @@ constexpr char kBuildUsage[] =
     "                       [--matcher auto|sequential|exhaustive] [--overlap N]\n"
     "                       [--vocab-tree FILE] [--init-min-tri-angle DEG]\n"
     "                       [--init-min-num-inliers N] [--camera-model NAME] [--threads N]\n"
-    "                       [--dsp] [--affine] [--colmap PATH]\n"
+    "                       [--dsp] [--affine] [--colmap PATH] [--no-dense] [--dense-width N]\n"
     "\n"
     "Builds a map from image folders (one folder = one trace, images in file-name order) with\n"
     "the colmap binary (CPU): feature extraction, matching, incremental mapping; then the graph\n"
     "(node per registered image, odometry edges, points with the track-medoid SIFT descriptor,\n"
-    "visibility from the SfM observations; dense ray-casting is not implemented yet).\n"
+    "visibility from the SfM observations); then dense depth maps (OpenCV SGBM on neighbouring\n"
+    "registered pairs rectified from the SfM poses; colmap's patch_match_stereo needs CUDA) and\n"
+    "ray-casting: unoccluded points in a node's frustum join its visible points.\n"
     "COLMAP's database, models and full logs stay in WS (logs in WS/logs/). The map is written\n"
     "atomically: on failure no map file is left.\n"
     "\n"
@@ -98,7 +102,26 @@ constexpr char kBuildUsage[] =
     "  --camera-model NAME      COLMAP camera model (default SIMPLE_RADIAL)\n"
     "  --threads N              threads per COLMAP stage (default 2)\n"
     "  --dsp, --affine          domain-size pooling / affine-shape SIFT (slower)\n"
-    "  --colmap PATH            the colmap executable (default: colmap in PATH)\n";
+    "  --colmap PATH            the colmap executable (default: colmap in PATH)\n"
+    "  --no-dense               skip dense stereo and ray-casting (SfM visibility only)\n"
+    "  --dense-width N          depth map width cap in pixels (default 320)\n";
+
+constexpr char kDensifyUsage[] =
+    "usage: emloc_map densify --map IN --workspace WS --out OUT [--images DIR]\n"
+    "                         [--dense-width N] [--colmap PATH]\n"
+    "\n"
+    "Adds dense depth and ray-cast visibility to a map built with SfM visibility only (e.g. a\n"
+    "`build --no-dense`, or a build from before dense stereo existed), reusing its workspace:\n"
+    "node images are read from WS/images/<trace>/<image> (or DIR/<image> with --images).\n"
+    "Prints the time of the dense and visibility stages and the mean visible points per node\n"
+    "from SfM observations and after ray-casting. OUT is written atomically.\n"
+    "\n"
+    "  --map IN          the map to densify\n"
+    "  --workspace WS    the build's workspace (images, scratch for the patch_match probe)\n"
+    "  --out OUT         map file to write (may not be IN)\n"
+    "  --images DIR      read every node's image from DIR instead\n"
+    "  --dense-width N   depth map width cap in pixels (default 320)\n"
+    "  --colmap PATH     the colmap executable probed for CUDA patch_match_stereo\n";
 
 constexpr char kExportUsage[] =
     "usage: emloc_map export MAP --ply OUT.ply\n"
@@ -211,10 +234,12 @@ int RunInfo(const std::vector<std::string>& args, std::ostream& out, std::ostrea
   if (!reader.Open(*path, &error)) return Error(err, error, kExitRuntimeError);
   const core::MapSummary summary = reader.Summary();
   if (json) {
-    out << SummaryToJson(summary) << "\n";
+    out << SummaryToJson(summary, &reader.metadata()) << "\n";
   } else {
     out << "map:                          " << *path << "\n";
     PrintSummary(summary, out);
+    out << "made by:                      " << reader.metadata().provenance.tool << " "
+        << reader.metadata().provenance.tool_version << "\n";
   }
   return kExitSuccess;
 }
@@ -363,6 +388,10 @@ int RunBuild(const std::vector<std::string>& args, std::ostream& out, std::ostre
       options.colmap.estimate_affine_shape = true;
     } else if (arg == "--colmap") {
       options.colmap.colmap_binary = value();
+    } else if (arg == "--no-dense") {
+      options.dense = false;
+    } else if (arg == "--dense-width") {
+      options.stereo.max_width = count(100000);
     } else {
       throw UsageError{"build: unknown argument " + arg};
     }
@@ -381,7 +410,87 @@ int RunBuild(const std::vector<std::string>& args, std::ostream& out, std::ostre
   out << "built " << options.output.string() << ": " << result.graph.nodes << " nodes ("
       << result.registered_images << "/" << result.input_images << " images registered), "
       << result.graph.points << " points, " << result.graph.edges << " edges, "
-      << result.graph.models << " model(s)\n";
+      << result.graph.models << " model(s)";
+  if (result.dense_done) out << "; " << VisibilitySummary(result.visibility);
+  out << "\n";
+  return kExitSuccess;
+}
+
+int RunDensify(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
+  std::optional<std::filesystem::path> in, workspace, output, images;
+  DenseStereoOptions stereo;
+  VisibilityOptions visibility;
+  std::string colmap = "colmap";
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& arg = args[i];
+    if (IsHelp(arg)) {
+      out << kDensifyUsage;
+      return kExitSuccess;
+    }
+    auto value = [&]() -> const std::string& {
+      if (i + 1 >= args.size()) throw UsageError{"densify: " + arg + " needs a value"};
+      return args[++i];
+    };
+    if (arg == "--map") {
+      in = value();
+    } else if (arg == "--workspace") {
+      workspace = value();
+    } else if (arg == "--out") {
+      output = value();
+    } else if (arg == "--images") {
+      images = value();
+    } else if (arg == "--dense-width") {
+      stereo.max_width = static_cast<int>(ParseCount(arg, value(), 100000));
+    } else if (arg == "--colmap") {
+      colmap = value();
+    } else {
+      throw UsageError{"densify: unknown argument " + arg};
+    }
+  }
+  if (!in || !workspace || !output) {
+    throw UsageError{"densify: --map, --workspace and --out are required"};
+  }
+  std::error_code ec;
+  if (std::filesystem::equivalent(*in, *output, ec)) {
+    throw UsageError{"densify: --out must differ from --map"};
+  }
+  std::string error;
+  if (!stereo.Check(&error)) throw UsageError{"densify: " + error};
+  const auto start = std::chrono::steady_clock::now();
+  std::optional<core::Map> map = core::ReadMap(*in, &error);
+  if (!map) return Error(err, "densify: " + error, kExitRuntimeError);
+  if (!std::filesystem::is_directory(*workspace, ec)) {
+    return Error(err, "densify: " + workspace->string() + ": not a folder", kExitRuntimeError);
+  }
+  auto image_path = [&](const core::Node& node) {
+    if (images) return *images / node.image_name;
+    return *workspace / "images" / map->traces.at(node.trace_id).name / node.image_name;
+  };
+  auto say = [&](const std::string& stage, const std::string& message) {
+    char elapsed[32];
+    std::snprintf(elapsed, sizeof(elapsed), "%.1f s",
+                  std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+    out << "[" << stage << "] " << message << " (elapsed " << elapsed << ")\n" << std::flush;
+  };
+  say("read", in->string() + ": " + std::to_string(map->nodes.size()) + " nodes, " +
+                  std::to_string(map->points.size()) + " points, " +
+                  std::to_string(map->models.size()) + " model(s)");
+  std::vector<StageTiming> timings;
+  DenseStereoStats stereo_stats;
+  VisibilityStats visibility_stats;
+  if (!RunDenseVisibility(&*map, image_path, stereo, visibility, colmap, *workspace, say, &timings,
+                          &stereo_stats, &visibility_stats, nullptr, &error)) {
+    return Error(err, "densify: " + error, kExitRuntimeError);
+  }
+  map->metadata.provenance.command += " && " + CommandLine("densify", args);
+  const auto write_start = std::chrono::steady_clock::now();
+  if (!core::WriteMap(*map, *output, &error)) return Error(err, "densify: " + error, kExitRuntimeError);
+  timings.push_back({"write",
+                     std::chrono::duration<double>(std::chrono::steady_clock::now() - write_start)
+                         .count(),
+                     std::to_string(std::filesystem::file_size(*output, ec)) + " bytes"});
+  PrintStageTable(timings, out);
+  out << "densified " << output->string() << ": " << VisibilitySummary(visibility_stats) << "\n";
   return kExitSuccess;
 }
 
@@ -451,7 +560,7 @@ int RunExport(const std::vector<std::string>& args, std::ostream& out, std::ostr
 
 }  // namespace
 
-std::string SummaryToJson(const core::MapSummary& s) {
+std::string SummaryToJson(const core::MapSummary& s, const core::MapMetadata* metadata) {
   std::ostringstream json;
   json << "{\"nodes\":" << s.num_nodes << ",\"points\":" << s.num_points
        << ",\"edges\":" << s.num_edges << ",\"traces\":" << s.num_traces
@@ -460,7 +569,12 @@ std::string SummaryToJson(const core::MapSummary& s) {
        << ",\"scale_source\":" << JsonString(core::ScaleSourceName(s.scale_source))
        << ",\"scale_factor\":" << FormatDouble(s.scale_factor)
        << ",\"format_version\":" << s.format_version << ",\"units\":" << JsonString(s.units)
-       << ",\"cameras\":" << s.num_cameras << ",\"fingerprints\":" << s.num_fingerprints << "}";
+       << ",\"cameras\":" << s.num_cameras << ",\"fingerprints\":" << s.num_fingerprints;
+  if (metadata) {
+    json << ",\"made_by\":"
+         << JsonString(metadata->provenance.tool + " " + metadata->provenance.tool_version);
+  }
+  json << "}";
   return json.str();
 }
 
@@ -479,6 +593,7 @@ int RunMapCli(int argc, const char* const* argv, std::ostream& out, std::ostream
     if (command == "verify") return RunVerify(rest, out, err);
     if (command == "synth") return RunSynth(rest, out, err);
     if (command == "build") return RunBuild(rest, out, err);
+    if (command == "densify") return RunDensify(rest, out, err);
     if (command == "export") return RunExport(rest, out, err);
     return Error(err, "unknown command \"" + command + "\" (see emloc_map --help)", kExitUsage);
   } catch (const UsageError& e) {

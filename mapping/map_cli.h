@@ -5,6 +5,7 @@
 //   emloc_map verify MAP                        full read: every CRC, entity and reference
 //   emloc_map synth --nodes N --points M OUT    writes a synthetic map (demos, benchmarks)
 //   emloc_map build --images DIR ... --workspace WS --out MAP   COLMAP SfM -> map (mapping_pipeline.h)
+//   emloc_map densify --map IN --workspace WS --out OUT   dense depth + ray-cast visibility
 //   emloc_map export MAP --ply OUT.ply          points + camera centres as ASCII PLY
 // Exit codes: 0 success, 1 runtime error (bad file, I/O), 2 usage error. Errors are one line on
 // `err`: "emloc_map: error: <message>".
@@ -24,7 +25,9 @@ int RunMapCli(int argc, const char* const* argv, std::ostream& out, std::ostream
 
 // The `info --json` object: keys nodes, points, edges, traces, models, bytes,
 // mean_visible_points_per_node, scale_source, plus format_version, units, cameras,
-// fingerprints, scale_factor.
-std::string SummaryToJson(const core::MapSummary& summary);
+// fingerprints, scale_factor; with `metadata`, made_by (tool and version, which states the
+// visibility used and, after ray-casting, the SfM-only vs ray-cast mean visible points per node).
+std::string SummaryToJson(const core::MapSummary& summary,
+                          const core::MapMetadata* metadata = nullptr);
 
 }  // namespace emloc::mapping

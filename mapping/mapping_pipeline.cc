@@ -51,7 +51,84 @@ bool MappingPipelineOptions::Check(std::string* error) const {
   if (output.empty()) return SetError(error, "no --out map given");
   if (every < 1) return SetError(error, "--every must be >= 1");
   if (!colmap.Check(error)) return false;
+  if (!stereo.Check(error) || !visibility.Check(error)) return false;
   return graph.Check(error);
+}
+
+bool RunDenseVisibility(core::Map* map,
+                        const std::function<std::filesystem::path(const core::Node&)>& image_path,
+                        const DenseStereoOptions& stereo, const VisibilityOptions& visibility,
+                        const std::string& colmap_binary, const std::filesystem::path& workspace,
+                        const std::function<void(const std::string&, const std::string&)>& say,
+                        std::vector<StageTiming>* timings, DenseStereoStats* stereo_stats,
+                        VisibilityStats* visibility_stats, std::vector<std::string>* warnings,
+                        std::string* error) {
+  std::string& version = map->metadata.provenance.tool_version;
+  if (version.find(kRayCastMarker) != std::string::npos) {
+    return SetError(error, "the map already has ray-cast visibility (" + version + ")");
+  }
+  Clock::time_point start = Clock::now();
+  std::string probe;
+  if (ColmapHasCudaPatchMatch(colmap_binary, workspace / "dense", &probe)) {
+    say("dense", probe + "; its CUDA path is not wired in, using CPU SGBM");
+  } else {
+    say("dense", probe + ": using CPU SGBM on pose-rectified neighbour pairs");
+  }
+  say("dense", "depth maps for " + std::to_string(map->nodes.size()) + " nodes (width <= " +
+                   std::to_string(stereo.max_width) + " px, " +
+                   std::to_string(stereo.num_neighbors) + " neighbour(s) each)");
+  const std::vector<DepthMap> depth_maps = ComputeDepthMaps(
+      *map, image_path, stereo, stereo_stats, [&](const std::string& line) { say("dense", line); });
+  for (const std::string& w : stereo_stats->warnings) {
+    if (warnings) warnings->push_back(w);
+    say("dense", "warning: " + w);
+  }
+  char detail[160];
+  std::snprintf(detail, sizeof(detail), "%zu/%zu depth maps, mean coverage %.0f %%",
+                stereo_stats->depth_maps, stereo_stats->nodes, 100.0 * stereo_stats->mean_coverage);
+  say("dense", std::string("done: ") + detail + " (" + std::to_string(stereo_stats->nodes_without_neighbor) +
+                   " without a stereo neighbour, " +
+                   std::to_string(stereo_stats->nodes_single_neighbor) + " with one)");
+  timings->push_back({"dense", Since(start), detail});
+  if (depth_maps.empty()) {
+    return SetError(error, "dense: no depth map could be computed (" +
+                               std::to_string(stereo_stats->nodes_without_neighbor) + " of " +
+                               std::to_string(stereo_stats->nodes) +
+                               " nodes have no stereo neighbour" +
+                               (stereo_stats->warnings.empty() ? "" : "; " + stereo_stats->warnings[0]) +
+                               ")");
+  }
+
+  start = Clock::now();
+  *visibility_stats = RayCastVisibility(map, depth_maps, visibility);
+  const std::string summary = VisibilitySummary(*visibility_stats);
+  say("visibility", summary);
+  const size_t open = version.find(" (");
+  const std::string base = open == std::string::npos ? version : version.substr(0, open);
+  version = base + " (graph: COLMAP SfM; " + kRayCastMarker + " against CPU SGBM depth maps; " +
+            summary + ")";
+  char ratio[96];
+  std::snprintf(ratio, sizeof(ratio), "SfM %.1f -> %.1f points per node",
+                visibility_stats->mean_visible_sfm, visibility_stats->mean_visible_after);
+  timings->push_back({"visibility", Since(start), ratio});
+  std::string reason;
+  if (!map->Validate(&reason)) return SetError(error, "visibility: the map is invalid: " + reason);
+  return true;
+}
+
+void PrintStageTable(const std::vector<StageTiming>& timings, std::ostream& progress) {
+  progress << "\nstage               time      detail\n";
+  double total = 0.0;
+  for (const StageTiming& t : timings) {
+    char line[256];
+    std::snprintf(line, sizeof(line), "%-18s %8.1f s  %s\n", t.stage.c_str(), t.seconds,
+                  t.detail.c_str());
+    progress << line;
+    total += t.seconds;
+  }
+  char line[128];
+  std::snprintf(line, sizeof(line), "%-18s %8.1f s\n", "total", total);
+  progress << line << std::flush;
 }
 
 std::vector<std::string> ListImageFiles(const std::filesystem::path& dir, std::string* error) {
@@ -228,9 +305,24 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
       " points, " + std::to_string(result.graph.edges) + " edges, " +
       std::to_string(result.graph.models) + " model(s)";
   const int mean_visible = static_cast<int>(result.graph.mean_visible_points_per_node + 0.5);
-  say("graph", graph_detail + "; visibility from SfM observations (no ray-casting yet), mean " +
+  say("graph", graph_detail + "; visibility from SfM observations, mean " +
                    std::to_string(mean_visible) + " points per node");
   result.timings.push_back({"graph", Since(start), graph_detail});
+
+  // --- dense + visibility -------------------------------------------------------------------
+  if (options.dense) {
+    auto image_path = [&](const core::Node& node) {
+      return image_root / map->traces.at(node.trace_id).name / node.image_name;
+    };
+    if (!RunDenseVisibility(&*map, image_path, options.stereo, options.visibility,
+                            options.colmap.colmap_binary, options.workspace, say, &result.timings,
+                            &result.stereo, &result.visibility, &result.warnings, &error)) {
+      return fail(error);
+    }
+    result.dense_done = true;
+  } else {
+    say("dense", "skipped (--no-dense): visibility from SfM observations only");
+  }
 
   // --- write --------------------------------------------------------------------------------
   start = Clock::now();
@@ -239,19 +331,7 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
   say("write", "wrote " + options.output.string() + " (" + std::to_string(bytes) + " bytes)");
   result.timings.push_back({"write", Since(start), std::to_string(bytes) + " bytes"});
 
-  // --- table --------------------------------------------------------------------------------
-  progress << "\nstage               time      detail\n";
-  double total = 0.0;
-  for (const StageTiming& t : result.timings) {
-    char line[256];
-    std::snprintf(line, sizeof(line), "%-18s %8.1f s  %s\n", t.stage.c_str(), t.seconds,
-                  t.detail.c_str());
-    progress << line;
-    total += t.seconds;
-  }
-  char line[128];
-  std::snprintf(line, sizeof(line), "%-18s %8.1f s\n", "total", total);
-  progress << line << std::flush;
+  PrintStageTable(result.timings, progress);
   result.ok = true;
   return result;
 }

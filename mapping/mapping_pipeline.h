@@ -1,7 +1,7 @@
 #pragma once
 
-// `emloc_map build`: image folders in, a map file out (DESIGN.md stage 1 without dense stereo and
-// ray-casting yet). Stages, each timed and reported:
+// `emloc_map build`: image folders in, a map file out (DESIGN.md stage 1). Stages, each timed and
+// reported:
 //   scan      list each folder's images (sorted), keep every N-th, check each with cv::imread
 //             (unreadable/corrupt ones are skipped with a warning naming them; fewer than 2 left
 //             is an error), link them into WS/images/<trace>/ (one sub-folder per trace)
@@ -9,6 +9,10 @@
 //   import    read every sub-model WS/sparse/<k> and the track-medoid descriptors from the
 //             database
 //   graph     BuildGraph (nodes, odometry edges, points, SfM visibility, scale)
+//   dense     depth maps per node (dense_stereo.h; CPU SGBM; colmap's patch_match_stereo is probed
+//             and, lacking CUDA in Debian's build, not used), kept in memory only
+//   visibility  ray-casting against the depth maps (visibility.h); the SfM-only and ray-cast mean
+//             visible points per node are printed and recorded in the map's provenance
 //   write     WriteMap (temporary + fsync + rename: no partial map file on failure)
 
 #include <filesystem>
@@ -16,8 +20,12 @@
 #include <string>
 #include <vector>
 
+#include <functional>
+
 #include "mapping/colmap_driver.h"
+#include "mapping/dense_stereo.h"
 #include "mapping/graph_builder.h"
+#include "mapping/visibility.h"
 
 namespace emloc::mapping {
 
@@ -32,6 +40,10 @@ struct MappingPipelineOptions {
   int every = 1;
   ColmapDriverOptions colmap;
   GraphBuilderOptions graph;
+  // Dense stereo + ray-casting visibility after the graph (false: SfM visibility only).
+  bool dense = true;
+  DenseStereoOptions stereo;
+  VisibilityOptions visibility;
 
   bool Check(std::string* error) const;
 };
@@ -51,7 +63,26 @@ struct MappingPipelineResult {
   size_t input_images = 0;                  // after --every and the readability check
   size_t registered_images = 0;             // over all sub-models
   GraphBuildStats graph;
+  bool dense_done = false;
+  DenseStereoStats stereo;
+  VisibilityStats visibility;
 };
+
+// The dense + visibility stages on a built map (used by `build` and by `densify`, which reuses a
+// finished SfM workspace): depth maps from the images `image_path(node)`, ray-casting, provenance
+// updated. `say(stage, message)` gets progress. False with *error when the map already has
+// ray-cast visibility (its SfM-only numbers would be lost) or no depth map could be made.
+bool RunDenseVisibility(core::Map* map,
+                        const std::function<std::filesystem::path(const core::Node&)>& image_path,
+                        const DenseStereoOptions& stereo, const VisibilityOptions& visibility,
+                        const std::string& colmap_binary, const std::filesystem::path& workspace,
+                        const std::function<void(const std::string&, const std::string&)>& say,
+                        std::vector<StageTiming>* timings, DenseStereoStats* stereo_stats,
+                        VisibilityStats* visibility_stats, std::vector<std::string>* warnings,
+                        std::string* error);
+
+// The map provenance marker of ray-cast visibility.
+constexpr char kRayCastMarker[] = "visibility: SfM observations + dense ray-casting";
 
 // Image files (by extension: jpg, jpeg, png, bmp, tif, tiff, pgm, ppm; any case) in `dir`,
 // sorted by name. Not recursive.
@@ -61,5 +92,8 @@ std::vector<std::string> ListImageFiles(const std::filesystem::path& dir, std::s
 // the end, the table of time per stage. Never throws on bad input or COLMAP failures.
 MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
                                          std::ostream& progress);
+
+// Prints the table of time per stage.
+void PrintStageTable(const std::vector<StageTiming>& timings, std::ostream& progress);
 
 }  // namespace emloc::mapping

@@ -116,6 +116,7 @@ VisibilityStats RayCastVisibility(core::Map* map, const std::vector<DepthMap>& d
   }
 
   double sum_after = 0.0;
+  std::vector<double> sfm_errors;
   for (size_t i = 0; i < map->nodes.size(); ++i) {
     core::Node& node = map->nodes[i];
     const core::Rigid3d camera_from_world = node.world_from_camera.Inverse();
@@ -151,6 +152,22 @@ VisibilityStats RayCastVisibility(core::Map* map, const std::vector<DepthMap>& d
       vouched.erase(std::unique(vouched.begin(), vouched.end()), vouched.end());
     }
     std::vector<uint32_t> visible = sfm[i];
+    if (depth) {
+      // The depth map against the node's own SfM points.
+      for (uint32_t p : sfm[i]) {
+        const Eigen::Vector3d in_camera = camera_from_world * map->points[p].point_in_world;
+        const std::optional<Eigen::Vector2d> pixel = depth->camera.ImgFromCam(in_camera);
+        if (!pixel) continue;
+        const int u = static_cast<int>(std::floor(pixel->x()));
+        const int v = static_cast<int>(std::floor(pixel->y()));
+        if (u < 0 || v < 0 || u >= depth->depth.cols || v >= depth->depth.rows) continue;
+        const float measured = depth->depth.at<float>(v, u);
+        if (!(measured > 0.0f)) continue;
+        ++stats.sfm_points_with_depth;
+        if (in_camera.z() <= measured * (1.0 + options.depth_tolerance)) ++stats.sfm_points_unoccluded;
+        sfm_errors.push_back(std::abs(measured - in_camera.z()) / in_camera.z());
+      }
+    }
     if (camera && range > 0.0) {
       const int width = static_cast<int>(camera->width);
       const int height = static_cast<int>(camera->height);
@@ -194,21 +211,31 @@ VisibilityStats RayCastVisibility(core::Map* map, const std::vector<DepthMap>& d
     stats.mean_visible_sfm = sum_before / static_cast<double>(map->nodes.size());
     stats.mean_visible_after = sum_after / static_cast<double>(map->nodes.size());
   }
+  if (!sfm_errors.empty()) {
+    std::nth_element(sfm_errors.begin(), sfm_errors.begin() + sfm_errors.size() / 2,
+                     sfm_errors.end());
+    stats.median_sfm_depth_error = sfm_errors[sfm_errors.size() / 2];
+  }
   stats.seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return stats;
 }
 
 std::string VisibilitySummary(const VisibilityStats& s) {
-  char buffer[512];
+  char buffer[768];
   const double ratio = s.mean_visible_sfm > 0.0 ? s.mean_visible_after / s.mean_visible_sfm : 0.0;
   std::snprintf(buffer, sizeof(buffer),
                 "mean visible points per node: SfM %.1f, after ray-casting %.1f (x%.2f); %zu/%zu "
                 "nodes with a depth map; added %zu by depth, %zu by nearby SfM; rejected %zu "
-                "occluded, %zu without depth",
+                "occluded, %zu without depth; depth maps vs own SfM points: %.0f %% of %zu "
+                "unoccluded, median depth error %.1f %%",
                 s.mean_visible_sfm, s.mean_visible_after, ratio, s.nodes_with_depth, s.nodes,
                 s.added_by_depth, s.added_by_sfm_neighbors, s.rejected_occluded,
-                s.rejected_no_depth);
+                s.rejected_no_depth,
+                s.sfm_points_with_depth ? 100.0 * static_cast<double>(s.sfm_points_unoccluded) /
+                                              static_cast<double>(s.sfm_points_with_depth)
+                                        : 0.0,
+                s.sfm_points_with_depth, 100.0 * s.median_sfm_depth_error);
   return buffer;
 }
 

@@ -53,6 +53,11 @@ struct VisibilityStats {
   size_t rejected_occluded = 0;
   size_t added_by_sfm_neighbors = 0;  // no measurement; a nearby node's SfM saw it
   size_t rejected_no_depth = 0;
+  // Check of the depth maps against SfM: a node's own SfM points (in frustum, with a depth
+  // measurement) that the occlusion test would also accept, and their median relative depth error.
+  size_t sfm_points_with_depth = 0;
+  size_t sfm_points_unoccluded = 0;
+  double median_sfm_depth_error = 0.0;
   double seconds = 0.0;
 };
 
