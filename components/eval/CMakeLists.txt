@@ -17,3 +17,8 @@ emloc_add_test(eval/eval_pdr_test SOURCES eval_pdr_test.cc LIBS emloc::eval_cli)
 target_sources(emloc_eval_cli PRIVATE eval_ranking.cc)
 target_link_libraries(emloc_eval_cli PRIVATE emloc::sidechannel)
 emloc_add_test(eval/eval_ranking_test SOURCES eval_ranking_test.cc LIBS emloc::eval_cli)
+
+# mapping: image-only map building against Middlebury ground truth (issue 3).
+target_sources(emloc_eval_cli PRIVATE eval_mapping.cc)
+target_link_libraries(emloc_eval_cli PRIVATE emloc::mapping)
+emloc_add_test(eval/eval_mapping_test SOURCES eval_mapping_test.cc LIBS emloc::eval_cli emloc::core)

@@ -7,11 +7,13 @@ namespace emloc::eval {
 
 // Each subcommand's entry point, defined in its eval_<name>.cc.
 // (Add one declaration and one table row per subcommand.)
+int RunMappingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunPdrEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 
 const std::vector<EvalCommand>& EvalCommands() {
   static const std::vector<EvalCommand> commands = {
+      {"mapping", "image-only map building vs Middlebury ground truth (7-DoF aligned)", RunMappingEval},
       {"pdr", "calibrate PDR (step length, heading offset) on map paths, score test paths", RunPdrEval},
       {"ranking", "rank radio-graph nodes per WiFi scan by WiFi, magnetic, product (A2)", RunRankingEval},
   };
