@@ -124,6 +124,34 @@ std::optional<std::vector<ColmapDatabaseImage>> ColmapDatabase::ReadImages(
   return images;
 }
 
+std::optional<std::map<uint32_t, size_t>> ColmapDatabase::ReadVerifiedPartnerCounts(
+    std::string* error) const {
+  if (!impl_ || !impl_->db) {
+    SetError(error, "database not open");
+    return std::nullopt;
+  }
+  Statement s;
+  if (!impl_->Prepare("SELECT pair_id FROM two_view_geometries WHERE rows > 0", &s, error)) {
+    return std::nullopt;
+  }
+  std::map<uint32_t, size_t> counts;
+  constexpr int64_t kMaxImageId = 2147483647;
+  int rc;
+  while ((rc = sqlite3_step(s.stmt)) == SQLITE_ROW) {
+    const int64_t pair_id = sqlite3_column_int64(s.stmt, 0);
+    const int64_t id2 = pair_id % kMaxImageId;
+    const int64_t id1 = (pair_id - id2) / kMaxImageId;
+    if (id1 <= 0 || id2 <= 0 || id1 > UINT32_MAX || id2 > UINT32_MAX) continue;
+    ++counts[static_cast<uint32_t>(id1)];
+    ++counts[static_cast<uint32_t>(id2)];
+  }
+  if (rc != SQLITE_DONE) {
+    SetError(error, impl_->name + ": two_view_geometries: " + sqlite3_errmsg(impl_->db));
+    return std::nullopt;
+  }
+  return counts;
+}
+
 std::optional<ColmapKeypoints> ColmapDatabase::ReadKeypoints(uint32_t image_id,
                                                              std::string* error) const {
   if (!impl_) {

@@ -59,6 +59,10 @@ class ColmapDatabase {
   // nullopt with *error when the image has no row or its blob is malformed.
   std::optional<ColmapKeypoints> ReadKeypoints(uint32_t image_id, std::string* error) const;
   std::optional<ColmapDescriptors> ReadDescriptors(uint32_t image_id, std::string* error) const;
+  // Per image id, the number of other images it shares a geometrically verified match with
+  // (two_view_geometries rows > 0; pair_id = id1 * 2147483647 + id2). Images without any are
+  // absent from the map.
+  std::optional<std::map<uint32_t, size_t>> ReadVerifiedPartnerCounts(std::string* error) const;
 
  private:
   struct Impl;

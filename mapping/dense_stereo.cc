@@ -227,12 +227,6 @@ bool PairDepth(const core::Map& map, const core::Node& reference, const cv::Mat&
       if (cell == 0.0f || z < cell) cell = static_cast<float>(z);
     }
   }
-  if (std::getenv("EMLOC_DENSE_DEBUG")) {
-    std::fprintf(stderr, "pair %u-%u vertical %d flip %d min %d num %d left-valid %d kept %d\n",
-                 reference.node_id, neighbor.node_id, orientation.transpose, orientation.flip,
-                 min_disparity, num_disparities, cv::countNonZero(disparity_left > invalid),
-                 cv::countNonZero(*depth));
-  }
   if (cv::countNonZero(*depth) == 0) return SetError(reason, "no consistent disparity");
   return true;
 }

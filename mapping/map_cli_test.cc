@@ -178,3 +178,56 @@ TEST(MapCli, HelpPrintsUsage) {
 
 }  // namespace
 }  // namespace emloc::mapping
+
+namespace emloc::mapping {
+namespace {
+
+TEST(MapCli, DensifyBadInput) {
+  testing::TempDir dir;
+  const Result help = RunCli({"densify", "--help"});
+  EXPECT_EQ(help.code, 0);
+  EXPECT_NE(help.out.find("--workspace"), std::string::npos);
+  const Result missing = RunCli({"densify", "--map", "x.emloc"});
+  EXPECT_EQ(missing.code, 2);
+  EXPECT_NE(missing.err.find("--map, --workspace and --out are required"), std::string::npos);
+  const Result absent = RunCli({"densify", "--map", (dir.path() / "none.emloc").string(),
+                                "--workspace", dir.path().string(), "--out",
+                                (dir.path() / "out.emloc").string()});
+  EXPECT_EQ(absent.code, 1);
+  EXPECT_EQ(Lines(absent.err), 1u) << absent.err;
+  EXPECT_NE(absent.err.find("none.emloc"), std::string::npos) << absent.err;
+
+  // A map whose images are not in the workspace: no depth map, an error naming an image, no OUT.
+  core::SyntheticMapOptions options;
+  options.num_nodes = 6;
+  options.num_points = 300;
+  core::Map map = core::MakeSyntheticMap(options);
+  const fs::path in = dir.path() / "in.emloc";
+  std::string error;
+  ASSERT_TRUE(core::WriteMap(map, in, &error)) << error;
+  const fs::path out = dir.path() / "out.emloc";
+  const Result no_images = RunCli({"densify", "--map", in.string(), "--workspace",
+                                   dir.path().string(), "--out", out.string(), "--colmap",
+                                   (dir.path() / "no_colmap").string()});
+  EXPECT_EQ(no_images.code, 1) << no_images.out;
+  EXPECT_NE(no_images.err.find("densify: dense: no depth map could be computed"), std::string::npos)
+      << no_images.err;
+  EXPECT_EQ(Lines(no_images.err), 1u) << no_images.err;
+  EXPECT_FALSE(fs::exists(out));
+
+  // A map that already has ray-cast visibility is refused (its SfM-only numbers are gone).
+  map.metadata.provenance.tool_version =
+      "0.1.0 (graph: COLMAP SfM; visibility: SfM observations + dense ray-casting against ...)";
+  ASSERT_TRUE(core::WriteMap(map, in, &error)) << error;
+  const Result twice = RunCli({"densify", "--map", in.string(), "--workspace", dir.path().string(),
+                               "--out", out.string()});
+  EXPECT_EQ(twice.code, 1);
+  EXPECT_NE(twice.err.find("already has ray-cast visibility"), std::string::npos) << twice.err;
+  EXPECT_FALSE(fs::exists(out));
+  const Result same = RunCli({"densify", "--map", in.string(), "--workspace", dir.path().string(),
+                              "--out", in.string()});
+  EXPECT_EQ(same.code, 2);
+}
+
+}  // namespace
+}  // namespace emloc::mapping

@@ -4,11 +4,16 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <set>
 #include <sstream>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "components/core/map_io.h"
 #include "mapping/colmap_database.h"
 #include "mapping/colmap_model.h"
+#include "mapping/mapping_pipeline.h"
 #include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
 
@@ -85,8 +90,32 @@ TEST(MappingBuild, TempleRingSubsetEndToEnd) {
   for (const auto& d : track) pointers.push_back(d.data());
   EXPECT_EQ(descriptors->at(point.point3d_id), track[MedoidIndex(pointers)]);
 
+  // Dense stereo and ray-casting ran: every node has more visible points than its SfM
+  // observations give, and the provenance says which visibility was used.
+  EXPECT_NE(result.output.find("[dense] done: "), std::string::npos);
+  EXPECT_NE(result.output.find("[visibility] mean visible points per node: SfM"), std::string::npos);
+  EXPECT_NE(map->metadata.provenance.tool_version.find(kRayCastMarker), std::string::npos)
+      << map->metadata.provenance.tool_version;
+  size_t sfm_total = 0, visible_total = 0;
+  for (const core::Node& node : map->nodes) {
+    const ColmapImage* image = nullptr;
+    for (const auto& [id, i] : model.images) {
+      if (i.name.substr(i.name.rfind('/') + 1) == node.image_name) image = &i;
+    }
+    ASSERT_NE(image, nullptr) << node.image_name;
+    std::set<uint64_t> observed;
+    for (const ColmapPoint2D& p : image->points2d) {
+      if (p.point3d_id != kColmapInvalidPoint3dId) observed.insert(p.point3d_id);
+    }
+    EXPECT_GE(node.visible_point_ids.size(), observed.size()) << node.image_name;
+    sfm_total += observed.size();
+    visible_total += node.visible_point_ids.size();
+  }
+  EXPECT_GT(visible_total, sfm_total);
+
   const auto info = testing::RunCommand(EmlocMap() + " info --json " + Quote(map_path));
   ASSERT_EQ(info.exit_code, 0) << info.output;
+  EXPECT_NE(info.output.find("after ray-casting"), std::string::npos) << info.output;
   EXPECT_NE(info.output.find("\"nodes\":" + std::to_string(map->nodes.size())),
             std::string::npos)
       << info.output;
@@ -147,6 +176,38 @@ TEST(MappingBuild, CorruptImageIsNamed) {
     broken << "\xFF\xD8\xFF\xE0 this is not a JPEG";
   }
   ExpectBadInput(dir.path(), "b_broken.jpg");
+}
+
+// Two unrelated images (independent random textures, same size): COLMAP extracts features but
+// verifies no match, the mapper finds no initial pair; the error names both images and no map
+// file is left.
+TEST(MappingBuild, ImagesWithoutOverlapAreNamed) {
+  testing::TempDir dir;
+  const auto images = dir.path() / "unrelated";
+  std::filesystem::create_directories(images);
+  cv::RNG rng(static_cast<uint64_t>(testing::kRandomSeed));
+  for (const char* name : {"first_room.png", "second_room.png"}) {
+    cv::Mat noise(480, 640, CV_8U), image;
+    rng.fill(noise, cv::RNG::UNIFORM, 0, 256);
+    cv::GaussianBlur(noise, image, cv::Size(0, 0), 2.0);
+    cv::normalize(image, image, 0, 255, cv::NORM_MINMAX);
+    ASSERT_TRUE(cv::imwrite((images / name).string(), image));
+  }
+  const auto map_path = dir.path() / "unrelated.emloc";
+  const auto result = testing::RunCommand(EmlocMap() + " build --images " + Quote(images) +
+                                          " --workspace " + Quote(dir.path() / "ws") + " --out " +
+                                          Quote(map_path) + " --max-features 2000 2>&1");
+  EXPECT_EQ(result.exit_code, 1) << result.output;
+  EXPECT_NE(result.output.find("emloc_map: error: build: mapper"), std::string::npos)
+      << result.output;
+  EXPECT_NE(result.output.find("without overlap"), std::string::npos) << result.output;
+  EXPECT_NE(result.output.find("first_room.png"), std::string::npos) << result.output;
+  EXPECT_NE(result.output.find("second_room.png"), std::string::npos) << result.output;
+  EXPECT_FALSE(std::filesystem::exists(map_path));
+  for (const auto& entry : std::filesystem::directory_iterator(dir.path())) {
+    EXPECT_EQ(entry.path().filename().string().find("unrelated.emloc"), std::string::npos)
+        << entry.path();
+  }
 }
 
 TEST(MappingBuild, MissingFolderAndUsage) {

@@ -43,6 +43,27 @@ std::string JoinNames(const std::vector<std::string>& names, size_t max = 5) {
   return out;
 }
 
+// "images without overlap (no verified match with any other image): a.png, b.png", or "" when
+// every image has a verified partner or the database cannot be read.
+std::string IsolatedImages(const std::filesystem::path& database_path) {
+  std::error_code ec;
+  if (!std::filesystem::exists(database_path, ec)) return "";
+  ColmapDatabase database;
+  std::string error;
+  if (!database.Open(database_path, &error)) return "";
+  const auto images = database.ReadImages(&error);
+  const auto partners = database.ReadVerifiedPartnerCounts(&error);
+  if (!images || !partners) return "";
+  std::vector<std::string> isolated;
+  for (const ColmapDatabaseImage& image : *images) {
+    if (!partners->count(image.image_id)) isolated.push_back(image.name);
+  }
+  if (isolated.empty()) return "";
+  return std::to_string(isolated.size()) + " of " + std::to_string(images->size()) +
+         " images without overlap (no verified match with any other image): " +
+         JoinNames(isolated, 10);
+}
+
 }  // namespace
 
 bool MappingPipelineOptions::Check(std::string* error) const {
@@ -256,7 +277,11 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
     result.timings.push_back({s.stage, s.seconds, detail});
     say(s.stage, "done: " + detail + " in " + Seconds(s.seconds));
   }
-  if (!colmap.ok) return fail(colmap.error);
+  if (!colmap.ok) {
+    // Name the images that overlap with no other image (the usual cause of a failed mapper).
+    std::string isolated = IsolatedImages(colmap.database);
+    return fail(colmap.error + (isolated.empty() ? "" : "; " + isolated));
+  }
 
   // --- import -------------------------------------------------------------------------------
   start = Clock::now();
@@ -288,6 +313,10 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
     warn("only " + std::to_string(result.registered_images) + " of " +
          std::to_string(result.input_images) + " images registered; see " +
          (options.workspace / "logs" / "mapper.log").string());
+  }
+  if (result.registered_images < result.input_images) {
+    const std::string isolated = IsolatedImages(colmap.database);
+    if (!isolated.empty()) warn(isolated);
   }
   result.timings.push_back({"import", Since(start),
                             std::to_string(result.registered_images) + "/" +
