@@ -323,7 +323,7 @@ std::optional<core::Map> BuildGraph(const GraphBuildInput& input, const GraphBui
     node.world_from_camera = image.world_from_camera;
     node.world_from_camera.translation *= scale;
     node.model_id = static_cast<uint32_t>(r.model_index);
-    // Visibility from SfM observations (dense ray-casting adds points later).
+    // Visibility from SfM observations (RayCastVisibility adds the unoccluded points).
     for (const ColmapPoint2D& p : image.points2d) {
       if (p.point3d_id != kColmapInvalidPoint3dId) {
         node.visible_point_ids.push_back(point_ids[r.model_index].at(p.point3d_id));

@@ -10,8 +10,8 @@
 //   - points: xyz, one SIFT descriptor (the track medoid, when a descriptor source is given;
 //     otherwise all zeros, counted in the stats), track length, colour;
 //   - node visibility = the node's SfM observations only. Ray-casting against dense depth maps
-//     (stage 1 step 7) comes later and will add the unoccluded points; the map's provenance says
-//     which visibility was used.
+//     (stage 1 step 7, visibility.h, run by the pipeline after this) adds the unoccluded points;
+//     the map's provenance says which visibility was used.
 // Each sub-model becomes one core::Model (model id = its index) and one connected component.
 //
 // Frames and units: each sub-model keeps COLMAP's world frame (arbitrary orientation, and scale
