@@ -343,12 +343,17 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
     auto image_path = [&](const core::Node& node) {
       return image_root / map->traces.at(node.trace_id).name / node.image_name;
     };
-    if (!RunDenseVisibility(&*map, image_path, options.stereo, options.visibility,
-                            options.colmap.colmap_binary, options.workspace, say, &result.timings,
-                            &result.stereo, &result.visibility, &result.warnings, &error)) {
-      return fail(error);
+    // Dense stereo is an improvement over a valid SfM map: when it yields nothing, the map keeps
+    // SfM visibility (with a warning) rather than the build failing.
+    core::Map dense_map = *map;
+    if (RunDenseVisibility(&dense_map, image_path, options.stereo, options.visibility,
+                           options.colmap.colmap_binary, options.workspace, say, &result.timings,
+                           &result.stereo, &result.visibility, &result.warnings, &error)) {
+      *map = std::move(dense_map);
+      result.dense_done = true;
+    } else {
+      warn(error + "; the map keeps visibility from SfM observations");
     }
-    result.dense_done = true;
   } else {
     say("dense", "skipped (--no-dense): visibility from SfM observations only");
   }

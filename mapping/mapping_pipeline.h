@@ -12,7 +12,8 @@
 //   dense     depth maps per node (dense_stereo.h; CPU SGBM; colmap's patch_match_stereo is probed
 //             and, lacking CUDA in Debian's build, not used), kept in memory only
 //   visibility  ray-casting against the depth maps (visibility.h); the SfM-only and ray-cast mean
-//             visible points per node are printed and recorded in the map's provenance
+//             visible points per node are printed and recorded in the map's provenance (when
+//             no depth map can be made, a warning, and the map keeps SfM visibility)
 //   write     WriteMap (temporary + fsync + rename: no partial map file on failure)
 
 #include <filesystem>
