@@ -26,8 +26,8 @@ emloc_add_test(mapping/colmap_model_test SOURCES colmap_model_test.cc LIBS emloc
   LABELS unit)
 emloc_add_test(mapping/graph_builder_test SOURCES graph_builder_test.cc LIBS emloc::mapping
   LABELS unit)
-emloc_add_test(mapping/dense_stereo_test SOURCES dense_stereo_test.cc LIBS emloc::mapping
-  LABELS unit)
+emloc_add_test(mapping/dense_stereo_test SOURCES dense_stereo_test.cc
+  LIBS emloc::mapping emloc::map_cli LABELS unit)
 emloc_add_test(mapping/visibility_test SOURCES visibility_test.cc LIBS emloc::mapping
   LABELS unit)
 emloc_add_test(mapping/colmap_driver_test SOURCES colmap_driver_test.cc LIBS emloc::mapping

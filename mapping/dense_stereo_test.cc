@@ -9,9 +9,13 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <iostream>
+#include <sstream>
 #include <random>
 
+#include "components/core/map_io.h"
 #include "components/core/statistics.h"
+#include "mapping/map_cli.h"
+#include "mapping/mapping_pipeline.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::mapping {
@@ -188,6 +192,74 @@ TEST_P(DenseStereoPlane, RecoversRenderedDepth) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Baselines, DenseStereoPlane, ::testing::Values(0, 1, 2));
+
+// `emloc_map densify` end to end on the rendered scene: images in WS/images/<trace>/, a map with
+// SfM visibility in, a map with ray-cast visibility out (every node gains the plane points in its
+// frustum), the statistics in the output and in `info`.
+TEST(DenseStereo, DensifyCommandAddsVisiblePoints) {
+  core::Map map = MakeMap({Eigen::Vector3d::Zero(), {0.8, 0, 0}, {-0.8, 0, 0}, {0, 0, 0.8}});
+  // Denser points on the plane; SfM saw only the first 35 (the MakeMap grid).
+  for (double x = -4.0; x <= 4.0; x += 0.25) {
+    for (double y = -2.5; y <= 2.5; y += 0.25) {
+      core::Point p;
+      p.point_id = static_cast<uint32_t>(map.points.size());
+      p.point_in_world = Eigen::Vector3d(x, y, kPlaneZ + kSlope * x);
+      map.points.push_back(p);
+    }
+  }
+  map.metadata.provenance.tool = "emloc_map";
+  map.metadata.provenance.tool_version = "0.1.0 (graph: COLMAP SfM; visibility: SfM observations)";
+  std::string error;
+  ASSERT_TRUE(map.Validate(&error)) << error;
+  testing::TempDir dir;
+  const auto ws = dir.path() / "ws";
+  std::filesystem::create_directories(ws / "images" / "synthetic");
+  const cv::Mat texture = Texture();
+  for (const core::Node& n : map.nodes) {
+    ASSERT_TRUE(cv::imwrite((ws / "images" / "synthetic" / n.image_name).string(),
+                            Render(n, TestCamera(), texture)));
+  }
+  const auto in = dir.path() / "in.emloc";
+  const auto out_map = dir.path() / "out.emloc";
+  ASSERT_TRUE(core::WriteMap(map, in, &error)) << error;
+  const std::vector<std::string> args = {"emloc_map", "densify", "--map", in.string(),
+                                         "--workspace", ws.string(), "--out", out_map.string(),
+                                         "--dense-width", "240", "--colmap",
+                                         (dir.path() / "no_colmap").string()};
+  std::vector<const char*> argv;
+  for (const std::string& a : args) argv.push_back(a.c_str());
+  std::ostringstream out, err;
+  ASSERT_EQ(RunMapCli(static_cast<int>(argv.size()), argv.data(), out, err), 0) << err.str();
+  EXPECT_NE(out.str().find("[dense] done: 4/4 depth maps"), std::string::npos) << out.str();
+  EXPECT_NE(out.str().find("[visibility] mean visible points per node: SfM 35.0"), std::string::npos)
+      << out.str();
+  const auto densified = core::ReadMap(out_map, &error);
+  ASSERT_TRUE(densified) << error;
+  EXPECT_NE(densified->metadata.provenance.tool_version.find(kRayCastMarker), std::string::npos);
+  for (const core::Node& node : densified->nodes) {
+    const core::Rigid3d camera_from_world = node.world_from_camera.Inverse();
+    size_t in_frustum = 0;
+    for (const core::Point& p : densified->points) {
+      const auto pixel = TestCamera().ImgFromCam(camera_from_world * p.point_in_world);
+      if (pixel && pixel->x() >= 2 && pixel->y() >= 2 && pixel->x() < 478 && pixel->y() < 358) {
+        ++in_frustum;
+      }
+    }
+    // Nothing occludes the plane: nearly all in-frustum points are visible (depth-map holes at
+    // the borders and near the forward node's epipole fall back to the SfM rule).
+    EXPECT_GT(node.visible_point_ids.size(), 35u + (in_frustum - 35) / 2) << node.image_name;
+    EXPECT_LE(node.visible_point_ids.size(), in_frustum + 2) << node.image_name;
+  }
+  // A second densify is refused.
+  const std::vector<std::string> again = {"emloc_map", "densify", "--map", out_map.string(),
+                                          "--workspace", ws.string(), "--out",
+                                          (dir.path() / "again.emloc").string()};
+  argv.clear();
+  for (const std::string& a : again) argv.push_back(a.c_str());
+  std::ostringstream out2, err2;
+  EXPECT_EQ(RunMapCli(static_cast<int>(argv.size()), argv.data(), out2, err2), 1);
+  EXPECT_NE(err2.str().find("already has ray-cast visibility"), std::string::npos) << err2.str();
+}
 
 TEST(DenseStereo, NeighbourSelectionAvoidsForwardMotionAndFarViews) {
   // Node 1 sideways (good), node 2 straight ahead (forward motion), node 3 far sideways (angle
