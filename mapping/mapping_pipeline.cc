@@ -109,7 +109,10 @@ bool RunDenseVisibility(core::Map* map,
                 stereo_stats->depth_maps, stereo_stats->nodes, 100.0 * stereo_stats->mean_coverage);
   say("dense", std::string("done: ") + detail + " (" + std::to_string(stereo_stats->nodes_without_neighbor) +
                    " without a stereo neighbour, " +
-                   std::to_string(stereo_stats->nodes_single_neighbor) + " with one)");
+                   std::to_string(stereo_stats->nodes_single_neighbor) + " with one; " +
+                   std::to_string(stereo_stats->nodes_plane_sweep) + " by plane sweep, " +
+                   std::to_string(stereo_stats->depth_maps - stereo_stats->nodes_plane_sweep) +
+                   " by rectified SGBM; " + Seconds(stereo_stats->seconds) + ")");
   timings->push_back({"dense", Since(start), detail});
   if (depth_maps.empty()) {
     return SetError(error, "dense: no depth map could be computed (" +
