@@ -30,6 +30,8 @@ emloc_add_test(mapping/dense_stereo_test SOURCES dense_stereo_test.cc
   LIBS emloc::mapping emloc::map_cli LABELS unit)
 emloc_add_test(mapping/visibility_test SOURCES visibility_test.cc LIBS emloc::mapping
   LABELS unit)
+emloc_add_test(mapping/colmap_database_test SOURCES colmap_database_test.cc
+  LIBS emloc::mapping SQLite::SQLite3 LABELS unit)
 emloc_add_test(mapping/colmap_driver_test SOURCES colmap_driver_test.cc LIBS emloc::mapping
   LABELS unit)
 # Runs the real colmap binary on 8 templeRing views (about 40 s on 2 cores): in the default run.

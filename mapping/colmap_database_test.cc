@@ -1,0 +1,70 @@
+// ColmapDatabase::ReadVerifiedPartnerCounts on a hand-made database with COLMAP's table layout
+// (the real one is exercised by mapping_build_test's no-overlap case, which runs colmap).
+
+#include "mapping/colmap_database.h"
+
+#include <gtest/gtest.h>
+#include <sqlite3.h>
+
+#include "tests/testing/test_env.h"
+
+namespace emloc::mapping {
+namespace {
+
+void Exec(sqlite3* db, const std::string& sql) {
+  char* message = nullptr;
+  ASSERT_EQ(sqlite3_exec(db, sql.c_str(), nullptr, nullptr, &message), SQLITE_OK)
+      << (message ? message : "") << " in " << sql;
+}
+
+int64_t PairId(int64_t a, int64_t b) {
+  if (a > b) std::swap(a, b);
+  return a * 2147483647 + b;
+}
+
+TEST(ColmapDatabase, VerifiedPartnerCounts) {
+  testing::TempDir dir;
+  const auto path = dir.path() / "database.db";
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.string().c_str(), &db), SQLITE_OK);
+  Exec(db, "CREATE TABLE images (image_id INTEGER PRIMARY KEY, name TEXT, camera_id INTEGER)");
+  Exec(db, "CREATE TABLE keypoints (image_id INTEGER, rows INTEGER, cols INTEGER, data BLOB)");
+  Exec(db, "CREATE TABLE descriptors (image_id INTEGER, rows INTEGER, cols INTEGER, data BLOB)");
+  Exec(db, "CREATE TABLE two_view_geometries (pair_id INTEGER PRIMARY KEY, rows INTEGER)");
+  Exec(db, "INSERT INTO images VALUES (1, 't/a.png', 1), (2, 't/b.png', 1), (3, 't/c.png', 1), "
+           "(4, 't/d.png', 1)");
+  Exec(db, "INSERT INTO two_view_geometries VALUES (" + std::to_string(PairId(1, 2)) + ", 40), (" +
+               std::to_string(PairId(2, 4)) + ", 25), (" + std::to_string(PairId(1, 3)) + ", 0)");
+  sqlite3_close(db);
+
+  ColmapDatabase database;
+  std::string error;
+  ASSERT_TRUE(database.Open(path, &error)) << error;
+  const auto counts = database.ReadVerifiedPartnerCounts(&error);
+  ASSERT_TRUE(counts) << error;
+  const std::map<uint32_t, size_t> expected = {{1, 1}, {2, 2}, {4, 1}};  // 3: no verified pair
+  EXPECT_EQ(*counts, expected);
+
+  ColmapDatabase closed;
+  EXPECT_FALSE(closed.ReadVerifiedPartnerCounts(&error));
+  EXPECT_NE(error.find("not open"), std::string::npos);
+}
+
+TEST(ColmapDatabase, MissingTwoViewTableIsAnError) {
+  testing::TempDir dir;
+  const auto path = dir.path() / "database.db";
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.string().c_str(), &db), SQLITE_OK);
+  Exec(db, "CREATE TABLE images (image_id INTEGER PRIMARY KEY, name TEXT, camera_id INTEGER)");
+  Exec(db, "CREATE TABLE keypoints (image_id INTEGER, rows INTEGER, cols INTEGER, data BLOB)");
+  Exec(db, "CREATE TABLE descriptors (image_id INTEGER, rows INTEGER, cols INTEGER, data BLOB)");
+  sqlite3_close(db);
+  ColmapDatabase database;
+  std::string error;
+  ASSERT_TRUE(database.Open(path, &error)) << error;
+  EXPECT_FALSE(database.ReadVerifiedPartnerCounts(&error));
+  EXPECT_NE(error.find("two_view_geometries"), std::string::npos) << error;
+}
+
+}  // namespace
+}  // namespace emloc::mapping
