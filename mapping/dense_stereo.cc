@@ -695,9 +695,27 @@ std::vector<DepthMap> ComputeDepthMaps(
         std::string reason;
         std::optional<DepthMap> depth =
             ComputeDepthMap(map, node, reference, neighbors, neighbor_images, options, &reason, sweep);
+        bool swept = sweep;
+        if (!depth && !sweep && options.plane_sweep) {
+          // Rectified SGBM found nothing consistent (e.g. a disparity range beyond the cap):
+          // the plane sweep handles any relative pose.
+          std::vector<const core::Node*> sweep_neighbors;
+          std::vector<cv::Mat> sweep_images;
+          for (uint32_t id : SelectSweepNeighbors(map, node, options)) {
+            const cv::Mat& image = image_of(*by_id.at(id));
+            if (image.empty()) continue;
+            sweep_neighbors.push_back(by_id.at(id));
+            sweep_images.push_back(image);
+          }
+          if (!sweep_neighbors.empty()) {
+            depth = ComputeDepthMap(map, node, reference, sweep_neighbors, sweep_images, options,
+                                    &reason, true);
+            swept = true;
+          }
+        }
         if (depth) {
           if (depth->neighbor_node_ids.size() == 1) ++local.nodes_single_neighbor;
-          if (sweep) ++local.nodes_plane_sweep;
+          if (swept) ++local.nodes_plane_sweep;
           local.mean_coverage += depth->Coverage();
           out.push_back(std::move(*depth));
         } else {

@@ -129,7 +129,7 @@ bool RunDenseVisibility(core::Map* map,
   say("visibility", summary);
   const size_t open = version.find(" (");
   const std::string base = open == std::string::npos ? version : version.substr(0, open);
-  version = base + " (graph: COLMAP SfM; " + kRayCastMarker + " against CPU SGBM depth maps; " +
+  version = base + " (graph: COLMAP SfM; " + kRayCastMarker + " against CPU stereo depth maps (SGBM / plane sweep); " +
             summary + ")";
   char ratio[96];
   std::snprintf(ratio, sizeof(ratio), "SfM %.1f -> %.1f points per node",
