@@ -43,6 +43,27 @@ std::string JoinNames(const std::vector<std::string>& names, size_t max = 5) {
   return out;
 }
 
+// "images without overlap (no verified match with any other image): a.png, b.png", or "" when
+// every image has a verified partner or the database cannot be read.
+std::string IsolatedImages(const std::filesystem::path& database_path) {
+  std::error_code ec;
+  if (!std::filesystem::exists(database_path, ec)) return "";
+  ColmapDatabase database;
+  std::string error;
+  if (!database.Open(database_path, &error)) return "";
+  const auto images = database.ReadImages(&error);
+  const auto partners = database.ReadVerifiedPartnerCounts(&error);
+  if (!images || !partners) return "";
+  std::vector<std::string> isolated;
+  for (const ColmapDatabaseImage& image : *images) {
+    if (!partners->count(image.image_id)) isolated.push_back(image.name);
+  }
+  if (isolated.empty()) return "";
+  return std::to_string(isolated.size()) + " of " + std::to_string(images->size()) +
+         " images without overlap (no verified match with any other image): " +
+         JoinNames(isolated, 10);
+}
+
 }  // namespace
 
 bool MappingPipelineOptions::Check(std::string* error) const {
@@ -51,7 +72,87 @@ bool MappingPipelineOptions::Check(std::string* error) const {
   if (output.empty()) return SetError(error, "no --out map given");
   if (every < 1) return SetError(error, "--every must be >= 1");
   if (!colmap.Check(error)) return false;
+  if (!stereo.Check(error) || !visibility.Check(error)) return false;
   return graph.Check(error);
+}
+
+bool RunDenseVisibility(core::Map* map,
+                        const std::function<std::filesystem::path(const core::Node&)>& image_path,
+                        const DenseStereoOptions& stereo, const VisibilityOptions& visibility,
+                        const std::string& colmap_binary, const std::filesystem::path& workspace,
+                        const std::function<void(const std::string&, const std::string&)>& say,
+                        std::vector<StageTiming>* timings, DenseStereoStats* stereo_stats,
+                        VisibilityStats* visibility_stats, std::vector<std::string>* warnings,
+                        std::string* error) {
+  std::string& version = map->metadata.provenance.tool_version;
+  if (version.find(kRayCastMarker) != std::string::npos) {
+    return SetError(error, "the map already has ray-cast visibility (" + version + ")");
+  }
+  Clock::time_point start = Clock::now();
+  std::string probe;
+  if (ColmapHasCudaPatchMatch(colmap_binary, workspace / "dense", &probe)) {
+    say("dense", probe + "; its CUDA path is not wired in, using CPU SGBM");
+  } else {
+    say("dense", probe + ": using CPU SGBM on pose-rectified neighbour pairs");
+  }
+  say("dense", "depth maps for " + std::to_string(map->nodes.size()) + " nodes (width <= " +
+                   std::to_string(stereo.max_width) + " px, " +
+                   std::to_string(stereo.num_neighbors) + " neighbour(s) each)");
+  const std::vector<DepthMap> depth_maps = ComputeDepthMaps(
+      *map, image_path, stereo, stereo_stats, [&](const std::string& line) { say("dense", line); });
+  for (const std::string& w : stereo_stats->warnings) {
+    if (warnings) warnings->push_back(w);
+    say("dense", "warning: " + w);
+  }
+  char detail[160];
+  std::snprintf(detail, sizeof(detail), "%zu/%zu depth maps, mean coverage %.0f %%",
+                stereo_stats->depth_maps, stereo_stats->nodes, 100.0 * stereo_stats->mean_coverage);
+  say("dense", std::string("done: ") + detail + " (" + std::to_string(stereo_stats->nodes_without_neighbor) +
+                   " without a stereo neighbour, " +
+                   std::to_string(stereo_stats->nodes_single_neighbor) + " with one; " +
+                   std::to_string(stereo_stats->nodes_plane_sweep) + " by plane sweep, " +
+                   std::to_string(stereo_stats->depth_maps - stereo_stats->nodes_plane_sweep) +
+                   " by rectified SGBM; " + Seconds(stereo_stats->seconds) + ")");
+  timings->push_back({"dense", Since(start), detail});
+  if (depth_maps.empty()) {
+    return SetError(error, "dense: no depth map could be computed (" +
+                               std::to_string(stereo_stats->nodes_without_neighbor) + " of " +
+                               std::to_string(stereo_stats->nodes) +
+                               " nodes have no stereo neighbour" +
+                               (stereo_stats->warnings.empty() ? "" : "; " + stereo_stats->warnings[0]) +
+                               ")");
+  }
+
+  start = Clock::now();
+  *visibility_stats = RayCastVisibility(map, depth_maps, visibility);
+  const std::string summary = VisibilitySummary(*visibility_stats);
+  say("visibility", summary);
+  const size_t open = version.find(" (");
+  const std::string base = open == std::string::npos ? version : version.substr(0, open);
+  version = base + " (graph: COLMAP SfM; " + kRayCastMarker + " against CPU stereo depth maps (SGBM / plane sweep); " +
+            summary + ")";
+  char ratio[96];
+  std::snprintf(ratio, sizeof(ratio), "SfM %.1f -> %.1f points per node",
+                visibility_stats->mean_visible_sfm, visibility_stats->mean_visible_after);
+  timings->push_back({"visibility", Since(start), ratio});
+  std::string reason;
+  if (!map->Validate(&reason)) return SetError(error, "visibility: the map is invalid: " + reason);
+  return true;
+}
+
+void PrintStageTable(const std::vector<StageTiming>& timings, std::ostream& progress) {
+  progress << "\nstage               time      detail\n";
+  double total = 0.0;
+  for (const StageTiming& t : timings) {
+    char line[256];
+    std::snprintf(line, sizeof(line), "%-18s %8.1f s  %s\n", t.stage.c_str(), t.seconds,
+                  t.detail.c_str());
+    progress << line;
+    total += t.seconds;
+  }
+  char line[128];
+  std::snprintf(line, sizeof(line), "%-18s %8.1f s\n", "total", total);
+  progress << line << std::flush;
 }
 
 std::vector<std::string> ListImageFiles(const std::filesystem::path& dir, std::string* error) {
@@ -179,7 +280,11 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
     result.timings.push_back({s.stage, s.seconds, detail});
     say(s.stage, "done: " + detail + " in " + Seconds(s.seconds));
   }
-  if (!colmap.ok) return fail(colmap.error);
+  if (!colmap.ok) {
+    // Name the images that overlap with no other image (the usual cause of a failed mapper).
+    std::string isolated = IsolatedImages(colmap.database);
+    return fail(colmap.error + (isolated.empty() ? "" : "; " + isolated));
+  }
 
   // --- import -------------------------------------------------------------------------------
   start = Clock::now();
@@ -212,6 +317,10 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
          std::to_string(result.input_images) + " images registered; see " +
          (options.workspace / "logs" / "mapper.log").string());
   }
+  if (result.registered_images < result.input_images) {
+    const std::string isolated = IsolatedImages(colmap.database);
+    if (!isolated.empty()) warn(isolated);
+  }
   result.timings.push_back({"import", Since(start),
                             std::to_string(result.registered_images) + "/" +
                                 std::to_string(result.input_images) + " registered"});
@@ -228,9 +337,29 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
       " points, " + std::to_string(result.graph.edges) + " edges, " +
       std::to_string(result.graph.models) + " model(s)";
   const int mean_visible = static_cast<int>(result.graph.mean_visible_points_per_node + 0.5);
-  say("graph", graph_detail + "; visibility from SfM observations (no ray-casting yet), mean " +
+  say("graph", graph_detail + "; visibility from SfM observations, mean " +
                    std::to_string(mean_visible) + " points per node");
   result.timings.push_back({"graph", Since(start), graph_detail});
+
+  // --- dense + visibility -------------------------------------------------------------------
+  if (options.dense) {
+    auto image_path = [&](const core::Node& node) {
+      return image_root / map->traces.at(node.trace_id).name / node.image_name;
+    };
+    // Dense stereo is an improvement over a valid SfM map: when it yields nothing, the map keeps
+    // SfM visibility (with a warning) rather than the build failing.
+    core::Map dense_map = *map;
+    if (RunDenseVisibility(&dense_map, image_path, options.stereo, options.visibility,
+                           options.colmap.colmap_binary, options.workspace, say, &result.timings,
+                           &result.stereo, &result.visibility, &result.warnings, &error)) {
+      *map = std::move(dense_map);
+      result.dense_done = true;
+    } else {
+      warn(error + "; the map keeps visibility from SfM observations");
+    }
+  } else {
+    say("dense", "skipped (--no-dense): visibility from SfM observations only");
+  }
 
   // --- write --------------------------------------------------------------------------------
   start = Clock::now();
@@ -239,19 +368,7 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
   say("write", "wrote " + options.output.string() + " (" + std::to_string(bytes) + " bytes)");
   result.timings.push_back({"write", Since(start), std::to_string(bytes) + " bytes"});
 
-  // --- table --------------------------------------------------------------------------------
-  progress << "\nstage               time      detail\n";
-  double total = 0.0;
-  for (const StageTiming& t : result.timings) {
-    char line[256];
-    std::snprintf(line, sizeof(line), "%-18s %8.1f s  %s\n", t.stage.c_str(), t.seconds,
-                  t.detail.c_str());
-    progress << line;
-    total += t.seconds;
-  }
-  char line[128];
-  std::snprintf(line, sizeof(line), "%-18s %8.1f s\n", "total", total);
-  progress << line << std::flush;
+  PrintStageTable(result.timings, progress);
   result.ok = true;
   return result;
 }

@@ -42,3 +42,8 @@ emloc_add_test(eval/eval_visual_colmap_test SOURCES eval_visual_colmap_test.cc
 if(TARGET eval_eval_visual_colmap_test)
   add_dependencies(eval_eval_visual_colmap_test emloc_map)
 endif()
+
+# mapping: image-only map building against Middlebury ground truth (issue 3).
+target_sources(emloc_eval_cli PRIVATE eval_mapping.cc)
+target_link_libraries(emloc_eval_cli PRIVATE emloc::mapping)
+emloc_add_test(eval/eval_mapping_test SOURCES eval_mapping_test.cc LIBS emloc::eval_cli emloc::core)
