@@ -33,7 +33,7 @@ target_link_libraries(emloc_eval_cli PRIVATE emloc::localizer emloc::sidechannel
 emloc_add_test(eval/eval_sidechannel_test SOURCES eval_sidechannel_test.cc LIBS emloc::eval_cli)
 
 # visual: the pose matcher on real images, k = 1 / exhaustive / negatives / COLMAP (issue 6).
-target_sources(emloc_eval_cli PRIVATE eval_visual.cc)
+target_sources(emloc_eval_cli PRIVATE eval_visual.cc eval_reference.cc)
 target_link_libraries(emloc_eval_cli PRIVATE emloc::matcher emloc::mapping)
 emloc_add_test(eval/eval_visual_test SOURCES eval_visual_test.cc LIBS emloc::eval_cli)
 # End-to-end on 11 real templeRing views with the colmap binary (map build + COLMAP registration).

@@ -26,6 +26,7 @@
 
 #include "components/core/map_io.h"
 #include "components/eval/eval_cli.h"
+#include "components/eval/eval_reference.h"
 #include "components/eval/eval_util.h"
 #include "mapping/mapping_pipeline.h"
 
@@ -60,55 +61,15 @@ struct GtView {
   Eigen::Vector3d centre = Eigen::Vector3d::Zero();
 };
 
-// name -> view; nullopt-like false with *error naming the line.
-bool ReadMiddleburyPar(const fs::path& path, std::map<std::string, GtView>* views,
-                       std::string* error) {
-  std::ifstream file(path);
-  if (!file) {
-    *error = path.string() + ": cannot open";
-    return false;
-  }
-  std::string line;
-  size_t number = 0;
-  while (std::getline(file, line)) {
-    ++number;
-    std::istringstream in(line);
-    std::vector<std::string> tokens;
-    for (std::string t; in >> t;) tokens.push_back(t);
-    if (tokens.empty()) continue;
-    if (number == 1 && tokens.size() == 1) continue;  // the view count
-    if (tokens.size() != 22) {
-      *error = path.string() + ":" + std::to_string(number) + ": expected name and 21 numbers, got " +
-               std::to_string(tokens.size()) + " fields";
-      return false;
-    }
-    double v[21];
-    for (int i = 0; i < 21; ++i) {
-      char* end = nullptr;
-      v[i] = std::strtod(tokens[i + 1].c_str(), &end);
-      if (end == tokens[i + 1].c_str() || *end != '\0' || !std::isfinite(v[i])) {
-        *error = path.string() + ":" + std::to_string(number) + ": not a number: " + tokens[i + 1];
-        return false;
-      }
-    }
+// name -> view (eval_reference.h reads and validates the file).
+bool ReadGroundTruth(const fs::path& path, std::map<std::string, GtView>* views, std::string* error) {
+  const auto poses = ReadMiddleburyPar(path, error);
+  if (!poses) return false;
+  for (const auto& [name, world_from_camera] : *poses) {
     GtView view;
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) view.camera_from_world(r, c) = v[9 + 3 * r + c];
-    }
-    const Eigen::Vector3d t(v[18], v[19], v[20]);
-    const double orthogonality =
-        (view.camera_from_world * view.camera_from_world.transpose() - Eigen::Matrix3d::Identity())
-            .norm();
-    if (orthogonality > 1e-3) {
-      *error = path.string() + ":" + std::to_string(number) + ": R is not a rotation";
-      return false;
-    }
-    view.centre = -view.camera_from_world.transpose() * t;
-    (*views)[tokens[0]] = view;
-  }
-  if (views->empty()) {
-    *error = path.string() + ": no views";
-    return false;
+    view.camera_from_world = world_from_camera.rotation.toRotationMatrix().transpose();
+    view.centre = world_from_camera.translation;
+    (*views)[name] = view;
   }
   return true;
 }
@@ -169,7 +130,7 @@ int RunMappingEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
 
   std::string error;
   std::map<std::string, GtView> gt;
-  if (!ReadMiddleburyPar(par, &gt, &error)) return Fail(err, error);
+  if (!ReadGroundTruth(par, &gt, &error)) return Fail(err, error);
   const std::vector<std::string> files = mapping::ListImageFiles(images, &error);
   if (!error.empty()) return Fail(err, error);
   std::set<std::string> views;

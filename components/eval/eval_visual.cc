@@ -33,6 +33,7 @@
 
 #include "components/core/map_io.h"
 #include "components/eval/eval_cli.h"
+#include "components/eval/eval_reference.h"
 #include "components/eval/eval_util.h"
 #include "components/matcher/features.h"
 #include "components/matcher/image_input.h"
@@ -122,54 +123,6 @@ double Percentile(std::vector<double> v, double q) {
   const size_t lo = static_cast<size_t>(std::floor(pos));
   const size_t hi = std::min(v.size() - 1, lo + 1);
   return v[lo] + (pos - lo) * (v[hi] - v[lo]);
-}
-
-// Reference camera poses by image file name (the leaf), world_from_camera.
-std::optional<std::map<std::string, core::Rigid3d>> ReadReference(const fs::path& path,
-                                                                 std::string* error) {
-  std::map<std::string, core::Rigid3d> poses;
-  if (path.extension() == ".txt") {
-    // Middlebury: name k11..k33 r11..r33 t1 t2 t3, x = K [R | t] X (world -> camera).
-    std::ifstream in(path);
-    if (!in) {
-      *error = path.string() + ": cannot open";
-      return std::nullopt;
-    }
-    std::string line;
-    std::getline(in, line);  // the count
-    while (std::getline(in, line)) {
-      std::istringstream s(line);
-      std::string name;
-      double v[21];
-      if (!(s >> name)) continue;
-      bool ok = true;
-      for (double& x : v) ok = ok && static_cast<bool>(s >> x);
-      if (!ok) {
-        *error = path.string() + ": malformed line for " + name;
-        return std::nullopt;
-      }
-      Eigen::Matrix3d r;
-      r << v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16], v[17];
-      const Eigen::Vector3d t(v[18], v[19], v[20]);
-      Eigen::Quaterniond q(r.transpose());
-      poses[name] = core::Rigid3d(q.normalized(), -r.transpose() * t);
-    }
-    if (poses.empty()) {
-      *error = path.string() + ": no poses";
-      return std::nullopt;
-    }
-    return poses;
-  }
-  const auto models = mapping::ReadColmapModels(path, error);
-  if (!models) return std::nullopt;
-  const mapping::ColmapModel* largest = &models->front();
-  for (const auto& m : *models) {
-    if (m.images.size() > largest->images.size()) largest = &m;
-  }
-  for (const auto& [id, image] : largest->images) {
-    poses[fs::path(image.name).filename().string()] = image.world_from_camera;
-  }
-  return poses;
 }
 
 // ref_from_map by Umeyama on camera centres; nullopt with fewer than 3 pairs or a degenerate fit.
@@ -762,7 +715,7 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
 
   std::map<std::string, core::Rigid3d> reference;
   if (!reference_path.empty()) {
-    auto r = ReadReference(reference_path, &error);
+    auto r = ReadReferencePoses(reference_path, &error);
     if (!r) {
       err << "emloc_eval: error: visual: " << error << "\n";
       return 1;
