@@ -58,14 +58,6 @@ constexpr double kMeetRadiusM = 2.0;
 
 int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "colocation", what); }
 
-bool ParseNumber(const std::string& text, double* value) {
-  char* end = nullptr;
-  const double v = std::strtod(text.c_str(), &end);
-  if (end == text.c_str() || *end != '\0' || !std::isfinite(v)) return false;
-  *value = v;
-  return true;
-}
-
 // Node positions from each trace's PDR: the cumulative step displacement at the node's stamp
 // (linear between steps; the walk's start before the first step).
 std::vector<Eigen::Vector2d> PdrNodePositions(const sc::RadioGraph& graph,
@@ -132,26 +124,26 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
       if (!value()) return UsageError(err, "--plot needs a file");
       plot_path = v;
     } else if (a == "--max-map-paths") {
-      if (!value() || !ParseNumber(v, &x) || x < 2 || x != std::floor(x)) {
+      if (!value() || !ParseFiniteNumber(v, &x) || x < 2 || x != std::floor(x)) {
         return UsageError(err, "--max-map-paths needs an integer >= 2");
       }
       max_map = static_cast<size_t>(x);
     } else if (a == "--tau-divergence") {
-      if (!value() || !ParseNumber(v, &x) || x <= 0) return UsageError(err, "--tau-divergence needs a number > 0");
+      if (!value() || !ParseFiniteNumber(v, &x) || x <= 0) return UsageError(err, "--tau-divergence needs a number > 0");
       tau_divergence = x;
     } else if (a == "--sequence-half-length") {
-      if (!value() || !ParseNumber(v, &x) || x < 0 || x > 50 || x != std::floor(x)) {
+      if (!value() || !ParseFiniteNumber(v, &x) || x < 0 || x > 50 || x != std::floor(x)) {
         return UsageError(err, "--sequence-half-length needs an integer in [0, 50]");
       }
       half_length = static_cast<int>(x);
     } else if (a == "--magnetic-scale") {
-      if (!value() || !ParseNumber(v, &x) || x <= 0) return UsageError(err, "--magnetic-scale needs a number > 0");
+      if (!value() || !ParseFiniteNumber(v, &x) || x <= 0) return UsageError(err, "--magnetic-scale needs a number > 0");
       magnetic_scale = x;
     } else if (a == "--consensus-radius") {
-      if (!value() || !ParseNumber(v, &x) || x < 0) return UsageError(err, "--consensus-radius needs a number >= 0");
+      if (!value() || !ParseFiniteNumber(v, &x) || x < 0) return UsageError(err, "--consensus-radius needs a number >= 0");
       consensus_radius = x;
     } else if (a == "--sweep") {
-      if (!value() || !ParseNumber(v, &x) || x < 0 || x > 50 || x != std::floor(x)) {
+      if (!value() || !ParseFiniteNumber(v, &x) || x < 0 || x > 50 || x != std::floor(x)) {
         return UsageError(err, "--sweep needs an integer in [0, 50]");
       }
       sweep = static_cast<int>(x);

@@ -11,13 +11,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string ReadAll(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
-
 double NumberAfter(const std::string& text, const std::string& key) {
   const size_t at = text.find("\"" + key + "\":");
   if (at == std::string::npos) return -1e300;
@@ -48,7 +41,7 @@ TEST(EvalColocationTest, WritesTheReportAndThePlotOnTheBundledSample) {
                 &out, &err),
             0)
       << err;
-  const std::string j = ReadAll(json);
+  const std::string j = testing::ReadFile(json);
   EXPECT_EQ(NumberAfter(j, "map_paths"), 3);
   EXPECT_GT(NumberAfter(j, "nodes"), 50);
   for (const char* key : {"links", "precision", "recall", "candidates", "meeting_pairs", "curve"}) {
@@ -60,7 +53,7 @@ TEST(EvalColocationTest, WritesTheReportAndThePlotOnTheBundledSample) {
   if (links > 0) {
     EXPECT_TRUE(p >= 0 && p <= 1) << p;
   }
-  const std::string png_bytes = ReadAll(png);
+  const std::string png_bytes = testing::ReadFile(png);
   ASSERT_GT(png_bytes.size(), 1000u);
   EXPECT_EQ(png_bytes.substr(1, 3), "PNG");
   EXPECT_NE(out.find("colocation: "), std::string::npos);
@@ -89,7 +82,7 @@ TEST(EvalColocationTest, TightLinksOnRealSite1F3AreMoreOftenRightThanAll) {
                           &out, &err),
             0)
       << err;
-  const std::string j = ReadAll(json);
+  const std::string j = testing::ReadFile(json);
   EXPECT_EQ(NumberAfter(j, "map_paths"), 12);
   EXPECT_GT(NumberAfter(j, "meeting_pairs"), 5) << j;
   // Curve rows, tightest first: "before": {"links": L, "correct": C, ...

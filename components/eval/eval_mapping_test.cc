@@ -33,13 +33,6 @@ double NumberAfter(const std::string& text, const std::string& key) {
   return std::stod(text.substr(at + key.size() + 3));
 }
 
-std::string ReadAll(const fs::path& p) {
-  std::ifstream f(p);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
-
 std::string ViewName(int i) { return "view" + std::to_string(10 + i) + ".png"; }
 
 // Nine ground-truth views on a ring looking at the origin; the map holds views 0..7 through a
@@ -107,7 +100,7 @@ TEST(EvalMapping, RecoversKnownSimilarity) {
                        &out, &err),
             0)
       << err;
-  const std::string text = ReadAll(json);
+  const std::string text = testing::ReadFile(json);
   EXPECT_EQ(NumberAfter(text, "views"), 9.0) << text;
   EXPECT_EQ(NumberAfter(text, "registered"), 8.0) << text;
   EXPECT_LT(NumberAfter(text, "median_center_error_rel"), 1e-6) << text;

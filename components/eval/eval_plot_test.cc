@@ -11,13 +11,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string ReadAll(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
-
 TEST(EvalPlotTest, WritesAPngAndRejectsAnEmptyPlot) {
   testing::TempDir tmp;
   PlotSeries s = CdfSeries("errors", {3.0, 1.0, 2.0, std::nan(""), 5.0}, PlotColor(0));
@@ -30,7 +23,7 @@ TEST(EvalPlotTest, WritesAPngAndRejectsAnEmptyPlot) {
   std::string error;
   const fs::path png = tmp.path() / "a.png";
   ASSERT_TRUE(WritePlotPng(png, o, {s}, &error)) << error;
-  const std::string bytes = ReadAll(png);
+  const std::string bytes = testing::ReadFile(png);
   ASSERT_GT(bytes.size(), 100u);
   EXPECT_EQ(bytes.substr(1, 3), "PNG");
   EXPECT_FALSE(fs::exists(tmp.path() / "a.png.tmp"));

@@ -57,9 +57,8 @@ constexpr const char* kUsage =
 int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "ranking", what); }
 
 bool ParsePositive(const std::string& text, double* value) {
-  char* end = nullptr;
-  const double v = std::strtod(text.c_str(), &end);
-  if (end == text.c_str() || *end != '\0' || !(v > 0.0) || !std::isfinite(v)) return false;
+  double v = 0;
+  if (!ParseFiniteNumber(text, &v) || !(v > 0.0)) return false;
   *value = v;
   return true;
 }

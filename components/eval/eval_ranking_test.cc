@@ -10,13 +10,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string ReadAll(const fs::path& p) {
-  std::ifstream f(p);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
-
 // The number after "key": within `text` (first occurrence after `from`).
 double NumberAfter(const std::string& text, const std::string& key, size_t from = 0) {
   const size_t at = text.find("\"" + key + "\":", from);
@@ -58,7 +51,7 @@ TEST(EvalRankingTest, WritesTheReportOnTheBundledSample) {
   ASSERT_EQ(RunRanking({"--floor", (tmp.path() / "floor").string(), "--json", json.string()}, &out, &err), 0)
       << err;
   EXPECT_NE(err.find("ranking: test path 1/1"), std::string::npos) << err;  // progress to err
-  const std::string j = ReadAll(json);
+  const std::string j = testing::ReadFile(json);
   EXPECT_NE(j.find("\"data\": \"real (ILC)\""), std::string::npos) << j;
   EXPECT_EQ(NumberAfter(j, "map_paths"), 3);
   EXPECT_EQ(NumberAfter(j, "test_paths"), 1);

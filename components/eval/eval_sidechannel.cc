@@ -90,15 +90,6 @@ bool ParseCount(const std::string& text, size_t* value) {
   return true;
 }
 
-double Quantile(std::vector<double> v, double q) {
-  if (v.empty()) return std::nan("");
-  std::sort(v.begin(), v.end());
-  const double pos = q * static_cast<double>(v.size() - 1);
-  const size_t i = static_cast<size_t>(pos);
-  const double f = pos - static_cast<double>(i);
-  return i + 1 < v.size() ? v[i] * (1.0 - f) + v[i + 1] * f : v[i];
-}
-
 // One test path ready for replay: PDR steps and per-scan observations with ground truth.
 struct Event {
   int64_t stamp_ns = 0;

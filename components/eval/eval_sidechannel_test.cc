@@ -15,13 +15,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string ReadAll(const fs::path& p) {
-  std::ifstream f(p);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
-
 double NumberAfter(const std::string& text, const std::string& key, size_t from = 0) {
   const size_t at = text.find("\"" + key + "\":", from);
   if (at == std::string::npos) return -1e300;
@@ -53,7 +46,7 @@ TEST(EvalSidechannelTest, ReplaysRealTestPathsAndWritesTheReport) {
             0)
       << err;
   EXPECT_NE(err.find("sidechannel: test path 4/4"), std::string::npos) << err;
-  const std::string j = ReadAll(json);
+  const std::string j = testing::ReadFile(json);
   EXPECT_EQ(NumberAfter(j, "paths"), 4);
   const double coverage = NumberAfter(j, "coverage");
   EXPECT_GT(coverage, 0.0);

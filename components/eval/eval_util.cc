@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <fstream>
 #include <iomanip>
 #include <sstream>
@@ -19,6 +20,14 @@ int UsageError(std::ostream& err, const std::string& command, const std::string&
 bool NextValue(const EvalArgs& args, size_t* i, std::string* value) {
   if (*i + 1 >= args.size()) return false;
   *value = args[++*i];
+  return true;
+}
+
+bool ParseFiniteNumber(const std::string& text, double* value) {
+  char* end = nullptr;
+  const double v = std::strtod(text.c_str(), &end);
+  if (text.empty() || end != text.c_str() + text.size() || !std::isfinite(v)) return false;
+  *value = v;
   return true;
 }
 

@@ -19,12 +19,16 @@ int UsageError(std::ostream& err, const std::string& command, const std::string&
 // The value after option args[*i] (advancing *i); false when it is missing.
 bool NextValue(const EvalArgs& args, size_t* i, std::string* value);
 
+// Parses all of `text` as a finite number (no trailing characters, no NaN / Inf).
+bool ParseFiniteNumber(const std::string& text, double* value);
+
 // A JSON number with 6 significant digits; "null" for NaN/Inf.
 std::string JsonNumber(double v);
 // A quoted JSON string; control characters become spaces.
 std::string JsonString(const std::string& s);
 
-using core::Median;  // components/core/statistics.h
+using core::Median;    // components/core/statistics.h
+using core::Quantile;  // components/core/statistics.h
 
 // Writes `<path>.tmp` and renames it over `path`, so a reader never sees a
 // partial result file.

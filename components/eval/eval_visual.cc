@@ -109,23 +109,6 @@ bool ParseUint(const std::string& text, uint64_t* value) {
   return true;
 }
 
-bool ParseDouble(const std::string& text, double* value) {
-  char* end = nullptr;
-  const double v = std::strtod(text.c_str(), &end);
-  if (text.empty() || end != text.c_str() + text.size() || !std::isfinite(v)) return false;
-  *value = v;
-  return true;
-}
-
-double Percentile(std::vector<double> v, double q) {
-  if (v.empty()) return std::nan("");
-  std::sort(v.begin(), v.end());
-  const double pos = q * (v.size() - 1);
-  const size_t lo = static_cast<size_t>(std::floor(pos));
-  const size_t hi = std::min(v.size() - 1, lo + 1);
-  return v[lo] + (pos - lo) * (v[hi] - v[lo]);
-}
-
 // ref_from_map, a 7-DoF similarity fitted to the camera POSES: the rotation is the chordal L2 mean
 // of R_ref_i R_map_i^T (world_from_camera rotations), then scale and translation by least squares
 // on the centres. Centres alone (Umeyama) leave the rotation about the axis of a straight walk
@@ -236,7 +219,7 @@ core::Map WithoutNode(const core::Map& map, uint32_t node_id) {
 }
 
 std::string StageJson(const std::vector<double>& v) {
-  return "{\"p50\": " + JsonNumber(Percentile(v, 0.5)) + ", \"p95\": " + JsonNumber(Percentile(v, 0.95)) + "}";
+  return "{\"p50\": " + JsonNumber(Quantile(v, 0.5)) + ", \"p95\": " + JsonNumber(Quantile(v, 0.95)) + "}";
 }
 
 struct Summary {
@@ -658,7 +641,7 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
     } else if (a == "--min-inlier-ratio" || a == "--contrast-threshold" ||
                a == "--correct-rotation-deg" || a == "--correct-translation-frac") {
       if (!need("a number")) return 2;
-      if (!ParseDouble(v, &x) || x < 0.0) return Usage(err, a + " needs a number >= 0, got \"" + v + "\"");
+      if (!ParseFiniteNumber(v, &x) || x < 0.0) return Usage(err, a + " needs a number >= 0, got \"" + v + "\"");
       if (a == "--min-inlier-ratio") pose_options.min_inlier_ratio = x;
       if (a == "--contrast-threshold") feature_options.contrast_threshold = x;
       if (a == "--correct-rotation-deg") bounds.rotation_deg = x;

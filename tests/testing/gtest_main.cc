@@ -5,6 +5,8 @@
 #include <atomic>
 #include <chrono>
 #include <cstdlib>
+#include <fstream>
+#include <sstream>
 #include <random>
 
 #include "tests/testing/test_env.h"
@@ -22,6 +24,13 @@ fs::path SharedDataDir() {
   const fs::path guess = SourceDir() / ".." / "shared" / "data";
   if (fs::is_directory(guess, ec)) return fs::canonical(guess, ec);
   return {};
+}
+
+std::string ReadFile(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream bytes;
+  bytes << in.rdbuf();
+  return bytes.str();
 }
 
 fs::path SourceDir() {

@@ -24,6 +24,9 @@ std::filesystem::path SourceDir();
 // build/bin ($EMLOC_BIN_DIR, set by ctest).
 std::filesystem::path BinDir();
 
+// The whole file as bytes; empty when it cannot be read.
+std::string ReadFile(const std::filesystem::path& path);
+
 // A fresh, empty temporary directory unique to the running test; removed when
 // the returned object goes out of scope.
 class TempDir {
