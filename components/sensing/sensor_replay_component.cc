@@ -6,7 +6,7 @@
 //   file               ILC path file, plain or .gz (required; relative paths are
 //                      tried against the working directory, then the launch file's)
 //   speed              replay speed, 1 = real time (default 1)
-//   topic_prefix       default "emloc" (topics in sensor_topics.h)
+//   topic_prefix       default "emloc" (topics in components/runtime/topic_names.h)
 //   imu, magnetic, wifi, ground_truth   streams to publish (default all true)
 //   start_delay_ms     wait before the first sample so subscribers can match (default 500)
 //   shutdown_when_done end the launch after the last sample (default false)
