@@ -4,6 +4,7 @@ emloc_add_library(core
   SOURCES
     camera.cc
     geometry.cc
+    horizontal_frame.cc
     map.cc
     map_format.cc
     map_io.cc
@@ -14,6 +15,7 @@ emloc_add_library(core
   PRIVATE_LIBS emloc::map_proto ZLIB::ZLIB)
 
 emloc_add_test(core/geometry_test SOURCES geometry_test.cc LIBS emloc::core LABELS unit)
+emloc_add_test(core/horizontal_frame_test SOURCES horizontal_frame_test.cc LIBS emloc::core LABELS unit)
 emloc_add_test(core/camera_test SOURCES camera_test.cc LIBS emloc::core LABELS unit)
 emloc_add_test(core/map_test SOURCES map_test.cc LIBS emloc::core LABELS unit)
 emloc_add_test(core/map_io_test SOURCES map_io_test.cc
