@@ -208,14 +208,14 @@ Localizer::Localizer(const LocalizerMap& map, const LocalizerOptions& options)
   }
   std::sort(ap_bssids_.begin(), ap_bssids_.end());
   ap_bssids_.erase(std::unique(ap_bssids_.begin(), ap_bssids_.end()), ap_bssids_.end());
-  query_of_ap_.assign(ap_bssids_.size(), -1);
+  query_of_ap_.assign(ap_bssids_.size(), QueryAp{});
   node_ap_offset_.push_back(0);
   for (uint32_t i = 0; i < map.NumNodes(); ++i) {
     double total = 0.0;
     for (const auto& ap : map.Wifi(i).aps) {
       const float miss = static_cast<float>(sidechannel::GaussianKl(mm, mv, ap.mean_dbm, ap.variance_db2));
       const auto id = static_cast<uint32_t>(std::lower_bound(ap_bssids_.begin(), ap_bssids_.end(), ap.bssid) - ap_bssids_.begin());
-      node_aps_.push_back({id, ap.mean_dbm, ap.variance_db2, std::log(ap.variance_db2), miss});
+      node_aps_.push_back({id, ap.mean_dbm, 1.0f / ap.variance_db2, std::log(ap.variance_db2), miss});
       total += miss;
     }
     node_missing_total_.push_back(total);
@@ -378,37 +378,33 @@ void Localizer::ScoreOccupiedNodes(const SideChannelObservation& observation) {
     // node AP.
     const auto& q = observation.wifi->aps;
     const double mm = options_.wifi.missing_rssi_dbm, mv = options_.wifi.missing_variance_db2;
-    std::vector<double> q_miss(q.size()), q_log_var(q.size());
     std::vector<uint32_t> marked;
     double query_missing = 0.0;
-    for (size_t a = 0; a < q.size(); ++a) {
-      q_miss[a] = sidechannel::GaussianKl(q[a].mean_dbm, q[a].variance_db2, mm, mv);
-      q_log_var[a] = std::log(static_cast<double>(q[a].variance_db2));
-      query_missing += q_miss[a];
-      const auto it = std::lower_bound(ap_bssids_.begin(), ap_bssids_.end(), q[a].bssid);
-      if (it == ap_bssids_.end() || *it != q[a].bssid) continue;
+    for (const auto& ap : q) {
+      const double miss = sidechannel::GaussianKl(ap.mean_dbm, ap.variance_db2, mm, mv);
+      query_missing += miss;
+      const auto it = std::lower_bound(ap_bssids_.begin(), ap_bssids_.end(), ap.bssid);
+      if (it == ap_bssids_.end() || *it != ap.bssid) continue;
       const auto id = static_cast<uint32_t>(it - ap_bssids_.begin());
-      query_of_ap_[id] = static_cast<int32_t>(a);
+      query_of_ap_[id] = QueryAp{ap.mean_dbm, ap.variance_db2, std::log(ap.variance_db2), static_cast<float>(miss), 1.0f};
       marked.push_back(id);
     }
     for (size_t i = 0; i < occupied_.size(); ++i) {
       const uint32_t node = occupied_[i];
       double delta = 0.0;
-      size_t shared = 0;
+      float shared = 0.0f;
       for (uint32_t k = node_ap_offset_[node]; k < node_ap_offset_[node + 1]; ++k) {
         const NodeAp& ap = node_aps_[k];
-        const int32_t qa = query_of_ap_[ap.ap];
-        if (qa < 0) continue;
-        const size_t a = static_cast<size_t>(qa);
-        const double d = static_cast<double>(q[a].mean_dbm) - ap.mean_dbm;
-        const double kl = 0.5 * (ap.log_variance - q_log_var[a] + (q[a].variance_db2 + d * d) / ap.variance_db2 - 1.0);
-        delta += kl - q_miss[a] - ap.missing_cost;
-        ++shared;
+        const QueryAp& qa = query_of_ap_[ap.ap];
+        const float d = qa.mean_dbm - ap.mean_dbm;
+        const float kl = 0.5f * (ap.log_variance - qa.log_variance + (qa.variance_db2 + d * d) * ap.inverse_variance - 1.0f);
+        delta += static_cast<double>(qa.shared * (kl - qa.missing_cost - ap.missing_cost));
+        shared += qa.shared;
       }
-      const size_t n_union = q.size() + (node_ap_offset_[node + 1] - node_ap_offset_[node]) - shared;
-      occupied_wifi_[i] = n_union ? (query_missing + node_missing_total_[node] + delta) / static_cast<double>(n_union) : kInf;
+      const double n_union = static_cast<double>(q.size() + (node_ap_offset_[node + 1] - node_ap_offset_[node])) - shared;
+      occupied_wifi_[i] = n_union > 0.0 ? (query_missing + node_missing_total_[node] + delta) / n_union : kInf;
     }
-    for (uint32_t id : marked) query_of_ap_[id] = -1;
+    for (uint32_t id : marked) query_of_ap_[id] = QueryAp{};
     fill_worst(&occupied_wifi_);
   }
   if (has_mag) {
@@ -428,14 +424,18 @@ void Localizer::Update(const SideChannelObservation& observation) {
   }
   if (!has_wifi && !has_mag) return;
   ++stats_.updates;
-  // Unique nodes of the particles.
+  // Unique nodes of the particles, in id order: the scorers then read the nodes' fingerprint
+  // blocks in address order, which the hardware prefetcher follows (a spread filter touches
+  // ~2,000 nodes' blocks per update, more than the caches hold).
   occupied_.clear();
   for (const Particle& p : particles_) {
     if (node_slot_[p.node] < 0) {
-      node_slot_[p.node] = static_cast<int32_t>(occupied_.size());
+      node_slot_[p.node] = 0;
       occupied_.push_back(p.node);
     }
   }
+  std::sort(occupied_.begin(), occupied_.end());
+  for (size_t i = 0; i < occupied_.size(); ++i) node_slot_[occupied_[i]] = static_cast<int32_t>(i);
   ScoreOccupiedNodes(observation);
   std::vector<double> wifi_ll(particles_.size());
   double max_ll = -kInf;

@@ -225,10 +225,15 @@ class Localizer {
   // the inner loop (ScoreOccupiedNodes).
   struct NodeAp {
     uint32_t ap;  // dense id (index into ap_bssids_)
-    float mean_dbm, variance_db2, log_variance, missing_cost;
+    float mean_dbm, inverse_variance, log_variance, missing_cost;
+  };
+  // The current query's distribution of one map AP; `shared` is 1 when the query heard it, else 0
+  // (then the other fields are neutral finite values), so the scoring loop needs no branch.
+  struct QueryAp {
+    float mean_dbm = 0.0f, variance_db2 = 1.0f, log_variance = 0.0f, missing_cost = 0.0f, shared = 0.0f;
   };
   std::vector<uint64_t> ap_bssids_;  // sorted bssids of the map's APs
-  std::vector<int32_t> query_of_ap_;  // scratch: dense AP id -> query AP index or -1
+  std::vector<QueryAp> query_of_ap_;  // scratch: dense AP id -> the query's AP (shared = 0 when unheard)
   std::vector<NodeAp> node_aps_;
   std::vector<uint32_t> node_ap_offset_;  // node i: node_aps_[offset[i], offset[i+1])
   std::vector<double> node_missing_total_;

@@ -137,7 +137,7 @@ WifiIndex::WifiIndex(std::vector<WifiFingerprint> nodes, const WifiLikelihoodOpt
       // Rounded to float once so the node total and the posting agree exactly.
       const float miss = static_cast<float>(GaussianKl(
           options.missing_rssi_dbm, options.missing_variance_db2, ap.mean_dbm, ap.variance_db2));
-      all.push_back({ap.bssid, Posting{static_cast<uint32_t>(n), ap.mean_dbm, ap.variance_db2, miss}});
+      all.push_back({ap.bssid, Posting{static_cast<uint32_t>(n), ap.mean_dbm, ap.variance_db2, std::log(ap.variance_db2), miss}});
       node_missing_cost_[n] += miss;
       ++node_num_aps_[n];
     }
@@ -171,7 +171,7 @@ void WifiIndex::Score(const WifiFingerprint& query, std::vector<double>* diverge
       // Two-sided KL in place of the two one-sided terms counted in the totals.
       const double d = static_cast<double>(q.mean_dbm) - p.mean_dbm;
       const double kl =
-          0.5 * (std::log(static_cast<double>(p.variance_db2)) - log_vq +
+          0.5 * (static_cast<double>(p.log_variance) - log_vq +
                  (q.variance_db2 + d * d) / p.variance_db2 - 1.0);
       if (shared_count_[p.node] == 0) touched.push_back(p.node);
       shared_delta_[p.node] += kl - q_miss - p.missing_cost;

@@ -98,6 +98,7 @@ class WifiIndex {
     uint32_t node;
     float mean_dbm;
     float variance_db2;
+    float log_variance;  // log(variance_db2), precomputed for the scoring loop
     float missing_cost;  // KL(missing || node AP)
   };
   WifiLikelihoodOptions options_;
