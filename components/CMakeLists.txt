@@ -8,6 +8,7 @@ add_subdirectory(odometry)
 add_subdirectory(localizer)
 add_subdirectory(runtime)
 add_subdirectory(sensing)
+add_subdirectory(monitor)
 add_subdirectory(eval)
 
 emloc_add_launcher()

@@ -1,0 +1,470 @@
+// localization_monitor: watches the localisation outputs of a set of devices
+// and prints live poses and a summary: localisation rate, position error against
+// the devices' ground truth, pose-matcher time per stage, image -> 6-DoF fix
+// latency, and the counts of every stream it received (to check for loss on the
+// reliable topics). It is the demo's and the load test's eyes; it changes nothing.
+//
+// Definitions (also in the final table):
+//   localised share  poses received while the device's last LocalizationStatus
+//                    said "localized" (a 6-DoF fix is recent), over all poses
+//   error            distance between a pose and the device's ground truth at the
+//                    pose's stamp (linear interpolation between the two nearest
+//                    ground-truth samples, within `gt_max_gap_s`), in map units
+//                    times `metres_per_unit`; separately for localised and coarse
+//   latency          arrival of a MatchResult minus the arrival of the image whose
+//                    stamp the result carries (both on this process's clock)
+//   stage times      the pose matcher's own extract / match / RANSAC timings
+//
+// Parameters:
+//   devices              device ids to watch (required)
+//   topic_prefix         default "emloc"
+//   report_period_ms     live line period (default 1000; 0 = only the final table)
+//   metres_per_unit      scale of the map's units for the error (default 1)
+//   gt_max_gap_s         ground truth farther than this from a pose's stamp is not
+//                        used (default 1.0)
+//   summary_json         write the final summary here as JSON (default: none)
+//   shutdown_when_idle_s end the launch when every device sent poses and then went
+//                        quiet this long (default 0 = never)
+//   camera               also subscribe the devices' images for the latency (default true)
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <deque>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <sstream>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "components/core/statistics.h"
+#include "components/runtime/component.h"
+#include "components/runtime/dds.h"
+#include "components/runtime/qos.h"
+#include "components/runtime/registry.h"
+#include "components/runtime/stamp.h"
+#include "components/runtime/topic_names.h"
+#include "components/runtime/topic_types.h"
+#include "emloc.h"
+#include "geometry_msgs.h"
+#include "sensor_msgs.h"
+
+namespace emloc::monitor {
+namespace {
+
+using runtime::Status;
+using Clock = std::chrono::steady_clock;
+using PoseStamped = geometry_msgs_msg_dds__PoseWithCovarianceStamped_;
+
+struct LocalizationMonitorOptions {
+  std::vector<std::string> devices;
+  std::string topic_prefix = runtime::kDefaultTopicPrefix;
+  int64_t report_period_ms = 1000;
+  double metres_per_unit = 1.0;
+  double gt_max_gap_s = 1.0;
+  std::string summary_json;
+  double shutdown_when_idle_s = 0.0;
+  bool camera = true;
+
+  bool Check(std::string* error) const {
+    if (devices.empty()) {
+      *error = "devices must list at least one device id";
+      return false;
+    }
+    if (report_period_ms < 0) {
+      *error = "report_period_ms must be >= 0";
+      return false;
+    }
+    if (!(metres_per_unit > 0.0) || !std::isfinite(metres_per_unit)) {
+      *error = "metres_per_unit must be positive";
+      return false;
+    }
+    if (!(gt_max_gap_s > 0.0) || !std::isfinite(gt_max_gap_s)) {
+      *error = "gt_max_gap_s must be positive";
+      return false;
+    }
+    if (!std::isfinite(shutdown_when_idle_s) || shutdown_when_idle_s < 0.0) {
+      *error = "shutdown_when_idle_s must be >= 0";
+      return false;
+    }
+    return true;
+  }
+};
+
+struct GroundTruthSample {
+  int64_t stamp_ns;
+  double x, y, z;
+};
+
+// What one device produced; guarded by LocalizationMonitor::mutex_.
+struct DeviceRecord {
+  uint64_t poses = 0, poses_localized = 0, poses_coarse = 0, poses_lost = 0;
+  uint64_t ground_truth = 0, images = 0, wifi = 0, statuses = 0, beliefs = 0;
+  uint64_t requests = 0, results = 0, successes = 0;
+  uint8_t status = emloc_msg_dds__kStatusLost;
+  bool have_status = false;
+  double x = NAN, y = NAN, z = NAN;
+  std::deque<GroundTruthSample> gt;  // by stamp
+  std::vector<double> error_localized_m, error_coarse_m;
+  std::vector<double> extract_ms, match_ms, ransac_ms, latency_ms;
+  std::map<int64_t, Clock::time_point> image_arrival;  // recent images by stamp
+  std::optional<Clock::time_point> last_pose_arrival;
+  double last_error_m = NAN;
+
+  std::optional<Eigen::Vector3d> GroundTruthAt(int64_t stamp_ns, double max_gap_s) const {
+    if (gt.empty()) return std::nullopt;
+    auto after = std::lower_bound(gt.begin(), gt.end(), stamp_ns,
+                                  [](const GroundTruthSample& s, int64_t t) { return s.stamp_ns < t; });
+    const int64_t max_gap_ns = static_cast<int64_t>(max_gap_s * 1e9);
+    auto vec = [](const GroundTruthSample& s) { return Eigen::Vector3d(s.x, s.y, s.z); };
+    if (after == gt.end()) {
+      const auto& last = gt.back();
+      if (stamp_ns - last.stamp_ns > max_gap_ns) return std::nullopt;
+      return vec(last);
+    }
+    if (after == gt.begin()) {
+      if (after->stamp_ns - stamp_ns > max_gap_ns) return std::nullopt;
+      return vec(*after);
+    }
+    const auto before = std::prev(after);
+    if (stamp_ns - before->stamp_ns > max_gap_ns && after->stamp_ns - stamp_ns > max_gap_ns) return std::nullopt;
+    const double span = static_cast<double>(after->stamp_ns - before->stamp_ns);
+    const double a = span > 0 ? static_cast<double>(stamp_ns - before->stamp_ns) / span : 0.0;
+    return (1.0 - a) * vec(*before) + a * vec(*after);
+  }
+};
+
+const char* StatusName(uint8_t status) {
+  switch (status) {
+    case emloc_msg_dds__kStatusLocalized: return "localized";
+    case emloc_msg_dds__kStatusCoarse: return "coarse";
+    default: return "lost";
+  }
+}
+
+double MedianOrNan(std::vector<double> v) { return v.empty() ? NAN : core::Median(std::move(v)); }
+double QuantileOrNan(std::vector<double> v, double q) { return v.empty() ? NAN : core::Quantile(std::move(v), q); }
+
+std::string Num(double v, int decimals = 3) {
+  if (!std::isfinite(v)) return "null";
+  char buf[64];
+  std::snprintf(buf, sizeof(buf), "%.*f", decimals, v);
+  return buf;
+}
+
+class LocalizationMonitor : public runtime::Component {
+ public:
+  using Component::Component;
+
+ protected:
+  Status OnConfigure() override {
+    auto& p = parameters();
+    p.Require("devices", &options_.devices);
+    p.Get("topic_prefix", &options_.topic_prefix);
+    p.Get("report_period_ms", &options_.report_period_ms);
+    p.Get("metres_per_unit", &options_.metres_per_unit);
+    p.Get("gt_max_gap_s", &options_.gt_max_gap_s);
+    p.Get("summary_json", &options_.summary_json);
+    p.Get("shutdown_when_idle_s", &options_.shutdown_when_idle_s);
+    p.Get("camera", &options_.camera);
+    if (!p.status().ok()) return p.status();
+    std::string error;
+    if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
+
+    auto& participant = this->participant();
+    const std::string& prefix = options_.topic_prefix;
+    const auto state = runtime::QosProfile::State(runtime::kStateDepth);
+    for (const std::string& dev : options_.devices) {
+      records_[dev];
+      pose_readers_.push_back(std::make_unique<runtime::Reader<PoseStamped>>(
+          participant, runtime::RosTopicName(runtime::PoseTopic(prefix, dev)), state,
+          [this, dev](const PoseStamped& m, const dds_sample_info_t&) { OnPose(dev, m); }));
+      gt_readers_.push_back(std::make_unique<runtime::Reader<PoseStamped>>(
+          participant, runtime::RosTopicName(runtime::GroundTruthTopic(prefix, dev)), state,
+          [this, dev](const PoseStamped& m, const dds_sample_info_t&) { OnGroundTruth(dev, m); }));
+      if (options_.camera) {
+        image_readers_.push_back(std::make_unique<runtime::Reader<sensor_msgs_msg_dds__CompressedImage_>>(
+            participant, runtime::RosTopicName(runtime::ImageTopic(prefix, dev)),
+            runtime::QosProfile::State(runtime::kImageDepth),
+            [this, dev](const sensor_msgs_msg_dds__CompressedImage_& m, const dds_sample_info_t&) {
+              std::lock_guard<std::mutex> lock(mutex_);
+              auto& r = records_[dev];
+              ++r.images;
+              r.image_arrival[runtime::FromRosTime(m.header.stamp)] = Clock::now();
+              while (r.image_arrival.size() > 256) r.image_arrival.erase(r.image_arrival.begin());
+            }));
+      }
+    }
+    status_reader_ = std::make_unique<runtime::Reader<emloc_msg_dds__LocalizationStatus_>>(
+        participant, runtime::RosTopicName(runtime::StatusTopic(prefix)), state,
+        [this](const emloc_msg_dds__LocalizationStatus_& m, const dds_sample_info_t&) {
+          std::lock_guard<std::mutex> lock(mutex_);
+          auto it = records_.find(m.device_id);
+          if (it == records_.end()) return;
+          ++it->second.statuses;
+          it->second.status = m.status;
+          it->second.have_status = true;
+        });
+    belief_reader_ = std::make_unique<runtime::Reader<emloc_msg_dds__NodeBelief_>>(
+        participant, runtime::RosTopicName(runtime::NodeBeliefTopic(prefix)), state,
+        [this](const emloc_msg_dds__NodeBelief_& m, const dds_sample_info_t&) {
+          std::lock_guard<std::mutex> lock(mutex_);
+          auto it = records_.find(m.device_id);
+          if (it != records_.end()) ++it->second.beliefs;
+        });
+    wifi_reader_ = std::make_unique<runtime::Reader<emloc_msg_dds__WifiScan_>>(
+        participant, runtime::RosTopicName(runtime::WifiTopic(prefix)),
+        runtime::QosProfile::State(runtime::kWifiDepth),
+        [this](const emloc_msg_dds__WifiScan_& m, const dds_sample_info_t&) {
+          std::lock_guard<std::mutex> lock(mutex_);
+          auto it = records_.find(m.device_id);
+          if (it != records_.end()) ++it->second.wifi;
+        });
+    request_reader_ = std::make_unique<runtime::Reader<emloc_msg_dds__MatchRequest_>>(
+        participant, runtime::RosTopicName(runtime::MatchRequestTopic(prefix)), state,
+        [this](const emloc_msg_dds__MatchRequest_& m, const dds_sample_info_t&) {
+          std::lock_guard<std::mutex> lock(mutex_);
+          auto it = records_.find(m.device_id);
+          if (it != records_.end()) ++it->second.requests;
+        });
+    result_reader_ = std::make_unique<runtime::Reader<emloc_msg_dds__MatchResult_>>(
+        participant, runtime::RosTopicName(runtime::MatchResultTopic(prefix)), state,
+        [this](const emloc_msg_dds__MatchResult_& m, const dds_sample_info_t&) { OnResult(m); });
+    return Status::Ok();
+  }
+
+  Status OnActivate() override {
+    activated_ = Clock::now();
+    if (options_.report_period_ms > 0) {
+      StartTimer(std::chrono::milliseconds(options_.report_period_ms), [this] { Report(); });
+    }
+    if (options_.shutdown_when_idle_s > 0.0) {
+      StartTimer(std::chrono::milliseconds(100), [this] { CheckIdle(); });
+    }
+    return Status::Ok();
+  }
+
+  Status OnDeactivate() override {
+    LogInfo("final summary\n" + Table());
+    if (!options_.summary_json.empty()) {
+      std::string error;
+      if (!WriteJson(options_.summary_json, &error)) LogError(error);
+    }
+    return Status::Ok();
+  }
+
+  Status OnCleanup() override {
+    pose_readers_.clear();
+    gt_readers_.clear();
+    image_readers_.clear();
+    status_reader_.reset();
+    belief_reader_.reset();
+    wifi_reader_.reset();
+    request_reader_.reset();
+    result_reader_.reset();
+    std::lock_guard<std::mutex> lock(mutex_);
+    records_.clear();
+    return Status::Ok();
+  }
+
+ private:
+  void OnPose(const std::string& dev, const PoseStamped& m) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto& r = records_[dev];
+    ++r.poses;
+    r.last_pose_arrival = Clock::now();
+    const auto& p = m.pose.pose.position;
+    r.x = p.x;
+    r.y = p.y;
+    r.z = p.z;
+    const bool localized = r.have_status && r.status == emloc_msg_dds__kStatusLocalized;
+    const bool coarse = r.have_status && r.status == emloc_msg_dds__kStatusCoarse;
+    if (localized) {
+      ++r.poses_localized;
+    } else if (coarse) {
+      ++r.poses_coarse;
+    } else {
+      ++r.poses_lost;
+    }
+    const auto gt = r.GroundTruthAt(runtime::FromRosTime(m.header.stamp), options_.gt_max_gap_s);
+    if (!gt) return;
+    const double error_m = (Eigen::Vector3d(p.x, p.y, p.z) - *gt).norm() * options_.metres_per_unit;
+    r.last_error_m = error_m;
+    if (localized) r.error_localized_m.push_back(error_m);
+    if (coarse) r.error_coarse_m.push_back(error_m);
+  }
+
+  void OnGroundTruth(const std::string& dev, const PoseStamped& m) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto& r = records_[dev];
+    ++r.ground_truth;
+    const auto& p = m.pose.pose.position;
+    const GroundTruthSample s{runtime::FromRosTime(m.header.stamp), p.x, p.y, p.z};
+    if (!r.gt.empty() && s.stamp_ns <= r.gt.back().stamp_ns) {
+      // Out of order (or a replay restarted): insert in place.
+      auto at = std::lower_bound(r.gt.begin(), r.gt.end(), s.stamp_ns,
+                                 [](const GroundTruthSample& g, int64_t t) { return g.stamp_ns < t; });
+      r.gt.insert(at, s);
+    } else {
+      r.gt.push_back(s);
+    }
+    while (r.gt.size() > 100000) r.gt.pop_front();
+  }
+
+  void OnResult(const emloc_msg_dds__MatchResult_& m) {
+    const auto now = Clock::now();
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = records_.find(m.device_id);
+    if (it == records_.end()) return;
+    auto& r = it->second;
+    ++r.results;
+    if (m.success) ++r.successes;
+    r.extract_ms.push_back(m.extract_ms);
+    r.match_ms.push_back(m.match_ms);
+    r.ransac_ms.push_back(m.ransac_ms);
+    const auto image = r.image_arrival.find(runtime::FromRosTime(m.header.stamp));
+    if (image != r.image_arrival.end()) {
+      r.latency_ms.push_back(std::chrono::duration<double, std::milli>(now - image->second).count());
+    }
+  }
+
+  void Report() {
+    std::ostringstream line;
+    std::lock_guard<std::mutex> lock(mutex_);
+    const double t = std::chrono::duration<double>(Clock::now() - activated_).count();
+    char head[32];
+    std::snprintf(head, sizeof(head), "t=%5.1fs", t);
+    line << head;
+    for (const auto& [dev, r] : records_) {
+      char buf[200];
+      std::snprintf(buf, sizeof(buf), " | %s %s (%.2f, %.2f, %.2f) err %s m, fixes %llu/%llu", dev.c_str(),
+                    r.have_status ? StatusName(r.status) : "-", r.x, r.y, r.z, Num(r.last_error_m, 2).c_str(),
+                    static_cast<unsigned long long>(r.successes), static_cast<unsigned long long>(r.results));
+      line << buf;
+    }
+    LogInfo(line.str());
+  }
+
+  void CheckIdle() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (shutdown_requested_) return;
+    const auto now = Clock::now();
+    for (const auto& [dev, r] : records_) {
+      if (!r.last_pose_arrival) return;
+      if (std::chrono::duration<double>(now - *r.last_pose_arrival).count() < options_.shutdown_when_idle_s) return;
+    }
+    shutdown_requested_ = true;
+    RequestShutdown("all " + std::to_string(records_.size()) + " devices sent no pose for " +
+                    Num(options_.shutdown_when_idle_s, 1) + " s");
+  }
+
+  uint64_t InvalidSamples() const {
+    uint64_t invalid = 0;
+    for (const auto& r : pose_readers_) invalid += r->stats().invalid;
+    for (const auto& r : gt_readers_) invalid += r->stats().invalid;
+    for (const auto& r : image_readers_) invalid += r->stats().invalid;
+    if (status_reader_) invalid += status_reader_->stats().invalid;
+    if (belief_reader_) invalid += belief_reader_->stats().invalid;
+    if (wifi_reader_) invalid += wifi_reader_->stats().invalid;
+    if (request_reader_) invalid += request_reader_->stats().invalid;
+    if (result_reader_) invalid += result_reader_->stats().invalid;
+    return invalid;
+  }
+
+  std::string Table() {
+    std::ostringstream out;
+    char buf[320];
+    std::snprintf(buf, sizeof(buf), "  %-10s %6s %6s %6s %9s %9s %9s %8s %8s %8s %9s %9s %6s %5s\n", "device",
+                  "poses", "loc%", "coarse%", "err_loc_m", "err_crs_m", "fixes", "ext_ms", "match_ms", "rnsc_ms",
+                  "lat_p50", "lat_p95", "images", "wifi");
+    out << buf;
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (const auto& [dev, r] : records_) {
+      const double n = r.poses ? static_cast<double>(r.poses) : 1.0;
+      const std::string fixes = std::to_string(r.successes) + "/" + std::to_string(r.results);
+      std::snprintf(buf, sizeof(buf), "  %-10s %6llu %6.1f %6.1f %9s %9s %9s %8s %8s %8s %9s %9s %6llu %5llu\n",
+                    dev.c_str(), static_cast<unsigned long long>(r.poses), 100.0 * r.poses_localized / n,
+                    100.0 * r.poses_coarse / n, Num(MedianOrNan(r.error_localized_m), 3).c_str(),
+                    Num(MedianOrNan(r.error_coarse_m), 2).c_str(), fixes.c_str(),
+                    Num(MedianOrNan(r.extract_ms), 1).c_str(), Num(MedianOrNan(r.match_ms), 1).c_str(),
+                    Num(MedianOrNan(r.ransac_ms), 1).c_str(), Num(MedianOrNan(r.latency_ms), 1).c_str(),
+                    Num(QuantileOrNan(r.latency_ms, 0.95), 1).c_str(), static_cast<unsigned long long>(r.images),
+                    static_cast<unsigned long long>(r.wifi));
+      out << buf;
+    }
+    out << "  err_*: median position error vs ground truth (x metres_per_unit = " << Num(options_.metres_per_unit, 3)
+        << ") while localized / coarse; fixes: successful / answered match requests;\n"
+        << "  *_ms: pose-matcher stage medians; lat: image arrival -> match result arrival (ms);\n"
+        << "  invalid samples dropped: " << InvalidSamples();
+    return out.str();
+  }
+
+  bool WriteJson(const std::string& path, std::string* error) {
+    std::ostringstream j;
+    std::lock_guard<std::mutex> lock(mutex_);
+    j << "{\n  \"metres_per_unit\": " << Num(options_.metres_per_unit, 6) << ",\n  \"devices\": {";
+    bool first = true;
+    for (const auto& [dev, r] : records_) {
+      j << (first ? "\n" : ",\n") << "    \"" << dev << "\": {"
+        << "\"poses\": " << r.poses << ", \"poses_localized\": " << r.poses_localized
+        << ", \"poses_coarse\": " << r.poses_coarse << ", \"poses_lost\": " << r.poses_lost
+        << ", \"median_error_localized_m\": " << Num(MedianOrNan(r.error_localized_m), 4)
+        << ", \"median_error_coarse_m\": " << Num(MedianOrNan(r.error_coarse_m), 4)
+        << ", \"errors_localized\": " << r.error_localized_m.size()
+        << ", \"errors_coarse\": " << r.error_coarse_m.size() << ", \"requests\": " << r.requests
+        << ", \"results\": " << r.results << ", \"successes\": " << r.successes
+        << ", \"median_extract_ms\": " << Num(MedianOrNan(r.extract_ms), 2)
+        << ", \"median_match_ms\": " << Num(MedianOrNan(r.match_ms), 2)
+        << ", \"median_ransac_ms\": " << Num(MedianOrNan(r.ransac_ms), 2)
+        << ", \"latency_ms_p50\": " << Num(MedianOrNan(r.latency_ms), 2)
+        << ", \"latency_ms_p95\": " << Num(QuantileOrNan(r.latency_ms, 0.95), 2)
+        << ", \"latency_samples\": " << r.latency_ms.size() << ", \"images\": " << r.images
+        << ", \"wifi\": " << r.wifi << ", \"ground_truth\": " << r.ground_truth << ", \"statuses\": " << r.statuses
+        << ", \"beliefs\": " << r.beliefs << "}";
+      first = false;
+    }
+    j << "\n  },\n  \"invalid_samples\": " << InvalidSamples() << "\n}\n";
+    // Temp file + rename: a crash mid-write never leaves a truncated summary.
+    const std::filesystem::path target(path);
+    const std::filesystem::path tmp = target.string() + ".tmp";
+    {
+      std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
+      f << j.str();
+      if (!f.good()) {
+        *error = "cannot write " + tmp.string();
+        return false;
+      }
+    }
+    std::error_code ec;
+    std::filesystem::rename(tmp, target, ec);
+    if (ec) {
+      *error = "cannot rename " + tmp.string() + " to " + path + ": " + ec.message();
+      return false;
+    }
+    return true;
+  }
+
+  LocalizationMonitorOptions options_;
+  std::mutex mutex_;
+  std::map<std::string, DeviceRecord> records_;
+  bool shutdown_requested_ = false;
+  Clock::time_point activated_;
+  std::vector<std::unique_ptr<runtime::Reader<PoseStamped>>> pose_readers_, gt_readers_;
+  std::vector<std::unique_ptr<runtime::Reader<sensor_msgs_msg_dds__CompressedImage_>>> image_readers_;
+  std::unique_ptr<runtime::Reader<emloc_msg_dds__LocalizationStatus_>> status_reader_;
+  std::unique_ptr<runtime::Reader<emloc_msg_dds__NodeBelief_>> belief_reader_;
+  std::unique_ptr<runtime::Reader<emloc_msg_dds__WifiScan_>> wifi_reader_;
+  std::unique_ptr<runtime::Reader<emloc_msg_dds__MatchRequest_>> request_reader_;
+  std::unique_ptr<runtime::Reader<emloc_msg_dds__MatchResult_>> result_reader_;
+};
+
+}  // namespace
+}  // namespace emloc::monitor
+
+EMLOC_REGISTER_COMPONENT(emloc::monitor::LocalizationMonitor, "localization_monitor")

@@ -1,0 +1,174 @@
+// The localization_monitor over real DDS (one process, its own topic prefix): it pairs poses with
+// the device's ground truth at the pose's stamp, splits errors by the device's status, times image
+// -> match result, and drops malformed samples.
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include <gtest/gtest.h>
+
+#include "components/runtime/component.h"
+#include "components/runtime/dds.h"
+#include "components/runtime/qos.h"
+#include "components/runtime/registry.h"
+#include "components/runtime/stamp.h"
+#include "components/runtime/topic_names.h"
+#include "components/runtime/topic_types.h"
+#include "emloc.h"
+#include "geometry_msgs.h"
+#include "sensor_msgs.h"
+#include "tests/testing/test_env.h"
+
+namespace emloc::monitor {
+namespace {
+
+using namespace std::chrono_literals;
+using PoseStamped = geometry_msgs_msg_dds__PoseWithCovarianceStamped_;
+
+PoseStamped Pose(int64_t stamp_ns, double x, double y) {
+  PoseStamped m{};
+  m.header.stamp = runtime::ToRosTime(stamp_ns);
+  m.pose.pose.position.x = x;
+  m.pose.pose.position.y = y;
+  m.pose.pose.orientation.w = 1.0;
+  return m;
+}
+
+// Waits until `done` holds or 5 s pass (delivery on loopback is asynchronous across threads).
+template <typename F>
+bool WaitFor(F done) {
+  for (int i = 0; i < 500 && !done(); ++i) std::this_thread::sleep_for(10ms);
+  return done();
+}
+
+std::string ReadAll(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// The value after "key": in the device's JSON object (numbers only).
+double JsonValue(const std::string& json, const std::string& key) {
+  const size_t at = json.find("\"" + key + "\": ");
+  if (at == std::string::npos) return NAN;
+  return std::stod(json.substr(at + key.size() + 4));
+}
+
+TEST(LocalizationMonitorTest, ErrorsByStatusLatencyAndMalformedSamples) {
+  testing::TempDir dir;
+  const std::string prefix = "emloc_monitor_test_" + std::to_string(::getpid());
+  auto participant = std::make_shared<runtime::Participant>(runtime::DomainFromEnvironment());
+
+  runtime::ComponentContext context;
+  context.name = "monitor";
+  context.type = "localization_monitor";
+  context.participant = participant;
+  std::string error;
+  ASSERT_TRUE(runtime::Parameters::FromYamlText(
+      "devices: [d1]\ntopic_prefix: " + prefix + "\nreport_period_ms: 0\nmetres_per_unit: 2.0\nsummary_json: " +
+          (dir.path() / "summary.json").string() + "\n",
+      "test.yaml", "monitor", &context.parameters, &error))
+      << error;
+  auto monitor = runtime::ComponentRegistry::Global().Create("localization_monitor", context, &error);
+  ASSERT_NE(monitor, nullptr) << error;
+  ASSERT_TRUE(monitor->Configure().ok());
+  ASSERT_TRUE(monitor->Activate().ok());
+
+  const auto state = runtime::QosProfile::State(runtime::kStateDepth);
+  runtime::Writer<PoseStamped> gt(*participant, runtime::RosTopicName(runtime::GroundTruthTopic(prefix, "d1")), state);
+  runtime::Writer<PoseStamped> pose(*participant, runtime::RosTopicName(runtime::PoseTopic(prefix, "d1")), state);
+  runtime::Writer<emloc_msg_dds__LocalizationStatus_> status(
+      *participant, runtime::RosTopicName(runtime::StatusTopic(prefix)), state);
+  runtime::Writer<sensor_msgs_msg_dds__CompressedImage_> image(
+      *participant, runtime::RosTopicName(runtime::ImageTopic(prefix, "d1")),
+      runtime::QosProfile::State(runtime::kImageDepth));
+  runtime::Writer<emloc_msg_dds__MatchResult_> result(
+      *participant, runtime::RosTopicName(runtime::MatchResultTopic(prefix)), state);
+  std::this_thread::sleep_for(200ms);  // discovery on loopback
+
+  // Ground truth along x at 1 unit/s, every second from t = 0 to 10 s.
+  for (int t = 0; t <= 10; ++t) gt.Write(Pose(t * 1000000000LL, t, 0.0));
+  std::this_thread::sleep_for(100ms);
+
+  auto set_status = [&](uint8_t s) {
+    emloc_msg_dds__LocalizationStatus_ m{};
+    runtime::CopyBounded("d1", m.device_id);
+    m.status = s;
+    status.Write(m);
+    std::this_thread::sleep_for(50ms);
+  };
+  // Coarse: poses 3 units off in y at half-second stamps (ground truth interpolated).
+  set_status(emloc_msg_dds__kStatusCoarse);
+  for (int i = 0; i < 4; ++i) pose.Write(Pose(500000000LL + i * 1000000000LL, 0.5 + i, 3.0));
+  std::this_thread::sleep_for(100ms);
+  // Localized: 0.1 units off.
+  set_status(emloc_msg_dds__kStatusLocalized);
+  for (int i = 5; i < 8; ++i) pose.Write(Pose(i * 1000000000LL, i, 0.1));
+  // Beyond the ground truth's end by more than gt_max_gap_s: counted, no error.
+  pose.Write(Pose(15000000000LL, 15.0, 0.0));
+  // A malformed pose (NaN position) is dropped by validation.
+  PoseStamped bad = Pose(6000000000LL, NAN, 0.0);
+  pose.Write(bad);
+
+  // An image, then the matcher's answer for it.
+  sensor_msgs_msg_dds__CompressedImage_ img{};
+  img.header.stamp = runtime::ToRosTime(7000000000LL);
+  char format[] = "jpeg";
+  img.format = format;
+  image.Write(img);
+  std::this_thread::sleep_for(30ms);
+  emloc_msg_dds__MatchResult_ r{};
+  runtime::CopyBounded("d1", r.device_id);
+  r.header.stamp = runtime::ToRosTime(7000000000LL);
+  r.success = true;
+  r.num_matches = 120;
+  r.num_inliers = 40;
+  r.world_from_camera.pose.orientation.w = 1.0;
+  r.extract_ms = 300.0f;
+  r.match_ms = 40.0f;
+  r.ransac_ms = 2.0f;
+  result.Write(r);
+  std::this_thread::sleep_for(300ms);
+
+  ASSERT_TRUE(monitor->Deactivate().ok());
+  const std::string json = ReadAll(dir.path() / "summary.json");
+  ASSERT_FALSE(json.empty());
+  EXPECT_EQ(JsonValue(json, "poses"), 8.0) << json;
+  EXPECT_EQ(JsonValue(json, "poses_coarse"), 4.0) << json;
+  EXPECT_EQ(JsonValue(json, "poses_localized"), 4.0) << json;
+  EXPECT_EQ(JsonValue(json, "errors_localized"), 3.0) << json;
+  // Errors in metres: units x 2.
+  EXPECT_NEAR(JsonValue(json, "median_error_coarse_m"), 6.0, 1e-6) << json;
+  EXPECT_NEAR(JsonValue(json, "median_error_localized_m"), 0.2, 1e-6) << json;
+  EXPECT_EQ(JsonValue(json, "successes"), 1.0) << json;
+  EXPECT_EQ(JsonValue(json, "latency_samples"), 1.0) << json;
+  EXPECT_GT(JsonValue(json, "latency_ms_p50"), 0.0) << json;
+  EXPECT_NEAR(JsonValue(json, "median_extract_ms"), 300.0, 1e-3) << json;
+  EXPECT_GE(JsonValue(json, "invalid_samples"), 1.0) << json;
+  EXPECT_TRUE(monitor->Shutdown().ok());
+}
+
+TEST(LocalizationMonitorTest, RejectsBadParameters) {
+  auto participant = std::make_shared<runtime::Participant>(runtime::DomainFromEnvironment());
+  for (const char* yaml : {"devices: []\n", "devices: [a]\nmetres_per_unit: -1\n", "devices: [a]\ngt_max_gap_s: 0\n",
+                           "devices: [a]\nunknown_key: 1\n"}) {
+    runtime::ComponentContext context;
+    context.name = "monitor";
+    context.type = "localization_monitor";
+    context.participant = participant;
+    std::string error;
+    ASSERT_TRUE(runtime::Parameters::FromYamlText(yaml, "test.yaml", "monitor", &context.parameters, &error));
+    auto monitor = runtime::ComponentRegistry::Global().Create("localization_monitor", context, &error);
+    ASSERT_NE(monitor, nullptr) << error;
+    EXPECT_FALSE(monitor->Configure().ok()) << yaml;
+  }
+}
+
+}  // namespace
+}  // namespace emloc::monitor
