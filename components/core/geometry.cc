@@ -1,6 +1,9 @@
 #include "components/core/geometry.h"
 
+#include <algorithm>
 #include <cmath>
+
+#include <Eigen/SVD>
 
 namespace emloc::core {
 
@@ -67,6 +70,36 @@ Sim3d operator*(const Sim3d& a_from_b, const Sim3d& b_from_c) {
   return Sim3d(a_from_b.scale * b_from_c.scale,
                (a_from_b.rotation * b_from_c.rotation).normalized(),
                a_from_b.scale * (a_from_b.rotation * b_from_c.translation) + a_from_b.translation);
+}
+
+std::optional<Sim3d> AlignCameraPoses(const std::vector<Rigid3d>& map_poses, const std::vector<Rigid3d>& ref_poses) {
+  // map = source, ref = target.
+  const size_t n = std::min(map_poses.size(), ref_poses.size());
+  if (n < 3) return std::nullopt;
+  Eigen::Matrix3d m = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d mean_map = Eigen::Vector3d::Zero(), mean_ref = Eigen::Vector3d::Zero();
+  for (size_t i = 0; i < n; ++i) {
+    m += ref_poses[i].rotation.toRotationMatrix() * map_poses[i].rotation.toRotationMatrix().transpose();
+    mean_map += map_poses[i].translation;
+    mean_ref += ref_poses[i].translation;
+  }
+  mean_map /= double(n);
+  mean_ref /= double(n);
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(m, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
+  d(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0 ? -1.0 : 1.0;
+  const Eigen::Matrix3d rotation = svd.matrixU() * d * svd.matrixV().transpose();
+  double num = 0.0, den = 0.0;
+  for (size_t i = 0; i < n; ++i) {
+    const Eigen::Vector3d a = rotation * (map_poses[i].translation - mean_map);
+    num += a.dot(ref_poses[i].translation - mean_ref);
+    den += (map_poses[i].translation - mean_map).squaredNorm();
+  }
+  if (!(den > 0.0) || !(num > 0.0)) return std::nullopt;
+  const double scale = num / den;
+  const Eigen::Vector3d translation = mean_ref - scale * rotation * mean_map;
+  if (!std::isfinite(scale) || !translation.allFinite()) return std::nullopt;
+  return Sim3d(scale, Eigen::Quaterniond(rotation).normalized(), translation);
 }
 
 }  // namespace emloc::core

@@ -6,6 +6,9 @@
 // Quaternions are Eigen's Hamilton (w, x, y, z) and are expected to be unit norm; translations are
 // in map units (metres in a metric map).
 
+#include <optional>
+#include <vector>
+
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
@@ -78,5 +81,13 @@ inline Eigen::Vector3d operator*(const Sim3d& t, const Eigen::Vector3d& point) {
   return t.scale * (t.rotation * point) + t.translation;
 }
 Sim3d operator*(const Sim3d& a_from_b, const Sim3d& b_from_c);
+
+// target_from_source, a 7-DoF similarity fitted to pairs of camera POSES (world_from_camera in
+// each world, pair i the same camera): the rotation is the chordal L2 mean of
+// R_target_i R_source_i^T, then scale and translation by least squares on the centres. Centres
+// alone (Umeyama) leave the rotation about the axis of a straight walk nearly undetermined: on
+// corridor/floor1 they left a map's own nodes 1.01 deg from the reference. nullopt with fewer
+// than 3 pairs or a degenerate fit.
+std::optional<Sim3d> AlignCameraPoses(const std::vector<Rigid3d>& source_poses, const std::vector<Rigid3d>& target_poses);
 
 }  // namespace emloc::core

@@ -119,5 +119,27 @@ TEST(Timestamp, RejectsOutOfRange) {
   EXPECT_EQ(Timestamp(7) - Timestamp(2), 5);
 }
 
+TEST(AlignCameraPosesTest, RecoversASimilarityFromCameraPoses) {
+  const Sim3d target_from_source(2.5, Eigen::Quaterniond(Eigen::AngleAxisd(0.8, Eigen::Vector3d(1, -2, 0.5).normalized())),
+                                 Eigen::Vector3d(3, -1, 4));
+  std::vector<Rigid3d> source, target;
+  for (int i = 0; i < 6; ++i) {
+    // A straight walk with a slight wobble: the case where centres alone leave the roll open.
+    const Rigid3d pose(Eigen::Quaterniond(Eigen::AngleAxisd(0.05 * i, Eigen::Vector3d::UnitY())),
+                       Eigen::Vector3d(0.0, 0.0, static_cast<double>(i)));
+    source.push_back(pose);
+    target.push_back(target_from_source.TransformPose(pose));
+  }
+  const auto fit = AlignCameraPoses(source, target);
+  ASSERT_TRUE(fit.has_value());
+  EXPECT_NEAR(fit->scale, 2.5, 1e-9);
+  EXPECT_NEAR(fit->rotation.angularDistance(target_from_source.rotation), 0.0, 1e-9);
+  EXPECT_LT((fit->translation - target_from_source.translation).norm(), 1e-9);
+  EXPECT_FALSE(AlignCameraPoses({source[0], source[1]}, {target[0], target[1]}).has_value());
+  // All centres on one spot: no scale.
+  std::vector<Rigid3d> spot(3, Rigid3d());
+  EXPECT_FALSE(AlignCameraPoses(spot, spot).has_value());
+}
+
 }  // namespace
 }  // namespace emloc::core

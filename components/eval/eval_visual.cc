@@ -9,7 +9,7 @@
 // (1) with k = 1, the map node whose reference camera centre is nearest the query's reference
 // centre, (2) exhaustively: every node through the per-node matcher, and one global kd-tree,
 // (3) as a negative: against one node far away on the walk only. The map frame is aligned to the
-// reference frame by a 7-DoF similarity fitted on the map's own node poses (AlignPoses; never the
+// reference frame by a 7-DoF similarity fitted on the map's own node poses (core::AlignCameraPoses; never the
 // query's); errors are in reference units and relative to the walk extent (largest distance
 // between two reference camera centres). With --colmap-workspace, the same queries are registered
 // by COLMAP itself (feature_extractor, matches_importer against the nearest map images,
@@ -107,41 +107,6 @@ bool ParseUint(const std::string& text, uint64_t* value) {
   }
   *value = std::stoull(text);
   return true;
-}
-
-// ref_from_map, a 7-DoF similarity fitted to the camera POSES: the rotation is the chordal L2 mean
-// of R_ref_i R_map_i^T (world_from_camera rotations), then scale and translation by least squares
-// on the centres. Centres alone (Umeyama) leave the rotation about the axis of a straight walk
-// nearly undetermined: on corridor/floor1 they left the map's own nodes 1.01 deg from the
-// reference. nullopt with fewer than 3 pairs or a degenerate fit.
-std::optional<core::Sim3d> AlignPoses(const std::vector<core::Rigid3d>& map_poses,
-                                      const std::vector<core::Rigid3d>& ref_poses) {
-  const size_t n = std::min(map_poses.size(), ref_poses.size());
-  if (n < 3) return std::nullopt;
-  Eigen::Matrix3d m = Eigen::Matrix3d::Zero();
-  Eigen::Vector3d mean_map = Eigen::Vector3d::Zero(), mean_ref = Eigen::Vector3d::Zero();
-  for (size_t i = 0; i < n; ++i) {
-    m += ref_poses[i].rotation.toRotationMatrix() * map_poses[i].rotation.toRotationMatrix().transpose();
-    mean_map += map_poses[i].translation;
-    mean_ref += ref_poses[i].translation;
-  }
-  mean_map /= double(n);
-  mean_ref /= double(n);
-  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(m, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
-  d(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0 ? -1.0 : 1.0;
-  const Eigen::Matrix3d rotation = svd.matrixU() * d * svd.matrixV().transpose();
-  double num = 0.0, den = 0.0;
-  for (size_t i = 0; i < n; ++i) {
-    const Eigen::Vector3d a = rotation * (map_poses[i].translation - mean_map);
-    num += a.dot(ref_poses[i].translation - mean_ref);
-    den += (map_poses[i].translation - mean_map).squaredNorm();
-  }
-  if (!(den > 0.0) || !(num > 0.0)) return std::nullopt;
-  const double scale = num / den;
-  const Eigen::Vector3d translation = mean_ref - scale * rotation * mean_map;
-  if (!std::isfinite(scale) || !translation.allFinite()) return std::nullopt;
-  return core::Sim3d(scale, Eigen::Quaterniond(rotation).normalized(), translation);
 }
 
 struct Attempt {
@@ -447,7 +412,7 @@ ColmapComparison RunColmap(const fs::path& map_ws, const fs::path& work, const s
       dst.push_back(reference.at(p.filename().string()));
     }
   }
-  const auto ref_from_model = AlignPoses(src, dst);
+  const auto ref_from_model = core::AlignCameraPoses(src, dst);
   for (const auto& [name, pose] : registered) {
     ++c.registered;
     if (!ref_from_model || !reference.count(name)) continue;
@@ -772,7 +737,7 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       src.push_back(n.world_from_camera);
       dst.push_back(it->second);
     }
-    return AlignPoses(src, dst);
+    return core::AlignCameraPoses(src, dst);
   };
   const std::optional<core::Sim3d> ref_from_map = align_without("");
   double alignment_rms = std::nan("");
