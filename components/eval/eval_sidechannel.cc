@@ -41,6 +41,7 @@
 #include "components/eval/eval_plot.h"
 #include "components/eval/eval_util.h"
 #include "components/localizer/localizer.h"
+#include "components/localizer/online_localizer.h"
 #include "components/localizer/product_ranking.h"
 #include "components/localizer/svm_ranking.h"
 #include "components/odometry/heading.h"
@@ -78,7 +79,8 @@ constexpr const char* kUsage =
     "  --plots DIR   writes error_cdf.png and path.png (one path's estimate vs ground truth)\n"
     "  --set keys: temper, wifi_scale, magnetic_scale, distance_scale_m, attach_sigma_m,\n"
     "    init_yaw_sigma_rad, tau_eff, proposal_separation_m, collapse_gap, inject_fraction, resample_fraction,\n"
-    "    jitter_scale, localised_sigma_m, svm_cell_m, svm_c, svm_gamma, no_magnetic (0/1)\n";
+    "    jitter_scale, localised_sigma_m, svm_cell_m, svm_c, svm_gamma, no_magnetic (0/1),\n"
+    "    max_scan_wait_s (online loop: longest wait of a scan for the walk to pass it)\n";
 
 int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "sidechannel", what); }
 
@@ -90,71 +92,48 @@ bool ParseCount(const std::string& text, size_t* value) {
   return true;
 }
 
-// One test path ready for replay: PDR steps and per-scan observations with ground truth.
+// One test path ready for replay: PDR steps, WiFi scans (with ground truth) and magnetometer
+// samples, fed in stamp order to lc::OnlineLocalizer, which assembles the observations (the same
+// class the live localizer component runs).
 struct Event {
   int64_t stamp_ns = 0;
   bool is_step = false;
-  odometry::MotionIncrement increment;  // steps
-  lc::SideChannelObservation observation;  // scans
-  std::optional<Eigen::Vector2d> truth;   // scans
+  odometry::MotionIncrement increment;  // steps (PDR map heading in increment.heading_map_rad)
+  sensing::WifiScan scan;                // scans
+  std::optional<Eigen::Vector2d> truth;  // scans
   bool covered = false;
-  std::optional<double> heading_rad;     // steps: PDR map heading
 };
 
 struct PreparedPath {
   std::string name;
-  std::vector<Event> events;  // time order
+  std::vector<Event> events;                     // steps and scans, time order
+  std::vector<sensing::MagneticSample> magnetic;  // time order
 };
 
-PreparedPath Prepare(const sensing::SensorTrace& trace, const odometry::PdrOptions& pdr,
-                     const sc::RadioGraphOptions& graph_options, const sc::Coverage& coverage, bool use_magnetic) {
+PreparedPath Prepare(const sensing::SensorTrace& trace, const odometry::PdrOptions& pdr, const sc::Coverage& coverage,
+                     bool use_magnetic) {
   PreparedPath out;
   out.name = trace.name;
-  const std::vector<odometry::PdrStep> steps = odometry::RunPdr(trace, pdr);
-  // PDR walked distance at any time: piecewise linear through the step ends.
-  std::vector<int64_t> t;
-  std::vector<double> walked;
-  double sum = 0.0;
-  for (const auto& s : steps) {
-    sum += s.length_m;
-    t.push_back(s.increment.stamp_ns);
-    walked.push_back(sum);
-  }
-  auto walked_at = [&](int64_t stamp) -> double {
-    if (t.empty() || stamp <= t.front()) return 0.0;
-    if (stamp >= t.back()) return walked.back();
-    const size_t i = static_cast<size_t>(std::upper_bound(t.begin(), t.end(), stamp) - t.begin());
-    const double f = double(stamp - t[i - 1]) / double(std::max<int64_t>(1, t[i] - t[i - 1]));
-    return walked[i - 1] + f * (walked[i] - walked[i - 1]);
-  };
-  sc::MagneticTrack track;
-  for (const auto& m : trace.magnetic) {
-    if (!m.field_ut.allFinite()) continue;
-    track.axis.push_back(walked_at(m.stamp_ns));
-    track.magnitude_ut.push_back(static_cast<float>(m.field_ut.norm()));
-  }
-  for (const auto& s : steps) {
+  for (const auto& s : odometry::RunPdr(trace, pdr)) {
     Event e;
     e.stamp_ns = s.increment.stamp_ns;
     e.is_step = true;
     e.increment = s.increment;
-    e.heading_rad = s.heading_map_rad;
     out.events.push_back(e);
   }
   for (const auto& scan : trace.wifi) {
     Event e;
     e.stamp_ns = scan.stamp_ns;
-    e.observation.stamp_ns = scan.stamp_ns;
-    e.observation.wifi = sc::BuildWifiFingerprint(trace.wifi, scan.stamp_ns, scan.stamp_ns, graph_options.wifi);
-    if (use_magnetic && !track.axis.empty()) {
-      e.observation.magnetic = sc::ExtractMagneticSegment(track, walked_at(scan.stamp_ns), graph_options.magnetic);
-    }
+    e.scan = scan;
     e.truth = sc::InterpolateGroundTruth(trace.waypoints, scan.stamp_ns);
     e.covered = e.truth && coverage.Covered(*e.truth);
     out.events.push_back(e);
   }
   std::stable_sort(out.events.begin(), out.events.end(),
                    [](const Event& a, const Event& b) { return a.stamp_ns < b.stamp_ns; });
+  if (use_magnetic) out.magnetic = trace.magnetic;
+  std::stable_sort(out.magnetic.begin(), out.magnetic.end(),
+                   [](const auto& a, const auto& b) { return a.stamp_ns < b.stamp_ns; });
   return out;
 }
 
@@ -169,32 +148,21 @@ struct ScanRecord {
   bool wifi_dropped = false;
 };
 
-// Replays events through a fresh filter. Scans in [drop_begin, drop_end) lose their WiFi.
-std::vector<ScanRecord> Replay(const lc::LocalizerMap& map, const lc::LocalizerOptions& options,
-                               const std::vector<Event>& events, const lc::ProductRanking* a2,
-                               const lc::SvmRanking* a3, int64_t drop_begin = 0, int64_t drop_end = 0) {
-  lc::Localizer filter(map, options);
-  bool started = false;
-  std::optional<double> heading;
+// Replays a path through a fresh OnlineLocalizer. Scans in [drop_begin, drop_end) lose their WiFi.
+std::vector<ScanRecord> Replay(const lc::LocalizerMap& map, const lc::OnlineLocalizerOptions& options,
+                               const PreparedPath& path, const lc::ProductRanking* a2, const lc::SvmRanking* a3,
+                               int64_t drop_begin = 0, int64_t drop_end = 0) {
+  lc::OnlineLocalizer online(map, options);
+  std::map<int64_t, const Event*> scan_at;
+  for (const Event& e : path.events) {
+    if (!e.is_step) scan_at.emplace(e.stamp_ns, &e);
+  }
   std::vector<ScanRecord> out;
-  for (const Event& e : events) {
-    if (e.is_step) {
-      if (e.heading_rad) heading = e.heading_rad;
-      if (started) filter.Predict(e.increment);
-      continue;
-    }
-    lc::SideChannelObservation obs = e.observation;
-    const bool dropped = e.stamp_ns >= drop_begin && e.stamp_ns < drop_end;
-    if (dropped) obs.wifi.reset();
-    if (!started) {
-      if (!filter.InitFromObservation(obs, heading)) continue;
-      started = true;
-    } else {
-      filter.Update(obs);
-    }
+  online.SetObservationHook([&](const lc::SideChannelObservation& obs, const lc::Localizer& filter) {
+    const Event& e = *scan_at.at(obs.stamp_ns);
     ScanRecord r;
-    r.stamp_ns = e.stamp_ns;
-    r.wifi_dropped = dropped;
+    r.stamp_ns = obs.stamp_ns;
+    r.wifi_dropped = obs.stamp_ns >= drop_begin && obs.stamp_ns < drop_end;
     r.has_truth = e.truth.has_value();
     r.covered = e.covered;
     r.estimate = filter.Estimate(kKs.back());
@@ -206,7 +174,22 @@ std::vector<ScanRecord> Replay(const lc::LocalizerMap& map, const lc::LocalizerO
     if (a2) r.a2 = a2->Rank(obs, kKs.back());
     if (a3) r.a3 = a3->Rank(obs, kKs.back());
     out.push_back(std::move(r));
+  });
+  // Stamp order; at equal stamps magnetometer, then steps, then scans.
+  size_t m = 0;
+  std::string why;
+  for (const Event& e : path.events) {
+    while (m < path.magnetic.size() && path.magnetic[m].stamp_ns <= e.stamp_ns) online.AddMagnetic(path.magnetic[m++], &why);
+    if (e.is_step) {
+      online.AddMotion(e.increment, &why);
+    } else if (e.stamp_ns >= drop_begin && e.stamp_ns < drop_end) {
+      online.AddScanWithoutWifi(e.stamp_ns, &why);
+    } else {
+      online.AddWifiScan(e.scan, &why);
+    }
   }
+  while (m < path.magnetic.size()) online.AddMagnetic(path.magnetic[m++], &why);
+  online.Flush();
   return out;
 }
 
@@ -327,6 +310,7 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   lc::SvmRankingOptions svm_options;
   svm_options.gamma = kSvmGamma;
   bool use_magnetic = true;
+  double max_scan_wait_s = lc::OnlineLocalizerOptions{}.max_scan_wait_s;
   for (const auto& [key, text] : overrides) {
     char* end = nullptr;
     const double x = std::strtod(text.c_str(), &end);
@@ -348,6 +332,7 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
     else if (key == "svm_c") svm_options.c = x;
     else if (key == "svm_gamma") svm_options.gamma = x;
     else if (key == "no_magnetic") use_magnetic = x == 0.0;
+    else if (key == "max_scan_wait_s") max_scan_wait_s = x;
     else return UsageError(err, "--set: unknown key '" + key + "'");
   }
   std::string error;
@@ -383,39 +368,11 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   }
 
   // PDR calibration on the map paths (step length, then heading offset), as emloc_eval pdr.
-  odometry::PdrOptions pdr;
-  {
-    std::vector<std::vector<odometry::PdrStep>> runs;
-    std::vector<odometry::StepLengthSegment> segments;
-    for (const auto& t : map_traces) {
-      runs.push_back(odometry::RunPdr(t, pdr));
-      for (const auto& s : odometry::SegmentsFromWaypoints(runs.back(), t.waypoints)) {
-        segments.push_back({s.gt_displacement_m.norm(), s.step_frequencies_hz});
-      }
-    }
-    if (const auto c = odometry::CalibrateStepLength(segments)) {
-      pdr.step_length.alpha_m_per_hz = c->alpha_m_per_hz;
-      pdr.step_length.b_m = c->b_m;
-    } else {
-      err << "sidechannel: step-length calibration failed; default model kept\n";
-    }
-    std::vector<Eigen::Vector2d> pdr_d, gt_d;
-    for (size_t i = 0; i < runs.size(); ++i) {
-      std::vector<odometry::PdrStep> steps = runs[i];
-      for (auto& s : steps) {
-        s.length_m = pdr.step_length.LengthM(s.event.frequency_hz);
-        s.displacement_map_m = s.length_m * Eigen::Vector2d(std::cos(s.heading_map_rad), std::sin(s.heading_map_rad));
-      }
-      for (const auto& s : odometry::SegmentsFromWaypoints(steps, map_traces[i].waypoints)) {
-        if (s.gt_displacement_m.norm() < kMinSegmentM || s.step_frequencies_hz.empty()) continue;
-        pdr_d.push_back(s.pdr_displacement_m);
-        gt_d.push_back(s.gt_displacement_m);
-      }
-    }
-    pdr.map_from_north_rad = odometry::EstimateHeadingOffsetRad(pdr_d, gt_d).value_or(0.0);
-    err << "sidechannel: PDR alpha " << pdr.step_length.alpha_m_per_hz << " m/Hz, b " << pdr.step_length.b_m
-        << " m, map_from_north " << pdr.map_from_north_rad * 180.0 / M_PI << " deg\n";
-  }
+  const odometry::PdrCalibration calibration = odometry::CalibratePdr(map_traces, odometry::PdrOptions{}, kMinSegmentM);
+  const odometry::PdrOptions pdr = calibration.options;
+  if (!calibration.step_length_calibrated) err << "sidechannel: step-length calibration failed; default model kept\n";
+  err << "sidechannel: PDR alpha " << pdr.step_length.alpha_m_per_hz << " m/Hz, b " << pdr.step_length.b_m
+      << " m, map_from_north " << pdr.map_from_north_rad * 180.0 / M_PI << " deg\n";
 
   // Map: radio graph, filter map, A2, A3 (trained on the map paths' scans at ground truth).
   const sc::RadioGraphOptions graph_options;
@@ -449,7 +406,14 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
 
   // Main replay.
   std::vector<PreparedPath> prepared;
-  for (const auto& t : test_traces) prepared.push_back(Prepare(t, pdr, graph_options, coverage, use_magnetic));
+  lc::OnlineLocalizerOptions online_options;
+  online_options.filter = options;
+  online_options.wifi = graph_options.wifi;
+  online_options.magnetic = graph_options.magnetic;
+  online_options.use_magnetic = use_magnetic;
+  online_options.max_scan_wait_s = max_scan_wait_s;
+  if (!online_options.Check(&error)) return UsageError(err, "--set: " + error);
+  for (const auto& t : test_traces) prepared.push_back(Prepare(t, pdr, coverage, use_magnetic));
   std::vector<double> errors, converge_s, errors_a2;
   size_t scans = 0, covered_scans = 0, never = 0, uncovered_after = 0, uncovered_localised = 0;
   std::map<std::string, std::vector<size_t>> hits;  // method -> per k
@@ -457,7 +421,7 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   for (const char* m : {"emloc", "A2", "A3", "all_emloc", "all_A2", "all_A3"}) hits[m].assign(kKs.size(), 0);
   std::vector<std::vector<ScanRecord>> records;
   for (size_t p = 0; p < prepared.size(); ++p) {
-    records.push_back(Replay(map, options, prepared[p].events, &a2, &a3));
+    records.push_back(Replay(map, online_options, prepared[p], &a2, &a3));
     const auto& rs = records.back();
     std::optional<int64_t> converged_at;
     for (const ScanRecord& r : rs) {
@@ -505,19 +469,29 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
     const auto& a = prepared[p].events;
     const auto& b = prepared[(p + 1) % prepared.size()].events;
     if (a.size() < 10 || b.size() < 10) continue;
-    std::vector<Event> spliced(a.begin(), a.begin() + static_cast<long>(a.size() / 2));
-    const int64_t splice_ns = spliced.back().stamp_ns + kNsPerS / 2;
+    PreparedPath spliced;
+    spliced.name = prepared[p].name + "+next";
+    spliced.events.assign(a.begin(), a.begin() + static_cast<long>(a.size() / 2));
+    for (const auto& m : prepared[p].magnetic) {
+      if (m.stamp_ns <= spliced.events.back().stamp_ns) spliced.magnetic.push_back(m);
+    }
+    const int64_t splice_ns = spliced.events.back().stamp_ns + kNsPerS / 2;
     const size_t b0 = 0;  // all of the next path: ILC paths are short (~20-60 s)
     const int64_t shift = splice_ns - b[b0].stamp_ns;
     for (size_t i = b0; i < b.size(); ++i) {
       Event e = b[i];
       e.stamp_ns += shift;
-      e.observation.stamp_ns += shift;
+      e.scan.stamp_ns += shift;
+      for (auto& o : e.scan.observations) o.last_seen_ns += shift;
       e.increment.stamp_ns += shift;
       e.increment.prev_stamp_ns += shift;
-      spliced.push_back(std::move(e));
+      spliced.events.push_back(std::move(e));
     }
-    const auto rs = Replay(map, options, spliced, nullptr, nullptr);
+    for (auto m : prepared[(p + 1) % prepared.size()].magnetic) {
+      m.stamp_ns += shift;
+      if (m.stamp_ns > spliced.events[a.size() / 2 - 1].stamp_ns) spliced.magnetic.push_back(m);
+    }
+    const auto rs = Replay(map, online_options, spliced, nullptr, nullptr);
     // Only splices whose filter was converged (error <= 3 m) at the last scan before, and whose
     // second part goes more than 10 m from that place (a real kidnapping).
     const ScanRecord* before = nullptr;
@@ -557,7 +531,7 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
     const int64_t begin = t0 + (t1 - t0) * 2 / 5;
     const int64_t end = begin + 30 * kNsPerS;
     if (t1 - end < 20 * kNsPerS) continue;
-    const auto rs = Replay(map, options, p.events, nullptr, nullptr, begin, end);
+    const auto rs = Replay(map, online_options, p, nullptr, nullptr, begin, end);
     const ScanRecord* at_begin = nullptr;
     const ScanRecord* at_end = nullptr;
     bool back = false;

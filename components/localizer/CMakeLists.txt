@@ -3,12 +3,21 @@
 find_package(OpenCV REQUIRED COMPONENTS core ml)
 
 emloc_add_library(localizer
-  SOURCES localizer.cc product_ranking.cc svm_ranking.cc synthetic_floor.cc
+  SOURCES localizer.cc localizer_map.cc online_localizer.cc product_ranking.cc svm_ranking.cc synthetic_floor.cc
   PUBLIC_LIBS emloc::sidechannel emloc::odometry Eigen3::Eigen
   PRIVATE_LIBS opencv_core opencv_ml)
 
 emloc_add_test(localizer/localizer_test SOURCES localizer_test.cc LIBS emloc::localizer LABELS unit)
 emloc_add_test(localizer/baselines_test SOURCES baselines_test.cc LIBS emloc::localizer LABELS unit)
+emloc_add_test(localizer/online_localizer_test SOURCES online_localizer_test.cc LIBS emloc::localizer LABELS unit)
+
+# The localizer component (DDS; linked into emloc_launch) and its tests over real DDS (domains 61, 62).
+emloc_add_component(localizer SOURCES localizer_component.cc LIBS emloc::localizer)
+emloc_add_test(localizer/live_localizer_test SOURCES live_localizer_test.cc
+  LIBS emloc::runtime emloc::sidechannel LABELS dds TIMEOUT 180)
+if(TARGET localizer_live_localizer_test)
+  add_dependencies(localizer_live_localizer_test emloc_launch)
+endif()
 
 # One filter update with 2,000 particles on a 10,000-node graph; reported, never asserted.
 if(EMLOC_BUILD_BENCHMARKS)

@@ -361,13 +361,24 @@ void Localizer::ScoreOccupiedNodes(const SideChannelObservation& observation) {
   const bool has_mag = !observation.magnetic.empty();
   occupied_wifi_.assign(occupied_.size(), 0.0);
   occupied_mag_.assign(occupied_.size(), 0.0);
-  auto fill_worst = [](std::vector<double>* v) {
+  // Nodes without a fingerprint (infinite divergence) take the worst finite divergence, or the
+  // median one when neutral_missing_fingerprint (they neither win nor lose against the others).
+  const bool neutral = options_.neutral_missing_fingerprint;
+  auto fill_worst = [neutral](std::vector<double>* v) {
     double worst = -kInf;
+    std::vector<double> finite;
     for (double x : *v) {
-      if (std::isfinite(x)) worst = std::max(worst, x);
+      if (!std::isfinite(x)) continue;
+      worst = std::max(worst, x);
+      if (neutral) finite.push_back(x);
+    }
+    double fill = std::isfinite(worst) ? worst : 0.0;
+    if (neutral && !finite.empty()) {
+      std::nth_element(finite.begin(), finite.begin() + static_cast<long>(finite.size() / 2), finite.end());
+      fill = finite[finite.size() / 2];
     }
     for (double& x : *v) {
-      if (!std::isfinite(x)) x = std::isfinite(worst) ? worst : 0.0;
+      if (!std::isfinite(x)) x = fill;
     }
   };
   if (has_wifi) {
@@ -406,7 +417,12 @@ void Localizer::ScoreOccupiedNodes(const SideChannelObservation& observation) {
         ++shared;
       }
       const size_t n_union = q.size() + (node_ap_offset_[node + 1] - node_ap_offset_[node]) - shared;
-      occupied_wifi_[i] = n_union ? (query_missing + node_missing_total_[node] + delta) / static_cast<double>(n_union) : kInf;
+      // A node without APs has no WiFi fingerprint; under neutral_missing_fingerprint it is
+      // scored as missing (filled below), not as a place where no AP is heard.
+      const bool no_fingerprint = neutral && node_ap_offset_[node + 1] == node_ap_offset_[node];
+      occupied_wifi_[i] = n_union && !no_fingerprint
+                              ? (query_missing + node_missing_total_[node] + delta) / static_cast<double>(n_union)
+                              : kInf;
     }
     for (uint32_t id : marked) query_of_ap_[id] = -1;
     fill_worst(&occupied_wifi_);

@@ -45,6 +45,8 @@
 
 #include <Eigen/Core>
 
+#include "components/core/horizontal_frame.h"
+#include "components/core/map.h"
 #include "components/odometry/motion.h"
 #include "components/sidechannel/magnetic.h"
 #include "components/sidechannel/radio_graph.h"
@@ -70,6 +72,15 @@ class LocalizerMap {
 
   // From the radio-only graph (its nodes, edges and fingerprints).
   static LocalizerMap FromRadioGraph(const sidechannel::RadioGraph& graph, const LocalizerMapOptions& options = {});
+  // From a camera map (localizer_map.cc): node positions = camera centres in the floor frame
+  // (metres), neighbours = the map's edges (both directions) + nodes within neighbour_radius_m,
+  // fingerprints = the map's node-owned core::Fingerprint entries (WiFi: mean and std -> Gaussian
+  // with the variance floor of `wifi_options`; magnetic: the stored magnitudes as they are). Nodes
+  // without one get empty fingerprints (see LocalizerOptions::neutral_missing_fingerprint). Node
+  // index i carries map node id MapNodeId(i). Throws std::invalid_argument on an empty map.
+  static LocalizerMap FromMap(const core::Map& map, const core::HorizontalFrame& frame,
+                              const LocalizerMapOptions& options = {},
+                              const sidechannel::WifiFingerprintOptions& wifi_options = {});
 
   size_t NumNodes() const { return positions_m_.size(); }
   const Eigen::Vector2d& Position(uint32_t node) const { return positions_m_[node]; }
@@ -78,8 +89,13 @@ class LocalizerMap {
   const std::vector<float>& Magnetic(uint32_t node) const { return magnetic_[node]; }
   // The node nearest to a map position (linear scan; for tests and evaluation).
   uint32_t NearestNode(const Eigen::Vector2d& position_m) const;
+  // Map node id of filter node `node` (the index itself unless built by FromMap), and back
+  // (nullopt for an id the map does not hold).
+  uint32_t MapNodeId(uint32_t node) const { return map_node_ids_.empty() ? node : map_node_ids_[node]; }
+  std::optional<uint32_t> NodeOfMapId(uint32_t map_node_id) const;
 
  private:
+  std::vector<uint32_t> map_node_ids_;  // empty: identity
   std::vector<Eigen::Vector2d> positions_m_;
   std::vector<std::vector<uint32_t>> neighbours_;
   std::vector<sidechannel::WifiFingerprint> wifi_;
@@ -123,6 +139,7 @@ struct LocalizerOptions {
   double localised_sigma_m = 3.0;      // status localised: position sigma (largest axis) below this
   double coarse_sigma_m = 10.0;        // status coarse below this, lost above
   double off_map_distance_m = 2.5;     // weighted mean distance to the node above this -> at most coarse
+  bool neutral_missing_fingerprint = false;  // node without a fingerprint: median (true) / worst (false) of the scored nodes
   sidechannel::WifiLikelihoodOptions wifi;  // "not seen" model of the WiFi divergence (scale ignored)
   RecoveryOptions recovery;
   bool Check(std::string* error) const;

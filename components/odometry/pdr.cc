@@ -58,26 +58,68 @@ std::optional<PdrStep> Pdr::AddImu(const sensing::ImuSample& sample) {
 
   // The body frame of a walker is its previous walking direction; the first
   // step of a trace has none, so it turns by zero.
-  const double delta =
-      prev_heading_map_rad_ ? WrapAngleRad(step.heading_map_rad - *prev_heading_map_rad_) : 0.0;
+  step.increment = IncrementFromStep(event->stamp_ns, event->prev_stamp_ns, step.length_m, step.heading_map_rad,
+                                     prev_heading_map_rad_, options_);
   prev_heading_map_rad_ = step.heading_map_rad;
-  MotionIncrement& inc = step.increment;
-  inc.stamp_ns = event->stamp_ns;
-  inc.prev_stamp_ns = event->prev_stamp_ns;
+  return step;
+}
+
+MotionIncrement IncrementFromStep(int64_t stamp_ns, int64_t prev_stamp_ns, double length_m, double heading_map_rad,
+                                  std::optional<double> prev_heading_map_rad, const PdrOptions& options) {
+  const double delta = prev_heading_map_rad ? WrapAngleRad(heading_map_rad - *prev_heading_map_rad) : 0.0;
+  MotionIncrement inc;
+  inc.stamp_ns = stamp_ns;
+  inc.prev_stamp_ns = prev_stamp_ns;
   inc.source = MotionSource::kPdr;
-  inc.delta_position_m = step.length_m * Eigen::Vector2d(std::cos(delta), std::sin(delta));
+  inc.delta_position_m = length_m * Eigen::Vector2d(std::cos(delta), std::sin(delta));
   inc.delta_heading_rad = delta;
   Eigen::Matrix<double, 3, 2> j;
-  j << std::cos(delta), -step.length_m * std::sin(delta),  //
-      std::sin(delta), step.length_m * std::cos(delta),    //
+  j << std::cos(delta), -length_m * std::sin(delta),  //
+      std::sin(delta), length_m * std::cos(delta),    //
       0.0, 1.0;
-  const Eigen::Vector2d var(options_.step_length_sigma_m * options_.step_length_sigma_m,
-                            options_.heading_change_sigma_rad * options_.heading_change_sigma_rad);
+  const Eigen::Vector2d var(options.step_length_sigma_m * options.step_length_sigma_m,
+                            options.heading_change_sigma_rad * options.heading_change_sigma_rad);
   inc.covariance = j * var.asDiagonal() * j.transpose();
   inc.covariance += Eigen::Matrix3d::Identity() * 1e-9;  // keeps it invertible for a zero-sigma config
-  inc.heading_map_rad = step.heading_map_rad;
-  inc.heading_variance_rad2 = options_.heading_sigma_rad * options_.heading_sigma_rad;
-  return step;
+  inc.heading_map_rad = heading_map_rad;
+  inc.heading_variance_rad2 = options.heading_sigma_rad * options.heading_sigma_rad;
+  return inc;
+}
+
+PdrCalibration CalibratePdr(const std::vector<sensing::SensorTrace>& walks, const PdrOptions& base,
+                            double min_segment_m) {
+  PdrCalibration out;
+  out.options = base;
+  PdrOptions& pdr = out.options;
+  std::vector<std::vector<PdrStep>> runs;
+  std::vector<StepLengthSegment> segments;
+  for (const auto& t : walks) {
+    runs.push_back(RunPdr(t, pdr));
+    for (const auto& s : SegmentsFromWaypoints(runs.back(), t.waypoints)) {
+      segments.push_back({s.gt_displacement_m.norm(), s.step_frequencies_hz});
+    }
+  }
+  if (const auto c = CalibrateStepLength(segments)) {
+    pdr.step_length.alpha_m_per_hz = c->alpha_m_per_hz;
+    pdr.step_length.b_m = c->b_m;
+    out.step_length_calibrated = true;
+  }
+  std::vector<Eigen::Vector2d> pdr_d, gt_d;
+  for (size_t i = 0; i < runs.size(); ++i) {
+    std::vector<PdrStep> steps = runs[i];
+    for (auto& s : steps) {
+      s.length_m = pdr.step_length.LengthM(s.event.frequency_hz);
+      s.displacement_map_m = s.length_m * Eigen::Vector2d(std::cos(s.heading_map_rad), std::sin(s.heading_map_rad));
+    }
+    for (const auto& s : SegmentsFromWaypoints(steps, walks[i].waypoints)) {
+      if (s.gt_displacement_m.norm() < min_segment_m || s.step_frequencies_hz.empty()) continue;
+      pdr_d.push_back(s.pdr_displacement_m);
+      gt_d.push_back(s.gt_displacement_m);
+    }
+  }
+  out.heading_segments = pdr_d.size();
+  pdr.map_from_north_rad = EstimateHeadingOffsetRad(pdr_d, gt_d).value_or(0.0);
+  return out;
 }
 
 std::vector<PdrStep> RunPdr(const sensing::SensorTrace& trace, const PdrOptions& options) {

@@ -75,8 +75,27 @@ class Pdr {
   int64_t dropped_steps_ = 0;
 };
 
+// The motion increment of one step of `length_m` along map heading `heading_map_rad`, in the
+// body frame of the previous step's heading (none for a first step: it turns by zero), with the
+// covariance of the file comment (sigmas from `options`). Used by Pdr and by consumers of the
+// StepEvent topic, so both build the same increment.
+MotionIncrement IncrementFromStep(int64_t stamp_ns, int64_t prev_stamp_ns, double length_m, double heading_map_rad,
+                                  std::optional<double> prev_heading_map_rad, const PdrOptions& options);
+
 // Runs a whole trace (IMU and magnetometer merged by stamp).
 std::vector<PdrStep> RunPdr(const sensing::SensorTrace& trace, const PdrOptions& options);
+
+// Step length (alpha, b) by CalibrateStepLength over the waypoint segments of `walks`, then the
+// heading offset map_from_north by EstimateHeadingOffsetRad over segments of at least
+// `min_segment_m` (as emloc_eval sidechannel does on a floor's mapping paths). Other fields of
+// `base` are kept; a failed step-length fit keeps base's model (step_length_calibrated false).
+struct PdrCalibration {
+  PdrOptions options;
+  bool step_length_calibrated = false;
+  size_t heading_segments = 0;  // segments that entered the heading offset
+};
+PdrCalibration CalibratePdr(const std::vector<sensing::SensorTrace>& walks, const PdrOptions& base,
+                            double min_segment_m = 2.0);
 
 // A ground-truth segment between consecutive waypoints with the PDR steps
 // whose stamps fall in [start, end).

@@ -1,0 +1,390 @@
+// The live localiser over real DDS (Cyclone), in a child emloc_launch:
+//  - wearable: sensor_replay of a real ILC walk (bundled sample, fast) + pdr + localizer in one
+//    process; this process subscribes to the device's pose and status and scores the poses
+//    against the walk's ground truth (printed; bounded loosely).
+//  - robot: this process publishes the walk's real WiFi scans plus nav_msgs/Odometry, images and
+//    camera_info; the odometry is DERIVED FROM THE GROUND TRUTH (a test double for a robot's
+//    wheel odometry), the images are real corridor frames that only serve as payload. A TEST
+//    DOUBLE of the pose matcher (FakeMatcher below; the real pose_matcher component is separate)
+//    answers each MatchRequest with a pose from the ground truth at the image's stamp: the status
+//    must become localized, and after the double stops answering, return to coarse while poses
+//    keep coming.
+// Domain ids 61 and 62 (this module's range is 60-69).
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <mutex>
+#include <thread>
+
+#include <gtest/gtest.h>
+
+#include "components/core/statistics.h"
+#include "components/runtime/dds.h"
+#include "components/runtime/qos.h"
+#include "components/runtime/stamp.h"
+#include "components/runtime/topic_names.h"
+#include "components/sensing/ilc_reader.h"
+#include "components/sidechannel/floor_protocol.h"
+#include "emloc.h"
+#include "geometry_msgs.h"
+#include "nav_msgs.h"
+#include "sensor_msgs.h"
+#include "tests/testing/child_process.h"
+#include "tests/testing/test_env.h"
+
+namespace emloc {
+namespace {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+
+constexpr const char* kTestWalk = "5ddba028c5b77e0006b179f6.txt.gz";
+constexpr int64_t kNsPerS = 1'000'000'000;
+
+fs::path SampleFloor() { return testing::SourceDir() / "data/sample/ilc/site1_F3"; }
+// The full floor: the three bundled walks lie in three separate parts of site1/F3 (up to ~90 m
+// apart), so a map of two of them does not cover the third; the localiser maps with the
+// floor's other mapping paths instead (the replayed walk held out by exclude_walks).
+fs::path FullFloor() { return testing::SharedDataDir() / "ilc/site1/F3"; }
+
+sensing::SensorTrace ReadWalk() {
+  sensing::SensorTrace trace;
+  std::string error;
+  EXPECT_TRUE(sensing::ReadIlcPathFile(SampleFloor() / kTestWalk, &trace, &error)) << error;
+  return trace;
+}
+
+std::string ReadText(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// emloc_launch with its output in a file (a pipe nobody reads could fill up and block it).
+class Launch {
+ public:
+  Launch(const fs::path& config, const fs::path& log)
+      : log_(log),
+        child_({"/bin/sh", "-c",
+                "exec " + (testing::BinDir() / "emloc_launch").string() + " " + config.string() + " > " + log.string() +
+                    " 2>&1"}) {}
+  std::optional<int> Wait(std::chrono::milliseconds timeout) { return child_.Wait(timeout); }
+  std::optional<int> Stop() {
+    child_.Signal(SIGINT);
+    if (auto code = child_.Wait(10s)) return code;
+    return child_.Stop(2s);
+  }
+  std::string Log() const { return ReadText(log_); }
+
+ private:
+  fs::path log_;
+  testing::ChildProcess child_;
+};
+
+struct PoseSample {
+  int64_t stamp_ns;
+  Eigen::Vector2d xy;
+};
+
+struct Collected {
+  std::mutex mutex;
+  std::vector<PoseSample> poses;
+  std::vector<std::pair<int64_t, int>> statuses;  // (arrival order index, status)
+  uint32_t last_attempts = 0, last_successes = 0;
+};
+
+void Subscribe(runtime::Participant& participant, const std::string& prefix, const std::string& device, Collected* out,
+               std::optional<runtime::Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>>* pose_reader,
+               std::optional<runtime::Reader<emloc_msg_dds__LocalizationStatus_>>* status_reader) {
+  const auto state = runtime::QosProfile::State(runtime::kStateDepth);
+  pose_reader->emplace(participant, runtime::RosTopicName(runtime::PoseTopic(prefix, device)), state,
+                       [out](const geometry_msgs_msg_dds__PoseWithCovarianceStamped_& m, const dds_sample_info_t&) {
+                         std::lock_guard<std::mutex> lock(out->mutex);
+                         out->poses.push_back({runtime::FromRosTime(m.header.stamp),
+                                               Eigen::Vector2d(m.pose.pose.position.x, m.pose.pose.position.y)});
+                       });
+  status_reader->emplace(participant, runtime::RosTopicName(runtime::StatusTopic(prefix)), state,
+                         [out, device](const emloc_msg_dds__LocalizationStatus_& m, const dds_sample_info_t&) {
+                           if (device != m.device_id) return;
+                           std::lock_guard<std::mutex> lock(out->mutex);
+                           out->statuses.emplace_back(static_cast<int64_t>(out->poses.size()), m.status);
+                           out->last_attempts = m.match_attempts;
+                           out->last_successes = m.match_successes;
+                         });
+}
+
+// Errors of the poses after `settle_s` of the walk against the interpolated ground truth.
+std::vector<double> Errors(const std::vector<PoseSample>& poses, const sensing::SensorTrace& walk, double settle_s) {
+  std::vector<double> errors;
+  const int64_t t0 = walk.StartNs();
+  for (const auto& p : poses) {
+    if (double(p.stamp_ns - t0) / kNsPerS < settle_s) continue;
+    const auto truth = sidechannel::InterpolateGroundTruth(walk.waypoints, p.stamp_ns);
+    if (truth) errors.push_back((p.xy - *truth).norm());
+  }
+  return errors;
+}
+
+TEST(LiveLocalizerTest, WearableReplayPdrLocalizerOverDds) {
+  EMLOC_REQUIRE_SHARED_DATA("ilc/site1/F3/path_data_files");
+  testing::TempDir dir;
+  const std::string prefix = "emloc_live_wear_" + std::to_string(::getpid());
+  const fs::path floor = SampleFloor();
+  const std::string others =
+      "[" + (floor / "5dda687c9191710006b5748d.txt.gz").string() + ", " + (floor / "5dda68dcc5b77e0006b177e1.txt.gz").string() + "]";
+  const fs::path config = dir.path() / "wearable.yaml";
+  std::ofstream(config) << "launch:\n  domain_id: 61\n  shutdown_timeout_s: 2\n"
+                           "components:\n"
+                           "  replay:\n    type: sensor_replay\n    device_id: phone\n    parameters:\n"
+                           "      file: " << (floor / kTestWalk).string() << "\n"
+                           "      speed: 8.0\n      start_delay_ms: 1500\n      shutdown_when_done: true\n"
+                           "      topic_prefix: " << prefix << "\n"
+                           "  pdr:\n    type: pdr\n    device_id: phone\n    parameters:\n"
+                           "      calibration_walks: " << others << "\n"
+                           "      topic_prefix: " << prefix << "\n"
+                           "  localizer:\n    type: localizer\n    device_id: phone\n    parameters:\n"
+                           "      floor: " << FullFloor().string() << "\n"
+                           "      exclude_walks: [" << kTestWalk << "]\n"
+                           "      status_period_ms: 100\n"
+                           "      topic_prefix: " << prefix << "\n";
+  runtime::Participant participant(61);
+  Collected got;
+  std::optional<runtime::Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>> pose_reader;
+  std::optional<runtime::Reader<emloc_msg_dds__LocalizationStatus_>> status_reader;
+  Subscribe(participant, prefix, "phone", &got, &pose_reader, &status_reader);
+  Launch launch(config, dir.path() / "launch.log");
+  const std::optional<int> code = launch.Wait(120s);
+  const std::string log = launch.Log();
+  ASSERT_TRUE(code.has_value()) << "emloc_launch did not finish\n" << log;
+  EXPECT_EQ(*code, 0) << log;
+  std::this_thread::sleep_for(200ms);
+  std::lock_guard<std::mutex> lock(got.mutex);
+  ASSERT_GT(got.poses.size(), 20u) << log;
+  ASSERT_FALSE(got.statuses.empty()) << log;
+  // Without a matcher the device is never "localized"; it reports coarse positions.
+  bool coarse = false;
+  for (const auto& [index, status] : got.statuses) {
+    EXPECT_NE(status, emloc_msg_dds__kStatusLocalized);
+    coarse |= status == emloc_msg_dds__kStatusCoarse;
+  }
+  EXPECT_TRUE(coarse) << log;
+  const sensing::SensorTrace walk = ReadWalk();
+  const std::vector<double> errors = Errors(got.poses, walk, 10.0);
+  ASSERT_GT(errors.size(), 10u) << log;
+  const double median = core::Median(errors);
+  std::printf("live wearable (real ILC walk %s, held out of the map of site1/F3's other mapping paths): %zu poses, %zu after 10 s, "
+              "median error %.2f m, max %.2f m\n",
+              kTestWalk, got.poses.size(), errors.size(), median, *std::max_element(errors.begin(), errors.end()));
+  EXPECT_LT(median, 8.0) << log;
+  EXPECT_NE(log.find("published"), std::string::npos) << log;
+}
+
+// TEST DOUBLE of the pose matcher: answers MatchRequests of `device` with the ground-truth pose at
+// the request's image stamp (camera at the walker's position looking along the walk), while
+// `answering` is true.
+class FakeMatcher {
+ public:
+  FakeMatcher(runtime::Participant& participant, const std::string& prefix, const sensing::SensorTrace& walk)
+      : walk_(walk),
+        writer_(participant, runtime::RosTopicName(runtime::MatchResultTopic(prefix)),
+                runtime::QosProfile::State(runtime::kStateDepth)) {
+    runtime::ReaderOptions own;
+    own.dispatch = runtime::Dispatch::kOwnThread;  // the callback publishes
+    reader_.emplace(participant, runtime::RosTopicName(runtime::MatchRequestTopic(prefix)),
+                    runtime::QosProfile::State(runtime::kStateDepth),
+                    [this](const emloc_msg_dds__MatchRequest_& m, const dds_sample_info_t&) { OnRequest(m); }, own);
+  }
+  std::atomic<bool> answering{true};
+  std::atomic<int> requests{0}, answers{0};
+  const runtime::Writer<emloc_msg_dds__MatchResult_>& writer() const { return writer_; }
+  // Sends a result for a request id the localiser never asked for.
+  void SendUnknown(const std::string& device) {
+    emloc_msg_dds__MatchResult_ r{};
+    runtime::CopyBounded(device, r.device_id);
+    r.request_id = 999999;
+    r.success = true;
+    r.world_from_camera.pose.orientation.w = 1.0;
+    writer_.Write(r);
+  }
+
+ private:
+  void OnRequest(const emloc_msg_dds__MatchRequest_& m) {
+    ++requests;
+    if (!answering) return;
+    const int64_t stamp = runtime::FromRosTime(m.header.stamp);
+    const auto at = sidechannel::InterpolateGroundTruth(walk_.waypoints, stamp);
+    const auto ahead = sidechannel::InterpolateGroundTruth(walk_.waypoints, stamp + kNsPerS);
+    const auto behind = sidechannel::InterpolateGroundTruth(walk_.waypoints, stamp - kNsPerS);
+    if (!at) return;
+    const Eigen::Vector2d dir = (ahead ? *ahead : *at) - (behind ? *behind : *at);
+    const double h = dir.norm() > 1e-6 ? std::atan2(dir.y(), dir.x()) : 0.0;
+    Eigen::Matrix3d r;  // columns: camera x (right), y (down), z (forward) in the floor/world frame
+    r.col(0) = Eigen::Vector3d(std::sin(h), -std::cos(h), 0.0);
+    r.col(1) = Eigen::Vector3d(0.0, 0.0, -1.0);
+    r.col(2) = Eigen::Vector3d(std::cos(h), std::sin(h), 0.0);
+    const Eigen::Quaterniond q(r);
+    emloc_msg_dds__MatchResult_ out{};
+    out.header = m.header;
+    std::string frame = "map";
+    out.header.frame_id = frame.data();
+    runtime::CopyBounded(std::string(m.device_id), out.device_id);
+    out.request_id = m.request_id;
+    out.success = true;
+    out.num_matches = 200;
+    out.num_inliers = 120;
+    out.node_ids = m.node_ids;
+    out.world_from_camera.pose.position = {at->x(), at->y(), 0.0};
+    out.world_from_camera.pose.orientation = {q.x(), q.y(), q.z(), q.w()};
+    const double var[6] = {0.04, 0.04, 0.04, 0.001, 0.001, 0.001};  // ROS order x y z rx ry rz
+    for (int i = 0; i < 6; ++i) out.world_from_camera.covariance[i * 7] = var[i];
+    if (writer_.Write(out)) ++answers;
+  }
+
+  const sensing::SensorTrace& walk_;
+  runtime::Writer<emloc_msg_dds__MatchResult_> writer_;
+  std::optional<runtime::Reader<emloc_msg_dds__MatchRequest_>> reader_;
+};
+
+TEST(LiveLocalizerTest, RobotOdometryAndAFakeMatcherOverDds) {
+  EMLOC_REQUIRE_SHARED_DATA("ilc/site1/F3/path_data_files");
+  testing::TempDir dir;
+  const std::string prefix = "emloc_live_robot_" + std::to_string(::getpid());
+  const std::string device = "robot";
+  const fs::path config = dir.path() / "robot.yaml";
+  std::ofstream(config) << "launch:\n  domain_id: 62\n  shutdown_timeout_s: 2\n"
+                           "components:\n"
+                           "  localizer:\n    type: localizer\n    device_id: " << device << "\n    parameters:\n"
+                           "      floor: " << FullFloor().string() << "\n"
+                           "      exclude_walks: [" << kTestWalk << "]\n"
+                           "      camera: true\n      fix_valid_s: 3.0\n      match_timeout_s: 1.0\n"
+                           "      odom_heading_offset_deg: 0.0\n      use_magnetic: false\n"
+                           "      status_period_ms: 50\n"
+                           "      topic_prefix: " << prefix << "\n";
+  const sensing::SensorTrace walk = ReadWalk();
+  ASSERT_GE(walk.waypoints.size(), 2u);
+  runtime::Participant participant(62);
+  Collected got;
+  std::optional<runtime::Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>> pose_reader;
+  std::optional<runtime::Reader<emloc_msg_dds__LocalizationStatus_>> status_reader;
+  Subscribe(participant, prefix, device, &got, &pose_reader, &status_reader);
+  FakeMatcher matcher(participant, prefix, walk);
+  const auto state = runtime::QosProfile::State(runtime::kStateDepth);
+  runtime::Writer<nav_msgs_msg_dds__Odometry_> odom(participant, runtime::RosTopicName(runtime::OdometryTopic(prefix, device)), state);
+  runtime::Writer<emloc_msg_dds__WifiScan_> wifi(participant, runtime::RosTopicName(runtime::WifiTopic(prefix)),
+                                                 runtime::QosProfile::State(runtime::kWifiDepth));
+  runtime::Writer<sensor_msgs_msg_dds__CompressedImage_> image(
+      participant, runtime::RosTopicName(runtime::ImageTopic(prefix, device)), runtime::QosProfile::State(runtime::kImageDepth));
+  runtime::Writer<sensor_msgs_msg_dds__CameraInfo_> info(participant, runtime::RosTopicName(runtime::CameraInfoTopic(prefix, device)), state);
+
+  Launch launch(config, dir.path() / "launch.log");
+  ASSERT_TRUE(odom.WaitForReaders(1, 30s)) << launch.Log();
+  ASSERT_TRUE(wifi.WaitForReaders(1, 10s)) << launch.Log();
+  ASSERT_TRUE(image.WaitForReaders(1, 10s)) << launch.Log();
+  ASSERT_TRUE(info.WaitForReaders(1, 10s)) << launch.Log();
+  ASSERT_TRUE(matcher.writer().WaitForReaders(1, 10s)) << launch.Log();
+  std::this_thread::sleep_for(500ms);  // asymmetric discovery
+
+  const std::string jpeg = ReadText(testing::SourceDir() / "data/sample/corridor_floor1/frame00001.jpg");
+  ASSERT_FALSE(jpeg.empty());
+  std::string frame = device + "/camera", format = "jpeg", model = "plumb_bob";
+  sensor_msgs_msg_dds__CameraInfo_ ci{};
+  ci.header.frame_id = frame.data();
+  ci.width = 960;
+  ci.height = 540;
+  ci.distortion_model = model.data();
+  const double k[9] = {700, 0, 480, 0, 700, 270, 0, 0, 1};
+  std::copy(k, k + 9, ci.k);
+  ci.r[0] = ci.r[4] = ci.r[8] = 1.0;
+  double distortion[5] = {0, 0, 0, 0, 0};
+  ci.d._buffer = distortion;
+  ci.d._length = ci.d._maximum = 5;
+  info.Write(ci);
+
+  // Sensor time: the walk from its first to its last waypoint, 10 Hz odometry, 2 Hz images, the
+  // real scans at their stamps; 60 % of the walk with the matcher answering, then without.
+  const int64_t t0 = walk.waypoints.front().stamp_ns, t1 = walk.waypoints.back().stamp_ns;
+  const int64_t stop_answering = t0 + (t1 - t0) * 6 / 10;
+  size_t scan = 0, poses_when_stopped = 0;
+  matcher.SendUnknown(device);  // an answer to nothing: ignored by the localizer
+  for (int64_t t = t0; t <= t1; t += kNsPerS / 10) {
+    while (scan < walk.wifi.size() && walk.wifi[scan].stamp_ns <= t) {
+      const auto& s = walk.wifi[scan++];
+      std::vector<emloc_msg_dds__WifiReading_> readings(std::min<size_t>(s.observations.size(), 1024));
+      for (size_t i = 0; i < readings.size(); ++i) {
+        readings[i].bssid = s.observations[i].bssid;
+        readings[i].rssi_dbm = s.observations[i].rssi_dbm;
+        readings[i].frequency_mhz = s.observations[i].frequency_mhz;
+        readings[i].last_seen_ns = s.observations[i].last_seen_ns;
+      }
+      emloc_msg_dds__WifiScan_ msg{};
+      runtime::CopyBounded(device, msg.device_id);
+      msg.header.stamp = runtime::ToRosTime(s.stamp_ns);
+      msg.header.frame_id = frame.data();
+      msg.readings._buffer = readings.data();
+      msg.readings._length = msg.readings._maximum = static_cast<uint32_t>(readings.size());
+      wifi.Write(msg);
+    }
+    // Odometry derived from the ground truth (test double): odom frame = floor frame.
+    const Eigen::Vector2d p = *sidechannel::InterpolateGroundTruth(walk.waypoints, t);
+    const Eigen::Vector2d q = *sidechannel::InterpolateGroundTruth(walk.waypoints, std::min(t + kNsPerS / 2, t1));
+    const Eigen::Vector2d b = *sidechannel::InterpolateGroundTruth(walk.waypoints, std::max(t - kNsPerS / 2, t0));
+    const double yaw = (q - b).norm() > 1e-6 ? std::atan2((q - b).y(), (q - b).x()) : 0.0;
+    nav_msgs_msg_dds__Odometry_ o{};
+    o.header.stamp = runtime::ToRosTime(t);
+    std::string odom_frame = "odom", base = device + "/base";
+    o.header.frame_id = odom_frame.data();
+    o.child_frame_id = base.data();
+    o.pose.pose.position = {p.x(), p.y(), 0.0};
+    o.pose.pose.orientation = {0.0, 0.0, std::sin(yaw / 2), std::cos(yaw / 2)};
+    if (t == t0 + kNsPerS) {  // one malformed message: NaN position (dropped by validation)
+      o.pose.pose.position.x = std::nan("");
+    }
+    odom.Write(o);
+    if ((t - t0) % (kNsPerS / 2) == 0) {
+      sensor_msgs_msg_dds__CompressedImage_ img{};
+      img.header.stamp = runtime::ToRosTime(t);
+      img.header.frame_id = frame.data();
+      img.format = format.data();
+      img.data._buffer = reinterpret_cast<uint8_t*>(const_cast<char*>(jpeg.data()));
+      img.data._length = img.data._maximum = static_cast<uint32_t>(jpeg.size());
+      image.Write(img);
+    }
+    if (t >= stop_answering && matcher.answering) {
+      matcher.answering = false;
+      std::lock_guard<std::mutex> lock(got.mutex);
+      poses_when_stopped = got.poses.size();
+    }
+    std::this_thread::sleep_for(15ms);
+  }
+  std::this_thread::sleep_for(500ms);
+  const std::optional<int> code = launch.Stop();
+  const std::string log = launch.Log();
+  EXPECT_EQ(code.value_or(-1), 0) << log;
+  std::lock_guard<std::mutex> lock(got.mutex);
+  ASSERT_GT(got.poses.size(), 50u) << log;
+  ASSERT_FALSE(got.statuses.empty()) << log;
+  bool localized = false;
+  for (const auto& [index, status] : got.statuses) localized |= status == emloc_msg_dds__kStatusLocalized;
+  EXPECT_TRUE(localized) << "requests " << matcher.requests << ", answers " << matcher.answers << "\n" << log;
+  EXPECT_GT(matcher.answers.load(), 0);
+  EXPECT_GT(got.last_attempts, 0u);
+  EXPECT_GT(got.last_successes, 0u);
+  EXPECT_LE(got.last_successes, got.last_attempts);
+  // After the double stopped answering: poses keep coming, the status ends coarse.
+  EXPECT_GT(got.poses.size(), poses_when_stopped + 20) << log;
+  EXPECT_EQ(got.statuses.back().second, emloc_msg_dds__kStatusCoarse) << log;
+  const std::vector<double> errors = Errors(got.poses, walk, 5.0);
+  ASSERT_GT(errors.size(), 10u);
+  const double median = core::Median(errors);
+  std::printf("live robot (odometry from ground truth, real WiFi, fake matcher for 60%% of the walk): %zu poses, "
+              "requests %d, answers %d, median error %.2f m\n",
+              got.poses.size(), matcher.requests.load(), matcher.answers.load(), median);
+  EXPECT_LT(median, 5.0) << log;
+  EXPECT_NE(log.find("refused"), std::string::npos) << log;  // the unknown match result
+}
+
+}  // namespace
+}  // namespace emloc

@@ -1,0 +1,258 @@
+#include "components/localizer/online_localizer.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+namespace emloc::localizer {
+
+namespace {
+
+constexpr double kNsPerS = 1e9;
+
+bool Refuse(std::string* why, const std::string& text) {
+  if (why) *why = text;
+  return false;
+}
+
+}  // namespace
+
+bool OnlineLocalizerOptions::Check(std::string* error) const {
+  std::string sub;
+  if (!filter.Check(&sub)) return Refuse(error, "filter: " + sub);
+  if (!wifi.Check(&sub)) return Refuse(error, "wifi: " + sub);
+  if (!magnetic.Check(&sub)) return Refuse(error, "magnetic: " + sub);
+  if (!(std::isfinite(max_scan_wait_s) && max_scan_wait_s >= 0.0)) return Refuse(error, "max_scan_wait_s must be >= 0");
+  if (!(std::isfinite(fix_valid_s) && fix_valid_s >= 0.0)) return Refuse(error, "fix_valid_s must be >= 0");
+  if (max_scan_readings < 1) return Refuse(error, "max_scan_readings must be >= 1");
+  if (max_pending < 1) return Refuse(error, "max_pending must be >= 1");
+  if (error) error->clear();
+  return true;
+}
+
+const char* DeviceStatusName(DeviceStatus status) {
+  switch (status) {
+    case DeviceStatus::kLost: return "lost";
+    case DeviceStatus::kCoarse: return "coarse";
+    case DeviceStatus::kLocalized: return "localized";
+  }
+  return "?";
+}
+
+OnlineLocalizer::OnlineLocalizer(const LocalizerMap& map, const OnlineLocalizerOptions& options)
+    : map_(map), options_(options), filter_(map, options.filter) {
+  std::string error;
+  if (!options_.Check(&error)) throw std::invalid_argument("OnlineLocalizerOptions: " + error);
+}
+
+bool OnlineLocalizer::Accept(int64_t stamp_ns, std::string* why) {
+  if (stamp_ns <= 0) {
+    ++stats_.rejected;
+    return Refuse(why, "stamp " + std::to_string(stamp_ns) + " ns is not positive");
+  }
+  const auto wait_ns = static_cast<int64_t>(options_.max_scan_wait_s * kNsPerS);
+  if (newest_ns_ > 0 && stamp_ns < newest_ns_ - wait_ns) {
+    ++stats_.rejected;
+    return Refuse(why, "stamp " + std::to_string((newest_ns_ - stamp_ns) / 1000000) + " ms older than the newest input");
+  }
+  return true;
+}
+
+bool OnlineLocalizer::AddMotion(const odometry::MotionIncrement& increment, std::string* why) {
+  if (!increment.delta_position_m.allFinite() || !std::isfinite(increment.delta_heading_rad) ||
+      !increment.covariance.allFinite() || (increment.heading_map_rad && !std::isfinite(*increment.heading_map_rad))) {
+    ++stats_.rejected;
+    return Refuse(why, "motion increment with non-finite values");
+  }
+  if (!Accept(increment.stamp_ns, why)) return false;
+  if (!walk_t_.empty() && increment.stamp_ns < walk_t_.back()) {
+    ++stats_.rejected;
+    return Refuse(why, "motion increment older than the previous one");
+  }
+  ++stats_.motions;
+  walk_t_.push_back(increment.stamp_ns);
+  walk_d_.push_back((walk_d_.empty() ? 0.0 : walk_d_.back()) + increment.delta_position_m.norm());
+  Pending p;
+  p.stamp_ns = increment.stamp_ns;
+  p.increment = increment;
+  Enqueue(std::move(p));
+  return true;
+}
+
+bool OnlineLocalizer::AddWifiScan(const sensing::WifiScan& scan, std::string* why) {
+  if (scan.observations.empty()) {
+    ++stats_.rejected;
+    return Refuse(why, "WiFi scan without readings");
+  }
+  if (scan.observations.size() > options_.max_scan_readings) {
+    ++stats_.rejected;
+    return Refuse(why, "WiFi scan with " + std::to_string(scan.observations.size()) + " readings (at most " +
+                           std::to_string(options_.max_scan_readings) + ")");
+  }
+  for (const auto& o : scan.observations) {
+    if (!std::isfinite(o.rssi_dbm)) {
+      ++stats_.rejected;
+      return Refuse(why, "WiFi scan with a non-finite RSSI");
+    }
+  }
+  if (!Accept(scan.stamp_ns, why)) return false;
+  ++stats_.scans;
+  Pending p;
+  p.stamp_ns = scan.stamp_ns;
+  p.is_scan = true;
+  p.wifi = sidechannel::BuildWifiFingerprint({scan}, scan.stamp_ns, scan.stamp_ns, options_.wifi);
+  Enqueue(std::move(p));
+  return true;
+}
+
+bool OnlineLocalizer::AddScanWithoutWifi(int64_t stamp_ns, std::string* why) {
+  if (!Accept(stamp_ns, why)) return false;
+  ++stats_.scans;
+  Pending p;
+  p.stamp_ns = stamp_ns;
+  p.is_scan = true;
+  Enqueue(std::move(p));
+  return true;
+}
+
+bool OnlineLocalizer::AddMagnetic(const sensing::MagneticSample& sample, std::string* why) {
+  if (!sample.field_ut.allFinite()) {
+    ++stats_.rejected;
+    return Refuse(why, "magnetometer sample with non-finite values");
+  }
+  if (!Accept(sample.stamp_ns, why)) return false;
+  ++stats_.magnetic;
+  const auto magnitude = static_cast<float>(sample.field_ut.norm());
+  const auto at = std::upper_bound(unplaced_.begin(), unplaced_.end(), sample.stamp_ns,
+                                   [](int64_t s, const auto& u) { return s < u.first; });
+  unplaced_.insert(at, {sample.stamp_ns, magnitude});
+  newest_ns_ = std::max(newest_ns_, sample.stamp_ns);
+  Release(false);
+  return true;
+}
+
+bool OnlineLocalizer::AddFix(int64_t stamp_ns, uint32_t node, const PlanarFix& fix, std::string* why) {
+  if (node >= map_.NumNodes()) {
+    ++stats_.rejected;
+    return Refuse(why, "fix at node " + std::to_string(node) + " (the map has " + std::to_string(map_.NumNodes()) + ")");
+  }
+  if (!fix.node_from_device.position_m.allFinite() || !std::isfinite(fix.node_from_device.yaw_rad) ||
+      !fix.covariance.allFinite()) {
+    ++stats_.rejected;
+    return Refuse(why, "fix with non-finite values");
+  }
+  if (!started_) {
+    ++stats_.rejected;
+    return Refuse(why, "fix before the filter started");
+  }
+  bool applied = false;
+  try {
+    applied = filter_.ApplyFix(node, fix.node_from_device, fix.covariance);
+  } catch (const std::invalid_argument& e) {
+    ++stats_.rejected;
+    return Refuse(why, std::string("fix refused by the filter: ") + e.what());
+  }
+  if (!applied) {
+    ++stats_.fixes_without_particles;
+    return Refuse(why, "no particle at node " + std::to_string(node));
+  }
+  ++stats_.fixes_applied;
+  last_fix_ns_ = std::max(last_fix_ns_.value_or(stamp_ns), stamp_ns);
+  return true;
+}
+
+void OnlineLocalizer::Flush() { Release(true); }
+
+std::vector<NodeBelief> OnlineLocalizer::Propose(size_t k) const {
+  if (!started_) return {};
+  return filter_.Propose(k);
+}
+
+DeviceStatus OnlineLocalizer::Status(int64_t now_ns) const {
+  if (last_fix_ns_ && double(now_ns - *last_fix_ns_) <= options_.fix_valid_s * kNsPerS) return DeviceStatus::kLocalized;
+  if (!started_) return DeviceStatus::kLost;
+  if (filter_.Estimate(1).status == LocalizerStatus::kLost) return DeviceStatus::kLost;
+  return DeviceStatus::kCoarse;
+}
+
+void OnlineLocalizer::Enqueue(Pending p) {
+  newest_ns_ = std::max(newest_ns_, p.stamp_ns);
+  // Stamp order; at equal stamps motion first (the offline replay's order).
+  auto key = [](const Pending& x) { return std::make_pair(x.stamp_ns, x.is_scan ? 1 : 0); };
+  const auto at = std::upper_bound(pending_.begin(), pending_.end(), p,
+                                   [&](const Pending& a, const Pending& b) { return key(a) < key(b); });
+  pending_.insert(at, std::move(p));
+  Release(false);
+}
+
+double OnlineLocalizer::WalkedAt(int64_t stamp_ns) const {
+  if (walk_t_.empty() || stamp_ns <= walk_t_.front()) return 0.0;
+  if (stamp_ns >= walk_t_.back()) return walk_d_.back();
+  const size_t i = static_cast<size_t>(std::upper_bound(walk_t_.begin(), walk_t_.end(), stamp_ns) - walk_t_.begin());
+  const double f = double(stamp_ns - walk_t_[i - 1]) / double(std::max<int64_t>(1, walk_t_[i] - walk_t_[i - 1]));
+  return walk_d_[i - 1] + f * (walk_d_[i] - walk_d_[i - 1]);
+}
+
+void OnlineLocalizer::PlaceMagnetic() {
+  // A sample's walked distance is final once an increment at or after its stamp is known.
+  size_t n = 0;
+  while (n < unplaced_.size() && !walk_t_.empty() && unplaced_[n].first <= walk_t_.back()) ++n;
+  for (size_t i = 0; i < n; ++i) {
+    const double axis = WalkedAt(unplaced_[i].first);
+    const auto at = std::upper_bound(track_.axis.begin(), track_.axis.end(), axis);
+    const auto offset = at - track_.axis.begin();
+    track_.axis.insert(at, axis);
+    track_.magnitude_ut.insert(track_.magnitude_ut.begin() + offset, unplaced_[i].second);
+  }
+  unplaced_.erase(unplaced_.begin(), unplaced_.begin() + static_cast<long>(n));
+}
+
+void OnlineLocalizer::Release(bool flush) {
+  PlaceMagnetic();
+  if (flush) {
+    // Nothing more will come: the rest take the newest walked distance.
+    for (const auto& [stamp, magnitude] : unplaced_) {
+      track_.axis.push_back(WalkedAt(stamp));
+      track_.magnitude_ut.push_back(magnitude);
+    }
+    unplaced_.clear();
+  }
+  const auto wait_ns = static_cast<int64_t>(options_.max_scan_wait_s * kNsPerS);
+  const double half_spacing = 0.5 * options_.magnetic.spacing;
+  while (!pending_.empty()) {
+    const Pending& head = pending_.front();
+    if (head.is_scan && !flush && options_.use_magnetic && pending_.size() <= options_.max_pending) {
+      const bool passed = !walk_d_.empty() && walk_d_.back() > WalkedAt(head.stamp_ns) + half_spacing;
+      const bool waited = newest_ns_ - head.stamp_ns > wait_ns;
+      if (!passed && !waited) break;
+    }
+    const Pending p = std::move(pending_.front());
+    pending_.pop_front();
+    Apply(p);
+  }
+}
+
+void OnlineLocalizer::Apply(const Pending& p) {
+  applied_stamp_ns_ = std::max(applied_stamp_ns_, p.stamp_ns);
+  if (!p.is_scan) {
+    if (p.increment.heading_map_rad) heading_rad_ = p.increment.heading_map_rad;
+    if (started_) filter_.Predict(p.increment);
+    return;
+  }
+  SideChannelObservation obs;
+  obs.stamp_ns = p.stamp_ns;
+  obs.wifi = p.wifi;
+  if (options_.use_magnetic && !track_.axis.empty()) {
+    obs.magnetic = sidechannel::ExtractMagneticSegment(track_, WalkedAt(p.stamp_ns), options_.magnetic);
+  }
+  if (!started_) {
+    if (!filter_.InitFromObservation(obs, heading_rad_)) return;
+    started_ = true;
+  } else {
+    filter_.Update(obs);
+  }
+  ++stats_.observations;
+  if (hook_) hook_(obs, filter_);
+}
+
+}  // namespace emloc::localizer

@@ -1,0 +1,213 @@
+// pdr: pedestrian dead reckoning of one device over DDS. A thin adapter over
+// emloc::odometry::Pdr (step detector, step length l = alpha f + b, heading).
+//
+// Reads   <prefix>/<device>/imu             sensor_msgs/Imu
+//         <prefix>/<device>/magnetic_field  sensor_msgs/MagneticField
+// Writes  <prefix>/steps                    emloc/StepEvent (key device_id), one per step
+//
+// Parameters:
+//   topic_prefix        default "emloc"
+//   alpha_m_per_hz, b_m step-length model (defaults: odometry::StepLengthModel)
+//   map_from_north_deg  map heading = east-north-up heading + this (default 0)
+//   calibration_walks   list of ILC path files or folders of them, with ground truth: alpha, b
+//                       and map_from_north are calibrated on them at configure
+//                       (odometry::CalibratePdr, as emloc_eval sidechannel does), replacing the
+//                       three values above
+//   step_length_sigma_m, heading_sigma_rad   go into each StepEvent's covariance
+//
+// Samples older than the newest of their stream are dropped with a rate-limited log line (the
+// step detector needs time order); invalid samples are dropped by the Reader (validate.h).
+
+#include <filesystem>
+#include <mutex>
+#include <optional>
+
+#include "components/odometry/pdr.h"
+#include "components/runtime/component.h"
+#include "components/runtime/dds.h"
+#include "components/runtime/qos.h"
+#include "components/runtime/registry.h"
+#include "components/runtime/stamp.h"
+#include "components/runtime/topic_names.h"
+#include "components/runtime/topic_types.h"
+#include "components/sensing/ilc_reader.h"
+#include "components/sidechannel/floor_protocol.h"
+#include "emloc.h"
+#include "sensor_msgs.h"
+
+namespace emloc::odometry {
+namespace {
+
+namespace fs = std::filesystem;
+using runtime::Status;
+
+constexpr double kDegToRad = M_PI / 180.0;
+
+class PdrComponent : public runtime::Component {
+ public:
+  using Component::Component;
+
+ protected:
+  Status OnConfigure() override {
+    auto& p = parameters();
+    double map_from_north_deg = 0.0;
+    std::vector<std::string> walks;
+    p.Get("topic_prefix", &prefix_);
+    p.Get("alpha_m_per_hz", &options_.step_length.alpha_m_per_hz);
+    p.Get("b_m", &options_.step_length.b_m);
+    p.Get("map_from_north_deg", &map_from_north_deg);
+    p.Get("step_length_sigma_m", &options_.step_length_sigma_m);
+    p.Get("heading_sigma_rad", &options_.heading_sigma_rad);
+    p.Get("calibration_walks", &walks);
+    if (!p.status().ok()) return p.status();
+    options_.map_from_north_rad = map_from_north_deg * kDegToRad;
+    if (device_id().empty()) return Status::Error("pdr '" + name() + "' needs a device_id");
+    std::string error;
+    if (!walks.empty()) {
+      std::vector<sensing::SensorTrace> traces;
+      if (!ReadWalks(walks, &traces, &error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
+      const PdrCalibration c = CalibratePdr(traces, options_);
+      options_ = c.options;
+      LogInfo("calibrated on " + std::to_string(traces.size()) + " walks: alpha " +
+              std::to_string(options_.step_length.alpha_m_per_hz) + " m/Hz, b " + std::to_string(options_.step_length.b_m) +
+              " m, map_from_north " + std::to_string(options_.map_from_north_rad / kDegToRad) + " deg" +
+              (c.step_length_calibrated ? "" : " (step-length fit failed: default model)"));
+    }
+    if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
+    pdr_.emplace(options_);
+
+    auto& participant = this->participant();
+    const std::string& dev = device_id();
+    step_writer_.emplace(participant, runtime::RosTopicName(runtime::StepTopic(prefix_)),
+                         runtime::QosProfile::State(runtime::kStateDepth));
+    runtime::ReaderOptions own;
+    own.dispatch = runtime::Dispatch::kOwnThread;
+    imu_reader_.emplace(
+        participant, runtime::RosTopicName(runtime::ImuTopic(prefix_, dev)), runtime::QosProfile::Sensor(runtime::kSensorDepth),
+        [this](const sensor_msgs_msg_dds__Imu_& m, const dds_sample_info_t&) { OnImu(m); }, own);
+    mag_reader_.emplace(
+        participant, runtime::RosTopicName(runtime::MagneticTopic(prefix_, dev)),
+        runtime::QosProfile::Sensor(runtime::kSensorDepth),
+        [this](const sensor_msgs_msg_dds__MagneticField_& m, const dds_sample_info_t&) { OnMagnetic(m); }, own);
+    return Status::Ok();
+  }
+
+  Status OnDeactivate() override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    LogInfo("published " + std::to_string(steps_) + " steps (" + std::to_string(pdr_->dropped_steps()) +
+            " dropped before a heading, " + std::to_string(out_of_order_) + " samples out of order)");
+    return Status::Ok();
+  }
+
+  Status OnCleanup() override {
+    imu_reader_.reset();
+    mag_reader_.reset();
+    step_writer_.reset();
+    pdr_.reset();
+    return Status::Ok();
+  }
+
+ private:
+  bool ReadWalks(const std::vector<std::string>& entries, std::vector<sensing::SensorTrace>* traces, std::string* error) {
+    std::vector<fs::path> files;
+    for (const auto& e : entries) {
+      const fs::path path = Resolve(e);
+      std::error_code ec;
+      if (fs::is_directory(path, ec)) {
+        sidechannel::FloorProtocolOptions all;
+        all.test_modulo = 1 << 30;  // every file is a calibration walk
+        all.test_remainder = (1 << 30) - 1;
+        const auto split = sidechannel::SplitFloor(path, all, error);
+        if (!split) return false;
+        files.insert(files.end(), split->map_paths.begin(), split->map_paths.end());
+      } else {
+        files.push_back(path);
+      }
+    }
+    for (const auto& f : files) {
+      sensing::SensorTrace t;
+      if (!sensing::ReadIlcPathFile(f, &t, error)) return false;
+      traces->push_back(std::move(t));
+    }
+    if (traces->empty()) {
+      *error = "calibration_walks names no walk";
+      return false;
+    }
+    return true;
+  }
+
+  fs::path Resolve(const fs::path& file) const {
+    std::error_code ec;
+    if (file.is_absolute() || fs::exists(file, ec)) return file;
+    const fs::path beside = fs::path(context().parameters.file()).parent_path() / file;
+    if (fs::exists(beside, ec)) return beside;
+    return file;
+  }
+
+  bool InOrder(int64_t stamp, int64_t* newest, const char* what) {
+    if (stamp < *newest) {
+      ++out_of_order_;
+      log_.Log(runtime::LogLevel::kWarn, what, name(), std::string(what) + " sample older than the previous one dropped");
+      return false;
+    }
+    *newest = stamp;
+    return true;
+  }
+
+  void OnMagnetic(const sensor_msgs_msg_dds__MagneticField_& m) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    sensing::MagneticSample s;
+    s.stamp_ns = runtime::FromRosTime(m.header.stamp);
+    if (!InOrder(s.stamp_ns, &newest_mag_ns_, "magnetic")) return;
+    s.field_ut = Eigen::Vector3d(m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z) * 1e6;  // tesla -> uT
+    pdr_->AddMagnetic(s);
+  }
+
+  void OnImu(const sensor_msgs_msg_dds__Imu_& m) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    sensing::ImuSample s;
+    s.stamp_ns = runtime::FromRosTime(m.header.stamp);
+    if (!InOrder(s.stamp_ns, &newest_imu_ns_, "imu")) return;
+    s.linear_acceleration_mps2 = Eigen::Vector3d(m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z);
+    if (m.angular_velocity_covariance[0] != -1.0) {
+      s.has_angular_velocity = true;
+      s.angular_velocity_radps = Eigen::Vector3d(m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z);
+    }
+    if (m.orientation_covariance[0] != -1.0) {
+      const Eigen::Quaterniond q(m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z);
+      if (q.norm() > 0.5) s.world_from_device = q.normalized();
+    }
+    const std::optional<PdrStep> step = pdr_->AddImu(s);
+    if (!step) return;
+    emloc_msg_dds__StepEvent_ msg{};
+    runtime::CopyBounded(device_id(), msg.device_id);
+    std::string frame = "map";
+    msg.header.stamp = runtime::ToRosTime(step->increment.stamp_ns);
+    msg.header.frame_id = frame.data();
+    msg.step_index = static_cast<uint32_t>(steps_);
+    msg.length_m = step->length_m;
+    msg.frequency_hz = step->event.frequency_hz;
+    msg.heading_rad = step->heading_map_rad;
+    msg.covariance[0] = options_.step_length_sigma_m * options_.step_length_sigma_m;
+    msg.covariance[3] = options_.heading_sigma_rad * options_.heading_sigma_rad;
+    msg.simulated = false;
+    step_writer_->Write(msg);
+    ++steps_;
+  }
+
+  std::string prefix_ = runtime::kDefaultTopicPrefix;
+  PdrOptions options_;
+  std::mutex mutex_;  // the two readers' threads
+  std::optional<Pdr> pdr_;
+  std::optional<runtime::Writer<emloc_msg_dds__StepEvent_>> step_writer_;
+  std::optional<runtime::Reader<sensor_msgs_msg_dds__Imu_>> imu_reader_;
+  std::optional<runtime::Reader<sensor_msgs_msg_dds__MagneticField_>> mag_reader_;
+  int64_t newest_imu_ns_ = 0, newest_mag_ns_ = 0;
+  size_t steps_ = 0, out_of_order_ = 0;
+  runtime::RateLimitedLog log_;
+};
+
+}  // namespace
+}  // namespace emloc::odometry
+
+EMLOC_REGISTER_COMPONENT(emloc::odometry::PdrComponent, "pdr")
