@@ -49,11 +49,18 @@ fs::path SampleFloor() { return testing::SourceDir() / "data/sample/ilc/site1_F3
 // floor's other mapping paths instead (the replayed walk held out by exclude_walks).
 fs::path FullFloor() { return testing::SharedDataDir() / "ilc/site1/F3"; }
 
+int64_t walk_start_ns();
+
 sensing::SensorTrace ReadWalk() {
   sensing::SensorTrace trace;
   std::string error;
   EXPECT_TRUE(sensing::ReadIlcPathFile(SampleFloor() / kTestWalk, &trace, &error)) << error;
   return trace;
+}
+
+int64_t walk_start_ns() {
+  static const int64_t start = ReadWalk().StartNs();
+  return start;
 }
 
 std::string ReadText(const fs::path& p) {
@@ -155,7 +162,19 @@ TEST(LiveLocalizerTest, WearableReplayPdrLocalizerOverDds) {
   std::optional<runtime::Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>> pose_reader;
   std::optional<runtime::Reader<emloc_msg_dds__LocalizationStatus_>> status_reader;
   Subscribe(participant, prefix, "phone", &got, &pose_reader, &status_reader);
+  runtime::Writer<sensor_msgs_msg_dds__Imu_> imu(participant, runtime::RosTopicName(runtime::ImuTopic(prefix, "phone")),
+                                                 runtime::QosProfile::Sensor(runtime::kSensorDepth));
   Launch launch(config, dir.path() / "launch.log");
+  if (imu.WaitForReaders(1, 30s)) {
+    std::this_thread::sleep_for(300ms);  // asymmetric discovery
+    sensor_msgs_msg_dds__Imu_ bad{};  // NaN acceleration: dropped by validation, pdr keeps running
+    std::string imu_frame = "phone/imu";
+    bad.header.frame_id = imu_frame.data();
+    bad.header.stamp = runtime::ToRosTime(walk_start_ns());
+    bad.orientation.w = 1.0;
+    bad.linear_acceleration.z = std::nan("");
+    imu.Write(bad);
+  }
   const std::optional<int> code = launch.Wait(120s);
   const std::string log = launch.Log();
   ASSERT_TRUE(code.has_value()) << "emloc_launch did not finish\n" << log;
@@ -179,6 +198,7 @@ TEST(LiveLocalizerTest, WearableReplayPdrLocalizerOverDds) {
               "median error %.2f m, max %.2f m\n",
               kTestWalk, got.poses.size(), errors.size(), median, *std::max_element(errors.begin(), errors.end()));
   EXPECT_LT(median, 8.0) << log;
+  EXPECT_NE(log.find("phone/imu': linear_acceleration"), std::string::npos) << log;  // the NaN sample, dropped
   EXPECT_NE(log.find("published"), std::string::npos) << log;
 }
 
@@ -309,6 +329,13 @@ TEST(LiveLocalizerTest, RobotOdometryAndAFakeMatcherOverDds) {
   const int64_t stop_answering = t0 + (t1 - t0) * 6 / 10;
   size_t scan = 0, poses_when_stopped = 0;
   matcher.SendUnknown(device);  // an answer to nothing: ignored by the localizer
+  {
+    emloc_msg_dds__WifiScan_ empty{};  // a scan without readings: refused by the localizer
+    runtime::CopyBounded(device, empty.device_id);
+    empty.header.stamp = runtime::ToRosTime(t0);
+    empty.header.frame_id = frame.data();
+    wifi.Write(empty);
+  }
   for (int64_t t = t0; t <= t1; t += kNsPerS / 10) {
     while (scan < walk.wifi.size() && walk.wifi[scan].stamp_ns <= t) {
       const auto& s = walk.wifi[scan++];
@@ -383,7 +410,9 @@ TEST(LiveLocalizerTest, RobotOdometryAndAFakeMatcherOverDds) {
               "requests %d, answers %d, median error %.2f m\n",
               got.poses.size(), matcher.requests.load(), matcher.answers.load(), median);
   EXPECT_LT(median, 5.0) << log;
-  EXPECT_NE(log.find("refused"), std::string::npos) << log;  // the unknown match result
+  EXPECT_NE(log.find("request 999999 is not outstanding"), std::string::npos) << log;
+  EXPECT_NE(log.find("WiFi scan without readings"), std::string::npos) << log;
+  EXPECT_NE(log.find("robot/odom': pose.pose.position.x: not finite"), std::string::npos) << log;
 }
 
 }  // namespace

@@ -223,16 +223,8 @@ class LocalizerComponent : public runtime::Component {
   }
 
  private:
-  fs::path Resolve(const fs::path& file) const {
-    std::error_code ec;
-    if (file.is_absolute() || fs::exists(file, ec)) return file;
-    const fs::path beside = fs::path(context().parameters.file()).parent_path() / file;
-    if (fs::exists(beside, ec)) return beside;
-    return file;
-  }
-
   bool LoadMap(std::string* error) {
-    const fs::path path = Resolve(options_.map_file);
+    const fs::path path = ResolveFile(options_.map_file);
     const std::optional<core::Map> map = core::ReadMap(path, error);
     if (!map) return false;
     if (!core::EstimateHorizontalFrame(map->nodes, options_.metres_per_unit, &frame_, error)) return false;
@@ -243,7 +235,7 @@ class LocalizerComponent : public runtime::Component {
   }
 
   bool LoadFloor(std::string* error) {
-    const fs::path dir = Resolve(options_.floor_dir);
+    const fs::path dir = ResolveFile(options_.floor_dir);
     const auto split = sidechannel::SplitFloor(dir, sidechannel::FloorProtocolOptions{}, error);
     if (!split) return false;
     const std::set<std::string> excluded(options_.exclude_walks.begin(), options_.exclude_walks.end());

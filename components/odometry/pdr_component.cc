@@ -111,7 +111,7 @@ class PdrComponent : public runtime::Component {
   bool ReadWalks(const std::vector<std::string>& entries, std::vector<sensing::SensorTrace>* traces, std::string* error) {
     std::vector<fs::path> files;
     for (const auto& e : entries) {
-      const fs::path path = Resolve(e);
+      const fs::path path = ResolveFile(e);
       std::error_code ec;
       if (fs::is_directory(path, ec)) {
         sidechannel::FloorProtocolOptions all;
@@ -136,13 +136,6 @@ class PdrComponent : public runtime::Component {
     return true;
   }
 
-  fs::path Resolve(const fs::path& file) const {
-    std::error_code ec;
-    if (file.is_absolute() || fs::exists(file, ec)) return file;
-    const fs::path beside = fs::path(context().parameters.file()).parent_path() / file;
-    if (fs::exists(beside, ec)) return beside;
-    return file;
-  }
 
   bool InOrder(int64_t stamp, int64_t* newest, const char* what) {
     if (stamp < *newest) {

@@ -131,6 +131,14 @@ Status Component::Shutdown() {
   return first_error;
 }
 
+std::filesystem::path Component::ResolveFile(const std::filesystem::path& file) const {
+  std::error_code ec;
+  if (file.is_absolute() || std::filesystem::exists(file, ec)) return file;
+  const std::filesystem::path beside = std::filesystem::path(context_.parameters.file()).parent_path() / file;
+  if (std::filesystem::exists(beside, ec)) return beside;
+  return file;
+}
+
 Participant& Component::participant() {
   if (!context_.participant) {
     throw std::logic_error("component '" + name() + "' has no DDS participant");

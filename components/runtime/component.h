@@ -31,6 +31,7 @@
 // gone by then).
 
 #include <chrono>
+#include <filesystem>
 #include <functional>
 #include <memory>
 #include <string>
@@ -103,6 +104,10 @@ class Component {
   const std::shared_ptr<Participant>& participant_ptr() const { return context_.participant; }
   Parameters& parameters() { return context_.parameters; }
   const ComponentContext& context() const { return context_; }
+
+  // A file named by a parameter: as given when absolute or found from the working directory,
+  // else beside the launch file (context().parameters.file()); unchanged when neither exists.
+  std::filesystem::path ResolveFile(const std::filesystem::path& file) const;
 
   // Asks the launcher to end the launch; safe from any thread.
   void RequestShutdown(const std::string& reason);

@@ -78,7 +78,7 @@ class SensorReplay : public runtime::Component {
     if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
     if (device_id().empty()) return Status::Error("sensor_replay '" + name() + "' needs a device_id");
 
-    const fs::path path = Resolve(options_.file);
+    const fs::path path = ResolveFile(options_.file);
     if (!ReadIlcPathFile(path, &trace_, &error)) return Status::Error(error);
     if (trace_.Empty()) return Status::Error(path.string() + ": no usable records");
     for (const auto& problem : trace_.stats.problems) LogWarn(problem);
@@ -128,15 +128,6 @@ class SensorReplay : public runtime::Component {
   }
 
  private:
-  fs::path Resolve(const fs::path& file) const {
-    std::error_code ec;
-    if (file.is_absolute() || fs::exists(file, ec)) return file;
-    const fs::path config_dir = fs::path(context().parameters.file()).parent_path();
-    const fs::path beside = config_dir / file;
-    if (fs::exists(beside, ec)) return beside;
-    return file;
-  }
-
   static std::string FormatSeconds(double s) {
     char buf[32];
     std::snprintf(buf, sizeof(buf), "%.1f s", s);
