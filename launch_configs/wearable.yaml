@@ -7,8 +7,13 @@
 # The bundled sample has only 3 walks of site1/F3, fewer than the floor protocol's
 # split needs, so this config MAPS WITH 2 WALKS (the radio graph and the PDR
 # calibration) and TESTS WITH THE THIRD (the replayed one, excluded from the map).
-# With the full floor (../shared/data/ilc/site1/F3) drop exclude_walks and point
-# `floor:` at it: the protocol's mapping paths are used, as `emloc_eval sidechannel`.
+# CAVEAT: the three bundled walks lie in three separate parts of the floor (~90 m
+# apart), so the 2-walk map does not cover the replayed walk: the pipeline runs end
+# to end on a fresh clone, but its positions are not meaningful (median error 87 m,
+# measured). For real accuracy use the full floor: set
+#   floor: ../../shared/data/ilc/site1/F3     (the protocol's 72 other mapping paths)
+# and keep exclude_walks (the replayed walk is a mapping path there): median error
+# 1.7 m over DDS (ctest -R localizer/live_localizer_test).
 # Outputs: emloc/phone1/pose (geometry_msgs/PoseWithCovarianceStamped, floor metres),
 # emloc/node_belief, emloc/localization_status (coarse: no camera, no 6-DoF fix).
 launch:
