@@ -406,10 +406,16 @@ TEST(LiveLocalizerTest, RobotOdometryAndAFakeMatcherOverDds) {
   const std::vector<double> errors = Errors(got.poses, walk, 5.0);
   ASSERT_GT(errors.size(), 10u);
   const double median = core::Median(errors);
+  // After the last answer: odometry increments (+ WiFi) alone carry the position.
+  const std::vector<PoseSample> after(got.poses.begin() + static_cast<long>(poses_when_stopped), got.poses.end());
+  const std::vector<double> after_errors = Errors(after, walk, 0.0);
+  ASSERT_GT(after_errors.size(), 10u);
   std::printf("live robot (odometry from ground truth, real WiFi, fake matcher for 60%% of the walk): %zu poses, "
-              "requests %d, answers %d, median error %.2f m\n",
-              got.poses.size(), matcher.requests.load(), matcher.answers.load(), median);
+              "requests %d, answers %d, median error %.2f m; %zu poses after the answers stopped, median error %.2f m\n",
+              got.poses.size(), matcher.requests.load(), matcher.answers.load(), median, after_errors.size(),
+              core::Median(after_errors));
   EXPECT_LT(median, 5.0) << log;
+  EXPECT_LT(core::Median(after_errors), 5.0) << log;
   EXPECT_NE(log.find("request 999999 is not outstanding"), std::string::npos) << log;
   EXPECT_NE(log.find("WiFi scan without readings"), std::string::npos) << log;
   EXPECT_NE(log.find("robot/odom': pose.pose.position.x: not finite"), std::string::npos) << log;
