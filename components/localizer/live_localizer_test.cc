@@ -9,7 +9,7 @@
 //    answers each MatchRequest with a pose from the ground truth at the image's stamp: the status
 //    must become localized, and after the double stops answering, return to coarse while poses
 //    keep coming.
-// Domain ids 61 and 62 (this module's range is 60-69).
+// Domain ids 61, 62 and 64 (this module's range is 60-69).
 
 #include <atomic>
 #include <chrono>
@@ -200,6 +200,20 @@ TEST(LiveLocalizerTest, WearableReplayPdrLocalizerOverDds) {
   EXPECT_LT(median, 8.0) << log;
   EXPECT_NE(log.find("phone/imu': linear_acceleration"), std::string::npos) << log;  // the NaN sample, dropped
   EXPECT_NE(log.find("published"), std::string::npos) << log;
+}
+
+// The shipped launch_configs/wearable.yaml (bundled data only, so it runs on a fresh clone):
+// replay + pdr + localizer configure, run for 4 s and stop cleanly. Domain 64.
+TEST(LiveLocalizerTest, ShippedWearableConfigRuns) {
+  const std::string cmd = "CYCLONEDDS_URI='<CycloneDDS><Domain Id=\"64\"/></CycloneDDS>' " +
+                          (testing::BinDir() / "emloc_launch").string() + " " +
+                          (testing::SourceDir() / "launch_configs/wearable.yaml").string() + " --duration 4 2>&1";
+  const testing::CommandResult run = testing::RunCommand(cmd);
+  EXPECT_EQ(run.exit_code, 0) << run.output;
+  EXPECT_NE(run.output.find("calibrated on 2 walks"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("radio graph of 2 mapping walks"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("[phone1_localizer] steps/odometry"), std::string::npos) << run.output;
+  EXPECT_EQ(run.output.find("error"), std::string::npos) << run.output;
 }
 
 // TEST DOUBLE of the pose matcher: answers MatchRequests of `device` with the ground-truth pose at
