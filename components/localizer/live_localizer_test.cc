@@ -9,7 +9,7 @@
 //    answers each MatchRequest with a pose from the ground truth at the image's stamp: the status
 //    must become localized, and after the double stops answering, return to coarse while poses
 //    keep coming.
-// Domain ids 61, 62 and 64 (this module's range is 60-69).
+// Domain ids 61-64 (this module's range is 60-69).
 
 #include <atomic>
 #include <chrono>
@@ -20,7 +20,9 @@
 
 #include <gtest/gtest.h>
 
+#include "components/core/map_io.h"
 #include "components/core/statistics.h"
+#include "components/core/synthetic_map.h"
 #include "components/runtime/dds.h"
 #include "components/runtime/qos.h"
 #include "components/runtime/stamp.h"
@@ -214,6 +216,73 @@ TEST(LiveLocalizerTest, ShippedWearableConfigRuns) {
   EXPECT_NE(run.output.find("radio graph of 2 mapping walks"), std::string::npos) << run.output;
   EXPECT_NE(run.output.find("[phone1_localizer] steps/odometry"), std::string::npos) << run.output;
   EXPECT_EQ(run.output.find("error"), std::string::npos) << run.output;
+}
+
+// `map:` mode: an .emap (a SIMULATED corridor map, core/synthetic_map.h, with node fingerprints,
+// world z up, metres) and WiFi scans that repeat node 25's fingerprint: the device's pose, lifted
+// into the map's world frame, converges on node 25's camera centre. Domain 63.
+TEST(LiveLocalizerTest, CameraMapModePublishesWorldPoses) {
+  testing::TempDir dir;
+  core::SyntheticMapOptions mo;
+  mo.num_nodes = 40;
+  mo.num_points = 200;
+  mo.node_spacing_m = 1.0;
+  const core::Map map = core::MakeSyntheticMap(mo);
+  std::string error;
+  ASSERT_TRUE(core::WriteMap(map, dir.path() / "corridor.emap", &error)) << error;
+  const std::string prefix = "emloc_live_map_" + std::to_string(::getpid());
+  const fs::path config = dir.path() / "map.yaml";
+  std::ofstream(config) << "launch:\n  domain_id: 63\n  shutdown_timeout_s: 2\n"
+                           "components:\n"
+                           "  localizer:\n    type: localizer\n    device_id: cam\n    parameters:\n"
+                           "      map: corridor.emap\n      metres_per_unit: 1.0\n      use_magnetic: false\n"
+                           "      num_particles: 500\n      topic_prefix: " << prefix << "\n";
+  runtime::Participant participant(63);
+  Collected got;
+  std::optional<runtime::Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>> pose_reader;
+  std::optional<runtime::Reader<emloc_msg_dds__LocalizationStatus_>> status_reader;
+  Subscribe(participant, prefix, "cam", &got, &pose_reader, &status_reader);
+  runtime::Writer<emloc_msg_dds__WifiScan_> wifi(participant, runtime::RosTopicName(runtime::WifiTopic(prefix)),
+                                                 runtime::QosProfile::State(runtime::kWifiDepth));
+  Launch launch(config, dir.path() / "launch.log");
+  ASSERT_TRUE(wifi.WaitForReaders(1, 30s)) << launch.Log();
+  std::this_thread::sleep_for(500ms);
+  const uint32_t target = 25;
+  std::vector<emloc_msg_dds__WifiReading_> readings;
+  for (const auto& f : map.fingerprints) {
+    if (f.owner != core::FingerprintOwner::kNode || f.owner_id != target) continue;
+    for (const auto& m : f.wifi) {
+      emloc_msg_dds__WifiReading_ r{};
+      r.bssid = m.mac;
+      r.rssi_dbm = m.mean_rssi_dbm;
+      readings.push_back(r);
+    }
+  }
+  ASSERT_FALSE(readings.empty());
+  std::string frame = "cam/wifi";
+  for (int i = 0; i < 8; ++i) {
+    const int64_t t = 1'700'000'000LL * kNsPerS + i * kNsPerS;
+    for (auto& r : readings) r.last_seen_ns = t;
+    emloc_msg_dds__WifiScan_ msg{};
+    runtime::CopyBounded(std::string("cam"), msg.device_id);
+    msg.header.stamp = runtime::ToRosTime(t);
+    msg.header.frame_id = frame.data();
+    msg.readings._buffer = readings.data();
+    msg.readings._length = msg.readings._maximum = static_cast<uint32_t>(readings.size());
+    wifi.Write(msg);
+    std::this_thread::sleep_for(50ms);
+  }
+  std::this_thread::sleep_for(500ms);
+  launch.Stop();
+  const std::string log = launch.Log();
+  std::lock_guard<std::mutex> lock(got.mutex);
+  ASSERT_GE(got.poses.size(), 4u) << log;
+  // World frame = the map's (metres here); the node's camera centre is world_from_camera.translation.
+  const Eigen::Vector3d centre = map.nodes[target].world_from_camera.translation;
+  const Eigen::Vector2d last = got.poses.back().xy;
+  std::printf("live camera-map mode: %zu poses, last at (%.2f, %.2f), node %u's camera centre (%.2f, %.2f)\n",
+              got.poses.size(), last.x(), last.y(), target, centre.x(), centre.y());
+  EXPECT_LT((last - centre.head<2>()).norm(), 2.0) << log;
 }
 
 // TEST DOUBLE of the pose matcher: answers MatchRequests of `device` with the ground-truth pose at
