@@ -98,32 +98,33 @@ struct PoseSample {
   Eigen::Vector2d xy;
 };
 
+// The device's pose and status topics as this process receives them.
 struct Collected {
+  Collected(runtime::Participant& participant, const std::string& prefix, const std::string& device) {
+    const auto state = runtime::QosProfile::State(runtime::kStateDepth);
+    pose_reader.emplace(participant, runtime::RosTopicName(runtime::PoseTopic(prefix, device)), state,
+                        [this](const geometry_msgs_msg_dds__PoseWithCovarianceStamped_& m, const dds_sample_info_t&) {
+                          std::lock_guard<std::mutex> lock(mutex);
+                          poses.push_back({runtime::FromRosTime(m.header.stamp),
+                                           Eigen::Vector2d(m.pose.pose.position.x, m.pose.pose.position.y)});
+                        });
+    status_reader.emplace(participant, runtime::RosTopicName(runtime::StatusTopic(prefix)), state,
+                          [this, device](const emloc_msg_dds__LocalizationStatus_& m, const dds_sample_info_t&) {
+                            if (device != m.device_id) return;
+                            std::lock_guard<std::mutex> lock(mutex);
+                            statuses.emplace_back(static_cast<int64_t>(poses.size()), m.status);
+                            last_attempts = m.match_attempts;
+                            last_successes = m.match_successes;
+                          });
+  }
   std::mutex mutex;
   std::vector<PoseSample> poses;
-  std::vector<std::pair<int64_t, int>> statuses;  // (arrival order index, status)
+  std::vector<std::pair<int64_t, int>> statuses;  // (poses received before it, status)
   uint32_t last_attempts = 0, last_successes = 0;
+  // Last members: destroyed first, so no callback runs on a half-destroyed object.
+  std::optional<runtime::Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>> pose_reader;
+  std::optional<runtime::Reader<emloc_msg_dds__LocalizationStatus_>> status_reader;
 };
-
-void Subscribe(runtime::Participant& participant, const std::string& prefix, const std::string& device, Collected* out,
-               std::optional<runtime::Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>>* pose_reader,
-               std::optional<runtime::Reader<emloc_msg_dds__LocalizationStatus_>>* status_reader) {
-  const auto state = runtime::QosProfile::State(runtime::kStateDepth);
-  pose_reader->emplace(participant, runtime::RosTopicName(runtime::PoseTopic(prefix, device)), state,
-                       [out](const geometry_msgs_msg_dds__PoseWithCovarianceStamped_& m, const dds_sample_info_t&) {
-                         std::lock_guard<std::mutex> lock(out->mutex);
-                         out->poses.push_back({runtime::FromRosTime(m.header.stamp),
-                                               Eigen::Vector2d(m.pose.pose.position.x, m.pose.pose.position.y)});
-                       });
-  status_reader->emplace(participant, runtime::RosTopicName(runtime::StatusTopic(prefix)), state,
-                         [out, device](const emloc_msg_dds__LocalizationStatus_& m, const dds_sample_info_t&) {
-                           if (device != m.device_id) return;
-                           std::lock_guard<std::mutex> lock(out->mutex);
-                           out->statuses.emplace_back(static_cast<int64_t>(out->poses.size()), m.status);
-                           out->last_attempts = m.match_attempts;
-                           out->last_successes = m.match_successes;
-                         });
-}
 
 // Errors of the poses after `settle_s` of the walk against the interpolated ground truth.
 std::vector<double> Errors(const std::vector<PoseSample>& poses, const sensing::SensorTrace& walk, double settle_s) {
@@ -160,10 +161,7 @@ TEST(LiveLocalizerTest, WearableReplayPdrLocalizerOverDds) {
                            "      status_period_ms: 100\n"
                            "      topic_prefix: " << prefix << "\n";
   runtime::Participant participant(61);
-  Collected got;
-  std::optional<runtime::Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>> pose_reader;
-  std::optional<runtime::Reader<emloc_msg_dds__LocalizationStatus_>> status_reader;
-  Subscribe(participant, prefix, "phone", &got, &pose_reader, &status_reader);
+  Collected got(participant, prefix, "phone");
   runtime::Writer<sensor_msgs_msg_dds__Imu_> imu(participant, runtime::RosTopicName(runtime::ImuTopic(prefix, "phone")),
                                                  runtime::QosProfile::Sensor(runtime::kSensorDepth));
   Launch launch(config, dir.path() / "launch.log");
@@ -238,10 +236,7 @@ TEST(LiveLocalizerTest, CameraMapModePublishesWorldPoses) {
                            "      map: corridor.emap\n      metres_per_unit: 1.0\n      use_magnetic: false\n"
                            "      num_particles: 500\n      topic_prefix: " << prefix << "\n";
   runtime::Participant participant(63);
-  Collected got;
-  std::optional<runtime::Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>> pose_reader;
-  std::optional<runtime::Reader<emloc_msg_dds__LocalizationStatus_>> status_reader;
-  Subscribe(participant, prefix, "cam", &got, &pose_reader, &status_reader);
+  Collected got(participant, prefix, "cam");
   runtime::Writer<emloc_msg_dds__WifiScan_> wifi(participant, runtime::RosTopicName(runtime::WifiTopic(prefix)),
                                                  runtime::QosProfile::State(runtime::kWifiDepth));
   Launch launch(config, dir.path() / "launch.log");
@@ -369,10 +364,7 @@ TEST(LiveLocalizerTest, RobotOdometryAndAFakeMatcherOverDds) {
   const sensing::SensorTrace walk = ReadWalk();
   ASSERT_GE(walk.waypoints.size(), 2u);
   runtime::Participant participant(62);
-  Collected got;
-  std::optional<runtime::Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>> pose_reader;
-  std::optional<runtime::Reader<emloc_msg_dds__LocalizationStatus_>> status_reader;
-  Subscribe(participant, prefix, device, &got, &pose_reader, &status_reader);
+  Collected got(participant, prefix, device);
   FakeMatcher matcher(participant, prefix, walk);
   const auto state = runtime::QosProfile::State(runtime::kStateDepth);
   runtime::Writer<nav_msgs_msg_dds__Odometry_> odom(participant, runtime::RosTopicName(runtime::OdometryTopic(prefix, device)), state);
