@@ -9,5 +9,6 @@ add_subdirectory(localizer)
 add_subdirectory(runtime)
 add_subdirectory(sensing)
 add_subdirectory(eval)
+add_subdirectory(server)
 
 emloc_add_launcher()

@@ -60,6 +60,16 @@ bool CheckSequence(const Seq& seq, const std::string& path, std::string* why) {
   return true;
 }
 
+// The IDL bounds node_ids by kMaxRequestNodes; the deserialiser enforces it for
+// remote samples, this check for in-process ones and for WriteChecked.
+bool CheckRequestNodeCount(uint32_t count, std::string* why) {
+  if (count > emloc_msg_dds__kMaxRequestNodes) {
+    return Fail(why, "node_ids", "length " + std::to_string(count) + " > kMaxRequestNodes " +
+                                     std::to_string(emloc_msg_dds__kMaxRequestNodes));
+  }
+  return true;
+}
+
 bool CheckKey(const char* key, const std::string& path, std::string* why) {
   if (key[0] == '\0') return Fail(why, path, "empty");
   return true;
@@ -424,6 +434,7 @@ bool Validate(const emloc_msg_dds__MatchRequest_& sample, std::string* why) {
   if (!CheckHeader(sample.header, "header", why)) return false;
   if (!CheckSequence(sample.node_ids, "node_ids", why)) return false;
   if (sample.node_ids._length == 0) return Fail(why, "node_ids", "empty (no node to match)");
+  if (!CheckRequestNodeCount(sample.node_ids._length, why)) return false;
   return CheckCompressedImage(sample.image, "image", why, true) &&
          CheckCameraInfo(sample.camera_info, "camera_info", why);
 }
@@ -521,7 +532,7 @@ bool Validate(const emloc_msg_dds__MapShardRequest_& sample, std::string* why) {
   }
   if (!CheckSequence(sample.node_ids, "node_ids", why)) return false;
   if (sample.node_ids._length == 0) return Fail(why, "node_ids", "empty");
-  return true;
+  return CheckRequestNodeCount(sample.node_ids._length, why);
 }
 
 }  // namespace emloc::runtime

@@ -1,0 +1,262 @@
+// map_server: loads a map file lazily (header, index and the node records; points only when a
+// shard is asked for), publishes MapInfo on map_info with the map QoS (reliable,
+// transient-local, keep-last 1 per map_id), so devices that join later still get it, and answers
+// MapShardRequests (map_shard_request) with one MapNode per requested node (map_node): pose,
+// camera and the visible points with their descriptors. A thin adapter over core::MapReader.
+//
+// Parameters:
+//   map           map file (.emloc; required; relative paths also tried beside the launch file)
+//   map_id        the id MapInfo and MapNode carry and requests must name; default: the file stem
+//   topic_prefix  default "emloc" (components/runtime/topic_names.h)
+//
+// Requests for another map_id are ignored (another server may serve it, debug log). Unknown node
+// ids are logged and skipped; a request with more than kMaxRequestNodes ids or none is dropped
+// by the DDS validator. Each MapNode names the request it answers (requested_by, request_id);
+// MapNode is reliable but volatile: a device creates its map_node reader before it asks.
+
+#include <filesystem>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <set>
+#include <unordered_map>
+#include <vector>
+
+#include "components/core/map_io.h"
+#include "components/runtime/component.h"
+#include "components/runtime/dds.h"
+#include "components/runtime/qos.h"
+#include "components/runtime/registry.h"
+#include "components/runtime/stamp.h"
+#include "components/runtime/topic_names.h"
+#include "components/runtime/topic_types.h"
+#include "emloc.h"
+
+namespace emloc::server {
+namespace {
+
+namespace fs = std::filesystem;
+using runtime::Status;
+
+struct MapServerOptions {
+  std::string map;                                          // map file
+  std::string map_id;                                       // default: the file stem
+  std::string topic_prefix = runtime::kDefaultTopicPrefix;  // topic namespace
+
+  bool Check(std::string* error) const {
+    if (map.empty()) {
+      *error = "map must name a map file";
+      return false;
+    }
+    if (map_id.size() > 64) {
+      *error = "map_id must have at most 64 characters";
+      return false;
+    }
+    if (topic_prefix.empty()) {
+      *error = "topic_prefix must not be empty";
+      return false;
+    }
+    return true;
+  }
+};
+
+// Fills a MapNode whose sequences point into `points` and `params` (kept alive by the caller).
+void ToMapNode(const core::NodeShard& shard, const core::Camera& camera, const std::string& map_id,
+               std::vector<emloc_msg_dds__MapPoint_>* points, std::vector<double>* params,
+               emloc_msg_dds__MapNode_* msg) {
+  runtime::CopyBounded(map_id, msg->map_id);
+  msg->node_id = shard.node.node_id;
+  const core::Rigid3d& t = shard.node.world_from_camera;
+  msg->world_from_camera.position.x = t.translation.x();
+  msg->world_from_camera.position.y = t.translation.y();
+  msg->world_from_camera.position.z = t.translation.z();
+  const Eigen::Quaterniond q = t.rotation.normalized();
+  msg->world_from_camera.orientation.x = q.x();
+  msg->world_from_camera.orientation.y = q.y();
+  msg->world_from_camera.orientation.z = q.z();
+  msg->world_from_camera.orientation.w = q.w();
+  msg->camera_model_id = static_cast<uint32_t>(camera.model);
+  msg->width = static_cast<uint32_t>(camera.width);
+  msg->height = static_cast<uint32_t>(camera.height);
+  *params = camera.params;
+  msg->camera_params._buffer = params->data();
+  msg->camera_params._length = static_cast<uint32_t>(params->size());
+  msg->camera_params._maximum = msg->camera_params._length;
+  points->assign(shard.points.size(), emloc_msg_dds__MapPoint_{});
+  for (size_t i = 0; i < shard.points.size(); ++i) {
+    const core::Point& p = shard.points[i];
+    emloc_msg_dds__MapPoint_& out = (*points)[i];
+    out.point_id = p.point_id;
+    out.position_in_world.x = p.point_in_world.x();
+    out.position_in_world.y = p.point_in_world.y();
+    out.position_in_world.z = p.point_in_world.z();
+    std::copy(p.descriptor.begin(), p.descriptor.end(), out.descriptor);
+    out.track_length = p.track_length;
+  }
+  msg->points._buffer = points->data();
+  msg->points._length = static_cast<uint32_t>(points->size());
+  msg->points._maximum = msg->points._length;
+}
+
+class MapServer : public runtime::Component {
+ public:
+  using Component::Component;
+
+ protected:
+  Status OnConfigure() override {
+    auto& p = parameters();
+    p.Require("map", &options_.map);
+    p.Get("map_id", &options_.map_id);
+    p.Get("topic_prefix", &options_.topic_prefix);
+    if (!p.status().ok()) return p.status();
+    std::string error;
+    if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
+    const fs::path path = Resolve(options_.map);
+    if (options_.map_id.empty()) options_.map_id = path.stem().string();
+    if (options_.map_id.size() > 64) {
+      return Status::Error("map_server '" + name() + "': map_id '" + options_.map_id + "' is longer than 64 characters");
+    }
+    if (!reader_.Open(path, &error)) return Status::Error("map_server '" + name() + "': " + error);
+    for (const core::Camera& camera : reader_.header().cameras) cameras_[camera.camera_id] = camera;
+
+    // MapInfo: the header's counts and one summary per node (the node records, not the points).
+    const core::MapSummary summary = reader_.Summary();
+    for (uint32_t id : reader_.NodeIds()) {
+      std::optional<core::Node> node = reader_.LoadNode(id, &error);
+      if (!node) return Status::Error("map_server '" + name() + "': " + error);
+      emloc_msg_dds__NodeSummary_ s{};
+      s.node_id = id;
+      s.position_in_world.x = node->world_from_camera.translation.x();
+      s.position_in_world.y = node->world_from_camera.translation.y();
+      s.position_in_world.z = node->world_from_camera.translation.z();
+      s.visible_points = static_cast<uint32_t>(node->visible_point_ids.size());
+      node_summaries_.push_back(s);
+      node_ids_.insert(id);
+    }
+    units_ = summary.units;
+    scale_source_ = core::ScaleSourceName(summary.scale_source);
+    info_ = emloc_msg_dds__MapInfo_{};
+    runtime::CopyBounded(options_.map_id, info_.map_id);
+    info_.format_version = summary.format_version;
+    runtime::CopyBounded(units_, info_.units);
+    runtime::CopyBounded(scale_source_, info_.scale_source);
+    info_.node_count = summary.num_nodes;
+    info_.point_count = summary.num_points;
+    info_.edge_count = summary.num_edges;
+    info_.trace_count = summary.num_traces;
+    info_.bytes = summary.num_bytes;
+    info_.nodes._buffer = node_summaries_.data();
+    info_.nodes._length = static_cast<uint32_t>(node_summaries_.size());
+    info_.nodes._maximum = info_.nodes._length;
+
+    const std::string& prefix = options_.topic_prefix;
+    info_writer_.emplace(participant(), runtime::RosTopicName(runtime::MapInfoTopic(prefix)),
+                         runtime::QosProfile::Map(1));
+    node_writer_.emplace(participant(), runtime::RosTopicName(runtime::MapNodeTopic(prefix)),
+                         runtime::QosProfile::State(runtime::kStateDepth));
+    LogInfo("map '" + options_.map_id + "' (" + path.filename().string() + "): " +
+            std::to_string(summary.num_nodes) + " nodes, " + std::to_string(summary.num_points) +
+            " points, " + std::to_string(summary.num_bytes) + " bytes; points load on request");
+    return Status::Ok();
+  }
+
+  Status OnActivate() override {
+    if (!info_writer_->WriteChecked(info_)) return Status::Error("map_server '" + name() + "': MapInfo not published");
+    runtime::ReaderOptions reader_options;
+    reader_options.dispatch = runtime::Dispatch::kOwnThread;  // loads from disk and publishes
+    request_reader_.emplace(
+        participant(), runtime::RosTopicName(runtime::MapShardRequestTopic(options_.topic_prefix)),
+        runtime::QosProfile::State(runtime::kStateDepth),
+        [this](const emloc_msg_dds__MapShardRequest_& r, const dds_sample_info_t&) { OnRequest(r); },
+        reader_options);
+    return Status::Ok();
+  }
+
+  Status OnDeactivate() override {
+    const runtime::ReaderStats stats = request_reader_->stats();
+    request_reader_.reset();
+    LogInfo("served " + std::to_string(shards_sent_) + " shards for " + std::to_string(requests_) +
+            " requests (" + std::to_string(unknown_nodes_) + " unknown node ids, " +
+            std::to_string(stats.invalid) + " invalid requests dropped)");
+    return Status::Ok();
+  }
+
+  Status OnCleanup() override {
+    node_writer_.reset();
+    info_writer_.reset();
+    node_summaries_.clear();
+    node_ids_.clear();
+    cameras_.clear();
+    reader_ = core::MapReader();
+    return Status::Ok();
+  }
+
+ private:
+  fs::path Resolve(const fs::path& file) const {
+    std::error_code ec;
+    if (file.is_absolute() || fs::exists(file, ec)) return file;
+    const fs::path beside = fs::path(context().parameters.file()).parent_path() / file;
+    return fs::exists(beside, ec) ? beside : file;
+  }
+
+  // On the reader's own thread (one at a time), so reader_ needs no lock.
+  void OnRequest(const emloc_msg_dds__MapShardRequest_& request) {
+    const std::string device = request.device_id;
+    if (options_.map_id != request.map_id) {
+      LogDebug("ignoring shard request of " + device + " for map '" + request.map_id + "'");
+      return;
+    }
+    ++requests_;
+    std::set<uint32_t> done;
+    for (uint32_t i = 0; i < request.node_ids._length; ++i) {
+      const uint32_t id = request.node_ids._buffer[i];
+      if (!done.insert(id).second) continue;
+      if (node_ids_.count(id) == 0) {
+        ++unknown_nodes_;
+        LogWarn("shard request " + std::to_string(request.request_id) + " of " + device +
+                ": node " + std::to_string(id) + " is not in map '" + options_.map_id + "', skipped");
+        continue;
+      }
+      std::string error;
+      std::optional<core::NodeShard> shard = reader_.LoadNodeShard(id, &error);
+      if (!shard) {
+        LogError("node " + std::to_string(id) + ": " + error);
+        continue;
+      }
+      auto camera = cameras_.find(shard->node.camera_id);
+      if (camera == cameras_.end()) {
+        LogError("node " + std::to_string(id) + ": camera " + std::to_string(shard->node.camera_id) + " missing");
+        continue;
+      }
+      emloc_msg_dds__MapNode_ msg{};
+      std::vector<emloc_msg_dds__MapPoint_> points;
+      std::vector<double> params;
+      ToMapNode(*shard, camera->second, options_.map_id, &points, &params, &msg);
+      runtime::CopyBounded(device, msg.requested_by);
+      msg.request_id = request.request_id;
+      if (node_writer_->WriteChecked(msg)) ++shards_sent_;
+    }
+    LogDebug("shard request " + std::to_string(request.request_id) + " of " + device + ": " +
+             std::to_string(done.size()) + " node(s)");
+  }
+
+  MapServerOptions options_;
+  core::MapReader reader_;
+  std::unordered_map<uint32_t, core::Camera> cameras_;
+  std::set<uint32_t> node_ids_;
+  std::vector<emloc_msg_dds__NodeSummary_> node_summaries_;
+  std::string units_;
+  std::string scale_source_;
+  emloc_msg_dds__MapInfo_ info_{};
+  std::optional<runtime::Writer<emloc_msg_dds__MapInfo_>> info_writer_;
+  std::optional<runtime::Writer<emloc_msg_dds__MapNode_>> node_writer_;
+  std::optional<runtime::Reader<emloc_msg_dds__MapShardRequest_>> request_reader_;
+  uint64_t requests_ = 0;  // written on the reader thread, read after it stopped
+  uint64_t shards_sent_ = 0;
+  uint64_t unknown_nodes_ = 0;
+};
+
+}  // namespace
+}  // namespace emloc::server
+
+EMLOC_REGISTER_COMPONENT(emloc::server::MapServer, "map_server")

@@ -1,0 +1,113 @@
+#pragma once
+
+// One match request end to end, without DDS: decode the query image (guarded), build the query
+// camera from ROS CameraInfo conventions, extract SIFT, match against the requested map nodes and
+// estimate the pose (components/matcher). The pose_matcher component converts DDS samples to
+// MatchQuery and MatchAnswer to MatchResult; everything that can go wrong with a request's
+// contents comes back as success = false with a one-line `failure`, never as an exception.
+//
+// Request rules (documented in components/server/README.md):
+//  - map_id empty or equal to the served map's id; otherwise rejected;
+//  - node ids the map does not have are skipped (named in the debug log); when none is left the
+//    request fails ("none of the N requested nodes is in map ...");
+//  - an empty node list is rejected (there is no global fallback; the DDS validator already
+//    drops such samples);
+//  - camera: fx, fy > 0 and finite; distortion "" / plumb_bob (k3 must be 0: the camera models
+//    of core::Camera have no k3) / the others only when all coefficients are 0;
+//    a non-zero camera_info width/height must equal the decoded image size.
+//
+// Threading: a MatchService owns a NodeMatcher (its index cache) and is not thread-safe; use one
+// per worker thread. The map is borrowed (const) and must outlive the service.
+
+#include <cstdint>
+#include <string>
+#include <optional>
+#include <unordered_set>
+#include <vector>
+
+#include "components/core/camera.h"
+#include "components/core/geometry.h"
+#include "components/core/map.h"
+#include "components/matcher/features.h"
+#include "components/matcher/image_input.h"
+#include "components/matcher/node_matcher.h"
+#include "components/matcher/pose_estimator.h"
+
+namespace emloc::server {
+
+// The fields of a sensor_msgs/CameraInfo the matcher uses (ROS conventions: K row-major, the
+// centre of the top-left pixel at (0, 0)).
+struct RosCamera {
+  uint32_t width = 0;   // 0: take the image's
+  uint32_t height = 0;
+  double k[9] = {0, 0, 0, 0, 0, 0, 0, 0, 1};
+  std::string distortion_model;
+  std::vector<double> d;
+};
+
+// A core::Camera (COLMAP conventions: pixel centre at (0.5, 0.5)) for `ros` and an image of
+// width x height: PINHOLE, or OPENCV for plumb_bob with non-zero k1, k2, p1, p2. nullopt with a
+// one-line *error for anything unusable.
+std::optional<core::Camera> CameraFromRos(const RosCamera& ros, uint32_t image_width,
+                                          uint32_t image_height, std::string* error);
+
+struct MatchQuery {
+  std::string device_id;
+  uint64_t request_id = 0;
+  std::string map_id;
+  std::vector<uint32_t> node_ids;
+  std::vector<uint8_t> image;  // JPEG or PNG bytes
+  RosCamera camera;
+  uint32_t min_inliers = 0;    // 0: the service's default
+};
+
+struct MatchAnswer {
+  bool success = false;
+  std::string failure;                // empty on success
+  std::vector<uint32_t> node_ids;     // the nodes matched against (requested and in the map)
+  uint32_t num_matches = 0;           // 2D-3D correspondences after deduplication
+  uint32_t num_inliers = 0;
+  core::Rigid3d world_from_camera;    // meaningful when success
+  core::Matrix6d covariance = core::Matrix6d::Zero();  // rotation xyz [rad], centre xyz (pose_estimator.h)
+  double extract_ms = 0.0;            // decode + SIFT
+  double match_ms = 0.0;
+  double ransac_ms = 0.0;
+};
+
+struct MatchServiceOptions {
+  // Id of the served map; requests naming another map are rejected.
+  std::string map_id;
+  // Query image guards (size, format, contrast).
+  matcher::ImageInputOptions image;
+  // SIFT on the query (max_num_features is the component's `max_features`).
+  matcher::FeatureExtractorOptions features;
+  // Ratio test, kd-trees, index cache.
+  matcher::NodeMatcherOptions matcher;
+  // RANSAC and the success rule; pose.min_inliers is the default for requests that carry 0.
+  matcher::PoseEstimatorOptions pose;
+
+  bool Check(std::string* error) const;
+};
+
+class MatchService {
+ public:
+  // Throws std::invalid_argument when the options fail Check().
+  MatchService(const core::Map& map, const MatchServiceOptions& options);
+
+  // Never throws on request contents.
+  MatchAnswer Process(const MatchQuery& query);
+
+  const matcher::NodeMatcher& node_matcher() const { return matcher_; }
+
+ private:
+  const core::Map& map_;
+  MatchServiceOptions options_;
+  matcher::NodeMatcher matcher_;
+  std::unordered_set<uint32_t> node_ids_;  // of the map
+};
+
+// A 6x6 covariance in pose_estimator order (rotation, centre) reordered to ROS's
+// PoseWithCovariance order (position x y z, rotation x y z), row-major, 36 values.
+void CovarianceToRos(const core::Matrix6d& covariance, double out[36]);
+
+}  // namespace emloc::server
