@@ -13,3 +13,12 @@ emloc_add_component(camera SOURCES camera_component.cc LIBS ${OpenCV_LIBS})
 target_include_directories(emloc_component_camera SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 emloc_add_test(server/match_service_test SOURCES match_service_test.cc LIBS emloc::server LABELS unit)
+# Over real DDS with a synthetic map (no request succeeds: random descriptors); links the three
+# components' objects so they register in the test process too.
+emloc_add_test(server/server_components_test SOURCES server_components_test.cc
+  LIBS emloc::server emloc::runtime emloc_component_map_server emloc_component_pose_matcher
+       emloc_component_camera ${OpenCV_LIBS}
+  LABELS dds TIMEOUT 240)
+if(TARGET server_server_components_test)
+  target_include_directories(server_server_components_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+endif()
