@@ -22,3 +22,12 @@ emloc_add_test(server/server_components_test SOURCES server_components_test.cc
 if(TARGET server_server_components_test)
   target_include_directories(server_server_components_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 endif()
+# Builds a map of 7 bundled templeRing views with the real colmap binary (about a minute on 2
+# cores), then localises the held-out view through the pose_matcher over DDS.
+emloc_add_test(server/pose_matcher_colmap_test SOURCES pose_matcher_colmap_test.cc
+  LIBS emloc::server emloc::runtime emloc_component_pose_matcher ${OpenCV_LIBS}
+  LABELS colmap TIMEOUT 600)
+if(TARGET server_pose_matcher_colmap_test)
+  target_include_directories(server_pose_matcher_colmap_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+  add_dependencies(server_pose_matcher_colmap_test emloc_map)
+endif()
