@@ -297,6 +297,13 @@ TEST(ValidateTest, MatchRequestNeedsNodesAndImage) {
   request.node_ids._length = 2;
   request.camera_info.distortion_model = const_cast<char*>("plumb_bob");
   EXPECT_EQ(Why(request), "camera_info.d: length 0 (distortion_model 'plumb_bob' needs 5)");
+  request.camera_info.distortion_model = const_cast<char*>("");
+  std::vector<uint32_t> many(emloc_msg_dds__kMaxRequestNodes + 1, 3);
+  request.node_ids._buffer = many.data();
+  request.node_ids._length = request.node_ids._maximum = static_cast<uint32_t>(many.size());
+  EXPECT_EQ(Why(request), "node_ids: length 257 > kMaxRequestNodes 256");
+  request.node_ids._length = emloc_msg_dds__kMaxRequestNodes;
+  EXPECT_EQ(Why(request), "");
 }
 
 TEST(ValidateTest, MatchResult) {
@@ -404,7 +411,12 @@ TEST(ValidateTest, MapShardRequest) {
   EXPECT_EQ(Why(request), "");
   request.node_ids._length = 0;
   EXPECT_EQ(Why(request), "node_ids: empty");
-  request.node_ids._length = 1;
+  std::vector<uint32_t> many(emloc_msg_dds__kMaxRequestNodes + 1, 5);
+  request.node_ids._buffer = many.data();
+  request.node_ids._length = request.node_ids._maximum = static_cast<uint32_t>(many.size());
+  EXPECT_EQ(Why(request), "node_ids: length 257 > kMaxRequestNodes 256");
+  request.node_ids._buffer = ids;
+  request.node_ids._length = request.node_ids._maximum = 1;
   request.device_id[0] = '\0';
   EXPECT_EQ(Why(request), "device_id: empty");
 }
