@@ -29,6 +29,7 @@
 #include "components/runtime/topic_names.h"
 #include "components/server/server_test_util.h"
 #include "sensor_msgs.h"
+#include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::server {
@@ -467,6 +468,22 @@ TEST_F(ServerComponentsTest, PoseMatcherServesAgainAfterKillAndRestart) {
   ASSERT_TRUE(back) << ReadText(log);
   std::printf("pose_matcher restart -> first MatchResult: %.2f s (map load, DDS discovery, one request)\n",
               seconds);
+}
+
+// launch_configs/server.yaml as shipped, with the synthetic map in place of the templeRing one.
+TEST_F(ServerComponentsTest, ServerLaunchConfigRuns) {
+  std::string text = ReadText(::emloc::testing::SourceDir() / "launch_configs/server.yaml");
+  const std::string shipped = "../build/maps/temple.emloc";
+  for (size_t at; (at = text.find(shipped)) != std::string::npos;) text.replace(at, shipped.size(), map_path_.string());
+  text.replace(text.find("launch:\n"), 8, "launch:\n  domain_id: " + std::to_string(kLaunchDomain) + "\n");
+  const fs::path config = dir_.path() / "server.yaml";
+  std::ofstream(config) << text;
+  const auto run = ::emloc::testing::RunCommand((::emloc::testing::BinDir() / "emloc_launch").string() + " " +
+                                                config.string() + " --duration 3 2>&1");
+  EXPECT_EQ(run.exit_code, 0) << run.output;
+  EXPECT_NE(run.output.find("map 'synthetic' (synthetic.emloc): 6 nodes"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("2 worker(s)"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("points load on request"), std::string::npos) << run.output;
 }
 
 // --- camera -----------------------------------------------------------------------------------
