@@ -420,8 +420,8 @@ TEST_F(LaunchTest, UnknownTypeAndUnknownParameterAndBadYaml) {
   };
   const std::string topic = UniqueTopic();
   const std::vector<Case> cases = {
-      {"type.yaml", "components:\n  cam:\n    type: camera\n",
-       ":3: component 'cam': key 'type': unknown component type 'camera'"},
+      {"type.yaml", "components:\n  cam:\n    type: thermal_camera\n",
+       ":3: component 'cam': key 'type': unknown component type 'thermal_camera'"},
       {"param.yaml",
        "components:\n  pong:\n    type: pong\n    parameters:\n      topic: " + topic +
            "\n      topik: x\n",

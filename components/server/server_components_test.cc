@@ -363,10 +363,16 @@ TEST_F(ServerComponentsTest, StaleRequestIsSupersededButStillAnswered) {
     ASSERT_NE(r, nullptr) << id;
     if (r->failure.rfind("superseded by request ", 0) == 0) ++superseded;
   }
+  // One worker busy for a few hundred ms per request and three requests back to back: at least
+  // one waits while a newer one arrives (which one depends on when the worker picks up request 1).
   EXPECT_GE(superseded, 1);
-  // The newest is never superseded, and request 2 always is (3 arrives while 1 or 2 waits).
+  EXPECT_LE(superseded, 2);
+  // The newest is never superseded; a superseded one names the next request.
   EXPECT_EQ(testing::Find(results, "phone", 3)->failure.find("superseded"), std::string::npos);
-  EXPECT_EQ(testing::Find(results, "phone", 2)->failure, "superseded by request 3");
+  for (uint64_t id = 1; id <= 2; ++id) {
+    const std::string& f = testing::Find(results, "phone", id)->failure;
+    if (f.rfind("superseded", 0) == 0) EXPECT_EQ(f, "superseded by request " + std::to_string(id + 1));
+  }
   EXPECT_TRUE(matcher->Shutdown().ok());
 }
 
