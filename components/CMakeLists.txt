@@ -10,5 +10,6 @@ add_subdirectory(localizer)
 add_subdirectory(sensing)
 add_subdirectory(monitor)
 add_subdirectory(eval)
+add_subdirectory(server)
 
 emloc_add_launcher()

@@ -23,6 +23,7 @@ dds_free=(
   "$BIN/tests/eval_eval_ranking_test"
   "$BIN/tests/localizer_localizer_test"
   "$BIN/tests/localizer_online_localizer_test"
+  "$BIN/tests/server_match_service_test"
   "$BIN/emloc_localizer_benchmark"
   "$BIN/emloc_map"
   "$BIN/emloc_eval"

@@ -1,0 +1,33 @@
+# emloc::server: the pose matcher's request service (MatchService, FairRequestQueue; no DDS) and
+# the DDS components map_server, pose_matcher and camera (issue 7), thin adapters over
+# components/core map_io and components/matcher.
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+
+emloc_add_library(server
+  SOURCES match_service.cc
+  PUBLIC_LIBS emloc::matcher)
+
+emloc_add_component(map_server SOURCES map_server_component.cc LIBS emloc::core)
+emloc_add_component(pose_matcher SOURCES pose_matcher_component.cc LIBS emloc::server)
+emloc_add_component(camera SOURCES camera_component.cc LIBS ${OpenCV_LIBS})
+target_include_directories(emloc_component_camera SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+
+emloc_add_test(server/match_service_test SOURCES match_service_test.cc LIBS emloc::server LABELS unit)
+# Over real DDS with a synthetic map (no request succeeds: random descriptors); links the three
+# components' objects so they register in the test process too.
+emloc_add_test(server/server_components_test SOURCES server_components_test.cc
+  LIBS emloc::server emloc::runtime emloc_component_map_server emloc_component_pose_matcher
+       emloc_component_camera ${OpenCV_LIBS}
+  LABELS dds TIMEOUT 240)
+if(TARGET server_server_components_test)
+  target_include_directories(server_server_components_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+endif()
+# Builds a map of 7 bundled templeRing views with the real colmap binary (about a minute on 2
+# cores), then localises the held-out view through the pose_matcher over DDS.
+emloc_add_test(server/pose_matcher_colmap_test SOURCES pose_matcher_colmap_test.cc
+  LIBS emloc::server emloc::runtime emloc_component_pose_matcher ${OpenCV_LIBS}
+  LABELS colmap TIMEOUT 600)
+if(TARGET server_pose_matcher_colmap_test)
+  target_include_directories(server_pose_matcher_colmap_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+  add_dependencies(server_pose_matcher_colmap_test emloc_map)
+endif()
