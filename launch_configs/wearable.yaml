@@ -1,19 +1,14 @@
 # A phone WITHOUT camera localising on real radio: a real ILC walk (bundled sample,
 # data/sample/ilc, MIT licence) replayed as device phone1, PDR on its IMU and
-# magnetometer, and the EM-LOC particle filter on the radio-only graph of the floor.
+# magnetometer, and the EM-LOC particle filter on the radio-only graph made from
+# eight other real walks of the same floor that pass the replayed walk
+# (data/sample/ilc/site1_F3_map; see data/sample/README.md). A localization_monitor
+# scores the poses against the replay's ground-truth waypoints.
 #
 #   build/bin/emloc_launch launch_configs/wearable.yaml
 #
-# The bundled sample has only 3 walks of site1/F3, fewer than the floor protocol's
-# split needs, so this config MAPS WITH 2 WALKS (the radio graph and the PDR
-# calibration) and TESTS WITH THE THIRD (the replayed one, excluded from the map).
-# CAVEAT: the three bundled walks lie in three separate parts of the floor (~90 m
-# apart), so the 2-walk map does not cover the replayed walk: the pipeline runs end
-# to end on a fresh clone, but its positions are not meaningful (median error 87 m,
-# measured). For real accuracy use the full floor: set
-#   floor: ../../shared/data/ilc/site1/F3     (the protocol's 72 other mapping paths)
-# and keep exclude_walks (the replayed walk is a mapping path there): median error
-# 1.7 m over DDS (ctest -R localizer/live_localizer_test).
+# For the whole floor (the protocol's 72 other mapping paths of ../shared/data), set
+#   floor: ../../shared/data/ilc/site1/F3   and keep exclude_walks.
 # Outputs: emloc/phone1/pose (geometry_msgs/PoseWithCovarianceStamped, floor metres),
 # emloc/node_belief, emloc/localization_status (coarse: no camera, no 6-DoF fix).
 launch:
@@ -25,21 +20,27 @@ components:
     device_id: phone1
     parameters:
       file: ../data/sample/ilc/site1_F3/5ddba028c5b77e0006b179f6.txt.gz
-      speed: 1.0
+      speed: 2.0
       shutdown_when_done: true
   phone1_pdr:
     type: pdr
     device_id: phone1
     parameters:
-      # step length (alpha, b) and heading offset calibrated on the 2 mapping walks
+      # step length (alpha, b) and heading offset calibrated on the map's walks
       calibration_walks:
-        - ../data/sample/ilc/site1_F3/5dda687c9191710006b5748d.txt.gz
-        - ../data/sample/ilc/site1_F3/5dda68dcc5b77e0006b177e1.txt.gz
+        - ../data/sample/ilc/site1_F3_map/5ddba02ac5b77e0006b179f8.txt.gz
+        - ../data/sample/ilc/site1_F3_map/5dda74a19191710006b574de.txt.gz
+        - ../data/sample/ilc/site1_F3_map/5dda749d9191710006b574dc.txt.gz
   phone1_localizer:
     type: localizer
     device_id: phone1
     parameters:
-      floor: ../data/sample/ilc/site1_F3
-      exclude_walks: [5ddba028c5b77e0006b179f6.txt.gz]
+      floor: ../data/sample/ilc/site1_F3_map
       num_particles: 2000
       camera: false
+  monitor:
+    type: localization_monitor
+    parameters:
+      devices: [phone1]
+      camera: false
+      report_period_ms: 2000
