@@ -47,3 +47,8 @@ endif()
 target_sources(emloc_eval_cli PRIVATE eval_mapping.cc)
 target_link_libraries(emloc_eval_cli PRIVATE emloc::mapping)
 emloc_add_test(eval/eval_mapping_test SOURCES eval_mapping_test.cc LIBS emloc::eval_cli emloc::core)
+
+# simcal: the sensor simulator's model measured on a real ILC floor (issue 7, sensor_sim).
+target_sources(emloc_eval_cli PRIVATE eval_simcal.cc)
+target_link_libraries(emloc_eval_cli PRIVATE emloc::simulation emloc::sidechannel)
+emloc_add_test(eval/eval_simcal_test SOURCES eval_simcal_test.cc LIBS emloc::eval_cli)

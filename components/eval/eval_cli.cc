@@ -13,6 +13,7 @@ int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
+int RunSimcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 
 const std::vector<EvalCommand>& EvalCommands() {
   static const std::vector<EvalCommand> commands = {
@@ -22,6 +23,7 @@ const std::vector<EvalCommand>& EvalCommands() {
       {"colocation", "co-location links across mapping paths, verified by the robust pose graph", RunColocationEval},
       {"sidechannel", "replay test paths through PDR + the EM-LOC filter; score vs A2, A3", RunSidechannelEval},
       {"visual", "pose matcher on real images: k = 1, exhaustive, negatives, vs COLMAP", RunVisualEval},
+      {"simcal", "calibrate the sensor simulator (WiFi, magnetic, steps) on a real ILC floor", RunSimcalEval},
   };
   return commands;
 }

@@ -12,6 +12,7 @@ int64_t SensorTrace::StartNs() const {
   if (!wifi.empty()) start = std::min(start, wifi.front().stamp_ns);
   if (!waypoints.empty()) start = std::min(start, waypoints.front().stamp_ns);
   if (!images.empty()) start = std::min(start, images.front().stamp_ns);
+  if (!odometry.empty()) start = std::min(start, odometry.front().stamp_ns);
   return start == std::numeric_limits<int64_t>::max() ? 0 : start;
 }
 
@@ -22,6 +23,7 @@ int64_t SensorTrace::EndNs() const {
   if (!wifi.empty()) end = std::max(end, wifi.back().stamp_ns);
   if (!waypoints.empty()) end = std::max(end, waypoints.back().stamp_ns);
   if (!images.empty()) end = std::max(end, images.back().stamp_ns);
+  if (!odometry.empty()) end = std::max(end, odometry.back().stamp_ns);
   return end;
 }
 

@@ -52,6 +52,17 @@ struct ImageRef {
 struct Waypoint {
   int64_t stamp_ns = 0;
   Eigen::Vector2d position_m = Eigen::Vector2d::Zero();  // ground truth, floor metres
+  // Ground-truth heading (rad, counter-clockwise from the floor's +x) when known (simulated
+  // traces); surveyed ILC waypoints have none.
+  std::optional<double> heading_rad;
+};
+
+// A robot's wheel odometry: the pose of its base in its own odometry frame (planar part of
+// nav_msgs/Odometry). Consecutive poses give odometry::MotionIncrement (IncrementFromOdometry).
+struct OdometrySample {
+  int64_t stamp_ns = 0;
+  Eigen::Vector2d position_m = Eigen::Vector2d::Zero();  // in the odometry frame
+  double yaw_rad = 0.0;                                  // counter-clockwise
 };
 
 // What a reader saw: counts per record kind and the first few problems, each
@@ -72,13 +83,17 @@ struct SensorTrace {
   std::vector<WifiScan> wifi;
   std::vector<Waypoint> waypoints;
   std::vector<ImageRef> images;
+  std::vector<OdometrySample> odometry;  // robots only
+  // True when the records come from the sensor simulator (components/simulation), not a sensor.
+  bool simulated = false;
   TraceReadStats stats;
 
   // First and last stamp of any record; 0 when the trace is empty.
   int64_t StartNs() const;
   int64_t EndNs() const;
   bool Empty() const {
-    return imu.empty() && magnetic.empty() && wifi.empty() && waypoints.empty() && images.empty();
+    return imu.empty() && magnetic.empty() && wifi.empty() && waypoints.empty() && images.empty() &&
+           odometry.empty();
   }
 };
 

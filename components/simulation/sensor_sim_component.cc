@@ -1,0 +1,447 @@
+// sensor_sim: one SIMULATED device along a trajectory (a map's cameras or a COLMAP model's),
+// publishing IMU, magnetometer, WiFi, odometry (robots), the trajectory's real images with
+// CameraInfo, and ground truth, in real time or faster. A thin adapter over emloc::simulation
+// (simulate.h); every output is marked simulated where the message allows it:
+//   - header.frame_id "<device>/<sensor>/simulated" on imu, magnetic_field, odom, wifi_scan,
+//     image/compressed and camera_info; ground truth uses frame_id "map/simulated";
+//   - emloc/WifiScan has no flag field: its frame_id says so, and the simulated APs' BSSIDs are
+//     locally administered (first octet 0x02) with SSID "emloc-simulated".
+// The images themselves are real frames (their bytes as stored, JPEG or PNG).
+//
+// Parameters:
+//   map | colmap_model   map file (emloc_map) or COLMAP binary model folder (one is required)
+//   metres_per_unit      metres per map unit (required unless the map's units are metres)
+//   speed                replay speed, 1 = real time (default 1)
+//   walk_speed_mps       speed assigned along the camera path (default 1.2)
+//   kind                 person | robot (default person)
+//   seed                 world and noise seed (default 1); the same seed as the map's
+//                        `emloc_map simulate-sidechannels --seed` gives the same APs and fields
+//   image_dir            folder of the trajectory's images (optional: no images without it)
+//   images_every         publish every N-th frame of the trajectory (default 1)
+//   image_offset         start at frame index image_offset of the N (default 0)
+//   ground_truth         publish ground truth (default true)
+//   topic_prefix         default "emloc" (components/runtime/topic_names.h)
+//   start_delay_ms       wait before the first sample so subscribers can match (default 500)
+//   shutdown_when_done   end the launch after the last sample (default false)
+
+#include <algorithm>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "components/core/map_io.h"
+#include "components/runtime/component.h"
+#include "components/runtime/dds.h"
+#include "components/runtime/qos.h"
+#include "components/runtime/registry.h"
+#include "components/runtime/stamp.h"
+#include "components/runtime/topic_names.h"
+#include "components/runtime/topic_types.h"
+#include "components/simulation/simulate.h"
+#include "emloc.h"
+#include "geometry_msgs.h"
+#include "nav_msgs.h"
+#include "sensor_msgs.h"
+
+namespace emloc::simulation {
+namespace {
+
+namespace fs = std::filesystem;
+using runtime::Status;
+
+struct SensorSimOptions {
+  std::string map;                     // map file
+  std::string colmap_model;            // or COLMAP model folder
+  double metres_per_unit = 0.0;        // 0: from the map's units
+  double speed = 1.0;                  // replay speed
+  double walk_speed_mps = 1.2;         // along the camera path
+  std::string kind = "person";         // person | robot
+  int64_t seed = 1;                    // world and noise seed
+  std::string image_dir;               // images of the trajectory (optional)
+  int64_t images_every = 1;            // every N-th frame
+  int64_t image_offset = 0;            // first frame index (mod images_every)
+  bool ground_truth = true;            // publish ground truth
+  std::string topic_prefix = runtime::kDefaultTopicPrefix;  // ROS 2 namespace
+  int64_t start_delay_ms = 500;        // time for subscribers to match first
+  bool shutdown_when_done = false;     // end the launch after the last sample
+
+  bool Check(std::string* error) const {
+    if (map.empty() == colmap_model.empty()) {
+      *error = "exactly one of map and colmap_model must be given";
+      return false;
+    }
+    if (!std::isfinite(speed) || speed <= 0.0 || speed > 1000.0) {
+      *error = "speed must be in (0, 1000]";
+      return false;
+    }
+    if (!DeviceKindFromName(kind)) {
+      *error = "kind must be person or robot, got '" + kind + "'";
+      return false;
+    }
+    if (seed < 0) {
+      *error = "seed must be >= 0";
+      return false;
+    }
+    if (images_every < 1 || image_offset < 0 || image_offset >= images_every) {
+      *error = "images_every must be >= 1 and image_offset in [0, images_every)";
+      return false;
+    }
+    if (start_delay_ms < 0 || start_delay_ms > 60000) {
+      *error = "start_delay_ms must be in [0, 60000]";
+      return false;
+    }
+    TrajectoryOptions t;
+    t.metres_per_unit = metres_per_unit;
+    t.walk_speed_mps = walk_speed_mps;
+    return t.Check(error);
+  }
+};
+
+enum class EventKind { kImu, kMagnetic, kWifi, kOdometry, kImage, kGroundTruth };
+struct Event {
+  int64_t stamp_ns;
+  EventKind kind;
+  size_t index;
+};
+
+// CameraInfo of a COLMAP-convention camera (principal point shifted by half a pixel: ROS puts
+// pixel centres at integers).
+void FillCameraInfo(const core::Camera& c, sensor_msgs_msg_dds__CameraInfo_* info, std::vector<double>* d) {
+  double fx = 0, fy = 0, cx = 0, cy = 0;
+  d->assign(5, 0.0);
+  const auto& p = c.params;
+  switch (c.model) {
+    case core::CameraModelId::kSimplePinhole: fx = fy = p[0]; cx = p[1]; cy = p[2]; break;
+    case core::CameraModelId::kPinhole: fx = p[0]; fy = p[1]; cx = p[2]; cy = p[3]; break;
+    case core::CameraModelId::kSimpleRadial: fx = fy = p[0]; cx = p[1]; cy = p[2]; (*d)[0] = p[3]; break;
+    case core::CameraModelId::kRadial: fx = fy = p[0]; cx = p[1]; cy = p[2]; (*d)[0] = p[3]; (*d)[1] = p[4]; break;
+    case core::CameraModelId::kOpenCv:
+      fx = p[0]; fy = p[1]; cx = p[2]; cy = p[3];
+      (*d)[0] = p[4]; (*d)[1] = p[5]; (*d)[2] = p[6]; (*d)[3] = p[7];
+      break;
+    default: fx = fy = c.MeanFocalLength(); cx = 0.5 * c.width; cy = 0.5 * c.height; break;
+  }
+  cx -= 0.5;
+  cy -= 0.5;
+  info->width = static_cast<uint32_t>(c.width);
+  info->height = static_cast<uint32_t>(c.height);
+  const double k[9] = {fx, 0, cx, 0, fy, cy, 0, 0, 1};
+  const double r[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  const double pm[12] = {fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0};
+  std::copy(k, k + 9, info->k);
+  std::copy(r, r + 9, info->r);
+  std::copy(pm, pm + 12, info->p);
+  info->d._length = info->d._maximum = 5;
+  info->d._buffer = d->data();
+  info->d._release = false;
+}
+
+class SensorSim : public runtime::Component {
+ public:
+  using Component::Component;
+
+ protected:
+  Status OnConfigure() override {
+    auto& p = parameters();
+    p.Get("map", &options_.map);
+    p.Get("colmap_model", &options_.colmap_model);
+    p.Get("metres_per_unit", &options_.metres_per_unit);
+    p.Get("speed", &options_.speed);
+    p.Get("walk_speed_mps", &options_.walk_speed_mps);
+    p.Get("kind", &options_.kind);
+    p.Get("seed", &options_.seed);
+    p.Get("image_dir", &options_.image_dir);
+    p.Get("images_every", &options_.images_every);
+    p.Get("image_offset", &options_.image_offset);
+    p.Get("ground_truth", &options_.ground_truth);
+    p.Get("topic_prefix", &options_.topic_prefix);
+    p.Get("start_delay_ms", &options_.start_delay_ms);
+    p.Get("shutdown_when_done", &options_.shutdown_when_done);
+    if (!p.status().ok()) return p.status();
+    std::string error;
+    if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
+    if (device_id().empty()) return Status::Error("sensor_sim '" + name() + "' needs a device_id");
+
+    TrajectoryOptions topts;
+    topts.metres_per_unit = options_.metres_per_unit;
+    topts.walk_speed_mps = options_.walk_speed_mps;
+    std::optional<Trajectory> trajectory;
+    if (!options_.map.empty()) {
+      const fs::path path = Resolve(options_.map);
+      const std::optional<core::Map> map = core::ReadMap(path, &error);
+      if (!map) return Status::Error(path.string() + ": " + error);
+      trajectory = TrajectoryFromMap(*map, topts, &error);
+    } else {
+      trajectory = TrajectoryFromColmapModel(Resolve(options_.colmap_model), topts, &error);
+    }
+    if (!trajectory) return Status::Error("sensor_sim '" + name() + "': " + error);
+    LogInfo("SIMULATED " + options_.kind + " along " + trajectory->source() + ": " +
+            std::to_string(trajectory->poses().size()) + " poses, " + Fixed(trajectory->LengthM()) + " m, " +
+            Fixed(trajectory->DurationS()) + " s; scale: " + trajectory->scale_note());
+    const SensorModel model;  // calibrated on ILC site1/F3 (README)
+    trace_ = SimulateTrace(*trajectory, model, static_cast<uint64_t>(options_.seed), *DeviceKindFromName(options_.kind));
+    cameras_ = trajectory->cameras();
+    // Which frames to publish, and their cameras.
+    if (!options_.image_dir.empty()) {
+      image_dir_ = Resolve(options_.image_dir);
+      std::error_code ec;
+      if (!fs::is_directory(image_dir_, ec)) return Status::Error("sensor_sim '" + name() + "': image_dir " + image_dir_.string() + " is not a folder");
+      // trace_.images are the trajectory's framed poses, in order, with their stamps.
+      size_t frame = 0;
+      for (const TrajectoryPose& pose : trajectory->poses()) {
+        if (pose.image_name.empty()) continue;
+        const sensing::ImageRef& ref = trace_.images[frame];
+        if (static_cast<int64_t>(frame++ % options_.images_every) != options_.image_offset) continue;
+        if (!fs::exists(image_dir_ / pose.image_name, ec)) {
+          return Status::Error("sensor_sim '" + name() + "': image " + (image_dir_ / pose.image_name).string() +
+                               " not found");
+        }
+        image_camera_.push_back(pose.camera_id);
+        published_images_.push_back(ref);
+      }
+    }
+    BuildEvents();
+    CreateWriters();
+    LogInfo("trace: " + std::to_string(trace_.imu.size()) + " IMU, " + std::to_string(trace_.wifi.size()) +
+            " WiFi scans, " + std::to_string(trace_.odometry.size()) + " odometry, " +
+            std::to_string(published_images_.size()) + " images, " + std::to_string(trace_.waypoints.size()) +
+            " ground-truth poses");
+    return Status::Ok();
+  }
+
+  Status OnActivate() override {
+    start_ = std::chrono::steady_clock::now() + std::chrono::milliseconds(options_.start_delay_ms);
+    next_ = 0;
+    done_reported_ = false;
+    StartTimer(std::chrono::milliseconds(2), [this] { Tick(); });
+    return Status::Ok();
+  }
+
+  Status OnDeactivate() override {
+    LogInfo("published " + std::to_string(next_) + " of " + std::to_string(events_.size()) + " simulated samples");
+    return Status::Ok();
+  }
+
+  Status OnCleanup() override {
+    imu_writer_.reset();
+    mag_writer_.reset();
+    wifi_writer_.reset();
+    odom_writer_.reset();
+    image_writer_.reset();
+    info_writer_.reset();
+    gt_writer_.reset();
+    events_.clear();
+    trace_ = sensing::SensorTrace{};
+    return Status::Ok();
+  }
+
+ private:
+  static std::string Fixed(double v) {
+    char buf[32];
+    std::snprintf(buf, sizeof(buf), "%.1f", v);
+    return buf;
+  }
+
+  fs::path Resolve(const fs::path& file) const {
+    std::error_code ec;
+    if (file.is_absolute() || fs::exists(file, ec)) return file;
+    const fs::path beside = fs::path(context().parameters.file()).parent_path() / file;
+    if (fs::exists(beside, ec)) return beside;
+    return file;
+  }
+
+  void BuildEvents() {
+    events_.clear();
+    for (size_t i = 0; i < trace_.imu.size(); ++i) events_.push_back({trace_.imu[i].stamp_ns, EventKind::kImu, i});
+    for (size_t i = 0; i < trace_.magnetic.size(); ++i) events_.push_back({trace_.magnetic[i].stamp_ns, EventKind::kMagnetic, i});
+    for (size_t i = 0; i < trace_.wifi.size(); ++i) events_.push_back({trace_.wifi[i].stamp_ns, EventKind::kWifi, i});
+    for (size_t i = 0; i < trace_.odometry.size(); ++i) events_.push_back({trace_.odometry[i].stamp_ns, EventKind::kOdometry, i});
+    for (size_t i = 0; i < published_images_.size(); ++i) events_.push_back({published_images_[i].stamp_ns, EventKind::kImage, i});
+    if (options_.ground_truth) {
+      for (size_t i = 0; i < trace_.waypoints.size(); ++i) events_.push_back({trace_.waypoints[i].stamp_ns, EventKind::kGroundTruth, i});
+    }
+    std::stable_sort(events_.begin(), events_.end(), [](const Event& a, const Event& b) { return a.stamp_ns < b.stamp_ns; });
+    first_ns_ = events_.empty() ? 0 : events_.front().stamp_ns;
+  }
+
+  void CreateWriters() {
+    auto& participant = this->participant();
+    const std::string& dev = device_id();
+    const std::string& prefix = options_.topic_prefix;
+    imu_writer_.emplace(participant, runtime::RosTopicName(runtime::ImuTopic(prefix, dev)), runtime::QosProfile::Sensor(runtime::kSensorDepth));
+    mag_writer_.emplace(participant, runtime::RosTopicName(runtime::MagneticTopic(prefix, dev)), runtime::QosProfile::Sensor(runtime::kSensorDepth));
+    wifi_writer_.emplace(participant, runtime::RosTopicName(runtime::WifiTopic(prefix)), runtime::QosProfile::State(runtime::kWifiDepth));
+    if (!trace_.odometry.empty()) {
+      odom_writer_.emplace(participant, runtime::RosTopicName(runtime::OdometryTopic(prefix, dev)), runtime::QosProfile::State(runtime::kStateDepth));
+    }
+    if (!published_images_.empty()) {
+      image_writer_.emplace(participant, runtime::RosTopicName(runtime::ImageTopic(prefix, dev)), runtime::QosProfile::State(runtime::kImageDepth));
+      info_writer_.emplace(participant, runtime::RosTopicName(runtime::CameraInfoTopic(prefix, dev)), runtime::QosProfile::State(runtime::kStateDepth));
+    }
+    if (options_.ground_truth) {
+      gt_writer_.emplace(participant, runtime::RosTopicName(runtime::GroundTruthTopic(prefix, dev)), runtime::QosProfile::State(runtime::kStateDepth));
+    }
+  }
+
+  void Tick() {
+    const double now_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+    if (now_s < 0.0) return;
+    while (next_ < events_.size() && (events_[next_].stamp_ns - first_ns_) * 1e-9 / options_.speed <= now_s) {
+      Publish(events_[next_++]);
+    }
+    if (next_ == events_.size() && !done_reported_) {
+      done_reported_ = true;
+      LogInfo("simulation finished: " + std::to_string(next_) + " samples");
+      if (options_.shutdown_when_done) RequestShutdown("simulation of " + name() + " finished");
+    }
+  }
+
+  std::string FrameId(const char* sensor) const { return device_id() + "/" + sensor + "/simulated"; }
+
+  void Publish(const Event& e) {
+    switch (e.kind) {
+      case EventKind::kImu: return PublishImu(trace_.imu[e.index]);
+      case EventKind::kMagnetic: return PublishMagnetic(trace_.magnetic[e.index]);
+      case EventKind::kWifi: return PublishWifi(trace_.wifi[e.index]);
+      case EventKind::kOdometry: return PublishOdometry(trace_.odometry[e.index]);
+      case EventKind::kImage: return PublishImage(e.index);
+      case EventKind::kGroundTruth: return PublishGroundTruth(trace_.waypoints[e.index]);
+    }
+  }
+
+  void PublishImu(const sensing::ImuSample& s) {
+    sensor_msgs_msg_dds__Imu_ msg{};
+    const std::string frame = FrameId("imu");
+    msg.header.stamp = runtime::ToRosTime(s.stamp_ns);
+    msg.header.frame_id = const_cast<char*>(frame.c_str());
+    const Eigen::Quaterniond q = s.world_from_device.value_or(Eigen::Quaterniond::Identity());
+    msg.orientation = {q.x(), q.y(), q.z(), q.w()};
+    if (!s.world_from_device) msg.orientation_covariance[0] = -1.0;
+    msg.angular_velocity = {s.angular_velocity_radps.x(), s.angular_velocity_radps.y(), s.angular_velocity_radps.z()};
+    msg.linear_acceleration = {s.linear_acceleration_mps2.x(), s.linear_acceleration_mps2.y(), s.linear_acceleration_mps2.z()};
+    imu_writer_->Write(msg);
+  }
+
+  void PublishMagnetic(const sensing::MagneticSample& s) {
+    sensor_msgs_msg_dds__MagneticField_ msg{};
+    const std::string frame = FrameId("magnetometer");
+    msg.header.stamp = runtime::ToRosTime(s.stamp_ns);
+    msg.header.frame_id = const_cast<char*>(frame.c_str());
+    const Eigen::Vector3d tesla = s.field_ut * 1e-6;
+    msg.magnetic_field = {tesla.x(), tesla.y(), tesla.z()};
+    mag_writer_->Write(msg);
+  }
+
+  void PublishWifi(const sensing::WifiScan& scan) {
+    const size_t n = std::min<size_t>(scan.observations.size(), emloc_msg_dds__kMaxAccessPoints);
+    std::vector<emloc_msg_dds__WifiReading_> readings(n);
+    for (size_t i = 0; i < n; ++i) {
+      const sensing::WifiObservation& o = scan.observations[i];
+      readings[i].bssid = o.bssid;
+      runtime::CopyBounded(o.ssid, readings[i].ssid);
+      readings[i].rssi_dbm = o.rssi_dbm;
+      readings[i].frequency_mhz = o.frequency_mhz;
+      readings[i].last_seen_ns = o.last_seen_ns;
+    }
+    emloc_msg_dds__WifiScan_ msg{};
+    runtime::CopyBounded(device_id(), msg.device_id);
+    const std::string frame = FrameId("wifi");
+    msg.header.stamp = runtime::ToRosTime(scan.stamp_ns);
+    msg.header.frame_id = const_cast<char*>(frame.c_str());
+    msg.readings._length = msg.readings._maximum = static_cast<uint32_t>(n);
+    msg.readings._buffer = readings.data();
+    msg.readings._release = false;
+    wifi_writer_->Write(msg);
+  }
+
+  void PublishOdometry(const sensing::OdometrySample& s) {
+    nav_msgs_msg_dds__Odometry_ msg{};
+    const std::string frame = device_id() + "/odom/simulated";
+    const std::string child = device_id() + "/base_link";
+    msg.header.stamp = runtime::ToRosTime(s.stamp_ns);
+    msg.header.frame_id = const_cast<char*>(frame.c_str());
+    msg.child_frame_id = const_cast<char*>(child.c_str());
+    msg.pose.pose.position = {s.position_m.x(), s.position_m.y(), 0.0};
+    msg.pose.pose.orientation = {0.0, 0.0, std::sin(0.5 * s.yaw_rad), std::cos(0.5 * s.yaw_rad)};
+    // Dead-reckoned: unknown absolute accuracy, stated large; planar only.
+    const double var[6] = {1.0, 1.0, 1e6, 1e6, 1e6, 0.1};
+    for (int i = 0; i < 6; ++i) msg.pose.covariance[i * 6 + i] = var[i];
+    odom_writer_->Write(msg);
+  }
+
+  void PublishImage(size_t i) {
+    const sensing::ImageRef& ref = published_images_[i];
+    std::ifstream file(image_dir_ / ref.path, std::ios::binary);
+    std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
+    if (bytes.empty()) {
+      LogWarn("cannot read image " + (image_dir_ / ref.path).string() + "; skipped");
+      return;
+    }
+    const bool png = bytes.size() >= 4 && bytes[0] == 0x89 && bytes[1] == 'P' && bytes[2] == 'N' && bytes[3] == 'G';
+    std::string format = png ? "png" : "jpeg";
+    const std::string frame = FrameId("camera");
+    sensor_msgs_msg_dds__CompressedImage_ msg{};
+    msg.header.stamp = runtime::ToRosTime(ref.stamp_ns);
+    msg.header.frame_id = const_cast<char*>(frame.c_str());
+    msg.format = format.data();
+    msg.data._length = msg.data._maximum = static_cast<uint32_t>(bytes.size());
+    msg.data._buffer = bytes.data();
+    msg.data._release = false;
+    // CameraInfo first, so a subscriber has the intrinsics when the frame arrives.
+    const uint32_t camera_id = image_camera_[i];
+    const auto cam = std::find_if(cameras_.begin(), cameras_.end(), [&](const core::Camera& c) { return c.camera_id == camera_id; });
+    if (cam != cameras_.end()) {
+      sensor_msgs_msg_dds__CameraInfo_ info{};
+      std::vector<double> d;
+      std::string model = "plumb_bob";
+      info.header = msg.header;
+      info.distortion_model = model.data();
+      FillCameraInfo(*cam, &info, &d);
+      info_writer_->Write(info);
+    }
+    image_writer_->Write(msg);
+  }
+
+  void PublishGroundTruth(const sensing::Waypoint& w) {
+    geometry_msgs_msg_dds__PoseWithCovarianceStamped_ msg{};
+    std::string frame = "map/simulated";
+    msg.header.stamp = runtime::ToRosTime(w.stamp_ns);
+    msg.header.frame_id = frame.data();
+    const double h = w.heading_rad.value_or(0.0);
+    msg.pose.pose.position = {w.position_m.x(), w.position_m.y(), 0.0};
+    msg.pose.pose.orientation = {0.0, 0.0, std::sin(0.5 * h), std::cos(0.5 * h)};
+    // Exact (it is the simulated truth): tiny variances; roll/pitch not simulated.
+    const double var[6] = {1e-6, 1e-6, 1e6, 1e6, 1e6, w.heading_rad ? 1e-6 : 1e6};
+    for (int i = 0; i < 6; ++i) msg.pose.covariance[i * 6 + i] = var[i];
+    gt_writer_->Write(msg);
+  }
+
+  SensorSimOptions options_;
+  sensing::SensorTrace trace_;
+  std::vector<core::Camera> cameras_;
+  fs::path image_dir_;
+  std::vector<sensing::ImageRef> published_images_;
+  std::vector<uint32_t> image_camera_;
+  std::vector<Event> events_;
+  int64_t first_ns_ = 0;
+  size_t next_ = 0;
+  std::optional<runtime::Writer<sensor_msgs_msg_dds__Imu_>> imu_writer_;
+  std::optional<runtime::Writer<sensor_msgs_msg_dds__MagneticField_>> mag_writer_;
+  std::optional<runtime::Writer<emloc_msg_dds__WifiScan_>> wifi_writer_;
+  std::optional<runtime::Writer<nav_msgs_msg_dds__Odometry_>> odom_writer_;
+  std::optional<runtime::Writer<sensor_msgs_msg_dds__CompressedImage_>> image_writer_;
+  std::optional<runtime::Writer<sensor_msgs_msg_dds__CameraInfo_>> info_writer_;
+  std::optional<runtime::Writer<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>> gt_writer_;
+  std::chrono::steady_clock::time_point start_;
+  bool done_reported_ = false;
+};
+
+}  // namespace
+}  // namespace emloc::simulation
+
+EMLOC_REGISTER_COMPONENT(emloc::simulation::SensorSim, "sensor_sim")

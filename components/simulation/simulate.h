@@ -1,0 +1,65 @@
+#pragma once
+
+// SIMULATED sensor traces along a trajectory, and SIMULATED side-channel fingerprints on a map's
+// nodes, from one SimulatedWorld (sensor_model.h): the same (model, seed) gives the same APs and
+// fields to both, so a simulated query walk agrees with the simulated map.
+//
+// Device (both kinds): held or mounted upright with its camera looking along the trajectory's
+// heading (Android device frame: x right, y up, z out of the screen, so -z is forward), world =
+// the floor frame taken as east-north-up. IMU and magnetometer at model.imu_rate_hz:
+//   person: vertical specific force g + A sin(2 pi f t) while moving (one bounce per step at
+//           f = step_frequency_hz, as odometry's step detector expects), gyro = heading rate,
+//           rotation vector = the heading (+ noise), all with white noise;
+//   robot:  no bounce; plus wheel odometry at odometry_rate_hz whose increments carry
+//           translation noise ~ sigma_t |d| and rotation noise ~ sigma_r |dtheta| (+ a small
+//           floor), integrated into an odometry-frame pose that drifts like real odometry.
+// WiFi scans every scan_interval_s (first after a random phase), ground-truth waypoints (with
+// heading) at ground_truth_rate_hz, and the trajectory's image names at their pose times.
+
+#include <cstdint>
+#include <optional>
+#include <string>
+
+#include "components/core/horizontal_frame.h"
+#include "components/core/map.h"
+#include "components/sensing/sensor_trace.h"
+#include "components/simulation/sensor_model.h"
+#include "components/simulation/trajectory.h"
+
+namespace emloc::simulation {
+
+enum class DeviceKind { kPerson, kRobot };
+
+// "person" / "robot"; nullopt otherwise.
+std::optional<DeviceKind> DeviceKindFromName(const std::string& name);
+
+// Stamp of the trajectory's time 0 in simulated traces (2026-01-01T00:00:00Z).
+constexpr int64_t kSimulationEpochNs = 1'767'225'600'000'000'000;
+
+// Throws std::invalid_argument when model.Check() fails. trace.simulated is true; the name says
+// "simulated".
+sensing::SensorTrace SimulateTrace(const Trajectory& trajectory, const SensorModel& model, uint64_t seed,
+                                   DeviceKind kind, int64_t start_ns = kSimulationEpochNs);
+
+// The same with an existing world (e.g. shared with AttachSimulatedFingerprints).
+sensing::SensorTrace SimulateTrace(const Trajectory& trajectory, const SimulatedWorld& world, uint64_t seed,
+                                   DeviceKind kind, int64_t start_ns = kSimulationEpochNs);
+
+struct FingerprintStats {
+  size_t nodes = 0;             // nodes given a fingerprint
+  size_t mean_aps_per_node = 0;
+  size_t magnetic_sequences = 0;  // nodes with a magnetic sequence (enough walked distance before them)
+};
+
+// Per node: the WiFi fingerprint of model.fingerprint_scans simulated scans at its camera centre
+// (mean / std per AP, as core::Fingerprint stores) and the magnetic magnitude sequence along the
+// nodes' path (trace order) over the 10 m before the node, resampled every 0.5 m and
+// mean-subtracted (sidechannel::ExtractMagneticSegment defaults, as a query's segment), spacing in
+// map units. Existing node fingerprints keep their bag of words; their WiFi and magnetic parts
+// are replaced. The map's provenance records that its side channels are simulated. Throws
+// std::invalid_argument for a null map or a bad model; false with *error when the map has no
+// nodes or a non-finite pose.
+bool AttachSimulatedFingerprints(core::Map* map, const core::HorizontalFrame& frame, const SensorModel& model,
+                                 uint64_t seed, FingerprintStats* stats, std::string* error);
+
+}  // namespace emloc::simulation

@@ -1,0 +1,217 @@
+// Simulated traces and map fingerprints: PDR recovers a simulated walk, the map's fingerprints
+// agree with a simulated query walk over the same place, robots get drifting odometry.
+
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "components/odometry/motion.h"
+#include "components/odometry/pdr.h"
+#include "components/sidechannel/magnetic.h"
+#include "components/sidechannel/wifi.h"
+#include "components/simulation/simulate.h"
+#include "tests/testing/test_env.h"
+
+namespace emloc::simulation {
+namespace {
+
+// A walk at the speed where odometry's default step-length model (l = 0.3 f + 0.2) matches the
+// simulated steps, so PDR's distance is comparable.
+double MatchedWalkSpeed(const SensorModel& model) {
+  const odometry::StepLengthModel pdr_model;
+  return model.step_frequency_hz * pdr_model.LengthM(model.step_frequency_hz);
+}
+
+TEST(SimulateTest, PdrRecoversDistanceAndHeadingOfASimulatedWalk) {
+  const SensorModel model;
+  const Trajectory walk = TrajectoryFromPoints({{0, 0}, {30, 0}, {30, 20}}, MatchedWalkSpeed(model));
+  const sensing::SensorTrace trace = SimulateTrace(walk, model, testing::kRandomSeed, DeviceKind::kPerson);
+  EXPECT_TRUE(trace.simulated);
+  EXPECT_NE(trace.name.find("simulated"), std::string::npos);
+  EXPECT_NEAR(trace.imu.size(), walk.DurationS() * model.imu_rate_hz, 2.0);
+  EXPECT_EQ(trace.imu.size(), trace.magnetic.size());
+  const std::vector<odometry::PdrStep> steps = odometry::RunPdr(trace, {});
+  ASSERT_GT(steps.size(), 20u);
+  double distance = 0.0;
+  Eigen::Vector2d first_leg = Eigen::Vector2d::Zero(), second_leg = Eigen::Vector2d::Zero();
+  const int64_t corner_ns = trace.imu.front().stamp_ns + static_cast<int64_t>(30.0 / MatchedWalkSpeed(model) * 1e9);
+  for (const auto& s : steps) {
+    distance += s.length_m;
+    (s.event.stamp_ns < corner_ns ? first_leg : second_leg) += s.displacement_map_m;
+  }
+  EXPECT_NEAR(distance, walk.LengthM(), 0.1 * walk.LengthM());
+  EXPECT_NEAR(std::atan2(first_leg.y(), first_leg.x()), 0.0, 0.1);
+  EXPECT_NEAR(std::atan2(second_leg.y(), second_leg.x()), M_PI / 2, 0.15);
+}
+
+TEST(SimulateTest, DeterministicPerSeedWithScansAndGroundTruth) {
+  const SensorModel model;
+  const Trajectory walk = TrajectoryFromPoints({{0, 0}, {20, 0}}, 1.2);
+  const auto a = SimulateTrace(walk, model, 5, DeviceKind::kPerson);
+  const auto b = SimulateTrace(walk, model, 5, DeviceKind::kPerson);
+  const auto c = SimulateTrace(walk, model, 6, DeviceKind::kPerson);
+  ASSERT_EQ(a.imu.size(), b.imu.size());
+  EXPECT_EQ(a.imu[10].linear_acceleration_mps2, b.imu[10].linear_acceleration_mps2);
+  EXPECT_NE(a.imu[10].linear_acceleration_mps2, c.imu[10].linear_acceleration_mps2);
+  ASSERT_FALSE(a.wifi.empty());
+  EXPECT_NEAR(a.wifi.size(), walk.DurationS() / model.scan_interval_s, 1.5);
+  for (const auto& scan : a.wifi) EXPECT_FALSE(scan.observations.empty());
+  ASSERT_GE(a.waypoints.size(), 2u);
+  EXPECT_TRUE(a.waypoints.front().heading_rad.has_value());
+  EXPECT_NEAR(a.waypoints.back().position_m.x(), 20.0, 1e-6);
+  EXPECT_TRUE(a.odometry.empty());  // people have no wheel odometry
+}
+
+TEST(SimulateTest, RobotOdometryFollowsTheTrajectoryWithDrift) {
+  SensorModel model;
+  const Trajectory path = TrajectoryFromPoints({{0, 0}, {10, 0}, {10, 10}}, 0.8);
+  const auto trace = SimulateTrace(path, model, 9, DeviceKind::kRobot);
+  ASSERT_GT(trace.odometry.size(), 10u);
+  EXPECT_NEAR(trace.odometry.size(), path.DurationS() * model.odometry_rate_hz, 2.0);
+  // Odometry starts at the origin facing +x of its own frame; the true path turns left by 90
+  // degrees after 10 m, so the odometry's end is near (10, 10) rotated into the start heading.
+  const auto& end = trace.odometry.back();
+  EXPECT_NEAR(end.position_m.x(), 10.0, 1.0);
+  EXPECT_NEAR(end.position_m.y(), 10.0, 1.0);
+  EXPECT_NEAR(odometry::WrapAngleRad(end.yaw_rad - M_PI / 2), 0.0, 0.2);
+  // Not exact: the increments are noisy.
+  EXPECT_GT((end.position_m - Eigen::Vector2d(10, 10)).norm(), 1e-4);
+  // No steps: a robot's IMU has no bounce.
+  EXPECT_LT(odometry::RunPdr(trace, {}).size(), 3u);
+}
+
+TEST(SimulateTest, BadModelIsRejected) {
+  SensorModel model;
+  model.imu_rate_hz = -1.0;
+  const Trajectory walk = TrajectoryFromPoints({{0, 0}, {2, 0}}, 1.0);
+  EXPECT_THROW(SimulateTrace(walk, model, 1, DeviceKind::kPerson), std::invalid_argument);
+  EXPECT_FALSE(DeviceKindFromName("drone"));
+  EXPECT_EQ(DeviceKindFromName("robot"), DeviceKind::kRobot);
+}
+
+// A map whose nodes are camera poses along an L-shaped walk (metres), looking along the walk.
+core::Map WalkMap(const Trajectory& walk) {
+  core::Map map;
+  map.metadata.units = "m";
+  map.metadata.scale_source = core::ScaleSource::kGroundTruth;
+  map.cameras.push_back(core::Camera::Create(1, core::CameraModelId::kPinhole, 500.0, 640, 480));
+  map.traces.push_back({});
+  map.models.push_back({});
+  for (size_t i = 0; i < walk.poses().size(); i += 2) {
+    const TrajectoryPose& p = walk.poses()[i];
+    const double c = std::cos(p.heading_rad), s = std::sin(p.heading_rad);
+    Eigen::Matrix3d r;  // COLMAP camera: x right, y down, z forward
+    r.col(0) = Eigen::Vector3d(s, -c, 0);
+    r.col(1) = Eigen::Vector3d(0, 0, -1);
+    r.col(2) = Eigen::Vector3d(c, s, 0);
+    core::Node n;
+    n.node_id = static_cast<uint32_t>(map.nodes.size());
+    n.frame_index = n.node_id;
+    n.camera_id = 1;
+    n.world_from_camera.rotation = Eigen::Quaterniond(r);
+    n.world_from_camera.translation = Eigen::Vector3d(p.position_m.x(), p.position_m.y(), 1.4);
+    map.nodes.push_back(n);
+  }
+  return map;
+}
+
+sidechannel::WifiFingerprint FromMap(const core::Fingerprint& fp) {
+  sidechannel::WifiFingerprint out;
+  for (const auto& m : fp.wifi) {
+    out.aps.push_back({m.mac, m.mean_rssi_dbm, std::max(16.0f, m.std_rssi_dbm * m.std_rssi_dbm), m.count});
+  }
+  std::sort(out.aps.begin(), out.aps.end(), [](const auto& a, const auto& b) { return a.bssid < b.bssid; });
+  return out;
+}
+
+TEST(SimulateTest, MapFingerprintsMatchAQueryWalkOverTheSamePlace) {
+  const SensorModel model;
+  const uint64_t seed = 77;
+  const Trajectory walk = TrajectoryFromPoints({{0, 0}, {40, 0}, {40, 30}}, 1.2);
+  core::Map map = WalkMap(walk);
+  // The map's own floor frame, as a map built from these cameras would estimate it.
+  TrajectoryOptions options;
+  std::string error;
+  const auto from_map = TrajectoryFromMap(map, options, &error);
+  ASSERT_TRUE(from_map) << error;
+  FingerprintStats stats;
+  ASSERT_TRUE(AttachSimulatedFingerprints(&map, from_map->frame(), model, seed, &stats, &error)) << error;
+  EXPECT_EQ(map.fingerprints.size(), map.nodes.size());
+  EXPECT_GT(stats.mean_aps_per_node, 5u);
+  EXPECT_GT(stats.magnetic_sequences, map.nodes.size() / 2);
+  EXPECT_TRUE(map.Validate(&error)) << error;
+  ASSERT_FALSE(map.metadata.provenance.source_traces.empty());
+  EXPECT_NE(map.metadata.provenance.source_traces.back().find("SIMULATED"), std::string::npos);
+
+  // A query walk along the same cameras (another device seed: other noise, same world).
+  const sensing::SensorTrace query = SimulateTrace(*from_map, model, seed, DeviceKind::kPerson);
+  std::vector<sidechannel::WifiFingerprint> nodes;
+  std::vector<Eigen::Vector2d> node_xy;
+  for (const auto& fp : map.fingerprints) {
+    nodes.push_back(FromMap(fp));
+    node_xy.push_back(from_map->frame().CameraPosition(map.nodes[fp.owner_id].world_from_camera));
+  }
+  const sidechannel::WifiLikelihoodOptions likelihood;
+  const sidechannel::WifiFingerprintOptions fp_options;
+  int wins = 0, trials = 0;
+  for (const auto& scan : query.wifi) {
+    const auto q = sidechannel::BuildWifiFingerprint({scan}, scan.stamp_ns, scan.stamp_ns, fp_options);
+    const double t = (scan.stamp_ns - query.imu.front().stamp_ns) * 1e-9;
+    const Eigen::Vector2d truth = from_map->At(t).position_m.head<2>();
+    size_t nearest = 0;
+    for (size_t i = 0; i < node_xy.size(); ++i) {
+      if ((node_xy[i] - truth).norm() < (node_xy[nearest] - truth).norm()) nearest = i;
+    }
+    const double right = sidechannel::WifiLikelihood(q, nodes[nearest], likelihood);
+    for (size_t i = 0; i < node_xy.size(); ++i) {
+      if ((node_xy[i] - truth).norm() < 15.0) continue;  // "far" nodes only
+      ++trials;
+      if (right > sidechannel::WifiLikelihood(q, nodes[i], likelihood)) ++wins;
+    }
+  }
+  ASSERT_GT(trials, 100);
+  EXPECT_GT(static_cast<double>(wins) / trials, 0.95) << wins << "/" << trials;
+
+  // Magnetic: the query's segment ending at a node's place is closer (DTW) to that node's
+  // sequence than to sequences of nodes far along the walk.
+  const sidechannel::MagneticTrack track = sidechannel::MagneticTrackOverDistance(query.magnetic, query.waypoints);
+  const sidechannel::MagneticSegmentOptions seg;
+  int mag_wins = 0, mag_trials = 0;
+  for (size_t k = 10; k < map.nodes.size(); k += 5) {
+    const auto& own = map.fingerprints[k].magnetic.magnitudes_ut;
+    if (own.empty()) continue;
+    const double s = from_map->DistanceOfPose(k);
+    const std::vector<float> q = sidechannel::ExtractMagneticSegment(track, s, seg);
+    if (q.empty()) continue;
+    const double d_own = sidechannel::BandedDtw(q, own, 3);
+    for (size_t j = 0; j < map.nodes.size(); ++j) {
+      const auto& other = map.fingerprints[j].magnetic.magnitudes_ut;
+      if (other.empty() || std::abs(from_map->DistanceOfPose(j) - s) < 15.0) continue;
+      ++mag_trials;
+      if (d_own < sidechannel::BandedDtw(q, other, 3)) ++mag_wins;
+    }
+  }
+  ASSERT_GT(mag_trials, 50);
+  EXPECT_GT(static_cast<double>(mag_wins) / mag_trials, 0.8) << mag_wins << "/" << mag_trials;
+}
+
+TEST(SimulateTest, AttachRejectsBadInputs) {
+  std::string error;
+  EXPECT_THROW(AttachSimulatedFingerprints(nullptr, {}, {}, 1, nullptr, &error), std::invalid_argument);
+  core::Map empty;
+  EXPECT_FALSE(AttachSimulatedFingerprints(&empty, {}, {}, 1, nullptr, &error));
+  EXPECT_NE(error.find("no nodes"), std::string::npos);
+  core::Map map = WalkMap(TrajectoryFromPoints({{0, 0}, {5, 0}}, 1.0));
+  core::HorizontalFrame frame;
+  frame.metres_per_unit = 0.0;
+  EXPECT_FALSE(AttachSimulatedFingerprints(&map, frame, {}, 1, nullptr, &error));
+  EXPECT_NE(error.find("metres_per_unit"), std::string::npos);
+  map.nodes[1].world_from_camera.translation.x() = std::nan("");
+  EXPECT_FALSE(AttachSimulatedFingerprints(&map, core::HorizontalFrame{}, {}, 1, nullptr, &error));
+  EXPECT_NE(error.find("not finite"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace emloc::simulation
