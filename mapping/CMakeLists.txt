@@ -15,7 +15,7 @@ target_include_directories(emloc_mapping SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 emloc_add_library(map_cli
   SOURCES map_cli.cc
   PUBLIC_LIBS emloc::core
-  PRIVATE_LIBS emloc::mapping)
+  PRIVATE_LIBS emloc::mapping emloc::simulation)
 
 add_executable(emloc_map emloc_map_main.cc)
 target_link_libraries(emloc_map PRIVATE emloc::map_cli)

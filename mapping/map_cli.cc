@@ -14,6 +14,8 @@
 
 #include "components/core/map_io.h"
 #include "components/core/synthetic_map.h"
+#include "components/simulation/simulate.h"
+#include "components/simulation/trajectory.h"
 #include "mapping/mapping_pipeline.h"
 
 namespace emloc::mapping {
@@ -32,9 +34,26 @@ constexpr char kUsage[] =
     "  densify --map IN --workspace WS --out OUT     dense depth + ray-cast visibility for a\n"
     "                                     map built with SfM visibility only\n"
     "  export MAP --ply OUT.ply           write points and camera centres as ASCII PLY\n"
+    "  simulate-sidechannels --map IN --out OUT   attach SIMULATED WiFi / magnetic\n"
+    "                                     fingerprints to a map's nodes (image-only maps)\n"
     "\n"
     "Run `emloc_map <command> --help` for a command's options.\n"
     "Exit codes: 0 success, 1 runtime error, 2 usage error.\n";
+
+constexpr char kSimulateUsage[] =
+    "usage: emloc_map simulate-sidechannels --map IN --out OUT [--metres-per-unit X] [--seed S]\n"
+    "\n"
+    "Attaches SIMULATED side channels to every node of a map (for image data without radio):\n"
+    "a WiFi fingerprint (mean / std per AP over a few simulated scans at the camera centre) and\n"
+    "the magnetic magnitude sequence over the 10 m walked before the node, from the sensor\n"
+    "simulator (components/simulation, model calibrated on ILC site1/F3). The sensor_sim\n"
+    "component with the same --seed walks the same simulated world. The map's provenance\n"
+    "records that its side channels are simulated. OUT is written atomically.\n"
+    "\n"
+    "  --map IN              input map\n"
+    "  --out OUT             output map (may not be IN)\n"
+    "  --metres-per-unit X   metres per map unit (required unless the map's units are metres)\n"
+    "  --seed S              simulated world seed (default 1)\n";
 
 constexpr char kInfoUsage[] =
     "usage: emloc_map info MAP [--json]\n"
@@ -558,6 +577,62 @@ int RunExport(const std::vector<std::string>& args, std::ostream& out, std::ostr
   return kExitSuccess;
 }
 
+int RunSimulateSidechannels(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
+  std::optional<std::string> input, output;
+  simulation::TrajectoryOptions options;
+  uint64_t seed = 1;
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& arg = args[i];
+    if (IsHelp(arg)) {
+      out << kSimulateUsage;
+      return kExitSuccess;
+    }
+    if (arg == "--map" || arg == "--out" || arg == "--metres-per-unit" || arg == "--seed") {
+      if (i + 1 >= args.size()) throw UsageError{"simulate-sidechannels: " + arg + " needs a value"};
+      const std::string value = args[++i];
+      if (arg == "--map") {
+        input = value;
+      } else if (arg == "--out") {
+        output = value;
+      } else if (arg == "--metres-per-unit") {
+        char* end = nullptr;
+        const double v = std::strtod(value.c_str(), &end);
+        if (end == value.c_str() || *end != '\0' || !std::isfinite(v) || v <= 0.0) {
+          throw UsageError{"simulate-sidechannels: --metres-per-unit must be a number > 0, got '" + value + "'"};
+        }
+        options.metres_per_unit = v;
+      } else {
+        char* end = nullptr;
+        const unsigned long long v = std::strtoull(value.c_str(), &end, 10);
+        if (end == value.c_str() || *end != '\0' || value[0] == '-') {
+          throw UsageError{"simulate-sidechannels: --seed must be a non-negative integer, got '" + value + "'"};
+        }
+        seed = v;
+      }
+    } else {
+      throw UsageError{"simulate-sidechannels: unknown argument " + arg};
+    }
+  }
+  if (!input || !output) throw UsageError{"simulate-sidechannels: --map and --out are required"};
+  if (*input == *output) throw UsageError{"simulate-sidechannels: --out must differ from --map"};
+  std::string error;
+  std::optional<core::Map> map = core::ReadMap(*input, &error);
+  if (!map) return Error(err, error, kExitRuntimeError);
+  const std::optional<simulation::Trajectory> path = simulation::TrajectoryFromMap(*map, options, &error);
+  if (!path) return Error(err, "simulate-sidechannels: " + error, kExitRuntimeError);
+  err << "simulate-sidechannels: scale: " << path->scale_note() << "\n";
+  simulation::FingerprintStats stats;
+  if (!simulation::AttachSimulatedFingerprints(&*map, path->frame(), simulation::SensorModel{}, seed, &stats, &error)) {
+    return Error(err, "simulate-sidechannels: " + error, kExitRuntimeError);
+  }
+  map->metadata.provenance.source_traces.back() += "; scale: " + path->scale_note();
+  if (!map->Validate(&error)) return Error(err, "simulate-sidechannels: " + error, kExitRuntimeError);
+  if (!core::WriteMap(*map, *output, &error)) return Error(err, "simulate-sidechannels: " + error, kExitRuntimeError);
+  out << "wrote " << *output << ": SIMULATED side channels on " << stats.nodes << " nodes (" << stats.mean_aps_per_node
+      << " APs per node on average, " << stats.magnetic_sequences << " magnetic sequences), seed " << seed << "\n";
+  return kExitSuccess;
+}
+
 }  // namespace
 
 std::string SummaryToJson(const core::MapSummary& s, const core::MapMetadata* metadata) {
@@ -595,6 +670,7 @@ int RunMapCli(int argc, const char* const* argv, std::ostream& out, std::ostream
     if (command == "build") return RunBuild(rest, out, err);
     if (command == "densify") return RunDensify(rest, out, err);
     if (command == "export") return RunExport(rest, out, err);
+    if (command == "simulate-sidechannels") return RunSimulateSidechannels(rest, out, err);
     return Error(err, "unknown command \"" + command + "\" (see emloc_map --help)", kExitUsage);
   } catch (const UsageError& e) {
     return Error(err, e.message + " (see emloc_map --help)", kExitUsage);

@@ -7,6 +7,7 @@
 //   emloc_map build --images DIR ... --workspace WS --out MAP   COLMAP SfM -> map (mapping_pipeline.h)
 //   emloc_map densify --map IN --workspace WS --out OUT   dense depth + ray-cast visibility
 //   emloc_map export MAP --ply OUT.ply          points + camera centres as ASCII PLY
+//   emloc_map simulate-sidechannels --map IN --out OUT   SIMULATED WiFi / magnetic fingerprints
 // Exit codes: 0 success, 1 runtime error (bad file, I/O), 2 usage error. Errors are one line on
 // `err`: "emloc_map: error: <message>".
 

@@ -14,3 +14,5 @@ emloc_add_test(simulation/simulate_test SOURCES simulate_test.cc
   LIBS emloc::simulation emloc::odometry emloc::sidechannel)
 # The calibration on the real ILC floor is tested through `emloc_eval simcal`
 # (components/eval/eval_simcal_test.cc).
+# emloc_map simulate-sidechannels (mapping/map_cli.cc).
+emloc_add_test(simulation/simulate_cli_test SOURCES simulate_cli_test.cc LIBS emloc::map_cli emloc::core LABELS unit)
