@@ -1,1 +1,225 @@
+// The sensor_sim component over real DDS (domain 41, in-process): every simulated stream
+// arrives with the counts of the trace the library simulates for the same inputs, marked
+// simulated; the real bundled corridor frames arrive as decodable JPEG with CameraInfo. Bad
+// configurations fail Configure with a clear message.
+
+#include <atomic>
+#include <chrono>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
 #include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+
+#include "components/core/map_io.h"
+#include "components/runtime/component.h"
+#include "components/runtime/dds.h"
+#include "components/runtime/qos.h"
+#include "components/runtime/registry.h"
+#include "components/runtime/topic_names.h"
+#include "components/runtime/topic_types.h"
+#include "components/simulation/simulate.h"
+#include "emloc.h"
+#include "geometry_msgs.h"
+#include "nav_msgs.h"
+#include "sensor_msgs.h"
+#include "tests/testing/test_env.h"
+
+namespace emloc::simulation {
+namespace {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+
+constexpr dds_domainid_t kDomain = 41;
+
+// 40 cameras along a corridor (metres), named like the bundled frames, one SIMPLE_RADIAL camera
+// of the bundled images' size.
+core::Map CorridorMap() {
+  core::Map map;
+  map.metadata.units = "m";
+  map.metadata.scale_source = core::ScaleSource::kGroundTruth;
+  core::Camera camera;
+  camera.camera_id = 1;
+  camera.model = core::CameraModelId::kSimpleRadial;
+  camera.width = 960;
+  camera.height = 540;
+  camera.params = {700.0, 480.0, 270.0, 0.01};
+  map.cameras.push_back(camera);
+  map.traces.push_back({});
+  map.models.push_back({});
+  Eigen::Matrix3d r;
+  r.col(0) = Eigen::Vector3d(0, -1, 0);
+  r.col(1) = Eigen::Vector3d(0, 0, -1);
+  r.col(2) = Eigen::Vector3d(1, 0, 0);
+  for (uint32_t i = 0; i < 40; ++i) {
+    core::Node n;
+    n.node_id = i;
+    n.frame_index = i;
+    n.camera_id = 1;
+    char name[32];
+    std::snprintf(name, sizeof(name), "frame%05u.jpg", i + 1);
+    n.image_name = name;
+    n.world_from_camera.rotation = Eigen::Quaterniond(r);
+    n.world_from_camera.translation = Eigen::Vector3d(0.4 * i, 0.05 * std::sin(0.3 * i), 1.2);
+    map.nodes.push_back(n);
+  }
+  return map;
+}
+
+struct Received {
+  std::mutex mutex;
+  size_t imu = 0, magnetic = 0, wifi = 0, odom = 0, images = 0, decoded = 0, camera_info = 0, ground_truth = 0;
+  size_t not_marked = 0;   // frame_id without "simulated"
+  size_t wifi_readings = 0;
+  double fx = 0.0;
+};
+
+bool Marked(const char* frame_id) { return frame_id != nullptr && std::string(frame_id).find("simulated") != std::string::npos; }
+
+std::unique_ptr<runtime::Component> MakeSim(const std::shared_ptr<runtime::Participant>& participant,
+                                            const std::string& yaml, std::atomic<bool>* done, std::string* error) {
+  runtime::ComponentContext context;
+  context.name = "sim";
+  context.type = "sensor_sim";
+  context.device_id = "dev";
+  context.participant = participant;
+  if (!runtime::Parameters::FromYamlText(yaml, "test.yaml", "sim", &context.parameters, error)) return nullptr;
+  context.request_shutdown = [done](const std::string&) { *done = true; };
+  return runtime::ComponentRegistry::Global().Create("sensor_sim", std::move(context), error);
+}
+
+TEST(SensorSimComponentTest, PublishesEverySimulatedStreamAndTheRealFrames) {
+  testing::TempDir dir;
+  const fs::path map_path = dir.path() / "corridor.emap";
+  std::string error;
+  const core::Map map = CorridorMap();
+  ASSERT_TRUE(core::WriteMap(map, map_path, &error)) << error;
+  const fs::path images = testing::SourceDir() / "data/sample/corridor_floor1";
+  ASSERT_TRUE(fs::exists(images / "frame00040.jpg"));
+
+  auto participant = std::make_shared<runtime::Participant>(kDomain);
+  const std::string prefix = "emloc_sim_test_" + std::to_string(::getpid());
+  Received got;
+  runtime::Reader<sensor_msgs_msg_dds__Imu_> imu(
+      *participant, runtime::RosTopicName(runtime::ImuTopic(prefix, "dev")), runtime::QosProfile::Sensor(runtime::kSensorDepth),
+      [&](const sensor_msgs_msg_dds__Imu_& m, const dds_sample_info_t&) {
+        std::lock_guard<std::mutex> lock(got.mutex);
+        ++got.imu;
+        got.not_marked += !Marked(m.header.frame_id);
+      });
+  runtime::Reader<sensor_msgs_msg_dds__MagneticField_> mag(
+      *participant, runtime::RosTopicName(runtime::MagneticTopic(prefix, "dev")), runtime::QosProfile::Sensor(runtime::kSensorDepth),
+      [&](const sensor_msgs_msg_dds__MagneticField_& m, const dds_sample_info_t&) {
+        std::lock_guard<std::mutex> lock(got.mutex);
+        ++got.magnetic;
+        got.not_marked += !Marked(m.header.frame_id);
+      });
+  runtime::Reader<emloc_msg_dds__WifiScan_> wifi(
+      *participant, runtime::RosTopicName(runtime::WifiTopic(prefix)), runtime::QosProfile::State(runtime::kWifiDepth),
+      [&](const emloc_msg_dds__WifiScan_& m, const dds_sample_info_t&) {
+        std::lock_guard<std::mutex> lock(got.mutex);
+        ++got.wifi;
+        got.wifi_readings += m.readings._length;
+        got.not_marked += !Marked(m.header.frame_id);
+      });
+  runtime::Reader<nav_msgs_msg_dds__Odometry_> odom(
+      *participant, runtime::RosTopicName(runtime::OdometryTopic(prefix, "dev")), runtime::QosProfile::State(runtime::kStateDepth),
+      [&](const nav_msgs_msg_dds__Odometry_& m, const dds_sample_info_t&) {
+        std::lock_guard<std::mutex> lock(got.mutex);
+        ++got.odom;
+        got.not_marked += !Marked(m.header.frame_id);
+      });
+  runtime::Reader<sensor_msgs_msg_dds__CompressedImage_> image(
+      *participant, runtime::RosTopicName(runtime::ImageTopic(prefix, "dev")), runtime::QosProfile::State(runtime::kImageDepth),
+      [&](const sensor_msgs_msg_dds__CompressedImage_& m, const dds_sample_info_t&) {
+        const std::vector<uint8_t> bytes(m.data._buffer, m.data._buffer + m.data._length);
+        const cv::Mat decoded = cv::imdecode(bytes, cv::IMREAD_COLOR);
+        std::lock_guard<std::mutex> lock(got.mutex);
+        ++got.images;
+        got.decoded += !decoded.empty() && decoded.cols == 960 && decoded.rows == 540 && std::string(m.format) == "jpeg";
+        got.not_marked += !Marked(m.header.frame_id);
+      });
+  runtime::Reader<sensor_msgs_msg_dds__CameraInfo_> info(
+      *participant, runtime::RosTopicName(runtime::CameraInfoTopic(prefix, "dev")), runtime::QosProfile::State(runtime::kStateDepth),
+      [&](const sensor_msgs_msg_dds__CameraInfo_& m, const dds_sample_info_t&) {
+        std::lock_guard<std::mutex> lock(got.mutex);
+        ++got.camera_info;
+        got.fx = m.k[0];
+        got.not_marked += !Marked(m.header.frame_id);
+      });
+  runtime::Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_> gt(
+      *participant, runtime::RosTopicName(runtime::GroundTruthTopic(prefix, "dev")), runtime::QosProfile::State(runtime::kStateDepth),
+      [&](const geometry_msgs_msg_dds__PoseWithCovarianceStamped_& m, const dds_sample_info_t&) {
+        std::lock_guard<std::mutex> lock(got.mutex);
+        ++got.ground_truth;
+        got.not_marked += !Marked(m.header.frame_id);
+      });
+
+  std::atomic<bool> done{false};
+  const std::string yaml = "map: " + map_path.string() + "\nkind: robot\nseed: 5\nspeed: 20.0\n"
+                           "walk_speed_mps: 1.0\nimage_dir: " + images.string() +
+                           "\nimages_every: 2\nimage_offset: 1\nstart_delay_ms: 200\nshutdown_when_done: true\n"
+                           "topic_prefix: " + prefix + "\n";
+  auto sim = MakeSim(participant, yaml, &done, &error);
+  ASSERT_TRUE(sim) << error;
+  ASSERT_TRUE(sim->Configure().ok());
+  ASSERT_TRUE(sim->Activate().ok());
+  const auto deadline = std::chrono::steady_clock::now() + 30s;
+  while (!done && std::chrono::steady_clock::now() < deadline) std::this_thread::sleep_for(20ms);
+  ASSERT_TRUE(done) << "sensor_sim did not finish";
+  std::this_thread::sleep_for(200ms);  // the last samples' callbacks
+  ASSERT_TRUE(sim->Deactivate().ok());
+
+  // The trace the library simulates for the same inputs.
+  TrajectoryOptions options;
+  options.walk_speed_mps = 1.0;
+  const auto trajectory = TrajectoryFromMap(map, options, &error);
+  ASSERT_TRUE(trajectory) << error;
+  const sensing::SensorTrace trace = SimulateTrace(*trajectory, SensorModel{}, 5, DeviceKind::kRobot);
+  std::lock_guard<std::mutex> lock(got.mutex);
+  EXPECT_EQ(got.imu, trace.imu.size());
+  EXPECT_EQ(got.magnetic, trace.magnetic.size());
+  EXPECT_EQ(got.wifi, trace.wifi.size());
+  EXPECT_EQ(got.odom, trace.odometry.size());
+  EXPECT_EQ(got.ground_truth, trace.waypoints.size());
+  EXPECT_EQ(got.images, 20u);  // frames 2, 4, ..., 40
+  EXPECT_EQ(got.decoded, 20u);
+  EXPECT_EQ(got.camera_info, 20u);
+  EXPECT_NEAR(got.fx, 700.0, 1e-9);
+  size_t readings = 0;
+  for (const auto& s : trace.wifi) readings += s.observations.size();
+  EXPECT_EQ(got.wifi_readings, readings);
+  EXPECT_GT(got.imu, 500u);
+  EXPECT_EQ(got.not_marked, 0u);
+}
+
+TEST(SensorSimComponentTest, BadConfigurationsFailWithAClearMessage) {
+  auto participant = std::make_shared<runtime::Participant>(kDomain);
+  std::atomic<bool> done{false};
+  std::string error;
+  struct Case {
+    std::string yaml, needle;
+  };
+  const std::vector<Case> cases = {
+      {"speed: 2.0\n", "exactly one of map and colmap_model"},
+      {"map: /nonexistent.emap\nkind: drone\n", "kind must be person or robot"},
+      {"map: /nonexistent.emap\nspeed: 0.0\n", "speed must be"},
+      {"map: /nonexistent.emap\nimages_every: 2\nimage_offset: 2\n", "image_offset"},
+      {"colmap_model: /nonexistent/model\nmetres_per_unit: -1.0\n", "metres_per_unit"},
+      {"map: /nonexistent.emap\n", "nonexistent.emap"},
+      {"colmap_model: /nonexistent/model\nmetres_per_unit: 1.0\n", "nonexistent"},
+  };
+  for (const Case& c : cases) {
+    auto sim = MakeSim(participant, c.yaml, &done, &error);
+    ASSERT_TRUE(sim) << error;
+    const runtime::Status status = sim->Configure();
+    EXPECT_FALSE(status.ok()) << c.yaml;
+    EXPECT_NE(status.message().find(c.needle), std::string::npos) << c.yaml << " -> " << status.message();
+  }
+}
+
+}  // namespace
+}  // namespace emloc::simulation
