@@ -25,6 +25,7 @@
 #include "components/runtime/stamp.h"
 #include "components/runtime/topic_types.h"
 #include "components/sensing/ilc_reader.h"
+#include "components/sensing/sensor_messages.h"
 #include "components/sensing/sensor_topics.h"
 #include "components/sensing/trace_player.h"
 #include "emloc.h"
@@ -169,63 +170,24 @@ class SensorReplay : public runtime::Component {
   }
 
   void PublishImu(const ImuSample& s) {
-    sensor_msgs_msg_dds__Imu_ msg{};
     const std::string frame = FrameId("imu");
-    msg.header.stamp = runtime::ToRosTime(s.stamp_ns);
-    msg.header.frame_id = const_cast<char*>(frame.c_str());
-    if (s.world_from_device) {
-      msg.orientation = {s.world_from_device->x(), s.world_from_device->y(),
-                         s.world_from_device->z(), s.world_from_device->w()};
-    } else {
-      msg.orientation = {0.0, 0.0, 0.0, 1.0};
-      msg.orientation_covariance[0] = -1.0;  // ROS 2: no orientation estimate
-    }
-    if (s.has_angular_velocity) {
-      msg.angular_velocity = {s.angular_velocity_radps.x(), s.angular_velocity_radps.y(),
-                              s.angular_velocity_radps.z()};
-    } else {
-      msg.angular_velocity_covariance[0] = -1.0;
-    }
-    msg.linear_acceleration = {s.linear_acceleration_mps2.x(), s.linear_acceleration_mps2.y(),
-                               s.linear_acceleration_mps2.z()};
-    imu_writer_->Write(msg);
+    imu_writer_->Write(ImuMessage(s, frame));
   }
 
   void PublishMagnetic(const MagneticSample& s) {
-    sensor_msgs_msg_dds__MagneticField_ msg{};
     const std::string frame = FrameId("magnetometer");
-    msg.header.stamp = runtime::ToRosTime(s.stamp_ns);
-    msg.header.frame_id = const_cast<char*>(frame.c_str());
-    const Eigen::Vector3d tesla = s.field_ut * 1e-6;  // ROS 2 carries tesla
-    msg.magnetic_field = {tesla.x(), tesla.y(), tesla.z()};
-    mag_writer_->Write(msg);
+    mag_writer_->Write(MagneticMessage(s, frame));
   }
 
   void PublishWifi(const WifiScan& scan) {
-    std::vector<emloc_msg_dds__WifiReading_> readings;
-    const size_t n = std::min<size_t>(scan.observations.size(), emloc_msg_dds__kMaxAccessPoints);
-    if (n < scan.observations.size()) {
-      LogWarn("scan with " + std::to_string(scan.observations.size()) + " APs truncated to " +
-              std::to_string(n));
-    }
-    readings.resize(n);
-    for (size_t i = 0; i < n; ++i) {
-      const WifiObservation& o = scan.observations[i];
-      emloc_msg_dds__WifiReading_& r = readings[i];
-      r.bssid = o.bssid;
-      runtime::CopyBounded(o.ssid, r.ssid);
-      r.rssi_dbm = o.rssi_dbm;
-      r.frequency_mhz = o.frequency_mhz;
-      r.last_seen_ns = o.last_seen_ns;
-    }
-    emloc_msg_dds__WifiScan_ msg{};
-    runtime::CopyBounded(device_id(), msg.device_id);
     const std::string frame = FrameId("wifi");
-    msg.header.stamp = runtime::ToRosTime(scan.stamp_ns);
-    msg.header.frame_id = const_cast<char*>(frame.c_str());
-    msg.readings._length = msg.readings._maximum = static_cast<uint32_t>(n);
-    msg.readings._buffer = readings.data();
-    msg.readings._release = false;
+    std::vector<emloc_msg_dds__WifiReading_> readings;
+    bool truncated = false;
+    const emloc_msg_dds__WifiScan_ msg = WifiMessage(scan, device_id(), frame, &readings, &truncated);
+    if (truncated) {
+      LogWarn("scan with " + std::to_string(scan.observations.size()) + " APs truncated to " +
+              std::to_string(readings.size()));
+    }
     wifi_writer_->Write(msg);
   }
 

@@ -50,6 +50,9 @@ struct ImageRef {
 };
 
 struct Waypoint {
+  Waypoint() = default;
+  Waypoint(int64_t stamp, const Eigen::Vector2d& position, std::optional<double> heading = std::nullopt)
+      : stamp_ns(stamp), position_m(position), heading_rad(heading) {}
   int64_t stamp_ns = 0;
   Eigen::Vector2d position_m = Eigen::Vector2d::Zero();  // ground truth, floor metres
   // Ground-truth heading (rad, counter-clockwise from the floor's +x) when known (simulated

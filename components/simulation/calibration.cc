@@ -78,7 +78,8 @@ bool CalibrateSensorModel(const std::vector<sensing::SensorTrace>& traces, const
   for (const sensing::SensorTrace& t : traces) {
     std::vector<sensing::WifiScan> scans = t.wifi;
     std::sort(scans.begin(), scans.end(), [](const auto& a, const auto& b) { return a.stamp_ns < b.stamp_ns; });
-    std::optional<Eigen::Vector2d> prev_pos;
+    bool have_prev = false;
+    Eigen::Vector2d prev_pos = Eigen::Vector2d::Zero();
     std::unordered_map<uint64_t, std::pair<double, int64_t>> prev_fresh;  // bssid -> (rssi, last_seen)
     for (size_t i = 0; i < scans.size(); ++i) {
       const sensing::WifiScan& scan = scans[i];
@@ -93,7 +94,7 @@ bool CalibrateSensorModel(const std::vector<sensing::SensorTrace>& traces, const
         if (pos) per_ap[o.bssid].push_back({*pos, o.rssi_dbm});
       }
       aps_per_scan.push_back(static_cast<double>(fresh.size()));
-      if (pos && prev_pos && (*pos - *prev_pos).norm() <= options.static_radius_m) {
+      if (pos && have_prev && (*pos - prev_pos).norm() <= options.static_radius_m) {
         for (const auto& [bssid, value] : fresh) {
           auto it = prev_fresh.find(bssid);
           // A repeated last_seen is the same measurement cached twice, not a new one.
@@ -101,7 +102,8 @@ bool CalibrateSensorModel(const std::vector<sensing::SensorTrace>& traces, const
           noise_diffs.push_back(value.first - it->second.first);
         }
       }
-      prev_pos = pos;
+      have_prev = pos.has_value();
+      if (pos) prev_pos = *pos;
       prev_fresh = std::move(fresh);
     }
   }

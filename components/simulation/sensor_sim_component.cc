@@ -19,6 +19,9 @@
 //   image_dir            folder of the trajectory's images (optional: no images without it)
 //   images_every         publish every N-th frame of the trajectory (default 1)
 //   image_offset         start at frame index image_offset of the N (default 0)
+//   max_poses            use only the first N poses of the trajectory (default 0: all), e.g.
+//                        the bundled 40 corridor frames along the 500-frame reference model;
+//                        frames whose image file is missing are skipped with one warning
 //   ground_truth         publish ground truth (default true)
 //   topic_prefix         default "emloc" (components/runtime/topic_names.h)
 //   start_delay_ms       wait before the first sample so subscribers can match (default 500)
@@ -42,6 +45,7 @@
 #include "components/runtime/stamp.h"
 #include "components/runtime/topic_names.h"
 #include "components/runtime/topic_types.h"
+#include "components/sensing/sensor_messages.h"
 #include "components/simulation/simulate.h"
 #include "emloc.h"
 #include "geometry_msgs.h"
@@ -65,6 +69,7 @@ struct SensorSimOptions {
   std::string image_dir;               // images of the trajectory (optional)
   int64_t images_every = 1;            // every N-th frame
   int64_t image_offset = 0;            // first frame index (mod images_every)
+  int64_t max_poses = 0;               // first N poses only (0: all)
   bool ground_truth = true;            // publish ground truth
   std::string topic_prefix = runtime::kDefaultTopicPrefix;  // ROS 2 namespace
   int64_t start_delay_ms = 500;        // time for subscribers to match first
@@ -89,6 +94,10 @@ struct SensorSimOptions {
     }
     if (images_every < 1 || image_offset < 0 || image_offset >= images_every) {
       *error = "images_every must be >= 1 and image_offset in [0, images_every)";
+      return false;
+    }
+    if (max_poses < 0) {
+      *error = "max_poses must be >= 0";
       return false;
     }
     if (start_delay_ms < 0 || start_delay_ms > 60000) {
@@ -158,6 +167,7 @@ class SensorSim : public runtime::Component {
     p.Get("image_dir", &options_.image_dir);
     p.Get("images_every", &options_.images_every);
     p.Get("image_offset", &options_.image_offset);
+    p.Get("max_poses", &options_.max_poses);
     p.Get("ground_truth", &options_.ground_truth);
     p.Get("topic_prefix", &options_.topic_prefix);
     p.Get("start_delay_ms", &options_.start_delay_ms);
@@ -180,6 +190,11 @@ class SensorSim : public runtime::Component {
       trajectory = TrajectoryFromColmapModel(Resolve(options_.colmap_model), topts, &error);
     }
     if (!trajectory) return Status::Error("sensor_sim '" + name() + "': " + error);
+    if (options_.max_poses > 0 && static_cast<size_t>(options_.max_poses) < trajectory->poses().size()) {
+      std::vector<TrajectoryPose> first(trajectory->poses().begin(), trajectory->poses().begin() + options_.max_poses);
+      trajectory.emplace(std::move(first), trajectory->frame(), trajectory->source(), trajectory->scale_note(),
+                         trajectory->cameras());
+    }
     LogInfo("SIMULATED " + options_.kind + " along " + trajectory->source() + ": " +
             std::to_string(trajectory->poses().size()) + " poses, " + Fixed(trajectory->LengthM()) + " m, " +
             Fixed(trajectory->DurationS()) + " s; scale: " + trajectory->scale_note());
@@ -192,18 +207,22 @@ class SensorSim : public runtime::Component {
       std::error_code ec;
       if (!fs::is_directory(image_dir_, ec)) return Status::Error("sensor_sim '" + name() + "': image_dir " + image_dir_.string() + " is not a folder");
       // trace_.images are the trajectory's framed poses, in order, with their stamps.
-      size_t frame = 0;
+      size_t frame = 0, missing = 0;
       for (const TrajectoryPose& pose : trajectory->poses()) {
         if (pose.image_name.empty()) continue;
         const sensing::ImageRef& ref = trace_.images[frame];
         if (static_cast<int64_t>(frame++ % options_.images_every) != options_.image_offset) continue;
         if (!fs::exists(image_dir_ / pose.image_name, ec)) {
-          return Status::Error("sensor_sim '" + name() + "': image " + (image_dir_ / pose.image_name).string() +
-                               " not found");
+          ++missing;
+          continue;
         }
         image_camera_.push_back(pose.camera_id);
         published_images_.push_back(ref);
       }
+      if (published_images_.empty()) {
+        return Status::Error("sensor_sim '" + name() + "': none of the trajectory's images is in " + image_dir_.string());
+      }
+      if (missing > 0) LogWarn(std::to_string(missing) + " frames without an image file in " + image_dir_.string() + " skipped");
     }
     BuildEvents();
     CreateWriters();
@@ -315,48 +334,20 @@ class SensorSim : public runtime::Component {
   }
 
   void PublishImu(const sensing::ImuSample& s) {
-    sensor_msgs_msg_dds__Imu_ msg{};
     const std::string frame = FrameId("imu");
-    msg.header.stamp = runtime::ToRosTime(s.stamp_ns);
-    msg.header.frame_id = const_cast<char*>(frame.c_str());
-    const Eigen::Quaterniond q = s.world_from_device.value_or(Eigen::Quaterniond::Identity());
-    msg.orientation = {q.x(), q.y(), q.z(), q.w()};
-    if (!s.world_from_device) msg.orientation_covariance[0] = -1.0;
-    msg.angular_velocity = {s.angular_velocity_radps.x(), s.angular_velocity_radps.y(), s.angular_velocity_radps.z()};
-    msg.linear_acceleration = {s.linear_acceleration_mps2.x(), s.linear_acceleration_mps2.y(), s.linear_acceleration_mps2.z()};
-    imu_writer_->Write(msg);
+    imu_writer_->Write(sensing::ImuMessage(s, frame));
   }
 
   void PublishMagnetic(const sensing::MagneticSample& s) {
-    sensor_msgs_msg_dds__MagneticField_ msg{};
     const std::string frame = FrameId("magnetometer");
-    msg.header.stamp = runtime::ToRosTime(s.stamp_ns);
-    msg.header.frame_id = const_cast<char*>(frame.c_str());
-    const Eigen::Vector3d tesla = s.field_ut * 1e-6;
-    msg.magnetic_field = {tesla.x(), tesla.y(), tesla.z()};
-    mag_writer_->Write(msg);
+    mag_writer_->Write(sensing::MagneticMessage(s, frame));
   }
 
   void PublishWifi(const sensing::WifiScan& scan) {
-    const size_t n = std::min<size_t>(scan.observations.size(), emloc_msg_dds__kMaxAccessPoints);
-    std::vector<emloc_msg_dds__WifiReading_> readings(n);
-    for (size_t i = 0; i < n; ++i) {
-      const sensing::WifiObservation& o = scan.observations[i];
-      readings[i].bssid = o.bssid;
-      runtime::CopyBounded(o.ssid, readings[i].ssid);
-      readings[i].rssi_dbm = o.rssi_dbm;
-      readings[i].frequency_mhz = o.frequency_mhz;
-      readings[i].last_seen_ns = o.last_seen_ns;
-    }
-    emloc_msg_dds__WifiScan_ msg{};
-    runtime::CopyBounded(device_id(), msg.device_id);
     const std::string frame = FrameId("wifi");
-    msg.header.stamp = runtime::ToRosTime(scan.stamp_ns);
-    msg.header.frame_id = const_cast<char*>(frame.c_str());
-    msg.readings._length = msg.readings._maximum = static_cast<uint32_t>(n);
-    msg.readings._buffer = readings.data();
-    msg.readings._release = false;
-    wifi_writer_->Write(msg);
+    std::vector<emloc_msg_dds__WifiReading_> readings;
+    bool truncated = false;
+    wifi_writer_->Write(sensing::WifiMessage(scan, device_id(), frame, &readings, &truncated));
   }
 
   void PublishOdometry(const sensing::OdometrySample& s) {

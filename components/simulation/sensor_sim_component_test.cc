@@ -21,6 +21,7 @@
 #include "components/runtime/topic_names.h"
 #include "components/runtime/topic_types.h"
 #include "components/simulation/simulate.h"
+#include "components/simulation/test_maps.h"
 #include "emloc.h"
 #include "geometry_msgs.h"
 #include "nav_msgs.h"
@@ -35,37 +36,15 @@ using namespace std::chrono_literals;
 
 constexpr dds_domainid_t kDomain = 41;
 
-// 40 cameras along a corridor (metres), named like the bundled frames, one SIMPLE_RADIAL camera
-// of the bundled images' size.
+// 40 cameras 0.4 m apart along a corridor, named like the bundled frames (frame00001.jpg ...),
+// with one SIMPLE_RADIAL camera of the bundled images' size.
 core::Map CorridorMap() {
-  core::Map map;
-  map.metadata.units = "m";
-  map.metadata.scale_source = core::ScaleSource::kGroundTruth;
-  core::Camera camera;
-  camera.camera_id = 1;
+  core::Map map = testing_maps::StraightWalkMap(40, 0.4, "m", 1.2);
+  core::Camera& camera = map.cameras[0];
   camera.model = core::CameraModelId::kSimpleRadial;
   camera.width = 960;
   camera.height = 540;
   camera.params = {700.0, 480.0, 270.0, 0.01};
-  map.cameras.push_back(camera);
-  map.traces.push_back({});
-  map.models.push_back({});
-  Eigen::Matrix3d r;
-  r.col(0) = Eigen::Vector3d(0, -1, 0);
-  r.col(1) = Eigen::Vector3d(0, 0, -1);
-  r.col(2) = Eigen::Vector3d(1, 0, 0);
-  for (uint32_t i = 0; i < 40; ++i) {
-    core::Node n;
-    n.node_id = i;
-    n.frame_index = i;
-    n.camera_id = 1;
-    char name[32];
-    std::snprintf(name, sizeof(name), "frame%05u.jpg", i + 1);
-    n.image_name = name;
-    n.world_from_camera.rotation = Eigen::Quaterniond(r);
-    n.world_from_camera.translation = Eigen::Vector3d(0.4 * i, 0.05 * std::sin(0.3 * i), 1.2);
-    map.nodes.push_back(n);
-  }
   return map;
 }
 
@@ -196,6 +175,44 @@ TEST(SensorSimComponentTest, PublishesEverySimulatedStreamAndTheRealFrames) {
   EXPECT_EQ(got.not_marked, 0u);
 }
 
+// The real corridor reference model (COLMAP, 500 frames, arbitrary scale) cut to the 40 frames
+// bundled with the project: a person walking it, its real frames published.
+TEST(SensorSimComponentTest, WalksTheRealCorridorReferenceWithTheBundledFrames) {
+  EMLOC_REQUIRE_SHARED_DATA("corridor/floor1_reference/sparse");
+  auto participant = std::make_shared<runtime::Participant>(kDomain);
+  const std::string prefix = "emloc_sim_ref_" + std::to_string(::getpid());
+  std::atomic<size_t> images{0}, decoded{0}, imu{0};
+  runtime::Reader<sensor_msgs_msg_dds__CompressedImage_> image(
+      *participant, runtime::RosTopicName(runtime::ImageTopic(prefix, "dev")), runtime::QosProfile::State(runtime::kImageDepth),
+      [&](const sensor_msgs_msg_dds__CompressedImage_& m, const dds_sample_info_t&) {
+        const std::vector<uint8_t> bytes(m.data._buffer, m.data._buffer + m.data._length);
+        ++images;
+        decoded += !cv::imdecode(bytes, cv::IMREAD_GRAYSCALE).empty();
+      });
+  runtime::Reader<sensor_msgs_msg_dds__Imu_> imu_reader(
+      *participant, runtime::RosTopicName(runtime::ImuTopic(prefix, "dev")), runtime::QosProfile::Sensor(runtime::kSensorDepth),
+      [&](const sensor_msgs_msg_dds__Imu_&, const dds_sample_info_t&) { ++imu; });
+  std::atomic<bool> done{false};
+  std::string error;
+  const std::string yaml = "colmap_model: " + (testing::SharedDataDir() / "corridor/floor1_reference/sparse").string() +
+                           "\nmetres_per_unit: 1.0\nmax_poses: 40\nspeed: 50.0\nstart_delay_ms: 100\n"
+                           "shutdown_when_done: true\nground_truth: false\nimage_dir: " +
+                           (testing::SourceDir() / "data/sample/corridor_floor1").string() + "\ntopic_prefix: " + prefix + "\n";
+  auto sim = MakeSim(participant, yaml, &done, &error);
+  ASSERT_TRUE(sim) << error;
+  const runtime::Status configured = sim->Configure();
+  ASSERT_TRUE(configured.ok()) << configured.message();
+  ASSERT_TRUE(sim->Activate().ok());
+  const auto deadline = std::chrono::steady_clock::now() + 30s;
+  while (!done && std::chrono::steady_clock::now() < deadline) std::this_thread::sleep_for(20ms);
+  ASSERT_TRUE(done);
+  std::this_thread::sleep_for(200ms);
+  ASSERT_TRUE(sim->Deactivate().ok());
+  EXPECT_EQ(images.load(), 40u);
+  EXPECT_EQ(decoded.load(), 40u);
+  EXPECT_GT(imu.load(), 10u);
+}
+
 TEST(SensorSimComponentTest, BadConfigurationsFailWithAClearMessage) {
   auto participant = std::make_shared<runtime::Participant>(kDomain);
   std::atomic<bool> done{false};
@@ -211,6 +228,7 @@ TEST(SensorSimComponentTest, BadConfigurationsFailWithAClearMessage) {
       {"colmap_model: /nonexistent/model\nmetres_per_unit: -1.0\n", "metres_per_unit"},
       {"map: /nonexistent.emap\n", "nonexistent.emap"},
       {"colmap_model: /nonexistent/model\nmetres_per_unit: 1.0\n", "nonexistent"},
+      {"map: /nonexistent.emap\nmax_poses: -1\n", "max_poses"},
   };
   for (const Case& c : cases) {
     auto sim = MakeSim(participant, c.yaml, &done, &error);

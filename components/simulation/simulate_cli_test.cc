@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 
 #include "components/core/map_io.h"
+#include "components/simulation/test_maps.h"
 #include "mapping/map_cli.h"
 #include "tests/testing/test_env.h"
 
@@ -31,28 +32,8 @@ Result RunCli(std::vector<std::string> args) {
   return {code, out.str(), err.str()};
 }
 
-// 30 cameras 0.2 units apart along world +X, looking along the walk (COLMAP: y down).
-core::Map SfmMap() {
-  core::Map map;
-  map.metadata.units = "unknown";
-  map.cameras.push_back(core::Camera::Create(1, core::CameraModelId::kPinhole, 500.0, 640, 480));
-  map.traces.push_back({});
-  map.models.push_back({});
-  Eigen::Matrix3d r;
-  r.col(0) = Eigen::Vector3d(0, -1, 0);
-  r.col(1) = Eigen::Vector3d(0, 0, -1);
-  r.col(2) = Eigen::Vector3d(1, 0, 0);
-  for (uint32_t i = 0; i < 30; ++i) {
-    core::Node n;
-    n.node_id = i;
-    n.frame_index = i;
-    n.camera_id = 1;
-    n.world_from_camera.rotation = Eigen::Quaterniond(r);
-    n.world_from_camera.translation = Eigen::Vector3d(0.2 * i, 0.0, 0.0);
-    map.nodes.push_back(n);
-  }
-  return map;
-}
+// 30 cameras 0.2 units apart along world +X, looking along the walk.
+core::Map SfmMap() { return testing_maps::StraightWalkMap(30, 0.2, "unknown"); }
 
 TEST(SimulateSidechannelsCliTest, AttachesSimulatedFingerprintsWithAGivenScale) {
   testing::TempDir dir;

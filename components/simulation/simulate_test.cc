@@ -12,6 +12,7 @@
 #include "components/sidechannel/magnetic.h"
 #include "components/sidechannel/wifi.h"
 #include "components/simulation/simulate.h"
+#include "components/simulation/test_maps.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::simulation {
@@ -91,30 +92,15 @@ TEST(SimulateTest, BadModelIsRejected) {
   EXPECT_EQ(DeviceKindFromName("robot"), DeviceKind::kRobot);
 }
 
-// A map whose nodes are camera poses along an L-shaped walk (metres), looking along the walk.
+// A map whose nodes are every second pose of a walk (metres), cameras looking along the walk.
 core::Map WalkMap(const Trajectory& walk) {
-  core::Map map;
-  map.metadata.units = "m";
-  map.metadata.scale_source = core::ScaleSource::kGroundTruth;
-  map.cameras.push_back(core::Camera::Create(1, core::CameraModelId::kPinhole, 500.0, 640, 480));
-  map.traces.push_back({});
-  map.models.push_back({});
+  std::vector<Eigen::Vector3d> centres;
+  std::vector<double> headings;
   for (size_t i = 0; i < walk.poses().size(); i += 2) {
-    const TrajectoryPose& p = walk.poses()[i];
-    const double c = std::cos(p.heading_rad), s = std::sin(p.heading_rad);
-    Eigen::Matrix3d r;  // COLMAP camera: x right, y down, z forward
-    r.col(0) = Eigen::Vector3d(s, -c, 0);
-    r.col(1) = Eigen::Vector3d(0, 0, -1);
-    r.col(2) = Eigen::Vector3d(c, s, 0);
-    core::Node n;
-    n.node_id = static_cast<uint32_t>(map.nodes.size());
-    n.frame_index = n.node_id;
-    n.camera_id = 1;
-    n.world_from_camera.rotation = Eigen::Quaterniond(r);
-    n.world_from_camera.translation = Eigen::Vector3d(p.position_m.x(), p.position_m.y(), 1.4);
-    map.nodes.push_back(n);
+    centres.emplace_back(walk.poses()[i].position_m.x(), walk.poses()[i].position_m.y(), 1.4);
+    headings.push_back(walk.poses()[i].heading_rad);
   }
-  return map;
+  return testing_maps::CameraWalkMap(centres, headings, "m");
 }
 
 sidechannel::WifiFingerprint FromMap(const core::Fingerprint& fp) {

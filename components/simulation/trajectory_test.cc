@@ -8,36 +8,15 @@
 #include <gtest/gtest.h>
 
 #include "components/core/synthetic_map.h"
+#include "components/simulation/test_maps.h"
 #include "components/simulation/trajectory.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::simulation {
 namespace {
 
-// A map of cameras walking along the world's +X with COLMAP cameras (y down) looking along +X;
-// world units are `scale` per metre.
 core::Map StraightMap(int nodes, double spacing_units, const std::string& units) {
-  core::Map map;
-  map.metadata.units = units;
-  map.cameras.push_back(core::Camera::Create(1, core::CameraModelId::kPinhole, 500.0, 640, 480));
-  map.traces.push_back({});
-  map.models.push_back({});
-  // Camera axes in world: x_cam = -Y_w, y_cam = -Z_w (down), z_cam = +X_w (forward).
-  Eigen::Matrix3d r;
-  r.col(0) = Eigen::Vector3d(0, -1, 0);
-  r.col(1) = Eigen::Vector3d(0, 0, -1);
-  r.col(2) = Eigen::Vector3d(1, 0, 0);
-  for (int i = 0; i < nodes; ++i) {
-    core::Node n;
-    n.node_id = static_cast<uint32_t>(i);
-    n.frame_index = static_cast<uint32_t>(i);
-    n.camera_id = 1;
-    n.image_name = "frame" + std::to_string(1000 + i) + ".jpg";
-    n.world_from_camera.rotation = Eigen::Quaterniond(r);
-    n.world_from_camera.translation = Eigen::Vector3d(i * spacing_units, 0.01 * std::sin(i), 1.5);
-    map.nodes.push_back(n);
-  }
-  return map;
+  return testing_maps::StraightWalkMap(nodes, spacing_units, units);
 }
 
 TEST(TrajectoryTest, FromPointsHasLengthTimesAndHeading) {
@@ -63,7 +42,7 @@ TEST(TrajectoryTest, FromMapInMetresAndWithAGivenScale) {
   EXPECT_NE(t->scale_note().find("metres"), std::string::npos);
   // Camera looks along the walk: heading equals the direction of travel (+x of the floor frame).
   for (const auto& p : t->poses()) EXPECT_NEAR(std::cos(p.heading_rad), 1.0, 1e-3);
-  EXPECT_EQ(t->poses()[3].image_name, "frame1003.jpg");
+  EXPECT_EQ(t->poses()[3].image_name, "frame00004.jpg");
 
   // Arbitrary units: metres_per_unit is required, then scales the path.
   const core::Map sfm = StraightMap(21, 0.1, "unknown");
