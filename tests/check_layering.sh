@@ -22,6 +22,8 @@ dds_free=(
   "$BIN/tests/odometry_pdr_test"
   "$BIN/tests/eval_eval_ranking_test"
   "$BIN/tests/localizer_localizer_test"
+  "$BIN/tests/simulation_simulate_test"
+  "$BIN/tests/simulation_simulate_cli_test"
   "$BIN/emloc_localizer_benchmark"
   "$BIN/emloc_map"
   "$BIN/emloc_eval"
