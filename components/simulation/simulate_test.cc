@@ -2,6 +2,7 @@
 // agree with a simulated query walk over the same place, robots get drifting odometry.
 
 #include <cmath>
+#include <iostream>
 #include <string>
 #include <vector>
 
@@ -42,6 +43,8 @@ TEST(SimulateTest, PdrRecoversDistanceAndHeadingOfASimulatedWalk) {
     distance += s.length_m;
     (s.event.stamp_ns < corner_ns ? first_leg : second_leg) += s.displacement_map_m;
   }
+  std::cout << "PDR on the simulated walk: " << steps.size() << " steps, " << distance << " m of " << walk.LengthM()
+            << " m\n";
   EXPECT_NEAR(distance, walk.LengthM(), 0.1 * walk.LengthM());
   EXPECT_NEAR(std::atan2(first_leg.y(), first_leg.x()), 0.0, 0.1);
   EXPECT_NEAR(std::atan2(second_leg.y(), second_leg.x()), M_PI / 2, 0.15);
@@ -157,6 +160,7 @@ TEST(SimulateTest, MapFingerprintsMatchAQueryWalkOverTheSamePlace) {
       if (right > sidechannel::WifiLikelihood(q, nodes[i], likelihood)) ++wins;
     }
   }
+  std::cout << "WiFi: right node beats far nodes in " << wins << " of " << trials << " comparisons\n";
   ASSERT_GT(trials, 100);
   EXPECT_GT(static_cast<double>(wins) / trials, 0.95) << wins << "/" << trials;
 
@@ -179,6 +183,7 @@ TEST(SimulateTest, MapFingerprintsMatchAQueryWalkOverTheSamePlace) {
       if (d_own < sidechannel::BandedDtw(q, other, 3)) ++mag_wins;
     }
   }
+  std::cout << "magnetic: own node beats far nodes in " << mag_wins << " of " << mag_trials << " comparisons\n";
   ASSERT_GT(mag_trials, 50);
   EXPECT_GT(static_cast<double>(mag_wins) / mag_trials, 0.8) << mag_wins << "/" << mag_trials;
 }
