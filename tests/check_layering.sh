@@ -24,6 +24,8 @@ dds_free=(
   "$BIN/tests/localizer_localizer_test"
   "$BIN/tests/localizer_online_localizer_test"
   "$BIN/tests/server_match_service_test"
+  "$BIN/tests/simulation_simulate_test"
+  "$BIN/tests/simulation_simulate_cli_test"
   "$BIN/emloc_localizer_benchmark"
   "$BIN/emloc_map"
   "$BIN/emloc_eval"
