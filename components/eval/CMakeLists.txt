@@ -47,3 +47,12 @@ endif()
 target_sources(emloc_eval_cli PRIVATE eval_mapping.cc)
 target_link_libraries(emloc_eval_cli PRIVATE emloc::mapping)
 emloc_add_test(eval/eval_mapping_test SOURCES eval_mapping_test.cc LIBS emloc::eval_cli emloc::core)
+
+# policy: the paper's experiment (efficiency table, timing, CDFs) on a scenario; scale: time and
+# memory vs map size. Scenario (b) is the synthetic building (issue 8; SIMULATED).
+target_sources(emloc_eval_cli PRIVATE eval_policy.cc eval_scale.cc synthetic_building.cc)
+target_link_libraries(emloc_eval_cli PRIVATE emloc::localizer emloc::matcher)
+emloc_add_test(eval/eval_policy_test SOURCES eval_policy_test.cc LIBS emloc::eval_cli emloc::localizer emloc::matcher)
+if(TARGET eval_eval_policy_test)
+  add_dependencies(eval_eval_policy_test emloc_eval)
+endif()

@@ -13,6 +13,8 @@ int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
+int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
+int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 
 const std::vector<EvalCommand>& EvalCommands() {
   static const std::vector<EvalCommand> commands = {
@@ -22,6 +24,8 @@ const std::vector<EvalCommand>& EvalCommands() {
       {"colocation", "co-location links across mapping paths, verified by the robust pose graph", RunColocationEval},
       {"sidechannel", "replay test paths through PDR + the EM-LOC filter; score vs A2, A3", RunSidechannelEval},
       {"visual", "pose matcher on real images: k = 1, exhaustive, negatives, vs COLMAP", RunVisualEval},
+      {"policy", "the paper's experiment: EM-LOC vs A1/A2/A3/exhaustive at k = 1/5/10 (synthetic building)", RunPolicyEval},
+      {"scale", "time per frame and memory vs map size, EM-LOC (lazy) vs exhaustive (synthetic)", RunScaleEval},
   };
   return commands;
 }

@@ -1,0 +1,215 @@
+// Tests of the synthetic building (scenario (b), SIMULATED), `emloc_eval policy` and
+// `emloc_eval scale`.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <regex>
+#include <sstream>
+
+#include "components/core/map_io.h"
+#include "components/eval/eval_cli.h"
+#include "components/eval/synthetic_building.h"
+#include "components/matcher/node_matcher.h"
+#include "components/matcher/pose_estimator.h"
+#include "tests/testing/child_process.h"
+#include "tests/testing/test_env.h"
+
+namespace emloc::eval {
+namespace {
+
+namespace fs = std::filesystem;
+
+int RunEval(const std::string& command, const std::vector<std::string>& args, std::string* out, std::string* err) {
+  std::ostringstream o, e;
+  int rc = -1;
+  for (const EvalCommand& c : EvalCommands()) {
+    if (std::string(c.name) == command) rc = c.run(args, o, e);
+  }
+  *out = o.str();
+  *err = e.str();
+  return rc;
+}
+
+// Keypoints of `node`'s own points as its camera sees them (exact projections, no noise).
+matcher::QueryFeatures ViewOf(const SyntheticBuilding& b, uint32_t node) {
+  const core::Node n = b.MakeNode(node);
+  const core::Camera camera = SyntheticBuilding::Camera();
+  const core::Rigid3d camera_from_world = n.world_from_camera.Inverse();
+  matcher::QueryFeatures q;
+  q.image_width = 640;
+  q.image_height = 480;
+  q.descriptors = cv::Mat(int(n.visible_point_ids.size()), 128, CV_8U);
+  for (size_t i = 0; i < n.visible_point_ids.size(); ++i) {
+    const core::Point p = b.MakePoint(n.visible_point_ids[i]);
+    q.keypoints.push_back(*camera.ImgFromCam(camera_from_world * p.point_in_world));
+    std::copy(p.descriptor.begin(), p.descriptor.end(), q.descriptors.ptr<uint8_t>(int(i)));
+  }
+  return q;
+}
+
+TEST(SyntheticBuildingTest, IsDeterministicPerSeed) {
+  SyntheticBuildingOptions o;
+  o.num_nodes = 300;
+  const SyntheticBuilding a(o), b(o);
+  o.seed = 2;
+  const SyntheticBuilding c(o);
+  EXPECT_EQ(a.MakePoint(1234), b.MakePoint(1234));
+  EXPECT_EQ(a.MakeNode(77), b.MakeNode(77));
+  EXPECT_EQ(a.MakeFingerprint(77), b.MakeFingerprint(77));
+  EXPECT_NE(a.MakePoint(1234).descriptor, c.MakePoint(1234).descriptor);
+  QueryWalkOptions w;
+  w.num_frames = 20;
+  const auto wa = a.MakeWalk(w), wb = b.MakeWalk(w);
+  ASSERT_EQ(wa.size(), 20u);
+  ASSERT_EQ(wb.size(), 20u);
+  for (size_t f = 0; f < wa.size(); ++f) {
+    EXPECT_EQ(wa[f].features.keypoints, wb[f].features.keypoints);
+    EXPECT_EQ(cv::norm(wa[f].features.descriptors, wb[f].features.descriptors, cv::NORM_L1), 0.0);
+    EXPECT_EQ(wa[f].world_from_camera, wb[f].world_from_camera);
+  }
+  // The streamed map equals the in-memory one.
+  testing::TempDir tmp;
+  std::string error;
+  o.seed = 1;
+  o.num_nodes = 60;
+  const SyntheticBuilding small(o);
+  ASSERT_TRUE(WriteBuildingMap(small, tmp.path() / "m.emloc", &error)) << error;
+  const auto read = core::ReadMap(tmp.path() / "m.emloc", &error);
+  ASSERT_TRUE(read) << error;
+  EXPECT_TRUE(*read == small.MakeMap());
+  std::string why;
+  EXPECT_TRUE(read->Validate(&why)) << why;
+}
+
+TEST(SyntheticBuildingTest, LookAlikeNodeMatchesWithManyInliersAtTheWrongPlace) {
+  SyntheticBuildingOptions o;
+  o.num_nodes = 2000;
+  const SyntheticBuilding b(o);
+  // Two corridor nodes of different sections with the same look and the same slot.
+  uint32_t first = 0, twin = 0;
+  for (uint32_t n = 0; n < b.NumNodes() && twin == 0; ++n) {
+    if (b.LookOf(n) < 0 || n % 12 != 2) continue;
+    for (uint32_t m = n + 12; m < b.NumNodes(); m += 12) {
+      if (b.LookOf(m) == b.LookOf(n) && (b.PlanarPosition(m) - b.PlanarPosition(n)).norm() > 20.0) {
+        first = n, twin = m;
+        break;
+      }
+    }
+  }
+  ASSERT_GT(twin, 0u);
+  const core::Map map = b.MakeMap();
+  matcher::NodeMatcher matcher(map, matcher::NodeMatcherOptions{});
+  const matcher::QueryFeatures query = ViewOf(b, first);
+  const matcher::PoseEstimatorOptions pnp;
+  const auto right = matcher::EstimatePose(matcher.Match(query, {first}), SyntheticBuilding::Camera(), pnp);
+  const auto wrong = matcher::EstimatePose(matcher.Match(query, {twin}), SyntheticBuilding::Camera(), pnp);
+  const Eigen::Vector3d truth = map.nodes[first].world_from_camera.translation;
+  ASSERT_TRUE(right.success);
+  EXPECT_LT((right.world_from_camera.translation - truth).norm(), 0.05);
+  ASSERT_TRUE(wrong.success) << wrong.failure;
+  EXPECT_GE(wrong.num_inliers, 30);  // most of the shared 75 % of 64 points
+  EXPECT_GT((wrong.world_from_camera.translation - truth).norm(), 20.0);
+  // The pose is the twin's place: the camera "is" at the look-alike node.
+  EXPECT_LT((wrong.world_from_camera.translation - map.nodes[twin].world_from_camera.translation).norm(), 0.05);
+  EXPECT_GT(right.num_inliers, wrong.num_inliers);  // the unique points only match at home
+}
+
+TEST(EvalPolicyTest, WritesJsonReportAndPlotsForATinyBuilding) {
+  testing::TempDir tmp;
+  const fs::path json = tmp.path() / "policy.json", out_dir = tmp.path() / "report";
+  std::string out, err;
+  ASSERT_EQ(RunEval("policy", {"--synthetic", "100", "--frames", "10", "--particles", "200", "--out", out_dir.string(),
+                           "--json", json.string()},
+                &out, &err),
+            0)
+      << err;
+  EXPECT_NE(err.find("policy: exhaustive frame 10/10"), std::string::npos) << err;
+  const std::string j = testing::ReadFile(json);
+  EXPECT_NE(j.find("\"simulated\": true"), std::string::npos);
+  for (const std::string key : {"efficiency", "ms_per_frame", "correct_rate", "attempts"}) {
+    const std::regex shape("\"" + key +
+                           "\": \\{\"emloc\": \\{\"1\": [^,]+, \"5\": [^,]+, \"10\": [^}]+\\}, \"A1\": \\{\"1\": [^}]+\\}, "
+                           "\"A2\": \\{[^}]+\\}, \"A3\": \\{[^}]+\\}, \"exhaustive\": \\{\"1\": [^}]+\\}\\}");
+    EXPECT_TRUE(std::regex_search(j, shape)) << key << "\n" << j;
+  }
+  // Exhaustive sees the true node whenever the camera faces mapped walls (not on the way back out
+  // of a room), so it succeeds on most frames; EM-LOC never attempts more often than once a frame.
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"efficiency\": \\{.*\"exhaustive\": \\{\"1\": ([0-9.]+),")));
+  EXPECT_GT(std::stod(m[1].str()), 0.5);
+  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"attempts\": \\{\"emloc\": \\{\"1\": ([0-9]+),")));
+  EXPECT_LE(std::stoi(m[1].str()), 10);
+  const std::string report = testing::ReadFile(out_dir / "report.md");
+  EXPECT_NE(report.find("| Method | k = 10 | k = 5 | k = 1 |"), std::string::npos);
+  EXPECT_NE(report.find("SIMULATED"), std::string::npos);
+  for (const std::string png : {"translation_cdf.png", "rotation_cdf.png", "timing.png", "successes.png"}) {
+    ASSERT_TRUE(fs::exists(out_dir / png)) << png;
+    EXPECT_GT(fs::file_size(out_dir / png), 2000u) << png;
+    EXPECT_EQ(testing::ReadFile(out_dir / png).substr(1, 3), "PNG");
+  }
+}
+
+TEST(EvalPolicyTest, BadArgumentsExitTwoWithOneLine) {
+  testing::TempDir tmp;
+  const std::string j = (tmp.path() / "x.json").string(), d = (tmp.path() / "d").string();
+  const std::vector<std::vector<std::string>> bad = {
+      {},
+      {"--synthetic", "abc", "--out", d, "--json", j},
+      {"--synthetic", "5", "--out", d, "--json", j},
+      {"--synthetic", "100", "--json", j},
+      {"--synthetic", "100", "--out", d},
+      {"--synthetic", "100", "--out", d, "--json", j, "--frames", "0"},
+      {"--synthetic", "100", "--out", d, "--json", j, "--bogus"},
+      {"--images", "/nonexistent", "--out", d, "--json", j},
+      {"--synthetic"},
+  };
+  for (const auto& args : bad) {
+    std::string out, err;
+    EXPECT_EQ(RunEval("policy", args, &out, &err), 2) << err;
+    EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+    EXPECT_EQ(err.rfind("emloc_eval: error: policy: ", 0), 0u) << err;
+  }
+  const std::vector<std::vector<std::string>> bad_scale = {
+      {},
+      {"--nodes", "100,x", "--json", j},
+      {"--nodes", "10", "--json", j},
+      {"--nodes", "100"},
+      {"--nodes", "100", "--json", j, "--frames", "1"},
+      {"--child", "nope", "--nodes", "100"},
+      {"--child", "emloc", "--nodes", "100"},
+  };
+  for (const auto& args : bad_scale) {
+    std::string out, err;
+    EXPECT_EQ(RunEval("scale", args, &out, &err), 2) << err;
+    EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+    EXPECT_EQ(err.rfind("emloc_eval: error: scale: ", 0), 0u) << err;
+  }
+  std::string out, err;
+  EXPECT_EQ(RunEval("policy", {"--help"}, &out, &err), 0);
+  EXPECT_NE(out.find("--synthetic NODES"), std::string::npos);
+  EXPECT_EQ(RunEval("scale", {"--help"}, &out, &err), 0);
+  EXPECT_NE(out.find("--nodes"), std::string::npos);
+}
+
+// The real executable: children are re-run emloc_eval processes.
+TEST(EvalScaleTest, MeasuresEachSizeInChildProcessesAndReusesMapFiles) {
+  testing::TempDir tmp;
+  const fs::path json = tmp.path() / "scale.json";
+  const std::string command = (testing::BinDir() / "emloc_eval").string() + " scale --nodes 100,300 --frames 4 --work '" +
+                              (tmp.path() / "work").string() + "' --json '" + json.string() + "'";
+  auto r = testing::RunCommand(command);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("writing"), std::string::npos) << r.output;
+  const std::string j = testing::ReadFile(json);
+  const std::regex shape(
+      "\"emloc\": \\{\"100\": \\{\"ms_per_frame\": [0-9.e+-]+,.*\"rss_mb\": [0-9.e+-]+.*\\}, \"300\": \\{\"ms_per_frame\"");
+  EXPECT_TRUE(std::regex_search(j, shape)) << j;
+  EXPECT_NE(j.find("\"exhaustive\": {\"100\": {\"ms_per_frame\""), std::string::npos) << j;
+  EXPECT_NE(j.find("\"simulated\": true"), std::string::npos);
+  r = testing::RunCommand(command);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("reusing"), std::string::npos) << r.output;
+}
+
+}  // namespace
+}  // namespace emloc::eval
