@@ -435,44 +435,47 @@ bool Plots(const fs::path& dir, const PolicyRun& run, const std::map<std::string
       const auto& v = rotation ? it->second.at(1).r_err : it->second.at(1).t_err;
       if (v.empty()) continue;
       std::vector<double> clipped;
-      for (double x : v) clipped.push_back(std::min(x, rotation ? 30.0 : 10.0));
+      // log10: correct poses are millimetres off, look-alike poses tens of metres.
+      for (double x : v) clipped.push_back(std::log10(std::clamp(x, rotation ? 1e-2 : 1e-3, 100.0)));
       series.push_back(CdfSeries(kMethods[m], clipped, PlotColor(m)));
     }
     if (series.empty()) continue;
     PlotOptions o;
-    o.title = std::string(rotation ? "rotation" : "translation") + " error CDF, successful attempts, k = 1 (clipped)";
-    o.x_label = rotation ? "rotation error (deg)" : "camera centre error (m)";
+    o.title = std::string(rotation ? "rotation" : "position") + " error CDF of successes, k = 1";
+    o.x_label = rotation ? "log10 rotation error (deg); correct: <= 0.30" : "log10 camera centre error (m); correct: <= -0.60";
     o.y_label = "fraction of successes";
-    o.x_min = 0, o.x_max = rotation ? 30.0 : 10.0, o.y_min = 0, o.y_max = 1;
+    o.x_min = rotation ? -2.0 : -3.0, o.x_max = 2.0, o.y_min = 0, o.y_max = 1;
     if (!WritePlotPng(dir / (rotation ? "rotation_cdf.png" : "translation_cdf.png"), o, series, error)) return false;
   }
   {
-    // Timing bars at k = 1: one bar outline per stage, methods along x.
+    // Timing bars at k = 1 on a log scale (exhaustive is orders of magnitude slower): one bar
+    // outline per stage, methods along x.
     std::vector<PlotSeries> series;
     const std::vector<std::string> stages = {"side channel", "matching", "RANSAC", "total"};
+    constexpr double kFloorLog = -2.0;  // 0.01 ms
     for (size_t st = 0; st < stages.size(); ++st) {
       PlotSeries s;
-      s.label = stages[st] + " (median ms)";
+      s.label = stages[st];
       s.rgb = PlotColor(st);
       for (size_t m = 0; m < kMethods.size(); ++m) {
         const auto it = sums.find(kMethods[m]);
         if (it == sums.end()) continue;
         const Summary& sum = it->second.at(1);
         const std::vector<double>& v = st == 0 ? sum.sidechannel : st == 1 ? sum.matching : st == 2 ? sum.ransac : sum.total;
-        const double h = std::max(1e-3, Med(v));
-        const double x0 = m + 0.2 * st - 0.35, x1 = x0 + 0.16;
+        const double h = std::max(kFloorLog, std::log10(std::max(1e-9, Med(v))));
+        const double x0 = m + 0.2 * st - 0.38, x1 = x0 + 0.16;
         for (double x : {x0, x0, x1, x1}) s.x.push_back(x);
-        s.y.insert(s.y.end(), {1e-3, h, h, 1e-3});
+        s.y.insert(s.y.end(), {kFloorLog, h, h, kFloorLog});
         s.x.push_back(std::nan(""));
         s.y.push_back(std::nan(""));
       }
       series.push_back(s);
     }
     PlotOptions o;
-    o.title = "time per frame at k = 1 by stage (median ms); x: 0 emloc, 1 A1, 2 A2, 3 A3, 4 exhaustive";
-    o.x_label = "method";
-    o.y_label = "ms per frame";
-    o.x_min = -0.6, o.x_max = 4.6, o.y_min = 0;
+    o.title = "median time per frame by stage, k = 1";
+    o.x_label = "method: 0 EM-LOC, 1 A1, 2 A2, 3 A3, 4 exhaustive";
+    o.y_label = "log10(ms per frame)";
+    o.x_min = -0.6, o.x_max = 5.6, o.y_min = kFloorLog;
     if (!WritePlotPng(dir / "timing.png", o, series, error)) return false;
   }
   {
@@ -481,7 +484,7 @@ bool Plots(const fs::path& dir, const PolicyRun& run, const std::map<std::string
       const auto it = run.records.find(kMethods[m]);
       if (it == run.records.end()) continue;
       PlotSeries s;
-      s.label = kMethods[m] + " (dot: success, cross-row gap: attempt failed / none)";
+      s.label = kMethods[m];
       s.rgb = PlotColor(m);
       s.lines = false;
       s.markers = true;
@@ -495,10 +498,10 @@ bool Plots(const fs::path& dir, const PolicyRun& run, const std::map<std::string
     }
     if (!series.empty()) {
       PlotOptions o;
-      o.title = "successes per frame at k = 1 (row per method; upper dot correct, lower dot wrong pose)";
+      o.title = "successes per frame, k = 1 (above row: correct, below: wrong pose)";
       o.x_label = "frame";
-      o.y_label = "method (0 emloc, 1 A1, 2 A2, 3 A3, 4 exhaustive)";
-      o.y_min = -0.5, o.y_max = 4.5, o.x_min = 0, o.x_max = double(std::max<size_t>(run.frames, 1));
+      o.y_label = "0 EM-LOC, 1 A1, 2 A2, 3 A3, 4 exhaustive";
+      o.y_min = -0.5, o.y_max = 4.5, o.x_min = 0, o.x_max = double(std::max<size_t>(run.frames, 1)) * 1.25;
       if (!WritePlotPng(dir / "successes.png", o, series, error)) return false;
     }
   }
