@@ -171,7 +171,7 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
   const matcher::PoseEstimatorOptions pnp;
   std::vector<double> per_frame;
   size_t attempts = 0, successes = 0;
-  double setup_s = 0.0;
+  double setup_s = 0.0, filter_ms = 0.0, match_ms = 0.0;  // EM-LOC: totals of its two parts
   std::string error;
   const auto t_setup = Clock::now();
   if (a.method == "emloc") {
@@ -192,12 +192,15 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
         filter.Update(frames[f].observation);
       }
       const auto proposal = filter.Propose(1);
+      const auto t1 = Clock::now();
+      filter_ms += Ms(t0, t1);
       if (!proposal.empty()) {
         ++attempts;
         const auto corr = lazy.Match(frames[f].features, {proposal.front().node});
         const matcher::PoseEstimate pose = matcher::EstimatePose(corr, camera, pnp);
         if (pose.success) ++successes;
       }
+      match_ms += Ms(t1, Clock::now());
       per_frame.push_back(Ms(t0, Clock::now()));
     }
   } else {
@@ -225,6 +228,8 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
       << ", \"median_ms\": " << JsonNumber(per_frame.empty() ? std::nan("") : Median(per_frame))
       << ", \"p95_ms\": " << JsonNumber(per_frame.empty() ? std::nan("") : Quantile(per_frame, 0.95))
       << ", \"rss_mb\": " << JsonNumber(StatusMb("VmHWM")) << ", \"current_rss_mb\": " << JsonNumber(StatusMb("VmRSS"))
+      << ", \"sidechannel_ms_per_frame\": " << JsonNumber(a.method == "emloc" ? filter_ms / std::max<size_t>(1, per_frame.size()) : 0.0)
+      << ", \"matching_ransac_ms_per_frame\": " << JsonNumber(a.method == "emloc" ? match_ms / std::max<size_t>(1, per_frame.size()) : std::nan(""))
       << ", \"setup_s\": " << JsonNumber(setup_s) << ", \"frames_timed\": " << per_frame.size()
       << ", \"attempts\": " << attempts << ", \"successes\": " << successes << "}\n";
   return 0;
