@@ -53,6 +53,7 @@ namespace {
 constexpr const char* kUsage =
     "usage: emloc_eval scale --nodes N1,N2,... --json OUT [--work DIR] [--frames N]\n"
     "                        [--exhaustive-frames N] [--points-per-node P] [--seed S] [--global-above N]\n"
+    "                        [--methods emloc,exhaustive,exhaustive-global]\n"
     "  Time per frame and resident memory vs map size on the SIMULATED synthetic building, for\n"
     "  EM-LOC (k = 1, lazy node loading through MapReader + an LRU of per-node indices) and\n"
     "  exhaustive (whole map in memory; every node, or one global kd-tree above --global-above\n"
@@ -63,7 +64,8 @@ constexpr const char* kUsage =
     "  --exhaustive-frames N  query frames of the exhaustive runs (default 6; the first builds indices)\n"
     "  --points-per-node P  points per map node (default 32)\n"
     "  --seed S             building and walk seed (default 1)\n"
-    "  --global-above N     exhaustive uses the global kd-tree above N nodes (default 20000)\n";
+    "  --global-above N     exhaustive uses the global kd-tree above N nodes (default 20000)\n"
+    "  --methods LIST       which runs (default all three; exhaustive-global = global kd-tree at every size)\n";
 
 int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "scale", what); }
 
@@ -224,9 +226,17 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
   }
   double sum = 0;
   for (double v : per_frame) sum += v;
+  // EM-LOC's frame 0 initialises the filter from the scan's likelihood over every node (a one-off
+  // that grows with the map); the steady state is the frames after it.
+  const std::vector<double> after(per_frame.begin() + (a.method == "emloc" && per_frame.size() > 1 ? 1 : 0), per_frame.end());
+  double sum_after = 0;
+  for (double v : after) sum_after += v;
   out << "{\"ms_per_frame\": " << JsonNumber(per_frame.empty() ? std::nan("") : sum / per_frame.size())
       << ", \"median_ms\": " << JsonNumber(per_frame.empty() ? std::nan("") : Median(per_frame))
       << ", \"p95_ms\": " << JsonNumber(per_frame.empty() ? std::nan("") : Quantile(per_frame, 0.95))
+      << ", \"ms_per_frame_after_init\": " << JsonNumber(after.empty() ? std::nan("") : sum_after / after.size())
+      << ", \"median_ms_after_init\": " << JsonNumber(after.empty() ? std::nan("") : Median(after))
+      << ", \"first_frame_ms\": " << JsonNumber(per_frame.empty() ? std::nan("") : per_frame.front())
       << ", \"rss_mb\": " << JsonNumber(StatusMb("VmHWM")) << ", \"current_rss_mb\": " << JsonNumber(StatusMb("VmRSS"))
       << ", \"sidechannel_ms_per_frame\": " << JsonNumber(a.method == "emloc" ? filter_ms / std::max<size_t>(1, per_frame.size()) : 0.0)
       << ", \"matching_ransac_ms_per_frame\": " << JsonNumber(a.method == "emloc" ? match_ms / std::max<size_t>(1, per_frame.size()) : std::nan(""))
@@ -272,6 +282,7 @@ int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   fs::path json_path, work_dir = fs::temp_directory_path() / "emloc_scale";
   long frames = 30, exhaustive_frames = 6, points_per_node = 32, seed = 1, global_above = 20000;
   ChildArgs child;
+  std::vector<std::string> wanted = {"emloc", "exhaustive", "exhaustive-global"};
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     std::string v;
@@ -304,6 +315,18 @@ int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       if (!NextValue(args, &i, &v) || !ParseCount(v, 0, 1L << 40, &seed)) return UsageError(err, "--seed needs a non-negative integer");
     } else if (a == "--global-above") {
       if (!NextValue(args, &i, &v) || !ParseCount(v, 0, 1L << 40, &global_above)) return UsageError(err, "--global-above needs a non-negative integer");
+    } else if (a == "--methods") {
+      if (!NextValue(args, &i, &v)) return UsageError(err, "--methods needs a list of emloc, exhaustive, exhaustive-global");
+      wanted.clear();
+      std::stringstream ss(v);
+      std::string item;
+      while (std::getline(ss, item, ',')) {
+        if (item != "emloc" && item != "exhaustive" && item != "exhaustive-global") {
+          return UsageError(err, "--methods: unknown method '" + item + "'");
+        }
+        wanted.push_back(item);
+      }
+      if (wanted.empty()) return UsageError(err, "--methods needs at least one method");
     } else if (a == "--child") {  // internal: one measurement in this process
       if (!NextValue(args, &i, &v) || (v != "emloc" && v != "exhaustive" && v != "exhaustive-global")) {
         return UsageError(err, "--child needs emloc, exhaustive or exhaustive-global");
@@ -363,8 +386,13 @@ int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       err << "scale: " << n << " nodes: written in " << Ms(t0, std::chrono::steady_clock::now()) / 1000.0 << " s\n";
     }
     used_global[n] = n > global_above;
-    std::vector<std::string> methods = {"emloc", "exhaustive-global"};
-    if (!used_global[n]) methods.push_back("exhaustive");
+    std::vector<std::string> methods;
+    for (const std::string m : {"emloc", "exhaustive-global", "exhaustive"}) {
+      const bool want = std::find(wanted.begin(), wanted.end(), m) != wanted.end() ||
+                        (m == "exhaustive-global" && used_global[n] &&
+                         std::find(wanted.begin(), wanted.end(), "exhaustive") != wanted.end());
+      if (want && !(m == "exhaustive" && used_global[n])) methods.push_back(m);
+    }
     for (const std::string& method : methods) {
       const long method_frames = method == "emloc" ? frames : exhaustive_frames;
       const std::string command = Quote(self.string()) + " scale --child " + method + " --map " + Quote(map_path.string()) +
