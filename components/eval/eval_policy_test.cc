@@ -178,6 +178,8 @@ TEST(EvalPolicyTest, BadArgumentsExitTwoWithOneLine) {
       {"--nodes", "100", "--json", j, "--frames", "1"},
       {"--child", "nope", "--nodes", "100"},
       {"--child", "emloc", "--nodes", "100"},
+      {"--nodes", "100", "--json", j, "--methods", "emloc,bogus"},
+      {"--nodes", "100", "--json", j, "--recovery-check-every", "0"},
   };
   for (const auto& args : bad_scale) {
     std::string out, err;

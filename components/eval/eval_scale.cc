@@ -9,6 +9,8 @@
 //    the file's fingerprints hold, generated from the building) and the particle filter in memory;
 //    the visual map is NOT loaded: MapReader opens the file (header + index only) and the shards of
 //    proposed nodes are read on demand into an LRU cache of per-node FLANN indices (256 nodes).
+//    The files use point blocks of 1024 points (WriteBuildingMap): the reader parses a whole block
+//    per shard, and 65536-point blocks made every cold shard load parse ~10 MB.
 //    Time per frame = filter predict + update + propose + (when proposed) shard loads, index builds,
 //    matching and PnP RANSAC, averaged over every frame, cold cache misses included.
 //  - exhaustive: the whole map read into memory (ReadMap) and matched against every node through
@@ -65,6 +67,8 @@ constexpr const char* kUsage =
     "  --points-per-node P  points per map node (default 32)\n"
     "  --seed S             building and walk seed (default 1)\n"
     "  --global-above N     exhaustive uses the global kd-tree above N nodes (default 20000)\n"
+    "  --recovery-check-every N  EM-LOC's collapse check (scores every node hearing the scan's APs)\n"
+    "                       on every N-th WiFi scan (default 1, the localiser's default)\n"
     "  --methods LIST       which runs (default all three; exhaustive-global = global kd-tree at every size)\n";
 
 int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "scale", what); }
@@ -155,6 +159,7 @@ struct ChildArgs {
   std::string method;
   fs::path map_path;
   long nodes = 0, points_per_node = 32, seed = 1, frames = 30;
+  long recovery_check_every = 1;  // LocalizerOptions::recovery.check_every
   bool global = false;
 };
 
@@ -183,6 +188,7 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
     LazyNodeMatcher lazy(&reader, 256);
     lc::LocalizerOptions options;
     options.seed = uint32_t(a.seed);
+    options.recovery.check_every = int(a.recovery_check_every);
     lc::Localizer filter(lmap, options);
     setup_s = Ms(t_setup, Clock::now()) / 1000.0;
     for (size_t f = 0; f < frames.size(); ++f) {
@@ -281,6 +287,7 @@ int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   std::vector<long> sizes;
   fs::path json_path, work_dir = fs::temp_directory_path() / "emloc_scale";
   long frames = 30, exhaustive_frames = 6, points_per_node = 32, seed = 1, global_above = 20000;
+  long recovery_check_every = 1;
   ChildArgs child;
   std::vector<std::string> wanted = {"emloc", "exhaustive", "exhaustive-global"};
   for (size_t i = 0; i < args.size(); ++i) {
@@ -315,6 +322,10 @@ int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       if (!NextValue(args, &i, &v) || !ParseCount(v, 0, 1L << 40, &seed)) return UsageError(err, "--seed needs a non-negative integer");
     } else if (a == "--global-above") {
       if (!NextValue(args, &i, &v) || !ParseCount(v, 0, 1L << 40, &global_above)) return UsageError(err, "--global-above needs a non-negative integer");
+    } else if (a == "--recovery-check-every") {
+      if (!NextValue(args, &i, &v) || !ParseCount(v, 1, 1000000, &recovery_check_every)) {
+        return UsageError(err, "--recovery-check-every needs a positive integer");
+      }
     } else if (a == "--methods") {
       if (!NextValue(args, &i, &v)) return UsageError(err, "--methods needs a list of emloc, exhaustive, exhaustive-global");
       wanted.clear();
@@ -345,6 +356,7 @@ int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
     child.points_per_node = points_per_node;
     child.seed = seed;
     child.frames = frames;
+    child.recovery_check_every = recovery_check_every;
     child.global = child.method == "exhaustive-global";
     return RunChild(child, out, err);
   }
@@ -361,7 +373,7 @@ int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   std::map<long, bool> used_global;
   for (long n : sizes) {
     const fs::path map_path = work_dir / ("building_n" + std::to_string(n) + "_p" + std::to_string(points_per_node) +
-                                          "_s" + std::to_string(seed) + ".emloc");
+                                          "_s" + std::to_string(seed) + "_b1024.emloc");
     SyntheticBuildingOptions bo;
     bo.num_nodes = uint32_t(n);
     bo.points_per_node = uint32_t(points_per_node);
@@ -397,7 +409,8 @@ int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       const long method_frames = method == "emloc" ? frames : exhaustive_frames;
       const std::string command = Quote(self.string()) + " scale --child " + method + " --map " + Quote(map_path.string()) +
                                   " --nodes " + std::to_string(n) + " --points-per-node " + std::to_string(points_per_node) +
-                                  " --seed " + std::to_string(seed) + " --frames " + std::to_string(method_frames) + " 2>/dev/null";
+                                  " --seed " + std::to_string(seed) + " --frames " + std::to_string(method_frames) +
+                                  " --recovery-check-every " + std::to_string(recovery_check_every) + " 2>/dev/null";
       err << "scale: " << n << " nodes: " << method << " ...\n";
       int status = 0;
       const std::string line = RunChildProcess(command, &status);
@@ -423,7 +436,7 @@ int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
     j << "}";
   };
   j << "{\n  \"command\": \"scale\",\n  \"simulated\": true,\n  \"inputs\": {\"points_per_node\": " << points_per_node
-    << ", \"frames\": " << frames << ", \"exhaustive_frames\": " << exhaustive_frames << ", \"seed\": " << seed << ", \"global_above\": " << global_above << "},\n";
+    << ", \"frames\": " << frames << ", \"recovery_check_every\": " << recovery_check_every << ", \"exhaustive_frames\": " << exhaustive_frames << ", \"seed\": " << seed << ", \"global_above\": " << global_above << "},\n";
   j << "  \"exhaustive_mode\": {";
   bool first = true;
   for (const auto& [n, g] : used_global) {

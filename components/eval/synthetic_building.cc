@@ -28,6 +28,7 @@ constexpr double kMagneticLengthM = 10.0, kMagneticSpacingM = 0.5;
 constexpr int64_t kStartNs = 1765584000LL * 1000000000LL;
 constexpr int64_t kFramePeriodNs = 550000000LL;
 constexpr double kPi = 3.14159265358979323846;
+constexpr uint32_t kPointsPerBlock = 1024;
 
 // SplitMix64 (Steele et al. 2014): the state comes from (seed, stream, index), so every point
 // and node is generated on its own.
@@ -393,6 +394,9 @@ bool WriteBuildingMap(const SyntheticBuilding& building, const std::filesystem::
   header.num_fingerprints = building.NumNodes();
   core::MapWriteOptions write_options;
   write_options.sync = false;  // a cache file, regenerated when missing
+  // Small point blocks: MapReader reads and parses a whole block to load one node's points, so a
+  // lazily loaded node should not drag 65536 points (10 MB) along.
+  write_options.points_per_block = kPointsPerBlock;
   core::MapWriter writer;
   if (!writer.Open(path, header, write_options, error)) return false;
   for (uint64_t i = 0; i < building.NumPoints(); ++i) {

@@ -143,7 +143,8 @@ class SyntheticBuilding {
 };
 
 // Streams the map of `building` to `path` (MapWriter; points are generated one at a time, never
-// all held). Returns false with *error on I/O failure.
+// all held), in point blocks of 1024 points so a lazy reader loads one node cheaply. Returns
+// false with *error on I/O failure.
 bool WriteBuildingMap(const SyntheticBuilding& building, const std::filesystem::path& path,
                       std::string* error);
 
