@@ -43,4 +43,5 @@ components:
     parameters:
       devices: [phone1]
       camera: false
+      gt_max_gap_s: 30.0      # surveyed waypoints are seconds apart: interpolate between them
       report_period_ms: 2000

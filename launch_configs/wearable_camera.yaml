@@ -1,43 +1,43 @@
-# A wearable WITH camera: simulated IMU / magnetometer / WiFi along a COLMAP camera
-# path plus the real frames of that path, PDR, the localiser with a camera map, and
-# match requests to a pose matcher (launch_configs/server.yaml, or one on-device).
-#
-# DEPENDS ON `sensor_sim` (branch `sim`, written in parallel): this config names the
-# blocks the localiser consumes and is tested once that component is merged. Every
-# radio / inertial sample of sensor_sim is SIMULATED (calibrated on ../shared/data/ilc).
-#
+# A wearable WITH camera (e.g. smart glasses) on the corridor map: the person walks the corridor
+# reference path, PDR runs on the (SIMULATED) IMU, WiFi and magnetometer are SIMULATED, the images
+# are the REAL bundled even frames (the map never saw them). Needs the simulated-fingerprint map
+# and a pose matcher (server.yaml or a pose_matcher block here), see robot.yaml for the commands.
 #   build/bin/emloc_launch launch_configs/wearable_camera.yaml
-# The map: `emloc_map build --images ../shared/data/corridor/floor1 --out corridor.emap`
-# (README), with fingerprints attached to its nodes.
 launch:
   shutdown_timeout_s: 2
 
 components:
-  cam1_sim:                     # depends on branch `sim` (sensor_sim)
+  glasses1_sim:
     type: sensor_sim
-    device_id: cam1
+    device_id: glasses1
     parameters:
-      map: corridor.emap        # camera path = the map's node poses
-      metres_per_unit: 1.0
-      images: ../shared/data/corridor/floor1
-      imu: true
-      magnetic: true
-      wifi: true
-      image_rate_hz: 2.0
-  cam1_pdr:
+      colmap_model: ../data/sample/corridor_floor1/reference
+      align_to_map: ../build/demo/corridor_sim.emloc
+      metres_per_unit: 5.0
+      kind: person
+      walk_speed_mps: 0.8
+      seed: 7
+      image_dir: ../data/sample/corridor_floor1
+      images_every: 2
+      image_offset: 1
+      ground_truth_frame: world
+      shutdown_when_done: true
+  glasses1_pdr:
     type: pdr
-    device_id: cam1
-    parameters:
-      alpha_m_per_hz: 0.3
-      b_m: 0.2
-  cam1_localizer:
+    device_id: glasses1
+  glasses1_localizer:
     type: localizer
-    device_id: cam1
+    device_id: glasses1
     parameters:
-      map: corridor.emap
-      metres_per_unit: 1.0
+      map: ../build/demo/corridor_sim.emloc
+      metres_per_unit: 5.0
       camera: true
-      propose_k: 10
+      propose_k: 5
       min_inliers: 8
-      match_timeout_s: 2.0
-      fix_valid_s: 5.0
+      fix_valid_s: 3.0
+  monitor:
+    type: localization_monitor
+    parameters:
+      devices: [glasses1]
+      metres_per_unit: 5.0
+      report_period_ms: 2000

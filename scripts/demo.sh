@@ -10,7 +10,7 @@ export CYCLONEDDS_URI="${CYCLONEDDS_URI:-file://$ROOT/launch_configs/cyclonedds_
 
 echo "== 1. Live sensing over DDS: three real ILC phone walks (data/sample/ilc) replayed at 4x"
 echo "==    as three devices; a monitor component validates and summarises every sample."
-"$BIN/emloc_launch" launch_configs/demo.yaml
+"$BIN/emloc_launch" launch_configs/sensing.yaml
 
 echo
 echo "== 2. The map file: a SYNTHETIC map (random points and descriptors, no real data),"
@@ -28,3 +28,15 @@ cp data/sample/templeRing/*.png "$TMP/temple/"
 "$BIN/emloc_map" build --images "$TMP/temple" --workspace "$TMP/ws" --out "$TMP/temple.emloc" \
   --max-features 4000 --scale known:templeR0013.png,templeR0015.png,0.15  # GT: 0.150 m apart
 "$BIN/emloc_map" info "$TMP/temple.emloc"
+
+echo
+echo "== 4. Live localisation over DDS, every component in one process (launch_configs/demo.yaml):"
+echo "==    robot1: REAL corridor frames 2,4,..,40 at 2 Hz against the bundled corridor map (odd"
+echo "==    frames of the 500-frame walk), with SIMULATED wheel odometry and WiFi (the corridor data"
+echo "==    has no radio; map fingerprints simulated with the same seed; ASSUMED 5 m per map unit);"
+echo "==    phone1: a REAL ILC walk, PDR on its IMU, the filter on a radio map of 8 other real walks."
+echo "==    One map_server and one pose_matcher serve both; monitors print poses and a summary."
+mkdir -p build/demo
+"$BIN/emloc_map" simulate-sidechannels --map data/sample/corridor_floor1/corridor_map.emloc \
+  --out build/demo/corridor_sim.emloc --metres-per-unit 5 --seed 7
+"$BIN/emloc_launch" launch_configs/demo.yaml

@@ -14,6 +14,10 @@ add_subdirectory(benchmarks)
 add_subdirectory(interop)
 
 emloc_add_test(tests/demo_replay_test SOURCES demo_replay_test.cc LIBS emloc::sensing LABELS dds)
+emloc_add_test(tests/demo_live_test SOURCES demo_live_test.cc LABELS dds TIMEOUT 240)
+if(TARGET tests_demo_live_test)
+  add_dependencies(tests_demo_live_test emloc_launch emloc_map)
+endif()
 
 # The algorithm libraries must not link Cyclone DDS (checked on the built binaries).
 add_test(NAME tests/layering COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.sh ${CMAKE_BINARY_DIR}/bin)

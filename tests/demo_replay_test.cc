@@ -1,4 +1,4 @@
-// End to end over real DDS: emloc_launch runs the demo config (three real ILC
+// End to end over real DDS: emloc_launch runs the sensing config (three real ILC
 // walks replayed as three devices, plus a monitor) in one process; the monitor's
 // final table must account for every sample of the files, and the launch must
 // end by itself when the devices fall idle.
@@ -29,7 +29,7 @@ TEST(DemoReplayTest, MonitorReceivesEverySampleOfTheBundledWalks) {
   // The same demo config at 8x, on topics private to this test run.
   testing::TempDir dir;
   const std::string prefix = "emloc_test_" + std::to_string(::getpid());
-  std::ifstream in(source / "launch_configs/demo.yaml");
+  std::ifstream in(source / "launch_configs/sensing.yaml");
   std::stringstream text;
   text << in.rdbuf();
   std::string config = text.str();
@@ -37,7 +37,7 @@ TEST(DemoReplayTest, MonitorReceivesEverySampleOfTheBundledWalks) {
   config = std::regex_replace(config, std::regex("shutdown_when_idle_s: 1.5"),
                               "shutdown_when_idle_s: 1.5\n      topic_prefix: " + prefix);
   config = std::regex_replace(config, std::regex("\\.\\./data/sample"), (source / "data/sample").string());
-  const fs::path config_path = dir.path() / "demo.yaml";
+  const fs::path config_path = dir.path() / "sensing.yaml";
   std::ofstream(config_path) << config;
 
   const testing::CommandResult run = RunCommand((testing::BinDir() / "emloc_launch").string() + " " + config_path.string());

@@ -203,17 +203,19 @@ TEST(LiveLocalizerTest, WearableReplayPdrLocalizerOverDds) {
 }
 
 // The shipped launch_configs/wearable.yaml (bundled data only, so it runs on a fresh clone):
-// replay + pdr + localizer configure, run for 4 s and stop cleanly. Domain 64.
+// replay + pdr + localizer + monitor configure, run for 4 s and stop cleanly. Domain 64.
 TEST(LiveLocalizerTest, ShippedWearableConfigRuns) {
   const std::string cmd = "CYCLONEDDS_URI='<CycloneDDS><Domain Id=\"64\"/></CycloneDDS>' " +
                           (testing::BinDir() / "emloc_launch").string() + " " +
                           (testing::SourceDir() / "launch_configs/wearable.yaml").string() + " --duration 4 2>&1";
   const testing::CommandResult run = testing::RunCommand(cmd);
   EXPECT_EQ(run.exit_code, 0) << run.output;
-  EXPECT_NE(run.output.find("calibrated on 2 walks"), std::string::npos) << run.output;
-  EXPECT_NE(run.output.find("radio graph of 2 mapping walks"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("calibrated on 3 walks"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("radio graph of 8 mapping walks"), std::string::npos) << run.output;
   EXPECT_NE(run.output.find("[phone1_localizer] steps/odometry"), std::string::npos) << run.output;
-  EXPECT_EQ(run.output.find("error"), std::string::npos) << run.output;
+  EXPECT_EQ(run.output.find("[error]"), std::string::npos) << run.output;
+  EXPECT_EQ(run.output.find("emloc_launch: error"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("[monitor] final summary"), std::string::npos) << run.output;
 }
 
 // `map:` mode: an .emap (a SIMULATED corridor map, core/synthetic_map.h, with node fingerprints,

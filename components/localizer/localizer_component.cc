@@ -229,6 +229,16 @@ class LocalizerComponent : public runtime::Component {
     if (!map) return false;
     if (!core::EstimateHorizontalFrame(map->nodes, options_.metres_per_unit, &frame_, error)) return false;
     map_.emplace(LocalizerMap::FromMap(*map, frame_, {}, options_.online.wifi));
+    // Camera height of every filter node in the floor frame: a 2D estimate is lifted to the height
+    // of its nearest node (a floor plane through the mean camera would put cameras on a sloping
+    // or pitched walk metres off in height).
+    std::map<uint32_t, double> height_of_map_node;
+    for (const core::Node& n : map->nodes) height_of_map_node[n.node_id] = frame_.ToFloor3(n.world_from_camera.translation).z();
+    node_height_m_.assign(map_->NumNodes(), 0.0);
+    for (uint32_t i = 0; i < map_->NumNodes(); ++i) {
+      const auto it = height_of_map_node.find(map_->MapNodeId(i));
+      if (it != height_of_map_node.end()) node_height_m_[i] = it->second;
+    }
     options_.online.filter.neutral_missing_fingerprint = true;
     if (options_.map_id.empty()) options_.map_id = path.stem().string();
     return true;
@@ -239,8 +249,16 @@ class LocalizerComponent : public runtime::Component {
     const auto split = sidechannel::SplitFloor(dir, sidechannel::FloorProtocolOptions{}, error);
     if (!split) return false;
     const std::set<std::string> excluded(options_.exclude_walks.begin(), options_.exclude_walks.end());
+    // An ILC floor (path_data_files/) maps with the protocol's mapping paths; a plain folder of
+    // walks maps with all of them (minus exclude_walks), as the parameter documentation says.
+    std::vector<fs::path> files = split->map_paths;
+    std::error_code ec;
+    if (!fs::is_directory(dir / "path_data_files", ec)) {
+      files.insert(files.end(), split->test_paths.begin(), split->test_paths.end());
+      std::sort(files.begin(), files.end());
+    }
     std::vector<sensing::SensorTrace> walks;
-    for (const auto& file : split->map_paths) {
+    for (const auto& file : files) {
       if (excluded.count(file.filename().string())) continue;
       sensing::SensorTrace t;
       if (!sensing::ReadIlcPathFile(file, &t, error)) return false;
@@ -260,6 +278,7 @@ class LocalizerComponent : public runtime::Component {
     options_.online.magnetic = graph_options.magnetic;
     map_.emplace(LocalizerMap::FromRadioGraph(graph));
     frame_ = core::HorizontalFrame{};  // floor metres = world
+    node_height_m_.clear();
     if (options_.map_id.empty()) options_.map_id = dir.filename().string();
     LogInfo("radio graph of " + std::to_string(walks.size()) + " mapping walks: " + std::to_string(graph.nodes.size()) +
             " nodes");
@@ -489,7 +508,8 @@ class LocalizerComponent : public runtime::Component {
       cov = *fix_cov_ros;
     } else {
       const Eigen::Matrix3d world_from_floor = frame_.floor_from_world_rotation.transpose();
-      position = frame_.ToWorld(Eigen::Vector3d(e.position_m.x(), e.position_m.y(), 0.0));
+      const double height_m = node_height_m_.empty() ? 0.0 : node_height_m_[map_->NearestNode(e.position_m)];
+      position = frame_.ToWorld(Eigen::Vector3d(e.position_m.x(), e.position_m.y(), height_m));
       rotation = Eigen::Quaterniond(world_from_floor * Eigen::AngleAxisd(e.yaw_rad, Eigen::Vector3d::UnitZ()).toRotationMatrix());
       const double s2 = 1.0 / (frame_.metres_per_unit * frame_.metres_per_unit);
       Eigen::Matrix3d pos_floor = Eigen::Matrix3d::Zero();
@@ -560,6 +580,7 @@ class LocalizerComponent : public runtime::Component {
   LocalizerComponentOptions options_;
   std::optional<LocalizerMap> map_;
   core::HorizontalFrame frame_;
+  std::vector<double> node_height_m_;  // per filter node, floor frame (map mode); empty for floor:
   std::mutex mutex_;  // every callback and the status timer
   std::optional<OnlineLocalizer> online_;
   std::optional<int64_t> prev_step_ns_;

@@ -429,7 +429,25 @@ class LocalizationMonitor : public runtime::Component {
         << ", \"beliefs\": " << r.beliefs << "}";
       first = false;
     }
-    j << "\n  },\n  \"invalid_samples\": " << InvalidSamples() << "\n}\n";
+    // Over all devices: the latency distribution of every answered request, and totals.
+    std::vector<double> latency_all;
+    uint64_t requests = 0, results = 0, successes = 0, images = 0, wifi = 0, poses = 0;
+    for (const auto& [dev, r] : records_) {
+      latency_all.insert(latency_all.end(), r.latency_ms.begin(), r.latency_ms.end());
+      requests += r.requests;
+      results += r.results;
+      successes += r.successes;
+      images += r.images;
+      wifi += r.wifi;
+      poses += r.poses;
+    }
+    j << "\n  },\n  \"all\": {\"devices\": " << records_.size() << ", \"poses\": " << poses
+      << ", \"images\": " << images << ", \"wifi\": " << wifi << ", \"requests\": " << requests
+      << ", \"results\": " << results << ", \"successes\": " << successes
+      << ", \"latency_ms_p50\": " << Num(MedianOrNan(latency_all), 2)
+      << ", \"latency_ms_p95\": " << Num(QuantileOrNan(latency_all, 0.95), 2)
+      << ", \"latency_samples\": " << latency_all.size() << "},\n  \"invalid_samples\": " << InvalidSamples()
+      << "\n}\n";
     // Temp file + rename: a crash mid-write never leaves a truncated summary.
     const std::filesystem::path target(path);
     const std::filesystem::path tmp = target.string() + ".tmp";

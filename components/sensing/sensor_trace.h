@@ -58,6 +58,9 @@ struct Waypoint {
   // Ground-truth heading (rad, counter-clockwise from the floor's +x) when known (simulated
   // traces); surveyed ILC waypoints have none.
   std::optional<double> heading_rad;
+  // Height (m) in the floor frame when known (simulated traces along camera paths: the camera's
+  // height relative to the frame's origin); surveyed ILC waypoints have none.
+  std::optional<double> height_m;
 };
 
 // A robot's wheel odometry: the pose of its base in its own odometry frame (planar part of

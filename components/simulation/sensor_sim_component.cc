@@ -22,13 +22,20 @@
 //   max_poses            use only the first N poses of the trajectory (default 0: all), e.g.
 //                        the bundled 40 corridor frames along the 500-frame reference model;
 //                        frames whose image file is missing are skipped with one warning
+//   align_to_map         with colmap_model: a map file; the model is aligned to the map on the images
+//                        both hold and walked in the map's frame (e.g. a reference reconstruction of
+//                        all frames of a walk whose every 2nd frame made the map)
+//   wifi_interval_s      WiFi scan interval (default: the calibrated 2.12 s of ILC site1/F3)
 //   ground_truth         publish ground truth (default true)
+//   ground_truth_frame   floor (default: floor metres, z = 0) or world (the camera centre in the
+//                        map's / model's world frame and units), to compare with a localiser's poses
 //   topic_prefix         default "emloc" (components/runtime/topic_names.h)
 //   start_delay_ms       wait before the first sample so subscribers can match (default 500)
 //   shutdown_when_done   end the launch after the last sample (default false)
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -37,6 +44,9 @@
 #include <string>
 #include <vector>
 
+#include <Eigen/Geometry>
+
+#include "components/core/horizontal_frame.h"
 #include "components/core/map_io.h"
 #include "components/runtime/component.h"
 #include "components/runtime/dds.h"
@@ -61,6 +71,9 @@ using runtime::Status;
 struct SensorSimOptions {
   std::string map;                     // map file
   std::string colmap_model;            // or COLMAP model folder
+  std::string align_to_map;            // with colmap_model: walk it in this map's frame
+  std::string ground_truth_frame = "floor";  // floor | world
+  double wifi_interval_s = 0.0;        // 0: the model's calibrated interval
   double metres_per_unit = 0.0;        // 0: from the map's units
   double speed = 1.0;                  // replay speed
   double walk_speed_mps = 1.2;         // along the camera path
@@ -94,6 +107,18 @@ struct SensorSimOptions {
     }
     if (images_every < 1 || image_offset < 0 || image_offset >= images_every) {
       *error = "images_every must be >= 1 and image_offset in [0, images_every)";
+      return false;
+    }
+    if (!align_to_map.empty() && colmap_model.empty()) {
+      *error = "align_to_map needs colmap_model";
+      return false;
+    }
+    if (!std::isfinite(wifi_interval_s) || wifi_interval_s < 0.0 || (wifi_interval_s > 0.0 && wifi_interval_s < 0.1)) {
+      *error = "wifi_interval_s must be 0 (calibrated) or >= 0.1";
+      return false;
+    }
+    if (ground_truth_frame != "floor" && ground_truth_frame != "world") {
+      *error = "ground_truth_frame must be floor or world, not '" + ground_truth_frame + "'";
       return false;
     }
     if (max_poses < 0) {
@@ -159,6 +184,9 @@ class SensorSim : public runtime::Component {
     auto& p = parameters();
     p.Get("map", &options_.map);
     p.Get("colmap_model", &options_.colmap_model);
+    p.Get("align_to_map", &options_.align_to_map);
+    p.Get("ground_truth_frame", &options_.ground_truth_frame);
+    p.Get("wifi_interval_s", &options_.wifi_interval_s);
     p.Get("metres_per_unit", &options_.metres_per_unit);
     p.Get("speed", &options_.speed);
     p.Get("walk_speed_mps", &options_.walk_speed_mps);
@@ -186,6 +214,11 @@ class SensorSim : public runtime::Component {
       const std::optional<core::Map> map = core::ReadMap(path, &error);
       if (!map) return Status::Error(path.string() + ": " + error);
       trajectory = TrajectoryFromMap(*map, topts, &error);
+    } else if (!options_.align_to_map.empty()) {
+      const fs::path path = Resolve(options_.align_to_map);
+      const std::optional<core::Map> map = core::ReadMap(path, &error);
+      if (!map) return Status::Error(path.string() + ": " + error);
+      trajectory = TrajectoryFromColmapModelInMap(Resolve(options_.colmap_model), *map, topts, &error);
     } else {
       trajectory = TrajectoryFromColmapModel(Resolve(options_.colmap_model), topts, &error);
     }
@@ -198,9 +231,11 @@ class SensorSim : public runtime::Component {
     LogInfo("SIMULATED " + options_.kind + " along " + trajectory->source() + ": " +
             std::to_string(trajectory->poses().size()) + " poses, " + Fixed(trajectory->LengthM()) + " m, " +
             Fixed(trajectory->DurationS()) + " s; scale: " + trajectory->scale_note());
-    const SensorModel model;  // calibrated on ILC site1/F3 (README)
+    SensorModel model;  // calibrated on ILC site1/F3 (README)
+    if (options_.wifi_interval_s > 0.0) model.scan_interval_s = options_.wifi_interval_s;
     trace_ = SimulateTrace(*trajectory, model, static_cast<uint64_t>(options_.seed), *DeviceKindFromName(options_.kind));
     cameras_ = trajectory->cameras();
+    frame_ = trajectory->frame();
     // Which frames to publish, and their cameras.
     if (!options_.image_dir.empty()) {
       image_dir_ = Resolve(options_.image_dir);
@@ -404,8 +439,18 @@ class SensorSim : public runtime::Component {
     msg.header.stamp = runtime::ToRosTime(w.stamp_ns);
     msg.header.frame_id = frame.data();
     const double h = w.heading_rad.value_or(0.0);
-    msg.pose.pose.position = {w.position_m.x(), w.position_m.y(), 0.0};
-    msg.pose.pose.orientation = {0.0, 0.0, std::sin(0.5 * h), std::cos(0.5 * h)};
+    if (options_.ground_truth_frame == "world") {
+      // The camera centre in the world frame (floor position at the camera's height); the heading
+      // rotates about the floor's up.
+      const Eigen::Vector3d p = frame_.ToWorld(Eigen::Vector3d(w.position_m.x(), w.position_m.y(), w.height_m.value_or(0.0)));
+      const Eigen::Quaterniond q(frame_.floor_from_world_rotation.transpose() *
+                                 Eigen::AngleAxisd(h, Eigen::Vector3d::UnitZ()).toRotationMatrix());
+      msg.pose.pose.position = {p.x(), p.y(), p.z()};
+      msg.pose.pose.orientation = {q.x(), q.y(), q.z(), q.w()};
+    } else {
+      msg.pose.pose.position = {w.position_m.x(), w.position_m.y(), 0.0};
+      msg.pose.pose.orientation = {0.0, 0.0, std::sin(0.5 * h), std::cos(0.5 * h)};
+    }
     // Exact (it is the simulated truth): tiny variances; roll/pitch not simulated.
     const double var[6] = {1e-6, 1e-6, 1e6, 1e6, 1e6, w.heading_rad ? 1e-6 : 1e6};
     for (int i = 0; i < 6; ++i) msg.pose.covariance[i * 6 + i] = var[i];
@@ -415,6 +460,7 @@ class SensorSim : public runtime::Component {
   SensorSimOptions options_;
   sensing::SensorTrace trace_;
   std::vector<core::Camera> cameras_;
+  core::HorizontalFrame frame_;  // the trajectory's floor frame (world ground truth)
   fs::path image_dir_;
   std::vector<sensing::ImageRef> published_images_;
   std::vector<uint32_t> image_camera_;

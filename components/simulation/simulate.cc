@@ -118,6 +118,7 @@ sensing::SensorTrace SimulateTrace(const Trajectory& trajectory, const Simulated
     w.stamp_ns = StampAt(start_ns, tc);
     w.position_m = pose.position_m.head<2>();
     w.heading_rad = pose.heading_rad;
+    w.height_m = pose.position_m.z();
     trace.waypoints.push_back(w);
     if (tc >= t1) break;
   }

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <sstream>
 #include <stdexcept>
 
@@ -193,10 +194,12 @@ std::optional<Trajectory> TrajectoryFromMap(const core::Map& map, const Trajecto
   return TrajectoryFromCameraPoses(nodes, frame, options, "map", note, map.cameras, error);
 }
 
-std::optional<Trajectory> TrajectoryFromColmapModel(const std::filesystem::path& model_dir,
-                                                    const TrajectoryOptions& options, std::string* error,
-                                                    const core::HorizontalFrame* given_frame) {
-  if (!options.Check(error)) return std::nullopt;
+namespace {
+
+// The cameras of a COLMAP binary model folder (sparse/0 or a folder holding sparse/0 or 0/), as
+// nodes ordered by image name, and its cameras.
+bool ReadModelCameraPoses(const std::filesystem::path& model_dir, std::vector<core::Node>* nodes,
+                          std::vector<core::Camera>* cameras, std::filesystem::path* dir_out, std::string* error) {
   std::error_code ec;
   std::filesystem::path dir = model_dir;
   if (!std::filesystem::exists(dir / "images.bin", ec) && std::filesystem::exists(dir / "sparse" / "0" / "images.bin", ec)) {
@@ -204,19 +207,18 @@ std::optional<Trajectory> TrajectoryFromColmapModel(const std::filesystem::path&
   } else if (!std::filesystem::exists(dir / "images.bin", ec) && std::filesystem::exists(dir / "0" / "images.bin", ec)) {
     dir = dir / "0";
   }
+  *dir_out = dir;
   const std::optional<mapping::ColmapModel> model = mapping::ReadColmapModel(dir, error);
-  if (!model) return std::nullopt;
-  std::vector<core::Node> nodes;
+  if (!model) return false;
   for (const auto& [id, image] : model->images) {
     core::Node n;
     n.node_id = id;
     n.image_name = image.name;
     n.camera_id = image.camera_id;
     n.world_from_camera = image.world_from_camera;
-    nodes.push_back(std::move(n));
+    nodes->push_back(std::move(n));
   }
-  std::sort(nodes.begin(), nodes.end(), [](const core::Node& a, const core::Node& b) { return a.image_name < b.image_name; });
-  std::vector<core::Camera> cameras;
+  std::sort(nodes->begin(), nodes->end(), [](const core::Node& a, const core::Node& b) { return a.image_name < b.image_name; });
   for (const auto& [id, c] : model->cameras) {
     const std::optional<core::CameraModelId> m = core::CameraModelFromId(c.model_id);
     if (!m) continue;  // unsupported model: no CameraInfo for its frames
@@ -226,8 +228,21 @@ std::optional<Trajectory> TrajectoryFromColmapModel(const std::filesystem::path&
     camera.width = c.width;
     camera.height = c.height;
     camera.params = c.params;
-    cameras.push_back(std::move(camera));
+    cameras->push_back(std::move(camera));
   }
+  return true;
+}
+
+}  // namespace
+
+std::optional<Trajectory> TrajectoryFromColmapModel(const std::filesystem::path& model_dir,
+                                                    const TrajectoryOptions& options, std::string* error,
+                                                    const core::HorizontalFrame* given_frame) {
+  if (!options.Check(error)) return std::nullopt;
+  std::vector<core::Node> nodes;
+  std::vector<core::Camera> cameras;
+  std::filesystem::path dir;
+  if (!ReadModelCameraPoses(model_dir, &nodes, &cameras, &dir, error)) return std::nullopt;
   core::HorizontalFrame frame;
   std::string note;
   if (given_frame) {
@@ -242,6 +257,53 @@ std::optional<Trajectory> TrajectoryFromColmapModel(const std::filesystem::path&
     note = "assumed " + Format(options.metres_per_unit) + " metres per COLMAP unit";
   }
   return TrajectoryFromCameraPoses(nodes, frame, options, dir.string(), note, std::move(cameras), error);
+}
+
+std::optional<Trajectory> TrajectoryFromColmapModelInMap(const std::filesystem::path& model_dir, const core::Map& map,
+                                                         const TrajectoryOptions& options, std::string* error,
+                                                         core::Sim3d* map_from_model) {
+  const std::optional<Trajectory> along_map = TrajectoryFromMap(map, options, error);
+  if (!along_map) return std::nullopt;
+  std::vector<core::Node> nodes;
+  std::vector<core::Camera> cameras;
+  std::filesystem::path dir;
+  if (!ReadModelCameraPoses(model_dir, &nodes, &cameras, &dir, error)) return std::nullopt;
+  std::map<std::string, const core::Node*> map_node_of_image;
+  for (const core::Node& n : map.nodes) {
+    if (!n.image_name.empty()) map_node_of_image[std::filesystem::path(n.image_name).filename().string()] = &n;
+  }
+  std::vector<core::Rigid3d> model_poses, map_poses;
+  for (const core::Node& n : nodes) {
+    const auto it = map_node_of_image.find(std::filesystem::path(n.image_name).filename().string());
+    if (it == map_node_of_image.end()) continue;
+    model_poses.push_back(n.world_from_camera);
+    map_poses.push_back(it->second->world_from_camera);
+  }
+  const std::optional<core::Sim3d> fit = core::AlignCameraPoses(model_poses, map_poses);
+  if (!fit) {
+    Fail(error, dir.string() + ": cannot align the model to the map: " + std::to_string(model_poses.size()) +
+                    " image(s) in common (at least 3 with distinct camera centres are needed)");
+    return std::nullopt;
+  }
+  for (core::Node& n : nodes) n.world_from_camera = fit->TransformPose(n.world_from_camera);
+  if (map_from_model) *map_from_model = *fit;
+  // The frames come from the camera the map was built with, so their calibration is the map's
+  // (SfM self-calibrates: the model's own focal length can differ by 10-20 %, which moves a
+  // PnP pose along the viewing direction). With one map camera every frame gets it; otherwise a
+  // frame keeps the camera of the map node with its name, or the map's first camera.
+  if (!map.cameras.empty()) {
+    std::map<std::string, uint32_t> camera_of_image;
+    for (const core::Node& n : map.nodes) camera_of_image[std::filesystem::path(n.image_name).filename().string()] = n.camera_id;
+    for (core::Node& n : nodes) {
+      const auto it = camera_of_image.find(std::filesystem::path(n.image_name).filename().string());
+      n.camera_id = map.cameras.size() == 1 || it == camera_of_image.end() ? map.cameras.front().camera_id : it->second;
+    }
+    cameras = map.cameras;
+  }
+  const std::string note = along_map->scale_note() + "; model aligned to the map on " +
+                           std::to_string(model_poses.size()) + " shared images (scale " + Format(fit->scale) + ")";
+  return TrajectoryFromCameraPoses(nodes, along_map->frame(), options, dir.string() + " (in the map's frame)", note,
+                                   std::move(cameras), error);
 }
 
 }  // namespace emloc::simulation

@@ -1,12 +1,15 @@
 // Trajectories from points, from a map's nodes and from a real COLMAP model; bad inputs rejected
 // with a clear message.
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
 
+#include "components/core/map_io.h"
 #include "components/core/synthetic_map.h"
 #include "components/simulation/test_maps.h"
 #include "components/simulation/trajectory.h"
@@ -111,6 +114,45 @@ TEST(TrajectoryTest, FromTheRealCorridorReferenceModel) {
     if (d.normalized().dot(Eigen::Vector2d(std::cos(h), std::sin(h))) > 0.7) ++agree;
   }
   EXPECT_GT(agree, 0.7 * total) << agree << "/" << total;
+}
+
+}  // namespace
+}  // namespace emloc::simulation
+
+namespace emloc::simulation {
+namespace {
+
+// The bundled reference (frames 1-40) walked in the bundled corridor map's frame: the map's own
+// frames (odd ones) land on their nodes, so every frame's ground truth is in map coordinates.
+TEST(TrajectoryTest, ReferenceModelAlignedToTheMapLandsOnTheSharedNodes) {
+  const auto dir = testing::SourceDir() / "data/sample/corridor_floor1";
+  std::string error;
+  const std::optional<core::Map> map = core::ReadMap(dir / "corridor_map.emloc", &error);
+  ASSERT_TRUE(map) << error;
+  TrajectoryOptions options;
+  options.metres_per_unit = 5.0;
+  core::Sim3d map_from_model;
+  const auto walk = TrajectoryFromColmapModelInMap(dir / "reference", *map, options, &error, &map_from_model);
+  ASSERT_TRUE(walk) << error;
+  ASSERT_EQ(walk->poses().size(), 40u);
+  std::vector<double> residual_m;
+  for (const TrajectoryPose& pose : walk->poses()) {
+    for (const core::Node& node : map->nodes) {
+      if (node.image_name != pose.image_name) continue;
+      const Eigen::Vector3d node_floor = walk->frame().ToFloor3(node.world_from_camera.translation);
+      residual_m.push_back((node_floor - pose.position_m).norm());
+    }
+  }
+  ASSERT_EQ(residual_m.size(), 20u);  // frames 1, 3, ..., 39
+  std::sort(residual_m.begin(), residual_m.end());
+  std::printf("aligned reference vs map nodes: median %.3f m, max %.3f m (scale %.4f)\n", residual_m[10],
+              residual_m.back(), map_from_model.scale);
+  EXPECT_LT(residual_m[10], 0.1);
+  // A reference sharing no image with the map cannot be aligned.
+  core::Map other = *map;
+  for (core::Node& n : other.nodes) n.image_name = "other_" + n.image_name;
+  EXPECT_FALSE(TrajectoryFromColmapModelInMap(dir / "reference", other, options, &error));
+  EXPECT_NE(error.find("in common"), std::string::npos) << error;
 }
 
 }  // namespace

@@ -1,0 +1,84 @@
+// End to end over real DDS: the demo's live localisation config (launch_configs/demo.yaml) in one
+// emloc_launch process, on topics private to this test run: map_server + pose_matcher, a robot
+// with real corridor images and simulated odometry / WiFi (sensor_sim, map fingerprints from
+// emloc_map simulate-sidechannels with the same seed), and a phone replaying a real ILC walk on a
+// radio map of real walks. The monitors' summaries must show 6-DoF fixes for the robot with a
+// small error against the reference poses, and coarse positions for the phone.
+
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <regex>
+#include <sstream>
+
+#include "tests/testing/child_process.h"
+#include "tests/testing/test_env.h"
+
+namespace emloc {
+namespace {
+
+namespace fs = std::filesystem;
+
+// The value after "key": in `json` (first occurrence; numbers or null -> NaN).
+double JsonValue(const std::string& json, const std::string& key) {
+  const size_t at = json.find("\"" + key + "\": ");
+  if (at == std::string::npos) return NAN;
+  const std::string rest = json.substr(at + key.size() + 4);
+  if (rest.rfind("null", 0) == 0) return NAN;
+  return std::stod(rest);
+}
+
+TEST(DemoLiveTest, RobotGetsSixDofFixesAndPhoneCoarsePositions) {
+  const fs::path source = testing::SourceDir();
+  testing::TempDir dir;
+  const fs::path map = dir.path() / "corridor_sim.emloc";
+  const testing::CommandResult sim = testing::RunCommand(
+      (testing::BinDir() / "emloc_map").string() + " simulate-sidechannels --map " +
+      (source / "data/sample/corridor_floor1/corridor_map.emloc").string() + " --out " + map.string() +
+      " --metres-per-unit 5 --seed 7");
+  ASSERT_EQ(sim.exit_code, 0) << sim.output;
+
+  std::ifstream in(source / "launch_configs/demo.yaml");
+  std::stringstream text;
+  text << in.rdbuf();
+  std::string config = text.str();
+  const std::string prefix = "emloc_demo_test_" + std::to_string(::getpid());
+  config = std::regex_replace(config, std::regex("\\.\\./build/demo/corridor_sim\\.emloc"), map.string());
+  config = std::regex_replace(config, std::regex("\\.\\./data/sample"), (source / "data/sample").string());
+  config = std::regex_replace(config, std::regex("    parameters:\n"), "    parameters:\n      topic_prefix: " + prefix + "\n");
+  config = std::regex_replace(config, std::regex("devices: \\[robot1\\]"),
+                              "devices: [robot1]\n      summary_json: " + (dir.path() / "robot.json").string());
+  config = std::regex_replace(config, std::regex("devices: \\[phone1\\]"),
+                              "devices: [phone1]\n      summary_json: " + (dir.path() / "phone.json").string());
+  const fs::path config_path = dir.path() / "demo.yaml";
+  std::ofstream(config_path) << config;
+
+  const testing::CommandResult run =
+      testing::RunCommand((testing::BinDir() / "emloc_launch").string() + " " + config_path.string());
+  ASSERT_EQ(run.exit_code, 0) << run.output;
+  const std::string robot = testing::ReadFile(dir.path() / "robot.json");
+  const std::string phone = testing::ReadFile(dir.path() / "phone.json");
+  ASSERT_FALSE(robot.empty()) << run.output;
+  ASSERT_FALSE(phone.empty()) << run.output;
+  std::printf("robot1 summary: %s\nphone1 summary: %s\n", robot.c_str(), phone.c_str());
+
+  // The robot: the real images arrive (20 even frames), the matcher answers every request, some
+  // fixes succeed, and localised poses are close to the reference (assumed 5 m per map unit; the
+  // map's own accuracy on this walk is ~0.03 units, issue 6).
+  EXPECT_EQ(JsonValue(robot, "images"), 20.0) << robot;
+  EXPECT_GE(JsonValue(robot, "successes"), 3.0) << robot;
+  EXPECT_EQ(JsonValue(robot, "requests"), JsonValue(robot, "results")) << robot;
+  EXPECT_GT(JsonValue(robot, "poses_localized"), 0.0) << robot;
+  EXPECT_LT(JsonValue(robot, "median_error_localized_m"), 0.5) << robot;
+  EXPECT_EQ(JsonValue(robot, "invalid_samples"), 0.0) << robot;
+  // The phone: coarse positions on real radio, no camera.
+  EXPECT_GT(JsonValue(phone, "poses"), 10.0) << phone;
+  EXPECT_EQ(JsonValue(phone, "poses_localized"), 0.0) << phone;
+  EXPECT_LT(JsonValue(phone, "median_error_coarse_m"), 10.0) << phone;
+  EXPECT_EQ(JsonValue(phone, "invalid_samples"), 0.0) << phone;
+}
+
+}  // namespace
+}  // namespace emloc
