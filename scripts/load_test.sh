@@ -10,7 +10,8 @@
 # Prints: per device and over all devices the published vs received counts (images, WiFi scans,
 # match requests vs results), image -> result latency p50/p95, localised share and error, and the
 # CPU use of both processes (/usr/bin/time). Writes DIR/summary.json (the monitor's) and the logs.
-# Needs a built tree (scripts/setup.sh). Every device shares the same walk (seeds differ), so the
+# Needs a built tree (scripts/setup.sh). Every device walks the same path with the same simulated
+# world (seed 7, the map's fingerprints; starts staggered by 125 ms), so the
 # matcher sees 8 independent request streams of the same difficulty.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -23,7 +24,7 @@ while [[ $# -gt 0 ]]; do
   case "$1" in
     --threads) THREADS="$2"; shift 2 ;;
     --out) OUT="$2"; shift 2 ;;
-    -h|--help) sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     [0-9]*) N="$1"; shift ;;
     *) echo "load_test.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
@@ -62,7 +63,7 @@ SAMPLE="$ROOT/data/sample/corridor_floor1"
     echo "    device_id: $d"
     echo "    process: devices"
     echo "    parameters: {colmap_model: $SAMPLE/reference, align_to_map: $MAP, metres_per_unit: 5.0,"
-    echo "                 kind: robot, walk_speed_mps: 0.8, seed: $((6 + i)), wifi_interval_s: 1.0,"
+    echo "                 kind: robot, walk_speed_mps: 0.8, seed: 7, wifi_interval_s: 1.0,"
     echo "                 image_dir: $SAMPLE, images_every: 2, image_offset: 1, ground_truth_frame: world,"
     echo "                 start_delay_ms: $((3000 + 125 * i))}"
     echo "  ${d}_localizer:"
@@ -85,11 +86,13 @@ rm -f "$OUT/summary.json"
 /usr/bin/time -f "%U %S %e" -o "$OUT/server.time" "$BIN/emloc_launch" "$CONFIG" --process server \
   > "$OUT/server.log" 2>&1 &
 SERVER=$!
-trap 'kill -INT $SERVER 2>/dev/null || true' EXIT
+# /usr/bin/time does not forward signals: stop the emloc_launch it runs.
+stop_server() { pkill -INT -P "$SERVER" 2>/dev/null || true; }
+trap stop_server EXIT
 sleep 2
 /usr/bin/time -f "%U %S %e" -o "$OUT/devices.time" "$BIN/emloc_launch" "$CONFIG" --process devices \
   > "$OUT/devices.log" 2>&1 || { echo "load_test.sh: the devices process failed; see $OUT/devices.log" >&2; tail -5 "$OUT/devices.log" >&2; exit 1; }
-kill -INT $SERVER 2>/dev/null || true
+stop_server
 wait $SERVER 2>/dev/null || true
 trap - EXIT
 
