@@ -15,9 +15,12 @@ add_subdirectory(interop)
 
 emloc_add_test(tests/demo_replay_test SOURCES demo_replay_test.cc LIBS emloc::sensing LABELS dds)
 emloc_add_test(tests/demo_live_test SOURCES demo_live_test.cc LABELS dds TIMEOUT 240)
-if(TARGET tests_demo_live_test)
-  add_dependencies(tests_demo_live_test emloc_launch emloc_map)
-endif()
+emloc_add_test(tests/matcher_restart_test SOURCES matcher_restart_test.cc LABELS dds TIMEOUT 240)
+foreach(t tests_demo_live_test tests_matcher_restart_test)
+  if(TARGET ${t})
+    add_dependencies(${t} emloc_launch emloc_map)
+  endif()
+endforeach()
 
 # The algorithm libraries must not link Cyclone DDS (checked on the built binaries).
 add_test(NAME tests/layering COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.sh ${CMAKE_BINARY_DIR}/bin)
