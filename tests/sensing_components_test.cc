@@ -120,6 +120,27 @@ TEST(SensorReplayBadInputTest, MalformedLinesAreSkippedAndReported) {
   EXPECT_NE(run.output.find("published 2 of 2 samples"), std::string::npos) << run.output;
 }
 
+// The project's own trace format replays too (.emtrace, TRACE_FORMAT.md); a bad line is reported
+// with file and line number and skipped, image references are announced as not replayed.
+TEST(SensorReplayBadInputTest, ProjectTraceFormatReplays) {
+  testing::TempDir dir;
+  const fs::path walk = dir.path() / "walk.emtrace";
+  std::ofstream(walk) << "emloc-trace 1\n"
+                         "IMU 1000000000 0 0 9.8 0 0 0\n"
+                         "MAG 1010000000 20e-6 0 40e-6\n"
+                         "IMU 1020000000 0 0 not-a-number 0 0 0\n"
+                         "WIFI 1030000000 aa:bb:cc:dd:ee:ff -60 2412 1030000000 office\n"
+                         "IMAGE 1040000000 frame00001.jpg\n"
+                         "GT 1050000000 1.5 2.5\n";
+  const fs::path config = dir.path() / "replay.yaml";
+  std::ofstream(config) << ReplayConfig(walk.string(), "    device_id: p\n");
+  const testing::CommandResult run = RunCommand(Launch(config));
+  EXPECT_EQ(run.exit_code, 0) << run.output;
+  EXPECT_NE(run.output.find("walk.emtrace:4"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("1 image references are not replayed"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("published 4 of 4 samples"), std::string::npos) << run.output;
+}
+
 // A monitor in a child emloc_launch; this process publishes good and malformed
 // IMU samples for its device from another participant.
 TEST(SensorMonitorBadSampleTest, MalformedSamplesAreDroppedAndCounted) {

@@ -3,7 +3,7 @@
 // emloc::sensing; this file converts their records to DDS samples.
 //
 // Parameters:
-//   file               ILC path file, plain or .gz (required; relative paths are
+//   file               ILC path file, plain or .gz, or a .emtrace (TRACE_FORMAT.md) (required; relative paths are
 //                      tried against the working directory, then the launch file's)
 //   speed              replay speed, 1 = real time (default 1)
 //   topic_prefix       default "emloc" (topics in components/runtime/topic_names.h)
@@ -27,6 +27,7 @@
 #include "components/sensing/ilc_reader.h"
 #include "components/sensing/sensor_messages.h"
 #include "components/sensing/sensor_topics.h"
+#include "components/sensing/trace_format.h"
 #include "components/sensing/trace_player.h"
 #include "emloc.h"
 #include "geometry_msgs.h"
@@ -80,7 +81,16 @@ class SensorReplay : public runtime::Component {
     if (device_id().empty()) return Status::Error("sensor_replay '" + name() + "' needs a device_id");
 
     const fs::path path = ResolveFile(options_.file);
-    if (!ReadIlcPathFile(path, &trace_, &error)) return Status::Error(error);
+    // The project's own format (.emtrace, TRACE_FORMAT.md) or an ILC path file (plain or .gz).
+    const bool emtrace = path.extension() == ".emtrace";
+    if (!(emtrace ? ReadTraceFile(path, &trace_, &error) : ReadIlcPathFile(path, &trace_, &error))) {
+      return Status::Error(error);
+    }
+    if (!trace_.images.empty()) {
+      LogWarn(std::to_string(trace_.images.size()) +
+              " image references are not replayed here: publish images with the camera component "
+              "(source: the image folder's pattern) or sensor_sim (image_dir)");
+    }
     if (trace_.Empty()) return Status::Error(path.string() + ": no usable records");
     for (const auto& problem : trace_.stats.problems) LogWarn(problem);
     player_ = std::make_unique<TracePlayer>(trace_, options_.player);
