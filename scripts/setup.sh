@@ -23,7 +23,7 @@ PACKAGES=(
   libopencv-dev libeigen3-dev libceres-dev libflann-dev
   libprotobuf-dev protobuf-compiler zlib1g-dev libsqlite3-dev
   libyaml-cpp-dev libgtest-dev libgmock-dev libbenchmark-dev
-  libfastrtps-dev libfastcdr-dev openssl
+  libfastrtps-dev libfastcdr-dev openssl time
 )
 
 log() { printf '[setup] %s\n' "$*"; }
