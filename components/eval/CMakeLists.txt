@@ -53,9 +53,10 @@ target_sources(emloc_eval_cli PRIVATE eval_simcal.cc)
 target_link_libraries(emloc_eval_cli PRIVATE emloc::simulation emloc::sidechannel)
 emloc_add_test(eval/eval_simcal_test SOURCES eval_simcal_test.cc LIBS emloc::eval_cli)
 # policy: the paper's experiment (efficiency table, timing, CDFs) on a scenario; scale: time and
-# memory vs map size. Scenario (b) is the synthetic building (issue 8; SIMULATED).
-target_sources(emloc_eval_cli PRIVATE eval_policy.cc eval_scale.cc synthetic_building.cc)
-target_link_libraries(emloc_eval_cli PRIVATE emloc::localizer emloc::matcher)
+# memory vs map size. Scenario (b): the synthetic building (SIMULATED); scenario (a): real images
+# with a COLMAP reference and SIMULATED side channels (real_images_scenario.cc; issue 8).
+target_sources(emloc_eval_cli PRIVATE eval_policy.cc eval_scale.cc synthetic_building.cc real_images_scenario.cc)
+target_link_libraries(emloc_eval_cli PRIVATE emloc::localizer emloc::matcher emloc::simulation emloc::mapping)
 emloc_add_test(eval/eval_policy_test SOURCES eval_policy_test.cc LIBS emloc::eval_cli emloc::localizer emloc::matcher)
 if(TARGET eval_eval_policy_test)
   add_dependencies(eval_eval_policy_test emloc_eval)

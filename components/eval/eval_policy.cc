@@ -2,20 +2,22 @@
 // error CDFs) over one scenario (policy_scenario.h): EM-LOC (particle filter + Propose top-k),
 // A1 (k random nodes), A2 (product ranking of the current instant), A3 (SVM over WiFi) and the
 // exhaustive baseline, at k = 1, 5, 10, every method through the same matcher and pose estimator.
-// This build implements scenario (b), the synthetic building (--synthetic NODES; SIMULATED).
+// Scenarios: (b) the synthetic building (--synthetic NODES; SIMULATED) and (a) real images with a
+// COLMAP reference and SIMULATED side channels (--images DIR, real_images_scenario.h).
 //
 // Definitions (DESIGN.md, Evaluation protocol):
 //  - attempt: one match + PnP RANSAC over the method's nodes at a frame. EM-LOC attempts only when
 //    its policy says so (N_eff > tau_eff * N, Propose non-empty); A1, A2, A3 and exhaustive at every
 //    frame where they have nodes (A2 / A3 need side-channel data).
 //  - success: >= 8 RANSAC inliers (the paper); efficiency = successes / attempts.
-//  - correct: success and rotation error <= 2 deg and camera-centre error <= 0.25 m (metric map);
+//  - correct: success and rotation error <= 2 deg and camera-centre error <= 0.25 m (metric map;
+//    real images: 1 % of the reference walk's extent in map units);
 //    correct_rate = correct / attempts.
 //  - errors: of successful attempts, against the ground-truth camera pose.
 //  - time per frame (ms, mean over all frames, frames without an attempt count as their
 //    side-channel cost only), per stage median / p95 over frames: side-channel update (filter
 //    predict + update + propose, or the ranking), matching (index builds + searches), RANSAC
-//    (PnP RANSAC + refinement); extraction only when the scenario gives images (absent here).
+//    (PnP RANSAC + refinement); extraction (SIFT) only when the scenario gives images.
 //  - EM-LOC feeds each successful fix back into its filter (ApplyFix at the proposed node nearest
 //    the estimated camera centre).
 //  - Exhaustive does not depend on k: it runs once and fills every k column. It runs first, over
@@ -40,6 +42,7 @@
 #include "components/eval/eval_plot.h"
 #include "components/eval/eval_util.h"
 #include "components/eval/policy_scenario.h"
+#include "components/eval/real_images_scenario.h"
 #include "components/localizer/localizer.h"
 #include "components/localizer/product_ranking.h"
 #include "components/localizer/svm_ranking.h"
@@ -59,15 +62,26 @@ constexpr double kPi = 3.14159265358979323846;
 constexpr const char* kUsage =
     "usage: emloc_eval policy --synthetic NODES --out OUTDIR --json OUT [--seed S] [--frames N]\n"
     "                         [--particles N] [--exhaustive-global]\n"
-    "  The paper's experiment on scenario (b), a SIMULATED synthetic building of NODES map nodes\n"
-    "  (corridors, rooms, look-alike sections; WiFi / magnetic fields; a PDR query walk with\n"
-    "  projected keypoints, pixel noise and outliers). Runs EM-LOC (filter + policy top-k), A1\n"
-    "  (random nodes), A2 (product ranking), A3 (SVM) and exhaustive at k = 1, 5, 10. Writes OUT\n"
-    "  (efficiency, correct_rate, attempts, ms_per_frame, stage timings, errors per method and k),\n"
-    "  OUTDIR/report.md (tables laid out like the paper's) and OUTDIR/*.png. Definitions: the\n"
-    "  header of components/eval/eval_policy.cc.\n"
-    "  --seed S             building and walk seed (default 1)\n"
-    "  --frames N           query frames (default 150)\n"
+    "       emloc_eval policy --images DIR --map MAP --reference MODEL --out OUTDIR --json OUT\n"
+    "                         [--metres-per-unit X] [--seed S] [--max-frames N] [--every N]\n"
+    "                         [--particles N] [--exhaustive-global]\n"
+    "  The paper's experiment. Runs EM-LOC (filter + policy top-k), A1 (random nodes), A2 (product\n"
+    "  ranking), A3 (SVM) and exhaustive at k = 1, 5, 10. Writes OUT (efficiency, correct_rate,\n"
+    "  attempts, ms_per_frame, stage timings, errors per method and k), OUTDIR/report.md (tables laid\n"
+    "  out like the paper's) and OUTDIR/*.png. Definitions: the header of\n"
+    "  components/eval/eval_policy.cc.\n"
+    "  Scenario (b), --synthetic NODES: a SIMULATED synthetic building of NODES map nodes (corridors,\n"
+    "  rooms, look-alike sections; WiFi / magnetic fields; a PDR query walk with projected keypoints,\n"
+    "  pixel noise and outliers).\n"
+    "  Scenario (a), --images DIR: REAL images. MAP is an EM-LOC map built (emloc_map build) from part\n"
+    "  of DIR (e.g. every 2nd frame); the queries are DIR's other frames in name order (SIFT extracted);\n"
+    "  MODEL is a COLMAP model of all frames (ground truth, aligned to the map on the shared images).\n"
+    "  Side channels are SIMULATED (node fingerprints, a robot's odometry / WiFi / magnetometer).\n"
+    "  --seed S             building / walk / side-channel seed (default 1)\n"
+    "  --frames N           (synthetic) query frames (default 150)\n"
+    "  --metres-per-unit X  (images) ASSUMED map scale (default 5)\n"
+    "  --every N            (images) keep every N-th query frame (default 1)\n"
+    "  --max-frames N       (images) at most N query frames (default all)\n"
     "  --particles N        particles of the EM-LOC filter (default 2000)\n"
     "  --exhaustive-global  exhaustive through one kd-tree over all points instead of every node\n";
 
@@ -511,8 +525,9 @@ bool Plots(const fs::path& dir, const PolicyRun& run, const std::map<std::string
 }  // namespace
 
 int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
-  long nodes = 0, frames = 150, particles = 2000, seed = 1;
-  fs::path out_dir, json_path;
+  long nodes = 0, frames = 150, particles = 2000, seed = 1, every = 1, max_frames = 0;
+  double metres_per_unit = 5.0;
+  fs::path out_dir, json_path, images_dir, map_path, reference_dir;
   bool exhaustive_global = false;
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
@@ -538,43 +553,98 @@ int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       if (!NextValue(args, &i, &v) || !ParseCount(v, 0, 1L << 40, &seed)) return UsageError(err, "--seed needs a non-negative integer");
     } else if (a == "--exhaustive-global") {
       exhaustive_global = true;
-    } else if (a == "--images" || a == "--map" || a == "--reference") {
-      return UsageError(err, a + ": scenario (a) on real images is not in this build; use --synthetic NODES");
+    } else if (a == "--images") {
+      if (!NextValue(args, &i, &v)) return UsageError(err, "--images needs a directory");
+      images_dir = v;
+    } else if (a == "--map") {
+      if (!NextValue(args, &i, &v)) return UsageError(err, "--map needs a map file");
+      map_path = v;
+    } else if (a == "--reference") {
+      if (!NextValue(args, &i, &v)) return UsageError(err, "--reference needs a COLMAP model folder");
+      reference_dir = v;
+    } else if (a == "--metres-per-unit") {
+      char* end = nullptr;
+      if (!NextValue(args, &i, &v) || (metres_per_unit = std::strtod(v.c_str(), &end), end == v.c_str() || *end != '\0') ||
+          !(metres_per_unit > 0.0) || !std::isfinite(metres_per_unit)) {
+        return UsageError(err, "--metres-per-unit needs a positive number");
+      }
+    } else if (a == "--every") {
+      if (!NextValue(args, &i, &v) || !ParseCount(v, 1, 100000, &every)) return UsageError(err, "--every needs a count in [1, 100000]");
+    } else if (a == "--max-frames") {
+      if (!NextValue(args, &i, &v) || !ParseCount(v, 2, 1000000, &max_frames)) return UsageError(err, "--max-frames needs a count in [2, 1000000]");
     } else {
       return UsageError(err, "unknown option '" + a + "'");
     }
   }
-  if (nodes == 0) return UsageError(err, "--synthetic NODES is required");
+  const bool real = !images_dir.empty();
+  if (real && nodes != 0) return UsageError(err, "--synthetic and --images exclude each other");
+  if (!real && nodes == 0) return UsageError(err, "--synthetic NODES or --images DIR is required");
+  if (real && map_path.empty()) {
+    return UsageError(err, "--map is required with --images; build it first (about 90 min) with: emloc_map build "
+                           "--images <every 2nd frame of DIR> --out MAP");
+  }
+  if (real && reference_dir.empty()) return UsageError(err, "--reference MODEL (COLMAP model of all frames) is required with --images");
   if (out_dir.empty()) return UsageError(err, "--out is required");
   if (json_path.empty()) return UsageError(err, "--json is required");
 
-  SyntheticBuildingOptions building;
-  building.num_nodes = static_cast<uint32_t>(nodes);
-  building.seed = static_cast<uint64_t>(seed);
-  QueryWalkOptions walk;
-  walk.num_frames = static_cast<uint32_t>(frames);
-  walk.seed = static_cast<uint64_t>(seed) + 1000;
-  err << "policy: generating the synthetic building (" << nodes << " nodes, SIMULATED)\n";
-  const SyntheticPolicyScenario scenario(building, walk);
-  err << "policy: " << scenario.Map().points.size() << " points, " << scenario.building().NumFloors() << " floor(s), "
-      << scenario.NumFrames() << " query frames\n";
-  const PolicyRun run = RunPolicy(scenario, int(particles), exhaustive_global, uint64_t(seed), err);
+  std::unique_ptr<PolicyScenario> scenario;
+  std::ostringstream inputs, description;
+  if (real) {
+    RealImagesScenarioOptions o;
+    o.images_dir = images_dir;
+    o.map_path = map_path;
+    o.reference_dir = reference_dir;
+    o.metres_per_unit = metres_per_unit;
+    o.seed = static_cast<uint64_t>(seed);
+    o.every = static_cast<size_t>(every);
+    o.max_frames = static_cast<size_t>(max_frames);
+    std::string error;
+    std::ostringstream log;  // progress only on success: a failure is one line
+    std::unique_ptr<RealImagesPolicyScenario> r = RealImagesPolicyScenario::Create(o, log, &error);
+    if (!r) {
+      err << "emloc_eval: error: policy: " << error << "\n";
+      return 1;
+    }
+    err << log.str() << "policy: " << r->NumFrames() << " query frames (SIFT extraction next)\n";
+    inputs << "{\"images\": " << JsonString(images_dir.string()) << ", \"map\": " << JsonString(map_path.string())
+           << ", \"reference\": " << JsonString(reference_dir.string()) << ", \"reference_images\": " << r->NumReferenceImages()
+           << ", \"common_images\": " << r->NumCommonImages() << ", \"map_nodes\": " << r->Map().nodes.size()
+           << ", \"metres_per_unit_assumed\": " << JsonNumber(metres_per_unit) << ", \"walk_speed_mps_assumed\": "
+           << JsonNumber(o.walk_speed_mps) << ", \"seed\": " << seed << ", \"every\": " << every
+           << ", \"max_frames\": " << max_frames << ", \"particles\": " << particles
+           << ", \"exhaustive\": " << (exhaustive_global ? "\"global kd-tree\"" : "\"every node\"")
+           << ", \"side_channels\": \"SIMULATED\"}";
+    description << r->Description() << " " << particles << " particles. Exhaustive: "
+                << (exhaustive_global ? "one global kd-tree" : "every node") << ".";
+    scenario = std::move(r);
+  } else {
+    SyntheticBuildingOptions building;
+    building.num_nodes = static_cast<uint32_t>(nodes);
+    building.seed = static_cast<uint64_t>(seed);
+    QueryWalkOptions walk;
+    walk.num_frames = static_cast<uint32_t>(frames);
+    walk.seed = static_cast<uint64_t>(seed) + 1000;
+    err << "policy: generating the synthetic building (" << nodes << " nodes, SIMULATED)\n";
+    auto synthetic = std::make_unique<SyntheticPolicyScenario>(building, walk);
+    err << "policy: " << synthetic->Map().points.size() << " points, " << synthetic->building().NumFloors()
+        << " floor(s), " << synthetic->NumFrames() << " query frames\n";
+    inputs << "{\"synthetic_nodes\": " << nodes << ", \"points_per_node\": " << building.points_per_node
+           << ", \"looks\": " << building.num_looks << ", \"shared_fraction\": " << JsonNumber(building.shared_fraction)
+           << ", \"seed\": " << seed << ", \"frames_requested\": " << frames << ", \"particles\": " << particles
+           << ", \"exhaustive\": " << (exhaustive_global ? "\"global kd-tree\"" : "\"every node\"") << "}";
+    description << "Synthetic building: " << nodes << " nodes on " << synthetic->building().NumFloors() << " floor(s), "
+                << building.points_per_node << " points per node, " << building.num_looks << " section looks ("
+                << JsonNumber(building.shared_fraction * 100) << " % of a look-alike node's points shared), "
+                << synthetic->NumFrames() << " query frames, " << particles << " particles, seed " << seed
+                << ". Exhaustive: " << (exhaustive_global ? "one global kd-tree" : "every node") << ".";
+    scenario = std::move(synthetic);
+  }
+  const PolicyRun run = RunPolicy(*scenario, int(particles), exhaustive_global, uint64_t(seed), err);
 
   std::map<std::string, std::map<size_t, Summary>> sums;
   for (const auto& [method, by_k] : run.records) {
     for (const auto& [k, recs] : by_k) sums[method][k] = Summarise(recs);
   }
-  std::ostringstream inputs;
-  inputs << "{\"synthetic_nodes\": " << nodes << ", \"points_per_node\": " << building.points_per_node
-         << ", \"looks\": " << building.num_looks << ", \"shared_fraction\": " << JsonNumber(building.shared_fraction)
-         << ", \"seed\": " << seed << ", \"frames_requested\": " << frames << ", \"particles\": " << particles
-         << ", \"exhaustive\": " << (exhaustive_global ? "\"global kd-tree\"" : "\"every node\"") << "}";
-  std::ostringstream description;
-  description << "Synthetic building: " << nodes << " nodes on " << scenario.building().NumFloors() << " floor(s), "
-              << building.points_per_node << " points per node, " << building.num_looks << " section looks ("
-              << JsonNumber(building.shared_fraction * 100) << " % of a look-alike node's points shared), "
-              << run.frames << " query frames, " << particles << " particles, seed " << seed << ". Exhaustive: "
-              << (exhaustive_global ? "one global kd-tree" : "every node") << ".";
   std::string error;
   std::error_code ec;
   fs::create_directories(out_dir, ec);
@@ -582,8 +652,8 @@ int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
     err << "emloc_eval: error: policy: cannot create " << out_dir.string() << ": " << ec.message() << "\n";
     return 1;
   }
-  if (!WriteFileAtomically(json_path, Json(run, sums, inputs.str(), scenario), &error) ||
-      !WriteFileAtomically(out_dir / "report.md", Report(run, sums, scenario, description.str()), &error) ||
+  if (!WriteFileAtomically(json_path, Json(run, sums, inputs.str(), *scenario), &error) ||
+      !WriteFileAtomically(out_dir / "report.md", Report(run, sums, *scenario, description.str()), &error) ||
       !Plots(out_dir, run, sums, &error)) {
     err << "emloc_eval: error: policy: " << error << "\n";
     return 1;

@@ -194,6 +194,92 @@ TEST(EvalPolicyTest, BadArgumentsExitTwoWithOneLine) {
   EXPECT_NE(out.find("--nodes"), std::string::npos);
 }
 
+// Scenario (a) on the bundled real corridor sample: 40 real frames, the 250-node corridor map
+// (built from the odd frames of the full folder) and a COLMAP reference of frames 1-40.
+fs::path SampleDir() { return testing::SourceDir() / "data" / "sample" / "corridor_floor1"; }
+
+TEST(EvalPolicyRealTest, RunsOnRealImagesWithSimulatedSideChannels) {
+  testing::TempDir tmp;
+  const fs::path json = tmp.path() / "policy.json", out_dir = tmp.path() / "report";
+  std::string out, err;
+  ASSERT_EQ(RunEval("policy", {"--images", SampleDir().string(), "--map", (SampleDir() / "corridor_map.emloc").string(),
+                               "--reference", (SampleDir() / "reference").string(), "--max-frames", "6",
+                               "--particles", "300", "--exhaustive-global", "--out", out_dir.string(), "--json",
+                               json.string()},
+                    &out, &err),
+            0)
+      << err;
+  const std::string j = testing::ReadFile(json);
+  EXPECT_NE(j.find("\"scenario\": \"real_images\""), std::string::npos) << j;
+  EXPECT_NE(j.find("\"simulated\": false"), std::string::npos) << j;
+  EXPECT_NE(j.find("\"extraction\": \"measured\""), std::string::npos) << j;
+  EXPECT_TRUE(std::regex_search(j, std::regex("\"inputs_note\": \"[^\"]*side channels SIMULATED"))) << j;
+  EXPECT_NE(j.find("\"side_channels\": \"SIMULATED\""), std::string::npos) << j;
+  for (const std::string key : {"efficiency", "ms_per_frame", "correct_rate", "attempts"}) {
+    const std::regex shape("\"" + key +
+                           "\": \\{\"emloc\": \\{\"1\": [^,]+, \"5\": [^,]+, \"10\": [^}]+\\}, \"A1\": \\{\"1\": [^}]+\\}, "
+                           "\"A2\": \\{[^}]+\\}, \"A3\": \\{[^}]+\\}, \"exhaustive\": \\{\"1\": [^}]+\\}\\}");
+    EXPECT_TRUE(std::regex_search(j, shape)) << key << "\n" << j;
+  }
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"frames\": ([0-9]+)")));
+  const int frames = std::stoi(m[1].str());
+  EXPECT_GE(frames, 2);
+  EXPECT_LE(frames, 6);
+  // Exhaustive attempts at every frame, A1 too; EM-LOC at most once a frame.
+  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"attempts\": \\{\"emloc\": \\{\"1\": ([0-9]+),.*\"exhaustive\": \\{\"1\": ([0-9]+),")));
+  EXPECT_LE(std::stoi(m[1].str()), frames);
+  EXPECT_EQ(std::stoi(m[2].str()), frames);
+  // Real SIFT was extracted from the JPEGs: a positive extraction median.
+  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"extraction\": \\{\"median\": ([0-9.e+-]+)")));
+  EXPECT_GT(std::stod(m[1].str()), 0.0);
+  // Bound: 1 % of the reference walk's extent, in map units (frames 1-40 span a few tenths).
+  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"translation_m\": ([0-9.e+-]+)")));
+  EXPECT_GT(std::stod(m[1].str()), 0.0);
+  EXPECT_LT(std::stod(m[1].str()), 0.1);
+  const std::string report = testing::ReadFile(out_dir / "report.md");
+  EXPECT_NE(report.find("SIMULATED"), std::string::npos);
+  EXPECT_NE(report.find("| Method | k = 10 | k = 5 | k = 1 |"), std::string::npos);
+}
+
+TEST(EvalPolicyRealTest, BadInputsExitWithOneLine) {
+  testing::TempDir tmp;
+  const std::string j = (tmp.path() / "x.json").string(), d = (tmp.path() / "d").string();
+  const std::string images = SampleDir().string(), map = (SampleDir() / "corridor_map.emloc").string(),
+                    reference = (SampleDir() / "reference").string();
+  // A map whose image names the reference does not hold (< 3 shared images).
+  std::string error;
+  std::optional<core::Map> renamed = core::ReadMap(map, &error);
+  ASSERT_TRUE(renamed) << error;
+  for (core::Node& n : renamed->nodes) n.image_name = "other_" + n.image_name;
+  const fs::path renamed_path = tmp.path() / "renamed.emloc";
+  ASSERT_TRUE(core::WriteMap(*renamed, renamed_path, &error)) << error;
+  const fs::path empty = tmp.path() / "empty";
+  fs::create_directories(empty);
+  struct Case {
+    std::vector<std::string> args;
+    int rc;
+    std::string says;
+  };
+  const std::vector<Case> cases = {
+      {{"--images", images, "--reference", reference, "--out", d, "--json", j}, 2, "emloc_map build"},
+      {{"--images", images, "--map", map, "--out", d, "--json", j}, 2, "--reference"},
+      {{"--images", images, "--map", map, "--reference", reference, "--out", d, "--json", j, "--metres-per-unit", "-1"}, 2, "--metres-per-unit"},
+      {{"--images", images, "--map", map, "--reference", reference, "--out", d, "--json", j, "--every", "0"}, 2, "--every"},
+      {{"--images", images, "--synthetic", "100", "--map", map, "--reference", reference, "--out", d, "--json", j}, 2, "exclude"},
+      {{"--images", images, "--map", renamed_path.string(), "--reference", reference, "--out", d, "--json", j}, 1, "in common"},
+      {{"--images", empty.string(), "--map", map, "--reference", reference, "--out", d, "--json", j}, 1, "no images"},
+      {{"--images", images, "--map", (tmp.path() / "missing.emloc").string(), "--reference", reference, "--out", d, "--json", j}, 1, "missing.emloc"},
+  };
+  for (const Case& c : cases) {
+    std::string out, err;
+    EXPECT_EQ(RunEval("policy", c.args, &out, &err), c.rc) << err;
+    EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+    EXPECT_EQ(err.rfind("emloc_eval: error: policy: ", 0), 0u) << err;
+    EXPECT_NE(err.find(c.says), std::string::npos) << err;
+  }
+}
+
 // The real executable: children are re-run emloc_eval processes.
 TEST(EvalScaleTest, MeasuresEachSizeInChildProcessesAndReusesMapFiles) {
   testing::TempDir tmp;
