@@ -363,6 +363,7 @@ std::string Json(const PolicyRun& run, const std::map<std::string, std::map<size
   j << "  \"inputs\": " << inputs << ",\n";
   j << "  \"frames\": " << run.frames << ",\n";
   j << "  \"success_min_inliers\": 8,\n";
+  j << "  \"distance_unit\": " << JsonString(scenario.DistanceUnit()) << ",\n";  // unit of translation_m / translation_error_m
   j << "  \"correct_bounds\": {\"translation_m\": " << JsonNumber(scenario.MaxTranslationError())
     << ", \"rotation_deg\": " << JsonNumber(scenario.MaxRotationErrorDeg()) << "},\n";
   j << "  \"a3_available\": " << (run.a3_available ? "true" : "false") << ",\n";
@@ -396,7 +397,7 @@ std::string Report(const PolicyRun& run, const std::map<std::string, std::map<si
   r << "**Inputs:** " << scenario.InputsNote() << ".\n\n" << description << "\n\n";
   r << "Success = >= 8 RANSAC inliers (the paper); correct = success and rotation error <= "
     << scenario.MaxRotationErrorDeg() << " deg and position error <= " << scenario.MaxTranslationError()
-    << " m. Efficiency and correct-rate are per attempt; EM-LOC attempts only when N_eff > tau_eff * N.\n\n";
+    << " " << scenario.DistanceUnit() << ". Efficiency and correct-rate are per attempt; EM-LOC attempts only when N_eff > tau_eff * N.\n\n";
   auto table = [&](const std::string& title, auto value) {
     r << "### " << title << "\n\n| Method | k = 10 | k = 5 | k = 1 |\n|---|---|---|---|\n";
     for (const std::string& m : kMethods) {
@@ -425,7 +426,7 @@ std::string Report(const PolicyRun& run, const std::map<std::string, std::map<si
       << (run.has_extraction ? mp(s.extraction) : std::string("absent")) << " | " << Fixed(s.ms_per_frame, 2) << " |\n";
   }
   r << "\n### Accuracy of successful attempts at k = 1 (median / p95)\n\n"
-    << "| Method | translation (m) | rotation (deg) | matched features per attempt (median) |\n|---|---|---|---|\n";
+    << "| Method | translation (" << scenario.DistanceUnit() << ") | rotation (deg) | matched features per attempt (median) |\n|---|---|---|---|\n";
   for (const std::string& m : kMethods) {
     const auto it = sums.find(m);
     if (it == sums.end()) continue;
@@ -440,7 +441,7 @@ std::string Report(const PolicyRun& run, const std::map<std::string, std::map<si
 }
 
 bool Plots(const fs::path& dir, const PolicyRun& run, const std::map<std::string, std::map<size_t, Summary>>& sums,
-           std::string* error) {
+           const PolicyScenario& scenario, std::string* error) {
   for (const bool rotation : {false, true}) {
     std::vector<PlotSeries> series;
     for (size_t m = 0; m < kMethods.size(); ++m) {
@@ -456,7 +457,9 @@ bool Plots(const fs::path& dir, const PolicyRun& run, const std::map<std::string
     if (series.empty()) continue;
     PlotOptions o;
     o.title = std::string(rotation ? "rotation" : "position") + " error CDF of successes, k = 1";
-    o.x_label = rotation ? "log10 rotation error (deg); correct: <= 0.30" : "log10 camera centre error (m); correct: <= -0.60";
+    o.x_label = rotation ? "log10 rotation error (deg); correct: <= " + Fixed(std::log10(scenario.MaxRotationErrorDeg()), 2)
+                         : "log10 camera centre error (" + scenario.DistanceUnit() + "); correct: <= " +
+                               Fixed(std::log10(scenario.MaxTranslationError()), 2);
     o.y_label = "fraction of successes";
     o.x_min = rotation ? -2.0 : -3.0, o.x_max = 2.0, o.y_min = 0, o.y_max = 1;
     if (!WritePlotPng(dir / (rotation ? "rotation_cdf.png" : "translation_cdf.png"), o, series, error)) return false;
@@ -654,7 +657,7 @@ int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   }
   if (!WriteFileAtomically(json_path, Json(run, sums, inputs.str(), *scenario), &error) ||
       !WriteFileAtomically(out_dir / "report.md", Report(run, sums, *scenario, description.str()), &error) ||
-      !Plots(out_dir, run, sums, &error)) {
+      !Plots(out_dir, run, sums, *scenario, &error)) {
     err << "emloc_eval: error: policy: " << error << "\n";
     return 1;
   }

@@ -215,6 +215,7 @@ TEST(EvalPolicyRealTest, RunsOnRealImagesWithSimulatedSideChannels) {
   EXPECT_NE(j.find("\"extraction\": \"measured\""), std::string::npos) << j;
   EXPECT_TRUE(std::regex_search(j, std::regex("\"inputs_note\": \"[^\"]*side channels SIMULATED"))) << j;
   EXPECT_NE(j.find("\"side_channels\": \"SIMULATED\""), std::string::npos) << j;
+  EXPECT_NE(j.find("\"distance_unit\": \"map units\""), std::string::npos) << j;
   for (const std::string key : {"efficiency", "ms_per_frame", "correct_rate", "attempts"}) {
     const std::regex shape("\"" + key +
                            "\": \\{\"emloc\": \\{\"1\": [^,]+, \"5\": [^,]+, \"10\": [^}]+\\}, \"A1\": \\{\"1\": [^}]+\\}, "

@@ -48,6 +48,8 @@ class PolicyScenario {
   // Pose-error bounds of a "correct" localisation (DESIGN.md: 2 deg, 0.25 m in a metric map).
   virtual double MaxTranslationError() const { return 0.25; }
   virtual double MaxRotationErrorDeg() const { return 2.0; }
+  // Unit of positions and translation errors ("m" in a metric map).
+  virtual std::string DistanceUnit() const { return "m"; }
 };
 
 // Scenario (b): the synthetic building (SIMULATED map, side channels and walk).

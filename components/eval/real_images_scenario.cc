@@ -253,15 +253,15 @@ std::unique_ptr<RealImagesPolicyScenario> RealImagesPolicyScenario::Create(const
   bool started = false;
   for (const simulation::TrajectoryPose& p : walk.poses()) {
     const int64_t stamp = simulation::kSimulationEpochNs + static_cast<int64_t>(std::llround(p.time_s * 1e9));
-    std::optional<lc::SideChannelObservation> obs;
-    while (next_obs < observations.size() && observations[next_obs].stamp_ns <= stamp) obs = observations[next_obs++];
+    std::optional<size_t> obs;  // index of the newest observation since the previous frame
+    while (next_obs < observations.size() && observations[next_obs].stamp_ns <= stamp) obs = next_obs++;
     if (!started && !obs) continue;
     ScenarioFrame f;
     if (started) f.increment = OdometryIncrement(OdometryAt(trace.odometry, prev_stamp), OdometryAt(trace.odometry, stamp));
     f.increment.stamp_ns = stamp;
     f.increment.prev_stamp_ns = started ? prev_stamp : stamp;
     f.observation.stamp_ns = stamp;
-    if (obs) f.observation = *obs;
+    if (obs) f.observation = observations[*obs];
     f.image = options.images_dir / FileName(p.image_name);
     f.world_from_camera = map_from_model.TransformPose(model_pose.at(FileName(p.image_name)));
     s->frames_.push_back(std::move(f));

@@ -49,6 +49,7 @@ class RealImagesPolicyScenario : public PolicyScenario {
   size_t NumFrames() const override { return frames_.size(); }
   ScenarioFrame Frame(size_t index) const override { return frames_.at(index); }
   double MaxTranslationError() const override { return max_translation_error_; }
+  std::string DistanceUnit() const override { return "map units"; }
 
   // One paragraph for the report (sizes, scale, alignment).
   const std::string& Description() const { return description_; }
