@@ -584,7 +584,7 @@ int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   if (!real && nodes == 0) return UsageError(err, "--synthetic NODES or --images DIR is required");
   if (real && map_path.empty()) {
     return UsageError(err, "--map is required with --images; build it first (about 90 min) with: emloc_map build "
-                           "--images <every 2nd frame of DIR> --out MAP");
+                           "--images " + images_dir.string() + " --every 2 --workspace WS --out MAP");
   }
   if (real && reference_dir.empty()) return UsageError(err, "--reference MODEL (COLMAP model of all frames) is required with --images");
   if (out_dir.empty()) return UsageError(err, "--out is required");

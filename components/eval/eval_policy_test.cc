@@ -263,7 +263,7 @@ TEST(EvalPolicyRealTest, BadInputsExitWithOneLine) {
     std::string says;
   };
   const std::vector<Case> cases = {
-      {{"--images", images, "--reference", reference, "--out", d, "--json", j}, 2, "emloc_map build"},
+      {{"--images", images, "--reference", reference, "--out", d, "--json", j}, 2, "emloc_map build --images " + images + " --every 2"},
       {{"--images", images, "--map", map, "--out", d, "--json", j}, 2, "--reference"},
       {{"--images", images, "--map", map, "--reference", reference, "--out", d, "--json", j, "--metres-per-unit", "-1"}, 2, "--metres-per-unit"},
       {{"--images", images, "--map", map, "--reference", reference, "--out", d, "--json", j, "--every", "0"}, 2, "--every"},
