@@ -137,7 +137,7 @@ WifiIndex::WifiIndex(std::vector<WifiFingerprint> nodes, const WifiLikelihoodOpt
       // Rounded to float once so the node total and the posting agree exactly.
       const float miss = static_cast<float>(GaussianKl(
           options.missing_rssi_dbm, options.missing_variance_db2, ap.mean_dbm, ap.variance_db2));
-      all.push_back({ap.bssid, Posting{static_cast<uint32_t>(n), ap.mean_dbm, ap.variance_db2, std::log(ap.variance_db2), miss}});
+      all.push_back({ap.bssid, Posting{static_cast<uint32_t>(n), ap.mean_dbm, static_cast<float>(0.5 / ap.variance_db2), static_cast<float>(0.5 * std::log(ap.variance_db2) - miss)}});
       node_missing_cost_[n] += miss;
       ++node_num_aps_[n];
     }
@@ -160,34 +160,28 @@ void WifiIndex::Score(const WifiFingerprint& query, std::vector<double>* diverge
   const double mm = options_.missing_rssi_dbm;
   const double mv = options_.missing_variance_db2;
   double query_missing = 0.0;
-  std::vector<uint32_t> touched;
+  // Branch-free accumulation over the postings of the query's APs; one sequential pass over all
+  // nodes afterwards reads and clears the sums (cheaper than tracking the touched nodes).
   for (const ApDistribution& q : query.aps) {
     const double q_miss = GaussianKl(q.mean_dbm, q.variance_db2, mm, mv);
     query_missing += q_miss;
     const auto it = std::lower_bound(bssids_.begin(), bssids_.end(), q.bssid);
     if (it == bssids_.end() || *it != q.bssid) continue;
-    const double log_vq = std::log(static_cast<double>(q.variance_db2));
+    // Two-sided KL in place of the two one-sided terms counted in the totals.
+    const float q_const = static_cast<float>(-0.5 * std::log(static_cast<double>(q.variance_db2)) - 0.5 - q_miss);
+    const float q_mean = q.mean_dbm, q_var = q.variance_db2;
     for (const Posting& p : postings_[static_cast<size_t>(it - bssids_.begin())]) {
-      // Two-sided KL in place of the two one-sided terms counted in the totals.
-      const double d = static_cast<double>(q.mean_dbm) - p.mean_dbm;
-      const double kl =
-          0.5 * (static_cast<double>(p.log_variance) - log_vq +
-                 (q.variance_db2 + d * d) / p.variance_db2 - 1.0);
-      if (shared_count_[p.node] == 0) touched.push_back(p.node);
-      shared_delta_[p.node] += kl - q_miss - p.missing_cost;
+      const float d = q_mean - p.mean_dbm;
+      shared_delta_[p.node] += static_cast<double>(p.constant + q_const + p.half_inverse_variance * (q_var + d * d));
       ++shared_count_[p.node];
     }
   }
   divergences->resize(n);
   const double nq = static_cast<double>(query.aps.size());
   for (size_t i = 0; i < n; ++i) {
-    const double n_union = nq + node_num_aps_[i];  // no shared APs unless touched
-    (*divergences)[i] = n_union > 0 ? (query_missing + node_missing_cost_[i]) / n_union
-                                    : std::numeric_limits<double>::infinity();
-  }
-  for (uint32_t i : touched) {
     const double n_union = nq + node_num_aps_[i] - shared_count_[i];
-    (*divergences)[i] = (query_missing + node_missing_cost_[i] + shared_delta_[i]) / n_union;
+    (*divergences)[i] = n_union > 0 ? (query_missing + node_missing_cost_[i] + shared_delta_[i]) / n_union
+                                    : std::numeric_limits<double>::infinity();
     shared_delta_[i] = 0.0;
     shared_count_[i] = 0;
   }

@@ -97,9 +97,8 @@ class WifiIndex {
   struct Posting {
     uint32_t node;
     float mean_dbm;
-    float variance_db2;
-    float log_variance;  // log(variance_db2), precomputed for the scoring loop
-    float missing_cost;  // KL(missing || node AP)
+    float half_inverse_variance;  // 0.5 / variance_db2
+    float constant;               // 0.5 log(variance_db2) - KL(missing || node AP), precomputed
   };
   WifiLikelihoodOptions options_;
   std::vector<uint64_t> bssids_;                // sorted
