@@ -8,7 +8,8 @@
 #   build/bin/emloc_launch launch_configs/wearable.yaml
 #
 # For the whole floor (the protocol's 72 other mapping paths of ../shared/data), set
-#   floor: ../../shared/data/ilc/site1/F3   and keep exclude_walks.
+#   floor: ../../shared/data/ilc/site1/F3
+#   exclude_walks: [5ddba028c5b77e0006b179f6.txt.gz]   (the replayed walk is a mapping path there)
 # Outputs: emloc/phone1/pose (geometry_msgs/PoseWithCovarianceStamped, floor metres),
 # emloc/node_belief, emloc/localization_status (coarse: no camera, no 6-DoF fix).
 launch:
