@@ -3,6 +3,7 @@
 emloc_add_library(core
   SOURCES
     camera.cc
+    file_util.cc
     geometry.cc
     horizontal_frame.cc
     map.cc

@@ -87,18 +87,6 @@ constexpr const char* kUsage =
 
 int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "policy", what); }
 
-bool ParseCount(const std::string& text, long min, long max, long* value) {
-  char* end = nullptr;
-  const long v = std::strtol(text.c_str(), &end, 10);
-  if (text.empty() || end == text.c_str() || *end != '\0' || v < min || v > max) return false;
-  *value = v;
-  return true;
-}
-
-double Ms(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
-  return std::chrono::duration<double, std::milli>(b - a).count();
-}
-
 struct FrameRecord {
   bool attempted = false, success = false, correct = false;
   int inliers = 0, correspondences = 0;

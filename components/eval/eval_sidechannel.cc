@@ -27,6 +27,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <random>
 #include <sstream>
@@ -83,14 +84,6 @@ constexpr const char* kUsage =
     "    max_scan_wait_s (online loop: longest wait of a scan for the walk to pass it)\n";
 
 int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "sidechannel", what); }
-
-bool ParseCount(const std::string& text, size_t* value) {
-  char* end = nullptr;
-  const long v = std::strtol(text.c_str(), &end, 10);
-  if (end == text.c_str() || *end != '\0' || v < 1) return false;
-  *value = static_cast<size_t>(v);
-  return true;
-}
 
 // One test path ready for replay: PDR steps, WiFi scans (with ground truth) and magnetometer
 // samples, fed in stamp order to lc::OnlineLocalizer, which assembles the observations (the same
@@ -291,9 +284,9 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
       if (!value()) return UsageError(err, "--plots needs a directory");
       plots_dir = v;
     } else if (a == "--max-test-paths" || a == "--max-map-paths" || a == "--particles" || a == "--seed") {
-      size_t n = 0;
-      if (!value() || !ParseCount(v, &n)) return UsageError(err, a + " needs a positive integer");
-      (a == "--max-test-paths" ? max_test : a == "--max-map-paths" ? max_map : a == "--particles" ? particles : seed) = n;
+      long n = 0;
+      if (!value() || !ParseCount(v, 1, std::numeric_limits<long>::max(), &n)) return UsageError(err, a + " needs a positive integer");
+      (a == "--max-test-paths" ? max_test : a == "--max-map-paths" ? max_map : a == "--particles" ? particles : seed) = static_cast<size_t>(n);
     } else if (a == "--set") {
       if (!value() || v.find('=') == std::string::npos) return UsageError(err, "--set needs key=value");
       overrides.emplace_back(v.substr(0, v.find('=')), v.substr(v.find('=') + 1));

@@ -53,24 +53,11 @@ std::string JsonString(const std::string& s) {
   return out + "\"";
 }
 
-bool WriteFileAtomically(const fs::path& path, const std::string& text, std::string* error) {
-  const fs::path tmp = path.string() + ".tmp";
-  {
-    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    if (!f || !(f << text) || !f.flush()) {
-      *error = "cannot write " + tmp.string();
-      std::error_code ec;
-      fs::remove(tmp, ec);
-      return false;
-    }
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    *error = "cannot rename " + tmp.string() + " to " + path.string() + ": " + ec.message();
-    fs::remove(tmp, ec);
-    return false;
-  }
+bool ParseCount(const std::string& text, long min, long max, long* value) {
+  char* end = nullptr;
+  const long v = std::strtol(text.c_str(), &end, 10);
+  if (text.empty() || end == text.c_str() || *end != '\0' || v < min || v > max) return false;
+  *value = v;
   return true;
 }
 

@@ -3,11 +3,13 @@
 // Small helpers shared by the emloc_eval subcommands: usage errors in the
 // tool's one-line format, JSON scalars, medians and atomic result files.
 
+#include <chrono>
 #include <filesystem>
 #include <ostream>
 #include <string>
 #include <vector>
 
+#include "components/core/file_util.h"
 #include "components/core/statistics.h"
 #include "components/eval/eval_cli.h"
 
@@ -30,9 +32,14 @@ std::string JsonString(const std::string& s);
 using core::Median;    // components/core/statistics.h
 using core::Quantile;  // components/core/statistics.h
 
-// Writes `<path>.tmp` and renames it over `path`, so a reader never sees a
-// partial result file.
-bool WriteFileAtomically(const std::filesystem::path& path, const std::string& text,
-                         std::string* error);
+// Parses all of `text` as a base-10 integer in [min, max].
+bool ParseCount(const std::string& text, long min, long max, long* value);
+
+// Milliseconds from `a` to `b`.
+inline double Ms(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
+  return std::chrono::duration<double, std::milli>(b - a).count();
+}
+
+using core::WriteFileAtomically;  // components/core/file_util.h
 
 }  // namespace emloc::eval

@@ -32,8 +32,6 @@
 #include <cmath>
 #include <cstdio>
 #include <deque>
-#include <filesystem>
-#include <fstream>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -43,6 +41,7 @@
 
 #include <Eigen/Core>
 
+#include "components/core/file_util.h"
 #include "components/core/statistics.h"
 #include "components/runtime/component.h"
 #include "components/runtime/dds.h"
@@ -449,23 +448,7 @@ class LocalizationMonitor : public runtime::Component {
       << ", \"latency_samples\": " << latency_all.size() << "},\n  \"invalid_samples\": " << InvalidSamples()
       << "\n}\n";
     // Temp file + rename: a crash mid-write never leaves a truncated summary.
-    const std::filesystem::path target(path);
-    const std::filesystem::path tmp = target.string() + ".tmp";
-    {
-      std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-      f << j.str();
-      if (!f.good()) {
-        *error = "cannot write " + tmp.string();
-        return false;
-      }
-    }
-    std::error_code ec;
-    std::filesystem::rename(tmp, target, ec);
-    if (ec) {
-      *error = "cannot rename " + tmp.string() + " to " + path + ": " + ec.message();
-      return false;
-    }
-    return true;
+    return core::WriteFileAtomically(path, j.str(), error);
   }
 
   LocalizationMonitorOptions options_;
