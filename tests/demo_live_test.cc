@@ -21,15 +21,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// The value after "key": in `json` (first occurrence; numbers or null -> NaN).
-double JsonValue(const std::string& json, const std::string& key) {
-  const size_t at = json.find("\"" + key + "\": ");
-  if (at == std::string::npos) return NAN;
-  const std::string rest = json.substr(at + key.size() + 4);
-  if (rest.rfind("null", 0) == 0) return NAN;
-  return std::stod(rest);
-}
-
 TEST(DemoLiveTest, RobotGetsSixDofFixesAndPhoneCoarsePositions) {
   const fs::path source = testing::SourceDir();
   testing::TempDir dir;
@@ -67,17 +58,17 @@ TEST(DemoLiveTest, RobotGetsSixDofFixesAndPhoneCoarsePositions) {
   // The robot: the real images arrive (20 even frames), the matcher answers every request, some
   // fixes succeed, and localised poses are close to the reference (assumed 5 m per map unit; the
   // map's own accuracy on this walk is ~0.03 units, issue 6).
-  EXPECT_EQ(JsonValue(robot, "images"), 20.0) << robot;
-  EXPECT_GE(JsonValue(robot, "successes"), 3.0) << robot;
-  EXPECT_EQ(JsonValue(robot, "requests"), JsonValue(robot, "results")) << robot;
-  EXPECT_GT(JsonValue(robot, "poses_localized"), 0.0) << robot;
-  EXPECT_LT(JsonValue(robot, "median_error_localized_m"), 0.5) << robot;
-  EXPECT_EQ(JsonValue(robot, "invalid_samples"), 0.0) << robot;
+  EXPECT_EQ(testing::JsonNumber(robot, "images"), 20.0) << robot;
+  EXPECT_GE(testing::JsonNumber(robot, "successes"), 3.0) << robot;
+  EXPECT_EQ(testing::JsonNumber(robot, "requests"), testing::JsonNumber(robot, "results")) << robot;
+  EXPECT_GT(testing::JsonNumber(robot, "poses_localized"), 0.0) << robot;
+  EXPECT_LT(testing::JsonNumber(robot, "median_error_localized_m"), 0.5) << robot;
+  EXPECT_EQ(testing::JsonNumber(robot, "invalid_samples"), 0.0) << robot;
   // The phone: coarse positions on real radio, no camera.
-  EXPECT_GT(JsonValue(phone, "poses"), 10.0) << phone;
-  EXPECT_EQ(JsonValue(phone, "poses_localized"), 0.0) << phone;
-  EXPECT_LT(JsonValue(phone, "median_error_coarse_m"), 10.0) << phone;
-  EXPECT_EQ(JsonValue(phone, "invalid_samples"), 0.0) << phone;
+  EXPECT_GT(testing::JsonNumber(phone, "poses"), 10.0) << phone;
+  EXPECT_EQ(testing::JsonNumber(phone, "poses_localized"), 0.0) << phone;
+  EXPECT_LT(testing::JsonNumber(phone, "median_error_coarse_m"), 10.0) << phone;
+  EXPECT_EQ(testing::JsonNumber(phone, "invalid_samples"), 0.0) << phone;
 }
 
 }  // namespace

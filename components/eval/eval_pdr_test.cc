@@ -1,7 +1,6 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
-#include <regex>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -26,14 +25,6 @@ int RunPdr(const std::vector<std::string>& args, std::string* out, std::string* 
   return rc;
 }
 
-// The number after "key": in a flat JSON object; NaN when absent or null.
-double JsonValue(const std::string& json, const std::string& key) {
-  const std::regex re("\"" + key + "\":\\s*(-?[0-9.eE+-]+)");
-  std::smatch m;
-  if (!std::regex_search(json, m, re)) return std::nan("");
-  return std::stod(m[1]);
-}
-
 TEST(EvalPdrTest, CalibratesAndScoresTheBundledSample) {
   // A floor folder made of the three real walks bundled with the project.
   emloc::testing::TempDir tmp;
@@ -53,24 +44,24 @@ TEST(EvalPdrTest, CalibratesAndScoresTheBundledSample) {
   const std::string json = buffer.str();
   EXPECT_NE(json.find("\"data\": \"real (ILC)\""), std::string::npos) << json;
   EXPECT_NE(err.find("pdr: [3/3]"), std::string::npos);  // progress goes to err
-  EXPECT_EQ(JsonValue(json, "paths"), 3.0);
-  EXPECT_EQ(JsonValue(json, "test_paths"), 1.0);  // fewer than 4 paths: the last one
-  EXPECT_GT(JsonValue(json, "steps"), 30.0);
-  const double alpha = JsonValue(json, "alpha"), b = JsonValue(json, "b");
+  EXPECT_EQ(testing::JsonNumber(json, "paths"), 3.0);
+  EXPECT_EQ(testing::JsonNumber(json, "test_paths"), 1.0);  // fewer than 4 paths: the last one
+  EXPECT_GT(testing::JsonNumber(json, "steps"), 30.0);
+  const double alpha = testing::JsonNumber(json, "alpha"), b = testing::JsonNumber(json, "b");
   ASSERT_TRUE(std::isfinite(alpha) && std::isfinite(b)) << json;
   const double step_at_1_8_hz = alpha * 1.8 + b;  // a walker's step
   EXPECT_GT(step_at_1_8_hz, 0.45) << json;
   EXPECT_LT(step_at_1_8_hz, 0.95) << json;
-  const double f_median = JsonValue(json, "step_frequency_hz_median");
+  const double f_median = testing::JsonNumber(json, "step_frequency_hz_median");
   EXPECT_GT(f_median, 1.2);
   EXPECT_LT(f_median, 2.5);
-  EXPECT_GE(JsonValue(json, "distance_error_pct"), 0.0);
-  EXPECT_LT(JsonValue(json, "distance_error_pct"), 30.0) << json;
-  EXPECT_GE(JsonValue(json, "step_length_rms_m"), 0.0);
-  EXPECT_LT(JsonValue(json, "step_length_rms_m"), 3.0);
-  EXPECT_GE(JsonValue(json, "heading_error_deg_median"), 0.0);
-  EXPECT_LT(JsonValue(json, "heading_error_deg_median"), 30.0) << json;
-  EXPECT_TRUE(std::isfinite(JsonValue(json, "map_from_north_deg")));
+  EXPECT_GE(testing::JsonNumber(json, "distance_error_pct"), 0.0);
+  EXPECT_LT(testing::JsonNumber(json, "distance_error_pct"), 30.0) << json;
+  EXPECT_GE(testing::JsonNumber(json, "step_length_rms_m"), 0.0);
+  EXPECT_LT(testing::JsonNumber(json, "step_length_rms_m"), 3.0);
+  EXPECT_GE(testing::JsonNumber(json, "heading_error_deg_median"), 0.0);
+  EXPECT_LT(testing::JsonNumber(json, "heading_error_deg_median"), 30.0) << json;
+  EXPECT_TRUE(std::isfinite(testing::JsonNumber(json, "map_from_north_deg")));
   EXPECT_EQ(out, json);  // the same JSON on stdout
 }
 
@@ -84,8 +75,8 @@ TEST(EvalPdrTest, MaxPathsKeepsTheFirstFiles) {
                    &out, &err),
             0)
       << err;
-  EXPECT_EQ(JsonValue(out, "paths"), 2.0);
-  EXPECT_EQ(JsonValue(out, "map_paths"), 1.0);
+  EXPECT_EQ(testing::JsonNumber(out, "paths"), 2.0);
+  EXPECT_EQ(testing::JsonNumber(out, "map_paths"), 1.0);
   EXPECT_EQ(err.find("ddba028"), std::string::npos);  // the third file was not read
 }
 
@@ -100,13 +91,13 @@ TEST(EvalPdrTest, RealFloorSite1F3) {
                    &out, &err),
             0)
       << err;
-  EXPECT_GE(JsonValue(out, "test_paths"), 20.0);
-  EXPECT_GT(JsonValue(out, "steps"), 1000.0);
-  EXPECT_LT(JsonValue(out, "distance_error_pct"), 15.0) << out;
-  EXPECT_LT(JsonValue(out, "heading_error_deg_median"), 15.0) << out;
-  EXPECT_GT(JsonValue(out, "step_frequency_hz_median"), 1.6);
-  EXPECT_LT(JsonValue(out, "step_frequency_hz_median"), 2.2);
-  EXPECT_LT(std::abs(JsonValue(out, "map_from_north_deg")), 20.0) << out;
+  EXPECT_GE(testing::JsonNumber(out, "test_paths"), 20.0);
+  EXPECT_GT(testing::JsonNumber(out, "steps"), 1000.0);
+  EXPECT_LT(testing::JsonNumber(out, "distance_error_pct"), 15.0) << out;
+  EXPECT_LT(testing::JsonNumber(out, "heading_error_deg_median"), 15.0) << out;
+  EXPECT_GT(testing::JsonNumber(out, "step_frequency_hz_median"), 1.6);
+  EXPECT_LT(testing::JsonNumber(out, "step_frequency_hz_median"), 2.2);
+  EXPECT_LT(std::abs(testing::JsonNumber(out, "map_from_north_deg")), 20.0) << out;
 }
 
 TEST(EvalPdrTest, UsageErrors) {

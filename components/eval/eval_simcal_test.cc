@@ -4,7 +4,6 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
-#include <regex>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -28,13 +27,6 @@ int RunSimcal(const std::vector<std::string>& args, std::string* out, std::strin
   *out = o.str();
   *err = e.str();
   return rc;
-}
-
-double JsonValue(const std::string& json, const std::string& key) {
-  const std::regex re("\"" + key + "\":\\s*(-?[0-9.eE+-]+)");
-  std::smatch m;
-  if (!std::regex_search(json, m, re)) return std::nan("");
-  return std::stod(m[1]);
 }
 
 TEST(EvalSimcalTest, HelpAndUsageErrors) {
@@ -77,9 +69,9 @@ TEST(EvalSimcalTest, RealFloorMatchesTheDocumentedValues) {
   EXPECT_EQ(written.str(), out);
   const simulation::SensorModel documented;
   EXPECT_NE(out.find("\"data\": \"real (ILC)\""), std::string::npos);
-  EXPECT_EQ(JsonValue(out, "paths"), 97.0);
+  EXPECT_EQ(testing::JsonNumber(out, "paths"), 97.0);
   auto near = [&](const char* key, double expected, double relative) {
-    EXPECT_NEAR(JsonValue(out, key), expected, relative * std::abs(expected)) << key;
+    EXPECT_NEAR(testing::JsonNumber(out, key), expected, relative * std::abs(expected)) << key;
   };
   near("scan_interval_s_median", documented.scan_interval_s, 0.02);
   near("scan_noise_sigma_db", documented.scan_noise_sigma_db, 0.02);
@@ -93,8 +85,8 @@ TEST(EvalSimcalTest, RealFloorMatchesTheDocumentedValues) {
   near("magnetic_std_ut", documented.magnetic_std_ut, 0.02);
   near("magnetic_correlation_m", documented.magnetic_correlation_m, 0.02);
   near("step_frequency_hz_median", documented.step_frequency_hz, 0.02);
-  EXPECT_EQ(JsonValue(out, "max_aps_per_scan"), documented.max_aps_per_scan);
-  EXPECT_EQ(JsonValue(out, "aps_per_scan_median"), 142.0);
+  EXPECT_EQ(testing::JsonNumber(out, "max_aps_per_scan"), documented.max_aps_per_scan);
+  EXPECT_EQ(testing::JsonNumber(out, "aps_per_scan_median"), 142.0);
 }
 
 }  // namespace

@@ -53,13 +53,6 @@ std::string ReadAll(const std::filesystem::path& path) {
   return s.str();
 }
 
-// The value after "key": in the device's JSON object (numbers only).
-double JsonValue(const std::string& json, const std::string& key) {
-  const size_t at = json.find("\"" + key + "\": ");
-  if (at == std::string::npos) return NAN;
-  return std::stod(json.substr(at + key.size() + 4));
-}
-
 TEST(LocalizationMonitorTest, ErrorsByStatusLatencyAndMalformedSamples) {
   testing::TempDir dir;
   const std::string prefix = "emloc_monitor_test_" + std::to_string(::getpid());
@@ -139,18 +132,18 @@ TEST(LocalizationMonitorTest, ErrorsByStatusLatencyAndMalformedSamples) {
   ASSERT_TRUE(monitor->Deactivate().ok());
   const std::string json = ReadAll(dir.path() / "summary.json");
   ASSERT_FALSE(json.empty());
-  EXPECT_EQ(JsonValue(json, "poses"), 8.0) << json;
-  EXPECT_EQ(JsonValue(json, "poses_coarse"), 4.0) << json;
-  EXPECT_EQ(JsonValue(json, "poses_localized"), 4.0) << json;
-  EXPECT_EQ(JsonValue(json, "errors_localized"), 3.0) << json;
+  EXPECT_EQ(testing::JsonNumber(json, "poses"), 8.0) << json;
+  EXPECT_EQ(testing::JsonNumber(json, "poses_coarse"), 4.0) << json;
+  EXPECT_EQ(testing::JsonNumber(json, "poses_localized"), 4.0) << json;
+  EXPECT_EQ(testing::JsonNumber(json, "errors_localized"), 3.0) << json;
   // Errors in metres: units x 2.
-  EXPECT_NEAR(JsonValue(json, "median_error_coarse_m"), 6.0, 1e-6) << json;
-  EXPECT_NEAR(JsonValue(json, "median_error_localized_m"), 0.2, 1e-6) << json;
-  EXPECT_EQ(JsonValue(json, "successes"), 1.0) << json;
-  EXPECT_EQ(JsonValue(json, "latency_samples"), 1.0) << json;
-  EXPECT_GT(JsonValue(json, "latency_ms_p50"), 0.0) << json;
-  EXPECT_NEAR(JsonValue(json, "median_extract_ms"), 300.0, 1e-3) << json;
-  EXPECT_GE(JsonValue(json, "invalid_samples"), 1.0) << json;
+  EXPECT_NEAR(testing::JsonNumber(json, "median_error_coarse_m"), 6.0, 1e-6) << json;
+  EXPECT_NEAR(testing::JsonNumber(json, "median_error_localized_m"), 0.2, 1e-6) << json;
+  EXPECT_EQ(testing::JsonNumber(json, "successes"), 1.0) << json;
+  EXPECT_EQ(testing::JsonNumber(json, "latency_samples"), 1.0) << json;
+  EXPECT_GT(testing::JsonNumber(json, "latency_ms_p50"), 0.0) << json;
+  EXPECT_NEAR(testing::JsonNumber(json, "median_extract_ms"), 300.0, 1e-3) << json;
+  EXPECT_GE(testing::JsonNumber(json, "invalid_samples"), 1.0) << json;
   EXPECT_TRUE(monitor->Shutdown().ok());
 }
 

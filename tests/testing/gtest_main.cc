@@ -5,6 +5,7 @@
 #include <atomic>
 #include <chrono>
 #include <cstdlib>
+#include <cmath>
 #include <fstream>
 #include <sstream>
 #include <random>
@@ -31,6 +32,16 @@ std::string ReadFile(const fs::path& path) {
   std::ostringstream bytes;
   bytes << in.rdbuf();
   return bytes.str();
+}
+
+double JsonNumber(const std::string& json, const std::string& key) {
+  const std::string needle = "\"" + key + "\":";
+  const size_t at = json.find(needle);
+  if (at == std::string::npos) return std::nan("");
+  const char* begin = json.c_str() + at + needle.size();
+  char* end = nullptr;
+  const double v = std::strtod(begin, &end);  // skips leading white space
+  return end == begin ? std::nan("") : v;
 }
 
 fs::path SourceDir() {

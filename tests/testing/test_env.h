@@ -27,6 +27,9 @@ std::filesystem::path BinDir();
 // The whole file as bytes; empty when it cannot be read.
 std::string ReadFile(const std::filesystem::path& path);
 
+// The number after the first `"key":` in a JSON text; NaN when absent or not a number (null).
+double JsonNumber(const std::string& json, const std::string& key);
+
 // A fresh, empty temporary directory unique to the running test; removed when
 // the returned object goes out of scope.
 class TempDir {
