@@ -288,7 +288,9 @@ TEST_F(OnlineLocalizerTest, StatusFollowsFixesAndTheirValidity) {
   EXPECT_GT(near, 0.0);
   const Eigen::Vector2d target = lm_.Position(node) + fix.node_from_device.position_m;
   for (const auto& p : online.filter().particles()) {
-    if (p.node == node) EXPECT_LT((lm_.Position(p.node) + p.mean.head<2>() - target).norm(), 0.6);
+    if (p.node == node) {
+      EXPECT_LT((lm_.Position(p.node) + p.mean.head<2>() - target).norm(), 0.6);
+    }
   }
 }
 
@@ -308,7 +310,9 @@ TEST_F(OnlineLocalizerTest, WalkAlongTheCorridorIsTracked) {
       inc.delta_heading_rad = turn;
     }
     ASSERT_TRUE(online.AddMotion(inc, &why)) << why;
-    if (i % 2 == 1) ASSERT_TRUE(online.AddWifiScan(ScanAt(map_, map_.nodes[i + 1].node_id, kT0 + (i + 1) * kS + 1), &why));
+    if (i % 2 == 1) {
+      ASSERT_TRUE(online.AddWifiScan(ScanAt(map_, map_.nodes[i + 1].node_id, kT0 + (i + 1) * kS + 1), &why));
+    }
     if (online.started() && i > 10) errors.push_back((online.Estimate(1).position_m - lm_.Position(i + 1)).norm());
   }
   ASSERT_FALSE(errors.empty());

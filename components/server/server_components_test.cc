@@ -371,7 +371,9 @@ TEST_F(ServerComponentsTest, StaleRequestIsSupersededButStillAnswered) {
   EXPECT_EQ(testing::Find(results, "phone", 3)->failure.find("superseded"), std::string::npos);
   for (uint64_t id = 1; id <= 2; ++id) {
     const std::string& f = testing::Find(results, "phone", id)->failure;
-    if (f.rfind("superseded", 0) == 0) EXPECT_EQ(f, "superseded by request " + std::to_string(id + 1));
+    if (f.rfind("superseded", 0) == 0) {
+      EXPECT_EQ(f, "superseded by request " + std::to_string(id + 1));
+    }
   }
   EXPECT_TRUE(matcher->Shutdown().ok());
 }
