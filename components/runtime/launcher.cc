@@ -391,13 +391,14 @@ bool AnyRunning(const std::vector<Child>& children) {
 pid_t SpawnChild(const LaunchOptions& options, const std::string& process, std::string* error) {
   posix_spawnattr_t attr;
   posix_spawnattr_init(&attr);
-  // The child starts with the default dispositions and an empty mask (it
-  // blocks its own set), in its own process group, so a terminal's Ctrl-C
-  // reaches only the parent, which forwards it once.
-  sigset_t empty;
-  sigemptyset(&empty);
+  // The child starts with the default dispositions and the launch signals
+  // already blocked, so a SIGTERM sent before its signal thread runs stays
+  // pending and is handled as a shutdown request, not a kill. It runs in its
+  // own process group, so a terminal's Ctrl-C reaches only the parent, which
+  // forwards it once.
+  sigset_t blocked = LaunchSignals();
   sigset_t defaults = LaunchSignals();
-  posix_spawnattr_setsigmask(&attr, &empty);
+  posix_spawnattr_setsigmask(&attr, &blocked);
   posix_spawnattr_setsigdefault(&attr, &defaults);
   posix_spawnattr_setpgroup(&attr, 0);
   posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF |
