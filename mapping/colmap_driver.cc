@@ -7,6 +7,8 @@
 
 #include <cerrno>
 #include <chrono>
+#include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <regex>
@@ -89,6 +91,25 @@ std::optional<ColmapMatcher> ColmapMatcherFromName(const std::string& name) {
   return std::nullopt;
 }
 
+std::string IntrinsicsName(ColmapDriverOptions::Intrinsics intrinsics) {
+  switch (intrinsics) {
+    case ColmapDriverOptions::Intrinsics::kRefine:
+      return "refine";
+    case ColmapDriverOptions::Intrinsics::kFixedThenRefine:
+      return "fixed-then-refine";
+    case ColmapDriverOptions::Intrinsics::kAuto:
+      return "auto";
+  }
+  return "unknown";
+}
+
+std::optional<ColmapDriverOptions::Intrinsics> IntrinsicsFromName(const std::string& name) {
+  if (name == "refine") return ColmapDriverOptions::Intrinsics::kRefine;
+  if (name == "fixed-then-refine") return ColmapDriverOptions::Intrinsics::kFixedThenRefine;
+  if (name == "auto") return ColmapDriverOptions::Intrinsics::kAuto;
+  return std::nullopt;
+}
+
 bool ColmapDriverOptions::Check(std::string* error) const {
   if (colmap_binary.empty()) return SetError(error, "colmap_binary is empty");
   if (num_threads < 1) return SetError(error, "num_threads must be >= 1");
@@ -112,6 +133,26 @@ bool ColmapDriverOptions::Check(std::string* error) const {
   }
   if (init_min_num_inliers < 10) return SetError(error, "init_min_num_inliers must be >= 10");
   if (min_model_size < 2) return SetError(error, "min_model_size must be >= 2");
+  if (!(retry_below_fraction > 0.0) || !(retry_below_fraction <= 1.0)) {
+    return SetError(error, "retry_below_fraction must be in (0, 1], got " + Num(retry_below_fraction));
+  }
+  if (!camera_params.empty()) {
+    // Comma-separated finite numbers; COLMAP checks the count against the model.
+    std::stringstream in(camera_params);
+    std::string item;
+    size_t count = 0;
+    while (std::getline(in, item, ',')) {
+      char* end = nullptr;
+      const double v = std::strtod(item.c_str(), &end);
+      if (item.empty() || end != item.c_str() + item.size() || !std::isfinite(v)) {
+        return SetError(error, "camera_params \"" + camera_params + "\": \"" + item + "\" is not a number");
+      }
+      ++count;
+    }
+    if (count == 0 || camera_params.back() == ',') {
+      return SetError(error, "camera_params \"" + camera_params + "\" is not a comma-separated list of numbers");
+    }
+  }
   return true;
 }
 
@@ -217,7 +258,7 @@ ColmapMatcher ColmapDriver::ChooseMatcher(size_t num_images) const {
 
 std::vector<std::string> ColmapDriver::FeatureExtractorArgs(const ColmapRunRequest& r) const {
   const ColmapDriverOptions& o = options_;
-  return {o.colmap_binary,
+  std::vector<std::string> args = {o.colmap_binary,
           "feature_extractor",
           "--database_path", (r.workspace / "database.db").string(),
           "--image_path", r.image_root.string(),
@@ -230,6 +271,8 @@ std::vector<std::string> ColmapDriver::FeatureExtractorArgs(const ColmapRunReque
           "--SiftExtraction.peak_threshold", Num(o.peak_threshold),
           "--SiftExtraction.domain_size_pooling", Bool(o.domain_size_pooling),
           "--SiftExtraction.estimate_affine_shape", Bool(o.estimate_affine_shape)};
+  if (!o.camera_params.empty()) args.insert(args.end(), {"--ImageReader.camera_params", o.camera_params});
+  return args;
 }
 
 std::vector<std::string> ColmapDriver::MatcherArgs(const ColmapRunRequest& r,
@@ -250,18 +293,35 @@ std::vector<std::string> ColmapDriver::MatcherArgs(const ColmapRunRequest& r,
   return args;
 }
 
-std::vector<std::string> ColmapDriver::MapperArgs(const ColmapRunRequest& r) const {
+std::vector<std::string> ColmapDriver::MapperArgs(const ColmapRunRequest& r, bool fixed_intrinsics,
+                                                   const std::filesystem::path& output) const {
   const ColmapDriverOptions& o = options_;
-  return {o.colmap_binary,
-          "mapper",
-          "--database_path", (r.workspace / "database.db").string(),
-          "--image_path", r.image_root.string(),
-          "--output_path", (r.workspace / "sparse").string(),
-          "--Mapper.num_threads", std::to_string(o.num_threads),
-          "--Mapper.init_min_tri_angle", Num(o.init_min_tri_angle),
-          "--Mapper.init_min_num_inliers", std::to_string(o.init_min_num_inliers),
-          "--Mapper.min_model_size", std::to_string(o.min_model_size),
-          "--Mapper.multiple_models", "1"};
+  std::vector<std::string> args = {
+      o.colmap_binary,
+      "mapper",
+      "--database_path", (r.workspace / "database.db").string(),
+      "--image_path", r.image_root.string(),
+      "--output_path", (output.empty() ? r.workspace / "sparse" : output).string(),
+      "--Mapper.num_threads", std::to_string(o.num_threads),
+      "--Mapper.init_min_tri_angle", Num(o.init_min_tri_angle),
+      "--Mapper.init_min_num_inliers", std::to_string(o.init_min_num_inliers),
+      "--Mapper.min_model_size", std::to_string(o.min_model_size),
+      "--Mapper.multiple_models", "1"};
+  if (fixed_intrinsics) {
+    args.insert(args.end(), {"--Mapper.ba_refine_focal_length", "0", "--Mapper.ba_refine_extra_params", "0",
+                             "--Mapper.ba_refine_principal_point", "0"});
+  }
+  return args;
+}
+
+std::vector<std::string> ColmapDriver::BundleAdjusterArgs(const std::filesystem::path& model) const {
+  return {options_.colmap_binary,
+          "bundle_adjuster",
+          "--input_path", model.string(),
+          "--output_path", model.string(),
+          "--BundleAdjustment.refine_focal_length", "1",
+          "--BundleAdjustment.refine_extra_params", "1",
+          "--BundleAdjustment.refine_principal_point", "0"};
 }
 
 ColmapRunResult ColmapDriver::Run(const ColmapRunRequest& request,
@@ -289,11 +349,12 @@ ColmapRunResult ColmapDriver::Run(const ColmapRunRequest& request,
 
   // Runs one stage; false (with result.error set) when it fails to start or exits non-zero.
   auto run_stage = [&](const char* stage, const std::vector<std::string>& args,
-                       const std::function<void(const std::string&)>& on_line) {
+                       const std::function<void(const std::string&)>& on_line,
+                       const std::string& log_name = {}) {
     ColmapStageResult s;
     s.stage = stage;
     s.command = ShellQuote(args);
-    s.log = logs / (std::string(stage) + ".log");
+    s.log = logs / ((log_name.empty() ? std::string(stage) : log_name) + ".log");
     const auto start = std::chrono::steady_clock::now();
     std::string error;
     s.exit_code = RunLoggedProcess(args, env, s.log, on_line, &error);
@@ -345,35 +406,114 @@ ColmapRunResult ColmapDriver::Run(const ColmapRunRequest& request,
     return result;
   }
 
-  Throttle mapper_throttle;
-  size_t registered = 0;
-  if (!run_stage(kStageMapper, MapperArgs(request), [&](const std::string& line) {
-        std::smatch m;
-        if (line.find("No good initial image pair found") != std::string::npos) {
-          result.no_initial_pair = true;
-        }
-        if (std::regex_search(line, m, kRegister)) {
-          // The number in parentheses is the count registered in the current sub-model, this
-          // image included.
-          registered = std::stoul(m[2]);
-          result.max_registered_images = std::max(result.max_registered_images, registered);
-          if (mapper_throttle.Ready()) {
-            report(kStageMapper, "registered " + std::to_string(registered) + "/" +
-                                     std::to_string(request.num_images) + " images");
+  // One mapper run into `output`; its largest model's size from the log, or nullopt when COLMAP
+  // failed (result.error set).
+  struct MapperRun {
+    size_t registered = 0;
+    bool no_initial_pair = false;
+    bool any_model = false;
+  };
+  auto run_mapper = [&](const char* stage, bool fixed, const std::filesystem::path& output)
+      -> std::optional<MapperRun> {
+    MapperRun run;
+    Throttle throttle;
+    if (!run_stage(stage, MapperArgs(request, fixed, output), [&](const std::string& line) {
+          std::smatch m;
+          if (line.find("No good initial image pair found") != std::string::npos) {
+            run.no_initial_pair = true;
           }
-        }
-      })) {
-    return result;
-  }
+          if (std::regex_search(line, m, kRegister)) {
+            // The number in parentheses is the count registered in the current sub-model, this
+            // image included.
+            const size_t registered = std::stoul(m[2]);
+            run.registered = std::max(run.registered, registered);
+            if (throttle.Ready()) {
+              report(stage, "registered " + std::to_string(registered) + "/" +
+                                std::to_string(request.num_images) + " images" +
+                                (fixed ? " (intrinsics fixed)" : ""));
+            }
+          }
+        })) {
+      return std::nullopt;
+    }
+    result.stages.back().detail = "largest model " + std::to_string(run.registered) + " images" +
+                                  (fixed ? " (intrinsics fixed)" : "");
+    // COLMAP exits 0 even when it reconstructs nothing: look for sub-models.
+    std::error_code dir_ec;
+    for (std::filesystem::directory_iterator it(output, dir_ec), end; !dir_ec && it != end;
+         it.increment(dir_ec)) {
+      if (std::filesystem::exists(it->path() / "images.bin")) run.any_model = true;
+    }
+    if (!run.any_model) run.registered = 0;
+    return run;
+  };
+  // The final adjustment, intrinsics free, of every model of a fixed-intrinsics run.
+  auto adjust_models = [&](const std::filesystem::path& dir) {
+    std::vector<std::filesystem::path> models;
+    std::error_code dir_ec;
+    for (std::filesystem::directory_iterator it(dir, dir_ec), end; !dir_ec && it != end; it.increment(dir_ec)) {
+      if (std::filesystem::exists(it->path() / "images.bin")) models.push_back(it->path());
+    }
+    std::sort(models.begin(), models.end());
+    for (const auto& model : models) {
+      report(kStageBundleAdjuster, "model " + model.filename().string() + ": refining the intrinsics");
+      if (!run_stage(kStageBundleAdjuster, BundleAdjusterArgs(model), nullptr,
+                     std::string(kStageBundleAdjuster) + "_" + model.filename().string())) {
+        return false;
+      }
+      result.stages.back().detail = "model " + model.filename().string() + ", intrinsics refined";
+    }
+    return true;
+  };
 
-  // COLMAP exits 0 even when it reconstructs nothing: look for sub-models.
-  bool any_model = false;
-  for (std::filesystem::directory_iterator it(result.sparse_dir, ec), end; !ec && it != end;
-       it.increment(ec)) {
-    if (std::filesystem::exists(it->path() / "images.bin")) any_model = true;
+  using Intrinsics = ColmapDriverOptions::Intrinsics;
+  const Intrinsics mode = options_.mapper_intrinsics;
+  std::optional<MapperRun> kept;
+  if (mode != Intrinsics::kFixedThenRefine) {
+    kept = run_mapper(kStageMapper, false, result.sparse_dir);
+    if (!kept) return result;
+    result.intrinsics_used = IntrinsicsName(Intrinsics::kRefine);
   }
-  if (!any_model) {
-    const std::string log = (logs / (std::string(kStageMapper) + ".log")).string();
+  const bool retry = mode == Intrinsics::kAuto &&
+                     static_cast<double>(kept->registered) <
+                         options_.retry_below_fraction * static_cast<double>(request.num_images);
+  if (mode == Intrinsics::kFixedThenRefine || retry) {
+    if (retry) {
+      report(kStageMapperFixed, "the largest model holds " + std::to_string(kept->registered) + "/" +
+                                    std::to_string(request.num_images) +
+                                    " images; mapping again with the intrinsics fixed");
+    }
+    const std::filesystem::path fixed_dir = request.workspace / "sparse_fixed";
+    std::filesystem::remove_all(fixed_dir, ec);
+    std::filesystem::create_directories(fixed_dir, ec);
+    if (ec) {
+      result.error = fixed_dir.string() + ": cannot create: " + ec.message();
+      return result;
+    }
+    const auto fixed = run_mapper(kStageMapperFixed, true, fixed_dir);
+    if (!fixed) return result;
+    if (!kept || fixed->registered > kept->registered) {
+      if (fixed->any_model && !adjust_models(fixed_dir)) return result;
+      std::filesystem::remove_all(result.sparse_dir, ec);
+      std::filesystem::rename(fixed_dir, result.sparse_dir, ec);
+      if (ec) {
+        result.error = result.sparse_dir.string() + ": cannot replace with " + fixed_dir.string() + ": " +
+                       ec.message();
+        return result;
+      }
+      kept = fixed;
+      result.intrinsics_used = IntrinsicsName(Intrinsics::kFixedThenRefine);
+    } else {
+      report(kStageMapperFixed, "kept the first run: " + std::to_string(kept->registered) + " vs " +
+                                    std::to_string(fixed->registered) + " images");
+      std::filesystem::remove_all(fixed_dir, ec);
+    }
+  }
+  result.max_registered_images = kept->registered;
+  result.no_initial_pair = kept->no_initial_pair;
+
+  if (!kept->any_model) {
+    const std::string log = result.stages.back().log.string();
     result.error =
         std::string("mapper: no model reconstructed from ") + std::to_string(request.num_images) +
         " images (" +

@@ -1,12 +1,15 @@
 #pragma once
 
 // Runs the real `colmap` binary (Debian's 3.8: CPU only, no CUDA, no CGAL) for sparse SfM:
-// feature_extractor -> sequential_matcher | exhaustive_matcher -> mapper.
+// feature_extractor -> sequential_matcher | exhaustive_matcher -> mapper [-> mapper with fixed
+// intrinsics -> bundle_adjuster per model] (ColmapDriverOptions::mapper_intrinsics).
 //
 // Workspace layout (all paths under ColmapRunRequest::workspace):
 //   database.db          COLMAP's feature/match database (recreated on every run)
-//   sparse/0, sparse/1   the mapper's sub-models (binary)
+//   sparse/0, sparse/1   the mapper's sub-models (binary), of the run that was kept
+//   sparse_fixed/        the fixed-intrinsics run's models, while it is compared (then moved)
 //   logs/<stage>.log     the full stdout+stderr of each stage, with the command line on top
+//                        (bundle_adjuster_<model>.log per model)
 // Each stage runs through fork/exec with QT_QPA_PLATFORM=offscreen and GPU use off. Progress is
 // parsed from COLMAP's log lines ("Processed file [i/n]", "Matching block [i/n", "Processing image
 // [i/n]", "Registering image #id (n)") and reported through a callback.
@@ -67,6 +70,24 @@ struct ColmapDriverOptions {
   int init_min_num_inliers = 100;
   // Sub-models with fewer registered images are discarded; >= 2.
   int min_model_size = 10;
+  // How the mapper treats the intrinsics it starts from (camera_params, or COLMAP's guess of
+  // 1.2 x max(width, height) for the focal length):
+  //   kRefine           COLMAP's schedule: refined in every bundle adjustment from the first
+  //                     pair on. A two-view adjustment of a forward-moving walk with little
+  //                     parallax can drag the focal length far off, after which no third image
+  //                     registers (the mapper restarts from pair after pair).
+  //   kFixedThenRefine  held fixed while the models grow, then refined once per model by
+  //                     `colmap bundle_adjuster`.
+  //   kAuto             kRefine; when its largest model holds fewer than retry_below_fraction of
+  //                     the images, the mapper runs again with kFixedThenRefine and the result
+  //                     with more registered images is kept.
+  enum class Intrinsics { kRefine, kFixedThenRefine, kAuto };
+  Intrinsics mapper_intrinsics = Intrinsics::kAuto;
+  // In (0, 1].
+  double retry_below_fraction = 0.9;
+  // Known intrinsics in COLMAP's parameter order for camera_model (e.g. SIMPLE_RADIAL
+  // "f,cx,cy,k"), given to ImageReader.camera_params; empty: unknown (COLMAP guesses).
+  std::string camera_params;
 
   // Explains the first invalid field in *error.
   bool Check(std::string* error) const;
@@ -76,6 +97,13 @@ struct ColmapDriverOptions {
 inline constexpr const char* kStageFeatures = "feature_extractor";
 inline constexpr const char* kStageMatching = "matcher";
 inline constexpr const char* kStageMapper = "mapper";
+// The second mapper run of Intrinsics::kAuto / the one of kFixedThenRefine, and its final
+// adjustment with the intrinsics free.
+inline constexpr const char* kStageMapperFixed = "mapper_fixed_intrinsics";
+inline constexpr const char* kStageBundleAdjuster = "bundle_adjuster";
+
+std::string IntrinsicsName(ColmapDriverOptions::Intrinsics intrinsics);
+std::optional<ColmapDriverOptions::Intrinsics> IntrinsicsFromName(const std::string& name);
 
 struct ColmapStageResult {
   std::string stage;            // kStage*
@@ -83,6 +111,8 @@ struct ColmapStageResult {
   std::filesystem::path log;    // WS/logs/<stage>.log
   int exit_code = -1;           // -signal when killed
   double seconds = 0.0;
+  // A short summary for the timing table ("largest model 250 images"); may be empty.
+  std::string detail;
 };
 
 struct ColmapRunRequest {
@@ -106,6 +136,8 @@ struct ColmapRunResult {
   size_t num_features_images = 0;
   size_t max_registered_images = 0;
   bool no_initial_pair = false;
+  // The mapper run whose models are in sparse_dir: "refine" or "fixed-then-refine".
+  std::string intrinsics_used;
 };
 
 // A progress message: the stage and a short line ("features 12/40").
@@ -116,7 +148,7 @@ class ColmapDriver {
   // Throws std::invalid_argument when options.Check fails.
   explicit ColmapDriver(ColmapDriverOptions options);
 
-  // Runs the three stages; removes a previous database and sparse folder in the workspace first.
+  // Runs the stages; removes a previous database and sparse folder in the workspace first.
   // Never throws on COLMAP failures: they come back in the result.
   ColmapRunResult Run(const ColmapRunRequest& request,
                       const ColmapProgressCallback& progress = nullptr) const;
@@ -124,7 +156,11 @@ class ColmapDriver {
   // The argument vectors of each stage (tests check them without running COLMAP).
   std::vector<std::string> FeatureExtractorArgs(const ColmapRunRequest& request) const;
   std::vector<std::string> MatcherArgs(const ColmapRunRequest& request, ColmapMatcher matcher) const;
-  std::vector<std::string> MapperArgs(const ColmapRunRequest& request) const;
+  // fixed_intrinsics: the kFixedThenRefine run, writing its models under `output`.
+  std::vector<std::string> MapperArgs(const ColmapRunRequest& request, bool fixed_intrinsics = false,
+                                      const std::filesystem::path& output = {}) const;
+  // The final adjustment of one model folder (in place) with the intrinsics free.
+  std::vector<std::string> BundleAdjusterArgs(const std::filesystem::path& model) const;
   ColmapMatcher ChooseMatcher(size_t num_images) const;
 
   const ColmapDriverOptions& options() const { return options_; }

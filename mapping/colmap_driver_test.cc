@@ -66,6 +66,40 @@ TEST(ColmapDriver, StageArguments) {
   EXPECT_TRUE(Contains(mapper, "--Mapper.init_min_tri_angle", "4"));
   EXPECT_TRUE(Contains(mapper, "--Mapper.init_min_num_inliers", "50"));
   EXPECT_TRUE(Contains(mapper, "--output_path", "/ws/sparse"));
+  EXPECT_FALSE(Contains(mapper, "--Mapper.ba_refine_focal_length", "0"));
+  const auto fixed = driver.MapperArgs(r, true, "/ws/sparse_fixed");
+  EXPECT_TRUE(Contains(fixed, "--Mapper.ba_refine_focal_length", "0"));
+  EXPECT_TRUE(Contains(fixed, "--Mapper.ba_refine_extra_params", "0"));
+  EXPECT_TRUE(Contains(fixed, "--output_path", "/ws/sparse_fixed"));
+  const auto ba = driver.BundleAdjusterArgs("/ws/sparse/0");
+  EXPECT_EQ(ba[1], "bundle_adjuster");
+  EXPECT_TRUE(Contains(ba, "--input_path", "/ws/sparse/0"));
+  EXPECT_TRUE(Contains(ba, "--output_path", "/ws/sparse/0"));
+  EXPECT_TRUE(Contains(ba, "--BundleAdjustment.refine_focal_length", "1"));
+  EXPECT_FALSE(Contains(fe, "--ImageReader.camera_params", ""));
+  o.camera_params = "1306,480,270,0";
+  EXPECT_TRUE(Contains(ColmapDriver(o).FeatureExtractorArgs(r), "--ImageReader.camera_params", "1306,480,270,0"));
+}
+
+TEST(ColmapDriverOptions, IntrinsicsNamesAndCameraParams) {
+  for (auto i : {ColmapDriverOptions::Intrinsics::kRefine, ColmapDriverOptions::Intrinsics::kFixedThenRefine,
+                 ColmapDriverOptions::Intrinsics::kAuto}) {
+    EXPECT_EQ(IntrinsicsFromName(IntrinsicsName(i)), i);
+  }
+  EXPECT_FALSE(IntrinsicsFromName("fixed").has_value());
+  std::string error;
+  ColmapDriverOptions o;
+  for (const char* bad : {"1306,,270", "f,cx", "1306,480,", "nan,1,2"}) {
+    o.camera_params = bad;
+    EXPECT_FALSE(o.Check(&error)) << bad;
+    EXPECT_NE(error.find("camera_params"), std::string::npos) << error;
+  }
+  o.camera_params = "1306.5,480,270,-0.01";
+  EXPECT_TRUE(o.Check(&error)) << error;
+  o = {};
+  o.retry_below_fraction = 0.0;
+  EXPECT_FALSE(o.Check(&error));
+  EXPECT_NE(error.find("retry_below_fraction"), std::string::npos);
 }
 
 TEST(RunLoggedProcess, LogsOutputEnvironmentAndExitCode) {
@@ -122,8 +156,113 @@ TEST(ColmapDriver, NoInitialPairIsDetected) {
   EXPECT_FALSE(result.ok);
   EXPECT_TRUE(result.no_initial_pair);
   EXPECT_NE(result.error.find("no good initial image pair"), std::string::npos) << result.error;
-  EXPECT_NE(result.error.find("mapper.log"), std::string::npos) << result.error;
+  // kAuto tried the fixed-intrinsics mapper too; the error names the last log.
+  ASSERT_EQ(result.stages.size(), 4u);
+  EXPECT_EQ(result.stages[3].stage, kStageMapperFixed);
+  EXPECT_NE(result.error.find("mapper_fixed_intrinsics.log"), std::string::npos) << result.error;
+}
+
+// A fake colmap: the mapper registers `refine` images of 12 when the intrinsics are refined and
+// `fixed` when they are held (it writes a model whose images.bin says which run made it);
+// bundle_adjuster appends "adjusted" to the model's images.bin.
+std::filesystem::path FakeMapperColmap(const std::filesystem::path& dir, int refine, int fixed) {
+  const auto fake = dir / "colmap";
+  std::ofstream f(fake);
+  f << R"SH(#!/bin/sh
+cmd=$1; shift
+out=''; fixed=0; in=''
+while [ $# -gt 0 ]; do
+  case $1 in
+    --output_path) out=$2;;
+    --input_path) in=$2;;
+    --Mapper.ba_refine_focal_length) [ "$2" = 0 ] && fixed=1;;
+  esac
+  shift
+done
+if [ "$cmd" = mapper ]; then
+  if [ $fixed = 1 ]; then n=)SH" << fixed << "; tag=fixed; else n=" << refine << R"SH(; tag=refine; fi
+  mkdir -p "$out/0"; echo $tag > "$out/0/images.bin"
+  echo "Registering image #1 ($n)"
+fi
+if [ "$cmd" = bundle_adjuster ]; then echo adjusted >> "$in/images.bin"; fi
+exit 0
+)SH";
+  f.close();
+  std::filesystem::permissions(fake, std::filesystem::perms::owner_all);
+  return fake;
+}
+
+std::string ReadAll(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+TEST(ColmapDriver, AutoIntrinsicsRetriesWithFixedIntrinsicsAndKeepsTheLargerRun) {
+  testing::TempDir dir;
+  ColmapDriverOptions o;
+  o.colmap_binary = FakeMapperColmap(dir.path(), /*refine=*/3, /*fixed=*/12).string();
+  ColmapRunRequest r;
+  r.image_root = dir.path();
+  r.workspace = dir.path() / "ws";
+  r.num_images = 12;
+  std::vector<std::string> messages;
+  const ColmapRunResult result =
+      ColmapDriver(o).Run(r, [&](const std::string& stage, const std::string& m) { messages.push_back(stage + ": " + m); });
+  ASSERT_TRUE(result.ok) << result.error;
+  EXPECT_EQ(result.intrinsics_used, "fixed-then-refine");
+  EXPECT_EQ(result.max_registered_images, 12u);
+  ASSERT_EQ(result.stages.size(), 5u);
+  EXPECT_EQ(result.stages[2].stage, kStageMapper);
+  EXPECT_EQ(result.stages[3].stage, kStageMapperFixed);
+  EXPECT_EQ(result.stages[4].stage, kStageBundleAdjuster);
+  EXPECT_EQ(result.stages[4].log.filename(), "bundle_adjuster_0.log");
+  // The fixed run's model, adjusted, replaced the first run's.
+  EXPECT_EQ(ReadAll(r.workspace / "sparse" / "0" / "images.bin"), "fixed\nadjusted\n");
+  EXPECT_FALSE(std::filesystem::exists(r.workspace / "sparse_fixed"));
+  const bool said = std::any_of(messages.begin(), messages.end(), [](const std::string& m) {
+    return m.find("3/12 images; mapping again with the intrinsics fixed") != std::string::npos;
+  });
+  EXPECT_TRUE(said);
+}
+
+TEST(ColmapDriver, AutoIntrinsicsKeepsTheFirstRunWhenTheRetryIsNotLarger) {
+  testing::TempDir dir;
+  ColmapDriverOptions o;
+  o.colmap_binary = FakeMapperColmap(dir.path(), /*refine=*/6, /*fixed=*/5).string();
+  ColmapRunRequest r;
+  r.image_root = dir.path();
+  r.workspace = dir.path() / "ws";
+  r.num_images = 12;
+  const ColmapRunResult result = ColmapDriver(o).Run(r);
+  ASSERT_TRUE(result.ok) << result.error;
+  EXPECT_EQ(result.intrinsics_used, "refine");
+  EXPECT_EQ(result.max_registered_images, 6u);
+  EXPECT_EQ(result.stages.size(), 4u);
+  EXPECT_EQ(ReadAll(r.workspace / "sparse" / "0" / "images.bin"), "refine\n");
+  EXPECT_FALSE(std::filesystem::exists(r.workspace / "sparse_fixed"));
+}
+
+TEST(ColmapDriver, NoRetryWhenEnoughImagesRegisterOrTheModeIsFixed) {
+  testing::TempDir dir;
+  ColmapDriverOptions o;
+  o.colmap_binary = FakeMapperColmap(dir.path(), /*refine=*/11, /*fixed=*/12).string();
+  ColmapRunRequest r;
+  r.image_root = dir.path();
+  r.workspace = dir.path() / "ws";
+  r.num_images = 12;
+  ColmapRunResult result = ColmapDriver(o).Run(r);  // 11/12 >= 0.9
+  ASSERT_TRUE(result.ok) << result.error;
   EXPECT_EQ(result.stages.size(), 3u);
+  EXPECT_EQ(result.intrinsics_used, "refine");
+  o.mapper_intrinsics = ColmapDriverOptions::Intrinsics::kFixedThenRefine;
+  result = ColmapDriver(o).Run(r);
+  ASSERT_TRUE(result.ok) << result.error;
+  ASSERT_EQ(result.stages.size(), 4u);
+  EXPECT_EQ(result.stages[2].stage, kStageMapperFixed);
+  EXPECT_EQ(result.intrinsics_used, "fixed-then-refine");
+  EXPECT_EQ(ReadAll(r.workspace / "sparse" / "0" / "images.bin"), "fixed\nadjusted\n");
 }
 
 }  // namespace

@@ -93,8 +93,10 @@ constexpr char kBuildUsage[] =
     "                       [--max-features N] [--peak-threshold X]\n"
     "                       [--matcher auto|sequential|exhaustive] [--overlap N]\n"
     "                       [--vocab-tree FILE] [--init-min-tri-angle DEG]\n"
-    "                       [--init-min-num-inliers N] [--camera-model NAME] [--threads N]\n"
-    "                       [--dsp] [--affine] [--colmap PATH] [--no-dense] [--dense-width N]\n"
+    "                       [--init-min-num-inliers N] [--camera-model NAME]\n"
+    "                       [--camera-params LIST] [--intrinsics auto|refine|fixed-then-refine]\n"
+    "                       [--threads N] [--dsp] [--affine] [--colmap PATH] [--no-dense]\n"
+    "                       [--dense-width N]\n"
     "\n"
     "Builds a map from image folders (one folder = one trace, images in file-name order) with\n"
     "the colmap binary (CPU): feature extraction, matching, incremental mapping; then the graph\n"
@@ -119,6 +121,13 @@ constexpr char kBuildUsage[] =
     "  --init-min-tri-angle D   initial pair triangulation angle, degrees (default 16)\n"
     "  --init-min-num-inliers N initial pair inliers (default 100)\n"
     "  --camera-model NAME      COLMAP camera model (default SIMPLE_RADIAL)\n"
+    "  --camera-params LIST     known intrinsics in COLMAP's order for the model, e.g.\n"
+    "                           SIMPLE_RADIAL f,cx,cy,k (default: unknown, COLMAP guesses)\n"
+    "  --intrinsics I           refine: COLMAP refines them from the first pair on;\n"
+    "                           fixed-then-refine: fixed while mapping, refined once at the end\n"
+    "                           (steadier on forward-moving walks); auto (default): refine, and\n"
+    "                           when < 90 % of the images register, fixed-then-refine too,\n"
+    "                           keeping the run with more images\n"
     "  --threads N              threads per COLMAP stage (default 2)\n"
     "  --dsp, --affine          domain-size pooling / affine-shape SIFT (slower)\n"
     "  --colmap PATH            the colmap executable (default: colmap in PATH)\n"
@@ -399,6 +408,12 @@ int RunBuild(const std::vector<std::string>& args, std::ostream& out, std::ostre
       options.colmap.init_min_num_inliers = count(1000000);
     } else if (arg == "--camera-model") {
       options.colmap.camera_model = value();
+    } else if (arg == "--camera-params") {
+      options.colmap.camera_params = value();
+    } else if (arg == "--intrinsics") {
+      const auto intrinsics = IntrinsicsFromName(value());
+      if (!intrinsics) throw UsageError{"build: --intrinsics must be auto, refine or fixed-then-refine"};
+      options.colmap.mapper_intrinsics = *intrinsics;
     } else if (arg == "--threads") {
       options.colmap.num_threads = count(1024);
     } else if (arg == "--dsp") {

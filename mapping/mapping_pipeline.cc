@@ -274,12 +274,11 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
     std::string detail = "exit " + std::to_string(s.exit_code);
     if (s.stage == kStageFeatures) detail = std::to_string(colmap.num_features_images) + " images";
     if (s.stage == kStageMatching) detail = ColmapMatcherName(colmap.matcher_used);
-    if (s.stage == kStageMapper) {
-      detail = "largest model " + std::to_string(colmap.max_registered_images) + " images";
-    }
+    if (!s.detail.empty()) detail = s.detail;
     result.timings.push_back({s.stage, s.seconds, detail});
     say(s.stage, "done: " + detail + " in " + Seconds(s.seconds));
   }
+  if (colmap.ok) say(kStageMapper, "models kept from the " + colmap.intrinsics_used + " intrinsics run");
   if (!colmap.ok) {
     // Name the images that overlap with no other image (the usual cause of a failed mapper).
     std::string isolated = IsolatedImages(colmap.database);
