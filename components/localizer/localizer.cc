@@ -198,10 +198,22 @@ Localizer::Localizer(const LocalizerMap& map, const LocalizerOptions& options)
     : map_(map),
       options_(Checked(options)),
       rng_(options.seed),
-      wifi_index_(options.recovery.enabled ? AllWifi(map) : std::vector<sidechannel::WifiFingerprint>{},
-                  options.wifi) {
+      wifi_index_(AllWifi(map), options.wifi) {
   if (map.NumNodes() == 0) throw std::invalid_argument("Localizer: the map has no node");
   node_slot_.assign(map.NumNodes(), -1);
+  // Hand-over shortcut: no neighbour can be closer to a pose than its own node while the offset
+  // is at most half the distance to the nearest neighbour (triangle inequality).
+  // The neighbours' ids and positions are flattened per node (one contiguous read per hop).
+  handover_skip2_.assign(map.NumNodes(), std::numeric_limits<double>::infinity());
+  handover_offset_.push_back(0);
+  for (uint32_t i = 0; i < map.NumNodes(); ++i) {
+    for (uint32_t m : map.Neighbours(i)) {
+      const double half = 0.5 * (map.Position(m) - map.Position(i)).norm();
+      handover_skip2_[i] = std::min(handover_skip2_[i], half * half);
+      handover_neighbours_.push_back({map.Position(m), m});
+    }
+    handover_offset_.push_back(static_cast<uint32_t>(handover_neighbours_.size()));
+  }
   const double mm = options_.wifi.missing_rssi_dbm, mv = options_.wifi.missing_variance_db2;
   for (uint32_t i = 0; i < map.NumNodes(); ++i) {
     for (const auto& ap : map.Wifi(i).aps) ap_bssids_.push_back(ap.bssid);
@@ -275,7 +287,7 @@ bool Localizer::InitFromObservation(const SideChannelObservation& observation, s
   occupied_.resize(map_.NumNodes());
   std::iota(occupied_.begin(), occupied_.end(), 0u);
   for (uint32_t i = 0; i < map_.NumNodes(); ++i) node_slot_[i] = static_cast<int32_t>(i);
-  ScoreOccupiedNodes(observation);
+  ScoreOccupiedNodes(observation, /*wifi_from_global=*/false);
   std::vector<double> ll(map_.NumNodes());
   double best = -kInf;
   for (uint32_t i = 0; i < map_.NumNodes(); ++i) {
@@ -292,15 +304,17 @@ void Localizer::HandOver(Particle* p) {
   // Move to the neighbour closest to the pose while it is closer than the current node; bounded
   // so a long increment hops several nodes but never loops.
   for (int hop = 0; hop < 16; ++hop) {
+    if (p->mean.head<2>().squaredNorm() <= handover_skip2_[p->node]) return;
     const Eigen::Vector2d here = map_.Position(p->node);
     const Eigen::Vector2d pose = here + p->mean.head<2>();
     double best = p->mean.head<2>().squaredNorm();
     uint32_t best_node = p->node;
-    for (uint32_t m : map_.Neighbours(p->node)) {
-      const double d = (pose - map_.Position(m)).squaredNorm();
+    for (uint32_t k = handover_offset_[p->node]; k < handover_offset_[p->node + 1]; ++k) {
+      const HandoverNeighbour& nb = handover_neighbours_[k];
+      const double d = (pose - nb.position_m).squaredNorm();
       if (d < best) {
         best = d;
-        best_node = m;
+        best_node = nb.node;
       }
     }
     if (best_node == p->node) return;
@@ -356,7 +370,7 @@ void Localizer::Predict(const odometry::MotionIncrement& increment) {
   if (NEff() < options_.resample_fraction * options_.num_particles) Resample();
 }
 
-void Localizer::ScoreOccupiedNodes(const SideChannelObservation& observation) {
+void Localizer::ScoreOccupiedNodes(const SideChannelObservation& observation, bool wifi_from_global) {
   const bool has_wifi = observation.wifi && !observation.wifi->Empty();
   const bool has_mag = !observation.magnetic.empty();
   occupied_wifi_.assign(occupied_.size(), 0.0);
@@ -381,7 +395,15 @@ void Localizer::ScoreOccupiedNodes(const SideChannelObservation& observation) {
       if (!std::isfinite(x)) x = fill;
     }
   };
-  if (has_wifi) {
+  if (has_wifi && wifi_from_global) {
+    // The recovery check scored every node for this scan already (same divergence).
+    for (size_t i = 0; i < occupied_.size(); ++i) {
+      const uint32_t node = occupied_[i];
+      const bool no_fingerprint = neutral && node_ap_offset_[node + 1] == node_ap_offset_[node];
+      occupied_wifi_[i] = no_fingerprint ? kInf : global_wifi_[node];
+    }
+    fill_worst(&occupied_wifi_);
+  } else if (has_wifi) {
     // D = sum over the union of APs of KL(query AP || node AP), one-sided APs against the "not
     // seen" Gaussian, divided by the union's size (wifi.h). Totals of the one-sided costs are
     // precomputed; each shared AP swaps its two one-sided terms for the two-sided one. The query's
@@ -424,9 +446,15 @@ void Localizer::ScoreOccupiedNodes(const SideChannelObservation& observation) {
     fill_worst(&occupied_wifi_);
   }
   if (has_mag) {
+    segments_.resize(occupied_.size());
+    segment_lengths_.resize(occupied_.size());
     for (size_t i = 0; i < occupied_.size(); ++i) {
-      occupied_mag_[i] = sidechannel::BandedDtw(observation.magnetic, map_.Magnetic(occupied_[i]), options_.magnetic_band);
+      const std::vector<float>& seg = map_.Magnetic(occupied_[i]);
+      segments_[i] = seg.data();
+      segment_lengths_[i] = seg.size();
     }
+    sidechannel::BandedDtwMany(observation.magnetic.data(), observation.magnetic.size(), segments_.data(),
+                               segment_lengths_.data(), occupied_.size(), options_.magnetic_band, occupied_mag_.data());
     fill_worst(&occupied_mag_);
   }
 }
@@ -452,7 +480,19 @@ void Localizer::Update(const SideChannelObservation& observation) {
   }
   std::sort(occupied_.begin(), occupied_.end());
   for (size_t i = 0; i < occupied_.size(); ++i) node_slot_[occupied_[i]] = static_cast<int32_t>(i);
-  ScoreOccupiedNodes(observation);
+  // The recovery check scores the scan against every node (the inverted index touches only the
+  // postings of the scan's APs); the particles' nodes then read their divergence from it instead
+  // of being scored a second time.
+  const bool check = has_wifi && options_.recovery.enabled && (wifi_checks_++ % options_.recovery.check_every) == 0;
+  // A spread filter occupies so many nodes that the index is cheaper than scoring them one by one.
+  bool global = check;
+  if (has_wifi && !global) {
+    size_t occupied_aps = 0;
+    for (uint32_t n : occupied_) occupied_aps += node_ap_offset_[n + 1] - node_ap_offset_[n];
+    global = wifi_index_.ScoreCost(*observation.wifi) < occupied_aps;
+  }
+  if (global) wifi_index_.Score(*observation.wifi, &global_wifi_);
+  ScoreOccupiedNodes(observation, global);
   std::vector<double> wifi_ll(particles_.size());
   double max_ll = -kInf;
   std::vector<double> ll(particles_.size());
@@ -465,16 +505,14 @@ void Localizer::Update(const SideChannelObservation& observation) {
   for (uint32_t n : occupied_) node_slot_[n] = -1;
   for (size_t i = 0; i < particles_.size(); ++i) particles_[i].weight *= std::exp(ll[i] - max_ll);
   Normalise();
-  if (has_wifi && options_.recovery.enabled && (wifi_checks_++ % options_.recovery.check_every) == 0) {
-    Recover(observation, wifi_ll);
-  }
+  if (check) Recover(wifi_ll);
   if (NEff() < options_.resample_fraction * options_.num_particles) Resample();
 }
 
-void Localizer::Recover(const SideChannelObservation& observation, const std::vector<double>& wifi_ll_of_particle) {
+void Localizer::Recover(const std::vector<double>& wifi_ll_of_particle) {
   // Weights here are the posterior ones; the gap uses them as the mixture over the particles.
   // (Posterior instead of prior weights makes the check slightly optimistic; documented trigger.)
-  wifi_index_.Score(*observation.wifi, &global_wifi_);
+  // global_wifi_ holds this scan's divergence of every node (Update).
   double best = kInf;
   for (double d : global_wifi_) best = std::min(best, d);
   if (!std::isfinite(best)) return;

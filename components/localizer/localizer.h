@@ -228,15 +228,17 @@ class Localizer {
   void Normalise();
   void Resample();
   void HandOver(Particle* p);
-  // Tempered log-likelihood of each node in nodes_ (unique particle nodes), into node_ll_.
-  void ScoreOccupiedNodes(const SideChannelObservation& observation);
-  void Recover(const SideChannelObservation& observation, const std::vector<double>& wifi_ll_of_particle);
+  // WiFi and magnetic divergences of each node in occupied_ (the particles' unique nodes), into
+  // occupied_wifi_ / occupied_mag_; the WiFi ones read from global_wifi_ when wifi_from_global.
+  void ScoreOccupiedNodes(const SideChannelObservation& observation, bool wifi_from_global);
+  // The collapse check on global_wifi_ (this scan against every node) and re-injection.
+  void Recover(const std::vector<double>& wifi_ll_of_particle);
 
   const LocalizerMap& map_;
   LocalizerOptions options_;
   std::mt19937 rng_;
   std::vector<Particle> particles_;
-  sidechannel::WifiIndex wifi_index_;  // all nodes, for the recovery check
+  sidechannel::WifiIndex wifi_index_;  // all nodes: the recovery check, and a spread filter's scoring
   // Per node, its APs flattened (bssid, mean, variance, log variance, KL(missing || AP)) for the
   // particles' nodes: the same divergence as sidechannel::WifiDivergence without logarithms in
   // the inner loop (ScoreOccupiedNodes).
@@ -260,10 +262,19 @@ class Localizer {
   bool have_gap_ = false;
   LocalizerStats stats_;
   // Scratch.
+  std::vector<double> handover_skip2_;  // per node: (half the distance to its nearest neighbour)^2
+  struct HandoverNeighbour {
+    Eigen::Vector2d position_m;
+    uint32_t node;
+  };
+  std::vector<HandoverNeighbour> handover_neighbours_;  // node i: [offset[i], offset[i+1])
+  std::vector<uint32_t> handover_offset_;
   std::vector<int32_t> node_slot_;  // node -> index into occupied_ or -1
   std::vector<uint32_t> occupied_;
   std::vector<double> occupied_wifi_, occupied_mag_;
   std::vector<double> global_wifi_;
+  std::vector<const float*> segments_;  // the occupied nodes' magnetic segments
+  std::vector<size_t> segment_lengths_;
 };
 
 // Projects a 6-DoF fix (node_from_device as position + quaternion, covariance 6x6 over x, y, z,

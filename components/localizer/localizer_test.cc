@@ -57,6 +57,37 @@ LocalizerOptions TestOptions() {
   return o;
 }
 
+// The particles' nodes are scored one by one (a few occupied nodes) or read from the whole-map
+// index (the recovery check, or a spread filter): both give the same weights.
+TEST(LocalizerTest, IndexAndPerNodeWifiScoringAgree) {
+  const SyntheticFloor floor = MakeSyntheticFloor({});
+  const LocalizerMap map = floor.MakeMap();
+  std::mt19937 rng(testing::kRandomSeed);
+  SideChannelObservation obs;
+  obs.wifi = floor.Observe({10.0, 0.0}, &rng);
+  LocalizerOptions o = TestOptions();
+  o.resample_fraction = 0.0;  // keep the particles where they are
+  o.recovery.enabled = false;
+  std::vector<double> prior(map.NumNodes(), 0.0);
+  for (uint32_t i = 0; i < map.NumNodes(); i += 7) prior[i] = 1.0;  // few nodes: per-node scoring
+  Localizer per_node(map, o);
+  per_node.InitFromPrior(prior);
+  o.recovery.enabled = true;
+  o.recovery.collapse_gap = 1e9;  // the check runs (index scoring) but never re-injects
+  Localizer indexed(map, o);
+  indexed.InitFromPrior(prior);
+  ASSERT_EQ(per_node.particles().size(), indexed.particles().size());
+  per_node.Update(obs);
+  indexed.Update(obs);
+  EXPECT_EQ(indexed.stats().recoveries, 0u);
+  double max_weight = 0.0;
+  for (const Particle& p : per_node.particles()) max_weight = std::max(max_weight, p.weight);
+  for (size_t i = 0; i < per_node.particles().size(); ++i) {
+    ASSERT_EQ(per_node.particles()[i].node, indexed.particles()[i].node);
+    EXPECT_NEAR(per_node.particles()[i].weight, indexed.particles()[i].weight, 1e-4 * max_weight) << i;
+  }
+}
+
 TEST(LocalizerTest, ConvergesFromUniformInitialisation) {
   const SyntheticFloor floor = MakeSyntheticFloor({});
   const LocalizerMap map = floor.MakeMap();

@@ -130,15 +130,21 @@ namespace {
 double BandedDtwEqual(const float* a, const float* b, size_t n, long w) {
   constexpr double kInf = std::numeric_limits<double>::infinity();
   constexpr size_t kStack = 128;
-  double stack_rows[2 * kStack];
+  // Rows are stored from index 1; slot 0 is a permanent +inf, so the diagonal predecessor of
+  // column 0 needs no branch.
+  double stack_rows[2 * (kStack + 1)];
   std::vector<double> heap_rows;
   double* prev = stack_rows;
-  double* cur = stack_rows + kStack;
+  double* cur = stack_rows + kStack + 1;
   if (n > kStack) {
-    heap_rows.assign(2 * n, kInf);
+    heap_rows.assign(2 * (n + 1), kInf);
     prev = heap_rows.data();
-    cur = heap_rows.data() + n;
+    cur = heap_rows.data() + n + 1;
   }
+  prev[0] = kInf;
+  cur[0] = kInf;
+  ++prev;
+  ++cur;
   const long ln = static_cast<long>(n);
   long phi = std::min(ln - 1, w);
   prev[0] = 2.0 * std::fabs(static_cast<double>(a[0]) - b[0]);
@@ -152,10 +158,13 @@ double BandedDtwEqual(const float* a, const float* b, size_t n, long w) {
     double left = kInf;
     for (long j = lo; j <= hi; ++j) {
       const double d = std::fabs(ai - b[j]);
-      double best = prev[j] + d;  // vertical (prev[hi] is +inf when hi == i + w)
-      if (j > 0) best = std::min(best, std::min(prev[j - 1] + 2.0 * d, left + d));
-      cur[j] = best;
-      left = best;
+      // vertical (prev[hi] is +inf when hi == i + w), diagonal, horizontal
+      const double vertical = prev[j] + d;
+      const double diagonal = prev[j - 1] + 2.0 * d;
+      const double horizontal = left + d;
+      const double m = diagonal < horizontal ? diagonal : horizontal;
+      left = vertical < m ? vertical : m;
+      cur[j] = left;
     }
     if (hi + 1 < ln) cur[hi + 1] = kInf;
     std::swap(prev, cur);
@@ -163,7 +172,88 @@ double BandedDtwEqual(const float* a, const float* b, size_t n, long w) {
   return prev[ln - 1] / static_cast<double>(2 * n);
 }
 
+// BandedDtwEqual for kLanes segments at once, the same operations in the same order per lane
+// (so the same results); rows interleave the lanes (index j * kLanes + lane), which keeps the
+// lanes' independent chains side by side for the CPU and the vectoriser.
+constexpr size_t kLanes = 4;
+constexpr size_t kLaneStack = 128;
+
+void BandedDtwEqualLanes(const float* a, const float* const* b, size_t n, long w, double* out) {
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  double rows[2][(kLaneStack + 1) * kLanes];
+  double bt[kLaneStack * kLanes];
+  for (size_t j = 0; j < n; ++j) {
+    for (size_t k = 0; k < kLanes; ++k) bt[j * kLanes + k] = b[k][j];
+  }
+  double* prev = rows[0] + kLanes;  // slot -1 of every lane: +inf (the diagonal of column 0)
+  double* cur = rows[1] + kLanes;
+  for (size_t k = 0; k < kLanes; ++k) {
+    rows[0][k] = kInf;
+    rows[1][k] = kInf;
+  }
+  const long ln = static_cast<long>(n);
+  const long phi = std::min(ln - 1, w);
+  const double a0 = a[0];
+  for (size_t k = 0; k < kLanes; ++k) prev[k] = 2.0 * std::fabs(a0 - bt[k]);
+  for (long j = 1; j <= phi; ++j) {
+    for (size_t k = 0; k < kLanes; ++k) {
+      prev[j * kLanes + k] = prev[(j - 1) * kLanes + k] + std::fabs(a0 - bt[j * kLanes + k]);
+    }
+  }
+  if (phi + 1 < ln) {
+    for (size_t k = 0; k < kLanes; ++k) prev[(phi + 1) * kLanes + k] = kInf;
+  }
+  for (long i = 1; i < ln; ++i) {
+    const long lo = std::max(0L, i - w);
+    const long hi = std::min(ln - 1, i + w);
+    const double ai = a[i];
+    double left[kLanes];
+    for (size_t k = 0; k < kLanes; ++k) left[k] = kInf;
+    for (long j = lo; j <= hi; ++j) {
+      for (size_t k = 0; k < kLanes; ++k) {
+        const double d = std::fabs(ai - bt[j * kLanes + k]);
+        const double vertical = prev[j * kLanes + k] + d;
+        const double diagonal = prev[(j - 1) * kLanes + k] + 2.0 * d;
+        const double horizontal = left[k] + d;
+        const double m = diagonal < horizontal ? diagonal : horizontal;
+        left[k] = vertical < m ? vertical : m;
+        cur[j * kLanes + k] = left[k];
+      }
+    }
+    if (hi + 1 < ln) {
+      for (size_t k = 0; k < kLanes; ++k) cur[(hi + 1) * kLanes + k] = kInf;
+    }
+    std::swap(prev, cur);
+  }
+  for (size_t k = 0; k < kLanes; ++k) out[k] = prev[(ln - 1) * static_cast<long>(kLanes) + static_cast<long>(k)] / static_cast<double>(2 * n);
+}
+
 }  // namespace
+
+void BandedDtwMany(const float* a, size_t n, const float* const* b, const size_t* m, size_t count, int band,
+                   double* out) {
+  if (band < 0) throw std::invalid_argument("BandedDtwMany: band must be >= 0");
+  // Equal-length segments are gathered into groups of kLanes; the rest go one by one.
+  const float* group[kLanes];
+  size_t group_index[kLanes];
+  size_t filled = 0;
+  const bool lanes = n > 0 && n <= kLaneStack;
+  for (size_t i = 0; i < count; ++i) {
+    if (!lanes || m[i] != n) {
+      out[i] = BandedDtw(a, n, b[i], m[i], band);
+      continue;
+    }
+    group[filled] = b[i];
+    group_index[filled] = i;
+    if (++filled == kLanes) {
+      double r[kLanes];
+      BandedDtwEqualLanes(a, group, n, band, r);
+      for (size_t k = 0; k < kLanes; ++k) out[group_index[k]] = r[k];
+      filled = 0;
+    }
+  }
+  for (size_t k = 0; k < filled; ++k) out[group_index[k]] = BandedDtw(a, n, group[k], n, band);
+}
 
 double BandedDtw(const float* a, size_t n, const float* b, size_t m, int band) {
   if (band < 0) throw std::invalid_argument("BandedDtw: band must be >= 0");
@@ -237,10 +327,13 @@ MagneticIndex::MagneticIndex(const std::vector<std::vector<float>>& nodes,
 void MagneticIndex::Score(const std::vector<float>& query, std::vector<double>* distances) const {
   const size_t n = NumNodes();
   distances->resize(n);
+  std::vector<const float*> segments(n);
+  std::vector<size_t> lengths(n);
   for (size_t i = 0; i < n; ++i) {
-    (*distances)[i] = BandedDtw(query.data(), query.size(), values_.data() + offsets_[i],
-                                offsets_[i + 1] - offsets_[i], options_.band);
+    segments[i] = values_.data() + offsets_[i];
+    lengths[i] = offsets_[i + 1] - offsets_[i];
   }
+  BandedDtwMany(query.data(), query.size(), segments.data(), lengths.data(), n, options_.band, distances->data());
 }
 
 }  // namespace emloc::sidechannel

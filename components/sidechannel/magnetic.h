@@ -63,6 +63,12 @@ inline double BandedDtw(const std::vector<float>& a, const std::vector<float>& b
   return BandedDtw(a.data(), a.size(), b.data(), b.size(), band);
 }
 
+// out[i] = BandedDtw(a, n, b[i], m[i], band) for i < count, bit for bit. Segments as long as the
+// query are done four at a time (four independent dependency chains in one pass over the
+// band), the others one by one: the batch form for scoring many nodes.
+void BandedDtwMany(const float* a, size_t n, const float* const* b, const size_t* m, size_t count, int band,
+                   double* out);
+
 // exp(-BandedDtw / scale).
 double MagneticLikelihood(const std::vector<float>& query, const std::vector<float>& node,
                           const DtwOptions& options);

@@ -56,6 +56,36 @@ TEST(MagneticTest, BandedDtwEqualsBruteForceReference) {
   }
 }
 
+TEST(MagneticTest, BandedDtwManyEqualsOneByOne) {
+  // Mostly query-length segments (the four-lane path), some shorter / longer / empty ones, and
+  // a count that leaves a partial group.
+  std::mt19937 rng(testing::kRandomSeed);
+  for (size_t n : {size_t{1}, size_t{5}, size_t{21}, size_t{128}, size_t{129}}) {
+    const auto a = Random(rng, n);
+    std::vector<std::vector<float>> segments;
+    for (int i = 0; i < 23; ++i) {
+      const size_t m = i % 5 == 4 ? static_cast<size_t>(i % 3 == 0 ? 0 : n / 2 + 1) : n;
+      segments.push_back(Random(rng, m));
+    }
+    std::vector<const float*> b;
+    std::vector<size_t> m;
+    for (const auto& seg : segments) {
+      b.push_back(seg.data());
+      m.push_back(seg.size());
+    }
+    for (int band : {0, 1, 3, 200}) {
+      std::vector<double> out(segments.size(), -1.0);
+      BandedDtwMany(a.data(), a.size(), b.data(), m.data(), b.size(), band, out.data());
+      for (size_t i = 0; i < segments.size(); ++i) {
+        const double one = BandedDtw(a, segments[i], band);
+        // Bit for bit, +inf included.
+        EXPECT_TRUE(out[i] == one) << "n=" << n << " segment " << i << " band " << band << ": " << out[i] << " vs " << one;
+      }
+    }
+  }
+  EXPECT_THROW(BandedDtwMany(nullptr, 0, nullptr, nullptr, 0, -1, nullptr), std::invalid_argument);
+}
+
 TEST(MagneticTest, BandBehaviour) {
   std::mt19937 rng(testing::kRandomSeed);
   const auto a = Random(rng, 25);

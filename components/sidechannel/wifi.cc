@@ -155,6 +155,15 @@ WifiIndex::WifiIndex(std::vector<WifiFingerprint> nodes, const WifiLikelihoodOpt
   shared_count_.assign(nodes.size(), 0);
 }
 
+size_t WifiIndex::ScoreCost(const WifiFingerprint& query) const {
+  size_t cost = NumNodes();
+  for (const ApDistribution& q : query.aps) {
+    const auto it = std::lower_bound(bssids_.begin(), bssids_.end(), q.bssid);
+    if (it != bssids_.end() && *it == q.bssid) cost += postings_[static_cast<size_t>(it - bssids_.begin())].size();
+  }
+  return cost;
+}
+
 void WifiIndex::Score(const WifiFingerprint& query, std::vector<double>* divergences) const {
   const size_t n = NumNodes();
   const double mm = options_.missing_rssi_dbm;

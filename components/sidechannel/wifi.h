@@ -92,6 +92,9 @@ class WifiIndex {
 
   // divergences->at(i) = WifiDivergence(query, nodes[i]).
   void Score(const WifiFingerprint& query, std::vector<double>* divergences) const;
+  // The work of Score(query) in AP terms: the postings of the query's APs plus one per node (the
+  // final pass), to choose between Score and scoring a few nodes one by one.
+  size_t ScoreCost(const WifiFingerprint& query) const;
 
  private:
   struct Posting {
