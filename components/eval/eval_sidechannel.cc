@@ -19,7 +19,11 @@
 //    (proposal_hit), and A2 / A3 / EM-LOC over every covered scan (hit_all_scans).
 //  - kidnapping: each test path's first half spliced onto the whole next test path (another
 //    part of the floor); recovery_s = walking time after the splice until the error is
-//    <= 3 m at two consecutive scans; only splices whose filter had converged before the splice.
+//    <= 3 m at two consecutive scans (recovery_5m_s: <= 5 m, the filter's normal accuracy);
+//    only splices whose filter had converged before the splice and whose second part goes
+//    > 10 m away. judged_*: the splices with >= 20 s of walking after the jump (a shorter one
+//    cannot show a 20 s recovery), and how many of them recovered within 20 s; per_splice lists
+//    each splice's walk after the jump and its recovery times (null: not recovered).
 //  - wifi_outage: WiFi dropped for 30 s from 40 % of each path long enough (>= 30 s + 20 s after);
 //    covariance growth over the outage and the error within 20 s after WiFi returns.
 #include <algorithm>
@@ -62,6 +66,10 @@ namespace lc = emloc::localizer;
 namespace {
 
 constexpr double kHitRadiusM = 3.0;
+// Kidnapping: also "back to the filter's normal accuracy" (the p75 bound of 5 m), and the
+// walking-time budget a recovery is judged against.
+constexpr double kRecoveredRadiusM = 5.0;
+constexpr double kRecoveryBudgetS = 20.0;
 constexpr double kMinSegmentM = 2.0;
 constexpr int64_t kNsPerS = 1'000'000'000;
 const std::vector<size_t> kKs = {1, 5, 10};
@@ -79,7 +87,8 @@ constexpr const char* kUsage =
     "  eval_sidechannel.cc for every definition.\n"
     "  --plots DIR   writes error_cdf.png and path.png (one path's estimate vs ground truth)\n"
     "  --set keys: temper, wifi_scale, magnetic_scale, distance_scale_m, attach_sigma_m,\n"
-    "    init_yaw_sigma_rad, tau_eff, proposal_separation_m, collapse_gap, inject_fraction, resample_fraction,\n"
+    "    init_yaw_sigma_rad, tau_eff, proposal_separation_m, collapse_gap, inject_fraction,\n"
+    "    recovery_smoothing, inject_top_nodes, resample_fraction,\n"
     "    jitter_scale, localised_sigma_m, svm_cell_m, svm_c, svm_gamma, no_magnetic (0/1),\n"
     "    max_scan_wait_s (online loop: longest wait of a scan for the walk to pass it)\n";
 
@@ -318,6 +327,8 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
     else if (key == "proposal_separation_m") options.proposal_separation_m = x;
     else if (key == "collapse_gap") options.recovery.collapse_gap = x;
     else if (key == "inject_fraction") options.recovery.inject_fraction = x;
+    else if (key == "recovery_smoothing") options.recovery.smoothing = x;
+    else if (key == "inject_top_nodes") options.recovery.inject_top_nodes = static_cast<int>(x);
     else if (key == "resample_fraction") options.resample_fraction = x;
     else if (key == "jitter_scale") options.jitter_scale = x;
     else if (key == "localised_sigma_m") options.localised_sigma_m = x;
@@ -456,8 +467,9 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   }
 
   // Kidnapping: first half of path p spliced onto path p+1.
-  std::vector<double> recovery_s;
-  size_t splices = 0, not_recovered = 0;
+  std::vector<double> recovery_s, recovery_5m_s;
+  size_t splices = 0, not_recovered = 0, judged = 0, judged_within = 0, judged_within_5m = 0;
+  std::vector<std::string> splice_lines;
   for (size_t p = 0; prepared.size() > 1 && p < prepared.size(); ++p) {
     const auto& a = prepared[p].events;
     const auto& b = prepared[(p + 1) % prepared.size()].events;
@@ -492,15 +504,20 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
       if (r.stamp_ns < splice_ns && r.has_truth) before = &r;
     }
     if (!before || !(before->error_m <= kHitRadiusM)) continue;
-    std::optional<double> rec;
+    // Recovered at radius R: the first of two consecutive scans with error <= R.
+    std::optional<double> rec, rec_5m;
     const ScanRecord* prev = nullptr;
     bool far = false;
+    double available_s = 0.0;
     for (const auto& r : rs) {
       if (r.stamp_ns < splice_ns || !r.has_truth) continue;
       far |= (r.truth - before->truth).norm() > 10.0;
-      if (prev && prev->error_m <= kHitRadiusM && r.error_m <= kHitRadiusM) {
+      available_s = double(r.stamp_ns - splice_ns) / kNsPerS;
+      if (prev && !rec && prev->error_m <= kHitRadiusM && r.error_m <= kHitRadiusM) {
         rec = double(prev->stamp_ns - splice_ns) / kNsPerS;
-        break;
+      }
+      if (prev && !rec_5m && prev->error_m <= kRecoveredRadiusM && r.error_m <= kRecoveredRadiusM) {
+        rec_5m = double(prev->stamp_ns - splice_ns) / kNsPerS;
       }
       prev = &r;
     }
@@ -511,6 +528,16 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
     } else {
       ++not_recovered;
     }
+    if (rec_5m) recovery_5m_s.push_back(*rec_5m);
+    // Splices with at least kRecoveryBudgetS of walking after the jump can be judged against it.
+    if (available_s >= kRecoveryBudgetS) {
+      ++judged;
+      judged_within += rec && *rec <= kRecoveryBudgetS;
+      judged_within_5m += rec_5m && *rec_5m <= kRecoveryBudgetS;
+    }
+    splice_lines.push_back("{\"path\": \"" + prepared[p].name + "\", \"walk_after_s\": " + JsonNumber(available_s) +
+                           ", \"recovery_s\": " + JsonNumber(rec ? *rec : std::nan("")) +
+                           ", \"recovery_5m_s\": " + JsonNumber(rec_5m ? *rec_5m : std::nan("")) + "}");
   }
   err << "sidechannel: kidnapping: " << splices << " splices, " << recovery_s.size() << " recovered\n";
 
@@ -580,7 +607,14 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   j << "  \"kidnapping\": {\"splices\": " << splices << ", \"recovered\": " << recovery_s.size()
     << ", \"median_recovery_s\": " << JsonNumber(Quantile(recovery_s, 0.5))
     << ", \"max_recovery_s\": " << JsonNumber(recovery_s.empty() ? std::nan("") : *std::max_element(recovery_s.begin(), recovery_s.end()))
-    << ", \"not_recovered\": " << not_recovered << "},\n";
+    << ", \"not_recovered\": " << not_recovered
+    << ", \"median_recovery_5m_s\": " << JsonNumber(Quantile(recovery_5m_s, 0.5))
+    << ", \"max_recovery_5m_s\": " << JsonNumber(recovery_5m_s.empty() ? std::nan("") : *std::max_element(recovery_5m_s.begin(), recovery_5m_s.end()))
+    << ", \"recovered_5m\": " << recovery_5m_s.size()
+    << ", \"judged_splices\": " << judged << ", \"judged_recovered_within_20s\": " << judged_within
+    << ", \"judged_recovered_5m_within_20s\": " << judged_within_5m << ",\n    \"per_splice\": [";
+  for (size_t i = 0; i < splice_lines.size(); ++i) j << (i ? ",\n      " : "\n      ") << splice_lines[i];
+  j << "]},\n";
   j << "  \"wifi_outage\": {\"paths\": " << outages << ", \"covariance_grew\": " << outage_grew
     << ", \"median_covariance_ratio\": " << JsonNumber(Quantile(outage_ratio, 0.5))
     << ", \"error_under_5m_within_20s\": " << outage_back << "}\n}\n";
