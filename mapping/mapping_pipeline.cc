@@ -141,17 +141,19 @@ bool RunDenseVisibility(core::Map* map,
 }
 
 void PrintStageTable(const std::vector<StageTiming>& timings, std::ostream& progress) {
-  progress << "\nstage               time      detail\n";
+  int width = 18;  // the stage column fits the longest name ("mapper_fixed_intrinsics")
+  for (const StageTiming& t : timings) width = std::max(width, static_cast<int>(t.stage.size()));
+  char line[512];
+  std::snprintf(line, sizeof(line), "\n%-*s %10s  detail\n", width, "stage", "time");
+  progress << line;
   double total = 0.0;
   for (const StageTiming& t : timings) {
-    char line[256];
-    std::snprintf(line, sizeof(line), "%-18s %8.1f s  %s\n", t.stage.c_str(), t.seconds,
+    std::snprintf(line, sizeof(line), "%-*s %8.1f s  %s\n", width, t.stage.c_str(), t.seconds,
                   t.detail.c_str());
     progress << line;
     total += t.seconds;
   }
-  char line[128];
-  std::snprintf(line, sizeof(line), "%-18s %8.1f s\n", "total", total);
+  std::snprintf(line, sizeof(line), "%-*s %8.1f s\n", width, "total", total);
   progress << line << std::flush;
 }
 
