@@ -396,7 +396,7 @@ void Localizer::ScoreOccupiedNodes(const SideChannelObservation& observation, bo
     }
   };
   if (has_wifi && wifi_from_global) {
-    // The recovery check scored every node for this scan already (same divergence).
+    // Update scored every node for this scan through the index already (same divergence).
     for (size_t i = 0; i < occupied_.size(); ++i) {
       const uint32_t node = occupied_[i];
       const bool no_fingerprint = neutral && node_ap_offset_[node + 1] == node_ap_offset_[node];
