@@ -4,7 +4,6 @@
 
 #include <algorithm>
 #include <fstream>
-#include <sstream>
 
 #include "tests/testing/test_env.h"
 
@@ -17,6 +16,15 @@ bool Contains(const std::vector<std::string>& args, const std::string& flag,
     if (args[i] == flag && args[i + 1] == value) return true;
   }
   return false;
+}
+
+// A run request over `dir` (no real images: the fake colmap binaries below ignore them).
+ColmapRunRequest RequestIn(const std::filesystem::path& dir, size_t num_images) {
+  ColmapRunRequest r;
+  r.image_root = dir;
+  r.workspace = dir / "ws";
+  r.num_images = num_images;
+  return r;
 }
 
 TEST(ColmapDriverOptions, CheckExplainsTheProblem) {
@@ -112,11 +120,9 @@ TEST(RunLoggedProcess, LogsOutputEnvironmentAndExitCode) {
       [&](const std::string& line) { lines.push_back(line); }, &error);
   EXPECT_EQ(code, 3);
   EXPECT_EQ(lines, (std::vector<std::string>{"one", "qt=offscreen"}));
-  std::ifstream log(dir.path() / "stage.log");
-  std::stringstream s;
-  s << log.rdbuf();
-  EXPECT_NE(s.str().find("qt=offscreen"), std::string::npos);
-  EXPECT_NE(s.str().find("[exit code 3]"), std::string::npos);
+  const std::string log = testing::ReadFile(dir.path() / "stage.log");
+  EXPECT_NE(log.find("qt=offscreen"), std::string::npos);
+  EXPECT_NE(log.find("[exit code 3]"), std::string::npos);
   EXPECT_EQ(RunLoggedProcess({"/nonexistent/colmap"}, {}, dir.path() / "x.log", nullptr, &error),
             127);
   EXPECT_NE(error.find("cannot start"), std::string::npos);
@@ -126,10 +132,7 @@ TEST(ColmapDriver, MissingBinaryIsReportedWithStageAndLog) {
   testing::TempDir dir;
   ColmapDriverOptions o;
   o.colmap_binary = "/nonexistent/colmap";
-  ColmapRunRequest r;
-  r.image_root = dir.path();
-  r.workspace = dir.path() / "ws";
-  r.num_images = 2;
+  const ColmapRunRequest r = RequestIn(dir.path(), 2);
   const ColmapRunResult result = ColmapDriver(o).Run(r);
   EXPECT_FALSE(result.ok);
   EXPECT_NE(result.error.find("feature_extractor failed"), std::string::npos) << result.error;
@@ -148,10 +151,7 @@ TEST(ColmapDriver, NoInitialPairIsDetected) {
   std::filesystem::permissions(fake, std::filesystem::perms::owner_all);
   ColmapDriverOptions o;
   o.colmap_binary = fake.string();
-  ColmapRunRequest r;
-  r.image_root = dir.path();
-  r.workspace = dir.path() / "ws";
-  r.num_images = 12;
+  const ColmapRunRequest r = RequestIn(dir.path(), 12);
   const ColmapRunResult result = ColmapDriver(o).Run(r);
   EXPECT_FALSE(result.ok);
   EXPECT_TRUE(result.no_initial_pair);
@@ -192,21 +192,11 @@ exit 0
   return fake;
 }
 
-std::string ReadAll(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
 TEST(ColmapDriver, AutoIntrinsicsRetriesWithFixedIntrinsicsAndKeepsTheLargerRun) {
   testing::TempDir dir;
   ColmapDriverOptions o;
   o.colmap_binary = FakeMapperColmap(dir.path(), /*refine=*/3, /*fixed=*/12).string();
-  ColmapRunRequest r;
-  r.image_root = dir.path();
-  r.workspace = dir.path() / "ws";
-  r.num_images = 12;
+  const ColmapRunRequest r = RequestIn(dir.path(), 12);
   std::vector<std::string> messages;
   const ColmapRunResult result =
       ColmapDriver(o).Run(r, [&](const std::string& stage, const std::string& m) { messages.push_back(stage + ": " + m); });
@@ -219,7 +209,7 @@ TEST(ColmapDriver, AutoIntrinsicsRetriesWithFixedIntrinsicsAndKeepsTheLargerRun)
   EXPECT_EQ(result.stages[4].stage, kStageBundleAdjuster);
   EXPECT_EQ(result.stages[4].log.filename(), "bundle_adjuster_0.log");
   // The fixed run's model, adjusted, replaced the first run's.
-  EXPECT_EQ(ReadAll(r.workspace / "sparse" / "0" / "images.bin"), "fixed\nadjusted\n");
+  EXPECT_EQ(testing::ReadFile(r.workspace / "sparse" / "0" / "images.bin"), "fixed\nadjusted\n");
   EXPECT_FALSE(std::filesystem::exists(r.workspace / "sparse_fixed"));
   const bool said = std::any_of(messages.begin(), messages.end(), [](const std::string& m) {
     return m.find("3/12 images; mapping again with the intrinsics fixed") != std::string::npos;
@@ -231,16 +221,13 @@ TEST(ColmapDriver, AutoIntrinsicsKeepsTheFirstRunWhenTheRetryIsNotLarger) {
   testing::TempDir dir;
   ColmapDriverOptions o;
   o.colmap_binary = FakeMapperColmap(dir.path(), /*refine=*/6, /*fixed=*/5).string();
-  ColmapRunRequest r;
-  r.image_root = dir.path();
-  r.workspace = dir.path() / "ws";
-  r.num_images = 12;
+  const ColmapRunRequest r = RequestIn(dir.path(), 12);
   const ColmapRunResult result = ColmapDriver(o).Run(r);
   ASSERT_TRUE(result.ok) << result.error;
   EXPECT_EQ(result.intrinsics_used, "refine");
   EXPECT_EQ(result.max_registered_images, 6u);
   EXPECT_EQ(result.stages.size(), 4u);
-  EXPECT_EQ(ReadAll(r.workspace / "sparse" / "0" / "images.bin"), "refine\n");
+  EXPECT_EQ(testing::ReadFile(r.workspace / "sparse" / "0" / "images.bin"), "refine\n");
   EXPECT_FALSE(std::filesystem::exists(r.workspace / "sparse_fixed"));
 }
 
@@ -248,10 +235,7 @@ TEST(ColmapDriver, NoRetryWhenEnoughImagesRegisterOrTheModeIsFixed) {
   testing::TempDir dir;
   ColmapDriverOptions o;
   o.colmap_binary = FakeMapperColmap(dir.path(), /*refine=*/11, /*fixed=*/12).string();
-  ColmapRunRequest r;
-  r.image_root = dir.path();
-  r.workspace = dir.path() / "ws";
-  r.num_images = 12;
+  const ColmapRunRequest r = RequestIn(dir.path(), 12);
   ColmapRunResult result = ColmapDriver(o).Run(r);  // 11/12 >= 0.9
   ASSERT_TRUE(result.ok) << result.error;
   EXPECT_EQ(result.stages.size(), 3u);
@@ -262,7 +246,7 @@ TEST(ColmapDriver, NoRetryWhenEnoughImagesRegisterOrTheModeIsFixed) {
   ASSERT_EQ(result.stages.size(), 4u);
   EXPECT_EQ(result.stages[2].stage, kStageMapperFixed);
   EXPECT_EQ(result.intrinsics_used, "fixed-then-refine");
-  EXPECT_EQ(ReadAll(r.workspace / "sparse" / "0" / "images.bin"), "fixed\nadjusted\n");
+  EXPECT_EQ(testing::ReadFile(r.workspace / "sparse" / "0" / "images.bin"), "fixed\nadjusted\n");
 }
 
 }  // namespace

@@ -6,8 +6,6 @@
 
 #include <chrono>
 #include <cmath>
-#include <fstream>
-#include <sstream>
 #include <thread>
 
 #include <gtest/gtest.h>
@@ -44,13 +42,6 @@ template <typename F>
 bool WaitFor(F done) {
   for (int i = 0; i < 500 && !done(); ++i) std::this_thread::sleep_for(10ms);
   return done();
-}
-
-std::string ReadAll(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
 }
 
 TEST(LocalizationMonitorTest, ErrorsByStatusLatencyAndMalformedSamples) {
@@ -130,7 +121,7 @@ TEST(LocalizationMonitorTest, ErrorsByStatusLatencyAndMalformedSamples) {
   std::this_thread::sleep_for(300ms);
 
   ASSERT_TRUE(monitor->Deactivate().ok());
-  const std::string json = ReadAll(dir.path() / "summary.json");
+  const std::string json = testing::ReadFile(dir.path() / "summary.json");
   ASSERT_FALSE(json.empty());
   EXPECT_EQ(testing::JsonNumber(json, "poses"), 8.0) << json;
   EXPECT_EQ(testing::JsonNumber(json, "poses_coarse"), 4.0) << json;
