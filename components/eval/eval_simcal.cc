@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cstdlib>
 #include <filesystem>
+#include <limits>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -56,9 +57,7 @@ int RunSimcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
       json_path = v;
     } else if (a == "--max-paths") {
       if (!NextValue(args, &i, &v)) return Usage(err, "--max-paths needs a number");
-      char* end = nullptr;
-      max_paths = std::strtol(v.c_str(), &end, 10);
-      if (end == v.c_str() || *end != '\0' || max_paths < 1) {
+      if (!ParseCount(v, 1, std::numeric_limits<long>::max(), &max_paths)) {
         return Usage(err, "--max-paths needs a positive integer, got '" + v + "'");
       }
     } else {
