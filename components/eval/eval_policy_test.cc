@@ -47,6 +47,17 @@ matcher::QueryFeatures ViewOf(const SyntheticBuilding& b, uint32_t node) {
   return q;
 }
 
+// Each per-method table of the policy JSON holds emloc, A1, A2, A3 and exhaustive, each with
+// k = 1, 5, 10.
+void ExpectMethodTables(const std::string& j) {
+  for (const std::string key : {"efficiency", "ms_per_frame", "correct_rate", "attempts"}) {
+    const std::regex shape("\"" + key +
+                           "\": \\{\"emloc\": \\{\"1\": [^,]+, \"5\": [^,]+, \"10\": [^}]+\\}, \"A1\": \\{\"1\": [^}]+\\}, "
+                           "\"A2\": \\{[^}]+\\}, \"A3\": \\{[^}]+\\}, \"exhaustive\": \\{\"1\": [^}]+\\}\\}");
+    EXPECT_TRUE(std::regex_search(j, shape)) << key << "\n" << j;
+  }
+}
+
 TEST(SyntheticBuildingTest, IsDeterministicPerSeed) {
   SyntheticBuildingOptions o;
   o.num_nodes = 300;
@@ -126,12 +137,7 @@ TEST(EvalPolicyTest, WritesJsonReportAndPlotsForATinyBuilding) {
   EXPECT_NE(err.find("policy: exhaustive frame 8/8"), std::string::npos) << err;
   const std::string j = testing::ReadFile(json);
   EXPECT_NE(j.find("\"simulated\": true"), std::string::npos);
-  for (const std::string key : {"efficiency", "ms_per_frame", "correct_rate", "attempts"}) {
-    const std::regex shape("\"" + key +
-                           "\": \\{\"emloc\": \\{\"1\": [^,]+, \"5\": [^,]+, \"10\": [^}]+\\}, \"A1\": \\{\"1\": [^}]+\\}, "
-                           "\"A2\": \\{[^}]+\\}, \"A3\": \\{[^}]+\\}, \"exhaustive\": \\{\"1\": [^}]+\\}\\}");
-    EXPECT_TRUE(std::regex_search(j, shape)) << key << "\n" << j;
-  }
+  ExpectMethodTables(j);
   // Exhaustive sees the true node whenever the camera faces mapped walls (not on the way back out
   // of a room, nor at corners), so it succeeds on a good share of frames; EM-LOC never attempts
   // more often than once a frame.
@@ -216,12 +222,7 @@ TEST(EvalPolicyRealTest, RunsOnRealImagesWithSimulatedSideChannels) {
   EXPECT_TRUE(std::regex_search(j, std::regex("\"inputs_note\": \"[^\"]*side channels SIMULATED"))) << j;
   EXPECT_NE(j.find("\"side_channels\": \"SIMULATED\""), std::string::npos) << j;
   EXPECT_NE(j.find("\"distance_unit\": \"map units\""), std::string::npos) << j;
-  for (const std::string key : {"efficiency", "ms_per_frame", "correct_rate", "attempts"}) {
-    const std::regex shape("\"" + key +
-                           "\": \\{\"emloc\": \\{\"1\": [^,]+, \"5\": [^,]+, \"10\": [^}]+\\}, \"A1\": \\{\"1\": [^}]+\\}, "
-                           "\"A2\": \\{[^}]+\\}, \"A3\": \\{[^}]+\\}, \"exhaustive\": \\{\"1\": [^}]+\\}\\}");
-    EXPECT_TRUE(std::regex_search(j, shape)) << key << "\n" << j;
-  }
+  ExpectMethodTables(j);
   std::smatch m;
   ASSERT_TRUE(std::regex_search(j, m, std::regex("\"frames\": ([0-9]+)")));
   const int frames = std::stoi(m[1].str());
