@@ -5,6 +5,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
@@ -14,6 +15,8 @@
 #include <regex>
 #include <sstream>
 #include <stdexcept>
+
+#include "mapping/colmap_model.h"
 
 extern char** environ;
 
@@ -439,23 +442,21 @@ ColmapRunResult ColmapDriver::Run(const ColmapRunRequest& request,
     result.stages.back().detail = "largest model " + std::to_string(run.registered) + " images" +
                                   (fixed ? " (intrinsics fixed)" : "");
     // COLMAP exits 0 even when it reconstructs nothing: look for sub-models.
-    std::error_code dir_ec;
-    for (std::filesystem::directory_iterator it(output, dir_ec), end; !dir_ec && it != end;
-         it.increment(dir_ec)) {
-      if (std::filesystem::exists(it->path() / "images.bin")) run.any_model = true;
-    }
+    std::string list_error;
+    const auto models = ColmapModelFolders(output, &list_error);
+    run.any_model = models && !models->empty();
     if (!run.any_model) run.registered = 0;
     return run;
   };
   // The final adjustment, intrinsics free, of every model of a fixed-intrinsics run.
   auto adjust_models = [&](const std::filesystem::path& dir) {
-    std::vector<std::filesystem::path> models;
-    std::error_code dir_ec;
-    for (std::filesystem::directory_iterator it(dir, dir_ec), end; !dir_ec && it != end; it.increment(dir_ec)) {
-      if (std::filesystem::exists(it->path() / "images.bin")) models.push_back(it->path());
+    std::string list_error;
+    const auto models = ColmapModelFolders(dir, &list_error);
+    if (!models) {
+      result.error = list_error;
+      return false;
     }
-    std::sort(models.begin(), models.end());
-    for (const auto& model : models) {
+    for (const auto& model : *models) {
       report(kStageBundleAdjuster, "model " + model.filename().string() + ": refining the intrinsics");
       if (!run_stage(kStageBundleAdjuster, BundleAdjusterArgs(model), nullptr,
                      std::string(kStageBundleAdjuster) + "_" + model.filename().string())) {

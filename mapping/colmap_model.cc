@@ -409,17 +409,10 @@ std::optional<ColmapModel> ReadColmapModel(const std::filesystem::path& dir, std
   return ReadColmapModel(files[0], files[1], files[2], dir.string(), error);
 }
 
-std::optional<std::vector<ColmapModel>> ReadColmapModels(const std::filesystem::path& sparse_dir,
-                                                         std::string* error) {
-  std::vector<ColmapModel> models;
-  std::error_code ec;
-  if (std::filesystem::exists(sparse_dir / "images.bin", ec)) {
-    auto model = ReadColmapModel(sparse_dir, error);
-    if (!model) return std::nullopt;
-    models.push_back(std::move(*model));
-    return models;
-  }
+std::optional<std::vector<std::filesystem::path>> ColmapModelFolders(const std::filesystem::path& sparse_dir,
+                                                                     std::string* error) {
   std::vector<std::pair<uint64_t, std::filesystem::path>> dirs;
+  std::error_code ec;
   for (std::filesystem::directory_iterator it(sparse_dir, ec), end; !ec && it != end;
        it.increment(ec)) {
     const std::string leaf = it->path().filename().string();
@@ -434,8 +427,26 @@ std::optional<std::vector<ColmapModel>> ReadColmapModels(const std::filesystem::
     return std::nullopt;
   }
   std::sort(dirs.begin(), dirs.end());
+  std::vector<std::filesystem::path> out;
   for (const auto& [index, dir] : dirs) {
-    if (!std::filesystem::exists(dir / "images.bin", ec)) continue;
+    if (std::filesystem::exists(dir / "images.bin", ec)) out.push_back(dir);
+  }
+  return out;
+}
+
+std::optional<std::vector<ColmapModel>> ReadColmapModels(const std::filesystem::path& sparse_dir,
+                                                         std::string* error) {
+  std::vector<ColmapModel> models;
+  std::error_code ec;
+  if (std::filesystem::exists(sparse_dir / "images.bin", ec)) {
+    auto model = ReadColmapModel(sparse_dir, error);
+    if (!model) return std::nullopt;
+    models.push_back(std::move(*model));
+    return models;
+  }
+  const auto dirs = ColmapModelFolders(sparse_dir, error);
+  if (!dirs) return std::nullopt;
+  for (const auto& dir : *dirs) {
     auto model = ReadColmapModel(dir, error);
     if (!model) return std::nullopt;
     models.push_back(std::move(*model));

@@ -108,6 +108,12 @@ std::optional<ColmapModel> ReadColmapModel(std::istream& cameras, std::istream& 
 // Reads <dir>/{cameras,images,points3D}.bin; the model's name is `dir`'s path.
 std::optional<ColmapModel> ReadColmapModel(const std::filesystem::path& dir, std::string* error);
 
+// The sub-model folders of a COLMAP mapper output folder: <sparse_dir>/0, /1, ... that hold an
+// images.bin, in numeric order (empty when there is none). nullopt when sparse_dir cannot be
+// listed (*error says why).
+std::optional<std::vector<std::filesystem::path>> ColmapModelFolders(const std::filesystem::path& sparse_dir,
+                                                                     std::string* error);
+
 // Every sub-model under a COLMAP mapper output folder: <sparse_dir>/0, /1, ... in numeric order
 // (or sparse_dir itself when it holds the .bin files). Fails on the first unreadable sub-model,
 // or when there is none.
