@@ -84,18 +84,20 @@ struct SwitchableCost : RelativePoseError {
 
 // The switch prior (paper Eq. 5): s ~ N(gamma = 1, Xi), Xi = sigma^2, so its negative
 // log-likelihood is (1 - s)^2 / sigma^2 and the whitened residual is (1 - s) / sigma. Without
-// it every switch would go to 0 (the trivial minimum that ignores all links).
+// it every switch would go to 0 (the trivial minimum that ignores all links). The sigma is read
+// through a pointer at every evaluation, so the continuation can widen it between solves of
+// one problem.
 struct SwitchPriorCost {
-  explicit SwitchPriorCost(double sigma) : inv_sigma_(1.0 / sigma) {}
+  explicit SwitchPriorCost(const double* inv_sigma) : inv_sigma_(inv_sigma) {}
   template <typename T>
   bool operator()(const T* s, T* residual) const {
-    residual[0] = (T(1.0) - s[0]) * T(inv_sigma_);
+    residual[0] = (T(1.0) - s[0]) * T(*inv_sigma_);
     return true;
   }
-  static ceres::CostFunction* Create(double sigma) {
-    return new ceres::AutoDiffCostFunction<SwitchPriorCost, 1, 1>(new SwitchPriorCost(sigma));
+  static ceres::CostFunction* Create(const double* inv_sigma) {
+    return new ceres::AutoDiffCostFunction<SwitchPriorCost, 1, 1>(new SwitchPriorCost(inv_sigma));
   }
-  double inv_sigma_;
+  const double* inv_sigma_;
 };
 
 bool Finite(const Pose2d& p) {
@@ -119,6 +121,10 @@ bool PoseGraphOptions::Check(std::string* error) const {
   };
   if (!(switch_prior_sigma > 0.0) || !std::isfinite(switch_prior_sigma))
     return fail("switch_prior_sigma must be finite and > 0");
+  if (continuation_stages < 1) return fail("continuation_stages must be >= 1");
+  if (continuation_stages > 1 &&
+      (!(continuation_start_sigma > 0.0) || !(continuation_start_sigma <= switch_prior_sigma)))
+    return fail("continuation_start_sigma must be in (0, switch_prior_sigma]");
   if (max_num_iterations < 1) return fail("max_num_iterations must be >= 1");
   if (!(function_tolerance >= 0.0) || !(gradient_tolerance >= 0.0) ||
       !(parameter_tolerance >= 0.0))
@@ -170,6 +176,7 @@ PoseGraphResult OptimizePoseGraph(const std::vector<Pose2d>& initial,
   }
 
   ceres::Problem problem;
+  double inv_switch_sigma = 1.0 / options.switch_prior_sigma;
   size_t k = 0;
   for (size_t i = 0; i < edges.size(); ++i) {
     const PoseGraphEdge& e = edges[i];
@@ -182,7 +189,7 @@ PoseGraphResult OptimizePoseGraph(const std::vector<Pose2d>& initial,
     double* s = &switches[k++];
     problem.AddResidualBlock(SwitchableCost::Create(e.from_from_to, sqrt_info[i]), nullptr, a, b,
                              s);
-    problem.AddResidualBlock(SwitchPriorCost::Create(options.switch_prior_sigma), nullptr, s);
+    problem.AddResidualBlock(SwitchPriorCost::Create(&inv_switch_sigma), nullptr, s);
     // Psi(s) = s is only meaningful on [0, 1] (paper Sec. III-C).
     problem.SetParameterLowerBound(s, 0, 0.0);
     problem.SetParameterUpperBound(s, 0, 1.0);
@@ -210,9 +217,22 @@ PoseGraphResult OptimizePoseGraph(const std::vector<Pose2d>& initial,
 
   ceres::Solver::Summary summary;
   if (problem.NumResidualBlocks() > 0) {
-    ceres::Solve(solver, &problem, &summary);
-    result.usable = summary.IsSolutionUsable();
-    result.iterations = static_cast<int>(summary.iterations.size());
+    // Continuation (see PoseGraphOptions): the switch prior's sigma grows geometrically from
+    // continuation_start_sigma to switch_prior_sigma, each solve warm-started from the last; a
+    // graph without switches needs one solve.
+    const int stages = switches.empty() ? 1 : options.continuation_stages;
+    result.usable = true;
+    for (int stage = 0; stage < stages && result.usable; ++stage) {
+      const double sigma =
+          stages == 1 ? options.switch_prior_sigma
+                      : options.continuation_start_sigma *
+                            std::pow(options.switch_prior_sigma / options.continuation_start_sigma,
+                                     static_cast<double>(stage) / (stages - 1));
+      inv_switch_sigma = 1.0 / sigma;
+      ceres::Solve(solver, &problem, &summary);
+      result.usable = summary.IsSolutionUsable();
+      result.iterations += static_cast<int>(summary.iterations.size());
+    }
     result.final_cost = summary.final_cost;
     result.message = summary.BriefReport();
   } else {

@@ -38,6 +38,17 @@ struct PoseGraphOptions {
   // Xi = sigma^2 of the switch prior (paper Eq. 5); 1 as in the paper. Smaller holds switches on
   // harder, larger lets them go off more easily.
   double switch_prior_sigma = 1.0;
+  // Continuation against a poor initial guess. Minimising over s, a switchable link costs
+  // r^2 / (1 + Xi r^2) (r its whitened residual): a Geman-McClure kernel of scale 1 / sigma, so
+  // with sigma = 1 a correct link whose residual is still large because the initial poses have
+  // drifted (say 5 sigma of the link) looks like an outlier, is switched off at once and never
+  // pulls the poses into place. So the graph is solved continuation_stages times, the prior's
+  // sigma growing geometrically from continuation_start_sigma (the kernel wide, nearly least
+  // squares) to switch_prior_sigma, each solve warm-started from the previous one: graduated
+  // non-convexity (Yang et al., RA-L 2020) applied to the switches. 1 stage = the paper's single
+  // solve at switch_prior_sigma.
+  int continuation_stages = 6;
+  double continuation_start_sigma = 0.05;
   int max_num_iterations = 200;     // Levenberg-Marquardt iterations
   double function_tolerance = 1e-10;  // Ceres relative cost-change stop
   double gradient_tolerance = 1e-12;
@@ -51,7 +62,7 @@ struct PoseGraphResult {
   bool usable = false;          // Ceres summary.IsSolutionUsable()
   std::vector<Pose2d> poses;    // optimised, one per input node, same world frame as input
   std::vector<double> switches; // one per switchable edge, in input order, in [0, 1]
-  int iterations = 0;           // Ceres iterations (successful + unsuccessful)
+  int iterations = 0;           // Ceres iterations (successful + unsuccessful), all stages
   double final_cost = 0.0;      // Ceres final cost (0.5 * sum of squared residuals)
   std::string message;          // Ceres' termination message / brief report
 };

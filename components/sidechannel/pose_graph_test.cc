@@ -201,6 +201,64 @@ TEST_F(PoseGraphTest, SwitchesRejectWrongLinks) {
   EXPECT_GT(plain_rms, 3.0 * rms);
 }
 
+double Median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+// The same experiment over 25 independent scenarios (odometry noise, link noise and which links
+// are replaced all drawn afresh): one lucky draw must not carry the bound. Ratios are of RMS
+// position errors against the truth. Without the continuation (PoseGraphOptions) 5 of these 25
+// ended 2-4.4x worse than the remaining correct links: the drift made correct links look like
+// outliers, and they were switched off before they could pull the poses into place.
+TEST(PoseGraph, SwitchesRejectWrongLinksOverManyScenarios) {
+  std::mt19937 rng(emloc::testing::kRandomSeed + 1);
+  const PoseGraphOptions options;
+  std::vector<double> vs_remaining, vs_all_correct, wrong_switch;
+  int plain_worse = 0;
+  const int kTrials = 25;
+  for (int t = 0; t < kTrials; ++t) {
+    const Scenario sc(rng);
+    const Outlier o = WithWrongLinks(sc, rng);
+    std::vector<PoseGraphEdge> kept;
+    for (size_t i = 0; i < o.links.size(); ++i)
+      if (!o.wrong[i]) kept.push_back(o.links[i]);
+    const PoseGraphResult all = OptimizePoseGraph(sc.odometry, sc.Edges(sc.links), options);
+    const PoseGraphResult remaining = OptimizePoseGraph(sc.odometry, sc.Edges(kept), options);
+    const PoseGraphResult r = OptimizePoseGraph(sc.odometry, sc.Edges(o.links), options);
+    std::vector<PoseGraphEdge> plain = o.links;
+    for (PoseGraphEdge& e : plain) e.switchable = false;
+    const PoseGraphResult p = OptimizePoseGraph(sc.odometry, sc.Edges(plain), options);
+    ASSERT_TRUE(all.usable && remaining.usable && r.usable && p.usable) << "trial " << t;
+    const double rms = RmsPositionError(r.poses, sc.truth);
+    vs_remaining.push_back(rms / RmsPositionError(remaining.poses, sc.truth));
+    vs_all_correct.push_back(rms / RmsPositionError(all.poses, sc.truth));
+    double ws = 0;
+    int nw = 0;
+    for (size_t i = 0; i < o.links.size(); ++i)
+      if (o.wrong[i]) {
+        ws += r.switches[i];
+        ++nw;
+      }
+    wrong_switch.push_back(ws / nw);
+    if (RmsPositionError(p.poses, sc.truth) > 3.0 * rms) ++plain_worse;
+  }
+  const double worst_remaining = *std::max_element(vs_remaining.begin(), vs_remaining.end());
+  const double worst_all = *std::max_element(vs_all_correct.begin(), vs_all_correct.end());
+  std::cout << "[pose_graph] " << kTrials << " scenarios, 30 % wrong links: RMS with switches / "
+            << "remaining correct links only: median " << Median(vs_remaining) << ", worst "
+            << worst_remaining << "; / all 20 correct links: median " << Median(vs_all_correct)
+            << ", worst " << worst_all << "; wrong-link switch mean median " << Median(wrong_switch)
+            << "; non-robust > 3x worse in " << plain_worse << "/" << kTrials << "\n";
+  // The bound is against the remaining correct links: the replaced links' information is gone
+  // and no estimator can recover it, so the ratio to all 20 correct links depends on which links
+  // were drawn (printed; its median is near 1.06 with the continuation, 1.20 without).
+  EXPECT_LE(worst_remaining, 1.2);
+  EXPECT_LT(Median(wrong_switch), 0.3);
+  EXPECT_GE(plain_worse, kTrials * 4 / 5);
+}
+
 TEST_F(PoseGraphTest, BadInputThrows) {
   const std::vector<PoseGraphEdge> ok = sc_.Edges(sc_.links);
   auto expect_throw_naming = [&](std::vector<PoseGraphEdge> edges, size_t bad) {
@@ -247,6 +305,14 @@ TEST_F(PoseGraphTest, BadInputThrows) {
   EXPECT_FALSE(bad_options.Check(&error));
   EXPECT_FALSE(error.empty());
   EXPECT_TRUE(options_.Check(nullptr));
+  PoseGraphOptions no_stages;
+  no_stages.continuation_stages = 0;
+  EXPECT_FALSE(no_stages.Check(nullptr));
+  PoseGraphOptions start_too_wide;
+  start_too_wide.continuation_start_sigma = 2.0 * start_too_wide.switch_prior_sigma;
+  EXPECT_FALSE(start_too_wide.Check(nullptr));
+  start_too_wide.continuation_stages = 1;  // a single solve does not use the start sigma
+  EXPECT_TRUE(start_too_wide.Check(nullptr));
   EXPECT_THROW(OptimizePoseGraph(sc_.odometry, ok, bad_options), std::invalid_argument);
 }
 
