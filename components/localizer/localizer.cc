@@ -528,12 +528,24 @@ void Localizer::Recover(const std::vector<double>& wifi_ll_of_particle) {
   have_gap_ = true;
   if (gap_average_ >= -options_.recovery.collapse_gap) return;
   ++stats_.recoveries;
-  // Re-inject at the best nodes of this scan, drawn by their tempered likelihood.
-  std::vector<uint32_t> order(global_wifi_.size());
-  std::iota(order.begin(), order.end(), 0u);
-  const size_t top = std::min(order.size(), static_cast<size_t>(options_.recovery.inject_top_nodes));
-  std::partial_sort(order.begin(), order.begin() + static_cast<long>(top), order.end(),
-                    [&](uint32_t x, uint32_t y) { return global_wifi_[x] < global_wifi_[y]; });
+  // Re-inject at the best nodes of this scan (ties broken by node id), drawn by their tempered
+  // likelihood. Only nodes within kInjectMargin nats (tempered) of the best are sorted: when at
+  // least `top` of them are, the best `top` are the same as in a sort of the whole map (a 10^5-
+  // node map would otherwise be sorted at every re-injection); else the whole map is sorted.
+  constexpr double kInjectMargin = 30.0;  // e^-30: weight no draw can pick in practice
+  const double cutoff = best + kInjectMargin * options_.wifi_scale / options_.temper;
+  const size_t top = std::min(global_wifi_.size(), static_cast<size_t>(options_.recovery.inject_top_nodes));
+  std::vector<uint32_t>& order = inject_candidates_;
+  order.clear();
+  for (size_t i = 0; i < global_wifi_.size(); ++i)
+    if (global_wifi_[i] <= cutoff) order.push_back(static_cast<uint32_t>(i));
+  if (order.size() < top) {
+    order.resize(global_wifi_.size());
+    std::iota(order.begin(), order.end(), 0u);
+  }
+  std::partial_sort(order.begin(), order.begin() + static_cast<long>(top), order.end(), [&](uint32_t x, uint32_t y) {
+    return global_wifi_[x] < global_wifi_[y] || (global_wifi_[x] == global_wifi_[y] && x < y);
+  });
   std::vector<double> w(top);
   for (size_t i = 0; i < top; ++i) w[i] = std::exp(-options_.temper * (global_wifi_[order[i]] - best) / options_.wifi_scale);
   std::discrete_distribution<size_t> pick(w.begin(), w.end());
