@@ -26,6 +26,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <list>
@@ -151,6 +152,14 @@ struct ChildArgs {
   bool global = false;
 };
 
+// CPU time of the calling thread in ms: on a shared machine a frame's wall time also counts the
+// time the thread waited for a core; its CPU time does not.
+double ThreadCpuMs() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+}
+
 int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
   using Clock = std::chrono::steady_clock;
   SyntheticBuildingOptions bo;
@@ -164,7 +173,7 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
   const std::vector<QueryFrame> frames = building.MakeWalk(wo);
   const core::Camera camera = SyntheticBuilding::Camera();
   const matcher::PoseEstimatorOptions pnp;
-  std::vector<double> per_frame;
+  std::vector<double> per_frame, cpu_per_frame;
   size_t attempts = 0, successes = 0;
   double setup_s = 0.0, filter_ms = 0.0, match_ms = 0.0;  // EM-LOC: totals of its two parts
   std::string error;
@@ -181,6 +190,7 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
     setup_s = Ms(t_setup, Clock::now()) / 1000.0;
     for (size_t f = 0; f < frames.size(); ++f) {
       const auto t0 = Clock::now();
+      const double c0 = ThreadCpuMs();
       if (f == 0) {
         filter.InitFromObservation(frames[f].observation, frames[f].increment.heading_map_rad);
       } else {
@@ -198,6 +208,7 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
       }
       match_ms += Ms(t1, Clock::now());
       per_frame.push_back(Ms(t0, Clock::now()));
+      cpu_per_frame.push_back(ThreadCpuMs() - c0);
     }
   } else {
     std::optional<core::Map> map = core::ReadMap(a.map_path, &error);
@@ -206,6 +217,7 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
     const std::vector<uint32_t> all = matcher::AllNodeIds(*map);
     for (size_t f = 0; f < frames.size(); ++f) {
       const auto t0 = Clock::now();
+      const double c0 = ThreadCpuMs();
       const auto r = a.global ? matcher::LocalizeGlobal(matcher, frames[f].features, camera, pnp)
                               : matcher::LocalizeAgainstNodes(matcher, frames[f].features, all, camera, pnp);
       ++attempts;
@@ -214,6 +226,7 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
         setup_s = Ms(t_setup, Clock::now()) / 1000.0;  // map read + index builds
       } else {
         per_frame.push_back(Ms(t0, Clock::now()));
+        cpu_per_frame.push_back(ThreadCpuMs() - c0);
       }
       err << "scale: exhaustive frame " << f + 1 << "/" << frames.size() << "\n";
     }
@@ -225,11 +238,19 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
   const std::vector<double> after(per_frame.begin() + (a.method == "emloc" && per_frame.size() > 1 ? 1 : 0), per_frame.end());
   double sum_after = 0;
   for (double v : after) sum_after += v;
+  const auto mean = [](const std::vector<double>& v, size_t skip) {
+    double total = 0;
+    for (size_t i = skip; i < v.size(); ++i) total += v[i];
+    return v.size() > skip ? total / static_cast<double>(v.size() - skip) : std::nan("");
+  };
+  const size_t init_frames = a.method == "emloc" && cpu_per_frame.size() > 1 ? 1 : 0;
   out << "{\"ms_per_frame\": " << JsonNumber(per_frame.empty() ? std::nan("") : sum / per_frame.size())
       << ", \"median_ms\": " << JsonNumber(per_frame.empty() ? std::nan("") : Median(per_frame))
       << ", \"p95_ms\": " << JsonNumber(per_frame.empty() ? std::nan("") : Quantile(per_frame, 0.95))
       << ", \"ms_per_frame_after_init\": " << JsonNumber(after.empty() ? std::nan("") : sum_after / after.size())
       << ", \"median_ms_after_init\": " << JsonNumber(after.empty() ? std::nan("") : Median(after))
+      << ", \"cpu_ms_per_frame\": " << JsonNumber(mean(cpu_per_frame, 0))
+      << ", \"cpu_ms_per_frame_after_init\": " << JsonNumber(mean(cpu_per_frame, init_frames))
       << ", \"first_frame_ms\": " << JsonNumber(per_frame.empty() ? std::nan("") : per_frame.front())
       << ", \"rss_mb\": " << JsonNumber(StatusMb("VmHWM")) << ", \"current_rss_mb\": " << JsonNumber(StatusMb("VmRSS"))
       << ", \"sidechannel_ms_per_frame\": " << JsonNumber(a.method == "emloc" ? filter_ms / std::max<size_t>(1, per_frame.size()) : 0.0)
@@ -406,8 +427,9 @@ int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
         err << "emloc_eval: error: scale: child '" << method << "' for " << n << " nodes failed (status " << status << ")\n";
         return 1;
       }
-      err << "scale: " << n << " nodes: " << method << " " << JsonNumber(NumberAfter(line, "ms_per_frame")) << " ms/frame, "
-          << JsonNumber(NumberAfter(line, "rss_mb")) << " MB peak RSS\n";
+      err << "scale: " << n << " nodes: " << method << " " << JsonNumber(NumberAfter(line, "ms_per_frame")) << " ms/frame ("
+          << JsonNumber(NumberAfter(line, "cpu_ms_per_frame")) << " ms CPU), " << JsonNumber(NumberAfter(line, "rss_mb"))
+          << " MB peak RSS\n";
       if (method == "emloc") emloc[n] = line;
       if (method == "exhaustive-global") exhaustive_global[n] = line;
       if (method == "exhaustive" || (method == "exhaustive-global" && used_global[n])) exhaustive[n] = line;
@@ -438,7 +460,8 @@ int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   j << ",\n";
   block("exhaustive_global", exhaustive_global);
   j << ",\n  \"notes\": " << JsonString("SIMULATED synthetic building; rss_mb = peak resident set (VmHWM) of the child process; "
-                                       "emloc per-frame time includes cold shard loads; exhaustive excludes its first frame (index builds, in setup_s)")
+                                       "emloc per-frame time includes cold shard loads; exhaustive excludes its first frame (index builds, in setup_s); "
+                                       "cpu_ms_* = the frame loop thread's CPU time (CLOCK_THREAD_CPUTIME_ID), without the waits for a core of a shared machine")
     << "\n}\n";
   std::string error;
   if (!WriteFileAtomically(json_path, j.str(), &error)) {
