@@ -152,11 +152,11 @@ struct ChildArgs {
   bool global = false;
 };
 
-// CPU time of the calling thread in ms: on a shared machine a frame's wall time also counts the
-// time the thread waited for a core; its CPU time does not.
-double ThreadCpuMs() {
+// CPU time of the process (all its threads: the exhaustive matcher may use several) in ms: on a
+// shared machine a frame's wall time also counts the waits for a core; its CPU time does not.
+double ProcessCpuMs() {
   timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
   return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
 }
 
@@ -190,7 +190,7 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
     setup_s = Ms(t_setup, Clock::now()) / 1000.0;
     for (size_t f = 0; f < frames.size(); ++f) {
       const auto t0 = Clock::now();
-      const double c0 = ThreadCpuMs();
+      const double c0 = ProcessCpuMs();
       if (f == 0) {
         filter.InitFromObservation(frames[f].observation, frames[f].increment.heading_map_rad);
       } else {
@@ -208,7 +208,7 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
       }
       match_ms += Ms(t1, Clock::now());
       per_frame.push_back(Ms(t0, Clock::now()));
-      cpu_per_frame.push_back(ThreadCpuMs() - c0);
+      cpu_per_frame.push_back(ProcessCpuMs() - c0);
     }
   } else {
     std::optional<core::Map> map = core::ReadMap(a.map_path, &error);
@@ -217,7 +217,7 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
     const std::vector<uint32_t> all = matcher::AllNodeIds(*map);
     for (size_t f = 0; f < frames.size(); ++f) {
       const auto t0 = Clock::now();
-      const double c0 = ThreadCpuMs();
+      const double c0 = ProcessCpuMs();
       const auto r = a.global ? matcher::LocalizeGlobal(matcher, frames[f].features, camera, pnp)
                               : matcher::LocalizeAgainstNodes(matcher, frames[f].features, all, camera, pnp);
       ++attempts;
@@ -226,7 +226,7 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
         setup_s = Ms(t_setup, Clock::now()) / 1000.0;  // map read + index builds
       } else {
         per_frame.push_back(Ms(t0, Clock::now()));
-        cpu_per_frame.push_back(ThreadCpuMs() - c0);
+        cpu_per_frame.push_back(ProcessCpuMs() - c0);
       }
       err << "scale: exhaustive frame " << f + 1 << "/" << frames.size() << "\n";
     }
@@ -461,7 +461,7 @@ int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   block("exhaustive_global", exhaustive_global);
   j << ",\n  \"notes\": " << JsonString("SIMULATED synthetic building; rss_mb = peak resident set (VmHWM) of the child process; "
                                        "emloc per-frame time includes cold shard loads; exhaustive excludes its first frame (index builds, in setup_s); "
-                                       "cpu_ms_* = the frame loop thread's CPU time (CLOCK_THREAD_CPUTIME_ID), without the waits for a core of a shared machine")
+                                       "cpu_ms_* = the child process's CPU time over the frame (CLOCK_PROCESS_CPUTIME_ID, all threads), without the waits for a core of a shared machine")
     << "\n}\n";
   std::string error;
   if (!WriteFileAtomically(json_path, j.str(), &error)) {
