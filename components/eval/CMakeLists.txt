@@ -52,6 +52,10 @@ emloc_add_test(eval/eval_mapping_test SOURCES eval_mapping_test.cc LIBS emloc::e
 target_sources(emloc_eval_cli PRIVATE eval_simcal.cc)
 target_link_libraries(emloc_eval_cli PRIVATE emloc::simulation emloc::sidechannel)
 emloc_add_test(eval/eval_simcal_test SOURCES eval_simcal_test.cc LIBS emloc::eval_cli)
+# bowcal: the image side channel's FAB-MAP-style likelihood calibrated on real frames (issue 4).
+target_sources(emloc_eval_cli PRIVATE eval_bowcal.cc)
+target_link_libraries(emloc_eval_cli PRIVATE emloc::sidechannel emloc::matcher emloc::mapping)
+emloc_add_test(eval/eval_bowcal_test SOURCES eval_bowcal_test.cc LIBS emloc::eval_cli)
 # policy: the paper's experiment (efficiency table, timing, CDFs) on a scenario; scale: time and
 # memory vs map size. Scenario (b): the synthetic building (SIMULATED); scenario (a): real images
 # with a COLMAP reference and SIMULATED side channels (real_images_scenario.cc; issue 8).

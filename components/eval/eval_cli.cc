@@ -16,6 +16,7 @@ int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunSimcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
+int RunBowcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 
 const std::vector<EvalCommand>& EvalCommands() {
   static const std::vector<EvalCommand> commands = {
@@ -26,6 +27,7 @@ const std::vector<EvalCommand>& EvalCommands() {
       {"sidechannel", "replay test paths through PDR + the EM-LOC filter; score vs A2, A3", RunSidechannelEval},
       {"visual", "pose matcher on real images: k = 1, exhaustive, negatives, vs COLMAP", RunVisualEval},
       {"simcal", "calibrate the sensor simulator (WiFi, magnetic, steps) on a real ILC floor", RunSimcalEval},
+      {"bowcal", "calibrate the image side channel (bag of words, FAB-MAP-style) on an ordered walk", RunBowcalEval},
       {"policy", "the paper's experiment: EM-LOC vs A1/A2/A3/exhaustive at k = 1/5/10 (synthetic building)", RunPolicyEval},
       {"scale", "time per frame and memory vs map size, EM-LOC (lazy) vs exhaustive (synthetic)", RunScaleEval},
   };
@@ -66,6 +68,12 @@ int RunEvalCli(int argc, const char* const* argv, std::ostream& out, std::ostrea
   }
   err << "emloc_eval: error: unknown command '" << name << "' (see emloc_eval --help)\n";
   return 2;
+}
+
+int RunEvalCli(const std::vector<std::string>& command_and_args, std::ostream& out, std::ostream& err) {
+  std::vector<const char*> argv = {"emloc_eval"};
+  for (const std::string& a : command_and_args) argv.push_back(a.c_str());
+  return RunEvalCli(static_cast<int>(argv.size()), argv.data(), out, err);
 }
 
 }  // namespace emloc::eval

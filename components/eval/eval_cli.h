@@ -31,4 +31,7 @@ const std::vector<EvalCommand>& EvalCommands();
 
 int RunEvalCli(int argc, const char* const* argv, std::ostream& out, std::ostream& err);
 
+// The same for `command_and_args` = argv without the program name (tests, callers with strings).
+int RunEvalCli(const std::vector<std::string>& command_and_args, std::ostream& out, std::ostream& err);
+
 }  // namespace emloc::eval

@@ -27,9 +27,13 @@
 //     l = exp(log p(Z | L) / T). The node posteriors sum to 1 - p(new | Z) <= 1.
 //
 // Defaults: calibrated by `emloc_eval bowcal` on the real corridor frames
-// (/work/shared/data/corridor/floor1: map = even frames, queries = odd frames, true place = a map
-// frame within +-2 frames): see components/eval/README.md ("Image side channel") for the command
-// and the measured hit rates.
+// (/work/shared/data/corridor/floor1, 500 frames: map = the 250 even frames, one node each,
+// queries = the 250 odd frames, true place = a map frame within +-2 frames; 256 words from 25 map
+// frames, SIFT at 480 px, <= 500 features, median 142 per image, 95 words observed per query).
+// The grid fit (pd x pf x T, maximum mean log-probability of the true place) gives pd 0.8, pf 0.1,
+// T 2.74: top-1 0.772, top-5 0.992 (chance top-1 0.008), mean log p(true place | Z) -0.53; fitted
+// on one half of the walk and scored on the other, top-1 0.78. Command, all numbers and other
+// settings: components/eval/README.md ("Image side channel").
 //
 // Inputs: descriptors are rows of kSiftDimension floats (OpenCV / COLMAP SIFT, any consistent
 // scale). Non-finite rows are skipped and counted, a wrong dimension is an error (nullopt plus a
@@ -127,11 +131,13 @@ std::optional<BowHistogram> MakeBowHistogram(const Vocabulary& vocabulary, const
 
 struct FabMapOptions {
   // The calibrated values (file comment); bowcal fits pd, pf and T jointly.
-  double detection_probability = 0.39;        // pd = p(z=1 | e=1)
-  double false_positive_probability = 0.005;  // pf = p(z=1 | e=0), < pd
-  double temperature = 17.0;                  // T: log-likelihoods / T before normalising
-  double new_place_probability = 0.1;         // p_new, prior mass of the mean-field new place
-  uint32_t min_word_count = 1;                // z_w = 1 when >= this many descriptors fell on w
+  double detection_probability = 0.8;       // pd = p(z=1 | e=1)
+  double false_positive_probability = 0.1;  // pf = p(z=1 | e=0), < pd
+  double temperature = 2.74;                // T: log-likelihoods / T before normalising
+  // p_new, prior mass of the mean-field new place; not fitted (bowcal's queries are all revisits,
+  // so the fit would drive it to 0): 0.1 keeps a tenth of the prior for "somewhere not mapped".
+  double new_place_probability = 0.1;
+  uint32_t min_word_count = 1;  // z_w = 1 when >= this many descriptors fell on w
   bool Check(std::string* error) const;
 };
 

@@ -309,7 +309,7 @@ TEST(BowTest, NormalisationAndBatchEqualsOneByOne) {
 // Real corridor frames (an ordered walk): 25 map frames 8, 16, .., 200 (one image per node), a
 // 128-word vocabulary from 7 of them, and 13 queries one frame after every other map frame. A hit
 // is a best node within 8 frames of the query (its own map frame or the next one). Downscaled to
-// 480 px, 300 features, about 2-3 s. Measured: 10 of 13 hits; chance is about 2 of 25 (8 %).
+// 480 px, 300 features, about 2-3 s. Measured: 11 of 13 hits; chance is about 2 of 25 (8 %).
 TEST(BowTest, RealCorridorQueriesFindTemporalNeighbours) {
   EMLOC_REQUIRE_SHARED_DATA("corridor/floor1");
   const fs::path dir = testing::SharedDataDir() / "corridor/floor1";
