@@ -181,6 +181,7 @@ bool CoLocationVerifyOptions::Check(std::string* error) const {
   }
   if (!(switch_threshold >= 0.0 && switch_threshold <= 1.0)) return fail("switch_threshold must be in [0, 1]");
   if (max_num_iterations < 1) return fail("max_num_iterations must be >= 1");
+  if (continuation_stages < 1) return fail("continuation_stages must be >= 1");
   return true;
 }
 
@@ -376,6 +377,7 @@ CoLocationVerifyResult VerifyCoLocationLinks(const RadioGraph& graph,
     PoseGraphOptions pg;
     pg.switch_prior_sigma = options.switch_prior_sigma;
     pg.max_num_iterations = options.max_num_iterations;
+    pg.continuation_stages = options.continuation_stages;
     const PoseGraphResult solved = OptimizePoseGraph(initial, edges, pg);
     if (!solved.usable) {
       ++result.unusable_components;

@@ -73,6 +73,12 @@ struct CoLocationVerifyOptions {
   double odometry_sigma_per_m = 0.1;   // plus this per metre of edge length (PDR ~10 %)
   double switch_prior_sigma = 1.0;     // Suenderhauf & Protzel's Xi (pose_graph.h)
   double switch_threshold = 0.5;       // a link with its switch below this is rejected
+  // PoseGraphOptions::continuation_stages. 1 (the paper's single solve) by measurement: here the
+  // initial placement (median link offsets) is already close and most candidate links are
+  // wrong, and starting from near least squares let the wrong majority pull the walks apart.
+  // site1/F3 at the default tau: precision 0.35 -> 0.41 after the pose graph with 1 stage,
+  // -> 0.38 with 6 stages, and the 8-threshold sweep took 24 min instead of about 2.
+  int continuation_stages = 1;
   int max_num_iterations = 100;        // per connected component
   bool Check(std::string* error) const;
 };
