@@ -491,7 +491,7 @@ void Localizer::Update(const SideChannelObservation& observation) {
     for (uint32_t n : occupied_) occupied_aps += node_ap_offset_[n + 1] - node_ap_offset_[n];
     global = wifi_index_.ScoreCost(*observation.wifi) < occupied_aps;
   }
-  if (global) wifi_index_.Score(*observation.wifi, &global_wifi_);
+  if (global) global_wifi_best_ = wifi_index_.Score(*observation.wifi, &global_wifi_);
   ScoreOccupiedNodes(observation, global);
   std::vector<double> wifi_ll(particles_.size());
   double max_ll = -kInf;
@@ -512,9 +512,9 @@ void Localizer::Update(const SideChannelObservation& observation) {
 void Localizer::Recover(const std::vector<double>& wifi_ll_of_particle) {
   // Weights here are the posterior ones; the gap uses them as the mixture over the particles.
   // (Posterior instead of prior weights makes the check slightly optimistic; documented trigger.)
-  // global_wifi_ holds this scan's divergence of every node (Update).
-  double best = kInf;
-  for (double d : global_wifi_) best = std::min(best, d);
+  // global_wifi_ holds this scan's divergence of every node, global_wifi_best_ the smallest
+  // (Update).
+  const double best = global_wifi_best_;
   if (!std::isfinite(best)) return;
   const double best_ll = -options_.temper * best / options_.wifi_scale;
   double mix = 0.0;

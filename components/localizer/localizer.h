@@ -273,6 +273,7 @@ class Localizer {
   std::vector<uint32_t> occupied_;
   std::vector<double> occupied_wifi_, occupied_mag_;
   std::vector<double> global_wifi_;
+  double global_wifi_best_ = 0.0;  // min of global_wifi_ (WifiIndex::Score)
   std::vector<uint32_t> inject_candidates_;  // Recover's scratch
   std::vector<const float*> segments_;  // the occupied nodes' magnetic segments
   std::vector<size_t> segment_lengths_;

@@ -164,7 +164,7 @@ size_t WifiIndex::ScoreCost(const WifiFingerprint& query) const {
   return cost;
 }
 
-void WifiIndex::Score(const WifiFingerprint& query, std::vector<double>* divergences) const {
+double WifiIndex::Score(const WifiFingerprint& query, std::vector<double>* divergences) const {
   const size_t n = NumNodes();
   const double mm = options_.missing_rssi_dbm;
   const double mv = options_.missing_variance_db2;
@@ -187,13 +187,17 @@ void WifiIndex::Score(const WifiFingerprint& query, std::vector<double>* diverge
   }
   divergences->resize(n);
   const double nq = static_cast<double>(query.aps.size());
+  double best = std::numeric_limits<double>::infinity();
   for (size_t i = 0; i < n; ++i) {
     const double n_union = nq + node_num_aps_[i] - shared_count_[i];
-    (*divergences)[i] = n_union > 0 ? (query_missing + node_missing_cost_[i] + shared_delta_[i]) / n_union
-                                    : std::numeric_limits<double>::infinity();
+    const double d = n_union > 0 ? (query_missing + node_missing_cost_[i] + shared_delta_[i]) / n_union
+                                 : std::numeric_limits<double>::infinity();
+    (*divergences)[i] = d;
+    best = d < best ? d : best;
     shared_delta_[i] = 0.0;
     shared_count_[i] = 0;
   }
+  return best;
 }
 
 }  // namespace emloc::sidechannel

@@ -90,8 +90,9 @@ class WifiIndex {
 
   size_t NumNodes() const { return node_missing_cost_.size(); }
 
-  // divergences->at(i) = WifiDivergence(query, nodes[i]).
-  void Score(const WifiFingerprint& query, std::vector<double>* divergences) const;
+  // divergences->at(i) = WifiDivergence(query, nodes[i]). Returns the smallest of them (+inf
+  // for no nodes), found in the same pass.
+  double Score(const WifiFingerprint& query, std::vector<double>* divergences) const;
   // The work of Score(query) in AP terms: the postings of the query's APs plus one per node (the
   // final pass), to choose between Score and scoring a few nodes one by one.
   size_t ScoreCost(const WifiFingerprint& query) const;

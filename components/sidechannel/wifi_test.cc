@@ -93,6 +93,8 @@ TEST(WifiTest, EmptyScansAndFingerprintsDoNotCrash) {
   index.Score(empty, &d);
   ASSERT_EQ(d.size(), 2u);
   EXPECT_TRUE(std::isinf(d[0]));
+  EXPECT_TRUE(std::isinf(WifiIndex({}, options).Score(Fp({{1, -60}}), &d)));  // no nodes
+  EXPECT_TRUE(d.empty());
   WifiLikelihoodOptions bad;
   bad.scale = 0;
   std::string error;
@@ -120,8 +122,9 @@ TEST(WifiTest, BatchScoreEqualsPerNodeDivergence) {
   std::vector<double> d;
   for (int q = 0; q < 10; ++q) {
     const WifiFingerprint query = random_fp();
-    index.Score(query, &d);
+    const double best = index.Score(query, &d);
     ASSERT_EQ(d.size(), nodes.size());
+    EXPECT_EQ(best, *std::min_element(d.begin(), d.end()));
     for (size_t i = 0; i < nodes.size(); ++i) {
       ASSERT_NEAR(d[i], WifiDivergence(query, nodes[i], options), 1e-6 * (1 + d[i])) << i;
     }
