@@ -247,8 +247,10 @@ int RunBowcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
     const auto gray = matcher::LoadQueryImage(s.images / names[f], {}, &error);
     if (!gray) return Fail(err, names[f] + ": " + error);
     const matcher::QueryFeatures q = matcher::ExtractFeatures(*gray, features);
-    descriptors[f] = sidechannel::DescriptorsFromBytes(q.descriptors.ptr<uint8_t>(), q.descriptors.rows,
-                                                       q.descriptors.cols);
+    // A frame without features (textureless) is an empty histogram: no information.
+    descriptors[f] = q.descriptors.empty() ? BowDescriptors(0, sidechannel::kSiftDimension)
+                                           : sidechannel::DescriptorsFromBytes(q.descriptors.ptr<uint8_t>(),
+                                                                               q.descriptors.rows, q.descriptors.cols);
     extract_ms.push_back(Ms(t0, Clock::now()));
     descriptor_counts.push_back(static_cast<double>(q.descriptors.rows));
   }

@@ -20,7 +20,8 @@ namespace {
 constexpr char kMagic[8] = {'E', 'M', 'L', 'O', 'C', 'B', 'O', 'W'};
 constexpr uint32_t kVersion = 1;
 constexpr size_t kHeaderBytes = sizeof(kMagic) + 3 * 4;
-constexpr uint32_t kMaxWords = 1u << 20;
+// At most 65,536 words (a 32 MiB vocabulary): bounds what a file header can make Parse allocate.
+constexpr uint32_t kMaxWords = 1u << 16;
 // Rows per block in Assign: bounds the block x k distance matrix.
 constexpr Eigen::Index kAssignBlock = 4096;
 
@@ -97,7 +98,7 @@ BowDescriptors DescriptorsFromBytes(const uint8_t* data, size_t rows, size_t dim
 
 bool VocabularyOptions::Check(std::string* error) const {
   if (num_words < 1 || static_cast<uint32_t>(num_words) > kMaxWords) {
-    *error = "num_words must be in [1, 2^20]";
+    *error = "num_words must be in [1, 65536]";
     return false;
   }
   if (max_iterations < 1) {
@@ -188,7 +189,7 @@ std::optional<Vocabulary> Vocabulary::Train(const BowDescriptors& descriptors, c
 
 Vocabulary::Vocabulary(BowDescriptors centres) : centres_(std::move(centres)) {
   if (centres_.rows() < 1 || centres_.rows() > kMaxWords || centres_.cols() != kSiftDimension) {
-    throw std::invalid_argument("Vocabulary: centres must be 1..2^20 rows of " + std::to_string(kSiftDimension));
+    throw std::invalid_argument("Vocabulary: centres must be 1..65536 rows of " + std::to_string(kSiftDimension));
   }
   if (!centres_.allFinite()) throw std::invalid_argument("Vocabulary: non-finite centre");
   squared_norms_ = centres_.rowwise().squaredNorm();
@@ -250,7 +251,7 @@ std::optional<Vocabulary> Vocabulary::Parse(std::istream& in, std::string* error
     return std::nullopt;
   }
   if (words < 1 || words > kMaxWords) {
-    *error = "vocabulary word count " + std::to_string(words) + " outside [1, 2^20]";
+    *error = "vocabulary word count " + std::to_string(words) + " outside [1, 65536]";
     return std::nullopt;
   }
   const size_t payload = static_cast<size_t>(words) * dim * 4 + 4;
@@ -343,6 +344,8 @@ bool FabMapOptions::Check(std::string* error) const {
 
 double NormaliseFabMap(const std::vector<double>& log_likelihoods, double new_place_log_likelihood,
                        const FabMapOptions& options, std::vector<double>* posterior) {
+  std::string error;
+  if (!options.Check(&error)) throw std::invalid_argument("NormaliseFabMap: " + error);
   posterior->assign(log_likelihoods.size(), 0.0);
   if (log_likelihoods.empty()) return 1.0;
   const double t = options.temperature;
@@ -374,6 +377,10 @@ void FabMapIndex::WordTerms(double prior, uint32_t k, uint32_t n, double* log_p1
 }
 
 std::vector<uint32_t> FabMapIndex::ObservedWords(const BowHistogram& query) const {
+  if (query.words.size() != query.counts.size()) {
+    throw std::invalid_argument("FabMapIndex: histogram with " + std::to_string(query.words.size()) + " words and " +
+                                std::to_string(query.counts.size()) + " counts");
+  }
   std::vector<uint32_t> out;
   for (size_t j = 0; j < query.words.size(); ++j) {
     if (query.words[j] >= static_cast<uint32_t>(num_words_)) {

@@ -36,11 +36,13 @@
 // settings: components/eval/README.md ("Image side channel").
 //
 // Inputs: descriptors are rows of kSiftDimension floats (OpenCV / COLMAP SIFT, any consistent
-// scale). Non-finite rows are skipped and counted, a wrong dimension is an error (nullopt plus a
+// scale: the vocabulary file does not record the convention, so quantise with the one it was
+// trained on; bowcal uses matcher::ExtractFeatures' RootSIFT bytes). Non-finite rows are skipped and counted, a wrong dimension is an error (nullopt plus a
 // message) when building a vocabulary or a histogram; an empty query (no word observed) carries
 // no information: every log-likelihood is 0, so the posterior is the prior. A node without images
-// scores like the mean-field new place. Word ids that are not in the vocabulary are a broken
-// precondition (std::invalid_argument).
+// scores like the mean-field new place. Word ids that are not in the vocabulary, or a histogram
+// whose words and counts differ in length, are a broken precondition (std::invalid_argument).
+// FabMapIndex is immutable after construction; Score may run on several threads at once.
 
 #include <cstddef>
 #include <cstdint>
@@ -59,7 +61,8 @@ constexpr int kSiftDimension = 128;
 // One descriptor per row.
 using BowDescriptors = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
-// rows x dim bytes (row-major, e.g. an 8-bit OpenCV / COLMAP descriptor matrix) as floats.
+// rows x dim bytes (row-major, e.g. an 8-bit OpenCV / COLMAP descriptor matrix) as floats; data
+// may be null when rows is 0.
 BowDescriptors DescriptorsFromBytes(const uint8_t* data, size_t rows, size_t dim);
 
 struct VocabularyOptions {
@@ -92,7 +95,7 @@ class Vocabulary {
   static std::optional<Vocabulary> Train(const BowDescriptors& descriptors, const VocabularyOptions& options,
                                          VocabularyStats* stats, std::string* error);
 
-  // From given centres (num_words x kSiftDimension, finite); throws std::invalid_argument else.
+  // From given centres (1..65536 x kSiftDimension, finite); throws std::invalid_argument else.
   explicit Vocabulary(BowDescriptors centres);
 
   int NumWords() const { return static_cast<int>(centres_.rows()); }
@@ -143,6 +146,7 @@ struct FabMapOptions {
 
 // The node posteriors p(L_i | Z) from log p(Z | L_i) and log p(Z | L_new) (file comment);
 // returns p(new | Z). Log-sum-exp, so any finite log-likelihoods work. Empty input: returns 1.
+// Throws std::invalid_argument for options that fail Check().
 double NormaliseFabMap(const std::vector<double>& log_likelihoods, double new_place_log_likelihood,
                        const FabMapOptions& options, std::vector<double>* posterior);
 

@@ -176,7 +176,7 @@ TEST(BowTest, VocabularyFileRoundTripAndCorruption) {
   magic[0] = 'X';
   EXPECT_FALSE(parse(magic));
   EXPECT_NE(error.find("magic"), std::string::npos) << error;
-  // A huge word count is rejected before anything is allocated.
+  // A word count above 65,536 is rejected before anything is allocated.
   std::string huge = bytes;
   huge[16] = huge[17] = huge[18] = huge[19] = '\xff';
   EXPECT_FALSE(parse(huge));
@@ -299,9 +299,14 @@ TEST(BowTest, NormalisationAndBatchEqualsOneByOne) {
   bad.words = {SyntheticPlaces::kWords};
   bad.counts = {1};
   EXPECT_THROW(index.Score(bad, &ll, &new_ll), std::invalid_argument);
+  BowHistogram ragged;
+  ragged.words = {1, 2};
+  ragged.counts = {1};
+  EXPECT_THROW(index.Score(ragged, &ll, &new_ll), std::invalid_argument);
   FabMapOptions wrong;
   std::string error;
   wrong.false_positive_probability = 0.9;
+  EXPECT_THROW(NormaliseFabMap({0.0}, 0.0, wrong, &posterior), std::invalid_argument);
   EXPECT_FALSE(wrong.Check(&error));
   EXPECT_THROW(FabMapIndex(SyntheticPlaces::kWords, nodes, wrong), std::invalid_argument);
 }
@@ -324,6 +329,7 @@ TEST(BowTest, RealCorridorQueriesFindTemporalNeighbours) {
     EXPECT_TRUE(gray) << error;
     if (!gray) return BowDescriptors(0, kSiftDimension);
     const matcher::QueryFeatures f = matcher::ExtractFeatures(*gray, features);
+    if (f.descriptors.empty()) return BowDescriptors(0, kSiftDimension);
     return DescriptorsFromBytes(f.descriptors.ptr<uint8_t>(), f.descriptors.rows, f.descriptors.cols);
   };
   std::vector<int> map_frames;
