@@ -44,14 +44,18 @@ namespace {
 constexpr const char* kUsage =
     "usage: emloc_eval colocation --floor DIR --json OUT [--plot PNG] [--max-map-paths N]\n"
     "                             [--tau-divergence D] [--sequence-half-length H] [--sweep N]\n"
-    "                             [--magnetic-scale S]\n"
+    "                             [--magnetic-scale S] [--unsurveyed-every K]\n"
     "  Co-location links between the floor's mapping paths (sorted path files, index % 4 != 3):\n"
     "  sequence-matched WiFi x magnetic likelihoods (paper eq. 1, accept when -ln L < D), then a\n"
     "  robust pose graph over the walks' PDR (switchable constraints) that switches wrong links\n"
     "  off. Scores precision (linked nodes within 3 m by ground truth) and recall (share of path\n"
     "  pairs that meet within 2 m joined by a correct link), before and after the pose graph,\n"
     "  at D and over a sweep of N thresholds (JSON `curve`, PNG precision/recall plot).\n"
-    "  Defaults: D = 4 nats, H = 0 (single nodes; see colocation.h), N = 8.\n";
+    "  Defaults: D = 4 nats, H = 0 (single nodes; see colocation.h), N = 8.\n"
+    "  --unsurveyed-every K: every K-th mapping path (index % K == K - 1) loses its waypoints: its\n"
+    "  nodes follow its own PDR track and are placed into the floor frame by its links at D to the\n"
+    "  surveyed paths (PlaceUnsurveyedTraces); JSON `placement` scores the placed nodes against the\n"
+    "  withheld ground truth. Links and meetings are always scored on ground truth.\n";
 
 constexpr double kCorrectRadiusM = 3.0;
 constexpr double kMeetRadiusM = 2.0;
@@ -90,6 +94,37 @@ std::vector<Eigen::Vector2d> PdrNodePositions(const sc::RadioGraph& graph,
   return positions;
 }
 
+// Dead-reckoning track of a trace from its PDR steps: the origin at the first step's start,
+// then the cumulative displacement after each step.
+sc::PositionTrack PdrTrack(const sensing::SensorTrace& trace) {
+  sc::PositionTrack track;
+  const std::vector<odometry::PdrStep> steps = odometry::RunPdr(trace, odometry::PdrOptions{});
+  Eigen::Vector2d p = Eigen::Vector2d::Zero();
+  for (const odometry::PdrStep& s : steps) {
+    if (track.stamp_ns.empty()) {
+      track.stamp_ns.push_back(s.event.stamp_ns - 1);
+      track.position_m.push_back(p);
+    }
+    p += s.displacement_map_m;
+    track.stamp_ns.push_back(s.event.stamp_ns);
+    track.position_m.push_back(p);
+  }
+  return track;
+}
+
+// Ground truth at `stamp`: linear between waypoints, clamped to their span.
+Eigen::Vector2d PositionAt(const std::vector<sensing::Waypoint>& wp, int64_t stamp) {
+  if (wp.empty()) return Eigen::Vector2d::Constant(std::nan(""));
+  if (stamp <= wp.front().stamp_ns) return wp.front().position_m;
+  if (stamp >= wp.back().stamp_ns) return wp.back().position_m;
+  const auto it = std::upper_bound(wp.begin(), wp.end(), stamp,
+                                   [](int64_t s, const sensing::Waypoint& w) { return s < w.stamp_ns; });
+  const sensing::Waypoint& b = *it;
+  const sensing::Waypoint& a = *(it - 1);
+  const double f = double(stamp - a.stamp_ns) / double(std::max<int64_t>(b.stamp_ns - a.stamp_ns, 1));
+  return a.position_m + f * (b.position_m - a.position_m);
+}
+
 struct Score {
   size_t links = 0, correct = 0, pairs_joined = 0;
   double median_distance_m = std::nan("");  // ground-truth distance of the linked nodes
@@ -106,6 +141,7 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
   int sweep = 8;
   double magnetic_scale = sc::CoLocationOptions{}.magnetic_scale;
   double consensus_radius = 0.0;
+  size_t unsurveyed_every = 0;
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     std::string v;
@@ -142,6 +178,11 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
     } else if (a == "--consensus-radius") {
       if (!value() || !ParseFiniteNumber(v, &x) || x < 0) return UsageError(err, "--consensus-radius needs a number >= 0");
       consensus_radius = x;
+    } else if (a == "--unsurveyed-every") {
+      if (!value() || !ParseFiniteNumber(v, &x) || x < 2 || x != std::floor(x)) {
+        return UsageError(err, "--unsurveyed-every needs an integer >= 2");
+      }
+      unsurveyed_every = static_cast<size_t>(x);
     } else if (a == "--sweep") {
       if (!value() || !ParseFiniteNumber(v, &x) || x < 0 || x > 50 || x != std::floor(x)) {
         return UsageError(err, "--sweep needs an integer in [0, 50]");
@@ -166,9 +207,22 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
     err << "emloc_eval: error: colocation: " << error << "\n";
     return 1;
   }
+  // Withheld ground truth of the unsurveyed paths (only scores).
+  std::vector<std::vector<sensing::Waypoint>> hidden(traces.size());
+  std::vector<sc::PositionTrack> tracks(traces.size());
+  for (size_t t = 0; unsurveyed_every && t < traces.size(); ++t) {
+    if (t % unsurveyed_every != unsurveyed_every - 1) continue;
+    hidden[t] = std::move(traces[t].waypoints);
+    traces[t].waypoints.clear();
+    tracks[t] = PdrTrack(traces[t]);
+  }
   const auto t0 = std::chrono::steady_clock::now();
-  const sc::RadioGraph graph = sc::BuildRadioGraph(traces, sc::RadioGraphOptions{});
+  const sc::RadioGraph graph = sc::BuildRadioGraph(traces, sc::RadioGraphOptions{}, &tracks);
   const std::vector<Eigen::Vector2d> odometry = PdrNodePositions(graph, traces);
+  std::vector<Eigen::Vector2d> truth;  // ground truth of every node
+  for (const sc::RadioNode& node : graph.nodes) {
+    truth.push_back(node.surveyed ? node.position_m : PositionAt(hidden[node.trace_index], node.stamp_ns));
+  }
   err << "colocation: radio graph " << graph.nodes.size() << " nodes over " << traces.size()
       << " mapping paths; PDR positions done\n";
 
@@ -190,13 +244,13 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
       const auto& a = graph.nodes[i];
       const auto& b = graph.nodes[j];
       if (a.trace_index == b.trace_index) continue;
-      if ((a.position_m - b.position_m).norm() <= kMeetRadiusM) {
+      if ((truth[i] - truth[j]).norm() <= kMeetRadiusM) {
         meeting.insert({std::min(a.trace_index, b.trace_index), std::max(a.trace_index, b.trace_index)});
       }
     }
   }
   auto correct = [&](const sc::CoLocationLink& l) {
-    return (graph.nodes[l.node_a].position_m - graph.nodes[l.node_b].position_m).norm() <= kCorrectRadiusM;
+    return (truth[l.node_a] - truth[l.node_b]).norm() <= kCorrectRadiusM;
   };
   auto score = [&](const std::vector<sc::CoLocationLink>& links, const std::vector<bool>* accepted) {
     Score s;
@@ -205,7 +259,7 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
     for (size_t k = 0; k < links.size(); ++k) {
       if (accepted && !(*accepted)[k]) continue;
       ++s.links;
-      distances.push_back((graph.nodes[links[k].node_a].position_m - graph.nodes[links[k].node_b].position_m).norm());
+      distances.push_back((truth[links[k].node_a] - truth[links[k].node_b]).norm());
       if (!correct(links[k])) continue;
       ++s.correct;
       const uint32_t ta = graph.nodes[links[k].node_a].trace_index, tb = graph.nodes[links[k].node_b].trace_index;
@@ -250,6 +304,18 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
   };
 
   const Row main_row = evaluate(tau_divergence);
+  // Placement of the unsurveyed paths by the links at D.
+  sc::PlacementResult placement;
+  std::vector<double> placement_errors;
+  if (unsurveyed_every) {
+    placement = sc::PlaceUnsurveyedTraces(graph, main_row.links, sc::PlacementOptions{});
+    for (size_t i = 0; i < graph.nodes.size(); ++i) {
+      if (placement.placed[graph.nodes[i].trace_index]) placement_errors.push_back((placement.positions[i] - truth[i]).norm());
+    }
+    err << "colocation: placed " << placement.placed_traces << "/" << placement.unsurveyed_traces
+        << " unsurveyed paths; node error median "
+        << (placement_errors.empty() ? std::nan("") : Median(placement_errors)) << " m\n";
+  }
   std::vector<Row> curve;
   if (sweep > 0 && !candidates.empty()) {
     std::vector<double> d;
@@ -288,7 +354,19 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
     << "  \"unusable_components\": " << main_row.verified.unusable_components << ",\n"
     << "  \"seconds\": {\"link_search\": " << JsonNumber(search_s) << ", \"pose_graph\": "
     << JsonNumber(main_row.verify_s) << "},\n"
-    << "  \"curve\": [";
+    << "  \"unsurveyed_every\": " << unsurveyed_every << ",\n";
+  if (unsurveyed_every) {
+    j << "  \"placement\": {\"unsurveyed_paths\": " << placement.unsurveyed_traces
+      << ", \"placed_paths\": " << placement.placed_traces << ", \"placed_nodes\": " << placement_errors.size()
+      << ", \"node_error_median_m\": " << JsonNumber(placement_errors.empty() ? std::nan("") : Median(placement_errors))
+      << ", \"node_error_p75_m\": " << JsonNumber(placement_errors.empty() ? std::nan("") : Quantile(placement_errors, 0.75))
+      << ", \"within_3m\": " << JsonNumber(placement_errors.empty() ? std::nan("")
+                                            : double(std::count_if(placement_errors.begin(), placement_errors.end(),
+                                                                   [](double e) { return e <= kCorrectRadiusM; })) /
+                                                  placement_errors.size())
+      << "},\n";
+  }
+  j << "  \"curve\": [";
   for (size_t i = 0; i < curve.size(); ++i) {
     j << (i ? ",\n" : "\n") << "    {\"tau_divergence\": " << JsonNumber(curve[i].tau)
       << ", \"before\": " << score_json(curve[i].before) << ", \"after\": " << score_json(curve[i].after) << "}";

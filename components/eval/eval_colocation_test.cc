@@ -1,5 +1,6 @@
 #include <cmath>
 #include <fstream>
+#include <iostream>
 #include <regex>
 #include <sstream>
 
@@ -57,6 +58,53 @@ TEST(EvalColocationTest, WritesTheReportAndThePlotOnTheBundledSample) {
   ASSERT_GT(png_bytes.size(), 1000u);
   EXPECT_EQ(png_bytes.substr(1, 3), "PNG");
   EXPECT_NE(out.find("colocation: "), std::string::npos);
+}
+
+// The bundled sample's three walks with the second one's waypoints withheld: it is placed by
+// PDR + links (or not, with too few links); the placement block is always written.
+TEST(EvalColocationTest, UnsurveyedPathIsScoredAgainstItsWithheldGroundTruth) {
+  testing::TempDir tmp;
+  const fs::path json = tmp.path() / "coloc.json";
+  std::string out, err;
+  ASSERT_EQ(RunColocation({"--floor", (testing::SourceDir() / "data/sample/ilc/site1_F3").string(), "--json", json.string(),
+                 "--sweep", "0", "--unsurveyed-every", "2", "--tau-divergence", "8"},
+                &out, &err),
+            0)
+      << err;
+  const std::string j = testing::ReadFile(json);
+  EXPECT_EQ(NumberAfter(j, "unsurveyed_every"), 2);
+  EXPECT_EQ(NumberAfter(j, "unsurveyed_paths"), 1);
+  const double placed = NumberAfter(j, "placed_paths");
+  EXPECT_TRUE(placed == 0 || placed == 1) << placed;
+  if (placed == 1) {
+    EXPECT_GT(NumberAfter(j, "placed_nodes"), 10);
+    const double e = NumberAfter(j, "node_error_median_m");
+    EXPECT_TRUE(e >= 0 && e < 30) << e;  // on the floor, not in the PDR frame
+  }
+  EXPECT_NE(err.find("unsurveyed paths"), std::string::npos) << err;
+  EXPECT_EQ(RunColocation({"--floor", "/x", "--json", "/tmp/x.json", "--unsurveyed-every", "1"}, &out, &err), 2);
+}
+
+// Real floor, 16 mapping paths, every 4th without its waypoints (about 1 s): the PDR-tracked
+// paths land on the floor within a few metres (in their PDR frames they start at the origin,
+// tens of metres away from where they were walked).
+TEST(EvalColocationTest, UnsurveyedPathsOnRealSite1F3ArePlacedNearTheirWalks) {
+  EMLOC_REQUIRE_SHARED_DATA("ilc/site1/F3");
+  testing::TempDir tmp;
+  const fs::path json = tmp.path() / "coloc.json";
+  std::string out, err;
+  ASSERT_EQ(RunColocation({"--floor", (testing::SharedDataDir() / "ilc/site1/F3").string(), "--json", json.string(),
+                 "--max-map-paths", "16", "--sweep", "0", "--unsurveyed-every", "4", "--tau-divergence", "8"},
+                &out, &err),
+            0)
+      << err;
+  const std::string j = testing::ReadFile(json);
+  EXPECT_EQ(NumberAfter(j, "unsurveyed_paths"), 4);
+  EXPECT_GE(NumberAfter(j, "placed_paths"), 2);
+  const double median = NumberAfter(j, "node_error_median_m");
+  std::cout << "[colocation] placed " << NumberAfter(j, "placed_paths") << "/4 unsurveyed paths, node error median "
+            << median << " m, p75 " << NumberAfter(j, "node_error_p75_m") << " m\n";
+  EXPECT_LT(median, 8.0);
 }
 
 TEST(EvalColocationTest, BadArgumentsAreOneLineUsageErrors) {

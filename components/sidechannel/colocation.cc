@@ -392,4 +392,115 @@ CoLocationVerifyResult VerifyCoLocationLinks(const RadioGraph& graph,
   return result;
 }
 
+bool PlacementOptions::Check(std::string* error) const {
+  if (!verify.Check(error)) return false;
+  if (min_accepted_links < 1) {
+    if (error) *error = "min_accepted_links must be >= 1";
+    return false;
+  }
+  return true;
+}
+
+PlacementResult PlaceUnsurveyedTraces(const RadioGraph& graph, const std::vector<CoLocationLink>& links,
+                                      const PlacementOptions& options) {
+  std::string error;
+  if (!options.Check(&error)) throw std::invalid_argument("PlacementOptions: " + error);
+  const size_t n = graph.nodes.size();
+  for (const CoLocationLink& l : links) {
+    if (l.node_a >= n || l.node_b >= n || l.node_a == l.node_b) {
+      throw std::invalid_argument("PlaceUnsurveyedTraces: link node id out of range");
+    }
+  }
+  const std::vector<std::vector<uint32_t>> by_trace = NodesByTrace(graph);
+  PlacementResult result;
+  result.positions.reserve(n);
+  for (const RadioNode& node : graph.nodes) result.positions.push_back(node.position_m);
+  result.placed.assign(by_trace.size(), false);
+  result.accepted.assign(links.size(), false);
+  // Links of each unsurveyed trace to surveyed nodes.
+  std::vector<std::vector<size_t>> trace_links(by_trace.size());
+  for (size_t k = 0; k < links.size(); ++k) {
+    const RadioNode& a = graph.nodes[links[k].node_a];
+    const RadioNode& b = graph.nodes[links[k].node_b];
+    if (a.surveyed == b.surveyed) continue;
+    trace_links[a.surveyed ? b.trace_index : a.trace_index].push_back(k);
+  }
+  for (size_t t = 0; t < by_trace.size(); ++t) {
+    if (by_trace[t].empty() || graph.nodes[by_trace[t].front()].surveyed) continue;
+    ++result.unsurveyed_traces;
+    if (trace_links[t].size() < static_cast<size_t>(options.min_accepted_links)) continue;
+    // Problem: this trace's nodes first, then the linked surveyed nodes (constant).
+    std::map<uint32_t, int> index;
+    std::vector<Pose2d> initial;
+    std::vector<bool> constant;
+    std::vector<double> dx, dy;
+    for (size_t k : trace_links[t]) {
+      const bool a_here = graph.nodes[links[k].node_a].trace_index == t;
+      const uint32_t here = a_here ? links[k].node_a : links[k].node_b;
+      const uint32_t there = a_here ? links[k].node_b : links[k].node_a;
+      const Eigen::Vector2d d = graph.nodes[there].position_m - graph.nodes[here].position_m;
+      dx.push_back(d.x());
+      dy.push_back(d.y());
+    }
+    const Eigen::Vector2d offset(core::Median(dx), core::Median(dy));
+    for (uint32_t id : by_trace[t]) {
+      index[id] = static_cast<int>(initial.size());
+      const Eigen::Vector2d p = graph.nodes[id].position_m + offset;
+      initial.push_back({p.x(), p.y(), 0.0});
+      constant.push_back(false);
+    }
+    std::vector<PoseGraphEdge> edges;
+    for (size_t i = 0; i + 1 < by_trace[t].size(); ++i) {
+      const Eigen::Vector2d d = graph.nodes[by_trace[t][i + 1]].position_m - graph.nodes[by_trace[t][i]].position_m;
+      const double sigma = options.verify.odometry_sigma_m + options.verify.odometry_sigma_per_m * d.norm();
+      PoseGraphEdge e;
+      e.from = static_cast<int>(i);
+      e.to = static_cast<int>(i + 1);
+      e.from_from_to = {d.x(), d.y(), 0.0};
+      e.information = Eigen::Vector3d(1.0 / (sigma * sigma), 1.0 / (sigma * sigma), 1e4).asDiagonal();
+      edges.push_back(e);
+    }
+    const double info = 1.0 / (options.verify.link_sigma_m * options.verify.link_sigma_m);
+    for (size_t k : trace_links[t]) {
+      const bool a_here = graph.nodes[links[k].node_a].trace_index == t;
+      const uint32_t here = a_here ? links[k].node_a : links[k].node_b;
+      const uint32_t there = a_here ? links[k].node_b : links[k].node_a;
+      if (!index.count(there)) {
+        index[there] = static_cast<int>(initial.size());
+        const Eigen::Vector2d& p = graph.nodes[there].position_m;
+        initial.push_back({p.x(), p.y(), 0.0});
+        constant.push_back(true);
+      }
+      PoseGraphEdge e;
+      e.from = index[here];
+      e.to = index[there];
+      e.information = Eigen::Vector3d(info, info, 1e-6).asDiagonal();
+      e.switchable = true;
+      edges.push_back(e);
+    }
+    PoseGraphOptions pg;
+    pg.switch_prior_sigma = options.verify.switch_prior_sigma;
+    pg.max_num_iterations = options.verify.max_num_iterations;
+    pg.continuation_stages = options.verify.continuation_stages;
+    const PoseGraphResult solved = OptimizePoseGraph(initial, edges, pg, &constant);
+    if (!solved.usable) continue;
+    int on = 0;
+    for (size_t s = 0; s < trace_links[t].size(); ++s) {
+      const bool accepted = solved.switches[s] >= options.verify.switch_threshold;
+      result.accepted[trace_links[t][s]] = accepted;
+      on += accepted ? 1 : 0;
+    }
+    if (on < options.min_accepted_links) {
+      for (size_t k : trace_links[t]) result.accepted[k] = false;
+      continue;
+    }
+    for (size_t i = 0; i < by_trace[t].size(); ++i) {
+      result.positions[by_trace[t][i]] = {solved.poses[i].x, solved.poses[i].y};
+    }
+    result.placed[t] = true;
+    ++result.placed_traces;
+  }
+  return result;
+}
+
 }  // namespace emloc::sidechannel

@@ -99,4 +99,33 @@ CoLocationVerifyResult VerifyCoLocationLinks(const RadioGraph& graph,
                                              const std::vector<CoLocationLink>& links,
                                              const CoLocationVerifyOptions& options);
 
+struct PlacementOptions {
+  CoLocationVerifyOptions verify;  // link / odometry sigmas, switch prior and threshold
+  // An unsurveyed trace needs at least this many links to surveyed traces with their switch on
+  // to count as placed.
+  int min_accepted_links = 2;
+  bool Check(std::string* error) const;
+};
+
+struct PlacementResult {
+  // Per node: surveyed nodes unchanged; nodes of placed traces in the floor frame; nodes of
+  // unplaced unsurveyed traces still in their track's own frame.
+  std::vector<Eigen::Vector2d> positions;
+  std::vector<bool> placed;    // per trace: an unsurveyed trace moved into the floor frame
+  std::vector<bool> accepted;  // per input link: used for a placement with its switch on
+  size_t unsurveyed_traces = 0;
+  size_t placed_traces = 0;
+};
+
+// Multi-trace assembly for traces without ground truth: each unsurveyed trace (RadioNode::
+// surveyed false; its nodes along its own dead-reckoning track) is placed in the floor frame by
+// its co-location links to surveyed nodes. Initial offset = the median offset of those links;
+// then one robust pose graph per trace: its nodes free, joined by their track displacements
+// (sigma = odometry_sigma_m + odometry_sigma_per_m * length, heading held: tracks are map-
+// aligned), the linked surveyed nodes held constant, and the links as switchable "same place"
+// constraints (link_sigma_m). Links between two unsurveyed traces are not used. Throws
+// std::invalid_argument for bad options or link node ids.
+PlacementResult PlaceUnsurveyedTraces(const RadioGraph& graph, const std::vector<CoLocationLink>& links,
+                                      const PlacementOptions& options);
+
 }  // namespace emloc::sidechannel

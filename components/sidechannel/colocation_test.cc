@@ -153,6 +153,52 @@ TEST(CoLocationTest, ThePoseGraphSwitchesOffAWrongLinkAndKeepsTheRight) {
   EXPECT_LT(d, 2.5);
 }
 
+TEST(CoLocationTest, PlacesAnUnsurveyedWalkThroughItsLinksAndIgnoresAWrongOne) {
+  std::mt19937 rng(testing::kRandomSeed);
+  const Floor floor = MakeFloor(&rng);
+  RadioGraph g;
+  AddWalk(floor, {0, 0}, {40, 0}, &rng, &g);   // surveyed, along x
+  AddWalk(floor, {20, 0}, {20, 30}, &rng, &g);  // surveyed, along y
+  AddWalk(floor, {0, 1}, {40, 1}, &rng, &g);   // unsurveyed: along walk 0, 1 m north
+  const uint32_t u0 = static_cast<uint32_t>(g.nodes.size()) - 41;
+  ASSERT_EQ(g.nodes[u0].trace_index, 2u);
+  std::vector<Eigen::Vector2d> truth;
+  for (RadioNode& n : g.nodes) {
+    truth.push_back(n.position_m);
+    if (n.trace_index != 2) continue;
+    n.surveyed = false;  // its own dead-reckoning frame: shifted, 3 % long
+    n.position_m = Eigen::Vector2d(-50 + 1.03 * n.walked_m, 70);
+  }
+  std::vector<CoLocationLink> links;
+  for (uint32_t i : {5u, 15u, 25u, 35u}) links.push_back({i, u0 + i, 1.0, false});
+  links.push_back({41 + 25, u0 + 8, 1.0, false});  // wrong: a node of walk 1, 25 m up its corridor
+  links.push_back({3, 41 + 10, 1.0, false});       // between two surveyed walks: not used
+  const PlacementResult r = PlaceUnsurveyedTraces(g, links, PlacementOptions{});
+  EXPECT_EQ(r.unsurveyed_traces, 1u);
+  EXPECT_EQ(r.placed_traces, 1u);
+  ASSERT_EQ(r.placed.size(), 3u);
+  EXPECT_TRUE(r.placed[2]);
+  ASSERT_EQ(r.accepted.size(), links.size());
+  for (size_t k = 0; k < 4; ++k) EXPECT_TRUE(r.accepted[k]) << "right link " << k;
+  EXPECT_FALSE(r.accepted[4]);
+  EXPECT_FALSE(r.accepted[5]);
+  double worst = 0;
+  for (uint32_t i = u0; i < u0 + 41; ++i) worst = std::max(worst, (r.positions[i] - truth[i]).norm());
+  EXPECT_LT(worst, 2.0);
+  for (uint32_t i = 0; i < u0; ++i) EXPECT_EQ(r.positions[i], g.nodes[i].position_m) << "surveyed node " << i;
+
+  // Too few links: left in its own frame, not placed.
+  PlacementOptions strict;
+  strict.min_accepted_links = 5;
+  const PlacementResult none = PlaceUnsurveyedTraces(g, links, strict);
+  EXPECT_EQ(none.placed_traces, 0u);
+  EXPECT_EQ(none.positions[u0 + 3], g.nodes[u0 + 3].position_m);
+  strict.min_accepted_links = 0;
+  EXPECT_THROW(PlaceUnsurveyedTraces(g, links, strict), std::invalid_argument);
+  links.push_back({0, static_cast<uint32_t>(g.nodes.size()), 1.0, false});
+  EXPECT_THROW(PlaceUnsurveyedTraces(g, links, PlacementOptions{}), std::invalid_argument);
+}
+
 TEST(CoLocationTest, RejectsBadInput) {
   RadioGraph g;
   CoLocationOptions bad;

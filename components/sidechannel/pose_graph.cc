@@ -135,9 +135,14 @@ bool PoseGraphOptions::Check(std::string* error) const {
 
 PoseGraphResult OptimizePoseGraph(const std::vector<Pose2d>& initial,
                                   const std::vector<PoseGraphEdge>& edges,
-                                  const PoseGraphOptions& options) {
+                                  const PoseGraphOptions& options,
+                                  const std::vector<bool>* constant_nodes) {
   std::string error;
   if (!options.Check(&error)) throw std::invalid_argument("OptimizePoseGraph: " + error);
+  if (constant_nodes != nullptr && constant_nodes->size() != initial.size()) {
+    throw std::invalid_argument("OptimizePoseGraph: " + std::to_string(constant_nodes->size()) +
+                                " constant-node flags for " + std::to_string(initial.size()) + " nodes");
+  }
   for (size_t i = 0; i < initial.size(); ++i) {
     if (!Finite(initial[i]))
       throw std::invalid_argument("OptimizePoseGraph: initial pose " + std::to_string(i) +
@@ -194,9 +199,18 @@ PoseGraphResult OptimizePoseGraph(const std::vector<Pose2d>& initial,
     problem.SetParameterLowerBound(s, 0, 0.0);
     problem.SetParameterUpperBound(s, 0, 1.0);
   }
-  // Gauge: relative measurements leave a global SE(2) free; pin node 0 at its initial value.
-  // A node in no edge is not in the problem and simply keeps its initial pose.
-  if (problem.HasParameterBlock(poses[0].data()))
+  // Gauge: relative measurements leave a global SE(2) free; pin node 0 at its initial value,
+  // or the given constant nodes. A node in no edge is not in the problem and simply keeps its
+  // initial pose.
+  bool any_constant = false;
+  if (constant_nodes != nullptr) {
+    for (size_t i = 0; i < poses.size(); ++i) {
+      if (!(*constant_nodes)[i]) continue;
+      any_constant = true;
+      if (problem.HasParameterBlock(poses[i].data())) problem.SetParameterBlockConstant(poses[i].data());
+    }
+  }
+  if (!any_constant && problem.HasParameterBlock(poses[0].data()))
     problem.SetParameterBlockConstant(poses[0].data());
 
   ceres::Solver::Options solver;

@@ -69,9 +69,13 @@ struct PoseGraphResult {
 
 // Throws std::invalid_argument (naming the offending edge or node) for bad options, node ids out
 // of range or from == to, non-finite poses or information, or non-SPD information.
+// `constant_nodes` (one flag per node, or null): nodes held at their initial pose (e.g. surveyed
+// ones); when any is, they fix the gauge and node 0 is free unless flagged. Throws for a size
+// mismatch.
 PoseGraphResult OptimizePoseGraph(const std::vector<Pose2d>& initial,
                                   const std::vector<PoseGraphEdge>& edges,
-                                  const PoseGraphOptions& options);
+                                  const PoseGraphOptions& options,
+                                  const std::vector<bool>* constant_nodes = nullptr);
 
 // Wraps an angle to [-pi, pi).
 double WrapAngle(double angle);

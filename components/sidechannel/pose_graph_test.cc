@@ -316,6 +316,27 @@ TEST_F(PoseGraphTest, BadInputThrows) {
   EXPECT_THROW(OptimizePoseGraph(sc_.odometry, ok, bad_options), std::invalid_argument);
 }
 
+TEST_F(PoseGraphTest, ConstantNodesHoldTheirPosesAndFixTheGauge) {
+  // Nodes 0..19 (the first lap) held at the truth: the second lap is pulled onto it by the links.
+  std::vector<Pose2d> initial = sc_.odometry;
+  std::vector<bool> constant(initial.size(), false);
+  for (int i = 0; i < Scenario::kLap; ++i) {
+    initial[i] = sc_.truth[i];
+    constant[i] = true;
+  }
+  const PoseGraphResult r = OptimizePoseGraph(initial, sc_.Edges(sc_.links), options_, &constant);
+  ASSERT_TRUE(r.usable) << r.message;
+  for (int i = 0; i < Scenario::kLap; ++i) {
+    EXPECT_EQ(r.poses[i].x, sc_.truth[i].x);
+    EXPECT_EQ(r.poses[i].y, sc_.truth[i].y);
+  }
+  std::vector<Pose2d> second(r.poses.begin() + Scenario::kLap, r.poses.end());
+  std::vector<Pose2d> second_truth(sc_.truth.begin() + Scenario::kLap, sc_.truth.end());
+  EXPECT_LT(RmsPositionError(second, second_truth), 0.2);
+  std::vector<bool> wrong_size(3, true);
+  EXPECT_THROW(OptimizePoseGraph(initial, sc_.Edges(sc_.links), options_, &wrong_size), std::invalid_argument);
+}
+
 TEST(PoseGraph, WrapAngle) {
   EXPECT_NEAR(WrapAngle(3 * M_PI / 2), -M_PI / 2, 1e-12);
   EXPECT_NEAR(WrapAngle(-3 * M_PI / 2), M_PI / 2, 1e-12);

@@ -27,15 +27,46 @@ bool RadioGraphOptions::Check(std::string* error) const {
   return true;
 }
 
+namespace {
+
+// The track as waypoints (the node placement below walks a waypoint polyline).
+std::vector<sensing::Waypoint> TrackWaypoints(const PositionTrack& track, const std::string& name) {
+  if (track.stamp_ns.size() != track.position_m.size()) {
+    throw std::invalid_argument("BuildRadioGraph: track of " + name + " has " + std::to_string(track.stamp_ns.size()) +
+                                " stamps for " + std::to_string(track.position_m.size()) + " positions");
+  }
+  std::vector<sensing::Waypoint> wp;
+  for (size_t i = 0; i < track.stamp_ns.size(); ++i) {
+    if (!track.position_m[i].allFinite()) {
+      throw std::invalid_argument("BuildRadioGraph: track of " + name + ": non-finite position " + std::to_string(i));
+    }
+    if (i > 0 && track.stamp_ns[i] < track.stamp_ns[i - 1]) {
+      throw std::invalid_argument("BuildRadioGraph: track of " + name + " not sorted");
+    }
+    wp.emplace_back(track.stamp_ns[i], track.position_m[i]);
+  }
+  return wp;
+}
+
+}  // namespace
+
 RadioGraph BuildRadioGraph(const std::vector<sensing::SensorTrace>& traces,
-                           const RadioGraphOptions& options) {
+                           const RadioGraphOptions& options,
+                           const std::vector<PositionTrack>* tracks) {
   std::string error;
   if (!options.Check(&error)) throw std::invalid_argument("RadioGraphOptions: " + error);
+  if (tracks != nullptr && tracks->size() != traces.size()) {
+    throw std::invalid_argument("BuildRadioGraph: " + std::to_string(tracks->size()) + " tracks for " +
+                                std::to_string(traces.size()) + " traces");
+  }
   RadioGraph graph;
   for (size_t t = 0; t < traces.size(); ++t) {
     const sensing::SensorTrace& trace = traces[t];
     graph.trace_names.push_back(trace.name);
-    const auto& wp = trace.waypoints;
+    const bool surveyed = trace.waypoints.size() >= 2;
+    std::vector<sensing::Waypoint> track_wp;
+    if (!surveyed && tracks != nullptr) track_wp = TrackWaypoints((*tracks)[t], trace.name);
+    const auto& wp = surveyed ? trace.waypoints : track_wp;
     if (wp.size() < 2) continue;
     for (size_t i = 1; i < wp.size(); ++i) {
       if (wp[i].stamp_ns < wp[i - 1].stamp_ns) {
@@ -58,6 +89,7 @@ RadioGraph BuildRadioGraph(const std::vector<sensing::SensorTrace>& traces,
         node.stamp_ns = wp[k].stamp_ns +
                         static_cast<int64_t>(f * static_cast<double>(wp[k + 1].stamp_ns - wp[k].stamp_ns));
         node.position_m = wp[k].position_m + f * delta;
+        node.surveyed = surveyed;
         node.walked_m = next_node_m;
         node.wifi = BuildWifiFingerprint(trace.wifi, node.stamp_ns - options.wifi_half_window_ns,
                                          node.stamp_ns + options.wifi_half_window_ns, options.wifi);

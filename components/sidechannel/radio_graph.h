@@ -6,6 +6,11 @@
 // between consecutive nodes of a trace, and per node a WiFi fingerprint (the scans within a
 // window around the node's time) and a magnetic segment (the |B| sequence of the last N metres
 // walked up to the node). Positions in floor metres, times in ns.
+//
+// A trace without ground truth (fewer than two waypoints) can instead be given its own dead-
+// reckoning track (PDR or odometry positions over time): its nodes are then placed along that
+// track, in the track's own frame, and flagged unsurveyed; PlaceUnsurveyedTraces
+// (colocation.h) moves them into the floor frame through co-location links to surveyed traces.
 
 #include <cstdint>
 #include <string>
@@ -30,11 +35,20 @@ struct RadioGraphOptions {
   bool Check(std::string* error) const;
 };
 
+// A dead-reckoning track of one trace: positions (metres, the track's own frame, map-aligned
+// heading) at increasing stamps.
+struct PositionTrack {
+  std::vector<int64_t> stamp_ns;
+  std::vector<Eigen::Vector2d> position_m;
+};
+
 struct RadioNode {
   uint32_t node_id = 0;      // index in RadioGraph::nodes
   uint32_t trace_index = 0;  // index in RadioGraph::trace_names
   int64_t stamp_ns = 0;      // when the walker passed the node
   Eigen::Vector2d position_m = Eigen::Vector2d::Zero();
+  // false: placed along the trace's dead-reckoning track (its own frame) for want of ground truth.
+  bool surveyed = true;
   double walked_m = 0.0;     // distance walked along the trace to this node
   WifiFingerprint wifi;      // may be empty (no scan in the window)
   std::vector<float> magnetic;  // may be empty (too close to the walk's start, no samples)
@@ -56,9 +70,13 @@ struct RadioGraph {
 };
 
 // Traces without at least two waypoints spanning some distance add no node (they have no
-// ground truth to place nodes by); they still get a trace name.
+// ground truth to place nodes by) unless `tracks` (one per trace, may be empty) holds a track
+// for them with at least two samples: then their nodes follow that track, unsurveyed. They
+// always get a trace name. Throws std::invalid_argument for unsorted waypoints or a track with
+// unsorted stamps, mismatched sizes or non-finite positions, or `tracks` of the wrong size.
 RadioGraph BuildRadioGraph(const std::vector<sensing::SensorTrace>& traces,
-                           const RadioGraphOptions& options);
+                           const RadioGraphOptions& options,
+                           const std::vector<PositionTrack>* tracks = nullptr);
 
 // The graph as a core::Map (units "m", scale from ground truth): a node per RadioNode (identity
 // rotation, position (x, y, 0), no image; one placeholder camera since core nodes name one), an

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <iostream>
+#include <stdexcept>
 
 #include "components/sensing/ilc_reader.h"
 #include "components/sidechannel/ranking.h"
@@ -83,6 +84,51 @@ TEST(RadioGraphTest, NodesEveryMetreWithEdgesAndFingerprints) {
   EXPECT_TRUE(map.Validate(&error)) << error;
   EXPECT_EQ(map.nodes.size(), graph.nodes.size());
   EXPECT_EQ(map.fingerprints[7].wifi.size(), 3u);
+}
+
+TEST(RadioGraphTest, TraceWithoutGroundTruthFollowsItsTrackUnsurveyed) {
+  sensing::SensorTrace unsurveyed = SyntheticWalk("u", 0, 12);
+  unsurveyed.waypoints.clear();
+  // Its dead reckoning: along y, 10 % long, in its own frame.
+  PositionTrack track;
+  for (int64_t sec = 0; sec <= 12; ++sec) {
+    track.stamp_ns.push_back(sec * 1'000'000'000);
+    track.position_m.emplace_back(100.0, 1.1 * static_cast<double>(sec));
+  }
+  const std::vector<sensing::SensorTrace> traces = {SyntheticWalk("a", 0, 5), unsurveyed};
+  std::vector<PositionTrack> tracks(2);
+  tracks[1] = track;
+  const RadioGraph graph = BuildRadioGraph(traces, RadioGraphOptions{}, &tracks);
+  ASSERT_EQ(graph.nodes.size(), 6u + 14u);  // 13.2 m of track: nodes at 0..13 m
+  EXPECT_TRUE(graph.nodes[0].surveyed);
+  const RadioNode& n = graph.nodes[6 + 11];
+  EXPECT_FALSE(n.surveyed);
+  EXPECT_NEAR(n.position_m.x(), 100.0, 1e-9);
+  EXPECT_NEAR(n.position_m.y(), 11.0, 1e-9);
+  EXPECT_NEAR(static_cast<double>(n.stamp_ns), 10e9, 1.0);  // 11 m of track at 1.1 m/s
+  EXPECT_FALSE(n.wifi.Empty());
+  EXPECT_FALSE(n.magnetic.empty());
+  EXPECT_EQ(graph.edges.size(), 5u + 13u);
+  // Without tracks the trace adds no node, as before.
+  EXPECT_EQ(BuildRadioGraph(traces, RadioGraphOptions{}).nodes.size(), 6u);
+
+  // Bad tracks: wrong count, unsorted stamps, NaN, mismatched sizes.
+  std::vector<PositionTrack> one(1);
+  EXPECT_THROW(BuildRadioGraph(traces, RadioGraphOptions{}, &one), std::invalid_argument);
+  auto bad = tracks;
+  std::swap(bad[1].stamp_ns[3], bad[1].stamp_ns[4]);
+  EXPECT_THROW(BuildRadioGraph(traces, RadioGraphOptions{}, &bad), std::invalid_argument);
+  bad = tracks;
+  bad[1].position_m[2].x() = std::nan("");
+  EXPECT_THROW(BuildRadioGraph(traces, RadioGraphOptions{}, &bad), std::invalid_argument);
+  bad = tracks;
+  bad[1].stamp_ns.pop_back();
+  EXPECT_THROW(BuildRadioGraph(traces, RadioGraphOptions{}, &bad), std::invalid_argument);
+  // A one-sample track places nothing.
+  bad = tracks;
+  bad[1].stamp_ns.resize(1);
+  bad[1].position_m.resize(1);
+  EXPECT_EQ(BuildRadioGraph(traces, RadioGraphOptions{}, &bad).nodes.size(), 6u);
 }
 
 TEST(RadioGraphTest, RankingOnSyntheticWalkFindsTheRightPlace) {
