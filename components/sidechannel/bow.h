@@ -90,7 +90,9 @@ class Vocabulary {
   // (DESIGN.md layering: it links Eigen, Ceres and core only) and so the result depends only on
   // the seed: random numbers come straight from std::mt19937_64 (no std:: distributions, whose
   // algorithms differ between standard libraries), ties go to the lower centre index, and an
-  // empty cluster is re-seeded with the point farthest from its centre. nullopt with *error for
+  // empty cluster is re-seeded with the point farthest from its centre. (Bit-identical for one
+  // build on one CPU; another SIMD width can round the float distances differently and flip a
+  // near-tie.) nullopt with *error for
   // a dimension other than kSiftDimension, invalid options or fewer finite rows than num_words.
   static std::optional<Vocabulary> Train(const BowDescriptors& descriptors, const VocabularyOptions& options,
                                          VocabularyStats* stats, std::string* error);
