@@ -31,6 +31,18 @@ int RunColocation(const std::vector<std::string>& args, std::string* out, std::s
   return rc;
 }
 
+// Runs colocation on `floor` with `extra` options into a temporary JSON file and returns its
+// text (a failure is recorded when the command does not exit 0).
+std::string ColocationReport(const fs::path& floor, const std::vector<std::string>& extra, std::string* err) {
+  testing::TempDir tmp;
+  const fs::path json = tmp.path() / "coloc.json";
+  std::vector<std::string> args = {"--floor", floor.string(), "--json", json.string()};
+  args.insert(args.end(), extra.begin(), extra.end());
+  std::string out;
+  EXPECT_EQ(RunColocation(args, &out, err), 0) << *err;
+  return testing::ReadFile(json);
+}
+
 // Fewer than four path files: all are mapping paths (index % 4 != 3), so the bundled sample's
 // three walks of one floor are linked among themselves.
 TEST(EvalColocationTest, WritesTheReportAndThePlotOnTheBundledSample) {
@@ -63,15 +75,9 @@ TEST(EvalColocationTest, WritesTheReportAndThePlotOnTheBundledSample) {
 // The bundled sample's three walks with the second one's waypoints withheld: it is placed by
 // PDR + links (or not, with too few links); the placement block is always written.
 TEST(EvalColocationTest, UnsurveyedPathIsScoredAgainstItsWithheldGroundTruth) {
-  testing::TempDir tmp;
-  const fs::path json = tmp.path() / "coloc.json";
   std::string out, err;
-  ASSERT_EQ(RunColocation({"--floor", (testing::SourceDir() / "data/sample/ilc/site1_F3").string(), "--json", json.string(),
-                 "--sweep", "0", "--unsurveyed-every", "2", "--tau-divergence", "8"},
-                &out, &err),
-            0)
-      << err;
-  const std::string j = testing::ReadFile(json);
+  const std::string j = ColocationReport(testing::SourceDir() / "data/sample/ilc/site1_F3",
+                                         {"--sweep", "0", "--unsurveyed-every", "2", "--tau-divergence", "8"}, &err);
   EXPECT_EQ(NumberAfter(j, "unsurveyed_every"), 2);
   EXPECT_EQ(NumberAfter(j, "unsurveyed_paths"), 1);
   const double placed = NumberAfter(j, "placed_paths");
@@ -90,15 +96,10 @@ TEST(EvalColocationTest, UnsurveyedPathIsScoredAgainstItsWithheldGroundTruth) {
 // tens of metres away from where they were walked).
 TEST(EvalColocationTest, UnsurveyedPathsOnRealSite1F3ArePlacedNearTheirWalks) {
   EMLOC_REQUIRE_SHARED_DATA("ilc/site1/F3");
-  testing::TempDir tmp;
-  const fs::path json = tmp.path() / "coloc.json";
-  std::string out, err;
-  ASSERT_EQ(RunColocation({"--floor", (testing::SharedDataDir() / "ilc/site1/F3").string(), "--json", json.string(),
-                 "--max-map-paths", "16", "--sweep", "0", "--unsurveyed-every", "4", "--tau-divergence", "8"},
-                &out, &err),
-            0)
-      << err;
-  const std::string j = testing::ReadFile(json);
+  std::string err;
+  const std::string j = ColocationReport(
+      testing::SharedDataDir() / "ilc/site1/F3",
+      {"--max-map-paths", "16", "--sweep", "0", "--unsurveyed-every", "4", "--tau-divergence", "8"}, &err);
   EXPECT_EQ(NumberAfter(j, "unsurveyed_paths"), 4);
   EXPECT_GE(NumberAfter(j, "placed_paths"), 2);
   const double median = NumberAfter(j, "node_error_median_m");
