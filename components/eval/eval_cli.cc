@@ -2,6 +2,7 @@
 
 #include <exception>
 #include <iomanip>
+#include <sstream>
 
 namespace emloc::eval {
 
@@ -74,6 +75,17 @@ int RunEvalCli(const std::vector<std::string>& command_and_args, std::ostream& o
   std::vector<const char*> argv = {"emloc_eval"};
   for (const std::string& a : command_and_args) argv.push_back(a.c_str());
   return RunEvalCli(static_cast<int>(argv.size()), argv.data(), out, err);
+}
+
+int RunEvalCommand(const std::string& command, const std::vector<std::string>& args, std::string* out,
+                   std::string* err) {
+  std::vector<std::string> command_and_args = {command};
+  command_and_args.insert(command_and_args.end(), args.begin(), args.end());
+  std::ostringstream o, e;
+  const int rc = RunEvalCli(command_and_args, o, e);
+  *out = o.str();
+  *err = e.str();
+  return rc;
 }
 
 }  // namespace emloc::eval

@@ -34,4 +34,8 @@ int RunEvalCli(int argc, const char* const* argv, std::ostream& out, std::ostrea
 // The same for `command_and_args` = argv without the program name (tests, callers with strings).
 int RunEvalCli(const std::vector<std::string>& command_and_args, std::ostream& out, std::ostream& err);
 
+// Runs `emloc_eval COMMAND ARGS...` with its standard output and error captured as strings (tests).
+int RunEvalCommand(const std::string& command, const std::vector<std::string>& args, std::string* out,
+                   std::string* err);
+
 }  // namespace emloc::eval

@@ -21,14 +21,7 @@ double NumberAfter(const std::string& text, const std::string& key) {
 }
 
 int RunColocation(const std::vector<std::string>& args, std::string* out, std::string* err) {
-  std::ostringstream o, e;
-  int rc = -1;
-  for (const EvalCommand& c : EvalCommands()) {
-    if (std::string(c.name) == "colocation") rc = c.run(args, o, e);
-  }
-  *out = o.str();
-  *err = e.str();
-  return rc;
+  return RunEvalCommand("colocation", args, out, err);
 }
 
 // Runs colocation on `floor` with `extra` options into a temporary JSON file and returns its

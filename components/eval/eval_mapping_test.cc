@@ -17,14 +17,7 @@ namespace {
 namespace fs = std::filesystem;
 
 int RunMapping(const std::vector<std::string>& args, std::string* out, std::string* err) {
-  std::ostringstream o, e;
-  int rc = -1;
-  for (const EvalCommand& c : EvalCommands()) {
-    if (std::string(c.name) == "mapping") rc = c.run(args, o, e);
-  }
-  *out = o.str();
-  *err = e.str();
-  return rc;
+  return RunEvalCommand("mapping", args, out, err);
 }
 
 double NumberAfter(const std::string& text, const std::string& key) {

@@ -16,13 +16,7 @@ namespace {
 namespace fs = std::filesystem;
 
 int RunPdr(const std::vector<std::string>& args, std::string* out, std::string* err) {
-  std::vector<const char*> argv = {"emloc_eval", "pdr"};
-  for (const auto& a : args) argv.push_back(a.c_str());
-  std::ostringstream o, e;
-  const int rc = RunEvalCli(static_cast<int>(argv.size()), argv.data(), o, e);
-  *out = o.str();
-  *err = e.str();
-  return rc;
+  return RunEvalCommand("pdr", args, out, err);
 }
 
 TEST(EvalPdrTest, CalibratesAndScoresTheBundledSample) {

@@ -18,16 +18,7 @@ double NumberAfter(const std::string& text, const std::string& key, size_t from 
 }
 
 int RunRanking(const std::vector<std::string>& args, std::string* out, std::string* err) {
-  std::ostringstream o, e;
-  const int rc = [&] {
-    for (const EvalCommand& c : EvalCommands()) {
-      if (std::string(c.name) == "ranking") return c.run(args, o, e);
-    }
-    return -1;
-  }();
-  *out = o.str();
-  *err = e.str();
-  return rc;
+  return RunEvalCommand("ranking", args, out, err);
 }
 
 // The bundled sample (3 walks) in a floor folder, plus a copy of the second walk named to sort

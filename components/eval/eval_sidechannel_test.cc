@@ -24,14 +24,7 @@ double NumberAfter(const std::string& text, const std::string& key, size_t from 
 }
 
 int RunSidechannel(const std::vector<std::string>& args, std::string* out, std::string* err) {
-  std::ostringstream o, e;
-  int rc = -1;
-  for (const EvalCommand& c : EvalCommands()) {
-    if (std::string(c.name) == "sidechannel") rc = c.run(args, o, e);
-  }
-  *out = o.str();
-  *err = e.str();
-  return rc;
+  return RunEvalCommand("sidechannel", args, out, err);
 }
 
 TEST(EvalSidechannelTest, ReplaysRealTestPathsAndWritesTheReport) {

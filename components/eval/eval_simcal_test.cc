@@ -20,13 +20,7 @@ namespace {
 namespace fs = std::filesystem;
 
 int RunSimcal(const std::vector<std::string>& args, std::string* out, std::string* err) {
-  std::vector<const char*> argv = {"emloc_eval", "simcal"};
-  for (const auto& a : args) argv.push_back(a.c_str());
-  std::ostringstream o, e;
-  const int rc = RunEvalCli(static_cast<int>(argv.size()), argv.data(), o, e);
-  *out = o.str();
-  *err = e.str();
-  return rc;
+  return RunEvalCommand("simcal", args, out, err);
 }
 
 TEST(EvalSimcalTest, HelpAndUsageErrors) {

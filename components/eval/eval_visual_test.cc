@@ -14,14 +14,7 @@ namespace {
 namespace fs = std::filesystem;
 
 int RunVisual(const std::vector<std::string>& args, std::string* out, std::string* err) {
-  std::ostringstream o, e;
-  int rc = -1;
-  for (const EvalCommand& c : EvalCommands()) {
-    if (std::string(c.name) == "visual") rc = c.run(args, o, e);
-  }
-  *out = o.str();
-  *err = e.str();
-  return rc;
+  return RunEvalCommand("visual", args, out, err);
 }
 
 TEST(EvalVisualTest, HelpAndUsageErrors) {
