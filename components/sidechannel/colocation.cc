@@ -7,6 +7,7 @@
 #include <numeric>
 #include <queue>
 #include <stdexcept>
+#include <utility>
 
 #include "components/core/statistics.h"
 #include "components/sidechannel/magnetic.h"
@@ -33,6 +34,30 @@ std::vector<std::vector<uint32_t>> NodesByTrace(const RadioGraph& graph) {
     });
   }
   return by_trace;
+}
+
+// Consecutive nodes of one trace, `d` apart in its odometry (frames start unrotated, so the
+// displacement is also the from-frame translation); relative rotation held near zero.
+PoseGraphEdge OdometryEdge(int from, int to, const Eigen::Vector2d& d, const CoLocationVerifyOptions& options) {
+  PoseGraphEdge edge;
+  edge.from = from;
+  edge.to = to;
+  edge.from_from_to = {d.x(), d.y(), 0.0};
+  const double sigma = options.odometry_sigma_m + options.odometry_sigma_per_m * d.norm();
+  edge.information = Eigen::Vector3d(1.0 / (sigma * sigma), 1.0 / (sigma * sigma), 1e4).asDiagonal();
+  return edge;
+}
+
+// A co-location link as a switchable "same place" edge: position only; the walkers' headings
+// there are unrelated.
+PoseGraphEdge SamePlaceEdge(int from, int to, const CoLocationVerifyOptions& options) {
+  PoseGraphEdge edge;
+  edge.from = from;
+  edge.to = to;
+  const double info = 1.0 / (options.link_sigma_m * options.link_sigma_m);
+  edge.information = Eigen::Vector3d(info, info, 1e-6).asDiagonal();
+  edge.switchable = true;
+  return edge;
 }
 
 // Dense N x N pairwise terms: the fused per-node divergence, symmetrised.
@@ -347,30 +372,14 @@ CoLocationVerifyResult VerifyCoLocationLinks(const RadioGraph& graph,
     std::vector<PoseGraphEdge> edges;
     for (const RadioEdge& e : graph.edges) {
       if (e.from_node >= n || e.to_node >= n || index[e.from_node] < 0 || index[e.to_node] < 0) continue;
-      // Consecutive nodes of one trace: their odometry displacement (frames start unrotated, so
-      // the displacement is also the from-frame translation); relative rotation held near zero.
-      PoseGraphEdge edge;
-      edge.from = index[e.from_node];
-      edge.to = index[e.to_node];
-      const Eigen::Vector2d d = odometry_positions[e.to_node] - odometry_positions[e.from_node];
-      edge.from_from_to = {d.x(), d.y(), 0.0};
-      const double sigma = options.odometry_sigma_m + options.odometry_sigma_per_m * d.norm();
-      edge.information = Eigen::Vector3d(1.0 / (sigma * sigma), 1.0 / (sigma * sigma), 1e4).asDiagonal();
-      edges.push_back(edge);
+      edges.push_back(OdometryEdge(index[e.from_node], index[e.to_node],
+                                   odometry_positions[e.to_node] - odometry_positions[e.from_node], options));
     }
     std::vector<size_t> link_of_edge;
     for (size_t t : traces) {
       for (size_t k : trace_links[t]) {
         if (trace_of(links[k].node_a) != t) continue;  // each link once, from its a side
-        PoseGraphEdge edge;
-        edge.from = index[links[k].node_a];
-        edge.to = index[links[k].node_b];
-        edge.from_from_to = {0.0, 0.0, 0.0};
-        // "Same place": position only; the walkers' headings there are unrelated.
-        const double info = 1.0 / (options.link_sigma_m * options.link_sigma_m);
-        edge.information = Eigen::Vector3d(info, info, 1e-6).asDiagonal();
-        edge.switchable = true;
-        edges.push_back(edge);
+        edges.push_back(SamePlaceEdge(index[links[k].node_a], index[links[k].node_b], options));
         link_of_edge.push_back(k);
       }
     }
@@ -433,11 +442,14 @@ PlacementResult PlaceUnsurveyedTraces(const RadioGraph& graph, const std::vector
     std::map<uint32_t, int> index;
     std::vector<Pose2d> initial;
     std::vector<bool> constant;
+    // Each link's node on this trace (first) and on the surveyed one (second).
+    auto ends = [&](size_t k) {
+      const bool a_here = graph.nodes[links[k].node_a].trace_index == t;
+      return a_here ? std::make_pair(links[k].node_a, links[k].node_b) : std::make_pair(links[k].node_b, links[k].node_a);
+    };
     std::vector<double> dx, dy;
     for (size_t k : trace_links[t]) {
-      const bool a_here = graph.nodes[links[k].node_a].trace_index == t;
-      const uint32_t here = a_here ? links[k].node_a : links[k].node_b;
-      const uint32_t there = a_here ? links[k].node_b : links[k].node_a;
+      const auto [here, there] = ends(k);
       const Eigen::Vector2d d = graph.nodes[there].position_m - graph.nodes[here].position_m;
       dx.push_back(d.x());
       dy.push_back(d.y());
@@ -452,31 +464,17 @@ PlacementResult PlaceUnsurveyedTraces(const RadioGraph& graph, const std::vector
     std::vector<PoseGraphEdge> edges;
     for (size_t i = 0; i + 1 < by_trace[t].size(); ++i) {
       const Eigen::Vector2d d = graph.nodes[by_trace[t][i + 1]].position_m - graph.nodes[by_trace[t][i]].position_m;
-      const double sigma = options.verify.odometry_sigma_m + options.verify.odometry_sigma_per_m * d.norm();
-      PoseGraphEdge e;
-      e.from = static_cast<int>(i);
-      e.to = static_cast<int>(i + 1);
-      e.from_from_to = {d.x(), d.y(), 0.0};
-      e.information = Eigen::Vector3d(1.0 / (sigma * sigma), 1.0 / (sigma * sigma), 1e4).asDiagonal();
-      edges.push_back(e);
+      edges.push_back(OdometryEdge(static_cast<int>(i), static_cast<int>(i + 1), d, options.verify));
     }
-    const double info = 1.0 / (options.verify.link_sigma_m * options.verify.link_sigma_m);
     for (size_t k : trace_links[t]) {
-      const bool a_here = graph.nodes[links[k].node_a].trace_index == t;
-      const uint32_t here = a_here ? links[k].node_a : links[k].node_b;
-      const uint32_t there = a_here ? links[k].node_b : links[k].node_a;
+      const auto [here, there] = ends(k);
       if (!index.count(there)) {
         index[there] = static_cast<int>(initial.size());
         const Eigen::Vector2d& p = graph.nodes[there].position_m;
         initial.push_back({p.x(), p.y(), 0.0});
         constant.push_back(true);
       }
-      PoseGraphEdge e;
-      e.from = index[here];
-      e.to = index[there];
-      e.information = Eigen::Vector3d(info, info, 1e-6).asDiagonal();
-      e.switchable = true;
-      edges.push_back(e);
+      edges.push_back(SamePlaceEdge(index[here], index[there], options.verify));
     }
     PoseGraphOptions pg;
     pg.switch_prior_sigma = options.verify.switch_prior_sigma;
