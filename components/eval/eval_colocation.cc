@@ -112,17 +112,12 @@ sc::PositionTrack PdrTrack(const sensing::SensorTrace& trace) {
   return track;
 }
 
-// Ground truth at `stamp`: linear between waypoints, clamped to their span.
-Eigen::Vector2d PositionAt(const std::vector<sensing::Waypoint>& wp, int64_t stamp) {
+// Ground truth at `stamp` (sc::InterpolateGroundTruth), clamped to the waypoints' time span:
+// a PDR track may start before the first waypoint or end after the last.
+Eigen::Vector2d WithheldTruth(const std::vector<sensing::Waypoint>& wp, int64_t stamp) {
+  if (const auto p = sc::InterpolateGroundTruth(wp, stamp)) return *p;
   if (wp.empty()) return Eigen::Vector2d::Constant(std::nan(""));
-  if (stamp <= wp.front().stamp_ns) return wp.front().position_m;
-  if (stamp >= wp.back().stamp_ns) return wp.back().position_m;
-  const auto it = std::upper_bound(wp.begin(), wp.end(), stamp,
-                                   [](int64_t s, const sensing::Waypoint& w) { return s < w.stamp_ns; });
-  const sensing::Waypoint& b = *it;
-  const sensing::Waypoint& a = *(it - 1);
-  const double f = double(stamp - a.stamp_ns) / double(std::max<int64_t>(b.stamp_ns - a.stamp_ns, 1));
-  return a.position_m + f * (b.position_m - a.position_m);
+  return stamp < wp.front().stamp_ns ? wp.front().position_m : wp.back().position_m;
 }
 
 struct Score {
@@ -221,7 +216,7 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
   const std::vector<Eigen::Vector2d> odometry = PdrNodePositions(graph, traces);
   std::vector<Eigen::Vector2d> truth;  // ground truth of every node
   for (const sc::RadioNode& node : graph.nodes) {
-    truth.push_back(node.surveyed ? node.position_m : PositionAt(hidden[node.trace_index], node.stamp_ns));
+    truth.push_back(node.surveyed ? node.position_m : WithheldTruth(hidden[node.trace_index], node.stamp_ns));
   }
   err << "colocation: radio graph " << graph.nodes.size() << " nodes over " << traces.size()
       << " mapping paths; PDR positions done\n";
