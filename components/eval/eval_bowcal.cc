@@ -22,6 +22,7 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <iterator>
 #include <limits>
 #include <numeric>
 #include <optional>
@@ -241,8 +242,10 @@ int RunBowcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
   std::vector<BowDescriptors> descriptors(names.size());
   std::vector<double> extract_ms, descriptor_counts;
   err << "bowcal: SIFT on " << map_frames.size() + query_frames.size() << " of " << names.size() << " frames\n";
-  for (size_t f = 0; f < names.size(); ++f) {
-    if (f % s.every != 0 && f % s.every != static_cast<size_t>(s.every / 2)) continue;
+  std::vector<size_t> used_frames;
+  std::merge(map_frames.begin(), map_frames.end(), query_frames.begin(), query_frames.end(),
+             std::back_inserter(used_frames));
+  for (size_t f : used_frames) {
     const auto t0 = Clock::now();
     const auto gray = matcher::LoadQueryImage(s.images / names[f], {}, &error);
     if (!gray) return Fail(err, names[f] + ": " + error);
