@@ -148,57 +148,62 @@ TEST_F(PoseGraphTest, CorrectLinksReduceDrift) {
   EXPECT_DOUBLE_EQ(r.poses[0].theta, sc_.odometry[0].theta);
 }
 
-TEST_F(PoseGraphTest, SwitchesRejectWrongLinks) {
-  const PoseGraphResult good = OptimizePoseGraph(sc_.odometry, sc_.Edges(sc_.links), options_);
-  ASSERT_TRUE(good.usable);
-  const double good_rms = RmsPositionError(good.poses, sc_.truth);
+// One outlier experiment on `sc`: 30 % of its links replaced by wrong ones (WithWrongLinks), then
+// the graph solved with all correct links, with the remaining correct ones only (a perfect
+// rejector), with the mixed links switchable, and with the mixed links all trusted (no switches).
+struct OutlierTrial {
+  bool usable = false;               // every solve usable
+  size_t links = 0, wrong = 0;
+  size_t switches = 0;               // switch count of the switchable solve
+  size_t plain_switches = 0;         // of the solve without switchable edges (0)
+  double rms = 0, all_correct_rms = 0, remaining_rms = 0, plain_rms = 0;  // against the truth
+  double wrong_switch_mean = 0, right_switch_mean = 0;
+};
 
-  const Outlier o = WithWrongLinks(sc_, rng_);
-  // Baseline of a perfect rejector: the remaining correct links alone.
+OutlierTrial RunOutlierTrial(const Scenario& sc, std::mt19937& rng, const PoseGraphOptions& options) {
+  OutlierTrial t;
+  const Outlier o = WithWrongLinks(sc, rng);
   std::vector<PoseGraphEdge> kept;
   for (size_t i = 0; i < o.links.size(); ++i)
     if (!o.wrong[i]) kept.push_back(o.links[i]);
-  const PoseGraphResult kept_r = OptimizePoseGraph(sc_.odometry, sc_.Edges(kept), options_);
-  ASSERT_TRUE(kept_r.usable);
-  const double kept_rms = RmsPositionError(kept_r.poses, sc_.truth);
-
-  const PoseGraphResult r = OptimizePoseGraph(sc_.odometry, sc_.Edges(o.links), options_);
-  ASSERT_TRUE(r.usable) << r.message;
-  ASSERT_EQ(r.switches.size(), o.links.size());
-  const double rms = RmsPositionError(r.poses, sc_.truth);
-  double wrong_mean = 0, right_mean = 0;
-  int n_wrong = 0, n_right = 0;
-  for (size_t i = 0; i < o.links.size(); ++i) {
-    if (o.wrong[i]) {
-      wrong_mean += r.switches[i];
-      ++n_wrong;
-    } else {
-      right_mean += r.switches[i];
-      ++n_right;
-    }
-  }
-  wrong_mean /= n_wrong;
-  right_mean /= n_right;
-
-  // Without switches: the very same links, all trusted (plain least squares).
   std::vector<PoseGraphEdge> plain = o.links;
   for (PoseGraphEdge& e : plain) e.switchable = false;
-  const PoseGraphResult p = OptimizePoseGraph(sc_.odometry, sc_.Edges(plain), options_);
-  ASSERT_TRUE(p.usable) << p.message;
-  EXPECT_TRUE(p.switches.empty());
-  const double plain_rms = RmsPositionError(p.poses, sc_.truth);
+  const PoseGraphResult all = OptimizePoseGraph(sc.odometry, sc.Edges(sc.links), options);
+  const PoseGraphResult remaining = OptimizePoseGraph(sc.odometry, sc.Edges(kept), options);
+  const PoseGraphResult r = OptimizePoseGraph(sc.odometry, sc.Edges(o.links), options);
+  const PoseGraphResult p = OptimizePoseGraph(sc.odometry, sc.Edges(plain), options);
+  t.usable = all.usable && remaining.usable && r.usable && p.usable;
+  t.links = o.links.size();
+  t.switches = r.switches.size();
+  t.plain_switches = p.switches.size();
+  if (!t.usable || t.switches != t.links) return t;
+  t.rms = RmsPositionError(r.poses, sc.truth);
+  t.all_correct_rms = RmsPositionError(all.poses, sc.truth);
+  t.remaining_rms = RmsPositionError(remaining.poses, sc.truth);
+  t.plain_rms = RmsPositionError(p.poses, sc.truth);
+  for (size_t i = 0; i < o.links.size(); ++i) (o.wrong[i] ? t.wrong_switch_mean : t.right_switch_mean) += r.switches[i];
+  t.wrong = static_cast<size_t>(std::count(o.wrong.begin(), o.wrong.end(), true));
+  t.wrong_switch_mean /= static_cast<double>(t.wrong);
+  t.right_switch_mean /= static_cast<double>(t.links - t.wrong);
+  return t;
+}
 
-  std::cout << "[pose_graph] " << n_wrong << "/" << o.links.size() << " wrong links: RMS with "
-            << "switches = " << rms << " m (all-correct " << good_rms << " m, remaining-correct-only "
-            << kept_rms << " m), without switches = " << plain_rms << " m; switch mean wrong = "
-            << wrong_mean << ", correct = " << right_mean << "\n";
+TEST_F(PoseGraphTest, SwitchesRejectWrongLinks) {
+  const OutlierTrial t = RunOutlierTrial(sc_, rng_, options_);
+  ASSERT_TRUE(t.usable);
+  ASSERT_EQ(t.switches, t.links);
+  EXPECT_EQ(t.plain_switches, 0u);
+  std::cout << "[pose_graph] " << t.wrong << "/" << t.links << " wrong links: RMS with "
+            << "switches = " << t.rms << " m (all-correct " << t.all_correct_rms << " m, remaining-correct-only "
+            << t.remaining_rms << " m), without switches = " << t.plain_rms << " m; switch mean wrong = "
+            << t.wrong_switch_mean << ", correct = " << t.right_switch_mean << "\n";
   // Against the oracle that drops exactly the wrong links (the 14 remaining correct ones): the
   // 6 replaced links are information lost, so the 20-link error is only printed, not a bound.
-  EXPECT_LE(rms, 1.2 * kept_rms);
-  EXPECT_LT(wrong_mean, 0.3);
-  EXPECT_GT(right_mean, 0.7);
+  EXPECT_LE(t.rms, 1.2 * t.remaining_rms);
+  EXPECT_LT(t.wrong_switch_mean, 0.3);
+  EXPECT_GT(t.right_switch_mean, 0.7);
   // The non-robust graph is bent by the wrong links: this is what the switches buy.
-  EXPECT_GT(plain_rms, 3.0 * rms);
+  EXPECT_GT(t.plain_rms, 3.0 * t.rms);
 }
 
 double Median(std::vector<double> v) {
@@ -218,31 +223,14 @@ TEST(PoseGraph, SwitchesRejectWrongLinksOverManyScenarios) {
   std::vector<double> vs_remaining, vs_all_correct, wrong_switch;
   int plain_worse = 0;
   const int kTrials = 25;
-  for (int t = 0; t < kTrials; ++t) {
+  for (int i = 0; i < kTrials; ++i) {
     const Scenario sc(rng);
-    const Outlier o = WithWrongLinks(sc, rng);
-    std::vector<PoseGraphEdge> kept;
-    for (size_t i = 0; i < o.links.size(); ++i)
-      if (!o.wrong[i]) kept.push_back(o.links[i]);
-    const PoseGraphResult all = OptimizePoseGraph(sc.odometry, sc.Edges(sc.links), options);
-    const PoseGraphResult remaining = OptimizePoseGraph(sc.odometry, sc.Edges(kept), options);
-    const PoseGraphResult r = OptimizePoseGraph(sc.odometry, sc.Edges(o.links), options);
-    std::vector<PoseGraphEdge> plain = o.links;
-    for (PoseGraphEdge& e : plain) e.switchable = false;
-    const PoseGraphResult p = OptimizePoseGraph(sc.odometry, sc.Edges(plain), options);
-    ASSERT_TRUE(all.usable && remaining.usable && r.usable && p.usable) << "trial " << t;
-    const double rms = RmsPositionError(r.poses, sc.truth);
-    vs_remaining.push_back(rms / RmsPositionError(remaining.poses, sc.truth));
-    vs_all_correct.push_back(rms / RmsPositionError(all.poses, sc.truth));
-    double ws = 0;
-    int nw = 0;
-    for (size_t i = 0; i < o.links.size(); ++i)
-      if (o.wrong[i]) {
-        ws += r.switches[i];
-        ++nw;
-      }
-    wrong_switch.push_back(ws / nw);
-    if (RmsPositionError(p.poses, sc.truth) > 3.0 * rms) ++plain_worse;
+    const OutlierTrial t = RunOutlierTrial(sc, rng, options);
+    ASSERT_TRUE(t.usable && t.switches == t.links) << "trial " << i;
+    vs_remaining.push_back(t.rms / t.remaining_rms);
+    vs_all_correct.push_back(t.rms / t.all_correct_rms);
+    wrong_switch.push_back(t.wrong_switch_mean);
+    if (t.plain_rms > 3.0 * t.rms) ++plain_worse;
   }
   const double worst_remaining = *std::max_element(vs_remaining.begin(), vs_remaining.end());
   const double worst_all = *std::max_element(vs_all_correct.begin(), vs_all_correct.end());
