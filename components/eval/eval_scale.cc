@@ -231,23 +231,20 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
       err << "scale: exhaustive frame " << f + 1 << "/" << frames.size() << "\n";
     }
   }
-  double sum = 0;
-  for (double v : per_frame) sum += v;
   // EM-LOC's frame 0 initialises the filter from the scan's likelihood over every node (a one-off
   // that grows with the map); the steady state is the frames after it.
-  const std::vector<double> after(per_frame.begin() + (a.method == "emloc" && per_frame.size() > 1 ? 1 : 0), per_frame.end());
-  double sum_after = 0;
-  for (double v : after) sum_after += v;
+  const size_t init_frames = a.method == "emloc" && per_frame.size() > 1 ? 1 : 0;
+  const std::vector<double> after(per_frame.begin() + static_cast<long>(init_frames), per_frame.end());
+  // Mean of v without its first `skip` entries; NaN when none are left.
   const auto mean = [](const std::vector<double>& v, size_t skip) {
     double total = 0;
     for (size_t i = skip; i < v.size(); ++i) total += v[i];
     return v.size() > skip ? total / static_cast<double>(v.size() - skip) : std::nan("");
   };
-  const size_t init_frames = a.method == "emloc" && cpu_per_frame.size() > 1 ? 1 : 0;
-  out << "{\"ms_per_frame\": " << JsonNumber(per_frame.empty() ? std::nan("") : sum / per_frame.size())
+  out << "{\"ms_per_frame\": " << JsonNumber(mean(per_frame, 0))
       << ", \"median_ms\": " << JsonNumber(per_frame.empty() ? std::nan("") : Median(per_frame))
       << ", \"p95_ms\": " << JsonNumber(per_frame.empty() ? std::nan("") : Quantile(per_frame, 0.95))
-      << ", \"ms_per_frame_after_init\": " << JsonNumber(after.empty() ? std::nan("") : sum_after / after.size())
+      << ", \"ms_per_frame_after_init\": " << JsonNumber(mean(per_frame, init_frames))
       << ", \"median_ms_after_init\": " << JsonNumber(after.empty() ? std::nan("") : Median(after))
       << ", \"cpu_ms_per_frame\": " << JsonNumber(mean(cpu_per_frame, 0))
       << ", \"cpu_ms_per_frame_after_init\": " << JsonNumber(mean(cpu_per_frame, init_frames))
