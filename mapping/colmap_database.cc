@@ -2,6 +2,8 @@
 
 #include <sqlite3.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <limits>
 #include <unordered_map>
@@ -211,7 +213,11 @@ std::optional<ColmapDescriptors> ColmapDatabase::ReadDescriptors(uint32_t image_
 
 size_t MedoidIndex(const std::vector<const uint8_t*>& descriptors) {
   const size_t n = descriptors.size();
-  if (n <= 2) return 0;  // with two, both are medoids; keep the first
+  if (n <= 1) return 0;
+  // The distances are integer squared sums; their square roots are summed in index order, so the
+  // same set in another order can differ in the last bits. Sums within this relative tolerance are
+  // ties, broken by the byte-wise smaller descriptor: the choice never depends on the track order.
+  constexpr double kTieTolerance = 1e-12;
   std::vector<double> sums(n, 0.0);
   for (size_t i = 0; i < n; ++i) {
     for (size_t j = i + 1; j < n; ++j) {
@@ -227,7 +233,13 @@ size_t MedoidIndex(const std::vector<const uint8_t*>& descriptors) {
   }
   size_t best = 0;
   for (size_t i = 1; i < n; ++i) {
-    if (sums[i] < sums[best]) best = i;
+    const double tolerance = kTieTolerance * std::max(sums[i], sums[best]);
+    if (sums[i] < sums[best] - tolerance) {
+      best = i;
+    } else if (sums[i] <= sums[best] + tolerance &&
+               std::memcmp(descriptors[i], descriptors[best], core::kSiftDescriptorSize) < 0) {
+      best = i;
+    }
   }
   return best;
 }

@@ -70,7 +70,9 @@ class ColmapDatabase {
 };
 
 // Index (into `descriptors`) of the medoid: the descriptor whose summed L2 distance to all others
-// is smallest (ties: the first). `descriptors` must not be empty. O(n^2) in the track length.
+// is smallest; ties (always the case with two) go to the byte-wise smaller descriptor, so the
+// result does not depend on the order of the track. `descriptors` must not be empty. O(n^2) in the
+// track length.
 size_t MedoidIndex(const std::vector<const uint8_t*>& descriptors);
 
 struct PointDescriptorStats {

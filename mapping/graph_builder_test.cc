@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <set>
 #include <unordered_set>
 
@@ -42,15 +43,45 @@ TEST(ScaleSpec, Parses) {
 }
 
 TEST(MedoidIndex, PicksTheCentralDescriptor) {
-  std::vector<core::SiftDescriptor> d(4);
+  std::vector<core::SiftDescriptor> d(5);
   d[0].fill(0);
   d[1].fill(10);
   d[2].fill(11);
   d[3].fill(12);
+  d[4].fill(13);
   std::vector<const uint8_t*> rows;
   for (const auto& x : d) rows.push_back(x.data());
-  // Sums of distances: 0 is far from the rest; 11 sits between 10 and 12.
+  // Sums of distances in units of sqrt(128): 10 -> 16, 11 -> 15, 12 -> 16; 0 is far from the rest.
   EXPECT_EQ(MedoidIndex(rows), 2u);
+}
+
+// COLMAP's track order and the image order of the database differ between runs; the medoid must
+// be the same descriptor in every order, ties included (two descriptors are always a tie).
+TEST(MedoidIndex, DoesNotDependOnTheOrder) {
+  std::vector<core::SiftDescriptor> d(5);
+  for (size_t i = 0; i < d.size(); ++i) d[i].fill(0);
+  d[0][0] = 9;  // d[0] and d[1] are mirror images around the others: equal sums
+  d[1][1] = 9;
+  d[2][0] = 3;
+  d[2][1] = 3;
+  d[3][0] = 3;
+  d[3][1] = 3;
+  d[4][2] = 40;
+  std::vector<size_t> order = {0, 1, 2, 3, 4};
+  std::set<std::vector<uint8_t>> chosen;
+  do {
+    std::vector<const uint8_t*> rows;
+    for (size_t i : order) rows.push_back(d[i].data());
+    const uint8_t* medoid = rows[MedoidIndex(rows)];
+    chosen.insert(std::vector<uint8_t>(medoid, medoid + d[0].size()));
+  } while (std::next_permutation(order.begin(), order.end()));
+  EXPECT_EQ(chosen.size(), 1u);
+
+  for (const auto& pair : {std::vector<size_t>{0, 1}, std::vector<size_t>{1, 0}}) {
+    std::vector<const uint8_t*> rows;
+    for (size_t i : pair) rows.push_back(d[i].data());
+    EXPECT_EQ(rows[MedoidIndex(rows)], d[1].data()) << "the byte-wise smaller of the two";
+  }
 }
 
 TEST(GraphBuilder, ReferenceModelWithoutScale) {
