@@ -202,17 +202,19 @@ Localizer::Localizer(const LocalizerMap& map, const LocalizerOptions& options)
   if (map.NumNodes() == 0) throw std::invalid_argument("Localizer: the map has no node");
   node_slot_.assign(map.NumNodes(), -1);
   // Hand-over shortcut: no neighbour can be closer to a pose than its own node while the offset
-  // is at most half the distance to the nearest neighbour (triangle inequality).
-  // The neighbours' ids and positions are flattened per node (one contiguous read per hop).
-  handover_skip2_.assign(map.NumNodes(), std::numeric_limits<double>::infinity());
-  handover_offset_.push_back(0);
+  // is at most half the distance to the nearest neighbour (triangle inequality; the float square
+  // is rounded down so the shortcut never skips a closer neighbour).
+  handover_nodes_.reserve(map.NumNodes());
   for (uint32_t i = 0; i < map.NumNodes(); ++i) {
+    HandoverNode node{std::numeric_limits<float>::infinity(), static_cast<uint32_t>(handover_neighbours_.size()), 0};
     for (uint32_t m : map.Neighbours(i)) {
-      const double half = 0.5 * (map.Position(m) - map.Position(i)).norm();
-      handover_skip2_[i] = std::min(handover_skip2_[i], half * half);
-      handover_neighbours_.push_back({map.Position(m), m});
+      const Eigen::Vector2d offset = map.Position(m) - map.Position(i);
+      const double half2 = 0.25 * offset.squaredNorm();
+      node.skip2 = std::min(node.skip2, std::nextafter(static_cast<float>(half2), 0.0f));
+      handover_neighbours_.push_back({static_cast<float>(offset.x()), static_cast<float>(offset.y()), m});
     }
-    handover_offset_.push_back(static_cast<uint32_t>(handover_neighbours_.size()));
+    node.end = static_cast<uint32_t>(handover_neighbours_.size());
+    handover_nodes_.push_back(node);
   }
   const double mm = options_.wifi.missing_rssi_dbm, mv = options_.wifi.missing_variance_db2;
   for (uint32_t i = 0; i < map.NumNodes(); ++i) {
@@ -304,14 +306,15 @@ void Localizer::HandOver(Particle* p) {
   // Move to the neighbour closest to the pose while it is closer than the current node; bounded
   // so a long increment hops several nodes but never loops.
   for (int hop = 0; hop < 16; ++hop) {
-    if (p->mean.head<2>().squaredNorm() <= handover_skip2_[p->node]) return;
-    const Eigen::Vector2d here = map_.Position(p->node);
-    const Eigen::Vector2d pose = here + p->mean.head<2>();
-    double best = p->mean.head<2>().squaredNorm();
+    const HandoverNode& node = handover_nodes_[p->node];
+    const float mx = static_cast<float>(p->mean.x()), my = static_cast<float>(p->mean.y());
+    float best = mx * mx + my * my;
+    if (best <= node.skip2) return;
     uint32_t best_node = p->node;
-    for (uint32_t k = handover_offset_[p->node]; k < handover_offset_[p->node + 1]; ++k) {
+    for (uint32_t k = node.begin; k < node.end; ++k) {
       const HandoverNeighbour& nb = handover_neighbours_[k];
-      const double d = (pose - nb.position_m).squaredNorm();
+      const float ex = mx - nb.dx, ey = my - nb.dy;
+      const float d = ex * ex + ey * ey;
       if (d < best) {
         best = d;
         best_node = nb.node;
@@ -319,7 +322,7 @@ void Localizer::HandOver(Particle* p) {
     }
     if (best_node == p->node) return;
     // Node frames share the map's axes: only the offset changes, the covariance does not.
-    p->mean.head<2>() = pose - map_.Position(best_node);
+    p->mean.head<2>() += map_.Position(p->node) - map_.Position(best_node);
     p->node = best_node;
     ++stats_.handovers;
   }
@@ -478,7 +481,16 @@ void Localizer::Update(const SideChannelObservation& observation) {
       occupied_.push_back(p.node);
     }
   }
-  std::sort(occupied_.begin(), occupied_.end());
+  // Id order: a scan of the marks when the particles occupy many nodes (a spread filter: one
+  // sequential pass instead of a sort), else a sort of the few.
+  if (occupied_.size() * 16 >= map_.NumNodes()) {
+    occupied_.clear();
+    for (uint32_t n = 0; n < map_.NumNodes(); ++n) {
+      if (node_slot_[n] >= 0) occupied_.push_back(n);
+    }
+  } else {
+    std::sort(occupied_.begin(), occupied_.end());
+  }
   for (size_t i = 0; i < occupied_.size(); ++i) node_slot_[occupied_[i]] = static_cast<int32_t>(i);
   // The recovery check scores the scan against every node (the inverted index touches only the
   // postings of the scan's APs); the particles' nodes then read their divergence from it instead
@@ -587,11 +599,18 @@ void Localizer::Resample() {
   const size_t n = particles_.size();
   std::uniform_real_distribution<double> u01(0.0, 1.0 / n);
   std::normal_distribution<double> normal(0.0, 1.0);
-  std::vector<Particle> out;
+  // The copies go to a kept buffer (2,000 particles are ~200 KB: a fresh vector each time would
+  // be a fresh mmap and its page faults).
+  std::vector<Particle>& out = resampled_;
+  out.clear();
   out.reserve(n);
   double r = u01(rng_), c = particles_[0].weight;
   size_t i = 0;
   size_t last = n;  // index of the previous copy's source
+  // Copies of one source are consecutive: its covariance's Cholesky factor is computed once.
+  size_t factor_source = n;
+  bool factor_ok = false;
+  Eigen::Matrix3d l;
   for (size_t m = 0; m < n; ++m) {
     const double target = r + static_cast<double>(m) / n;
     while (target > c && i + 1 < n) c += particles_[++i].weight;
@@ -599,10 +618,14 @@ void Localizer::Resample() {
     p.weight = 1.0 / n;
     if (i == last && options_.jitter_scale > 0.0) {
       // A second (third, ...) copy: draw from the EKF covariance.
-      Eigen::LLT<Eigen::Matrix3d> llt(p.covariance);
-      if (llt.info() == Eigen::Success) {
+      if (factor_source != i) {
+        const Eigen::LLT<Eigen::Matrix3d> llt(p.covariance);
+        factor_ok = llt.info() == Eigen::Success;
+        if (factor_ok) l = llt.matrixL();
+        factor_source = i;
+      }
+      if (factor_ok) {
         const Eigen::Vector3d z(normal(rng_), normal(rng_), normal(rng_));
-        const Eigen::Matrix3d l = llt.matrixL();
         p.mean += options_.jitter_scale * (l * z);
         p.mean.z() = odometry::WrapAngleRad(p.mean.z());
         HandOver(&p);
@@ -611,7 +634,7 @@ void Localizer::Resample() {
     last = i;
     out.push_back(p);
   }
-  particles_ = std::move(out);
+  particles_.swap(out);
 }
 
 std::vector<NodeBelief> Localizer::Propose(size_t k) const {

@@ -262,13 +262,21 @@ class Localizer {
   bool have_gap_ = false;
   LocalizerStats stats_;
   // Scratch.
-  std::vector<double> handover_skip2_;  // per node: (half the distance to its nearest neighbour)^2
+  // Hand-over tables, compact because a spread filter reads ~2,000 nodes' lists per step and the
+  // reads, not the arithmetic, are its cost: per node, (half the distance to its nearest
+  // neighbour)^2 and its slice of the neighbour list; per neighbour, its offset from the node in
+  // float (only to choose the closest; the particle's offset is re-expressed in double).
+  struct HandoverNode {
+    float skip2;
+    uint32_t begin, end;  // handover_neighbours_[begin, end)
+  };
   struct HandoverNeighbour {
-    Eigen::Vector2d position_m;
+    float dx, dy;
     uint32_t node;
   };
-  std::vector<HandoverNeighbour> handover_neighbours_;  // node i: [offset[i], offset[i+1])
-  std::vector<uint32_t> handover_offset_;
+  std::vector<Particle> resampled_;  // Resample's output buffer, swapped with particles_
+  std::vector<HandoverNode> handover_nodes_;
+  std::vector<HandoverNeighbour> handover_neighbours_;
   std::vector<int32_t> node_slot_;  // node -> index into occupied_ or -1
   std::vector<uint32_t> occupied_;
   std::vector<double> occupied_wifi_, occupied_mag_;

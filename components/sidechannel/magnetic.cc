@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #include <stdexcept>
 
@@ -173,60 +175,77 @@ double BandedDtwEqual(const float* a, const float* b, size_t n, long w) {
 }
 
 // BandedDtwEqual for kLanes segments at once, the same operations in the same order per lane
-// (so the same results); rows interleave the lanes (index j * kLanes + lane), which keeps the
-// lanes' independent chains side by side for the CPU and the vectoriser.
-constexpr size_t kLanes = 4;
+// (so the same results). The lanes sit in kHalves GCC vectors of 4 doubles per cell: the lanes'
+// independent recurrences run side by side in SIMD registers, two vectors deep (the horizontal
+// term chains the cells of a row, so one vector alone waits on its own latency). On x86-64
+// compiled for AVX2 and for the baseline (each vector two SSE2 registers), chosen at load time.
+constexpr size_t kHalves = 2;
+constexpr size_t kLanes = 4 * kHalves;
 constexpr size_t kLaneStack = 128;
+using Lane4 = double __attribute__((vector_size(4 * sizeof(double))));
+using Mask4 = int64_t __attribute__((vector_size(4 * sizeof(double))));
+#if defined(__x86_64__) && defined(__GNUC__)
+#define EMLOC_DTW_TARGETS __attribute__((target_clones("avx2", "default")))
+#else
+#define EMLOC_DTW_TARGETS
+#endif
 
+EMLOC_DTW_TARGETS
 void BandedDtwEqualLanes(const float* a, const float* const* b, size_t n, long w, double* out) {
   constexpr double kInf = std::numeric_limits<double>::infinity();
-  double rows[2][(kLaneStack + 1) * kLanes];
-  double bt[kLaneStack * kLanes];
+  const Lane4 inf = Lane4{} + kInf;
+  const Mask4 no_sign = Mask4{} + std::numeric_limits<int64_t>::max();
+  // |x| of every lane: the sign bits cleared (a macro, not a function: GCC's ABI for passing
+  // such vectors by value differs between the two compiled variants).
+#define EMLOC_LANE_ABS(x) reinterpret_cast<Lane4>(reinterpret_cast<Mask4>(x) & no_sign)
+  Lane4 rows[2][kLaneStack + 1][kHalves];
+  Lane4 bt[kLaneStack][kHalves];
   for (size_t j = 0; j < n; ++j) {
-    for (size_t k = 0; k < kLanes; ++k) bt[j * kLanes + k] = b[k][j];
+    double column[kLanes];
+    for (size_t k = 0; k < kLanes; ++k) column[k] = b[k][j];
+    std::memcpy(bt[j], column, sizeof(column));
   }
-  double* prev = rows[0] + kLanes;  // slot -1 of every lane: +inf (the diagonal of column 0)
-  double* cur = rows[1] + kLanes;
-  for (size_t k = 0; k < kLanes; ++k) {
-    rows[0][k] = kInf;
-    rows[1][k] = kInf;
-  }
+  Lane4(*prev)[kHalves] = rows[0] + 1;  // slot -1: +inf (the diagonal of column 0)
+  Lane4(*cur)[kHalves] = rows[1] + 1;
+  for (size_t h = 0; h < kHalves; ++h) rows[0][0][h] = rows[1][0][h] = inf;
   const long ln = static_cast<long>(n);
   const long phi = std::min(ln - 1, w);
   const double a0 = a[0];
-  for (size_t k = 0; k < kLanes; ++k) prev[k] = 2.0 * std::fabs(a0 - bt[k]);
+  for (size_t h = 0; h < kHalves; ++h) prev[0][h] = 2.0 * EMLOC_LANE_ABS(a0 - bt[0][h]);
   for (long j = 1; j <= phi; ++j) {
-    for (size_t k = 0; k < kLanes; ++k) {
-      prev[j * kLanes + k] = prev[(j - 1) * kLanes + k] + std::fabs(a0 - bt[j * kLanes + k]);
-    }
+    for (size_t h = 0; h < kHalves; ++h) prev[j][h] = prev[j - 1][h] + EMLOC_LANE_ABS(a0 - bt[j][h]);
   }
   if (phi + 1 < ln) {
-    for (size_t k = 0; k < kLanes; ++k) prev[(phi + 1) * kLanes + k] = kInf;
+    for (size_t h = 0; h < kHalves; ++h) prev[phi + 1][h] = inf;
   }
   for (long i = 1; i < ln; ++i) {
     const long lo = std::max(0L, i - w);
     const long hi = std::min(ln - 1, i + w);
     const double ai = a[i];
-    double left[kLanes];
-    for (size_t k = 0; k < kLanes; ++k) left[k] = kInf;
+    Lane4 left[kHalves];
+    for (size_t h = 0; h < kHalves; ++h) left[h] = inf;
     for (long j = lo; j <= hi; ++j) {
-      for (size_t k = 0; k < kLanes; ++k) {
-        const double d = std::fabs(ai - bt[j * kLanes + k]);
-        const double vertical = prev[j * kLanes + k] + d;
-        const double diagonal = prev[(j - 1) * kLanes + k] + 2.0 * d;
-        const double horizontal = left[k] + d;
-        const double m = diagonal < horizontal ? diagonal : horizontal;
-        left[k] = vertical < m ? vertical : m;
-        cur[j * kLanes + k] = left[k];
+      for (size_t h = 0; h < kHalves; ++h) {
+        const Lane4 d = EMLOC_LANE_ABS(ai - bt[j][h]);
+        const Lane4 vertical = prev[j][h] + d;
+        const Lane4 diagonal = prev[j - 1][h] + 2.0 * d;
+        const Lane4 horizontal = left[h] + d;
+        const Lane4 m = diagonal < horizontal ? diagonal : horizontal;
+        left[h] = vertical < m ? vertical : m;
+        cur[j][h] = left[h];
       }
     }
     if (hi + 1 < ln) {
-      for (size_t k = 0; k < kLanes; ++k) cur[(hi + 1) * kLanes + k] = kInf;
+      for (size_t h = 0; h < kHalves; ++h) cur[hi + 1][h] = inf;
     }
     std::swap(prev, cur);
   }
-  for (size_t k = 0; k < kLanes; ++k) out[k] = prev[(ln - 1) * static_cast<long>(kLanes) + static_cast<long>(k)] / static_cast<double>(2 * n);
+#undef EMLOC_LANE_ABS
+  double last[kLanes];
+  std::memcpy(last, prev[ln - 1], sizeof(last));
+  for (size_t k = 0; k < kLanes; ++k) out[k] = last[k] / static_cast<double>(2 * n);
 }
+#undef EMLOC_DTW_TARGETS
 
 }  // namespace
 

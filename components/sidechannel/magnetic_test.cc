@@ -57,7 +57,7 @@ TEST(MagneticTest, BandedDtwEqualsBruteForceReference) {
 }
 
 TEST(MagneticTest, BandedDtwManyEqualsOneByOne) {
-  // Mostly query-length segments (the four-lane path), some shorter / longer / empty ones, and
+  // Mostly query-length segments (the eight-lane path), some shorter / longer / empty ones, and
   // a count that leaves a partial group.
   std::mt19937 rng(testing::kRandomSeed);
   for (size_t n : {size_t{1}, size_t{5}, size_t{21}, size_t{128}, size_t{129}}) {
