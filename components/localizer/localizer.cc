@@ -701,25 +701,48 @@ LocalizerEstimate Localizer::Estimate(size_t top_k) const {
   e.n_eff = NEff();
   e.mean_node_distance_m = dist;
   // Node belief: weight per node, then smoothed over each node's neighbours (NodeBelief).
-  std::unordered_map<uint32_t, double> own;
-  for (const Particle& p : particles_) own[p.node] += p.weight;
+  // Dense per-node scratch (a hash map cost ~25,000 lookups for a spread filter); every touched
+  // entry is reset before returning, so the buffers stay zero between calls. thread_local keeps
+  // the const Estimate safe to call from several threads.
+  thread_local std::vector<double> own;
+  thread_local std::vector<uint8_t> seen;
+  own.resize(map_.NumNodes(), 0.0);
+  seen.resize(map_.NumNodes(), 0);
+  std::vector<uint32_t> occupied;
+  occupied.reserve(particles_.size());
+  for (const Particle& p : particles_) {
+    own[p.node] += p.weight;
+    if (!seen[p.node]) {
+      seen[p.node] = 1;
+      occupied.push_back(p.node);
+    }
+  }
   std::vector<NodeBelief> nodes;
-  nodes.reserve(own.size());
-  for (const auto& [n, w] : own) {
-    double mass = w;
+  nodes.reserve(occupied.size());
+  for (uint32_t n : occupied) {
+    double mass = own[n];
     for (uint32_t m : map_.Neighbours(n)) {
-      const auto it = own.find(m);
-      if (it != own.end()) mass += it->second;
+      if (seen[m]) mass += own[m];
     }
     nodes.push_back({n, mass});
   }
-  std::sort(nodes.begin(), nodes.end(), [](const NodeBelief& a, const NodeBelief& b) {
+  for (uint32_t n : occupied) {
+    own[n] = 0.0;
+    seen[n] = 0;
+  }
+  // Greedy picks in belief order. Only the head of the order is sorted at first (the picks
+  // rarely reach past it); the rest is sorted only when they do, so the picks are those of a
+  // full sort.
+  const auto higher = [](const NodeBelief& a, const NodeBelief& b) {
     return a.probability > b.probability || (a.probability == b.probability && a.node < b.node);
-  });
+  };
+  const size_t head = std::min(nodes.size(), std::max<size_t>(64, 16 * top_k));
+  std::partial_sort(nodes.begin(), nodes.begin() + static_cast<long>(head), nodes.end(), higher);
   std::vector<NodeBelief> picked;
   const double sep2 = options_.proposal_separation_m * options_.proposal_separation_m;
-  for (const NodeBelief& b : nodes) {
-    if (picked.size() >= top_k) break;
+  for (size_t i = 0; i < nodes.size() && picked.size() < top_k; ++i) {
+    if (i == head) std::sort(nodes.begin() + static_cast<long>(head), nodes.end(), higher);
+    const NodeBelief& b = nodes[i];
     bool clear = true;
     for (const NodeBelief& q : picked) clear &= (map_.Position(q.node) - map_.Position(b.node)).squaredNorm() >= sep2;
     if (clear) picked.push_back(b);

@@ -2,6 +2,7 @@
 // with a cross corridor, 40 simulated access points, noisy PDR-like steps.
 #include "components/localizer/localizer.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <random>
@@ -164,6 +165,66 @@ TEST(LocalizerTest, ResamplesWhenNeffDropsAndEqualisesWeights) {
   for (const Particle& p : filter.particles()) near += (map.Position(p.node) - Eigen::Vector2d(10, 0)).norm() < 5.0;
   // Uniformly spread, about 11 of the 160 nodes (7 %) lie within 5 m; now at least 3x as many.
   EXPECT_GT(near, filter.particles().size() / 5);
+}
+
+// Estimate sorts only the head of the node beliefs unless the greedy, separated picks reach past
+// it: the picks must equal a greedy pass over a full sort, computed here from the particles.
+TEST(LocalizerTest, TopNodesAreTheGreedyPicksOfAFullSort) {
+  SyntheticFloorOptions fo;
+  fo.grid_rows = 30;
+  fo.grid_cols = 30;
+  const SyntheticFloor floor = MakeSyntheticFloor(fo);
+  const LocalizerMap map = floor.MakeMap();
+  size_t deepest = 0;  // index in the full order of the deepest pick
+  for (double separation : {0.0, 2.0, 7.0, 12.0}) {
+    LocalizerOptions o = TestOptions();
+    o.num_particles = 3000;
+    o.resample_fraction = 1e-6;  // keep the spread particles: many nodes, unequal weights
+    o.proposal_separation_m = separation;
+    Localizer filter(map, o);
+    filter.InitUniform();
+    std::mt19937 rng(testing::kRandomSeed);
+    SideChannelObservation obs;
+    obs.wifi = floor.Observe({12.0, 9.0}, &rng);
+    filter.Update(obs);  // unequal weights
+    std::vector<double> own(map.NumNodes(), 0.0);
+    std::vector<bool> occupied(map.NumNodes(), false);
+    for (const Particle& p : filter.particles()) {
+      own[p.node] += p.weight;
+      occupied[p.node] = true;
+    }
+    std::vector<NodeBelief> all;
+    for (uint32_t n = 0; n < map.NumNodes(); ++n) {
+      if (!occupied[n]) continue;
+      double mass = own[n];
+      for (uint32_t m : map.Neighbours(n)) mass += own[m];
+      all.push_back({n, mass});
+    }
+    std::sort(all.begin(), all.end(), [](const NodeBelief& a, const NodeBelief& b) {
+      return a.probability > b.probability || (a.probability == b.probability && a.node < b.node);
+    });
+    for (size_t k : {size_t{1}, size_t{4}, size_t{10}}) {
+      std::vector<NodeBelief> expected;
+      for (size_t i = 0; i < all.size() && expected.size() < k; ++i) {
+        bool clear = true;
+        for (const NodeBelief& q : expected) {
+          clear &= (map.Position(q.node) - map.Position(all[i].node)).norm() >= separation;
+        }
+        if (clear) {
+          expected.push_back(all[i]);
+          deepest = std::max(deepest, i);
+        }
+      }
+      const std::vector<NodeBelief> got = filter.Estimate(k).top_nodes;
+      ASSERT_EQ(got.size(), expected.size()) << "separation " << separation << " k " << k;
+      for (size_t i = 0; i < got.size(); ++i) {
+        EXPECT_EQ(got[i].node, expected[i].node) << "separation " << separation << " k " << k << " pick " << i;
+        EXPECT_NEAR(got[i].probability, expected[i].probability, 1e-12);
+      }
+    }
+  }
+  // Some picks lie past the sorted head (max(64, 16 k) entries): the fallback was exercised.
+  EXPECT_GT(deepest, 160u);
 }
 
 TEST(LocalizerTest, FixUpdatesAllParticlesOfTheNode) {
