@@ -202,8 +202,9 @@ Localizer::Localizer(const LocalizerMap& map, const LocalizerOptions& options)
   if (map.NumNodes() == 0) throw std::invalid_argument("Localizer: the map has no node");
   node_slot_.assign(map.NumNodes(), -1);
   // Hand-over shortcut: no neighbour can be closer to a pose than its own node while the offset
-  // is at most half the distance to the nearest neighbour (triangle inequality; the float square
-  // is rounded down so the shortcut never skips a closer neighbour).
+  // is at most half the distance to the nearest neighbour (triangle inequality). The float square
+  // is rounded down, so the shortcut can skip only a neighbour that ties with the node to within
+  // float rounding.
   handover_nodes_.reserve(map.NumNodes());
   for (uint32_t i = 0; i < map.NumNodes(); ++i) {
     HandoverNode node{std::numeric_limits<float>::infinity(), static_cast<uint32_t>(handover_neighbours_.size()), 0};
