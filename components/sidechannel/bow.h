@@ -37,10 +37,11 @@
 //
 // Inputs: descriptors are rows of kSiftDimension floats (OpenCV / COLMAP SIFT, any consistent
 // scale: the vocabulary file does not record the convention, so quantise with the one it was
-// trained on; bowcal uses matcher::ExtractFeatures' RootSIFT bytes). Non-finite rows are skipped and counted, a wrong dimension is an error (nullopt plus a
-// message) when building a vocabulary or a histogram; an empty query (no word observed) carries
-// no information: every log-likelihood is 0, so the posterior is the prior. A node without images
-// scores like the mean-field new place. Word ids that are not in the vocabulary, or a histogram
+// trained on; bowcal uses matcher::ExtractFeatures' RootSIFT bytes). Non-finite rows are
+// skipped and counted, a wrong dimension is an error (nullopt plus a message) when building a
+// vocabulary or a histogram; an empty query (no word observed) carries no information: every
+// log-likelihood is 0, so the posterior is the prior. A node without images scores like the
+// mean-field new place. Word ids that are not in the vocabulary, or a histogram
 // whose words and counts differ in length, are a broken precondition (std::invalid_argument).
 // FabMapIndex is immutable after construction; Score may run on several threads at once.
 

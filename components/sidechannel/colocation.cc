@@ -60,6 +60,15 @@ PoseGraphEdge SamePlaceEdge(int from, int to, const CoLocationVerifyOptions& opt
   return edge;
 }
 
+// The pose-graph solver settings of a verification (or placement) run.
+PoseGraphOptions SolverOptions(const CoLocationVerifyOptions& options) {
+  PoseGraphOptions pg;
+  pg.switch_prior_sigma = options.switch_prior_sigma;
+  pg.max_num_iterations = options.max_num_iterations;
+  pg.continuation_stages = options.continuation_stages;
+  return pg;
+}
+
 // Dense N x N pairwise terms: the fused per-node divergence, symmetrised.
 class PairTerms {
  public:
@@ -383,11 +392,7 @@ CoLocationVerifyResult VerifyCoLocationLinks(const RadioGraph& graph,
         link_of_edge.push_back(k);
       }
     }
-    PoseGraphOptions pg;
-    pg.switch_prior_sigma = options.switch_prior_sigma;
-    pg.max_num_iterations = options.max_num_iterations;
-    pg.continuation_stages = options.continuation_stages;
-    const PoseGraphResult solved = OptimizePoseGraph(initial, edges, pg);
+    const PoseGraphResult solved = OptimizePoseGraph(initial, edges, SolverOptions(options));
     if (!solved.usable) {
       ++result.unusable_components;
       continue;
@@ -476,11 +481,7 @@ PlacementResult PlaceUnsurveyedTraces(const RadioGraph& graph, const std::vector
       }
       edges.push_back(SamePlaceEdge(index[here], index[there], options.verify));
     }
-    PoseGraphOptions pg;
-    pg.switch_prior_sigma = options.verify.switch_prior_sigma;
-    pg.max_num_iterations = options.verify.max_num_iterations;
-    pg.continuation_stages = options.verify.continuation_stages;
-    const PoseGraphResult solved = OptimizePoseGraph(initial, edges, pg, &constant);
+    const PoseGraphResult solved = OptimizePoseGraph(initial, edges, SolverOptions(options.verify), &constant);
     if (!solved.usable) continue;
     int on = 0;
     for (size_t s = 0; s < trace_links[t].size(); ++s) {

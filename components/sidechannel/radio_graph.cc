@@ -29,7 +29,8 @@ bool RadioGraphOptions::Check(std::string* error) const {
 
 namespace {
 
-// The track as waypoints (the node placement below walks a waypoint polyline).
+// The track as waypoints (the node placement below walks a waypoint polyline; it also checks
+// that the stamps are sorted).
 std::vector<sensing::Waypoint> TrackWaypoints(const PositionTrack& track, const std::string& name) {
   if (track.stamp_ns.size() != track.position_m.size()) {
     throw std::invalid_argument("BuildRadioGraph: track of " + name + " has " + std::to_string(track.stamp_ns.size()) +
@@ -39,9 +40,6 @@ std::vector<sensing::Waypoint> TrackWaypoints(const PositionTrack& track, const 
   for (size_t i = 0; i < track.stamp_ns.size(); ++i) {
     if (!track.position_m[i].allFinite()) {
       throw std::invalid_argument("BuildRadioGraph: track of " + name + ": non-finite position " + std::to_string(i));
-    }
-    if (i > 0 && track.stamp_ns[i] < track.stamp_ns[i - 1]) {
-      throw std::invalid_argument("BuildRadioGraph: track of " + name + " not sorted");
     }
     wp.emplace_back(track.stamp_ns[i], track.position_m[i]);
   }
@@ -70,7 +68,8 @@ RadioGraph BuildRadioGraph(const std::vector<sensing::SensorTrace>& traces,
     if (wp.size() < 2) continue;
     for (size_t i = 1; i < wp.size(); ++i) {
       if (wp[i].stamp_ns < wp[i - 1].stamp_ns) {
-        throw std::invalid_argument("BuildRadioGraph: waypoints of " + trace.name + " not sorted");
+        throw std::invalid_argument("BuildRadioGraph: " + std::string(surveyed ? "waypoints" : "track") + " of " +
+                                    trace.name + " not sorted");
       }
     }
     const MagneticTrack track = MagneticTrackOverDistance(trace.magnetic, wp);
