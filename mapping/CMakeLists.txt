@@ -6,7 +6,7 @@ find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc calib3d)
 # COLMAP import, driver and the graph builder (no DDS).
 emloc_add_library(mapping
   SOURCES colmap_model.cc colmap_database.cc colmap_driver.cc graph_builder.cc
-          mapping_pipeline.cc dense_stereo.cc visibility.cc
+          mapping_pipeline.cc dense_stereo.cc visibility.cc model_merger.cc
   PUBLIC_LIBS emloc::core ${OpenCV_LIBS}
   PRIVATE_LIBS SQLite::SQLite3)
 # dense_stereo.h exposes cv::Mat (depth maps).
@@ -32,11 +32,16 @@ emloc_add_test(mapping/visibility_test SOURCES visibility_test.cc LIBS emloc::ma
   LABELS unit)
 emloc_add_test(mapping/colmap_database_test SOURCES colmap_database_test.cc
   LIBS emloc::mapping SQLite::SQLite3 LABELS unit)
+emloc_add_test(mapping/model_merger_test SOURCES model_merger_test.cc
+  LIBS emloc::mapping SQLite::SQLite3 LABELS unit)
 emloc_add_test(mapping/colmap_driver_test SOURCES colmap_driver_test.cc LIBS emloc::mapping
   LABELS unit)
 # Runs the real colmap binary on 8 templeRing views (about 40 s on 2 cores): in the default run.
 emloc_add_test(mapping/mapping_build_test SOURCES mapping_build_test.cc
   LIBS emloc::mapping emloc::map_cli SQLite::SQLite3 LABELS colmap TIMEOUT 600)
+# Two COLMAP sub-models of 19 templeRing views joined by the merger (real colmap, about a minute).
+emloc_add_test(mapping/model_merger_colmap_test SOURCES model_merger_colmap_test.cc
+  LIBS emloc::mapping LABELS colmap TIMEOUT 600)
 if(TARGET mapping_mapping_build_test)
   add_dependencies(mapping_mapping_build_test emloc_map)
 endif()

@@ -154,6 +154,55 @@ std::optional<std::map<uint32_t, size_t>> ColmapDatabase::ReadVerifiedPartnerCou
   return counts;
 }
 
+std::optional<std::vector<ColmapVerifiedMatches>> ColmapDatabase::ReadVerifiedMatches(
+    const std::function<bool(uint32_t, uint32_t)>& want, std::string* error) const {
+  if (!impl_ || !impl_->db) {
+    SetError(error, "database not open");
+    return std::nullopt;
+  }
+  Statement s;
+  if (!impl_->Prepare("SELECT pair_id, rows, cols, data FROM two_view_geometries WHERE rows > 0", &s, error)) {
+    return std::nullopt;
+  }
+  std::vector<ColmapVerifiedMatches> out;
+  constexpr int64_t kMaxImageId = 2147483647;
+  int rc;
+  while ((rc = sqlite3_step(s.stmt)) == SQLITE_ROW) {
+    const int64_t pair_id = sqlite3_column_int64(s.stmt, 0);
+    const int64_t id2 = pair_id % kMaxImageId;
+    const int64_t id1 = (pair_id - id2) / kMaxImageId;
+    if (id1 <= 0 || id2 <= 0 || id1 > UINT32_MAX || id2 > UINT32_MAX) continue;
+    if (!want(static_cast<uint32_t>(id1), static_cast<uint32_t>(id2))) continue;
+    const int64_t rows = sqlite3_column_int64(s.stmt, 1);
+    const int64_t cols = sqlite3_column_int64(s.stmt, 2);
+    const void* blob = sqlite3_column_blob(s.stmt, 3);
+    const int64_t size = sqlite3_column_bytes(s.stmt, 3);
+    const std::string where = impl_->name + ": two_view_geometries of images " + std::to_string(id1) + " and " +
+                              std::to_string(id2);
+    if (cols != 2 || rows < 0 || rows > std::numeric_limits<uint32_t>::max()) {
+      SetError(error, where + ": bad shape " + std::to_string(rows) + "x" + std::to_string(cols));
+      return std::nullopt;
+    }
+    if (size != rows * 2 * static_cast<int64_t>(sizeof(uint32_t)) || (rows > 0 && blob == nullptr)) {
+      SetError(error, where + ": " + std::to_string(size) + " bytes for " + std::to_string(rows) + " matches");
+      return std::nullopt;
+    }
+    ColmapVerifiedMatches m;
+    m.image_id1 = static_cast<uint32_t>(id1);
+    m.image_id2 = static_cast<uint32_t>(id2);
+    std::vector<uint32_t> raw(static_cast<size_t>(rows) * 2);
+    if (rows > 0) std::memcpy(raw.data(), blob, static_cast<size_t>(size));
+    m.point2d_idx.reserve(static_cast<size_t>(rows));
+    for (size_t i = 0; i < static_cast<size_t>(rows); ++i) m.point2d_idx.emplace_back(raw[2 * i], raw[2 * i + 1]);
+    out.push_back(std::move(m));
+  }
+  if (rc != SQLITE_DONE) {
+    SetError(error, impl_->name + ": two_view_geometries: " + sqlite3_errmsg(impl_->db));
+    return std::nullopt;
+  }
+  return out;
+}
+
 std::optional<ColmapKeypoints> ColmapDatabase::ReadKeypoints(uint32_t image_id,
                                                              std::string* error) const {
   if (!impl_) {

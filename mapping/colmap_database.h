@@ -14,10 +14,12 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "components/core/map.h"
@@ -44,6 +46,13 @@ struct ColmapKeypoints {
   std::vector<float> data;  // rows * cols, x y first (pixels)
 };
 
+// Inlier matches of one image pair, image_id1 < image_id2: point2D indices into each image.
+struct ColmapVerifiedMatches {
+  uint32_t image_id1 = 0;
+  uint32_t image_id2 = 0;
+  std::vector<std::pair<uint32_t, uint32_t>> point2d_idx;
+};
+
 class ColmapDatabase {
  public:
   ColmapDatabase();
@@ -63,6 +72,13 @@ class ColmapDatabase {
   // (two_view_geometries rows > 0; pair_id = id1 * 2147483647 + id2). Images without any are
   // absent from the map.
   std::optional<std::map<uint32_t, size_t>> ReadVerifiedPartnerCounts(std::string* error) const;
+
+  // The geometrically verified matches (two_view_geometries.data: rows x 2 uint32 point2D
+  // indices, the first column of the smaller image id) of every pair {id1 < id2} for which
+  // want(id1, id2) is true. nullopt with *error for a malformed blob; pairs without inliers are
+  // absent.
+  std::optional<std::vector<ColmapVerifiedMatches>> ReadVerifiedMatches(
+      const std::function<bool(uint32_t, uint32_t)>& want, std::string* error) const;
 
  private:
   struct Impl;

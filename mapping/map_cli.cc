@@ -96,7 +96,7 @@ constexpr char kBuildUsage[] =
     "                       [--init-min-num-inliers N] [--camera-model NAME]\n"
     "                       [--camera-params LIST] [--intrinsics auto|refine|fixed-then-refine]\n"
     "                       [--threads N] [--dsp] [--affine] [--colmap PATH] [--no-dense]\n"
-    "                       [--dense-width N]\n"
+    "                       [--dense-width N] [--no-merge]\n"
     "\n"
     "Builds a map from image folders (one folder = one trace, images in file-name order) with\n"
     "the colmap binary (CPU): feature extraction, matching, incremental mapping; then the graph\n"
@@ -104,6 +104,9 @@ constexpr char kBuildUsage[] =
     "visibility from the SfM observations); then dense depth maps (OpenCV SGBM on neighbouring\n"
     "registered pairs rectified from the SfM poses; colmap's patch_match_stereo needs CUDA) and\n"
     "ray-casting: unoccluded points in a node's frustum join its visible points.\n"
+    "When COLMAP splits the scene into sub-models, each is moved into the largest one's frame by\n"
+    "a 7-DoF similarity fitted (RANSAC) to the 3D points its verified cross matches link; a\n"
+    "sub-model with too few agreeing links stays a separate model.\n"
     "COLMAP's database, models and full logs stay in WS (logs in WS/logs/). The map is written\n"
     "atomically: on failure no map file is left.\n"
     "\n"
@@ -132,7 +135,8 @@ constexpr char kBuildUsage[] =
     "  --dsp, --affine          domain-size pooling / affine-shape SIFT (slower)\n"
     "  --colmap PATH            the colmap executable (default: colmap in PATH)\n"
     "  --no-dense               skip dense stereo and ray-casting (SfM visibility only)\n"
-    "  --dense-width N          depth map width cap in pixels (default 320)\n";
+    "  --dense-width N          depth map width cap in pixels (default 320)\n"
+    "  --no-merge               keep COLMAP's sub-models apart (each its own frame)\n";
 
 constexpr char kDensifyUsage[] =
     "usage: emloc_map densify --map IN --workspace WS --out OUT [--images DIR]\n"
@@ -424,6 +428,8 @@ int RunBuild(const std::vector<std::string>& args, std::ostream& out, std::ostre
       options.colmap.colmap_binary = value();
     } else if (arg == "--no-dense") {
       options.dense = false;
+    } else if (arg == "--no-merge") {
+      options.merge_models = false;
     } else if (arg == "--dense-width") {
       options.stereo.max_width = count(100000);
     } else {

@@ -73,6 +73,7 @@ bool MappingPipelineOptions::Check(std::string* error) const {
   if (every < 1) return SetError(error, "--every must be >= 1");
   if (!colmap.Check(error)) return false;
   if (!stereo.Check(error) || !visibility.Check(error)) return false;
+  if (merge_models && !merge.Check(error)) return false;
   return graph.Check(error);
 }
 
@@ -294,6 +295,15 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
   if (!models) return fail("import: " + error);
   ColmapDatabase database;
   if (!database.Open(colmap.database, &error)) return fail("import: " + error);
+  if (options.merge_models && models->size() > 1) {
+    const size_t before = models->size();
+    auto merged = MergeColmapModels(std::move(*models), database, options.merge, &error,
+                                    [&](const std::string& line) { say("merge", line); });
+    if (!merged) return fail("merge: " + error);
+    *models = std::move(merged->models);
+    result.merges = merged->merges;
+    say("merge", std::to_string(before) + " sub-models -> " + std::to_string(models->size()));
+  }
   GraphBuildInput input;
   uint64_t observations = 0;
   for (const ColmapModel& model : *models) {

@@ -26,6 +26,7 @@
 #include "mapping/colmap_driver.h"
 #include "mapping/dense_stereo.h"
 #include "mapping/graph_builder.h"
+#include "mapping/model_merger.h"
 #include "mapping/visibility.h"
 
 namespace emloc::mapping {
@@ -40,6 +41,10 @@ struct MappingPipelineOptions {
   // Keep every N-th image of each folder (in sorted order); >= 1.
   int every = 1;
   ColmapDriverOptions colmap;
+  // Join COLMAP's sub-models into one frame before the graph (model_merger.h); those that do not
+  // align stay separate models.
+  bool merge_models = true;
+  ModelMergeOptions merge;
   GraphBuilderOptions graph;
   // Dense stereo + ray-casting visibility after the graph (false: SfM visibility only).
   bool dense = true;
@@ -63,6 +68,7 @@ struct MappingPipelineResult {
   std::vector<std::string> skipped_images;  // unreadable or corrupt (paths)
   size_t input_images = 0;                  // after --every and the readability check
   size_t registered_images = 0;             // over all sub-models
+  std::vector<ModelMergeStep> merges;       // sub-models joined into another's frame
   GraphBuildStats graph;
   bool dense_done = false;
   DenseStereoStats stereo;
