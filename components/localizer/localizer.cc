@@ -256,6 +256,7 @@ Particle Localizer::NewParticle(uint32_t node, std::optional<double> yaw_rad) {
 }
 
 void Localizer::InitUniform(std::optional<double> yaw_rad) {
+  ++revision_;
   std::uniform_int_distribution<uint32_t> node(0, static_cast<uint32_t>(map_.NumNodes() - 1));
   particles_.clear();
   for (int i = 0; i < options_.num_particles; ++i) particles_.push_back(NewParticle(node(rng_), yaw_rad));
@@ -264,6 +265,7 @@ void Localizer::InitUniform(std::optional<double> yaw_rad) {
 }
 
 void Localizer::InitFromPrior(const std::vector<double>& node_weights, std::optional<double> yaw_rad) {
+  ++revision_;
   if (node_weights.size() != map_.NumNodes()) {
     throw std::invalid_argument("InitFromPrior: need one weight per node");
   }
@@ -281,6 +283,7 @@ void Localizer::InitFromPrior(const std::vector<double>& node_weights, std::opti
 }
 
 bool Localizer::InitFromObservation(const SideChannelObservation& observation, std::optional<double> yaw_rad) {
+  ++revision_;
   const bool has_wifi = observation.wifi && !observation.wifi->Empty();
   if (!has_wifi && observation.magnetic.empty()) {
     InitUniform(yaw_rad);
@@ -330,6 +333,7 @@ void Localizer::HandOver(Particle* p) {
 }
 
 void Localizer::Predict(const odometry::MotionIncrement& increment) {
+  ++revision_;
   if (!increment.delta_position_m.allFinite() || !std::isfinite(increment.delta_heading_rad) ||
       !increment.covariance.allFinite()) {
     throw std::invalid_argument("Predict: non-finite motion increment or covariance");
@@ -464,6 +468,7 @@ void Localizer::ScoreOccupiedNodes(const SideChannelObservation& observation, bo
 }
 
 void Localizer::Update(const SideChannelObservation& observation) {
+  ++revision_;
   const bool has_wifi = observation.wifi && !observation.wifi->Empty();
   const bool has_mag = !observation.magnetic.empty();
   if (has_wifi && !AllFinite(*observation.wifi)) throw std::invalid_argument("Update: non-finite WiFi fingerprint");
@@ -638,12 +643,15 @@ void Localizer::Resample() {
   particles_.swap(out);
 }
 
+bool Localizer::ShouldPropose() const { return NEff() > options_.tau_eff * options_.num_particles; }
+
 std::vector<NodeBelief> Localizer::Propose(size_t k) const {
-  if (NEff() <= options_.tau_eff * options_.num_particles) return {};
+  if (!ShouldPropose()) return {};
   return Estimate(k).top_nodes;
 }
 
 bool Localizer::ApplyFix(uint32_t node, const odometry::Pose2& node_from_device, const Eigen::Matrix3d& covariance) {
+  ++revision_;
   if (node >= map_.NumNodes()) throw std::invalid_argument("ApplyFix: node id out of range");
   if (!node_from_device.position_m.allFinite() || !std::isfinite(node_from_device.yaw_rad) || !covariance.allFinite()) {
     throw std::invalid_argument("ApplyFix: non-finite pose or covariance");

@@ -210,6 +210,7 @@ class Localizer {
 
   // Policy (paper Alg. 1): the k most probable nodes when N_eff > tau_eff * N, else empty.
   std::vector<NodeBelief> Propose(size_t k) const;
+  bool ShouldPropose() const;  // N_eff > tau_eff * N
   // A 6-DoF fix from the pose matcher at `node`, already projected (ProjectFix). Updates the
   // EKFs of all particles of that node. Returns false when no particle is at that node.
   // Throws std::invalid_argument on a bad node id, non-finite pose or non-PD covariance.
@@ -222,6 +223,9 @@ class Localizer {
   const LocalizerOptions& options() const { return options_; }
   // Smoothed collapse gap of the recovery check (0 before the first WiFi observation).
   double collapse_gap() const { return gap_average_; }
+  // Changes with every call that may change the particles (Init*, Predict, Update, ApplyFix):
+  // an Estimate taken at one revision holds until the next.
+  uint64_t revision() const { return revision_; }
 
  private:
   Particle NewParticle(uint32_t node, std::optional<double> yaw_rad);
@@ -238,6 +242,7 @@ class Localizer {
   LocalizerOptions options_;
   std::mt19937 rng_;
   std::vector<Particle> particles_;
+  uint64_t revision_ = 0;
   sidechannel::WifiIndex wifi_index_;  // all nodes: the recovery check, and a spread filter's scoring
   // Per node, its APs flattened (bssid, mean, variance, log variance, KL(missing || AP)) for the
   // particles' nodes: the same divergence as sidechannel::WifiDivergence without logarithms in

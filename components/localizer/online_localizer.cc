@@ -163,15 +163,26 @@ bool OnlineLocalizer::AddFix(int64_t stamp_ns, uint32_t node, const PlanarFix& f
 
 void OnlineLocalizer::Flush() { Release(true); }
 
+LocalizerEstimate OnlineLocalizer::Estimate(size_t top_k) const {
+  if (!cache_revision_ || *cache_revision_ != filter_.revision() || top_k > cache_top_k_) {
+    cache_top_k_ = std::max(top_k, kCachedTopK);
+    cache_ = filter_.Estimate(cache_top_k_);
+    cache_revision_ = filter_.revision();
+  }
+  LocalizerEstimate e = cache_;
+  if (e.top_nodes.size() > top_k) e.top_nodes.resize(top_k);
+  return e;
+}
+
 std::vector<NodeBelief> OnlineLocalizer::Propose(size_t k) const {
-  if (!started_) return {};
-  return filter_.Propose(k);
+  if (!started_ || !filter_.ShouldPropose()) return {};
+  return Estimate(k).top_nodes;
 }
 
 DeviceStatus OnlineLocalizer::Status(int64_t now_ns) const {
   if (last_fix_ns_ && double(now_ns - *last_fix_ns_) <= options_.fix_valid_s * kNsPerS) return DeviceStatus::kLocalized;
   if (!started_) return DeviceStatus::kLost;
-  if (filter_.Estimate(1).status == LocalizerStatus::kLost) return DeviceStatus::kLost;
+  if (Estimate(1).status == LocalizerStatus::kLost) return DeviceStatus::kLost;
   return DeviceStatus::kCoarse;
 }
 

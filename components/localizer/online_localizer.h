@@ -107,7 +107,11 @@ class OnlineLocalizer {
 
   bool started() const { return started_; }
   const Localizer& filter() const { return filter_; }
-  LocalizerEstimate Estimate(size_t top_k) const { return filter_.Estimate(top_k); }
+  // filter().Estimate(top_k), computed once per filter revision (for at least kCachedTopK top
+  // nodes; the greedy picks of a smaller k are a prefix of those) and copied after: a component
+  // reads it for the pose, the belief, the proposal and the status of each input.
+  LocalizerEstimate Estimate(size_t top_k) const;
+  static constexpr size_t kCachedTopK = 16;
   // Policy (Alg. 1): empty before the start or when N_eff is too low.
   std::vector<NodeBelief> Propose(size_t k) const;
   DeviceStatus Status(int64_t now_ns) const;
@@ -145,6 +149,11 @@ class OnlineLocalizer {
   sidechannel::MagneticTrack track_;                 // placed samples (axis = walked distance)
   std::vector<std::pair<int64_t, float>> unplaced_;  // |B| samples newer than the newest increment
   std::optional<int64_t> last_fix_ns_;
+  // Estimate cache (Estimate()): valid for cache_revision_ and up to cache_.top_nodes' size or
+  // cache_top_k_ picks, whichever the computation asked for.
+  mutable std::optional<uint64_t> cache_revision_;
+  mutable size_t cache_top_k_ = 0;
+  mutable LocalizerEstimate cache_;
   OnlineStats stats_;
   ObservationHook hook_;
 };

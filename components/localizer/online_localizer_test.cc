@@ -320,6 +320,46 @@ TEST_F(OnlineLocalizerTest, WalkAlongTheCorridorIsTracked) {
   EXPECT_LT(errors[errors.size() / 2], 2.0);
 }
 
+// The cached Estimate must equal a fresh filter().Estimate after every kind of change (motion,
+// scan, fix), and for any k.
+void ExpectSameEstimate(const LocalizerEstimate& a, const LocalizerEstimate& b, const std::string& where) {
+  EXPECT_EQ(a.position_m, b.position_m) << where;
+  EXPECT_EQ(a.covariance, b.covariance) << where;
+  EXPECT_EQ(a.yaw_rad, b.yaw_rad) << where;
+  EXPECT_EQ(a.n_eff, b.n_eff) << where;
+  EXPECT_EQ(a.status, b.status) << where;
+  ASSERT_EQ(a.top_nodes.size(), b.top_nodes.size()) << where;
+  for (size_t i = 0; i < a.top_nodes.size(); ++i) {
+    EXPECT_EQ(a.top_nodes[i].node, b.top_nodes[i].node) << where << " pick " << i;
+    EXPECT_EQ(a.top_nodes[i].probability, b.top_nodes[i].probability) << where << " pick " << i;
+  }
+}
+
+TEST_F(OnlineLocalizerTest, CachedEstimateEqualsAFreshOneAfterEveryChange) {
+  options_.use_magnetic = false;
+  OnlineLocalizer online(lm_, options_);
+  std::string why;
+  auto check = [&](const std::string& where) {
+    for (size_t k : {1u, 3u, 20u, 5u, 1u}) ExpectSameEstimate(online.Estimate(k), online.filter().Estimate(k), where);
+    EXPECT_EQ(online.Propose(5).size(), online.filter().Propose(5).size()) << where;
+  };
+  for (uint32_t i = 0; i < 12; ++i) {
+    ASSERT_TRUE(online.AddMotion(Step(kT0 + (i + 1) * kS, 1.0, 0.0), &why)) << why;
+    if (online.started()) check("motion " + std::to_string(i));
+    ASSERT_TRUE(online.AddWifiScan(ScanAt(map_, map_.nodes[i + 1].node_id, kT0 + (i + 1) * kS + 1), &why));
+    ASSERT_TRUE(online.AddMotion(Step(kT0 + (i + 1) * kS + kS / 2, 0.0, 0.0), &why)) << why;  // passes the scan
+    if (online.started()) check("scan " + std::to_string(i));
+  }
+  ASSERT_TRUE(online.started());
+  PlanarFix fix;
+  fix.node_from_device.position_m = Eigen::Vector2d(0.4, 0.1);
+  fix.covariance = Eigen::Vector3d(0.01, 0.01, 0.001).asDiagonal();
+  const LocalizerEstimate before = online.Estimate(1);
+  ASSERT_TRUE(online.AddFix(kT0 + 20 * kS, before.top_nodes.at(0).node, fix, &why)) << why;
+  check("fix");
+  EXPECT_NE(online.Estimate(1).position_m, before.position_m);  // the fix moved it: not a stale copy
+}
+
 TEST(OnlineLocalizerOptionsTest, CheckNamesTheBadField) {
   OnlineLocalizerOptions o;
   std::string error;

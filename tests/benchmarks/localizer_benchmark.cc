@@ -7,11 +7,13 @@
 // (worst case: ~2,000 distinct nodes), BM_FilterUpdateConverged within 10 m of one place; both
 // outside the timing.
 // Run: build/bin/emloc_localizer_benchmark --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+#include <algorithm>
 #include <random>
 
 #include <benchmark/benchmark.h>
 
 #include "components/localizer/localizer.h"
+#include "components/localizer/online_localizer.h"
 #include "components/localizer/synthetic_floor.h"
 
 namespace emloc::localizer {
@@ -107,6 +109,68 @@ void BM_Estimate(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(filter.Estimate(10));
 }
 BENCHMARK(BM_Estimate)->Unit(benchmark::kMillisecond);
+
+// What the localizer component reads after each input (localizer_component.cc): the pose
+// (Estimate(1)), the belief (Estimate(k)), the proposal (Propose(k)) and the status (twice
+// Estimate(1)), k = 10, of a filter started from one scan and moved by one step per iteration
+// (~100 occupied nodes). Arg 0: straight from the filter (5 estimates); arg 1: through
+// OnlineLocalizer, whose estimate is computed once per filter revision.
+void BM_ReadoutPerInput(benchmark::State& state) {
+  static const Fixture f = Fixture::Make();
+  OnlineLocalizerOptions o;
+  o.filter.num_particles = 2000;
+  o.filter.tau_eff = 0.0;  // always propose: the worst case
+  o.use_magnetic = false;
+  OnlineLocalizer online(f.map, o);
+  sensing::WifiScan scan;
+  scan.stamp_ns = 1'000'000'000;
+  for (const auto& ap : f.observation.wifi->aps) {
+    sensing::WifiObservation obs;
+    obs.bssid = ap.bssid;
+    obs.rssi_dbm = ap.mean_dbm;
+    obs.last_seen_ns = scan.stamp_ns;
+    scan.observations.push_back(obs);
+  }
+  std::string why;
+  odometry::MotionIncrement step;
+  step.stamp_ns = 2'000'000'000;
+  step.prev_stamp_ns = 1'500'000'000;
+  step.delta_position_m = {0.7, 0.0};
+  step.covariance = Eigen::Vector3d(0.02, 0.01, 0.01).asDiagonal();
+  if (!online.AddWifiScan(scan, &why) || !online.AddMotion(step, &why) || !online.started()) {
+    state.SkipWithError(("the filter did not start: " + why).c_str());
+    return;
+  }
+  const bool cached = state.range(0) != 0;
+  const Localizer& filter = online.filter();
+  for (auto _ : state) {
+    state.PauseTiming();
+    step.stamp_ns += 500'000'000;
+    step.prev_stamp_ns += 500'000'000;
+    online.AddMotion(step, &why);  // a new filter revision: the cache must recompute
+    state.ResumeTiming();
+    if (cached) {
+      benchmark::DoNotOptimize(online.Estimate(1));
+      benchmark::DoNotOptimize(online.Estimate(10));
+      benchmark::DoNotOptimize(online.Propose(10));
+      benchmark::DoNotOptimize(online.Status(step.stamp_ns));
+      benchmark::DoNotOptimize(online.Estimate(1));
+    } else {
+      benchmark::DoNotOptimize(filter.Estimate(1));
+      benchmark::DoNotOptimize(filter.Estimate(10));
+      benchmark::DoNotOptimize(filter.Propose(10));
+      benchmark::DoNotOptimize(filter.Estimate(1));
+      benchmark::DoNotOptimize(filter.Estimate(1));
+    }
+  }
+  state.counters["occupied_nodes"] = [&] {
+    std::vector<uint32_t> nodes;
+    for (const auto& p : filter.particles()) nodes.push_back(p.node);
+    std::sort(nodes.begin(), nodes.end());
+    return static_cast<double>(std::unique(nodes.begin(), nodes.end()) - nodes.begin());
+  }();
+}
+BENCHMARK(BM_ReadoutPerInput)->Arg(0)->Arg(1)->ArgName("cached")->Unit(benchmark::kMillisecond);
 
 }  // namespace
 }  // namespace emloc::localizer
