@@ -10,6 +10,7 @@
 #include <utility>
 
 #include <Eigen/Geometry>
+#include <Eigen/SVD>
 
 namespace emloc::mapping {
 
@@ -30,7 +31,7 @@ std::optional<core::Sim3d> ToSim3(const Eigen::Matrix4d& m) {
   return core::Sim3d(scale, q.normalized(), m.topRightCorner<3, 1>());
 }
 
-// Least-squares similarity on the pairs selected by `use` (all when empty).
+// Least-squares similarity on the pairs selected by `use` (Umeyama 1991).
 std::optional<core::Sim3d> Umeyama(const std::vector<Eigen::Vector3d>& source, const std::vector<Eigen::Vector3d>& target,
                                    const std::vector<size_t>& use) {
   Eigen::Matrix3Xd src(3, use.size()), dst(3, use.size());
@@ -41,6 +42,40 @@ std::optional<core::Sim3d> Umeyama(const std::vector<Eigen::Vector3d>& source, c
   return ToSim3(Eigen::umeyama(src, dst, true));
 }
 
+// The same with weights w_i = 1 / radius_i^2: minimises sum_i |s R x_i + t - y_i|^2 / r_i^2
+// (Umeyama's closed form on weighted centroids and covariance).
+std::optional<core::Sim3d> WeightedUmeyama(const std::vector<Eigen::Vector3d>& source,
+                                           const std::vector<Eigen::Vector3d>& target,
+                                           const std::vector<double>& radius, const std::vector<size_t>& use) {
+  double wsum = 0.0;
+  Eigen::Vector3d mx = Eigen::Vector3d::Zero(), my = Eigen::Vector3d::Zero();
+  for (size_t i : use) {
+    const double w = 1.0 / (radius[i] * radius[i]);
+    wsum += w;
+    mx += w * source[i];
+    my += w * target[i];
+  }
+  if (!(wsum > 0.0)) return std::nullopt;
+  mx /= wsum;
+  my /= wsum;
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  double var_x = 0.0;
+  for (size_t i : use) {
+    const double w = 1.0 / (radius[i] * radius[i]) / wsum;
+    const Eigen::Vector3d dx = source[i] - mx, dy = target[i] - my;
+    cov += w * dy * dx.transpose();
+    var_x += w * dx.squaredNorm();
+  }
+  if (!(var_x > 0.0)) return std::nullopt;
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(cov, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Vector3d d = Eigen::Vector3d::Ones();
+  if (svd.matrixU().determinant() * svd.matrixV().determinant() < 0.0) d.z() = -1.0;
+  const Eigen::Matrix3d r = svd.matrixU() * d.asDiagonal() * svd.matrixV().transpose();
+  const double scale = svd.singularValues().dot(d) / var_x;
+  if (!(scale > 0.0) || !std::isfinite(scale) || !r.allFinite()) return std::nullopt;
+  return core::Sim3d(scale, Eigen::Quaterniond(r).normalized(), my - scale * r * mx);
+}
+
 // Three points spanning a triangle (not near a line), relative to their size.
 bool NonDegenerate(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& c) {
   const Eigen::Vector3d u = b - a, v = c - a;
@@ -48,20 +83,17 @@ bool NonDegenerate(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eig
   return scale > 0.0 && u.cross(v).squaredNorm() > 1e-6 * scale * scale;
 }
 
-// Median distance of the model's points from the centres of the cameras observing them (first
-// track element of each point): the scene depth the inlier radius is relative to.
-double SceneDepth(const ColmapModel& model) {
-  std::vector<double> depth;
-  depth.reserve(model.points3d.size());
-  for (const auto& [id, point] : model.points3d) {
-    if (point.track.empty()) continue;
-    const auto image = model.images.find(point.track.front().image_id);
+// Distance of a point from the nearest camera observing it (0 when none is in the model): its
+// triangulation error grows with it.
+double PointDepth(const ColmapModel& model, const ColmapPoint3D& point) {
+  double best = 0.0;
+  for (const ColmapTrackElement& e : point.track) {
+    const auto image = model.images.find(e.image_id);
     if (image == model.images.end()) continue;
-    depth.push_back((point.xyz - image->second.world_from_camera.translation).norm());
+    const double d = (point.xyz - image->second.world_from_camera.translation).norm();
+    if (best == 0.0 || d < best) best = d;
   }
-  if (depth.empty()) return 0.0;
-  std::nth_element(depth.begin(), depth.begin() + static_cast<long>(depth.size() / 2), depth.end());
-  return depth[depth.size() / 2];
+  return best;
 }
 
 // The triangulated point of keypoint `idx` of `image`, or nullopt; false with *error when the
@@ -135,24 +167,26 @@ std::optional<std::vector<PointLink>> FindPointLinks(const ColmapModel& source, 
 }
 
 std::optional<SimilarityFit> FitSimilarityRansac(const std::vector<Eigen::Vector3d>& source,
-                                                 const std::vector<Eigen::Vector3d>& target, double inlier_radius,
-                                                 int iterations, uint32_t seed) {
-  if (source.size() != target.size()) throw std::invalid_argument("FitSimilarityRansac: size mismatch");
-  if (!(inlier_radius > 0.0) || !std::isfinite(inlier_radius)) {
-    throw std::invalid_argument("FitSimilarityRansac: inlier radius must be positive and finite");
+                                                 const std::vector<Eigen::Vector3d>& target,
+                                                 const std::vector<double>& inlier_radius, int iterations,
+                                                 uint32_t seed) {
+  if (source.size() != target.size() || inlier_radius.size() != source.size()) {
+    throw std::invalid_argument("FitSimilarityRansac: size mismatch");
   }
   for (size_t i = 0; i < source.size(); ++i) {
     if (!source[i].allFinite() || !target[i].allFinite()) {
       throw std::invalid_argument("FitSimilarityRansac: non-finite point");
     }
+    if (!(inlier_radius[i] > 0.0) || !std::isfinite(inlier_radius[i])) {
+      throw std::invalid_argument("FitSimilarityRansac: inlier radius must be positive and finite");
+    }
   }
   const size_t n = source.size();
   if (n < 3) return std::nullopt;
-  const double r2 = inlier_radius * inlier_radius;
   auto inliers_of = [&](const core::Sim3d& t, std::vector<size_t>* out) {
     out->clear();
     for (size_t i = 0; i < n; ++i) {
-      if ((t * source[i] - target[i]).squaredNorm() < r2) out->push_back(i);
+      if ((t * source[i] - target[i]).squaredNorm() < inlier_radius[i] * inlier_radius[i]) out->push_back(i);
     }
   };
   std::mt19937 rng(seed);
@@ -171,13 +205,13 @@ std::optional<SimilarityFit> FitSimilarityRansac(const std::vector<Eigen::Vector
   // Refit on the inliers until the set stops growing (a few rounds at most).
   std::optional<core::Sim3d> fit;
   for (int round = 0; round < 5; ++round) {
-    fit = Umeyama(source, target, best);
+    fit = WeightedUmeyama(source, target, inlier_radius, best);
     if (!fit) return std::nullopt;
     inliers_of(*fit, &current);
     if (current.size() <= best.size()) break;
     best.swap(current);
   }
-  fit = Umeyama(source, target, best);
+  fit = WeightedUmeyama(source, target, inlier_radius, best);
   if (!fit) return std::nullopt;
   SimilarityFit out;
   out.target_from_source = *fit;
@@ -249,22 +283,28 @@ std::optional<ModelMergeResult> MergeColmapModels(std::vector<ColmapModel> model
   };
   std::vector<Attempt> last;
   while (!remaining.empty()) {
-    const double radius = options.inlier_radius_fraction * SceneDepth(merged);
     last.clear();
     for (size_t i = 0; i < remaining.size(); ++i) {
       Attempt a;
       a.index = i;
-      a.radius = radius;
       const auto links = FindPointLinks(remaining[i], merged, database, error);
       if (!links) return std::nullopt;
       a.links = links->size();
-      if (radius > 0.0 && links->size() >= 3) {
-        std::vector<Eigen::Vector3d> src, dst;
-        for (const PointLink& l : *links) {
-          src.push_back(remaining[i].points3d.at(l.source_point3d_id).xyz);
-          dst.push_back(merged.points3d.at(l.target_point3d_id).xyz);
-        }
+      std::vector<Eigen::Vector3d> src, dst;
+      std::vector<double> radius;
+      for (const PointLink& l : *links) {
+        const ColmapPoint3D& t = merged.points3d.at(l.target_point3d_id);
+        const double depth = PointDepth(merged, t);
+        if (!(depth > 0.0)) continue;
+        src.push_back(remaining[i].points3d.at(l.source_point3d_id).xyz);
+        dst.push_back(t.xyz);
+        radius.push_back(options.inlier_radius_fraction * depth);
+      }
+      if (src.size() >= 3) {
         a.fit = FitSimilarityRansac(src, dst, radius, options.ransac_iterations, options.seed);
+        std::vector<double> sorted = radius;
+        std::nth_element(sorted.begin(), sorted.begin() + static_cast<long>(sorted.size() / 2), sorted.end());
+        a.radius = sorted[sorted.size() / 2];
       }
       last.push_back(std::move(a));
     }
@@ -289,7 +329,7 @@ std::optional<ModelMergeResult> MergeColmapModels(std::vector<ColmapModel> model
     step.inlier_radius = best->radius;
     std::ostringstream line;
     line << step.source << " (" << step.source_images << " images) into " << step.target << ": " << step.inliers
-         << "/" << step.links << " links agree (radius " << step.inlier_radius << "), scale " << step.scale
+         << "/" << step.links << " links agree (median radius " << step.inlier_radius << "), scale " << step.scale
          << ", rms " << step.rms_inlier_error;
     say(line.str());
     AppendModel(source, best->fit->target_from_source, &merged);

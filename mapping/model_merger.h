@@ -10,8 +10,9 @@
 // links agree (the wrong ones, from repeated texture, scatter). Accepted sources are moved into
 // the target frame and joined to it, largest model first, until no remaining model aligns.
 //
-// Units: the inlier radius is relative to the target model's scene depth (median distance of
-// its points from the cameras observing them), since sub-model units are arbitrary.
+// Units: a link's inlier radius is relative to its target point's depth (distance from the
+// nearest camera observing it), since sub-model units are arbitrary and a triangulated point's
+// error grows with its depth; the refit weighs each link by 1 / radius^2.
 
 #include <cstdint>
 #include <functional>
@@ -28,9 +29,8 @@
 namespace emloc::mapping {
 
 struct ModelMergeOptions {
-  // Inlier radius as a fraction of the target model's median scene depth: 3D points from two
-  // sub-models' triangulations of one feature agree to about this (templeRing: measured in
-  // model_merger_colmap_test).
+  // Inlier radius as a fraction of the target point's depth: 3D points from two sub-models'
+  // triangulations of one feature agree to about this (templeRing: model_merger_colmap_test).
   double inlier_radius_fraction = 0.02;
   size_t min_inliers = 20;            // links agreeing with the similarity to accept a merge
   double min_inlier_ratio = 0.25;     // and at least this share of the models' links
@@ -59,12 +59,14 @@ struct SimilarityFit {
   double rms_inlier_error = 0.0;  // target units
 };
 
-// RANSAC over 3-point samples, refit on all inliers (Umeyama). nullopt with fewer than 3 pairs,
-// when every sample is degenerate, or with fewer than 3 inliers. Throws std::invalid_argument
-// for a size mismatch, non-finite points or a non-positive radius.
+// RANSAC over 3-point samples (pair i an inlier when |T source_i - target_i| < inlier_radius_i),
+// refit on all inliers weighted by 1 / inlier_radius_i^2 (Umeyama's closed form). nullopt with
+// fewer than 3 pairs, when every sample is degenerate, or with fewer than 3 inliers. Throws
+// std::invalid_argument for a size mismatch, non-finite points or a non-positive radius.
 std::optional<SimilarityFit> FitSimilarityRansac(const std::vector<Eigen::Vector3d>& source,
-                                                 const std::vector<Eigen::Vector3d>& target, double inlier_radius,
-                                                 int iterations, uint32_t seed);
+                                                 const std::vector<Eigen::Vector3d>& target,
+                                                 const std::vector<double>& inlier_radius, int iterations,
+                                                 uint32_t seed);
 
 // Moves `source` into the target frame by `target_from_source` and appends it to `target`:
 // images (an image already in target keeps the target's pose and observations), cameras (by id;
@@ -78,7 +80,7 @@ struct ModelMergeStep {
   size_t links = 0, inliers = 0;
   double scale = 1.0;          // of target_from_source
   double rms_inlier_error = 0.0;
-  double inlier_radius = 0.0;  // target units
+  double inlier_radius = 0.0;  // median over the links, target units
 };
 
 struct ModelMergeResult {

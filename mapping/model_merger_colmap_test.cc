@@ -2,8 +2,8 @@
 // exhaustive matching), then two mapper runs on disjoint image lists (13-21 and 22-31), so each
 // sub-model has its own arbitrary 7-DoF frame and no image in common. The merge must join them
 // through the database's cross matches, and the merged camera centres must fit Middlebury's
-// calibrated ground truth with ONE similarity to within 1 % of the views' span (measured: 0.46 %,
-// against 0.08-0.10 % for each half fitted alone, and 32 % when joined without the similarity).
+// calibrated ground truth with ONE similarity to within 1 % of the views' span (measured: 0.43 %,
+// against 0.09-0.10 % for each half fitted alone, and 32 % when joined without the similarity).
 
 #include <gtest/gtest.h>
 

@@ -134,7 +134,7 @@ TEST(FitSimilarityRansac, RecoversTheTransformDespite30PercentOutliers) {
     dst.push_back(inlier ? Eigen::Vector3d(truth * p + Eigen::Vector3d(noise(rng), noise(rng), noise(rng)))
                          : Eigen::Vector3d(u(rng), u(rng), u(rng)));
   }
-  const auto fit = FitSimilarityRansac(src, dst, 0.02, 500, 1);
+  const auto fit = FitSimilarityRansac(src, dst, std::vector<double>(src.size(), 0.02), 500, 1);
   ASSERT_TRUE(fit);
   EXPECT_NEAR(fit->target_from_source.scale, truth.scale, 1e-3);
   EXPECT_LT(fit->target_from_source.rotation.angularDistance(truth.rotation), 1e-3);
@@ -152,13 +152,15 @@ TEST(FitSimilarityRansac, RecoversTheTransformDespite30PercentOutliers) {
 TEST(FitSimilarityRansac, DegenerateAndBadInput) {
   std::vector<Eigen::Vector3d> line, two = {Eigen::Vector3d::Zero(), Eigen::Vector3d::Ones()};
   for (int i = 0; i < 20; ++i) line.emplace_back(i, 2.0 * i, 0.0);  // collinear: no unique rotation
-  EXPECT_FALSE(FitSimilarityRansac(line, line, 0.1, 200, 1));
-  EXPECT_FALSE(FitSimilarityRansac(two, two, 0.1, 200, 1));
+  const std::vector<double> r20(20, 0.1), r2(2, 0.1);
+  EXPECT_FALSE(FitSimilarityRansac(line, line, r20, 200, 1));
+  EXPECT_FALSE(FitSimilarityRansac(two, two, r2, 200, 1));
   std::vector<Eigen::Vector3d> nan = line;
   nan[3].x() = std::nan("");
-  EXPECT_THROW(FitSimilarityRansac(nan, line, 0.1, 200, 1), std::invalid_argument);
-  EXPECT_THROW(FitSimilarityRansac(line, two, 0.1, 200, 1), std::invalid_argument);
-  EXPECT_THROW(FitSimilarityRansac(line, line, 0.0, 200, 1), std::invalid_argument);
+  EXPECT_THROW(FitSimilarityRansac(nan, line, r20, 200, 1), std::invalid_argument);
+  EXPECT_THROW(FitSimilarityRansac(line, two, r20, 200, 1), std::invalid_argument);
+  EXPECT_THROW(FitSimilarityRansac(line, line, r2, 200, 1), std::invalid_argument);
+  EXPECT_THROW(FitSimilarityRansac(line, line, std::vector<double>(20, 0.0), 200, 1), std::invalid_argument);
 }
 
 TEST(ColmapDatabase, ReadsVerifiedMatchesOfTheWantedPairs) {
