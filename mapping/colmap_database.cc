@@ -16,6 +16,18 @@ bool SetError(std::string* error, const std::string& message) {
   return false;
 }
 
+// The two image ids of a two_view_geometries pair_id (COLMAP: id1 * 2147483647 + id2, id1 <
+// id2); false for ids outside (0, 2^32).
+bool ImagesOfPair(int64_t pair_id, uint32_t* id1, uint32_t* id2) {
+  constexpr int64_t kMaxImageId = 2147483647;
+  const int64_t b = pair_id % kMaxImageId;
+  const int64_t a = (pair_id - b) / kMaxImageId;
+  if (a <= 0 || b <= 0 || a > UINT32_MAX || b > UINT32_MAX) return false;
+  *id1 = static_cast<uint32_t>(a);
+  *id2 = static_cast<uint32_t>(b);
+  return true;
+}
+
 // Finalises a statement on scope exit.
 struct Statement {
   sqlite3_stmt* stmt = nullptr;
@@ -137,15 +149,12 @@ std::optional<std::map<uint32_t, size_t>> ColmapDatabase::ReadVerifiedPartnerCou
     return std::nullopt;
   }
   std::map<uint32_t, size_t> counts;
-  constexpr int64_t kMaxImageId = 2147483647;
   int rc;
   while ((rc = sqlite3_step(s.stmt)) == SQLITE_ROW) {
-    const int64_t pair_id = sqlite3_column_int64(s.stmt, 0);
-    const int64_t id2 = pair_id % kMaxImageId;
-    const int64_t id1 = (pair_id - id2) / kMaxImageId;
-    if (id1 <= 0 || id2 <= 0 || id1 > UINT32_MAX || id2 > UINT32_MAX) continue;
-    ++counts[static_cast<uint32_t>(id1)];
-    ++counts[static_cast<uint32_t>(id2)];
+    uint32_t id1 = 0, id2 = 0;
+    if (!ImagesOfPair(sqlite3_column_int64(s.stmt, 0), &id1, &id2)) continue;
+    ++counts[id1];
+    ++counts[id2];
   }
   if (rc != SQLITE_DONE) {
     SetError(error, impl_->name + ": two_view_geometries: " + sqlite3_errmsg(impl_->db));
@@ -165,14 +174,10 @@ std::optional<std::vector<ColmapVerifiedMatches>> ColmapDatabase::ReadVerifiedMa
     return std::nullopt;
   }
   std::vector<ColmapVerifiedMatches> out;
-  constexpr int64_t kMaxImageId = 2147483647;
   int rc;
   while ((rc = sqlite3_step(s.stmt)) == SQLITE_ROW) {
-    const int64_t pair_id = sqlite3_column_int64(s.stmt, 0);
-    const int64_t id2 = pair_id % kMaxImageId;
-    const int64_t id1 = (pair_id - id2) / kMaxImageId;
-    if (id1 <= 0 || id2 <= 0 || id1 > UINT32_MAX || id2 > UINT32_MAX) continue;
-    if (!want(static_cast<uint32_t>(id1), static_cast<uint32_t>(id2))) continue;
+    uint32_t id1 = 0, id2 = 0;
+    if (!ImagesOfPair(sqlite3_column_int64(s.stmt, 0), &id1, &id2) || !want(id1, id2)) continue;
     const int64_t rows = sqlite3_column_int64(s.stmt, 1);
     const int64_t cols = sqlite3_column_int64(s.stmt, 2);
     const void* blob = sqlite3_column_blob(s.stmt, 3);
@@ -188,8 +193,8 @@ std::optional<std::vector<ColmapVerifiedMatches>> ColmapDatabase::ReadVerifiedMa
       return std::nullopt;
     }
     ColmapVerifiedMatches m;
-    m.image_id1 = static_cast<uint32_t>(id1);
-    m.image_id2 = static_cast<uint32_t>(id2);
+    m.image_id1 = id1;
+    m.image_id2 = id2;
     std::vector<uint32_t> raw(static_cast<size_t>(rows) * 2);
     if (rows > 0) std::memcpy(raw.data(), blob, static_cast<size_t>(size));
     m.point2d_idx.reserve(static_cast<size_t>(rows));

@@ -6,30 +6,22 @@
 #include <gtest/gtest.h>
 #include <sqlite3.h>
 
+#include "mapping/colmap_database_testing.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::mapping {
 namespace {
 
-void Exec(sqlite3* db, const std::string& sql) {
-  char* message = nullptr;
-  ASSERT_EQ(sqlite3_exec(db, sql.c_str(), nullptr, nullptr, &message), SQLITE_OK)
-      << (message ? message : "") << " in " << sql;
-}
-
-int64_t PairId(int64_t a, int64_t b) {
-  if (a > b) std::swap(a, b);
-  return a * 2147483647 + b;
-}
+using testing_db::CreateImageTables;
+using testing_db::Exec;
+using testing_db::PairId;
 
 TEST(ColmapDatabase, VerifiedPartnerCounts) {
   testing::TempDir dir;
   const auto path = dir.path() / "database.db";
   sqlite3* db = nullptr;
   ASSERT_EQ(sqlite3_open(path.string().c_str(), &db), SQLITE_OK);
-  Exec(db, "CREATE TABLE images (image_id INTEGER PRIMARY KEY, name TEXT, camera_id INTEGER)");
-  Exec(db, "CREATE TABLE keypoints (image_id INTEGER, rows INTEGER, cols INTEGER, data BLOB)");
-  Exec(db, "CREATE TABLE descriptors (image_id INTEGER, rows INTEGER, cols INTEGER, data BLOB)");
+  CreateImageTables(db);
   Exec(db, "CREATE TABLE two_view_geometries (pair_id INTEGER PRIMARY KEY, rows INTEGER)");
   Exec(db, "INSERT INTO images VALUES (1, 't/a.png', 1), (2, 't/b.png', 1), (3, 't/c.png', 1), "
            "(4, 't/d.png', 1)");
@@ -55,9 +47,7 @@ TEST(ColmapDatabase, MissingTwoViewTableIsAnError) {
   const auto path = dir.path() / "database.db";
   sqlite3* db = nullptr;
   ASSERT_EQ(sqlite3_open(path.string().c_str(), &db), SQLITE_OK);
-  Exec(db, "CREATE TABLE images (image_id INTEGER PRIMARY KEY, name TEXT, camera_id INTEGER)");
-  Exec(db, "CREATE TABLE keypoints (image_id INTEGER, rows INTEGER, cols INTEGER, data BLOB)");
-  Exec(db, "CREATE TABLE descriptors (image_id INTEGER, rows INTEGER, cols INTEGER, data BLOB)");
+  CreateImageTables(db);
   sqlite3_close(db);
   ColmapDatabase database;
   std::string error;

@@ -8,18 +8,15 @@
 
 #include <random>
 
+#include "mapping/colmap_database_testing.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::mapping {
 namespace {
 
-void Exec(sqlite3* db, const std::string& sql) {
-  char* message = nullptr;
-  ASSERT_EQ(sqlite3_exec(db, sql.c_str(), nullptr, nullptr, &message), SQLITE_OK)
-      << (message ? message : "") << " in " << sql;
-}
-
-int64_t PairId(int64_t a, int64_t b) { return std::min(a, b) * 2147483647 + std::max(a, b); }
+using testing_db::CreateImageTables;
+using testing_db::Exec;
+using testing_db::PairId;
 
 // A database with the given verified matches (image_id1 < image_id2, columns in that order);
 // `bytes_short` truncates the first blob to make it malformed.
@@ -28,9 +25,7 @@ std::filesystem::path WriteDatabase(const std::filesystem::path& dir, const std:
   const auto path = dir / "database.db";
   sqlite3* db = nullptr;
   EXPECT_EQ(sqlite3_open(path.string().c_str(), &db), SQLITE_OK);
-  Exec(db, "CREATE TABLE images (image_id INTEGER PRIMARY KEY, name TEXT, camera_id INTEGER)");
-  Exec(db, "CREATE TABLE keypoints (image_id INTEGER, rows INTEGER, cols INTEGER, data BLOB)");
-  Exec(db, "CREATE TABLE descriptors (image_id INTEGER, rows INTEGER, cols INTEGER, data BLOB)");
+  CreateImageTables(db);
   Exec(db, "CREATE TABLE two_view_geometries (pair_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB)");
   for (size_t p = 0; p < pairs.size(); ++p) {
     std::vector<uint32_t> raw;
