@@ -25,7 +25,9 @@
 //    cannot show a 20 s recovery), and how many of them recovered within 20 s; per_splice lists
 //    each splice's walk after the jump and its recovery times (null: not recovered).
 //  - wifi_outage: WiFi dropped for 30 s from 40 % of each path long enough (>= 30 s + 20 s after);
-//    covariance growth over the outage and the error within 20 s after WiFi returns.
+//    covariance growth over the outage and the error within 20 s after WiFi returns; per_path:
+//    the RMS position sigma (sqrt of half the 2x2 trace) and the error at the last scan before
+//    the outage and at the last scan inside it.
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
@@ -544,6 +546,7 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   // WiFi outage: 30 s from 40 % of each long-enough path.
   size_t outages = 0, outage_grew = 0, outage_back = 0;
   std::vector<double> outage_ratio;
+  std::vector<std::string> outage_lines;
   for (const auto& p : prepared) {
     if (p.events.empty()) continue;
     const int64_t t0 = p.events.front().stamp_ns, t1 = p.events.back().stamp_ns;
@@ -567,6 +570,12 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
     outage_ratio.push_back(c1 / std::max(c0, 1e-9));
     outage_grew += c1 > c0;
     outage_back += back;
+    // Whether a covariance that did not grow was earned: the error beside the spread.
+    outage_lines.push_back("{\"path\": " + JsonString(p.name) + ", \"sigma_begin_m\": " + JsonNumber(std::sqrt(c0 / 2)) +
+                           ", \"sigma_end_m\": " + JsonNumber(std::sqrt(c1 / 2)) +
+                           ", \"error_begin_m\": " + JsonNumber(at_begin->has_truth ? at_begin->error_m : std::nan("")) +
+                           ", \"error_end_m\": " + JsonNumber(at_end->has_truth ? at_end->error_m : std::nan("")) +
+                           ", \"back_under_5m\": " + (back ? "true" : "false") + "}");
   }
   err << "sidechannel: WiFi outage: " << outages << " paths\n";
 
@@ -617,7 +626,9 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   j << "]},\n";
   j << "  \"wifi_outage\": {\"paths\": " << outages << ", \"covariance_grew\": " << outage_grew
     << ", \"median_covariance_ratio\": " << JsonNumber(Quantile(outage_ratio, 0.5))
-    << ", \"error_under_5m_within_20s\": " << outage_back << "}\n}\n";
+    << ", \"error_under_5m_within_20s\": " << outage_back << ",\n    \"per_path\": [";
+  for (size_t i = 0; i < outage_lines.size(); ++i) j << (i ? ",\n      " : "\n      ") << outage_lines[i];
+  j << "]}\n}\n";
   if (!WriteFileAtomically(json_path, j.str(), &error)) {
     err << "emloc_eval: error: sidechannel: " << error << "\n";
     return 1;
