@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <functional>
 #include <istream>
 #include <set>
 #include <sstream>
@@ -432,6 +433,80 @@ std::optional<std::vector<std::filesystem::path>> ColmapModelFolders(const std::
     if (std::filesystem::exists(dir / "images.bin", ec)) out.push_back(dir);
   }
   return out;
+}
+
+namespace {
+
+template <typename T>
+void Put(std::ostream& out, const T& v) {
+  out.write(reinterpret_cast<const char*>(&v), sizeof(T));
+}
+
+// Writes one file through `fill`, via a temporary name renamed into place.
+bool WriteFile(const std::filesystem::path& path, const std::function<void(std::ostream&)>& fill, std::string* error) {
+  const std::filesystem::path tmp = path.string() + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) return SetError(error, tmp.string() + ": cannot open for writing");
+    fill(out);
+    out.flush();
+    if (!out) return SetError(error, tmp.string() + ": write failed");
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) return SetError(error, path.string() + ": cannot rename into place: " + ec.message());
+  return true;
+}
+
+}  // namespace
+
+bool WriteColmapModel(const ColmapModel& model, const std::filesystem::path& dir, std::string* error) {
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) return SetError(error, dir.string() + ": cannot create: " + ec.message());
+  const bool cameras = WriteFile(dir / "cameras.bin", [&](std::ostream& out) {
+    Put<uint64_t>(out, model.cameras.size());
+    for (const auto& [id, c] : model.cameras) {
+      Put<uint32_t>(out, c.camera_id);
+      Put<int32_t>(out, c.model_id);
+      Put<uint64_t>(out, c.width);
+      Put<uint64_t>(out, c.height);
+      for (double v : c.params) Put<double>(out, v);
+    }
+  }, error);
+  if (!cameras) return false;
+  const bool images = WriteFile(dir / "images.bin", [&](std::ostream& out) {
+    Put<uint64_t>(out, model.images.size());
+    for (const auto& [id, im] : model.images) {
+      Put<uint32_t>(out, im.image_id);
+      const Eigen::Quaterniond& q = im.cam_from_world.rotation;
+      for (double v : {q.w(), q.x(), q.y(), q.z()}) Put<double>(out, v);
+      for (int i = 0; i < 3; ++i) Put<double>(out, im.cam_from_world.translation[i]);
+      Put<uint32_t>(out, im.camera_id);
+      out.write(im.name.c_str(), static_cast<std::streamsize>(im.name.size() + 1));
+      Put<uint64_t>(out, im.points2d.size());
+      for (const ColmapPoint2D& p : im.points2d) {
+        Put<double>(out, p.xy.x());
+        Put<double>(out, p.xy.y());
+        Put<uint64_t>(out, p.point3d_id);
+      }
+    }
+  }, error);
+  if (!images) return false;
+  return WriteFile(dir / "points3D.bin", [&](std::ostream& out) {
+    Put<uint64_t>(out, model.points3d.size());
+    for (const auto& [id, p] : model.points3d) {
+      Put<uint64_t>(out, p.point3d_id);
+      for (int i = 0; i < 3; ++i) Put<double>(out, p.xyz[i]);
+      for (uint8_t c : p.rgb) Put<uint8_t>(out, c);
+      Put<double>(out, p.error);
+      Put<uint64_t>(out, p.track.size());
+      for (const ColmapTrackElement& e : p.track) {
+        Put<uint32_t>(out, e.image_id);
+        Put<uint32_t>(out, e.point2d_idx);
+      }
+    }
+  }, error);
 }
 
 std::optional<std::vector<ColmapModel>> ReadColmapModels(const std::filesystem::path& sparse_dir,

@@ -108,6 +108,12 @@ std::optional<ColmapModel> ReadColmapModel(std::istream& cameras, std::istream& 
 // Reads <dir>/{cameras,images,points3D}.bin; the model's name is `dir`'s path.
 std::optional<ColmapModel> ReadColmapModel(const std::filesystem::path& dir, std::string* error);
 
+// Writes `model` as cameras.bin, images.bin and points3D.bin into `dir` (created), in the layout
+// above, so the colmap binary can work on a model this project changed (e.g. bundle_adjuster on
+// merged sub-models). Each file goes to a temporary name first and is renamed into place. False
+// with *error naming the file when writing fails.
+bool WriteColmapModel(const ColmapModel& model, const std::filesystem::path& dir, std::string* error);
+
 // The sub-model folders of a COLMAP mapper output folder: <sparse_dir>/0, /1, ... that hold an
 // images.bin, in numeric order (empty when there is none). nullopt when sparse_dir cannot be
 // listed (*error says why).

@@ -188,6 +188,58 @@ TEST(ColmapModel, ReadsTheSharedReferenceModel) {
   }
 }
 
+TEST(ColmapModel, WrittenModelReadsBackUnchanged) {
+  EMLOC_REQUIRE_SHARED_DATA(kReference);
+  std::string error;
+  const auto models = ReadColmapModels(testing::SharedDataDir() / kReference / "sparse", &error);
+  ASSERT_TRUE(models) << error;
+  const ColmapModel& model = models->front();
+  testing::TempDir dir;
+  ASSERT_TRUE(WriteColmapModel(model, dir.path() / "m", &error)) << error;
+  const auto back = ReadColmapModel(dir.path() / "m", &error);
+  ASSERT_TRUE(back) << error;
+  ASSERT_EQ(back->cameras.size(), model.cameras.size());
+  for (const auto& [id, c] : model.cameras) {
+    const ColmapCamera& b = back->cameras.at(id);
+    EXPECT_EQ(b.model_id, c.model_id);
+    EXPECT_EQ(b.width, c.width);
+    EXPECT_EQ(b.height, c.height);
+    EXPECT_EQ(b.params, c.params);
+  }
+  ASSERT_EQ(back->images.size(), model.images.size());
+  for (const auto& [id, im] : model.images) {
+    const ColmapImage& b = back->images.at(id);
+    EXPECT_EQ(b.name, im.name);
+    EXPECT_EQ(b.camera_id, im.camera_id);
+    EXPECT_EQ(b.cam_from_world.rotation.coeffs(), im.cam_from_world.rotation.coeffs());
+    EXPECT_EQ(b.cam_from_world.translation, im.cam_from_world.translation);
+    ASSERT_EQ(b.points2d.size(), im.points2d.size());
+    for (size_t k = 0; k < im.points2d.size(); ++k) {
+      ASSERT_EQ(b.points2d[k].xy, im.points2d[k].xy) << im.name << " " << k;
+      ASSERT_EQ(b.points2d[k].point3d_id, im.points2d[k].point3d_id) << im.name << " " << k;
+    }
+  }
+  ASSERT_EQ(back->points3d.size(), model.points3d.size());
+  for (const auto& [id, p] : model.points3d) {
+    const ColmapPoint3D& b = back->points3d.at(id);
+    ASSERT_EQ(b.xyz, p.xyz) << id;
+    ASSERT_EQ(b.error, p.error) << id;
+    ASSERT_TRUE(std::equal(std::begin(p.rgb), std::end(p.rgb), std::begin(b.rgb))) << id;
+    ASSERT_EQ(b.track.size(), p.track.size()) << id;
+    for (size_t k = 0; k < p.track.size(); ++k) {
+      ASSERT_EQ(b.track[k].image_id, p.track[k].image_id);
+      ASSERT_EQ(b.track[k].point2d_idx, p.track[k].point2d_idx);
+    }
+  }
+  // No temporary file is left beside the model.
+  size_t files = 0;
+  for (const auto& e : std::filesystem::directory_iterator(dir.path() / "m")) files += e.is_regular_file();
+  EXPECT_EQ(files, 3u);
+  // An unwritable place is an error, not a crash.
+  EXPECT_FALSE(WriteColmapModel(model, "/proc/emloc_no_such_dir", &error));
+  EXPECT_FALSE(error.empty());
+}
+
 TEST(ColmapModel, TruncatedReferenceFilesFailCleanly) {
   EMLOC_REQUIRE_SHARED_DATA(kReference);
   const auto dir = testing::SharedDataDir() / kReference / "sparse";

@@ -303,6 +303,17 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
     *models = std::move(merged->models);
     result.merges = merged->merges;
     say("merge", std::to_string(before) + " sub-models -> " + std::to_string(models->size()));
+    if (!result.merges.empty()) {
+      // One bundle adjustment of the joined model: the fused points tie its parts together.
+      const auto merged_dir = options.workspace / "sparse_merged";
+      const auto log = options.workspace / "logs" / "bundle_adjuster_merged.log";
+      say("merge", "bundle adjustment of the merged model, log " + log.string());
+      if (auto adjusted = BundleAdjustModel(models->front(), driver, merged_dir, log, &error)) {
+        models->front() = std::move(*adjusted);
+      } else {
+        warn("merge: " + error + "; the merged model keeps its unadjusted poses");
+      }
+    }
   }
   GraphBuildInput input;
   uint64_t observations = 0;

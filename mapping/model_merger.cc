@@ -226,15 +226,38 @@ std::optional<SimilarityFit> FitSimilarityRansac(const std::vector<Eigen::Vector
   return out;
 }
 
-void AppendModel(const ColmapModel& source, const core::Sim3d& target_from_source, ColmapModel* target) {
+void AppendModel(const ColmapModel& source, const core::Sim3d& target_from_source, ColmapModel* target,
+                 const std::vector<PointLink>& fuse) {
   for (const auto& [id, camera] : source.cameras) target->cameras.emplace(id, camera);
   std::set<uint32_t> dropped;  // source images the target already holds
   for (const auto& [id, image] : source.images) {
     if (target->images.count(id)) dropped.insert(id);
   }
+  // One target point per fused source point and vice versa (the first link wins).
+  std::map<uint64_t, uint64_t> fused;
+  std::set<uint64_t> fused_targets;
+  for (const PointLink& l : fuse) {
+    if (!source.points3d.count(l.source_point3d_id) || !target->points3d.count(l.target_point3d_id)) continue;
+    if (fused.count(l.source_point3d_id) || fused_targets.count(l.target_point3d_id)) continue;
+    fused[l.source_point3d_id] = l.target_point3d_id;
+    fused_targets.insert(l.target_point3d_id);
+  }
+  // Observations of fused points that joined a target track (an image observes a point once).
+  std::set<std::pair<uint32_t, uint32_t>> joined;
   uint64_t next_id = target->points3d.empty() ? 1 : target->points3d.rbegin()->first + 1;
   std::map<uint64_t, uint64_t> new_id;
   for (const auto& [id, point] : source.points3d) {
+    if (const auto f = fused.find(id); f != fused.end()) {
+      ColmapPoint3D& into = target->points3d.at(f->second);
+      std::set<uint32_t> seen;
+      for (const ColmapTrackElement& e : into.track) seen.insert(e.image_id);
+      for (const ColmapTrackElement& e : point.track) {
+        if (dropped.count(e.image_id) || !seen.insert(e.image_id).second) continue;
+        into.track.push_back(e);
+        joined.emplace(e.image_id, e.point2d_idx);
+      }
+      continue;
+    }
     ColmapPoint3D moved = point;
     moved.track.clear();
     for (const ColmapTrackElement& e : point.track) {
@@ -252,8 +275,13 @@ void AppendModel(const ColmapModel& source, const core::Sim3d& target_from_sourc
     moved.world_from_camera.rotation = (target_from_source.rotation * image.world_from_camera.rotation).normalized();
     moved.world_from_camera.translation = target_from_source * image.world_from_camera.translation;
     moved.cam_from_world = moved.world_from_camera.Inverse();
-    for (ColmapPoint2D& p : moved.points2d) {
+    for (size_t k = 0; k < moved.points2d.size(); ++k) {
+      ColmapPoint2D& p = moved.points2d[k];
       if (p.point3d_id == kColmapInvalidPoint3dId) continue;
+      if (const auto f = fused.find(p.point3d_id); f != fused.end()) {
+        p.point3d_id = joined.count({id, static_cast<uint32_t>(k)}) ? f->second : kColmapInvalidPoint3dId;
+        continue;
+      }
       const auto it = new_id.find(p.point3d_id);
       p.point3d_id = it == new_id.end() ? kColmapInvalidPoint3dId : it->second;
     }
@@ -276,6 +304,7 @@ std::optional<ModelMergeResult> MergeColmapModels(std::vector<ColmapModel> model
     size_t index = 0;
     size_t links = 0;
     std::optional<SimilarityFit> fit;
+    std::vector<PointLink> used;  // the links fitted, in fit->inliers' order
     double radius = 0.0;
   };
   auto say = [&](const std::string& line) {
@@ -298,6 +327,7 @@ std::optional<ModelMergeResult> MergeColmapModels(std::vector<ColmapModel> model
         if (!(depth > 0.0)) continue;
         src.push_back(remaining[i].points3d.at(l.source_point3d_id).xyz);
         dst.push_back(t.xyz);
+        a.used.push_back(l);
         radius.push_back(options.inlier_radius_fraction * depth);
       }
       if (src.size() >= 3) {
@@ -331,8 +361,17 @@ std::optional<ModelMergeResult> MergeColmapModels(std::vector<ColmapModel> model
     line << step.source << " (" << step.source_images << " images) into " << step.target << ": " << step.inliers
          << "/" << step.links << " links agree (median radius " << step.inlier_radius << "), scale " << step.scale
          << ", rms " << step.rms_inlier_error;
+    std::vector<PointLink> fuse;
+    if (options.fuse_points) {
+      for (size_t k = 0; k < best->used.size(); ++k) {
+        if (best->fit->inliers[k]) fuse.push_back(best->used[k]);
+      }
+    }
+    const size_t points_before = merged.points3d.size() + source.points3d.size();
+    AppendModel(source, best->fit->target_from_source, &merged, fuse);
+    step.fused_points = points_before - merged.points3d.size();  // fused, or dropped (short tracks)
+    line << "; " << step.fused_points << " points fused or dropped";
     say(line.str());
-    AppendModel(source, best->fit->target_from_source, &merged);
     result.merges.push_back(step);
     remaining.erase(remaining.begin() + static_cast<long>(best->index));
   }
@@ -346,6 +385,24 @@ std::optional<ModelMergeResult> MergeColmapModels(std::vector<ColmapModel> model
   result.models.push_back(std::move(merged));
   for (ColmapModel& m : remaining) result.models.push_back(std::move(m));
   return result;
+}
+
+std::optional<ColmapModel> BundleAdjustModel(const ColmapModel& model, const ColmapDriver& driver,
+                                             const std::filesystem::path& dir, const std::filesystem::path& log,
+                                             std::string* error) {
+  if (!WriteColmapModel(model, dir, error)) return std::nullopt;
+  std::string run_error;
+  const int code = RunLoggedProcess(driver.BundleAdjusterArgs(dir), {"QT_QPA_PLATFORM=offscreen"}, log, nullptr,
+                                    &run_error);
+  if (code != 0) {
+    Fail(error, "bundle_adjuster failed (exit code " + std::to_string(code) + (run_error.empty() ? "" : ": " + run_error) +
+                    "); log: " + log.string());
+    return std::nullopt;
+  }
+  auto adjusted = ReadColmapModel(dir, error);
+  if (!adjusted) return std::nullopt;
+  adjusted->name = model.name;
+  return adjusted;
 }
 
 }  // namespace emloc::mapping

@@ -8,13 +8,16 @@
 // models. A 7-DoF similarity target_from_source is fitted to those point pairs by RANSAC over
 // minimal 3-point samples (Umeyama 1991), refined on its inliers, and accepted when enough
 // links agree (the wrong ones, from repeated texture, scatter). Accepted sources are moved into
-// the target frame and joined to it, largest model first, until no remaining model aligns.
+// the target frame and joined to it, largest model first, until no remaining model aligns; the
+// inlier links' two points become one. `emloc_map build` then bundle-adjusts the joined model
+// once (BundleAdjustModel), which the fused points tie together.
 //
 // Units: a link's inlier radius is relative to its target point's depth (distance from the
 // nearest camera observing it), since sub-model units are arbitrary and a triangulated point's
 // error grows with its depth; the refit weighs each link by 1 / radius^2.
 
 #include <cstdint>
+#include <filesystem>
 #include <functional>
 #include <optional>
 #include <string>
@@ -24,6 +27,7 @@
 
 #include "components/core/geometry.h"
 #include "mapping/colmap_database.h"
+#include "mapping/colmap_driver.h"
 #include "mapping/colmap_model.h"
 
 namespace emloc::mapping {
@@ -36,6 +40,9 @@ struct ModelMergeOptions {
   double min_inlier_ratio = 0.25;     // and at least this share of the models' links
   int ransac_iterations = 2000;
   uint32_t seed = 1;                  // RANSAC sampling (deterministic)
+  // Fuse each inlier link's two points into one (the target's, with both tracks), so the merged
+  // model observes a feature once and a bundle adjustment ties the two parts together.
+  bool fuse_points = true;
   bool Check(std::string* error) const;
 };
 
@@ -71,8 +78,11 @@ std::optional<SimilarityFit> FitSimilarityRansac(const std::vector<Eigen::Vector
 // Moves `source` into the target frame by `target_from_source` and appends it to `target`:
 // images (an image already in target keeps the target's pose and observations), cameras (by id;
 // the target's kept), points (new ids above target's largest; track elements of dropped images
-// removed, points left with fewer than 2 observations dropped). Names are joined with '+'.
-void AppendModel(const ColmapModel& source, const core::Sim3d& target_from_source, ColmapModel* target);
+// removed, points left with fewer than 2 observations dropped). A source point named in `fuse`
+// is not copied: its observations join the linked target point's track (except in images that
+// point already has; those keypoints lose their point). Names are joined with '+'.
+void AppendModel(const ColmapModel& source, const core::Sim3d& target_from_source, ColmapModel* target,
+                 const std::vector<PointLink>& fuse = {});
 
 struct ModelMergeStep {
   std::string source, target;  // model names before the merge
@@ -81,6 +91,7 @@ struct ModelMergeStep {
   double scale = 1.0;          // of target_from_source
   double rms_inlier_error = 0.0;
   double inlier_radius = 0.0;  // median over the links, target units
+  size_t fused_points = 0;     // source points merged into target points (or dropped)
 };
 
 struct ModelMergeResult {
@@ -95,5 +106,13 @@ struct ModelMergeResult {
 std::optional<ModelMergeResult> MergeColmapModels(std::vector<ColmapModel> models, const ColmapDatabase& database,
                                                   const ModelMergeOptions& options, std::string* error,
                                                   const std::function<void(const std::string&)>& progress = {});
+
+// Runs `colmap bundle_adjuster` (ColmapDriver::BundleAdjusterArgs) on `model`, written to `dir`
+// (created; COLMAP's output replaces it there), with its output in `log`; returns the adjusted
+// model under the same name. After a merge with fused points this refines the parts' alignment
+// through the shared observations. nullopt with *error when writing, colmap or reading fails.
+std::optional<ColmapModel> BundleAdjustModel(const ColmapModel& model, const ColmapDriver& driver,
+                                             const std::filesystem::path& dir, const std::filesystem::path& log,
+                                             std::string* error);
 
 }  // namespace emloc::mapping

@@ -3,7 +3,8 @@
 // sub-model has its own arbitrary 7-DoF frame and no image in common. The merge must join them
 // through the database's cross matches, and the merged camera centres must fit Middlebury's
 // calibrated ground truth with ONE similarity to within 1 % of the views' span (measured: 0.43 %,
-// against 0.09-0.10 % for each half fitted alone, and 32 % when joined without the similarity).
+// against 0.09-0.10 % for each half fitted alone, and 32 % when joined without the similarity),
+// and a bundle adjustment of the merged model (fused points) must bring it closer (0.25 %).
 
 #include <gtest/gtest.h>
 
@@ -12,6 +13,7 @@
 
 #include "components/core/geometry.h"
 #include "mapping/colmap_database.h"
+#include "mapping/colmap_driver.h"
 #include "mapping/colmap_model.h"
 #include "mapping/model_merger.h"
 #include "tests/testing/child_process.h"
@@ -133,6 +135,16 @@ TEST(ModelMergerColmap, TempleRingHalvesMappedApartAreJoined) {
             << " m)\n";
   EXPECT_LT(rms_merged, 0.01 * extent);
   EXPECT_GT(rms_naive, 5.0 * rms_merged);
+
+  // One bundle adjustment of the merged model: the fused points tie the halves together.
+  EXPECT_GT(result->merges[0].fused_points, 100u);
+  const ColmapDriver driver{ColmapDriverOptions{}};
+  const auto adjusted = BundleAdjustModel(merged, driver, dir.path() / "sparse_merged", dir.path() / "ba.log", &error);
+  ASSERT_TRUE(adjusted) << error;
+  EXPECT_EQ(adjusted->images.size(), merged.images.size());
+  const double rms_adjusted = AlignedRms(*adjusted, truth);
+  std::cout << "after the bundle adjustment: " << rms_adjusted << " m\n";
+  EXPECT_LT(rms_adjusted, rms_merged);
 }
 
 }  // namespace

@@ -220,7 +220,13 @@ TEST(MergeColmapModels, JoinsTheSubModelInOneFrameAndKeepsAnUnlinkedOneApart) {
     EXPECT_LT((image.world_from_camera.translation - Eigen::Vector3d(0.2 * id, 0.0, 0.0)).norm(), 1e-9) << id;
     EXPECT_LT(image.world_from_camera.rotation.angularDistance(Eigen::Quaterniond::Identity()), 1e-9) << id;
   }
-  EXPECT_EQ(merged.points3d.size(), 70u + 70u);  // duplicates of the shared points are kept
+  // The 40 shared points are fused: A's point keeps its id and gains B's two observations.
+  EXPECT_EQ(merged.points3d.size(), 70u + 30u);
+  EXPECT_EQ(result->merges[0].fused_points, 40u);
+  const ColmapPoint3D& shared = merged.points3d.at(1000 + 50);
+  EXPECT_EQ(shared.track.size(), 5u);
+  EXPECT_EQ(merged.images.at(4).points2d.at(50 - 30).point3d_id, 1050u);
+  EXPECT_EQ(merged.images.at(5).points2d.at(50 - 30).point3d_id, 1050u);
   for (const auto& [id, image] : merged.images) {
     for (const ColmapPoint2D& p : image.points2d) {
       ASSERT_TRUE(merged.points3d.count(p.point3d_id)) << "image " << id << " references a missing point";
@@ -237,6 +243,23 @@ TEST(MergeColmapModels, JoinsTheSubModelInOneFrameAndKeepsAnUnlinkedOneApart) {
     const int k = 30 + static_cast<int>(point.track.front().point2d_idx);
     EXPECT_LT((point.xyz - scene.world[static_cast<size_t>(k)]).norm(), 1e-9) << id;
   }
+}
+
+TEST(MergeColmapModels, WithoutFusingTheSharedPointsAreKeptTwice) {
+  const Scene scene = MakeScene();
+  testing::TempDir dir;
+  const auto path = WriteDatabase(dir.path(), {CrossMatches(15)});
+  ColmapDatabase database;
+  std::string error;
+  ASSERT_TRUE(database.Open(path, &error)) << error;
+  ModelMergeOptions options;
+  options.fuse_points = false;
+  const auto result = MergeColmapModels({scene.a, scene.b}, database, options, &error);
+  ASSERT_TRUE(result) << error;
+  ASSERT_EQ(result->models.size(), 1u);
+  EXPECT_EQ(result->models[0].points3d.size(), 70u + 70u);
+  EXPECT_EQ(result->merges[0].fused_points, 0u);
+  EXPECT_EQ(result->models[0].points3d.at(1050).track.size(), 3u);
 }
 
 TEST(MergeColmapModels, TooFewAgreeingLinksKeepsModelsApart) {
