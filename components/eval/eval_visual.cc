@@ -236,59 +236,6 @@ std::string SummaryJson(const Summary& s, const std::vector<double>& extract, do
   return j.str();
 }
 
-template <typename T>
-void Put(std::ofstream& out, T value) {
-  out.write(reinterpret_cast<const char*>(&value), sizeof(T));
-}
-
-// COLMAP's binary model layout (mapping/colmap_model.h), little endian as this machine.
-bool WriteColmapModelBinary(const mapping::ColmapModel& model, const fs::path& dir, std::string* error) {
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  std::ofstream cameras(dir / "cameras.bin", std::ios::binary), images(dir / "images.bin", std::ios::binary),
-      points(dir / "points3D.bin", std::ios::binary);
-  Put<uint64_t>(cameras, model.cameras.size());
-  for (const auto& [id, c] : model.cameras) {
-    Put<uint32_t>(cameras, c.camera_id);
-    Put<int32_t>(cameras, c.model_id);
-    Put<uint64_t>(cameras, c.width);
-    Put<uint64_t>(cameras, c.height);
-    for (double p : c.params) Put<double>(cameras, p);
-  }
-  Put<uint64_t>(images, model.images.size());
-  for (const auto& [id, im] : model.images) {
-    Put<uint32_t>(images, im.image_id);
-    const Eigen::Quaterniond& q = im.cam_from_world.rotation;
-    for (double v : {q.w(), q.x(), q.y(), q.z()}) Put<double>(images, v);
-    for (int k = 0; k < 3; ++k) Put<double>(images, im.cam_from_world.translation[k]);
-    Put<uint32_t>(images, im.camera_id);
-    images.write(im.name.c_str(), im.name.size() + 1);
-    Put<uint64_t>(images, im.points2d.size());
-    for (const auto& p : im.points2d) {
-      Put<double>(images, p.xy.x());
-      Put<double>(images, p.xy.y());
-      Put<uint64_t>(images, p.point3d_id);
-    }
-  }
-  Put<uint64_t>(points, model.points3d.size());
-  for (const auto& [id, p] : model.points3d) {
-    Put<uint64_t>(points, p.point3d_id);
-    for (int k = 0; k < 3; ++k) Put<double>(points, p.xyz[k]);
-    for (int k = 0; k < 3; ++k) Put<uint8_t>(points, p.rgb[k]);
-    Put<double>(points, p.error);
-    Put<uint64_t>(points, p.track.size());
-    for (const auto& t : p.track) {
-      Put<uint32_t>(points, t.image_id);
-      Put<uint32_t>(points, t.point2d_idx);
-    }
-  }
-  if (!cameras || !images || !points) {
-    *error = dir.string() + ": cannot write the COLMAP model";
-    return false;
-  }
-  return true;
-}
-
 struct ColmapComparison {
   bool ran = false;
   std::string error;
@@ -360,7 +307,7 @@ ColmapComparison RunColmap(const fs::path& map_ws, const fs::path& work, const s
   list.close();
   pairs.close();
   if (model_override != nullptr) {
-    if (!WriteColmapModelBinary(*model_override, work / "sparse_in", &error)) {
+    if (!mapping::WriteColmapModel(*model_override, work / "sparse_in", &error)) {
       c.error = error;
       return c;
     }
