@@ -109,7 +109,9 @@ class OnlineLocalizer {
   const Localizer& filter() const { return filter_; }
   // filter().Estimate(top_k), computed once per filter revision (for at least kCachedTopK top
   // nodes; the greedy picks of a smaller k are a prefix of those) and copied after: a component
-  // reads it for the pose, the belief, the proposal and the status of each input.
+  // reads it for the pose, the belief, the proposal and the status of each input. The cache makes
+  // Estimate, Propose and Status unsafe to call from two threads at once (the component holds
+  // its mutex around every call).
   LocalizerEstimate Estimate(size_t top_k) const;
   static constexpr size_t kCachedTopK = 16;
   // Policy (Alg. 1): empty before the start or when N_eff is too low.
