@@ -9,6 +9,8 @@
 #include <set>
 #include <sstream>
 
+#include "components/core/file_util.h"
+
 namespace emloc::mapping {
 namespace {
 
@@ -442,20 +444,11 @@ void Put(std::ostream& out, const T& v) {
   out.write(reinterpret_cast<const char*>(&v), sizeof(T));
 }
 
-// Writes one file through `fill`, via a temporary name renamed into place.
+// Writes one file from what `fill` streams, atomically (core::WriteFileAtomically).
 bool WriteFile(const std::filesystem::path& path, const std::function<void(std::ostream&)>& fill, std::string* error) {
-  const std::filesystem::path tmp = path.string() + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) return SetError(error, tmp.string() + ": cannot open for writing");
-    fill(out);
-    out.flush();
-    if (!out) return SetError(error, tmp.string() + ": write failed");
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) return SetError(error, path.string() + ": cannot rename into place: " + ec.message());
-  return true;
+  std::ostringstream out(std::ios::binary);
+  fill(out);
+  return core::WriteFileAtomically(path, out.str(), error);
 }
 
 }  // namespace
