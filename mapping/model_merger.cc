@@ -21,36 +21,16 @@ bool Fail(std::string* error, const std::string& message) {
   return false;
 }
 
-// 4x4 [cR t; 0 1] from Eigen::umeyama as a Sim3d; nullopt when not finite or degenerate.
-std::optional<core::Sim3d> ToSim3(const Eigen::Matrix4d& m) {
-  if (!m.allFinite()) return std::nullopt;
-  const Eigen::Matrix3d sr = m.topLeftCorner<3, 3>();
-  const double scale = std::cbrt(sr.determinant());
-  if (!(scale > 0.0) || !std::isfinite(scale)) return std::nullopt;
-  const Eigen::Quaterniond q(Eigen::Matrix3d(sr / scale));
-  return core::Sim3d(scale, q.normalized(), m.topRightCorner<3, 1>());
-}
-
-// Least-squares similarity on the pairs selected by `use` (Umeyama 1991).
+// Least-squares similarity on the pairs selected by `use` (Umeyama 1991's closed form on
+// weighted centroids and covariance): minimises sum_i w_i |s R x_i + t - y_i|^2 with
+// w_i = 1 / radius_i^2, or w_i = 1 without radii.
 std::optional<core::Sim3d> Umeyama(const std::vector<Eigen::Vector3d>& source, const std::vector<Eigen::Vector3d>& target,
-                                   const std::vector<size_t>& use) {
-  Eigen::Matrix3Xd src(3, use.size()), dst(3, use.size());
-  for (size_t i = 0; i < use.size(); ++i) {
-    src.col(static_cast<long>(i)) = source[use[i]];
-    dst.col(static_cast<long>(i)) = target[use[i]];
-  }
-  return ToSim3(Eigen::umeyama(src, dst, true));
-}
-
-// The same with weights w_i = 1 / radius_i^2: minimises sum_i |s R x_i + t - y_i|^2 / r_i^2
-// (Umeyama's closed form on weighted centroids and covariance).
-std::optional<core::Sim3d> WeightedUmeyama(const std::vector<Eigen::Vector3d>& source,
-                                           const std::vector<Eigen::Vector3d>& target,
-                                           const std::vector<double>& radius, const std::vector<size_t>& use) {
+                                   const std::vector<double>* radius, const std::vector<size_t>& use) {
+  const auto weight = [&](size_t i) { return radius ? 1.0 / ((*radius)[i] * (*radius)[i]) : 1.0; };
   double wsum = 0.0;
   Eigen::Vector3d mx = Eigen::Vector3d::Zero(), my = Eigen::Vector3d::Zero();
   for (size_t i : use) {
-    const double w = 1.0 / (radius[i] * radius[i]);
+    const double w = weight(i);
     wsum += w;
     mx += w * source[i];
     my += w * target[i];
@@ -61,7 +41,7 @@ std::optional<core::Sim3d> WeightedUmeyama(const std::vector<Eigen::Vector3d>& s
   Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
   double var_x = 0.0;
   for (size_t i : use) {
-    const double w = 1.0 / (radius[i] * radius[i]) / wsum;
+    const double w = weight(i) / wsum;
     const Eigen::Vector3d dx = source[i] - mx, dy = target[i] - my;
     cov += w * dy * dx.transpose();
     var_x += w * dx.squaredNorm();
@@ -196,23 +176,23 @@ std::optional<SimilarityFit> FitSimilarityRansac(const std::vector<Eigen::Vector
     const size_t a = pick(rng), b = pick(rng), c = pick(rng);
     if (a == b || b == c || a == c) continue;
     if (!NonDegenerate(source[a], source[b], source[c]) || !NonDegenerate(target[a], target[b], target[c])) continue;
-    const auto t = Umeyama(source, target, {a, b, c});
+    const auto t = Umeyama(source, target, nullptr, {a, b, c});
     if (!t) continue;
     inliers_of(*t, &current);
     if (current.size() > best.size()) best.swap(current);
   }
   if (best.size() < 3) return std::nullopt;
-  // Refit on the inliers until the set stops growing (a few rounds at most).
+  // Refit on the inliers until the set stops growing (at most 5 times it grows); `fit` is always
+  // the fit of the final `best`.
   std::optional<core::Sim3d> fit;
-  for (int round = 0; round < 5; ++round) {
-    fit = WeightedUmeyama(source, target, inlier_radius, best);
+  for (int round = 0;; ++round) {
+    fit = Umeyama(source, target, &inlier_radius, best);
     if (!fit) return std::nullopt;
+    if (round == 5) break;
     inliers_of(*fit, &current);
     if (current.size() <= best.size()) break;
     best.swap(current);
   }
-  fit = WeightedUmeyama(source, target, inlier_radius, best);
-  if (!fit) return std::nullopt;
   SimilarityFit out;
   out.target_from_source = *fit;
   out.inliers.assign(n, false);
