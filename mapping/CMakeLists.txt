@@ -41,7 +41,7 @@ emloc_add_test(mapping/mapping_build_test SOURCES mapping_build_test.cc
   LIBS emloc::mapping emloc::map_cli SQLite::SQLite3 LABELS colmap TIMEOUT 600)
 # Two COLMAP sub-models of 19 templeRing views joined by the merger (real colmap, about a minute).
 emloc_add_test(mapping/model_merger_colmap_test SOURCES model_merger_colmap_test.cc
-  LIBS emloc::mapping LABELS colmap TIMEOUT 600)
+  LIBS emloc::mapping emloc::eval_cli LABELS colmap TIMEOUT 600)
 if(TARGET mapping_mapping_build_test)
   add_dependencies(mapping_mapping_build_test emloc_map)
 endif()

@@ -9,9 +9,9 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
-#include <sstream>
 
 #include "components/core/geometry.h"
+#include "components/eval/eval_reference.h"
 #include "mapping/colmap_database.h"
 #include "mapping/colmap_driver.h"
 #include "mapping/colmap_model.h"
@@ -31,23 +31,14 @@ void Colmap(const std::string& args, const std::filesystem::path& log) {
   ASSERT_EQ(r.exit_code, 0) << args << "\n" << testing::ReadFile(log);
 }
 
-// Camera centres (world) by image name from Middlebury's par file: name, K (9), R (9), t (3)
-// with x = K [R | t] X, so the centre is -R^T t.
+// Camera centres (world) by image name from Middlebury's par file.
 std::map<std::string, Eigen::Vector3d> TrueCentres(const std::filesystem::path& par) {
+  std::string error;
+  const auto poses = eval::ReadMiddleburyPar(par, &error);
+  EXPECT_TRUE(poses) << error;
   std::map<std::string, Eigen::Vector3d> out;
-  std::ifstream in(par);
-  std::string line;
-  while (std::getline(in, line)) {
-    std::istringstream s(line);
-    std::string name;
-    double v[21];
-    if (!(s >> name)) continue;
-    bool ok = true;
-    for (double& x : v) ok = ok && static_cast<bool>(s >> x);
-    if (!ok) continue;
-    Eigen::Matrix3d r;
-    r << v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16], v[17];
-    out[name] = -r.transpose() * Eigen::Vector3d(v[18], v[19], v[20]);
+  if (poses) {
+    for (const auto& [name, world_from_camera] : *poses) out[name] = world_from_camera.translation;
   }
   return out;
 }
