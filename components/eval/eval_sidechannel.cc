@@ -14,9 +14,11 @@
 //    filter first reports "localised" on that path; converge_s: median time from the path's
 //    first scan to that moment (paths that never converge are counted in paths_never_converged).
 //  - uncovered_localised: share of uncovered scans (after convergence) reported "localised".
-//  - proposal_hit.emloc.k: fraction of policy decisions (N_eff > tau_eff, covered scans) where
-//    one of the k proposed nodes lies within 3 m of ground truth; A2 and A3 at the same instants
-//    (proposal_hit), and A2 / A3 / EM-LOC over every covered scan (hit_all_scans).
+//  - proposal_hit.emloc.k: fraction of policy decisions (covered scans whose update N_eff, before
+//    resampling, exceeds tau_eff N: Localizer::ShouldPropose) where one of the k proposed nodes
+//    lies within 3 m of ground truth; A2 and A3 at the same instants (proposal_hit), and A2 / A3
+//    / EM-LOC over every covered scan (hit_all_scans). decision_share: decisions / covered scans
+//    (the policy's match attempts per scan).
 //  - kidnapping: each test path's first half spliced onto the whole next test path (another
 //    part of the floor); recovery_s = walking time after the splice until the error is
 //    <= 3 m at two consecutive scans (recovery_5m_s: <= 5 m, the filter's normal accuracy);
@@ -147,7 +149,7 @@ struct ScanRecord {
   Eigen::Vector2d truth = Eigen::Vector2d::Zero();
   lc::LocalizerEstimate estimate;
   double error_m = std::nan("");
-  std::vector<lc::NodeBelief> proposal;  // empty: no decision (N_eff <= tau_eff)
+  std::vector<lc::NodeBelief> proposal;  // empty: no decision (update N_eff <= tau_eff N)
   std::vector<uint32_t> a2, a3;
   bool wifi_dropped = false;
 };
@@ -601,6 +603,7 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   j << "  \"uncovered_localised\": " << JsonNumber(uncovered_after ? double(uncovered_localised) / uncovered_after : 0.0) << ",\n";
   j << "  \"uncovered_scans_after_convergence\": " << uncovered_after << ",\n";
   j << "  \"decisions\": " << decisions << ",\n";
+  j << "  \"decision_share\": " << JsonNumber(all_covered ? double(decisions) / double(all_covered) : 0.0) << ",\n";
   auto write_hits = [&](const char* key, const std::vector<std::pair<const char*, const char*>>& methods, size_t total) {
     j << "  \"" << key << "\": {";
     for (size_t m = 0; m < methods.size(); ++m) {

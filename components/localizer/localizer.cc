@@ -261,6 +261,7 @@ void Localizer::InitUniform(std::optional<double> yaw_rad) {
   particles_.clear();
   for (int i = 0; i < options_.num_particles; ++i) particles_.push_back(NewParticle(node(rng_), yaw_rad));
   have_gap_ = false;
+  update_n_eff_ = 0.0;
   gap_average_ = 0.0;
 }
 
@@ -279,6 +280,7 @@ void Localizer::InitFromPrior(const std::vector<double>& node_weights, std::opti
   particles_.clear();
   for (int i = 0; i < options_.num_particles; ++i) particles_.push_back(NewParticle(node(rng_), yaw_rad));
   have_gap_ = false;
+  update_n_eff_ = 0.0;
   gap_average_ = 0.0;
 }
 
@@ -523,6 +525,7 @@ void Localizer::Update(const SideChannelObservation& observation) {
   for (uint32_t n : occupied_) node_slot_[n] = -1;
   for (size_t i = 0; i < particles_.size(); ++i) particles_[i].weight *= std::exp(ll[i] - max_ll);
   Normalise();
+  update_n_eff_ = NEff();
   if (check) Recover(wifi_ll);
   if (NEff() < options_.resample_fraction * options_.num_particles) Resample();
 }
@@ -643,7 +646,7 @@ void Localizer::Resample() {
   particles_.swap(out);
 }
 
-bool Localizer::ShouldPropose() const { return NEff() > options_.tau_eff * options_.num_particles; }
+bool Localizer::ShouldPropose() const { return update_n_eff_ > options_.tau_eff * options_.num_particles; }
 
 std::vector<NodeBelief> Localizer::Propose(size_t k) const {
   if (!ShouldPropose()) return {};

@@ -29,7 +29,10 @@
 //  - Resampling: systematic, when N_eff = 1 / sum w^2 < resample_fraction * N. Copies of one
 //    particle are spread by a draw from their EKF covariance (times `jitter_scale`) so duplicates
 //    do not stay identical forever (regularised resampling).
-//  - Policy (Alg. 1): when N_eff > tau_eff * N, propose the k nodes holding the most weight.
+//  - Policy (Alg. 1): when the N_eff of the last side-channel update exceeds tau_eff * N, propose
+//    the k nodes holding the most weight. That N_eff is taken right after the update's
+//    re-weighting, before any resampling: it says how well the observation agrees with the
+//    particles. (After a resampling the weights are equal and N_eff = N whatever happened.)
 //  - Fix: ApplyFix(node, pose, covariance) is one EKF measurement (H = I) for every particle of
 //    that node, whose weights also take the fix's innovation likelihood.
 //  - Recovery: see RecoveryOptions.
@@ -134,7 +137,10 @@ struct LocalizerOptions {
   int magnetic_band = 3;               // Sakoe-Chiba half-width of the DTW
   double resample_fraction = 0.5;      // resample when N_eff < this * N
   double jitter_scale = 0.5;           // regularisation of resampled copies (times the EKF sigma)
-  double tau_eff = 0.3;                // policy: propose when N_eff > tau_eff * N
+  // Policy: propose when update_n_eff() > tau_eff * N; status localised also needs NEff() above
+  // it. 0.5 by measurement (emloc_eval sidechannel, ILC site1/F3 and site2/F1, seeds 1-5; see
+  // components/localizer/README.md): 0.4 left F1's hit@1 below 1.5x A2's on one seed.
+  double tau_eff = 0.5;
   double proposal_separation_m = 2.0;  // proposed / top nodes lie at least this far apart (0: off)
   double localised_sigma_m = 3.0;      // status localised: position sigma (largest axis) below this
   double coarse_sigma_m = 10.0;        // status coarse below this, lost above
@@ -208,9 +214,9 @@ class Localizer {
   // non-finite RSSI / magnitudes. An observation without data changes nothing.
   void Update(const SideChannelObservation& observation);
 
-  // Policy (paper Alg. 1): the k most probable nodes when N_eff > tau_eff * N, else empty.
+  // Policy (paper Alg. 1): the k most probable nodes when update_n_eff() > tau_eff * N, else empty.
   std::vector<NodeBelief> Propose(size_t k) const;
-  bool ShouldPropose() const;  // N_eff > tau_eff * N
+  bool ShouldPropose() const;  // update_n_eff() > tau_eff * N
   // A 6-DoF fix from the pose matcher at `node`, already projected (ProjectFix). Updates the
   // EKFs of all particles of that node. Returns false when no particle is at that node.
   // Throws std::invalid_argument on a bad node id, non-finite pose or non-PD covariance.
@@ -226,6 +232,9 @@ class Localizer {
   // Changes with every call that may change the particles (Init*, Predict, Update, ApplyFix):
   // an Estimate taken at one revision holds until the next.
   uint64_t revision() const { return revision_; }
+  // N_eff after the last side-channel update's re-weighting, before its resampling (0 before
+  // the first update after an Init*): the policy's confidence.
+  double update_n_eff() const { return update_n_eff_; }
 
  private:
   Particle NewParticle(uint32_t node, std::optional<double> yaw_rad);
@@ -240,6 +249,7 @@ class Localizer {
 
   const LocalizerMap& map_;
   LocalizerOptions options_;
+  double update_n_eff_ = 0.0;
   std::mt19937 rng_;
   std::vector<Particle> particles_;
   uint64_t revision_ = 0;

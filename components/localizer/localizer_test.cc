@@ -112,6 +112,60 @@ TEST(LocalizerTest, ConvergesFromUniformInitialisation) {
   EXPECT_FALSE(filter.Propose(5).empty());
 }
 
+// The policy reads the N_eff of the last side-channel update, before its resampling: a scan that
+// only part of the particles explain is no reason to propose, although the resampling right
+// after it leaves equal weights (N_eff = N).
+TEST(LocalizerTest, PolicyReadsTheNeffOfTheUpdateNotOfTheResampledWeights) {
+  const SyntheticFloor floor = MakeSyntheticFloor({});
+  const LocalizerMap map = floor.MakeMap();
+  std::mt19937 rng(testing::kRandomSeed);
+  const LocalizerOptions options = TestOptions();
+  const double threshold = options.tau_eff * options.num_particles;
+  // Two hypotheses far apart (node 10 and the node farthest from it), equal weights.
+  const uint32_t here = 10;
+  uint32_t there = here;
+  for (uint32_t n = 0; n < map.NumNodes(); ++n) {
+    if ((map.Position(n) - map.Position(here)).norm() > (map.Position(there) - map.Position(here)).norm()) there = n;
+  }
+  ASSERT_GT((map.Position(there) - map.Position(here)).norm(), 30.0);
+  std::vector<double> prior(map.NumNodes(), 0.0);
+  prior[here] = prior[there] = 1.0;
+  Localizer filter(map, options);
+  filter.InitFromPrior(prior);
+  // Equal weights but no observation yet: nothing to propose.
+  EXPECT_NEAR(filter.NEff(), options.num_particles, 1e-6);
+  EXPECT_DOUBLE_EQ(filter.update_n_eff(), 0.0);
+  EXPECT_FALSE(filter.ShouldPropose());
+  EXPECT_TRUE(filter.Propose(5).empty());
+  // Scans at `here` rule out the other half. The update that needs a resampling (its N_eff below
+  // resample_fraction N = tau_eff N) proposes nothing, although the resampling leaves N_eff = N.
+  SideChannelObservation obs;
+  bool resampled = false, proposed = false;
+  for (int i = 1; i <= 30 && !proposed; ++i) {
+    obs.stamp_ns = i;
+    obs.wifi = floor.Observe(floor.node_positions_m[here], &rng);
+    const size_t resamplings = filter.stats().resamplings;
+    filter.Update(obs);
+    EXPECT_EQ(filter.ShouldPropose(), filter.update_n_eff() > threshold) << "scan " << i;
+    if (filter.stats().resamplings > resamplings) {
+      resampled = true;
+      EXPECT_LT(filter.update_n_eff(), threshold) << "scan " << i;
+      EXPECT_GT(filter.NEff(), threshold) << "scan " << i;
+      EXPECT_TRUE(filter.Propose(5).empty()) << "scan " << i;
+    }
+    // A proposal only once the other hypothesis is gone: after a resampling.
+    proposed = resampled && filter.ShouldPropose();
+  }
+  ASSERT_TRUE(resampled);
+  ASSERT_TRUE(proposed);
+  const std::vector<NodeBelief> proposal = filter.Propose(1);
+  ASSERT_EQ(proposal.size(), 1u);
+  EXPECT_LT((map.Position(proposal[0].node) - floor.node_positions_m[here]).norm(), 3.0);
+  // A new initialisation forgets the last update.
+  filter.InitUniform();
+  EXPECT_FALSE(filter.ShouldPropose());
+}
+
 TEST(LocalizerTest, HandsOverAlongEdgesAndKeepsThePose) {
   // A straight corridor of nodes 1 m apart; all particles start at node 0 heading +x.
   std::vector<Eigen::Vector2d> pos;
