@@ -7,7 +7,7 @@
 //
 // Definitions (DESIGN.md, Evaluation protocol):
 //  - attempt: one match + PnP RANSAC over the method's nodes at a frame. EM-LOC attempts only when
-//    its policy says so (N_eff > tau_eff * N, Propose non-empty); A1, A2, A3 and exhaustive at every
+//    its policy says so (update N_eff > tau_eff * N, Propose non-empty); A1, A2, A3 and exhaustive at every
 //    frame where they have nodes (A2 / A3 need side-channel data).
 //  - success: >= 8 RANSAC inliers (the paper); efficiency = successes / attempts.
 //  - correct: success and rotation error <= 2 deg and camera-centre error <= 0.25 m (metric map;
@@ -385,7 +385,7 @@ std::string Report(const PolicyRun& run, const std::map<std::string, std::map<si
   r << "**Inputs:** " << scenario.InputsNote() << ".\n\n" << description << "\n\n";
   r << "Success = >= 8 RANSAC inliers (the paper); correct = success and rotation error <= "
     << scenario.MaxRotationErrorDeg() << " deg and position error <= " << scenario.MaxTranslationError()
-    << " " << scenario.DistanceUnit() << ". Efficiency and correct-rate are per attempt; EM-LOC attempts only when N_eff > tau_eff * N.\n\n";
+    << " " << scenario.DistanceUnit() << ". Efficiency and correct-rate are per attempt; EM-LOC attempts only when the N_eff of its last side-channel update (before resampling) > tau_eff * N.\n\n";
   auto table = [&](const std::string& title, auto value) {
     r << "### " << title << "\n\n| Method | k = 10 | k = 5 | k = 1 |\n|---|---|---|---|\n";
     for (const std::string& m : kMethods) {
