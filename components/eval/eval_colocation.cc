@@ -12,14 +12,20 @@
 // graph (switch >= 0.5).
 //
 // tau: the sweep over -ln tau is in the JSON (`curve`) and the PNG; the default
-// (CoLocationOptions::max_sequence_divergence) was chosen on site1/F3 as the loosest tau whose
-// verified precision stays >= 0.95:
+// (CoLocationOptions::max_sequence_divergence, 4 nats) keeps the tightest few % of the
+// candidates on site1/F3. No tau of the sweep reaches precision 0.95 there (0.03-0.41 after the
+// pose graph):
 //   emloc_eval colocation --floor ../shared/data/ilc/site1/F3 --json /tmp/coloc.json --plot /tmp/coloc.png
+// relink_diagnostic: whether the optimised geometry could make the links instead. Traces joined
+// by accepted links share a frame; every node pair of two joined traces within 2 m in that frame
+// is scored like a link (site1/F3 at 4 nats: 1,742 pairs, precision 0.33, recall 0.13).
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <functional>
 #include <map>
+#include <numeric>
 #include <set>
 #include <sstream>
 #include <string>
@@ -299,6 +305,42 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
   };
 
   const Row main_row = evaluate(tau_divergence);
+  // What the optimised geometry itself says (a diagnostic for a relink step, not done by the
+  // pipeline): traces joined by accepted links share a frame (one per connected component);
+  // every node pair of two such traces within kMeetRadiusM in that frame is a "relink".
+  // Scored like links: correct within kCorrectRadiusM by ground truth; recall over meeting pairs.
+  Score relink;
+  {
+    const size_t num_traces = traces.size();
+    std::vector<uint32_t> parent(num_traces);
+    std::iota(parent.begin(), parent.end(), 0u);
+    std::function<uint32_t(uint32_t)> find = [&](uint32_t x) { return parent[x] == x ? x : parent[x] = find(parent[x]); };
+    for (size_t k = 0; k < main_row.links.size(); ++k) {
+      if (!main_row.verified.accepted[k]) continue;
+      parent[find(graph.nodes[main_row.links[k].node_a].trace_index)] = find(graph.nodes[main_row.links[k].node_b].trace_index);
+    }
+    std::set<std::pair<uint32_t, uint32_t>> joined;
+    std::vector<double> distances;
+    const double r2 = kMeetRadiusM * kMeetRadiusM;
+    for (size_t i = 0; i < graph.nodes.size(); ++i) {
+      for (size_t k = i + 1; k < graph.nodes.size(); ++k) {
+        const uint32_t ta = graph.nodes[i].trace_index, tb = graph.nodes[k].trace_index;
+        if (ta == tb || find(ta) != find(tb)) continue;
+        if ((main_row.verified.positions[i] - main_row.verified.positions[k]).squaredNorm() > r2) continue;
+        ++relink.links;
+        const double d = (truth[i] - truth[k]).norm();
+        distances.push_back(d);
+        if (d > kCorrectRadiusM) continue;
+        ++relink.correct;
+        const auto pair = std::make_pair(std::min(ta, tb), std::max(ta, tb));
+        if (meeting.count(pair)) joined.insert(pair);
+      }
+    }
+    relink.pairs_joined = joined.size();
+    if (!distances.empty()) relink.median_distance_m = Median(distances);
+    err << "colocation: relink diagnostic: " << relink.links << " node pairs within " << kMeetRadiusM
+        << " m in the optimised frames, precision " << relink.precision() << ", recall " << recall(relink) << "\n";
+  }
   // Placement of the unsurveyed paths by the links at D.
   sc::PlacementResult placement;
   std::vector<double> placement_errors;
@@ -345,6 +387,7 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
     << "  \"recall\": " << JsonNumber(recall(main_row.after)) << ",\n"
     << "  \"before_optimisation\": " << score_json(main_row.before) << ",\n"
     << "  \"after_optimisation\": " << score_json(main_row.after) << ",\n"
+    << "  \"relink_diagnostic\": " << score_json(relink) << ",\n"
     << "  \"components\": " << main_row.verified.components << ",\n"
     << "  \"unusable_components\": " << main_row.verified.unusable_components << ",\n"
     << "  \"seconds\": {\"link_search\": " << JsonNumber(search_s) << ", \"pose_graph\": "
