@@ -311,8 +311,7 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
   // Scored like links: correct within kCorrectRadiusM by ground truth; recall over meeting pairs.
   Score relink;
   {
-    const size_t num_traces = traces.size();
-    std::vector<uint32_t> parent(num_traces);
+    std::vector<uint32_t> parent(graph.trace_names.size());
     std::iota(parent.begin(), parent.end(), 0u);
     std::function<uint32_t(uint32_t)> find = [&](uint32_t x) { return parent[x] == x ? x : parent[x] = find(parent[x]); };
     for (size_t k = 0; k < main_row.links.size(); ++k) {
