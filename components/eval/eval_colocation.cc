@@ -23,7 +23,6 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
-#include <functional>
 #include <map>
 #include <numeric>
 #include <set>
@@ -311,20 +310,26 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
   // Scored like links: correct within kCorrectRadiusM by ground truth; recall over meeting pairs.
   Score relink;
   {
-    std::vector<uint32_t> parent(graph.trace_names.size());
-    std::iota(parent.begin(), parent.end(), 0u);
-    std::function<uint32_t(uint32_t)> find = [&](uint32_t x) { return parent[x] == x ? x : parent[x] = find(parent[x]); };
+    // Union-find over the traces (as in VerifyCoLocationLinks, there over all links), then each
+    // trace's root once, so the pair loop below only compares two numbers.
+    std::vector<uint32_t> root(graph.trace_names.size());
+    std::iota(root.begin(), root.end(), 0u);
+    auto find = [&](uint32_t x) {
+      while (root[x] != x) x = root[x] = root[root[x]];
+      return x;
+    };
     for (size_t k = 0; k < main_row.links.size(); ++k) {
       if (!main_row.verified.accepted[k]) continue;
-      parent[find(graph.nodes[main_row.links[k].node_a].trace_index)] = find(graph.nodes[main_row.links[k].node_b].trace_index);
+      root[find(graph.nodes[main_row.links[k].node_a].trace_index)] = find(graph.nodes[main_row.links[k].node_b].trace_index);
     }
+    for (uint32_t t = 0; t < root.size(); ++t) root[t] = find(t);
     std::set<std::pair<uint32_t, uint32_t>> joined;
     std::vector<double> distances;
     const double r2 = kMeetRadiusM * kMeetRadiusM;
     for (size_t i = 0; i < graph.nodes.size(); ++i) {
       for (size_t k = i + 1; k < graph.nodes.size(); ++k) {
         const uint32_t ta = graph.nodes[i].trace_index, tb = graph.nodes[k].trace_index;
-        if (ta == tb || find(ta) != find(tb)) continue;
+        if (ta == tb || root[ta] != root[tb]) continue;
         if ((main_row.verified.positions[i] - main_row.verified.positions[k]).squaredNorm() > r2) continue;
         ++relink.links;
         const double d = (truth[i] - truth[k]).norm();
