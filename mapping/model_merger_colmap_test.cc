@@ -8,6 +8,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <fstream>
 
 #include "components/core/geometry.h"
@@ -81,14 +82,21 @@ TEST(ModelMergerColmap, TempleRingHalvesMappedApartAreJoined) {
     std::filesystem::create_directories(out);
     Colmap("mapper --database_path " + Quote(db) + " --image_path " + Quote(images) + " --output_path " + Quote(out) +
                " --image_list_path " + Quote(dir.path() / (std::string(half) + ".txt")) +
-               " --Mapper.min_model_size 3 --Mapper.multiple_models 0 --Mapper.init_min_tri_angle 4",
+               " --Mapper.min_model_size 5 --Mapper.multiple_models 1 --Mapper.init_min_tri_angle 4",
            dir.path() / (std::string("mapper_") + half + ".log"));
     std::string error;
     auto models = ReadColmapModels(out, &error);
     ASSERT_TRUE(models) << error;
-    ASSERT_EQ(models->size(), 1u);
-    models->front().name = std::string("half_") + half;
-    halves.push_back(std::move(models->front()));
+    ASSERT_FALSE(models->empty()) << testing::ReadFile(dir.path() / (std::string("mapper_") + half + ".log"));
+    // The largest sub-model of the half (COLMAP's matching RANSAC is multi-threaded, so the
+    // database differs from run to run: with multiple_models 0 one run kept a 2-image model
+    // of an initial pair that registered nothing more; with 1, models under min_model_size are
+    // dropped and the mapper tries the next initial pair, as the mapping pipeline does).
+    auto largest = std::max_element(models->begin(), models->end(), [](const ColmapModel& x, const ColmapModel& y) {
+      return x.images.size() < y.images.size();
+    });
+    largest->name = std::string("half_") + half;
+    halves.push_back(std::move(*largest));
   }
   const size_t registered = halves[0].images.size() + halves[1].images.size();
   ASSERT_GE(halves[0].images.size(), 5u);
