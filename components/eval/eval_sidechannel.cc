@@ -25,7 +25,11 @@
 //    only splices whose filter had converged before the splice and whose second part goes
 //    > 10 m away. judged_*: the splices with >= 20 s of walking after the jump (a shorter one
 //    cannot show a 20 s recovery), and how many of them recovered within 20 s; per_splice lists
-//    each splice's walk after the jump and its recovery times (null: not recovered).
+//    each splice's walk after the jump, the share of its scans after the jump that are covered,
+//    and its recovery times (null: not recovered). Reference of what the signals allow without
+//    a filter's memory: A2_recovery_5m_s, the same criterion on A2's top-1 node at each scan
+//    alone; judged_A2_recovered_5m_within_20s counts the judged splices where it holds within
+//    20 s, judged_both_recovered_5m_within_20s those where EM-LOC's 5 m recovery holds as well.
 //  - wifi_outage: WiFi dropped for 30 s from 40 % of each path long enough (>= 30 s + 20 s after);
 //    covariance growth over the outage and the error within 20 s after WiFi returns; per_path:
 //    the RMS position sigma (sqrt of half the 2x2 trace) and the error at the last scan before
@@ -37,6 +41,7 @@
 #include <fstream>
 #include <limits>
 #include <map>
+#include <optional>
 #include <random>
 #include <sstream>
 #include <string>
@@ -473,6 +478,7 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   // Kidnapping: first half of path p spliced onto path p+1.
   std::vector<double> recovery_s, recovery_5m_s;
   size_t splices = 0, not_recovered = 0, judged = 0, judged_within = 0, judged_within_5m = 0;
+  size_t judged_a2_within_5m = 0, judged_both_within_5m = 0;
   std::vector<std::string> splice_lines;
   for (size_t p = 0; prepared.size() > 1 && p < prepared.size(); ++p) {
     const auto& a = prepared[p].events;
@@ -500,7 +506,7 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
       m.stamp_ns += shift;
       if (m.stamp_ns > spliced.events[a.size() / 2 - 1].stamp_ns) spliced.magnetic.push_back(m);
     }
-    const auto rs = Replay(map, online_options, spliced, nullptr, nullptr);
+    const auto rs = Replay(map, online_options, spliced, &a2, nullptr);
     // Only splices whose filter was converged (error <= 3 m) at the last scan before, and whose
     // second part goes more than 10 m from that place (a real kidnapping).
     const ScanRecord* before = nullptr;
@@ -508,24 +514,35 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
       if (r.stamp_ns < splice_ns && r.has_truth) before = &r;
     }
     if (!before || !(before->error_m <= kHitRadiusM)) continue;
-    // Recovered at radius R: the first of two consecutive scans with error <= R.
-    std::optional<double> rec, rec_5m;
-    const ScanRecord* prev = nullptr;
     bool far = false;
     double available_s = 0.0;
+    size_t after = 0, covered_after = 0;
     for (const auto& r : rs) {
       if (r.stamp_ns < splice_ns || !r.has_truth) continue;
       far |= (r.truth - before->truth).norm() > 10.0;
       available_s = double(r.stamp_ns - splice_ns) / kNsPerS;
-      if (prev && !rec && prev->error_m <= kHitRadiusM && r.error_m <= kHitRadiusM) {
-        rec = double(prev->stamp_ns - splice_ns) / kNsPerS;
-      }
-      if (prev && !rec_5m && prev->error_m <= kRecoveredRadiusM && r.error_m <= kRecoveredRadiusM) {
-        rec_5m = double(prev->stamp_ns - splice_ns) / kNsPerS;
-      }
-      prev = &r;
+      ++after;
+      covered_after += r.covered;
     }
     if (!far) continue;
+    // Recovered at radius R: walking time after the jump to the first of two consecutive scans
+    // whose error is <= R. The error is EM-LOC's (mixture mean) or, as the reference of what the
+    // signals allow without memory, A2's (its top-1 node at that scan alone).
+    auto recovered = [&](double radius_m, bool by_a2) -> std::optional<double> {
+      const ScanRecord* prev = nullptr;
+      auto error = [&](const ScanRecord& r) {
+        if (!by_a2) return r.error_m;
+        return r.a2.empty() ? std::numeric_limits<double>::infinity() : (map.Position(r.a2.front()) - r.truth).norm();
+      };
+      for (const auto& r : rs) {
+        if (r.stamp_ns < splice_ns || !r.has_truth) continue;
+        if (prev && error(*prev) <= radius_m && error(r) <= radius_m) return double(prev->stamp_ns - splice_ns) / kNsPerS;
+        prev = &r;
+      }
+      return std::nullopt;
+    };
+    const std::optional<double> rec = recovered(kHitRadiusM, false), rec_5m = recovered(kRecoveredRadiusM, false);
+    const std::optional<double> a2_rec_5m = recovered(kRecoveredRadiusM, true);
     ++splices;
     if (rec) {
       recovery_s.push_back(*rec);
@@ -538,10 +555,16 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
       ++judged;
       judged_within += rec && *rec <= kRecoveryBudgetS;
       judged_within_5m += rec_5m && *rec_5m <= kRecoveryBudgetS;
+      if (a2_rec_5m && *a2_rec_5m <= kRecoveryBudgetS) {
+        ++judged_a2_within_5m;
+        judged_both_within_5m += rec_5m && *rec_5m <= kRecoveryBudgetS;
+      }
     }
     splice_lines.push_back("{\"path\": \"" + prepared[p].name + "\", \"walk_after_s\": " + JsonNumber(available_s) +
+                           ", \"covered_share_after\": " + JsonNumber(after ? double(covered_after) / after : 0.0) +
                            ", \"recovery_s\": " + JsonNumber(rec ? *rec : std::nan("")) +
-                           ", \"recovery_5m_s\": " + JsonNumber(rec_5m ? *rec_5m : std::nan("")) + "}");
+                           ", \"recovery_5m_s\": " + JsonNumber(rec_5m ? *rec_5m : std::nan("")) +
+                           ", \"A2_recovery_5m_s\": " + JsonNumber(a2_rec_5m ? *a2_rec_5m : std::nan("")) + "}");
   }
   err << "sidechannel: kidnapping: " << splices << " splices, " << recovery_s.size() << " recovered\n";
 
@@ -624,7 +647,9 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
     << ", \"max_recovery_5m_s\": " << JsonNumber(recovery_5m_s.empty() ? std::nan("") : *std::max_element(recovery_5m_s.begin(), recovery_5m_s.end()))
     << ", \"recovered_5m\": " << recovery_5m_s.size()
     << ", \"judged_splices\": " << judged << ", \"judged_recovered_within_20s\": " << judged_within
-    << ", \"judged_recovered_5m_within_20s\": " << judged_within_5m << ",\n    \"per_splice\": [";
+    << ", \"judged_recovered_5m_within_20s\": " << judged_within_5m
+    << ", \"judged_A2_recovered_5m_within_20s\": " << judged_a2_within_5m
+    << ", \"judged_both_recovered_5m_within_20s\": " << judged_both_within_5m << ",\n    \"per_splice\": [";
   for (size_t i = 0; i < splice_lines.size(); ++i) j << (i ? ",\n      " : "\n      ") << splice_lines[i];
   j << "]},\n";
   j << "  \"wifi_outage\": {\"paths\": " << outages << ", \"covariance_grew\": " << outage_grew

@@ -64,7 +64,16 @@ TEST(EvalSidechannelTest, ReplaysRealTestPathsAndWritesTheReport) {
     EXPECT_LE(h1, h10) << m;  // hits at k are monotone in k
     EXPECT_LE(h10, 1.0);
   }
-  EXPECT_NE(j.find("\"kidnapping\""), std::string::npos);
+  const size_t kid = j.find("\"kidnapping\"");
+  ASSERT_NE(kid, std::string::npos);
+  // The A2 reference counts a subset of the judged splices, and "both" a subset of it and of
+  // EM-LOC's own 5 m recoveries.
+  const double judged = NumberAfter(j, "judged_splices", kid), em = NumberAfter(j, "judged_recovered_5m_within_20s", kid);
+  const double a2 = NumberAfter(j, "judged_A2_recovered_5m_within_20s", kid);
+  const double both = NumberAfter(j, "judged_both_recovered_5m_within_20s", kid);
+  EXPECT_GE(both, 0.0);
+  EXPECT_LE(both, std::min(a2, em));
+  EXPECT_LE(std::max(a2, em), judged);
   EXPECT_NE(j.find("\"wifi_outage\""), std::string::npos);
   EXPECT_TRUE(fs::file_size(plots / "error_cdf.png") > 1000);
   EXPECT_TRUE(fs::file_size(plots / "path.png") > 1000);
