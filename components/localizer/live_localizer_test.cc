@@ -116,14 +116,26 @@ struct Collected {
                             last_attempts = m.match_attempts;
                             last_successes = m.match_successes;
                           });
+    belief_reader.emplace(participant, runtime::RosTopicName(runtime::NodeBeliefTopic(prefix)), state,
+                          [this, device](const emloc_msg_dds__NodeBelief_& m, const dds_sample_info_t&) {
+                            if (device != m.device_id) return;
+                            std::lock_guard<std::mutex> lock(mutex);
+                            beliefs.push_back({m.n_eff, m.policy_n_eff, m.particle_count});
+                          });
   }
   std::mutex mutex;
   std::vector<PoseSample> poses;
   std::vector<std::pair<int64_t, int>> statuses;  // (poses received before it, status)
   uint32_t last_attempts = 0, last_successes = 0;
+  struct Belief {
+    float n_eff, policy_n_eff;
+    uint32_t particle_count;
+  };
+  std::vector<Belief> beliefs;
   // Last members: destroyed first, so no callback runs on a half-destroyed object.
   std::optional<runtime::Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>> pose_reader;
   std::optional<runtime::Reader<emloc_msg_dds__LocalizationStatus_>> status_reader;
+  std::optional<runtime::Reader<emloc_msg_dds__NodeBelief_>> belief_reader;
 };
 
 // Errors of the poses after `settle_s` of the walk against the interpolated ground truth.
@@ -198,6 +210,20 @@ TEST(LiveLocalizerTest, WearableReplayPdrLocalizerOverDds) {
               "median error %.2f m, max %.2f m\n",
               kTestWalk, got.poses.size(), errors.size(), median, *std::max_element(errors.begin(), errors.end()));
   EXPECT_LT(median, 8.0) << log;
+  // The beliefs carry both N_effs: the policy's (the update's, before its resampling) is below
+  // the current weights' one whenever that update resampled, which a real walk does.
+  ASSERT_GT(got.beliefs.size(), 10u) << log;
+  size_t policy_below = 0, policy_set = 0;
+  for (const auto& b : got.beliefs) {
+    EXPECT_GE(b.policy_n_eff, 0.0f);
+    EXPECT_LE(b.policy_n_eff, b.particle_count * 1.0001f);
+    policy_set += b.policy_n_eff > 0.0f;
+    policy_below += b.policy_n_eff < 0.5f * b.n_eff;
+  }
+  EXPECT_GT(policy_set, 0u) << log;
+  EXPECT_GT(policy_below, 0u) << log;
+  std::printf("beliefs: %zu, with a policy N_eff %zu, policy N_eff below half the current one %zu\n", got.beliefs.size(),
+              policy_set, policy_below);
   EXPECT_NE(log.find("phone/imu': linear_acceleration"), std::string::npos) << log;  // the NaN sample, dropped
   EXPECT_NE(log.find("published"), std::string::npos) << log;
 }

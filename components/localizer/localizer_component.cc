@@ -9,8 +9,10 @@
 //         <prefix>/<device>/image/compressed, camera_info   (camera: true)
 // Writes  <prefix>/<device>/pose            geometry_msgs/PoseWithCovarianceStamped (ROS 2 name
 //                                           rt/<prefix>/<device>/pose), frame "map"
-//         <prefix>/node_belief              emloc/NodeBelief
-//         <prefix>/localization_status      emloc/LocalizationStatus
+//         <prefix>/node_belief              emloc/NodeBelief (n_eff: current weights; policy_n_eff:
+//                                           the last update's, before its resampling, which the
+//                                           policy compares with tau_eff * particle_count)
+//         <prefix>/localization_status      emloc/LocalizationStatus (the same two N_effs)
 //         <prefix>/match_request            emloc/MatchRequest (camera: true)
 //
 // Parameters (one of map / floor):
@@ -544,6 +546,7 @@ class LocalizerComponent : public runtime::Component {
     msg.header.frame_id = frame.data();
     runtime::CopyBounded(options_.map_id, msg.map_id);
     msg.n_eff = static_cast<float>(e.n_eff);
+    msg.policy_n_eff = static_cast<float>(online_->filter().update_n_eff());
     msg.particle_count = static_cast<uint32_t>(online_->filter().particles().size());
     msg.nodes._buffer = nodes.data();
     msg.nodes._length = msg.nodes._maximum = static_cast<uint32_t>(nodes.size());
@@ -561,6 +564,7 @@ class LocalizerComponent : public runtime::Component {
     msg.header.frame_id = frame.data();
     msg.status = static_cast<uint8_t>(status);
     msg.n_eff = online_->started() ? static_cast<float>(online_->filter().NEff()) : 0.0f;
+    msg.policy_n_eff = online_->started() ? static_cast<float>(online_->filter().update_n_eff()) : 0.0f;
     msg.match_attempts = static_cast<uint32_t>(attempts_);
     msg.match_successes = static_cast<uint32_t>(successes_);
     msg.last_fix_stamp = runtime::ToRosTime(online_->last_fix_ns().value_or(0));

@@ -414,6 +414,15 @@ bool Validate(const emloc_msg_dds__NodeBelief_& sample, std::string* why) {
   if (!CheckKey(sample.device_id, "device_id", why)) return false;
   if (!CheckHeader(sample.header, "header", why)) return false;
   if (!CheckNonNegative(sample.n_eff, "n_eff", why)) return false;
+  if (!CheckNonNegative(sample.policy_n_eff, "policy_n_eff", why)) return false;
+  // 1 / sum(w^2) of normalised weights is at most the particle count (float rounding allowed).
+  const double most = sample.particle_count * (1.0 + 1e-4) + 1e-3;
+  if (sample.particle_count > 0 && sample.n_eff > most) {
+    return Fail(why, "n_eff", Num(sample.n_eff) + " > particle_count " + std::to_string(sample.particle_count));
+  }
+  if (sample.particle_count > 0 && sample.policy_n_eff > most) {
+    return Fail(why, "policy_n_eff", Num(sample.policy_n_eff) + " > particle_count " + std::to_string(sample.particle_count));
+  }
   if (!CheckSequence(sample.nodes, "nodes", why)) return false;
   double sum = 0.0;
   for (uint32_t i = 0; i < sample.nodes._length; ++i) {
@@ -462,6 +471,7 @@ bool Validate(const emloc_msg_dds__LocalizationStatus_& sample, std::string* why
     return Fail(why, "status", std::to_string(sample.status) + " unknown (0 lost, 1 coarse, 2 localized)");
   }
   if (!CheckNonNegative(sample.n_eff, "n_eff", why)) return false;
+  if (!CheckNonNegative(sample.policy_n_eff, "policy_n_eff", why)) return false;
   if (sample.match_successes > sample.match_attempts) {
     return Fail(why, "match_successes", std::to_string(sample.match_successes) +
                                             " > match_attempts " +

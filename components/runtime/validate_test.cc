@@ -273,6 +273,18 @@ TEST(ValidateTest, NodeBeliefProbabilities) {
   nodes[2].probability = 0.2f;
   belief.n_eff = -1.0f;
   EXPECT_EQ(Why(belief), "n_eff: negative (-1)");
+  // N_eff of normalised weights cannot exceed the particle count; the policy's N_eff must be a
+  // finite, non-negative count as well.
+  belief.n_eff = 120.0f;
+  belief.particle_count = 100;
+  EXPECT_EQ(Why(belief), "n_eff: 120 > particle_count 100");
+  belief.particle_count = 2000;
+  belief.policy_n_eff = std::nanf("");
+  EXPECT_EQ(Why(belief).rfind("policy_n_eff: ", 0), 0u) << Why(belief);
+  belief.policy_n_eff = 2500.0f;
+  EXPECT_EQ(Why(belief), "policy_n_eff: 2500 > particle_count 2000");
+  belief.policy_n_eff = 2000.0f;  // every weight equal
+  EXPECT_EQ(Why(belief), "");
 }
 
 TEST(ValidateTest, MatchRequestNeedsNodesAndImage) {
@@ -337,6 +349,9 @@ TEST(ValidateTest, LocalizationStatus) {
   status.status = emloc_msg_dds__kStatusLocalized;
   status.match_successes = 6;
   EXPECT_EQ(Why(status), "match_successes: 6 > match_attempts 5");
+  status.match_successes = 2;
+  status.policy_n_eff = -3.0f;
+  EXPECT_EQ(Why(status), "policy_n_eff: negative (-3)");
 }
 
 emloc_msg_dds__MapInfo_ GoodMapInfo() {
