@@ -14,6 +14,11 @@
 //    filter first reports "localised" on that path; converge_s: median time from the path's
 //    first scan to that moment (paths that never converge are counted in paths_never_converged).
 //  - uncovered_localised: share of uncovered scans (after convergence) reported "localised".
+//  - covariance_consistency: over covered scans after convergence, by the filter's status, the
+//    share whose ground truth lies inside the 2-sigma ellipse of the published position covariance
+//    (OnlineLocalizer::PositionCovariance: the mixture + sigma_floor_m^2, no fixes here), and of
+//    the mixture's alone (mixture_*); Mahalanobis^2 <= 4, which a calibrated Gaussian meets at
+//    1 - e^-2 = 0.865 ("calibrated").
 //  - proposal_hit.emloc.k: fraction of policy decisions (covered scans whose update N_eff, before
 //    resampling, exceeds tau_eff N: Localizer::ShouldPropose) where one of the k proposed nodes
 //    lies within 3 m of ground truth; A2 and A3 at the same instants (proposal_hit), and A2 / A3
@@ -153,6 +158,7 @@ struct ScanRecord {
   bool has_truth = false, covered = false;
   Eigen::Vector2d truth = Eigen::Vector2d::Zero();
   lc::LocalizerEstimate estimate;
+  Eigen::Matrix3d published_covariance = Eigen::Matrix3d::Zero();  // OnlineLocalizer::PositionCovariance
   double error_m = std::nan("");
   std::vector<lc::NodeBelief> proposal;  // empty: no decision (update N_eff <= tau_eff N)
   std::vector<uint32_t> a2, a3;
@@ -177,6 +183,7 @@ std::vector<ScanRecord> Replay(const lc::LocalizerMap& map, const lc::OnlineLoca
     r.has_truth = e.truth.has_value();
     r.covered = e.covered;
     r.estimate = filter.Estimate(kKs.back());
+    r.published_covariance = online.PositionCovariance(r.estimate, obs.stamp_ns);
     if (r.has_truth) {
       r.truth = *e.truth;
       r.error_m = (r.estimate.position_m - r.truth).norm();
@@ -322,6 +329,7 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   svm_options.gamma = kSvmGamma;
   bool use_magnetic = true;
   double max_scan_wait_s = lc::OnlineLocalizerOptions{}.max_scan_wait_s;
+  double coarse_sigma_floor_m = lc::OnlineLocalizerOptions{}.coarse_sigma_floor_m;
   for (const auto& [key, text] : overrides) {
     char* end = nullptr;
     const double x = std::strtod(text.c_str(), &end);
@@ -341,6 +349,7 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
     else if (key == "resample_fraction") options.resample_fraction = x;
     else if (key == "jitter_scale") options.jitter_scale = x;
     else if (key == "localised_sigma_m") options.localised_sigma_m = x;
+    else if (key == "coarse_sigma_floor_m") coarse_sigma_floor_m = x;
     else if (key == "svm_cell_m") svm_options.cell_size_m = x;
     else if (key == "svm_c") svm_options.c = x;
     else if (key == "svm_gamma") svm_options.gamma = x;
@@ -424,10 +433,13 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   online_options.wifi = graph_options.wifi;
   online_options.magnetic = graph_options.magnetic;
   online_options.use_magnetic = use_magnetic;
+  online_options.coarse_sigma_floor_m = coarse_sigma_floor_m;
   online_options.max_scan_wait_s = max_scan_wait_s;
   if (!online_options.Check(&error)) return UsageError(err, "--set: " + error);
   for (const auto& t : test_traces) prepared.push_back(Prepare(t, pdr, coverage, use_magnetic));
   std::vector<double> errors, converge_s, errors_a2;
+  // By LocalizerStatus (+ 10: the mixture's covariance without the floor).
+  std::map<int, size_t> consistency_scans, consistency_inside;
   size_t scans = 0, covered_scans = 0, never = 0, uncovered_after = 0, uncovered_localised = 0;
   std::map<std::string, std::vector<size_t>> hits;  // method -> per k
   size_t decisions = 0, all_covered = 0;
@@ -465,6 +477,18 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
       if (!converged_at) continue;
       if (r.covered) {
         errors.push_back(r.error_m);
+        // Consistency of the covariance: is the truth inside its 2-sigma ellipse? The published
+        // one (with the floor) and the particle mixture's.
+        const Eigen::Vector2d d = r.estimate.position_m - r.truth;
+        const int status = static_cast<int>(r.estimate.status);
+        for (int mixture = 0; mixture < 2; ++mixture) {
+          const Eigen::Matrix2d c = (mixture ? r.estimate.covariance : r.published_covariance).topLeftCorner<2, 2>();
+          const Eigen::LDLT<Eigen::Matrix2d> ldlt(c);
+          const double maha2 = ldlt.info() == Eigen::Success && ldlt.isPositive() ? d.dot(ldlt.solve(d)) : std::nan("");
+          if (!std::isfinite(maha2)) continue;
+          consistency_scans[status + 10 * mixture] += 1;
+          consistency_inside[status + 10 * mixture] += maha2 <= 4.0;
+        }
       } else {
         ++uncovered_after;
         uncovered_localised += r.estimate.status == lc::LocalizerStatus::kLocalised;
@@ -625,6 +649,19 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   j << "  \"paths_never_converged\": " << never << ",\n";
   j << "  \"uncovered_localised\": " << JsonNumber(uncovered_after ? double(uncovered_localised) / uncovered_after : 0.0) << ",\n";
   j << "  \"uncovered_scans_after_convergence\": " << uncovered_after << ",\n";
+  auto inside_share = [&](lc::LocalizerStatus st, int mixture) {
+    const int key = static_cast<int>(st) + 10 * mixture;
+    const size_t n = consistency_scans[key];
+    return n ? double(consistency_inside[key]) / double(n) : std::nan("");
+  };
+  j << "  \"covariance_consistency\": {\"sigma_floor_m\": " << JsonNumber(coarse_sigma_floor_m)
+    << ", \"localised\": " << JsonNumber(inside_share(lc::LocalizerStatus::kLocalised, 0))
+    << ", \"coarse\": " << JsonNumber(inside_share(lc::LocalizerStatus::kCoarse, 0))
+    << ", \"mixture_localised\": " << JsonNumber(inside_share(lc::LocalizerStatus::kLocalised, 1))
+    << ", \"mixture_coarse\": " << JsonNumber(inside_share(lc::LocalizerStatus::kCoarse, 1))
+    << ", \"scans_localised\": " << consistency_scans[static_cast<int>(lc::LocalizerStatus::kLocalised)]
+    << ", \"scans_coarse\": " << consistency_scans[static_cast<int>(lc::LocalizerStatus::kCoarse)]
+    << ", \"calibrated\": " << JsonNumber(1.0 - std::exp(-2.0)) << "},\n";
   j << "  \"decisions\": " << decisions << ",\n";
   j << "  \"decision_share\": " << JsonNumber(all_covered ? double(decisions) / double(all_covered) : 0.0) << ",\n";
   auto write_hits = [&](const char* key, const std::vector<std::pair<const char*, const char*>>& methods, size_t total) {

@@ -64,6 +64,17 @@ TEST(EvalSidechannelTest, ReplaysRealTestPathsAndWritesTheReport) {
     EXPECT_LE(h1, h10) << m;  // hits at k are monotone in k
     EXPECT_LE(h10, 1.0);
   }
+  const size_t cons = j.find("\"covariance_consistency\"");
+  ASSERT_NE(cons, std::string::npos);
+  for (const char* key : {"localised", "coarse", "mixture_localised", "mixture_coarse"}) {
+    const double share = NumberAfter(j, key, cons);
+    if (std::isnan(share)) continue;  // no scan with that status
+    EXPECT_GE(share, 0.0) << key;
+    EXPECT_LE(share, 1.0) << key;
+  }
+  // The floor only widens the ellipses.
+  const double loc = NumberAfter(j, "localised", cons), mix = NumberAfter(j, "mixture_localised", cons);
+  if (std::isfinite(loc) && std::isfinite(mix)) EXPECT_GE(loc, mix);
   const size_t kid = j.find("\"kidnapping\"");
   ASSERT_NE(kid, std::string::npos);
   // The A2 reference counts a subset of the judged splices, and "both" a subset of it and of

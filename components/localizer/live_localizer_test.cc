@@ -15,6 +15,7 @@
 #include <chrono>
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <mutex>
 #include <thread>
 
@@ -96,6 +97,7 @@ class Launch {
 struct PoseSample {
   int64_t stamp_ns;
   Eigen::Vector2d xy;
+  double var_x, var_y;  // published covariance diagonal
 };
 
 // The device's pose and status topics as this process receives them.
@@ -106,7 +108,8 @@ struct Collected {
                         [this](const geometry_msgs_msg_dds__PoseWithCovarianceStamped_& m, const dds_sample_info_t&) {
                           std::lock_guard<std::mutex> lock(mutex);
                           poses.push_back({runtime::FromRosTime(m.header.stamp),
-                                           Eigen::Vector2d(m.pose.pose.position.x, m.pose.pose.position.y)});
+                                           Eigen::Vector2d(m.pose.pose.position.x, m.pose.pose.position.y),
+                                           m.pose.covariance[0], m.pose.covariance[7]});
                         });
     status_reader.emplace(participant, runtime::RosTopicName(runtime::StatusTopic(prefix)), state,
                           [this, device](const emloc_msg_dds__LocalizationStatus_& m, const dds_sample_info_t&) {
@@ -210,6 +213,11 @@ TEST(LiveLocalizerTest, WearableReplayPdrLocalizerOverDds) {
               "median error %.2f m, max %.2f m\n",
               kTestWalk, got.poses.size(), errors.size(), median, *std::max_element(errors.begin(), errors.end()));
   EXPECT_LT(median, 8.0) << log;
+  // Without fixes every published pose carries the side channels' error floor (2.5 m, floor
+  // metres = map units here) on top of the particle spread.
+  double min_var = std::numeric_limits<double>::infinity();
+  for (const auto& p : got.poses) min_var = std::min({min_var, p.var_x, p.var_y});
+  EXPECT_GE(min_var, 2.5 * 2.5 - 1e-9);
   // The beliefs carry both N_effs: the policy's (the update's, before its resampling) is below
   // the current weights' one whenever that update resampled, which a real walk does.
   ASSERT_GT(got.beliefs.size(), 10u) << log;

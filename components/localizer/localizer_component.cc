@@ -26,6 +26,8 @@
 //   map_id                 MapInfo / MatchRequest map id (default: the file or folder name)
 //   num_particles, seed, tau_eff, temper, wifi_scale, magnetic_scale, use_magnetic   filter
 //   propose_k (10), min_inliers (8), match_timeout_s (2, wall clock), fix_valid_s (5, sensor time)
+//   coarse_sigma_floor_m (2.5)  added in quadrature to the published x / y sigma while no fix is
+//                          valid (OnlineLocalizerOptions)
 //   camera (false)         subscribe images and send match requests (paper Alg. 1)
 //   heading_change_sigma_rad (0.1)  step increments (StepEvent carries length and heading sigmas)
 //   odom_sigma_per_m (0.05), odom_yaw_sigma_per_m (0.02)  odometry increment noise when the
@@ -136,6 +138,7 @@ class LocalizerComponent : public runtime::Component {
     p.Get("min_inliers", &o.min_inliers);
     p.Get("match_timeout_s", &o.match_timeout_s);
     p.Get("fix_valid_s", &o.online.fix_valid_s);
+    p.Get("coarse_sigma_floor_m", &o.online.coarse_sigma_floor_m);
     p.Get("camera", &o.camera);
     p.Get("heading_change_sigma_rad", &o.heading_change_sigma_rad);
     p.Get("odom_sigma_per_m", &o.odom_sigma_per_m);
@@ -515,7 +518,8 @@ class LocalizerComponent : public runtime::Component {
       rotation = Eigen::Quaterniond(world_from_floor * Eigen::AngleAxisd(e.yaw_rad, Eigen::Vector3d::UnitZ()).toRotationMatrix());
       const double s2 = 1.0 / (frame_.metres_per_unit * frame_.metres_per_unit);
       Eigen::Matrix3d pos_floor = Eigen::Matrix3d::Zero();
-      pos_floor.topLeftCorner<2, 2>() = e.covariance.topLeftCorner<2, 2>() * s2;
+      // The mixture's spread plus the side channels' error floor (OnlineLocalizer::PositionCovariance).
+      pos_floor.topLeftCorner<2, 2>() = online_->PositionCovariance(e, stamp_ns).topLeftCorner<2, 2>() * s2;
       pos_floor(2, 2) = kUnknownVariance;
       cov.topLeftCorner<3, 3>() = world_from_floor * pos_floor * world_from_floor.transpose();
       Eigen::Matrix3d rot_floor = Eigen::Vector3d(kUnknownVariance, kUnknownVariance, e.covariance(2, 2)).asDiagonal();

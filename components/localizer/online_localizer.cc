@@ -24,6 +24,9 @@ bool OnlineLocalizerOptions::Check(std::string* error) const {
   if (!magnetic.Check(&sub)) return Refuse(error, "magnetic: " + sub);
   if (!(std::isfinite(max_scan_wait_s) && max_scan_wait_s >= 0.0)) return Refuse(error, "max_scan_wait_s must be >= 0");
   if (!(std::isfinite(fix_valid_s) && fix_valid_s >= 0.0)) return Refuse(error, "fix_valid_s must be >= 0");
+  if (!(std::isfinite(coarse_sigma_floor_m) && coarse_sigma_floor_m >= 0.0)) {
+    return Refuse(error, "coarse_sigma_floor_m must be >= 0");
+  }
   if (max_scan_readings < 1) return Refuse(error, "max_scan_readings must be >= 1");
   if (max_pending < 1) return Refuse(error, "max_pending must be >= 1");
   if (error) error->clear();
@@ -179,8 +182,22 @@ std::vector<NodeBelief> OnlineLocalizer::Propose(size_t k) const {
   return Estimate(k).top_nodes;
 }
 
+bool OnlineLocalizer::FixValid(int64_t now_ns) const {
+  return last_fix_ns_ && double(now_ns - *last_fix_ns_) <= options_.fix_valid_s * kNsPerS;
+}
+
+Eigen::Matrix3d OnlineLocalizer::PositionCovariance(const LocalizerEstimate& estimate, int64_t now_ns) const {
+  Eigen::Matrix3d c = estimate.covariance;
+  if (!FixValid(now_ns)) {
+    const double floor2 = options_.coarse_sigma_floor_m * options_.coarse_sigma_floor_m;
+    c(0, 0) += floor2;
+    c(1, 1) += floor2;
+  }
+  return c;
+}
+
 DeviceStatus OnlineLocalizer::Status(int64_t now_ns) const {
-  if (last_fix_ns_ && double(now_ns - *last_fix_ns_) <= options_.fix_valid_s * kNsPerS) return DeviceStatus::kLocalized;
+  if (FixValid(now_ns)) return DeviceStatus::kLocalized;
   if (!started_) return DeviceStatus::kLost;
   if (Estimate(1).status == LocalizerStatus::kLost) return DeviceStatus::kLost;
   return DeviceStatus::kCoarse;

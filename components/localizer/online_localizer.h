@@ -65,6 +65,11 @@ struct OnlineLocalizerOptions {
   double max_scan_wait_s = 3.0;                     // longest wait of a scan for the motion to pass it
   size_t max_scan_readings = 1024;                  // larger scans are rejected (emloc.idl bound)
   double fix_valid_s = 5.0;                         // status stays localized this long after a fix
+  // Added in quadrature to x and y of PositionCovariance() while no fix is valid: the error of the
+  // fingerprints that the particle mixture does not see (it treats successive scans as independent
+  // and shrinks below the error). 2.5 m by emloc_eval sidechannel's covariance_consistency on ILC
+  // site1/F3 and site2/F1 (components/localizer/README.md, "Published covariance"); 0: the mixture.
+  double coarse_sigma_floor_m = 2.5;
   size_t max_pending = 4096;                        // queued inputs beyond this are applied at once
   bool Check(std::string* error) const;
 };
@@ -117,6 +122,9 @@ class OnlineLocalizer {
   // Policy (Alg. 1): empty before the start or when N_eff is too low.
   std::vector<NodeBelief> Propose(size_t k) const;
   DeviceStatus Status(int64_t now_ns) const;
+  // The covariance to publish with `estimate` at now_ns: the mixture's, plus
+  // coarse_sigma_floor_m^2 on x and y unless a fix is valid then (status localized).
+  Eigen::Matrix3d PositionCovariance(const LocalizerEstimate& estimate, int64_t now_ns) const;
   std::optional<int64_t> last_fix_ns() const { return last_fix_ns_; }
   // Stamp of the newest input applied to the filter (0 before any).
   int64_t applied_stamp_ns() const { return applied_stamp_ns_; }
@@ -132,6 +140,7 @@ class OnlineLocalizer {
   };
   bool Accept(int64_t stamp_ns, std::string* why);
   void Enqueue(Pending p);
+  bool FixValid(int64_t now_ns) const;  // a fix at most fix_valid_s old
   void Release(bool flush);
   void Apply(const Pending& p);
   double WalkedAt(int64_t stamp_ns) const;  // walked distance, interpolated between increments

@@ -275,10 +275,22 @@ TEST_F(OnlineLocalizerTest, StatusFollowsFixesAndTheirValidity) {
   PlanarFix fix;
   fix.node_from_device.position_m = Eigen::Vector2d(0.3, 0.0);
   fix.covariance = Eigen::Vector3d(0.01, 0.01, 0.001).asDiagonal();
+  // Without a valid fix the published covariance is the mixture's plus the floor on x and y.
+  const LocalizerEstimate coarse = online.Estimate(1);
+  const double floor2 = options_.coarse_sigma_floor_m * options_.coarse_sigma_floor_m;
+  ASSERT_GT(floor2, 0.0);
+  Eigen::Matrix3d expected = coarse.covariance;
+  expected(0, 0) += floor2;
+  expected(1, 1) += floor2;
+  EXPECT_TRUE(online.PositionCovariance(coarse, kT0).isApprox(expected)) << online.PositionCovariance(coarse, kT0);
   ASSERT_TRUE(online.AddFix(kT0 + kS, node, fix, &why)) << why;
   EXPECT_EQ(online.Status(kT0 + kS), DeviceStatus::kLocalized);
   EXPECT_EQ(online.Status(kT0 + 2 * kS), DeviceStatus::kLocalized);
   EXPECT_EQ(online.Status(kT0 + 4 * kS), DeviceStatus::kCoarse);
+  // While the fix is valid, the mixture's covariance alone; after it, the floor again.
+  const LocalizerEstimate fixed = online.Estimate(1);
+  EXPECT_EQ(online.PositionCovariance(fixed, kT0 + 2 * kS), fixed.covariance);
+  EXPECT_NEAR(online.PositionCovariance(fixed, kT0 + 4 * kS)(1, 1), fixed.covariance(1, 1) + floor2, 1e-12);
   EXPECT_EQ(online.stats().fixes_applied, 1u);
   // The fix pulled the particles of that node to it.
   double near = 0.0;
@@ -367,6 +379,10 @@ TEST(OnlineLocalizerOptionsTest, CheckNamesTheBadField) {
   o.max_scan_wait_s = -1;
   EXPECT_FALSE(o.Check(&error));
   EXPECT_NE(error.find("max_scan_wait_s"), std::string::npos);
+  o = {};
+  o.coarse_sigma_floor_m = -1.0;
+  EXPECT_FALSE(o.Check(&error));
+  EXPECT_NE(error.find("coarse_sigma_floor_m"), std::string::npos);
   o = {};
   o.filter.temper = 2.0;
   EXPECT_FALSE(o.Check(&error));
