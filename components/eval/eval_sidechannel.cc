@@ -104,7 +104,8 @@ constexpr const char* kUsage =
     "    init_yaw_sigma_rad, tau_eff, proposal_separation_m, collapse_gap, inject_fraction,\n"
     "    recovery_smoothing, inject_top_nodes, resample_fraction,\n"
     "    jitter_scale, localised_sigma_m, svm_cell_m, svm_c, svm_gamma, no_magnetic (0/1),\n"
-    "    max_scan_wait_s (online loop: longest wait of a scan for the walk to pass it)\n";
+    "    max_scan_wait_s (online loop: longest wait of a scan for the walk to pass it),\n"
+    "    coarse_sigma_floor_m (published covariance floor without a fix)\n";
 
 int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "sidechannel", what); }
 
@@ -438,8 +439,8 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   if (!online_options.Check(&error)) return UsageError(err, "--set: " + error);
   for (const auto& t : test_traces) prepared.push_back(Prepare(t, pdr, coverage, use_magnetic));
   std::vector<double> errors, converge_s, errors_a2;
-  // By LocalizerStatus (+ 10: the mixture's covariance without the floor).
-  std::map<int, size_t> consistency_scans, consistency_inside;
+  // By (LocalizerStatus, the mixture's covariance without the floor?).
+  std::map<std::pair<lc::LocalizerStatus, bool>, size_t> consistency_scans, consistency_inside;
   size_t scans = 0, covered_scans = 0, never = 0, uncovered_after = 0, uncovered_localised = 0;
   std::map<std::string, std::vector<size_t>> hits;  // method -> per k
   size_t decisions = 0, all_covered = 0;
@@ -480,14 +481,13 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
         // Consistency of the covariance: is the truth inside its 2-sigma ellipse? The published
         // one (with the floor) and the particle mixture's.
         const Eigen::Vector2d d = r.estimate.position_m - r.truth;
-        const int status = static_cast<int>(r.estimate.status);
-        for (int mixture = 0; mixture < 2; ++mixture) {
+        for (const bool mixture : {false, true}) {
           const Eigen::Matrix2d c = (mixture ? r.estimate.covariance : r.published_covariance).topLeftCorner<2, 2>();
           const Eigen::LDLT<Eigen::Matrix2d> ldlt(c);
           const double maha2 = ldlt.info() == Eigen::Success && ldlt.isPositive() ? d.dot(ldlt.solve(d)) : std::nan("");
           if (!std::isfinite(maha2)) continue;
-          consistency_scans[status + 10 * mixture] += 1;
-          consistency_inside[status + 10 * mixture] += maha2 <= 4.0;
+          consistency_scans[{r.estimate.status, mixture}] += 1;
+          consistency_inside[{r.estimate.status, mixture}] += maha2 <= 4.0;
         }
       } else {
         ++uncovered_after;
@@ -649,18 +649,17 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
   j << "  \"paths_never_converged\": " << never << ",\n";
   j << "  \"uncovered_localised\": " << JsonNumber(uncovered_after ? double(uncovered_localised) / uncovered_after : 0.0) << ",\n";
   j << "  \"uncovered_scans_after_convergence\": " << uncovered_after << ",\n";
-  auto inside_share = [&](lc::LocalizerStatus st, int mixture) {
-    const int key = static_cast<int>(st) + 10 * mixture;
-    const size_t n = consistency_scans[key];
-    return n ? double(consistency_inside[key]) / double(n) : std::nan("");
+  auto inside_share = [&](lc::LocalizerStatus st, bool mixture) {
+    const size_t n = consistency_scans[{st, mixture}];
+    return n ? double(consistency_inside[{st, mixture}]) / double(n) : std::nan("");
   };
   j << "  \"covariance_consistency\": {\"sigma_floor_m\": " << JsonNumber(coarse_sigma_floor_m)
-    << ", \"localised\": " << JsonNumber(inside_share(lc::LocalizerStatus::kLocalised, 0))
-    << ", \"coarse\": " << JsonNumber(inside_share(lc::LocalizerStatus::kCoarse, 0))
-    << ", \"mixture_localised\": " << JsonNumber(inside_share(lc::LocalizerStatus::kLocalised, 1))
-    << ", \"mixture_coarse\": " << JsonNumber(inside_share(lc::LocalizerStatus::kCoarse, 1))
-    << ", \"scans_localised\": " << consistency_scans[static_cast<int>(lc::LocalizerStatus::kLocalised)]
-    << ", \"scans_coarse\": " << consistency_scans[static_cast<int>(lc::LocalizerStatus::kCoarse)]
+    << ", \"localised\": " << JsonNumber(inside_share(lc::LocalizerStatus::kLocalised, false))
+    << ", \"coarse\": " << JsonNumber(inside_share(lc::LocalizerStatus::kCoarse, false))
+    << ", \"mixture_localised\": " << JsonNumber(inside_share(lc::LocalizerStatus::kLocalised, true))
+    << ", \"mixture_coarse\": " << JsonNumber(inside_share(lc::LocalizerStatus::kCoarse, true))
+    << ", \"scans_localised\": " << consistency_scans[{lc::LocalizerStatus::kLocalised, false}]
+    << ", \"scans_coarse\": " << consistency_scans[{lc::LocalizerStatus::kCoarse, false}]
     << ", \"calibrated\": " << JsonNumber(1.0 - std::exp(-2.0)) << "},\n";
   j << "  \"decisions\": " << decisions << ",\n";
   j << "  \"decision_share\": " << JsonNumber(all_covered ? double(decisions) / double(all_covered) : 0.0) << ",\n";
