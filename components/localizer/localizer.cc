@@ -334,6 +334,22 @@ void Localizer::HandOver(Particle* p) {
   }
 }
 
+void MoveState(const Eigen::Vector3d& increment, const Eigen::Matrix3d& q, Eigen::Vector3d* mean,
+               Eigen::Matrix3d* covariance) {
+  // F = dx'/dx, G = dx'/d(increment).
+  const double dx = increment.x(), dy = increment.y();
+  const double c = std::cos(mean->z()), s = std::sin(mean->z());
+  mean->x() += c * dx - s * dy;
+  mean->y() += s * dx + c * dy;
+  mean->z() = odometry::WrapAngleRad(mean->z() + increment.z());
+  Eigen::Matrix3d f = Eigen::Matrix3d::Identity();
+  f(0, 2) = -s * dx - c * dy;
+  f(1, 2) = c * dx - s * dy;
+  Eigen::Matrix3d g = Eigen::Matrix3d::Identity();
+  g.topLeftCorner<2, 2>() << c, -s, s, c;
+  *covariance = Symmetrise(f * *covariance * f.transpose() + g * q * g.transpose());
+}
+
 void Localizer::Predict(const odometry::MotionIncrement& increment) {
   ++revision_;
   if (!increment.delta_position_m.allFinite() || !std::isfinite(increment.delta_heading_rad) ||
@@ -348,18 +364,9 @@ void Localizer::Predict(const odometry::MotionIncrement& increment) {
   Eigen::Matrix3d q = Symmetrise(increment.covariance);
   q(2, 2) += options_.min_yaw_process_sigma_rad * options_.min_yaw_process_sigma_rad;
   const double attach_var = options_.attach_sigma_m * options_.attach_sigma_m;
+  const Eigen::Vector3d delta(dx, dy, increment.delta_heading_rad);
   for (Particle& p : particles_) {
-    // x' = x + R(yaw) d, yaw' = yaw + dyaw. F = dx'/dx, G = dx'/d(increment).
-    const double c = std::cos(p.mean.z()), s = std::sin(p.mean.z());
-    p.mean.x() += c * dx - s * dy;
-    p.mean.y() += s * dx + c * dy;
-    p.mean.z() = odometry::WrapAngleRad(p.mean.z() + increment.delta_heading_rad);
-    Eigen::Matrix3d f = Eigen::Matrix3d::Identity();
-    f(0, 2) = -s * dx - c * dy;
-    f(1, 2) = c * dx - s * dy;
-    Eigen::Matrix3d g = Eigen::Matrix3d::Identity();
-    g.topLeftCorner<2, 2>() << c, -s, s, c;
-    p.covariance = Symmetrise(f * p.covariance * f.transpose() + g * q * g.transpose());
+    MoveState(delta, q, &p.mean, &p.covariance);
     HandOver(&p);
     // Map constraint: the paper's e^(-d) re-weighting by the distance to the node.
     const double d = p.mean.head<2>().norm();

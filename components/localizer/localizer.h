@@ -151,6 +151,14 @@ struct LocalizerOptions {
   bool Check(std::string* error) const;
 };
 
+// The motion model on one planar state (dx, dy, yaw): x' = x + R(yaw) d, yaw' = yaw + dyaw,
+// with d = (increment.x, increment.y), dyaw = increment.z in the state's body frame; the
+// covariance goes through the Jacobians plus `q` (the increment's covariance, same order).
+// Localizer::Predict moves every particle's EKF with it; OnlineLocalizer::AddFix carries a
+// delayed fix over the motion applied since its image.
+void MoveState(const Eigen::Vector3d& increment, const Eigen::Matrix3d& q, Eigen::Vector3d* mean,
+               Eigen::Matrix3d* covariance);
+
 struct Particle {
   uint32_t node = 0;
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();  // (dx, dy, yaw) relative to the node, map axes

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <stdexcept>
 
 namespace emloc::localizer {
@@ -24,6 +25,7 @@ bool OnlineLocalizerOptions::Check(std::string* error) const {
   if (!magnetic.Check(&sub)) return Refuse(error, "magnetic: " + sub);
   if (!(std::isfinite(max_scan_wait_s) && max_scan_wait_s >= 0.0)) return Refuse(error, "max_scan_wait_s must be >= 0");
   if (!(std::isfinite(fix_valid_s) && fix_valid_s >= 0.0)) return Refuse(error, "fix_valid_s must be >= 0");
+  if (!(std::isfinite(max_fix_delay_s) && max_fix_delay_s >= 0.0)) return Refuse(error, "max_fix_delay_s must be >= 0");
   if (!(std::isfinite(coarse_sigma_floor_m) && coarse_sigma_floor_m >= 0.0)) {
     return Refuse(error, "coarse_sigma_floor_m must be >= 0");
   }
@@ -148,18 +150,63 @@ bool OnlineLocalizer::AddFix(int64_t stamp_ns, uint32_t node, const PlanarFix& f
     ++stats_.rejected;
     return Refuse(why, "fix before the filter started");
   }
-  bool applied = false;
+  if (double(applied_stamp_ns_ - stamp_ns) > options_.max_fix_delay_s * kNsPerS) {
+    ++stats_.rejected;
+    char text[160];
+    std::snprintf(text, sizeof(text), "fix %.1f s older than the newest applied input (max_fix_delay_s %.1f)",
+                  double(applied_stamp_ns_ - stamp_ns) / kNsPerS, options_.max_fix_delay_s);
+    return Refuse(why, text);
+  }
+  // Carry the fix (node frame = map axes) over the motion applied after its image.
+  Eigen::Vector3d state(fix.node_from_device.position_m.x(), fix.node_from_device.position_m.y(),
+                        fix.node_from_device.yaw_rad);
+  Eigen::Matrix3d covariance = 0.5 * (fix.covariance + fix.covariance.transpose());
+  const double yaw_drift2 = options_.filter.min_yaw_process_sigma_rad * options_.filter.min_yaw_process_sigma_rad;
+  size_t carried = 0;
+  for (const odometry::MotionIncrement& inc : applied_motion_) {
+    if (inc.stamp_ns <= stamp_ns) continue;
+    double share = 1.0;
+    if (inc.prev_stamp_ns > 0 && inc.prev_stamp_ns < stamp_ns && inc.stamp_ns > inc.prev_stamp_ns) {
+      share = double(inc.stamp_ns - stamp_ns) / double(inc.stamp_ns - inc.prev_stamp_ns);
+    }
+    Eigen::Matrix3d q = share * 0.5 * (inc.covariance + inc.covariance.transpose());
+    q(2, 2) += share * yaw_drift2;
+    MoveState(share * Eigen::Vector3d(inc.delta_position_m.x(), inc.delta_position_m.y(), inc.delta_heading_rad), q,
+              &state, &covariance);
+    ++carried;
+  }
+  // The first with particles, nearest first, among the node nearest the carried pose, the given
+  // node and their neighbours, takes the fix.
+  const Eigen::Vector2d at = map_.Position(node) + state.head<2>();
+  std::vector<std::pair<double, uint32_t>> candidates;
+  for (const uint32_t around : {map_.NearestNode(at), node}) {
+    candidates.emplace_back((map_.Position(around) - at).norm(), around);
+    for (uint32_t n : map_.Neighbours(around)) candidates.emplace_back((map_.Position(n) - at).norm(), n);
+  }
+  std::sort(candidates.begin(), candidates.end());
+  candidates.erase(std::unique(candidates.begin(), candidates.end()), candidates.end());
+  std::optional<uint32_t> applied;
   try {
-    applied = filter_.ApplyFix(node, fix.node_from_device, fix.covariance);
+    for (const auto& [distance, n] : candidates) {
+      odometry::Pose2 pose;
+      pose.position_m = at - map_.Position(n);
+      pose.yaw_rad = state.z();
+      if (filter_.ApplyFix(n, pose, covariance)) {
+        applied = n;
+        break;
+      }
+    }
   } catch (const std::invalid_argument& e) {
     ++stats_.rejected;
     return Refuse(why, std::string("fix refused by the filter: ") + e.what());
   }
   if (!applied) {
     ++stats_.fixes_without_particles;
-    return Refuse(why, "no particle at node " + std::to_string(node));
+    return Refuse(why, "no particle at node " + std::to_string(node) + " or its neighbours");
   }
   ++stats_.fixes_applied;
+  stats_.fix_motions_carried = carried;
+  stats_.last_fix_node = *applied;
   last_fix_ns_ = std::max(last_fix_ns_.value_or(stamp_ns), stamp_ns);
   return true;
 }
@@ -264,7 +311,14 @@ void OnlineLocalizer::Apply(const Pending& p) {
   applied_stamp_ns_ = std::max(applied_stamp_ns_, p.stamp_ns);
   if (!p.is_scan) {
     if (p.increment.heading_map_rad) heading_rad_ = p.increment.heading_map_rad;
-    if (started_) filter_.Predict(p.increment);
+    if (started_) {
+      filter_.Predict(p.increment);
+      applied_motion_.push_back(p.increment);
+      const int64_t keep_ns = static_cast<int64_t>(options_.max_fix_delay_s * kNsPerS);
+      while (!applied_motion_.empty() && applied_motion_.front().stamp_ns < applied_stamp_ns_ - keep_ns) {
+        applied_motion_.pop_front();
+      }
+    }
     return;
   }
   SideChannelObservation obs;

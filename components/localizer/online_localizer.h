@@ -70,6 +70,7 @@ struct OnlineLocalizerOptions {
   // and shrinks below the error). 2.5 m by emloc_eval sidechannel's covariance_consistency on ILC
   // site1/F3 and site2/F1 (components/localizer/README.md, "Published covariance"); 0: the mixture.
   double coarse_sigma_floor_m = 2.5;
+  double max_fix_delay_s = 10.0;                    // older fixes are refused (the motion history kept)
   size_t max_pending = 4096;                        // queued inputs beyond this are applied at once
   bool Check(std::string* error) const;
 };
@@ -82,6 +83,8 @@ struct OnlineStats {
   size_t rejected = 0;                          // inputs refused (see the Add* comments)
   size_t observations = 0;                      // side-channel updates applied (incl. the init)
   size_t fixes_applied = 0, fixes_without_particles = 0;
+  size_t fix_motions_carried = 0;  // increments the last applied fix was carried over
+  uint32_t last_fix_node = 0;      // the node the last applied fix updated
 };
 
 class OnlineLocalizer {
@@ -102,8 +105,12 @@ class OnlineLocalizer {
   bool AddScanWithoutWifi(int64_t stamp_ns, std::string* why);
   bool AddMagnetic(const sensing::MagneticSample& sample, std::string* why);
   // A matched 6-DoF pose (FixInNodeFrame) at filter node `node`, stamped when the image was taken.
-  // Applied at once to the filter's current state. False when refused (bad node, before the
-  // start) or when no particle sits at the node (then the fix still counts in stats).
+  // The filter has moved on while the matcher worked: the fix is first carried over the motion
+  // applied since stamp_ns (the part of an increment after it, pro rata; MoveState, the filter's
+  // motion model, so the covariance grows as the particles' does), then applied to the particles
+  // of the node nearest the carried pose among `node` and its neighbours that has particles.
+  // False when refused (bad node, before the start, more than max_fix_delay_s older than the
+  // newest applied input) or when no particle sits at those nodes (counted in stats).
   bool AddFix(int64_t stamp_ns, uint32_t node, const PlanarFix& fix, std::string* why);
   // Applies every pending input with what is known now (end of a replay).
   void Flush();
@@ -141,6 +148,7 @@ class OnlineLocalizer {
   bool Accept(int64_t stamp_ns, std::string* why);
   void Enqueue(Pending p);
   bool FixValid(int64_t now_ns) const;  // a fix at most fix_valid_s old
+  std::deque<odometry::MotionIncrement> applied_motion_;  // the last max_fix_delay_s applied (AddFix)
   void Release(bool flush);
   void Apply(const Pending& p);
   double WalkedAt(int64_t stamp_ns) const;  // walked distance, interpolated between increments

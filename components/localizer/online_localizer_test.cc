@@ -2,6 +2,7 @@
 // (core/synthetic_map.h: a corridor walk with WiFi / magnetic fingerprints, world z up, metres).
 #include "components/localizer/online_localizer.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -306,6 +307,58 @@ TEST_F(OnlineLocalizerTest, StatusFollowsFixesAndTheirValidity) {
   }
 }
 
+// The matcher answers late: the fix of an image taken at node 10 arrives after two more 1 m steps
+// along the chain. It must land where the device is now (node 12), not where the image was.
+TEST_F(OnlineLocalizerTest, DelayedFixIsCarriedOverTheMotionSinceItsImage) {
+  options_.use_magnetic = false;
+  const Eigen::Vector2d along = (lm_.Position(11) - lm_.Position(10)).normalized();
+  const double heading = std::atan2(along.y(), along.x());
+  ASSERT_NEAR((lm_.Position(12) - lm_.Position(10)).norm(), 2.0, 0.2);
+  auto run = [&](int64_t image_stamp_ns, OnlineLocalizer* online) {
+    std::string why;
+    EXPECT_TRUE(online->AddWifiScan(ScanAt(map_, map_.nodes[10].node_id, kT0), &why)) << why;
+    EXPECT_TRUE(online->started());
+    EXPECT_TRUE(online->AddMotion(Step(kT0 + kS, 1.0, heading), &why)) << why;
+    EXPECT_TRUE(online->AddMotion(Step(kT0 + 3 * kS / 2, 1.0, heading), &why)) << why;
+    PlanarFix fix;  // the device exactly at node 10 when the image was taken (kT0 + kS / 2)
+    fix.node_from_device.position_m = Eigen::Vector2d::Zero();
+    fix.node_from_device.yaw_rad = heading;
+    fix.covariance = Eigen::Vector3d(0.01, 0.01, 0.001).asDiagonal();
+    return online->AddFix(image_stamp_ns, 10, fix, &why);
+  };
+  OnlineLocalizer online(lm_, options_);
+  ASSERT_TRUE(run(kT0 + kS / 2, &online));
+  // Step(t) spans [t - 0.5 s, t]: both steps come after the image.
+  EXPECT_EQ(online.stats().fix_motions_carried, 2u);
+  const uint32_t node = online.stats().last_fix_node;
+  const Eigen::Vector2d now = lm_.Position(10) + 2.0 * along;
+  EXPECT_LT((lm_.Position(node) - now).norm(), 0.7) << node;
+  // The fixed particles take the fix's sharp likelihood: the heaviest particle is one of them.
+  auto heaviest = [&](const OnlineLocalizer& o) {
+    const auto& ps = o.filter().particles();
+    const auto it = std::max_element(ps.begin(), ps.end(), [](const Particle& a, const Particle& b) { return a.weight < b.weight; });
+    return Eigen::Vector2d(lm_.Position(it->node) + it->mean.head<2>());
+  };
+  EXPECT_LT((heaviest(online) - now).norm(), 0.3) << heaviest(online).transpose();
+  // An image taken in the middle of the second step: that step is carried pro rata (half).
+  OnlineLocalizer half(lm_, options_);
+  ASSERT_TRUE(run(kT0 + 5 * kS / 4, &half));
+  EXPECT_EQ(half.stats().fix_motions_carried, 1u);
+  EXPECT_LT((heaviest(half) - (lm_.Position(10) + 0.5 * along)).norm(), 0.3) << heaviest(half).transpose();
+  // A fix at the newest input's stamp is carried over nothing.
+  OnlineLocalizer fresh(lm_, options_);
+  ASSERT_TRUE(run(kT0 + 3 * kS / 2, &fresh));
+  EXPECT_EQ(fresh.stats().fix_motions_carried, 0u);
+  EXPECT_LT((heaviest(fresh) - lm_.Position(10)).norm(), 0.3) << heaviest(fresh).transpose();
+  // A fix older than max_fix_delay_s is refused, not applied to a state it no longer describes.
+  std::string why;
+  ASSERT_TRUE(online.AddMotion(Step(kT0 + 30 * kS, 1.0, heading), &why)) << why;
+  PlanarFix stale;
+  stale.covariance = Eigen::Matrix3d::Identity() * 0.01;
+  EXPECT_FALSE(online.AddFix(kT0 + kS, 10, stale, &why));
+  EXPECT_NE(why.find("older than the newest applied input"), std::string::npos) << why;
+}
+
 TEST_F(OnlineLocalizerTest, WalkAlongTheCorridorIsTracked) {
   // Steps of 1 m along the node chain with a scan of the node reached every second step.
   options_.use_magnetic = false;
@@ -379,6 +432,10 @@ TEST(OnlineLocalizerOptionsTest, CheckNamesTheBadField) {
   o.max_scan_wait_s = -1;
   EXPECT_FALSE(o.Check(&error));
   EXPECT_NE(error.find("max_scan_wait_s"), std::string::npos);
+  o = {};
+  o.max_fix_delay_s = kNan;
+  EXPECT_FALSE(o.Check(&error));
+  EXPECT_NE(error.find("max_fix_delay_s"), std::string::npos);
   o = {};
   o.coarse_sigma_floor_m = -1.0;
   EXPECT_FALSE(o.Check(&error));
