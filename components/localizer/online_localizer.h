@@ -108,7 +108,8 @@ class OnlineLocalizer {
   // The filter has moved on while the matcher worked: the fix is first carried over the motion
   // applied since stamp_ns (the part of an increment after it, pro rata; MoveState, the filter's
   // motion model, so the covariance grows as the particles' does), then applied to the particles
-  // of the node nearest the carried pose among `node` and its neighbours that has particles.
+  // of the node nearest the carried pose that has particles, among the map's nearest node to
+  // that pose, `node`, and their neighbours.
   // False when refused (bad node, before the start, more than max_fix_delay_s older than the
   // newest applied input) or when no particle sits at those nodes (counted in stats).
   bool AddFix(int64_t stamp_ns, uint32_t node, const PlanarFix& fix, std::string* why);
@@ -148,7 +149,6 @@ class OnlineLocalizer {
   bool Accept(int64_t stamp_ns, std::string* why);
   void Enqueue(Pending p);
   bool FixValid(int64_t now_ns) const;  // a fix at most fix_valid_s old
-  std::deque<odometry::MotionIncrement> applied_motion_;  // the last max_fix_delay_s applied (AddFix)
   void Release(bool flush);
   void Apply(const Pending& p);
   double WalkedAt(int64_t stamp_ns) const;  // walked distance, interpolated between increments
@@ -168,6 +168,7 @@ class OnlineLocalizer {
   sidechannel::MagneticTrack track_;                 // placed samples (axis = walked distance)
   std::vector<std::pair<int64_t, float>> unplaced_;  // |B| samples newer than the newest increment
   std::optional<int64_t> last_fix_ns_;
+  std::deque<odometry::MotionIncrement> applied_motion_;  // the last max_fix_delay_s applied (AddFix)
   // Estimate cache (Estimate()): valid for cache_revision_ and up to cache_.top_nodes' size or
   // cache_top_k_ picks, whichever the computation asked for.
   mutable std::optional<uint64_t> cache_revision_;
