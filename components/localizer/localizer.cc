@@ -350,6 +350,12 @@ void MoveState(const Eigen::Vector3d& increment, const Eigen::Matrix3d& q, Eigen
   *covariance = Symmetrise(f * *covariance * f.transpose() + g * q * g.transpose());
 }
 
+Eigen::Matrix3d MotionNoise(const odometry::MotionIncrement& increment, double min_yaw_process_sigma_rad) {
+  Eigen::Matrix3d q = Symmetrise(increment.covariance);
+  q(2, 2) += min_yaw_process_sigma_rad * min_yaw_process_sigma_rad;
+  return q;
+}
+
 void Localizer::Predict(const odometry::MotionIncrement& increment) {
   ++revision_;
   if (!increment.delta_position_m.allFinite() || !std::isfinite(increment.delta_heading_rad) ||
@@ -361,8 +367,7 @@ void Localizer::Predict(const odometry::MotionIncrement& increment) {
   }
   ++stats_.predictions;
   const double dx = increment.delta_position_m.x(), dy = increment.delta_position_m.y();
-  Eigen::Matrix3d q = Symmetrise(increment.covariance);
-  q(2, 2) += options_.min_yaw_process_sigma_rad * options_.min_yaw_process_sigma_rad;
+  const Eigen::Matrix3d q = MotionNoise(increment, options_.min_yaw_process_sigma_rad);
   const double attach_var = options_.attach_sigma_m * options_.attach_sigma_m;
   const Eigen::Vector3d delta(dx, dy, increment.delta_heading_rad);
   for (Particle& p : particles_) {

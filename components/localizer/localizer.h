@@ -158,6 +158,9 @@ struct LocalizerOptions {
 // delayed fix over the motion applied since its image.
 void MoveState(const Eigen::Vector3d& increment, const Eigen::Matrix3d& q, Eigen::Vector3d* mean,
                Eigen::Matrix3d* covariance);
+// The `q` of MoveState for one increment: its covariance (symmetrised) plus the yaw drift
+// min_yaw_process_sigma_rad^2.
+Eigen::Matrix3d MotionNoise(const odometry::MotionIncrement& increment, double min_yaw_process_sigma_rad);
 
 struct Particle {
   uint32_t node = 0;

@@ -160,8 +160,7 @@ bool OnlineLocalizer::AddFix(int64_t stamp_ns, uint32_t node, const PlanarFix& f
   // Carry the fix (node frame = map axes) over the motion applied after its image.
   Eigen::Vector3d state(fix.node_from_device.position_m.x(), fix.node_from_device.position_m.y(),
                         fix.node_from_device.yaw_rad);
-  Eigen::Matrix3d covariance = 0.5 * (fix.covariance + fix.covariance.transpose());
-  const double yaw_drift2 = options_.filter.min_yaw_process_sigma_rad * options_.filter.min_yaw_process_sigma_rad;
+  Eigen::Matrix3d covariance = fix.covariance;  // MoveState and ApplyFix symmetrise it
   size_t carried = 0;
   for (const odometry::MotionIncrement& inc : applied_motion_) {
     if (inc.stamp_ns <= stamp_ns) continue;
@@ -169,10 +168,8 @@ bool OnlineLocalizer::AddFix(int64_t stamp_ns, uint32_t node, const PlanarFix& f
     if (inc.prev_stamp_ns > 0 && inc.prev_stamp_ns < stamp_ns && inc.stamp_ns > inc.prev_stamp_ns) {
       share = double(inc.stamp_ns - stamp_ns) / double(inc.stamp_ns - inc.prev_stamp_ns);
     }
-    Eigen::Matrix3d q = share * 0.5 * (inc.covariance + inc.covariance.transpose());
-    q(2, 2) += share * yaw_drift2;
-    MoveState(share * Eigen::Vector3d(inc.delta_position_m.x(), inc.delta_position_m.y(), inc.delta_heading_rad), q,
-              &state, &covariance);
+    MoveState(share * Eigen::Vector3d(inc.delta_position_m.x(), inc.delta_position_m.y(), inc.delta_heading_rad),
+              share * MotionNoise(inc, options_.filter.min_yaw_process_sigma_rad), &state, &covariance);
     ++carried;
   }
   // The first with particles, nearest first, among the node nearest the carried pose, the given

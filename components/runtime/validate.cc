@@ -417,11 +417,10 @@ bool Validate(const emloc_msg_dds__NodeBelief_& sample, std::string* why) {
   if (!CheckNonNegative(sample.policy_n_eff, "policy_n_eff", why)) return false;
   // 1 / sum(w^2) of normalised weights is at most the particle count (float rounding allowed).
   const double most = sample.particle_count * (1.0 + 1e-4) + 1e-3;
-  if (sample.particle_count > 0 && sample.n_eff > most) {
-    return Fail(why, "n_eff", Num(sample.n_eff) + " > particle_count " + std::to_string(sample.particle_count));
-  }
-  if (sample.particle_count > 0 && sample.policy_n_eff > most) {
-    return Fail(why, "policy_n_eff", Num(sample.policy_n_eff) + " > particle_count " + std::to_string(sample.particle_count));
+  for (const auto& [value, name] : {std::pair{sample.n_eff, "n_eff"}, std::pair{sample.policy_n_eff, "policy_n_eff"}}) {
+    if (sample.particle_count > 0 && value > most) {
+      return Fail(why, name, Num(value) + " > particle_count " + std::to_string(sample.particle_count));
+    }
   }
   if (!CheckSequence(sample.nodes, "nodes", why)) return false;
   double sum = 0.0;
