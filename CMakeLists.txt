@@ -5,7 +5,8 @@ project(emloc VERSION 0.1.0 LANGUAGES C CXX)
 #   emloc::core  (Eigen, Protobuf)                      -- no DDS
 #   emloc::<algorithm libraries>, mapping               -- no DDS
 #   emloc::msg + emloc::runtime (Cyclone DDS)
-#   components/<name>/<name>_component.cc, thin mains in build/bin
+#   components/<name>/<name>_component.cc
+#   tools/ (emloc_eval, emloc_map, emloc_launch, emloc_dds_peer): thin mains in build/bin
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -48,6 +49,7 @@ set(EMLOC_SHARED_DATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared/data" CACHE PAT
 add_subdirectory(idl)
 add_subdirectory(components)
 add_subdirectory(mapping)
+add_subdirectory(tools)
 if(EMLOC_BUILD_TESTS)
   add_subdirectory(tests)
 endif()

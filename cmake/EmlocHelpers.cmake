@@ -47,6 +47,8 @@ function(emloc_add_test name)
     set(ARG_TIMEOUT 300)
   endif()
   add_test(NAME ${name} COMMAND ${exe})
+  # Skipped when every case that ran was skipped (tests/testing/gtest_main.cc prints the marker).
   set_tests_properties(${name} PROPERTIES LABELS "${ARG_LABELS}" TIMEOUT ${ARG_TIMEOUT}
+    SKIP_REGULAR_EXPRESSION "EMLOC_ALL_SKIPPED"
     ENVIRONMENT "EMLOC_SHARED_DATA=${EMLOC_SHARED_DATA_DIR};EMLOC_SOURCE_DIR=${PROJECT_SOURCE_DIR};EMLOC_BIN_DIR=${CMAKE_BINARY_DIR}/bin;CYCLONEDDS_URI=${EMLOC_TEST_CYCLONEDDS_URI}")
 endfunction()

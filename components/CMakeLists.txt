@@ -1,6 +1,6 @@
 # Algorithm libraries (no DDS), then the runtime, then the folders that add
-# components (odometry: pdr, localizer: localizer) (emloc_add_component comes with the runtime); emloc_launch last,
-# linking every component registered above.
+# components (odometry: pdr, localizer: localizer; emloc_add_component comes with the runtime).
+# emloc_launch, which links every component, is made in tools/launch.
 add_subdirectory(core)
 add_subdirectory(sidechannel)
 add_subdirectory(matcher)
@@ -11,7 +11,5 @@ add_subdirectory(simulation)
 add_subdirectory(sensing)
 add_subdirectory(monitor)
 include(simulation/component.cmake)
-add_subdirectory(eval)
 add_subdirectory(server)
 
-emloc_add_launcher()

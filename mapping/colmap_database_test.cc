@@ -1,5 +1,5 @@
 // ColmapDatabase::ReadVerifiedPartnerCounts on a hand-made database with COLMAP's table layout
-// (the real one is exercised by mapping_build_test's no-overlap case, which runs colmap).
+// (the real one is exercised by map_build_test (tools/map)'s no-overlap case, which runs colmap).
 
 #include "mapping/colmap_database.h"
 

@@ -17,6 +17,7 @@
 #include <stdexcept>
 
 #include "mapping/colmap_model.h"
+#include "components/core/format.h"
 
 extern char** environ;
 
@@ -29,13 +30,6 @@ bool SetError(std::string* error, const std::string& message) {
 }
 
 std::string Bool(bool b) { return b ? "1" : "0"; }
-
-std::string Num(double v) {
-  std::ostringstream s;
-  s.precision(17);
-  s << v;
-  return s.str();
-}
 
 std::string ShellQuote(const std::vector<std::string>& args) {
   std::string out;
@@ -118,7 +112,7 @@ bool ColmapDriverOptions::Check(std::string* error) const {
   if (num_threads < 1) return SetError(error, "num_threads must be >= 1");
   if (max_num_features < 100) return SetError(error, "max_num_features must be >= 100");
   if (!(peak_threshold > 0.0) || !(peak_threshold < 1.0)) {
-    return SetError(error, "peak_threshold must be in (0, 1), got " + Num(peak_threshold));
+    return SetError(error, "peak_threshold must be in (0, 1), got " + core::Num(peak_threshold, 17));
   }
   if (!IsSupportedCameraModel(camera_model)) {
     return SetError(error, "camera_model \"" + camera_model +
@@ -132,12 +126,12 @@ bool ColmapDriverOptions::Check(std::string* error) const {
   }
   if (!(init_min_tri_angle > 0.0) || !(init_min_tri_angle < 90.0)) {
     return SetError(error, "init_min_tri_angle must be in (0, 90) degrees, got " +
-                               Num(init_min_tri_angle));
+                               core::Num(init_min_tri_angle, 17));
   }
   if (init_min_num_inliers < 10) return SetError(error, "init_min_num_inliers must be >= 10");
   if (min_model_size < 2) return SetError(error, "min_model_size must be >= 2");
   if (!(retry_below_fraction > 0.0) || !(retry_below_fraction <= 1.0)) {
-    return SetError(error, "retry_below_fraction must be in (0, 1], got " + Num(retry_below_fraction));
+    return SetError(error, "retry_below_fraction must be in (0, 1], got " + core::Num(retry_below_fraction, 17));
   }
   if (!camera_params.empty()) {
     // Comma-separated finite numbers; COLMAP checks the count against the model.
@@ -271,7 +265,7 @@ std::vector<std::string> ColmapDriver::FeatureExtractorArgs(const ColmapRunReque
           "--SiftExtraction.use_gpu", "0",
           "--SiftExtraction.num_threads", std::to_string(o.num_threads),
           "--SiftExtraction.max_num_features", std::to_string(o.max_num_features),
-          "--SiftExtraction.peak_threshold", Num(o.peak_threshold),
+          "--SiftExtraction.peak_threshold", core::Num(o.peak_threshold, 17),
           "--SiftExtraction.domain_size_pooling", Bool(o.domain_size_pooling),
           "--SiftExtraction.estimate_affine_shape", Bool(o.estimate_affine_shape)};
   if (!o.camera_params.empty()) args.insert(args.end(), {"--ImageReader.camera_params", o.camera_params});
@@ -306,7 +300,7 @@ std::vector<std::string> ColmapDriver::MapperArgs(const ColmapRunRequest& r, boo
       "--image_path", r.image_root.string(),
       "--output_path", (output.empty() ? r.workspace / "sparse" : output).string(),
       "--Mapper.num_threads", std::to_string(o.num_threads),
-      "--Mapper.init_min_tri_angle", Num(o.init_min_tri_angle),
+      "--Mapper.init_min_tri_angle", core::Num(o.init_min_tri_angle, 17),
       "--Mapper.init_min_num_inliers", std::to_string(o.init_min_num_inliers),
       "--Mapper.min_model_size", std::to_string(o.min_model_size),
       "--Mapper.multiple_models", "1"};

@@ -14,7 +14,7 @@
 
 #include "components/core/map_io.h"
 #include "components/core/statistics.h"
-#include "mapping/map_cli.h"
+#include "tools/map/map_cli.h"
 #include "mapping/mapping_pipeline.h"
 #include "tests/testing/test_env.h"
 

@@ -12,7 +12,7 @@
 #include <fstream>
 
 #include "components/core/geometry.h"
-#include "components/eval/eval_reference.h"
+#include "mapping/reference_poses.h"
 #include "mapping/colmap_database.h"
 #include "mapping/colmap_driver.h"
 #include "mapping/colmap_model.h"
@@ -35,7 +35,7 @@ void Colmap(const std::string& args, const std::filesystem::path& log) {
 // Camera centres (world) by image name from Middlebury's par file.
 std::map<std::string, Eigen::Vector3d> TrueCentres(const std::filesystem::path& par) {
   std::string error;
-  const auto poses = eval::ReadMiddleburyPar(par, &error);
+  const auto poses = ReadMiddleburyPar(par, &error);
   EXPECT_TRUE(poses) << error;
   std::map<std::string, Eigen::Vector3d> out;
   if (poses) {

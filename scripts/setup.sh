@@ -22,7 +22,7 @@ PACKAGES=(
   colmap
   libopencv-dev libeigen3-dev libceres-dev libflann-dev
   libprotobuf-dev protobuf-compiler zlib1g-dev libsqlite3-dev
-  libyaml-cpp-dev libgtest-dev libgmock-dev libbenchmark-dev
+  libyaml-cpp-dev libgtest-dev libgmock-dev libbenchmark-dev libcli11-dev nlohmann-json3-dev
   libfastrtps-dev libfastcdr-dev openssl time
 )
 
@@ -55,6 +55,28 @@ build() {
   cmake --build build -j "$JOBS"
 }
 
+# How many tests and cases were skipped, and why (tests/testing/gtest_main.cc prints one
+# `EMLOC_SKIPPED suite.case: reason` line per skipped case and `EMLOC_ALL_SKIPPED` when a test
+# executable skipped every case, which ctest then reports as skipped).
+skip_summary() {
+  local log="$1"
+  [ -f "$log" ] || return 0
+  awk '
+    /^[0-9]+\/[0-9]+ Testing: / { test = $3 }
+    /^EMLOC_SKIPPED / {
+      line = $0; sub(/^EMLOC_SKIPPED [^:]*: /, "", line)
+      cases++; by_reason[line]++; tests_with[test] = 1
+    }
+    /^EMLOC_ALL_SKIPPED/ { all_skipped[test] = 1 }
+    END {
+      n = 0; for (t in all_skipped) n++
+      m = 0; for (t in tests_with) m++
+      if (cases == 0) { print "[setup] skipped: none (every case of every test ran)"; exit }
+      printf "[setup] skipped: %d test(s) skipped every case, %d case(s) skipped in %d test(s); why:\n", n, cases, m
+      for (r in by_reason) printf "[setup]   %3d x %s\n", by_reason[r], r
+    }' "$log"
+}
+
 case "$MODE" in
   demo)
     install_packages
@@ -67,8 +89,11 @@ case "$MODE" in
     log "running the tests"
     export CYCLONEDDS_URI="${CYCLONEDDS_URI:-file://$ROOT/launch_configs/cyclonedds_loopback.xml}"
     cd build
+    rc=0
     # shellcheck disable=SC2086
-    exec ctest --output-on-failure --timeout 900 -j "$JOBS" ${EMLOC_CTEST_ARGS:-}
+    ctest --output-on-failure --timeout 900 -j "$JOBS" ${EMLOC_CTEST_ARGS:-} || rc=$?
+    skip_summary Testing/Temporary/LastTest.log
+    exit "$rc"
     ;;
   build)
     install_packages

@@ -49,7 +49,7 @@ TEST(DemoReplayTest, MonitorReceivesEverySampleOfTheBundledWalks) {
       {"phone2", "5dda687c9191710006b5748d.txt.gz"},
       {"phone3", "5ddba028c5b77e0006b179f6.txt.gz"}};
   for (const auto& [device, file] : files) {
-    sensing::SensorTrace trace;
+    core::SensorTrace trace;
     std::string error;
     ASSERT_TRUE(sensing::ReadIlcPathFile(sample / file, &trace, &error)) << error;
     // Table row: device imu imu_hz mag |B| wifi APs/scan gt

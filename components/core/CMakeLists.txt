@@ -1,15 +1,17 @@
-# emloc::core: geometry, time, camera models, the map model and the map file I/O.
+# emloc::core: geometry, time, camera models, sensor traces, the map model and the map file I/O.
 # Depends on Eigen, Protobuf (through emloc::map_proto) and zlib; never on Cyclone DDS.
 emloc_add_library(core
   SOURCES
     camera.cc
     file_util.cc
+    format.cc
     geometry.cc
     horizontal_frame.cc
     map.cc
     map_format.cc
     map_io.cc
     map_proto_convert.cc
+    sensor_trace.cc
     statistics.cc
     synthetic_map.cc
   PUBLIC_LIBS Eigen3::Eigen

@@ -4,6 +4,7 @@
 // builtin_interfaces/Time layout {int32 sec, uint32 nanosec} with 0 <= nanosec < 1e9 (a negative
 // time has sec < 0 and a positive nanosec, as in ROS 2).
 
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -85,5 +86,10 @@ class Timestamp {
  private:
   int64_t nanoseconds_ = 0;
 };
+
+// Milliseconds of steady-clock time since `start` (stage timings).
+inline double MsSince(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+}
 
 }  // namespace emloc::core

@@ -54,8 +54,8 @@ fs::path FullFloor() { return testing::SharedDataDir() / "ilc/site1/F3"; }
 
 int64_t walk_start_ns();
 
-sensing::SensorTrace ReadWalk() {
-  sensing::SensorTrace trace;
+core::SensorTrace ReadWalk() {
+  core::SensorTrace trace;
   std::string error;
   EXPECT_TRUE(sensing::ReadIlcPathFile(SampleFloor() / kTestWalk, &trace, &error)) << error;
   return trace;
@@ -142,7 +142,7 @@ struct Collected {
 };
 
 // Errors of the poses after `settle_s` of the walk against the interpolated ground truth.
-std::vector<double> Errors(const std::vector<PoseSample>& poses, const sensing::SensorTrace& walk, double settle_s) {
+std::vector<double> Errors(const std::vector<PoseSample>& poses, const core::SensorTrace& walk, double settle_s) {
   std::vector<double> errors;
   const int64_t t0 = walk.StartNs();
   for (const auto& p : poses) {
@@ -205,7 +205,7 @@ TEST(LiveLocalizerTest, WearableReplayPdrLocalizerOverDds) {
     coarse |= status == emloc_msg_dds__kStatusCoarse;
   }
   EXPECT_TRUE(coarse) << log;
-  const sensing::SensorTrace walk = ReadWalk();
+  const core::SensorTrace walk = ReadWalk();
   const std::vector<double> errors = Errors(got.poses, walk, 10.0);
   ASSERT_GT(errors.size(), 10u) << log;
   const double median = core::Median(errors);
@@ -321,7 +321,7 @@ TEST(LiveLocalizerTest, CameraMapModePublishesWorldPoses) {
 // `answering` is true.
 class FakeMatcher {
  public:
-  FakeMatcher(runtime::Participant& participant, const std::string& prefix, const sensing::SensorTrace& walk)
+  FakeMatcher(runtime::Participant& participant, const std::string& prefix, const core::SensorTrace& walk)
       : walk_(walk),
         writer_(participant, runtime::RosTopicName(runtime::MatchResultTopic(prefix)),
                 runtime::QosProfile::State(runtime::kStateDepth)) {
@@ -377,7 +377,7 @@ class FakeMatcher {
     if (writer_.Write(out)) ++answers;
   }
 
-  const sensing::SensorTrace& walk_;
+  const core::SensorTrace& walk_;
   runtime::Writer<emloc_msg_dds__MatchResult_> writer_;
   std::optional<runtime::Reader<emloc_msg_dds__MatchRequest_>> reader_;
 };
@@ -397,7 +397,7 @@ TEST(LiveLocalizerTest, RobotOdometryAndAFakeMatcherOverDds) {
                            "      odom_heading_offset_deg: 0.0\n      use_magnetic: false\n"
                            "      status_period_ms: 50\n"
                            "      topic_prefix: " << prefix << "\n";
-  const sensing::SensorTrace walk = ReadWalk();
+  const core::SensorTrace walk = ReadWalk();
   ASSERT_GE(walk.waypoints.size(), 2u);
   runtime::Participant participant(62);
   Collected got(participant, prefix, device);

@@ -262,10 +262,10 @@ class LocalizerComponent : public runtime::Component {
       files.insert(files.end(), split->test_paths.begin(), split->test_paths.end());
       std::sort(files.begin(), files.end());
     }
-    std::vector<sensing::SensorTrace> walks;
+    std::vector<core::SensorTrace> walks;
     for (const auto& file : files) {
       if (excluded.count(file.filename().string())) continue;
-      sensing::SensorTrace t;
+      core::SensorTrace t;
       if (!sensing::ReadIlcPathFile(file, &t, error)) return false;
       walks.push_back(std::move(t));
     }
@@ -362,11 +362,11 @@ class LocalizerComponent : public runtime::Component {
   void OnWifi(const emloc_msg_dds__WifiScan_& m) {
     if (!Mine(m.device_id)) return;
     std::lock_guard<std::mutex> lock(mutex_);
-    sensing::WifiScan scan;
+    core::WifiScan scan;
     scan.stamp_ns = runtime::FromRosTime(m.header.stamp);
     for (uint32_t i = 0; i < m.readings._length; ++i) {
       const auto& r = m.readings._buffer[i];
-      sensing::WifiObservation o;
+      core::WifiObservation o;
       o.bssid = r.bssid;
       o.rssi_dbm = r.rssi_dbm;
       o.frequency_mhz = r.frequency_mhz;
@@ -380,7 +380,7 @@ class LocalizerComponent : public runtime::Component {
 
   void OnMagnetic(const sensor_msgs_msg_dds__MagneticField_& m) {
     std::lock_guard<std::mutex> lock(mutex_);
-    sensing::MagneticSample s;
+    core::MagneticSample s;
     s.stamp_ns = runtime::FromRosTime(m.header.stamp);
     s.field_ut = Eigen::Vector3d(m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z) * 1e6;  // T -> uT
     std::string why;

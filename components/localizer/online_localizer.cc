@@ -84,7 +84,7 @@ bool OnlineLocalizer::AddMotion(const odometry::MotionIncrement& increment, std:
   return true;
 }
 
-bool OnlineLocalizer::AddWifiScan(const sensing::WifiScan& scan, std::string* why) {
+bool OnlineLocalizer::AddWifiScan(const core::WifiScan& scan, std::string* why) {
   if (scan.observations.empty()) {
     ++stats_.rejected;
     return Refuse(why, "WiFi scan without readings");
@@ -120,7 +120,7 @@ bool OnlineLocalizer::AddScanWithoutWifi(int64_t stamp_ns, std::string* why) {
   return true;
 }
 
-bool OnlineLocalizer::AddMagnetic(const sensing::MagneticSample& sample, std::string* why) {
+bool OnlineLocalizer::AddMagnetic(const core::MagneticSample& sample, std::string* why) {
   if (!sample.field_ut.allFinite()) {
     ++stats_.rejected;
     return Refuse(why, "magnetometer sample with non-finite values");

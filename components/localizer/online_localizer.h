@@ -35,7 +35,7 @@
 #include "components/core/horizontal_frame.h"
 #include "components/localizer/localizer.h"
 #include "components/odometry/motion.h"
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 #include "components/sidechannel/magnetic.h"
 #include "components/sidechannel/wifi.h"
 
@@ -99,11 +99,11 @@ class OnlineLocalizer {
   // non-finite values, a stamp more than max_scan_wait_s older than the newest input, a WiFi scan
   // without readings or with more than max_scan_readings.
   bool AddMotion(const odometry::MotionIncrement& increment, std::string* why);
-  bool AddWifiScan(const sensing::WifiScan& scan, std::string* why);
+  bool AddWifiScan(const core::WifiScan& scan, std::string* why);
   // A scan instant whose WiFi is withheld (evaluation of a WiFi outage): the magnetic segment
   // still updates the filter.
   bool AddScanWithoutWifi(int64_t stamp_ns, std::string* why);
-  bool AddMagnetic(const sensing::MagneticSample& sample, std::string* why);
+  bool AddMagnetic(const core::MagneticSample& sample, std::string* why);
   // A matched 6-DoF pose (FixInNodeFrame) at filter node `node`, stamped when the image was taken.
   // The filter has moved on while the matcher worked: the fix is first carried over the motion
   // applied since stamp_ns (the part of an increment after it, pro rata; MoveState, the filter's

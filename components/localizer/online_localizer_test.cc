@@ -36,13 +36,13 @@ core::HorizontalFrame Frame(const core::Map& map, double metres_per_unit = 1.0) 
 }
 
 // The WiFi fingerprint of map node `node` as one phone scan (RSSI = the node's means).
-sensing::WifiScan ScanAt(const core::Map& map, uint32_t node_id, int64_t stamp_ns) {
-  sensing::WifiScan scan;
+core::WifiScan ScanAt(const core::Map& map, uint32_t node_id, int64_t stamp_ns) {
+  core::WifiScan scan;
   scan.stamp_ns = stamp_ns;
   for (const auto& f : map.fingerprints) {
     if (f.owner != core::FingerprintOwner::kNode || f.owner_id != node_id) continue;
     for (const auto& m : f.wifi) {
-      sensing::WifiObservation o;
+      core::WifiObservation o;
       o.bssid = m.mac;
       o.rssi_dbm = m.mean_rssi_dbm;
       o.last_seen_ns = stamp_ns;
@@ -202,20 +202,20 @@ class OnlineLocalizerTest : public ::testing::Test {
 TEST_F(OnlineLocalizerTest, MalformedInputsAreRefusedNotFatal) {
   OnlineLocalizer online(lm_, options_);
   std::string why;
-  sensing::WifiScan empty;
+  core::WifiScan empty;
   empty.stamp_ns = kT0;
   EXPECT_FALSE(online.AddWifiScan(empty, &why));
   EXPECT_NE(why.find("without readings"), std::string::npos) << why;
-  sensing::WifiScan huge = ScanAt(map_, 3, kT0);
+  core::WifiScan huge = ScanAt(map_, 3, kT0);
   huge.observations.resize(options_.max_scan_readings + 1, huge.observations.front());
   EXPECT_FALSE(online.AddWifiScan(huge, &why));
-  sensing::WifiScan nan_rssi = ScanAt(map_, 3, kT0);
+  core::WifiScan nan_rssi = ScanAt(map_, 3, kT0);
   nan_rssi.observations[0].rssi_dbm = static_cast<float>(kNan);
   EXPECT_FALSE(online.AddWifiScan(nan_rssi, &why));
   odometry::MotionIncrement nan_step = Step(kT0, 0.7, 0.0);
   nan_step.delta_position_m.x() = kNan;
   EXPECT_FALSE(online.AddMotion(nan_step, &why));
-  sensing::MagneticSample nan_mag;
+  core::MagneticSample nan_mag;
   nan_mag.stamp_ns = kT0;
   nan_mag.field_ut = Eigen::Vector3d(kNan, 0, 0);
   EXPECT_FALSE(online.AddMagnetic(nan_mag, &why));
@@ -239,7 +239,7 @@ TEST_F(OnlineLocalizerTest, ScanWaitsUntilTheWalkPassesIt) {
   int64_t t = kT0;
   for (int i = 1; i <= 4; ++i) ASSERT_TRUE(online.AddMotion(Step(kT0 + i * kS / 2, 0.7, 0.0), &why)) << why;
   for (; t <= kT0 + 2 * kS + kS / 5; t += kS / 50) {
-    sensing::MagneticSample m;
+    core::MagneticSample m;
     m.stamp_ns = t;
     m.field_ut = Eigen::Vector3d(20.0 + std::sin(double(t - kT0) / kS), 5.0, 40.0);
     ASSERT_TRUE(online.AddMagnetic(m, &why)) << why;
@@ -252,7 +252,7 @@ TEST_F(OnlineLocalizerTest, ScanWaitsUntilTheWalkPassesIt) {
   // Standing still: the next scan goes in once an input is max_scan_wait_s newer.
   ASSERT_TRUE(online.AddWifiScan(ScanAt(map_, 3, kT0 + 3 * kS), &why));
   EXPECT_EQ(seen, 1u);
-  sensing::MagneticSample late;
+  core::MagneticSample late;
   late.stamp_ns = kT0 + 3 * kS + static_cast<int64_t>(options_.max_scan_wait_s * kS) + kS / 10;
   late.field_ut = Eigen::Vector3d(20, 5, 40);
   ASSERT_TRUE(online.AddMagnetic(late, &why));

@@ -1,4 +1,5 @@
 #include "components/matcher/localize.h"
+#include "components/core/time.h"
 
 #include <algorithm>
 #include <chrono>
@@ -9,10 +10,6 @@ namespace emloc::matcher {
 
 namespace {
 
-double MsSince(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-}
-
 }  // namespace
 
 LocalizationResult LocalizeAgainstNodes(NodeMatcher& matcher, const QueryFeatures& query,
@@ -22,7 +19,7 @@ LocalizationResult LocalizeAgainstNodes(NodeMatcher& matcher, const QueryFeature
   LocalizationResult result;
   const auto start = std::chrono::steady_clock::now();
   const std::vector<Correspondence> matches = matcher.Match(query, node_ids, &result.match);
-  result.match_ms = MsSince(start);
+  result.match_ms = core::MsSince(start);
   result.pose = EstimatePose(matches, camera, options);
   result.ransac_ms = result.pose.ransac_ms + result.pose.refine_ms;
   return result;
@@ -33,7 +30,7 @@ LocalizationResult LocalizeGlobal(NodeMatcher& matcher, const QueryFeatures& que
   LocalizationResult result;
   const auto start = std::chrono::steady_clock::now();
   const std::vector<Correspondence> matches = matcher.MatchGlobal(query, &result.match);
-  result.match_ms = MsSince(start);
+  result.match_ms = core::MsSince(start);
   result.pose = EstimatePose(matches, camera, options);
   result.ransac_ms = result.pose.ransac_ms + result.pose.refine_ms;
   return result;

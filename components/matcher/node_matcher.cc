@@ -1,4 +1,5 @@
 #include "components/matcher/node_matcher.h"
+#include "components/core/time.h"
 
 #include <algorithm>
 #include <chrono>
@@ -10,10 +11,6 @@
 namespace emloc::matcher {
 
 namespace {
-
-double MsSince(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-}
 
 }  // namespace
 
@@ -85,7 +82,7 @@ std::shared_ptr<NodeMatcher::Index> NodeMatcher::NodeIndex(uint32_t node_id, Mat
   }
   const auto start = std::chrono::steady_clock::now();
   std::shared_ptr<Index> index = BuildIndex(map_.nodes[node->second].visible_point_ids);
-  stats->build_ms += MsSince(start);
+  stats->build_ms += core::MsSince(start);
   ++stats->cache_misses;
   lru_.push_front(node_id);
   cache_[node_id] = CacheEntry{index, lru_.begin()};
@@ -131,7 +128,7 @@ void NodeMatcher::Search(const QueryFeatures& query, const Index& index,
     c.distance = distance;
   }
   stats->points_searched += index.point_ids.size();
-  stats->search_ms += MsSince(start);
+  stats->search_ms += core::MsSince(start);
 }
 
 std::vector<Correspondence> NodeMatcher::Match(const QueryFeatures& query,
@@ -175,7 +172,7 @@ std::vector<Correspondence> NodeMatcher::MatchGlobal(const QueryFeatures& query,
     ids.reserve(map_.points.size());
     for (const core::Point& p : map_.points) ids.push_back(p.point_id);
     global_ = BuildIndex(ids);
-    s->build_ms += MsSince(start);
+    s->build_ms += core::MsSince(start);
     ++s->cache_misses;
   } else {
     ++s->cache_hits;

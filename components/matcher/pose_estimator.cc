@@ -1,4 +1,5 @@
 #include "components/matcher/pose_estimator.h"
+#include "components/core/time.h"
 
 #include <chrono>
 #include <cmath>
@@ -12,10 +13,6 @@
 namespace emloc::matcher {
 
 namespace {
-
-double MsSince(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-}
 
 // Pixel residuals (2 per inlier) of world_from_camera = (R_wc, c) against normalised image points,
 // scaled by the focal length so they are (approximately, for small distortion) pixels.
@@ -127,11 +124,11 @@ PoseEstimate EstimatePose(const std::vector<Correspondence>& correspondences,
     }
   } catch (const cv::Exception& e) {
     // Degenerate configurations (e.g. all points collinear) can trip OpenCV's internal checks.
-    result.ransac_ms = MsSince(start);
+    result.ransac_ms = core::MsSince(start);
     result.failure = std::string("PnP failed: ") + e.what();
     return result;
   }
-  result.ransac_ms = MsSince(start);
+  result.ransac_ms = core::MsSince(start);
   if (!found || inliers.empty() || rvec.empty() || tvec.empty()) {
     result.failure = "RANSAC found no pose";
     return result;
@@ -196,7 +193,7 @@ PoseEstimate EstimatePose(const std::vector<Correspondence>& correspondences,
     Eigen::FullPivLU<Eigen::Matrix<double, 6, 6>> lu(jtj);
     if (lu.isInvertible()) result.covariance = lu.inverse() * sigma2;
   }
-  result.refine_ms = MsSince(start);
+  result.refine_ms = core::MsSince(start);
 
   if (result.num_inliers < options.min_inliers) {
     result.failure = "too few inliers (" + std::to_string(result.num_inliers) + " < " +

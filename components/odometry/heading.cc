@@ -69,7 +69,7 @@ HeadingEstimator::HeadingEstimator(const HeadingOptions& options) : options_(opt
   }
 }
 
-void HeadingEstimator::AddImu(const sensing::ImuSample& sample) {
+void HeadingEstimator::AddImu(const core::ImuSample& sample) {
   const Eigen::Vector3d& a = sample.linear_acceleration_mps2;
   if (!a.allFinite() || (have_imu_ && sample.stamp_ns <= last_imu_ns_)) {
     ++skipped_;
@@ -103,7 +103,7 @@ void HeadingEstimator::AddImu(const sensing::ImuSample& sample) {
   }
 }
 
-void HeadingEstimator::AddMagnetic(const sensing::MagneticSample& sample) {
+void HeadingEstimator::AddMagnetic(const core::MagneticSample& sample) {
   if (!sample.field_ut.allFinite() || (have_mag_ && sample.stamp_ns <= last_mag_ns_)) {
     ++skipped_;
     return;

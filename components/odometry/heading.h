@@ -30,7 +30,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 
 namespace emloc::odometry {
 
@@ -63,8 +63,8 @@ class HeadingEstimator {
 
   // Feed in time order (interleave both streams by stamp). Invalid samples
   // (NaN/Inf, non-increasing stamps) are skipped and counted.
-  void AddImu(const sensing::ImuSample& sample);
-  void AddMagnetic(const sensing::MagneticSample& sample);
+  void AddImu(const core::ImuSample& sample);
+  void AddMagnetic(const core::MagneticSample& sample);
 
   // Current heading in the world frame (CCW from east); empty before the first
   // usable orientation, magnetometer sample, or gyro integration start.

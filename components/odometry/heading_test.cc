@@ -76,7 +76,7 @@ TEST(HeadingTest, GyroTurnCorrectedByMagnetometer) {
     const bool turning = t < 5.0;
     if (turning && i > 0) yaw += turn_radps / rate_hz;
     const Eigen::Quaterniond q = Orientation(yaw, 0.5);
-    sensing::ImuSample s;
+    core::ImuSample s;
     s.stamp_ns = 1'000'000'000 + static_cast<int64_t>(std::llround(t * 1e9));
     s.linear_acceleration_mps2 = q.conjugate() * Eigen::Vector3d(0, 0, 9.81);
     s.angular_velocity_radps = q.conjugate() * Eigen::Vector3d(0, 0, (turning ? turn_radps : 0.0) + bias_radps);

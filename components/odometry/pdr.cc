@@ -26,9 +26,9 @@ Pdr::Pdr(const PdrOptions& options)
   }
 }
 
-void Pdr::AddMagnetic(const sensing::MagneticSample& sample) { heading_.AddMagnetic(sample); }
+void Pdr::AddMagnetic(const core::MagneticSample& sample) { heading_.AddMagnetic(sample); }
 
-std::optional<PdrStep> Pdr::AddImu(const sensing::ImuSample& sample) {
+std::optional<PdrStep> Pdr::AddImu(const core::ImuSample& sample) {
   heading_.AddImu(sample);
   if (const auto h = heading_.heading_world_rad()) {
     sum_cos_ += std::cos(*h);
@@ -86,7 +86,7 @@ MotionIncrement IncrementFromStep(int64_t stamp_ns, int64_t prev_stamp_ns, doubl
   return inc;
 }
 
-PdrCalibration CalibratePdr(const std::vector<sensing::SensorTrace>& walks, const PdrOptions& base,
+PdrCalibration CalibratePdr(const std::vector<core::SensorTrace>& walks, const PdrOptions& base,
                             double min_segment_m) {
   PdrCalibration out;
   out.options = base;
@@ -122,11 +122,11 @@ PdrCalibration CalibratePdr(const std::vector<sensing::SensorTrace>& walks, cons
   return out;
 }
 
-std::vector<PdrStep> RunPdr(const sensing::SensorTrace& trace, const PdrOptions& options) {
+std::vector<PdrStep> RunPdr(const core::SensorTrace& trace, const PdrOptions& options) {
   Pdr pdr(options);
   std::vector<PdrStep> steps;
   size_t m = 0;
-  for (const sensing::ImuSample& s : trace.imu) {
+  for (const core::ImuSample& s : trace.imu) {
     // Magnetometer samples up to (and at) this IMU stamp first.
     while (m < trace.magnetic.size() && trace.magnetic[m].stamp_ns <= s.stamp_ns) {
       pdr.AddMagnetic(trace.magnetic[m++]);
@@ -137,7 +137,7 @@ std::vector<PdrStep> RunPdr(const sensing::SensorTrace& trace, const PdrOptions&
 }
 
 std::vector<PdrSegment> SegmentsFromWaypoints(const std::vector<PdrStep>& steps,
-                                              const std::vector<sensing::Waypoint>& waypoints) {
+                                              const std::vector<core::Waypoint>& waypoints) {
   std::vector<PdrSegment> segments;
   size_t k = 0;
   for (size_t w = 0; w + 1 < waypoints.size(); ++w) {

@@ -21,7 +21,7 @@
 #include "components/odometry/motion.h"
 #include "components/odometry/step_detector.h"
 #include "components/odometry/step_length.h"
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 
 namespace emloc::odometry {
 
@@ -58,8 +58,8 @@ class Pdr {
 
   // Feed both streams in time order. A step is returned once detected; steps
   // before the first usable heading are dropped (counted in dropped_steps()).
-  std::optional<PdrStep> AddImu(const sensing::ImuSample& sample);
-  void AddMagnetic(const sensing::MagneticSample& sample);
+  std::optional<PdrStep> AddImu(const core::ImuSample& sample);
+  void AddMagnetic(const core::MagneticSample& sample);
 
   const StepDetector& detector() const { return detector_; }
   int64_t dropped_steps() const { return dropped_steps_; }
@@ -83,7 +83,7 @@ MotionIncrement IncrementFromStep(int64_t stamp_ns, int64_t prev_stamp_ns, doubl
                                   std::optional<double> prev_heading_map_rad, const PdrOptions& options);
 
 // Runs a whole trace (IMU and magnetometer merged by stamp).
-std::vector<PdrStep> RunPdr(const sensing::SensorTrace& trace, const PdrOptions& options);
+std::vector<PdrStep> RunPdr(const core::SensorTrace& trace, const PdrOptions& options);
 
 // Step length (alpha, b) by CalibrateStepLength over the waypoint segments of `walks`, then the
 // heading offset map_from_north by EstimateHeadingOffsetRad over segments of at least
@@ -94,7 +94,7 @@ struct PdrCalibration {
   bool step_length_calibrated = false;
   size_t heading_segments = 0;  // segments that entered the heading offset
 };
-PdrCalibration CalibratePdr(const std::vector<sensing::SensorTrace>& walks, const PdrOptions& base,
+PdrCalibration CalibratePdr(const std::vector<core::SensorTrace>& walks, const PdrOptions& base,
                             double min_segment_m = 2.0);
 
 // A ground-truth segment between consecutive waypoints with the PDR steps
@@ -109,6 +109,6 @@ struct PdrSegment {
 
 // Waypoints must be sorted by stamp (ReadIlcPathFile does).
 std::vector<PdrSegment> SegmentsFromWaypoints(const std::vector<PdrStep>& steps,
-                                              const std::vector<sensing::Waypoint>& waypoints);
+                                              const std::vector<core::Waypoint>& waypoints);
 
 }  // namespace emloc::odometry

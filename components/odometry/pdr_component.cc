@@ -64,7 +64,7 @@ class PdrComponent : public runtime::Component {
     if (device_id().empty()) return Status::Error("pdr '" + name() + "' needs a device_id");
     std::string error;
     if (!walks.empty()) {
-      std::vector<sensing::SensorTrace> traces;
+      std::vector<core::SensorTrace> traces;
       if (!ReadWalks(walks, &traces, &error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
       const PdrCalibration c = CalibratePdr(traces, options_);
       options_ = c.options;
@@ -108,24 +108,22 @@ class PdrComponent : public runtime::Component {
   }
 
  private:
-  bool ReadWalks(const std::vector<std::string>& entries, std::vector<sensing::SensorTrace>* traces, std::string* error) {
+  bool ReadWalks(const std::vector<std::string>& entries, std::vector<core::SensorTrace>* traces, std::string* error) {
     std::vector<fs::path> files;
     for (const auto& e : entries) {
       const fs::path path = ResolveFile(e);
       std::error_code ec;
       if (fs::is_directory(path, ec)) {
-        sidechannel::FloorProtocolOptions all;
-        all.test_modulo = 1 << 30;  // every file is a calibration walk
-        all.test_remainder = (1 << 30) - 1;
-        const auto split = sidechannel::SplitFloor(path, all, error);
-        if (!split) return false;
-        files.insert(files.end(), split->map_paths.begin(), split->map_paths.end());
+        // Every path file of the folder is a calibration walk.
+        const auto listed = sidechannel::ListPathFiles(path, error);
+        if (!listed) return false;
+        files.insert(files.end(), listed->begin(), listed->end());
       } else {
         files.push_back(path);
       }
     }
     for (const auto& f : files) {
-      sensing::SensorTrace t;
+      core::SensorTrace t;
       if (!sensing::ReadIlcPathFile(f, &t, error)) return false;
       traces->push_back(std::move(t));
     }
@@ -149,7 +147,7 @@ class PdrComponent : public runtime::Component {
 
   void OnMagnetic(const sensor_msgs_msg_dds__MagneticField_& m) {
     std::lock_guard<std::mutex> lock(mutex_);
-    sensing::MagneticSample s;
+    core::MagneticSample s;
     s.stamp_ns = runtime::FromRosTime(m.header.stamp);
     if (!InOrder(s.stamp_ns, &newest_mag_ns_, "magnetic")) return;
     s.field_ut = Eigen::Vector3d(m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z) * 1e6;  // tesla -> uT
@@ -158,7 +156,7 @@ class PdrComponent : public runtime::Component {
 
   void OnImu(const sensor_msgs_msg_dds__Imu_& m) {
     std::lock_guard<std::mutex> lock(mutex_);
-    sensing::ImuSample s;
+    core::ImuSample s;
     s.stamp_ns = runtime::FromRosTime(m.header.stamp);
     if (!InOrder(s.stamp_ns, &newest_imu_ns_, "imu")) return;
     s.linear_acceleration_mps2 = Eigen::Vector3d(m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z);

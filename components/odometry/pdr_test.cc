@@ -59,10 +59,10 @@ TEST(PdrTest, SyntheticStraightWalkComposesToALine) {
 }
 
 TEST(PdrTest, EmptyAndBrokenTracesGiveNoSteps) {
-  EXPECT_TRUE(RunPdr(sensing::SensorTrace{}, PdrOptions{}).empty());
-  sensing::SensorTrace junk;
+  EXPECT_TRUE(RunPdr(core::SensorTrace{}, PdrOptions{}).empty());
+  core::SensorTrace junk;
   for (int i = 0; i < 500; ++i) {
-    sensing::ImuSample s;
+    core::ImuSample s;
     s.stamp_ns = (i % 7) * 1'000'000;  // time jumping back and forth
     s.linear_acceleration_mps2 = Eigen::Vector3d::Constant(i % 3 == 0 ? std::nan("") : 9.81);
     s.world_from_device = Eigen::Quaterniond(0, 0, 0, 0);
@@ -99,7 +99,7 @@ TEST(PdrTest, BundledRealSampleLeaveOneOut) {
   }
   std::sort(files.begin(), files.end());
   ASSERT_EQ(files.size(), 3u);
-  std::vector<sensing::SensorTrace> traces(files.size());
+  std::vector<core::SensorTrace> traces(files.size());
   std::vector<std::vector<PdrStep>> steps;
   for (size_t i = 0; i < files.size(); ++i) {
     std::string error;
@@ -146,7 +146,7 @@ TEST(PdrTest, BundledRealSampleWithoutRotationVector) {
   const fs::path dir = emloc::testing::SourceDir() / "data/sample/ilc/site1_F3";
   for (const auto& e : fs::directory_iterator(dir)) {
     if (e.path().string().find(".txt") == std::string::npos) continue;
-    sensing::SensorTrace trace;
+    core::SensorTrace trace;
     std::string error;
     ASSERT_TRUE(sensing::ReadIlcPathFile(e.path(), &trace, &error)) << error;
     PdrOptions no_rv;

@@ -66,7 +66,7 @@ bool StepDetector::walking(int64_t now_ns) const {
   return have_step_ && static_cast<double>(now_ns - last_step_ns_) * 1e-9 <= options_.max_step_interval_s;
 }
 
-std::optional<StepEvent> StepDetector::Add(const sensing::ImuSample& sample) {
+std::optional<StepEvent> StepDetector::Add(const core::ImuSample& sample) {
   ++stats_.samples;
   const Eigen::Vector3d& a = sample.linear_acceleration_mps2;
   if (!a.allFinite()) {

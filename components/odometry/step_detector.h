@@ -30,7 +30,7 @@
 
 #include <Eigen/Core>
 
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 
 namespace emloc::odometry {
 
@@ -91,7 +91,7 @@ class StepDetector {
   explicit StepDetector(const StepDetectorOptions& options = {});
 
   // Consumes one sample; returns the step whose peak this sample completed.
-  std::optional<StepEvent> Add(const sensing::ImuSample& sample);
+  std::optional<StepEvent> Add(const core::ImuSample& sample);
 
   // Forgets all state (a new trace).
   void Reset();

@@ -20,7 +20,7 @@ Eigen::Quaterniond RandomOrientation(std::mt19937* rng) {
   return q.normalized();
 }
 
-std::vector<StepEvent> Detect(const sensing::SensorTrace& trace, StepDetector* detector) {
+std::vector<StepEvent> Detect(const core::SensorTrace& trace, StepDetector* detector) {
   std::vector<StepEvent> steps;
   for (const auto& s : trace.imu) {
     if (auto e = detector->Add(s)) steps.push_back(*e);
@@ -73,8 +73,8 @@ INSTANTIATE_TEST_SUITE_P(Frequencies, SyntheticWalkTest,
                                            WalkCase{2.3, false}));
 
 // A heel strike often gives two peaks ~0.1 s apart; only the first is a step.
-sensing::SensorTrace DoublePeakTrace(int cycles, double period_s, double rate_hz) {
-  sensing::SensorTrace trace;
+core::SensorTrace DoublePeakTrace(int cycles, double period_s, double rate_hz) {
+  core::SensorTrace trace;
   const int per_cycle = static_cast<int>(period_s * rate_hz);
   const int rest = static_cast<int>(2.0 * rate_hz);  // standing first: the filters settle
   for (int i = 0; i < rest + cycles * per_cycle; ++i) {
@@ -92,7 +92,7 @@ sensing::SensorTrace DoublePeakTrace(int cycles, double period_s, double rate_hz
     } else if (t_in < 0.16) {
       v = -3.0;
     }
-    sensing::ImuSample s;
+    core::ImuSample s;
     s.stamp_ns = 1'000'000'000 + static_cast<int64_t>(std::llround(i / rate_hz * 1e9));
     s.linear_acceleration_mps2 = Eigen::Vector3d(0.0, 0.0, 9.81 + v);
     trace.imu.push_back(s);
@@ -159,19 +159,19 @@ TEST(StepDetectorTest, MalformedInputNeverCrashes) {
   SyntheticWalkOptions walk;
   walk.duration_s = 20.0;
   auto trace = MakeSyntheticWalk(walk);
-  std::vector<sensing::ImuSample> bad;
+  std::vector<core::ImuSample> bad;
   const double nan = std::numeric_limits<double>::quiet_NaN();
   for (size_t i = 0; i < trace.imu.size(); ++i) {
     bad.push_back(trace.imu[i]);
     if (i % 10 == 3) {  // a NaN sample between two good ones
-      sensing::ImuSample s = trace.imu[i];
+      core::ImuSample s = trace.imu[i];
       s.stamp_ns += 1000;
       s.linear_acceleration_mps2.x() = nan;
       bad.push_back(s);
     }
     if (i % 25 == 7) bad.push_back(trace.imu[i - 3]);  // a stamp from the past
     if (i % 40 == 11) {  // a broken orientation: falls back to gravity
-      sensing::ImuSample s = trace.imu[i];
+      core::ImuSample s = trace.imu[i];
       s.stamp_ns += 2000;
       s.world_from_device = Eigen::Quaterniond(2.0, 0.0, 0.0, 0.0);
       bad.push_back(s);
@@ -190,7 +190,7 @@ TEST(StepDetectorTest, MalformedInputNeverCrashes) {
   for (size_t i = 1; i < steps.size(); ++i) EXPECT_GT(steps[i].stamp_ns, steps[i - 1].stamp_ns);
 
   StepDetector empty;
-  EXPECT_TRUE(Detect(sensing::SensorTrace{}, &empty).empty());
+  EXPECT_TRUE(Detect(core::SensorTrace{}, &empty).empty());
   EXPECT_EQ(empty.stats().samples, 0);
 }
 

@@ -7,13 +7,13 @@ namespace emloc::odometry {
 
 Eigen::Vector3d SyntheticMagneticFieldWorldUt() { return Eigen::Vector3d(0.0, 25.0, -40.0); }
 
-sensing::SensorTrace MakeSyntheticWalk(const SyntheticWalkOptions& options) {
+core::SensorTrace MakeSyntheticWalk(const SyntheticWalkOptions& options) {
   std::mt19937 rng(options.seed);
   std::normal_distribution<double> unit(0.0, 1.0);
   auto noise3 = [&](double sigma) -> Eigen::Vector3d { return Eigen::Vector3d(unit(rng), unit(rng), unit(rng)) * sigma; };
   const Eigen::Quaterniond q = options.world_from_device.normalized();
   const Eigen::Matrix3d device_from_world = q.conjugate().toRotationMatrix();
-  sensing::SensorTrace trace;
+  core::SensorTrace trace;
   trace.name = "synthetic_walk";
   const int n = static_cast<int>(std::floor(options.duration_s * options.rate_hz));
   const double dt_s = 1.0 / options.rate_hz;
@@ -24,7 +24,7 @@ sensing::SensorTrace MakeSyntheticWalk(const SyntheticWalkOptions& options) {
     const double vertical =
         options.vertical_amplitude_mps2 * std::sin(2.0 * M_PI * options.step_frequency_hz * t);
     const Eigen::Vector3d force_world(0.0, 0.0, 9.81 + vertical);
-    sensing::ImuSample s;
+    core::ImuSample s;
     s.stamp_ns = stamp_ns;
     s.linear_acceleration_mps2 = device_from_world * force_world + noise3(options.accel_noise_mps2);
     s.angular_velocity_radps = noise3(options.gyro_noise_radps);

@@ -12,7 +12,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 
 namespace emloc::odometry {
 
@@ -35,6 +35,6 @@ struct SyntheticWalkOptions {
 Eigen::Vector3d SyntheticMagneticFieldWorldUt();
 
 // IMU and magnetometer samples of the walk; no WiFi, no waypoints.
-sensing::SensorTrace MakeSyntheticWalk(const SyntheticWalkOptions& options);
+core::SensorTrace MakeSyntheticWalk(const SyntheticWalkOptions& options);
 
 }  // namespace emloc::odometry

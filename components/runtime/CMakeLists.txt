@@ -4,7 +4,8 @@
 add_library(emloc_runtime SHARED)
 add_library(emloc::runtime ALIAS emloc_runtime)
 target_include_directories(emloc_runtime PUBLIC ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
-target_link_libraries(emloc_runtime PUBLIC emloc::msg CycloneDDS::ddsc yaml-cpp Threads::Threads)
+target_link_libraries(emloc_runtime PUBLIC emloc::msg CycloneDDS::ddsc yaml-cpp Threads::Threads
+  PRIVATE emloc::core)
 set_target_properties(emloc_runtime PROPERTIES LINKER_LANGUAGE CXX)
 emloc_set_warnings(emloc_runtime)
 

@@ -17,12 +17,10 @@
 #       emloc_add_component(localizer SOURCES localizer_component.cc LIBS emloc::localizer)
 #
 #   emloc_add_launcher()
-#     Creates build/bin/emloc_launch, linking every target in
-#     EMLOC_COMPONENT_TARGETS. Call it once, at the END of
-#     components/CMakeLists.txt, after every add_subdirectory() that adds
-#     components. Calling it again does nothing; if nobody calls it, it runs by
-#     itself at the end of the top-level CMakeLists.txt (so a component added
-#     outside components/ is still linked).
+#     Creates build/bin/emloc_launch (tools/launch/emloc_launch_main.cc over
+#     emloc::launch_cli), linking every target in EMLOC_COMPONENT_TARGETS. It
+#     runs by itself at the end of the top-level CMakeLists.txt, after every
+#     folder that adds components; calling it earlier would miss the later ones.
 
 target_sources(emloc_runtime PRIVATE
   ${CMAKE_CURRENT_LIST_DIR}/lifecycle.cc
@@ -44,19 +42,16 @@ function(emloc_add_component name)
   set_property(GLOBAL APPEND PROPERTY EMLOC_COMPONENT_TARGETS ${target})
 endfunction()
 
-# Where emloc_launch_main.cc lives, for emloc_add_launcher() called from elsewhere.
-set_property(GLOBAL PROPERTY EMLOC_LAUNCH_MAIN ${CMAKE_CURRENT_LIST_DIR}/emloc_launch_main.cc)
 
 function(emloc_add_launcher)
   if(TARGET emloc_launch)
     return()
   endif()
-  get_property(main_source GLOBAL PROPERTY EMLOC_LAUNCH_MAIN)
   get_property(components GLOBAL PROPERTY EMLOC_COMPONENT_TARGETS)
-  add_executable(emloc_launch ${main_source})
+  add_executable(emloc_launch ${PROJECT_SOURCE_DIR}/tools/launch/emloc_launch_main.cc)
   # Linking an OBJECT library directly puts all its objects into the executable,
   # so the static registrations survive.
-  target_link_libraries(emloc_launch PRIVATE emloc::runtime ${components})
+  target_link_libraries(emloc_launch PRIVATE emloc::launch_cli ${components})
   emloc_set_warnings(emloc_launch)
   # The launch test runs build/bin/emloc_launch.
   if(TARGET runtime_launch_test)

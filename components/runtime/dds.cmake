@@ -7,10 +7,7 @@ target_sources(emloc_runtime PRIVATE
   ${CMAKE_CURRENT_LIST_DIR}/security.cc
   ${CMAKE_CURRENT_LIST_DIR}/validate.cc)
 
-# Helper process for the cross-process tests and the latency benchmark.
-add_executable(emloc_dds_peer ${CMAKE_CURRENT_LIST_DIR}/dds_peer_main.cc)
-target_link_libraries(emloc_dds_peer PRIVATE emloc::runtime)
-emloc_set_warnings(emloc_dds_peer)
+# emloc_dds_peer, the helper process of the cross-process tests, is in tools/dds_peer.
 
 emloc_add_test(runtime/validate_test SOURCES ${CMAKE_CURRENT_LIST_DIR}/validate_test.cc
   LIBS emloc::runtime LABELS unit)

@@ -457,7 +457,7 @@ TEST_F(LaunchTest, CommandLineErrors) {
   Child help({launch_, "--help"});
   ASSERT_TRUE(help.WaitExit(30s));
   EXPECT_EQ(help.exit_code(), 0);
-  EXPECT_NE(help.output().find("usage: emloc_launch"), std::string::npos);
+  EXPECT_NE(help.output().find("Usage: emloc_launch"), std::string::npos) << help.output();
 }
 
 }  // namespace

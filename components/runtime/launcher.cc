@@ -526,7 +526,7 @@ int RunSupervisor(const LaunchConfig& config, const LaunchOptions& options) {
 }  // namespace
 
 bool LaunchOptions::Check(std::string* error) const {
-  if (help || list) return true;
+  if (list) return true;
   if (config_path.empty()) {
     *error = "no launch config given (usage: emloc_launch <launch_config.yaml>)";
     return false;
@@ -538,62 +538,7 @@ bool LaunchOptions::Check(std::string* error) const {
   return true;
 }
 
-std::string LaunchUsage() {
-  return "usage: emloc_launch <launch_config.yaml> [--process NAME] [--duration S] [--list] [--help]\n"
-         "  Runs the components of a launch config (see launch_configs/README.md) until\n"
-         "  SIGINT/SIGTERM, a component ends the launch, or --duration seconds passed.\n"
-         "  --process NAME  run only the components of process NAME (used for children)\n"
-         "  --duration S    stop after S seconds (0: run until stopped)\n"
-         "  --list          print the registered component types\n"
-         "  --help          print this help\n";
-}
-
-bool ParseLaunchArgs(const std::vector<std::string>& args, LaunchOptions* options,
-                     std::string* error) {
-  LaunchOptions result;
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& arg = args[i];
-    auto value = [&](std::string* out) {
-      if (i + 1 >= args.size()) {
-        *error = arg + " needs a value";
-        return false;
-      }
-      *out = args[++i];
-      return true;
-    };
-    if (arg == "--help" || arg == "-h") {
-      result.help = true;
-    } else if (arg == "--list") {
-      result.list = true;
-    } else if (arg == "--process") {
-      if (!value(&result.process)) return false;
-    } else if (arg == "--duration") {
-      std::string text;
-      if (!value(&text)) return false;
-      if (!ParseDouble(text, &result.duration_s) || result.duration_s < 0.0) {
-        *error = "--duration: expected seconds >= 0, got '" + text + "'";
-        return false;
-      }
-    } else if (!arg.empty() && arg[0] == '-') {
-      *error = "unknown option '" + arg + "' (see --help)";
-      return false;
-    } else if (result.config_path.empty()) {
-      result.config_path = arg;
-    } else {
-      *error = "more than one launch config given ('" + result.config_path + "', '" + arg + "')";
-      return false;
-    }
-  }
-  if (!result.Check(error)) return false;
-  *options = std::move(result);
-  return true;
-}
-
 int RunLaunch(const LaunchOptions& options, const ComponentRegistry& registry) {
-  if (options.help) {
-    std::cout << LaunchUsage();
-    return 0;
-  }
   if (options.list) {
     for (const auto& type : registry.Types()) std::cout << type << "\n";
     std::cout << std::flush;
@@ -639,24 +584,6 @@ int RunLaunch(const LaunchOptions& options, const ComponentRegistry& registry) {
   }
   if (processes.size() == 1) return RunProcess(config, processes.front(), options, registry);
   return RunSupervisor(config, options);
-}
-
-int LaunchMain(int argc, char** argv) {
-  try {
-    std::vector<std::string> args(argv + (argc > 0 ? 1 : 0), argv + argc);
-    LaunchOptions options;
-    std::string error;
-    if (!ParseLaunchArgs(args, &options, &error)) {
-      PrintError(error);
-      return 2;
-    }
-    return RunLaunch(options, ComponentRegistry::Global());
-  } catch (const std::exception& e) {
-    PrintError(e.what());
-  } catch (...) {
-    PrintError("unknown exception");
-  }
-  return 1;
 }
 
 }  // namespace emloc::runtime

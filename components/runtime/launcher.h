@@ -4,6 +4,7 @@
 // `ros2 launch` with composable nodes in component containers.
 //
 //   emloc_launch <launch_config.yaml> [--process NAME] [--duration S] [--list] [--help]
+//   (the command line: tools/launch/launch_cli.h)
 //
 // The whole config is parsed and validated first. When all components belong
 // to one process, this process creates one DDS participant, constructs,
@@ -32,7 +33,7 @@ namespace emloc::runtime {
 class ComponentRegistry;
 
 struct LaunchOptions {
-  // The launch config to run; required unless `list` or `help`.
+  // The launch config to run; required unless `list`.
   std::string config_path;
   // Run only this process's components (set by the parent for its children);
   // empty: run everything, spawning children when there are several processes.
@@ -41,26 +42,14 @@ struct LaunchOptions {
   double duration_s = 0.0;
   // Print the registered component types and exit.
   bool list = false;
-  // Print the usage and exit.
-  bool help = false;
 
   bool Check(std::string* error) const;
 };
-
-std::string LaunchUsage();
-
-// False and *error set for an unknown flag, a missing or bad value, or a
-// second positional argument. `args` excludes argv[0].
-bool ParseLaunchArgs(const std::vector<std::string>& args, LaunchOptions* options,
-                     std::string* error);
 
 // Runs a launch as described above; returns the process exit code. Errors are
 // printed as one line `emloc_launch: error: <message>` on stderr. Must be
 // called from the main thread before any other thread exists (it blocks
 // signals for the threads that follow).
 int RunLaunch(const LaunchOptions& options, const ComponentRegistry& registry);
-
-// main(): parses the arguments and runs; never throws.
-int LaunchMain(int argc, char** argv);
 
 }  // namespace emloc::runtime

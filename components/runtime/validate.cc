@@ -1,4 +1,5 @@
 #include "components/runtime/validate.h"
+#include "components/core/format.h"
 
 #include <algorithm>
 #include <cctype>
@@ -20,13 +21,6 @@ std::string Index(const std::string& prefix, size_t i) {
   return prefix + "[" + std::to_string(i) + "]";
 }
 
-std::string Num(double value) {
-  std::ostringstream out;
-  out.precision(6);
-  out << value;
-  return out.str();
-}
-
 bool Fail(std::string* why, const std::string& path, const std::string& reason) {
   if (why != nullptr) *why = path.empty() ? reason : path + ": " + reason;
   return false;
@@ -34,19 +28,19 @@ bool Fail(std::string* why, const std::string& path, const std::string& reason) 
 
 bool CheckFinite(double value, const std::string& path, std::string* why) {
   if (std::isfinite(value)) return true;
-  return Fail(why, path, "not finite (" + Num(value) + ")");
+  return Fail(why, path, "not finite (" + core::Num(value) + ")");
 }
 
 bool CheckFiniteArray(const double* values, size_t n, const std::string& path, std::string* why) {
   for (size_t i = 0; i < n; ++i) {
-    if (!std::isfinite(values[i])) return Fail(why, Index(path, i), "not finite (" + Num(values[i]) + ")");
+    if (!std::isfinite(values[i])) return Fail(why, Index(path, i), "not finite (" + core::Num(values[i]) + ")");
   }
   return true;
 }
 
 bool CheckNonNegative(double value, const std::string& path, std::string* why) {
   if (!CheckFinite(value, path, why)) return false;
-  if (value < 0.0) return Fail(why, path, "negative (" + Num(value) + ")");
+  if (value < 0.0) return Fail(why, path, "negative (" + core::Num(value) + ")");
   return true;
 }
 
@@ -103,7 +97,7 @@ bool CheckQuaternion(const geometry_msgs_msg_dds__Quaternion_& q, const std::str
   if (allow_any_finite) return true;
   const double norm = std::sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w);
   if (std::abs(norm - 1.0) > kQuaternionNormTolerance) {
-    return Fail(why, path, "quaternion norm " + Num(norm) + " (expected 1)");
+    return Fail(why, path, "quaternion norm " + core::Num(norm) + " (expected 1)");
   }
   return true;
 }
@@ -114,7 +108,7 @@ bool CheckCovariance(const double* c, size_t n, const std::string& path, std::st
   for (size_t i = 0; i < n; ++i) {
     if (c[i * n + i] < 0.0) {
       return Fail(why, Index(path, i * n + i),
-                  "negative variance on the diagonal (" + Num(c[i * n + i]) + ")");
+                  "negative variance on the diagonal (" + core::Num(c[i * n + i]) + ")");
     }
     for (size_t j = i + 1; j < n; ++j) {
       const double a = c[i * n + j];
@@ -122,8 +116,8 @@ bool CheckCovariance(const double* c, size_t n, const std::string& path, std::st
       const double scale = std::max({1.0, std::abs(a), std::abs(b)});
       if (std::abs(a - b) > kCovarianceSymmetryTolerance * scale) {
         return Fail(why, path,
-                    "not symmetric: [" + std::to_string(i * n + j) + "]=" + Num(a) + " vs [" +
-                        std::to_string(j * n + i) + "]=" + Num(b));
+                    "not symmetric: [" + std::to_string(i * n + j) + "]=" + core::Num(a) + " vs [" +
+                        std::to_string(j * n + i) + "]=" + core::Num(b));
       }
     }
   }
@@ -382,7 +376,7 @@ bool Validate(const emloc_msg_dds__WifiReading_& sample, std::string* why) {
   }
   if (!CheckFinite(sample.rssi_dbm, "rssi_dbm", why)) return false;
   if (sample.rssi_dbm < kMinRssiDbm || sample.rssi_dbm > kMaxRssiDbm) {
-    return Fail(why, "rssi_dbm", Num(sample.rssi_dbm) + " dBm outside [-150, 0]");
+    return Fail(why, "rssi_dbm", core::Num(sample.rssi_dbm) + " dBm outside [-150, 0]");
   }
   return true;
 }
@@ -419,7 +413,7 @@ bool Validate(const emloc_msg_dds__NodeBelief_& sample, std::string* why) {
   const double most = sample.particle_count * (1.0 + 1e-4) + 1e-3;
   for (const auto& [value, name] : {std::pair{sample.n_eff, "n_eff"}, std::pair{sample.policy_n_eff, "policy_n_eff"}}) {
     if (sample.particle_count > 0 && value > most) {
-      return Fail(why, name, Num(value) + " > particle_count " + std::to_string(sample.particle_count));
+      return Fail(why, name, core::Num(value) + " > particle_count " + std::to_string(sample.particle_count));
     }
   }
   if (!CheckSequence(sample.nodes, "nodes", why)) return false;
@@ -428,11 +422,11 @@ bool Validate(const emloc_msg_dds__NodeBelief_& sample, std::string* why) {
     const float p = sample.nodes._buffer[i].probability;
     const std::string path = Index("nodes", i) + ".probability";
     if (!CheckFinite(p, path, why)) return false;
-    if (p < 0.0f || p > 1.0f) return Fail(why, path, Num(p) + " outside [0, 1]");
+    if (p < 0.0f || p > 1.0f) return Fail(why, path, core::Num(p) + " outside [0, 1]");
     sum += p;
   }
   if (sum > 1.0 + kProbabilitySumTolerance) {
-    return Fail(why, "nodes", "probabilities sum to " + Num(sum) + " (> 1)");
+    return Fail(why, "nodes", "probabilities sum to " + core::Num(sum) + " (> 1)");
   }
   return true;
 }

@@ -1,8 +1,8 @@
-# emloc::sensing -- sensor traces and their readers (no DDS), and the
-# components that publish them (sensor_replay) or watch them (sensor_monitor).
+# emloc::sensing -- readers and the player of sensor traces (core/sensor_trace.h; no DDS), and
+# the components that publish them (sensor_replay, camera) or watch them (sensor_monitor).
 emloc_add_library(sensing
-  SOURCES sensor_trace.cc ilc_reader.cc trace_format.cc trace_player.cc
-  PUBLIC_LIBS Eigen3::Eigen
+  SOURCES ilc_reader.cc trace_format.cc trace_player.cc
+  PUBLIC_LIBS emloc::core Eigen3::Eigen
   PRIVATE_LIBS ZLIB::ZLIB)
 
 emloc_add_test(sensing/ilc_reader_test SOURCES ilc_reader_test.cc LIBS emloc::sensing ZLIB::ZLIB)
@@ -11,3 +11,7 @@ emloc_add_test(sensing/trace_player_test SOURCES trace_player_test.cc LIBS emloc
 
 emloc_add_component(sensor_replay SOURCES sensor_replay_component.cc LIBS emloc::sensing)
 emloc_add_component(sensor_monitor SOURCES sensor_monitor_component.cc LIBS emloc::sensing)
+# A camera (V4L2 device, video file or image folder) publishing sensor_msgs/CompressedImage.
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+emloc_add_component(camera SOURCES camera_component.cc LIBS ${OpenCV_LIBS})
+target_include_directories(emloc_component_camera SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})

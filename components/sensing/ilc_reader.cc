@@ -67,7 +67,7 @@ std::optional<Eigen::Quaterniond> RotationVectorToQuaternion(const Eigen::Vector
 
 class Parser {
  public:
-  Parser(const std::string& source, SensorTrace* trace) : source_(source), trace_(trace) {}
+  Parser(const std::string& source, core::SensorTrace* trace) : source_(source), trace_(trace) {}
 
   void Line(const std::string& line) {
     ++line_number_;
@@ -120,7 +120,7 @@ class Parser {
     // vector share its timestamp in these files, else the latest earlier one.
     trace_->imu.reserve(accel_.size());
     for (const auto& [stamp_ns, accel] : accel_) {
-      ImuSample s;
+      core::ImuSample s;
       s.stamp_ns = stamp_ns;
       s.linear_acceleration_mps2 = accel;
       if (auto it = LatestAtOrBefore(gyro_, stamp_ns); it != gyro_.end()) {
@@ -149,7 +149,7 @@ class Parser {
   void WifiLine(int64_t stamp_ns, const std::vector<std::string>& f) {
     // timestamp TYPE_WIFI ssid bssid rssi frequency last_seen_timestamp
     if (f.size() < 6) return Malformed("TYPE_WIFI needs ssid bssid rssi frequency [last_seen]");
-    const auto bssid = ParseMacAddress(f[3]);
+    const auto bssid = core::ParseMacAddress(f[3]);
     double rssi = 0, freq = 0;
     if (!bssid) return Malformed("TYPE_WIFI: bad BSSID '" + f[3] + "'");
     if (!ParseDouble(f[4], &rssi) || rssi < -150.0 || rssi > 0.0) {
@@ -160,7 +160,7 @@ class Parser {
     if (f.size() >= 7 && !ParseInt64(f[6], &last_seen_ms)) {
       return Malformed("TYPE_WIFI: bad last_seen_timestamp");
     }
-    WifiScan& scan = scans_[stamp_ns];
+    core::WifiScan& scan = scans_[stamp_ns];
     scan.stamp_ns = stamp_ns;
     scan.observations.push_back({*bssid, f[2], static_cast<float>(rssi),
                                  static_cast<uint32_t>(freq), last_seen_ms * kNsPerMs});
@@ -169,29 +169,29 @@ class Parser {
 
   void Malformed(const std::string& reason) {
     ++trace_->stats.malformed;
-    if (trace_->stats.problems.size() < TraceReadStats::kMaxProblems) {
+    if (trace_->stats.problems.size() < core::TraceReadStats::kMaxProblems) {
       trace_->stats.problems.push_back(source_ + ":" + std::to_string(line_number_) + ": " + reason);
     }
   }
 
   std::string source_;
-  SensorTrace* trace_;
+  core::SensorTrace* trace_;
   size_t line_number_ = 0;
   std::map<int64_t, Eigen::Vector3d> accel_, gyro_;
   std::map<int64_t, Eigen::Quaterniond> rotation_;
-  std::map<int64_t, WifiScan> scans_;
+  std::map<int64_t, core::WifiScan> scans_;
 };
 
 }  // namespace
 
-void ParseIlcPathText(std::istream& in, const std::string& source_name, SensorTrace* trace) {
+void ParseIlcPathText(std::istream& in, const std::string& source_name, core::SensorTrace* trace) {
   Parser parser(source_name, trace);
   std::string line;
   while (std::getline(in, line)) parser.Line(line);
   parser.Finish();
 }
 
-bool ReadIlcPathFile(const std::filesystem::path& path, SensorTrace* trace, std::string* error) {
+bool ReadIlcPathFile(const std::filesystem::path& path, core::SensorTrace* trace, std::string* error) {
   // gzread passes plain files through unchanged, so one path reads both forms.
   gzFile file = gzopen(path.c_str(), "rb");
   if (file == nullptr) {
@@ -219,7 +219,7 @@ bool ReadIlcPathFile(const std::filesystem::path& path, SensorTrace* trace, std:
     *error = path.string() + ": truncated compressed data";
     return false;
   }
-  SensorTrace parsed;
+  core::SensorTrace parsed;
   parsed.name = path.filename().string();
   for (const std::string& suffix : {std::string(".gz"), std::string(".txt")}) {
     if (parsed.name.size() > suffix.size() &&

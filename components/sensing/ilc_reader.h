@@ -11,16 +11,16 @@
 #include <istream>
 #include <string>
 
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 
 namespace emloc::sensing {
 
 // Reads a path file, plain text or gzip-compressed (detected from the bytes, not
 // the name). Returns false with a one-line `error` only when the file cannot be
 // opened or decompressed; a file without usable records is an empty trace.
-bool ReadIlcPathFile(const std::filesystem::path& path, SensorTrace* trace, std::string* error);
+bool ReadIlcPathFile(const std::filesystem::path& path, core::SensorTrace* trace, std::string* error);
 
 // Parses already-decompressed text; `source_name` names the source in problems.
-void ParseIlcPathText(std::istream& in, const std::string& source_name, SensorTrace* trace);
+void ParseIlcPathText(std::istream& in, const std::string& source_name, core::SensorTrace* trace);
 
 }  // namespace emloc::sensing

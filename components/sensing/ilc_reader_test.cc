@@ -29,7 +29,7 @@ const char* kSmallTrace =
 
 TEST(IlcReaderTest, ParsesEveryUsedRecordKind) {
   std::istringstream in(kSmallTrace);
-  SensorTrace trace;
+  core::SensorTrace trace;
   ParseIlcPathText(in, "small.txt", &trace);
   ASSERT_EQ(trace.imu.size(), 2u);
   EXPECT_EQ(trace.imu[0].stamp_ns, 1574569091251LL * 1000000);
@@ -65,7 +65,7 @@ TEST(IlcReaderTest, MalformedLinesAreReportedWithLineNumbersAndSkipped) {
       "1574569091251\tTYPE_WIFI\tssid\tac:92:32:13:40:2b\t+47\t2432\t1\n"  // line 4: RSSI > 0
       "1574569091251\tTYPE_MAGNETIC_FIELD\tnan\t1\t1\t3\n"  // line 5: NaN
       "1574569091300\tTYPE_ACCELEROMETER\t0\t0\t9.8\t2\n");  // line 6: good
-  SensorTrace trace;
+  core::SensorTrace trace;
   ParseIlcPathText(in, "bad.txt", &trace);
   EXPECT_EQ(trace.stats.malformed, 5u);
   ASSERT_EQ(trace.stats.problems.size(), 5u);
@@ -79,11 +79,11 @@ TEST(IlcReaderTest, MalformedLinesAreReportedWithLineNumbersAndSkipped) {
 }
 
 TEST(IlcReaderTest, MacAddressParsing) {
-  EXPECT_EQ(ParseMacAddress("00:00:00:00:00:01"), 1u);
-  EXPECT_EQ(ParseMacAddress("FF:ff:ff:ff:ff:ff"), 0xffffffffffffULL);
-  EXPECT_FALSE(ParseMacAddress("00:00:00:00:00").has_value());
-  EXPECT_FALSE(ParseMacAddress("00-00-00-00-00-01").has_value());
-  EXPECT_FALSE(ParseMacAddress("00:00:00:00:00:0g").has_value());
+  EXPECT_EQ(core::ParseMacAddress("00:00:00:00:00:01"), 1u);
+  EXPECT_EQ(core::ParseMacAddress("FF:ff:ff:ff:ff:ff"), 0xffffffffffffULL);
+  EXPECT_FALSE(core::ParseMacAddress("00:00:00:00:00").has_value());
+  EXPECT_FALSE(core::ParseMacAddress("00-00-00-00-00-01").has_value());
+  EXPECT_FALSE(core::ParseMacAddress("00:00:00:00:00:0g").has_value());
 }
 
 void WriteGzip(const fs::path& path, const std::string& text) {
@@ -99,7 +99,7 @@ TEST(IlcReaderTest, PlainAndGzipFilesGiveTheSameTrace) {
   const fs::path gz = dir.path() / "walk.txt.gz";
   std::ofstream(plain) << kSmallTrace;
   WriteGzip(gz, kSmallTrace);
-  SensorTrace a, b;
+  core::SensorTrace a, b;
   std::string error;
   ASSERT_TRUE(ReadIlcPathFile(plain, &a, &error)) << error;
   ASSERT_TRUE(ReadIlcPathFile(gz, &b, &error)) << error;
@@ -113,7 +113,7 @@ TEST(IlcReaderTest, PlainAndGzipFilesGiveTheSameTrace) {
 
 TEST(IlcReaderTest, MissingAndCorruptFilesFailWithOneLineErrors) {
   emloc::testing::TempDir dir;
-  SensorTrace trace;
+  core::SensorTrace trace;
   std::string error;
   EXPECT_FALSE(ReadIlcPathFile(dir.path() / "absent.txt.gz", &trace, &error));
   EXPECT_NE(error.find("absent.txt.gz"), std::string::npos);
@@ -149,7 +149,7 @@ size_t CountRecords(const fs::path& path, const std::string& type) {
 }
 
 void CheckRealTrace(const fs::path& path) {
-  SensorTrace trace;
+  core::SensorTrace trace;
   std::string error;
   ASSERT_TRUE(ReadIlcPathFile(path, &trace, &error)) << error;
   EXPECT_EQ(trace.stats.malformed, 0u) << (trace.stats.problems.empty() ? "" : trace.stats.problems[0]);
@@ -194,7 +194,7 @@ TEST(IlcReaderTest, EverySharedSite2Walk) {
   const fs::path dir = emloc::testing::SharedDataDir() / "ilc/site2/F1/path_data_files";
   size_t files = 0;
   for (const auto& entry : fs::directory_iterator(dir)) {
-    SensorTrace trace;
+    core::SensorTrace trace;
     std::string error;
     ASSERT_TRUE(ReadIlcPathFile(entry.path(), &trace, &error)) << error;
     EXPECT_EQ(trace.stats.malformed, 0u) << entry.path();

@@ -10,13 +10,13 @@
 
 #include "components/runtime/stamp.h"
 #include "components/runtime/topic_types.h"
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 #include "emloc.h"
 #include "sensor_msgs.h"
 
 namespace emloc::sensing {
 
-inline sensor_msgs_msg_dds__Imu_ ImuMessage(const ImuSample& s, const std::string& frame_id) {
+inline sensor_msgs_msg_dds__Imu_ ImuMessage(const core::ImuSample& s, const std::string& frame_id) {
   sensor_msgs_msg_dds__Imu_ msg{};
   msg.header.stamp = runtime::ToRosTime(s.stamp_ns);
   msg.header.frame_id = const_cast<char*>(frame_id.c_str());
@@ -37,7 +37,7 @@ inline sensor_msgs_msg_dds__Imu_ ImuMessage(const ImuSample& s, const std::strin
   return msg;
 }
 
-inline sensor_msgs_msg_dds__MagneticField_ MagneticMessage(const MagneticSample& s, const std::string& frame_id) {
+inline sensor_msgs_msg_dds__MagneticField_ MagneticMessage(const core::MagneticSample& s, const std::string& frame_id) {
   sensor_msgs_msg_dds__MagneticField_ msg{};
   msg.header.stamp = runtime::ToRosTime(s.stamp_ns);
   msg.header.frame_id = const_cast<char*>(frame_id.c_str());
@@ -48,14 +48,14 @@ inline sensor_msgs_msg_dds__MagneticField_ MagneticMessage(const MagneticSample&
 
 // At most emloc_msg_dds__kMaxAccessPoints readings (*truncated says whether some were dropped),
 // stored in *readings.
-inline emloc_msg_dds__WifiScan_ WifiMessage(const WifiScan& scan, const std::string& device_id,
+inline emloc_msg_dds__WifiScan_ WifiMessage(const core::WifiScan& scan, const std::string& device_id,
                                             const std::string& frame_id,
                                             std::vector<emloc_msg_dds__WifiReading_>* readings, bool* truncated) {
   const size_t n = std::min<size_t>(scan.observations.size(), emloc_msg_dds__kMaxAccessPoints);
   *truncated = n < scan.observations.size();
   readings->assign(n, emloc_msg_dds__WifiReading_{});
   for (size_t i = 0; i < n; ++i) {
-    const WifiObservation& o = scan.observations[i];
+    const core::WifiObservation& o = scan.observations[i];
     emloc_msg_dds__WifiReading_& r = (*readings)[i];
     r.bssid = o.bssid;
     runtime::CopyBounded(o.ssid, r.ssid);

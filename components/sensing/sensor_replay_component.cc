@@ -134,7 +134,7 @@ class SensorReplay : public runtime::Component {
     gt_writer_.reset();
     wifi_writer_.reset();
     player_.reset();
-    trace_ = SensorTrace{};
+    trace_ = core::SensorTrace{};
     return Status::Ok();
   }
 
@@ -170,17 +170,17 @@ class SensorReplay : public runtime::Component {
     }
   }
 
-  void PublishImu(const ImuSample& s) {
+  void PublishImu(const core::ImuSample& s) {
     const std::string frame = FrameId("imu");
     imu_writer_->Write(ImuMessage(s, frame));
   }
 
-  void PublishMagnetic(const MagneticSample& s) {
+  void PublishMagnetic(const core::MagneticSample& s) {
     const std::string frame = FrameId("magnetometer");
     mag_writer_->Write(MagneticMessage(s, frame));
   }
 
-  void PublishWifi(const WifiScan& scan) {
+  void PublishWifi(const core::WifiScan& scan) {
     const std::string frame = FrameId("wifi");
     std::vector<emloc_msg_dds__WifiReading_> readings;
     bool truncated = false;
@@ -192,7 +192,7 @@ class SensorReplay : public runtime::Component {
     wifi_writer_->Write(msg);
   }
 
-  void PublishWaypoint(const Waypoint& w) {
+  void PublishWaypoint(const core::Waypoint& w) {
     geometry_msgs_msg_dds__PoseWithCovarianceStamped_ msg{};
     std::string frame = "map";
     msg.header.stamp = runtime::ToRosTime(w.stamp_ns);
@@ -206,7 +206,7 @@ class SensorReplay : public runtime::Component {
   }
 
   SensorReplayOptions options_;
-  SensorTrace trace_;
+  core::SensorTrace trace_;
   std::unique_ptr<TracePlayer> player_;
   std::optional<runtime::Writer<sensor_msgs_msg_dds__Imu_>> imu_writer_;
   std::optional<runtime::Writer<sensor_msgs_msg_dds__MagneticField_>> mag_writer_;

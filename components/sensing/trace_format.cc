@@ -1,4 +1,5 @@
 #include "components/sensing/trace_format.h"
+#include "components/core/format.h"
 
 #include <algorithm>
 #include <cerrno>
@@ -19,9 +20,9 @@ namespace {
 
 constexpr const char* kMagic = "emloc-trace";
 
-void Problem(TraceReadStats* stats, const std::string& source, size_t line, const std::string& what) {
+void Problem(core::TraceReadStats* stats, const std::string& source, size_t line, const std::string& what) {
   ++stats->malformed;
-  if (stats->problems.size() < TraceReadStats::kMaxProblems) {
+  if (stats->problems.size() < core::TraceReadStats::kMaxProblems) {
     stats->problems.push_back(source + ":" + std::to_string(line) + ": " + what);
   }
 }
@@ -73,11 +74,10 @@ bool Doubles(const std::vector<std::string>& fields, size_t first, size_t n, dou
   return true;
 }
 
+// Every double is written with 17 digits, so it reads back exactly.
 std::string Number(double v) {
   if (!std::isfinite(v)) throw std::invalid_argument("trace format: non-finite value");
-  char buf[40];
-  std::snprintf(buf, sizeof(buf), "%.17g", v);
-  return buf;
+  return core::Num(v, 17);
 }
 
 std::string Mac(uint64_t bssid) {
@@ -90,9 +90,9 @@ std::string Mac(uint64_t bssid) {
 
 }  // namespace
 
-bool ParseTraceText(std::istream& in, const std::string& source_name, SensorTrace* trace, std::string* error) {
-  SensorTrace t;
-  TraceReadStats& stats = t.stats;
+bool ParseTraceText(std::istream& in, const std::string& source_name, core::SensorTrace* trace, std::string* error) {
+  core::SensorTrace t;
+  core::TraceReadStats& stats = t.stats;
   std::string line;
   bool header = false;
   std::map<int64_t, size_t> scan_of_stamp;  // WIFI lines with one stamp form one scan
@@ -130,7 +130,7 @@ bool ParseTraceText(std::istream& in, const std::string& source_name, SensorTrac
         Problem(&stats, source_name, stats.lines, "IMU needs 6 finite values (+ optional quaternion)");
         continue;
       }
-      ImuSample s;
+      core::ImuSample s;
       s.stamp_ns = stamp;
       s.linear_acceleration_mps2 = {v[0], v[1], v[2]};
       s.angular_velocity_radps = {v[3], v[4], v[5]};
@@ -153,13 +153,13 @@ bool ParseTraceText(std::istream& in, const std::string& source_name, SensorTrac
     } else if (kind == "WIFI") {
       // WIFI stamp bssid rssi_dbm frequency_mhz last_seen_ns [ssid (rest of the line)]
       int64_t freq = 0, last_seen = 0;
-      const auto mac = f.size() >= 6 ? ParseMacAddress(f[2]) : std::nullopt;
+      const auto mac = f.size() >= 6 ? core::ParseMacAddress(f[2]) : std::nullopt;
       if (!mac || !ParseFiniteDouble(f[3], &v[0]) || !ParseInt64(f[4], &freq) || freq < 0 ||
           !ParseInt64(f[5], &last_seen)) {
         Problem(&stats, source_name, stats.lines, "WIFI needs bssid, rssi, frequency, last_seen");
         continue;
       }
-      WifiObservation o;
+      core::WifiObservation o;
       o.bssid = *mac;
       o.rssi_dbm = static_cast<float>(v[0]);
       o.frequency_mhz = static_cast<uint32_t>(freq);
@@ -205,7 +205,7 @@ bool ParseTraceText(std::istream& in, const std::string& source_name, SensorTrac
   return true;
 }
 
-bool ReadTraceFile(const std::filesystem::path& path, SensorTrace* trace, std::string* error) {
+bool ReadTraceFile(const std::filesystem::path& path, core::SensorTrace* trace, std::string* error) {
   std::ifstream in(path, std::ios::binary);
   if (!in) {
     if (error) *error = path.string() + ": cannot open";
@@ -214,14 +214,14 @@ bool ReadTraceFile(const std::filesystem::path& path, SensorTrace* trace, std::s
   return ParseTraceText(in, path.string(), trace, error);
 }
 
-void WriteTraceText(const SensorTrace& trace, std::ostream& out) {
+void WriteTraceText(const core::SensorTrace& trace, std::ostream& out) {
   std::ostringstream o;
   o << kMagic << " " << kTraceFormatVersion << "\n";
   if (!trace.name.empty()) {
     if (trace.name.find('\n') != std::string::npos) throw std::invalid_argument("trace format: name with a newline");
     o << "# name " << trace.name << "\n";
   }
-  for (const ImuSample& s : trace.imu) {
+  for (const core::ImuSample& s : trace.imu) {
     o << "IMU " << s.stamp_ns;
     for (int i = 0; i < 3; ++i) o << " " << Number(s.linear_acceleration_mps2[i]);
     for (int i = 0; i < 3; ++i) o << " " << Number(s.has_angular_velocity ? s.angular_velocity_radps[i] : 0.0);
@@ -231,13 +231,13 @@ void WriteTraceText(const SensorTrace& trace, std::ostream& out) {
     }
     o << "\n";
   }
-  for (const MagneticSample& s : trace.magnetic) {
+  for (const core::MagneticSample& s : trace.magnetic) {
     o << "MAG " << s.stamp_ns;
     for (int i = 0; i < 3; ++i) o << " " << Number(s.field_ut[i]);
     o << "\n";
   }
-  for (const WifiScan& scan : trace.wifi) {
-    for (const WifiObservation& w : scan.observations) {
+  for (const core::WifiScan& scan : trace.wifi) {
+    for (const core::WifiObservation& w : scan.observations) {
       if (w.ssid.find('\n') != std::string::npos) throw std::invalid_argument("trace format: SSID with a newline");
       o << "WIFI " << scan.stamp_ns << " " << Mac(w.bssid) << " " << Number(w.rssi_dbm) << " " << w.frequency_mhz
         << " " << w.last_seen_ns;
@@ -245,19 +245,19 @@ void WriteTraceText(const SensorTrace& trace, std::ostream& out) {
       o << "\n";
     }
   }
-  for (const ImageRef& im : trace.images) {
+  for (const core::ImageRef& im : trace.images) {
     if (im.path.empty() || im.path.find('\n') != std::string::npos) {
       throw std::invalid_argument("trace format: empty image path or one with a newline");
     }
     o << "IMAGE " << im.stamp_ns << " " << im.path << "\n";
   }
-  for (const Waypoint& w : trace.waypoints) {
+  for (const core::Waypoint& w : trace.waypoints) {
     o << "GT " << w.stamp_ns << " " << Number(w.position_m.x()) << " " << Number(w.position_m.y()) << "\n";
   }
   out << o.str();
 }
 
-bool WriteTraceFile(const SensorTrace& trace, const std::filesystem::path& path, std::string* error) {
+bool WriteTraceFile(const core::SensorTrace& trace, const std::filesystem::path& path, std::string* error) {
   std::ostringstream text;
   try {
     WriteTraceText(trace, text);

@@ -13,7 +13,7 @@
 #include <ostream>
 #include <string>
 
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 
 namespace emloc::sensing {
 
@@ -21,18 +21,18 @@ constexpr int kTraceFormatVersion = 1;
 
 // Reads a trace file. False with a one-line `error` when the file cannot be opened, lacks the
 // header or has an unsupported version; problems with single lines land in trace->stats.
-bool ReadTraceFile(const std::filesystem::path& path, SensorTrace* trace, std::string* error);
+bool ReadTraceFile(const std::filesystem::path& path, core::SensorTrace* trace, std::string* error);
 
 // Parses trace text; `source_name` names the source in problems and errors.
-bool ParseTraceText(std::istream& in, const std::string& source_name, SensorTrace* trace, std::string* error);
+bool ParseTraceText(std::istream& in, const std::string& source_name, core::SensorTrace* trace, std::string* error);
 
 // Writes the trace's records in time order per record kind (IMU, MAG, WIFI, IMAGE, GT).
 // Throws std::invalid_argument for a value the format cannot hold (non-finite numbers, an image
 // path or SSID with a newline).
-void WriteTraceText(const SensorTrace& trace, std::ostream& out);
+void WriteTraceText(const core::SensorTrace& trace, std::ostream& out);
 
 // WriteTraceText into `path` atomically; false with `error` when the file cannot be written
 // (an existing file is then left unchanged).
-bool WriteTraceFile(const SensorTrace& trace, const std::filesystem::path& path, std::string* error);
+bool WriteTraceFile(const core::SensorTrace& trace, const std::filesystem::path& path, std::string* error);
 
 }  // namespace emloc::sensing

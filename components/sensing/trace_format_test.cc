@@ -11,10 +11,10 @@ namespace {
 
 namespace fs = std::filesystem;
 
-SensorTrace MakeTrace() {
-  SensorTrace t;
+core::SensorTrace MakeTrace() {
+  core::SensorTrace t;
   t.name = "walk one";
-  ImuSample imu;
+  core::ImuSample imu;
   imu.stamp_ns = 1'600'000'000'123'456'789;
   imu.linear_acceleration_mps2 = {0.1, -0.2, 9.80665};
   imu.angular_velocity_radps = {1e-3, 2.5e-7, -0.3};
@@ -25,7 +25,7 @@ SensorTrace MakeTrace() {
   imu.world_from_device.reset();
   t.imu.push_back(imu);
   t.magnetic.push_back({imu.stamp_ns, {12.5, -30.25, 40.125}});
-  WifiScan scan;
+  core::WifiScan scan;
   scan.stamp_ns = imu.stamp_ns + 5;
   scan.observations.push_back({0x1a2b3c4d5e6fULL, "Cafe Wifi 2", -61.0f, 2412, scan.stamp_ns - 1000});
   scan.observations.push_back({0x000000000001ULL, "", -90.5f, 5180, scan.stamp_ns});
@@ -36,10 +36,10 @@ SensorTrace MakeTrace() {
 }
 
 TEST(TraceFormatTest, RoundTripIsLossless) {
-  const SensorTrace t = MakeTrace();
+  const core::SensorTrace t = MakeTrace();
   std::stringstream text;
   WriteTraceText(t, text);
-  SensorTrace r;
+  core::SensorTrace r;
   std::string error;
   ASSERT_TRUE(ParseTraceText(text, "mem", &r, &error)) << error;
   EXPECT_EQ(r.stats.malformed, 0u) << (r.stats.problems.empty() ? "" : r.stats.problems[0]);
@@ -82,7 +82,7 @@ TEST(TraceFormatTest, MalformedLinesAreReportedWithLineNumbersAndSkipped) {
       "GT 700 1 inf\n"                       // line 10: non-finite
       "IMAGE 800\n"                          // line 11: no path
       "GT 50 1 2\n");                        // out of order: sorted
-  SensorTrace r;
+  core::SensorTrace r;
   std::string error;
   ASSERT_TRUE(ParseTraceText(text, "bad.emtrace", &r, &error)) << error;
   EXPECT_EQ(r.imu.size(), 1u);
@@ -97,7 +97,7 @@ TEST(TraceFormatTest, MalformedLinesAreReportedWithLineNumbersAndSkipped) {
 
 TEST(TraceFormatTest, HeaderVersionAndMissingFilesFailWithOneLine) {
   std::string error;
-  SensorTrace r;
+  core::SensorTrace r;
   std::stringstream empty("");
   EXPECT_FALSE(ParseTraceText(empty, "empty.emtrace", &r, &error));
   EXPECT_NE(error.find("empty.emtrace"), std::string::npos) << error;
@@ -116,12 +116,12 @@ TEST(TraceFormatTest, WriteIsAtomicAndRejectsUnrepresentableValues) {
   const fs::path path = tmp.path() / "walk.emtrace";
   std::string error;
   ASSERT_TRUE(WriteTraceFile(MakeTrace(), path, &error)) << error;
-  SensorTrace r;
+  core::SensorTrace r;
   ASSERT_TRUE(ReadTraceFile(path, &r, &error)) << error;
   EXPECT_EQ(r.imu.size(), 2u);
   const auto size = fs::file_size(path);
 
-  SensorTrace bad = MakeTrace();
+  core::SensorTrace bad = MakeTrace();
   bad.magnetic[0].field_ut.x() = std::nan("");
   EXPECT_FALSE(WriteTraceFile(bad, path, &error));
   EXPECT_NE(error.find("non-finite"), std::string::npos) << error;

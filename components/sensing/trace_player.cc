@@ -27,7 +27,7 @@ bool TracePlayerOptions::Check(std::string* error) const {
   return true;
 }
 
-TracePlayer::TracePlayer(const SensorTrace& trace, const TracePlayerOptions& options)
+TracePlayer::TracePlayer(const core::SensorTrace& trace, const TracePlayerOptions& options)
     : trace_(trace), options_(options) {
   auto add = [this](TraceEventKind kind, const auto& records, bool enabled) {
     if (!enabled) return;

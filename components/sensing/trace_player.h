@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 
 namespace emloc::sensing {
 
@@ -38,7 +38,7 @@ struct TracePlayerOptions {
 class TracePlayer {
  public:
   // Keeps a reference to `trace`, which must outlive the player.
-  TracePlayer(const SensorTrace& trace, const TracePlayerOptions& options);
+  TracePlayer(const core::SensorTrace& trace, const TracePlayerOptions& options);
 
   const std::vector<TraceEvent>& events() const { return events_; }
   bool Done() const { return next_ >= events_.size(); }
@@ -52,7 +52,7 @@ class TracePlayer {
   double DurationSeconds() const;
 
  private:
-  const SensorTrace& trace_;
+  const core::SensorTrace& trace_;
   TracePlayerOptions options_;
   std::vector<TraceEvent> events_;
   size_t next_ = 0;

@@ -5,29 +5,29 @@
 namespace emloc::sensing {
 namespace {
 
-SensorTrace MakeTrace() {
-  SensorTrace t;
+core::SensorTrace MakeTrace() {
+  core::SensorTrace t;
   for (int64_t s : {1, 3}) {
-    ImuSample imu;
+    core::ImuSample imu;
     imu.stamp_ns = s * 1'000'000'000;
     t.imu.push_back(imu);
   }
-  MagneticSample mag;
+  core::MagneticSample mag;
   mag.stamp_ns = 2'000'000'000;
   t.magnetic.push_back(mag);
   for (int64_t s : {1, 5}) {
-    WifiScan scan;
+    core::WifiScan scan;
     scan.stamp_ns = s * 1'000'000'000;
     t.wifi.push_back(scan);
   }
-  Waypoint wp;
+  core::Waypoint wp;
   wp.stamp_ns = 4'000'000'000;
   t.waypoints.push_back(wp);
   return t;
 }
 
 TEST(TracePlayerTest, MergesStreamsInTimeOrder) {
-  const SensorTrace trace = MakeTrace();
+  const core::SensorTrace trace = MakeTrace();
   TracePlayer player(trace, TracePlayerOptions{});
   ASSERT_EQ(player.events().size(), 6u);
   int64_t last = 0;
@@ -46,7 +46,7 @@ TEST(TracePlayerTest, MergesStreamsInTimeOrder) {
 }
 
 TEST(TracePlayerTest, SpeedScalesDueTimes) {
-  const SensorTrace trace = MakeTrace();
+  const core::SensorTrace trace = MakeTrace();
   TracePlayerOptions options;
   options.speed = 4.0;
   TracePlayer player(trace, options);
@@ -55,7 +55,7 @@ TEST(TracePlayerTest, SpeedScalesDueTimes) {
 }
 
 TEST(TracePlayerTest, StreamSelectionAndOptionChecks) {
-  const SensorTrace trace = MakeTrace();
+  const core::SensorTrace trace = MakeTrace();
   TracePlayerOptions options;
   options.imu = false;
   options.waypoints = false;
@@ -72,7 +72,7 @@ TEST(TracePlayerTest, StreamSelectionAndOptionChecks) {
 }
 
 TEST(TracePlayerTest, EmptyTrace) {
-  SensorTrace trace;
+  core::SensorTrace trace;
   TracePlayer player(trace, TracePlayerOptions{});
   EXPECT_TRUE(player.Done());
   EXPECT_DOUBLE_EQ(player.DurationSeconds(), 0.0);

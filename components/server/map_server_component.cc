@@ -111,7 +111,7 @@ class MapServer : public runtime::Component {
     if (!p.status().ok()) return p.status();
     std::string error;
     if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
-    const fs::path path = Resolve(options_.map);
+    const fs::path path = ResolveFile(options_.map);
     if (options_.map_id.empty()) options_.map_id = path.stem().string();
     if (options_.map_id.size() > 64) {
       return Status::Error("map_server '" + name() + "': map_id '" + options_.map_id + "' is longer than 64 characters");
@@ -192,12 +192,6 @@ class MapServer : public runtime::Component {
   }
 
  private:
-  fs::path Resolve(const fs::path& file) const {
-    std::error_code ec;
-    if (file.is_absolute() || fs::exists(file, ec)) return file;
-    const fs::path beside = fs::path(context().parameters.file()).parent_path() / file;
-    return fs::exists(beside, ec) ? beside : file;
-  }
 
   // On the reader's own thread (one at a time), so reader_ needs no lock.
   void OnRequest(const emloc_msg_dds__MapShardRequest_& request) {

@@ -7,19 +7,11 @@
 #include <unordered_set>
 
 #include "components/matcher/localize.h"
+#include "components/core/time.h"
+#include "components/core/format.h"
 
 namespace emloc::server {
 namespace {
-
-double MsSince(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-}
-
-std::string Num(double v) {
-  std::ostringstream out;
-  out << v;
-  return out.str();
-}
 
 MatchAnswer Fail(MatchAnswer answer, const std::string& why) {
   answer.success = false;
@@ -39,7 +31,7 @@ std::optional<core::Camera> CameraFromRos(const RosCamera& ros, uint32_t image_w
     }
   }
   if (fx <= 0.0 || fy <= 0.0) {
-    *error = "camera_info: focal length fx " + Num(fx) + ", fy " + Num(fy) + " must be > 0";
+    *error = "camera_info: focal length fx " + core::Num(fx) + ", fy " + core::Num(fy) + " must be > 0";
     return std::nullopt;
   }
   if ((ros.width != 0 || ros.height != 0) &&
@@ -66,7 +58,7 @@ std::optional<core::Camera> CameraFromRos(const RosCamera& ros, uint32_t image_w
     camera.params = {fx, fy, cx + 0.5, cy + 0.5};
   } else if (ros.distortion_model == "plumb_bob" && ros.d.size() == 5) {
     if (ros.d[4] != 0.0) {
-      *error = "camera_info: plumb_bob k3 = " + Num(ros.d[4]) +
+      *error = "camera_info: plumb_bob k3 = " + core::Num(ros.d[4]) +
                " is not supported (camera models without k3)";
       return std::nullopt;
     }
@@ -119,18 +111,18 @@ MatchAnswer MatchService::Process(const MatchQuery& query) {
   std::string error;
   const std::optional<cv::Mat> gray = matcher::DecodeQueryImage(query.image, options_.image, &error);
   if (!gray) {
-    answer.extract_ms = MsSince(start);
+    answer.extract_ms = core::MsSince(start);
     return Fail(answer, "image: " + error);
   }
   const std::optional<core::Camera> camera =
       CameraFromRos(query.camera, static_cast<uint32_t>(gray->cols),
                     static_cast<uint32_t>(gray->rows), &error);
   if (!camera) {
-    answer.extract_ms = MsSince(start);
+    answer.extract_ms = core::MsSince(start);
     return Fail(answer, error);
   }
   const matcher::QueryFeatures features = matcher::ExtractFeatures(*gray, options_.features);
-  answer.extract_ms = MsSince(start);
+  answer.extract_ms = core::MsSince(start);
 
   matcher::PoseEstimatorOptions pose_options = options_.pose;
   if (query.min_inliers > 0) pose_options.min_inliers = static_cast<int>(query.min_inliers);

@@ -109,7 +109,7 @@ class PoseMatcher : public runtime::Component {
     std::string error;
     if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
 
-    const fs::path path = Resolve(options_.map);
+    const fs::path path = ResolveFile(options_.map);
     if (options_.map_id.empty()) options_.map_id = path.stem().string();
     const auto start = Clock::now();
     std::optional<core::Map> map = core::ReadMap(path, &error);
@@ -176,12 +176,6 @@ class PoseMatcher : public runtime::Component {
   }
 
  private:
-  fs::path Resolve(const fs::path& file) const {
-    std::error_code ec;
-    if (file.is_absolute() || fs::exists(file, ec)) return file;
-    const fs::path beside = fs::path(context().parameters.file()).parent_path() / file;
-    return fs::exists(beside, ec) ? beside : file;
-  }
 
   static std::string Ms(double ms) {
     char buf[32];

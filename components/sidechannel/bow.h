@@ -33,7 +33,7 @@
 // The grid fit (pd x pf x T, maximum mean log-probability of the true place) gives pd 0.8, pf 0.1,
 // T 2.74: top-1 0.772, top-5 0.992 (chance top-1 0.008), mean log p(true place | Z) -0.53; fitted
 // on one half of the walk and scored on the other, top-1 0.78. Command, all numbers and other
-// settings: components/eval/README.md ("Image side channel").
+// settings: tools/eval/README.md ("Image side channel").
 //
 // Inputs: descriptors are rows of kSiftDimension floats (OpenCV / COLMAP SIFT, any consistent
 // scale: the vocabulary file does not record the convention, so quantise with the one it was

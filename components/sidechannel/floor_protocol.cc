@@ -35,7 +35,7 @@ bool IsPathFileName(const std::string& name) {
   return ends_with(".txt") || ends_with(".txt.gz");
 }
 
-void CheckSorted(const std::vector<sensing::Waypoint>& waypoints) {
+void CheckSorted(const std::vector<core::Waypoint>& waypoints) {
   for (size_t i = 1; i < waypoints.size(); ++i) {
     if (waypoints[i].stamp_ns < waypoints[i - 1].stamp_ns) {
       throw std::invalid_argument("waypoints are not sorted by stamp");
@@ -44,29 +44,26 @@ void CheckSorted(const std::vector<sensing::Waypoint>& waypoints) {
 }
 
 // Index i such that waypoints[i].stamp <= t <= waypoints[i+1].stamp; nullopt outside.
-std::optional<size_t> Bracket(const std::vector<sensing::Waypoint>& waypoints, int64_t t) {
+std::optional<size_t> Bracket(const std::vector<core::Waypoint>& waypoints, int64_t t) {
   if (waypoints.empty() || t < waypoints.front().stamp_ns || t > waypoints.back().stamp_ns) {
     return std::nullopt;
   }
   auto it = std::upper_bound(waypoints.begin(), waypoints.end(), t,
-                             [](int64_t s, const sensing::Waypoint& w) { return s < w.stamp_ns; });
+                             [](int64_t s, const core::Waypoint& w) { return s < w.stamp_ns; });
   size_t i = static_cast<size_t>(it - waypoints.begin());
   // t >= front, so i >= 1; clamp to the last segment when t == back.
   i = std::min(i, waypoints.size() - 1);
   return i == 0 ? 0 : i - 1;
 }
 
-double Fraction(const sensing::Waypoint& a, const sensing::Waypoint& b, int64_t t) {
+double Fraction(const core::Waypoint& a, const core::Waypoint& b, int64_t t) {
   if (b.stamp_ns == a.stamp_ns) return 0.0;
   return static_cast<double>(t - a.stamp_ns) / static_cast<double>(b.stamp_ns - a.stamp_ns);
 }
 
 }  // namespace
 
-std::optional<FloorSplit> SplitFloor(const fs::path& floor_dir, const FloorProtocolOptions& options,
-                                     std::string* error) {
-  std::string why;
-  if (!options.Check(&why)) throw std::invalid_argument("FloorProtocolOptions: " + why);
+std::optional<std::vector<fs::path>> ListPathFiles(const fs::path& floor_dir, std::string* error) {
   fs::path dir = floor_dir / "path_data_files";
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) dir = floor_dir;
@@ -90,6 +87,16 @@ std::optional<FloorSplit> SplitFloor(const fs::path& floor_dir, const FloorProto
   }
   std::sort(files.begin(), files.end(),
             [](const fs::path& a, const fs::path& b) { return a.filename() < b.filename(); });
+  return files;
+}
+
+std::optional<FloorSplit> SplitFloor(const fs::path& floor_dir, const FloorProtocolOptions& options,
+                                     std::string* error) {
+  std::string why;
+  if (!options.Check(&why)) throw std::invalid_argument("FloorProtocolOptions: " + why);
+  const std::optional<std::vector<fs::path>> listed = ListPathFiles(floor_dir, error);
+  if (!listed) return std::nullopt;
+  const std::vector<fs::path>& files = *listed;
   FloorSplit split;
   for (size_t i = 0; i < files.size(); ++i) {
     const bool test = static_cast<int>(i % static_cast<size_t>(options.test_modulo)) ==
@@ -100,7 +107,7 @@ std::optional<FloorSplit> SplitFloor(const fs::path& floor_dir, const FloorProto
 }
 
 std::optional<Eigen::Vector2d> InterpolateGroundTruth(
-    const std::vector<sensing::Waypoint>& waypoints, int64_t stamp_ns) {
+    const std::vector<core::Waypoint>& waypoints, int64_t stamp_ns) {
   CheckSorted(waypoints);
   const auto i = Bracket(waypoints, stamp_ns);
   if (!i) return std::nullopt;
@@ -111,7 +118,7 @@ std::optional<Eigen::Vector2d> InterpolateGroundTruth(
   return Eigen::Vector2d(a.position_m + f * (b.position_m - a.position_m));
 }
 
-std::optional<double> WalkedDistanceAt(const std::vector<sensing::Waypoint>& waypoints,
+std::optional<double> WalkedDistanceAt(const std::vector<core::Waypoint>& waypoints,
                                        int64_t stamp_ns) {
   CheckSorted(waypoints);
   const auto i = Bracket(waypoints, stamp_ns);
@@ -128,7 +135,7 @@ std::optional<double> WalkedDistanceAt(const std::vector<sensing::Waypoint>& way
   return walked;
 }
 
-Coverage::Coverage(const std::vector<std::vector<sensing::Waypoint>>& walks, double radius_m)
+Coverage::Coverage(const std::vector<std::vector<core::Waypoint>>& walks, double radius_m)
     : radius_m_(radius_m) {
   if (!(radius_m > 0.0)) throw std::invalid_argument("Coverage: radius_m must be positive");
   for (const auto& walk : walks) {

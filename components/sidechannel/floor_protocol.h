@@ -13,7 +13,7 @@
 
 #include <Eigen/Core>
 
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 
 namespace emloc::sidechannel {
 
@@ -30,28 +30,32 @@ struct FloorSplit {
 };
 
 // Lists `floor_dir`/path_data_files/*.txt and *.txt.gz (or `floor_dir` itself when it has no
-// path_data_files folder, so a folder of path files works too), sorts them by file name and
-// splits them. Returns nullopt with `error` when the folder is missing or holds no path file.
+// path_data_files folder, so a folder of path files works too), sorted by file name. Returns
+// nullopt with `error` when the folder is missing, cannot be listed or holds no path file.
+std::optional<std::vector<std::filesystem::path>> ListPathFiles(const std::filesystem::path& floor_dir,
+                                                                std::string* error);
+
+// ListPathFiles, split by the protocol. Returns nullopt with `error` as ListPathFiles does.
 std::optional<FloorSplit> SplitFloor(const std::filesystem::path& floor_dir,
                                      const FloorProtocolOptions& options, std::string* error);
 
 // Ground-truth position at `stamp_ns` by linear interpolation in time between the two
 // surrounding waypoints. nullopt outside [first, last] waypoint stamp (no extrapolation) or
 // without waypoints. Waypoints must be sorted by stamp (throws std::invalid_argument otherwise).
-std::optional<Eigen::Vector2d> InterpolateGroundTruth(const std::vector<sensing::Waypoint>& waypoints,
+std::optional<Eigen::Vector2d> InterpolateGroundTruth(const std::vector<core::Waypoint>& waypoints,
                                                       int64_t stamp_ns);
 
 // Walked distance (metres along the waypoint polyline) at `stamp_ns`, interpolated like
 // InterpolateGroundTruth; nullopt outside the waypoints' time span. It stands in for the
 // distance PDR would measure.
-std::optional<double> WalkedDistanceAt(const std::vector<sensing::Waypoint>& waypoints,
+std::optional<double> WalkedDistanceAt(const std::vector<core::Waypoint>& waypoints,
                                        int64_t stamp_ns);
 
 // Distance from positions to the union of the mapping walks' polylines.
 class Coverage {
  public:
   // One polyline per mapping walk (its waypoints in order); a single waypoint is a point.
-  Coverage(const std::vector<std::vector<sensing::Waypoint>>& walks, double radius_m);
+  Coverage(const std::vector<std::vector<core::Waypoint>>& walks, double radius_m);
 
   // Shortest distance to any walk; +inf when there are no walks.
   double DistanceToMap(const Eigen::Vector2d& position_m) const;

@@ -9,8 +9,8 @@ namespace {
 
 namespace fs = std::filesystem;
 
-sensing::Waypoint Wp(int64_t ms, double x, double y) {
-  sensing::Waypoint w;
+core::Waypoint Wp(int64_t ms, double x, double y) {
+  core::Waypoint w;
   w.stamp_ns = ms * 1'000'000;
   w.position_m = Eigen::Vector2d(x, y);
   return w;
@@ -51,7 +51,7 @@ TEST(FloorProtocolTest, MissingOrEmptyFolderIsAnError) {
 }
 
 TEST(FloorProtocolTest, InterpolatesWithoutExtrapolating) {
-  const std::vector<sensing::Waypoint> wps = {Wp(1000, 0, 0), Wp(2000, 10, 0), Wp(4000, 10, 20)};
+  const std::vector<core::Waypoint> wps = {Wp(1000, 0, 0), Wp(2000, 10, 0), Wp(4000, 10, 20)};
   auto p = InterpolateGroundTruth(wps, 1'500'000'000);
   ASSERT_TRUE(p);
   EXPECT_NEAR(p->x(), 5.0, 1e-9);

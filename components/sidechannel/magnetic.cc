@@ -41,12 +41,12 @@ bool DtwOptions::Check(std::string* error) const {
 
 namespace {
 
-bool FiniteSample(const sensing::MagneticSample& s) { return s.field_ut.allFinite(); }
+bool FiniteSample(const core::MagneticSample& s) { return s.field_ut.allFinite(); }
 
 }  // namespace
 
-MagneticTrack MagneticTrackOverDistance(const std::vector<sensing::MagneticSample>& samples,
-                                        const std::vector<sensing::Waypoint>& waypoints) {
+MagneticTrack MagneticTrackOverDistance(const std::vector<core::MagneticSample>& samples,
+                                        const std::vector<core::Waypoint>& waypoints) {
   MagneticTrack track;
   if (waypoints.empty()) return track;
   // Cumulative distance at each waypoint, then a single forward sweep over the samples.
@@ -59,7 +59,7 @@ MagneticTrack MagneticTrackOverDistance(const std::vector<sensing::MagneticSampl
         cumulative[i - 1] + (waypoints[i].position_m - waypoints[i - 1].position_m).norm();
   }
   size_t w = 0;
-  for (const sensing::MagneticSample& s : samples) {
+  for (const core::MagneticSample& s : samples) {
     if (!FiniteSample(s)) continue;
     if (s.stamp_ns < waypoints.front().stamp_ns || s.stamp_ns > waypoints.back().stamp_ns) continue;
     while (w + 1 < waypoints.size() && waypoints[w + 1].stamp_ns < s.stamp_ns) ++w;
@@ -76,9 +76,9 @@ MagneticTrack MagneticTrackOverDistance(const std::vector<sensing::MagneticSampl
   return track;
 }
 
-MagneticTrack MagneticTrackOverTime(const std::vector<sensing::MagneticSample>& samples) {
+MagneticTrack MagneticTrackOverTime(const std::vector<core::MagneticSample>& samples) {
   MagneticTrack track;
-  for (const sensing::MagneticSample& s : samples) {
+  for (const core::MagneticSample& s : samples) {
     if (!FiniteSample(s)) continue;
     if (track.axis.empty()) track.start_ns = s.stamp_ns;
     const double t = static_cast<double>(s.stamp_ns - track.start_ns) * 1e-9;

@@ -16,7 +16,7 @@
 #include <string>
 #include <vector>
 
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 
 namespace emloc::sidechannel {
 
@@ -30,11 +30,11 @@ struct MagneticTrack {
 // Samples within the waypoints' time span, axis = walked distance along the waypoint polyline
 // (the surveyor's walk; stands in for PDR distance). Non-finite samples are dropped. Samples
 // must be sorted by stamp (the ILC reader keeps file order, which is time order).
-MagneticTrack MagneticTrackOverDistance(const std::vector<sensing::MagneticSample>& samples,
-                                        const std::vector<sensing::Waypoint>& waypoints);
+MagneticTrack MagneticTrackOverDistance(const std::vector<core::MagneticSample>& samples,
+                                        const std::vector<core::Waypoint>& waypoints);
 
 // Axis = seconds since the first finite sample (no ground truth needed).
-MagneticTrack MagneticTrackOverTime(const std::vector<sensing::MagneticSample>& samples);
+MagneticTrack MagneticTrackOverTime(const std::vector<core::MagneticSample>& samples);
 
 struct MagneticSegmentOptions {
   double length = 10.0;  // segment length in axis units (m, or s for a time track)

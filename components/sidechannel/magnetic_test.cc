@@ -131,13 +131,13 @@ TEST(MagneticTest, BatchScoreEqualsPerNode) {
 
 TEST(MagneticTest, SegmentsOverDistanceAndMalformedInput) {
   // Straight 20 m walk in 20 s; |B| = 40 + walked metres; a NaN sample in the middle.
-  std::vector<sensing::Waypoint> wps(2);
+  std::vector<core::Waypoint> wps(2);
   wps[0].stamp_ns = 0;
   wps[1].stamp_ns = 20'000'000'000;
   wps[1].position_m = Eigen::Vector2d(20, 0);
-  std::vector<sensing::MagneticSample> samples;
+  std::vector<core::MagneticSample> samples;
   for (int k = 0; k <= 1000; ++k) {
-    sensing::MagneticSample s;
+    core::MagneticSample s;
     s.stamp_ns = int64_t(k) * 20'000'000;
     const double d = k * 0.02;
     s.field_ut = Eigen::Vector3d(0, 0, 40 + d);

@@ -31,12 +31,12 @@ namespace {
 
 // The track as waypoints (the node placement below walks a waypoint polyline; it also checks
 // that the stamps are sorted).
-std::vector<sensing::Waypoint> TrackWaypoints(const PositionTrack& track, const std::string& name) {
+std::vector<core::Waypoint> TrackWaypoints(const PositionTrack& track, const std::string& name) {
   if (track.stamp_ns.size() != track.position_m.size()) {
     throw std::invalid_argument("BuildRadioGraph: track of " + name + " has " + std::to_string(track.stamp_ns.size()) +
                                 " stamps for " + std::to_string(track.position_m.size()) + " positions");
   }
-  std::vector<sensing::Waypoint> wp;
+  std::vector<core::Waypoint> wp;
   for (size_t i = 0; i < track.stamp_ns.size(); ++i) {
     if (!track.position_m[i].allFinite()) {
       throw std::invalid_argument("BuildRadioGraph: track of " + name + ": non-finite position " + std::to_string(i));
@@ -48,7 +48,7 @@ std::vector<sensing::Waypoint> TrackWaypoints(const PositionTrack& track, const 
 
 }  // namespace
 
-RadioGraph BuildRadioGraph(const std::vector<sensing::SensorTrace>& traces,
+RadioGraph BuildRadioGraph(const std::vector<core::SensorTrace>& traces,
                            const RadioGraphOptions& options,
                            const std::vector<PositionTrack>* tracks) {
   std::string error;
@@ -59,10 +59,10 @@ RadioGraph BuildRadioGraph(const std::vector<sensing::SensorTrace>& traces,
   }
   RadioGraph graph;
   for (size_t t = 0; t < traces.size(); ++t) {
-    const sensing::SensorTrace& trace = traces[t];
+    const core::SensorTrace& trace = traces[t];
     graph.trace_names.push_back(trace.name);
     const bool surveyed = trace.waypoints.size() >= 2;
-    std::vector<sensing::Waypoint> track_wp;
+    std::vector<core::Waypoint> track_wp;
     if (!surveyed && tracks != nullptr) track_wp = TrackWaypoints((*tracks)[t], trace.name);
     const auto& wp = surveyed ? trace.waypoints : track_wp;
     if (wp.size() < 2) continue;

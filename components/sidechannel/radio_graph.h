@@ -19,7 +19,7 @@
 #include <Eigen/Core>
 
 #include "components/core/map.h"
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 #include "components/sidechannel/magnetic.h"
 #include "components/sidechannel/wifi.h"
 
@@ -74,7 +74,7 @@ struct RadioGraph {
 // for them with at least two samples: then their nodes follow that track, unsurveyed. They
 // always get a trace name. Throws std::invalid_argument for unsorted waypoints or a track with
 // unsorted stamps, mismatched sizes or non-finite positions, or `tracks` of the wrong size.
-RadioGraph BuildRadioGraph(const std::vector<sensing::SensorTrace>& traces,
+RadioGraph BuildRadioGraph(const std::vector<core::SensorTrace>& traces,
                            const RadioGraphOptions& options,
                            const std::vector<PositionTrack>* tracks = nullptr);
 

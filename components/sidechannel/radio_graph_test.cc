@@ -15,8 +15,8 @@ namespace fs = std::filesystem;
 
 // A straight walk along x at 1 m/s from x0 with |B| = 40 + x and one scan every 2 s whose AP
 // RSSI falls with distance from x = 0.
-sensing::SensorTrace SyntheticWalk(const std::string& name, double x0, double length_m) {
-  sensing::SensorTrace t;
+core::SensorTrace SyntheticWalk(const std::string& name, double x0, double length_m) {
+  core::SensorTrace t;
   t.name = name;
   const int64_t s = 1'000'000'000;
   t.waypoints.push_back({0, Eigen::Vector2d(x0, 0)});
@@ -26,11 +26,11 @@ sensing::SensorTrace SyntheticWalk(const std::string& name, double x0, double le
     t.magnetic.push_back({ms * 1'000'000, Eigen::Vector3d(40 + std::sin(x), 0, 0)});
   }
   for (int64_t sec = 0; sec <= static_cast<int64_t>(length_m); sec += 2) {
-    sensing::WifiScan scan;
+    core::WifiScan scan;
     scan.stamp_ns = sec * s;
     const double x = x0 + sec;
     for (uint64_t ap = 0; ap < 3; ++ap) {
-      sensing::WifiObservation o;
+      core::WifiObservation o;
       o.bssid = ap + 1;
       o.rssi_dbm = static_cast<float>(-40 - std::fabs(x - 10.0 * ap));
       o.last_seen_ns = scan.stamp_ns;
@@ -42,9 +42,9 @@ sensing::SensorTrace SyntheticWalk(const std::string& name, double x0, double le
 }
 
 TEST(RadioGraphTest, NodesEveryMetreWithEdgesAndFingerprints) {
-  const std::vector<sensing::SensorTrace> traces = {SyntheticWalk("a", 0, 20),
+  const std::vector<core::SensorTrace> traces = {SyntheticWalk("a", 0, 20),
                                                     SyntheticWalk("b", 5, 10),
-                                                    sensing::SensorTrace{}};  // no waypoints
+                                                    core::SensorTrace{}};  // no waypoints
   RadioGraphOptions options;
   const RadioGraph graph = BuildRadioGraph(traces, options);
   ASSERT_EQ(graph.trace_names.size(), 3u);
@@ -70,7 +70,7 @@ TEST(RadioGraphTest, NodesEveryMetreWithEdgesAndFingerprints) {
     const auto& rev = graph.nodes[5].magnetic_reverse;
     MagneticSegmentOptions plain = options.magnetic;
     plain.subtract_mean = false;
-    sensing::SensorTrace t = SyntheticWalk("a", 0, 20);
+    core::SensorTrace t = SyntheticWalk("a", 0, 20);
     const auto forward = ExtractMagneticSegment(MagneticTrackOverDistance(t.magnetic, t.waypoints), 15.0, plain);
     ASSERT_EQ(forward.size(), 21u);
     double mean = 0;
@@ -87,7 +87,7 @@ TEST(RadioGraphTest, NodesEveryMetreWithEdgesAndFingerprints) {
 }
 
 TEST(RadioGraphTest, TraceWithoutGroundTruthFollowsItsTrackUnsurveyed) {
-  sensing::SensorTrace unsurveyed = SyntheticWalk("u", 0, 12);
+  core::SensorTrace unsurveyed = SyntheticWalk("u", 0, 12);
   unsurveyed.waypoints.clear();
   // Its dead reckoning: along y, 10 % long, in its own frame.
   PositionTrack track;
@@ -95,7 +95,7 @@ TEST(RadioGraphTest, TraceWithoutGroundTruthFollowsItsTrackUnsurveyed) {
     track.stamp_ns.push_back(sec * 1'000'000'000);
     track.position_m.emplace_back(100.0, 1.1 * static_cast<double>(sec));
   }
-  const std::vector<sensing::SensorTrace> traces = {SyntheticWalk("a", 0, 5), unsurveyed};
+  const std::vector<core::SensorTrace> traces = {SyntheticWalk("a", 0, 5), unsurveyed};
   std::vector<PositionTrack> tracks(2);
   tracks[1] = track;
   const RadioGraph graph = BuildRadioGraph(traces, RadioGraphOptions{}, &tracks);
@@ -132,7 +132,7 @@ TEST(RadioGraphTest, TraceWithoutGroundTruthFollowsItsTrackUnsurveyed) {
 }
 
 TEST(RadioGraphTest, RankingOnSyntheticWalkFindsTheRightPlace) {
-  const std::vector<sensing::SensorTrace> map_traces = {SyntheticWalk("a", 0, 30)};
+  const std::vector<core::SensorTrace> map_traces = {SyntheticWalk("a", 0, 30)};
   const RadioGraph graph = BuildRadioGraph(map_traces, RadioGraphOptions{});
   const Coverage coverage({map_traces[0].waypoints}, 3.0);
   const RankingResult r =
@@ -153,9 +153,9 @@ double RandomHitProbability(size_t n, size_t c, size_t k) {
 }
 
 // The records of `trace` with stamps in [begin_ns, end_ns].
-sensing::SensorTrace Slice(const sensing::SensorTrace& trace, int64_t begin_ns, int64_t end_ns,
+core::SensorTrace Slice(const core::SensorTrace& trace, int64_t begin_ns, int64_t end_ns,
                            const std::string& name) {
-  sensing::SensorTrace out;
+  core::SensorTrace out;
   out.name = name;
   auto in = [&](int64_t t) { return t >= begin_ns && t <= end_ns; };
   for (const auto& m : trace.magnetic) if (in(m.stamp_ns)) out.magnetic.push_back(m);
@@ -177,28 +177,28 @@ TEST(RadioGraphTest, RealSampleWifiTop10BeatsRandom) {
   }
   std::sort(files.begin(), files.end());
   ASSERT_EQ(files.size(), 3u);
-  std::vector<sensing::SensorTrace> traces(3);
+  std::vector<core::SensorTrace> traces(3);
   for (size_t i = 0; i < 3; ++i) {
     std::string error;
     ASSERT_TRUE(sensing::ReadIlcPathFile(files[i], &traces[i], &error)) << error;
     traces[i].name = files[i].filename().string();
   }
-  const sensing::SensorTrace& walk2 = traces[1];
+  const core::SensorTrace& walk2 = traces[1];
   ASSERT_EQ(walk2.waypoints.size(), 8u);
   const int64_t turn_ns = walk2.waypoints[5].stamp_ns;  // the far end of the corridor
-  const std::vector<sensing::SensorTrace> map_traces = {
+  const std::vector<core::SensorTrace> map_traces = {
       traces[0], traces[2], Slice(walk2, walk2.StartNs(), turn_ns, "walk2_out")};
-  const sensing::SensorTrace query = Slice(walk2, turn_ns, walk2.EndNs(), "walk2_back");
+  const core::SensorTrace query = Slice(walk2, turn_ns, walk2.EndNs(), "walk2_back");
   const RadioGraph graph = BuildRadioGraph(map_traces, RadioGraphOptions{});
   ASSERT_GT(graph.nodes.size(), 50u);
-  std::vector<std::vector<sensing::Waypoint>> walks;
+  std::vector<std::vector<core::Waypoint>> walks;
   for (const auto& t : map_traces) walks.push_back(t.waypoints);
   const Coverage coverage(walks, 3.0);
   const RankingResult r = EvaluateRanking(graph, {query}, coverage, RankingOptions{});
   ASSERT_GT(r.covered, 5u);
   // The random baseline over the same covered scans.
   double random = 0.0;
-  for (const sensing::WifiScan& scan : query.wifi) {
+  for (const core::WifiScan& scan : query.wifi) {
     const auto truth = InterpolateGroundTruth(query.waypoints, scan.stamp_ns);
     if (!truth || !coverage.Covered(*truth)) continue;
     size_t good = 0;

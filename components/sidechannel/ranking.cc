@@ -103,7 +103,7 @@ void FuseDivergences(const std::vector<double>& a, double sa, const std::vector<
   }
 }
 
-RankingResult EvaluateRanking(const RadioGraph& graph, const std::vector<sensing::SensorTrace>& queries,
+RankingResult EvaluateRanking(const RadioGraph& graph, const std::vector<core::SensorTrace>& queries,
                               const Coverage& coverage, const RankingOptions& options) {
   std::string error;
   if (!options.Check(&error)) throw std::invalid_argument("RankingOptions: " + error);
@@ -129,7 +129,7 @@ RankingResult EvaluateRanking(const RadioGraph& graph, const std::vector<sensing
   result.nodes = graph.nodes.size();
   for (auto& m : result.modality) m.hits.assign(options.ks.size(), 0);
   std::vector<double> dw, dm, fused;
-  for (const sensing::SensorTrace& q : queries) {
+  for (const core::SensorTrace& q : queries) {
     // Nodes to ignore (leave-one-path-out): their divergences become +inf.
     std::vector<uint32_t> excluded;
     if (options.exclude_same_trace) {
@@ -138,7 +138,7 @@ RankingResult EvaluateRanking(const RadioGraph& graph, const std::vector<sensing
       }
     }
     const MagneticTrack track = MagneticTrackOverDistance(q.magnetic, q.waypoints);
-    for (const sensing::WifiScan& scan : q.wifi) {
+    for (const core::WifiScan& scan : q.wifi) {
       const auto truth = InterpolateGroundTruth(q.waypoints, scan.stamp_ns);
       if (!truth) continue;
       ++result.scans;

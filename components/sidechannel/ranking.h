@@ -16,7 +16,7 @@
 
 #include "components/core/statistics.h"
 
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 #include "components/sidechannel/floor_protocol.h"
 #include "components/sidechannel/magnetic.h"
 #include "components/sidechannel/radio_graph.h"
@@ -69,7 +69,7 @@ struct RankingResult {
 
 // Ranks `graph`'s nodes for every WiFi scan of `queries` (progress callback optional, called
 // per query trace). Throws std::invalid_argument for invalid options.
-RankingResult EvaluateRanking(const RadioGraph& graph, const std::vector<sensing::SensorTrace>& queries,
+RankingResult EvaluateRanking(const RadioGraph& graph, const std::vector<core::SensorTrace>& queries,
                               const Coverage& coverage, const RankingOptions& options);
 
 // Adds `part`'s counts and per-scan records to `total` (same RankingOptions::ks).

@@ -61,13 +61,13 @@ TEST(RankingTest, MedianAndAccumulate) {
 }
 
 TEST(RankingTest, EmptyGraphAndEmptyQueriesDoNotCrash) {
-  sensing::SensorTrace query;
+  core::SensorTrace query;
   query.waypoints = {{0, Eigen::Vector2d(0, 0)}, {10'000'000'000, Eigen::Vector2d(10, 0)}};
   query.wifi.resize(2);  // scans with no APs
   query.wifi[0].stamp_ns = 1'000'000'000;
   query.wifi[1].stamp_ns = 20'000'000'000;  // after the last waypoint: no ground truth
   const Coverage coverage({query.waypoints}, 3.0);
-  const RankingResult r = EvaluateRanking(RadioGraph{}, {query, sensing::SensorTrace{}}, coverage,
+  const RankingResult r = EvaluateRanking(RadioGraph{}, {query, core::SensorTrace{}}, coverage,
                                           RankingOptions{});
   EXPECT_EQ(r.scans, 1u);
   EXPECT_EQ(r.covered, 1u);
@@ -86,9 +86,9 @@ TEST(RankingTest, SharedSite1F3FewPaths) {
   ASSERT_GE(split->map_paths.size(), 12u);
   ASSERT_GE(split->test_paths.size(), 3u);
   auto read = [&](const std::vector<std::filesystem::path>& paths, size_t n) {
-    std::vector<sensing::SensorTrace> out;
+    std::vector<core::SensorTrace> out;
     for (size_t i = 0; i < n; ++i) {
-      sensing::SensorTrace t;
+      core::SensorTrace t;
       EXPECT_TRUE(sensing::ReadIlcPathFile(paths[i], &t, &error)) << error;
       t.name = paths[i].filename().string();
       out.push_back(std::move(t));
@@ -98,7 +98,7 @@ TEST(RankingTest, SharedSite1F3FewPaths) {
   const auto map_traces = read(split->map_paths, 12);
   const auto test_traces = read(split->test_paths, 3);
   const RadioGraph graph = BuildRadioGraph(map_traces, RadioGraphOptions{});
-  std::vector<std::vector<sensing::Waypoint>> walks;
+  std::vector<std::vector<core::Waypoint>> walks;
   for (const auto& t : map_traces) walks.push_back(t.waypoints);
   const Coverage coverage(walks, 3.0);
   const RankingResult r = EvaluateRanking(graph, test_traces, coverage, RankingOptions{});

@@ -49,7 +49,7 @@ void CheckOrThrow(const Options& options, const char* name) {
 
 }  // namespace
 
-WifiFingerprint BuildWifiFingerprint(const std::vector<sensing::WifiScan>& scans, int64_t begin_ns,
+WifiFingerprint BuildWifiFingerprint(const std::vector<core::WifiScan>& scans, int64_t begin_ns,
                                      int64_t end_ns, const WifiFingerprintOptions& options) {
   CheckOrThrow(options, "WifiFingerprintOptions");
   struct Acc {
@@ -57,9 +57,9 @@ WifiFingerprint BuildWifiFingerprint(const std::vector<sensing::WifiScan>& scans
     double rssi;
   };
   std::vector<Acc> values;
-  for (const sensing::WifiScan& scan : scans) {
+  for (const core::WifiScan& scan : scans) {
     if (scan.stamp_ns < begin_ns || scan.stamp_ns > end_ns) continue;
-    for (const sensing::WifiObservation& o : scan.observations) {
+    for (const core::WifiObservation& o : scan.observations) {
       if (!std::isfinite(o.rssi_dbm) || o.rssi_dbm < options.min_rssi_dbm) continue;
       if (o.last_seen_ns < scan.stamp_ns - options.max_staleness_ns) continue;
       values.push_back({o.bssid, o.rssi_dbm});

@@ -25,7 +25,7 @@
 #include <string>
 #include <vector>
 
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 
 namespace emloc::sidechannel {
 
@@ -56,7 +56,7 @@ struct WifiFingerprintOptions {
 
 // Aggregates the fresh observations of the scans with stamp in [begin_ns, end_ns]
 // (scans need not be sorted). An empty window gives an empty fingerprint.
-WifiFingerprint BuildWifiFingerprint(const std::vector<sensing::WifiScan>& scans, int64_t begin_ns,
+WifiFingerprint BuildWifiFingerprint(const std::vector<core::WifiScan>& scans, int64_t begin_ns,
                                      int64_t end_ns, const WifiFingerprintOptions& options);
 
 struct WifiLikelihoodOptions {

@@ -56,11 +56,11 @@ TEST(WifiTest, OneSidedApsUseTheNotSeenDistributionAndUnionNormalisation) {
 }
 
 TEST(WifiTest, BuildDropsStaleAndAggregatesWindow) {
-  std::vector<sensing::WifiScan> scans(2);
+  std::vector<core::WifiScan> scans(2);
   scans[0].stamp_ns = 10'000'000'000;
   scans[1].stamp_ns = 12'000'000'000;
   auto obs = [](uint64_t b, float rssi, int64_t seen) {
-    sensing::WifiObservation o;
+    core::WifiObservation o;
     o.bssid = b;
     o.rssi_dbm = rssi;
     o.last_seen_ns = seen;
@@ -86,7 +86,7 @@ TEST(WifiTest, EmptyScansAndFingerprintsDoNotCrash) {
   const WifiFingerprint empty;
   EXPECT_TRUE(std::isinf(WifiDivergence(empty, empty, options)));
   EXPECT_GT(WifiDivergence(empty, Fp({{1, -60}}), options), 0.0);
-  std::vector<sensing::WifiScan> scans(1);  // a scan with no APs
+  std::vector<core::WifiScan> scans(1);  // a scan with no APs
   EXPECT_TRUE(BuildWifiFingerprint(scans, -1, 1, WifiFingerprintOptions{}).Empty());
   WifiIndex index({empty, Fp({{1, -60}})}, options);
   std::vector<double> d;

@@ -13,6 +13,13 @@ emloc_add_test(simulation/trajectory_test SOURCES trajectory_test.cc
 emloc_add_test(simulation/simulate_test SOURCES simulate_test.cc
   LIBS emloc::simulation emloc::odometry emloc::sidechannel)
 # The calibration on the real ILC floor is tested through `emloc_eval simcal`
-# (components/eval/eval_simcal_test.cc).
-# emloc_map simulate-sidechannels (mapping/map_cli.cc).
-emloc_add_test(simulation/simulate_cli_test SOURCES simulate_cli_test.cc LIBS emloc::map_cli emloc::core LABELS unit)
+# (tools/eval/eval_simcal_test.cc).
+
+# emloc::synthetic_building (no DDS): the SIMULATED multi-floor building of the policy experiment
+# (emloc_eval policy --synthetic, emloc_eval scale): corridors, rooms, look-alike sections, WiFi
+# and magnetic fields, query walks with projected keypoints. Its own library, since it builds the
+# localizer's and matcher's inputs and the simulation library is below both.
+emloc_add_library(synthetic_building
+  SOURCES synthetic_building.cc
+  PUBLIC_LIBS emloc::core emloc::localizer emloc::matcher emloc::odometry
+  PRIVATE_LIBS emloc::sidechannel)

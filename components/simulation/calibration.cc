@@ -19,7 +19,7 @@ bool Fail(std::string* error, const std::string& what) {
   return false;
 }
 
-bool Fresh(const sensing::WifiObservation& o, int64_t scan_ns, int64_t max_staleness_ns) {
+bool Fresh(const core::WifiObservation& o, int64_t scan_ns, int64_t max_staleness_ns) {
   return o.last_seen_ns == 0 || scan_ns - o.last_seen_ns <= max_staleness_ns;
 }
 
@@ -62,7 +62,7 @@ double ExpectedApsPerScan(const SensorModel& model) {
   return expected;
 }
 
-bool CalibrateSensorModel(const std::vector<sensing::SensorTrace>& traces, const CalibrationOptions& options,
+bool CalibrateSensorModel(const std::vector<core::SensorTrace>& traces, const CalibrationOptions& options,
                           CalibrationResult* result, std::string* error) {
   if (!options.Check(error)) return false;
   CalibrationResult r;
@@ -75,20 +75,20 @@ bool CalibrateSensorModel(const std::vector<sensing::SensorTrace>& traces, const
     double rssi;
   };
   std::unordered_map<uint64_t, std::vector<Obs>> per_ap;
-  for (const sensing::SensorTrace& t : traces) {
-    std::vector<sensing::WifiScan> scans = t.wifi;
+  for (const core::SensorTrace& t : traces) {
+    std::vector<core::WifiScan> scans = t.wifi;
     std::sort(scans.begin(), scans.end(), [](const auto& a, const auto& b) { return a.stamp_ns < b.stamp_ns; });
     bool have_prev = false;
     Eigen::Vector2d prev_pos = Eigen::Vector2d::Zero();
     std::unordered_map<uint64_t, std::pair<double, int64_t>> prev_fresh;  // bssid -> (rssi, last_seen)
     for (size_t i = 0; i < scans.size(); ++i) {
-      const sensing::WifiScan& scan = scans[i];
+      const core::WifiScan& scan = scans[i];
       ++r.scans;
       if (i > 0) intervals.push_back((scan.stamp_ns - scans[i - 1].stamp_ns) * 1e-9);
       std::optional<Eigen::Vector2d> pos;
       if (!t.waypoints.empty()) pos = sidechannel::InterpolateGroundTruth(t.waypoints, scan.stamp_ns);
       std::unordered_map<uint64_t, std::pair<double, int64_t>> fresh;
-      for (const sensing::WifiObservation& o : scan.observations) {
+      for (const core::WifiObservation& o : scan.observations) {
         if (!Fresh(o, scan.stamp_ns, options.max_staleness_ns) || !std::isfinite(o.rssi_dbm)) continue;
         fresh[o.bssid] = {o.rssi_dbm, o.last_seen_ns};
         if (pos) per_ap[o.bssid].push_back({*pos, o.rssi_dbm});
@@ -183,7 +183,7 @@ bool CalibrateSensorModel(const std::vector<sensing::SensorTrace>& traces, const
   const size_t max_lag = static_cast<size_t>(std::floor(options.max_correlation_lag_m / options.resample_spacing_m));
   acf_num.assign(max_lag + 1, 0.0);
   std::vector<double> acf_count(max_lag + 1, 0.0);
-  for (const sensing::SensorTrace& t : traces) {
+  for (const core::SensorTrace& t : traces) {
     std::vector<double> mags;
     for (const auto& m : t.magnetic) {
       if (m.field_ut.allFinite()) mags.push_back(m.field_ut.norm());
@@ -263,7 +263,7 @@ bool CalibrateSensorModel(const std::vector<sensing::SensorTrace>& traces, const
   // --- steps ---
   std::vector<double> freqs;
   const odometry::PdrOptions pdr;
-  for (const sensing::SensorTrace& t : traces) {
+  for (const core::SensorTrace& t : traces) {
     for (const odometry::PdrStep& s : odometry::RunPdr(t, pdr)) {
       if (!s.event.first_of_walk) freqs.push_back(s.event.frequency_hz);
     }

@@ -24,7 +24,7 @@
 #include <string>
 #include <vector>
 
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 #include "components/simulation/sensor_model.h"
 
 namespace emloc::simulation {
@@ -67,7 +67,7 @@ struct CalibrationResult {
 
 // False with *error when the traces lack what a value needs (no WiFi scans, no waypoints, no
 // magnetometer); every value is measured, none is left at a default silently.
-bool CalibrateSensorModel(const std::vector<sensing::SensorTrace>& traces, const CalibrationOptions& options,
+bool CalibrateSensorModel(const std::vector<core::SensorTrace>& traces, const CalibrationOptions& options,
                           CalibrationResult* result, std::string* error);
 
 // Expected number of APs detected per scan for a model (the integral used to derive the density).

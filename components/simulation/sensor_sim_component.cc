@@ -210,17 +210,17 @@ class SensorSim : public runtime::Component {
     topts.walk_speed_mps = options_.walk_speed_mps;
     std::optional<Trajectory> trajectory;
     if (!options_.map.empty()) {
-      const fs::path path = Resolve(options_.map);
+      const fs::path path = ResolveFile(options_.map);
       const std::optional<core::Map> map = core::ReadMap(path, &error);
       if (!map) return Status::Error(path.string() + ": " + error);
       trajectory = TrajectoryFromMap(*map, topts, &error);
     } else if (!options_.align_to_map.empty()) {
-      const fs::path path = Resolve(options_.align_to_map);
+      const fs::path path = ResolveFile(options_.align_to_map);
       const std::optional<core::Map> map = core::ReadMap(path, &error);
       if (!map) return Status::Error(path.string() + ": " + error);
-      trajectory = TrajectoryFromColmapModelInMap(Resolve(options_.colmap_model), *map, topts, &error);
+      trajectory = TrajectoryFromColmapModelInMap(ResolveFile(options_.colmap_model), *map, topts, &error);
     } else {
-      trajectory = TrajectoryFromColmapModel(Resolve(options_.colmap_model), topts, &error);
+      trajectory = TrajectoryFromColmapModel(ResolveFile(options_.colmap_model), topts, &error);
     }
     if (!trajectory) return Status::Error("sensor_sim '" + name() + "': " + error);
     if (options_.max_poses > 0 && static_cast<size_t>(options_.max_poses) < trajectory->poses().size()) {
@@ -238,14 +238,14 @@ class SensorSim : public runtime::Component {
     frame_ = trajectory->frame();
     // Which frames to publish, and their cameras.
     if (!options_.image_dir.empty()) {
-      image_dir_ = Resolve(options_.image_dir);
+      image_dir_ = ResolveFile(options_.image_dir);
       std::error_code ec;
       if (!fs::is_directory(image_dir_, ec)) return Status::Error("sensor_sim '" + name() + "': image_dir " + image_dir_.string() + " is not a folder");
       // trace_.images are the trajectory's framed poses, in order, with their stamps.
       size_t frame = 0, missing = 0;
       for (const TrajectoryPose& pose : trajectory->poses()) {
         if (pose.image_name.empty()) continue;
-        const sensing::ImageRef& ref = trace_.images[frame];
+        const core::ImageRef& ref = trace_.images[frame];
         if (static_cast<int64_t>(frame++ % options_.images_every) != options_.image_offset) continue;
         if (!fs::exists(image_dir_ / pose.image_name, ec)) {
           ++missing;
@@ -290,7 +290,7 @@ class SensorSim : public runtime::Component {
     info_writer_.reset();
     gt_writer_.reset();
     events_.clear();
-    trace_ = sensing::SensorTrace{};
+    trace_ = core::SensorTrace{};
     return Status::Ok();
   }
 
@@ -301,13 +301,6 @@ class SensorSim : public runtime::Component {
     return buf;
   }
 
-  fs::path Resolve(const fs::path& file) const {
-    std::error_code ec;
-    if (file.is_absolute() || fs::exists(file, ec)) return file;
-    const fs::path beside = fs::path(context().parameters.file()).parent_path() / file;
-    if (fs::exists(beside, ec)) return beside;
-    return file;
-  }
 
   void BuildEvents() {
     events_.clear();
@@ -368,24 +361,24 @@ class SensorSim : public runtime::Component {
     }
   }
 
-  void PublishImu(const sensing::ImuSample& s) {
+  void PublishImu(const core::ImuSample& s) {
     const std::string frame = FrameId("imu");
     imu_writer_->Write(sensing::ImuMessage(s, frame));
   }
 
-  void PublishMagnetic(const sensing::MagneticSample& s) {
+  void PublishMagnetic(const core::MagneticSample& s) {
     const std::string frame = FrameId("magnetometer");
     mag_writer_->Write(sensing::MagneticMessage(s, frame));
   }
 
-  void PublishWifi(const sensing::WifiScan& scan) {
+  void PublishWifi(const core::WifiScan& scan) {
     const std::string frame = FrameId("wifi");
     std::vector<emloc_msg_dds__WifiReading_> readings;
     bool truncated = false;
     wifi_writer_->Write(sensing::WifiMessage(scan, device_id(), frame, &readings, &truncated));
   }
 
-  void PublishOdometry(const sensing::OdometrySample& s) {
+  void PublishOdometry(const core::OdometrySample& s) {
     nav_msgs_msg_dds__Odometry_ msg{};
     const std::string frame = device_id() + "/odom/simulated";
     const std::string child = device_id() + "/base_link";
@@ -401,7 +394,7 @@ class SensorSim : public runtime::Component {
   }
 
   void PublishImage(size_t i) {
-    const sensing::ImageRef& ref = published_images_[i];
+    const core::ImageRef& ref = published_images_[i];
     std::ifstream file(image_dir_ / ref.path, std::ios::binary);
     std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
     if (bytes.empty()) {
@@ -433,7 +426,7 @@ class SensorSim : public runtime::Component {
     image_writer_->Write(msg);
   }
 
-  void PublishGroundTruth(const sensing::Waypoint& w) {
+  void PublishGroundTruth(const core::Waypoint& w) {
     geometry_msgs_msg_dds__PoseWithCovarianceStamped_ msg{};
     std::string frame = "map/simulated";
     msg.header.stamp = runtime::ToRosTime(w.stamp_ns);
@@ -458,11 +451,11 @@ class SensorSim : public runtime::Component {
   }
 
   SensorSimOptions options_;
-  sensing::SensorTrace trace_;
+  core::SensorTrace trace_;
   std::vector<core::Camera> cameras_;
   core::HorizontalFrame frame_;  // the trajectory's floor frame (world ground truth)
   fs::path image_dir_;
-  std::vector<sensing::ImageRef> published_images_;
+  std::vector<core::ImageRef> published_images_;
   std::vector<uint32_t> image_camera_;
   std::vector<Event> events_;
   int64_t first_ns_ = 0;

@@ -157,7 +157,7 @@ TEST(SensorSimComponentTest, PublishesEverySimulatedStreamAndTheRealFrames) {
   options.walk_speed_mps = 1.0;
   const auto trajectory = TrajectoryFromMap(map, options, &error);
   ASSERT_TRUE(trajectory) << error;
-  const sensing::SensorTrace trace = SimulateTrace(*trajectory, SensorModel{}, 5, DeviceKind::kRobot);
+  const core::SensorTrace trace = SimulateTrace(*trajectory, SensorModel{}, 5, DeviceKind::kRobot);
   std::lock_guard<std::mutex> lock(got.mutex);
   EXPECT_EQ(got.imu, trace.imu.size());
   EXPECT_EQ(got.magnetic, trace.magnetic.size());

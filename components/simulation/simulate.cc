@@ -37,20 +37,20 @@ std::optional<DeviceKind> DeviceKindFromName(const std::string& name) {
   return std::nullopt;
 }
 
-sensing::SensorTrace SimulateTrace(const Trajectory& trajectory, const SensorModel& model, uint64_t seed,
+core::SensorTrace SimulateTrace(const Trajectory& trajectory, const SensorModel& model, uint64_t seed,
                                    DeviceKind kind, int64_t start_ns) {
   const SimulatedWorld world(model, seed);
   return SimulateTrace(trajectory, world, seed, kind, start_ns);
 }
 
-sensing::SensorTrace SimulateTrace(const Trajectory& trajectory, const SimulatedWorld& world, uint64_t seed,
+core::SensorTrace SimulateTrace(const Trajectory& trajectory, const SimulatedWorld& world, uint64_t seed,
                                    DeviceKind kind, int64_t start_ns) {
   const SensorModel& model = world.model();
   std::mt19937_64 rng(MixSeed(seed, 0x696d75));
   std::normal_distribution<double> unit(0.0, 1.0);
   auto noise3 = [&](double sigma) -> Eigen::Vector3d { return Eigen::Vector3d(unit(rng), unit(rng), unit(rng)) * sigma; };
 
-  sensing::SensorTrace trace;
+  core::SensorTrace trace;
   trace.simulated = true;
   trace.name = std::string("simulated ") + (kind == DeviceKind::kPerson ? "person" : "robot") + " along " +
                trajectory.source();
@@ -76,7 +76,7 @@ sensing::SensorTrace SimulateTrace(const Trajectory& trajectory, const Simulated
     }
     const Eigen::Matrix3d world_from_device = WorldFromDevice(pose.heading_rad);
     const Eigen::Matrix3d device_from_world = world_from_device.transpose();
-    sensing::ImuSample s;
+    core::ImuSample s;
     s.stamp_ns = StampAt(start_ns, t);
     s.linear_acceleration_mps2 =
         device_from_world * Eigen::Vector3d(0.0, 0.0, kGravityMps2 + vertical) + noise3(model.accel_noise_mps2);
@@ -95,10 +95,10 @@ sensing::SensorTrace SimulateTrace(const Trajectory& trajectory, const Simulated
   for (int64_t k = 0;; ++k) {
     const double t = first_scan + k * model.scan_interval_s;
     if (t > t1) break;
-    sensing::WifiScan scan;
+    core::WifiScan scan;
     scan.stamp_ns = StampAt(start_ns, t);
     for (const auto& [ap, rssi] : world.Scan(trajectory.At(t).position_m.head<2>(), MixSeed(seed, 0x77, k))) {
-      sensing::WifiObservation o;
+      core::WifiObservation o;
       o.bssid = ap->bssid;
       o.ssid = kSimulatedSsid;
       o.rssi_dbm = static_cast<float>(std::round(rssi));  // phones report whole dBm
@@ -114,7 +114,7 @@ sensing::SensorTrace SimulateTrace(const Trajectory& trajectory, const Simulated
   for (double t = t0;; t += gt_dt) {
     const double tc = std::min(t, t1);
     const TrajectoryPose pose = trajectory.At(tc);
-    sensing::Waypoint w;
+    core::Waypoint w;
     w.stamp_ns = StampAt(start_ns, tc);
     w.position_m = pose.position_m.head<2>();
     w.heading_rad = pose.heading_rad;
@@ -132,7 +132,7 @@ sensing::SensorTrace SimulateTrace(const Trajectory& trajectory, const Simulated
   if (kind == DeviceKind::kRobot) {
     const double odt = 1.0 / model.odometry_rate_hz;
     TrajectoryPose prev = trajectory.At(t0);
-    sensing::OdometrySample odom;
+    core::OdometrySample odom;
     odom.stamp_ns = StampAt(start_ns, t0);
     trace.odometry.push_back(odom);
     for (double t = t0 + odt;; t += odt) {

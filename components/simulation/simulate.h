@@ -22,7 +22,7 @@
 
 #include "components/core/horizontal_frame.h"
 #include "components/core/map.h"
-#include "components/sensing/sensor_trace.h"
+#include "components/core/sensor_trace.h"
 #include "components/simulation/sensor_model.h"
 #include "components/simulation/trajectory.h"
 
@@ -38,11 +38,11 @@ constexpr int64_t kSimulationEpochNs = 1'767'225'600'000'000'000;
 
 // Throws std::invalid_argument when model.Check() fails. trace.simulated is true; the name says
 // "simulated".
-sensing::SensorTrace SimulateTrace(const Trajectory& trajectory, const SensorModel& model, uint64_t seed,
+core::SensorTrace SimulateTrace(const Trajectory& trajectory, const SensorModel& model, uint64_t seed,
                                    DeviceKind kind, int64_t start_ns = kSimulationEpochNs);
 
 // The same with an existing world (e.g. shared with AttachSimulatedFingerprints).
-sensing::SensorTrace SimulateTrace(const Trajectory& trajectory, const SimulatedWorld& world, uint64_t seed,
+core::SensorTrace SimulateTrace(const Trajectory& trajectory, const SimulatedWorld& world, uint64_t seed,
                                    DeviceKind kind, int64_t start_ns = kSimulationEpochNs);
 
 struct FingerprintStats {

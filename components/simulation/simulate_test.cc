@@ -29,7 +29,7 @@ double MatchedWalkSpeed(const SensorModel& model) {
 TEST(SimulateTest, PdrRecoversDistanceAndHeadingOfASimulatedWalk) {
   const SensorModel model;
   const Trajectory walk = TrajectoryFromPoints({{0, 0}, {30, 0}, {30, 20}}, MatchedWalkSpeed(model));
-  const sensing::SensorTrace trace = SimulateTrace(walk, model, testing::kRandomSeed, DeviceKind::kPerson);
+  const core::SensorTrace trace = SimulateTrace(walk, model, testing::kRandomSeed, DeviceKind::kPerson);
   EXPECT_TRUE(trace.simulated);
   EXPECT_NE(trace.name.find("simulated"), std::string::npos);
   EXPECT_NEAR(trace.imu.size(), walk.DurationS() * model.imu_rate_hz, 2.0);
@@ -135,7 +135,7 @@ TEST(SimulateTest, MapFingerprintsMatchAQueryWalkOverTheSamePlace) {
   EXPECT_NE(map.metadata.provenance.source_traces.back().find("SIMULATED"), std::string::npos);
 
   // A query walk along the same cameras (another device seed: other noise, same world).
-  const sensing::SensorTrace query = SimulateTrace(*from_map, model, seed, DeviceKind::kPerson);
+  const core::SensorTrace query = SimulateTrace(*from_map, model, seed, DeviceKind::kPerson);
   std::vector<sidechannel::WifiFingerprint> nodes;
   std::vector<Eigen::Vector2d> node_xy;
   for (const auto& fp : map.fingerprints) {

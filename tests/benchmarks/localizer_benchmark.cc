@@ -122,10 +122,10 @@ void BM_ReadoutPerInput(benchmark::State& state) {
   o.filter.tau_eff = 0.0;  // always propose: the worst case
   o.use_magnetic = false;
   OnlineLocalizer online(f.map, o);
-  sensing::WifiScan scan;
+  core::WifiScan scan;
   scan.stamp_ns = 1'000'000'000;
   for (const auto& ap : f.observation.wifi->aps) {
-    sensing::WifiObservation obs;
+    core::WifiObservation obs;
     obs.bssid = ap.bssid;
     obs.rssi_dbm = ap.mean_dbm;
     obs.last_seen_ns = scan.stamp_ns;

@@ -4,6 +4,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
 #include <cmath>
 #include <fstream>
@@ -80,8 +81,44 @@ TempDir::~TempDir() {
 
 }  // namespace emloc::testing
 
+namespace {
+
+// Reports skips in a form ctest and scripts/setup.sh read. gtest's own "[  SKIPPED ]" marker
+// cannot serve as ctest's SKIP_REGULAR_EXPRESSION: ctest then reports the whole executable as
+// skipped whatever its exit code, so one skipped case would hide a failing one. Instead:
+// - every skipped case prints `EMLOC_SKIPPED <suite.case>: <reason>` (the summary collects them);
+// - when every case that ran was skipped and none failed, the executable ends with
+//   `EMLOC_ALL_SKIPPED`, which is the ctest marker (cmake/EmlocHelpers.cmake).
+class SkipReporter : public ::testing::EmptyTestEventListener {
+ public:
+  void OnTestPartResult(const ::testing::TestPartResult& result) override {
+    if (result.skipped()) reason_ = result.message();
+  }
+  void OnTestStart(const ::testing::TestInfo&) override { reason_.clear(); }
+  void OnTestEnd(const ::testing::TestInfo& info) override {
+    if (!info.result()->Skipped()) return;
+    std::string reason = reason_.empty() ? "no reason given" : reason_;
+    for (char& c : reason) {
+      if (c == '\n' || c == '\r') c = ' ';
+    }
+    std::printf("EMLOC_SKIPPED %s.%s: %s\n", info.test_suite_name(), info.name(), reason.c_str());
+  }
+  void OnTestProgramEnd(const ::testing::UnitTest& unit) override {
+    if (unit.skipped_test_count() > 0 && unit.successful_test_count() == 0 && unit.failed_test_count() == 0) {
+      std::printf("EMLOC_ALL_SKIPPED (%d of %d cases)\n", unit.skipped_test_count(), unit.test_to_run_count());
+    }
+    std::fflush(stdout);
+  }
+
+ private:
+  std::string reason_;
+};
+
+}  // namespace
+
 int main(int argc, char** argv) {
   ::testing::InitGoogleTest(&argc, argv);
   std::srand(emloc::testing::kRandomSeed);
+  ::testing::UnitTest::GetInstance()->listeners().Append(new SkipReporter);
   return RUN_ALL_TESTS();
 }

@@ -1,6 +1,0 @@
-// emloc_eval: see components/eval/eval_cli.h.
-#include <iostream>
-
-#include "components/eval/eval_cli.h"
-
-int main(int argc, char** argv) { return emloc::eval::RunEvalCli(argc, argv, std::cout, std::cerr); }

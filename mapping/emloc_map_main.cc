@@ -1,9 +1,0 @@
-// emloc_map: inspect and create EM-LOC map files (see mapping/map_cli.h).
-
-#include <iostream>
-
-#include "mapping/map_cli.h"
-
-int main(int argc, char** argv) {
-  return emloc::mapping::RunMapCli(argc, argv, std::cout, std::cerr);
-}

@@ -1,0 +1,299 @@
+// Tests of the synthetic building (scenario (b), SIMULATED), `emloc_eval policy` and
+// `emloc_eval scale`.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <regex>
+#include <sstream>
+
+#include "components/core/map_io.h"
+#include "tools/eval/eval_cli.h"
+#include "components/simulation/synthetic_building.h"
+#include "components/matcher/node_matcher.h"
+#include "components/matcher/pose_estimator.h"
+#include "tests/testing/child_process.h"
+#include "tests/testing/test_env.h"
+
+namespace emloc::eval {
+namespace {
+
+namespace fs = std::filesystem;
+
+int RunEval(const std::string& command, const std::vector<std::string>& args, std::string* out, std::string* err) {
+  return RunEvalCommand(command, args, out, err);
+}
+
+// Keypoints of `node`'s own points as its camera sees them (exact projections, no noise).
+matcher::QueryFeatures ViewOf(const simulation::SyntheticBuilding& b, uint32_t node) {
+  const core::Node n = b.MakeNode(node);
+  const core::Camera camera = simulation::SyntheticBuilding::Camera();
+  const core::Rigid3d camera_from_world = n.world_from_camera.Inverse();
+  matcher::QueryFeatures q;
+  q.image_width = 640;
+  q.image_height = 480;
+  q.descriptors = cv::Mat(int(n.visible_point_ids.size()), 128, CV_8U);
+  for (size_t i = 0; i < n.visible_point_ids.size(); ++i) {
+    const core::Point p = b.MakePoint(n.visible_point_ids[i]);
+    q.keypoints.push_back(*camera.ImgFromCam(camera_from_world * p.point_in_world));
+    std::copy(p.descriptor.begin(), p.descriptor.end(), q.descriptors.ptr<uint8_t>(int(i)));
+  }
+  return q;
+}
+
+// Each per-method table of the policy JSON holds emloc, A1, A2, A3 and exhaustive, each with
+// k = 1, 5, 10.
+void ExpectMethodTables(const std::string& j) {
+  for (const std::string key : {"efficiency", "ms_per_frame", "correct_rate", "attempts"}) {
+    const std::regex shape("\"" + key +
+                           "\": \\{\"emloc\": \\{\"1\": [^,]+, \"5\": [^,]+, \"10\": [^}]+\\}, \"A1\": \\{\"1\": [^}]+\\}, "
+                           "\"A2\": \\{[^}]+\\}, \"A3\": \\{[^}]+\\}, \"exhaustive\": \\{\"1\": [^}]+\\}\\}");
+    EXPECT_TRUE(std::regex_search(j, shape)) << key << "\n" << j;
+  }
+}
+
+TEST(SyntheticBuildingTest, IsDeterministicPerSeed) {
+  simulation::SyntheticBuildingOptions o;
+  o.num_nodes = 300;
+  const simulation::SyntheticBuilding a(o), b(o);
+  o.seed = 2;
+  const simulation::SyntheticBuilding c(o);
+  EXPECT_EQ(a.MakePoint(1234), b.MakePoint(1234));
+  EXPECT_EQ(a.MakeNode(77), b.MakeNode(77));
+  EXPECT_EQ(a.MakeFingerprint(77), b.MakeFingerprint(77));
+  EXPECT_NE(a.MakePoint(1234).descriptor, c.MakePoint(1234).descriptor);
+  simulation::QueryWalkOptions w;
+  w.num_frames = 20;
+  const auto wa = a.MakeWalk(w), wb = b.MakeWalk(w);
+  ASSERT_EQ(wa.size(), 20u);
+  ASSERT_EQ(wb.size(), 20u);
+  for (size_t f = 0; f < wa.size(); ++f) {
+    EXPECT_EQ(wa[f].features.keypoints, wb[f].features.keypoints);
+    EXPECT_EQ(cv::norm(wa[f].features.descriptors, wb[f].features.descriptors, cv::NORM_L1), 0.0);
+    EXPECT_EQ(wa[f].world_from_camera, wb[f].world_from_camera);
+  }
+  // The streamed map equals the in-memory one.
+  testing::TempDir tmp;
+  std::string error;
+  o.seed = 1;
+  o.num_nodes = 60;
+  const simulation::SyntheticBuilding small(o);
+  ASSERT_TRUE(simulation::WriteBuildingMap(small, tmp.path() / "m.emloc", &error)) << error;
+  const auto read = core::ReadMap(tmp.path() / "m.emloc", &error);
+  ASSERT_TRUE(read) << error;
+  EXPECT_TRUE(*read == small.MakeMap());
+  std::string why;
+  EXPECT_TRUE(read->Validate(&why)) << why;
+}
+
+TEST(SyntheticBuildingTest, LookAlikeNodeMatchesWithManyInliersAtTheWrongPlace) {
+  simulation::SyntheticBuildingOptions o;
+  o.num_nodes = 2000;
+  const simulation::SyntheticBuilding b(o);
+  // Two corridor nodes of different sections with the same look and the same slot.
+  uint32_t first = 0, twin = 0;
+  for (uint32_t n = 0; n < b.NumNodes() && twin == 0; ++n) {
+    if (b.LookOf(n) < 0 || n % 12 != 2) continue;
+    for (uint32_t m = n + 12; m < b.NumNodes(); m += 12) {
+      if (b.LookOf(m) == b.LookOf(n) && (b.PlanarPosition(m) - b.PlanarPosition(n)).norm() > 20.0) {
+        first = n, twin = m;
+        break;
+      }
+    }
+  }
+  ASSERT_GT(twin, 0u);
+  const core::Map map = b.MakeMap();
+  matcher::NodeMatcher matcher(map, matcher::NodeMatcherOptions{});
+  const matcher::QueryFeatures query = ViewOf(b, first);
+  const matcher::PoseEstimatorOptions pnp;
+  const auto right = matcher::EstimatePose(matcher.Match(query, {first}), simulation::SyntheticBuilding::Camera(), pnp);
+  const auto wrong = matcher::EstimatePose(matcher.Match(query, {twin}), simulation::SyntheticBuilding::Camera(), pnp);
+  const Eigen::Vector3d truth = map.nodes[first].world_from_camera.translation;
+  ASSERT_TRUE(right.success);
+  EXPECT_LT((right.world_from_camera.translation - truth).norm(), 0.05);
+  ASSERT_TRUE(wrong.success) << wrong.failure;
+  EXPECT_GE(wrong.num_inliers, 30);  // most of the shared 75 % of 64 points
+  EXPECT_GT((wrong.world_from_camera.translation - truth).norm(), 20.0);
+  // The pose is the twin's place: the camera "is" at the look-alike node.
+  EXPECT_LT((wrong.world_from_camera.translation - map.nodes[twin].world_from_camera.translation).norm(), 0.05);
+  EXPECT_GT(right.num_inliers, wrong.num_inliers);  // the unique points only match at home
+}
+
+TEST(EvalPolicyTest, WritesJsonReportAndPlotsForATinyBuilding) {
+  testing::TempDir tmp;
+  const fs::path json = tmp.path() / "policy.json", out_dir = tmp.path() / "report";
+  std::string out, err;
+  ASSERT_EQ(RunEval("policy", {"--synthetic", "60", "--frames", "8", "--particles", "200", "--out", out_dir.string(),
+                           "--json", json.string()},
+                &out, &err),
+            0)
+      << err;
+  EXPECT_NE(err.find("policy: exhaustive frame 8/8"), std::string::npos) << err;
+  const std::string j = testing::ReadFile(json);
+  EXPECT_NE(j.find("\"simulated\": true"), std::string::npos);
+  ExpectMethodTables(j);
+  // Exhaustive sees the true node whenever the camera faces mapped walls (not on the way back out
+  // of a room, nor at corners), so it succeeds on a good share of frames; EM-LOC never attempts
+  // more often than once a frame.
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"efficiency\": \\{.*\"exhaustive\": \\{\"1\": ([0-9.]+),")));
+  EXPECT_GT(std::stod(m[1].str()), 0.25);
+  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"attempts\": \\{\"emloc\": \\{\"1\": ([0-9]+),")));
+  EXPECT_LE(std::stoi(m[1].str()), 8);
+  const std::string report = testing::ReadFile(out_dir / "report.md");
+  EXPECT_NE(report.find("| Method | k = 10 | k = 5 | k = 1 |"), std::string::npos);
+  EXPECT_NE(report.find("SIMULATED"), std::string::npos);
+  for (const std::string png : {"translation_cdf.png", "rotation_cdf.png", "timing.png", "successes.png"}) {
+    ASSERT_TRUE(fs::exists(out_dir / png)) << png;
+    EXPECT_GT(fs::file_size(out_dir / png), 2000u) << png;
+    EXPECT_EQ(testing::ReadFile(out_dir / png).substr(1, 3), "PNG");
+  }
+}
+
+TEST(EvalPolicyTest, BadArgumentsExitTwoWithOneLine) {
+  testing::TempDir tmp;
+  const std::string j = (tmp.path() / "x.json").string(), d = (tmp.path() / "d").string();
+  const std::vector<std::vector<std::string>> bad = {
+      {},
+      {"--synthetic", "abc", "--out", d, "--json", j},
+      {"--synthetic", "5", "--out", d, "--json", j},
+      {"--synthetic", "100", "--json", j},
+      {"--synthetic", "100", "--out", d},
+      {"--synthetic", "100", "--out", d, "--json", j, "--frames", "0"},
+      {"--synthetic", "100", "--out", d, "--json", j, "--bogus"},
+      {"--images", "/nonexistent", "--out", d, "--json", j},
+      {"--synthetic"},
+  };
+  for (const auto& args : bad) {
+    std::string out, err;
+    EXPECT_EQ(RunEval("policy", args, &out, &err), 2) << err;
+    EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+    EXPECT_EQ(err.rfind("emloc_eval: error: policy: ", 0), 0u) << err;
+  }
+  const std::vector<std::vector<std::string>> bad_scale = {
+      {},
+      {"--nodes", "100,x", "--json", j},
+      {"--nodes", "10", "--json", j},
+      {"--nodes", "100"},
+      {"--nodes", "100", "--json", j, "--frames", "1"},
+      {"--child", "nope", "--nodes", "100"},
+      {"--child", "emloc", "--nodes", "100"},
+      {"--nodes", "100", "--json", j, "--methods", "emloc,bogus"},
+      {"--nodes", "100", "--json", j, "--recovery-check-every", "0"},
+  };
+  for (const auto& args : bad_scale) {
+    std::string out, err;
+    EXPECT_EQ(RunEval("scale", args, &out, &err), 2) << err;
+    EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+    EXPECT_EQ(err.rfind("emloc_eval: error: scale: ", 0), 0u) << err;
+  }
+  std::string out, err;
+  EXPECT_EQ(RunEval("policy", {"--help"}, &out, &err), 0);
+  EXPECT_NE(out.find("--synthetic NODES"), std::string::npos);
+  EXPECT_EQ(RunEval("scale", {"--help"}, &out, &err), 0);
+  EXPECT_NE(out.find("--nodes"), std::string::npos);
+}
+
+// Scenario (a) on the bundled real corridor sample: 40 real frames, the 250-node corridor map
+// (built from the odd frames of the full folder) and a COLMAP reference of frames 1-40.
+fs::path SampleDir() { return testing::SourceDir() / "data" / "sample" / "corridor_floor1"; }
+
+TEST(EvalPolicyRealTest, RunsOnRealImagesWithSimulatedSideChannels) {
+  testing::TempDir tmp;
+  const fs::path json = tmp.path() / "policy.json", out_dir = tmp.path() / "report";
+  std::string out, err;
+  ASSERT_EQ(RunEval("policy", {"--images", SampleDir().string(), "--map", (SampleDir() / "corridor_map.emloc").string(),
+                               "--reference", (SampleDir() / "reference").string(), "--max-frames", "6",
+                               "--particles", "300", "--exhaustive-global", "--out", out_dir.string(), "--json",
+                               json.string()},
+                    &out, &err),
+            0)
+      << err;
+  const std::string j = testing::ReadFile(json);
+  EXPECT_NE(j.find("\"scenario\": \"real_images\""), std::string::npos) << j;
+  EXPECT_NE(j.find("\"simulated\": false"), std::string::npos) << j;
+  EXPECT_NE(j.find("\"extraction\": \"measured\""), std::string::npos) << j;
+  EXPECT_TRUE(std::regex_search(j, std::regex("\"inputs_note\": \"[^\"]*side channels SIMULATED"))) << j;
+  EXPECT_NE(j.find("\"side_channels\": \"SIMULATED\""), std::string::npos) << j;
+  EXPECT_NE(j.find("\"distance_unit\": \"map units\""), std::string::npos) << j;
+  ExpectMethodTables(j);
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"frames\": ([0-9]+)")));
+  const int frames = std::stoi(m[1].str());
+  EXPECT_GE(frames, 2);
+  EXPECT_LE(frames, 6);
+  // Exhaustive attempts at every frame, A1 too; EM-LOC at most once a frame.
+  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"attempts\": \\{\"emloc\": \\{\"1\": ([0-9]+),.*\"exhaustive\": \\{\"1\": ([0-9]+),")));
+  EXPECT_LE(std::stoi(m[1].str()), frames);
+  EXPECT_EQ(std::stoi(m[2].str()), frames);
+  // Real SIFT was extracted from the JPEGs: a positive extraction median.
+  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"extraction\": \\{\"median\": ([0-9.e+-]+)")));
+  EXPECT_GT(std::stod(m[1].str()), 0.0);
+  // Bound: 1 % of the reference walk's extent, in map units (frames 1-40 span a few tenths).
+  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"translation_m\": ([0-9.e+-]+)")));
+  EXPECT_GT(std::stod(m[1].str()), 0.0);
+  EXPECT_LT(std::stod(m[1].str()), 0.1);
+  const std::string report = testing::ReadFile(out_dir / "report.md");
+  EXPECT_NE(report.find("SIMULATED"), std::string::npos);
+  EXPECT_NE(report.find("| Method | k = 10 | k = 5 | k = 1 |"), std::string::npos);
+}
+
+TEST(EvalPolicyRealTest, BadInputsExitWithOneLine) {
+  testing::TempDir tmp;
+  const std::string j = (tmp.path() / "x.json").string(), d = (tmp.path() / "d").string();
+  const std::string images = SampleDir().string(), map = (SampleDir() / "corridor_map.emloc").string(),
+                    reference = (SampleDir() / "reference").string();
+  // A map whose image names the reference does not hold (< 3 shared images).
+  std::string error;
+  std::optional<core::Map> renamed = core::ReadMap(map, &error);
+  ASSERT_TRUE(renamed) << error;
+  for (core::Node& n : renamed->nodes) n.image_name = "other_" + n.image_name;
+  const fs::path renamed_path = tmp.path() / "renamed.emloc";
+  ASSERT_TRUE(core::WriteMap(*renamed, renamed_path, &error)) << error;
+  const fs::path empty = tmp.path() / "empty";
+  fs::create_directories(empty);
+  struct Case {
+    std::vector<std::string> args;
+    int rc;
+    std::string says;
+  };
+  const std::vector<Case> cases = {
+      {{"--images", images, "--reference", reference, "--out", d, "--json", j}, 2, "emloc_map build --images " + images + " --every 2"},
+      {{"--images", images, "--map", map, "--out", d, "--json", j}, 2, "--reference"},
+      {{"--images", images, "--map", map, "--reference", reference, "--out", d, "--json", j, "--metres-per-unit", "-1"}, 2, "--metres-per-unit"},
+      {{"--images", images, "--map", map, "--reference", reference, "--out", d, "--json", j, "--every", "0"}, 2, "--every"},
+      {{"--images", images, "--synthetic", "100", "--map", map, "--reference", reference, "--out", d, "--json", j}, 2, "exclude"},
+      {{"--images", images, "--map", renamed_path.string(), "--reference", reference, "--out", d, "--json", j}, 1, "in common"},
+      {{"--images", empty.string(), "--map", map, "--reference", reference, "--out", d, "--json", j}, 1, "no images"},
+      {{"--images", images, "--map", (tmp.path() / "missing.emloc").string(), "--reference", reference, "--out", d, "--json", j}, 1, "missing.emloc"},
+  };
+  for (const Case& c : cases) {
+    std::string out, err;
+    EXPECT_EQ(RunEval("policy", c.args, &out, &err), c.rc) << err;
+    EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+    EXPECT_EQ(err.rfind("emloc_eval: error: policy: ", 0), 0u) << err;
+    EXPECT_NE(err.find(c.says), std::string::npos) << err;
+  }
+}
+
+// The real executable: children are re-run emloc_eval processes.
+TEST(EvalScaleTest, MeasuresEachSizeInChildProcessesAndReusesMapFiles) {
+  testing::TempDir tmp;
+  const fs::path json = tmp.path() / "scale.json";
+  const std::string command = (testing::BinDir() / "emloc_eval").string() + " scale --nodes 60,120 --frames 3 --exhaustive-frames 2 --work '" +
+                              (tmp.path() / "work").string() + "' --json '" + json.string() + "'";
+  auto r = testing::RunCommand(command);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("writing"), std::string::npos) << r.output;
+  const std::string j = testing::ReadFile(json);
+  const std::regex shape(
+      "\"emloc\": \\{\"60\": \\{\"ms_per_frame\": [0-9.e+-]+,.*\"rss_mb\": [0-9.e+-]+.*\\}, \"120\": \\{\"ms_per_frame\"");
+  EXPECT_TRUE(std::regex_search(j, shape)) << j;
+  EXPECT_NE(j.find("\"exhaustive\": {\"60\": {\"ms_per_frame\""), std::string::npos) << j;
+  EXPECT_NE(j.find("\"simulated\": true"), std::string::npos);
+  r = testing::RunCommand(command);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("reusing"), std::string::npos) << r.output;
+}
+
+}  // namespace
+}  // namespace emloc::eval

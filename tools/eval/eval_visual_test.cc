@@ -1,0 +1,91 @@
+#include <fstream>
+#include <sstream>
+
+#include <gtest/gtest.h>
+
+#include "components/core/map_io.h"
+#include "components/core/synthetic_map.h"
+#include "tools/eval/eval_cli.h"
+#include "tests/testing/test_env.h"
+
+namespace emloc::eval {
+namespace {
+
+namespace fs = std::filesystem;
+
+int RunVisual(const std::vector<std::string>& args, std::string* out, std::string* err) {
+  return RunEvalCommand("visual", args, out, err);
+}
+
+TEST(EvalVisualTest, HelpAndUsageErrors) {
+  std::string out, err;
+  EXPECT_EQ(RunVisual({"--help"}, &out, &err), 0);
+  EXPECT_NE(out.find("usage: emloc_eval visual"), std::string::npos);
+  EXPECT_EQ(RunVisual({"--queries", "/tmp", "--json", "/tmp/x.json"}, &out, &err), 2);
+  EXPECT_NE(err.find("--map (or --map-from-model) is required"), std::string::npos) << err;
+  EXPECT_EQ(RunVisual({"--map", "m", "--queries", "/tmp", "--json", "x", "--solver", "dlt"}, &out, &err), 2);
+  EXPECT_NE(err.find("--solver must be"), std::string::npos) << err;
+  EXPECT_EQ(RunVisual({"--map", "m", "--queries", "/tmp", "--json", "x", "--every", "0"}, &out, &err), 2);
+  EXPECT_NE(err.find("--every needs a positive integer"), std::string::npos) << err;
+  EXPECT_EQ(RunVisual({"--map", "m", "--queries", "/tmp", "--json", "x", "--bogus"}, &out, &err), 2);
+  EXPECT_NE(err.find("unknown option --bogus"), std::string::npos) << err;
+  EXPECT_EQ(RunVisual({"--map", "m", "--queries", "/nonexistent_dir", "--json", "x"}, &out, &err), 2);
+  EXPECT_NE(err.find("not a folder"), std::string::npos) << err;
+  EXPECT_EQ(RunVisual({"--map", "m", "--queries", "/tmp", "--json", "x", "--colmap-workspace", "/tmp"},
+                      &out, &err),
+            2);
+  EXPECT_NE(err.find("needs --reference"), std::string::npos) << err;
+  // Every usage error is one line.
+  EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+}
+
+TEST(EvalVisualTest, MissingMapAndNoQueriesFailCleanly) {
+  testing::TempDir tmp;
+  std::string out, err;
+  EXPECT_EQ(RunVisual({"--map", (tmp.path() / "absent.emap").string(), "--queries", tmp.path().string(),
+                       "--json", (tmp.path() / "o.json").string()},
+                      &out, &err),
+            1);
+  EXPECT_NE(err.find("emloc_eval: error: visual:"), std::string::npos) << err;
+  // A valid map but a folder without images.
+  core::SyntheticMapOptions options;
+  options.num_nodes = 3;
+  options.num_points = 100;
+  std::string error;
+  ASSERT_TRUE(core::WriteMap(core::MakeSyntheticMap(options), tmp.path() / "m.emap", &error)) << error;
+  fs::create_directories(tmp.path() / "q");
+  EXPECT_EQ(RunVisual({"--map", (tmp.path() / "m.emap").string(), "--queries", (tmp.path() / "q").string(),
+                       "--json", (tmp.path() / "o.json").string()},
+                      &out, &err),
+            1);
+  EXPECT_NE(err.find("no query images"), std::string::npos) << err;
+  EXPECT_FALSE(fs::exists(tmp.path() / "o.json"));
+}
+
+// A corrupt query image is reported as rejected (and counted as a failed query), not a crash.
+TEST(EvalVisualTest, CorruptQueryIsRejectedAndCounted) {
+  testing::TempDir tmp;
+  core::SyntheticMapOptions options;
+  options.num_nodes = 3;
+  options.num_points = 100;
+  std::string error, out, err;
+  const core::Map map = core::MakeSyntheticMap(options);
+  ASSERT_TRUE(core::WriteMap(map, tmp.path() / "m.emap", &error)) << error;
+  fs::create_directories(tmp.path() / "q");
+  std::ofstream(tmp.path() / "q" / "broken.jpg") << "\xFF\xD8\xFF\x12garbage";
+  const fs::path json = tmp.path() / "o.json";
+  ASSERT_EQ(RunVisual({"--map", (tmp.path() / "m.emap").string(), "--queries", (tmp.path() / "q").string(),
+                       "--json", json.string()},
+                      &out, &err),
+            0)
+      << err;
+  EXPECT_NE(err.find("broken.jpg: rejected"), std::string::npos) << err;
+  std::ifstream in(json);
+  std::stringstream s;
+  s << in.rdbuf();
+  EXPECT_NE(s.str().find("\"rejected_queries\": 1"), std::string::npos) << s.str();
+  EXPECT_NE(s.str().find("\"success_rate\": 0"), std::string::npos) << s.str();
+}
+
+}  // namespace
+}  // namespace emloc::eval

@@ -1,0 +1,516 @@
+#include "tools/map/map_cli.h"
+
+#include <CLI/CLI.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "components/core/format.h"
+#include "components/core/map_io.h"
+#include "components/core/synthetic_map.h"
+#include "components/simulation/simulate.h"
+#include "components/simulation/trajectory.h"
+#include "mapping/mapping_pipeline.h"
+#include "tools/common/cli.h"
+
+namespace emloc::mapping {
+namespace {
+
+namespace fs = std::filesystem;
+using core::Num;
+using tools::kExitSuccess;
+
+constexpr uint64_t kMaxCount = 0xFFFFFFFEull;  // node, point and trace ids are uint32
+
+// An unsigned value: CLI11 would wrap "-3" around.
+const CLI::Validator kCount = CLI::NonNegativeNumber;
+
+// A runtime error of a command (bad file, I/O): exit code 1.
+[[noreturn]] void Fail(const std::string& message) { throw std::runtime_error(message); }
+
+void PrintSummary(const core::MapSummary& s, std::ostream& out) {
+  out << "format version:               " << s.format_version << "\n"
+      << "units:                        " << s.units << "\n"
+      << "scale source:                 " << core::ScaleSourceName(s.scale_source) << " (factor "
+      << Num(s.scale_factor) << ")\n"
+      << "nodes:                        " << s.num_nodes << "\n"
+      << "points:                       " << s.num_points << "\n"
+      << "edges:                        " << s.num_edges << "\n"
+      << "fingerprints:                 " << s.num_fingerprints << "\n"
+      << "traces:                       " << s.num_traces << "\n"
+      << "models:                       " << s.num_models << "\n"
+      << "cameras:                      " << s.num_cameras << "\n"
+      << "bytes:                        " << s.num_bytes << "\n"
+      << "mean visible points per node: " << Num(s.mean_visible_points_per_node) << "\n";
+}
+
+double SecondsSince(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+// --- flags ---------------------------------------------------------------------------------------
+
+void BindInfo(CLI::App& app, MapInfoOptions& o) {
+  app.add_option("MAP", o.map, "the map file")->required();
+  app.add_flag("--json", o.json,
+               "print one JSON object (keys nodes, points, edges, traces, models, bytes, "
+               "mean_visible_points_per_node, scale_source, ...)");
+  app.footer(
+      "Prints the map's format version, units, scale source and the numbers of nodes, points, edges, "
+      "traces and models, the file size in bytes and the mean number of visible points per node. Reads "
+      "only the header and index (fast on maps of any size); use `verify` to check every chunk.");
+}
+
+void BindVerify(CLI::App& app, MapVerifyOptions& o) {
+  app.add_option("MAP", o.map, "the map file")->required();
+  app.footer(
+      "Reads the whole map into memory and checks every CRC, the index, every value and every "
+      "reference. Prints \"ok\" and the summary, or the first problem.");
+}
+
+void BindSynth(CLI::App& app, MapSynthOptions& o) {
+  app.add_option("--nodes", o.nodes, "number of nodes (>= 1)")->required()->check(kCount)->type_name("N");
+  app.add_option("--points", o.points, "number of points (>= 1)")->required()->check(kCount)->type_name("M");
+  app.add_option("--traces", o.traces, "number of traces (at most N)")
+      ->capture_default_str()
+      ->check(kCount)
+      ->type_name("T");
+  app.add_option("--seed", o.seed, "random seed")->capture_default_str()->check(kCount)->type_name("S");
+  app.add_option("--max-visible", o.max_visible, "cap on visible points per node")
+      ->capture_default_str()
+      ->check(kCount)
+      ->type_name("K");
+  app.add_flag("--no-fingerprints", o.no_fingerprints, "omit the side-channel fingerprints");
+  app.add_option("OUT", o.out, "the map file to write")->required();
+  app.footer(
+      "Writes a SYNTHETIC map to OUT: N nodes along a simulated corridor walk, M points with seeded "
+      "random SIFT-like descriptors, odometry edges and simulated WiFi / magnetic / BoW fingerprints. No "
+      "real data is involved; use it for demos, benchmarks and tests.");
+}
+
+void BindBuild(CLI::App& app, MapBuildOptions& o) {
+  MappingPipelineOptions& p = o.pipeline;
+  ColmapDriverOptions& c = p.colmap;
+  app.add_option("--images", p.image_dirs, "a trace folder (repeatable; images in file-name order)")
+      ->required()
+      ->type_name("DIR");
+  app.add_option("--workspace", p.workspace, "work folder (created)")->required()->type_name("WS");
+  app.add_option("--out", p.output, "map file to write")->required()->type_name("MAP");
+  app.add_option("--scale", o.scale,
+                 "none (units unknown) or known:IMG_A,IMG_B,METRES (the two camera centres are METRES "
+                 "apart)")
+      ->capture_default_str();
+  app.add_option("--every", p.every, "use every N-th image of each folder")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000000))
+      ->type_name("N");
+  app.add_option("--max-features", c.max_num_features, "SIFT features per image")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 1000000))
+      ->type_name("N");
+  app.add_option("--peak-threshold", c.peak_threshold, "SIFT peak threshold (lower for low texture)")
+      ->capture_default_str()
+      ->type_name("X");
+  app.add_option("--matcher", o.matcher, "auto (exhaustive up to 40 images), sequential or exhaustive")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"auto", "sequential", "exhaustive"}));
+  app.add_option("--overlap", c.sequential_overlap, "sequential matching overlap")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 100000))
+      ->type_name("N");
+  app.add_option("--vocab-tree", c.vocab_tree_path, "enables loop detection in sequential matching")
+      ->type_name("FILE");
+  app.add_option("--init-min-tri-angle", c.init_min_tri_angle, "initial pair triangulation angle, degrees")
+      ->capture_default_str()
+      ->type_name("DEG");
+  app.add_option("--init-min-num-inliers", c.init_min_num_inliers, "initial pair inliers")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 1000000))
+      ->type_name("N");
+  app.add_option("--camera-model", c.camera_model, "COLMAP camera model")->capture_default_str()->type_name("NAME");
+  app.add_option("--camera-params", c.camera_params,
+                 "known intrinsics in COLMAP's order for the model, e.g. SIMPLE_RADIAL f,cx,cy,k "
+                 "(default: unknown, COLMAP guesses)")
+      ->type_name("LIST");
+  app.add_option("--intrinsics", o.intrinsics,
+                 "refine: COLMAP refines them from the first pair on; fixed-then-refine: fixed while "
+                 "mapping, refined once at the end (steadier on forward-moving walks); auto: refine, and "
+                 "when < 90 % of the images register, fixed-then-refine too, keeping the run with more "
+                 "images")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"auto", "refine", "fixed-then-refine"}));
+  app.add_option("--threads", c.num_threads, "threads per COLMAP stage")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 1024))
+      ->type_name("N");
+  app.add_flag("--dsp", c.domain_size_pooling, "domain-size pooling SIFT (slower)");
+  app.add_flag("--affine", c.estimate_affine_shape, "affine-shape SIFT (slower)");
+  app.add_option("--colmap", c.colmap_binary, "the colmap executable (default: colmap in PATH)")
+      ->type_name("PATH");
+  app.add_flag("--no-dense{false}", p.dense, "skip dense stereo and ray-casting (SfM visibility only)");
+  app.add_option("--dense-width", p.stereo.max_width, "depth map width cap in pixels")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 100000))
+      ->type_name("N");
+  app.add_flag("--no-merge{false}", p.merge_models, "keep COLMAP's sub-models apart (each its own frame)");
+  app.footer(
+      "Builds a map from image folders (one folder = one trace, images in file-name order) with the "
+      "colmap binary (CPU): feature extraction, matching, incremental mapping; then the graph (node per "
+      "registered image, odometry edges, points with the track-medoid SIFT descriptor, visibility from "
+      "the SfM observations); then dense depth maps (OpenCV SGBM on neighbouring registered pairs "
+      "rectified from the SfM poses; colmap's patch_match_stereo needs CUDA) and ray-casting: "
+      "unoccluded points in a node's frustum join its visible points.\n"
+      "When COLMAP splits the scene into sub-models, each is moved into the largest one's frame by a "
+      "7-DoF similarity fitted (RANSAC) to the 3D points its verified cross matches link, the linked "
+      "points are fused and the joined model is bundle-adjusted once; a sub-model with too few "
+      "agreeing links stays a separate model.\n"
+      "COLMAP's database, models and full logs stay in WS (logs in WS/logs/). The map is written "
+      "atomically: on failure no map file is left.");
+}
+
+void BindDensify(CLI::App& app, MapDensifyOptions& o) {
+  app.add_option("--map", o.map, "the map to densify")->required()->type_name("IN");
+  app.add_option("--workspace", o.workspace, "the build's workspace (images, scratch for the patch_match probe)")
+      ->required()
+      ->type_name("WS");
+  app.add_option("--out", o.out, "map file to write (may not be IN)")->required()->type_name("OUT");
+  app.add_option("--images", o.images, "read every node's image from DIR instead")->type_name("DIR");
+  app.add_option("--dense-width", o.stereo.max_width, "depth map width cap in pixels")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 100000))
+      ->type_name("N");
+  app.add_option("--colmap", o.colmap, "the colmap executable probed for CUDA patch_match_stereo")
+      ->type_name("PATH");
+  app.footer(
+      "Adds dense depth and ray-cast visibility to a map built with SfM visibility only (e.g. a `build "
+      "--no-dense`, or a build from before dense stereo existed), reusing its workspace: node images "
+      "are read from WS/images/<trace>/<image> (or DIR/<image> with --images). Prints the time of the "
+      "dense and visibility stages and the mean visible points per node from SfM observations and "
+      "after ray-casting. OUT is written atomically.");
+}
+
+void BindExport(CLI::App& app, MapExportOptions& o) {
+  app.add_option("MAP", o.map, "the map file")->required();
+  app.add_option("--ply", o.ply, "the PLY file to write")->required()->type_name("OUT.ply");
+  app.footer(
+      "Writes the map's points (their colour, grey without one) and the camera centres of its nodes "
+      "(red) as an ASCII PLY file, viewable in MeshLab.");
+}
+
+void BindSimulate(CLI::App& app, MapSimulateOptions& o) {
+  app.add_option("--map", o.map, "input map")->required()->type_name("IN");
+  app.add_option("--out", o.out, "output map (may not be IN)")->required()->type_name("OUT");
+  app.add_option("--metres-per-unit", o.metres_per_unit,
+                 "metres per map unit (required unless the map's units are metres)")
+      ->check(tools::kPositive)
+      ->type_name("X");
+  app.add_option("--seed", o.seed, "simulated world seed")->capture_default_str()->check(kCount)->type_name("S");
+  app.footer(
+      "Attaches SIMULATED side channels to every node of a map (for image data without radio): a WiFi "
+      "fingerprint (mean / std per AP over a few simulated scans at the camera centre) and the magnetic "
+      "magnitude sequence over the 10 m walked before the node, from the sensor simulator "
+      "(components/simulation, model calibrated on ILC site1/F3). The sensor_sim component with the "
+      "same --seed walks the same simulated world. The map's provenance records that its side "
+      "channels are simulated. OUT is written atomically.");
+}
+
+}  // namespace
+
+// --- checks --------------------------------------------------------------------------------------
+
+bool MapInfoOptions::Check(std::string* error) const {
+  if (map.empty()) *error = "MAP is empty";
+  return !map.empty();
+}
+
+bool MapVerifyOptions::Check(std::string* error) const {
+  if (map.empty()) *error = "MAP is empty";
+  return !map.empty();
+}
+
+bool MapSynthOptions::Check(std::string* error) const {
+  if (nodes > kMaxCount || points > kMaxCount || traces > kMaxCount || max_visible > kMaxCount) {
+    *error = "--nodes, --points, --traces and --max-visible must be at most " + std::to_string(kMaxCount);
+    return false;
+  }
+  return ToSyntheticMapOptions().Check(error);
+}
+
+core::SyntheticMapOptions MapSynthOptions::ToSyntheticMapOptions() const {
+  core::SyntheticMapOptions o;
+  o.num_nodes = static_cast<uint32_t>(nodes);
+  o.num_points = static_cast<uint32_t>(points);
+  o.num_traces = std::min(static_cast<uint32_t>(traces), o.num_nodes);
+  o.seed = seed;
+  o.max_visible_points_per_node = static_cast<uint32_t>(max_visible);
+  o.with_fingerprints = !no_fingerprints;
+  return o;
+}
+
+MappingPipelineOptions MapBuildOptions::Pipeline() const {
+  MappingPipelineOptions p = pipeline;
+  std::string error;
+  if (const auto m = ColmapMatcherFromName(matcher)) p.colmap.matcher = *m;
+  if (const auto i = IntrinsicsFromName(intrinsics)) p.colmap.mapper_intrinsics = *i;
+  if (const auto s = ParseScaleSpec(scale, &error)) p.graph.scale = *s;
+  p.graph.command = command_line;
+  return p;
+}
+
+bool MapBuildOptions::Check(std::string* error) const {
+  if (!ColmapMatcherFromName(matcher)) {
+    *error = "--matcher must be auto, sequential or exhaustive";
+    return false;
+  }
+  if (!IntrinsicsFromName(intrinsics)) {
+    *error = "--intrinsics must be auto, refine or fixed-then-refine";
+    return false;
+  }
+  if (!ParseScaleSpec(scale, error)) return false;
+  return Pipeline().Check(error);
+}
+
+bool MapDensifyOptions::Check(std::string* error) const {
+  std::error_code ec;
+  if (fs::equivalent(map, out, ec)) {
+    *error = "--out must differ from --map";
+    return false;
+  }
+  return stereo.Check(error);
+}
+
+bool MapExportOptions::Check(std::string* error) const {
+  if (map.empty() || ply.empty()) *error = "MAP and --ply must not be empty";
+  return !map.empty() && !ply.empty();
+}
+
+bool MapSimulateOptions::Check(std::string* error) const {
+  if (map == out) {
+    *error = "--out must differ from --map";
+    return false;
+  }
+  return true;
+}
+
+// --- commands ------------------------------------------------------------------------------------
+
+tools::Json SummaryToJson(const core::MapSummary& s, const core::MapMetadata* metadata) {
+  tools::Json j;
+  j["nodes"] = s.num_nodes;
+  j["points"] = s.num_points;
+  j["edges"] = s.num_edges;
+  j["traces"] = s.num_traces;
+  j["models"] = s.num_models;
+  j["bytes"] = s.num_bytes;
+  j["mean_visible_points_per_node"] = tools::Real(s.mean_visible_points_per_node);
+  j["scale_source"] = core::ScaleSourceName(s.scale_source);
+  j["scale_factor"] = tools::Real(s.scale_factor);
+  j["format_version"] = s.format_version;
+  j["units"] = s.units;
+  j["cameras"] = s.num_cameras;
+  j["fingerprints"] = s.num_fingerprints;
+  if (metadata) j["made_by"] = metadata->provenance.tool + " " + metadata->provenance.tool_version;
+  return j;
+}
+
+int RunMapInfo(const MapInfoOptions& o, std::ostream& out, std::ostream&) {
+  core::MapReader reader;
+  std::string error;
+  if (!reader.Open(o.map, &error)) Fail(error);
+  const core::MapSummary summary = reader.Summary();
+  if (o.json) {
+    out << SummaryToJson(summary, &reader.metadata()).dump(-1, ' ', false, tools::Json::error_handler_t::replace)
+        << "\n";
+    return kExitSuccess;
+  }
+  out << "map:                          " << o.map << "\n";
+  PrintSummary(summary, out);
+  out << "made by:                      " << reader.metadata().provenance.tool << " "
+      << reader.metadata().provenance.tool_version << "\n";
+  return kExitSuccess;
+}
+
+int RunMapVerify(const MapVerifyOptions& o, std::ostream& out, std::ostream&) {
+  std::string error;
+  const std::optional<core::Map> map = core::ReadMap(o.map, &error);
+  if (!map) Fail(error);
+  core::MapSummary summary = core::Summarize(*map);
+  std::error_code ec;
+  summary.num_bytes = fs::file_size(o.map, ec);
+  out << "ok: " << o.map << "\n";
+  PrintSummary(summary, out);
+  return kExitSuccess;
+}
+
+int RunMapSynth(const MapSynthOptions& o, std::ostream& out, std::ostream&) {
+  const core::SyntheticMapOptions options = o.ToSyntheticMapOptions();
+  const auto start = std::chrono::steady_clock::now();
+  std::string error;
+  if (!core::WriteSyntheticMap(options, o.out, &error)) Fail(error);
+  const double seconds = SecondsSince(start);
+  std::error_code ec;
+  const uintmax_t bytes = fs::file_size(o.out, ec);
+  out << "wrote synthetic map " << o.out << ": " << options.num_nodes << " nodes, " << options.num_points
+      << " points, " << bytes << " bytes in " << Num(seconds) << " s\n";
+  return kExitSuccess;
+}
+
+int RunMapBuild(const MapBuildOptions& o, std::ostream& out, std::ostream&) {
+  const MappingPipelineOptions options = o.Pipeline();
+  const MappingPipelineResult result = RunMappingPipeline(options, out);
+  if (!result.ok) Fail(result.error);
+  out << "built " << options.output.string() << ": " << result.graph.nodes << " nodes ("
+      << result.registered_images << "/" << result.input_images << " images registered), "
+      << result.graph.points << " points, " << result.graph.edges << " edges, " << result.graph.models
+      << " model(s)";
+  if (result.dense_done) out << "; " << VisibilitySummary(result.visibility);
+  out << "\n";
+  return kExitSuccess;
+}
+
+int RunMapDensify(const MapDensifyOptions& o, std::ostream& out, std::ostream&) {
+  const auto start = std::chrono::steady_clock::now();
+  std::string error;
+  std::optional<core::Map> map = core::ReadMap(o.map, &error);
+  if (!map) Fail(error);
+  std::error_code ec;
+  if (!fs::is_directory(o.workspace, ec)) Fail(o.workspace.string() + ": not a folder");
+  auto image_path = [&](const core::Node& node) {
+    if (o.images) return *o.images / node.image_name;
+    return o.workspace / "images" / map->traces.at(node.trace_id).name / node.image_name;
+  };
+  auto say = [&](const std::string& stage, const std::string& message) {
+    char elapsed[32];
+    std::snprintf(elapsed, sizeof(elapsed), "%.1f s", SecondsSince(start));
+    out << "[" << stage << "] " << message << " (elapsed " << elapsed << ")\n" << std::flush;
+  };
+  say("read", o.map.string() + ": " + std::to_string(map->nodes.size()) + " nodes, " +
+                  std::to_string(map->points.size()) + " points, " + std::to_string(map->models.size()) +
+                  " model(s)");
+  std::vector<StageTiming> timings;
+  DenseStereoStats stereo_stats;
+  VisibilityStats visibility_stats;
+  if (!RunDenseVisibility(&*map, image_path, o.stereo, o.visibility, o.colmap, o.workspace, say, &timings,
+                          &stereo_stats, &visibility_stats, nullptr, &error)) {
+    Fail(error);
+  }
+  map->metadata.provenance.command += " && " + o.command_line;
+  const auto write_start = std::chrono::steady_clock::now();
+  if (!core::WriteMap(*map, o.out, &error)) Fail(error);
+  timings.push_back({"write", SecondsSince(write_start), std::to_string(fs::file_size(o.out, ec)) + " bytes"});
+  PrintStageTable(timings, out);
+  out << "densified " << o.out.string() << ": " << VisibilitySummary(visibility_stats) << "\n";
+  return kExitSuccess;
+}
+
+int RunMapExport(const MapExportOptions& o, std::ostream& out, std::ostream&) {
+  std::string error;
+  const std::optional<core::Map> map = core::ReadMap(o.map, &error);
+  if (!map) Fail(error);
+  // Written next to the target and renamed, so a failed export leaves no partial file.
+  const std::string temporary = o.ply + ".tmp";
+  {
+    std::ofstream file(temporary, std::ios::trunc);
+    if (!file) Fail(o.ply + ": cannot write");
+    file << "ply\nformat ascii 1.0\ncomment EM-LOC map " << o.map
+         << " (points; camera centres in red)\nelement vertex " << map->points.size() + map->nodes.size()
+         << "\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\n"
+            "property uchar green\nproperty uchar blue\nend_header\n";
+    char line[160];
+    for (const core::Point& p : map->points) {
+      const core::Rgb rgb = p.rgb.value_or(core::Rgb{200, 200, 200});
+      std::snprintf(line, sizeof(line), "%.7g %.7g %.7g %u %u %u\n", p.point_in_world.x(), p.point_in_world.y(),
+                    p.point_in_world.z(), unsigned{rgb.r}, unsigned{rgb.g}, unsigned{rgb.b});
+      file << line;
+    }
+    for (const core::Node& n : map->nodes) {
+      const Eigen::Vector3d& c = n.world_from_camera.translation;
+      std::snprintf(line, sizeof(line), "%.7g %.7g %.7g 255 0 0\n", c.x(), c.y(), c.z());
+      file << line;
+    }
+    file.flush();
+    if (!file) {
+      std::remove(temporary.c_str());
+      Fail(o.ply + ": write failed");
+    }
+  }
+  std::error_code ec;
+  fs::rename(temporary, o.ply, ec);
+  if (ec) {
+    std::remove(temporary.c_str());
+    Fail(o.ply + ": cannot rename into place: " + ec.message());
+  }
+  out << "wrote " << o.ply << ": " << map->points.size() << " points, " << map->nodes.size()
+      << " camera centres\n";
+  return kExitSuccess;
+}
+
+int RunMapSimulateSidechannels(const MapSimulateOptions& o, std::ostream& out, std::ostream& err) {
+  std::string error;
+  std::optional<core::Map> map = core::ReadMap(o.map, &error);
+  if (!map) Fail(error);
+  simulation::TrajectoryOptions options;
+  options.metres_per_unit = o.metres_per_unit;
+  const std::optional<simulation::Trajectory> path = simulation::TrajectoryFromMap(*map, options, &error);
+  if (!path) Fail(error);
+  err << "simulate-sidechannels: scale: " << path->scale_note() << "\n";
+  simulation::FingerprintStats stats;
+  if (!simulation::AttachSimulatedFingerprints(&*map, path->frame(), simulation::SensorModel{}, o.seed, &stats,
+                                               &error)) {
+    Fail(error);
+  }
+  map->metadata.provenance.source_traces.back() += "; scale: " + path->scale_note();
+  if (!map->Validate(&error)) Fail(error);
+  if (!core::WriteMap(*map, o.out, &error)) Fail(error);
+  out << "wrote " << o.out << ": SIMULATED side channels on " << stats.nodes << " nodes ("
+      << stats.mean_aps_per_node << " APs per node on average, " << stats.magnetic_sequences
+      << " magnetic sequences), seed " << o.seed << "\n";
+  return kExitSuccess;
+}
+
+int RunMapCli(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
+  CLI::App app("Inspect and create EM-LOC map files. Exit codes: 0 success, 1 runtime error, 2 usage error.",
+               "emloc_map");
+  tools::UseConventions(app);
+  app.require_subcommand(1);
+  // The command line as given, for the map's provenance.
+  std::string command_line = "emloc_map";
+  for (const std::string& a : args) command_line += " " + a;
+  tools::CommandRun selected;
+  tools::AddCommand(app, "info", "print counts and statistics of a map", BindInfo, RunMapInfo, &selected);
+  tools::AddCommand(app, "verify", "read the whole map, checking every chunk and reference", BindVerify,
+                    RunMapVerify, &selected);
+  tools::AddCommand(app, "synth", "write a SYNTHETIC map (demos, benchmarks, tests)", BindSynth, RunMapSynth,
+                    &selected);
+  tools::AddCommand<MapBuildOptions>(
+      app, "build", "build a map from images with COLMAP",
+      [&](CLI::App& a, MapBuildOptions& o) {
+        BindBuild(a, o);
+        o.command_line = command_line;
+      },
+      RunMapBuild, &selected);
+  tools::AddCommand<MapDensifyOptions>(
+      app, "densify", "dense depth + ray-cast visibility for a map built with SfM visibility only",
+      [&](CLI::App& a, MapDensifyOptions& o) {
+        BindDensify(a, o);
+        o.command_line = command_line;
+      },
+      RunMapDensify, &selected);
+  tools::AddCommand(app, "export", "write points and camera centres as ASCII PLY", BindExport, RunMapExport,
+                    &selected);
+  tools::AddCommand(app, "simulate-sidechannels",
+                    "attach SIMULATED WiFi / magnetic fingerprints to a map's nodes (image-only maps)",
+                    BindSimulate, RunMapSimulateSidechannels, &selected);
+  return tools::ParseAndRun(app, args, selected, out, err);
+}
+
+int RunMapCli(int argc, const char* const* argv, std::ostream& out, std::ostream& err) {
+  return RunMapCli(tools::Args(argc, argv), out, err);
+}
+
+}  // namespace emloc::mapping

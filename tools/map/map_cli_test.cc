@@ -1,0 +1,236 @@
+#include "tools/map/map_cli.h"
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "components/core/map_io.h"
+#include "components/core/synthetic_map.h"
+#include "tests/testing/test_env.h"
+
+namespace emloc::mapping {
+namespace {
+namespace fs = std::filesystem;
+
+struct Result {
+  int code;
+  std::string out;
+  std::string err;
+};
+
+Result RunCli(std::vector<std::string> args) {
+  args.insert(args.begin(), "emloc_map");
+  std::vector<const char*> argv;
+  for (const std::string& a : args) argv.push_back(a.c_str());
+  std::ostringstream out, err;
+  const int code = RunMapCli(static_cast<int>(argv.size()), argv.data(), out, err);
+  return {code, out.str(), err.str()};
+}
+
+// The number after "key": in a flat JSON object.
+std::string JsonValue(const std::string& json, const std::string& key) {
+  const std::string needle = "\"" + key + "\":";
+  const size_t start = json.find(needle);
+  if (start == std::string::npos) return "<missing>";
+  const size_t begin = start + needle.size();
+  const size_t end = json.find_first_of(",}", begin);
+  return json.substr(begin, end - begin);
+}
+
+size_t Lines(const std::string& text) { return std::count(text.begin(), text.end(), '\n'); }
+
+TEST(MapCli, InfoJsonReportsTheMapNumbers) {
+  testing::TempDir dir;
+  core::SyntheticMapOptions options;
+  options.num_nodes = 8;
+  options.num_points = 900;
+  const core::Map map = core::MakeSyntheticMap(options);
+  const fs::path path = dir.path() / "map.emloc";
+  std::string error;
+  ASSERT_TRUE(core::WriteMap(map, path, &error)) << error;
+
+  const Result r = RunCli({"info", path.string(), "--json"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(Lines(r.out), 1u);
+  EXPECT_EQ(r.out.front(), '{');
+  EXPECT_EQ(JsonValue(r.out, "nodes"), "8");
+  EXPECT_EQ(JsonValue(r.out, "points"), "900");
+  EXPECT_EQ(JsonValue(r.out, "edges"), "7");
+  EXPECT_EQ(JsonValue(r.out, "traces"), "2");
+  EXPECT_EQ(JsonValue(r.out, "models"), "1");
+  EXPECT_EQ(JsonValue(r.out, "bytes"), std::to_string(fs::file_size(path)));
+  EXPECT_EQ(JsonValue(r.out, "scale_source"), "\"ground_truth\"");
+  EXPECT_EQ(JsonValue(r.out, "units"), "\"m\"");
+  const double mean = core::Summarize(map).mean_visible_points_per_node;
+  EXPECT_NEAR(std::stod(JsonValue(r.out, "mean_visible_points_per_node")), mean, 1e-3 * mean);
+  EXPECT_GT(mean, 10.0);
+  EXPECT_TRUE(r.err.empty());
+}
+
+TEST(MapCli, InfoTextAndVerify) {
+  testing::TempDir dir;
+  const fs::path path = dir.path() / "map.emloc";
+  core::SyntheticMapOptions options;
+  options.num_nodes = 5;
+  options.num_points = 300;
+  std::string error;
+  ASSERT_TRUE(core::WriteSyntheticMap(options, path, &error)) << error;
+  Result r = RunCli({"info", path.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("nodes:                        5\n"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("points:                       300\n"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("scale source:                 ground_truth"), std::string::npos);
+  EXPECT_NE(r.out.find("format version:               1\n"), std::string::npos);
+  r = RunCli({"verify", path.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(r.out.rfind("ok: ", 0), 0u) << r.out;
+}
+
+TEST(MapCli, SynthWritesAReadableSyntheticMap) {
+  testing::TempDir dir;
+  const fs::path path = dir.path() / "synth.emloc";
+  const Result r =
+      RunCli({"synth", "--nodes", "6", "--points", "1234", "--seed", "7", path.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("synthetic"), std::string::npos);
+  std::string error;
+  const std::optional<core::Map> map = core::ReadMap(path, &error);
+  ASSERT_TRUE(map.has_value()) << error;
+  EXPECT_EQ(map->nodes.size(), 6u);
+  EXPECT_EQ(map->points.size(), 1234u);
+  core::SyntheticMapOptions options;
+  options.num_nodes = 6;
+  options.num_points = 1234;
+  options.seed = 7;
+  EXPECT_TRUE(*map == core::MakeSyntheticMap(options));
+}
+
+TEST(MapCli, CorruptFileGivesExitOneAndOneLine) {
+  testing::TempDir dir;
+  const fs::path path = dir.path() / "map.emloc";
+  core::SyntheticMapOptions options;
+  options.num_nodes = 4;
+  options.num_points = 200;
+  std::string error;
+  ASSERT_TRUE(core::WriteSyntheticMap(options, path, &error)) << error;
+  std::string bytes;
+  {
+    std::ifstream in(path, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  // Damage the index (just before the 32-byte footer): info reads it at open.
+  bytes[bytes.size() - 40] ^= 0x01;
+  {
+    std::ofstream out(path, std::ios::binary | std::ios::trunc);
+    out << bytes;
+  }
+  for (const std::vector<std::string>& args :
+       {std::vector<std::string>{"info", path.string()},
+        std::vector<std::string>{"info", path.string(), "--json"},
+        std::vector<std::string>{"verify", path.string()}}) {
+    const Result r = RunCli(args);
+    EXPECT_EQ(r.code, 1);
+    EXPECT_EQ(Lines(r.err), 1u) << r.err;
+    EXPECT_EQ(r.err.rfind("emloc_map: error: ", 0), 0u) << r.err;
+    EXPECT_NE(r.err.find("CRC mismatch"), std::string::npos) << r.err;
+    EXPECT_TRUE(r.out.empty()) << r.out;
+  }
+  const Result missing = RunCli({"info", (dir.path() / "nope.emloc").string()});
+  EXPECT_EQ(missing.code, 1);
+  EXPECT_EQ(Lines(missing.err), 1u);
+  EXPECT_NE(missing.err.find("cannot open"), std::string::npos) << missing.err;
+}
+
+TEST(MapCli, UsageErrorsExitTwo) {
+  for (const std::vector<std::string>& args :
+       {std::vector<std::string>{"frobnicate"}, std::vector<std::string>{"info"},
+        std::vector<std::string>{"info", "a", "b"}, std::vector<std::string>{"info", "--xml", "a"},
+        std::vector<std::string>{"synth", "--nodes", "3", "out"},
+        std::vector<std::string>{"synth", "--nodes", "x", "--points", "3", "out"},
+        std::vector<std::string>{"synth", "--nodes", "0", "--points", "3", "out"},
+        std::vector<std::string>{"synth", "--nodes"}}) {
+    const Result r = RunCli(args);
+    EXPECT_EQ(r.code, 2) << args[0];
+    EXPECT_EQ(Lines(r.err), 1u) << r.err;
+    EXPECT_EQ(r.err.rfind("emloc_map: error: ", 0), 0u) << r.err;
+  }
+  const Result none = RunCli({});
+  EXPECT_EQ(none.code, 2);
+  EXPECT_EQ(none.err, "emloc_map: error: missing command (see emloc_map --help)\n");
+  EXPECT_EQ(RunCli({"frobnicate"}).err, "emloc_map: error: unknown command 'frobnicate' (see emloc_map --help)\n");
+}
+
+TEST(MapCli, HelpPrintsUsage) {
+  Result r = RunCli({"--help"});
+  EXPECT_EQ(r.code, 0);
+  EXPECT_NE(r.out.find("Usage: emloc_map"), std::string::npos) << r.out;
+  for (const char* command : {"info", "verify", "synth", "build", "densify", "export", "simulate-sidechannels"}) {
+    EXPECT_NE(r.out.find(std::string("\n  ") + command + " "), std::string::npos) << command << "\n" << r.out;
+  }
+  r = RunCli({"info", "--help"});
+  EXPECT_EQ(r.code, 0);
+  EXPECT_NE(r.out.find("Usage: emloc_map info [OPTIONS] MAP"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("--json"), std::string::npos) << r.out;
+  r = RunCli({"synth", "--help"});
+  EXPECT_EQ(r.code, 0);
+  EXPECT_NE(r.out.find("SYNTHETIC"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace emloc::mapping
+
+namespace emloc::mapping {
+namespace {
+
+TEST(MapCli, DensifyBadInput) {
+  testing::TempDir dir;
+  const Result help = RunCli({"densify", "--help"});
+  EXPECT_EQ(help.code, 0);
+  EXPECT_NE(help.out.find("--workspace"), std::string::npos);
+  const Result missing = RunCli({"densify", "--map", "x.emloc"});
+  EXPECT_EQ(missing.code, 2);
+  EXPECT_EQ(missing.err, "emloc_map: error: densify: --workspace is required (see emloc_map densify --help)\n");
+  const Result absent = RunCli({"densify", "--map", (dir.path() / "none.emloc").string(),
+                                "--workspace", dir.path().string(), "--out",
+                                (dir.path() / "out.emloc").string()});
+  EXPECT_EQ(absent.code, 1);
+  EXPECT_EQ(Lines(absent.err), 1u) << absent.err;
+  EXPECT_NE(absent.err.find("none.emloc"), std::string::npos) << absent.err;
+
+  // A map whose images are not in the workspace: no depth map, an error naming an image, no OUT.
+  core::SyntheticMapOptions options;
+  options.num_nodes = 6;
+  options.num_points = 300;
+  core::Map map = core::MakeSyntheticMap(options);
+  const fs::path in = dir.path() / "in.emloc";
+  std::string error;
+  ASSERT_TRUE(core::WriteMap(map, in, &error)) << error;
+  const fs::path out = dir.path() / "out.emloc";
+  const Result no_images = RunCli({"densify", "--map", in.string(), "--workspace",
+                                   dir.path().string(), "--out", out.string(), "--colmap",
+                                   (dir.path() / "no_colmap").string()});
+  EXPECT_EQ(no_images.code, 1) << no_images.out;
+  EXPECT_NE(no_images.err.find("densify: dense: no depth map could be computed"), std::string::npos)
+      << no_images.err;
+  EXPECT_EQ(Lines(no_images.err), 1u) << no_images.err;
+  EXPECT_FALSE(fs::exists(out));
+
+  // A map that already has ray-cast visibility is refused (its SfM-only numbers are gone).
+  map.metadata.provenance.tool_version =
+      "0.1.0 (graph: COLMAP SfM; visibility: SfM observations + dense ray-casting against ...)";
+  ASSERT_TRUE(core::WriteMap(map, in, &error)) << error;
+  const Result twice = RunCli({"densify", "--map", in.string(), "--workspace", dir.path().string(),
+                               "--out", out.string()});
+  EXPECT_EQ(twice.code, 1);
+  EXPECT_NE(twice.err.find("already has ray-cast visibility"), std::string::npos) << twice.err;
+  EXPECT_FALSE(fs::exists(out));
+  const Result same = RunCli({"densify", "--map", in.string(), "--workspace", dir.path().string(),
+                              "--out", in.string()});
+  EXPECT_EQ(same.code, 2);
+}
+
+}  // namespace
+}  // namespace emloc::mapping
