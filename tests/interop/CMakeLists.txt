@@ -8,7 +8,7 @@ if(NOT fastrtps_FOUND OR NOT fastcdr_FOUND)
 endif()
 
 add_executable(emloc_fastdds_pose_echo fastdds_pose_echo.cc)
-target_link_libraries(emloc_fastdds_pose_echo PRIVATE fastrtps fastcdr)
+target_link_libraries(emloc_fastdds_pose_echo PRIVATE fastrtps fastcdr emloc::tool_common)
 emloc_set_warnings(emloc_fastdds_pose_echo)
 
 emloc_add_test(interop/fastdds_interop_test SOURCES fastdds_interop_test.cc

@@ -19,6 +19,8 @@
 #include <string>
 #include <thread>
 
+#include <CLI/CLI.hpp>
+
 #include <fastcdr/Cdr.h>
 #include <fastcdr/FastBuffer.h>
 #include <fastdds/dds/domain/DomainParticipant.hpp>
@@ -31,6 +33,8 @@
 #include <fastdds/dds/topic/TypeSupport.hpp>
 #include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
 #include <fastrtps/utils/IPLocator.h>
+
+#include "tools/common/cli.h"
 
 namespace {
 
@@ -122,42 +126,27 @@ class Listener : public fdds::DataReaderListener {
   }
 };
 
-int Usage(const char* error) {
-  std::cerr << "emloc_fastdds_pose_echo: error: " << error
-            << " (usage: emloc_fastdds_pose_echo --topic NAME [--count N] [--timeout-s S] [--domain D])\n";
-  return 2;
-}
-
 }  // namespace
 
-int main(int argc, char** argv) {
-  std::string topic;
-  int count = 1, domain = 0;
-  double timeout_s = 20.0;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    auto next = [&]() -> const char* { return i + 1 < argc ? argv[++i] : nullptr; };
-    const char* v = nullptr;
-    if (a == "-h" || a == "--help") {
-      std::cout << "usage: emloc_fastdds_pose_echo --topic NAME [--count N] [--timeout-s S] [--domain D]\n"
-                   "  Subscribes with Fast DDS (not Cyclone) to a geometry_msgs/PoseWithCovarianceStamped\n"
-                   "  topic (DDS name, e.g. rt/emloc/phone1/pose) over loopback and prints each sample.\n";
-      return 0;
-    } else if (a == "--topic" && (v = next())) {
-      topic = v;
-    } else if (a == "--count" && (v = next())) {
-      count = std::atoi(v);
-    } else if (a == "--timeout-s" && (v = next())) {
-      timeout_s = std::atof(v);
-    } else if (a == "--domain" && (v = next())) {
-      domain = std::atoi(v);
-    } else {
-      return Usage(("bad or incomplete option '" + a + "'").c_str());
-    }
-  }
-  if (topic.empty()) return Usage("--topic is required");
-  if (count < 1 || !(timeout_s > 0) || domain < 0 || domain > 232) return Usage("bad --count, --timeout-s or --domain");
+struct EchoOptions {
+  std::string topic;       // the DDS topic name
+  int count = 1;           // samples to receive before exiting
+  double timeout_s = 20.0;  // give up after this many seconds
+  int domain = 0;          // DDS domain id
+  bool Check(std::string*) const { return true; }
+};
 
+void BindEcho(CLI::App& app, EchoOptions& o) {
+  app.add_option("--topic", o.topic, "the DDS topic name")->required();
+  app.add_option("--count", o.count, "samples to receive before exiting")->check(CLI::PositiveNumber);
+  app.add_option("--timeout-s", o.timeout_s, "give up after this many seconds")->check(emloc::tools::kPositive);
+  app.add_option("--domain", o.domain, "DDS domain id")->check(CLI::Range(0, 232));
+}
+
+int RunEcho(const EchoOptions& options, std::ostream&, std::ostream&) {
+  const std::string& topic = options.topic;
+  const int count = options.count, domain = options.domain;
+  const double timeout_s = options.timeout_s;
   fdds::DomainParticipantQos pqos;
   pqos.name("emloc_fastdds_pose_echo");
   auto udp = std::make_shared<eprosima::fastdds::rtps::UDPv4TransportDescriptor>();
@@ -209,4 +198,15 @@ int main(int argc, char** argv) {
     return 1;
   }
   return 0;
+}
+
+int main(int argc, char** argv) {
+  CLI::App app(
+      "Subscribes with Fast DDS (not Cyclone) to a geometry_msgs/PoseWithCovarianceStamped topic (DDS name, "
+      "e.g. rt/emloc/phone1/pose) over loopback and prints each sample.",
+      "emloc_fastdds_pose_echo");
+  emloc::tools::UseConventions(app);
+  emloc::tools::CommandRun selected;
+  emloc::tools::SetCommand<EchoOptions>(app, BindEcho, RunEcho, &selected);
+  return emloc::tools::ParseAndRun(app, emloc::tools::Args(argc, argv), selected, std::cout, std::cerr);
 }
