@@ -138,7 +138,7 @@ struct EchoOptions {
 
 void BindEcho(CLI::App& app, EchoOptions& o) {
   app.add_option("--topic", o.topic, "the DDS topic name")->required();
-  app.add_option("--count", o.count, "samples to receive before exiting")->check(CLI::PositiveNumber);
+  app.add_option("--count", o.count, "samples to receive before exiting")->check(emloc::tools::kPositive);
   app.add_option("--timeout-s", o.timeout_s, "give up after this many seconds")->check(emloc::tools::kPositive);
   app.add_option("--domain", o.domain, "DDS domain id")->check(CLI::Range(0, 232));
 }

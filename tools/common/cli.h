@@ -86,7 +86,7 @@ std::vector<std::string> Args(int argc, const char* const* argv);
 std::string OneLine(std::string text);
 
 // CLI11 validators shared by the tools.
-// A number > 0 (CLI::PositiveNumber says "not a positive number"; this names the value).
+// A number > 0 (tools::kPositive says "not a positive number"; this names the value).
 extern const CLI::Validator kPositive;
 // A number >= 0.
 extern const CLI::Validator kNonNegative;

@@ -19,7 +19,7 @@ struct EchoOptions {
 };
 
 void BindEcho(CLI::App& app, EchoOptions& o) {
-  app.add_option("--count", o.count, "how often")->check(CLI::PositiveNumber);
+  app.add_option("--count", o.count, "how often")->check(tools::kPositive);
   app.add_option("WORD", o.word, "the word")->required();
 }
 

@@ -107,25 +107,25 @@ void BindPose(CLI::App& app, PoseOptions& o) {
   app.add_option("y", o.y)->required();
   app.add_option("z", o.z)->required();
   app.add_option("yaw_rad", o.yaw_rad)->required();
-  app.add_option("timeout_ms", o.timeout_ms)->required()->check(CLI::NonNegativeNumber);
+  app.add_option("timeout_ms", o.timeout_ms)->required()->check(emloc::tools::kNonNegative);
 }
 
 void BindMap(CLI::App& app, MapOptions& o) {
   app.add_option("topic", o.topic)->required();
   app.add_option("map_id", o.map_id)->required();
-  app.add_option("node_count", o.node_count)->required()->check(CLI::NonNegativeNumber);
-  app.add_option("lifetime_ms", o.lifetime_ms)->required()->check(CLI::NonNegativeNumber);
+  app.add_option("node_count", o.node_count)->required()->check(emloc::tools::kNonNegative);
+  app.add_option("lifetime_ms", o.lifetime_ms)->required()->check(emloc::tools::kNonNegative);
 }
 
 void BindEcho(CLI::App& app, EchoOptions& o) {
   app.add_option("ping_topic", o.ping_topic)->required();
   app.add_option("pong_topic", o.pong_topic)->required();
-  app.add_option("lifetime_ms", o.lifetime_ms)->required()->check(CLI::NonNegativeNumber);
+  app.add_option("lifetime_ms", o.lifetime_ms)->required()->check(emloc::tools::kNonNegative);
 }
 
 void BindListen(CLI::App& app, ListenOptions& o) {
   app.add_option("topic", o.topic)->required();
-  app.add_option("lifetime_ms", o.lifetime_ms)->required()->check(CLI::NonNegativeNumber);
+  app.add_option("lifetime_ms", o.lifetime_ms)->required()->check(emloc::tools::kNonNegative);
 }
 
 int RunPose(const PoseOptions& o, std::ostream&, std::ostream&) {

@@ -19,6 +19,7 @@
 #include "components/odometry/step_length.h"
 #include "components/sensing/ilc_reader.h"
 #include "components/sidechannel/floor_protocol.h"
+#include "tools/common/cli.h"
 #include "tools/common/json.h"
 
 namespace emloc::eval {
@@ -254,7 +255,7 @@ void BindPdrEvalOptions(CLI::App& app, PdrEvalOptions& o) {
       ->type_name("DIR");
   app.add_option("--json", o.json, "where to write the results (JSON)")->required()->type_name("OUT");
   app.add_option("--max-paths", o.max_paths, "use only the first N path files of the sorted list")
-      ->check(CLI::PositiveNumber)
+      ->check(tools::kPositive)
       ->type_name("N");
   app.footer(
       "Calibrates PDR (step length l = alpha*f + b, heading offset map_from_north) on the floor's map "

@@ -27,9 +27,6 @@ using tools::kExitSuccess;
 
 constexpr uint64_t kMaxCount = 0xFFFFFFFEull;  // node, point and trace ids are uint32
 
-// An unsigned value: CLI11 would wrap "-3" around.
-const CLI::Validator kCount = CLI::NonNegativeNumber;
-
 // A runtime error of a command (bad file, I/O): exit code 1.
 [[noreturn]] void Fail(const std::string& message) { throw std::runtime_error(message); }
 
@@ -74,16 +71,16 @@ void BindVerify(CLI::App& app, MapVerifyOptions& o) {
 }
 
 void BindSynth(CLI::App& app, MapSynthOptions& o) {
-  app.add_option("--nodes", o.nodes, "number of nodes (>= 1)")->required()->check(kCount)->type_name("N");
-  app.add_option("--points", o.points, "number of points (>= 1)")->required()->check(kCount)->type_name("M");
+  app.add_option("--nodes", o.nodes, "number of nodes (>= 1)")->required()->check(tools::kNonNegative)->type_name("N");
+  app.add_option("--points", o.points, "number of points (>= 1)")->required()->check(tools::kNonNegative)->type_name("M");
   app.add_option("--traces", o.traces, "number of traces (at most N)")
       ->capture_default_str()
-      ->check(kCount)
+      ->check(tools::kNonNegative)
       ->type_name("T");
-  app.add_option("--seed", o.seed, "random seed")->capture_default_str()->check(kCount)->type_name("S");
+  app.add_option("--seed", o.seed, "random seed")->capture_default_str()->check(tools::kNonNegative)->type_name("S");
   app.add_option("--max-visible", o.max_visible, "cap on visible points per node")
       ->capture_default_str()
-      ->check(kCount)
+      ->check(tools::kNonNegative)
       ->type_name("K");
   app.add_flag("--no-fingerprints", o.no_fingerprints, "omit the side-channel fingerprints");
   app.add_option("OUT", o.out, "the map file to write")->required();
@@ -209,7 +206,7 @@ void BindSimulate(CLI::App& app, MapSimulateOptions& o) {
                  "metres per map unit (required unless the map's units are metres)")
       ->check(tools::kPositive)
       ->type_name("X");
-  app.add_option("--seed", o.seed, "simulated world seed")->capture_default_str()->check(kCount)->type_name("S");
+  app.add_option("--seed", o.seed, "simulated world seed")->capture_default_str()->check(tools::kNonNegative)->type_name("S");
   app.footer(
       "Attaches SIMULATED side channels to every node of a map (for image data without radio): a WiFi "
       "fingerprint (mean / std per AP over a few simulated scans at the camera centre) and the magnetic "
