@@ -8,7 +8,7 @@
 #
 #   scripts/make_security.sh OUTDIR DEVICE [DEVICE...] [--domain N] [--days N]
 #
-# Then set in a launch config:   launch: { domain_id: N, security: {dir: OUTDIR, identity: DEVICE} }
+# Then set in a launch config:   launch: { domain_id: N, security_dir: OUTDIR, security_identity: DEVICE }
 # Keys are written mode 0600. Requires openssl (Debian: openssl).
 set -euo pipefail
 

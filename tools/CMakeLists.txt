@@ -1,11 +1,10 @@
 # The command-line tools: thin mains over libraries that are tested (COLMAP's exe/). Flags are
-# bound with CLI11, JSON is written with nlohmann-json (tools/common).
+# bound with CLI11 (tools/common), JSON is written with nlohmann-json (components/core/json.h).
 #   emloc_map      inspect and create map files        (map/)
 #   emloc_eval     the evaluation experiments           (eval/)
 #   emloc_launch   run components from a launch config (launch/)
 #   emloc_dds_peer helper process of the DDS tests      (dds_peer/)
 find_package(CLI11 CONFIG REQUIRED)
-find_package(nlohmann_json 3.10 REQUIRED)
 
 add_subdirectory(common)
 add_subdirectory(map)

@@ -1,5 +1,5 @@
 # emloc::core: geometry, time, camera models, sensor traces, the map model and the map file I/O.
-# Depends on Eigen, Protobuf (through emloc::map_proto) and zlib; never on Cyclone DDS.
+# Depends on Eigen, nlohmann-json, Protobuf (through emloc::map_proto) and zlib; never on Cyclone DDS.
 emloc_add_library(core
   SOURCES
     camera.cc
@@ -7,6 +7,7 @@ emloc_add_library(core
     format.cc
     geometry.cc
     horizontal_frame.cc
+    json.cc
     map.cc
     map_format.cc
     map_io.cc
@@ -14,7 +15,7 @@ emloc_add_library(core
     sensor_trace.cc
     statistics.cc
     synthetic_map.cc
-  PUBLIC_LIBS Eigen3::Eigen
+  PUBLIC_LIBS Eigen3::Eigen nlohmann_json::nlohmann_json
   PRIVATE_LIBS emloc::map_proto ZLIB::ZLIB)
 
 emloc_add_test(core/geometry_test SOURCES geometry_test.cc LIBS emloc::core LABELS unit)
@@ -32,4 +33,5 @@ if(EMLOC_BUILD_BENCHMARKS)
   target_link_libraries(emloc_map_io_benchmark PRIVATE emloc::core benchmark::benchmark)
   emloc_set_warnings(emloc_map_io_benchmark)
 endif()
+emloc_add_test(core/json_test SOURCES json_test.cc LIBS emloc::core LABELS unit)
 emloc_add_test(core/statistics_test SOURCES statistics_test.cc LIBS emloc::core LABELS unit)

@@ -10,4 +10,8 @@ namespace emloc::core {
 // default), 17 to write a double that reads back exactly. "nan" / "inf" / "-inf" when not finite.
 std::string Num(double value, int significant_digits = 6);
 
+// `value` with `decimals` digits after the point (printf's %.<decimals>f), for tables; "-" when
+// not finite.
+std::string NumFixed(double value, int decimals);
+
 }  // namespace emloc::core

@@ -42,6 +42,8 @@
 #include <Eigen/Core>
 
 #include "components/core/file_util.h"
+#include "components/core/format.h"
+#include "components/core/json.h"
 #include "components/core/statistics.h"
 #include "components/runtime/component.h"
 #include "components/runtime/dds.h"
@@ -149,13 +151,6 @@ const char* StatusName(uint8_t status) {
 
 double MedianOrNan(std::vector<double> v) { return v.empty() ? NAN : core::Median(std::move(v)); }
 double QuantileOrNan(std::vector<double> v, double q) { return v.empty() ? NAN : core::Quantile(std::move(v), q); }
-
-std::string Num(double v, int decimals = 3) {
-  if (!std::isfinite(v)) return "null";
-  char buf[64];
-  std::snprintf(buf, sizeof(buf), "%.*f", decimals, v);
-  return buf;
-}
 
 class LocalizationMonitor : public runtime::Component {
  public:
@@ -343,7 +338,7 @@ class LocalizationMonitor : public runtime::Component {
     for (const auto& [dev, r] : records_) {
       char buf[200];
       std::snprintf(buf, sizeof(buf), " | %s %s (%.2f, %.2f, %.2f) err %s m, fixes %llu/%llu", dev.c_str(),
-                    r.have_status ? StatusName(r.status) : "-", r.x, r.y, r.z, Num(r.last_error_m, 2).c_str(),
+                    r.have_status ? StatusName(r.status) : "-", r.x, r.y, r.z, core::NumFixed(r.last_error_m, 2).c_str(),
                     static_cast<unsigned long long>(r.successes), static_cast<unsigned long long>(r.results));
       line << buf;
     }
@@ -360,7 +355,7 @@ class LocalizationMonitor : public runtime::Component {
     }
     shutdown_requested_ = true;
     RequestShutdown("all " + std::to_string(records_.size()) + " devices sent no pose for " +
-                    Num(options_.shutdown_when_idle_s, 1) + " s");
+                    core::NumFixed(options_.shutdown_when_idle_s, 1) + " s");
   }
 
   uint64_t InvalidSamples() const {
@@ -389,15 +384,15 @@ class LocalizationMonitor : public runtime::Component {
       const std::string fixes = std::to_string(r.successes) + "/" + std::to_string(r.results);
       std::snprintf(buf, sizeof(buf), "  %-10s %6llu %6.1f %6.1f %9s %9s %9s %8s %8s %8s %9s %9s %6llu %5llu\n",
                     dev.c_str(), static_cast<unsigned long long>(r.poses), 100.0 * r.poses_localized / n,
-                    100.0 * r.poses_coarse / n, Num(MedianOrNan(r.error_localized_m), 3).c_str(),
-                    Num(MedianOrNan(r.error_coarse_m), 2).c_str(), fixes.c_str(),
-                    Num(MedianOrNan(r.extract_ms), 1).c_str(), Num(MedianOrNan(r.match_ms), 1).c_str(),
-                    Num(MedianOrNan(r.ransac_ms), 1).c_str(), Num(MedianOrNan(r.latency_ms), 1).c_str(),
-                    Num(QuantileOrNan(r.latency_ms, 0.95), 1).c_str(), static_cast<unsigned long long>(r.images),
+                    100.0 * r.poses_coarse / n, core::NumFixed(MedianOrNan(r.error_localized_m), 3).c_str(),
+                    core::NumFixed(MedianOrNan(r.error_coarse_m), 2).c_str(), fixes.c_str(),
+                    core::NumFixed(MedianOrNan(r.extract_ms), 1).c_str(), core::NumFixed(MedianOrNan(r.match_ms), 1).c_str(),
+                    core::NumFixed(MedianOrNan(r.ransac_ms), 1).c_str(), core::NumFixed(MedianOrNan(r.latency_ms), 1).c_str(),
+                    core::NumFixed(QuantileOrNan(r.latency_ms, 0.95), 1).c_str(), static_cast<unsigned long long>(r.images),
                     static_cast<unsigned long long>(r.wifi));
       out << buf;
     }
-    out << "  err_*: median position error vs ground truth (x metres_per_unit = " << Num(options_.metres_per_unit, 3)
+    out << "  err_*: median position error vs ground truth (x metres_per_unit = " << core::NumFixed(options_.metres_per_unit, 3)
         << ") while localized / coarse; fixes: successful / answered match requests;\n"
         << "  *_ms: pose-matcher stage medians; lat: image arrival -> match result arrival (ms);\n"
         << "  invalid samples dropped: " << InvalidSamples();
@@ -405,29 +400,38 @@ class LocalizationMonitor : public runtime::Component {
   }
 
   bool WriteJson(const std::string& path, std::string* error) {
-    std::ostringstream j;
+    using core::Fixed;
     std::lock_guard<std::mutex> lock(mutex_);
-    j << "{\n  \"metres_per_unit\": " << Num(options_.metres_per_unit, 6) << ",\n  \"devices\": {";
-    bool first = true;
+    core::Json j;
+    j["metres_per_unit"] = Fixed(options_.metres_per_unit, 6);
+    core::Json devices = core::Json::object();
     for (const auto& [dev, r] : records_) {
-      j << (first ? "\n" : ",\n") << "    \"" << dev << "\": {"
-        << "\"poses\": " << r.poses << ", \"poses_localized\": " << r.poses_localized
-        << ", \"poses_coarse\": " << r.poses_coarse << ", \"poses_lost\": " << r.poses_lost
-        << ", \"median_error_localized_m\": " << Num(MedianOrNan(r.error_localized_m), 4)
-        << ", \"median_error_coarse_m\": " << Num(MedianOrNan(r.error_coarse_m), 4)
-        << ", \"errors_localized\": " << r.error_localized_m.size()
-        << ", \"errors_coarse\": " << r.error_coarse_m.size() << ", \"requests\": " << r.requests
-        << ", \"results\": " << r.results << ", \"successes\": " << r.successes
-        << ", \"median_extract_ms\": " << Num(MedianOrNan(r.extract_ms), 2)
-        << ", \"median_match_ms\": " << Num(MedianOrNan(r.match_ms), 2)
-        << ", \"median_ransac_ms\": " << Num(MedianOrNan(r.ransac_ms), 2)
-        << ", \"latency_ms_p50\": " << Num(MedianOrNan(r.latency_ms), 2)
-        << ", \"latency_ms_p95\": " << Num(QuantileOrNan(r.latency_ms, 0.95), 2)
-        << ", \"latency_samples\": " << r.latency_ms.size() << ", \"images\": " << r.images
-        << ", \"wifi\": " << r.wifi << ", \"ground_truth\": " << r.ground_truth << ", \"statuses\": " << r.statuses
-        << ", \"beliefs\": " << r.beliefs << "}";
-      first = false;
+      core::Json d;
+      d["poses"] = r.poses;
+      d["poses_localized"] = r.poses_localized;
+      d["poses_coarse"] = r.poses_coarse;
+      d["poses_lost"] = r.poses_lost;
+      d["median_error_localized_m"] = Fixed(MedianOrNan(r.error_localized_m), 4);
+      d["median_error_coarse_m"] = Fixed(MedianOrNan(r.error_coarse_m), 4);
+      d["errors_localized"] = r.error_localized_m.size();
+      d["errors_coarse"] = r.error_coarse_m.size();
+      d["requests"] = r.requests;
+      d["results"] = r.results;
+      d["successes"] = r.successes;
+      d["median_extract_ms"] = Fixed(MedianOrNan(r.extract_ms), 2);
+      d["median_match_ms"] = Fixed(MedianOrNan(r.match_ms), 2);
+      d["median_ransac_ms"] = Fixed(MedianOrNan(r.ransac_ms), 2);
+      d["latency_ms_p50"] = Fixed(MedianOrNan(r.latency_ms), 2);
+      d["latency_ms_p95"] = Fixed(QuantileOrNan(r.latency_ms, 0.95), 2);
+      d["latency_samples"] = r.latency_ms.size();
+      d["images"] = r.images;
+      d["wifi"] = r.wifi;
+      d["ground_truth"] = r.ground_truth;
+      d["statuses"] = r.statuses;
+      d["beliefs"] = r.beliefs;
+      devices[dev] = std::move(d);
     }
+    j["devices"] = std::move(devices);
     // Over all devices: the latency distribution of every answered request, and totals.
     std::vector<double> latency_all;
     uint64_t requests = 0, results = 0, successes = 0, images = 0, wifi = 0, poses = 0;
@@ -440,15 +444,21 @@ class LocalizationMonitor : public runtime::Component {
       wifi += r.wifi;
       poses += r.poses;
     }
-    j << "\n  },\n  \"all\": {\"devices\": " << records_.size() << ", \"poses\": " << poses
-      << ", \"images\": " << images << ", \"wifi\": " << wifi << ", \"requests\": " << requests
-      << ", \"results\": " << results << ", \"successes\": " << successes
-      << ", \"latency_ms_p50\": " << Num(MedianOrNan(latency_all), 2)
-      << ", \"latency_ms_p95\": " << Num(QuantileOrNan(latency_all, 0.95), 2)
-      << ", \"latency_samples\": " << latency_all.size() << "},\n  \"invalid_samples\": " << InvalidSamples()
-      << "\n}\n";
+    core::Json all;
+    all["devices"] = records_.size();
+    all["poses"] = poses;
+    all["images"] = images;
+    all["wifi"] = wifi;
+    all["requests"] = requests;
+    all["results"] = results;
+    all["successes"] = successes;
+    all["latency_ms_p50"] = Fixed(MedianOrNan(latency_all), 2);
+    all["latency_ms_p95"] = Fixed(QuantileOrNan(latency_all, 0.95), 2);
+    all["latency_samples"] = latency_all.size();
+    j["all"] = std::move(all);
+    j["invalid_samples"] = InvalidSamples();
     // Temp file + rename: a crash mid-write never leaves a truncated summary.
-    return core::WriteFileAtomically(path, j.str(), error);
+    return core::WriteJsonFile(path, j, error);
   }
 
   LocalizationMonitorOptions options_;

@@ -1,4 +1,4 @@
-// Cross-process DDS: the peer (build/bin/emloc_dds_peer, dds_peer_main.cc)
+// Cross-process DDS: the peer (build/bin/emloc_dds_peer, tools/dds_peer/dds_peer_main.cc)
 // is a separate process found through EMLOC_BIN_DIR. Every wait is bounded and
 // the child is always reaped (SIGTERM, then SIGKILL).
 

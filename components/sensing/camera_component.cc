@@ -39,7 +39,7 @@
 #include "components/runtime/topic_types.h"
 #include "sensor_msgs.h"
 
-namespace emloc::server {
+namespace emloc::sensing {
 namespace {
 
 namespace fs = std::filesystem;
@@ -244,6 +244,6 @@ class Camera : public runtime::Component {
 };
 
 }  // namespace
-}  // namespace emloc::server
+}  // namespace emloc::sensing
 
-EMLOC_REGISTER_COMPONENT(emloc::server::Camera, "camera")
+EMLOC_REGISTER_COMPONENT(emloc::sensing::Camera, "camera")

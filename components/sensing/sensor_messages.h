@@ -1,6 +1,6 @@
 #pragma once
 
-// Sensor records (sensor_trace.h) as DDS samples, shared by the components that publish traces
+// Sensor records (core/sensor_trace.h) as DDS samples, shared by the components that publish traces
 // (sensor_replay, sensor_sim). The samples point into `frame_id` and the readings storage, which
 // must outlive the Write. Header-only: the sensing library itself has no DDS dependency.
 

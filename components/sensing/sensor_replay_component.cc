@@ -1,4 +1,4 @@
-// sensor_replay: publishes a recorded trace (an ILC path file) as one device, in
+// sensor_replay: publishes a recorded trace (an ILC path file or an .emtrace) as one device, in
 // real time or faster. A thin adapter: the reader and the player are
 // emloc::sensing; this file converts their records to DDS samples.
 //

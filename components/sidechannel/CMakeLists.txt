@@ -7,15 +7,15 @@ find_package(Ceres REQUIRED)
 emloc_add_library(sidechannel
   SOURCES floor_protocol.cc wifi.cc magnetic.cc radio_graph.cc ranking.cc pose_graph.cc
           colocation.cc bow.cc
-  PUBLIC_LIBS emloc::sensing emloc::core Eigen3::Eigen
+  PUBLIC_LIBS emloc::core Eigen3::Eigen
   PRIVATE_LIBS Ceres::ceres)
 
 emloc_add_test(sidechannel/floor_protocol_test SOURCES floor_protocol_test.cc LIBS emloc::sidechannel)
 emloc_add_test(sidechannel/wifi_test SOURCES wifi_test.cc LIBS emloc::sidechannel)
 emloc_add_test(sidechannel/magnetic_test SOURCES magnetic_test.cc LIBS emloc::sidechannel)
-emloc_add_test(sidechannel/radio_graph_test SOURCES radio_graph_test.cc LIBS emloc::sidechannel)
+emloc_add_test(sidechannel/radio_graph_test SOURCES radio_graph_test.cc LIBS emloc::sidechannel emloc::sensing)
 # Includes a run on a few real site1/F3 paths (skipped without ../shared/data; ~3 s).
-emloc_add_test(sidechannel/ranking_test SOURCES ranking_test.cc LIBS emloc::sidechannel)
+emloc_add_test(sidechannel/ranking_test SOURCES ranking_test.cc LIBS emloc::sidechannel emloc::sensing)
 emloc_add_test(sidechannel/colocation_test SOURCES colocation_test.cc LIBS emloc::sidechannel)
 # Synthetic cases plus a run on real corridor frames (SIFT through emloc::matcher, test only;
 # skipped without ../shared/data; ~5 s).

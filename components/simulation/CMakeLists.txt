@@ -4,7 +4,7 @@
 # in component.cmake (included after the runtime).
 emloc_add_library(simulation
   SOURCES sensor_model.cc trajectory.cc simulate.cc calibration.cc
-  PUBLIC_LIBS emloc::sensing emloc::core Eigen3::Eigen
+  PUBLIC_LIBS emloc::core Eigen3::Eigen
   PRIVATE_LIBS emloc::odometry emloc::sidechannel emloc::mapping)
 
 emloc_add_test(simulation/sensor_model_test SOURCES sensor_model_test.cc LIBS emloc::simulation LABELS unit)

@@ -2,7 +2,7 @@
 # since emloc_add_component comes with it; the library above stays DDS-free.
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 emloc_add_component(sensor_sim SOURCES ${CMAKE_CURRENT_LIST_DIR}/sensor_sim_component.cc
-  LIBS emloc::simulation emloc::core)
+  LIBS emloc::simulation emloc::sensing emloc::core)
 # Over real DDS (domain 41): the component in-process, readers in the test.
 emloc_add_test(simulation/sensor_sim_component_test SOURCES ${CMAKE_CURRENT_LIST_DIR}/sensor_sim_component_test.cc
   LIBS emloc_component_sensor_sim emloc::simulation emloc::runtime ${OpenCV_LIBS} LABELS dds TIMEOUT 120)

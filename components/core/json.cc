@@ -1,4 +1,4 @@
-#include "tools/common/json.h"
+#include "components/core/json.h"
 
 #include <cmath>
 #include <cstdint>
@@ -7,7 +7,7 @@
 
 #include "components/core/file_util.h"
 
-namespace emloc::tools {
+namespace emloc::core {
 
 namespace {
 
@@ -35,7 +35,7 @@ std::string Dump(const Json& json) {
 }
 
 bool WriteJsonFile(const std::filesystem::path& path, const Json& json, std::string* error) {
-  return core::WriteFileAtomically(path, Dump(json), error);
+  return WriteFileAtomically(path, Dump(json), error);
 }
 
-}  // namespace emloc::tools
+}  // namespace emloc::core
