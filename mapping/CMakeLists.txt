@@ -8,7 +8,7 @@ find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc calib3d)
 emloc_add_library(mapping
   SOURCES colmap_model.cc colmap_database.cc colmap_driver.cc graph_builder.cc
           mapping_pipeline.cc dense_stereo.cc visibility.cc model_merger.cc
-          reference_poses.cc
+          reference_poses.cc map_from_model.cc
   PUBLIC_LIBS emloc::core ${OpenCV_LIBS}
   PRIVATE_LIBS SQLite::SQLite3)
 # dense_stereo.h exposes cv::Mat (depth maps).
