@@ -5,6 +5,7 @@
 #include "tools/common/cli.h"
 #include "tools/eval/eval_pdr.h"
 #include "tools/eval/eval_util.h"
+#include "tools/eval/eval_visual.h"
 
 namespace emloc::eval {
 
@@ -13,7 +14,6 @@ int RunMappingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
-int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunSimcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
@@ -54,8 +54,8 @@ int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ost
                 RunColocationEval, &selected);
   LegacyCommand(app, "sidechannel", "replay test paths through PDR + the EM-LOC filter; score vs A2, A3",
                 RunSidechannelEval, &selected);
-  LegacyCommand(app, "visual", "pose matcher on real images: k = 1, exhaustive, negatives, vs COLMAP",
-                RunVisualEval, &selected);
+  tools::AddCommand(app, "visual", "pose matcher on real images: k = 1, exhaustive, negatives, vs COLMAP",
+                    BindVisualEvalOptions, RunVisualEval, &selected);
   LegacyCommand(app, "simcal", "calibrate the sensor simulator (WiFi, magnetic, steps) on a real ILC floor",
                 RunSimcalEval, &selected);
   LegacyCommand(app, "bowcal",

@@ -20,21 +20,26 @@ int RunVisual(const std::vector<std::string>& args, std::string* out, std::strin
 TEST(EvalVisualTest, HelpAndUsageErrors) {
   std::string out, err;
   EXPECT_EQ(RunVisual({"--help"}, &out, &err), 0);
-  EXPECT_NE(out.find("usage: emloc_eval visual"), std::string::npos);
+  EXPECT_NE(out.find("Usage: emloc_eval visual"), std::string::npos) << out;
+  EXPECT_NE(out.find("--map-from-model"), std::string::npos) << out;  // help from the bound flags
   EXPECT_EQ(RunVisual({"--queries", "/tmp", "--json", "/tmp/x.json"}, &out, &err), 2);
   EXPECT_NE(err.find("--map (or --map-from-model) is required"), std::string::npos) << err;
   EXPECT_EQ(RunVisual({"--map", "m", "--queries", "/tmp", "--json", "x", "--solver", "dlt"}, &out, &err), 2);
   EXPECT_NE(err.find("--solver must be"), std::string::npos) << err;
   EXPECT_EQ(RunVisual({"--map", "m", "--queries", "/tmp", "--json", "x", "--every", "0"}, &out, &err), 2);
-  EXPECT_NE(err.find("--every needs a positive integer"), std::string::npos) << err;
+  EXPECT_NE(err.find("--every: must be a number > 0, got '0'"), std::string::npos) << err;
   EXPECT_EQ(RunVisual({"--map", "m", "--queries", "/tmp", "--json", "x", "--bogus"}, &out, &err), 2);
-  EXPECT_NE(err.find("unknown option --bogus"), std::string::npos) << err;
+  EXPECT_NE(err.find("not expected: --bogus"), std::string::npos) << err;
   EXPECT_EQ(RunVisual({"--map", "m", "--queries", "/nonexistent_dir", "--json", "x"}, &out, &err), 2);
-  EXPECT_NE(err.find("not a folder"), std::string::npos) << err;
+  EXPECT_NE(err.find("--queries: Directory does not exist: /nonexistent_dir"), std::string::npos) << err;
   EXPECT_EQ(RunVisual({"--map", "m", "--queries", "/tmp", "--json", "x", "--colmap-workspace", "/tmp"},
                       &out, &err),
             2);
   EXPECT_NE(err.find("needs --reference"), std::string::npos) << err;
+  EXPECT_EQ(RunVisual({"--map", "m", "--queries", "/tmp", "--json", "x", "--exhaustive", "some"}, &out, &err), 2);
+  EXPECT_NE(err.find("--exhaustive: some not in {both,nodes,global,none}"), std::string::npos) << err;
+  EXPECT_EQ(RunVisual({"--map-from-model", "m", "--queries", "/tmp", "--json", "x"}, &out, &err), 2);
+  EXPECT_NE(err.find("--map-from-model requires --map-database"), std::string::npos) << err;
   // Every usage error is one line.
   EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
 }
