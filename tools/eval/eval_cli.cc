@@ -3,6 +3,7 @@
 #include <sstream>
 
 #include "tools/common/cli.h"
+#include "tools/eval/eval_mapping.h"
 #include "tools/eval/eval_pdr.h"
 #include "tools/eval/eval_util.h"
 #include "tools/eval/eval_visual.h"
@@ -10,7 +11,6 @@
 namespace emloc::eval {
 
 // The subcommands whose flags are still read by their own loop (LegacyCommand below).
-int RunMappingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
@@ -44,8 +44,8 @@ int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ost
   tools::UseConventions(app);
   app.require_subcommand(1);
   tools::CommandRun selected;
-  LegacyCommand(app, "mapping", "image-only map building vs Middlebury ground truth (7-DoF aligned)",
-                RunMappingEval, &selected);
+  tools::AddCommand(app, "mapping", "image-only map building vs Middlebury ground truth (7-DoF aligned)",
+                    BindMappingEvalOptions, RunMappingEval, &selected);
   tools::AddCommand(app, "pdr", "calibrate PDR (step length, heading offset) on map paths, score test paths",
                     BindPdrEvalOptions, RunPdrEval, &selected);
   LegacyCommand(app, "ranking", "rank radio-graph nodes per WiFi scan by WiFi, magnetic, product (A2)",
