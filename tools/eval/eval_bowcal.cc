@@ -1,22 +1,8 @@
-// emloc_eval bowcal: calibrates the image side channel's FAB-MAP-style likelihood
-// (components/sidechannel/bow.h) on an ordered image sequence (a walk).
-//
-//   emloc_eval bowcal --images DIR --json OUT [--every N] [--vocab-size K] [--vocab-frames M]
-//                     [--max-features F] [--image-size PX] [--radius R] [--max-frames C]
-//                     [--save-vocab FILE]
-//
-// Frames are the images of DIR sorted by name; frame index = position in that order. Map frames
-// are the indices divisible by N (one node each), queries the indices = N/2 mod N (for N = 2 the
-// odd frames, halfway between two map frames). Ground truth is index proximity: a query's true
-// place is every map frame within +-R frames. The vocabulary is k-means over the SIFT
-// descriptors of M map frames spread evenly over the walk (matcher::ExtractFeatures: OpenCV SIFT
-// in COLMAP's RootSIFT byte convention). The fit: a grid over pd x pf x T maximising the mean
-// over queries of log sum_{i true} p(L_i | Z) (the normalised likelihood's log-probability of the
-// true place, new-place prior fixed at the FabMapOptions default: every query is a revisit, so
-// fitting p_new would only drive it to 0). Reports the fitted values, top-1 / top-5 hit rates
-// (a true place among the first 1 / 5 nodes by likelihood) for the fit and for the compiled
-// defaults, a two-fold check (fit on one half of the walk's queries, score the other half),
-// chance, and the time per query (word assignment, scoring; SIFT separately).
+// emloc_eval bowcal: see eval_bowcal.h.
+
+#include "tools/eval/eval_bowcal.h"
+
+#include <CLI/CLI.hpp>
 
 #include <algorithm>
 #include <chrono>
@@ -26,16 +12,17 @@
 #include <limits>
 #include <numeric>
 #include <optional>
-#include <sstream>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
-#include "tools/eval/eval_cli.h"
-#include "tools/eval/eval_util.h"
+#include "components/core/statistics.h"
+#include "components/core/time.h"
 #include "components/matcher/features.h"
 #include "components/matcher/image_input.h"
 #include "components/sidechannel/bow.h"
 #include "mapping/mapping_pipeline.h"
+#include "tools/common/json.h"
 
 namespace emloc::eval {
 
@@ -43,41 +30,32 @@ namespace {
 
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
+using core::Median;
 using sidechannel::BowDescriptors;
 using sidechannel::BowHistogram;
 using sidechannel::FabMapOptions;
+using tools::Json;
+using tools::Real;
 
-constexpr const char* kUsage =
-    "usage: emloc_eval bowcal --images DIR --json OUT [--every N] [--vocab-size K] [--vocab-frames M]\n"
-    "                         [--max-features F] [--image-size PX] [--radius R] [--max-frames C]\n"
-    "                         [--save-vocab FILE]\n"
-    "  Calibrates the image side channel (bag of words, FAB-MAP-style likelihood) on an ordered\n"
-    "  walk: map = frames whose index (name order) is divisible by N, queries = index N/2 mod N,\n"
-    "  true place = map frames within +-R frames. Fits pd, pf and the temperature (grid, maximum\n"
-    "  mean log-probability of the true place); reports top-1 / top-5 hit rates and time per query.\n"
-    "  --images DIR       the frames (jpg, png, ...), walking order = name order\n"
-    "  --json OUT         where to write the results (JSON)\n"
-    "  --every N          map frame stride (default 2)\n"
-    "  --vocab-size K     visual words (default 256)\n"
-    "  --vocab-frames M   map frames the vocabulary is trained on, spread evenly (default 25)\n"
-    "  --max-features F   SIFT features per image at most (default 500)\n"
-    "  --image-size PX    longer image side for SIFT (default 480)\n"
-    "  --radius R         ground-truth radius in frames (default 2)\n"
-    "  --max-frames C     use only the first C frames\n"
-    "  --save-vocab FILE  also write the vocabulary (sidechannel::Vocabulary file format)\n";
-
-int Usage(std::ostream& err, const std::string& what) { return eval::UsageError(err, "bowcal", what); }
-
-int Fail(std::ostream& err, const std::string& what) {
-  err << "emloc_eval: error: bowcal: " << what << "\n";
-  return 1;
-}
-
-struct Settings {
-  fs::path images, json, save_vocab;
-  long every = 2, vocab_size = 256, vocab_frames = 25, max_features = 500, image_size = 480, radius = 2;
-  long max_frames = -1;
+// The flags' ranges (CLI11 checks them; Check() too, for callers that fill the options).
+struct CountRange {
+  const char* flag;
+  long min, max;
 };
+constexpr CountRange kEvery{"--every", 2, 1000};
+constexpr CountRange kVocabSize{"--vocab-size", 2, 4096};
+constexpr CountRange kVocabFrames{"--vocab-frames", 1, 100000};
+constexpr CountRange kMaxFeatures{"--max-features", 1, 100000};
+constexpr CountRange kImageSize{"--image-size", 32, 8192};
+constexpr CountRange kRadius{"--radius", 0, 1000};
+constexpr CountRange kMaxFrames{"--max-frames", 2, std::numeric_limits<long>::max()};
+
+bool InRange(const CountRange& r, long value, std::string* error) {
+  if (value >= r.min && value <= r.max) return true;
+  *error = std::string(r.flag) + " must be in [" + std::to_string(r.min) + ", " + std::to_string(r.max) + "], got " +
+           std::to_string(value);
+  return false;
+}
 
 struct Scores {
   std::vector<std::vector<double>> ll;  // [query][node] log p(Z | L_i)
@@ -158,233 +136,267 @@ Scores ScoreAll(const sidechannel::FabMapIndex& index, const std::vector<BowHist
   for (size_t q = 0; q < queries.size(); ++q) {
     const auto t0 = Clock::now();
     index.Score(queries[q], &s.ll[q], &s.new_ll[q]);
-    if (score_ms != nullptr) score_ms->push_back(Ms(t0, Clock::now()));
+    if (score_ms != nullptr) score_ms->push_back(core::MsSince(t0));
   }
   return s;
 }
 
-bool ParseArgs(const EvalArgs& args, Settings* s, std::ostream& out, std::ostream& err, int* rc) {
-  struct CountOption {
-    const char* name;
-    long* value;
-    long min, max;
-  };
-  const CountOption counts[] = {
-      {"--every", &s->every, 2, 1000},          {"--vocab-size", &s->vocab_size, 2, 4096},
-      {"--vocab-frames", &s->vocab_frames, 1, 100000}, {"--max-features", &s->max_features, 1, 100000},
-      {"--image-size", &s->image_size, 32, 8192},  {"--radius", &s->radius, 0, 1000},
-      {"--max-frames", &s->max_frames, 2, std::numeric_limits<long>::max()},
-  };
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    std::string v;
-    if (a == "-h" || a == "--help") {
-      out << kUsage;
-      *rc = 0;
-      return false;
-    }
-    if (a == "--images" || a == "--json" || a == "--save-vocab") {
-      if (!NextValue(args, &i, &v)) {
-        *rc = Usage(err, a + (a == "--images" ? " needs a directory" : " needs a file"));
-        return false;
-      }
-      (a == "--images" ? s->images : a == "--json" ? s->json : s->save_vocab) = v;
-      continue;
-    }
-    const CountOption* c = std::find_if(std::begin(counts), std::end(counts),
-                                        [&](const CountOption& o) { return a == o.name; });
-    if (c == std::end(counts)) {
-      *rc = Usage(err, "unknown option '" + a + "'");
-      return false;
-    }
-    if (!NextValue(args, &i, &v) || !ParseCount(v, c->min, c->max, c->value)) {
-      *rc = Usage(err, a + " needs an integer in [" + std::to_string(c->min) + ", " + std::to_string(c->max) +
-                           "], got '" + v + "'");
-      return false;
-    }
-  }
-  if (s->images.empty()) {
-    *rc = Usage(err, "--images is required");
-    return false;
-  }
-  if (s->json.empty()) {
-    *rc = Usage(err, "--json is required");
-    return false;
-  }
-  return true;
-}
+// --- load: frames and their SIFT -----------------------------------------------------------------
 
-}  // namespace
+struct Frames {
+  std::vector<std::string> names;          // name order
+  std::vector<size_t> map, query;          // frame indices
+  std::vector<BowDescriptors> descriptors;  // per frame (empty for unused frames)
+  std::vector<double> extract_ms, descriptor_counts;  // per used frame
+};
 
-int RunBowcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
-  Settings s;
-  int rc = 0;
-  if (!ParseArgs(args, &s, out, err, &rc)) return rc;
-
+Frames LoadFrames(const BowcalEvalOptions& o, std::ostream& err) {
+  Frames f;
   std::string error;
-  std::vector<std::string> names = mapping::ListImageFiles(s.images, &error);
-  if (!error.empty()) return Fail(err, error);
-  if (s.max_frames > 0 && names.size() > static_cast<size_t>(s.max_frames)) names.resize(s.max_frames);
-  std::vector<size_t> map_frames, query_frames;
-  for (size_t f = 0; f < names.size(); ++f) {
-    if (f % s.every == 0) map_frames.push_back(f);
-    if (f % s.every == static_cast<size_t>(s.every / 2)) query_frames.push_back(f);
+  f.names = mapping::ListImageFiles(o.images, &error);
+  if (!error.empty()) throw std::runtime_error(error);
+  if (o.max_frames > 0 && f.names.size() > static_cast<size_t>(o.max_frames)) f.names.resize(o.max_frames);
+  for (size_t i = 0; i < f.names.size(); ++i) {
+    if (i % o.every == 0) f.map.push_back(i);
+    if (i % o.every == static_cast<size_t>(o.every / 2)) f.query.push_back(i);
   }
-  if (map_frames.size() < 2 || query_frames.empty()) {
-    return Fail(err, s.images.string() + ": " + std::to_string(names.size()) +
-                         " images, too few for map and query frames at --every " + std::to_string(s.every));
+  if (f.map.size() < 2 || f.query.empty()) {
+    throw std::runtime_error(o.images.string() + ": " + std::to_string(f.names.size()) +
+                             " images, too few for map and query frames at --every " + std::to_string(o.every));
   }
-
-  // SIFT on every frame used.
   matcher::FeatureExtractorOptions features;
-  features.max_image_size = static_cast<int>(s.image_size);
-  features.max_num_features = static_cast<int>(s.max_features);
-  std::vector<BowDescriptors> descriptors(names.size());
-  std::vector<double> extract_ms, descriptor_counts;
-  err << "bowcal: SIFT on " << map_frames.size() + query_frames.size() << " of " << names.size() << " frames\n";
-  std::vector<size_t> used_frames;
-  std::merge(map_frames.begin(), map_frames.end(), query_frames.begin(), query_frames.end(),
-             std::back_inserter(used_frames));
-  for (size_t f : used_frames) {
+  features.max_image_size = o.image_size;
+  features.max_num_features = o.max_features;
+  f.descriptors.resize(f.names.size());
+  err << "bowcal: SIFT on " << f.map.size() + f.query.size() << " of " << f.names.size() << " frames\n";
+  std::vector<size_t> used;
+  std::merge(f.map.begin(), f.map.end(), f.query.begin(), f.query.end(), std::back_inserter(used));
+  for (size_t i : used) {
     const auto t0 = Clock::now();
-    const auto gray = matcher::LoadQueryImage(s.images / names[f], {}, &error);
-    if (!gray) return Fail(err, names[f] + ": " + error);
+    const auto gray = matcher::LoadQueryImage(o.images / f.names[i], {}, &error);
+    if (!gray) throw std::runtime_error(f.names[i] + ": " + error);
     const matcher::QueryFeatures q = matcher::ExtractFeatures(*gray, features);
     // A frame without features (textureless) is an empty histogram: no information.
-    descriptors[f] = q.descriptors.empty() ? BowDescriptors(0, sidechannel::kSiftDimension)
-                                           : sidechannel::DescriptorsFromBytes(q.descriptors.ptr<uint8_t>(),
-                                                                               q.descriptors.rows, q.descriptors.cols);
-    extract_ms.push_back(Ms(t0, Clock::now()));
-    descriptor_counts.push_back(static_cast<double>(q.descriptors.rows));
+    f.descriptors[i] = q.descriptors.empty() ? BowDescriptors(0, sidechannel::kSiftDimension)
+                                             : sidechannel::DescriptorsFromBytes(q.descriptors.ptr<uint8_t>(),
+                                                                                 q.descriptors.rows, q.descriptors.cols);
+    f.extract_ms.push_back(core::MsSince(t0));
+    f.descriptor_counts.push_back(static_cast<double>(q.descriptors.rows));
   }
+  return f;
+}
 
-  // Vocabulary on M map frames spread evenly over the walk.
-  const size_t vocab_frames = std::min(map_frames.size(), static_cast<size_t>(s.vocab_frames));
+// --- vocabulary and histograms -------------------------------------------------------------------
+
+struct TrainedVocabulary {
+  std::optional<sidechannel::Vocabulary> vocabulary;
+  sidechannel::VocabularyStats stats;
+  size_t frames = 0;     // map frames trained on
+  double build_s = 0.0;  // k-means wall time
+};
+
+// k-means over the descriptors of vocab_frames map frames spread evenly over the walk.
+TrainedVocabulary TrainVocabulary(const BowcalEvalOptions& o, const Frames& f, std::ostream& err) {
+  TrainedVocabulary v;
+  v.frames = std::min(f.map.size(), static_cast<size_t>(o.vocab_frames));
   std::vector<size_t> training_frames;
   Eigen::Index rows = 0;
-  for (size_t j = 0; j < vocab_frames; ++j) {
-    training_frames.push_back(map_frames[j * map_frames.size() / vocab_frames]);
-    rows += descriptors[training_frames.back()].rows();
+  for (size_t j = 0; j < v.frames; ++j) {
+    training_frames.push_back(f.map[j * f.map.size() / v.frames]);
+    rows += f.descriptors[training_frames.back()].rows();
   }
   BowDescriptors training(rows, sidechannel::kSiftDimension);
   rows = 0;
-  for (size_t f : training_frames) {
-    training.middleRows(rows, descriptors[f].rows()) = descriptors[f];
-    rows += descriptors[f].rows();
+  for (size_t i : training_frames) {
+    training.middleRows(rows, f.descriptors[i].rows()) = f.descriptors[i];
+    rows += f.descriptors[i].rows();
   }
-  sidechannel::VocabularyOptions vocab_options;
-  vocab_options.num_words = static_cast<int>(s.vocab_size);
-  sidechannel::VocabularyStats vocab_stats;
-  const auto t_vocab = Clock::now();
-  const auto vocabulary = sidechannel::Vocabulary::Train(training, vocab_options, &vocab_stats, &error);
-  if (!vocabulary) return Fail(err, "vocabulary: " + error);
-  const double vocab_s = Ms(t_vocab, Clock::now()) / 1000.0;
-  err << "bowcal: " << s.vocab_size << " words from " << vocab_stats.descriptors_used << " descriptors of "
-      << vocab_frames << " map frames, " << vocab_stats.iterations << " iterations, " << vocab_s << " s\n";
-  if (!s.save_vocab.empty() && !vocabulary->Save(s.save_vocab, &error)) return Fail(err, error);
+  sidechannel::VocabularyOptions options;
+  options.num_words = o.vocab_size;
+  std::string error;
+  const auto t0 = Clock::now();
+  v.vocabulary = sidechannel::Vocabulary::Train(training, options, &v.stats, &error);
+  if (!v.vocabulary) throw std::runtime_error("vocabulary: " + error);
+  v.build_s = core::MsSince(t0) / 1000.0;
+  err << "bowcal: " << o.vocab_size << " words from " << v.stats.descriptors_used << " descriptors of " << v.frames
+      << " map frames, " << v.stats.iterations << " iterations, " << v.build_s << " s\n";
+  if (!o.save_vocab.empty() && !v.vocabulary->Save(o.save_vocab, &error)) throw std::runtime_error(error);
+  return v;
+}
 
-  std::vector<std::vector<BowHistogram>> nodes;
-  for (size_t f : map_frames) nodes.push_back({*sidechannel::MakeBowHistogram(*vocabulary, descriptors[f], &error)});
+// Map nodes and queries as word histograms, with each query's true places.
+struct Histograms {
+  std::vector<std::vector<BowHistogram>> nodes;  // one histogram per map frame
   std::vector<BowHistogram> queries;
-  std::vector<double> assign_ms, words_per_image;
   Truth truth;
-  for (size_t f : query_frames) {
+  std::vector<double> assign_ms, words_per_query;
+  double chance = 0.0;  // top-1 hit rate of a uniformly random node
+};
+
+Histograms MakeHistograms(const BowcalEvalOptions& o, const Frames& f, const sidechannel::Vocabulary& vocabulary) {
+  Histograms h;
+  std::string error;
+  for (size_t i : f.map) h.nodes.push_back({*sidechannel::MakeBowHistogram(vocabulary, f.descriptors[i], &error)});
+  for (size_t i : f.query) {
     const auto t0 = Clock::now();
-    queries.push_back(*sidechannel::MakeBowHistogram(*vocabulary, descriptors[f], &error));
-    assign_ms.push_back(Ms(t0, Clock::now()));
-    words_per_image.push_back(static_cast<double>(queries.back().words.size()));
-    truth.emplace_back();
-    for (size_t i = 0; i < map_frames.size(); ++i) {
-      const long gap = static_cast<long>(map_frames[i]) - static_cast<long>(f);
-      if (std::labs(gap) <= s.radius) truth.back().push_back(i);
+    h.queries.push_back(*sidechannel::MakeBowHistogram(vocabulary, f.descriptors[i], &error));
+    h.assign_ms.push_back(core::MsSince(t0));
+    h.words_per_query.push_back(static_cast<double>(h.queries.back().words.size()));
+    h.truth.emplace_back();
+    for (size_t n = 0; n < f.map.size(); ++n) {
+      const long gap = static_cast<long>(f.map[n]) - static_cast<long>(i);
+      if (std::labs(gap) <= o.radius) h.truth.back().push_back(n);
     }
   }
-  double chance = 0.0;
-  for (const auto& t : truth) chance += static_cast<double>(t.size()) / static_cast<double>(map_frames.size());
-  chance /= static_cast<double>(truth.size());
+  for (const auto& t : h.truth) h.chance += static_cast<double>(t.size()) / static_cast<double>(f.map.size());
+  h.chance /= static_cast<double>(h.truth.size());
+  return h;
+}
 
+// --- fit -----------------------------------------------------------------------------------------
+
+struct FitResult {
+  FabMapOptions best;                  // fitted pd, pf, T
+  double objective = 0.0;              // MeanLogTrue of the fit on all queries
+  double new_place = 0.0;              // mean p(new | Z) under the fit
+  double top1 = 0.0, top5 = 0.0;       // of the fit on all queries
+  double heldout_log = 0.0, heldout_top1 = 0.0, heldout_top5 = 0.0;  // two-fold by walk halves
+  double default_log = 0.0, default_top1 = 0.0, default_top5 = 0.0;  // the compiled defaults
+  std::vector<double> score_ms;        // per query, with the fitted options
+};
+
+FitResult FitGrid(const Histograms& h, int num_words) {
   // Grid: pd x pf, each with every query's log-likelihoods; Fit adds the temperature.
   const FabMapOptions defaults;
   std::vector<Candidate> candidates;
+  std::string error;
   for (double pd : {0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95}) {
     for (double pf : {0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.15}) {
       FabMapOptions o = defaults;
       o.detection_probability = pd;
       o.false_positive_probability = pf;
       if (!o.Check(&error)) continue;
-      const sidechannel::FabMapIndex index(vocabulary->NumWords(), nodes, o);
-      candidates.push_back({o, ScoreAll(index, queries, nullptr)});
+      const sidechannel::FabMapIndex index(num_words, h.nodes, o);
+      candidates.push_back({o, ScoreAll(index, h.queries, nullptr)});
     }
   }
-  std::vector<size_t> all(queries.size()), halves[2];
+  std::vector<size_t> all(h.queries.size()), halves[2];
   std::iota(all.begin(), all.end(), 0);
-  for (size_t q : all) halves[2 * q >= queries.size()].push_back(q);
-  FabMapOptions best;
-  double best_objective = 0.0;
-  const Scores& fitted_scores = candidates[Fit(candidates, truth, all, &best, &best_objective)].scores;
-  double new_place = 0.0;
-  MeanLogTrue(fitted_scores, truth, all, best, &new_place);
+  for (size_t q : all) halves[2 * q >= h.queries.size()].push_back(q);
+  FitResult r;
+  const Scores& fitted_scores = candidates[Fit(candidates, h.truth, all, &r.best, &r.objective)].scores;
+  MeanLogTrue(fitted_scores, h.truth, all, r.best, &r.new_place);
+  r.top1 = HitRate(fitted_scores, h.truth, all, 1);
+  r.top5 = HitRate(fitted_scores, h.truth, all, 5);
   // Two-fold check by walk halves: fit on one half of the queries, score the other half.
-  double heldout_log = 0.0, heldout_top1 = 0.0, heldout_top5 = 0.0;
-  for (int h = 0; h < 2; ++h) {
+  for (int half = 0; half < 2; ++half) {
     FabMapOptions o;
     double unused = 0.0;
-    const Scores& sc = candidates[Fit(candidates, truth, halves[h], &o, &unused)].scores;
-    const std::vector<size_t>& other = halves[1 - h];
+    const Scores& sc = candidates[Fit(candidates, h.truth, halves[half], &o, &unused)].scores;
+    const std::vector<size_t>& other = halves[1 - half];
     const double weight = static_cast<double>(other.size()) / static_cast<double>(all.size());
-    heldout_log += weight * MeanLogTrue(sc, truth, other, o);
-    heldout_top1 += weight * HitRate(sc, truth, other, 1);
-    heldout_top5 += weight * HitRate(sc, truth, other, 5);
+    r.heldout_log += weight * MeanLogTrue(sc, h.truth, other, o);
+    r.heldout_top1 += weight * HitRate(sc, h.truth, other, 1);
+    r.heldout_top5 += weight * HitRate(sc, h.truth, other, 5);
   }
-  std::vector<double> score_ms;
-  const sidechannel::FabMapIndex fitted(vocabulary->NumWords(), nodes, best);
-  ScoreAll(fitted, queries, &score_ms);
-  const sidechannel::FabMapIndex compiled(vocabulary->NumWords(), nodes, defaults);
-  const Scores default_scores = ScoreAll(compiled, queries, nullptr);
-  err << "bowcal: pd " << best.detection_probability << ", pf " << best.false_positive_probability << ", T "
-      << best.temperature << ", top-1 " << HitRate(fitted_scores, truth, all, 1) << "\n";
+  const sidechannel::FabMapIndex fitted(num_words, h.nodes, r.best);
+  ScoreAll(fitted, h.queries, &r.score_ms);
+  const sidechannel::FabMapIndex compiled(num_words, h.nodes, defaults);
+  const Scores default_scores = ScoreAll(compiled, h.queries, nullptr);
+  r.default_log = MeanLogTrue(default_scores, h.truth, all, defaults);
+  r.default_top1 = HitRate(default_scores, h.truth, all, 1);
+  r.default_top5 = HitRate(default_scores, h.truth, all, 5);
+  return r;
+}
 
-  std::ostringstream json;
-  json << "{\n"
-       << "  \"data\": \"real images\",\n"
-       << "  \"images\": " << JsonString(s.images.string()) << ",\n"
-       << "  \"frames\": " << names.size() << ",\n"
-       << "  \"map_frames\": " << map_frames.size() << ",\n"
-       << "  \"query_frames\": " << query_frames.size() << ",\n"
-       << "  \"every\": " << s.every << ",\n"
-       << "  \"radius_frames\": " << s.radius << ",\n"
-       << "  \"vocab_size\": " << s.vocab_size << ",\n"
-       << "  \"vocab_frames\": " << vocab_frames << ",\n"
-       << "  \"vocab_descriptors\": " << vocab_stats.descriptors_used << ",\n"
-       << "  \"vocab_iterations\": " << vocab_stats.iterations << ",\n"
-       << "  \"vocab_build_s\": " << JsonNumber(vocab_s) << ",\n"
-       << "  \"max_features\": " << s.max_features << ",\n"
-       << "  \"image_size\": " << s.image_size << ",\n"
-       << "  \"descriptors_per_image_median\": " << JsonNumber(Median(descriptor_counts)) << ",\n"
-       << "  \"words_per_query_median\": " << JsonNumber(Median(words_per_image)) << ",\n"
-       << "  \"detection_probability\": " << JsonNumber(best.detection_probability) << ",\n"
-       << "  \"false_positive_probability\": " << JsonNumber(best.false_positive_probability) << ",\n"
-       << "  \"temperature\": " << JsonNumber(best.temperature) << ",\n"
-       << "  \"new_place_probability\": " << JsonNumber(best.new_place_probability) << ",\n"
-       << "  \"mean_log_prob_true\": " << JsonNumber(best_objective) << ",\n"
-       << "  \"mean_new_place_posterior\": " << JsonNumber(new_place) << ",\n"
-       << "  \"top1_hit_rate\": " << JsonNumber(HitRate(fitted_scores, truth, all, 1)) << ",\n"
-       << "  \"top5_hit_rate\": " << JsonNumber(HitRate(fitted_scores, truth, all, 5)) << ",\n"
-       << "  \"heldout_mean_log_prob_true\": " << JsonNumber(heldout_log) << ",\n"
-       << "  \"heldout_top1_hit_rate\": " << JsonNumber(heldout_top1) << ",\n"
-       << "  \"heldout_top5_hit_rate\": " << JsonNumber(heldout_top5) << ",\n"
-       << "  \"default_mean_log_prob_true\": " << JsonNumber(MeanLogTrue(default_scores, truth, all, defaults))
-       << ",\n"
-       << "  \"default_top1_hit_rate\": " << JsonNumber(HitRate(default_scores, truth, all, 1)) << ",\n"
-       << "  \"default_top5_hit_rate\": " << JsonNumber(HitRate(default_scores, truth, all, 5)) << ",\n"
-       << "  \"chance_top1_hit_rate\": " << JsonNumber(chance) << ",\n"
-       << "  \"sift_ms_per_image_median\": " << JsonNumber(Median(extract_ms)) << ",\n"
-       << "  \"assign_ms_per_query_median\": " << JsonNumber(Median(assign_ms)) << ",\n"
-       << "  \"score_ms_per_query_median\": " << JsonNumber(Median(score_ms)) << "\n"
-       << "}\n";
-  if (!WriteFileAtomically(s.json, json.str(), &error)) return Fail(err, error);
-  err << "bowcal: wrote " << s.json.string() << "\n";
-  out << json.str();
+// --- report --------------------------------------------------------------------------------------
+
+Json Report(const BowcalEvalOptions& o, const Frames& f, const TrainedVocabulary& v, const Histograms& h,
+            const FitResult& r) {
+  Json j;
+  j["data"] = "real images";
+  j["images"] = o.images.string();
+  j["frames"] = f.names.size();
+  j["map_frames"] = f.map.size();
+  j["query_frames"] = f.query.size();
+  j["every"] = o.every;
+  j["radius_frames"] = o.radius;
+  j["vocab_size"] = o.vocab_size;
+  j["vocab_frames"] = v.frames;
+  j["vocab_descriptors"] = v.stats.descriptors_used;
+  j["vocab_iterations"] = v.stats.iterations;
+  j["vocab_build_s"] = Real(v.build_s);
+  j["max_features"] = o.max_features;
+  j["image_size"] = o.image_size;
+  j["descriptors_per_image_median"] = Real(Median(f.descriptor_counts));
+  j["words_per_query_median"] = Real(Median(h.words_per_query));
+  j["detection_probability"] = Real(r.best.detection_probability);
+  j["false_positive_probability"] = Real(r.best.false_positive_probability);
+  j["temperature"] = Real(r.best.temperature);
+  j["new_place_probability"] = Real(r.best.new_place_probability);
+  j["mean_log_prob_true"] = Real(r.objective);
+  j["mean_new_place_posterior"] = Real(r.new_place);
+  j["top1_hit_rate"] = Real(r.top1);
+  j["top5_hit_rate"] = Real(r.top5);
+  j["heldout_mean_log_prob_true"] = Real(r.heldout_log);
+  j["heldout_top1_hit_rate"] = Real(r.heldout_top1);
+  j["heldout_top5_hit_rate"] = Real(r.heldout_top5);
+  j["default_mean_log_prob_true"] = Real(r.default_log);
+  j["default_top1_hit_rate"] = Real(r.default_top1);
+  j["default_top5_hit_rate"] = Real(r.default_top5);
+  j["chance_top1_hit_rate"] = Real(h.chance);
+  j["sift_ms_per_image_median"] = Real(Median(f.extract_ms));
+  j["assign_ms_per_query_median"] = Real(Median(h.assign_ms));
+  j["score_ms_per_query_median"] = Real(Median(r.score_ms));
+  return j;
+}
+
+}  // namespace
+
+bool BowcalEvalOptions::Check(std::string* error) const {
+  return InRange(kEvery, every, error) && InRange(kVocabSize, vocab_size, error) &&
+         InRange(kVocabFrames, vocab_frames, error) && InRange(kMaxFeatures, max_features, error) &&
+         InRange(kImageSize, image_size, error) && InRange(kRadius, radius, error) &&
+         (max_frames == 0 || InRange(kMaxFrames, max_frames, error));
+}
+
+void BindBowcalEvalOptions(CLI::App& app, BowcalEvalOptions& o) {
+  auto count = [&app](const CountRange& r, auto& value, const std::string& help, const std::string& type) {
+    return app.add_option(r.flag, value, help)->check(CLI::Range(r.min, r.max))->type_name(type);
+  };
+  app.add_option("--images", o.images, "the frames (jpg, png, ...), walking order = name order")
+      ->required()
+      ->type_name("DIR");
+  app.add_option("--json", o.json, "where to write the results (JSON)")->required()->type_name("OUT");
+  count(kEvery, o.every, "map frame stride", "N")->capture_default_str();
+  count(kVocabSize, o.vocab_size, "visual words", "K")->capture_default_str();
+  count(kVocabFrames, o.vocab_frames, "map frames the vocabulary is trained on, spread evenly", "M")
+      ->capture_default_str();
+  count(kMaxFeatures, o.max_features, "SIFT features per image at most", "F")->capture_default_str();
+  count(kImageSize, o.image_size, "longer image side for SIFT", "PX")->capture_default_str();
+  count(kRadius, o.radius, "ground-truth radius in frames", "R")->capture_default_str();
+  count(kMaxFrames, o.max_frames, "use only the first C frames", "C");
+  app.add_option("--save-vocab", o.save_vocab, "also write the vocabulary (sidechannel::Vocabulary file format)")
+      ->type_name("FILE");
+  app.footer(
+      "Calibrates the image side channel (bag of words, FAB-MAP-style likelihood) on an ordered walk: map = "
+      "frames whose index (name order) is divisible by N, queries = index N/2 mod N, true place = map frames "
+      "within +-R frames. Fits pd, pf and the temperature (grid, maximum mean log-probability of the true "
+      "place); reports top-1 / top-5 hit rates and time per query.");
+}
+
+int RunBowcalEval(const BowcalEvalOptions& options, std::ostream& out, std::ostream& err) {
+  const Frames frames = LoadFrames(options, err);
+  const TrainedVocabulary vocabulary = TrainVocabulary(options, frames, err);
+  const Histograms histograms = MakeHistograms(options, frames, *vocabulary.vocabulary);
+  const FitResult fit = FitGrid(histograms, vocabulary.vocabulary->NumWords());
+  err << "bowcal: pd " << fit.best.detection_probability << ", pf " << fit.best.false_positive_probability << ", T "
+      << fit.best.temperature << ", top-1 " << fit.top1 << "\n";
+  const Json report = Report(options, frames, vocabulary, histograms, fit);
+  std::string error;
+  if (!tools::WriteJsonFile(options.json, report, &error)) throw std::runtime_error(error);
+  err << "bowcal: wrote " << options.json.string() << "\n";
+  out << tools::Dump(report);
   return 0;
 }
 

@@ -33,12 +33,13 @@ TEST(EvalBowcalTest, HelpAndUsageErrors) {
     const char* message;   // expected in that output
   };
   const Case cases[] = {
-      {{"--help"}, 0, "usage: emloc_eval bowcal"},
+      {{"--help"}, 0, "Usage: emloc_eval bowcal"},
       {{"--json", "x.json"}, 2, "--images is required"},
       {{"--images", "x"}, 2, "--json is required"},
-      {{"--images", "x", "--json", "y", "--every", "1"}, 2, "--every needs an integer in [2, 1000], got '1'"},
-      {{"--images", "x", "--json", "y", "--vocab-size"}, 2, "--vocab-size needs an integer"},
-      {{"--bogus"}, 2, "unknown option '--bogus'"},
+      {{"--images", "x", "--json", "y", "--every", "1"}, 2, "--every: Value 1 not in range 2 to 1000"},
+      {{"--images", "x", "--json", "y", "--vocab-size"}, 2, "--vocab-size: 1 required"},
+      {{"--images", "x", "--json", "y", "--bogus"}, 2, "not expected: --bogus"},
+      {{"--images", "x", "--json", "y", "--max-frames", "1"}, 2, "--max-frames: Value 1 not in range 2 to"},
   };
   for (const Case& c : cases) {
     std::string out, err;

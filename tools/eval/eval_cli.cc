@@ -3,6 +3,7 @@
 #include <sstream>
 
 #include "tools/common/cli.h"
+#include "tools/eval/eval_bowcal.h"
 #include "tools/eval/eval_mapping.h"
 #include "tools/eval/eval_pdr.h"
 #include "tools/eval/eval_util.h"
@@ -17,7 +18,6 @@ int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& er
 int RunSimcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
-int RunBowcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 
 namespace {
 
@@ -58,9 +58,9 @@ int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ost
                     BindVisualEvalOptions, RunVisualEval, &selected);
   LegacyCommand(app, "simcal", "calibrate the sensor simulator (WiFi, magnetic, steps) on a real ILC floor",
                 RunSimcalEval, &selected);
-  LegacyCommand(app, "bowcal",
-                "calibrate the image side channel (bag of words, FAB-MAP-style) on an ordered walk",
-                RunBowcalEval, &selected);
+  tools::AddCommand(app, "bowcal",
+                    "calibrate the image side channel (bag of words, FAB-MAP-style) on an ordered walk",
+                    BindBowcalEvalOptions, RunBowcalEval, &selected);
   LegacyCommand(app, "policy",
                 "the paper's experiment: EM-LOC vs A1/A2/A3/exhaustive at k = 1/5/10 (synthetic building)",
                 RunPolicyEval, &selected);
