@@ -3,21 +3,21 @@
 #include <sstream>
 
 #include "tools/common/cli.h"
+#include "tools/eval/eval_bowcal.h"
+#include "tools/eval/eval_mapping.h"
 #include "tools/eval/eval_pdr.h"
 #include "tools/eval/eval_util.h"
+#include "tools/eval/eval_visual.h"
 
 namespace emloc::eval {
 
 // The subcommands whose flags are still read by their own loop (LegacyCommand below).
-int RunMappingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
-int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunSimcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
-int RunBowcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 
 namespace {
 
@@ -44,8 +44,8 @@ int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ost
   tools::UseConventions(app);
   app.require_subcommand(1);
   tools::CommandRun selected;
-  LegacyCommand(app, "mapping", "image-only map building vs Middlebury ground truth (7-DoF aligned)",
-                RunMappingEval, &selected);
+  tools::AddCommand(app, "mapping", "image-only map building vs Middlebury ground truth (7-DoF aligned)",
+                    BindMappingEvalOptions, RunMappingEval, &selected);
   tools::AddCommand(app, "pdr", "calibrate PDR (step length, heading offset) on map paths, score test paths",
                     BindPdrEvalOptions, RunPdrEval, &selected);
   LegacyCommand(app, "ranking", "rank radio-graph nodes per WiFi scan by WiFi, magnetic, product (A2)",
@@ -54,13 +54,13 @@ int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ost
                 RunColocationEval, &selected);
   LegacyCommand(app, "sidechannel", "replay test paths through PDR + the EM-LOC filter; score vs A2, A3",
                 RunSidechannelEval, &selected);
-  LegacyCommand(app, "visual", "pose matcher on real images: k = 1, exhaustive, negatives, vs COLMAP",
-                RunVisualEval, &selected);
+  tools::AddCommand(app, "visual", "pose matcher on real images: k = 1, exhaustive, negatives, vs COLMAP",
+                    BindVisualEvalOptions, RunVisualEval, &selected);
   LegacyCommand(app, "simcal", "calibrate the sensor simulator (WiFi, magnetic, steps) on a real ILC floor",
                 RunSimcalEval, &selected);
-  LegacyCommand(app, "bowcal",
-                "calibrate the image side channel (bag of words, FAB-MAP-style) on an ordered walk",
-                RunBowcalEval, &selected);
+  tools::AddCommand(app, "bowcal",
+                    "calibrate the image side channel (bag of words, FAB-MAP-style) on an ordered walk",
+                    BindBowcalEvalOptions, RunBowcalEval, &selected);
   LegacyCommand(app, "policy",
                 "the paper's experiment: EM-LOC vs A1/A2/A3/exhaustive at k = 1/5/10 (synthetic building)",
                 RunPolicyEval, &selected);
