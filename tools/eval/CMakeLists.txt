@@ -21,8 +21,9 @@ target_sources(emloc_eval_cli PRIVATE eval_pdr.cc)
 target_link_libraries(emloc_eval_cli PRIVATE emloc::odometry)
 emloc_add_test(eval/eval_pdr_test SOURCES eval_pdr_test.cc LIBS emloc::eval_cli)
 
-# ranking: radio-only graph node ranking per WiFi scan.
-target_sources(emloc_eval_cli PRIVATE eval_ranking.cc)
+# ranking: radio-only graph node ranking per WiFi scan (eval_settings.cc: the --set overrides of
+# ranking and sidechannel).
+target_sources(emloc_eval_cli PRIVATE eval_ranking.cc eval_settings.cc)
 target_link_libraries(emloc_eval_cli PRIVATE emloc::sidechannel)
 emloc_add_test(eval/eval_ranking_test SOURCES eval_ranking_test.cc LIBS emloc::eval_cli)
 
