@@ -4,6 +4,7 @@
 
 #include "tools/common/cli.h"
 #include "tools/eval/eval_pdr.h"
+#include "tools/eval/eval_simcal.h"
 #include "tools/eval/eval_util.h"
 
 namespace emloc::eval {
@@ -14,7 +15,6 @@ int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
-int RunSimcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunBowcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
@@ -56,8 +56,8 @@ int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ost
                 RunSidechannelEval, &selected);
   LegacyCommand(app, "visual", "pose matcher on real images: k = 1, exhaustive, negatives, vs COLMAP",
                 RunVisualEval, &selected);
-  LegacyCommand(app, "simcal", "calibrate the sensor simulator (WiFi, magnetic, steps) on a real ILC floor",
-                RunSimcalEval, &selected);
+  tools::AddCommand(app, "simcal", "calibrate the sensor simulator (WiFi, magnetic, steps) on a real ILC floor",
+                    BindSimcalEvalOptions, RunSimcalEval, &selected);
   LegacyCommand(app, "bowcal",
                 "calibrate the image side channel (bag of words, FAB-MAP-style) on an ordered walk",
                 RunBowcalEval, &selected);

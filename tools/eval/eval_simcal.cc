@@ -1,129 +1,114 @@
-// emloc_eval simcal: calibrates the sensor simulator (components/simulation) on a real ILC floor.
-//
-//   emloc_eval simcal --floor DIR --json OUT [--max-paths N]
-//
-// Reads every path file of the floor (map and test paths alike: this measures the sensors, it
-// scores nothing), estimates the SensorModel values with simulation::CalibrateSensorModel
-// (calibration.h says how each is measured) and writes them as JSON. The SensorModel defaults
-// are the values this command measures on ilc/site1/F3 (components/simulation/README.md).
+// emloc_eval simcal: see eval_simcal.h.
+
+#include "tools/eval/eval_simcal.h"
+
+#include <CLI/CLI.hpp>
 
 #include <algorithm>
-#include <cstdlib>
 #include <filesystem>
-#include <limits>
-#include <sstream>
+#include <optional>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
-#include "tools/eval/eval_cli.h"
-#include "tools/eval/eval_floor.h"
-#include "tools/eval/eval_util.h"
 #include "components/sidechannel/floor_protocol.h"
 #include "components/simulation/calibration.h"
+#include "tools/common/cli.h"
+#include "tools/common/json.h"
+#include "tools/eval/eval_floor.h"
 
 namespace emloc::eval {
 
 namespace {
 
 namespace fs = std::filesystem;
+using tools::Json;
+using tools::Real;
 
-constexpr const char* kUsage =
-    "usage: emloc_eval simcal --floor DIR --json OUT [--max-paths N]\n"
-    "  Measures the sensor simulator's model on a real ILC floor: APs per scan, scan interval,\n"
-    "  per-scan RSSI noise, path-loss exponent and shadowing, AP density, magnetic |B| mean / std /\n"
-    "  correlation length along walks, median step frequency. All path files are used.\n"
-    "  --floor DIR      ILC floor folder (DIR/path_data_files/*.txt[.gz] or the files in DIR)\n"
-    "  --json OUT       where to write the results (JSON)\n"
-    "  --max-paths N    use only the first N path files (sorted by name)\n";
-
-int Usage(std::ostream& err, const std::string& what) { return eval::UsageError(err, "simcal", what); }
-
-}  // namespace
-
-int RunSimcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
-  fs::path floor_dir, json_path;
-  long max_paths = -1;
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    std::string v;
-    if (a == "-h" || a == "--help") {
-      out << kUsage;
-      return 0;
-    } else if (a == "--floor") {
-      if (!NextValue(args, &i, &v)) return Usage(err, "--floor needs a directory");
-      floor_dir = v;
-    } else if (a == "--json") {
-      if (!NextValue(args, &i, &v)) return Usage(err, "--json needs a file");
-      json_path = v;
-    } else if (a == "--max-paths") {
-      if (!NextValue(args, &i, &v)) return Usage(err, "--max-paths needs a number");
-      if (!ParseCount(v, 1, std::numeric_limits<long>::max(), &max_paths)) {
-        return Usage(err, "--max-paths needs a positive integer, got '" + v + "'");
-      }
-    } else {
-      return Usage(err, "unknown option '" + a + "'");
-    }
-  }
-  if (floor_dir.empty()) return Usage(err, "--floor is required");
-  if (json_path.empty()) return Usage(err, "--json is required");
-
+// Every path file of the floor (map and test paths), sorted by name, the first max_paths of them.
+std::vector<core::SensorTrace> ReadAllPaths(const SimcalEvalOptions& options, std::ostream& err) {
   std::string error;
-  const std::optional<sidechannel::FloorSplit> split = sidechannel::SplitFloor(floor_dir, {}, &error);
-  if (!split) {
-    err << "emloc_eval: error: simcal: " << error << "\n";
-    return 1;
-  }
+  const std::optional<sidechannel::FloorSplit> split = sidechannel::SplitFloor(options.floor, {}, &error);
+  if (!split) throw std::runtime_error(error);
   std::vector<fs::path> files = split->map_paths;
   files.insert(files.end(), split->test_paths.begin(), split->test_paths.end());
   std::sort(files.begin(), files.end(),
             [](const fs::path& a, const fs::path& b) { return a.filename().string() < b.filename().string(); });
-  if (max_paths > 0 && files.size() > static_cast<size_t>(max_paths)) files.resize(max_paths);
+  if (options.max_paths > 0 && files.size() > static_cast<size_t>(options.max_paths)) {
+    files.resize(options.max_paths);
+  }
   std::vector<core::SensorTrace> traces;
-  if (!ReadFloorPaths(files, "simcal", "floor", &traces, err, &error)) {
-    err << "emloc_eval: error: simcal: " << error << "\n";
-    return 1;
+  if (!ReadFloorPaths(files, "simcal", "floor", &traces, err, &error)) throw std::runtime_error(error);
+  return traces;
+}
+
+Json Report(const SimcalEvalOptions& options, const simulation::CalibrationResult& r) {
+  Json j;
+  j["data"] = "real (ILC)";
+  j["floor"] = options.floor.string();
+  j["paths"] = r.traces;
+  j["scans"] = r.scans;
+  j["aps_per_scan_median"] = Real(r.aps_per_scan_median);
+  j["aps_per_scan_p95"] = Real(r.aps_per_scan_p95);
+  j["scan_interval_s_median"] = Real(r.scan_interval_s_median);
+  j["scan_noise_sigma_db"] = Real(r.scan_noise_sigma_db);
+  j["scan_noise_pairs"] = r.scan_noise_pairs;
+  j["path_loss_exponent"] = Real(r.path_loss_exponent);
+  j["tx_power_dbm_median"] = Real(r.tx_power_dbm_median);
+  j["tx_power_sigma_db"] = Real(r.tx_power_sigma_db);
+  j["max_range_m"] = Real(r.max_range_m);
+  j["fit_residual_sigma_db"] = Real(r.fit_residual_sigma_db);
+  j["shadowing_sigma_db"] = Real(r.shadowing_sigma_db);
+  j["fitted_aps"] = r.fitted_aps;
+  j["fitted_observations"] = r.fitted_observations;
+  j["ap_density_per_100m2"] = Real(r.ap_density_per_100m2);
+  j["magnetic_mean_ut"] = Real(r.magnetic_mean_ut);
+  j["magnetic_std_ut"] = Real(r.magnetic_std_ut);
+  j["magnetic_std_total_ut"] = Real(r.magnetic_std_total_ut);
+  j["magnetic_correlation_m"] = Real(r.magnetic_correlation_m);
+  j["magnetic_samples"] = r.magnetic_samples;
+  j["step_frequency_hz_median"] = Real(r.step_frequency_hz_median);
+  j["steps"] = r.steps;
+  j["max_aps_per_scan"] = r.model.max_aps_per_scan;
+  return j;
+}
+
+}  // namespace
+
+bool SimcalEvalOptions::Check(std::string* error) const {
+  if (max_paths < 0) {
+    *error = "--max-paths must be >= 1";
+    return false;
   }
+  return true;
+}
+
+void BindSimcalEvalOptions(CLI::App& app, SimcalEvalOptions& o) {
+  app.add_option("--floor", o.floor, "ILC floor folder (DIR/path_data_files/*.txt[.gz] or the files in DIR)")
+      ->required()
+      ->type_name("DIR");
+  app.add_option("--json", o.json, "where to write the results (JSON; also printed on stdout)")
+      ->required()
+      ->type_name("OUT");
+  app.add_option("--max-paths", o.max_paths, "use only the first N path files (sorted by name)")
+      ->check(tools::kPositive)
+      ->type_name("N");
+  app.footer(
+      "Measures the sensor simulator's model on a real ILC floor: APs per scan, scan interval, per-scan "
+      "RSSI noise, path-loss exponent and shadowing, AP density, magnetic |B| mean / std / correlation "
+      "length along walks, median step frequency. All path files are used.");
+}
+
+int RunSimcalEval(const SimcalEvalOptions& options, std::ostream& out, std::ostream& err) {
+  const std::vector<core::SensorTrace> traces = ReadAllPaths(options, err);
   err << "simcal: fitting the sensor model on " << traces.size() << " paths\n";
-  simulation::CalibrationResult r;
-  if (!simulation::CalibrateSensorModel(traces, {}, &r, &error)) {
-    err << "emloc_eval: error: simcal: " << error << "\n";
-    return 1;
-  }
-  std::ostringstream json;
-  json << "{\n"
-       << "  \"data\": \"real (ILC)\",\n"
-       << "  \"floor\": " << JsonString(floor_dir.string()) << ",\n"
-       << "  \"paths\": " << r.traces << ",\n"
-       << "  \"scans\": " << r.scans << ",\n"
-       << "  \"aps_per_scan_median\": " << JsonNumber(r.aps_per_scan_median) << ",\n"
-       << "  \"aps_per_scan_p95\": " << JsonNumber(r.aps_per_scan_p95) << ",\n"
-       << "  \"scan_interval_s_median\": " << JsonNumber(r.scan_interval_s_median) << ",\n"
-       << "  \"scan_noise_sigma_db\": " << JsonNumber(r.scan_noise_sigma_db) << ",\n"
-       << "  \"scan_noise_pairs\": " << r.scan_noise_pairs << ",\n"
-       << "  \"path_loss_exponent\": " << JsonNumber(r.path_loss_exponent) << ",\n"
-       << "  \"tx_power_dbm_median\": " << JsonNumber(r.tx_power_dbm_median) << ",\n"
-       << "  \"tx_power_sigma_db\": " << JsonNumber(r.tx_power_sigma_db) << ",\n"
-       << "  \"max_range_m\": " << JsonNumber(r.max_range_m) << ",\n"
-       << "  \"fit_residual_sigma_db\": " << JsonNumber(r.fit_residual_sigma_db) << ",\n"
-       << "  \"shadowing_sigma_db\": " << JsonNumber(r.shadowing_sigma_db) << ",\n"
-       << "  \"fitted_aps\": " << r.fitted_aps << ",\n"
-       << "  \"fitted_observations\": " << r.fitted_observations << ",\n"
-       << "  \"ap_density_per_100m2\": " << JsonNumber(r.ap_density_per_100m2) << ",\n"
-       << "  \"magnetic_mean_ut\": " << JsonNumber(r.magnetic_mean_ut) << ",\n"
-       << "  \"magnetic_std_ut\": " << JsonNumber(r.magnetic_std_ut) << ",\n"
-       << "  \"magnetic_std_total_ut\": " << JsonNumber(r.magnetic_std_total_ut) << ",\n"
-       << "  \"magnetic_correlation_m\": " << JsonNumber(r.magnetic_correlation_m) << ",\n"
-       << "  \"magnetic_samples\": " << r.magnetic_samples << ",\n"
-       << "  \"step_frequency_hz_median\": " << JsonNumber(r.step_frequency_hz_median) << ",\n"
-       << "  \"steps\": " << r.steps << ",\n"
-       << "  \"max_aps_per_scan\": " << r.model.max_aps_per_scan << "\n"
-       << "}\n";
-  if (!WriteFileAtomically(json_path, json.str(), &error)) {
-    err << "emloc_eval: error: simcal: " << error << "\n";
-    return 1;
-  }
-  err << "simcal: wrote " << json_path.string() << "\n";
-  out << json.str();
+  simulation::CalibrationResult result;
+  std::string error;
+  if (!simulation::CalibrateSensorModel(traces, {}, &result, &error)) throw std::runtime_error(error);
+  const Json report = Report(options, result);
+  if (!tools::WriteJsonFile(options.json, report, &error)) throw std::runtime_error(error);
+  err << "simcal: wrote " << options.json.string() << "\n";
+  out << tools::Dump(report);
   return 0;
 }
 

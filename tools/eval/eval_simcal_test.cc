@@ -26,13 +26,16 @@ int RunSimcal(const std::vector<std::string>& args, std::string* out, std::strin
 TEST(EvalSimcalTest, HelpAndUsageErrors) {
   std::string out, err;
   EXPECT_EQ(RunSimcal({"--help"}, &out, &err), 0);
-  EXPECT_NE(out.find("usage: emloc_eval simcal"), std::string::npos);
+  EXPECT_NE(out.find("Usage: emloc_eval simcal"), std::string::npos) << out;
+  EXPECT_NE(out.find("--max-paths"), std::string::npos) << out;
   EXPECT_EQ(RunSimcal({"--json", "x.json"}, &out, &err), 2);
   EXPECT_NE(err.find("--floor is required"), std::string::npos) << err;
   EXPECT_EQ(RunSimcal({"--floor", "x"}, &out, &err), 2);
   EXPECT_NE(err.find("--json is required"), std::string::npos) << err;
   EXPECT_EQ(RunSimcal({"--floor", "x", "--json", "y", "--max-paths", "0"}, &out, &err), 2);
-  EXPECT_EQ(RunSimcal({"--bogus"}, &out, &err), 2);
+  EXPECT_NE(err.find("--max-paths: must be a number > 0, got '0'"), std::string::npos) << err;
+  EXPECT_EQ(RunSimcal({"--floor", "x", "--json", "y", "--bogus"}, &out, &err), 2);
+  EXPECT_NE(err.find("--bogus"), std::string::npos) << err;
 }
 
 TEST(EvalSimcalTest, MissingFloorIsARuntimeError) {
