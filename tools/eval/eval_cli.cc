@@ -4,6 +4,7 @@
 
 #include "tools/common/cli.h"
 #include "tools/eval/eval_pdr.h"
+#include "tools/eval/eval_ranking.h"
 #include "tools/eval/eval_simcal.h"
 #include "tools/eval/eval_util.h"
 
@@ -11,7 +12,6 @@ namespace emloc::eval {
 
 // The subcommands whose flags are still read by their own loop (LegacyCommand below).
 int RunMappingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
-int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
@@ -48,8 +48,8 @@ int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ost
                 RunMappingEval, &selected);
   tools::AddCommand(app, "pdr", "calibrate PDR (step length, heading offset) on map paths, score test paths",
                     BindPdrEvalOptions, RunPdrEval, &selected);
-  LegacyCommand(app, "ranking", "rank radio-graph nodes per WiFi scan by WiFi, magnetic, product (A2)",
-                RunRankingEval, &selected);
+  tools::AddCommand(app, "ranking", "rank radio-graph nodes per WiFi scan by WiFi, magnetic, product (A2)",
+                    BindRankingEvalOptions, RunRankingEval, &selected);
   LegacyCommand(app, "colocation", "co-location links across mapping paths, verified by the robust pose graph",
                 RunColocationEval, &selected);
   LegacyCommand(app, "sidechannel", "replay test paths through PDR + the EM-LOC filter; score vs A2, A3",

@@ -1,276 +1,266 @@
-// emloc_eval ranking: rank the radio-only graph's nodes for every WiFi scan of a floor's test
-// paths by WiFi alone, magnetic alone and their product (the paper's baseline A2), under the
-// fixed ILC protocol (components/sidechannel/floor_protocol.h). Real data (ILC).
-//
-// Likelihood scales. The product exp(-D_w/s_w) exp(-D_m/s_m) ranks like D_w/s_w + D_m/s_m, so
-// only s_m/s_w matters; s_w is fixed at 1 and s_m calibrated by leave-one-path-out on the
-// MAPPING paths of site1/F3 (each mapping path queries the graph of all mapping paths minus its
-// own nodes; test paths are never used), taking the s_m with the best product top-1 hit rate:
-//   emloc_eval ranking --floor ../shared/data/ilc/site1/F3 --json /tmp/calib.json --calibrate
-// Chosen values: s_w = 1 (nats per AP), s_m = 2 (uT per DTW sample). Sweep on site1/F3
-// (73 mapping paths, 3,080 nodes; 990 of 1,245 leave-one-out scans have another walk within 3 m),
-// product top-1 hit rate by s_m: 0.03 -> 0.157, 0.1 -> 0.265, 0.3 -> 0.316, 0.5 -> 0.337,
-// 1 -> 0.336, 1.5 -> 0.352, 2 -> 0.354, 3 -> 0.335, 10 -> 0.305, 100 -> 0.287 (WiFi alone
-// 0.277, magnetic alone 0.017): a small s_m lets the weak magnetic channel dominate, a large one
-// reduces the product to WiFi. The same command chose the WiFi "not seen" variance (wifi.h).
-#include <algorithm>
-#include <cmath>
-#include <cstdio>
+// emloc_eval ranking: see eval_ranking.h.
+
+#include "tools/eval/eval_ranking.h"
+
+#include <CLI/CLI.hpp>
+
+#include <cstdint>
 #include <filesystem>
-#include <fstream>
-#include <iomanip>
-#include <sstream>
+#include <optional>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
-#include "tools/eval/eval_cli.h"
-#include "tools/eval/eval_floor.h"
-#include "tools/eval/eval_util.h"
-#include "components/sensing/ilc_reader.h"
 #include "components/sidechannel/floor_protocol.h"
 #include "components/sidechannel/radio_graph.h"
 #include "components/sidechannel/ranking.h"
+#include "tools/common/cli.h"
+#include "tools/common/json.h"
+#include "tools/eval/eval_floor.h"
+#include "tools/eval/eval_settings.h"
 
 namespace emloc::eval {
 
-namespace fs = std::filesystem;
-namespace sc = emloc::sidechannel;
-
 namespace {
 
-constexpr double kDefaultWifiScale = 1.0;
-constexpr double kDefaultMagneticScale = 2.0;
+namespace fs = std::filesystem;
+namespace sc = emloc::sidechannel;
+using tools::Json;
+using tools::Real;
 
-constexpr const char* kUsage =
-    "usage: emloc_eval ranking --floor DIR --json OUT [--max-test-paths N] [--max-map-paths N]\n"
-    "                          [--wifi-scale S] [--magnetic-scale S] [--calibrate] [--set k=v]...\n"
-    "  --set keys (sweeps): wifi_missing_dbm, wifi_missing_var, wifi_min_var, wifi_min_rssi,\n"
-    "    node_wifi_window_s, magnetic_length_m, magnetic_spacing_m, magnetic_subtract_mean, dtw_band,\n"
-    "    magnetic_both_directions (0/1)\n"
-    "  Builds the radio-only graph (a node every 1 m, WiFi + magnetic fingerprints) from the\n"
-    "  floor's mapping paths (sorted path files, index % 4 != 3) and ranks its nodes for every\n"
-    "  WiFi scan of the test paths (index % 4 == 3) by WiFi, magnetic and their product.\n"
-    "  Hit at k: one of the top-k nodes within 3 m of ground truth, over covered scans (within\n"
-    "  3 m of a mapping walk). --calibrate instead queries the mapping paths leave-one-path-out\n"
-    "  and sweeps the magnetic scale (see the header of eval_ranking.cc).\n";
+// The magnetic scales --calibrate sweeps (s_w = 1).
+const std::vector<double> kCalibrationGrid = {0.03, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0, 3.0, 5.0, 10.0, 30.0, 100.0};
 
-int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "ranking", what); }
+// The graph's and the ranking's options: defaults, then --set, then the scales.
+struct RankingSetup {
+  sc::RadioGraphOptions graph;
+  sc::RankingOptions ranking;
+};
 
-bool ParsePositive(const std::string& text, double* value) {
-  double v = 0;
-  if (!ParseFiniteNumber(text, &v) || !(v > 0.0)) return false;
-  *value = v;
+bool ApplySetting(const Setting& s, RankingSetup* setup, std::string* error) {
+  sc::RadioGraphOptions& g = setup->graph;
+  sc::RankingOptions& r = setup->ranking;
+  const double x = s.value;
+  if (s.key == "wifi_missing_dbm") {
+    r.wifi.missing_rssi_dbm = x;
+  } else if (s.key == "wifi_missing_var") {
+    r.wifi.missing_variance_db2 = x;
+  } else if (s.key == "wifi_min_var") {
+    g.wifi.min_variance_db2 = x;
+  } else if (s.key == "wifi_min_rssi") {
+    g.wifi.min_rssi_dbm = x;
+  } else if (s.key == "node_wifi_window_s") {
+    g.wifi_half_window_ns = static_cast<int64_t>(x * 1e9);
+  } else if (s.key == "magnetic_length_m") {
+    g.magnetic.length = x;
+  } else if (s.key == "magnetic_spacing_m") {
+    g.magnetic.spacing = x;
+  } else if (s.key == "magnetic_subtract_mean") {
+    g.magnetic.subtract_mean = x != 0.0;
+  } else if (s.key == "magnetic_both_directions") {
+    r.magnetic_both_directions = x != 0.0;
+  } else if (s.key == "dtw_band") {
+    r.dtw.band = static_cast<int>(x);
+  } else {
+    *error = "--set: unknown key '" + s.key + "'";
+    return false;
+  }
   return true;
 }
 
-void WriteResult(std::ostream& j, const sc::RankingResult& r, const sc::RankingOptions& options,
-                 const std::string& indent) {
-  j << indent << "\"scans\": " << r.scans << ",\n";
-  j << indent << "\"covered_scans\": " << r.covered << ",\n";
-  j << indent << "\"coverage\": " << JsonNumber(r.Coverage()) << ",\n";
-  j << indent << "\"covered_scans_without_magnetic\": " << r.no_magnetic << ",\n";
-  j << indent << "\"hit_rate\": {";
+// False with *error (a usage error) when a setting is malformed, unknown or out of range.
+bool ResolveSetup(const RankingEvalOptions& o, RankingSetup* setup, std::string* error) {
+  std::vector<Setting> settings;
+  if (!ParseSettings(o.settings, &settings, error)) return false;
+  for (const Setting& s : settings) {
+    if (!ApplySetting(s, setup, error)) return false;
+  }
+  std::string why;
+  if (!setup->graph.Check(&why)) {
+    *error = "--set: " + why;
+    return false;
+  }
+  sc::RankingOptions& r = setup->ranking;
+  r.wifi_fingerprint = setup->graph.wifi;
+  r.magnetic_segment = setup->graph.magnetic;
+  r.wifi.scale = o.calibrate ? 1.0 : o.wifi_scale;
+  r.dtw.scale = o.magnetic_scale;
+  r.exclude_same_trace = o.calibrate;
+  if (!r.Check(&why)) {
+    *error = "--set: " + why;
+    return false;
+  }
+  return true;
+}
+
+struct Floor {
+  std::vector<core::SensorTrace> map_traces, test_traces;  // no test traces with --calibrate
+  sc::RadioGraph graph;
+  std::optional<sc::Coverage> coverage;  // within protocol.coverage_radius_m of a mapping walk
+  sc::FloorProtocolOptions protocol;
+};
+
+Floor LoadFloor(const RankingEvalOptions& o, const RankingSetup& setup, std::ostream& err) {
+  Floor f;
+  std::string error;
+  auto split = sc::SplitFloor(o.floor, f.protocol, &error);
+  if (!split) throw std::runtime_error(error);
+  if (o.max_map_paths && split->map_paths.size() > o.max_map_paths) split->map_paths.resize(o.max_map_paths);
+  if (o.max_test_paths && split->test_paths.size() > o.max_test_paths) split->test_paths.resize(o.max_test_paths);
+  if (!ReadFloorPaths(split->map_paths, "ranking", "map", &f.map_traces, err, &error) ||
+      (!o.calibrate && !ReadFloorPaths(split->test_paths, "ranking", "test", &f.test_traces, err, &error))) {
+    throw std::runtime_error(error);
+  }
+  f.graph = sc::BuildRadioGraph(f.map_traces, setup.graph);
+  err << "ranking: radio graph of " << f.graph.nodes.size() << " nodes, " << f.graph.edges.size() << " edges from "
+      << f.map_traces.size() << " map paths\n";
+  if (f.graph.nodes.empty()) throw std::runtime_error("the map paths give no node (no waypoints?)");
+  std::vector<std::vector<core::Waypoint>> walks;
+  for (const auto& t : f.map_traces) walks.push_back(t.waypoints);
+  f.coverage.emplace(walks, f.protocol.coverage_radius_m);
+  return f;
+}
+
+// One RankingResult as the report's keys (scans ... ms_per_scan).
+void AddResult(const sc::RankingResult& r, const sc::RankingOptions& options, Json* j) {
+  (*j)["scans"] = r.scans;
+  (*j)["covered_scans"] = r.covered;
+  (*j)["coverage"] = Real(r.Coverage());
+  (*j)["covered_scans_without_magnetic"] = r.no_magnetic;
+  Json hit_rate, median_error, ms_per_scan;
   for (int m = 0; m < sc::kNumModalities; ++m) {
-    j << (m ? ", " : "") << "\"" << sc::ModalityName(m) << "\": {";
-    for (size_t k = 0; k < options.ks.size(); ++k) {
-      j << (k ? ", " : "") << "\"" << options.ks[k] << "\": " << JsonNumber(r.HitRate(m, k));
+    Json by_k;
+    for (size_t k = 0; k < options.ks.size(); ++k) by_k[std::to_string(options.ks[k])] = Real(r.HitRate(m, k));
+    hit_rate[sc::ModalityName(m)] = by_k;
+    median_error[sc::ModalityName(m)] = Real(r.MedianError(m));
+    ms_per_scan[sc::ModalityName(m)] = Real(r.MedianMs(m));
+  }
+  (*j)["hit_rate"] = hit_rate;
+  (*j)["median_error_m"] = median_error;
+  (*j)["ms_per_scan"] = ms_per_scan;
+}
+
+// Leave-one-path-out over the mapping paths: each mapping path is covered by, and ranks
+// against, the other mapping paths only; s_m swept with s_w = 1. Adds mode, sweep and the best
+// scale to *report.
+void Calibrate(const RankingEvalOptions& o, const Floor& f, sc::RankingOptions options, Json* report,
+               std::ostream& err) {
+  // An explicit --magnetic-scale evaluates that one value (for sweeps of the other knobs).
+  const std::vector<double> grid = o.magnetic_scale_given ? std::vector<double>{o.magnetic_scale} : kCalibrationGrid;
+  Json sweep = Json::array();
+  double best_scale = grid[0], best_hit = -1.0;
+  for (const double scale : grid) {
+    options.dtw.scale = scale;
+    sc::RankingResult r;
+    for (size_t q = 0; q < f.map_traces.size(); ++q) {
+      std::vector<std::vector<core::Waypoint>> others;
+      for (size_t other = 0; other < f.map_traces.size(); ++other) {
+        if (other != q) others.push_back(f.map_traces[other].waypoints);
+      }
+      const sc::Coverage loo(others, f.protocol.coverage_radius_m);
+      sc::Accumulate(sc::EvaluateRanking(f.graph, {f.map_traces[q]}, loo, options), &r);
     }
-    j << "}";
+    err << "ranking: calibrate magnetic_scale " << scale << ": product top-1 " << r.HitRate(sc::kProduct, 0)
+        << " (wifi " << r.HitRate(sc::kWifi, 0) << ", magnetic " << r.HitRate(sc::kMagnetic, 0) << ")\n";
+    if (r.HitRate(sc::kProduct, 0) > best_hit) {
+      best_hit = r.HitRate(sc::kProduct, 0);
+      best_scale = scale;
+    }
+    Json row;
+    row["magnetic_scale"] = Real(scale);
+    AddResult(r, options, &row);
+    sweep.push_back(row);
   }
-  j << "},\n";
-  j << indent << "\"median_error_m\": {";
-  for (int m = 0; m < sc::kNumModalities; ++m) {
-    j << (m ? ", " : "") << "\"" << sc::ModalityName(m) << "\": " << JsonNumber(r.MedianError(m));
+  (*report)["mode"] = "calibrate (leave-one-path-out on the mapping paths, wifi_scale 1)";
+  (*report)["sweep"] = sweep;
+  (*report)["best_magnetic_scale"] = Real(best_scale);
+  (*report)["best_product_hit_rate_1"] = Real(best_hit);
+}
+
+// Every test path's scans against the graph of the mapping paths; adds the scales and the
+// result to *report.
+void Evaluate(const RankingEvalOptions& o, const Floor& f, const sc::RankingOptions& options, Json* report,
+              std::ostream& err) {
+  size_t done = 0;
+  sc::RankingResult total;
+  // One path at a time for progress; the per-scan records are merged.
+  for (const core::SensorTrace& t : f.test_traces) {
+    const sc::RankingResult r = sc::EvaluateRanking(f.graph, {t}, *f.coverage, options);
+    sc::Accumulate(r, &total);
+    err << "ranking: test path " << ++done << "/" << f.test_traces.size() << " " << t.name << ": " << r.covered
+        << "/" << r.scans << " scans covered\n";
   }
-  j << "},\n";
-  j << indent << "\"ms_per_scan\": {";
-  for (int m = 0; m < sc::kNumModalities; ++m) {
-    j << (m ? ", " : "") << "\"" << sc::ModalityName(m) << "\": " << JsonNumber(r.MedianMs(m));
-  }
-  j << "}";
+  total.nodes = f.graph.nodes.size();
+  (*report)["wifi_scale"] = Real(o.wifi_scale);
+  (*report)["magnetic_scale"] = Real(o.magnetic_scale);
+  AddResult(total, options, report);
+  err << "ranking: product top-1/5/10 " << total.HitRate(sc::kProduct, 0) << " / " << total.HitRate(sc::kProduct, 1)
+      << " / " << total.HitRate(sc::kProduct, 2) << ", coverage " << total.Coverage() << "\n";
 }
 
 }  // namespace
 
-int RunRankingEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
-  fs::path floor_dir, json_path;
-  size_t max_test = 0, max_map = 0;  // 0: all
-  double wifi_scale = kDefaultWifiScale, magnetic_scale = kDefaultMagneticScale;
-  bool calibrate = false;
-  bool magnetic_scale_given = false;
-  std::vector<std::pair<std::string, std::string>> overrides;
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    auto value = [&](std::string* v) { return NextValue(args, &i, v); };
-    std::string v;
-    if (a == "-h" || a == "--help") {
-      out << kUsage;
-      return 0;
-    } else if (a == "--floor") {
-      if (!value(&v)) return UsageError(err, "--floor needs a directory");
-      floor_dir = v;
-    } else if (a == "--json") {
-      if (!value(&v)) return UsageError(err, "--json needs a file");
-      json_path = v;
-    } else if (a == "--max-test-paths" || a == "--max-map-paths") {
-      double n = 0;
-      if (!value(&v) || !ParsePositive(v, &n) || n != std::floor(n)) {
-        return UsageError(err, a + " needs a positive integer");
-      }
-      (a == "--max-test-paths" ? max_test : max_map) = static_cast<size_t>(n);
-    } else if (a == "--wifi-scale" || a == "--magnetic-scale") {
-      double s = 0;
-      if (!value(&v) || !ParsePositive(v, &s)) return UsageError(err, a + " needs a positive number");
-      (a == "--wifi-scale" ? wifi_scale : magnetic_scale) = s;
-      magnetic_scale_given |= a == "--magnetic-scale";
-    } else if (a == "--set") {
-      // Expert knobs for sweeps: --set key=value (keys in kUsage).
-      if (!value(&v) || v.find('=') == std::string::npos) return UsageError(err, "--set needs key=value");
-      overrides.emplace_back(v.substr(0, v.find('=')), v.substr(v.find('=') + 1));
-    } else if (a == "--calibrate") {
-      calibrate = true;
-    } else {
-      return UsageError(err, "unknown option '" + a + "'");
-    }
-  }
-  if (floor_dir.empty()) return UsageError(err, "--floor is required");
-  if (json_path.empty()) return UsageError(err, "--json is required");
+bool RankingEvalOptions::Check(std::string* error) const {
+  RankingSetup setup;
+  return ResolveSetup(*this, &setup, error);
+}
 
+void BindRankingEvalOptions(CLI::App& app, RankingEvalOptions& o) {
+  app.add_option("--floor", o.floor, "ILC floor folder (DIR/path_data_files/*.txt[.gz] or the files in DIR)")
+      ->required()
+      ->type_name("DIR");
+  app.add_option("--json", o.json, "where to write the results (JSON)")->required()->type_name("OUT");
+  app.add_option("--max-test-paths", o.max_test_paths, "use only the first N test paths")
+      ->check(tools::kPositive)
+      ->type_name("N");
+  app.add_option("--max-map-paths", o.max_map_paths, "use only the first N mapping paths")
+      ->check(tools::kPositive)
+      ->type_name("N");
+  app.add_option("--wifi-scale", o.wifi_scale, "s_w, nats per AP (--calibrate: 1)")
+      ->check(tools::kPositive)
+      ->type_name("S")
+      ->capture_default_str();
+  app.add_option("--magnetic-scale", o.magnetic_scale, "s_m, uT per DTW sample (--calibrate: evaluate this one)")
+      ->check(tools::kPositive)
+      ->type_name("S")
+      ->capture_default_str()
+      ->each([&o](const std::string&) { o.magnetic_scale_given = true; });
+  app.add_flag("--calibrate", o.calibrate,
+               "query the mapping paths leave-one-path-out and sweep the magnetic scale instead");
+  app.add_option("--set", o.settings, "expert knob for sweeps, key=value (keys below); repeatable")
+      ->check(kKeyValue)
+      ->type_name("KEY=VALUE")
+      ->take_all()
+      ->allow_extra_args(false);  // one key=value per --set
+  app.footer(
+      "Builds the radio-only graph (a node every 1 m, WiFi + magnetic fingerprints) from the floor's "
+      "mapping paths (sorted path files, index % 4 != 3) and ranks its nodes for every WiFi scan of the "
+      "test paths (index % 4 == 3) by WiFi, magnetic and their product. Hit at k: one of the top-k nodes "
+      "within 3 m of ground truth, over covered scans (within 3 m of a mapping walk). --calibrate instead "
+      "queries the mapping paths leave-one-path-out and sweeps the magnetic scale (see eval_ranking.h).\n"
+      "--set keys (sweeps): wifi_missing_dbm, wifi_missing_var, wifi_min_var, wifi_min_rssi, "
+      "node_wifi_window_s, magnetic_length_m, magnetic_spacing_m, magnetic_subtract_mean, dtw_band, "
+      "magnetic_both_directions (0/1)");
+}
+
+int RunRankingEval(const RankingEvalOptions& options, std::ostream& /*out: nothing printed*/, std::ostream& err) {
+  RankingSetup setup;
   std::string error;
-  const sc::FloorProtocolOptions protocol;
-  auto split = sc::SplitFloor(floor_dir, protocol, &error);
-  if (!split) {
-    err << "emloc_eval: error: ranking: " << error << "\n";
-    return 1;
-  }
-  if (max_map && split->map_paths.size() > max_map) split->map_paths.resize(max_map);
-  if (max_test && split->test_paths.size() > max_test) split->test_paths.resize(max_test);
-  std::vector<core::SensorTrace> map_traces, test_traces;
-  if (!ReadFloorPaths(split->map_paths, "ranking", "map", &map_traces, err, &error) ||
-      (!calibrate && !ReadFloorPaths(split->test_paths, "ranking", "test", &test_traces, err, &error))) {
-    err << "emloc_eval: error: ranking: " << error << "\n";
-    return 1;
-  }
-
-  sc::RadioGraphOptions graph_options;
-  sc::RankingOptions options;
-  for (const auto& [key, text] : overrides) {
-    char* end = nullptr;
-    const double x = std::strtod(text.c_str(), &end);
-    if (end == text.c_str() || *end != '\0' || !std::isfinite(x)) {
-      return UsageError(err, "--set " + key + ": not a number");
-    }
-    if (key == "wifi_missing_dbm") {
-      options.wifi.missing_rssi_dbm = x;
-    } else if (key == "wifi_missing_var") {
-      options.wifi.missing_variance_db2 = x;
-    } else if (key == "wifi_min_var") {
-      graph_options.wifi.min_variance_db2 = x;
-    } else if (key == "wifi_min_rssi") {
-      graph_options.wifi.min_rssi_dbm = x;
-    } else if (key == "node_wifi_window_s") {
-      graph_options.wifi_half_window_ns = static_cast<int64_t>(x * 1e9);
-    } else if (key == "magnetic_length_m") {
-      graph_options.magnetic.length = x;
-    } else if (key == "magnetic_spacing_m") {
-      graph_options.magnetic.spacing = x;
-    } else if (key == "magnetic_subtract_mean") {
-      graph_options.magnetic.subtract_mean = x != 0.0;
-    } else if (key == "magnetic_both_directions") {
-      options.magnetic_both_directions = x != 0.0;
-    } else if (key == "dtw_band") {
-      options.dtw.band = static_cast<int>(x);
-    } else {
-      return UsageError(err, "--set: unknown key '" + key + "'");
-    }
-  }
-  std::string why;
-  if (!graph_options.Check(&why)) return UsageError(err, "--set: " + why);
-  const sc::RadioGraph graph = sc::BuildRadioGraph(map_traces, graph_options);
-  err << "ranking: radio graph of " << graph.nodes.size() << " nodes, " << graph.edges.size()
-      << " edges from " << map_traces.size() << " map paths\n";
-  if (graph.nodes.empty()) {
-    err << "emloc_eval: error: ranking: the map paths give no node (no waypoints?)\n";
-    return 1;
-  }
-  std::vector<std::vector<core::Waypoint>> walks;
-  for (const auto& t : map_traces) walks.push_back(t.waypoints);
-  const sc::Coverage coverage(walks, protocol.coverage_radius_m);
-
-  options.wifi_fingerprint = graph_options.wifi;
-  options.magnetic_segment = graph_options.magnetic;
-  options.wifi.scale = wifi_scale;
-  options.dtw.scale = magnetic_scale;
-
-  std::ostringstream j;
-  j << "{\n  \"data\": \"real (ILC)\",\n";
-  j << "  \"floor\": \"" << floor_dir.generic_string() << "\",\n";
-  j << "  \"map_paths\": " << map_traces.size() << ",\n";
-  j << "  \"test_paths\": " << (calibrate ? 0 : test_traces.size()) << ",\n";
-  j << "  \"nodes\": " << graph.nodes.size() << ",\n";
-  j << "  \"settings\": {";
-  for (size_t i = 0; i < overrides.size(); ++i) {
-    j << (i ? ", " : "") << "\"" << overrides[i].first << "\": \"" << overrides[i].second << "\"";
-  }
-  j << "},\n";
-  if (calibrate) {
-    // Leave-one-path-out over the mapping paths: sweep s_m with s_w = 1.
-    options.exclude_same_trace = true;
-    options.wifi.scale = 1.0;
-    // An explicit --magnetic-scale evaluates that one value (for sweeps of the other knobs).
-    const std::vector<double> grid =
-        magnetic_scale_given ? std::vector<double>{magnetic_scale}
-                             : std::vector<double>{0.03, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0, 3.0, 5.0, 10.0, 30.0, 100.0};
-    j << "  \"mode\": \"calibrate (leave-one-path-out on the mapping paths, wifi_scale 1)\",\n";
-    j << "  \"sweep\": [\n";
-    double best_scale = grid[0], best_hit = -1.0;
-    for (size_t g = 0; g < grid.size(); ++g) {
-      options.dtw.scale = grid[g];
-      // Each mapping path is covered by, and ranks against, the other mapping paths only.
-      sc::RankingResult r;
-      for (size_t q = 0; q < map_traces.size(); ++q) {
-        std::vector<std::vector<core::Waypoint>> others;
-        for (size_t o = 0; o < map_traces.size(); ++o) {
-          if (o != q) others.push_back(map_traces[o].waypoints);
-        }
-        const sc::Coverage loo(others, protocol.coverage_radius_m);
-        sc::Accumulate(sc::EvaluateRanking(graph, {map_traces[q]}, loo, options), &r);
-      }
-      err << "ranking: calibrate magnetic_scale " << grid[g] << ": product top-1 " << r.HitRate(sc::kProduct, 0)
-          << " (wifi " << r.HitRate(sc::kWifi, 0) << ", magnetic " << r.HitRate(sc::kMagnetic, 0) << ")\n";
-      if (r.HitRate(sc::kProduct, 0) > best_hit) {
-        best_hit = r.HitRate(sc::kProduct, 0);
-        best_scale = grid[g];
-      }
-      j << "    {\"magnetic_scale\": " << JsonNumber(grid[g]) << ",\n";
-      WriteResult(j, r, options, "     ");
-      j << "}" << (g + 1 < grid.size() ? "," : "") << "\n";
-    }
-    j << "  ],\n  \"best_magnetic_scale\": " << JsonNumber(best_scale) << ",\n";
-    j << "  \"best_product_hit_rate_1\": " << JsonNumber(best_hit) << "\n}\n";
+  if (!ResolveSetup(options, &setup, &error)) throw tools::UsageError(error);
+  const Floor floor = LoadFloor(options, setup, err);
+  Json report;
+  report["data"] = "real (ILC)";
+  report["floor"] = options.floor.generic_string();
+  report["map_paths"] = floor.map_traces.size();
+  report["test_paths"] = options.calibrate ? 0 : floor.test_traces.size();
+  report["nodes"] = floor.graph.nodes.size();
+  report["settings"] = SettingsJson(options.settings);
+  if (options.calibrate) {
+    Calibrate(options, floor, setup.ranking, &report, err);
   } else {
-    size_t done = 0;
-    sc::RankingResult total;
-    // One path at a time for progress; the per-scan records are merged.
-    for (const core::SensorTrace& t : test_traces) {
-      const sc::RankingResult r = sc::EvaluateRanking(graph, {t}, coverage, options);
-      sc::Accumulate(r, &total);
-      err << "ranking: test path " << ++done << "/" << test_traces.size() << " " << t.name << ": "
-          << r.covered << "/" << r.scans << " scans covered\n";
-    }
-    total.nodes = graph.nodes.size();
-    j << "  \"wifi_scale\": " << JsonNumber(wifi_scale) << ",\n";
-    j << "  \"magnetic_scale\": " << JsonNumber(magnetic_scale) << ",\n";
-    WriteResult(j, total, options, "  ");
-    j << "\n}\n";
-    err << "ranking: product top-1/5/10 " << total.HitRate(sc::kProduct, 0) << " / "
-        << total.HitRate(sc::kProduct, 1) << " / " << total.HitRate(sc::kProduct, 2) << ", coverage "
-        << total.Coverage() << "\n";
+    Evaluate(options, floor, setup.ranking, &report, err);
   }
-  if (!WriteFileAtomically(json_path, j.str(), &error)) {
-    err << "emloc_eval: error: ranking: " << error << "\n";
-    return 1;
-  }
+  if (!tools::WriteJsonFile(options.json, report, &error)) throw std::runtime_error(error);
   return 0;
 }
 

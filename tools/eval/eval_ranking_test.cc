@@ -76,10 +76,17 @@ TEST(EvalRankingTest, UsageAndDataErrors) {
   std::string out, err;
   EXPECT_EQ(RunRanking({"--help"}, &out, &err), 0);
   EXPECT_NE(out.find("--floor"), std::string::npos);
+  EXPECT_NE(out.find("--calibrate"), std::string::npos);
+  EXPECT_NE(out.find("magnetic_both_directions"), std::string::npos);  // the --set keys
   EXPECT_EQ(RunRanking({"--json", "x.json"}, &out, &err), 2);
   EXPECT_NE(err.find("--floor is required"), std::string::npos);
   EXPECT_EQ(RunRanking({"--floor", "x", "--json", "y", "--max-test-paths", "-3"}, &out, &err), 2);
   EXPECT_EQ(RunRanking({"--bogus"}, &out, &err), 2);
+  // --set is checked before any data is read (here the floor does not exist).
+  EXPECT_EQ(RunRanking({"--floor", "x", "--json", "y", "--set", "nonsense=1"}, &out, &err), 2);
+  EXPECT_NE(err.find("--set: unknown key 'nonsense'"), std::string::npos) << err;
+  EXPECT_EQ(RunRanking({"--floor", "x", "--json", "y", "--set", "dtw_band=x"}, &out, &err), 2);
+  EXPECT_NE(err.find("--set dtw_band: not a number"), std::string::npos) << err;
   testing::TempDir tmp;
   EXPECT_EQ(RunRanking({"--floor", (tmp.path() / "none").string(), "--json", (tmp.path() / "o.json").string()},
                 &out, &err),
