@@ -3,6 +3,7 @@
 #include <sstream>
 
 #include "tools/common/cli.h"
+#include "tools/eval/eval_colocation.h"
 #include "tools/eval/eval_pdr.h"
 #include "tools/eval/eval_ranking.h"
 #include "tools/eval/eval_simcal.h"
@@ -12,7 +13,6 @@ namespace emloc::eval {
 
 // The subcommands whose flags are still read by their own loop (LegacyCommand below).
 int RunMappingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
-int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
@@ -50,8 +50,8 @@ int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ost
                     BindPdrEvalOptions, RunPdrEval, &selected);
   tools::AddCommand(app, "ranking", "rank radio-graph nodes per WiFi scan by WiFi, magnetic, product (A2)",
                     BindRankingEvalOptions, RunRankingEval, &selected);
-  LegacyCommand(app, "colocation", "co-location links across mapping paths, verified by the robust pose graph",
-                RunColocationEval, &selected);
+  tools::AddCommand(app, "colocation", "co-location links across mapping paths, verified by the robust pose graph",
+                    BindColocationEvalOptions, RunColocationEval, &selected);
   LegacyCommand(app, "sidechannel", "replay test paths through PDR + the EM-LOC filter; score vs A2, A3",
                 RunSidechannelEval, &selected);
   LegacyCommand(app, "visual", "pose matcher on real images: k = 1, exhaustive, negatives, vs COLMAP",

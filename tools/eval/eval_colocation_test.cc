@@ -1,8 +1,9 @@
 #include <cmath>
 #include <fstream>
 #include <iostream>
-#include <regex>
 #include <sstream>
+
+#include <nlohmann/json.hpp>
 
 #include "tools/eval/eval_cli.h"
 #include "tests/testing/test_env.h"
@@ -109,7 +110,13 @@ TEST(EvalColocationTest, BadArgumentsAreOneLineUsageErrors) {
   EXPECT_EQ(RunColocation({"--floor", "/nonexistent/floor", "--json", "/tmp/x.json"}, &out, &err), 1);
   EXPECT_NE(err.find("emloc_eval: error: colocation:"), std::string::npos) << err;
   EXPECT_EQ(RunColocation({"--help"}, &out, &err), 0);
-  EXPECT_NE(out.find("usage: emloc_eval colocation"), std::string::npos);
+  EXPECT_NE(out.find("Usage: emloc_eval colocation"), std::string::npos) << out;
+  for (const char* flag : {"--plot", "--max-map-paths", "--tau-divergence", "--sequence-half-length", "--sweep",
+                           "--magnetic-scale", "--consensus-radius", "--unsurveyed-every"}) {
+    EXPECT_NE(out.find(flag), std::string::npos) << flag;
+  }
+  EXPECT_EQ(RunColocation({"--floor", "/x", "--json", "/tmp/x.json", "--sweep", "51"}, &out, &err), 2);
+  EXPECT_NE(err.find("--sweep: Value 51 not in range 0 to 50"), std::string::npos) << err;
 }
 
 // Real floor, first 12 mapping paths (about 10 s): the tightest links are far more often right
@@ -127,11 +134,11 @@ TEST(EvalColocationTest, TightLinksOnRealSite1F3AreMoreOftenRightThanAll) {
   const std::string j = testing::ReadFile(json);
   EXPECT_EQ(NumberAfter(j, "map_paths"), 12);
   EXPECT_GT(NumberAfter(j, "meeting_pairs"), 5) << j;
-  // Curve rows, tightest first: "before": {"links": L, "correct": C, ...
-  const std::regex row("\"before\": \\{\"links\": ([0-9]+), \"correct\": ([0-9]+)");
+  // Curve rows, tightest first: {"tau_divergence": D, "before": {"links": L, "correct": C, ...}, ...}.
   std::vector<std::pair<double, double>> rows;
-  for (auto it = std::sregex_iterator(j.begin(), j.end(), row); it != std::sregex_iterator(); ++it) {
-    rows.push_back({std::stod((*it)[1]), std::stod((*it)[2])});
+  const nlohmann::json report = nlohmann::json::parse(j);
+  for (const auto& row : report.at("curve")) {
+    rows.push_back({row.at("before").at("links").get<double>(), row.at("before").at("correct").get<double>()});
   }
   ASSERT_EQ(rows.size(), 4u) << j;
   ASSERT_GT(rows.front().first, 0);
