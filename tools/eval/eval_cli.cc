@@ -6,6 +6,7 @@
 #include "tools/eval/eval_colocation.h"
 #include "tools/eval/eval_pdr.h"
 #include "tools/eval/eval_ranking.h"
+#include "tools/eval/eval_sidechannel.h"
 #include "tools/eval/eval_simcal.h"
 #include "tools/eval/eval_util.h"
 
@@ -13,7 +14,6 @@ namespace emloc::eval {
 
 // The subcommands whose flags are still read by their own loop (LegacyCommand below).
 int RunMappingEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
-int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
@@ -52,8 +52,8 @@ int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ost
                     BindRankingEvalOptions, RunRankingEval, &selected);
   tools::AddCommand(app, "colocation", "co-location links across mapping paths, verified by the robust pose graph",
                     BindColocationEvalOptions, RunColocationEval, &selected);
-  LegacyCommand(app, "sidechannel", "replay test paths through PDR + the EM-LOC filter; score vs A2, A3",
-                RunSidechannelEval, &selected);
+  tools::AddCommand(app, "sidechannel", "replay test paths through PDR + the EM-LOC filter; score vs A2, A3",
+                    BindSidechannelEvalOptions, RunSidechannelEval, &selected);
   LegacyCommand(app, "visual", "pose matcher on real images: k = 1, exhaustive, negatives, vs COLMAP",
                 RunVisualEval, &selected);
   tools::AddCommand(app, "simcal", "calibrate the sensor simulator (WiFi, magnetic, steps) on a real ILC floor",

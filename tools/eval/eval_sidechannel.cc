@@ -1,83 +1,50 @@
-// emloc_eval sidechannel: replays every test path of an ILC floor through PDR + the EM-LOC
-// particle filter (components/localizer) on the radio-only graph of the floor's mapping paths,
-// under the fixed protocol (components/sidechannel/floor_protocol.h), and scores the baselines
-// A2 (product ranking at the instant) and A3 (SVM over WiFi features) on the same inputs.
-// Real data (ILC).
-//
-// Per test path: PDR with the step length (alpha, b) and heading offset calibrated on the MAP
-// paths (as `emloc_eval pdr` does); the magnetic query segment is resampled over PDR distance
-// (no ground truth); each WiFi scan is one SideChannelObservation (the scan alone + the segment
-// walked before it). The filter starts at the first scan, from that scan's tempered likelihood
-// over the nodes (initialisation from a prior), yaw around the PDR heading.
-// Scores (at each WiFi scan, after its update):
-//  - median_error_m / p75_error_m: |mixture mean - ground truth| over covered scans, after the
-//    filter first reports "localised" on that path; converge_s: median time from the path's
-//    first scan to that moment (paths that never converge are counted in paths_never_converged).
-//  - uncovered_localised: share of uncovered scans (after convergence) reported "localised".
-//  - covariance_consistency: over covered scans after convergence, by the filter's status, the
-//    share whose ground truth lies inside the 2-sigma ellipse of the published position covariance
-//    (OnlineLocalizer::PositionCovariance: the mixture + sigma_floor_m^2, no fixes here), and of
-//    the mixture's alone (mixture_*); Mahalanobis^2 <= 4, which a calibrated Gaussian meets at
-//    1 - e^-2 = 0.865 ("calibrated").
-//  - proposal_hit.emloc.k: fraction of policy decisions (covered scans whose update N_eff, before
-//    resampling, exceeds tau_eff N: Localizer::ShouldPropose) where one of the k proposed nodes
-//    lies within 3 m of ground truth; A2 and A3 at the same instants (proposal_hit), and A2 / A3
-//    / EM-LOC over every covered scan (hit_all_scans). decision_share: decisions / covered scans
-//    (the policy's match attempts per scan).
-//  - kidnapping: each test path's first half spliced onto the whole next test path (another
-//    part of the floor); recovery_s = walking time after the splice until the error is
-//    <= 3 m at two consecutive scans (recovery_5m_s: <= 5 m, the filter's normal accuracy);
-//    only splices whose filter had converged before the splice and whose second part goes
-//    > 10 m away. judged_*: the splices with >= 20 s of walking after the jump (a shorter one
-//    cannot show a 20 s recovery), and how many of them recovered within 20 s; per_splice lists
-//    each splice's walk after the jump, the share of its scans after the jump that are covered,
-//    and its recovery times (null: not recovered). Reference of what the signals allow without
-//    a filter's memory: A2_recovery_5m_s, the same criterion on A2's top-1 node at each scan
-//    alone; judged_A2_recovered_5m_within_20s counts the judged splices where it holds within
-//    20 s, judged_both_recovered_5m_within_20s those where EM-LOC's 5 m recovery holds as well.
-//  - wifi_outage: WiFi dropped for 30 s from 40 % of each path long enough (>= 30 s + 20 s after);
-//    covariance growth over the outage and the error within 20 s after WiFi returns; per_path:
-//    the RMS position sigma (sqrt of half the 2x2 trace) and the error at the last scan before
-//    the outage and at the last scan inside it.
+// emloc_eval sidechannel: see eval_sidechannel.h.
+
+#include "tools/eval/eval_sidechannel.h"
+
+#include <CLI/CLI.hpp>
+
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <limits>
 #include <map>
 #include <optional>
-#include <random>
-#include <sstream>
+#include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "tools/eval/eval_cli.h"
-#include "tools/eval/eval_plot.h"
-#include "tools/eval/eval_util.h"
+#include "components/core/file_util.h"
+#include "components/core/statistics.h"
 #include "components/localizer/localizer.h"
 #include "components/localizer/online_localizer.h"
 #include "components/localizer/product_ranking.h"
 #include "components/localizer/svm_ranking.h"
-#include "components/odometry/heading.h"
 #include "components/odometry/pdr.h"
-#include "components/odometry/step_length.h"
 #include "components/sensing/ilc_reader.h"
 #include "components/sidechannel/floor_protocol.h"
-#include "components/sidechannel/magnetic.h"
 #include "components/sidechannel/radio_graph.h"
+#include "tools/common/cli.h"
+#include "tools/common/json.h"
+#include "tools/eval/eval_plot.h"
+#include "tools/eval/eval_settings.h"
 
 namespace emloc::eval {
+
+namespace {
 
 namespace fs = std::filesystem;
 namespace sc = emloc::sidechannel;
 namespace lc = emloc::localizer;
-
-namespace {
+using core::Quantile;
+using tools::Json;
+using tools::Real;
 
 constexpr double kHitRadiusM = 3.0;
 // Kidnapping: also "back to the filter's normal accuracy" (the p75 bound of 5 m), and the
@@ -91,23 +58,173 @@ const std::vector<size_t> kKs = {1, 5, 10};
 // baseline gets its best setting.
 constexpr double kSvmGamma = 0.5;
 
-constexpr const char* kUsage =
-    "usage: emloc_eval sidechannel --floor DIR --json OUT [--plots DIR] [--max-test-paths N]\n"
-    "                              [--max-map-paths N] [--particles N] [--seed N] [--set key=value]...\n"
-    "  Replays the floor's test paths (sorted path files, index % 4 == 3) through PDR and the\n"
-    "  EM-LOC particle filter on the radio-only graph of its mapping paths, and scores A2 (product\n"
-    "  ranking) and A3 (SVM) at the same instants. Accuracy over covered positions (within 3 m of a\n"
-    "  mapping walk); also a kidnapping (spliced paths) and a 30 s WiFi outage. See the header of\n"
-    "  eval_sidechannel.cc for every definition.\n"
-    "  --plots DIR   writes error_cdf.png and path.png (one path's estimate vs ground truth)\n"
-    "  --set keys: temper, wifi_scale, magnetic_scale, distance_scale_m, attach_sigma_m,\n"
-    "    init_yaw_sigma_rad, tau_eff, proposal_separation_m, collapse_gap, inject_fraction,\n"
-    "    recovery_smoothing, inject_top_nodes, resample_fraction,\n"
-    "    jitter_scale, localised_sigma_m, svm_cell_m, svm_c, svm_gamma, no_magnetic (0/1),\n"
-    "    max_scan_wait_s (online loop: longest wait of a scan for the walk to pass it),\n"
-    "    coarse_sigma_floor_m (published covariance floor without a fix)\n";
+// ---- Settings: the filter, the online loop and A3, with --set applied.
 
-int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "sidechannel", what); }
+struct FilterSetup {
+  lc::OnlineLocalizerOptions online;  // .filter: the particle filter
+  lc::SvmRankingOptions svm;          // A3
+  sc::RadioGraphOptions graph;        // the radio graph (defaults)
+};
+
+bool ApplySetting(const Setting& s, FilterSetup* setup, std::string* error) {
+  lc::LocalizerOptions& f = setup->online.filter;
+  lc::SvmRankingOptions& svm = setup->svm;
+  const std::string& key = s.key;
+  const double x = s.value;
+  if (key == "temper") f.temper = x;
+  else if (key == "wifi_scale") f.wifi_scale = x;
+  else if (key == "magnetic_scale") f.magnetic_scale = x;
+  else if (key == "distance_scale_m") f.distance_scale_m = x;
+  else if (key == "attach_sigma_m") f.attach_sigma_m = x;
+  else if (key == "init_yaw_sigma_rad") f.init_yaw_sigma_rad = x;
+  else if (key == "tau_eff") f.tau_eff = x;
+  else if (key == "proposal_separation_m") f.proposal_separation_m = x;
+  else if (key == "collapse_gap") f.recovery.collapse_gap = x;
+  else if (key == "inject_fraction") f.recovery.inject_fraction = x;
+  else if (key == "recovery_smoothing") f.recovery.smoothing = x;
+  else if (key == "inject_top_nodes") f.recovery.inject_top_nodes = static_cast<int>(x);
+  else if (key == "resample_fraction") f.resample_fraction = x;
+  else if (key == "jitter_scale") f.jitter_scale = x;
+  else if (key == "localised_sigma_m") f.localised_sigma_m = x;
+  else if (key == "coarse_sigma_floor_m") setup->online.coarse_sigma_floor_m = x;
+  else if (key == "svm_cell_m") svm.cell_size_m = x;
+  else if (key == "svm_c") svm.c = x;
+  else if (key == "svm_gamma") svm.gamma = x;
+  else if (key == "no_magnetic") setup->online.use_magnetic = x == 0.0;
+  else if (key == "max_scan_wait_s") setup->online.max_scan_wait_s = x;
+  else {
+    *error = "--set: unknown key '" + key + "'";
+    return false;
+  }
+  return true;
+}
+
+// False with *error (a usage error) when a setting is malformed, unknown or out of range.
+bool ResolveSetup(const SidechannelEvalOptions& o, FilterSetup* setup, std::string* error) {
+  lc::LocalizerOptions& filter = setup->online.filter;
+  filter.num_particles = o.particles;
+  filter.seed = o.seed;
+  setup->svm.gamma = kSvmGamma;
+  std::vector<Setting> settings;
+  if (!ParseSettings(o.settings, &settings, error)) return false;
+  for (const Setting& s : settings) {
+    if (!ApplySetting(s, setup, error)) return false;
+  }
+  setup->online.wifi = setup->graph.wifi;
+  setup->online.magnetic = setup->graph.magnetic;
+  std::string why;
+  if (!filter.Check(&why) || !setup->svm.Check(&why) || !setup->online.Check(&why)) {
+    *error = "--set: " + why;
+    return false;
+  }
+  return true;
+}
+
+// ---- The floor: traces, PDR calibration, radio graph, filter map, A2, A3, coverage.
+
+struct FloorTraces {
+  std::vector<core::SensorTrace> map, test;
+  sc::FloorProtocolOptions protocol;
+};
+
+void ReadPaths(const std::vector<fs::path>& paths, const char* what, std::vector<core::SensorTrace>* traces,
+               std::ostream& err) {
+  std::string error;
+  for (size_t i = 0; i < paths.size(); ++i) {
+    core::SensorTrace t;
+    if (!sensing::ReadIlcPathFile(paths[i], &t, &error)) throw std::runtime_error(error);
+    t.name = paths[i].filename().string();
+    traces->push_back(std::move(t));
+    if ((i + 1) % 20 == 0 || i + 1 == paths.size()) {
+      err << "sidechannel: read " << (i + 1) << "/" << paths.size() << " " << what << " paths\n";
+    }
+  }
+}
+
+FloorTraces ReadFloor(const SidechannelEvalOptions& o, std::ostream& err) {
+  FloorTraces f;
+  std::string error;
+  auto split = sc::SplitFloor(o.floor, f.protocol, &error);
+  if (!split) throw std::runtime_error(error);
+  if (o.max_map_paths && split->map_paths.size() > o.max_map_paths) split->map_paths.resize(o.max_map_paths);
+  if (o.max_test_paths && split->test_paths.size() > o.max_test_paths) split->test_paths.resize(o.max_test_paths);
+  if (split->test_paths.empty()) throw std::runtime_error("the floor has no test path (needs at least 4 path files)");
+  ReadPaths(split->map_paths, "map", &f.map, err);
+  ReadPaths(split->test_paths, "test", &f.test, err);
+  return f;
+}
+
+// PDR calibration on the map paths (step length, then heading offset), as emloc_eval pdr.
+odometry::PdrOptions CalibratePdr(const std::vector<core::SensorTrace>& map_traces, std::ostream& err) {
+  const odometry::PdrCalibration calibration = odometry::CalibratePdr(map_traces, odometry::PdrOptions{}, kMinSegmentM);
+  const odometry::PdrOptions pdr = calibration.options;
+  if (!calibration.step_length_calibrated) err << "sidechannel: step-length calibration failed; default model kept\n";
+  err << "sidechannel: PDR alpha " << pdr.step_length.alpha_m_per_hz << " m/Hz, b " << pdr.step_length.b_m
+      << " m, map_from_north " << pdr.map_from_north_rad * 180.0 / M_PI << " deg\n";
+  return pdr;
+}
+
+sc::RadioGraph BuildGraph(const std::vector<core::SensorTrace>& map_traces, const sc::RadioGraphOptions& options) {
+  sc::RadioGraph graph = sc::BuildRadioGraph(map_traces, options);
+  if (graph.nodes.empty()) throw std::runtime_error("the map paths give no node (no waypoints?)");
+  return graph;
+}
+
+// A2 with the filter's likelihoods.
+lc::ProductRankingOptions A2Options(const lc::LocalizerOptions& filter) {
+  lc::ProductRankingOptions a2;
+  a2.wifi_scale = filter.wifi_scale;
+  a2.magnetic_scale = filter.magnetic_scale;
+  a2.magnetic_band = filter.magnetic_band;
+  a2.wifi = filter.wifi;
+  return a2;
+}
+
+// A3's training set: the map paths' scans at ground truth.
+std::vector<lc::SvmTrainingSample> A3Training(const std::vector<core::SensorTrace>& map_traces,
+                                              const sc::RadioGraph& graph, const sc::RadioGraphOptions& options,
+                                              std::ostream& err) {
+  std::vector<lc::SvmTrainingSample> training;
+  for (const auto& t : map_traces) {
+    for (const auto& scan : t.wifi) {
+      const auto truth = sc::InterpolateGroundTruth(t.waypoints, scan.stamp_ns);
+      if (!truth) continue;
+      training.push_back({sc::BuildWifiFingerprint(t.wifi, scan.stamp_ns, scan.stamp_ns, options.wifi), *truth});
+    }
+  }
+  err << "sidechannel: graph " << graph.nodes.size() << " nodes; training A3 on " << training.size() << " scans\n";
+  return training;
+}
+
+std::vector<std::vector<core::Waypoint>> Walks(const std::vector<core::SensorTrace>& traces) {
+  std::vector<std::vector<core::Waypoint>> walks;
+  for (const auto& t : traces) walks.push_back(t.waypoints);
+  return walks;
+}
+
+// Everything the replays share. Not movable: A2, A3 and the replays hold references to `map`.
+struct FloorModels {
+  FloorModels(const FloorTraces& traces, const FilterSetup& setup, std::ostream& err)
+      : pdr(CalibratePdr(traces.map, err)),
+        graph(BuildGraph(traces.map, setup.graph)),
+        map(lc::LocalizerMap::FromRadioGraph(graph)),
+        a2(map, A2Options(setup.online.filter)),
+        a3(map, A3Training(traces.map, graph, setup.graph, err), setup.svm),
+        coverage(Walks(traces.map), traces.protocol.coverage_radius_m) {
+    err << "sidechannel: A3 has " << a3.NumCells() << " cells\n";
+  }
+  FloorModels(const FloorModels&) = delete;
+  FloorModels& operator=(const FloorModels&) = delete;
+
+  odometry::PdrOptions pdr;  // calibrated on the map paths
+  sc::RadioGraph graph;
+  lc::LocalizerMap map;
+  lc::ProductRanking a2;
+  lc::SvmRanking a3;
+  sc::Coverage coverage;
+};
+
+// ---- Replay.
 
 // One test path ready for replay: PDR steps, WiFi scans (with ground truth) and magnetometer
 // samples, fed in stamp order to lc::OnlineLocalizer, which assembles the observations (the same
@@ -115,15 +232,15 @@ int UsageError(std::ostream& err, const std::string& what) { return eval::UsageE
 struct Event {
   int64_t stamp_ns = 0;
   bool is_step = false;
-  odometry::MotionIncrement increment;  // steps (PDR map heading in increment.heading_map_rad)
-  core::WifiScan scan;                // scans
+  odometry::MotionIncrement increment;   // steps (PDR map heading in increment.heading_map_rad)
+  core::WifiScan scan;                   // scans
   std::optional<Eigen::Vector2d> truth;  // scans
   bool covered = false;
 };
 
 struct PreparedPath {
   std::string name;
-  std::vector<Event> events;                     // steps and scans, time order
+  std::vector<Event> events;                   // steps and scans, time order
   std::vector<core::MagneticSample> magnetic;  // time order
 };
 
@@ -225,7 +342,374 @@ std::vector<uint32_t> Nodes(const std::vector<lc::NodeBelief>& b) {
   return out;
 }
 
-// Plots (OpenCV drawing): the error CDFs and one path over the floor image.
+// ---- The main replay of every test path, scored per scan.
+
+struct MainScores {
+  std::vector<std::vector<ScanRecord>> records;  // per test path
+  std::vector<double> errors, converge_s, errors_a2;
+  // By (LocalizerStatus, the mixture's covariance without the floor?).
+  std::map<std::pair<lc::LocalizerStatus, bool>, size_t> consistency_scans, consistency_inside;
+  size_t scans = 0, covered_scans = 0, never = 0, uncovered_after = 0, uncovered_localised = 0;
+  std::map<std::string, std::vector<size_t>> hits;  // method -> per k
+  size_t decisions = 0, all_covered = 0;
+
+  double Rate(const char* method, size_t k, size_t total) const {
+    return total ? double(hits.at(method)[k]) / double(total) : 0.0;
+  }
+  double InsideShare(lc::LocalizerStatus status, bool mixture) const {
+    const auto n = consistency_scans.find({status, mixture});
+    if (n == consistency_scans.end() || n->second == 0) return std::nan("");
+    return double(consistency_inside.at({status, mixture})) / double(n->second);
+  }
+};
+
+// Hits of every covered scan (and of the policy's decisions), whether converged or not.
+void ScoreHits(const lc::LocalizerMap& map, const ScanRecord& r, MainScores* s) {
+  ++s->all_covered;
+  if (!r.a2.empty()) s->errors_a2.push_back((map.Position(r.a2[0]) - r.truth).norm());
+  for (size_t k = 0; k < kKs.size(); ++k) {
+    s->hits["all_emloc"][k] += Hit(map, Nodes(r.estimate.top_nodes), kKs[k], r.truth);
+    s->hits["all_A2"][k] += Hit(map, r.a2, kKs[k], r.truth);
+    s->hits["all_A3"][k] += Hit(map, r.a3, kKs[k], r.truth);
+  }
+  if (r.proposal.empty()) return;
+  ++s->decisions;
+  for (size_t k = 0; k < kKs.size(); ++k) {
+    s->hits["emloc"][k] += Hit(map, Nodes(r.proposal), kKs[k], r.truth);
+    s->hits["A2"][k] += Hit(map, r.a2, kKs[k], r.truth);
+    s->hits["A3"][k] += Hit(map, r.a3, kKs[k], r.truth);
+  }
+}
+
+// Error and covariance consistency of a scan after the path's first convergence.
+void ScoreConverged(const ScanRecord& r, MainScores* s) {
+  if (!r.covered) {
+    ++s->uncovered_after;
+    s->uncovered_localised += r.estimate.status == lc::LocalizerStatus::kLocalised;
+    return;
+  }
+  s->errors.push_back(r.error_m);
+  // Consistency of the covariance: is the truth inside its 2-sigma ellipse? The published one
+  // (with the floor) and the particle mixture's.
+  const Eigen::Vector2d d = r.estimate.position_m - r.truth;
+  for (const bool mixture : {false, true}) {
+    const Eigen::Matrix2d c = (mixture ? r.estimate.covariance : r.published_covariance).topLeftCorner<2, 2>();
+    const Eigen::LDLT<Eigen::Matrix2d> ldlt(c);
+    const double maha2 = ldlt.info() == Eigen::Success && ldlt.isPositive() ? d.dot(ldlt.solve(d)) : std::nan("");
+    if (!std::isfinite(maha2)) continue;
+    s->consistency_scans[{r.estimate.status, mixture}] += 1;
+    s->consistency_inside[{r.estimate.status, mixture}] += maha2 <= 4.0;
+  }
+}
+
+MainScores ReplayTestPaths(const FloorModels& models, const lc::OnlineLocalizerOptions& online,
+                           const std::vector<PreparedPath>& prepared, std::ostream& err) {
+  MainScores s;
+  for (const char* m : {"emloc", "A2", "A3", "all_emloc", "all_A2", "all_A3"}) s.hits[m].assign(kKs.size(), 0);
+  for (size_t p = 0; p < prepared.size(); ++p) {
+    s.records.push_back(Replay(models.map, online, prepared[p], &models.a2, &models.a3));
+    const auto& rs = s.records.back();
+    std::optional<int64_t> converged_at;
+    for (const ScanRecord& r : rs) {
+      if (!r.has_truth) continue;
+      ++s.scans;
+      s.covered_scans += r.covered;
+      if (!converged_at && r.estimate.status == lc::LocalizerStatus::kLocalised) {
+        converged_at = r.stamp_ns;
+        s.converge_s.push_back(double(r.stamp_ns - rs.front().stamp_ns) / kNsPerS);
+      }
+      if (r.covered) ScoreHits(models.map, r, &s);
+      if (converged_at) ScoreConverged(r, &s);
+    }
+    if (!converged_at) ++s.never;
+    err << "sidechannel: test path " << (p + 1) << "/" << prepared.size() << " " << prepared[p].name << ": "
+        << rs.size() << " scans, " << (converged_at ? "converged" : "never converged") << "\n";
+  }
+  return s;
+}
+
+// ---- Kidnapping: first half of path p spliced onto path p+1.
+
+struct KidnapScores {
+  std::vector<double> recovery_s, recovery_5m_s;
+  size_t splices = 0, not_recovered = 0, judged = 0, judged_within = 0, judged_within_5m = 0;
+  size_t judged_a2_within_5m = 0, judged_both_within_5m = 0;
+  Json per_splice = Json::array();
+};
+
+// The first half of `a`, then all of `b` shifted in time to start half a second later (ILC
+// paths are short, ~20-60 s). *splice_ns: the moment of the jump.
+PreparedPath Splice(const PreparedPath& a, const PreparedPath& b, int64_t* splice_ns) {
+  PreparedPath spliced;
+  spliced.name = a.name + "+next";
+  const size_t half = a.events.size() / 2;
+  spliced.events.assign(a.events.begin(), a.events.begin() + static_cast<long>(half));
+  for (const auto& m : a.magnetic) {
+    if (m.stamp_ns <= spliced.events.back().stamp_ns) spliced.magnetic.push_back(m);
+  }
+  *splice_ns = spliced.events.back().stamp_ns + kNsPerS / 2;
+  const int64_t shift = *splice_ns - b.events.front().stamp_ns;
+  for (Event e : b.events) {
+    e.stamp_ns += shift;
+    e.scan.stamp_ns += shift;
+    for (auto& o : e.scan.observations) o.last_seen_ns += shift;
+    e.increment.stamp_ns += shift;
+    e.increment.prev_stamp_ns += shift;
+    spliced.events.push_back(std::move(e));
+  }
+  for (auto m : b.magnetic) {
+    m.stamp_ns += shift;
+    if (m.stamp_ns > spliced.events[half - 1].stamp_ns) spliced.magnetic.push_back(m);
+  }
+  return spliced;
+}
+
+// Recovered at radius R: walking time after the jump to the first of two consecutive scans
+// whose error is <= R. The error is EM-LOC's (mixture mean) or, as the reference of what the
+// signals allow without memory, A2's (its top-1 node at that scan alone).
+std::optional<double> Recovery(const lc::LocalizerMap& map, const std::vector<ScanRecord>& rs, int64_t splice_ns,
+                               double radius_m, bool by_a2) {
+  auto error = [&](const ScanRecord& r) {
+    if (!by_a2) return r.error_m;
+    return r.a2.empty() ? std::numeric_limits<double>::infinity() : (map.Position(r.a2.front()) - r.truth).norm();
+  };
+  const ScanRecord* prev = nullptr;
+  for (const auto& r : rs) {
+    if (r.stamp_ns < splice_ns || !r.has_truth) continue;
+    if (prev && error(*prev) <= radius_m && error(r) <= radius_m) return double(prev->stamp_ns - splice_ns) / kNsPerS;
+    prev = &r;
+  }
+  return std::nullopt;
+}
+
+Json NumberOrNull(const std::optional<double>& v) { return Real(v ? *v : std::nan("")); }
+
+// Scores one splice's replay; false when it does not count (the filter had not converged
+// before the jump, or the second part stays within 10 m of that place).
+bool ScoreSplice(const lc::LocalizerMap& map, const std::vector<ScanRecord>& rs, int64_t splice_ns,
+                 const std::string& name, KidnapScores* k) {
+  const ScanRecord* before = nullptr;
+  for (const auto& r : rs) {
+    if (r.stamp_ns < splice_ns && r.has_truth) before = &r;
+  }
+  if (!before || !(before->error_m <= kHitRadiusM)) return false;
+  bool far = false;
+  double available_s = 0.0;
+  size_t after = 0, covered_after = 0;
+  for (const auto& r : rs) {
+    if (r.stamp_ns < splice_ns || !r.has_truth) continue;
+    far |= (r.truth - before->truth).norm() > 10.0;
+    available_s = double(r.stamp_ns - splice_ns) / kNsPerS;
+    ++after;
+    covered_after += r.covered;
+  }
+  if (!far) return false;
+  const std::optional<double> rec = Recovery(map, rs, splice_ns, kHitRadiusM, false);
+  const std::optional<double> rec_5m = Recovery(map, rs, splice_ns, kRecoveredRadiusM, false);
+  const std::optional<double> a2_rec_5m = Recovery(map, rs, splice_ns, kRecoveredRadiusM, true);
+  ++k->splices;
+  if (rec) {
+    k->recovery_s.push_back(*rec);
+  } else {
+    ++k->not_recovered;
+  }
+  if (rec_5m) k->recovery_5m_s.push_back(*rec_5m);
+  // Splices with at least kRecoveryBudgetS of walking after the jump can be judged against it.
+  if (available_s >= kRecoveryBudgetS) {
+    ++k->judged;
+    k->judged_within += rec && *rec <= kRecoveryBudgetS;
+    k->judged_within_5m += rec_5m && *rec_5m <= kRecoveryBudgetS;
+    if (a2_rec_5m && *a2_rec_5m <= kRecoveryBudgetS) {
+      ++k->judged_a2_within_5m;
+      k->judged_both_within_5m += rec_5m && *rec_5m <= kRecoveryBudgetS;
+    }
+  }
+  Json j;
+  j["path"] = name;
+  j["walk_after_s"] = Real(available_s);
+  j["covered_share_after"] = Real(after ? double(covered_after) / after : 0.0);
+  j["recovery_s"] = NumberOrNull(rec);
+  j["recovery_5m_s"] = NumberOrNull(rec_5m);
+  j["A2_recovery_5m_s"] = NumberOrNull(a2_rec_5m);
+  k->per_splice.push_back(j);
+  return true;
+}
+
+KidnapScores Kidnapping(const FloorModels& models, const lc::OnlineLocalizerOptions& online,
+                        const std::vector<PreparedPath>& prepared, std::ostream& err) {
+  KidnapScores k;
+  for (size_t p = 0; prepared.size() > 1 && p < prepared.size(); ++p) {
+    const PreparedPath& a = prepared[p];
+    const PreparedPath& b = prepared[(p + 1) % prepared.size()];
+    if (a.events.size() < 10 || b.events.size() < 10) continue;
+    int64_t splice_ns = 0;
+    const PreparedPath spliced = Splice(a, b, &splice_ns);
+    const auto rs = Replay(models.map, online, spliced, &models.a2, nullptr);
+    ScoreSplice(models.map, rs, splice_ns, a.name, &k);
+  }
+  err << "sidechannel: kidnapping: " << k.splices << " splices, " << k.recovery_s.size() << " recovered\n";
+  return k;
+}
+
+// ---- WiFi outage: 30 s from 40 % of each long-enough path.
+
+struct OutageScores {
+  size_t outages = 0, grew = 0, back = 0;
+  std::vector<double> ratio;  // covariance trace at the end / at the beginning
+  Json per_path = Json::array();
+};
+
+OutageScores WifiOutage(const FloorModels& models, const lc::OnlineLocalizerOptions& online,
+                        const std::vector<PreparedPath>& prepared, std::ostream& err) {
+  OutageScores o;
+  for (const auto& p : prepared) {
+    if (p.events.empty()) continue;
+    const int64_t t0 = p.events.front().stamp_ns, t1 = p.events.back().stamp_ns;
+    if (t1 - t0 < 50 * kNsPerS) continue;
+    const int64_t begin = t0 + (t1 - t0) * 2 / 5;
+    const int64_t end = begin + 30 * kNsPerS;
+    if (t1 - end < 20 * kNsPerS) continue;
+    const auto rs = Replay(models.map, online, p, nullptr, nullptr, begin, end);
+    const ScanRecord* at_begin = nullptr;
+    const ScanRecord* at_end = nullptr;
+    bool back = false;
+    for (const auto& r : rs) {
+      if (r.stamp_ns < begin) at_begin = &r;
+      if (r.stamp_ns < end) at_end = &r;
+      if (r.stamp_ns >= end && r.stamp_ns < end + 20 * kNsPerS && r.has_truth && r.error_m < 5.0) back = true;
+    }
+    if (!at_begin || !at_end || at_begin == at_end) continue;
+    ++o.outages;
+    const double c0 = at_begin->estimate.covariance.topLeftCorner<2, 2>().trace();
+    const double c1 = at_end->estimate.covariance.topLeftCorner<2, 2>().trace();
+    o.ratio.push_back(c1 / std::max(c0, 1e-9));
+    o.grew += c1 > c0;
+    o.back += back;
+    // Whether a covariance that did not grow was earned: the error beside the spread.
+    Json j;
+    j["path"] = p.name;
+    j["sigma_begin_m"] = Real(std::sqrt(c0 / 2));
+    j["sigma_end_m"] = Real(std::sqrt(c1 / 2));
+    j["error_begin_m"] = Real(at_begin->has_truth ? at_begin->error_m : std::nan(""));
+    j["error_end_m"] = Real(at_end->has_truth ? at_end->error_m : std::nan(""));
+    j["back_under_5m"] = back;
+    o.per_path.push_back(j);
+  }
+  err << "sidechannel: WiFi outage: " << o.outages << " paths\n";
+  return o;
+}
+
+// ---- Report.
+
+double MaxOrNan(const std::vector<double>& v) {
+  return v.empty() ? std::nan("") : *std::max_element(v.begin(), v.end());
+}
+
+Json ConsistencyJson(const MainScores& s, double sigma_floor_m) {
+  using lc::LocalizerStatus;
+  Json j;
+  j["sigma_floor_m"] = Real(sigma_floor_m);
+  j["localised"] = Real(s.InsideShare(LocalizerStatus::kLocalised, false));
+  j["coarse"] = Real(s.InsideShare(LocalizerStatus::kCoarse, false));
+  j["mixture_localised"] = Real(s.InsideShare(LocalizerStatus::kLocalised, true));
+  j["mixture_coarse"] = Real(s.InsideShare(LocalizerStatus::kCoarse, true));
+  const auto scans = [&](LocalizerStatus status) {
+    const auto it = s.consistency_scans.find({status, false});
+    return it == s.consistency_scans.end() ? size_t{0} : it->second;
+  };
+  j["scans_localised"] = scans(LocalizerStatus::kLocalised);
+  j["scans_coarse"] = scans(LocalizerStatus::kCoarse);
+  j["calibrated"] = Real(1.0 - std::exp(-2.0));
+  return j;
+}
+
+// {"emloc": {"1": rate, "5": ..., "10": ...}, "A2": ..., "A3": ...} over `total` scans.
+Json HitsJson(const MainScores& s, const std::vector<std::pair<const char*, const char*>>& methods, size_t total) {
+  Json j;
+  for (const auto& [name, method] : methods) {
+    Json by_k;
+    for (size_t k = 0; k < kKs.size(); ++k) by_k[std::to_string(kKs[k])] = Real(s.Rate(method, k, total));
+    j[name] = by_k;
+  }
+  return j;
+}
+
+Json KidnapJson(const KidnapScores& k) {
+  Json j;
+  j["splices"] = k.splices;
+  j["recovered"] = k.recovery_s.size();
+  j["median_recovery_s"] = Real(Quantile(k.recovery_s, 0.5));
+  j["max_recovery_s"] = Real(MaxOrNan(k.recovery_s));
+  j["not_recovered"] = k.not_recovered;
+  j["median_recovery_5m_s"] = Real(Quantile(k.recovery_5m_s, 0.5));
+  j["max_recovery_5m_s"] = Real(MaxOrNan(k.recovery_5m_s));
+  j["recovered_5m"] = k.recovery_5m_s.size();
+  j["judged_splices"] = k.judged;
+  j["judged_recovered_within_20s"] = k.judged_within;
+  j["judged_recovered_5m_within_20s"] = k.judged_within_5m;
+  j["judged_A2_recovered_5m_within_20s"] = k.judged_a2_within_5m;
+  j["judged_both_recovered_5m_within_20s"] = k.judged_both_within_5m;
+  j["per_splice"] = k.per_splice;
+  return j;
+}
+
+Json OutageJson(const OutageScores& o) {
+  Json j;
+  j["paths"] = o.outages;
+  j["covariance_grew"] = o.grew;
+  j["median_covariance_ratio"] = Real(Quantile(o.ratio, 0.5));
+  j["error_under_5m_within_20s"] = o.back;
+  j["per_path"] = o.per_path;
+  return j;
+}
+
+struct Results {
+  MainScores main;
+  KidnapScores kidnapping;
+  OutageScores outage;
+};
+
+Json Report(const SidechannelEvalOptions& o, const FilterSetup& setup, const FloorTraces& traces,
+            const FloorModels& models, const Results& r) {
+  const MainScores& s = r.main;
+  const odometry::PdrOptions& pdr = models.pdr;
+  Json j;
+  j["data"] = "real (ILC)";
+  j["floor"] = o.floor.generic_string();
+  j["map_paths"] = traces.map.size();
+  j["nodes"] = models.graph.nodes.size();
+  j["paths"] = traces.test.size();
+  j["particles"] = setup.online.filter.num_particles;
+  j["settings"] = SettingsJson(o.settings);
+  Json pdr_json;
+  pdr_json["alpha_m_per_hz"] = Real(pdr.step_length.alpha_m_per_hz);
+  pdr_json["b_m"] = Real(pdr.step_length.b_m);
+  pdr_json["map_from_north_deg"] = Real(pdr.map_from_north_rad * 180 / M_PI);
+  j["pdr"] = pdr_json;
+  j["scans"] = s.scans;
+  j["covered_scans"] = s.covered_scans;
+  j["coverage"] = Real(s.scans ? double(s.covered_scans) / s.scans : 0.0);
+  j["median_error_m"] = Real(Quantile(s.errors, 0.5));
+  j["p75_error_m"] = Real(Quantile(s.errors, 0.75));
+  j["errors_counted"] = s.errors.size();
+  j["a2_top1_median_error_m"] = Real(Quantile(s.errors_a2, 0.5));
+  j["converge_s"] = Real(Quantile(s.converge_s, 0.5));
+  j["paths_never_converged"] = s.never;
+  j["uncovered_localised"] = Real(s.uncovered_after ? double(s.uncovered_localised) / s.uncovered_after : 0.0);
+  j["uncovered_scans_after_convergence"] = s.uncovered_after;
+  j["covariance_consistency"] = ConsistencyJson(s, setup.online.coarse_sigma_floor_m);
+  j["decisions"] = s.decisions;
+  j["decision_share"] = Real(s.all_covered ? double(s.decisions) / double(s.all_covered) : 0.0);
+  j["proposal_hit"] = HitsJson(s, {{"emloc", "emloc"}, {"A2", "A2"}, {"A3", "A3"}}, s.decisions);
+  j["covered_scans_all"] = s.all_covered;
+  j["hit_all_scans"] = HitsJson(s, {{"emloc", "all_emloc"}, {"A2", "all_A2"}, {"A3", "all_A3"}}, s.all_covered);
+  j["kidnapping"] = KidnapJson(r.kidnapping);
+  j["wifi_outage"] = OutageJson(r.outage);
+  return j;
+}
+
+// ---- Plots (OpenCV drawing): the error CDFs and one path over the floor image.
+
 bool PlotCdf(const fs::path& file, const std::vector<std::pair<std::string, std::vector<double>>>& curves,
              std::string* error) {
   std::vector<PlotSeries> series;
@@ -238,22 +722,23 @@ bool PlotCdf(const fs::path& file, const std::vector<std::pair<std::string, std:
   return WritePlotPng(file, options, series, error);
 }
 
+// The floor's size in metres from floor_info.json ({"map_info": {"width": W, "height": H}});
+// zeros when it is missing or unreadable.
+std::pair<double, double> FloorSizeM(const fs::path& floor_dir) {
+  std::ifstream in(floor_dir / "floor_info.json");
+  const Json info = Json::parse(in, nullptr, /*allow_exceptions=*/false);
+  if (!info.is_object()) return {0.0, 0.0};
+  const Json& size = info.contains("map_info") ? info["map_info"] : info;
+  auto number = [&](const char* key) {
+    return size.is_object() && size.contains(key) && size[key].is_number() ? size[key].get<double>() : 0.0;
+  };
+  return {number("width"), number("height")};
+}
+
 bool PlotPath(const fs::path& file, const fs::path& floor_dir, const lc::LocalizerMap& map,
               const std::vector<ScanRecord>& scans, const std::string& name, std::string* error) {
   cv::Mat img = cv::imread((floor_dir / "floor_image.png").string(), cv::IMREAD_COLOR);
-  double width_m = 0, height_m = 0;
-  {
-    std::ifstream in(floor_dir / "floor_info.json");
-    std::stringstream ss;
-    ss << in.rdbuf();
-    const std::string s = ss.str();
-    auto number_after = [&](const std::string& key) {
-      const size_t p = s.find("\"" + key + "\"");
-      return p == std::string::npos ? 0.0 : std::strtod(s.c_str() + s.find(':', p) + 1, nullptr);
-    };
-    width_m = number_after("width");
-    height_m = number_after("height");
-  }
+  auto [width_m, height_m] = FloorSizeM(floor_dir);
   if (img.empty() || !(width_m > 0) || !(height_m > 0)) {
     // No floor image: a white canvas over the nodes' bounding box.
     width_m = height_m = 1.0;
@@ -284,437 +769,100 @@ bool PlotPath(const fs::path& file, const fs::path& floor_dir, const lc::Localiz
     if (error) *error = "plot " + file.string() + ": PNG encoding failed";
     return false;
   }
-  return WriteFileAtomically(file, std::string(png.begin(), png.end()), error);
+  return core::WriteFileAtomically(file, std::string(png.begin(), png.end()), error);
+}
+
+// A plot that cannot be written is a warning: the report is already written.
+void WritePlots(const SidechannelEvalOptions& o, const FloorModels& models, const std::vector<PreparedPath>& prepared,
+                const MainScores& s, std::ostream& err) {
+  std::error_code ec;
+  fs::create_directories(o.plots, ec);
+  std::string error;
+  if (!PlotCdf(o.plots / "error_cdf.png", {{"EM-LOC (mean)", s.errors}, {"A2 top-1", s.errors_a2}}, &error)) {
+    err << "sidechannel: warning: " << error << "\n";
+  }
+  size_t best = 0;  // the path with the most scans
+  for (size_t p = 0; p < s.records.size(); ++p) {
+    if (s.records[p].size() > s.records[best].size()) best = p;
+  }
+  if (!s.records.empty() &&
+      !PlotPath(o.plots / "path.png", o.floor, models.map, s.records[best], prepared[best].name, &error)) {
+    err << "sidechannel: warning: " << error << "\n";
+  }
 }
 
 }  // namespace
 
-int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
-  fs::path floor_dir, json_path, plots_dir;
-  size_t max_test = 0, max_map = 0, particles = 2000, seed = 1;
-  std::vector<std::pair<std::string, std::string>> overrides;
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    std::string v;
-    auto value = [&]() { return NextValue(args, &i, &v); };
-    if (a == "-h" || a == "--help") {
-      out << kUsage;
-      return 0;
-    } else if (a == "--floor") {
-      if (!value()) return UsageError(err, "--floor needs a directory");
-      floor_dir = v;
-    } else if (a == "--json") {
-      if (!value()) return UsageError(err, "--json needs a file");
-      json_path = v;
-    } else if (a == "--plots") {
-      if (!value()) return UsageError(err, "--plots needs a directory");
-      plots_dir = v;
-    } else if (a == "--max-test-paths" || a == "--max-map-paths" || a == "--particles" || a == "--seed") {
-      long n = 0;
-      if (!value() || !ParseCount(v, 1, std::numeric_limits<long>::max(), &n)) return UsageError(err, a + " needs a positive integer");
-      (a == "--max-test-paths" ? max_test : a == "--max-map-paths" ? max_map : a == "--particles" ? particles : seed) = static_cast<size_t>(n);
-    } else if (a == "--set") {
-      if (!value() || v.find('=') == std::string::npos) return UsageError(err, "--set needs key=value");
-      overrides.emplace_back(v.substr(0, v.find('=')), v.substr(v.find('=') + 1));
-    } else {
-      return UsageError(err, "unknown option '" + a + "'");
-    }
+bool SidechannelEvalOptions::Check(std::string* error) const {
+  if (particles < 1) {
+    *error = "--particles must be >= 1";
+    return false;
   }
-  if (floor_dir.empty()) return UsageError(err, "--floor is required");
-  if (json_path.empty()) return UsageError(err, "--json is required");
+  FilterSetup setup;
+  return ResolveSetup(*this, &setup, error);
+}
 
-  lc::LocalizerOptions options;
-  options.num_particles = static_cast<int>(particles);
-  options.seed = static_cast<uint32_t>(seed);
-  lc::SvmRankingOptions svm_options;
-  svm_options.gamma = kSvmGamma;
-  bool use_magnetic = true;
-  double max_scan_wait_s = lc::OnlineLocalizerOptions{}.max_scan_wait_s;
-  double coarse_sigma_floor_m = lc::OnlineLocalizerOptions{}.coarse_sigma_floor_m;
-  for (const auto& [key, text] : overrides) {
-    char* end = nullptr;
-    const double x = std::strtod(text.c_str(), &end);
-    if (end == text.c_str() || *end != '\0' || !std::isfinite(x)) return UsageError(err, "--set " + key + ": not a number");
-    if (key == "temper") options.temper = x;
-    else if (key == "wifi_scale") options.wifi_scale = x;
-    else if (key == "magnetic_scale") options.magnetic_scale = x;
-    else if (key == "distance_scale_m") options.distance_scale_m = x;
-    else if (key == "attach_sigma_m") options.attach_sigma_m = x;
-    else if (key == "init_yaw_sigma_rad") options.init_yaw_sigma_rad = x;
-    else if (key == "tau_eff") options.tau_eff = x;
-    else if (key == "proposal_separation_m") options.proposal_separation_m = x;
-    else if (key == "collapse_gap") options.recovery.collapse_gap = x;
-    else if (key == "inject_fraction") options.recovery.inject_fraction = x;
-    else if (key == "recovery_smoothing") options.recovery.smoothing = x;
-    else if (key == "inject_top_nodes") options.recovery.inject_top_nodes = static_cast<int>(x);
-    else if (key == "resample_fraction") options.resample_fraction = x;
-    else if (key == "jitter_scale") options.jitter_scale = x;
-    else if (key == "localised_sigma_m") options.localised_sigma_m = x;
-    else if (key == "coarse_sigma_floor_m") coarse_sigma_floor_m = x;
-    else if (key == "svm_cell_m") svm_options.cell_size_m = x;
-    else if (key == "svm_c") svm_options.c = x;
-    else if (key == "svm_gamma") svm_options.gamma = x;
-    else if (key == "no_magnetic") use_magnetic = x == 0.0;
-    else if (key == "max_scan_wait_s") max_scan_wait_s = x;
-    else return UsageError(err, "--set: unknown key '" + key + "'");
-  }
+void BindSidechannelEvalOptions(CLI::App& app, SidechannelEvalOptions& o) {
+  app.add_option("--floor", o.floor, "ILC floor folder (DIR/path_data_files/*.txt[.gz] or the files in DIR)")
+      ->required()
+      ->type_name("DIR");
+  app.add_option("--json", o.json, "where to write the results (JSON)")->required()->type_name("OUT");
+  app.add_option("--plots", o.plots, "write error_cdf.png and path.png (one path's estimate vs ground truth) here")
+      ->type_name("DIR");
+  app.add_option("--max-test-paths", o.max_test_paths, "use only the first N test paths")
+      ->check(tools::kPositive)
+      ->type_name("N");
+  app.add_option("--max-map-paths", o.max_map_paths, "use only the first N mapping paths")
+      ->check(tools::kPositive)
+      ->type_name("N");
+  app.add_option("--particles", o.particles, "particles of the filter")
+      ->check(tools::kPositive)
+      ->type_name("N")
+      ->capture_default_str();
+  app.add_option("--seed", o.seed, "the filter's random seed")
+      ->check(tools::kPositive)
+      ->type_name("N")
+      ->capture_default_str();
+  app.add_option("--set", o.settings, "override a filter or baseline parameter (keys below); repeatable")
+      ->check(kKeyValue)
+      ->type_name("KEY=VALUE")
+      ->take_all()
+      ->allow_extra_args(false);  // one key=value per --set
+  app.footer(
+      "Replays the floor's test paths (sorted path files, index % 4 == 3) through PDR and the EM-LOC particle "
+      "filter on the radio-only graph of its mapping paths, and scores A2 (product ranking) and A3 (SVM) at "
+      "the same instants. Accuracy over covered positions (within 3 m of a mapping walk); also a kidnapping "
+      "(spliced paths) and a 30 s WiFi outage. See eval_sidechannel.h for every definition.\n"
+      "--set keys: temper, wifi_scale, magnetic_scale, distance_scale_m, attach_sigma_m, init_yaw_sigma_rad, "
+      "tau_eff, proposal_separation_m, collapse_gap, inject_fraction, recovery_smoothing, inject_top_nodes, "
+      "resample_fraction, jitter_scale, localised_sigma_m, svm_cell_m, svm_c, svm_gamma, no_magnetic (0/1), "
+      "max_scan_wait_s (online loop: longest wait of a scan for the walk to pass it), coarse_sigma_floor_m "
+      "(published covariance floor without a fix)");
+}
+
+int RunSidechannelEval(const SidechannelEvalOptions& options, std::ostream& /*out: nothing printed*/,
+                       std::ostream& err) {
+  FilterSetup setup;
   std::string error;
-  if (!options.Check(&error)) return UsageError(err, "--set: " + error);
-  if (!svm_options.Check(&error)) return UsageError(err, "--set: " + error);
+  if (!ResolveSetup(options, &setup, &error)) throw tools::UsageError(error);
+  const FloorTraces traces = ReadFloor(options, err);
+  const FloorModels models(traces, setup, err);
 
-  const sc::FloorProtocolOptions protocol;
-  auto split = sc::SplitFloor(floor_dir, protocol, &error);
-  if (!split) {
-    err << "emloc_eval: error: sidechannel: " << error << "\n";
-    return 1;
-  }
-  if (max_map && split->map_paths.size() > max_map) split->map_paths.resize(max_map);
-  if (max_test && split->test_paths.size() > max_test) split->test_paths.resize(max_test);
-  if (split->test_paths.empty()) {
-    err << "emloc_eval: error: sidechannel: the floor has no test path (needs at least 4 path files)\n";
-    return 1;
-  }
-  auto read = [&](const std::vector<fs::path>& paths, const char* what, std::vector<core::SensorTrace>* traces) {
-    for (size_t i = 0; i < paths.size(); ++i) {
-      core::SensorTrace t;
-      if (!sensing::ReadIlcPathFile(paths[i], &t, &error)) return false;
-      t.name = paths[i].filename().string();
-      traces->push_back(std::move(t));
-      if ((i + 1) % 20 == 0 || i + 1 == paths.size()) err << "sidechannel: read " << (i + 1) << "/" << paths.size() << " " << what << " paths\n";
-    }
-    return true;
-  };
-  std::vector<core::SensorTrace> map_traces, test_traces;
-  if (!read(split->map_paths, "map", &map_traces) || !read(split->test_paths, "test", &test_traces)) {
-    err << "emloc_eval: error: sidechannel: " << error << "\n";
-    return 1;
-  }
-
-  // PDR calibration on the map paths (step length, then heading offset), as emloc_eval pdr.
-  const odometry::PdrCalibration calibration = odometry::CalibratePdr(map_traces, odometry::PdrOptions{}, kMinSegmentM);
-  const odometry::PdrOptions pdr = calibration.options;
-  if (!calibration.step_length_calibrated) err << "sidechannel: step-length calibration failed; default model kept\n";
-  err << "sidechannel: PDR alpha " << pdr.step_length.alpha_m_per_hz << " m/Hz, b " << pdr.step_length.b_m
-      << " m, map_from_north " << pdr.map_from_north_rad * 180.0 / M_PI << " deg\n";
-
-  // Map: radio graph, filter map, A2, A3 (trained on the map paths' scans at ground truth).
-  const sc::RadioGraphOptions graph_options;
-  const sc::RadioGraph graph = sc::BuildRadioGraph(map_traces, graph_options);
-  if (graph.nodes.empty()) {
-    err << "emloc_eval: error: sidechannel: the map paths give no node (no waypoints?)\n";
-    return 1;
-  }
-  const lc::LocalizerMap map = lc::LocalizerMap::FromRadioGraph(graph);
-  lc::ProductRankingOptions a2_options;
-  a2_options.wifi_scale = options.wifi_scale;
-  a2_options.magnetic_scale = options.magnetic_scale;
-  a2_options.magnetic_band = options.magnetic_band;
-  a2_options.wifi = options.wifi;
-  const lc::ProductRanking a2(map, a2_options);
-  std::vector<lc::SvmTrainingSample> training;
-  for (const auto& t : map_traces) {
-    for (const auto& scan : t.wifi) {
-      const auto truth = sc::InterpolateGroundTruth(t.waypoints, scan.stamp_ns);
-      if (!truth) continue;
-      training.push_back({sc::BuildWifiFingerprint(t.wifi, scan.stamp_ns, scan.stamp_ns, graph_options.wifi), *truth});
-    }
-  }
-  err << "sidechannel: graph " << graph.nodes.size() << " nodes; training A3 on " << training.size() << " scans\n";
-  const lc::SvmRanking a3(map, training, svm_options);
-  err << "sidechannel: A3 has " << a3.NumCells() << " cells\n";
-
-  std::vector<std::vector<core::Waypoint>> walks;
-  for (const auto& t : map_traces) walks.push_back(t.waypoints);
-  const sc::Coverage coverage(walks, protocol.coverage_radius_m);
-
-  // Main replay.
   std::vector<PreparedPath> prepared;
-  lc::OnlineLocalizerOptions online_options;
-  online_options.filter = options;
-  online_options.wifi = graph_options.wifi;
-  online_options.magnetic = graph_options.magnetic;
-  online_options.use_magnetic = use_magnetic;
-  online_options.coarse_sigma_floor_m = coarse_sigma_floor_m;
-  online_options.max_scan_wait_s = max_scan_wait_s;
-  if (!online_options.Check(&error)) return UsageError(err, "--set: " + error);
-  for (const auto& t : test_traces) prepared.push_back(Prepare(t, pdr, coverage, use_magnetic));
-  std::vector<double> errors, converge_s, errors_a2;
-  // By (LocalizerStatus, the mixture's covariance without the floor?).
-  std::map<std::pair<lc::LocalizerStatus, bool>, size_t> consistency_scans, consistency_inside;
-  size_t scans = 0, covered_scans = 0, never = 0, uncovered_after = 0, uncovered_localised = 0;
-  std::map<std::string, std::vector<size_t>> hits;  // method -> per k
-  size_t decisions = 0, all_covered = 0;
-  for (const char* m : {"emloc", "A2", "A3", "all_emloc", "all_A2", "all_A3"}) hits[m].assign(kKs.size(), 0);
-  std::vector<std::vector<ScanRecord>> records;
-  for (size_t p = 0; p < prepared.size(); ++p) {
-    records.push_back(Replay(map, online_options, prepared[p], &a2, &a3));
-    const auto& rs = records.back();
-    std::optional<int64_t> converged_at;
-    for (const ScanRecord& r : rs) {
-      if (!r.has_truth) continue;
-      ++scans;
-      covered_scans += r.covered;
-      if (!converged_at && r.estimate.status == lc::LocalizerStatus::kLocalised) {
-        converged_at = r.stamp_ns;
-        converge_s.push_back(double(r.stamp_ns - rs.front().stamp_ns) / kNsPerS);
-      }
-      if (r.covered) {
-        ++all_covered;
-        if (!r.a2.empty()) errors_a2.push_back((map.Position(r.a2[0]) - r.truth).norm());
-        for (size_t k = 0; k < kKs.size(); ++k) {
-          hits["all_emloc"][k] += Hit(map, Nodes(r.estimate.top_nodes), kKs[k], r.truth);
-          hits["all_A2"][k] += Hit(map, r.a2, kKs[k], r.truth);
-          hits["all_A3"][k] += Hit(map, r.a3, kKs[k], r.truth);
-        }
-        if (!r.proposal.empty()) {
-          ++decisions;
-          for (size_t k = 0; k < kKs.size(); ++k) {
-            hits["emloc"][k] += Hit(map, Nodes(r.proposal), kKs[k], r.truth);
-            hits["A2"][k] += Hit(map, r.a2, kKs[k], r.truth);
-            hits["A3"][k] += Hit(map, r.a3, kKs[k], r.truth);
-          }
-        }
-      }
-      if (!converged_at) continue;
-      if (r.covered) {
-        errors.push_back(r.error_m);
-        // Consistency of the covariance: is the truth inside its 2-sigma ellipse? The published
-        // one (with the floor) and the particle mixture's.
-        const Eigen::Vector2d d = r.estimate.position_m - r.truth;
-        for (const bool mixture : {false, true}) {
-          const Eigen::Matrix2d c = (mixture ? r.estimate.covariance : r.published_covariance).topLeftCorner<2, 2>();
-          const Eigen::LDLT<Eigen::Matrix2d> ldlt(c);
-          const double maha2 = ldlt.info() == Eigen::Success && ldlt.isPositive() ? d.dot(ldlt.solve(d)) : std::nan("");
-          if (!std::isfinite(maha2)) continue;
-          consistency_scans[{r.estimate.status, mixture}] += 1;
-          consistency_inside[{r.estimate.status, mixture}] += maha2 <= 4.0;
-        }
-      } else {
-        ++uncovered_after;
-        uncovered_localised += r.estimate.status == lc::LocalizerStatus::kLocalised;
-      }
-    }
-    if (!converged_at) ++never;
-    err << "sidechannel: test path " << (p + 1) << "/" << prepared.size() << " " << prepared[p].name << ": " << rs.size()
-        << " scans, " << (converged_at ? "converged" : "never converged") << "\n";
-  }
+  for (const auto& t : traces.test) prepared.push_back(Prepare(t, models.pdr, models.coverage, setup.online.use_magnetic));
+  Results r;
+  r.main = ReplayTestPaths(models, setup.online, prepared, err);
+  r.kidnapping = Kidnapping(models, setup.online, prepared, err);
+  r.outage = WifiOutage(models, setup.online, prepared, err);
 
-  // Kidnapping: first half of path p spliced onto path p+1.
-  std::vector<double> recovery_s, recovery_5m_s;
-  size_t splices = 0, not_recovered = 0, judged = 0, judged_within = 0, judged_within_5m = 0;
-  size_t judged_a2_within_5m = 0, judged_both_within_5m = 0;
-  std::vector<std::string> splice_lines;
-  for (size_t p = 0; prepared.size() > 1 && p < prepared.size(); ++p) {
-    const auto& a = prepared[p].events;
-    const auto& b = prepared[(p + 1) % prepared.size()].events;
-    if (a.size() < 10 || b.size() < 10) continue;
-    PreparedPath spliced;
-    spliced.name = prepared[p].name + "+next";
-    spliced.events.assign(a.begin(), a.begin() + static_cast<long>(a.size() / 2));
-    for (const auto& m : prepared[p].magnetic) {
-      if (m.stamp_ns <= spliced.events.back().stamp_ns) spliced.magnetic.push_back(m);
-    }
-    const int64_t splice_ns = spliced.events.back().stamp_ns + kNsPerS / 2;
-    const size_t b0 = 0;  // all of the next path: ILC paths are short (~20-60 s)
-    const int64_t shift = splice_ns - b[b0].stamp_ns;
-    for (size_t i = b0; i < b.size(); ++i) {
-      Event e = b[i];
-      e.stamp_ns += shift;
-      e.scan.stamp_ns += shift;
-      for (auto& o : e.scan.observations) o.last_seen_ns += shift;
-      e.increment.stamp_ns += shift;
-      e.increment.prev_stamp_ns += shift;
-      spliced.events.push_back(std::move(e));
-    }
-    for (auto m : prepared[(p + 1) % prepared.size()].magnetic) {
-      m.stamp_ns += shift;
-      if (m.stamp_ns > spliced.events[a.size() / 2 - 1].stamp_ns) spliced.magnetic.push_back(m);
-    }
-    const auto rs = Replay(map, online_options, spliced, &a2, nullptr);
-    // Only splices whose filter was converged (error <= 3 m) at the last scan before, and whose
-    // second part goes more than 10 m from that place (a real kidnapping).
-    const ScanRecord* before = nullptr;
-    for (const auto& r : rs) {
-      if (r.stamp_ns < splice_ns && r.has_truth) before = &r;
-    }
-    if (!before || !(before->error_m <= kHitRadiusM)) continue;
-    bool far = false;
-    double available_s = 0.0;
-    size_t after = 0, covered_after = 0;
-    for (const auto& r : rs) {
-      if (r.stamp_ns < splice_ns || !r.has_truth) continue;
-      far |= (r.truth - before->truth).norm() > 10.0;
-      available_s = double(r.stamp_ns - splice_ns) / kNsPerS;
-      ++after;
-      covered_after += r.covered;
-    }
-    if (!far) continue;
-    // Recovered at radius R: walking time after the jump to the first of two consecutive scans
-    // whose error is <= R. The error is EM-LOC's (mixture mean) or, as the reference of what the
-    // signals allow without memory, A2's (its top-1 node at that scan alone).
-    auto recovered = [&](double radius_m, bool by_a2) -> std::optional<double> {
-      const ScanRecord* prev = nullptr;
-      auto error = [&](const ScanRecord& r) {
-        if (!by_a2) return r.error_m;
-        return r.a2.empty() ? std::numeric_limits<double>::infinity() : (map.Position(r.a2.front()) - r.truth).norm();
-      };
-      for (const auto& r : rs) {
-        if (r.stamp_ns < splice_ns || !r.has_truth) continue;
-        if (prev && error(*prev) <= radius_m && error(r) <= radius_m) return double(prev->stamp_ns - splice_ns) / kNsPerS;
-        prev = &r;
-      }
-      return std::nullopt;
-    };
-    const std::optional<double> rec = recovered(kHitRadiusM, false), rec_5m = recovered(kRecoveredRadiusM, false);
-    const std::optional<double> a2_rec_5m = recovered(kRecoveredRadiusM, true);
-    ++splices;
-    if (rec) {
-      recovery_s.push_back(*rec);
-    } else {
-      ++not_recovered;
-    }
-    if (rec_5m) recovery_5m_s.push_back(*rec_5m);
-    // Splices with at least kRecoveryBudgetS of walking after the jump can be judged against it.
-    if (available_s >= kRecoveryBudgetS) {
-      ++judged;
-      judged_within += rec && *rec <= kRecoveryBudgetS;
-      judged_within_5m += rec_5m && *rec_5m <= kRecoveryBudgetS;
-      if (a2_rec_5m && *a2_rec_5m <= kRecoveryBudgetS) {
-        ++judged_a2_within_5m;
-        judged_both_within_5m += rec_5m && *rec_5m <= kRecoveryBudgetS;
-      }
-    }
-    splice_lines.push_back("{\"path\": \"" + prepared[p].name + "\", \"walk_after_s\": " + JsonNumber(available_s) +
-                           ", \"covered_share_after\": " + JsonNumber(after ? double(covered_after) / after : 0.0) +
-                           ", \"recovery_s\": " + JsonNumber(rec ? *rec : std::nan("")) +
-                           ", \"recovery_5m_s\": " + JsonNumber(rec_5m ? *rec_5m : std::nan("")) +
-                           ", \"A2_recovery_5m_s\": " + JsonNumber(a2_rec_5m ? *a2_rec_5m : std::nan("")) + "}");
+  if (!tools::WriteJsonFile(options.json, Report(options, setup, traces, models, r), &error)) {
+    throw std::runtime_error(error);
   }
-  err << "sidechannel: kidnapping: " << splices << " splices, " << recovery_s.size() << " recovered\n";
-
-  // WiFi outage: 30 s from 40 % of each long-enough path.
-  size_t outages = 0, outage_grew = 0, outage_back = 0;
-  std::vector<double> outage_ratio;
-  std::vector<std::string> outage_lines;
-  for (const auto& p : prepared) {
-    if (p.events.empty()) continue;
-    const int64_t t0 = p.events.front().stamp_ns, t1 = p.events.back().stamp_ns;
-    if (t1 - t0 < 50 * kNsPerS) continue;
-    const int64_t begin = t0 + (t1 - t0) * 2 / 5;
-    const int64_t end = begin + 30 * kNsPerS;
-    if (t1 - end < 20 * kNsPerS) continue;
-    const auto rs = Replay(map, online_options, p, nullptr, nullptr, begin, end);
-    const ScanRecord* at_begin = nullptr;
-    const ScanRecord* at_end = nullptr;
-    bool back = false;
-    for (const auto& r : rs) {
-      if (r.stamp_ns < begin) at_begin = &r;
-      if (r.stamp_ns < end) at_end = &r;
-      if (r.stamp_ns >= end && r.stamp_ns < end + 20 * kNsPerS && r.has_truth && r.error_m < 5.0) back = true;
-    }
-    if (!at_begin || !at_end || at_begin == at_end) continue;
-    ++outages;
-    const double c0 = at_begin->estimate.covariance.topLeftCorner<2, 2>().trace();
-    const double c1 = at_end->estimate.covariance.topLeftCorner<2, 2>().trace();
-    outage_ratio.push_back(c1 / std::max(c0, 1e-9));
-    outage_grew += c1 > c0;
-    outage_back += back;
-    // Whether a covariance that did not grow was earned: the error beside the spread.
-    outage_lines.push_back("{\"path\": " + JsonString(p.name) + ", \"sigma_begin_m\": " + JsonNumber(std::sqrt(c0 / 2)) +
-                           ", \"sigma_end_m\": " + JsonNumber(std::sqrt(c1 / 2)) +
-                           ", \"error_begin_m\": " + JsonNumber(at_begin->has_truth ? at_begin->error_m : std::nan("")) +
-                           ", \"error_end_m\": " + JsonNumber(at_end->has_truth ? at_end->error_m : std::nan("")) +
-                           ", \"back_under_5m\": " + (back ? "true" : "false") + "}");
-  }
-  err << "sidechannel: WiFi outage: " << outages << " paths\n";
-
-  // JSON.
-  auto rate = [&](const char* m, size_t k, size_t total) { return total ? double(hits[m][k]) / double(total) : 0.0; };
-  std::ostringstream j;
-  j << "{\n  \"data\": \"real (ILC)\",\n  \"floor\": " << JsonString(floor_dir.generic_string()) << ",\n";
-  j << "  \"map_paths\": " << map_traces.size() << ",\n  \"nodes\": " << graph.nodes.size() << ",\n";
-  j << "  \"paths\": " << prepared.size() << ",\n  \"particles\": " << options.num_particles << ",\n";
-  j << "  \"settings\": {";
-  for (size_t i = 0; i < overrides.size(); ++i) j << (i ? ", " : "") << JsonString(overrides[i].first) << ": " << JsonString(overrides[i].second);
-  j << "},\n";
-  j << "  \"pdr\": {\"alpha_m_per_hz\": " << JsonNumber(pdr.step_length.alpha_m_per_hz) << ", \"b_m\": "
-    << JsonNumber(pdr.step_length.b_m) << ", \"map_from_north_deg\": " << JsonNumber(pdr.map_from_north_rad * 180 / M_PI) << "},\n";
-  j << "  \"scans\": " << scans << ",\n  \"covered_scans\": " << covered_scans << ",\n";
-  j << "  \"coverage\": " << JsonNumber(scans ? double(covered_scans) / scans : 0.0) << ",\n";
-  j << "  \"median_error_m\": " << JsonNumber(Quantile(errors, 0.5)) << ",\n";
-  j << "  \"p75_error_m\": " << JsonNumber(Quantile(errors, 0.75)) << ",\n";
-  j << "  \"errors_counted\": " << errors.size() << ",\n";
-  j << "  \"a2_top1_median_error_m\": " << JsonNumber(Quantile(errors_a2, 0.5)) << ",\n";
-  j << "  \"converge_s\": " << JsonNumber(Quantile(converge_s, 0.5)) << ",\n";
-  j << "  \"paths_never_converged\": " << never << ",\n";
-  j << "  \"uncovered_localised\": " << JsonNumber(uncovered_after ? double(uncovered_localised) / uncovered_after : 0.0) << ",\n";
-  j << "  \"uncovered_scans_after_convergence\": " << uncovered_after << ",\n";
-  auto inside_share = [&](lc::LocalizerStatus st, bool mixture) {
-    const size_t n = consistency_scans[{st, mixture}];
-    return n ? double(consistency_inside[{st, mixture}]) / double(n) : std::nan("");
-  };
-  j << "  \"covariance_consistency\": {\"sigma_floor_m\": " << JsonNumber(coarse_sigma_floor_m)
-    << ", \"localised\": " << JsonNumber(inside_share(lc::LocalizerStatus::kLocalised, false))
-    << ", \"coarse\": " << JsonNumber(inside_share(lc::LocalizerStatus::kCoarse, false))
-    << ", \"mixture_localised\": " << JsonNumber(inside_share(lc::LocalizerStatus::kLocalised, true))
-    << ", \"mixture_coarse\": " << JsonNumber(inside_share(lc::LocalizerStatus::kCoarse, true))
-    << ", \"scans_localised\": " << consistency_scans[{lc::LocalizerStatus::kLocalised, false}]
-    << ", \"scans_coarse\": " << consistency_scans[{lc::LocalizerStatus::kCoarse, false}]
-    << ", \"calibrated\": " << JsonNumber(1.0 - std::exp(-2.0)) << "},\n";
-  j << "  \"decisions\": " << decisions << ",\n";
-  j << "  \"decision_share\": " << JsonNumber(all_covered ? double(decisions) / double(all_covered) : 0.0) << ",\n";
-  auto write_hits = [&](const char* key, const std::vector<std::pair<const char*, const char*>>& methods, size_t total) {
-    j << "  \"" << key << "\": {";
-    for (size_t m = 0; m < methods.size(); ++m) {
-      j << (m ? ", " : "") << "\"" << methods[m].first << "\": {";
-      for (size_t k = 0; k < kKs.size(); ++k) j << (k ? ", " : "") << "\"" << kKs[k] << "\": " << JsonNumber(rate(methods[m].second, k, total));
-      j << "}";
-    }
-    j << "},\n";
-  };
-  write_hits("proposal_hit", {{"emloc", "emloc"}, {"A2", "A2"}, {"A3", "A3"}}, decisions);
-  j << "  \"covered_scans_all\": " << all_covered << ",\n";
-  write_hits("hit_all_scans", {{"emloc", "all_emloc"}, {"A2", "all_A2"}, {"A3", "all_A3"}}, all_covered);
-  j << "  \"kidnapping\": {\"splices\": " << splices << ", \"recovered\": " << recovery_s.size()
-    << ", \"median_recovery_s\": " << JsonNumber(Quantile(recovery_s, 0.5))
-    << ", \"max_recovery_s\": " << JsonNumber(recovery_s.empty() ? std::nan("") : *std::max_element(recovery_s.begin(), recovery_s.end()))
-    << ", \"not_recovered\": " << not_recovered
-    << ", \"median_recovery_5m_s\": " << JsonNumber(Quantile(recovery_5m_s, 0.5))
-    << ", \"max_recovery_5m_s\": " << JsonNumber(recovery_5m_s.empty() ? std::nan("") : *std::max_element(recovery_5m_s.begin(), recovery_5m_s.end()))
-    << ", \"recovered_5m\": " << recovery_5m_s.size()
-    << ", \"judged_splices\": " << judged << ", \"judged_recovered_within_20s\": " << judged_within
-    << ", \"judged_recovered_5m_within_20s\": " << judged_within_5m
-    << ", \"judged_A2_recovered_5m_within_20s\": " << judged_a2_within_5m
-    << ", \"judged_both_recovered_5m_within_20s\": " << judged_both_within_5m << ",\n    \"per_splice\": [";
-  for (size_t i = 0; i < splice_lines.size(); ++i) j << (i ? ",\n      " : "\n      ") << splice_lines[i];
-  j << "]},\n";
-  j << "  \"wifi_outage\": {\"paths\": " << outages << ", \"covariance_grew\": " << outage_grew
-    << ", \"median_covariance_ratio\": " << JsonNumber(Quantile(outage_ratio, 0.5))
-    << ", \"error_under_5m_within_20s\": " << outage_back << ",\n    \"per_path\": [";
-  for (size_t i = 0; i < outage_lines.size(); ++i) j << (i ? ",\n      " : "\n      ") << outage_lines[i];
-  j << "]}\n}\n";
-  if (!WriteFileAtomically(json_path, j.str(), &error)) {
-    err << "emloc_eval: error: sidechannel: " << error << "\n";
-    return 1;
-  }
-  if (!plots_dir.empty()) {
-    std::error_code ec;
-    fs::create_directories(plots_dir, ec);
-    std::string plot_error;
-    if (!PlotCdf(plots_dir / "error_cdf.png", {{"EM-LOC (mean)", errors}, {"A2 top-1", errors_a2}}, &plot_error)) {
-      err << "sidechannel: warning: " << plot_error << "\n";
-    }
-    size_t best = 0;
-    for (size_t p = 0; p < records.size(); ++p) {
-      if (records[p].size() > records[best].size()) best = p;
-    }
-    if (!records.empty() &&
-        !PlotPath(plots_dir / "path.png", floor_dir, map, records[best], prepared[best].name, &plot_error)) {
-      err << "sidechannel: warning: " << plot_error << "\n";
-    }
-  }
-  err << "sidechannel: median " << Quantile(errors, 0.5) << " m, p75 " << Quantile(errors, 0.75) << " m, hit@1 emloc "
-      << rate("emloc", 0, decisions) << " A2 " << rate("A2", 0, decisions) << " A3 " << rate("A3", 0, decisions) << "\n";
+  if (!options.plots.empty()) WritePlots(options, models, prepared, r.main, err);
+  const MainScores& s = r.main;
+  err << "sidechannel: median " << Quantile(s.errors, 0.5) << " m, p75 " << Quantile(s.errors, 0.75)
+      << " m, hit@1 emloc " << s.Rate("emloc", 0, s.decisions) << " A2 " << s.Rate("A2", 0, s.decisions) << " A3 "
+      << s.Rate("A3", 0, s.decisions) << "\n";
   return 0;
 }
 

@@ -95,7 +95,11 @@ TEST(EvalSidechannelTest, ReplaysRealTestPathsAndWritesTheReport) {
 TEST(EvalSidechannelTest, UsageErrorsAreOneLineWithExitCode2) {
   std::string out, err;
   EXPECT_EQ(RunSidechannel({"--help"}, &out, &err), 0);
-  EXPECT_NE(out.find("usage: emloc_eval sidechannel"), std::string::npos);
+  EXPECT_NE(out.find("Usage: emloc_eval sidechannel"), std::string::npos) << out;
+  for (const char* flag : {"--floor", "--json", "--plots", "--max-test-paths", "--max-map-paths", "--particles",
+                           "--seed", "--set KEY=VALUE", "temper", "coarse_sigma_floor_m"}) {
+    EXPECT_NE(out.find(flag), std::string::npos) << flag;
+  }
   const std::vector<std::vector<std::string>> bad = {
       {},
       {"--floor", "x"},
@@ -105,6 +109,9 @@ TEST(EvalSidechannelTest, UsageErrorsAreOneLineWithExitCode2) {
       {"--floor", "x", "--json", "y", "--set", "temper=2"},
       {"--floor", "x", "--json", "y", "--set", "nonsense=1"},
       {"--floor", "x", "--json", "y", "--set", "temper=nan"},
+      {"--floor", "x", "--json", "y", "--set", "temper"},
+      {"--floor", "x", "--json", "y", "--set", "temper=0.5", "jitter_scale=1"},  // one key=value per --set
+      {"--floor", "x", "--json", "y", "--seed", "-3"},
       {"--floor", "x", "--json", "y", "--bogus"},
   };
   for (const auto& args : bad) {
