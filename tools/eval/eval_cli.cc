@@ -4,6 +4,7 @@
 
 #include "tools/common/cli.h"
 #include "tools/eval/eval_pdr.h"
+#include "tools/eval/eval_policy.h"
 #include "tools/eval/eval_util.h"
 
 namespace emloc::eval {
@@ -15,7 +16,6 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
 int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunSimcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
-int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunBowcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 
@@ -61,9 +61,9 @@ int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ost
   LegacyCommand(app, "bowcal",
                 "calibrate the image side channel (bag of words, FAB-MAP-style) on an ordered walk",
                 RunBowcalEval, &selected);
-  LegacyCommand(app, "policy",
-                "the paper's experiment: EM-LOC vs A1/A2/A3/exhaustive at k = 1/5/10 (synthetic building)",
-                RunPolicyEval, &selected);
+  tools::AddCommand(app, "policy",
+                    "the paper's experiment: EM-LOC vs A1/A2/A3/exhaustive at k = 1/5/10 (synthetic building)",
+                    BindPolicyEvalOptions, RunPolicyEval, &selected);
   LegacyCommand(app, "scale", "time per frame and memory vs map size, EM-LOC (lazy) vs exhaustive (synthetic)",
                 RunScaleEval, &selected);
   return tools::ParseAndRun(app, args, selected, out, err);

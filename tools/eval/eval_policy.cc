@@ -1,52 +1,37 @@
-// emloc_eval policy: the paper's experiment (Clark et al., efficiency table, timing breakdown,
-// error CDFs) over one scenario (policy_scenario.h): EM-LOC (particle filter + Propose top-k),
-// A1 (k random nodes), A2 (product ranking of the current instant), A3 (SVM over WiFi) and the
-// exhaustive baseline, at k = 1, 5, 10, every method through the same matcher and pose estimator.
-// Scenarios: (b) the synthetic building (--synthetic NODES; SIMULATED) and (a) real images with a
-// COLMAP reference and SIMULATED side channels (--images DIR, real_images_scenario.h).
-//
-// Definitions (DESIGN.md, Evaluation protocol):
-//  - attempt: one match + PnP RANSAC over the method's nodes at a frame. EM-LOC attempts only when
-//    its policy says so (update N_eff > tau_eff * N, Propose non-empty); A1, A2, A3 and exhaustive at every
-//    frame where they have nodes (A2 / A3 need side-channel data).
-//  - success: >= 8 RANSAC inliers (the paper); efficiency = successes / attempts.
-//  - correct: success and rotation error <= 2 deg and camera-centre error <= 0.25 m (metric map;
-//    real images: 1 % of the reference walk's extent in map units);
-//    correct_rate = correct / attempts.
-//  - errors: of successful attempts, against the ground-truth camera pose.
-//  - time per frame (ms, mean over all frames, frames without an attempt count as their
-//    side-channel cost only), per stage median / p95 over frames: side-channel update (filter
-//    predict + update + propose, or the ranking), matching (index builds + searches), RANSAC
-//    (PnP RANSAC + refinement); extraction (SIFT) only when the scenario gives images.
-//  - EM-LOC feeds each successful fix back into its filter (ApplyFix at the proposed node nearest
-//    the estimated camera centre).
-//  - Exhaustive does not depend on k: it runs once and fills every k column. It runs first, over
-//    the same matcher, so every node's kd-tree is built (and counted) there and the other methods
-//    find them cached (the cache holds the whole map at the sizes `policy` is meant for).
+// emloc_eval policy: see eval_policy.h.
+
+#include "tools/eval/eval_policy.h"
+
+#include <CLI/CLI.hpp>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <cstdlib>
 #include <filesystem>
 #include <map>
 #include <memory>
 #include <random>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <unordered_map>
 #include <vector>
 
 #include <opencv2/imgcodecs.hpp>
 
-#include "tools/eval/eval_cli.h"
-#include "tools/eval/eval_plot.h"
-#include "tools/eval/eval_util.h"
-#include "tools/eval/policy_scenario.h"
-#include "tools/eval/real_images_scenario.h"
+#include "components/core/file_util.h"
+#include "components/core/format.h"
+#include "components/core/statistics.h"
+#include "components/core/time.h"
 #include "components/localizer/localizer.h"
 #include "components/localizer/product_ranking.h"
 #include "components/localizer/svm_ranking.h"
 #include "components/matcher/localize.h"
+#include "tools/common/cli.h"
+#include "tools/common/json.h"
+#include "tools/eval/eval_plot.h"
+#include "tools/eval/policy_scenario.h"
+#include "tools/eval/real_images_scenario.h"
 
 namespace emloc::eval {
 
@@ -55,37 +40,14 @@ namespace lc = emloc::localizer;
 
 namespace {
 
+using Clock = std::chrono::steady_clock;
+using core::MsSince;
+using tools::Json;
+using tools::Real;
+
 const std::vector<size_t> kKs = {1, 5, 10};
 const std::vector<std::string> kMethods = {"emloc", "A1", "A2", "A3", "exhaustive"};
 constexpr double kPi = 3.14159265358979323846;
-
-constexpr const char* kUsage =
-    "usage: emloc_eval policy --synthetic NODES --out OUTDIR --json OUT [--seed S] [--frames N]\n"
-    "                         [--particles N] [--exhaustive-global]\n"
-    "       emloc_eval policy --images DIR --map MAP --reference MODEL --out OUTDIR --json OUT\n"
-    "                         [--metres-per-unit X] [--seed S] [--max-frames N] [--every N]\n"
-    "                         [--particles N] [--exhaustive-global]\n"
-    "  The paper's experiment. Runs EM-LOC (filter + policy top-k), A1 (random nodes), A2 (product\n"
-    "  ranking), A3 (SVM) and exhaustive at k = 1, 5, 10. Writes OUT (efficiency, correct_rate,\n"
-    "  attempts, ms_per_frame, stage timings, errors per method and k), OUTDIR/report.md (tables laid\n"
-    "  out like the paper's) and OUTDIR/*.png. Definitions: the header of\n"
-    "  tools/eval/eval_policy.cc.\n"
-    "  Scenario (b), --synthetic NODES: a SIMULATED synthetic building of NODES map nodes (corridors,\n"
-    "  rooms, look-alike sections; WiFi / magnetic fields; a PDR query walk with projected keypoints,\n"
-    "  pixel noise and outliers).\n"
-    "  Scenario (a), --images DIR: REAL images. MAP is an EM-LOC map built (emloc_map build) from part\n"
-    "  of DIR (e.g. every 2nd frame); the queries are DIR's other frames in name order (SIFT extracted);\n"
-    "  MODEL is a COLMAP model of all frames (ground truth, aligned to the map on the shared images).\n"
-    "  Side channels are SIMULATED (node fingerprints, a robot's odometry / WiFi / magnetometer).\n"
-    "  --seed S             building / walk / side-channel seed (default 1)\n"
-    "  --frames N           (synthetic) query frames (default 150)\n"
-    "  --metres-per-unit X  (images) ASSUMED map scale (default 5)\n"
-    "  --every N            (images) keep every N-th query frame (default 1)\n"
-    "  --max-frames N       (images) at most N query frames (default all)\n"
-    "  --particles N        particles of the EM-LOC filter (default 2000)\n"
-    "  --exhaustive-global  exhaustive through one kd-tree over all points instead of every node\n";
-
-int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "policy", what); }
 
 struct FrameRecord {
   bool attempted = false, success = false, correct = false;
@@ -103,6 +65,31 @@ struct PolicyRun {
   bool a3_available = true;
   std::string a3_note;
   size_t frames = 0;
+};
+
+// What every method shares: the scenario's frames with their query features, one matcher (its
+// kd-tree cache fills once) and the pose estimator's options.
+struct Bench {
+  explicit Bench(const PolicyScenario& s)
+      : scenario(s), map(s.Map()), camera(map.cameras.front()), matcher(map, matcher::NodeMatcherOptions{}) {
+    for (size_t i = 0; i < map.nodes.size(); ++i) node_index[map.nodes[i].node_id] = i;
+  }
+  // A record of frame f before any attempt (its extraction time counted).
+  FrameRecord Fresh(size_t f) const {
+    FrameRecord r;
+    r.extraction_ms = extraction_ms[f];
+    return r;
+  }
+
+  const PolicyScenario& scenario;
+  const core::Map& map;
+  const core::Camera& camera;
+  matcher::NodeMatcher matcher;
+  const matcher::PoseEstimatorOptions pnp;  // EPnP RANSAC, success at >= 8 inliers (the paper)
+  std::unordered_map<uint32_t, size_t> node_index;  // node id -> index in map.nodes
+  std::vector<ScenarioFrame> frames;
+  std::vector<matcher::QueryFeatures> features;  // per frame: given, or SIFT of its image
+  std::vector<double> extraction_ms;             // per frame: 0 when the features were given
 };
 
 void Score(const PolicyScenario& scenario, const ScenarioFrame& frame, const matcher::LocalizationResult& r,
@@ -144,137 +131,147 @@ void FeedBack(const core::Map& map, const std::unordered_map<uint32_t, size_t>& 
   filter->ApplyFix(best, fix, planar);
 }
 
-PolicyRun RunPolicy(const PolicyScenario& scenario, int particles, bool exhaustive_global, uint64_t seed,
-                    std::ostream& err) {
-  using Clock = std::chrono::steady_clock;
-  const core::Map& map = scenario.Map();
-  const core::Camera& camera = map.cameras.front();
-  std::unordered_map<uint32_t, size_t> node_index;
-  for (size_t i = 0; i < map.nodes.size(); ++i) node_index[map.nodes[i].node_id] = i;
-  matcher::NodeMatcher matcher(map, matcher::NodeMatcherOptions{});
-  const matcher::PoseEstimatorOptions pnp;  // EPnP RANSAC, success at >= 8 inliers (the paper)
-  const std::vector<uint32_t> all_nodes = matcher::AllNodeIds(map);
-
-  PolicyRun run;
-  run.frames = scenario.NumFrames();
-  std::vector<ScenarioFrame> frames;
-  std::vector<matcher::QueryFeatures> features;
-  std::vector<double> extraction_ms;
-  for (size_t f = 0; f < run.frames; ++f) {
-    frames.push_back(scenario.Frame(f));
-    if (frames.back().features) {
-      features.push_back(*frames.back().features);
-      extraction_ms.push_back(0.0);
+// The scenario's frames and their query features (SIFT, timed, where the scenario gives images).
+void LoadFrames(Bench* bench, PolicyRun* run) {
+  run->frames = bench->scenario.NumFrames();
+  for (size_t f = 0; f < run->frames; ++f) {
+    bench->frames.push_back(bench->scenario.Frame(f));
+    const ScenarioFrame& frame = bench->frames.back();
+    if (frame.features) {
+      bench->features.push_back(*frame.features);
+      bench->extraction_ms.push_back(0.0);
     } else {
-      run.has_extraction = true;
+      run->has_extraction = true;
       const auto t0 = Clock::now();
-      const cv::Mat gray = cv::imread(frames.back().image.string(), cv::IMREAD_GRAYSCALE);
-      if (gray.empty()) throw std::runtime_error("cannot read image " + frames.back().image.string());
-      features.push_back(matcher::ExtractFeatures(gray, matcher::FeatureExtractorOptions{}));
-      extraction_ms.push_back(Ms(t0, Clock::now()));
+      const cv::Mat gray = cv::imread(frame.image.string(), cv::IMREAD_GRAYSCALE);
+      if (gray.empty()) throw std::runtime_error("cannot read image " + frame.image.string());
+      bench->features.push_back(matcher::ExtractFeatures(gray, matcher::FeatureExtractorOptions{}));
+      bench->extraction_ms.push_back(MsSince(t0));
     }
   }
-  auto fresh = [&](size_t f) {
-    FrameRecord r;
-    r.extraction_ms = extraction_ms[f];
-    return r;
-  };
+}
 
-  // Exhaustive (once; fills every k).
-  {
-    Records recs;
-    for (size_t f = 0; f < run.frames; ++f) {
-      FrameRecord rec = fresh(f);
-      const auto r = exhaustive_global ? matcher::LocalizeGlobal(matcher, features[f], camera, pnp)
-                                       : matcher::LocalizeAgainstNodes(matcher, features[f], all_nodes, camera, pnp);
-      Score(scenario, frames[f], r, &rec);
-      recs.push_back(rec);
-      if ((f + 1) % 25 == 0 || f + 1 == run.frames) err << "policy: exhaustive frame " << f + 1 << "/" << run.frames << "\n";
-    }
-    for (size_t k : kKs) run.records["exhaustive"][k] = recs;
+// Exhaustive: every node (or the global kd-tree) at every frame.
+Records RunExhaustive(Bench& bench, bool global, std::ostream& err) {
+  const std::vector<uint32_t> all_nodes = matcher::AllNodeIds(bench.map);
+  const size_t frames = bench.frames.size();
+  Records recs;
+  for (size_t f = 0; f < frames; ++f) {
+    FrameRecord rec = bench.Fresh(f);
+    const auto r = global ? matcher::LocalizeGlobal(bench.matcher, bench.features[f], bench.camera, bench.pnp)
+                          : matcher::LocalizeAgainstNodes(bench.matcher, bench.features[f], all_nodes, bench.camera,
+                                                          bench.pnp);
+    Score(bench.scenario, bench.frames[f], r, &rec);
+    recs.push_back(rec);
+    if ((f + 1) % 25 == 0 || f + 1 == frames) err << "policy: exhaustive frame " << f + 1 << "/" << frames << "\n";
   }
+  return recs;
+}
 
-  // A1.
-  for (size_t k : kKs) {
-    std::mt19937_64 rng(seed * 1000 + k);
-    Records recs;
-    for (size_t f = 0; f < run.frames; ++f) {
-      FrameRecord rec = fresh(f);
-      Score(scenario, frames[f], matcher::LocalizeAgainstNodes(matcher, features[f], matcher::RandomNodeIds(map, k, &rng), camera, pnp), &rec);
-      recs.push_back(rec);
-    }
-    run.records["A1"][k] = recs;
+// A1: k random nodes at every frame.
+Records RunRandom(Bench& bench, size_t k, uint64_t seed) {
+  std::mt19937_64 rng(seed * 1000 + k);
+  Records recs;
+  for (size_t f = 0; f < bench.frames.size(); ++f) {
+    FrameRecord rec = bench.Fresh(f);
+    const std::vector<uint32_t> nodes = matcher::RandomNodeIds(bench.map, k, &rng);
+    Score(bench.scenario, bench.frames[f],
+          matcher::LocalizeAgainstNodes(bench.matcher, bench.features[f], nodes, bench.camera, bench.pnp), &rec);
+    recs.push_back(rec);
   }
-  err << "policy: A1 done\n";
+  return recs;
+}
 
-  // A2 and A3: one ranking per frame (top 10), prefixes for k.
-  const lc::LocalizerMap& lmap = scenario.LocalizerMap();
+// A2 and A3: one ranking per frame (top 10), its prefixes for each k.
+void RunRankings(Bench& bench, PolicyRun* run, std::ostream& err) {
+  const lc::LocalizerMap& lmap = bench.scenario.LocalizerMap();
   const lc::ProductRanking a2(lmap, lc::ProductRankingOptions{});
   std::unique_ptr<lc::SvmRanking> a3;
   try {
     lc::SvmRankingOptions svm;
     svm.gamma = 0.5;  // the better of 0.05 / 0.5 on real data (eval_sidechannel.cc)
     const auto t0 = Clock::now();
-    a3 = std::make_unique<lc::SvmRanking>(lmap, scenario.SvmSamples(), svm);
-    err << "policy: A3 trained " << a3->NumCells() << " cells in " << Ms(t0, Clock::now()) / 1000.0 << " s\n";
+    a3 = std::make_unique<lc::SvmRanking>(lmap, bench.scenario.SvmSamples(), svm);
+    err << "policy: A3 trained " << a3->NumCells() << " cells in " << MsSince(t0) / 1000.0 << " s\n";
   } catch (const std::invalid_argument& e) {
-    run.a3_available = false;
-    run.a3_note = e.what();
+    run->a3_available = false;
+    run->a3_note = e.what();
     err << "policy: A3 unavailable: " << e.what() << "\n";
   }
+  const size_t frames = bench.frames.size();
   for (const std::string method : {"A2", "A3"}) {
     if (method == "A3" && !a3) continue;
     std::vector<std::vector<uint32_t>> ranks;
     std::vector<double> rank_ms;
-    for (size_t f = 0; f < run.frames; ++f) {
+    for (size_t f = 0; f < frames; ++f) {
       const auto t0 = Clock::now();
-      ranks.push_back(method == "A2" ? a2.Rank(frames[f].observation, kKs.back()) : a3->Rank(frames[f].observation, kKs.back()));
-      rank_ms.push_back(Ms(t0, Clock::now()));
+      const lc::SideChannelObservation& observation = bench.frames[f].observation;
+      ranks.push_back(method == "A2" ? a2.Rank(observation, kKs.back()) : a3->Rank(observation, kKs.back()));
+      rank_ms.push_back(MsSince(t0));
     }
     for (size_t k : kKs) {
       Records recs;
-      for (size_t f = 0; f < run.frames; ++f) {
-        FrameRecord rec = fresh(f);
+      for (size_t f = 0; f < frames; ++f) {
+        FrameRecord rec = bench.Fresh(f);
         rec.sidechannel_ms = rank_ms[f];
         if (!ranks[f].empty()) {
           const std::vector<uint32_t> nodes(ranks[f].begin(), ranks[f].begin() + std::min(k, ranks[f].size()));
-          Score(scenario, frames[f], matcher::LocalizeAgainstNodes(matcher, features[f], nodes, camera, pnp), &rec);
+          Score(bench.scenario, bench.frames[f],
+                matcher::LocalizeAgainstNodes(bench.matcher, bench.features[f], nodes, bench.camera, bench.pnp),
+                &rec);
         }
         recs.push_back(rec);
       }
-      run.records[method][k] = recs;
+      run->records[method][k] = recs;
     }
     err << "policy: " << method << " done\n";
   }
+}
 
-  // EM-LOC: one filter per k (fixes feed back, so the runs differ).
-  for (size_t k : kKs) {
-    lc::LocalizerOptions options;
-    options.num_particles = particles;
-    options.seed = static_cast<uint32_t>(seed * 7 + k);
-    lc::Localizer filter(lmap, options);
-    Records recs;
-    for (size_t f = 0; f < run.frames; ++f) {
-      FrameRecord rec = fresh(f);
-      const auto t0 = Clock::now();
-      if (f == 0) {
-        filter.InitFromObservation(frames[f].observation, frames[f].increment.heading_map_rad);
-      } else {
-        filter.Predict(frames[f].increment);
-        filter.Update(frames[f].observation);
-      }
-      const std::vector<lc::NodeBelief> proposal = filter.Propose(k);
-      rec.sidechannel_ms = Ms(t0, Clock::now());
-      if (!proposal.empty()) {
-        std::vector<uint32_t> nodes;
-        for (const auto& b : proposal) nodes.push_back(b.node);
-        const auto r = matcher::LocalizeAgainstNodes(matcher, features[f], nodes, camera, pnp);
-        Score(scenario, frames[f], r, &rec);
-        if (r.pose.success) FeedBack(map, node_index, proposal, r.pose, &filter);
-      }
-      recs.push_back(rec);
+// EM-LOC at one k: its own filter (fixes feed back, so the runs at different k differ).
+Records RunEmloc(Bench& bench, size_t k, int particles, uint64_t seed) {
+  lc::LocalizerOptions options;
+  options.num_particles = particles;
+  options.seed = static_cast<uint32_t>(seed * 7 + k);
+  lc::Localizer filter(bench.scenario.LocalizerMap(), options);
+  Records recs;
+  for (size_t f = 0; f < bench.frames.size(); ++f) {
+    const ScenarioFrame& frame = bench.frames[f];
+    FrameRecord rec = bench.Fresh(f);
+    const auto t0 = Clock::now();
+    if (f == 0) {
+      filter.InitFromObservation(frame.observation, frame.increment.heading_map_rad);
+    } else {
+      filter.Predict(frame.increment);
+      filter.Update(frame.observation);
     }
-    run.records["emloc"][k] = recs;
+    const std::vector<lc::NodeBelief> proposal = filter.Propose(k);
+    rec.sidechannel_ms = MsSince(t0);
+    if (!proposal.empty()) {
+      std::vector<uint32_t> nodes;
+      for (const auto& b : proposal) nodes.push_back(b.node);
+      const auto r = matcher::LocalizeAgainstNodes(bench.matcher, bench.features[f], nodes, bench.camera, bench.pnp);
+      Score(bench.scenario, frame, r, &rec);
+      if (r.pose.success) FeedBack(bench.map, bench.node_index, proposal, r.pose, &filter);
+    }
+    recs.push_back(rec);
+  }
+  return recs;
+}
+
+// Every method over the scenario, in the order the header gives (exhaustive first).
+PolicyRun RunPolicy(const PolicyScenario& scenario, int particles, bool exhaustive_global, uint64_t seed,
+                    std::ostream& err) {
+  Bench bench(scenario);
+  PolicyRun run;
+  LoadFrames(&bench, &run);
+  const Records exhaustive = RunExhaustive(bench, exhaustive_global, err);
+  for (size_t k : kKs) run.records["exhaustive"][k] = exhaustive;
+  for (size_t k : kKs) run.records["A1"][k] = RunRandom(bench, k, seed);
+  err << "policy: A1 done\n";
+  RunRankings(bench, &run, err);
+  for (size_t k : kKs) {
+    run.records["emloc"][k] = RunEmloc(bench, k, particles, seed);
     err << "policy: emloc k=" << k << " done\n";
   }
   return run;
@@ -285,6 +282,8 @@ struct Summary {
   double efficiency = std::nan(""), correct_rate = std::nan(""), ms_per_frame = std::nan("");
   std::vector<double> t_err, r_err, matched, sidechannel, matching, ransac, extraction, total;
 };
+
+using Summaries = std::map<std::string, std::map<size_t, Summary>>;  // method -> k -> summary
 
 Summary Summarise(const Records& recs) {
   Summary s;
@@ -314,10 +313,11 @@ Summary Summarise(const Records& recs) {
   return s;
 }
 
-double Med(const std::vector<double>& v) { return v.empty() ? std::nan("") : Median(v); }
-double P95(const std::vector<double>& v) { return v.empty() ? std::nan("") : Quantile(v, 0.95); }
+double Med(const std::vector<double>& v) { return v.empty() ? std::nan("") : core::Median(v); }
+double P95(const std::vector<double>& v) { return v.empty() ? std::nan("") : core::Quantile(v, 0.95); }
 
-std::string Fixed(double v, int digits) {
+// `v` with `digits` decimals for the report's tables; "-" when not finite.
+std::string Text(double v, int digits) {
   if (!std::isfinite(v)) return "-";
   std::ostringstream o;
   o.setf(std::ios::fixed);
@@ -326,58 +326,58 @@ std::string Fixed(double v, int digits) {
   return o.str();
 }
 
-std::string Json(const PolicyRun& run, const std::map<std::string, std::map<size_t, Summary>>& sums,
-                 const std::string& inputs, const PolicyScenario& scenario) {
-  std::ostringstream j;
-  auto per_method = [&](const std::string& key, auto value) {
-    j << "  " << JsonString(key) << ": {";
-    for (size_t m = 0; m < kMethods.size(); ++m) {
-      j << (m ? ", " : "") << JsonString(kMethods[m]) << ": {";
-      for (size_t i = 0; i < kKs.size(); ++i) {
-        const auto it = sums.find(kMethods[m]);
-        j << (i ? ", " : "") << "\"" << kKs[i] << "\": "
-          << (it == sums.end() ? std::string("null") : value(it->second.at(kKs[i])));
-      }
-      j << "}";
-    }
-    j << "},\n";
-  };
-  auto stats = [](const std::vector<double>& v) {
-    return "{\"median\": " + JsonNumber(Med(v)) + ", \"p95\": " + JsonNumber(P95(v)) + "}";
-  };
-  j << "{\n  \"command\": \"policy\",\n  \"scenario\": " << JsonString(scenario.Name()) << ",\n";
-  j << "  \"simulated\": " << (scenario.Simulated() ? "true" : "false") << ",\n";
-  j << "  \"inputs_note\": " << JsonString(scenario.InputsNote()) << ",\n";
-  j << "  \"inputs\": " << inputs << ",\n";
-  j << "  \"frames\": " << run.frames << ",\n";
-  j << "  \"success_min_inliers\": 8,\n";
-  j << "  \"distance_unit\": " << JsonString(scenario.DistanceUnit()) << ",\n";  // unit of translation_m / translation_error_m
-  j << "  \"correct_bounds\": {\"translation_m\": " << JsonNumber(scenario.MaxTranslationError())
-    << ", \"rotation_deg\": " << JsonNumber(scenario.MaxRotationErrorDeg()) << "},\n";
-  j << "  \"a3_available\": " << (run.a3_available ? "true" : "false") << ",\n";
-  j << "  \"extraction\": " << (run.has_extraction ? "\"measured\"" : "\"absent (projected keypoints)\"") << ",\n";
-  per_method("efficiency", [](const Summary& s) { return JsonNumber(s.efficiency); });
-  per_method("correct_rate", [](const Summary& s) { return JsonNumber(s.correct_rate); });
-  per_method("attempts", [](const Summary& s) { return std::to_string(s.attempts); });
-  per_method("successes", [](const Summary& s) { return std::to_string(s.successes); });
-  per_method("correct", [](const Summary& s) { return std::to_string(s.correct); });
-  per_method("ms_per_frame", [](const Summary& s) { return JsonNumber(s.ms_per_frame); });
-  per_method("matched_features_per_attempt", [&](const Summary& s) { return stats(s.matched); });
-  per_method("translation_error_m", [&](const Summary& s) { return stats(s.t_err); });
-  per_method("rotation_error_deg", [&](const Summary& s) { return stats(s.r_err); });
-  per_method("stage_ms", [&](const Summary& s) {
-    return "{\"sidechannel\": " + stats(s.sidechannel) + ", \"matching\": " + stats(s.matching) +
-           ", \"ransac\": " + stats(s.ransac) + ", \"extraction\": " +
-           (run.has_extraction ? stats(s.extraction) : std::string("null")) + ", \"total\": " + stats(s.total) + "}";
-  });
-  j << "  \"notes\": " << JsonString("exhaustive does not depend on k (one run fills every column); A3 " +
-                                     (run.a3_available ? std::string("trained") : "unavailable: " + run.a3_note))
-    << "\n}\n";
-  return j.str();
+Json Stats(const std::vector<double>& v) { return Json{{"median", Real(Med(v))}, {"p95", Real(P95(v))}}; }
+
+// {method: {"1": value(summary at k = 1), "5": ..., "10": ...}}, null for a method that did not run.
+template <typename Value>
+Json PerMethod(const Summaries& sums, Value value) {
+  Json j = Json::object();
+  for (const std::string& m : kMethods) {
+    const auto it = sums.find(m);
+    Json by_k = Json::object();
+    for (size_t k : kKs) by_k[std::to_string(k)] = it == sums.end() ? Json(nullptr) : value(it->second.at(k));
+    j[m] = by_k;
+  }
+  return j;
 }
 
-std::string Report(const PolicyRun& run, const std::map<std::string, std::map<size_t, Summary>>& sums,
-                   const PolicyScenario& scenario, const std::string& description) {
+Json ReportJson(const PolicyRun& run, const Summaries& sums, const Json& inputs, const PolicyScenario& scenario) {
+  Json j;
+  j["command"] = "policy";
+  j["scenario"] = scenario.Name();
+  j["simulated"] = scenario.Simulated();
+  j["inputs_note"] = scenario.InputsNote();
+  j["inputs"] = inputs;
+  j["frames"] = run.frames;
+  j["success_min_inliers"] = 8;
+  j["distance_unit"] = scenario.DistanceUnit();  // unit of translation_m / translation_error_m
+  j["correct_bounds"] = {{"translation_m", Real(scenario.MaxTranslationError())},
+                         {"rotation_deg", Real(scenario.MaxRotationErrorDeg())}};
+  j["a3_available"] = run.a3_available;
+  j["extraction"] = run.has_extraction ? "measured" : "absent (projected keypoints)";
+  j["efficiency"] = PerMethod(sums, [](const Summary& s) { return Real(s.efficiency); });
+  j["correct_rate"] = PerMethod(sums, [](const Summary& s) { return Real(s.correct_rate); });
+  j["attempts"] = PerMethod(sums, [](const Summary& s) { return Json(s.attempts); });
+  j["successes"] = PerMethod(sums, [](const Summary& s) { return Json(s.successes); });
+  j["correct"] = PerMethod(sums, [](const Summary& s) { return Json(s.correct); });
+  j["ms_per_frame"] = PerMethod(sums, [](const Summary& s) { return Real(s.ms_per_frame); });
+  j["matched_features_per_attempt"] = PerMethod(sums, [](const Summary& s) { return Stats(s.matched); });
+  j["translation_error_m"] = PerMethod(sums, [](const Summary& s) { return Stats(s.t_err); });
+  j["rotation_error_deg"] = PerMethod(sums, [](const Summary& s) { return Stats(s.r_err); });
+  j["stage_ms"] = PerMethod(sums, [&](const Summary& s) {
+    return Json{{"sidechannel", Stats(s.sidechannel)},
+                {"matching", Stats(s.matching)},
+                {"ransac", Stats(s.ransac)},
+                {"extraction", run.has_extraction ? Stats(s.extraction) : Json(nullptr)},
+                {"total", Stats(s.total)}};
+  });
+  j["notes"] = "exhaustive does not depend on k (one run fills every column); A3 " +
+               (run.a3_available ? std::string("trained") : "unavailable: " + run.a3_note);
+  return j;
+}
+
+std::string Report(const PolicyRun& run, const Summaries& sums, const PolicyScenario& scenario,
+                   const std::string& description) {
   std::ostringstream r;
   const std::map<std::string, std::string> names = {{"emloc", "EM-LOC"}, {"A1", "A1 (random)"}, {"A2", "A2 (product)"},
                                                     {"A3", "A3 (SVM)"}, {"exhaustive", "Exhaustive"}};
@@ -398,8 +398,8 @@ std::string Report(const PolicyRun& run, const std::map<std::string, std::map<si
     }
     r << "\n";
   };
-  table("Localisation efficiency (successes / attempts)", [](const Summary& s) { return Fixed(s.efficiency, 3); });
-  table("Correct-rate (correct / attempts)", [](const Summary& s) { return Fixed(s.correct_rate, 3); });
+  table("Localisation efficiency (successes / attempts)", [](const Summary& s) { return Text(s.efficiency, 3); });
+  table("Correct-rate (correct / attempts)", [](const Summary& s) { return Text(s.correct_rate, 3); });
   table("Attempts / successes / correct", [](const Summary& s) {
     return std::to_string(s.attempts) + " / " + std::to_string(s.successes) + " / " + std::to_string(s.correct);
   });
@@ -409,9 +409,9 @@ std::string Report(const PolicyRun& run, const std::map<std::string, std::map<si
     const auto it = sums.find(m);
     if (it == sums.end()) continue;
     const Summary& s = it->second.at(1);
-    auto mp = [](const std::vector<double>& v) { return Fixed(Med(v), 2) + " / " + Fixed(P95(v), 2); };
+    auto mp = [](const std::vector<double>& v) { return Text(Med(v), 2) + " / " + Text(P95(v), 2); };
     r << "| " << names.at(m) << " | " << mp(s.sidechannel) << " | " << mp(s.matching) << " | " << mp(s.ransac) << " | "
-      << (run.has_extraction ? mp(s.extraction) : std::string("absent")) << " | " << Fixed(s.ms_per_frame, 2) << " |\n";
+      << (run.has_extraction ? mp(s.extraction) : std::string("absent")) << " | " << Text(s.ms_per_frame, 2) << " |\n";
   }
   r << "\n### Accuracy of successful attempts at k = 1 (median / p95)\n\n"
     << "| Method | translation (" << scenario.DistanceUnit() << ") | rotation (deg) | matched features per attempt (median) |\n|---|---|---|---|\n";
@@ -419,8 +419,8 @@ std::string Report(const PolicyRun& run, const std::map<std::string, std::map<si
     const auto it = sums.find(m);
     if (it == sums.end()) continue;
     const Summary& s = it->second.at(1);
-    r << "| " << names.at(m) << " | " << Fixed(Med(s.t_err), 3) << " / " << Fixed(P95(s.t_err), 3) << " | "
-      << Fixed(Med(s.r_err), 2) << " / " << Fixed(P95(s.r_err), 2) << " | " << Fixed(Med(s.matched), 0) << " |\n";
+    r << "| " << names.at(m) << " | " << Text(Med(s.t_err), 3) << " / " << Text(P95(s.t_err), 3) << " | "
+      << Text(Med(s.r_err), 2) << " / " << Text(P95(s.r_err), 2) << " | " << Text(Med(s.matched), 0) << " |\n";
   }
   r << "\nPlots: translation_cdf.png, rotation_cdf.png, timing.png, successes.png.\n";
   if (!run.a3_available) r << "\nA3 unavailable: " << run.a3_note << "\n";
@@ -428,8 +428,8 @@ std::string Report(const PolicyRun& run, const std::map<std::string, std::map<si
   return r.str();
 }
 
-bool Plots(const fs::path& dir, const PolicyRun& run, const std::map<std::string, std::map<size_t, Summary>>& sums,
-           const PolicyScenario& scenario, std::string* error) {
+// translation_cdf.png and rotation_cdf.png: error CDFs of the successes at k = 1.
+void CdfPlots(const fs::path& dir, const Summaries& sums, const PolicyScenario& scenario) {
   for (const bool rotation : {false, true}) {
     std::vector<PlotSeries> series;
     for (size_t m = 0; m < kMethods.size(); ++m) {
@@ -445,216 +445,255 @@ bool Plots(const fs::path& dir, const PolicyRun& run, const std::map<std::string
     if (series.empty()) continue;
     PlotOptions o;
     o.title = std::string(rotation ? "rotation" : "position") + " error CDF of successes, k = 1";
-    o.x_label = rotation ? "log10 rotation error (deg); correct: <= " + Fixed(std::log10(scenario.MaxRotationErrorDeg()), 2)
+    o.x_label = rotation ? "log10 rotation error (deg); correct: <= " + Text(std::log10(scenario.MaxRotationErrorDeg()), 2)
                          : "log10 camera centre error (" + scenario.DistanceUnit() + "); correct: <= " +
-                               Fixed(std::log10(scenario.MaxTranslationError()), 2);
+                               Text(std::log10(scenario.MaxTranslationError()), 2);
     o.y_label = "fraction of successes";
     o.x_min = rotation ? -2.0 : -3.0, o.x_max = 2.0, o.y_min = 0, o.y_max = 1;
-    if (!WritePlotPng(dir / (rotation ? "rotation_cdf.png" : "translation_cdf.png"), o, series, error)) return false;
-  }
-  {
-    // Timing bars at k = 1 on a log scale (exhaustive is orders of magnitude slower): one bar
-    // outline per stage, methods along x.
-    std::vector<PlotSeries> series;
-    const std::vector<std::string> stages = {"side channel", "matching", "RANSAC", "total"};
-    constexpr double kFloorLog = -2.0;  // 0.01 ms
-    for (size_t st = 0; st < stages.size(); ++st) {
-      PlotSeries s;
-      s.label = stages[st];
-      s.rgb = PlotColor(st);
-      for (size_t m = 0; m < kMethods.size(); ++m) {
-        const auto it = sums.find(kMethods[m]);
-        if (it == sums.end()) continue;
-        const Summary& sum = it->second.at(1);
-        const std::vector<double>& v = st == 0 ? sum.sidechannel : st == 1 ? sum.matching : st == 2 ? sum.ransac : sum.total;
-        const double h = std::max(kFloorLog, std::log10(std::max(1e-9, Med(v))));
-        const double x0 = m + 0.2 * st - 0.38, x1 = x0 + 0.16;
-        for (double x : {x0, x0, x1, x1}) s.x.push_back(x);
-        s.y.insert(s.y.end(), {kFloorLog, h, h, kFloorLog});
-        s.x.push_back(std::nan(""));
-        s.y.push_back(std::nan(""));
-      }
-      series.push_back(s);
+    std::string error;
+    if (!WritePlotPng(dir / (rotation ? "rotation_cdf.png" : "translation_cdf.png"), o, series, &error)) {
+      throw std::runtime_error(error);
     }
-    PlotOptions o;
-    o.title = "median time per frame by stage, k = 1";
-    o.x_label = "method: 0 EM-LOC, 1 A1, 2 A2, 3 A3, 4 exhaustive";
-    o.y_label = "log10(ms per frame)";
-    o.x_min = -0.6, o.x_max = 5.6, o.y_min = kFloorLog;
-    if (!WritePlotPng(dir / "timing.png", o, series, error)) return false;
   }
-  {
-    std::vector<PlotSeries> series;
+}
+
+// timing.png: median time per frame by stage at k = 1, on a log scale (exhaustive is orders of
+// magnitude slower): one bar outline per stage, methods along x.
+void TimingPlot(const fs::path& dir, const Summaries& sums) {
+  std::vector<PlotSeries> series;
+  const std::vector<std::string> stages = {"side channel", "matching", "RANSAC", "total"};
+  constexpr double kFloorLog = -2.0;  // 0.01 ms
+  for (size_t st = 0; st < stages.size(); ++st) {
+    PlotSeries s;
+    s.label = stages[st];
+    s.rgb = PlotColor(st);
     for (size_t m = 0; m < kMethods.size(); ++m) {
-      const auto it = run.records.find(kMethods[m]);
-      if (it == run.records.end()) continue;
-      PlotSeries s;
-      s.label = kMethods[m];
-      s.rgb = PlotColor(m);
-      s.lines = false;
-      s.markers = true;
-      const Records& recs = it->second.at(1);
-      for (size_t f = 0; f < recs.size(); ++f) {
-        if (!recs[f].success) continue;
-        s.x.push_back(double(f));
-        s.y.push_back(double(m) + (recs[f].correct ? 0.15 : -0.15));
-      }
-      if (!s.x.empty()) series.push_back(s);
+      const auto it = sums.find(kMethods[m]);
+      if (it == sums.end()) continue;
+      const Summary& sum = it->second.at(1);
+      const std::vector<double>& v = st == 0 ? sum.sidechannel : st == 1 ? sum.matching : st == 2 ? sum.ransac : sum.total;
+      const double h = std::max(kFloorLog, std::log10(std::max(1e-9, Med(v))));
+      const double x0 = m + 0.2 * st - 0.38, x1 = x0 + 0.16;
+      for (double x : {x0, x0, x1, x1}) s.x.push_back(x);
+      s.y.insert(s.y.end(), {kFloorLog, h, h, kFloorLog});
+      s.x.push_back(std::nan(""));
+      s.y.push_back(std::nan(""));
     }
-    if (!series.empty()) {
-      PlotOptions o;
-      o.title = "successes per frame, k = 1 (above row: correct, below: wrong pose)";
-      o.x_label = "frame";
-      o.y_label = "0 EM-LOC, 1 A1, 2 A2, 3 A3, 4 exhaustive";
-      o.y_min = -0.5, o.y_max = 4.5, o.x_min = 0, o.x_max = double(std::max<size_t>(run.frames, 1)) * 1.25;
-      if (!WritePlotPng(dir / "successes.png", o, series, error)) return false;
-    }
+    series.push_back(s);
   }
-  return true;
+  PlotOptions o;
+  o.title = "median time per frame by stage, k = 1";
+  o.x_label = "method: 0 EM-LOC, 1 A1, 2 A2, 3 A3, 4 exhaustive";
+  o.y_label = "log10(ms per frame)";
+  o.x_min = -0.6, o.x_max = 5.6, o.y_min = kFloorLog;
+  std::string error;
+  if (!WritePlotPng(dir / "timing.png", o, series, &error)) throw std::runtime_error(error);
+}
+
+// successes.png: which frames each method localised at k = 1, correct or not.
+void SuccessesPlot(const fs::path& dir, const PolicyRun& run) {
+  std::vector<PlotSeries> series;
+  for (size_t m = 0; m < kMethods.size(); ++m) {
+    const auto it = run.records.find(kMethods[m]);
+    if (it == run.records.end()) continue;
+    PlotSeries s;
+    s.label = kMethods[m];
+    s.rgb = PlotColor(m);
+    s.lines = false;
+    s.markers = true;
+    const Records& recs = it->second.at(1);
+    for (size_t f = 0; f < recs.size(); ++f) {
+      if (!recs[f].success) continue;
+      s.x.push_back(double(f));
+      s.y.push_back(double(m) + (recs[f].correct ? 0.15 : -0.15));
+    }
+    if (!s.x.empty()) series.push_back(s);
+  }
+  if (series.empty()) return;
+  PlotOptions o;
+  o.title = "successes per frame, k = 1 (above row: correct, below: wrong pose)";
+  o.x_label = "frame";
+  o.y_label = "0 EM-LOC, 1 A1, 2 A2, 3 A3, 4 exhaustive";
+  o.y_min = -0.5, o.y_max = 4.5, o.x_min = 0, o.x_max = double(std::max<size_t>(run.frames, 1)) * 1.25;
+  std::string error;
+  if (!WritePlotPng(dir / "successes.png", o, series, &error)) throw std::runtime_error(error);
+}
+
+// A scenario with what the report says of its inputs.
+struct Setup {
+  std::unique_ptr<PolicyScenario> scenario;
+  Json inputs;              // the report's "inputs"
+  std::string description;  // report.md's paragraph on the inputs
+};
+
+const char* ExhaustiveMode(bool global) { return global ? "global kd-tree" : "every node"; }
+
+// Scenario (a): real images, a real map and reference, simulated side channels.
+Setup MakeRealScenario(const PolicyEvalOptions& options, std::ostream& err) {
+  RealImagesScenarioOptions o;
+  o.images_dir = options.images;
+  o.map_path = options.map;
+  o.reference_dir = options.reference;
+  o.metres_per_unit = options.metres_per_unit;
+  o.seed = options.seed;
+  o.every = static_cast<size_t>(options.every);
+  o.max_frames = static_cast<size_t>(options.max_frames);
+  std::string error;
+  std::ostringstream log;  // progress only on success: a failure is one line
+  std::unique_ptr<RealImagesPolicyScenario> r = RealImagesPolicyScenario::Create(o, log, &error);
+  if (!r) throw std::runtime_error(error);
+  err << log.str() << "policy: " << r->NumFrames() << " query frames (SIFT extraction next)\n";
+  Setup setup;
+  setup.inputs = {{"images", options.images.string()},
+                  {"map", options.map.string()},
+                  {"reference", options.reference.string()},
+                  {"reference_images", r->NumReferenceImages()},
+                  {"common_images", r->NumCommonImages()},
+                  {"map_nodes", r->Map().nodes.size()},
+                  {"metres_per_unit_assumed", Real(options.metres_per_unit)},
+                  {"walk_speed_mps_assumed", Real(o.walk_speed_mps)},
+                  {"seed", options.seed},
+                  {"every", options.every},
+                  {"max_frames", options.max_frames},
+                  {"particles", options.particles},
+                  {"exhaustive", ExhaustiveMode(options.exhaustive_global)},
+                  {"side_channels", "SIMULATED"}};
+  setup.description = r->Description() + " " + std::to_string(options.particles) + " particles. Exhaustive: " +
+                      (options.exhaustive_global ? "one global kd-tree" : "every node") + ".";
+  setup.scenario = std::move(r);
+  return setup;
+}
+
+// Scenario (b): the synthetic building, everything simulated.
+Setup MakeSyntheticScenario(const PolicyEvalOptions& options, std::ostream& err) {
+  simulation::SyntheticBuildingOptions building;
+  building.num_nodes = static_cast<uint32_t>(options.synthetic_nodes);
+  building.seed = options.seed;
+  simulation::QueryWalkOptions walk;
+  walk.num_frames = static_cast<uint32_t>(options.frames);
+  walk.seed = options.seed + 1000;
+  err << "policy: generating the synthetic building (" << options.synthetic_nodes << " nodes, SIMULATED)\n";
+  auto synthetic = std::make_unique<SyntheticPolicyScenario>(building, walk);
+  err << "policy: " << synthetic->Map().points.size() << " points, " << synthetic->building().NumFloors()
+      << " floor(s), " << synthetic->NumFrames() << " query frames\n";
+  Setup setup;
+  setup.inputs = {{"synthetic_nodes", options.synthetic_nodes},
+                  {"points_per_node", building.points_per_node},
+                  {"looks", building.num_looks},
+                  {"shared_fraction", Real(building.shared_fraction)},
+                  {"seed", options.seed},
+                  {"frames_requested", options.frames},
+                  {"particles", options.particles},
+                  {"exhaustive", ExhaustiveMode(options.exhaustive_global)}};
+  std::ostringstream d;
+  d << "Synthetic building: " << options.synthetic_nodes << " nodes on " << synthetic->building().NumFloors()
+    << " floor(s), " << building.points_per_node << " points per node, " << building.num_looks << " section looks ("
+    << core::Num(building.shared_fraction * 100) << " % of a look-alike node's points shared), "
+    << synthetic->NumFrames() << " query frames, " << options.particles << " particles, seed " << options.seed
+    << ". Exhaustive: " << (options.exhaustive_global ? "one global kd-tree" : "every node") << ".";
+  setup.description = d.str();
+  setup.scenario = std::move(synthetic);
+  return setup;
+}
+
+// report JSON, report.md and the plots.
+void WriteOutputs(const PolicyEvalOptions& options, const Setup& setup, const PolicyRun& run, const Summaries& sums) {
+  std::error_code ec;
+  fs::create_directories(options.out, ec);
+  if (ec) throw std::runtime_error("cannot create " + options.out.string() + ": " + ec.message());
+  std::string error;
+  if (!tools::WriteJsonFile(options.json, ReportJson(run, sums, setup.inputs, *setup.scenario), &error) ||
+      !core::WriteFileAtomically(options.out / "report.md", Report(run, sums, *setup.scenario, setup.description),
+                                 &error)) {
+    throw std::runtime_error(error);
+  }
+  CdfPlots(options.out, sums, *setup.scenario);
+  TimingPlot(options.out, sums);
+  SuccessesPlot(options.out, run);
 }
 
 }  // namespace
 
-int RunPolicyEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
-  long nodes = 0, frames = 150, particles = 2000, seed = 1, every = 1, max_frames = 0;
-  double metres_per_unit = 5.0;
-  fs::path out_dir, json_path, images_dir, map_path, reference_dir;
-  bool exhaustive_global = false;
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    std::string v;
-    if (a == "-h" || a == "--help") {
-      out << kUsage;
-      return 0;
-    } else if (a == "--synthetic") {
-      if (!NextValue(args, &i, &v) || !ParseCount(v, 20, 200000, &nodes)) {
-        return UsageError(err, "--synthetic needs a node count in [20, 200000]");
-      }
-    } else if (a == "--out") {
-      if (!NextValue(args, &i, &v)) return UsageError(err, "--out needs a directory");
-      out_dir = v;
-    } else if (a == "--json") {
-      if (!NextValue(args, &i, &v)) return UsageError(err, "--json needs a file");
-      json_path = v;
-    } else if (a == "--frames") {
-      if (!NextValue(args, &i, &v) || !ParseCount(v, 1, 100000, &frames)) return UsageError(err, "--frames needs a count in [1, 100000]");
-    } else if (a == "--particles") {
-      if (!NextValue(args, &i, &v) || !ParseCount(v, 10, 1000000, &particles)) return UsageError(err, "--particles needs a count in [10, 1000000]");
-    } else if (a == "--seed") {
-      if (!NextValue(args, &i, &v) || !ParseCount(v, 0, 1L << 40, &seed)) return UsageError(err, "--seed needs a non-negative integer");
-    } else if (a == "--exhaustive-global") {
-      exhaustive_global = true;
-    } else if (a == "--images") {
-      if (!NextValue(args, &i, &v)) return UsageError(err, "--images needs a directory");
-      images_dir = v;
-    } else if (a == "--map") {
-      if (!NextValue(args, &i, &v)) return UsageError(err, "--map needs a map file");
-      map_path = v;
-    } else if (a == "--reference") {
-      if (!NextValue(args, &i, &v)) return UsageError(err, "--reference needs a COLMAP model folder");
-      reference_dir = v;
-    } else if (a == "--metres-per-unit") {
-      char* end = nullptr;
-      if (!NextValue(args, &i, &v) || (metres_per_unit = std::strtod(v.c_str(), &end), end == v.c_str() || *end != '\0') ||
-          !(metres_per_unit > 0.0) || !std::isfinite(metres_per_unit)) {
-        return UsageError(err, "--metres-per-unit needs a positive number");
-      }
-    } else if (a == "--every") {
-      if (!NextValue(args, &i, &v) || !ParseCount(v, 1, 100000, &every)) return UsageError(err, "--every needs a count in [1, 100000]");
-    } else if (a == "--max-frames") {
-      if (!NextValue(args, &i, &v) || !ParseCount(v, 2, 1000000, &max_frames)) return UsageError(err, "--max-frames needs a count in [2, 1000000]");
-    } else {
-      return UsageError(err, "unknown option '" + a + "'");
-    }
-  }
-  const bool real = !images_dir.empty();
-  if (real && nodes != 0) return UsageError(err, "--synthetic and --images exclude each other");
-  if (!real && nodes == 0) return UsageError(err, "--synthetic NODES or --images DIR is required");
-  if (real && map_path.empty()) {
-    return UsageError(err, "--map is required with --images; build it first (about 90 min) with: emloc_map build "
-                           "--images " + images_dir.string() + " --every 2 --workspace WS --out MAP");
-  }
-  if (real && reference_dir.empty()) return UsageError(err, "--reference MODEL (COLMAP model of all frames) is required with --images");
-  if (out_dir.empty()) return UsageError(err, "--out is required");
-  if (json_path.empty()) return UsageError(err, "--json is required");
-
-  std::unique_ptr<PolicyScenario> scenario;
-  std::ostringstream inputs, description;
-  if (real) {
-    RealImagesScenarioOptions o;
-    o.images_dir = images_dir;
-    o.map_path = map_path;
-    o.reference_dir = reference_dir;
-    o.metres_per_unit = metres_per_unit;
-    o.seed = static_cast<uint64_t>(seed);
-    o.every = static_cast<size_t>(every);
-    o.max_frames = static_cast<size_t>(max_frames);
-    std::string error;
-    std::ostringstream log;  // progress only on success: a failure is one line
-    std::unique_ptr<RealImagesPolicyScenario> r = RealImagesPolicyScenario::Create(o, log, &error);
-    if (!r) {
-      err << "emloc_eval: error: policy: " << error << "\n";
-      return 1;
-    }
-    err << log.str() << "policy: " << r->NumFrames() << " query frames (SIFT extraction next)\n";
-    inputs << "{\"images\": " << JsonString(images_dir.string()) << ", \"map\": " << JsonString(map_path.string())
-           << ", \"reference\": " << JsonString(reference_dir.string()) << ", \"reference_images\": " << r->NumReferenceImages()
-           << ", \"common_images\": " << r->NumCommonImages() << ", \"map_nodes\": " << r->Map().nodes.size()
-           << ", \"metres_per_unit_assumed\": " << JsonNumber(metres_per_unit) << ", \"walk_speed_mps_assumed\": "
-           << JsonNumber(o.walk_speed_mps) << ", \"seed\": " << seed << ", \"every\": " << every
-           << ", \"max_frames\": " << max_frames << ", \"particles\": " << particles
-           << ", \"exhaustive\": " << (exhaustive_global ? "\"global kd-tree\"" : "\"every node\"")
-           << ", \"side_channels\": \"SIMULATED\"}";
-    description << r->Description() << " " << particles << " particles. Exhaustive: "
-                << (exhaustive_global ? "one global kd-tree" : "every node") << ".";
-    scenario = std::move(r);
+bool PolicyEvalOptions::Check(std::string* error) const {
+  const bool real = !images.empty();
+  if (real && synthetic_nodes != 0) {
+    *error = "--synthetic and --images exclude each other";
+  } else if (!real && synthetic_nodes == 0) {
+    *error = "--synthetic NODES or --images DIR is required";
+  } else if (real && map.empty()) {
+    *error = "--map is required with --images; build it first (about 90 min) with: emloc_map build --images " +
+             images.string() + " --every 2 --workspace WS --out MAP";
+  } else if (real && reference.empty()) {
+    *error = "--reference MODEL (COLMAP model of all frames) is required with --images";
+  } else if (out.empty() || json.empty()) {
+    *error = out.empty() ? "--out is required" : "--json is required";
   } else {
-    simulation::SyntheticBuildingOptions building;
-    building.num_nodes = static_cast<uint32_t>(nodes);
-    building.seed = static_cast<uint64_t>(seed);
-    simulation::QueryWalkOptions walk;
-    walk.num_frames = static_cast<uint32_t>(frames);
-    walk.seed = static_cast<uint64_t>(seed) + 1000;
-    err << "policy: generating the synthetic building (" << nodes << " nodes, SIMULATED)\n";
-    auto synthetic = std::make_unique<SyntheticPolicyScenario>(building, walk);
-    err << "policy: " << synthetic->Map().points.size() << " points, " << synthetic->building().NumFloors()
-        << " floor(s), " << synthetic->NumFrames() << " query frames\n";
-    inputs << "{\"synthetic_nodes\": " << nodes << ", \"points_per_node\": " << building.points_per_node
-           << ", \"looks\": " << building.num_looks << ", \"shared_fraction\": " << JsonNumber(building.shared_fraction)
-           << ", \"seed\": " << seed << ", \"frames_requested\": " << frames << ", \"particles\": " << particles
-           << ", \"exhaustive\": " << (exhaustive_global ? "\"global kd-tree\"" : "\"every node\"") << "}";
-    description << "Synthetic building: " << nodes << " nodes on " << synthetic->building().NumFloors() << " floor(s), "
-                << building.points_per_node << " points per node, " << building.num_looks << " section looks ("
-                << JsonNumber(building.shared_fraction * 100) << " % of a look-alike node's points shared), "
-                << synthetic->NumFrames() << " query frames, " << particles << " particles, seed " << seed
-                << ". Exhaustive: " << (exhaustive_global ? "one global kd-tree" : "every node") << ".";
-    scenario = std::move(synthetic);
+    return true;
   }
-  const PolicyRun run = RunPolicy(*scenario, int(particles), exhaustive_global, uint64_t(seed), err);
+  return false;
+}
 
-  std::map<std::string, std::map<size_t, Summary>> sums;
+void BindPolicyEvalOptions(CLI::App& app, PolicyEvalOptions& o) {
+  CLI::Option* synthetic =
+      app.add_option("--synthetic", o.synthetic_nodes, "scenario (b): a SIMULATED synthetic building of NODES map nodes")
+          ->check(CLI::Range(20, 200000))
+          ->type_name("NODES");
+  app.add_option("--images", o.images, "scenario (a): the REAL image folder (queries: the frames not in MAP)")
+      ->type_name("DIR")
+      ->excludes(synthetic);
+  app.add_option("--map", o.map, "(images) EM-LOC map built (emloc_map build) from part of DIR")->type_name("MAP");
+  app.add_option("--reference", o.reference, "(images) COLMAP model of all frames (ground truth)")
+      ->type_name("MODEL");
+  app.add_option("--out", o.out, "folder of report.md and the plots")->required()->type_name("OUTDIR");
+  app.add_option("--json", o.json, "where to write the results (JSON)")->required()->type_name("OUT");
+  app.add_option("--seed", o.seed, "building / walk / side-channel seed (default 1)")
+      ->check(CLI::Range(uint64_t{0}, uint64_t{1} << 40))  // "-3" wraps to above the bound
+      ->type_name("S");
+  app.add_option("--frames", o.frames, "(synthetic) query frames (default 150)")
+      ->check(CLI::Range(1, 100000))
+      ->type_name("N");
+  app.add_option("--metres-per-unit", o.metres_per_unit, "(images) ASSUMED map scale (default 5)")
+      ->check(tools::kPositive)
+      ->type_name("X");
+  app.add_option("--every", o.every, "(images) keep every N-th query frame (default 1)")
+      ->check(CLI::Range(1, 100000))
+      ->type_name("N");
+  app.add_option("--max-frames", o.max_frames, "(images) at most N query frames (default all)")
+      ->check(CLI::Range(2, 1000000))
+      ->type_name("N");
+  app.add_option("--particles", o.particles, "particles of the EM-LOC filter (default 2000)")
+      ->check(CLI::Range(10, 1000000))
+      ->type_name("N");
+  app.add_flag("--exhaustive-global", o.exhaustive_global,
+               "exhaustive through one kd-tree over all points instead of every node");
+  app.footer(
+      "The paper's experiment. Runs EM-LOC (filter + policy top-k), A1 (random nodes), A2 (product ranking), A3 "
+      "(SVM) and exhaustive at k = 1, 5, 10. Writes OUT (efficiency, correct_rate, attempts, ms_per_frame, stage "
+      "timings, errors per method and k), OUTDIR/report.md (tables laid out like the paper's) and OUTDIR/*.png. "
+      "Definitions: the header of tools/eval/eval_policy.h.\n"
+      "Scenario (b), --synthetic NODES: a SIMULATED synthetic building of NODES map nodes (corridors, rooms, "
+      "look-alike sections; WiFi / magnetic fields; a PDR query walk with projected keypoints, pixel noise and "
+      "outliers).\n"
+      "Scenario (a), --images DIR: REAL images. MAP is an EM-LOC map built (emloc_map build) from part of DIR (e.g. "
+      "every 2nd frame); the queries are DIR's other frames in name order (SIFT extracted); MODEL is a COLMAP model "
+      "of all frames (ground truth, aligned to the map on the shared images). Side channels are SIMULATED (node "
+      "fingerprints, a robot's odometry / WiFi / magnetometer).");
+}
+
+int RunPolicyEval(const PolicyEvalOptions& options, std::ostream& out, std::ostream& err) {
+  const Setup setup = options.images.empty() ? MakeSyntheticScenario(options, err) : MakeRealScenario(options, err);
+  const PolicyRun run = RunPolicy(*setup.scenario, options.particles, options.exhaustive_global, options.seed, err);
+  Summaries sums;
   for (const auto& [method, by_k] : run.records) {
     for (const auto& [k, recs] : by_k) sums[method][k] = Summarise(recs);
   }
-  std::string error;
-  std::error_code ec;
-  fs::create_directories(out_dir, ec);
-  if (ec) {
-    err << "emloc_eval: error: policy: cannot create " << out_dir.string() << ": " << ec.message() << "\n";
-    return 1;
-  }
-  if (!WriteFileAtomically(json_path, Json(run, sums, inputs.str(), *scenario), &error) ||
-      !WriteFileAtomically(out_dir / "report.md", Report(run, sums, *scenario, description.str()), &error) ||
-      !Plots(out_dir, run, sums, *scenario, &error)) {
-    err << "emloc_eval: error: policy: " << error << "\n";
-    return 1;
-  }
+  WriteOutputs(options, setup, run, sums);
   const Summary& e1 = sums["emloc"][1];
-  out << "policy: emloc k=1 efficiency " << Fixed(e1.efficiency, 3) << " correct " << Fixed(e1.correct_rate, 3)
-      << " attempts " << e1.attempts << "; A1 " << Fixed(sums["A1"][1].efficiency, 3) << ", A2 "
-      << Fixed(sums["A2"][1].efficiency, 3) << ", A3 "
-      << (sums.count("A3") ? Fixed(sums["A3"][1].efficiency, 3) : std::string("n/a")) << "; wrote "
-      << json_path.string() << " and " << (out_dir / "report.md").string() << "\n";
+  out << "policy: emloc k=1 efficiency " << Text(e1.efficiency, 3) << " correct " << Text(e1.correct_rate, 3)
+      << " attempts " << e1.attempts << "; A1 " << Text(sums["A1"][1].efficiency, 3) << ", A2 "
+      << Text(sums["A2"][1].efficiency, 3) << ", A3 "
+      << (sums.count("A3") ? Text(sums["A3"][1].efficiency, 3) : std::string("n/a")) << "; wrote "
+      << options.json.string() << " and " << (options.out / "report.md").string() << "\n";
   return 0;
 }
 

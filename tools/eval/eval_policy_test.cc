@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "components/core/map_io.h"
+#include "tools/common/json.h"
 #include "tools/eval/eval_cli.h"
 #include "components/simulation/synthetic_building.h"
 #include "components/matcher/node_matcher.h"
@@ -18,6 +19,7 @@ namespace emloc::eval {
 namespace {
 
 namespace fs = std::filesystem;
+using tools::Json;
 
 int RunEval(const std::string& command, const std::vector<std::string>& args, std::string* out, std::string* err) {
   return RunEvalCommand(command, args, out, err);
@@ -40,14 +42,33 @@ matcher::QueryFeatures ViewOf(const simulation::SyntheticBuilding& b, uint32_t n
   return q;
 }
 
-// Each per-method table of the policy JSON holds emloc, A1, A2, A3 and exhaustive, each with
-// k = 1, 5, 10.
-void ExpectMethodTables(const std::string& j) {
+// The keys of a JSON object, in order.
+std::vector<std::string> Keys(const Json& object) {
+  std::vector<std::string> keys;
+  for (const auto& item : object.items()) keys.push_back(item.key());
+  return keys;
+}
+
+Json ReadJson(const fs::path& path) { return Json::parse(testing::ReadFile(path)); }
+
+// Each per-method table of the policy JSON holds emloc, A1, A2, A3 and exhaustive, in that order,
+// each with k = 1, 5, 10 (numbers; A3 may be null when it could not be trained).
+void ExpectMethodTables(const Json& j) {
+  const std::vector<std::string> methods = {"emloc", "A1", "A2", "A3", "exhaustive"};
+  const std::vector<std::string> ks = {"1", "5", "10"};
   for (const std::string key : {"efficiency", "ms_per_frame", "correct_rate", "attempts"}) {
-    const std::regex shape("\"" + key +
-                           "\": \\{\"emloc\": \\{\"1\": [^,]+, \"5\": [^,]+, \"10\": [^}]+\\}, \"A1\": \\{\"1\": [^}]+\\}, "
-                           "\"A2\": \\{[^}]+\\}, \"A3\": \\{[^}]+\\}, \"exhaustive\": \\{\"1\": [^}]+\\}\\}");
-    EXPECT_TRUE(std::regex_search(j, shape)) << key << "\n" << j;
+    ASSERT_TRUE(j.contains(key)) << key << "\n" << j.dump(2);
+    ASSERT_EQ(Keys(j[key]), methods) << key;
+    for (const std::string& m : methods) {
+      ASSERT_EQ(Keys(j[key][m]), ks) << key << " " << m;
+      for (const std::string& k : ks) {
+        // null: a rate without attempts, or A3 untrained; attempts are counts.
+        const Json& v = j[key][m][k];
+        EXPECT_TRUE(v.is_number() || (v.is_null() && (m == "A3" || key != "attempts")))
+            << key << " " << m << " " << k << ": " << v;
+      }
+    }
+    EXPECT_TRUE(j[key]["exhaustive"]["1"].is_number()) << key;
   }
 }
 
@@ -128,17 +149,14 @@ TEST(EvalPolicyTest, WritesJsonReportAndPlotsForATinyBuilding) {
             0)
       << err;
   EXPECT_NE(err.find("policy: exhaustive frame 8/8"), std::string::npos) << err;
-  const std::string j = testing::ReadFile(json);
-  EXPECT_NE(j.find("\"simulated\": true"), std::string::npos);
+  const Json j = ReadJson(json);
+  EXPECT_EQ(j["simulated"], true);
   ExpectMethodTables(j);
   // Exhaustive sees the true node whenever the camera faces mapped walls (not on the way back out
   // of a room, nor at corners), so it succeeds on a good share of frames; EM-LOC never attempts
   // more often than once a frame.
-  std::smatch m;
-  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"efficiency\": \\{.*\"exhaustive\": \\{\"1\": ([0-9.]+),")));
-  EXPECT_GT(std::stod(m[1].str()), 0.25);
-  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"attempts\": \\{\"emloc\": \\{\"1\": ([0-9]+),")));
-  EXPECT_LE(std::stoi(m[1].str()), 8);
+  EXPECT_GT(j["efficiency"]["exhaustive"]["1"].get<double>(), 0.25);
+  EXPECT_LE(j["attempts"]["emloc"]["1"].get<int>(), 8);
   const std::string report = testing::ReadFile(out_dir / "report.md");
   EXPECT_NE(report.find("| Method | k = 10 | k = 5 | k = 1 |"), std::string::npos);
   EXPECT_NE(report.find("SIMULATED"), std::string::npos);
@@ -208,30 +226,28 @@ TEST(EvalPolicyRealTest, RunsOnRealImagesWithSimulatedSideChannels) {
                     &out, &err),
             0)
       << err;
-  const std::string j = testing::ReadFile(json);
-  EXPECT_NE(j.find("\"scenario\": \"real_images\""), std::string::npos) << j;
-  EXPECT_NE(j.find("\"simulated\": false"), std::string::npos) << j;
-  EXPECT_NE(j.find("\"extraction\": \"measured\""), std::string::npos) << j;
-  EXPECT_TRUE(std::regex_search(j, std::regex("\"inputs_note\": \"[^\"]*side channels SIMULATED"))) << j;
-  EXPECT_NE(j.find("\"side_channels\": \"SIMULATED\""), std::string::npos) << j;
-  EXPECT_NE(j.find("\"distance_unit\": \"map units\""), std::string::npos) << j;
+  const Json j = ReadJson(json);
+  EXPECT_EQ(j["scenario"], "real_images") << j.dump(2);
+  EXPECT_EQ(j["simulated"], false);
+  EXPECT_EQ(j["extraction"], "measured");
+  EXPECT_NE(j["inputs_note"].get<std::string>().find("side channels SIMULATED"), std::string::npos) << j["inputs_note"];
+  EXPECT_EQ(j["inputs"]["side_channels"], "SIMULATED");
+  EXPECT_EQ(j["distance_unit"], "map units");
   ExpectMethodTables(j);
-  std::smatch m;
-  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"frames\": ([0-9]+)")));
-  const int frames = std::stoi(m[1].str());
+  const int frames = j["frames"].get<int>();
   EXPECT_GE(frames, 2);
   EXPECT_LE(frames, 6);
   // Exhaustive attempts at every frame, A1 too; EM-LOC at most once a frame.
-  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"attempts\": \\{\"emloc\": \\{\"1\": ([0-9]+),.*\"exhaustive\": \\{\"1\": ([0-9]+),")));
-  EXPECT_LE(std::stoi(m[1].str()), frames);
-  EXPECT_EQ(std::stoi(m[2].str()), frames);
+  EXPECT_LE(j["attempts"]["emloc"]["1"].get<int>(), frames);
+  EXPECT_EQ(j["attempts"]["exhaustive"]["1"].get<int>(), frames);
+  EXPECT_EQ(j["attempts"]["A1"]["1"].get<int>(), frames);
   // Real SIFT was extracted from the JPEGs: a positive extraction median.
-  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"extraction\": \\{\"median\": ([0-9.e+-]+)")));
-  EXPECT_GT(std::stod(m[1].str()), 0.0);
+  ASSERT_TRUE(j["stage_ms"]["emloc"]["1"]["extraction"]["median"].is_number()) << j["stage_ms"].dump(2);
+  EXPECT_GT(j["stage_ms"]["emloc"]["1"]["extraction"]["median"].get<double>(), 0.0);
   // Bound: 1 % of the reference walk's extent, in map units (frames 1-40 span a few tenths).
-  ASSERT_TRUE(std::regex_search(j, m, std::regex("\"translation_m\": ([0-9.e+-]+)")));
-  EXPECT_GT(std::stod(m[1].str()), 0.0);
-  EXPECT_LT(std::stod(m[1].str()), 0.1);
+  const double bound = j["correct_bounds"]["translation_m"].get<double>();
+  EXPECT_GT(bound, 0.0);
+  EXPECT_LT(bound, 0.1);
   const std::string report = testing::ReadFile(out_dir / "report.md");
   EXPECT_NE(report.find("SIMULATED"), std::string::npos);
   EXPECT_NE(report.find("| Method | k = 10 | k = 5 | k = 1 |"), std::string::npos);
