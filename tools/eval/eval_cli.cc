@@ -5,6 +5,7 @@
 #include "tools/common/cli.h"
 #include "tools/eval/eval_pdr.h"
 #include "tools/eval/eval_policy.h"
+#include "tools/eval/eval_scale.h"
 #include "tools/eval/eval_util.h"
 
 namespace emloc::eval {
@@ -16,7 +17,6 @@ int RunColocationEval(const EvalArgs& args, std::ostream& out, std::ostream& err
 int RunSidechannelEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunVisualEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunSimcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
-int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 int RunBowcalEval(const EvalArgs& args, std::ostream& out, std::ostream& err);
 
 namespace {
@@ -64,8 +64,8 @@ int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ost
   tools::AddCommand(app, "policy",
                     "the paper's experiment: EM-LOC vs A1/A2/A3/exhaustive at k = 1/5/10 (synthetic building)",
                     BindPolicyEvalOptions, RunPolicyEval, &selected);
-  LegacyCommand(app, "scale", "time per frame and memory vs map size, EM-LOC (lazy) vs exhaustive (synthetic)",
-                RunScaleEval, &selected);
+  tools::AddCommand(app, "scale", "time per frame and memory vs map size, EM-LOC (lazy) vs exhaustive (synthetic)",
+                    BindScaleEvalOptions, RunScaleEval, &selected);
   return tools::ParseAndRun(app, args, selected, out, err);
 }
 

@@ -3,7 +3,6 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
-#include <regex>
 #include <sstream>
 
 #include "components/core/map_io.h"
@@ -300,12 +299,19 @@ TEST(EvalScaleTest, MeasuresEachSizeInChildProcessesAndReusesMapFiles) {
   auto r = testing::RunCommand(command);
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_NE(r.output.find("writing"), std::string::npos) << r.output;
-  const std::string j = testing::ReadFile(json);
-  const std::regex shape(
-      "\"emloc\": \\{\"60\": \\{\"ms_per_frame\": [0-9.e+-]+,.*\"rss_mb\": [0-9.e+-]+.*\\}, \"120\": \\{\"ms_per_frame\"");
-  EXPECT_TRUE(std::regex_search(j, shape)) << j;
-  EXPECT_NE(j.find("\"exhaustive\": {\"60\": {\"ms_per_frame\""), std::string::npos) << j;
-  EXPECT_NE(j.find("\"simulated\": true"), std::string::npos);
+  const Json j = ReadJson(json);
+  // One record per size, in size order, each from its child process.
+  ASSERT_EQ(Keys(j["emloc"]), (std::vector<std::string>{"60", "120"})) << j.dump(2);
+  for (const std::string n : {"60", "120"}) {
+    EXPECT_TRUE(j["emloc"][n]["ms_per_frame"].is_number()) << j.dump(2);
+    EXPECT_GT(j["emloc"][n]["rss_mb"].get<double>(), 0.0);
+    EXPECT_EQ(j["emloc"][n]["frames_timed"].get<int>(), 3);
+  }
+  ASSERT_EQ(Keys(j["exhaustive"]), (std::vector<std::string>{"60", "120"}));
+  EXPECT_TRUE(j["exhaustive"]["60"]["ms_per_frame"].is_number());
+  EXPECT_EQ(j["exhaustive"]["60"]["frames_timed"].get<int>(), 1);  // the first of 2 builds the indices
+  EXPECT_EQ(j["exhaustive_mode"]["60"], "every node");
+  EXPECT_EQ(j["simulated"], true);
   r = testing::RunCommand(command);
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_NE(r.output.find("reusing"), std::string::npos) << r.output;

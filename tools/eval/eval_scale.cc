@@ -1,25 +1,10 @@
-// emloc_eval scale: time per frame and resident memory against map size, on the synthetic building
-// (SIMULATED; synthetic_building.h), for EM-LOC at k = 1 and for the exhaustive baseline.
-//
-// Per size, the map file is generated once into the work directory (streamed, never held whole)
-// and reused when a valid file of the same size is there. Each (method, size) runs in its own child
-// process (this executable re-run with the hidden `--child` mode), so resident memories do not mix;
-// the child reports its peak resident set (VmHWM of /proc/self/status) and its current one (VmRSS).
-//  - EM-LOC: the side-channel graph (node positions, WiFi / magnetic fingerprints: the same values
-//    the file's fingerprints hold, generated from the building) and the particle filter in memory;
-//    the visual map is NOT loaded: MapReader opens the file (header + index only) and the shards of
-//    proposed nodes are read on demand into an LRU cache of per-node FLANN indices (256 nodes).
-//    The files use point blocks of 1024 points (WriteBuildingMap): the reader parses a whole block
-//    per shard, and 65536-point blocks made every cold shard load parse ~10 MB.
-//    Time per frame = filter predict + update + propose + (when proposed) shard loads, index builds,
-//    matching and PnP RANSAC, averaged over every frame, cold cache misses included.
-//  - exhaustive: the whole map read into memory (ReadMap) and matched against every node through
-//    the per-node kd-trees of matcher::NodeMatcher, or, above --global-above nodes (default 20000),
-//    against one global kd-tree over all points (NodeMatcher::MatchGlobal). The first frame builds
-//    the indices; it is reported as setup, and the time per frame is over the remaining frames.
-//    `exhaustive` holds the mode the size uses; `exhaustive_global` the global kd-tree at every size.
-// No images: the query keypoints are projected map points, so there is no extraction time.
+// emloc_eval scale: see eval_scale.h.
+
+#include "tools/eval/eval_scale.h"
+
 #include <sys/wait.h>
+
+#include <CLI/CLI.hpp>
 
 #include <algorithm>
 #include <chrono>
@@ -32,19 +17,22 @@
 #include <list>
 #include <map>
 #include <memory>
-#include <sstream>
+#include <optional>
+#include <stdexcept>
 #include <string>
 #include <unordered_map>
 #include <vector>
 
 #include "components/core/map_io.h"
-#include "tools/eval/eval_cli.h"
-#include "tools/eval/eval_util.h"
-#include "components/simulation/synthetic_building.h"
+#include "components/core/statistics.h"
+#include "components/core/time.h"
 #include "components/localizer/localizer.h"
 #include "components/matcher/localize.h"
 #include "components/matcher/node_matcher.h"
 #include "components/matcher/pose_estimator.h"
+#include "components/simulation/synthetic_building.h"
+#include "tools/common/cli.h"
+#include "tools/common/json.h"
 
 namespace emloc::eval {
 
@@ -53,26 +41,12 @@ namespace lc = emloc::localizer;
 
 namespace {
 
-constexpr const char* kUsage =
-    "usage: emloc_eval scale --nodes N1,N2,... --json OUT [--work DIR] [--frames N]\n"
-    "                        [--exhaustive-frames N] [--points-per-node P] [--seed S] [--global-above N]\n"
-    "                        [--methods emloc,exhaustive,exhaustive-global]\n"
-    "  Time per frame and resident memory vs map size on the SIMULATED synthetic building, for\n"
-    "  EM-LOC (k = 1, lazy node loading through MapReader + an LRU of per-node indices) and\n"
-    "  exhaustive (whole map in memory; every node, or one global kd-tree above --global-above\n"
-    "  nodes). Each method and size runs in its own child process (peak RSS from /proc/self/status).\n"
-    "  Map files are cached in the work directory (default: <tmp>/emloc_scale). Definitions: the\n"
-    "  header of tools/eval/eval_scale.cc.\n"
-    "  --frames N           query frames of the EM-LOC runs (default 30)\n"
-    "  --exhaustive-frames N  query frames of the exhaustive runs (default 6; the first builds indices)\n"
-    "  --points-per-node P  points per map node (default 32)\n"
-    "  --seed S             building and walk seed (default 1)\n"
-    "  --global-above N     exhaustive uses the global kd-tree above N nodes (default 20000)\n"
-    "  --recovery-check-every N  EM-LOC's collapse check (scores every node hearing the scan's APs)\n"
-    "                       on every N-th WiFi scan (default 1, the localiser's default)\n"
-    "  --methods LIST       which runs (default all three; exhaustive-global = global kd-tree at every size)\n";
+using Clock = std::chrono::steady_clock;
+using core::MsSince;
+using tools::Json;
+using tools::Real;
 
-int UsageError(std::ostream& err, const std::string& what) { return eval::UsageError(err, "scale", what); }
+const std::vector<std::string> kMethodNames = {"emloc", "exhaustive", "exhaustive-global"};
 
 // kB value of `key` in /proc/self/status, in MB.
 double StatusMb(const std::string& key) {
@@ -144,14 +118,6 @@ class LazyNodeMatcher {
   size_t loads_ = 0;
 };
 
-struct ChildArgs {
-  std::string method;
-  fs::path map_path;
-  long nodes = 0, points_per_node = 32, seed = 1, frames = 30;
-  long recovery_check_every = 1;  // LocalizerOptions::recovery.check_every
-  bool global = false;
-};
-
 // CPU time of the process (all its threads: the exhaustive matcher may use several) in ms: on a
 // shared machine a frame's wall time also counts the waits for a core; its CPU time does not.
 double ProcessCpuMs() {
@@ -160,80 +126,92 @@ double ProcessCpuMs() {
   return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
 }
 
-int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
-  using Clock = std::chrono::steady_clock;
-  simulation::SyntheticBuildingOptions bo;
-  bo.num_nodes = uint32_t(a.nodes);
-  bo.points_per_node = uint32_t(a.points_per_node);
-  bo.seed = uint64_t(a.seed);
-  const simulation::SyntheticBuilding building(bo);
-  simulation::QueryWalkOptions wo;
-  wo.num_frames = uint32_t(a.frames);
-  wo.seed = uint64_t(a.seed) + 1000;
-  const std::vector<simulation::QueryFrame> frames = building.MakeWalk(wo);
-  const core::Camera camera = simulation::SyntheticBuilding::Camera();
-  const matcher::PoseEstimatorOptions pnp;
-  std::vector<double> per_frame, cpu_per_frame;
+// What a child measured.
+struct ChildTimes {
+  std::vector<double> per_frame, cpu_per_frame;  // ms per timed frame: wall, CPU
   size_t attempts = 0, successes = 0;
   double setup_s = 0.0, filter_ms = 0.0, match_ms = 0.0;  // EM-LOC: totals of its two parts
-  std::string error;
+};
+
+// EM-LOC at k = 1 over the lazily loaded map (every frame timed, its first included).
+ChildTimes MeasureEmloc(const ScaleEvalOptions& options, const simulation::SyntheticBuilding& building,
+                        const std::vector<simulation::QueryFrame>& frames) {
   const auto t_setup = Clock::now();
-  if (a.method == "emloc") {
-    const lc::LocalizerMap lmap = building.MakeLocalizerMap();
-    core::MapReader reader;
-    if (!reader.Open(a.map_path, &error)) throw std::runtime_error(error);
-    LazyNodeMatcher lazy(&reader, 256);
-    lc::LocalizerOptions options;
-    options.seed = uint32_t(a.seed);
-    options.recovery.check_every = int(a.recovery_check_every);
-    lc::Localizer filter(lmap, options);
-    setup_s = Ms(t_setup, Clock::now()) / 1000.0;
-    for (size_t f = 0; f < frames.size(); ++f) {
-      const auto t0 = Clock::now();
-      const double c0 = ProcessCpuMs();
-      if (f == 0) {
-        filter.InitFromObservation(frames[f].observation, frames[f].increment.heading_map_rad);
-      } else {
-        filter.Predict(frames[f].increment);
-        filter.Update(frames[f].observation);
-      }
-      const auto proposal = filter.Propose(1);
-      const auto t1 = Clock::now();
-      filter_ms += Ms(t0, t1);
-      if (!proposal.empty()) {
-        ++attempts;
-        const auto corr = lazy.Match(frames[f].features, {proposal.front().node});
-        const matcher::PoseEstimate pose = matcher::EstimatePose(corr, camera, pnp);
-        if (pose.success) ++successes;
-      }
-      match_ms += Ms(t1, Clock::now());
-      per_frame.push_back(Ms(t0, Clock::now()));
-      cpu_per_frame.push_back(ProcessCpuMs() - c0);
+  const core::Camera camera = simulation::SyntheticBuilding::Camera();
+  const matcher::PoseEstimatorOptions pnp;
+  const lc::LocalizerMap lmap = building.MakeLocalizerMap();
+  std::string error;
+  core::MapReader reader;
+  if (!reader.Open(options.map, &error)) throw std::runtime_error(error);
+  LazyNodeMatcher lazy(&reader, 256);
+  lc::LocalizerOptions localizer_options;
+  localizer_options.seed = uint32_t(options.seed);
+  localizer_options.recovery.check_every = options.recovery_check_every;
+  lc::Localizer filter(lmap, localizer_options);
+  ChildTimes t;
+  t.setup_s = MsSince(t_setup) / 1000.0;
+  for (size_t f = 0; f < frames.size(); ++f) {
+    const auto t0 = Clock::now();
+    const double c0 = ProcessCpuMs();
+    if (f == 0) {
+      filter.InitFromObservation(frames[f].observation, frames[f].increment.heading_map_rad);
+    } else {
+      filter.Predict(frames[f].increment);
+      filter.Update(frames[f].observation);
     }
-  } else {
-    std::optional<core::Map> map = core::ReadMap(a.map_path, &error);
-    if (!map) throw std::runtime_error(error);
-    matcher::NodeMatcher matcher(*map, matcher::NodeMatcherOptions{});
-    const std::vector<uint32_t> all = matcher::AllNodeIds(*map);
-    for (size_t f = 0; f < frames.size(); ++f) {
-      const auto t0 = Clock::now();
-      const double c0 = ProcessCpuMs();
-      const auto r = a.global ? matcher::LocalizeGlobal(matcher, frames[f].features, camera, pnp)
-                              : matcher::LocalizeAgainstNodes(matcher, frames[f].features, all, camera, pnp);
-      ++attempts;
-      if (r.pose.success) ++successes;
-      if (f == 0) {
-        setup_s = Ms(t_setup, Clock::now()) / 1000.0;  // map read + index builds
-      } else {
-        per_frame.push_back(Ms(t0, Clock::now()));
-        cpu_per_frame.push_back(ProcessCpuMs() - c0);
-      }
-      err << "scale: exhaustive frame " << f + 1 << "/" << frames.size() << "\n";
+    const auto proposal = filter.Propose(1);
+    const auto t1 = Clock::now();
+    t.filter_ms += std::chrono::duration<double, std::milli>(t1 - t0).count();
+    if (!proposal.empty()) {
+      ++t.attempts;
+      const auto corr = lazy.Match(frames[f].features, {proposal.front().node});
+      const matcher::PoseEstimate pose = matcher::EstimatePose(corr, camera, pnp);
+      if (pose.success) ++t.successes;
     }
+    t.match_ms += MsSince(t1);
+    t.per_frame.push_back(MsSince(t0));
+    t.cpu_per_frame.push_back(ProcessCpuMs() - c0);
   }
+  return t;
+}
+
+// Exhaustive over the whole map in memory; the first frame (index builds) counts as setup.
+ChildTimes MeasureExhaustive(const ScaleEvalOptions& options, const std::vector<simulation::QueryFrame>& frames,
+                             std::ostream& err) {
+  const auto t_setup = Clock::now();
+  const core::Camera camera = simulation::SyntheticBuilding::Camera();
+  const matcher::PoseEstimatorOptions pnp;
+  const bool global = options.child == "exhaustive-global";
+  std::string error;
+  std::optional<core::Map> map = core::ReadMap(options.map, &error);
+  if (!map) throw std::runtime_error(error);
+  matcher::NodeMatcher matcher(*map, matcher::NodeMatcherOptions{});
+  const std::vector<uint32_t> all = matcher::AllNodeIds(*map);
+  ChildTimes t;
+  for (size_t f = 0; f < frames.size(); ++f) {
+    const auto t0 = Clock::now();
+    const double c0 = ProcessCpuMs();
+    const auto r = global ? matcher::LocalizeGlobal(matcher, frames[f].features, camera, pnp)
+                          : matcher::LocalizeAgainstNodes(matcher, frames[f].features, all, camera, pnp);
+    ++t.attempts;
+    if (r.pose.success) ++t.successes;
+    if (f == 0) {
+      t.setup_s = MsSince(t_setup) / 1000.0;  // map read + index builds
+    } else {
+      t.per_frame.push_back(MsSince(t0));
+      t.cpu_per_frame.push_back(ProcessCpuMs() - c0);
+    }
+    err << "scale: exhaustive frame " << f + 1 << "/" << frames.size() << "\n";
+  }
+  return t;
+}
+
+// The child's record: the times and memory of its one measurement.
+Json ChildRecord(const ChildTimes& t, bool emloc) {
   // EM-LOC's frame 0 initialises the filter from the scan's likelihood over every node (a one-off
   // that grows with the map); the steady state is the frames after it.
-  const size_t init_frames = a.method == "emloc" && per_frame.size() > 1 ? 1 : 0;
+  const std::vector<double>& per_frame = t.per_frame;
+  const size_t init_frames = emloc && per_frame.size() > 1 ? 1 : 0;
   const std::vector<double> after(per_frame.begin() + static_cast<long>(init_frames), per_frame.end());
   // Mean of v without its first `skip` entries; NaN when none are left.
   const auto mean = [](const std::vector<double>& v, size_t skip) {
@@ -241,19 +219,41 @@ int RunChild(const ChildArgs& a, std::ostream& out, std::ostream& err) {
     for (size_t i = skip; i < v.size(); ++i) total += v[i];
     return v.size() > skip ? total / static_cast<double>(v.size() - skip) : std::nan("");
   };
-  out << "{\"ms_per_frame\": " << JsonNumber(mean(per_frame, 0))
-      << ", \"median_ms\": " << JsonNumber(per_frame.empty() ? std::nan("") : Median(per_frame))
-      << ", \"p95_ms\": " << JsonNumber(per_frame.empty() ? std::nan("") : Quantile(per_frame, 0.95))
-      << ", \"ms_per_frame_after_init\": " << JsonNumber(mean(per_frame, init_frames))
-      << ", \"median_ms_after_init\": " << JsonNumber(after.empty() ? std::nan("") : Median(after))
-      << ", \"cpu_ms_per_frame\": " << JsonNumber(mean(cpu_per_frame, 0))
-      << ", \"cpu_ms_per_frame_after_init\": " << JsonNumber(mean(cpu_per_frame, init_frames))
-      << ", \"first_frame_ms\": " << JsonNumber(per_frame.empty() ? std::nan("") : per_frame.front())
-      << ", \"rss_mb\": " << JsonNumber(StatusMb("VmHWM")) << ", \"current_rss_mb\": " << JsonNumber(StatusMb("VmRSS"))
-      << ", \"sidechannel_ms_per_frame\": " << JsonNumber(a.method == "emloc" ? filter_ms / std::max<size_t>(1, per_frame.size()) : 0.0)
-      << ", \"matching_ransac_ms_per_frame\": " << JsonNumber(a.method == "emloc" ? match_ms / std::max<size_t>(1, per_frame.size()) : std::nan(""))
-      << ", \"setup_s\": " << JsonNumber(setup_s) << ", \"frames_timed\": " << per_frame.size()
-      << ", \"attempts\": " << attempts << ", \"successes\": " << successes << "}\n";
+  const double frames = static_cast<double>(std::max<size_t>(1, per_frame.size()));
+  Json j;
+  j["ms_per_frame"] = Real(mean(per_frame, 0));
+  j["median_ms"] = Real(per_frame.empty() ? std::nan("") : core::Median(per_frame));
+  j["p95_ms"] = Real(per_frame.empty() ? std::nan("") : core::Quantile(per_frame, 0.95));
+  j["ms_per_frame_after_init"] = Real(mean(per_frame, init_frames));
+  j["median_ms_after_init"] = Real(after.empty() ? std::nan("") : core::Median(after));
+  j["cpu_ms_per_frame"] = Real(mean(t.cpu_per_frame, 0));
+  j["cpu_ms_per_frame_after_init"] = Real(mean(t.cpu_per_frame, init_frames));
+  j["first_frame_ms"] = Real(per_frame.empty() ? std::nan("") : per_frame.front());
+  j["rss_mb"] = Real(StatusMb("VmHWM"));
+  j["current_rss_mb"] = Real(StatusMb("VmRSS"));
+  j["sidechannel_ms_per_frame"] = Real(emloc ? t.filter_ms / frames : 0.0);
+  j["matching_ransac_ms_per_frame"] = Real(emloc ? t.match_ms / frames : std::nan(""));
+  j["setup_s"] = Real(t.setup_s);
+  j["frames_timed"] = per_frame.size();
+  j["attempts"] = t.attempts;
+  j["successes"] = t.successes;
+  return j;
+}
+
+// The hidden child mode: one measurement in this process, its record as one line on `out`.
+int RunChild(const ScaleEvalOptions& options, std::ostream& out, std::ostream& err) {
+  simulation::SyntheticBuildingOptions bo;
+  bo.num_nodes = uint32_t(options.nodes.front());
+  bo.points_per_node = uint32_t(options.points_per_node);
+  bo.seed = options.seed;
+  const simulation::SyntheticBuilding building(bo);
+  simulation::QueryWalkOptions wo;
+  wo.num_frames = uint32_t(options.frames);
+  wo.seed = options.seed + 1000;
+  const std::vector<simulation::QueryFrame> frames = building.MakeWalk(wo);
+  const bool emloc = options.child == "emloc";
+  const ChildTimes t = emloc ? MeasureEmloc(options, building, frames) : MeasureExhaustive(options, frames, err);
+  out << ChildRecord(t, emloc).dump() << "\n";
   return 0;
 }
 
@@ -281,191 +281,197 @@ std::string RunChildProcess(const std::string& command, int* status) {
   return nl == std::string::npos ? output : output.substr(nl + 1);
 }
 
-double NumberAfter(const std::string& text, const std::string& key) {
-  const size_t at = text.find("\"" + key + "\":");
-  if (at == std::string::npos) return std::nan("");
-  return std::strtod(text.c_str() + at + key.size() + 3, nullptr);
+// The map file of `n` nodes in the work directory: reused when a valid one is there, else written.
+fs::path PrepareMap(const ScaleEvalOptions& options, const fs::path& work_dir, int n, std::ostream& err) {
+  const fs::path map_path = work_dir / ("building_n" + std::to_string(n) + "_p" + std::to_string(options.points_per_node) +
+                                        "_s" + std::to_string(options.seed) + "_b1024.emloc");
+  simulation::SyntheticBuildingOptions bo;
+  bo.num_nodes = uint32_t(n);
+  bo.points_per_node = uint32_t(options.points_per_node);
+  bo.seed = options.seed;
+  const simulation::SyntheticBuilding building(bo);
+  std::string error;
+  bool reuse = false;
+  {
+    core::MapReader reader;
+    reuse = fs::exists(map_path) && reader.Open(map_path, &error) && reader.Summary().num_nodes == uint64_t(n) &&
+            reader.Summary().num_points == building.NumPoints();
+  }
+  if (reuse) {
+    err << "scale: " << n << " nodes: reusing " << map_path.string() << "\n";
+    return map_path;
+  }
+  err << "scale: " << n << " nodes: writing " << map_path.string() << " (" << building.NumPoints() << " points)\n";
+  const auto t0 = Clock::now();
+  if (!simulation::WriteBuildingMap(building, map_path, &error)) throw std::runtime_error(error);
+  err << "scale: " << n << " nodes: written in " << MsSince(t0) / 1000.0 << " s\n";
+  return map_path;
+}
+
+bool Wanted(const ScaleEvalOptions& options, const std::string& method) {
+  return std::find(options.methods.begin(), options.methods.end(), method) != options.methods.end();
+}
+
+// The child runs of one size, in run order: exhaustive above --global-above is the global kd-tree.
+std::vector<std::string> MethodsFor(const ScaleEvalOptions& options, bool global) {
+  std::vector<std::string> methods;
+  for (const std::string m : {"emloc", "exhaustive-global", "exhaustive"}) {
+    const bool want = Wanted(options, m) || (m == "exhaustive-global" && global && Wanted(options, "exhaustive"));
+    if (want && !(m == "exhaustive" && global)) methods.push_back(m);
+  }
+  return methods;
+}
+
+// Runs one child (this executable, hidden --child mode) and returns its record.
+Json MeasureInChild(const ScaleEvalOptions& options, const fs::path& map_path, int n, const std::string& method,
+                    std::ostream& err) {
+  const int method_frames = method == "emloc" ? options.frames : options.exhaustive_frames;
+  const std::string command = Quote(SelfPath().string()) + " scale --child " + method + " --map " +
+                              Quote(map_path.string()) + " --nodes " + std::to_string(n) + " --points-per-node " +
+                              std::to_string(options.points_per_node) + " --seed " + std::to_string(options.seed) +
+                              " --frames " + std::to_string(method_frames) + " --recovery-check-every " +
+                              std::to_string(options.recovery_check_every) + " 2>/dev/null";
+  err << "scale: " << n << " nodes: " << method << " ...\n";
+  int status = 0;
+  const std::string line = RunChildProcess(command, &status);
+  Json record = Json::parse(line, nullptr, false);
+  if (status != 0 || !record.is_object()) {
+    throw std::runtime_error("child '" + method + "' for " + std::to_string(n) + " nodes failed (status " +
+                             std::to_string(status) + ")");
+  }
+  err << "scale: " << n << " nodes: " << method << " " << record["ms_per_frame"] << " ms/frame ("
+      << record["cpu_ms_per_frame"] << " ms CPU), " << record["rss_mb"] << " MB peak RSS\n";
+  return record;
+}
+
+// Per method, size -> record (sizes in increasing order, as std::map keeps them).
+struct ScaleResults {
+  std::map<int, bool> used_global;  // exhaustive ran the global kd-tree at this size
+  std::map<int, Json> emloc, exhaustive, exhaustive_global;
+};
+
+Json ReportJson(const ScaleEvalOptions& options, const ScaleResults& results) {
+  const auto by_size = [](const std::map<int, Json>& records) {
+    Json j = Json::object();
+    for (const auto& [n, record] : records) j[std::to_string(n)] = record;
+    return j;
+  };
+  Json j;
+  j["command"] = "scale";
+  j["simulated"] = true;
+  j["inputs"] = {{"points_per_node", options.points_per_node},
+                 {"frames", options.frames},
+                 {"recovery_check_every", options.recovery_check_every},
+                 {"exhaustive_frames", options.exhaustive_frames},
+                 {"seed", options.seed},
+                 {"global_above", options.global_above}};
+  Json mode = Json::object();
+  for (const auto& [n, global] : results.used_global) mode[std::to_string(n)] = global ? "global kd-tree" : "every node";
+  j["exhaustive_mode"] = mode;
+  j["emloc"] = by_size(results.emloc);
+  j["exhaustive"] = by_size(results.exhaustive);
+  j["exhaustive_global"] = by_size(results.exhaustive_global);
+  j["notes"] =
+      "SIMULATED synthetic building; rss_mb = peak resident set (VmHWM) of the child process; "
+      "emloc per-frame time includes cold shard loads; exhaustive excludes its first frame (index builds, in setup_s); "
+      "cpu_ms_* = the child process's CPU time over the frame (CLOCK_PROCESS_CPUTIME_ID, all threads), without the "
+      "waits for a core of a shared machine";
+  return j;
 }
 
 }  // namespace
 
-int RunScaleEval(const EvalArgs& args, std::ostream& out, std::ostream& err) {
-  std::vector<long> sizes;
-  fs::path json_path, work_dir = fs::temp_directory_path() / "emloc_scale";
-  long frames = 30, exhaustive_frames = 6, points_per_node = 32, seed = 1, global_above = 20000;
-  long recovery_check_every = 1;
-  ChildArgs child;
-  std::vector<std::string> wanted = {"emloc", "exhaustive", "exhaustive-global"};
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    std::string v;
-    if (a == "-h" || a == "--help") {
-      out << kUsage;
-      return 0;
-    } else if (a == "--nodes") {
-      if (!NextValue(args, &i, &v)) return UsageError(err, "--nodes needs a comma-separated list of node counts");
-      std::stringstream ss(v);
-      std::string item;
-      while (std::getline(ss, item, ',')) {
-        long n = 0;
-        if (!ParseCount(item, 20, 1000000, &n)) return UsageError(err, "--nodes: '" + item + "' is not a node count in [20, 1000000]");
-        sizes.push_back(n);
-      }
-      if (sizes.empty()) return UsageError(err, "--nodes needs at least one node count");
-    } else if (a == "--json") {
-      if (!NextValue(args, &i, &v)) return UsageError(err, "--json needs a file");
-      json_path = v;
-    } else if (a == "--work") {
-      if (!NextValue(args, &i, &v)) return UsageError(err, "--work needs a directory");
-      work_dir = v;
-    } else if (a == "--frames") {
-      if (!NextValue(args, &i, &v) || !ParseCount(v, 2, 100000, &frames)) return UsageError(err, "--frames needs a count in [2, 100000]");
-    } else if (a == "--exhaustive-frames") {
-      if (!NextValue(args, &i, &v) || !ParseCount(v, 2, 100000, &exhaustive_frames)) return UsageError(err, "--exhaustive-frames needs a count in [2, 100000]");
-    } else if (a == "--points-per-node") {
-      if (!NextValue(args, &i, &v) || !ParseCount(v, 8, 4096, &points_per_node)) return UsageError(err, "--points-per-node needs a count in [8, 4096]");
-    } else if (a == "--seed") {
-      if (!NextValue(args, &i, &v) || !ParseCount(v, 0, 1L << 40, &seed)) return UsageError(err, "--seed needs a non-negative integer");
-    } else if (a == "--global-above") {
-      if (!NextValue(args, &i, &v) || !ParseCount(v, 0, 1L << 40, &global_above)) return UsageError(err, "--global-above needs a non-negative integer");
-    } else if (a == "--recovery-check-every") {
-      if (!NextValue(args, &i, &v) || !ParseCount(v, 1, 1000000, &recovery_check_every)) {
-        return UsageError(err, "--recovery-check-every needs a positive integer");
-      }
-    } else if (a == "--methods") {
-      if (!NextValue(args, &i, &v)) return UsageError(err, "--methods needs a list of emloc, exhaustive, exhaustive-global");
-      wanted.clear();
-      std::stringstream ss(v);
-      std::string item;
-      while (std::getline(ss, item, ',')) {
-        if (item != "emloc" && item != "exhaustive" && item != "exhaustive-global") {
-          return UsageError(err, "--methods: unknown method '" + item + "'");
-        }
-        wanted.push_back(item);
-      }
-      if (wanted.empty()) return UsageError(err, "--methods needs at least one method");
-    } else if (a == "--child") {  // internal: one measurement in this process
-      if (!NextValue(args, &i, &v) || (v != "emloc" && v != "exhaustive" && v != "exhaustive-global")) {
-        return UsageError(err, "--child needs emloc, exhaustive or exhaustive-global");
-      }
-      child.method = v;
-    } else if (a == "--map") {  // internal, with --child
-      if (!NextValue(args, &i, &v)) return UsageError(err, "--map needs a file");
-      child.map_path = v;
-    } else {
-      return UsageError(err, "unknown option '" + a + "'");
+bool ScaleEvalOptions::Check(std::string* error) const {
+  if (!child.empty()) {
+    if (std::find(kMethodNames.begin(), kMethodNames.end(), child) == kMethodNames.end()) {
+      *error = "--child needs emloc, exhaustive or exhaustive-global";
+      return false;
     }
+    if (map.empty() || nodes.size() != 1) {
+      *error = "--child needs --map FILE and one --nodes value";
+      return false;
+    }
+    return true;
   }
-  if (!child.method.empty()) {
-    if (child.map_path.empty() || sizes.size() != 1) return UsageError(err, "--child needs --map FILE and one --nodes value");
-    child.nodes = sizes.front();
-    child.points_per_node = points_per_node;
-    child.seed = seed;
-    child.frames = frames;
-    child.recovery_check_every = recovery_check_every;
-    child.global = child.method == "exhaustive-global";
-    return RunChild(child, out, err);
+  if (nodes.empty()) {
+    *error = "--nodes is required";
+  } else if (json.empty()) {
+    *error = "--json is required";
+  } else if (methods.empty()) {
+    *error = "--methods needs at least one method";
+  } else {
+    return true;
   }
-  if (sizes.empty()) return UsageError(err, "--nodes is required");
-  if (json_path.empty()) return UsageError(err, "--json is required");
+  return false;
+}
+
+void BindScaleEvalOptions(CLI::App& app, ScaleEvalOptions& o) {
+  app.add_option("--nodes", o.nodes, "map sizes, comma-separated node counts")
+      ->required()
+      ->delimiter(',')
+      ->check(CLI::Range(20, 1000000))
+      ->type_name("N1,N2,...");
+  app.add_option("--json", o.json, "where to write the results (JSON); required")->type_name("OUT");
+  app.add_option("--work", o.work, "map file cache (default: <tmp>/emloc_scale)")->type_name("DIR");
+  app.add_option("--frames", o.frames, "query frames of the EM-LOC runs (default 30)")
+      ->check(CLI::Range(2, 100000))
+      ->type_name("N");
+  app.add_option("--exhaustive-frames", o.exhaustive_frames,
+                 "query frames of the exhaustive runs (default 6; the first builds indices)")
+      ->check(CLI::Range(2, 100000))
+      ->type_name("N");
+  app.add_option("--points-per-node", o.points_per_node, "points per map node (default 32)")
+      ->check(CLI::Range(8, 4096))
+      ->type_name("P");
+  app.add_option("--seed", o.seed, "building and walk seed (default 1)")
+      ->check(CLI::Range(uint64_t{0}, uint64_t{1} << 40))  // "-3" wraps to above the bound
+      ->type_name("S");
+  app.add_option("--global-above", o.global_above, "exhaustive uses the global kd-tree above N nodes (default 20000)")
+      ->check(CLI::Range(int64_t{0}, int64_t{1} << 40))
+      ->type_name("N");
+  app.add_option("--recovery-check-every", o.recovery_check_every,
+                 "EM-LOC's collapse check (scores every node hearing the scan's APs) on every N-th WiFi scan "
+                 "(default 1, the localiser's default)")
+      ->check(CLI::Range(1, 1000000))
+      ->type_name("N");
+  app.add_option("--methods", o.methods,
+                 "which runs (default all three; exhaustive-global = global kd-tree at every size)")
+      ->delimiter(',')
+      ->check(CLI::IsMember(kMethodNames))
+      ->type_name("LIST");
+  // The parent's child processes (internal). Hidden options have no name in CLI11's messages, so
+  // Check() tests the method.
+  app.add_option("--child", o.child, "internal: one measurement of METHOD in this process")->group("");
+  app.add_option("--map", o.map, "internal, with --child: the map file")->group("");
+  app.footer(
+      "Time per frame and resident memory vs map size on the SIMULATED synthetic building, for EM-LOC (k = 1, lazy "
+      "node loading through MapReader + an LRU of per-node indices) and exhaustive (whole map in memory; every "
+      "node, or one global kd-tree above --global-above nodes). Each method and size runs in its own child process "
+      "(peak RSS from /proc/self/status). Map files are cached in the work directory. Definitions: the header of "
+      "tools/eval/eval_scale.h.");
+}
+
+int RunScaleEval(const ScaleEvalOptions& options, std::ostream& out, std::ostream& err) {
+  if (!options.child.empty()) return RunChild(options, out, err);
+  const fs::path work_dir = options.work.empty() ? fs::temp_directory_path() / "emloc_scale" : options.work;
   std::error_code ec;
   fs::create_directories(work_dir, ec);
-  if (ec) {
-    err << "emloc_eval: error: scale: cannot create " << work_dir.string() << ": " << ec.message() << "\n";
-    return 1;
-  }
-  const fs::path self = SelfPath();
-  std::map<long, std::string> emloc, exhaustive, exhaustive_global;
-  std::map<long, bool> used_global;
-  for (long n : sizes) {
-    const fs::path map_path = work_dir / ("building_n" + std::to_string(n) + "_p" + std::to_string(points_per_node) +
-                                          "_s" + std::to_string(seed) + "_b1024.emloc");
-    simulation::SyntheticBuildingOptions bo;
-    bo.num_nodes = uint32_t(n);
-    bo.points_per_node = uint32_t(points_per_node);
-    bo.seed = uint64_t(seed);
-    const simulation::SyntheticBuilding building(bo);
-    std::string error;
-    bool reuse = false;
-    {
-      core::MapReader reader;
-      reuse = fs::exists(map_path) && reader.Open(map_path, &error) && reader.Summary().num_nodes == uint64_t(n) &&
-              reader.Summary().num_points == building.NumPoints();
-    }
-    if (reuse) {
-      err << "scale: " << n << " nodes: reusing " << map_path.string() << "\n";
-    } else {
-      err << "scale: " << n << " nodes: writing " << map_path.string() << " (" << building.NumPoints() << " points)\n";
-      const auto t0 = std::chrono::steady_clock::now();
-      if (!simulation::WriteBuildingMap(building, map_path, &error)) {
-        err << "emloc_eval: error: scale: " << error << "\n";
-        return 1;
-      }
-      err << "scale: " << n << " nodes: written in " << Ms(t0, std::chrono::steady_clock::now()) / 1000.0 << " s\n";
-    }
-    used_global[n] = n > global_above;
-    std::vector<std::string> methods;
-    for (const std::string m : {"emloc", "exhaustive-global", "exhaustive"}) {
-      const bool want = std::find(wanted.begin(), wanted.end(), m) != wanted.end() ||
-                        (m == "exhaustive-global" && used_global[n] &&
-                         std::find(wanted.begin(), wanted.end(), "exhaustive") != wanted.end());
-      if (want && !(m == "exhaustive" && used_global[n])) methods.push_back(m);
-    }
-    for (const std::string& method : methods) {
-      const long method_frames = method == "emloc" ? frames : exhaustive_frames;
-      const std::string command = Quote(self.string()) + " scale --child " + method + " --map " + Quote(map_path.string()) +
-                                  " --nodes " + std::to_string(n) + " --points-per-node " + std::to_string(points_per_node) +
-                                  " --seed " + std::to_string(seed) + " --frames " + std::to_string(method_frames) +
-                                  " --recovery-check-every " + std::to_string(recovery_check_every) + " 2>/dev/null";
-      err << "scale: " << n << " nodes: " << method << " ...\n";
-      int status = 0;
-      const std::string line = RunChildProcess(command, &status);
-      if (status != 0 || line.empty() || line.front() != '{') {
-        err << "emloc_eval: error: scale: child '" << method << "' for " << n << " nodes failed (status " << status << ")\n";
-        return 1;
-      }
-      err << "scale: " << n << " nodes: " << method << " " << JsonNumber(NumberAfter(line, "ms_per_frame")) << " ms/frame ("
-          << JsonNumber(NumberAfter(line, "cpu_ms_per_frame")) << " ms CPU), " << JsonNumber(NumberAfter(line, "rss_mb"))
-          << " MB peak RSS\n";
-      if (method == "emloc") emloc[n] = line;
-      if (method == "exhaustive-global") exhaustive_global[n] = line;
-      if (method == "exhaustive" || (method == "exhaustive-global" && used_global[n])) exhaustive[n] = line;
+  if (ec) throw std::runtime_error("cannot create " + work_dir.string() + ": " + ec.message());
+  ScaleResults results;
+  for (int n : options.nodes) {
+    const fs::path map_path = PrepareMap(options, work_dir, n, err);
+    const bool global = n > options.global_above;
+    results.used_global[n] = global;
+    for (const std::string& method : MethodsFor(options, global)) {
+      const Json record = MeasureInChild(options, map_path, n, method, err);
+      if (method == "emloc") results.emloc[n] = record;
+      if (method == "exhaustive-global") results.exhaustive_global[n] = record;
+      if (method == "exhaustive" || (method == "exhaustive-global" && global)) results.exhaustive[n] = record;
     }
   }
-  std::ostringstream j;
-  auto block = [&](const std::string& key, const std::map<long, std::string>& values) {
-    j << "  " << JsonString(key) << ": {";
-    bool first = true;
-    for (const auto& [n, line] : values) {
-      j << (first ? "" : ", ") << "\"" << n << "\": " << line;
-      first = false;
-    }
-    j << "}";
-  };
-  j << "{\n  \"command\": \"scale\",\n  \"simulated\": true,\n  \"inputs\": {\"points_per_node\": " << points_per_node
-    << ", \"frames\": " << frames << ", \"recovery_check_every\": " << recovery_check_every << ", \"exhaustive_frames\": " << exhaustive_frames << ", \"seed\": " << seed << ", \"global_above\": " << global_above << "},\n";
-  j << "  \"exhaustive_mode\": {";
-  bool first = true;
-  for (const auto& [n, g] : used_global) {
-    j << (first ? "" : ", ") << "\"" << n << "\": " << (g ? "\"global kd-tree\"" : "\"every node\"");
-    first = false;
-  }
-  j << "},\n";
-  block("emloc", emloc);
-  j << ",\n";
-  block("exhaustive", exhaustive);
-  j << ",\n";
-  block("exhaustive_global", exhaustive_global);
-  j << ",\n  \"notes\": " << JsonString("SIMULATED synthetic building; rss_mb = peak resident set (VmHWM) of the child process; "
-                                       "emloc per-frame time includes cold shard loads; exhaustive excludes its first frame (index builds, in setup_s); "
-                                       "cpu_ms_* = the child process's CPU time over the frame (CLOCK_PROCESS_CPUTIME_ID, all threads), without the waits for a core of a shared machine")
-    << "\n}\n";
   std::string error;
-  if (!WriteFileAtomically(json_path, j.str(), &error)) {
-    err << "emloc_eval: error: scale: " << error << "\n";
-    return 1;
-  }
-  out << "scale: wrote " << json_path.string() << "\n";
+  if (!tools::WriteJsonFile(options.json, ReportJson(options, results), &error)) throw std::runtime_error(error);
+  out << "scale: wrote " << options.json.string() << "\n";
   return 0;
 }
 
