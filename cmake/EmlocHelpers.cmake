@@ -2,7 +2,7 @@
 
 # Warnings for project targets only (never global).
 function(emloc_set_warnings target)
-  target_compile_options(${target} PRIVATE -Wall -Wextra -Wno-unused-parameter)
+  target_compile_options(${target} PRIVATE -Wall -Wextra)
 endfunction()
 
 # emloc_add_library(<module> SOURCES ... [PUBLIC_LIBS ...] [PRIVATE_LIBS ...] [SHARED])

@@ -128,7 +128,7 @@ struct LocalizerOptions {
   uint32_t seed = 1;                   // random generator seed (init, resampling, injection)
   double init_position_sigma_m = 0.5;  // spread of a new particle around its node
   double init_yaw_sigma_rad = 0.5;     // spread around a known heading (uniform yaw without one)
-  double distance_scale_m = 2.0;       // s_d of the re-weighting e^(-d / s_d) (eval_sidechannel.cc)
+  double distance_scale_m = 2.0;       // s_d of the re-weighting e^(-d / s_d) (tools/eval/eval_sidechannel.h)
   double attach_sigma_m = 3.0;         // node-attachment pseudo-measurement sigma (<= 0: off)
   double min_yaw_process_sigma_rad = 0.02;  // added to every increment's yaw variance (drift)
   double wifi_scale = 1.0;             // s_wifi (nats per AP; sidechannel calibration)

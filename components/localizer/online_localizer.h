@@ -5,7 +5,7 @@
 // live `localizer` component and `emloc_eval sidechannel` (offline replay of ILC test walks) both
 // drive the filter through this class, so the two cannot drift apart.
 //
-// Observation assembly (as the offline evaluation defined it, eval_sidechannel.cc):
+// Observation assembly (as the offline evaluation defined it, tools/eval/eval_sidechannel.h):
 //  - one WiFi scan = one fingerprint of that scan alone (sidechannel::BuildWifiFingerprint:
 //    stale cached entries older than max_staleness_ns and readings below min_rssi_dbm dropped);
 //  - its magnetic part is the |B| segment walked before the scan, resampled over the distance

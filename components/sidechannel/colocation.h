@@ -31,7 +31,7 @@
 namespace emloc::sidechannel {
 
 struct CoLocationOptions {
-  double wifi_scale = 1.0;       // s_w, nats per AP (as the ranking's calibration, eval_ranking.cc)
+  double wifi_scale = 1.0;       // s_w, nats per AP (as the ranking's calibration, tools/eval/eval_ranking.h)
   double magnetic_scale = 2.0;   // s_m, uT per DTW sample (same calibration)
   int dtw_band = 3;              // Sakoe-Chiba half-width for the magnetic DTW
   // h: sequences of 2h+1 nodes. 0 (single nodes) by measurement: on site1/F3 (30 mapping

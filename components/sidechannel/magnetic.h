@@ -53,7 +53,7 @@ std::vector<float> ExtractMagneticSegment(const MagneticTrack& track, double end
 
 struct DtwOptions {
   int band = 3;  // Sakoe-Chiba half-width in samples (widened to max(slope,1)/2 when n != m)
-  double scale = 1.0;  // likelihood = exp(-dtw / scale); calibrated in eval_ranking.cc
+  double scale = 1.0;  // likelihood = exp(-dtw / scale); calibrated in tools/eval/eval_ranking.h
   bool Check(std::string* error) const;
 };
 

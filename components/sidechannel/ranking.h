@@ -44,7 +44,7 @@ struct RankingOptions {
   // segment and keep the smaller DTW, so walks in opposite directions along a corridor match.
   // Off by default: it doubles the magnetic cost and, although magnetic alone gains (site1/F3
   // leave-one-path-out top-10 0.076 -> 0.128), the product's top-1 did not (0.341 at its best
-  // scale vs 0.354), which is the calibration criterion (eval_ranking.cc).
+  // scale vs 0.354), which is the calibration criterion (tools/eval/eval_ranking.h).
   bool magnetic_both_directions = false;
   bool Check(std::string* error) const;
 };

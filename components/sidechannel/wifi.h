@@ -15,7 +15,7 @@
 //     misses the AP: with a wide "not seen" variance (100 dB^2) KL(not seen || node AP) carries
 //     a constant ~1.7 nats per node-only AP even at equal means, which punishes nodes built from
 //     two scans (more APs) and cut the WiFi top-1 hit rate from 0.28 to 0.16 in the
-//     leave-one-path-out calibration on site1/F3 (eval_ranking.cc);
+//     leave-one-path-out calibration on site1/F3 (tools/eval/eval_ranking.h);
 //   - the sum is divided by the number of APs in the union, so nodes that hear many APs are not
 //     penalised just for having more terms, and divergences of different queries are comparable
 //     (this keeps the likelihood scale independent of how many APs a site has).
@@ -63,7 +63,7 @@ struct WifiLikelihoodOptions {
   // "Not seen" distribution for APs present on one side only (see the file comment).
   double missing_rssi_dbm = -100.0;
   double missing_variance_db2 = 16.0;  // = the variance floor: symmetric one-sided cost (above)
-  // Likelihood = exp(-divergence / scale). Calibrated on site1/F3 (see eval_ranking.cc).
+  // Likelihood = exp(-divergence / scale). Calibrated on site1/F3 (see tools/eval/eval_ranking.h).
   double scale = 1.0;
   bool Check(std::string* error) const;
 };

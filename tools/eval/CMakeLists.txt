@@ -4,7 +4,7 @@
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 
 emloc_add_library(eval_cli
-  SOURCES eval_cli.cc eval_util.cc eval_floor.cc eval_plot.cc
+  SOURCES eval_cli.cc eval_floor.cc eval_plot.cc
   PUBLIC_LIBS emloc::core emloc::sensing emloc::tool_common
   PRIVATE_LIBS ${OpenCV_LIBS})
 target_include_directories(emloc_eval_cli SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})

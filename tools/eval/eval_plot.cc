@@ -8,7 +8,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "tools/eval/eval_util.h"
+#include "components/core/file_util.h"
 
 namespace emloc::eval {
 
@@ -150,7 +150,7 @@ bool WritePlotPng(const std::filesystem::path& path, const PlotOptions& options,
     if (error) *error = "plot " + path.string() + ": PNG encoding failed";
     return false;
   }
-  return WriteFileAtomically(path, std::string(png.begin(), png.end()), error);
+  return core::WriteFileAtomically(path, std::string(png.begin(), png.end()), error);
 }
 
 }  // namespace emloc::eval
