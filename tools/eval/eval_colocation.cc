@@ -417,10 +417,7 @@ bool ColocationEvalOptions::Check(std::string* error) const {
 
 void BindColocationEvalOptions(CLI::App& app, ColocationEvalOptions& o) {
   constexpr int kMaxInt = std::numeric_limits<int>::max();
-  app.add_option("--floor", o.floor, "ILC floor folder (DIR/path_data_files/*.txt[.gz] or the files in DIR)")
-      ->required()
-      ->type_name("DIR");
-  app.add_option("--json", o.json, "where to write the results (JSON)")->required()->type_name("OUT");
+  BindFloorAndJson(app, &o.floor, &o.json);
   app.add_option("--plot", o.plot, "precision / recall over the sweep's thresholds (PNG)")->type_name("PNG");
   app.add_option("--max-map-paths", o.max_map_paths, "use only the first N mapping paths")
       ->check(CLI::Range(2, kMaxInt))

@@ -1,8 +1,18 @@
 #include "tools/eval/eval_floor.h"
 
+#include <CLI/CLI.hpp>
+
 #include "components/sensing/ilc_reader.h"
 
 namespace emloc::eval {
+
+void BindFloorAndJson(CLI::App& app, std::filesystem::path* floor, std::filesystem::path* json,
+                      const std::string& json_help) {
+  app.add_option("--floor", *floor, "ILC floor folder (DIR/path_data_files/*.txt[.gz] or the files in DIR)")
+      ->required()
+      ->type_name("DIR");
+  app.add_option("--json", *json, json_help)->required()->type_name("OUT");
+}
 
 bool ReadFloorPaths(const std::vector<std::filesystem::path>& paths, const std::string& command, const char* what,
                     std::vector<core::SensorTrace>* out, std::ostream& err, std::string* error) {

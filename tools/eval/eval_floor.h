@@ -1,7 +1,8 @@
 #pragma once
 
-// Reading a floor's ILC path files for the floor evaluations (ranking, colocation, ...), with
-// progress on `err` and malformed lines reported per file.
+// What the ILC floor evaluations (pdr, ranking, colocation, sidechannel, simcal) share: their
+// --floor / --json flags, and reading a floor's path files with progress on `err` and malformed
+// lines reported per file.
 
 #include <filesystem>
 #include <ostream>
@@ -10,7 +11,16 @@
 
 #include "components/core/sensor_trace.h"
 
+namespace CLI {
+class App;
+}
+
 namespace emloc::eval {
+
+// Binds --floor DIR (an ILC floor folder: DIR/path_data_files/*.txt[.gz] or the files in DIR)
+// and --json OUT (`json_help` says what is written there), both required.
+void BindFloorAndJson(CLI::App& app, std::filesystem::path* floor, std::filesystem::path* json,
+                      const std::string& json_help = "where to write the results (JSON)");
 
 // Reads each path file (plain or .gz) into `out`, naming the trace by its file name. Progress
 // lines start with `command`. False with `error` on the first unreadable file.

@@ -21,6 +21,7 @@
 #include "components/sidechannel/floor_protocol.h"
 #include "tools/common/cli.h"
 #include "tools/common/json.h"
+#include "tools/eval/eval_floor.h"
 
 namespace emloc::eval {
 
@@ -250,10 +251,7 @@ bool PdrEvalOptions::Check(std::string* error) const {
 }
 
 void BindPdrEvalOptions(CLI::App& app, PdrEvalOptions& o) {
-  app.add_option("--floor", o.floor, "ILC floor folder (DIR/path_data_files/*.txt[.gz] or the files in DIR)")
-      ->required()
-      ->type_name("DIR");
-  app.add_option("--json", o.json, "where to write the results (JSON)")->required()->type_name("OUT");
+  BindFloorAndJson(app, &o.floor, &o.json);
   app.add_option("--max-paths", o.max_paths, "use only the first N path files of the sorted list")
       ->check(tools::kPositive)
       ->type_name("N");

@@ -206,10 +206,7 @@ bool RankingEvalOptions::Check(std::string* error) const {
 }
 
 void BindRankingEvalOptions(CLI::App& app, RankingEvalOptions& o) {
-  app.add_option("--floor", o.floor, "ILC floor folder (DIR/path_data_files/*.txt[.gz] or the files in DIR)")
-      ->required()
-      ->type_name("DIR");
-  app.add_option("--json", o.json, "where to write the results (JSON)")->required()->type_name("OUT");
+  BindFloorAndJson(app, &o.floor, &o.json);
   app.add_option("--max-test-paths", o.max_test_paths, "use only the first N test paths")
       ->check(tools::kPositive)
       ->type_name("N");

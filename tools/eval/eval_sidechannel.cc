@@ -32,6 +32,7 @@
 #include "components/sidechannel/radio_graph.h"
 #include "tools/common/cli.h"
 #include "tools/common/json.h"
+#include "tools/eval/eval_floor.h"
 #include "tools/eval/eval_plot.h"
 #include "tools/eval/eval_settings.h"
 
@@ -803,10 +804,7 @@ bool SidechannelEvalOptions::Check(std::string* error) const {
 }
 
 void BindSidechannelEvalOptions(CLI::App& app, SidechannelEvalOptions& o) {
-  app.add_option("--floor", o.floor, "ILC floor folder (DIR/path_data_files/*.txt[.gz] or the files in DIR)")
-      ->required()
-      ->type_name("DIR");
-  app.add_option("--json", o.json, "where to write the results (JSON)")->required()->type_name("OUT");
+  BindFloorAndJson(app, &o.floor, &o.json);
   app.add_option("--plots", o.plots, "write error_cdf.png and path.png (one path's estimate vs ground truth) here")
       ->type_name("DIR");
   app.add_option("--max-test-paths", o.max_test_paths, "use only the first N test paths")

@@ -84,12 +84,7 @@ bool SimcalEvalOptions::Check(std::string* error) const {
 }
 
 void BindSimcalEvalOptions(CLI::App& app, SimcalEvalOptions& o) {
-  app.add_option("--floor", o.floor, "ILC floor folder (DIR/path_data_files/*.txt[.gz] or the files in DIR)")
-      ->required()
-      ->type_name("DIR");
-  app.add_option("--json", o.json, "where to write the results (JSON; also printed on stdout)")
-      ->required()
-      ->type_name("OUT");
+  BindFloorAndJson(app, &o.floor, &o.json, "where to write the results (JSON; also printed on stdout)");
   app.add_option("--max-paths", o.max_paths, "use only the first N path files (sorted by name)")
       ->check(tools::kPositive)
       ->type_name("N");
