@@ -2,6 +2,8 @@
 
 #include <CLI/CLI.hpp>
 
+#include "tools/common/cli.h"
+
 #include "components/sensing/ilc_reader.h"
 
 namespace emloc::eval {
@@ -12,6 +14,15 @@ void BindFloorAndJson(CLI::App& app, std::filesystem::path* floor, std::filesyst
       ->required()
       ->type_name("DIR");
   app.add_option("--json", *json, json_help)->required()->type_name("OUT");
+}
+
+void BindPathLimits(CLI::App& app, size_t* max_test_paths, size_t* max_map_paths) {
+  app.add_option("--max-test-paths", *max_test_paths, "use only the first N test paths")
+      ->check(tools::kPositive)
+      ->type_name("N");
+  app.add_option("--max-map-paths", *max_map_paths, "use only the first N mapping paths")
+      ->check(tools::kPositive)
+      ->type_name("N");
 }
 
 bool ReadFloorPaths(const std::vector<std::filesystem::path>& paths, const std::string& command, const char* what,

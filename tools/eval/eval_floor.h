@@ -22,6 +22,9 @@ namespace emloc::eval {
 void BindFloorAndJson(CLI::App& app, std::filesystem::path* floor, std::filesystem::path* json,
                       const std::string& json_help = "where to write the results (JSON)");
 
+// Binds --max-test-paths N and --max-map-paths N (> 0; the first N of each split are used).
+void BindPathLimits(CLI::App& app, size_t* max_test_paths, size_t* max_map_paths);
+
 // Reads each path file (plain or .gz) into `out`, naming the trace by its file name. Progress
 // lines start with `command`. False with `error` on the first unreadable file.
 bool ReadFloorPaths(const std::vector<std::filesystem::path>& paths, const std::string& command, const char* what,

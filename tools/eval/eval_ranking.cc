@@ -207,12 +207,7 @@ bool RankingEvalOptions::Check(std::string* error) const {
 
 void BindRankingEvalOptions(CLI::App& app, RankingEvalOptions& o) {
   BindFloorAndJson(app, &o.floor, &o.json);
-  app.add_option("--max-test-paths", o.max_test_paths, "use only the first N test paths")
-      ->check(tools::kPositive)
-      ->type_name("N");
-  app.add_option("--max-map-paths", o.max_map_paths, "use only the first N mapping paths")
-      ->check(tools::kPositive)
-      ->type_name("N");
+  BindPathLimits(app, &o.max_test_paths, &o.max_map_paths);
   app.add_option("--wifi-scale", o.wifi_scale, "s_w, nats per AP (--calibrate: 1)")
       ->check(tools::kPositive)
       ->type_name("S")

@@ -807,12 +807,7 @@ void BindSidechannelEvalOptions(CLI::App& app, SidechannelEvalOptions& o) {
   BindFloorAndJson(app, &o.floor, &o.json);
   app.add_option("--plots", o.plots, "write error_cdf.png and path.png (one path's estimate vs ground truth) here")
       ->type_name("DIR");
-  app.add_option("--max-test-paths", o.max_test_paths, "use only the first N test paths")
-      ->check(tools::kPositive)
-      ->type_name("N");
-  app.add_option("--max-map-paths", o.max_map_paths, "use only the first N mapping paths")
-      ->check(tools::kPositive)
-      ->type_name("N");
+  BindPathLimits(app, &o.max_test_paths, &o.max_map_paths);
   app.add_option("--particles", o.particles, "particles of the filter")
       ->check(tools::kPositive)
       ->type_name("N")
