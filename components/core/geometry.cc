@@ -102,4 +102,18 @@ std::optional<Sim3d> AlignCameraPoses(const std::vector<Rigid3d>& map_poses, con
   return Sim3d(scale, Eigen::Quaterniond(rotation).normalized(), translation);
 }
 
+namespace {
+
+Matrix6d SwapHalves(const Matrix6d& m) {
+  Matrix6d out;
+  out << m.block<3, 3>(3, 3), m.block<3, 3>(3, 0), m.block<3, 3>(0, 3), m.block<3, 3>(0, 0);
+  return out;
+}
+
+}  // namespace
+
+Matrix6d CovarianceToRosOrder(const Matrix6d& estimator_order) { return SwapHalves(estimator_order); }
+
+Matrix6d CovarianceFromRosOrder(const Matrix6d& ros_order) { return SwapHalves(ros_order); }
+
 }  // namespace emloc::core

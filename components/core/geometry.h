@@ -90,4 +90,10 @@ Sim3d operator*(const Sim3d& a_from_b, const Sim3d& b_from_c);
 // than 3 pairs or a degenerate fit.
 std::optional<Sim3d> AlignCameraPoses(const std::vector<Rigid3d>& source_poses, const std::vector<Rigid3d>& target_poses);
 
+// 6x6 pose covariances come in two orders: the pose estimator's (rotation x y z in the world,
+// then the camera centre x y z) and ROS PoseWithCovariance's (position x y z, then rotation x y
+// z). Each is the other with its two 3x3 halves swapped.
+Matrix6d CovarianceToRosOrder(const Matrix6d& estimator_order);
+Matrix6d CovarianceFromRosOrder(const Matrix6d& ros_order);
+
 }  // namespace emloc::core

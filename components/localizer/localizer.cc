@@ -99,6 +99,36 @@ LocalizerMap::LocalizerMap(std::vector<Eigen::Vector2d> positions_m,
     std::sort(list.begin(), list.end());
     list.erase(std::unique(list.begin(), list.end()), list.end());
   }
+  BuildNearestGrid();
+}
+
+void LocalizerMap::BuildNearestGrid() {
+  if (positions_m_.empty()) return;
+  Eigen::Vector2d lo = positions_m_.front(), hi = positions_m_.front();
+  for (const auto& p : positions_m_) {
+    lo = lo.cwiseMin(p);
+    hi = hi.cwiseMax(p);
+  }
+  // About one node per cell on an evenly spread map; at most 4 cells per node.
+  const Eigen::Vector2d extent = (hi - lo).cwiseMax(1e-3);
+  const double n = static_cast<double>(positions_m_.size());
+  grid_cell_m_ = std::max(std::sqrt(extent.x() * extent.y() / n), 1e-3);
+  auto dims = [&] {
+    grid_nx_ = static_cast<int64_t>(extent.x() / grid_cell_m_) + 1;
+    grid_ny_ = static_cast<int64_t>(extent.y() / grid_cell_m_) + 1;
+  };
+  dims();
+  while (static_cast<double>(grid_nx_) * static_cast<double>(grid_ny_) > 4.0 * n + 16.0) {
+    grid_cell_m_ *= 1.5;
+    dims();
+  }
+  grid_origin_ = lo;
+  grid_.assign(static_cast<size_t>(grid_nx_ * grid_ny_), {});
+  for (uint32_t i = 0; i < positions_m_.size(); ++i) {
+    const int64_t ix = std::min<int64_t>(static_cast<int64_t>((positions_m_[i].x() - lo.x()) / grid_cell_m_), grid_nx_ - 1);
+    const int64_t iy = std::min<int64_t>(static_cast<int64_t>((positions_m_[i].y() - lo.y()) / grid_cell_m_), grid_ny_ - 1);
+    grid_[static_cast<size_t>(iy * grid_nx_ + ix)].push_back(i);
+  }
 }
 
 LocalizerMap LocalizerMap::FromRadioGraph(const sidechannel::RadioGraph& graph, const LocalizerMapOptions& options) {
@@ -118,12 +148,41 @@ LocalizerMap LocalizerMap::FromRadioGraph(const sidechannel::RadioGraph& graph, 
 uint32_t LocalizerMap::NearestNode(const Eigen::Vector2d& position_m) const {
   uint32_t best = 0;
   double best_d = kInf;
-  for (uint32_t i = 0; i < positions_m_.size(); ++i) {
-    const double d = (positions_m_[i] - position_m).squaredNorm();
-    if (d < best_d) {
-      best_d = d;
-      best = i;
+  if (grid_.empty() || !position_m.allFinite()) return best;
+  // Rings of cells around the query's cell (clamped into the grid). After ring r every node not
+  // yet seen is at least r cells away, so the search stops once the best is nearer than that
+  // (strictly: a node as near as the best, but with a lower index, is never skipped).
+  auto clamp_cell = [](double v, int64_t n) {
+    return std::clamp<int64_t>(static_cast<int64_t>(std::floor(v)), 0, n - 1);
+  };
+  const int64_t cx = clamp_cell((position_m.x() - grid_origin_.x()) / grid_cell_m_, grid_nx_);
+  const int64_t cy = clamp_cell((position_m.y() - grid_origin_.y()) / grid_cell_m_, grid_ny_);
+  auto visit = [&](int64_t ix, int64_t iy) {
+    if (ix < 0 || iy < 0 || ix >= grid_nx_ || iy >= grid_ny_) return;
+    for (uint32_t i : grid_[static_cast<size_t>(iy * grid_nx_ + ix)]) {
+      const double d = (positions_m_[i] - position_m).squaredNorm();
+      if (d < best_d || (d == best_d && i < best)) {
+        best_d = d;
+        best = i;
+      }
     }
+  };
+  const int64_t max_ring = std::max(grid_nx_, grid_ny_);
+  for (int64_t r = 0; r <= max_ring; ++r) {
+    if (r == 0) {
+      visit(cx, cy);
+    } else {
+      for (int64_t d = -r; d <= r; ++d) {
+        visit(cx + d, cy - r);
+        visit(cx + d, cy + r);
+      }
+      for (int64_t d = -r + 1; d <= r - 1; ++d) {
+        visit(cx - r, cy + d);
+        visit(cx + r, cy + d);
+      }
+    }
+    const double reach = static_cast<double>(r) * grid_cell_m_;
+    if (best_d < reach * reach) break;
   }
   return best;
 }

@@ -90,7 +90,8 @@ class LocalizerMap {
   const std::vector<uint32_t>& Neighbours(uint32_t node) const { return neighbours_[node]; }
   const sidechannel::WifiFingerprint& Wifi(uint32_t node) const { return wifi_[node]; }
   const std::vector<float>& Magnetic(uint32_t node) const { return magnetic_[node]; }
-  // The node nearest to a map position (linear scan; for tests and evaluation).
+  // The node nearest to a map position (the lowest index among equally near ones; 0 for an
+  // empty map), through a uniform grid over the nodes: a few cells per call instead of every node.
   uint32_t NearestNode(const Eigen::Vector2d& position_m) const;
   // Map node id of filter node `node` (the index itself unless built by FromMap), and back
   // (nullopt for an id the map does not hold).
@@ -98,11 +99,19 @@ class LocalizerMap {
   std::optional<uint32_t> NodeOfMapId(uint32_t map_node_id) const;
 
  private:
+  void BuildNearestGrid();
+
   std::vector<uint32_t> map_node_ids_;  // empty: identity
   std::vector<Eigen::Vector2d> positions_m_;
   std::vector<std::vector<uint32_t>> neighbours_;
   std::vector<sidechannel::WifiFingerprint> wifi_;
   std::vector<std::vector<float>> magnetic_;
+  // NearestNode's grid: cell (ix, iy) covers grid_origin_ + [ix, ix + 1) x [iy, iy + 1) cells of
+  // grid_cell_m_, row-major in grid_.
+  double grid_cell_m_ = 1.0;
+  Eigen::Vector2d grid_origin_ = Eigen::Vector2d::Zero();
+  int64_t grid_nx_ = 0, grid_ny_ = 0;
+  std::vector<std::vector<uint32_t>> grid_;
 };
 
 // Likelihood collapse detection and re-injection (kidnapping, wrong convergence).

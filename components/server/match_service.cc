@@ -142,11 +142,8 @@ MatchAnswer MatchService::Process(const MatchQuery& query) {
 }
 
 void CovarianceToRos(const core::Matrix6d& covariance, double out[36]) {
-  // ROS index i -> estimator index: position (0..2) is the centre (3..5), rotation (3..5) is 0..2.
-  const int from[6] = {3, 4, 5, 0, 1, 2};
-  for (int r = 0; r < 6; ++r) {
-    for (int c = 0; c < 6; ++c) out[r * 6 + c] = covariance(from[r], from[c]);
-  }
+  const core::Matrix6d ros = core::CovarianceToRosOrder(covariance);
+  for (int i = 0; i < 36; ++i) out[i] = ros(i / 6, i % 6);
 }
 
 }  // namespace emloc::server

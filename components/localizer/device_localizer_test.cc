@@ -1,0 +1,296 @@
+#include "components/localizer/device_localizer.h"
+
+#include <cmath>
+#include <limits>
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "components/core/map_io.h"
+#include "components/core/synthetic_map.h"
+#include "components/odometry/pdr.h"
+#include "components/sensing/ilc_reader.h"
+#include "tests/testing/test_env.h"
+
+namespace emloc::localizer {
+namespace {
+
+namespace fs = std::filesystem;
+constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
+constexpr int64_t kS = 1'000'000'000;
+constexpr int64_t kT0 = 1'700'000'000LL * kS;
+
+uint32_t LinearNearest(const LocalizerMap& map, const Eigen::Vector2d& q) {
+  uint32_t best = 0;
+  double best_d = std::numeric_limits<double>::infinity();
+  for (uint32_t i = 0; i < map.NumNodes(); ++i) {
+    const double d = (map.Position(i) - q).squaredNorm();
+    if (d < best_d) {
+      best_d = d;
+      best = i;
+    }
+  }
+  return best;
+}
+
+LocalizerMap PointsMap(std::vector<Eigen::Vector2d> positions) {
+  const size_t n = positions.size();
+  return LocalizerMap(std::move(positions), {}, std::vector<sidechannel::WifiFingerprint>(n),
+                      std::vector<std::vector<float>>(n));
+}
+
+TEST(NearestNodeTest, GridAnswersAsTheLinearScanDoes) {
+  std::mt19937 rng(testing::kRandomSeed);
+  std::uniform_real_distribution<double> u(-50.0, 150.0);
+  for (int trial = 0; trial < 6; ++trial) {
+    std::vector<Eigen::Vector2d> positions;
+    const int n = 1 + trial * trial * 40;
+    for (int i = 0; i < n; ++i) {
+      // Half of the maps on an integer lattice with repeated positions: ties go to the lowest index.
+      positions.emplace_back(trial % 2 ? std::round(u(rng) / 10.0) : u(rng) / (trial + 1), trial % 2 ? std::round(u(rng) / 10.0) : u(rng));
+    }
+    const LocalizerMap map = PointsMap(positions);
+    for (int q = 0; q < 400; ++q) {
+      // Inside, beside and far outside the nodes, and exactly on nodes.
+      Eigen::Vector2d query(u(rng) * (q % 4 == 0 ? 20.0 : 1.0), u(rng));
+      if (q % 7 == 0) query = positions[q % positions.size()];
+      if (q % 11 == 0) query = query.array().round();
+      ASSERT_EQ(map.NearestNode(query), LinearNearest(map, query)) << "trial " << trial << " query " << query.transpose();
+    }
+  }
+  // One node, a line of nodes (zero extent in y), and a non-finite query.
+  EXPECT_EQ(PointsMap({{3.0, 4.0}}).NearestNode({100.0, -7.0}), 0u);
+  const LocalizerMap line = PointsMap({{0, 0}, {1, 0}, {2, 0}, {3, 0}});
+  EXPECT_EQ(line.NearestNode({2.2, 5.0}), 2u);
+  EXPECT_EQ(line.NearestNode({1.5, 0.0}), 1u);  // a tie between 1 and 2
+  EXPECT_EQ(line.NearestNode({kNan, 0.0}), 0u);
+}
+
+// A synthetic camera map (nodes 1 m apart along a corridor, WiFi fingerprints) written to a file.
+struct MapFile {
+  testing::TempDir dir;
+  fs::path path;
+  core::Map map;
+  MapFile() {
+    core::SyntheticMapOptions o;
+    o.num_nodes = 40;
+    o.num_points = 200;
+    o.num_traces = 2;
+    o.node_spacing_m = 1.0;
+    o.seed = testing::kRandomSeed;
+    map = core::MakeSyntheticMap(o);
+    path = dir.path() / "corridor.emloc";
+    std::string error;
+    EXPECT_TRUE(core::WriteMap(map, path, &error)) << error;
+  }
+};
+
+core::WifiScan ScanAt(const core::Map& map, uint32_t node_id, int64_t stamp_ns) {
+  core::WifiScan scan;
+  scan.stamp_ns = stamp_ns;
+  for (const auto& f : map.fingerprints) {
+    if (f.owner != core::FingerprintOwner::kNode || f.owner_id != node_id) continue;
+    for (const auto& m : f.wifi) {
+      core::WifiObservation o;
+      o.bssid = m.mac;
+      o.rssi_dbm = m.mean_rssi_dbm;
+      o.last_seen_ns = stamp_ns;
+      scan.observations.push_back(o);
+    }
+  }
+  return scan;
+}
+
+TEST(LoadCameraMapTest, NodesHeightsAndId) {
+  MapFile file;
+  std::string error;
+  const auto map = LoadCameraMap(file.path, 1.0, {}, &error);
+  ASSERT_TRUE(map) << error;
+  EXPECT_EQ(map->graph.NumNodes(), file.map.nodes.size());
+  EXPECT_EQ(map->node_height_m.size(), file.map.nodes.size());
+  EXPECT_EQ(map->map_id, "corridor");
+  EXPECT_TRUE(map->neutral_missing_fingerprint);
+  EXPECT_FALSE(map->wifi.has_value());
+  // Every node's height is its camera's in the floor frame.
+  for (uint32_t i = 0; i < map->graph.NumNodes(); ++i) {
+    const core::Node* node = nullptr;
+    for (const auto& n : file.map.nodes) {
+      if (n.node_id == map->graph.MapNodeId(i)) node = &n;
+    }
+    ASSERT_NE(node, nullptr);
+    EXPECT_NEAR(map->node_height_m[i], map->frame.ToFloor3(node->world_from_camera.translation).z(), 1e-9);
+  }
+  EXPECT_FALSE(LoadCameraMap(file.dir.path() / "absent.emloc", 1.0, {}, &error));
+  EXPECT_NE(error.find("absent.emloc"), std::string::npos) << error;
+}
+
+TEST(LoadRadioFloorTest, BundledWalksGiveTheRadioGraph) {
+  const fs::path dir = testing::SourceDir() / "data/sample/ilc/site1_F3_map";
+  std::string error;
+  const auto all = LoadRadioFloor(dir, {}, &error);
+  ASSERT_TRUE(all) << error;
+  EXPECT_EQ(all->map_id, "site1_F3_map");
+  EXPECT_GT(all->graph.NumNodes(), 50u);
+  EXPECT_TRUE(all->wifi.has_value());
+  EXPECT_TRUE(all->node_height_m.empty());
+  EXPECT_NE(all->description.find("8 mapping walks"), std::string::npos) << all->description;
+  const auto fewer = LoadRadioFloor(dir, {"5ddba02ac5b77e0006b179f8.txt.gz"}, &error);
+  ASSERT_TRUE(fewer) << error;
+  EXPECT_LT(fewer->graph.NumNodes(), all->graph.NumNodes());
+  EXPECT_NE(fewer->description.find("7 mapping walks"), std::string::npos) << fewer->description;
+  EXPECT_FALSE(LoadRadioFloor(testing::SourceDir() / "data/sample/absent", {}, &error));
+}
+
+class DeviceLocalizerTest : public ::testing::Test {
+ protected:
+  DeviceLocalizerTest() {
+    std::string error;
+    map_ = LoadCameraMap(file_.path, 1.0, {}, &error);
+    EXPECT_TRUE(map_) << error;
+    options_.online.filter.num_particles = 500;
+    options_.online.use_magnetic = false;
+    options_.propose_k = 5;
+  }
+  MapFile file_;
+  std::optional<DeviceMap> map_;
+  DeviceLocalizerOptions options_;
+};
+
+TEST_F(DeviceLocalizerTest, BadInputsAreRefusedAndCounted) {
+  DeviceLocalizer device(*map_, options_);
+  std::string why;
+  StepInput step;
+  step.stamp_ns = kT0;
+  step.length_m = kNan;
+  EXPECT_FALSE(device.AddStep(step, &why));
+  EXPECT_NE(why.find("length"), std::string::npos) << why;
+  step.length_m = 7.0;  // no person steps 7 m
+  EXPECT_FALSE(device.AddStep(step, &why));
+  OdometryInput odom;
+  odom.pose.stamp_ns = kT0;
+  EXPECT_TRUE(device.AddOdometry(odom, &why));  // the reference
+  odom.pose.stamp_ns = kT0 + kS;
+  odom.pose.position_m.x() = kNan;
+  EXPECT_FALSE(device.AddOdometry(odom, &why));
+  EXPECT_EQ(device.stats().refused, 3u);
+  core::WifiScan empty;
+  empty.stamp_ns = kT0;
+  EXPECT_FALSE(device.AddWifiScan(empty, &why));
+  // No request before the start, and an answer nobody asked for.
+  EXPECT_FALSE(device.PlanMatch(kT0, 0));
+  EXPECT_EQ(device.AddMatchResult(7, true, core::Rigid3d(), core::Matrix6d::Identity(), &why),
+            DeviceLocalizer::MatchOutcome::kRefused);
+  EXPECT_NE(why.find("not outstanding"), std::string::npos) << why;
+  EXPECT_FALSE(device.started());
+  EXPECT_EQ(device.Status().message, "lost; filter not started");
+  options_.propose_k = 0;
+  EXPECT_THROW(DeviceLocalizer(*map_, options_), std::invalid_argument);
+}
+
+TEST_F(DeviceLocalizerTest, PoseBeliefAndStatusOfAWalk) {
+  DeviceLocalizer device(*map_, options_);
+  std::string why;
+  EXPECT_FALSE(device.TakeNewEstimate());
+  ASSERT_TRUE(device.AddWifiScan(ScanAt(file_.map, 10, kT0), &why)) << why;
+  ASSERT_TRUE(device.started());
+  EXPECT_TRUE(device.TakeNewEstimate());
+  EXPECT_FALSE(device.TakeNewEstimate());  // once per new input
+  for (int i = 1; i <= 4; ++i) {
+    StepInput step;
+    step.stamp_ns = kT0 + i * kS;
+    step.length_m = 1.0;
+    step.heading_rad = 0.0;
+    ASSERT_TRUE(device.AddStep(step, &why)) << why;
+  }
+  ASSERT_TRUE(device.AddWifiScan(ScanAt(file_.map, 14, kT0 + 4 * kS), &why)) << why;
+  const DevicePose pose = device.Pose();
+  EXPECT_FALSE(pose.from_fix);
+  EXPECT_TRUE(pose.position.allFinite());
+  EXPECT_NEAR(pose.rotation.norm(), 1.0, 1e-12);
+  // Unobserved axes carry the ROS "unknown" variance; the covariance is symmetric.
+  EXPECT_TRUE(pose.covariance_ros.isApprox(pose.covariance_ros.transpose()));
+  EXPECT_GT(pose.covariance_ros.trace(), 1e6);
+  const DeviceBelief belief = device.Belief();
+  ASSERT_FALSE(belief.nodes.empty());
+  EXPECT_LE(belief.nodes.size(), 5u);
+  double sum = 0.0;
+  for (const auto& [id, p] : belief.nodes) sum += p;
+  EXPECT_LE(sum, 1.0 + 1e-6);
+  EXPECT_EQ(belief.particle_count, 500u);
+  const DeviceStatusReport status = device.Status();
+  EXPECT_EQ(status.status, DeviceStatus::kCoarse);
+  EXPECT_EQ(status.message.rfind("coarse; filter ", 0), 0u) << status.message;
+  EXPECT_EQ(status.stamp_ns, device.Now());
+}
+
+TEST_F(DeviceLocalizerTest, RequestsTimeOutAndFixesAttachToARequestedNode) {
+  options_.online.filter.tau_eff = 0.0;  // always propose once started
+  options_.match_timeout_s = 2.0;
+  DeviceLocalizer device(*map_, options_);
+  std::string why;
+  ASSERT_TRUE(device.AddWifiScan(ScanAt(file_.map, 10, kT0), &why)) << why;
+  EXPECT_FALSE(device.PlanMatch(kT0, 0));  // the policy waits for an update after the start
+  StepInput step;
+  step.stamp_ns = kT0 + kS / 2;
+  step.length_m = 0.5;
+  ASSERT_TRUE(device.AddStep(step, &why)) << why;
+  ASSERT_TRUE(device.AddWifiScan(ScanAt(file_.map, 10, kT0 + kS / 2), &why)) << why;
+  const std::optional<MatchRequestPlan> plan = device.PlanMatch(kT0, 0);
+  ASSERT_TRUE(plan);
+  EXPECT_EQ(plan->request_id, 1u);
+  EXPECT_EQ(plan->map_node_ids.size(), 5u);
+  EXPECT_EQ(plan->min_inliers, 8);
+  // The same image again, or a newer one while the request is out: nothing.
+  EXPECT_FALSE(device.PlanMatch(kT0, kS));
+  EXPECT_FALSE(device.PlanMatch(kT0 + kS, kS));
+  // After the timeout a newer image is sent, and the first answer is stale.
+  const std::optional<MatchRequestPlan> second = device.PlanMatch(kT0 + kS, 3 * kS);
+  ASSERT_TRUE(second);
+  EXPECT_EQ(second->request_id, 2u);
+  EXPECT_EQ(device.AddMatchResult(1, true, core::Rigid3d(), core::Matrix6d::Identity(), &why),
+            DeviceLocalizer::MatchOutcome::kRefused);
+  // The camera at the first proposed node: the fix is applied there, and the pose published for it
+  // is the matcher's own, its covariance in ROS order.
+  const core::Node* node = nullptr;
+  for (const auto& n : file_.map.nodes) {
+    if (n.node_id == second->map_node_ids.front()) node = &n;
+  }
+  ASSERT_NE(node, nullptr);
+  core::Matrix6d cov = core::Matrix6d::Zero();
+  cov.diagonal() << 1e-4, 2e-4, 3e-4, 0.01, 0.02, 0.03;  // rotation, then centre
+  ASSERT_EQ(device.AddMatchResult(2, true, node->world_from_camera, cov, &why), DeviceLocalizer::MatchOutcome::kApplied)
+      << why;
+  ASSERT_TRUE(device.last_fix_pose());
+  const DevicePose& fix = *device.last_fix_pose();
+  EXPECT_TRUE(fix.from_fix);
+  EXPECT_EQ(fix.stamp_ns, kT0 + kS);
+  EXPECT_TRUE(fix.position.isApprox(node->world_from_camera.translation));
+  EXPECT_DOUBLE_EQ(fix.covariance_ros(0, 0), 0.01);  // x of the centre first
+  EXPECT_DOUBLE_EQ(fix.covariance_ros(5, 5), 3e-4);
+  EXPECT_EQ(device.Status().status, DeviceStatus::kLocalized);
+  EXPECT_EQ(device.Status().match_successes, 1u);
+  EXPECT_EQ(device.online().stats().fixes_applied, 1u);
+  // A failed answer is no refusal; a cancelled request frees the image.
+  const std::optional<MatchRequestPlan> third = device.PlanMatch(kT0 + 2 * kS, 4 * kS);
+  ASSERT_TRUE(third);
+  device.CancelMatch(third->request_id);
+  const std::optional<MatchRequestPlan> again = device.PlanMatch(kT0 + 2 * kS, 4 * kS);
+  ASSERT_TRUE(again);
+  EXPECT_EQ(device.AddMatchResult(again->request_id, false, core::Rigid3d(), core::Matrix6d::Zero(), &why),
+            DeviceLocalizer::MatchOutcome::kNoPose);
+  EXPECT_EQ(device.stats().requests, 3u);
+}
+
+TEST(CovarianceOrderTest, RosAndEstimatorOrdersSwapHalves) {
+  core::Matrix6d m;
+  for (int i = 0; i < 36; ++i) m(i / 6, i % 6) = i;
+  const core::Matrix6d ros = core::CovarianceToRosOrder(m);
+  EXPECT_EQ(ros(0, 0), m(3, 3));
+  EXPECT_EQ(ros(0, 3), m(3, 0));
+  EXPECT_EQ(ros(3, 0), m(0, 3));
+  EXPECT_EQ(ros(5, 5), m(2, 2));
+  EXPECT_EQ(core::CovarianceFromRosOrder(ros), m);
+}
+
+}  // namespace
+}  // namespace emloc::localizer
