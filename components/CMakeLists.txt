@@ -12,4 +12,5 @@ add_subdirectory(sensing)
 add_subdirectory(monitor)
 include(simulation/component.cmake)
 add_subdirectory(server)
+add_subdirectory(replay)
 

@@ -204,4 +204,28 @@ Eigen::Vector3d Camera::RayFromImg(const Eigen::Vector2d& point_in_image) const 
   return CamFromImg(point_in_image).homogeneous().normalized();
 }
 
+RosCamera ToRosCamera(const Camera& c) {
+  RosCamera ros;
+  double fx = 0, fy = 0, cx = 0, cy = 0;
+  ros.d.assign(5, 0.0);
+  ros.distortion_model = "plumb_bob";
+  const auto& p = c.params;
+  switch (c.model) {
+    case CameraModelId::kSimplePinhole: fx = fy = p[0]; cx = p[1]; cy = p[2]; break;
+    case CameraModelId::kPinhole: fx = p[0]; fy = p[1]; cx = p[2]; cy = p[3]; break;
+    case CameraModelId::kSimpleRadial: fx = fy = p[0]; cx = p[1]; cy = p[2]; ros.d[0] = p[3]; break;
+    case CameraModelId::kRadial: fx = fy = p[0]; cx = p[1]; cy = p[2]; ros.d[0] = p[3]; ros.d[1] = p[4]; break;
+    case CameraModelId::kOpenCv:
+      fx = p[0]; fy = p[1]; cx = p[2]; cy = p[3];
+      ros.d[0] = p[4]; ros.d[1] = p[5]; ros.d[2] = p[6]; ros.d[3] = p[7];
+      break;
+    default: fx = fy = c.MeanFocalLength(); cx = 0.5 * c.width; cy = 0.5 * c.height; break;
+  }
+  ros.width = static_cast<uint32_t>(c.width);
+  ros.height = static_cast<uint32_t>(c.height);
+  const double k[9] = {fx, 0, cx - 0.5, 0, fy, cy - 0.5, 0, 0, 1};
+  std::copy(k, k + 9, ros.k);
+  return ros;
+}
+
 }  // namespace emloc::core

@@ -68,4 +68,19 @@ struct Camera {
   bool operator!=(const Camera& other) const { return !(*this == other); }
 };
 
+// The fields of a sensor_msgs/CameraInfo a matcher needs (ROS conventions: K row-major, the
+// centre of the top-left pixel at (0, 0)).
+struct RosCamera {
+  uint32_t width = 0;   // 0: take the image's
+  uint32_t height = 0;
+  double k[9] = {0, 0, 0, 0, 0, 0, 0, 0, 1};
+  std::string distortion_model;
+  std::vector<double> d;
+};
+
+// `camera` as a CameraInfo: plumb_bob with k1 (SIMPLE_RADIAL), k1 k2 (RADIAL) or k1 k2 p1 p2
+// (OPENCV) and k3 = 0; the principal point moved by half a pixel (COLMAP puts pixel centres at
+// 0.5, ROS at 0). Other models: the mean focal length at the image centre, no distortion.
+RosCamera ToRosCamera(const Camera& camera);
+
 }  // namespace emloc::core

@@ -184,6 +184,10 @@ bool DeviceLocalizer::AddMagnetic(const core::MagneticSample& sample, std::strin
   return online_.AddMagnetic(sample, why);
 }
 
+bool DeviceLocalizer::AddScanWithoutWifi(int64_t stamp_ns, std::string* why) {
+  return online_.AddScanWithoutWifi(stamp_ns, why);
+}
+
 std::optional<MatchRequestPlan> DeviceLocalizer::PlanMatch(int64_t image_stamp_ns, int64_t now_ns) {
   if (image_stamp_ns <= requested_image_ns_) return std::nullopt;
   const int64_t timeout_ns = static_cast<int64_t>(options_.match_timeout_s * 1e9);

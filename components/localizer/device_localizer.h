@@ -149,6 +149,13 @@ class DeviceLocalizer {
   bool AddOdometry(const OdometryInput& odometry, std::string* why);
   bool AddWifiScan(const core::WifiScan& scan, std::string* why);
   bool AddMagnetic(const core::MagneticSample& sample, std::string* why);
+  // A scan instant whose WiFi is withheld (evaluation of an outage): the magnetic segment still
+  // updates the filter.
+  bool AddScanWithoutWifi(int64_t stamp_ns, std::string* why);
+  // Applies every pending input with what is known now (the end of a replay).
+  void Flush() { online_.Flush(); }
+  // Called after every applied side-channel observation (OnlineLocalizer::SetObservationHook).
+  void SetObservationHook(OnlineLocalizer::ObservationHook hook) { online_.SetObservationHook(std::move(hook)); }
 
   // An image stamped image_stamp_ns is available at the caller's time now_ns: a request when the
   // policy proposes nodes, no request is outstanding (or it timed out) and the image is newer

@@ -59,9 +59,17 @@ std::shared_ptr<NodeMatcher::Index> NodeMatcher::BuildIndex(
   }
   index->descriptors = index->descriptors.rowRange(0, row);
   if (row >= 2) {
+    // The randomised kd-trees draw from the thread's cv::theRNG(): seeded from the points, so a
+    // node's index (and every match against it) is the same in any process and after any other
+    // use of that generator; the caller's generator state is restored.
+    uint64_t seed = 1469598103934665603ull;  // FNV-1a over the point ids
+    for (uint32_t id : index->point_ids) seed = (seed ^ id) * 1099511628211ull;
+    const cv::RNG caller_rng = cv::theRNG();
+    cv::theRNG() = cv::RNG(seed);
     index->kdtree = std::make_unique<cv::flann::Index>(
         index->descriptors, cv::flann::KDTreeIndexParams(options_.kdtree_trees),
         cvflann::FLANN_DIST_L2);
+    cv::theRNG() = caller_rng;
   }
   index->bytes = uint64_t(row) * (128 * sizeof(float) + sizeof(uint32_t)) +
                  uint64_t(row) * options_.kdtree_trees * 32 + 256;

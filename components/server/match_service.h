@@ -35,15 +35,8 @@
 
 namespace emloc::server {
 
-// The fields of a sensor_msgs/CameraInfo the matcher uses (ROS conventions: K row-major, the
-// centre of the top-left pixel at (0, 0)).
-struct RosCamera {
-  uint32_t width = 0;   // 0: take the image's
-  uint32_t height = 0;
-  double k[9] = {0, 0, 0, 0, 0, 0, 0, 0, 1};
-  std::string distortion_model;
-  std::vector<double> d;
-};
+// The fields of a sensor_msgs/CameraInfo the matcher uses (components/core/camera.h).
+using core::RosCamera;
 
 // A core::Camera (COLMAP conventions: pixel centre at (0.5, 0.5)) for `ros` and an image of
 // width x height: PINHOLE, or OPENCV for plumb_bob with non-zero k1, k2, p1, p2. nullopt with a

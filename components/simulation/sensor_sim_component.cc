@@ -143,34 +143,20 @@ struct Event {
   size_t index;
 };
 
-// CameraInfo of a COLMAP-convention camera (principal point shifted by half a pixel: ROS puts
-// pixel centres at integers).
+// CameraInfo of a COLMAP-convention camera (core::ToRosCamera: principal point shifted by half a
+// pixel, ROS puts pixel centres at integers); `d` keeps the distortion's storage.
 void FillCameraInfo(const core::Camera& c, sensor_msgs_msg_dds__CameraInfo_* info, std::vector<double>* d) {
-  double fx = 0, fy = 0, cx = 0, cy = 0;
-  d->assign(5, 0.0);
-  const auto& p = c.params;
-  switch (c.model) {
-    case core::CameraModelId::kSimplePinhole: fx = fy = p[0]; cx = p[1]; cy = p[2]; break;
-    case core::CameraModelId::kPinhole: fx = p[0]; fy = p[1]; cx = p[2]; cy = p[3]; break;
-    case core::CameraModelId::kSimpleRadial: fx = fy = p[0]; cx = p[1]; cy = p[2]; (*d)[0] = p[3]; break;
-    case core::CameraModelId::kRadial: fx = fy = p[0]; cx = p[1]; cy = p[2]; (*d)[0] = p[3]; (*d)[1] = p[4]; break;
-    case core::CameraModelId::kOpenCv:
-      fx = p[0]; fy = p[1]; cx = p[2]; cy = p[3];
-      (*d)[0] = p[4]; (*d)[1] = p[5]; (*d)[2] = p[6]; (*d)[3] = p[7];
-      break;
-    default: fx = fy = c.MeanFocalLength(); cx = 0.5 * c.width; cy = 0.5 * c.height; break;
-  }
-  cx -= 0.5;
-  cy -= 0.5;
-  info->width = static_cast<uint32_t>(c.width);
-  info->height = static_cast<uint32_t>(c.height);
-  const double k[9] = {fx, 0, cx, 0, fy, cy, 0, 0, 1};
+  const core::RosCamera ros = core::ToRosCamera(c);
+  *d = ros.d;
+  info->width = ros.width;
+  info->height = ros.height;
+  const double fx = ros.k[0], cx = ros.k[2], fy = ros.k[4], cy = ros.k[5];
   const double r[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   const double pm[12] = {fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0};
-  std::copy(k, k + 9, info->k);
+  std::copy(ros.k, ros.k + 9, info->k);
   std::copy(r, r + 9, info->r);
   std::copy(pm, pm + 12, info->p);
-  info->d._length = info->d._maximum = 5;
+  info->d._length = info->d._maximum = static_cast<uint32_t>(d->size());
   info->d._buffer = d->data();
   info->d._release = false;
 }
@@ -388,8 +374,8 @@ class SensorSim : public runtime::Component {
     msg.pose.pose.position = {s.position_m.x(), s.position_m.y(), 0.0};
     msg.pose.pose.orientation = {0.0, 0.0, std::sin(0.5 * s.yaw_rad), std::cos(0.5 * s.yaw_rad)};
     // Dead-reckoned: unknown absolute accuracy, stated large; planar only.
-    const double var[6] = {1.0, 1.0, 1e6, 1e6, 1e6, 0.1};
-    for (int i = 0; i < 6; ++i) msg.pose.covariance[i * 6 + i] = var[i];
+    const Eigen::Matrix<double, 6, 6> cov = SimulatedOdometryCovariance();
+    for (int i = 0; i < 36; ++i) msg.pose.covariance[i] = cov(i / 6, i % 6);
     odom_writer_->Write(msg);
   }
 

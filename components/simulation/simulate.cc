@@ -265,4 +265,10 @@ bool AttachSimulatedFingerprints(core::Map* map, const core::HorizontalFrame& fr
   return true;
 }
 
+Eigen::Matrix<double, 6, 6> SimulatedOdometryCovariance() {
+  Eigen::Matrix<double, 6, 1> var;
+  var << 1.0, 1.0, 1e6, 1e6, 1e6, 0.1;
+  return var.asDiagonal();
+}
+
 }  // namespace emloc::simulation

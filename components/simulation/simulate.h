@@ -36,6 +36,10 @@ std::optional<DeviceKind> DeviceKindFromName(const std::string& name);
 // Stamp of the trajectory's time 0 in simulated traces (2026-01-01T00:00:00Z).
 constexpr int64_t kSimulationEpochNs = 1'767'225'600'000'000'000;
 
+// The pose covariance sensor_sim states for a simulated robot's dead-reckoned odometry (ROS order,
+// diagonal: 1 m^2 on x and y, unknown z / roll / pitch, 0.1 rad^2 on yaw).
+Eigen::Matrix<double, 6, 6> SimulatedOdometryCovariance();
+
 // Throws std::invalid_argument when model.Check() fails. trace.simulated is true; the name says
 // "simulated".
 core::SensorTrace SimulateTrace(const Trajectory& trajectory, const SensorModel& model, uint64_t seed,

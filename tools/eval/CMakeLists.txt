@@ -33,7 +33,7 @@ emloc_add_test(eval/eval_colocation_test SOURCES eval_colocation_test.cc LIBS em
 
 # sidechannel: PDR + EM-LOC particle filter replay of the test paths, vs A2 and A3.
 target_sources(emloc_eval_cli PRIVATE eval_sidechannel.cc)
-target_link_libraries(emloc_eval_cli PRIVATE emloc::localizer emloc::sidechannel emloc::odometry)
+target_link_libraries(emloc_eval_cli PRIVATE emloc::localizer emloc::replay emloc::sidechannel emloc::odometry)
 emloc_add_test(eval/eval_sidechannel_test SOURCES eval_sidechannel_test.cc LIBS emloc::eval_cli)
 
 # visual: the pose matcher on real images, k = 1 / exhaustive / negatives / COLMAP.

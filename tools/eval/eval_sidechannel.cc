@@ -23,7 +23,9 @@
 #include "components/core/file_util.h"
 #include "components/core/statistics.h"
 #include "components/localizer/localizer.h"
+#include "components/localizer/device_localizer.h"
 #include "components/localizer/online_localizer.h"
+#include "components/replay/replay.h"
 #include "components/localizer/product_ranking.h"
 #include "components/localizer/svm_ranking.h"
 #include "components/odometry/pdr.h"
@@ -208,7 +210,9 @@ struct FloorModels {
   FloorModels(const FloorTraces& traces, const FilterSetup& setup, std::ostream& err)
       : pdr(CalibratePdr(traces.map, err)),
         graph(BuildGraph(traces.map, setup.graph)),
-        map(lc::LocalizerMap::FromRadioGraph(graph)),
+        device_map{lc::LocalizerMap::FromRadioGraph(graph), core::HorizontalFrame{}, {}, std::nullopt, std::nullopt,
+                   false, "", "radio graph"},
+        map(device_map.graph),
         a2(map, A2Options(setup.online.filter)),
         a3(map, A3Training(traces.map, graph, setup.graph, err), setup.svm),
         coverage(Walks(traces.map), traces.protocol.coverage_radius_m) {
@@ -219,7 +223,10 @@ struct FloorModels {
 
   odometry::PdrOptions pdr;  // calibrated on the map paths
   sc::RadioGraph graph;
-  lc::LocalizerMap map;
+  // What the localizer component would run on (its fingerprint settings are the eval's own
+  // OnlineLocalizerOptions, so they stay unset here).
+  lc::DeviceMap device_map;
+  const lc::LocalizerMap& map;
   lc::ProductRanking a2;
   lc::SvmRanking a3;
   sc::Coverage coverage;
@@ -227,13 +234,13 @@ struct FloorModels {
 
 // ---- Replay.
 
-// One test path ready for replay: PDR steps, WiFi scans (with ground truth) and magnetometer
-// samples, fed in stamp order to lc::OnlineLocalizer, which assembles the observations (the same
-// class the live localizer component runs).
+// One test path ready for replay: PDR steps (as the pdr component publishes them), WiFi scans
+// (with ground truth) and magnetometer samples, replayed through the shipped loop (replay::Replay
+// over lc::DeviceLocalizer, what the localizer component runs).
 struct Event {
   int64_t stamp_ns = 0;
   bool is_step = false;
-  odometry::MotionIncrement increment;   // steps (PDR map heading in increment.heading_map_rad)
+  lc::StepInput step;                    // steps: length, map heading and their variances
   core::WifiScan scan;                   // scans
   std::optional<Eigen::Vector2d> truth;  // scans
   bool covered = false;
@@ -253,7 +260,12 @@ PreparedPath Prepare(const core::SensorTrace& trace, const odometry::PdrOptions&
     Event e;
     e.stamp_ns = s.increment.stamp_ns;
     e.is_step = true;
-    e.increment = s.increment;
+    // The pdr component's StepEvent: length, map heading, and its options' sigmas as variances.
+    e.step.stamp_ns = s.increment.stamp_ns;
+    e.step.length_m = s.length_m;
+    e.step.heading_rad = s.heading_map_rad;
+    e.step.length_variance = pdr.step_length_sigma_m * pdr.step_length_sigma_m;
+    e.step.heading_variance = pdr.heading_sigma_rad * pdr.heading_sigma_rad;
     out.events.push_back(e);
   }
   for (const auto& scan : trace.wifi) {
@@ -284,17 +296,31 @@ struct ScanRecord {
   bool wifi_dropped = false;
 };
 
-// Replays a path through a fresh OnlineLocalizer. Scans in [drop_begin, drop_end) lose their WiFi.
-std::vector<ScanRecord> Replay(const lc::LocalizerMap& map, const lc::OnlineLocalizerOptions& options,
+// Replays a path through a fresh DeviceLocalizer on the replay loop. Scans in
+// [drop_begin, drop_end) lose their WiFi.
+std::vector<ScanRecord> Replay(const FloorModels& models, const lc::OnlineLocalizerOptions& options,
                                const PreparedPath& path, const lc::ProductRanking* a2, const lc::SvmRanking* a3,
                                int64_t drop_begin = 0, int64_t drop_end = 0) {
-  lc::OnlineLocalizer online(map, options);
+  lc::DeviceLocalizerOptions device_options;
+  device_options.online = options;
+  lc::DeviceLocalizer device(models.device_map, device_options);
+  replay::DeviceStreams streams;
   std::map<int64_t, const Event*> scan_at;
   for (const Event& e : path.events) {
-    if (!e.is_step) scan_at.emplace(e.stamp_ns, &e);
+    if (e.is_step) {
+      streams.steps.push_back(e.step);
+      continue;
+    }
+    scan_at.emplace(e.stamp_ns, &e);
+    if (e.stamp_ns >= drop_begin && e.stamp_ns < drop_end) {
+      streams.withheld_scans.push_back(e.stamp_ns);
+    } else {
+      streams.wifi.push_back(e.scan);
+    }
   }
+  streams.magnetic = path.magnetic;
   std::vector<ScanRecord> out;
-  online.SetObservationHook([&](const lc::SideChannelObservation& obs, const lc::Localizer& filter) {
+  device.SetObservationHook([&](const lc::SideChannelObservation& obs, const lc::Localizer& filter) {
     const Event& e = *scan_at.at(obs.stamp_ns);
     ScanRecord r;
     r.stamp_ns = obs.stamp_ns;
@@ -302,7 +328,7 @@ std::vector<ScanRecord> Replay(const lc::LocalizerMap& map, const lc::OnlineLoca
     r.has_truth = e.truth.has_value();
     r.covered = e.covered;
     r.estimate = filter.Estimate(kKs.back());
-    r.published_covariance = online.PositionCovariance(r.estimate, obs.stamp_ns);
+    r.published_covariance = device.online().PositionCovariance(r.estimate, obs.stamp_ns);
     if (r.has_truth) {
       r.truth = *e.truth;
       r.error_m = (r.estimate.position_m - r.truth).norm();
@@ -312,21 +338,9 @@ std::vector<ScanRecord> Replay(const lc::LocalizerMap& map, const lc::OnlineLoca
     if (a3) r.a3 = a3->Rank(obs, kKs.back());
     out.push_back(std::move(r));
   });
-  // Stamp order; at equal stamps magnetometer, then steps, then scans.
-  size_t m = 0;
-  std::string why;
-  for (const Event& e : path.events) {
-    while (m < path.magnetic.size() && path.magnetic[m].stamp_ns <= e.stamp_ns) online.AddMagnetic(path.magnetic[m++], &why);
-    if (e.is_step) {
-      online.AddMotion(e.increment, &why);
-    } else if (e.stamp_ns >= drop_begin && e.stamp_ns < drop_end) {
-      online.AddScanWithoutWifi(e.stamp_ns, &why);
-    } else {
-      online.AddWifiScan(e.scan, &why);
-    }
-  }
-  while (m < path.magnetic.size()) online.AddMagnetic(path.magnetic[m++], &why);
-  online.Flush();
+  replay::ReplayOptions replay_options;
+  replay_options.record_poses = false;
+  replay::Replay(streams, &device, nullptr, "", replay_options);
   return out;
 }
 
@@ -408,7 +422,7 @@ MainScores ReplayTestPaths(const FloorModels& models, const lc::OnlineLocalizerO
   MainScores s;
   for (const char* m : {"emloc", "A2", "A3", "all_emloc", "all_A2", "all_A3"}) s.hits[m].assign(kKs.size(), 0);
   for (size_t p = 0; p < prepared.size(); ++p) {
-    s.records.push_back(Replay(models.map, online, prepared[p], &models.a2, &models.a3));
+    s.records.push_back(Replay(models, online, prepared[p], &models.a2, &models.a3));
     const auto& rs = s.records.back();
     std::optional<int64_t> converged_at;
     for (const ScanRecord& r : rs) {
@@ -454,8 +468,7 @@ PreparedPath Splice(const PreparedPath& a, const PreparedPath& b, int64_t* splic
     e.stamp_ns += shift;
     e.scan.stamp_ns += shift;
     for (auto& o : e.scan.observations) o.last_seen_ns += shift;
-    e.increment.stamp_ns += shift;
-    e.increment.prev_stamp_ns += shift;
+    e.step.stamp_ns += shift;
     spliced.events.push_back(std::move(e));
   }
   for (auto m : b.magnetic) {
@@ -545,7 +558,7 @@ KidnapScores Kidnapping(const FloorModels& models, const lc::OnlineLocalizerOpti
     if (a.events.size() < 10 || b.events.size() < 10) continue;
     int64_t splice_ns = 0;
     const PreparedPath spliced = Splice(a, b, &splice_ns);
-    const auto rs = Replay(models.map, online, spliced, &models.a2, nullptr);
+    const auto rs = Replay(models, online, spliced, &models.a2, nullptr);
     ScoreSplice(models.map, rs, splice_ns, a.name, &k);
   }
   err << "sidechannel: kidnapping: " << k.splices << " splices, " << k.recovery_s.size() << " recovered\n";
@@ -570,7 +583,7 @@ OutageScores WifiOutage(const FloorModels& models, const lc::OnlineLocalizerOpti
     const int64_t begin = t0 + (t1 - t0) * 2 / 5;
     const int64_t end = begin + 30 * kNsPerS;
     if (t1 - end < 20 * kNsPerS) continue;
-    const auto rs = Replay(models.map, online, p, nullptr, nullptr, begin, end);
+    const auto rs = Replay(models, online, p, nullptr, nullptr, begin, end);
     const ScanRecord* at_begin = nullptr;
     const ScanRecord* at_end = nullptr;
     bool back = false;

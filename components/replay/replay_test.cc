@@ -1,0 +1,161 @@
+#include "components/replay/replay.h"
+
+#include <cmath>
+#include <fstream>
+
+#include <gtest/gtest.h>
+
+#include "components/core/map_io.h"
+#include "components/sidechannel/floor_protocol.h"
+#include "components/simulation/simulate.h"
+#include "components/simulation/trajectory.h"
+#include "tests/testing/test_env.h"
+
+namespace emloc::replay {
+namespace {
+
+namespace fs = std::filesystem;
+using localizer::DeviceLocalizer;
+
+// The demo's robot (launch_configs/demo.yaml): the bundled corridor map with SIMULATED
+// fingerprints (seed 7, ASSUMED 5 m per map unit), its REAL even frames 2..40 as the camera and
+// SIMULATED wheel odometry, WiFi and magnetometer along the reference walk (0.8 m/s).
+class CorridorRobot : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const fs::path sample = testing::SourceDir() / "data/sample/corridor_floor1";
+    std::string error;
+    std::optional<core::Map> map = core::ReadMap(sample / "corridor_map.emloc", &error);
+    ASSERT_TRUE(map) << error;
+    simulation::TrajectoryOptions topts;
+    topts.metres_per_unit = 5.0;
+    const auto nodes_path = simulation::TrajectoryFromMap(*map, topts, &error);
+    ASSERT_TRUE(nodes_path) << error;
+    simulation::FingerprintStats stats;
+    ASSERT_TRUE(simulation::AttachSimulatedFingerprints(&*map, nodes_path->frame(), simulation::SensorModel{}, 7, &stats,
+                                                        &error))
+        << error;
+    map_file_ = dir_.path() / "corridor_sim.emloc";
+    ASSERT_TRUE(core::WriteMap(*map, map_file_, &error)) << error;
+    map_ = std::move(*map);
+    topts.walk_speed_mps = 0.8;
+    const auto walk = simulation::TrajectoryFromColmapModelInMap(sample / "reference", map_, topts, &error);
+    ASSERT_TRUE(walk) << error;
+    trace_ = simulation::SimulateTrace(*walk, simulation::SensorModel{}, 7, simulation::DeviceKind::kRobot);
+    streams_ = StreamsFromTrace(trace_, simulation::SimulatedOdometryCovariance());
+    size_t frame = 0;
+    for (const simulation::TrajectoryPose& pose : walk->poses()) {
+      if (pose.image_name.empty()) continue;
+      const core::ImageRef& ref = trace_.images[frame];
+      if (frame++ % 2 != 1) continue;  // frames 2, 4, ..: the map holds 1, 3, ..
+      ReplayImage image;
+      image.stamp_ns = ref.stamp_ns;
+      image.path = sample / pose.image_name;
+      for (const core::Camera& c : walk->cameras()) {
+        if (c.camera_id == pose.camera_id) image.camera = core::ToRosCamera(c);
+      }
+      streams_.images.push_back(image);
+    }
+    device_map_ = localizer::LoadCameraMap(map_file_, 5.0, {}, &error);
+    ASSERT_TRUE(device_map_) << error;
+    options_.propose_k = 5;
+    options_.online.fix_valid_s = 3.0;
+    matcher_options_.map_id = device_map_->map_id;
+    matcher_options_.features.max_num_features = 4096;
+  }
+
+  // Runs the walk once; the error of the last estimate against the walk's ground truth (metres).
+  ReplayLog Run(const ReplayOptions& options, double* final_error_m, DeviceLocalizer** out = nullptr) {
+    device_.emplace(*device_map_, options_);
+    server::MatchService matcher(map_, matcher_options_);
+    ReplayLog log = Replay(streams_, &*device_, &matcher, device_map_->map_id, options);
+    const auto truth = sidechannel::InterpolateGroundTruth(trace_.waypoints, device_->online().applied_stamp_ns());
+    *final_error_m = truth ? (device_->online().Estimate(1).position_m - *truth).norm() : 1e9;
+    if (out) *out = &*device_;
+    return log;
+  }
+
+  testing::TempDir dir_;
+  fs::path map_file_;
+  core::Map map_;
+  core::SensorTrace trace_;
+  DeviceStreams streams_;
+  std::optional<localizer::DeviceMap> device_map_;
+  localizer::DeviceLocalizerOptions options_;
+  server::MatchServiceOptions matcher_options_;
+  std::optional<DeviceLocalizer> device_;
+};
+
+TEST_F(CorridorRobot, RealImagesFixTheRobotThroughTheShippedLoop) {
+  ASSERT_EQ(streams_.images.size(), 20u);
+  ASSERT_GT(streams_.odometry.size(), 10u);
+  ASSERT_GT(streams_.wifi.size(), 3u);
+  ReplayOptions options;  // measured latency
+  double error_m = 0.0;
+  DeviceLocalizer* device = nullptr;
+  const ReplayLog log = Run(options, &error_m, &device);
+  ASSERT_GE(log.requests.size(), 5u);
+  EXPECT_EQ(log.answers.size(), log.requests.size());
+  size_t applied = 0;
+  for (const auto& a : log.answers) {
+    applied += a.outcome == DeviceLocalizer::MatchOutcome::kApplied;
+    EXPECT_GT(a.arrival_ns, 0);
+    EXPECT_GT(a.answer.extract_ms, 0.0);
+  }
+  for (size_t i = 0; i < log.requests.size(); ++i) {
+    EXPECT_LE(log.requests[i].plan.map_node_ids.size(), 5u);
+    EXPECT_GT(log.answers[i].arrival_ns, log.requests[i].sent_ns);  // answered later, on the replay clock
+  }
+  EXPECT_GE(applied, 3u);
+  EXPECT_EQ(device->stats().successes, applied);
+  EXPECT_EQ(device->Status().match_attempts, log.requests.size());
+  size_t fix_poses = 0;
+  for (const auto& p : log.poses) fix_poses += p.from_fix;
+  EXPECT_EQ(fix_poses, applied);
+  EXPECT_EQ(log.unreadable_images, 0u);
+  EXPECT_LT(error_m, 1.0) << "final error " << error_m << " m";
+  std::cout << "replay: " << log.requests.size() << " requests, " << applied << " fixes, " << log.poses.size()
+            << " poses, final error " << error_m << " m\n";
+}
+
+TEST_F(CorridorRobot, FixedLatencyGivesTheSameRunTwice) {
+  ReplayOptions options;
+  options.fixed_latency_s = 0.3;
+  double e1 = 0.0, e2 = 0.0;
+  const ReplayLog a = Run(options, &e1);
+  const ReplayLog b = Run(options, &e2);
+  ASSERT_EQ(a.requests.size(), b.requests.size());
+  for (size_t i = 0; i < a.requests.size(); ++i) {
+    EXPECT_EQ(a.requests[i].plan.map_node_ids, b.requests[i].plan.map_node_ids);
+    EXPECT_EQ(a.requests[i].sent_ns, b.requests[i].sent_ns);
+    EXPECT_EQ(a.answers[i].arrival_ns - a.requests[i].sent_ns, 300'000'000);
+  }
+  ASSERT_EQ(a.poses.size(), b.poses.size());
+  for (size_t i = 0; i < a.poses.size(); ++i) {
+    EXPECT_EQ(a.poses[i].stamp_ns, b.poses[i].stamp_ns);
+    EXPECT_LT((a.poses[i].position - b.poses[i].position).norm(), 1e-9);
+  }
+  EXPECT_EQ(e1, e2);
+}
+
+TEST_F(CorridorRobot, MissingImagesAndNoMatcherDoNotBreakTheRun) {
+  for (auto& image : streams_.images) image.path = dir_.path() / "absent.jpg";
+  ReplayOptions options;
+  double error_m = 0.0;
+  const ReplayLog log = Run(options, &error_m);
+  EXPECT_EQ(log.unreadable_images, log.requests.size());
+  for (const auto& a : log.answers) {
+    EXPECT_FALSE(a.answer.success);
+    EXPECT_EQ(a.outcome, DeviceLocalizer::MatchOutcome::kNoPose);
+  }
+  // Without a matcher the images are ignored: the side channels alone.
+  device_.emplace(*device_map_, options_);
+  const ReplayLog alone = Replay(streams_, &*device_, nullptr, "", options);
+  EXPECT_TRUE(alone.requests.empty());
+  EXPECT_FALSE(alone.poses.empty());
+  options.latency_scale = -1.0;
+  EXPECT_THROW(Replay(streams_, &*device_, nullptr, "", options), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace emloc::replay
