@@ -16,7 +16,10 @@ add_subdirectory(interop)
 emloc_add_test(tests/demo_replay_test SOURCES demo_replay_test.cc LIBS emloc::sensing LABELS dds)
 emloc_add_test(tests/demo_live_test SOURCES demo_live_test.cc LABELS dds TIMEOUT 240)
 emloc_add_test(tests/matcher_restart_test SOURCES matcher_restart_test.cc LABELS dds TIMEOUT 240)
-foreach(t tests_demo_live_test tests_matcher_restart_test)
+# The demo's robot through the components over DDS and through the replay driver: one loop.
+emloc_add_test(tests/one_loop_test SOURCES one_loop_test.cc
+  LIBS emloc::replay emloc::simulation emloc::runtime LABELS dds TIMEOUT 300)
+foreach(t tests_demo_live_test tests_matcher_restart_test tests_one_loop_test)
   if(TARGET ${t})
     add_dependencies(${t} emloc_launch emloc_map)
   endif()

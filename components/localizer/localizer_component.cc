@@ -36,6 +36,13 @@
 //   odom_heading_offset_deg  when set: map heading = odometry yaw + this (an odom frame aligned
 //                          with the map, e.g. a compass-backed robot); otherwise the yaw is unknown
 //   topic_prefix ("emloc"), status_period_ms (1000)
+//   clock ("wall")         wall: match_timeout_s on the steady wall clock (live); sensor: on the
+//                          inputs' stamps, so a run is reproducible by the replay driver
+//   match_latency_s (-1)   with clock: sensor, >= 0: a matcher's answer is held until the first
+//                          input stamped later than its request + this, as the replay driver
+//                          applies a fixed latency (components/replay); -1: applied on arrival.
+//                          An answer that arrives after that point is applied at once and counted
+//                          as late (the deactivate log says how many)
 //
 // Every input runs on its reader's own thread (Dispatch::kOwnThread) under one mutex; pose and
 // node belief are published after each input that moved the filter, the status on a timer too.
@@ -43,7 +50,10 @@
 // compose) are counted and logged rate-limited.
 
 #include <chrono>
+#include <cmath>
+#include <deque>
 #include <filesystem>
+#include <map>
 #include <mutex>
 #include <optional>
 
@@ -73,9 +83,13 @@ struct LocalizerComponentOptions {
   DeviceLocalizerOptions device;
   bool camera = false;
   int64_t status_period_ms = 1000;
+  bool sensor_clock = false;       // clock: sensor
+  double match_latency_s = -1.0;   // < 0: answers applied on arrival
 
   bool Check(std::string* error) const {
     if (map_file.empty() == floor_dir.empty()) return Fail(error, "give exactly one of map and floor");
+    if (match_latency_s >= 0.0 && !sensor_clock) return Fail(error, "match_latency_s needs clock: sensor");
+    if (!std::isfinite(match_latency_s)) return Fail(error, "match_latency_s must be finite");
     if (!(metres_per_unit > 0.0 && std::isfinite(metres_per_unit))) return Fail(error, "metres_per_unit must be positive");
     if (status_period_ms < 10) return Fail(error, "status_period_ms must be >= 10");
     return device.Check(error);
@@ -127,7 +141,14 @@ class LocalizerComponent : public runtime::Component {
     p.Get("odom_yaw_sigma_per_m", &d.odom_yaw_sigma_per_m);
     if (p.Get("odom_heading_offset_deg", &offset_deg)) d.odom_heading_offset_rad = offset_deg * M_PI / 180.0;
     p.Get("status_period_ms", &o.status_period_ms);
+    std::string clock = "wall";
+    p.Get("clock", &clock);
+    p.Get("match_latency_s", &o.match_latency_s);
     if (!p.status().ok()) return p.status();
+    if (clock != "wall" && clock != "sensor") {
+      return Status::Error(p.file() + ": component '" + name() + "': clock must be wall or sensor, got '" + clock + "'");
+    }
+    o.sensor_clock = clock == "sensor";
     if (device_id().empty()) return Status::Error("localizer '" + name() + "' needs a device_id");
     std::string error;
     const std::string where = p.file() + ": component '" + name() + "': ";
@@ -189,7 +210,8 @@ class LocalizerComponent : public runtime::Component {
     const DeviceStats& d = device_->stats();
     LogInfo("steps/odometry " + std::to_string(s.motions) + ", scans " + std::to_string(s.scans) + ", observations " +
             std::to_string(s.observations) + ", refused " + std::to_string(s.rejected + d.refused) + ", match requests " +
-            std::to_string(d.requests) + ", successes " + std::to_string(d.successes) + ", poses " + std::to_string(poses_));
+            std::to_string(d.requests) + ", successes " + std::to_string(d.successes) + ", poses " + std::to_string(poses_) +
+            (options_.match_latency_s >= 0.0 ? ", late answers " + std::to_string(late_answers_) : ""));
     return Status::Ok();
   }
 
@@ -222,26 +244,28 @@ class LocalizerComponent : public runtime::Component {
     std::lock_guard<std::mutex> lock(mutex_);
     StepInput step;
     step.stamp_ns = runtime::FromRosTime(m.header.stamp);
+    BeforeInput(step.stamp_ns);
     step.length_m = m.length_m;
     step.heading_rad = m.heading_rad;
     step.length_variance = m.covariance[0];
     step.heading_variance = m.covariance[3];
     std::string why;
     if (!device_->AddStep(step, &why)) return Refused("step", why);
-    AfterInput();
+    AfterInput(step.stamp_ns);
   }
 
   void OnOdometry(const nav_msgs_msg_dds__Odometry_& m) {
     std::lock_guard<std::mutex> lock(mutex_);
     OdometryInput odometry;
     odometry.pose.stamp_ns = runtime::FromRosTime(m.header.stamp);
+    BeforeInput(odometry.pose.stamp_ns);
     const auto& q = m.pose.pose.orientation;
     odometry.pose.position_m = Eigen::Vector3d(m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z);
     odometry.pose.odom_from_base = Eigen::Quaterniond(q.w, q.x, q.y, q.z);
     for (int i = 0; i < 36; ++i) odometry.covariance(i / 6, i % 6) = m.pose.covariance[i];
     std::string why;
     if (!device_->AddOdometry(odometry, &why)) return Refused("odometry", why);
-    AfterInput();
+    AfterInput(odometry.pose.stamp_ns);
   }
 
   void OnWifi(const emloc_msg_dds__WifiScan_& m) {
@@ -249,6 +273,7 @@ class LocalizerComponent : public runtime::Component {
     std::lock_guard<std::mutex> lock(mutex_);
     core::WifiScan scan;
     scan.stamp_ns = runtime::FromRosTime(m.header.stamp);
+    BeforeInput(scan.stamp_ns);
     for (uint32_t i = 0; i < m.readings._length; ++i) {
       const auto& r = m.readings._buffer[i];
       core::WifiObservation o;
@@ -260,26 +285,28 @@ class LocalizerComponent : public runtime::Component {
     }
     std::string why;
     if (!device_->AddWifiScan(scan, &why)) return Refused("wifi_scan", why);
-    AfterInput();
+    AfterInput(scan.stamp_ns);
   }
 
   void OnMagnetic(const sensor_msgs_msg_dds__MagneticField_& m) {
     std::lock_guard<std::mutex> lock(mutex_);
     core::MagneticSample s;
     s.stamp_ns = runtime::FromRosTime(m.header.stamp);
+    BeforeInput(s.stamp_ns);
     s.field_ut = Eigen::Vector3d(m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z) * 1e6;  // T -> uT
     std::string why;
     if (!device_->AddMagnetic(s, &why)) return Refused("magnetic_field", why);
-    AfterInput();
+    AfterInput(s.stamp_ns);
   }
 
   void OnImage(const sensor_msgs_msg_dds__CompressedImage_& m) {
     std::lock_guard<std::mutex> lock(mutex_);
     image_stamp_ns_ = runtime::FromRosTime(m.header.stamp);
+    BeforeInput(image_stamp_ns_);
     image_format_ = m.format ? m.format : "";
     image_bytes_.assign(m.data._buffer, m.data._buffer + m.data._length);
     image_frame_ = m.header.frame_id ? m.header.frame_id : "";
-    MaybeRequest();
+    MaybeRequest(image_stamp_ns_);
   }
 
   void OnCameraInfo(const sensor_msgs_msg_dds__CameraInfo_& m) {
@@ -294,17 +321,53 @@ class LocalizerComponent : public runtime::Component {
     camera_info_->d = {};
   }
 
+  struct Answer {
+    uint64_t request_id = 0;
+    bool success = false;
+    core::Rigid3d world_from_camera;
+    core::Matrix6d covariance = core::Matrix6d::Zero();  // estimator order
+    int64_t due_ns = 0;                                   // held answers: applied after this stamp
+  };
+
   void OnMatchResult(const emloc_msg_dds__MatchResult_& m) {
     if (!Mine(m.device_id)) return;
     std::lock_guard<std::mutex> lock(mutex_);
     const auto& pw = m.world_from_camera.pose;
-    const core::Rigid3d world_from_camera(
+    Answer a;
+    a.request_id = m.request_id;
+    a.success = m.success;
+    a.world_from_camera = core::Rigid3d(
         Eigen::Quaterniond(pw.orientation.w, pw.orientation.x, pw.orientation.y, pw.orientation.z),
         Eigen::Vector3d(pw.position.x, pw.position.y, pw.position.z));
     core::Matrix6d ros;
     for (int i = 0; i < 36; ++i) ros(i / 6, i % 6) = m.world_from_camera.covariance[i];
+    a.covariance = core::CovarianceFromRosOrder(ros);
+    const auto sent = sent_ns_.find(m.request_id);
+    if (options_.match_latency_s < 0.0 || sent == sent_ns_.end()) return ApplyAnswer(a);
+    a.due_ns = sent->second + static_cast<int64_t>(std::llround(options_.match_latency_s * 1e9));
+    sent_ns_.erase(sent);
+    if (newest_input_ns_ > a.due_ns) {
+      // Inputs past its due time were applied already: the fixed latency was not kept.
+      ++late_answers_;
+      return ApplyAnswer(a);
+    }
+    held_.push_back(a);
+  }
+
+  // Held answers due before an input stamped `stamp_ns` are applied first, as the replay driver
+  // applies an answer at its arrival before later inputs.
+  void BeforeInput(int64_t stamp_ns) {
+    while (!held_.empty() && held_.front().due_ns < stamp_ns) {
+      const Answer a = held_.front();
+      held_.pop_front();
+      ApplyAnswer(a);
+    }
+    newest_input_ns_ = std::max(newest_input_ns_, stamp_ns);
+  }
+
+  void ApplyAnswer(const Answer& a) {
     std::string why;
-    switch (device_->AddMatchResult(m.request_id, m.success, world_from_camera, core::CovarianceFromRosOrder(ros), &why)) {
+    switch (device_->AddMatchResult(a.request_id, a.success, a.world_from_camera, a.covariance, &why)) {
       case DeviceLocalizer::MatchOutcome::kApplied:
         PublishPose(*device_->last_fix_pose());
         PublishStatus();
@@ -317,17 +380,19 @@ class LocalizerComponent : public runtime::Component {
   }
 
   // After any input: publish when the filter moved, then maybe ask the matcher.
-  void AfterInput() {
+  void AfterInput(int64_t stamp_ns) {
     if (device_->TakeNewEstimate()) {
       PublishPose(device_->Pose());
       PublishBelief();
     }
-    MaybeRequest();
+    MaybeRequest(stamp_ns);
   }
 
-  void MaybeRequest() {
+  // `input_stamp_ns`: the stamp of the input being handled (the clock: sensor).
+  void MaybeRequest(int64_t input_stamp_ns) {
     if (!options_.camera || !camera_info_ || image_bytes_.empty()) return;
-    std::optional<MatchRequestPlan> plan = device_->PlanMatch(image_stamp_ns_, SteadyNowNs());
+    const int64_t now_ns = options_.sensor_clock ? input_stamp_ns : SteadyNowNs();
+    std::optional<MatchRequestPlan> plan = device_->PlanMatch(image_stamp_ns_, now_ns);
     if (!plan) return;
     emloc_msg_dds__MatchRequest_ msg{};
     runtime::CopyBounded(device_id(), msg.device_id);
@@ -348,7 +413,11 @@ class LocalizerComponent : public runtime::Component {
     msg.camera_info.d._buffer = info_d_.data();
     msg.camera_info.d._length = msg.camera_info.d._maximum = static_cast<uint32_t>(info_d_.size());
     msg.min_inliers = static_cast<uint32_t>(plan->min_inliers);
-    if (!request_writer_->Write(msg)) device_->CancelMatch(plan->request_id);
+    if (!request_writer_->Write(msg)) {
+      device_->CancelMatch(plan->request_id);
+      return;
+    }
+    if (options_.match_latency_s >= 0.0) sent_ns_[plan->request_id] = now_ns;
   }
 
   void PublishPose(const DevicePose& pose) {
@@ -410,6 +479,12 @@ class LocalizerComponent : public runtime::Component {
   std::string info_frame_, info_model_;
   std::vector<double> info_d_;
   size_t poses_ = 0;
+  // Fixed matcher latency (match_latency_s): when each request was planned (sensor time), the
+  // answers held until due, the newest input stamp seen, and answers that came too late.
+  std::map<uint64_t, int64_t> sent_ns_;
+  std::deque<Answer> held_;
+  int64_t newest_input_ns_ = 0;
+  size_t late_answers_ = 0;
   runtime::RateLimitedLog log_;
   std::optional<runtime::Writer<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>> pose_writer_;
   std::optional<runtime::Writer<emloc_msg_dds__NodeBelief_>> belief_writer_;

@@ -7,8 +7,7 @@
 
 #include "components/core/map_io.h"
 #include "components/sidechannel/floor_protocol.h"
-#include "components/simulation/simulate.h"
-#include "components/simulation/trajectory.h"
+#include "tests/testing/corridor_robot.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::replay {
@@ -17,46 +16,18 @@ namespace {
 namespace fs = std::filesystem;
 using localizer::DeviceLocalizer;
 
-// The demo's robot (launch_configs/demo.yaml): the bundled corridor map with SIMULATED
-// fingerprints (seed 7, ASSUMED 5 m per map unit), its REAL even frames 2..40 as the camera and
-// SIMULATED wheel odometry, WiFi and magnetometer along the reference walk (0.8 m/s).
+// The demo's robot (tests/testing/corridor_robot.h): REAL images, SIMULATED side channels.
 class CorridorRobot : public ::testing::Test {
  protected:
   void SetUp() override {
-    const fs::path sample = testing::SourceDir() / "data/sample/corridor_floor1";
     std::string error;
-    std::optional<core::Map> map = core::ReadMap(sample / "corridor_map.emloc", &error);
-    ASSERT_TRUE(map) << error;
-    simulation::TrajectoryOptions topts;
-    topts.metres_per_unit = 5.0;
-    const auto nodes_path = simulation::TrajectoryFromMap(*map, topts, &error);
-    ASSERT_TRUE(nodes_path) << error;
-    simulation::FingerprintStats stats;
-    ASSERT_TRUE(simulation::AttachSimulatedFingerprints(&*map, nodes_path->frame(), simulation::SensorModel{}, 7, &stats,
-                                                        &error))
-        << error;
-    map_file_ = dir_.path() / "corridor_sim.emloc";
-    ASSERT_TRUE(core::WriteMap(*map, map_file_, &error)) << error;
-    map_ = std::move(*map);
-    topts.walk_speed_mps = 0.8;
-    const auto walk = simulation::TrajectoryFromColmapModelInMap(sample / "reference", map_, topts, &error);
-    ASSERT_TRUE(walk) << error;
-    trace_ = simulation::SimulateTrace(*walk, simulation::SensorModel{}, 7, simulation::DeviceKind::kRobot);
-    streams_ = StreamsFromTrace(trace_, simulation::SimulatedOdometryCovariance());
-    size_t frame = 0;
-    for (const simulation::TrajectoryPose& pose : walk->poses()) {
-      if (pose.image_name.empty()) continue;
-      const core::ImageRef& ref = trace_.images[frame];
-      if (frame++ % 2 != 1) continue;  // frames 2, 4, ..: the map holds 1, 3, ..
-      ReplayImage image;
-      image.stamp_ns = ref.stamp_ns;
-      image.path = sample / pose.image_name;
-      for (const core::Camera& c : walk->cameras()) {
-        if (c.camera_id == pose.camera_id) image.camera = core::ToRosCamera(c);
-      }
-      streams_.images.push_back(image);
-    }
-    device_map_ = localizer::LoadCameraMap(map_file_, 5.0, {}, &error);
+    testing::CorridorRobot robot;
+    ASSERT_TRUE(testing::MakeCorridorRobot(dir_.path(), &robot, &error)) << error;
+    map_file_ = robot.map_file;
+    map_ = std::move(robot.map);
+    trace_ = std::move(robot.trace);
+    streams_ = std::move(robot.streams);
+    device_map_ = localizer::LoadCameraMap(map_file_, testing::CorridorRobot::kMetresPerUnit, {}, &error);
     ASSERT_TRUE(device_map_) << error;
     options_.propose_k = 5;
     options_.online.fix_valid_s = 3.0;
