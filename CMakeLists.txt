@@ -23,6 +23,13 @@ set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
 
 option(EMLOC_BUILD_TESTS "Build the gtest suites" ON)
 option(EMLOC_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
+# libFuzzer binaries of tests/fuzz (build-fuzz/bin/fuzz_<name>); needs clang. scripts/fuzz.sh
+# configures such a build. The corpus replays run in every build with tests.
+option(EMLOC_FUZZ "Build the libFuzzer targets of tests/fuzz (clang only)" OFF)
+if(EMLOC_FUZZ AND NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  message(FATAL_ERROR "EMLOC_FUZZ=ON needs clang with libFuzzer, e.g. -DCMAKE_CXX_COMPILER=clang++-14 "
+                      "-DCMAKE_C_COMPILER=clang-14 (scripts/fuzz.sh)")
+endif()
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(Protobuf REQUIRED)
@@ -53,4 +60,6 @@ add_subdirectory(mapping)
 add_subdirectory(tools)
 if(EMLOC_BUILD_TESTS)
   add_subdirectory(tests)
+elseif(EMLOC_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()

@@ -27,18 +27,25 @@ endfunction()
 set(EMLOC_TEST_CYCLONEDDS_URI "file://${PROJECT_SOURCE_DIR}/launch_configs/cyclonedds_loopback.xml"
     CACHE STRING "CYCLONEDDS_URI for the tests")
 
-# emloc_add_test(<module/name> SOURCES ... [LIBS ...] [LABELS ...] [TIMEOUT s])
+# emloc_add_test(<module/name> SOURCES ... [LIBS ...] [LABELS ...] [TIMEOUT s]
+#                [NO_GTEST_MAIN] [ARGS ...])
 # One gtest executable per *_test.cc, linked with the shared test main (fixed seed),
 # registered with ctest as <module/name> and the given labels (default: unit).
+# NO_GTEST_MAIN: the sources bring their own main (the fuzz replays, tests/fuzz); ARGS are
+# passed to the executable.
 function(emloc_add_test name)
   if(NOT EMLOC_BUILD_TESTS)
     return()
   endif()
-  cmake_parse_arguments(ARG "" "TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
+  cmake_parse_arguments(ARG "NO_GTEST_MAIN" "TIMEOUT" "SOURCES;LIBS;LABELS;ARGS" ${ARGN})
   string(REPLACE "/" "_" exe ${name})
   add_executable(${exe} ${ARG_SOURCES})
   set_target_properties(${exe} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin/tests)
-  target_link_libraries(${exe} PRIVATE ${ARG_LIBS} emloc::gtest_main)
+  if(ARG_NO_GTEST_MAIN)
+    target_link_libraries(${exe} PRIVATE ${ARG_LIBS})
+  else()
+    target_link_libraries(${exe} PRIVATE ${ARG_LIBS} emloc::gtest_main)
+  endif()
   emloc_set_warnings(${exe})
   if(NOT ARG_LABELS)
     set(ARG_LABELS unit)
@@ -46,7 +53,7 @@ function(emloc_add_test name)
   if(NOT ARG_TIMEOUT)
     set(ARG_TIMEOUT 300)
   endif()
-  add_test(NAME ${name} COMMAND ${exe})
+  add_test(NAME ${name} COMMAND ${exe} ${ARG_ARGS})
   # Skipped when every case that ran was skipped (tests/testing/gtest_main.cc prints the marker).
   set_tests_properties(${name} PROPERTIES LABELS "${ARG_LABELS}" TIMEOUT ${ARG_TIMEOUT}
     SKIP_REGULAR_EXPRESSION "EMLOC_ALL_SKIPPED"

@@ -12,6 +12,7 @@ target_link_libraries(emloc_gtest_main PUBLIC GTest::gtest emloc::test_support)
 emloc_set_warnings(emloc_gtest_main)
 add_subdirectory(benchmarks)
 add_subdirectory(interop)
+add_subdirectory(fuzz)
 
 emloc_add_test(tests/demo_replay_test SOURCES demo_replay_test.cc LIBS emloc::sensing LABELS dds)
 emloc_add_test(tests/demo_live_test SOURCES demo_live_test.cc LABELS dds TIMEOUT 240)

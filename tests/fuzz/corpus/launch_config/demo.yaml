@@ -1,0 +1,97 @@
+# The bundled sample through every component, in one process (scripts/demo.sh step 4 prepares
+# the map first: build/demo/corridor_sim.emloc, see below).
+#
+#   build/bin/emloc_launch launch_configs/demo.yaml
+#
+# Two devices share one map server and one pose matcher:
+#  - robot1, a robot with a camera on the corridor map (data/sample/corridor_floor1/corridor_map.emloc,
+#    made by emloc_map build from the odd frames of the real 500-frame walk). Its REAL images are the
+#    even frames 2..40 (the map never saw them), published at 2 Hz along the walk of the reference
+#    reconstruction (data/sample/corridor_floor1/reference, aligned to the map on the odd frames it
+#    shares). Its wheel odometry and WiFi are SIMULATED by sensor_sim (the corridor data set has no
+#    radio), and so are the map's fingerprints (emloc_map simulate-sidechannels, same seed). The
+#    scale is ASSUMED: 5 m per map unit (a 64 m corridor).
+#  - phone1, a phone without camera: a REAL ILC walk (data/sample/ilc/site1_F3) with PDR on its real
+#    IMU and the filter on the radio map of eight other real walks of that floor (site1_F3_map).
+# The monitors print live poses and a final table: localised share, error against ground truth
+# (robot: the reference poses; phone: the walk's surveyed waypoints), pose-matcher stage times and
+# the image -> 6-DoF fix latency.
+launch:
+  shutdown_timeout_s: 3
+
+components:
+  map_server:
+    type: map_server
+    parameters:
+      map: ../build/demo/corridor_sim.emloc
+  pose_matcher:
+    type: pose_matcher
+    parameters:
+      map: ../build/demo/corridor_sim.emloc
+      threads: 1
+      max_features: 4096
+      summary_period_s: 5
+
+  robot1_sim:
+    type: sensor_sim
+    device_id: robot1
+    parameters:
+      colmap_model: ../data/sample/corridor_floor1/reference
+      align_to_map: ../build/demo/corridor_sim.emloc
+      metres_per_unit: 5.0          # ASSUMED scale of the monocular map
+      kind: robot
+      walk_speed_mps: 0.8           # 40 frames over ~8 m: 20 images at ~2 Hz
+      seed: 7                       # the seed of emloc_map simulate-sidechannels
+      image_dir: ../data/sample/corridor_floor1
+      images_every: 2
+      image_offset: 1               # frames 2, 4, ..., 40 (the map holds 1, 3, ..., 39)
+      ground_truth_frame: world
+      start_delay_ms: 1500
+  robot1_localizer:
+    type: localizer
+    device_id: robot1
+    parameters:
+      map: ../build/demo/corridor_sim.emloc
+      metres_per_unit: 5.0
+      camera: true
+      use_magnetic: true
+      propose_k: 5
+      min_inliers: 8
+      fix_valid_s: 3.0
+
+  phone1_replay:
+    type: sensor_replay
+    device_id: phone1
+    parameters:
+      file: ../data/sample/ilc/site1_F3/5ddba028c5b77e0006b179f6.txt.gz
+      speed: 2.0
+      start_delay_ms: 1500
+      shutdown_when_done: true      # the longer of the two walks ends the demo
+  phone1_pdr:
+    type: pdr
+    device_id: phone1
+    parameters:
+      calibration_walks:
+        - ../data/sample/ilc/site1_F3_map/5ddba02ac5b77e0006b179f8.txt.gz
+        - ../data/sample/ilc/site1_F3_map/5dda74a19191710006b574de.txt.gz
+        - ../data/sample/ilc/site1_F3_map/5dda749d9191710006b574dc.txt.gz
+  phone1_localizer:
+    type: localizer
+    device_id: phone1
+    parameters:
+      floor: ../data/sample/ilc/site1_F3_map
+      camera: false
+
+  robot_monitor:
+    type: localization_monitor
+    parameters:
+      devices: [robot1]
+      metres_per_unit: 5.0
+      report_period_ms: 2000
+  phone_monitor:
+    type: localization_monitor
+    parameters:
+      devices: [phone1]
+      camera: false
+      gt_max_gap_s: 30.0            # surveyed waypoints are seconds apart: interpolate between them
+      report_period_ms: 2000
