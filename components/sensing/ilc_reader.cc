@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
+#include <limits>
 #include <map>
 #include <sstream>
 
@@ -14,6 +15,8 @@ namespace emloc::sensing {
 namespace {
 
 constexpr int64_t kNsPerMs = 1000000;
+// Millisecond stamps whose nanoseconds fit in int64 (year 2262); larger ones are malformed.
+constexpr int64_t kMaxStampMs = std::numeric_limits<int64_t>::max() / kNsPerMs;
 
 // Splits on tabs; the ILC files are tab-separated (SSIDs may contain spaces).
 std::vector<std::string> SplitTabs(const std::string& line) {
@@ -77,6 +80,10 @@ class Parser {
     int64_t stamp_ms = 0;
     if (f.size() < 2 || !ParseInt64(f[0], &stamp_ms) || stamp_ms < 0) {
       Malformed("expected 'timestamp_ms<TAB>TYPE ...'");
+      return;
+    }
+    if (stamp_ms > kMaxStampMs) {
+      Malformed("timestamp " + f[0] + " ms out of range");
       return;
     }
     const int64_t stamp_ns = stamp_ms * kNsPerMs;
@@ -155,9 +162,13 @@ class Parser {
     if (!ParseDouble(f[4], &rssi) || rssi < -150.0 || rssi > 0.0) {
       return Malformed("TYPE_WIFI: bad RSSI '" + f[4] + "'");
     }
-    if (!ParseDouble(f[5], &freq) || freq < 0.0) return Malformed("TYPE_WIFI: bad frequency");
+    // uint32 MHz (the cast of anything larger is undefined).
+    if (!ParseDouble(f[5], &freq) || freq < 0.0 || freq > std::numeric_limits<uint32_t>::max()) {
+      return Malformed("TYPE_WIFI: bad frequency");
+    }
     int64_t last_seen_ms = stamp_ns / kNsPerMs;
-    if (f.size() >= 7 && !ParseInt64(f[6], &last_seen_ms)) {
+    if (f.size() >= 7 && (!ParseInt64(f[6], &last_seen_ms) || last_seen_ms < -kMaxStampMs ||
+                          last_seen_ms > kMaxStampMs)) {
       return Malformed("TYPE_WIFI: bad last_seen_timestamp");
     }
     core::WifiScan& scan = scans_[stamp_ns];

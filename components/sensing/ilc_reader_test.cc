@@ -78,6 +78,26 @@ TEST(IlcReaderTest, MalformedLinesAreReportedWithLineNumbersAndSkipped) {
   EXPECT_TRUE(trace.wifi.empty());
 }
 
+TEST(IlcReaderTest, StampsAndFrequenciesOutOfRangeAreMalformed) {
+  // Found by tests/fuzz (ilc): ms -> ns overflowed int64, a huge frequency overflowed uint32.
+  std::istringstream in(
+      "9223372036855\tTYPE_ACCELEROMETER\t0\t0\t9.8\t2\n"  // line 1: ns > int64 max
+      "1574569091251\tTYPE_WIFI\tssid\tac:92:32:13:40:2b\t-47\t1e12\t1\n"  // line 2: frequency
+      "1574569091251\tTYPE_WIFI\tssid\tac:92:32:13:40:2b\t-47\t2432\t-9223372036854775807\n"
+      "9223372036854\tTYPE_ACCELEROMETER\t0\t0\t9.8\t2\n");  // line 4: largest valid stamp
+  core::SensorTrace trace;
+  ParseIlcPathText(in, "range.txt", &trace);
+  EXPECT_EQ(trace.stats.malformed, 3u);
+  ASSERT_EQ(trace.stats.problems.size(), 3u);
+  EXPECT_NE(trace.stats.problems[0].find("range.txt:1: timestamp"), std::string::npos)
+      << trace.stats.problems[0];
+  EXPECT_NE(trace.stats.problems[1].find("bad frequency"), std::string::npos);
+  EXPECT_NE(trace.stats.problems[2].find("bad last_seen_timestamp"), std::string::npos);
+  ASSERT_EQ(trace.imu.size(), 1u);
+  EXPECT_EQ(trace.imu[0].stamp_ns, 9223372036854LL * 1000000);
+  EXPECT_TRUE(trace.wifi.empty());
+}
+
 TEST(IlcReaderTest, MacAddressParsing) {
   EXPECT_EQ(core::ParseMacAddress("00:00:00:00:00:01"), 1u);
   EXPECT_EQ(core::ParseMacAddress("FF:ff:ff:ff:ff:ff"), 0xffffffffffffULL);
