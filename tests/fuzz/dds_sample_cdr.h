@@ -59,30 +59,32 @@ class CdrType {
   bool Read(const uint8_t* data, size_t size, Use&& use) const {
     if (size < 4 || size - 4 > UINT32_MAX / 2) return false;
     // The identifier is two big-endian bytes on the wire; the macros compare it in memory order.
-    uint16_t identifier = 0, options = 0;
+    uint16_t identifier = 0;
     std::memcpy(&identifier, data, 2);
-    std::memcpy(&options, data + 2, 2);
     if (!KnownIdentifier(identifier)) return false;
     const bool bswap = !CDR_ENC_IS_NATIVE(identifier);
     const uint16_t native = CDR_ENC_TO_NATIVE(identifier);
     const uint32_t xcdr_version = ddsi_sertype_enc_id_xcdr_version(native);
     if (ddsi_sertype_enc_id_enc_format(native) != type_.encoding_format) return false;
-    // The low two bits of the big-endian options are the padding added at the end.
+    // The low two bits of the (big-endian) options are the padding added at the end.
     const uint32_t pad = static_cast<uint32_t>(data[3] & 3u);
     const uint32_t payload = static_cast<uint32_t>(size - 4);
     if (payload < pad) return false;
-    // normalize works in place and reads aligned words: an 8-byte aligned copy.
-    std::vector<uint64_t> buffer((payload + 7) / 8 + 1, 0);
+    // normalize works in place and reads aligned words: an 8-byte aligned copy, followed by
+    // zeros so that the over-read of Cyclone 0.10.2's XCDR2 bug (below) stays inside it.
+    std::vector<uint64_t> buffer((2 * size_t{payload} + kOverReadSlack) / 8 + 1, 0);
     std::memcpy(buffer.data(), data + 4, payload);
     uint32_t actual_size = 0;
     if (!dds_stream_normalize(buffer.data(), payload - pad, bswap, xcdr_version, &type_, false,
                               &actual_size)) {
       return false;
     }
-    // Cyclone 0.10.2 checks XCDR2 arrays and sequences of 8-byte values as 4-byte elements, so
-    // normalize can accept a payload up to half such an array short and report an actual_size
-    // past the buffer; reading it would read past the buffer too (README.md, Known limits).
-    // Cyclone itself would go on and deliver the sample; this harness stops here.
+    // Cyclone 0.10.2 checks XCDR2 arrays and sequences of 8-byte values as if their elements
+    // were 4 bytes, so normalize accepts a payload up to half such an array short; reading the
+    // sample then reads past the payload (README.md, Known limits). Cyclone itself delivers such
+    // a sample; this harness rejects it, seen either as an actual_size past the payload or,
+    // inside an appendable type (whose DHEADER bounds actual_size), as a sample that serialises
+    // to more bytes than it was read from.
     if (actual_size > payload - pad) return false;
     void* sample = std::calloc(1, descriptor_->m_size);
     if (sample == nullptr) return false;
@@ -90,6 +92,11 @@ class CdrType {
     dds_istream_init(&is, actual_size, buffer.data(), xcdr_version);
     dds_stream_read_sample(&is, sample, &type_);
     dds_istream_fini(&is);
+    if (WrittenSize(sample, xcdr_version) > payload - pad) {
+      dds_stream_free_sample(sample, descriptor_->m_ops);
+      std::free(sample);
+      return false;
+    }
     use(sample);
     dds_stream_free_sample(sample, descriptor_->m_ops);
     std::free(sample);
@@ -117,6 +124,17 @@ class CdrType {
   }
 
  private:
+  // Bytes past the payload the buffer keeps zeroed, besides the payload's own size.
+  static constexpr size_t kOverReadSlack = 4096;
+
+  size_t WrittenSize(const void* sample, uint32_t xcdr_version) const {
+    dds_ostream_t os;
+    dds_ostream_init(&os, 0, xcdr_version);
+    const size_t size = dds_stream_write_sample(&os, sample, &type_) ? os.m_index : SIZE_MAX;
+    dds_ostream_fini(&os);
+    return size;
+  }
+
   static bool KnownIdentifier(uint16_t id) {
     for (uint16_t known : {CDR_BE, CDR_LE, CDR2_BE, CDR2_LE, D_CDR2_BE, D_CDR2_LE, PL_CDR2_BE,
                            PL_CDR2_LE}) {
