@@ -234,6 +234,7 @@ int BytesPerPixel(const std::string& encoding) {
   int bits = 0;
   while (pos < encoding.size() && std::isdigit(static_cast<unsigned char>(encoding[pos]))) {
     bits = bits * 10 + (encoding[pos] - '0');
+    if (bits > 64) return 0;  // no such depth; also keeps a long digit run from overflowing
     ++pos;
   }
   if (pos == 0 || pos + 3 > encoding.size()) return 0;

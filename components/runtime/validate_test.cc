@@ -172,6 +172,10 @@ TEST(ValidateTest, BytesPerPixel) {
   EXPECT_EQ(BytesPerPixel("16FC1"), 0);
   EXPECT_EQ(BytesPerPixel("8UC5"), 0);
   EXPECT_EQ(BytesPerPixel(""), 0);
+  // A long digit run (found by tests/fuzz dds_sample: it overflowed int) is no depth.
+  EXPECT_EQ(BytesPerPixel("80000000000UC1"), 0);
+  EXPECT_EQ(BytesPerPixel("0000008UC1"), 1);
+  EXPECT_EQ(BytesPerPixel("128UC1"), 0);
 }
 
 TEST(ValidateTest, CameraInfoDistortionLength) {
