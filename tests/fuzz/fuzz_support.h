@@ -14,21 +14,30 @@
 
 namespace emloc::fuzz {
 
-// $TMPDIR, or /tmp when unset.
+// $TMPDIR; else /dev/shm (memory, where thousands of rewrites a second cost no disk I/O); else
+// /tmp.
 inline std::string TempDir() {
   const char* tmp = std::getenv("TMPDIR");
-  return tmp != nullptr && tmp[0] != '\0' ? tmp : "/tmp";
+  if (tmp != nullptr && tmp[0] != '\0') return tmp;
+  std::error_code ec;
+  if (std::filesystem::is_directory("/dev/shm", ec) && ::access("/dev/shm", W_OK) == 0) {
+    return "/dev/shm";
+  }
+  return "/tmp";
 }
 
-// Writes a whole file; false on failure.
+// Writes a whole file; false on failure. The old file is unlinked first: truncating and
+// rewriting a file makes ext4 flush it on close (auto_da_alloc), a few ms per input.
 inline bool WriteFile(const std::filesystem::path& path, const char* data, size_t size) {
+  std::error_code ec;
+  std::filesystem::remove(path, ec);
   std::FILE* f = std::fopen(path.c_str(), "wb");
   if (f == nullptr) return false;
   const bool ok = (size == 0 || std::fwrite(data, 1, size, f) == size);
   return std::fclose(f) == 0 && ok;
 }
 
-// A file in $TMPDIR (or /tmp) owned by this process, for readers that only take a path. The
+// A file in TempDir() owned by this process, for readers that only take a path. The
 // name keeps `suffix` (e.g. ".db") and the file is removed when the object is destroyed.
 class ScratchFile {
  public:
@@ -57,7 +66,7 @@ class ScratchFile {
   std::filesystem::path path_;
 };
 
-// A folder in $TMPDIR owned by this process (readers that take a folder), removed with its
+// A folder in TempDir() owned by this process (readers that take a folder), removed with its
 // contents when the object is destroyed.
 class ScratchFolder {
  public:
