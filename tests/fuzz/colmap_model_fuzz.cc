@@ -42,7 +42,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
       std::memcpy(&images_size, rest.data() + 4, 4);
       const size_t body = rest.size() - 8;
       if (cameras_size > body || images_size > body - cameras_size) return 0;
-      static const emloc::fuzz::ScratchFolder folder;
+      const emloc::fuzz::ScratchFolder folder;
       const char* p = rest.data() + 8;
       if (!emloc::fuzz::WriteFile(folder.path() / "cameras.bin", p, cameras_size) ||
           !emloc::fuzz::WriteFile(folder.path() / "images.bin", p + cameras_size, images_size) ||

@@ -1,7 +1,8 @@
 #pragma once
 
 // Helpers shared by the fuzz targets (header-only, no libFuzzer dependency, so the same target
-// source builds into the libFuzzer binary and into the replay test).
+// source builds into the libFuzzer binary and into the replay test). Targets make their scratch
+// files per input: libFuzzer ends a run without static destructors, which would leave them.
 
 #include <unistd.h>
 

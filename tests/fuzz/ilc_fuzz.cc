@@ -12,7 +12,7 @@
 #include "tests/fuzz/fuzz_support.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
-  static const emloc::fuzz::ScratchFile file(".txt.gz");
+  const emloc::fuzz::ScratchFile file(".txt.gz");
   std::string error;
   if (file.Write(data, size)) {
     emloc::core::SensorTrace trace;
