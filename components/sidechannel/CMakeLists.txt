@@ -1,17 +1,19 @@
 # emloc::sidechannel (no DDS) -- the ILC floor protocol, WiFi and magnetic fingerprints and
 # likelihoods (Clark et al., Sec. Measurement), the image bag of words with its FAB-MAP-style
-# likelihood (no OpenCV: k-means with Eigen), the radio-only graph, and a robust 2D pose graph
+# likelihood (no OpenCV: k-means with Eigen), the radio-only graph, static WiFi k-NN (the
+# baseline), and a robust 2D pose graph
 # (switchable constraints, Ceres kept private).
 find_package(Ceres REQUIRED)
 
 emloc_add_library(sidechannel
   SOURCES floor_protocol.cc wifi.cc magnetic.cc radio_graph.cc ranking.cc pose_graph.cc
-          colocation.cc bow.cc
+          colocation.cc bow.cc wifi_knn.cc
   PUBLIC_LIBS emloc::core Eigen3::Eigen
   PRIVATE_LIBS Ceres::ceres)
 
 emloc_add_test(sidechannel/floor_protocol_test SOURCES floor_protocol_test.cc LIBS emloc::sidechannel)
 emloc_add_test(sidechannel/wifi_test SOURCES wifi_test.cc LIBS emloc::sidechannel)
+emloc_add_test(sidechannel/wifi_knn_test SOURCES wifi_knn_test.cc LIBS emloc::sidechannel LABELS unit)
 emloc_add_test(sidechannel/magnetic_test SOURCES magnetic_test.cc LIBS emloc::sidechannel)
 emloc_add_test(sidechannel/radio_graph_test SOURCES radio_graph_test.cc LIBS emloc::sidechannel emloc::sensing)
 # Includes a run on a few real site1/F3 paths (skipped without ../shared/data; ~3 s).

@@ -5,6 +5,7 @@
 #include <CLI/CLI.hpp>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -31,6 +32,8 @@
 #include "components/odometry/pdr.h"
 #include "components/sensing/ilc_reader.h"
 #include "components/sidechannel/floor_protocol.h"
+#include "components/sidechannel/wifi_knn.h"
+#include "components/core/time.h"
 #include "components/sidechannel/radio_graph.h"
 #include "tools/common/cli.h"
 #include "tools/common/json.h"
@@ -205,6 +208,17 @@ std::vector<std::vector<core::Waypoint>> Walks(const std::vector<core::SensorTra
   return walks;
 }
 
+// The mapping walks' scans at their interpolated ground truth (the k-NN baseline's references).
+std::vector<std::pair<core::WifiScan, Eigen::Vector2d>> KnnReferences(const std::vector<core::SensorTrace>& map_traces) {
+  std::vector<std::pair<core::WifiScan, Eigen::Vector2d>> refs;
+  for (const core::SensorTrace& t : map_traces) {
+    for (const core::WifiScan& scan : t.wifi) {
+      if (const auto truth = sc::InterpolateGroundTruth(t.waypoints, scan.stamp_ns)) refs.emplace_back(scan, *truth);
+    }
+  }
+  return refs;
+}
+
 // Everything the replays share. Not movable: A2, A3 and the replays hold references to `map`.
 struct FloorModels {
   FloorModels(const FloorTraces& traces, const FilterSetup& setup, std::ostream& err)
@@ -215,7 +229,8 @@ struct FloorModels {
         map(device_map.graph),
         a2(map, A2Options(setup.online.filter)),
         a3(map, A3Training(traces.map, graph, setup.graph, err), setup.svm),
-        coverage(Walks(traces.map), traces.protocol.coverage_radius_m) {
+        coverage(Walks(traces.map), traces.protocol.coverage_radius_m),
+        knn(KnnReferences(traces.map), sc::WifiKnnOptions{}) {
     err << "sidechannel: A3 has " << a3.NumCells() << " cells\n";
   }
   FloorModels(const FloorModels&) = delete;
@@ -230,6 +245,7 @@ struct FloorModels {
   lc::ProductRanking a2;
   lc::SvmRanking a3;
   sc::Coverage coverage;
+  sc::WifiKnn knn;  // the static k-NN baseline over the mapping walks' scans
 };
 
 // ---- Replay.
@@ -293,6 +309,7 @@ struct ScanRecord {
   double error_m = std::nan("");
   std::vector<lc::NodeBelief> proposal;  // empty: no decision (update N_eff <= tau_eff N)
   std::vector<uint32_t> a2, a3;
+  std::optional<Eigen::Vector2d> knn;  // the static k-NN baseline's position for this scan
   bool wifi_dropped = false;
 };
 
@@ -300,7 +317,7 @@ struct ScanRecord {
 // [drop_begin, drop_end) lose their WiFi.
 std::vector<ScanRecord> Replay(const FloorModels& models, const lc::OnlineLocalizerOptions& options,
                                const PreparedPath& path, const lc::ProductRanking* a2, const lc::SvmRanking* a3,
-                               int64_t drop_begin = 0, int64_t drop_end = 0) {
+                               int64_t drop_begin = 0, int64_t drop_end = 0, const sc::WifiKnn* knn = nullptr) {
   lc::DeviceLocalizerOptions device_options;
   device_options.online = options;
   lc::DeviceLocalizer device(models.device_map, device_options);
@@ -336,6 +353,7 @@ std::vector<ScanRecord> Replay(const FloorModels& models, const lc::OnlineLocali
     r.proposal = filter.Propose(kKs.back());
     if (a2) r.a2 = a2->Rank(obs, kKs.back());
     if (a3) r.a3 = a3->Rank(obs, kKs.back());
+    if (knn) r.knn = knn->Locate(e.scan);
     out.push_back(std::move(r));
   });
   replay::ReplayOptions replay_options;
@@ -362,6 +380,10 @@ std::vector<uint32_t> Nodes(const std::vector<lc::NodeBelief>& b) {
 struct MainScores {
   std::vector<std::vector<ScanRecord>> records;  // per test path
   std::vector<double> errors, converge_s, errors_a2;
+  // The k-NN baseline: on the scans of `errors` (where it gives a position), on every covered
+  // test scan, and on every test scan with ground truth.
+  std::vector<double> errors_knn, errors_knn_covered, errors_knn_all;
+  size_t knn_unplaced = 0;  // scans of `errors` without a fresh reading of a mapped AP
   // By (LocalizerStatus, the mixture's covariance without the floor?).
   std::map<std::pair<lc::LocalizerStatus, bool>, size_t> consistency_scans, consistency_inside;
   size_t scans = 0, covered_scans = 0, never = 0, uncovered_after = 0, uncovered_localised = 0;
@@ -404,6 +426,11 @@ void ScoreConverged(const ScanRecord& r, MainScores* s) {
     return;
   }
   s->errors.push_back(r.error_m);
+  if (r.knn) {
+    s->errors_knn.push_back((*r.knn - r.truth).norm());
+  } else {
+    ++s->knn_unplaced;
+  }
   // Consistency of the covariance: is the truth inside its 2-sigma ellipse? The published one
   // (with the floor) and the particle mixture's.
   const Eigen::Vector2d d = r.estimate.position_m - r.truth;
@@ -422,7 +449,14 @@ MainScores ReplayTestPaths(const FloorModels& models, const lc::OnlineLocalizerO
   MainScores s;
   for (const char* m : {"emloc", "A2", "A3", "all_emloc", "all_A2", "all_A3"}) s.hits[m].assign(kKs.size(), 0);
   for (size_t p = 0; p < prepared.size(); ++p) {
-    s.records.push_back(Replay(models, online, prepared[p], &models.a2, &models.a3));
+    s.records.push_back(Replay(models, online, prepared[p], &models.a2, &models.a3, 0, 0, &models.knn));
+    for (const Event& e : prepared[p].events) {
+      if (e.is_step || !e.truth) continue;
+      const auto at = models.knn.Locate(e.scan);
+      if (!at) continue;
+      s.errors_knn_all.push_back((*at - *e.truth).norm());
+      if (e.covered) s.errors_knn_covered.push_back((*at - *e.truth).norm());
+    }
     const auto& rs = s.records.back();
     std::optional<int64_t> converged_at;
     for (const ScanRecord& r : rs) {
@@ -683,6 +717,27 @@ struct Results {
   OutageScores outage;
 };
 
+// Static WiFi k-NN (sidechannel/wifi_knn.h: Euclidean RSSI over the mapping walks' APs, missing =
+// -100 dBm, readings older than 3 s dropped, mean of the 5 nearest mapping-walk scans).
+Json KnnJson(const MainScores& s) {
+  auto scored = [](const std::vector<double>& e) {
+    Json j;
+    j["median_error_m"] = Real(e.empty() ? std::nan("") : Quantile(e, 0.5));
+    j["p75_error_m"] = Real(e.empty() ? std::nan("") : Quantile(e, 0.75));
+    j["scans"] = e.size();
+    return j;
+  };
+  const sc::WifiKnnOptions o;
+  Json j = scored(s.errors_knn);  // the scans EM-LOC's median / p75 are counted on
+  j["unplaced_scans"] = s.knn_unplaced;
+  j["k"] = o.k;
+  j["missing_dbm"] = Real(o.missing_dbm);
+  j["max_staleness_s"] = Real(o.max_staleness_ns * 1e-9);
+  j["covered_scans"] = scored(s.errors_knn_covered);
+  j["all_scans"] = scored(s.errors_knn_all);
+  return j;
+}
+
 Json Report(const SidechannelEvalOptions& o, const FilterSetup& setup, const FloorTraces& traces,
             const FloorModels& models, const Results& r) {
   const MainScores& s = r.main;
@@ -707,6 +762,7 @@ Json Report(const SidechannelEvalOptions& o, const FilterSetup& setup, const Flo
   j["p75_error_m"] = Real(Quantile(s.errors, 0.75));
   j["errors_counted"] = s.errors.size();
   j["a2_top1_median_error_m"] = Real(Quantile(s.errors_a2, 0.5));
+  j["baseline_knn"] = KnnJson(s);
   j["converge_s"] = Real(Quantile(s.converge_s, 0.5));
   j["paths_never_converged"] = s.never;
   j["uncovered_localised"] = Real(s.uncovered_after ? double(s.uncovered_localised) / s.uncovered_after : 0.0);
@@ -848,6 +904,7 @@ void BindSidechannelEvalOptions(CLI::App& app, SidechannelEvalOptions& o) {
 
 int RunSidechannelEval(const SidechannelEvalOptions& options, std::ostream& /*out: nothing printed*/,
                        std::ostream& err) {
+  const auto start = std::chrono::steady_clock::now();
   FilterSetup setup;
   std::string error;
   if (!ResolveSetup(options, &setup, &error)) throw tools::UsageError(error);
@@ -861,14 +918,18 @@ int RunSidechannelEval(const SidechannelEvalOptions& options, std::ostream& /*ou
   r.kidnapping = Kidnapping(models, setup.online, prepared, err);
   r.outage = WifiOutage(models, setup.online, prepared, err);
 
-  if (!tools::WriteJsonFile(options.json, Report(options, setup, traces, models, r), &error)) {
-    throw std::runtime_error(error);
-  }
+  Json report = Report(options, setup, traces, models, r);
+  const double runtime_s = core::MsSince(start) * 1e-3;
+  report["runtime_s"] = Real(runtime_s, 3);
+  if (!tools::WriteJsonFile(options.json, report, &error)) throw std::runtime_error(error);
   if (!options.plots.empty()) WritePlots(options, models, prepared, r.main, err);
   const MainScores& s = r.main;
   err << "sidechannel: median " << Quantile(s.errors, 0.5) << " m, p75 " << Quantile(s.errors, 0.75)
       << " m, hit@1 emloc " << s.Rate("emloc", 0, s.decisions) << " A2 " << s.Rate("A2", 0, s.decisions) << " A3 "
-      << s.Rate("A3", 0, s.decisions) << "\n";
+      << s.Rate("A3", 0, s.decisions) << "; k-NN baseline median "
+      << (s.errors_knn.empty() ? std::nan("") : Quantile(s.errors_knn, 0.5)) << " m, p75 "
+      << (s.errors_knn.empty() ? std::nan("") : Quantile(s.errors_knn, 0.75)) << " m\n";
+  err << "sidechannel: " << options.floor.string() << " took " << runtime_s << " s\n";
   return 0;
 }
 

@@ -88,6 +88,18 @@ TEST(EvalSidechannelTest, ReplaysRealTestPathsAndWritesTheReport) {
   EXPECT_LE(both, std::min(a2, em));
   EXPECT_LE(std::max(a2, em), judged);
   EXPECT_NE(j.find("\"wifi_outage\""), std::string::npos);
+  // The static k-NN baseline on the same scans (and on all covered / all scans, more of them).
+  const size_t knn = j.find("\"baseline_knn\"");
+  ASSERT_NE(knn, std::string::npos);
+  const double knn_median = NumberAfter(j, "median_error_m", knn), knn_p75 = NumberAfter(j, "p75_error_m", knn);
+  ASSERT_TRUE(std::isfinite(knn_median)) << j.substr(knn, 400);
+  EXPECT_GE(knn_p75, knn_median);
+  EXPECT_LT(knn_median, 30.0);
+  const double knn_scans = NumberAfter(j, "scans", knn);
+  const double all_scans = NumberAfter(j, "scans", j.find("\"all_scans\"", knn));
+  EXPECT_GT(knn_scans, 0.0);
+  EXPECT_GE(all_scans, knn_scans);
+  EXPECT_GT(NumberAfter(j, "runtime_s"), 0.0);
   EXPECT_TRUE(fs::file_size(plots / "error_cdf.png") > 1000);
   EXPECT_TRUE(fs::file_size(plots / "path.png") > 1000);
 }
