@@ -1,7 +1,9 @@
 #include "components/core/geometry.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <random>
 
 #include <Eigen/SVD>
 
@@ -100,6 +102,85 @@ std::optional<Sim3d> AlignCameraPoses(const std::vector<Rigid3d>& map_poses, con
   const Eigen::Vector3d translation = mean_ref - scale * rotation * mean_map;
   if (!std::isfinite(scale) || !translation.allFinite()) return std::nullopt;
   return Sim3d(scale, Eigen::Quaterniond(rotation).normalized(), translation);
+}
+
+std::optional<RobustAlignment> AlignCameraPosesRobust(const std::vector<Rigid3d>& source_poses,
+                                                      const std::vector<Rigid3d>& target_poses,
+                                                      const RobustAlignmentOptions& options) {
+  const size_t n = std::min(source_poses.size(), target_poses.size());
+  if (n < 3) return std::nullopt;
+  Eigen::Vector3d lo = target_poses.front().translation, hi = lo;
+  for (size_t i = 0; i < n; ++i) {
+    lo = lo.cwiseMin(target_poses[i].translation);
+    hi = hi.cwiseMax(target_poses[i].translation);
+  }
+  const double bound = options.inlier_fraction * (hi - lo).maxCoeff();
+  const double max_angle = options.max_rotation_deg * M_PI / 180.0;
+  auto inliers_of = [&](const Sim3d& t, std::vector<size_t>* out) {
+    out->clear();
+    for (size_t i = 0; i < n; ++i) {
+      const Rigid3d aligned = t.TransformPose(source_poses[i]);
+      if ((aligned.translation - target_poses[i].translation).norm() <= bound &&
+          aligned.rotation.angularDistance(target_poses[i].rotation) <= max_angle) {
+        out->push_back(i);
+      }
+    }
+  };
+  auto fit_on = [&](const std::vector<size_t>& use) {
+    std::vector<Rigid3d> s, t;
+    for (size_t i : use) {
+      s.push_back(source_poses[i]);
+      t.push_back(target_poses[i]);
+    }
+    return AlignCameraPoses(s, t);
+  };
+  // Samples: every triple when there are few, otherwise random ones.
+  std::vector<std::array<size_t, 3>> samples;
+  if (n * (n - 1) * (n - 2) / 6 <= static_cast<size_t>(options.iterations)) {
+    for (size_t a = 0; a < n; ++a) {
+      for (size_t b = a + 1; b < n; ++b) {
+        for (size_t c = b + 1; c < n; ++c) samples.push_back({a, b, c});
+      }
+    }
+  } else {
+    std::mt19937 rng(options.seed);
+    std::uniform_int_distribution<size_t> pick(0, n - 1);
+    while (samples.size() < static_cast<size_t>(options.iterations)) {
+      const size_t a = pick(rng), b = pick(rng), c = pick(rng);
+      if (a != b && b != c && a != c) samples.push_back({a, b, c});
+    }
+  }
+  std::vector<size_t> best, current;
+  for (const auto& sample : samples) {
+    const auto t = fit_on({sample[0], sample[1], sample[2]});
+    if (!t) continue;
+    inliers_of(*t, &current);
+    if (current.size() > best.size()) best.swap(current);
+  }
+  if (best.size() < 3) return std::nullopt;
+  // Refit on the inliers until the set stops changing (at most 10 rounds).
+  std::optional<Sim3d> fit;
+  for (int round = 0; round < 10; ++round) {
+    fit = fit_on(best);
+    if (!fit) return std::nullopt;
+    inliers_of(*fit, &current);
+    if (current == best || current.size() < 3) break;
+    best.swap(current);
+  }
+  fit = fit_on(best);
+  if (!fit) return std::nullopt;
+  RobustAlignment out;
+  out.target_from_source = *fit;
+  out.inliers.assign(n, false);
+  out.inlier_bound = bound;
+  double sum2 = 0.0;
+  for (size_t i : best) {
+    out.inliers[i] = true;
+    sum2 += (fit->TransformPose(source_poses[i]).translation - target_poses[i].translation).squaredNorm();
+  }
+  out.num_inliers = best.size();
+  out.rms_inlier_error = std::sqrt(sum2 / static_cast<double>(best.size()));
+  return out;
 }
 
 namespace {

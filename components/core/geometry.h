@@ -90,6 +90,31 @@ Sim3d operator*(const Sim3d& a_from_b, const Sim3d& b_from_c);
 // than 3 pairs or a degenerate fit.
 std::optional<Sim3d> AlignCameraPoses(const std::vector<Rigid3d>& source_poses, const std::vector<Rigid3d>& target_poses);
 
+// The same fit made robust to misregistered cameras (DESIGN.md, evaluation protocol: one bad
+// camera must not move the frame): RANSAC over 3-pair samples of AlignCameraPoses, pair i an
+// inlier when its aligned camera centre lies within inlier_fraction of the target centres' largest
+// extent (bounding-box side) of its target centre and its rotation within max_rotation_deg; then
+// refits on the inliers until the set is stable. Deterministic (seeded).
+struct RobustAlignmentOptions {
+  double inlier_fraction = 0.02;   // of the target centres' extent (the correct bound is 1 %)
+  double max_rotation_deg = 5.0;   // of an inlier's aligned rotation from its target
+  int iterations = 300;            // 3-pair samples (all of them when fewer)
+  uint32_t seed = 1;
+};
+
+struct RobustAlignment {
+  Sim3d target_from_source;
+  std::vector<bool> inliers;      // per pair
+  size_t num_inliers = 0;
+  double inlier_bound = 0.0;      // target units
+  double rms_inlier_error = 0.0;  // camera centres of the inliers after the fit, target units
+};
+
+// nullopt with fewer than 3 pairs, or when no sample gives 3 inliers.
+std::optional<RobustAlignment> AlignCameraPosesRobust(const std::vector<Rigid3d>& source_poses,
+                                                      const std::vector<Rigid3d>& target_poses,
+                                                      const RobustAlignmentOptions& options = {});
+
 // 6x6 pose covariances come in two orders: the pose estimator's (rotation x y z in the world,
 // then the camera centre x y z) and ROS PoseWithCovariance's (position x y z, then rotation x y
 // z). Each is the other with its two 3x3 halves swapped.

@@ -141,5 +141,49 @@ TEST(AlignCameraPosesTest, RecoversASimilarityFromCameraPoses) {
   EXPECT_FALSE(AlignCameraPoses(spot, spot).has_value());
 }
 
+// The case that made every query "wrong": a 100-camera walk whose cameras 56 and 58 SfM put far
+// away. The plain fit is dragged off; the robust one finds the 98 and reports the two.
+TEST(AlignCameraPosesRobustTest, TwoMisregisteredCamerasDoNotMoveTheFrame) {
+  const Sim3d target_from_source(0.3, Eigen::Quaterniond(Eigen::AngleAxisd(1.1, Eigen::Vector3d(0.2, 1, -0.4).normalized())),
+                                 Eigen::Vector3d(-2, 5, 1));
+  std::vector<Rigid3d> source, target;
+  for (int i = 0; i < 100; ++i) {
+    const Rigid3d pose(Eigen::Quaterniond(Eigen::AngleAxisd(0.02 * i, Eigen::Vector3d::UnitY())),
+                       Eigen::Vector3d(0.01 * std::sin(0.3 * i), 0.0, 0.064 * i));
+    source.push_back(pose);
+    Rigid3d t = target_from_source.TransformPose(pose);
+    if (i == 56 || i == 58) t.translation += Eigen::Vector3d(0.0, 0.0, 1.7);  // ~90 % of the extent
+    target.push_back(t);
+  }
+  const auto plain = AlignCameraPoses(source, target);
+  ASSERT_TRUE(plain);
+  double plain_worst = 0.0;
+  for (int i = 0; i < 100; ++i) {
+    if (i == 56 || i == 58) continue;
+    plain_worst = std::max(plain_worst, (plain->TransformPose(source[i]).translation - target[i].translation).norm());
+  }
+  const auto robust = AlignCameraPosesRobust(source, target);
+  ASSERT_TRUE(robust);
+  EXPECT_EQ(robust->num_inliers, 98u);
+  EXPECT_FALSE(robust->inliers[56]);
+  EXPECT_FALSE(robust->inliers[58]);
+  EXPECT_TRUE(robust->inliers[57]);
+  EXPECT_LT(robust->rms_inlier_error, 1e-9);
+  EXPECT_NEAR(robust->target_from_source.scale, 0.3, 1e-9);
+  EXPECT_LT((robust->target_from_source.translation - target_from_source.translation).norm(), 1e-9);
+  // The plain fit moves good cameras past the 1 %-of-extent correctness bound (what "correct
+  // rate 0.00" came from); the bound is 2 % of the extent.
+  EXPECT_GT(plain_worst, 0.5 * robust->inlier_bound);
+  // No outliers: the robust fit is the plain one.
+  const std::vector<Rigid3d> clean(target.begin(), target.begin() + 50);
+  const std::vector<Rigid3d> clean_source(source.begin(), source.begin() + 50);
+  const auto all = AlignCameraPosesRobust(clean_source, clean);
+  ASSERT_TRUE(all);
+  EXPECT_EQ(all->num_inliers, 50u);
+  const auto plain_clean = AlignCameraPoses(clean_source, clean);
+  EXPECT_NEAR(all->target_from_source.scale, plain_clean->scale, 1e-12);
+  EXPECT_FALSE(AlignCameraPosesRobust({source[0], source[1]}, {target[0], target[1]}).has_value());
+}
+
 }  // namespace
 }  // namespace emloc::core

@@ -204,7 +204,12 @@ class SensorSim : public runtime::Component {
       const fs::path path = ResolveFile(options_.align_to_map);
       const std::optional<core::Map> map = core::ReadMap(path, &error);
       if (!map) return Status::Error(path.string() + ": " + error);
-      trajectory = TrajectoryFromColmapModelInMap(ResolveFile(options_.colmap_model), *map, topts, &error);
+      core::RobustAlignment alignment;
+      trajectory = TrajectoryFromColmapModelInMap(ResolveFile(options_.colmap_model), *map, topts, &error, nullptr, &alignment);
+      if (trajectory) {
+        LogInfo("model aligned to the map on " + std::to_string(alignment.num_inliers) + " of " +
+                std::to_string(alignment.inliers.size()) + " shared images (robust fit; the others are outliers)");
+      }
     } else {
       trajectory = TrajectoryFromColmapModel(ResolveFile(options_.colmap_model), topts, &error);
     }

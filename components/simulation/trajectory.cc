@@ -261,7 +261,7 @@ std::optional<Trajectory> TrajectoryFromColmapModel(const std::filesystem::path&
 
 std::optional<Trajectory> TrajectoryFromColmapModelInMap(const std::filesystem::path& model_dir, const core::Map& map,
                                                          const TrajectoryOptions& options, std::string* error,
-                                                         core::Sim3d* map_from_model) {
+                                                         core::Sim3d* map_from_model, core::RobustAlignment* alignment) {
   const std::optional<Trajectory> along_map = TrajectoryFromMap(map, options, error);
   if (!along_map) return std::nullopt;
   std::vector<core::Node> nodes;
@@ -279,12 +279,15 @@ std::optional<Trajectory> TrajectoryFromColmapModelInMap(const std::filesystem::
     model_poses.push_back(n.world_from_camera);
     map_poses.push_back(it->second->world_from_camera);
   }
-  const std::optional<core::Sim3d> fit = core::AlignCameraPoses(model_poses, map_poses);
-  if (!fit) {
+  // Robust: a misregistered map camera (or model image) must not move the frame.
+  const std::optional<core::RobustAlignment> robust = core::AlignCameraPosesRobust(model_poses, map_poses);
+  if (!robust) {
     Fail(error, dir.string() + ": cannot align the model to the map: " + std::to_string(model_poses.size()) +
                     " image(s) in common (at least 3 with distinct camera centres are needed)");
     return std::nullopt;
   }
+  const std::optional<core::Sim3d> fit = robust->target_from_source;
+  if (alignment) *alignment = *robust;
   for (core::Node& n : nodes) n.world_from_camera = fit->TransformPose(n.world_from_camera);
   if (map_from_model) *map_from_model = *fit;
   // The frames come from the camera the map was built with, so their calibration is the map's

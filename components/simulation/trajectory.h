@@ -95,15 +95,17 @@ std::optional<Trajectory> TrajectoryFromColmapModel(const std::filesystem::path&
                                                     const core::HorizontalFrame* frame = nullptr);
 
 // A COLMAP model's camera path in a map's world and floor frame: the model is aligned to the map by
-// a 7-DoF similarity (core::AlignCameraPoses) fitted on the images both hold (same file name; at
-// least 3), then walked in the floor frame of TrajectoryFromMap(map, options). For a reference
+// a 7-DoF similarity fitted robustly (core::AlignCameraPosesRobust; *alignment: its inliers) on
+// the images both hold (same file name; at least 3), then walked in the floor frame of
+// TrajectoryFromMap(map, options). For a reference
 // reconstruction of a walk whose every 2nd frame made the map, this gives the other frames in the
 // map's coordinates. The frames' cameras become the map's (the map was built with that camera; its
 // calibration is the one the matcher's points agree with). nullopt with *error when the model
 // cannot be read or aligned.
 std::optional<Trajectory> TrajectoryFromColmapModelInMap(const std::filesystem::path& model_dir, const core::Map& map,
                                                          const TrajectoryOptions& options, std::string* error,
-                                                         core::Sim3d* map_from_model = nullptr);
+                                                         core::Sim3d* map_from_model = nullptr,
+                                                         core::RobustAlignment* alignment = nullptr);
 
 // The trajectory's poses (in the same order) from a list of (image name, camera pose).
 std::optional<Trajectory> TrajectoryFromCameraPoses(const std::vector<core::Node>& nodes, const core::HorizontalFrame& frame,

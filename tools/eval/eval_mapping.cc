@@ -18,6 +18,7 @@
 #include "components/core/map_io.h"
 #include "components/core/statistics.h"
 #include "mapping/mapping_pipeline.h"
+#include "mapping/model_merger.h"
 #include "mapping/reference_poses.h"
 #include "tools/common/json.h"
 
@@ -82,7 +83,13 @@ struct Registration {
   std::vector<double> centre_errors, rotation_errors_deg;
   double extent = 0.0;  // ground-truth units
   double scale = 0.0;   // of gt_from_map
+  size_t inliers = 0;   // views the robust alignment kept
+  std::vector<std::string> outliers;
 };
+
+// A view is an inlier of the alignment within this share of the ground truth's extent (twice the
+// 1 % correctness bound).
+constexpr double kInlierFraction = 0.02;
 
 Registration Register(const core::Map& map, const fs::path& map_path, const std::set<std::string>& views,
                       const std::map<std::string, GtView>& gt) {
@@ -104,17 +111,22 @@ Registration Register(const core::Map& map, const fs::path& map_path, const std:
   for (const std::string& a : views) {
     for (const std::string& b : views) r.extent = std::max(r.extent, (gt.at(a).centre - gt.at(b).centre).norm());
   }
-  Eigen::Matrix3Xd src(3, r.names.size()), dst(3, r.names.size());
+  // Robust (DESIGN.md: one misregistered camera must not move the frame): RANSAC over 3-view
+  // samples, inliers within kInlierFraction of the ground truth's extent, then Umeyama on the
+  // inliers (the plain least-squares fit when every view is one). Every view is scored.
+  const std::vector<double> radius(r.names.size(), kInlierFraction * r.extent);
+  const std::optional<mapping::SimilarityFit> fit =
+      mapping::FitSimilarityRansac(map_centres, gt_centres, radius, /*iterations=*/500, /*seed=*/1);
+  if (!fit) throw std::runtime_error(map_path.string() + ": no similarity aligns 3 or more views to the ground truth");
+  r.inliers = fit->num_inliers;
   for (size_t i = 0; i < r.names.size(); ++i) {
-    src.col(static_cast<Eigen::Index>(i)) = map_centres[i];
-    dst.col(static_cast<Eigen::Index>(i)) = gt_centres[i];
+    if (!fit->inliers[i]) r.outliers.push_back(r.names[i]);
   }
-  const Eigen::Matrix4d gt_from_map = Eigen::umeyama(src, dst, true);
-  const Eigen::Matrix3d sr = gt_from_map.topLeftCorner<3, 3>();
-  r.scale = std::cbrt(sr.determinant());
-  const Eigen::Matrix3d rotation = sr / r.scale;
+  const core::Sim3d& gt_from_map = fit->target_from_source;
+  r.scale = gt_from_map.scale;
+  const Eigen::Matrix3d rotation = gt_from_map.rotation.toRotationMatrix();
   for (size_t i = 0; i < r.names.size(); ++i) {
-    const Eigen::Vector3d aligned = sr * map_centres[i] + gt_from_map.topRightCorner<3, 1>();
+    const Eigen::Vector3d aligned = gt_from_map * map_centres[i];
     const Eigen::Matrix3d estimate = map_rotations[i] * rotation.transpose();
     const Eigen::Matrix3d difference = gt.at(r.names[i]).camera_from_world * estimate.transpose();
     r.centre_errors.push_back((aligned - gt_centres[i]).norm() / r.extent);
@@ -142,6 +154,12 @@ Json Report(const Registration& r, size_t views, const core::Map& map, const fs:
   j["max_rotation_error_deg"] = Real(Quantity(r.rotation_errors_deg, true));
   j["gt_extent"] = Real(r.extent);
   j["similarity_scale"] = Real(r.scale);
+  Json alignment;
+  alignment["method"] = "RANSAC on camera centres, Umeyama refit on the inliers";
+  alignment["inlier_bound_rel"] = Real(kInlierFraction);
+  alignment["inliers"] = r.inliers;
+  alignment["outliers"] = r.outliers;
+  j["alignment"] = alignment;
   j["map"] = map_path.string();
   j["models"] = map.models.size();
   j["points"] = map.points.size();
@@ -183,7 +201,7 @@ void BindMappingEvalOptions(CLI::App& app, MappingEvalOptions& o) {
   app.add_flag("--no-dense{false}", o.dense, "build without dense stereo and ray-casting");
   app.footer(
       "Compares the camera centres and rotations of an image-only map with Middlebury ground truth after a "
-      "7-DoF similarity alignment (Umeyama) of the centres. Without --map the map is built first "
+      "7-DoF similarity alignment of the centres (RANSAC, inliers within 2 % of the extent, Umeyama refit; the report lists the inliers and outliers). Without --map the map is built first "
       "(emloc_map build's pipeline).");
 }
 

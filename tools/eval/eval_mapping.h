@@ -6,7 +6,9 @@
 // (COLMAP, graph, dense stereo, ray-casting) in the workspace (default: the JSON's folder /
 // mapping_ws). The views are the folder's images that the PAR file lists; a node is matched to its
 // view by image name. The map's camera centres are aligned to the ground-truth centres with a
-// 7-DoF similarity (Umeyama 1991, least squares on all registered views), then per view:
+// 7-DoF similarity fitted robustly (RANSAC over 3-view samples, a view an inlier within 2 % of the
+// extent, then Umeyama 1991 on the inliers; the report lists inliers and outliers), then per
+// view (outliers too):
 //   centre error   |s R c_map + t - c_gt| / extent, extent = the largest distance between two
 //                  ground-truth centres of the views;
 //   rotation error the angle of R_gt_cam_from_world * (R_map_cam_from_world * R^T)^T, degrees.

@@ -241,31 +241,56 @@ std::vector<std::string> ListQueries(const VisualEvalOptions& o,
 
 // --- align ---------------------------------------------------------------------------------------
 
-// ref_from_map fitted on the map's nodes with a reference pose, except node image `skip`.
-std::optional<core::Sim3d> AlignWithout(const core::Map& map, const ReferencePoses& reference,
-                                        const std::string& skip) {
+// ref_from_map fitted robustly (core::AlignCameraPosesRobust) on the map's nodes with a reference
+// pose, except node image `skip`; *outliers: the names of the nodes the fit left out.
+std::optional<core::RobustAlignment> AlignRobustWithout(const core::Map& map, const ReferencePoses& reference,
+                                                        const std::string& skip, std::vector<std::string>* outliers) {
   std::vector<core::Rigid3d> src, dst;
+  std::vector<std::string> names;
   for (const core::Node& n : map.nodes) {
     if (n.image_name == skip) continue;
     const auto it = reference.find(n.image_name);
     if (it == reference.end()) continue;
     src.push_back(n.world_from_camera);
     dst.push_back(it->second);
+    names.push_back(n.image_name);
   }
-  return core::AlignCameraPoses(src, dst);
+  auto fit = core::AlignCameraPosesRobust(src, dst);
+  if (fit && outliers) {
+    for (size_t i = 0; i < names.size(); ++i) {
+      if (!fit->inliers[i]) outliers->push_back(names[i]);
+    }
+  }
+  return fit;
+}
+
+std::optional<core::Sim3d> AlignWithout(const core::Map& map, const ReferencePoses& reference,
+                                        const std::string& skip) {
+  const auto fit = AlignRobustWithout(map, reference, skip, nullptr);
+  if (!fit) return std::nullopt;
+  return fit->target_from_source;
 }
 
 struct MapAlignment {
   std::optional<core::Sim3d> ref_from_map;
-  double rms = std::nan("");  // camera centres after the alignment, reference units
+  // The robust fit: cameras used, inliers, their bound and RMS, and the outliers' names.
+  size_t cameras = 0, inliers = 0;
+  double inlier_bound = std::nan(""), rms_inliers = std::nan("");
+  std::vector<std::string> outliers;
+  double rms = std::nan("");  // all camera centres after the alignment, reference units
   // Rotation error of the map's own nodes after the alignment: the floor under any query's error.
   std::vector<double> node_rotation_errors_deg;
 };
 
 MapAlignment AlignMap(const core::Map& map, const ReferencePoses& reference) {
   MapAlignment a;
-  a.ref_from_map = AlignWithout(map, reference, "");
-  if (!a.ref_from_map) return a;
+  const auto fit = AlignRobustWithout(map, reference, "", &a.outliers);
+  if (!fit) return a;
+  a.ref_from_map = fit->target_from_source;
+  a.cameras = fit->inliers.size();
+  a.inliers = fit->num_inliers;
+  a.inlier_bound = fit->inlier_bound;
+  a.rms_inliers = fit->rms_inlier_error;
   double sum = 0.0;
   size_t count = 0;
   for (const core::Node& n : map.nodes) {
@@ -486,7 +511,9 @@ void ScoreColmapModel(const mapping::ColmapModel& out, const ReferencePoses& ref
       dst.push_back(reference.at(p.filename().string()));
     }
   }
-  const auto ref_from_model = core::AlignCameraPoses(src, dst);
+  const auto robust_fit = core::AlignCameraPosesRobust(src, dst);
+  const std::optional<core::Sim3d> ref_from_model =
+      robust_fit ? std::optional<core::Sim3d>(robust_fit->target_from_source) : std::nullopt;
   for (const auto& [name, pose] : registered) {
     ++c->registered;
     if (!ref_from_model || !reference.count(name)) continue;
@@ -748,6 +775,14 @@ Json Report(const RunFacts& f, const std::vector<QueryRecord>& records, const Co
   j["success_rule"] = {{"min_inliers", f.rule.min_inliers}, {"min_inlier_ratio", Real(f.rule.min_inlier_ratio)}};
   j["walk_extent"] = Real(f.extent);
   j["alignment_rms"] = Real(f.alignment.rms);
+  // The robust fit the scores use (DESIGN.md: report its inliers before scoring against it).
+  Json alignment;
+  alignment["cameras"] = f.alignment.cameras;
+  alignment["inliers"] = f.alignment.inliers;
+  alignment["inlier_bound"] = Real(f.alignment.inlier_bound);
+  alignment["rms_inliers"] = Real(f.alignment.rms_inliers);
+  alignment["outliers"] = f.alignment.outliers;
+  j["alignment"] = alignment;
   j["map_node_median_rotation_error_deg"] = Real(Median(f.alignment.node_rotation_errors_deg));
   Json bounds;
   bounds["rotation_deg"] = Real(f.bounds.rotation_deg);

@@ -8,8 +8,10 @@
 // query is localised (1) with k = 1, the map node whose reference camera centre is nearest the
 // query's reference centre, (2) exhaustively: every node through the per-node matcher, and one
 // global kd-tree, (3) as a negative: against one node far away on the walk only. The map frame is
-// aligned to the reference frame by a 7-DoF similarity fitted on the map's own node poses
-// (core::AlignCameraPoses; never the query's); errors are in reference units and relative to the
+// aligned to the reference frame by a 7-DoF similarity fitted robustly on the map's own node
+// poses (core::AlignCameraPosesRobust: RANSAC, inliers within 2 % of the extent, refit; never the
+// query's; the report lists its inliers and outlier cameras); errors are in reference units and
+// relative to the
 // walk extent (largest distance between two reference camera centres). A sweep of acceptance
 // rules (min inliers, min inlier ratio) reports the share of negatives each accepts against the
 // k = 1 correct rate. With --colmap-workspace, the same queries are registered by COLMAP itself
