@@ -27,25 +27,36 @@ bool Fail(std::string* error, const std::string& what) {
 
 }  // namespace
 
-std::optional<DeviceMap> LoadCameraMap(const fs::path& path, double metres_per_unit,
-                                       const sidechannel::WifiFingerprintOptions& wifi, std::string* error) {
-  const std::optional<core::Map> map = core::ReadMap(path, error);
-  if (!map) return std::nullopt;
+std::optional<DeviceMap> MakeCameraMap(const core::Map& map, double metres_per_unit,
+                                       const sidechannel::WifiFingerprintOptions& wifi, const std::string& map_id,
+                                       std::string* error) {
   core::HorizontalFrame frame;
-  if (!core::EstimateHorizontalFrame(map->nodes, metres_per_unit, &frame, error)) return std::nullopt;
-  DeviceMap out{LocalizerMap::FromMap(*map, frame, {}, wifi), frame, {}, std::nullopt, std::nullopt, true,
-                path.stem().string(), ""};
+  if (!core::EstimateHorizontalFrame(map.nodes, metres_per_unit, &frame, error)) return std::nullopt;
+  DeviceMap out{LocalizerMap::FromMap(map, frame, {}, wifi), frame, {}, std::nullopt, std::nullopt, true, map_id, ""};
   // Camera height of every filter node in the floor frame: a 2D estimate is lifted to the height
   // of its nearest node (a floor plane through the mean camera would put cameras on a sloping or
   // pitched walk metres off in height).
   std::map<uint32_t, double> height_of_map_node;
-  for (const core::Node& n : map->nodes) height_of_map_node[n.node_id] = frame.ToFloor3(n.world_from_camera.translation).z();
+  for (const core::Node& n : map.nodes) height_of_map_node[n.node_id] = frame.ToFloor3(n.world_from_camera.translation).z();
   out.node_height_m.assign(out.graph.NumNodes(), 0.0);
   for (uint32_t i = 0; i < out.graph.NumNodes(); ++i) {
     const auto it = height_of_map_node.find(out.graph.MapNodeId(i));
     if (it != height_of_map_node.end()) out.node_height_m[i] = it->second;
   }
-  out.description = "camera map " + path.string() + ": " + std::to_string(out.graph.NumNodes()) + " nodes";
+  out.description = "camera map " + map_id + ": " + std::to_string(out.graph.NumNodes()) + " nodes";
+  return out;
+}
+
+std::optional<DeviceMap> LoadCameraMap(const fs::path& path, double metres_per_unit,
+                                       const sidechannel::WifiFingerprintOptions& wifi, std::string* error) {
+  const std::optional<core::Map> map = core::ReadMap(path, error);
+  if (!map) return std::nullopt;
+  std::optional<DeviceMap> out = MakeCameraMap(*map, metres_per_unit, wifi, path.stem().string(), error);
+  if (!out) {
+    *error = path.string() + ": " + *error;
+    return std::nullopt;
+  }
+  out->description = "camera map " + path.string() + ": " + std::to_string(out->graph.NumNodes()) + " nodes";
   return out;
 }
 

@@ -31,6 +31,7 @@
 
 #include "components/core/geometry.h"
 #include "components/core/horizontal_frame.h"
+#include "components/core/map.h"
 #include "components/core/sensor_trace.h"
 #include "components/localizer/localizer.h"
 #include "components/localizer/online_localizer.h"
@@ -53,9 +54,17 @@ struct DeviceMap {
   std::string description;             // one line for the log: what was loaded
 };
 
-// A camera map file (.emloc / .emap): nodes = camera centres in the horizontal floor frame of the
-// map's cameras, scaled by `metres_per_unit`; fingerprints as the map holds them (WiFi variance
-// floor of `wifi`). map_id = the file's stem. nullopt with *error for an unreadable map.
+// A camera map in memory: nodes = camera centres in the horizontal floor frame of the map's
+// cameras (core::EstimateHorizontalFrame), scaled by `metres_per_unit`; fingerprints as the map
+// holds them (WiFi variance floor of `wifi`); node heights in that frame. Every floor of a
+// multi-floor map lies in the one plane (the map has no floor ids). nullopt with *error when the
+// map has no nodes or no horizontal frame.
+std::optional<DeviceMap> MakeCameraMap(const core::Map& map, double metres_per_unit,
+                                       const sidechannel::WifiFingerprintOptions& wifi, const std::string& map_id,
+                                       std::string* error);
+
+// A camera map file (.emloc / .emap): core::ReadMap + MakeCameraMap with map_id = the file's stem.
+// nullopt with *error for an unreadable map.
 std::optional<DeviceMap> LoadCameraMap(const std::filesystem::path& path, double metres_per_unit,
                                        const sidechannel::WifiFingerprintOptions& wifi, std::string* error);
 

@@ -124,6 +124,27 @@ TEST(LoadCameraMapTest, NodesHeightsAndId) {
   EXPECT_NE(error.find("absent.emloc"), std::string::npos) << error;
 }
 
+TEST(MakeCameraMapTest, TheMapInMemoryGivesWhatItsFileGives) {
+  MapFile file;
+  std::string error;
+  const auto loaded = LoadCameraMap(file.path, 2.0, {}, &error);
+  ASSERT_TRUE(loaded) << error;
+  const auto made = MakeCameraMap(file.map, 2.0, {}, "in_memory", &error);
+  ASSERT_TRUE(made) << error;
+  EXPECT_EQ(made->map_id, "in_memory");
+  ASSERT_EQ(made->graph.NumNodes(), loaded->graph.NumNodes());
+  for (uint32_t i = 0; i < made->graph.NumNodes(); ++i) {
+    EXPECT_EQ(made->graph.MapNodeId(i), loaded->graph.MapNodeId(i));
+    EXPECT_LT((made->graph.Position(i) - loaded->graph.Position(i)).norm(), 1e-9);
+    EXPECT_EQ(made->graph.Neighbours(i), loaded->graph.Neighbours(i));
+    EXPECT_NEAR(made->node_height_m[i], loaded->node_height_m[i], 1e-9);
+  }
+  EXPECT_DOUBLE_EQ(made->frame.metres_per_unit, 2.0);
+  core::Map empty;
+  EXPECT_FALSE(MakeCameraMap(empty, 1.0, {}, "empty", &error));
+  EXPECT_NE(error.find("no nodes"), std::string::npos) << error;
+}
+
 TEST(LoadRadioFloorTest, BundledWalksGiveTheRadioGraph) {
   const fs::path dir = testing::SourceDir() / "data/sample/ilc/site1_F3_map";
   std::string error;
