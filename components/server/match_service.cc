@@ -1,5 +1,6 @@
 #include "components/server/match_service.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <sstream>
@@ -76,6 +77,35 @@ std::optional<core::Camera> CameraFromRos(const RosCamera& ros, uint32_t image_w
   return camera;
 }
 
+bool CheckQueryFeatures(const matcher::QueryFeatures& features, uint32_t width, uint32_t height, size_t max_features,
+                        std::string* error) {
+  const size_t n = features.keypoints.size();
+  if (n == 0) {
+    *error = "features: no keypoints";
+    return false;
+  }
+  if (n > max_features) {
+    *error = "features: " + std::to_string(n) + " keypoints (at most " + std::to_string(max_features) + ")";
+    return false;
+  }
+  const cv::Mat& d = features.descriptors;
+  if (d.type() != CV_8UC1 || d.cols != 128 || d.rows < 0 || static_cast<size_t>(d.rows) != n) {
+    *error = "features: descriptors " + std::to_string(d.rows) + " x " + std::to_string(d.cols) +
+             (d.type() == CV_8UC1 ? "" : " (not 8-bit)") + " for " + std::to_string(n) +
+             " keypoints (need one 128-byte row each)";
+    return false;
+  }
+  for (size_t i = 0; i < n; ++i) {
+    const Eigen::Vector2d& k = features.keypoints[i];
+    if (!k.allFinite() || k.x() < 0.0 || k.y() < 0.0 || k.x() > width || k.y() > height) {
+      *error = "features: keypoint " + std::to_string(i) + " (" + core::Num(k.x()) + ", " + core::Num(k.y()) +
+               ") is not finite or outside the " + std::to_string(width) + "x" + std::to_string(height) + " image";
+      return false;
+    }
+  }
+  return true;
+}
+
 bool MatchServiceOptions::Check(std::string* error) const {
   if (map_id.empty()) {
     *error = "map_id must not be empty";
@@ -107,22 +137,44 @@ MatchAnswer MatchService::Process(const MatchQuery& query) {
                             " requested nodes is in map '" + options_.map_id + "'");
   }
 
-  const auto start = std::chrono::steady_clock::now();
   std::string error;
-  const std::optional<cv::Mat> gray = matcher::DecodeQueryImage(query.image, options_.image, &error);
-  if (!gray) {
+  std::optional<core::Camera> camera;
+  std::optional<matcher::QueryFeatures> extracted;
+  if (query.features) {
+    // Precomputed: the image size is camera_info's, else the features' own.
+    const matcher::QueryFeatures& f = *query.features;
+    const auto fw = static_cast<uint32_t>(std::max(f.image_width, 0)), fh = static_cast<uint32_t>(std::max(f.image_height, 0));
+    if ((query.camera.width != 0 || query.camera.height != 0) && (fw != 0 || fh != 0) &&
+        (query.camera.width != fw || query.camera.height != fh)) {
+      return Fail(answer, "camera_info: size " + std::to_string(query.camera.width) + "x" +
+                              std::to_string(query.camera.height) + " differs from the features' image " +
+                              std::to_string(fw) + "x" + std::to_string(fh));
+    }
+    const uint32_t width = query.camera.width != 0 ? query.camera.width : fw;
+    const uint32_t height = query.camera.height != 0 ? query.camera.height : fh;
+    if (width == 0 || height == 0) return Fail(answer, "features: image size unknown (camera_info and features give none)");
+    if (!CheckQueryFeatures(f, width, height, static_cast<size_t>(options_.features.max_num_features), &error)) {
+      return Fail(answer, error);
+    }
+    camera = CameraFromRos(query.camera, width, height, &error);
+    if (!camera) return Fail(answer, error);
+  } else {
+    // The camera is checked against the decoded size before the (costly) extraction.
+    const auto start = std::chrono::steady_clock::now();
+    const std::optional<cv::Mat> gray = matcher::DecodeQueryImage(query.image, options_.image, &error);
+    if (!gray) {
+      answer.extract_ms = core::MsSince(start);
+      return Fail(answer, "image: " + error);
+    }
+    camera = CameraFromRos(query.camera, static_cast<uint32_t>(gray->cols), static_cast<uint32_t>(gray->rows), &error);
+    if (!camera) {
+      answer.extract_ms = core::MsSince(start);
+      return Fail(answer, error);
+    }
+    extracted = matcher::ExtractFeatures(*gray, options_.features);
     answer.extract_ms = core::MsSince(start);
-    return Fail(answer, "image: " + error);
   }
-  const std::optional<core::Camera> camera =
-      CameraFromRos(query.camera, static_cast<uint32_t>(gray->cols),
-                    static_cast<uint32_t>(gray->rows), &error);
-  if (!camera) {
-    answer.extract_ms = core::MsSince(start);
-    return Fail(answer, error);
-  }
-  const matcher::QueryFeatures features = matcher::ExtractFeatures(*gray, options_.features);
-  answer.extract_ms = core::MsSince(start);
+  const matcher::QueryFeatures& features = query.features ? *query.features : *extracted;
 
   matcher::PoseEstimatorOptions pose_options = options_.pose;
   if (query.min_inliers > 0) pose_options.min_inliers = static_cast<int>(query.min_inliers);
@@ -139,6 +191,14 @@ MatchAnswer MatchService::Process(const MatchQuery& query) {
   answer.world_from_camera = result.pose.world_from_camera;
   answer.covariance = result.pose.covariance;
   return answer;
+}
+
+std::optional<matcher::QueryFeatures> MatchService::ExtractFeatures(const std::vector<uint8_t>& image,
+                                                                    std::string* error) const {
+  // The two steps of Process for a query image, with the same options.
+  const std::optional<cv::Mat> gray = matcher::DecodeQueryImage(image, options_.image, error);
+  if (!gray) return std::nullopt;
+  return matcher::ExtractFeatures(*gray, options_.features);
 }
 
 void CovarianceToRos(const core::Matrix6d& covariance, double out[36]) {

@@ -2,7 +2,10 @@
 
 // One match request end to end, without DDS: decode the query image (guarded), build the query
 // camera from ROS CameraInfo conventions, extract SIFT, match against the requested map nodes and
-// estimate the pose (components/matcher). The pose_matcher component converts DDS samples to
+// estimate the pose (components/matcher). A query may carry precomputed features instead of an
+// image (MatchQuery::features: an offline replay with simulated keypoints, or a caller that sends
+// one image many times and extracted it once with ExtractFeatures); then decoding and extraction
+// are skipped and the service only matches and solves. The pose_matcher component converts DDS samples to
 // MatchQuery and MatchAnswer to MatchResult; everything that can go wrong with a request's
 // contents comes back as success = false with a one-line `failure`, never as an exception.
 //
@@ -14,7 +17,12 @@
 //    drops such samples);
 //  - camera: fx, fy > 0 and finite; distortion "" / plumb_bob (k3 must be 0: the camera models
 //    of core::Camera have no k3) / the others only when all coefficients are 0;
-//    a non-zero camera_info width/height must equal the decoded image size.
+//    a non-zero camera_info width/height must equal the decoded image size;
+//  - precomputed features: as many keypoints as descriptor rows, descriptors N x 128 CV_8U, at
+//    least one and at most features.max_num_features (what the service itself would extract),
+//    keypoints finite and inside the image ([0, width] x [0, height], COLMAP pixel convention);
+//    the image size is camera_info's, else the features' own (both zero: rejected; both set and
+//    different: rejected).
 //
 // Threading: a MatchService owns a NodeMatcher (its index cache) and is not thread-safe; use one
 // per worker thread. The map is borrowed (const) and must outlive the service.
@@ -49,7 +57,11 @@ struct MatchQuery {
   uint64_t request_id = 0;
   std::string map_id;
   std::vector<uint32_t> node_ids;
-  std::vector<uint8_t> image;  // JPEG or PNG bytes
+  std::vector<uint8_t> image;  // JPEG or PNG bytes (unused when `features` is set)
+  // Precomputed query features (matcher/features.h: keypoints in original image pixels, COLMAP
+  // convention; descriptors in the extractor's RootSIFT uint8 convention). Set: no decoding, no
+  // extraction (extract_ms = 0).
+  std::optional<matcher::QueryFeatures> features;
   RosCamera camera;
   uint32_t min_inliers = 0;    // 0: the service's default
 };
@@ -62,7 +74,7 @@ struct MatchAnswer {
   uint32_t num_inliers = 0;
   core::Rigid3d world_from_camera;    // meaningful when success
   core::Matrix6d covariance = core::Matrix6d::Zero();  // rotation xyz [rad], centre xyz (pose_estimator.h)
-  double extract_ms = 0.0;            // decode + SIFT
+  double extract_ms = 0.0;            // decode + SIFT (0 for precomputed features)
   double match_ms = 0.0;
   double ransac_ms = 0.0;
 };
@@ -90,6 +102,10 @@ class MatchService {
   // Never throws on request contents.
   MatchAnswer Process(const MatchQuery& query);
 
+  // Decodes `image` (options.image guards) and extracts its features (options.features), exactly
+  // as Process does for a query image. nullopt with a one-line *error for an unusable image.
+  std::optional<matcher::QueryFeatures> ExtractFeatures(const std::vector<uint8_t>& image, std::string* error) const;
+
   const matcher::NodeMatcher& node_matcher() const { return matcher_; }
 
  private:
@@ -98,6 +114,11 @@ class MatchService {
   matcher::NodeMatcher matcher_;
   std::unordered_set<uint32_t> node_ids_;  // of the map
 };
+
+// Precomputed query features as Process accepts them (the rules above) for an image of width x
+// height (both > 0) and at most max_features features. False with a one-line *error otherwise.
+bool CheckQueryFeatures(const matcher::QueryFeatures& features, uint32_t width, uint32_t height, size_t max_features,
+                        std::string* error);
 
 // A 6x6 covariance in pose_estimator order (rotation, centre) reordered to ROS's
 // PoseWithCovariance order (position x y z, rotation x y z), row-major, 36 values.

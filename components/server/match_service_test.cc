@@ -8,9 +8,11 @@
 
 #include <cmath>
 #include <fstream>
+#include <functional>
 #include <iterator>
 #include <thread>
 
+#include "components/core/map_io.h"
 #include "components/core/synthetic_map.h"
 #include "components/server/request_queue.h"
 #include "tests/testing/test_env.h"
@@ -163,6 +165,111 @@ TEST_F(MatchServiceTest, OtherMapEmptyNodesAndBadCameraFail) {
   const MatchAnswer a = service_.Process(q);
   EXPECT_FALSE(a.success);
   EXPECT_NE(a.failure.find("focal length"), std::string::npos) << a.failure;
+}
+
+// The bundled corridor map and its REAL frame 2 (the map holds the odd frames): a query that
+// localises, by image or by the features extracted from it.
+class CorridorQueryTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const auto dir = testing::SourceDir() / "data/sample/corridor_floor1";
+    std::string error;
+    std::optional<core::Map> map = core::ReadMap(dir / "corridor_map.emloc", &error);
+    ASSERT_TRUE(map) << error;
+    map_ = std::move(*map);
+    MatchServiceOptions options;
+    options.map_id = "corridor";
+    service_.emplace(map_, options);
+    query_.request_id = 7;
+    query_.map_id = "corridor";
+    for (const core::Node& n : map_.nodes) {
+      const std::string name = std::filesystem::path(n.image_name).filename().string();
+      if (name == "frame00001.jpg" || name == "frame00003.jpg") query_.node_ids.push_back(n.node_id);
+    }
+    ASSERT_EQ(query_.node_ids.size(), 2u);
+    query_.image = ReadBytes(dir / "frame00002.jpg");
+    query_.camera = core::ToRosCamera(map_.cameras.front());
+    query_.min_inliers = 8;
+  }
+
+  // The query with `features` instead of its image.
+  MatchQuery WithFeatures(const matcher::QueryFeatures& features) const {
+    MatchQuery q = query_;
+    q.image.clear();
+    q.features = features;
+    return q;
+  }
+
+  core::Map map_;
+  std::optional<MatchService> service_;
+  MatchQuery query_;
+};
+
+TEST_F(CorridorQueryTest, GivenFeaturesGiveThePoseOfTheirImage) {
+  const MatchAnswer by_image = service_->Process(query_);
+  ASSERT_TRUE(by_image.success) << by_image.failure;
+  EXPECT_GE(by_image.num_inliers, 8u);
+  EXPECT_GT(by_image.extract_ms, 0.0);
+  std::string error;
+  const std::optional<matcher::QueryFeatures> features = service_->ExtractFeatures(query_.image, &error);
+  ASSERT_TRUE(features) << error;
+  ASSERT_GT(features->keypoints.size(), 100u);
+  const MatchAnswer by_features = service_->Process(WithFeatures(*features));
+  ASSERT_TRUE(by_features.success) << by_features.failure;
+  EXPECT_EQ(by_features.extract_ms, 0.0);
+  EXPECT_EQ(by_features.node_ids, by_image.node_ids);
+  EXPECT_EQ(by_features.num_matches, by_image.num_matches);
+  EXPECT_EQ(by_features.num_inliers, by_image.num_inliers);
+  EXPECT_LT((by_features.world_from_camera.translation - by_image.world_from_camera.translation).norm(), 1e-9);
+  EXPECT_LT(by_features.world_from_camera.rotation.angularDistance(by_image.world_from_camera.rotation), 1e-9);
+  // camera_info without a size takes the features' own.
+  MatchQuery sizeless = WithFeatures(*features);
+  sizeless.camera.width = sizeless.camera.height = 0;
+  EXPECT_TRUE(service_->Process(sizeless).success);
+}
+
+TEST_F(CorridorQueryTest, BadFeaturesAreRefusedWithOneLine) {
+  std::string error;
+  const std::optional<matcher::QueryFeatures> good = service_->ExtractFeatures(query_.image, &error);
+  ASSERT_TRUE(good) << error;
+  struct Case {
+    std::string says;
+    std::function<void(matcher::QueryFeatures*, MatchQuery*)> spoil;
+  };
+  const std::vector<Case> cases = {
+      {"descriptors", [](matcher::QueryFeatures* f, MatchQuery*) { f->keypoints.pop_back(); }},
+      {"not 8-bit", [](matcher::QueryFeatures* f, MatchQuery*) { f->descriptors.convertTo(f->descriptors, CV_32F); }},
+      {"descriptors", [](matcher::QueryFeatures* f, MatchQuery*) { f->descriptors = f->descriptors.colRange(0, 64).clone(); }},
+      {"not finite", [](matcher::QueryFeatures* f, MatchQuery*) { f->keypoints[3].x() = std::nan(""); }},
+      {"outside", [](matcher::QueryFeatures* f, MatchQuery*) { f->keypoints[5].y() = f->image_height + 10.0; }},
+      {"outside", [](matcher::QueryFeatures* f, MatchQuery*) { f->keypoints[0].x() = -1.0; }},
+      {"no keypoints", [](matcher::QueryFeatures* f, MatchQuery*) { *f = matcher::QueryFeatures{}; }},
+      {"at most 4096", [](matcher::QueryFeatures* f, MatchQuery*) {
+         while (f->keypoints.size() <= 4096) {
+           f->keypoints.push_back(f->keypoints.front());
+           f->descriptors.push_back(f->descriptors.row(0).clone());
+         }
+       }},
+      {"differs from the features' image", [](matcher::QueryFeatures* f, MatchQuery*) { f->image_width /= 2; }},
+      {"image size unknown", [](matcher::QueryFeatures* f, MatchQuery* q) {
+         f->image_width = f->image_height = 0;
+         q->camera.width = q->camera.height = 0;
+       }},
+      {"focal length", [](matcher::QueryFeatures*, MatchQuery* q) { q->camera.k[0] = 0.0; }},
+  };
+  for (const Case& c : cases) {
+    matcher::QueryFeatures f = *good;
+    MatchQuery q = query_;
+    c.spoil(&f, &q);
+    q.image.clear();
+    q.features = f;
+    MatchAnswer a;
+    EXPECT_NO_THROW(a = service_->Process(q)) << c.says;
+    EXPECT_FALSE(a.success) << c.says;
+    EXPECT_NE(a.failure.find(c.says), std::string::npos) << c.says << ": " << a.failure;
+    EXPECT_EQ(a.failure.find('\n'), std::string::npos) << a.failure;
+    EXPECT_EQ(a.extract_ms, 0.0);
+  }
 }
 
 TEST(CovarianceToRosTest, PositionBlockComesFirst) {
