@@ -1,16 +1,21 @@
 #include "components/replay/replay.h"
 
+#include <chrono>
 #include <cmath>
 #include <fstream>
 #include <iterator>
 #include <queue>
 #include <stdexcept>
 
+#include "components/core/time.h"
+
 namespace emloc::replay {
 
 namespace {
 
 using localizer::DeviceLocalizer;
+using Clock = std::chrono::steady_clock;
+using core::MsSince;
 
 // Kinds in their order at equal stamps.
 enum Kind : int { kMagnetic = 0, kMotion = 1, kScan = 2, kImage = 3, kAnswer = 4 };
@@ -67,6 +72,7 @@ class Driver {
   }
 
   void Apply(const Event& e) {
+    const auto start = Clock::now();
     std::string why;
     bool accepted = false;
     switch (e.kind) {
@@ -84,27 +90,37 @@ class Driver {
       case kImage:
         // As the component's OnImage: the newest image is offered to the policy.
         newest_image_ = e.index;
-        MaybeRequest(e.stamp_ns);
+        RecordDeviceTime(e.stamp_ns, MaybeRequest(e.stamp_ns));
         return;
       case kAnswer:
-        ApplyAnswer(e.index);
+        RecordDeviceTime(e.stamp_ns, ApplyAnswer(e.index));
         return;
     }
     if (!accepted) {
       ++log_.refused_inputs;
+      RecordDeviceTime(e.stamp_ns, MsSince(start));
       return;
     }
     // As the component's AfterInput.
     if (device_->TakeNewEstimate() && options_.record_poses) log_.poses.push_back(device_->Pose());
+    double device_ms = MsSince(start);
     if (hook_) hook_(*device_);
-    MaybeRequest(e.stamp_ns);
+    device_ms += MaybeRequest(e.stamp_ns);
+    RecordDeviceTime(e.stamp_ns, device_ms);
   }
 
-  void MaybeRequest(int64_t now_ns) {
-    if (!matcher_ || newest_image_ == kNoImage) return;
+  void RecordDeviceTime(int64_t stamp_ns, double ms) {
+    if (options_.record_device_times) log_.device_times.push_back({stamp_ns, ms});
+  }
+
+  // Offers the newest image to the policy; returns the device's time (PlanMatch), not the matcher's.
+  double MaybeRequest(int64_t now_ns) {
+    if (!matcher_ || newest_image_ == kNoImage) return 0.0;
     const ReplayImage& image = streams_.images[newest_image_];
+    const auto start = Clock::now();
     const std::optional<localizer::MatchRequestPlan> plan = device_->PlanMatch(image.stamp_ns, now_ns);
-    if (!plan) return;
+    const double device_ms = MsSince(start);
+    if (!plan) return device_ms;
     log_.requests.push_back({*plan, now_ns});
     server::MatchQuery query;
     query.request_id = plan->request_id;
@@ -114,7 +130,9 @@ class Driver {
     query.min_inliers = static_cast<uint32_t>(plan->min_inliers);
     ReplayLog::Answer answer;
     answer.request_id = plan->request_id;
-    if (!ReadFile(image.path, &query.image)) {
+    if (image.features) {
+      query.features = image.features;
+    } else if (!ReadFile(image.path, &query.image)) {
       ++log_.unreadable_images;
       query.image.clear();  // the service refuses it like any bad image
     }
@@ -127,18 +145,23 @@ class Driver {
     answer.arrival_ns = now_ns + static_cast<int64_t>(std::llround(latency_s * 1e9));
     pending_.push_back(std::move(answer));
     Push(pending_.back().arrival_ns, kAnswer, 0, pending_.size() - 1);
+    return device_ms;
   }
 
-  void ApplyAnswer(size_t index) {
+  // Applies a matcher answer; returns the device's time (AddMatchResult).
+  double ApplyAnswer(size_t index) {
     ReplayLog::Answer answer = std::move(pending_[index]);
     const server::MatchAnswer& a = answer.answer;
+    const auto start = Clock::now();
     answer.outcome = device_->AddMatchResult(answer.request_id, a.success, a.world_from_camera, a.covariance, &answer.why);
+    const double device_ms = MsSince(start);
     if (answer.outcome == DeviceLocalizer::MatchOutcome::kApplied) {
       answer.why.clear();
       if (options_.record_poses) log_.poses.push_back(*device_->last_fix_pose());
       if (hook_) hook_(*device_);
     }
     log_.answers.push_back(std::move(answer));
+    return device_ms;
   }
 
   static constexpr size_t kNoImage = static_cast<size_t>(-1);

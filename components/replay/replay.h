@@ -17,24 +17,29 @@
 // the motion since its image, as live.
 //
 // Images are read from their files when a request needs them (a few MB each are never held for a
-// whole walk).
+// whole walk), or carry precomputed features (a simulated camera: projected keypoints), which the
+// request passes as server::MatchQuery::features (no decoding, no extraction).
 
 #include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "components/core/sensor_trace.h"
 #include "components/localizer/device_localizer.h"
+#include "components/matcher/features.h"
 #include "components/server/match_service.h"
 
 namespace emloc::replay {
 
-// A camera frame: the file the camera published (JPEG / PNG) and its CameraInfo.
+// A camera frame: the file the camera published (JPEG / PNG), or its precomputed features
+// (matcher/features.h conventions; then `path` is unused), and its CameraInfo.
 struct ReplayImage {
   int64_t stamp_ns = 0;
   std::filesystem::path path;
+  std::optional<matcher::QueryFeatures> features;
   server::RosCamera camera;
 };
 
@@ -57,6 +62,8 @@ struct ReplayOptions {
   double latency_overhead_s = 0.005;
   // Keep every published pose in the log (the component publishes one per filter update).
   bool record_poses = true;
+  // Log the wall time of the device's calls per event (ReplayLog::device_times).
+  bool record_device_times = false;
   bool Check(std::string* error) const;
 };
 
@@ -76,6 +83,14 @@ struct ReplayLog {
   };
   std::vector<Request> requests;
   std::vector<Answer> answers;
+  // With ReplayOptions::record_device_times: per event (input, image offer, answer) its replay
+  // clock and the wall time of the device's calls for it (the Add* call, the pose when the filter
+  // moved, PlanMatch, AddMatchResult; not the matcher, not the hook).
+  struct DeviceTime {
+    int64_t stamp_ns = 0;
+    double ms = 0.0;
+  };
+  std::vector<DeviceTime> device_times;
   size_t refused_inputs = 0;     // inputs the device refused
   size_t unreadable_images = 0;  // image files that could not be read (the request then fails)
 };

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <iterator>
 
 #include <gtest/gtest.h>
 
@@ -136,6 +137,52 @@ TEST_F(CorridorRobot, FixedLatencyGivesTheSameRunTwice) {
     EXPECT_LT((a.poses[i].position - b.poses[i].position).norm(), 1e-9);
   }
   EXPECT_EQ(e1, e2);
+}
+
+TEST_F(CorridorRobot, PrecomputedFeaturesGiveTheRunOfTheirFiles) {
+  ReplayOptions options;
+  options.fixed_latency_s = 0.3;
+  double by_file_m = 0.0, by_features_m = 0.0;
+  const ReplayLog by_file = Run(options, &by_file_m);
+  // The features the service would extract from each file, carried by the image instead.
+  const server::MatchService extractor(map_, matcher_options_);
+  for (ReplayImage& image : streams_.images) {
+    std::ifstream in(image.path, std::ios::binary);
+    const std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    std::string error;
+    image.features = extractor.ExtractFeatures(bytes, &error);
+    ASSERT_TRUE(image.features) << error;
+    image.path = dir_.path() / "absent.jpg";  // never read
+  }
+  options.record_device_times = true;
+  const ReplayLog by_features = Run(options, &by_features_m);
+  EXPECT_EQ(by_features.unreadable_images, 0u);
+  ASSERT_EQ(by_features.requests.size(), by_file.requests.size());
+  ASSERT_GE(by_features.requests.size(), 5u);
+  size_t successes = 0;
+  for (size_t i = 0; i < by_file.requests.size(); ++i) {
+    EXPECT_EQ(by_features.requests[i].plan.image_stamp_ns, by_file.requests[i].plan.image_stamp_ns);
+    EXPECT_EQ(by_features.requests[i].plan.map_node_ids, by_file.requests[i].plan.map_node_ids);
+    const server::MatchAnswer& a = by_features.answers[i].answer;
+    EXPECT_EQ(a.extract_ms, 0.0);
+    EXPECT_GT(by_file.answers[i].answer.extract_ms, 0.0);
+    EXPECT_EQ(a.success, by_file.answers[i].answer.success);
+    EXPECT_EQ(a.num_inliers, by_file.answers[i].answer.num_inliers);
+    successes += a.success;
+  }
+  EXPECT_GE(successes, 3u);
+  EXPECT_EQ(by_features_m, by_file_m);
+  // One device time per event: every input, image and answer.
+  const size_t events = streams_.odometry.size() + streams_.wifi.size() + streams_.magnetic.size() +
+                        streams_.images.size() + by_features.answers.size();
+  EXPECT_EQ(by_features.device_times.size(), events);
+  EXPECT_TRUE(by_file.device_times.empty());  // not asked for
+  double total_ms = 0.0;
+  for (const auto& t : by_features.device_times) {
+    EXPECT_GE(t.ms, 0.0);
+    total_ms += t.ms;
+  }
+  EXPECT_GT(total_ms, 0.0);
 }
 
 TEST_F(CorridorRobot, MissingImagesAndNoMatcherDoNotBreakTheRun) {
