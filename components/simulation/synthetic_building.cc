@@ -123,6 +123,9 @@ bool QueryWalkOptions::Check(std::string* error) const {
   if (!(room_visit_probability >= 0.0 && room_visit_probability <= 1.0)) return fail("room_visit_probability must be in [0, 1]");
   if (!(detection_probability > 0.0 && detection_probability <= 1.0)) return fail("detection_probability must be in (0, 1]");
   if (query_descriptor_noise < 0 || query_descriptor_noise > 60) return fail("query_descriptor_noise must be in [0, 60]");
+  if (magnetic_samples_per_step < 1 || magnetic_samples_per_step > 1000) {
+    return fail("magnetic_samples_per_step must be in [1, 1000]");
+  }
   return true;
 }
 
@@ -516,11 +519,17 @@ std::vector<QueryFrame> SyntheticBuilding::MakeWalk(const QueryWalkOptions& w) c
   std::vector<QueryFrame> frames;
   double walked_pdr = 0.0, prev_yaw = 0.0;
   Eigen::Vector2d prev_xy = Eigen::Vector2d::Zero();
+  // The raw steps' own draws (a second generator: the filter inputs' draws stay as they were).
+  std::mt19937_64 raw_rng(w.seed ^ 0xA5A5A5A5DEADBEEFull ^ (options_.seed * 0xD1B54A32D192ED03ull));
+  const double abs_sigma = w.absolute_heading_sigma_rad, turn_sigma = w.heading_sigma_rad;
+  const double ar = abs_sigma > 0.0 ? std::max(0.0, 1.0 - 0.5 * (turn_sigma / abs_sigma) * (turn_sigma / abs_sigma)) : 0.0;
+  double heading_error = abs_sigma * gauss(raw_rng);
   for (uint32_t f = 0; f < w.num_frames && s <= along.back() + 1e-9; ++f, s += w.step_m) {
     double yaw = 0.0;
     const Eigen::Vector2d xy = at(s, &yaw);
     QueryFrame frame;
     const int64_t stamp = kStartNs + int64_t{f} * kFramePeriodNs;
+    frame.stamp_ns = stamp;
     frame.world_from_camera = CameraPose(xy, yaw, floor);
     frame.planar_position_m = xy + offset;
     // PDR-like increment in the previous body frame.
@@ -540,13 +549,34 @@ std::vector<QueryFrame> SyntheticBuilding::MakeWalk(const QueryWalkOptions& w) c
     inc.covariance = Eigen::Vector3d(sl * sl, sl * sl, sh * sh).asDiagonal();
     inc.heading_map_rad = odometry::WrapAngleRad(yaw + w.absolute_heading_sigma_rad * gauss(rng));
     inc.heading_variance_rad2 = std::max(1e-4, w.absolute_heading_sigma_rad * w.absolute_heading_sigma_rad);
-    // Magnetometer samples every ~0.1 m of the step, over PDR distance.
-    const int samples = f == 0 ? 1 : 7;
+    // The raw PDR step ending here: the PDR distance walked since the previous frame (frame 0:
+    // the step before it), the map heading with its slowly varying error.
+    if (f > 0) heading_error = ar * heading_error + std::sqrt(1.0 - ar * ar) * abs_sigma * gauss(raw_rng);
+    frame.step.stamp_ns = stamp;
+    if (f > 0) {
+      frame.step.length_m = step_pdr;
+    } else {
+      double yaw_before = 0.0;
+      const Eigen::Vector2d before = at(std::max(0.0, s - w.step_m), &yaw_before);
+      frame.step.length_m = std::max(0.0, (xy - before).norm() + w.step_sigma_m * gauss(raw_rng));
+    }
+    frame.step.heading_rad = odometry::WrapAngleRad(yaw + heading_error);
+    frame.step.length_variance = sl * sl;
+    frame.step.heading_variance = inc.heading_variance_rad2;
+    // Magnetometer samples every ~0.1 m of the step, over PDR distance; raw samples at the same
+    // fractions of the frame interval (the online loop places them on the walked distance
+    // interpolated in time between the steps: the same axis).
+    const int samples = f == 0 ? 1 : static_cast<int>(w.magnetic_samples_per_step);
     for (int k = 1; k <= samples; ++k) {
       const double t = double(k) / samples;
       const Eigen::Vector2d p = f == 0 ? xy : Eigen::Vector2d(prev_xy + t * (xy - prev_xy));
+      const double magnitude = Magnetic(floor, p.x(), p.y()) + w.magnetic_noise_ut * gauss(rng);
       track.axis.push_back(walked_pdr + t * step_pdr);
-      track.magnitude_ut.push_back(static_cast<float>(Magnetic(floor, p.x(), p.y()) + w.magnetic_noise_ut * gauss(rng)));
+      track.magnitude_ut.push_back(static_cast<float>(magnitude));
+      core::MagneticSample sample;
+      sample.stamp_ns = f == 0 ? stamp : stamp - kFramePeriodNs + kFramePeriodNs * k / samples;
+      sample.field_ut = Eigen::Vector3d(0.0, 0.0, double(static_cast<float>(magnitude)));
+      frame.magnetic.push_back(sample);
     }
     walked_pdr += step_pdr;
     frame.observation.stamp_ns = stamp;
@@ -554,6 +584,15 @@ std::vector<QueryFrame> SyntheticBuilding::MakeWalk(const QueryWalkOptions& w) c
     scan.aps = WifiAt(floor, xy, w.rssi_noise_db, (w.seed << 32) ^ (uint64_t{f} + 1));
     if (!scan.Empty()) frame.observation.wifi = scan;
     frame.observation.magnetic = sidechannel::ExtractMagneticSegment(track, walked_pdr, segment_options);
+    frame.wifi_scan.stamp_ns = stamp;
+    for (const sidechannel::ApDistribution& ap : scan.aps) {
+      core::WifiObservation o;
+      o.bssid = ap.bssid;
+      o.rssi_dbm = ap.mean_dbm;
+      o.frequency_mhz = 2437;
+      o.last_seen_ns = stamp;
+      frame.wifi_scan.observations.push_back(o);
+    }
 
     // Visible points of same-facing nodes within 2 m, projected with noise, plus outliers.
     const core::Rigid3d camera_from_world = frame.world_from_camera.Inverse();
@@ -578,7 +617,9 @@ std::vector<QueryFrame> SyntheticBuilding::MakeWalk(const QueryWalkOptions& w) c
         const auto pixel = camera.ImgFromCam(pc);
         if (!pixel || pixel->x() < 0 || pixel->y() < 0 || pixel->x() >= kWidth || pixel->y() >= kHeight) continue;
         if (unit(rng) >= w.detection_probability) continue;
-        q.keypoints.push_back(*pixel + w.pixel_noise_px * Eigen::Vector2d(gauss(rng), gauss(rng)));
+        // A detector reports keypoints inside the image only: a noisy position is clamped to it.
+        const Eigen::Vector2d noisy = *pixel + w.pixel_noise_px * Eigen::Vector2d(gauss(rng), gauss(rng));
+        q.keypoints.emplace_back(std::clamp(noisy.x(), 0.0, double(kWidth)), std::clamp(noisy.y(), 0.0, double(kHeight)));
         std::array<uint8_t, 128> d;
         const int qn = w.query_descriptor_noise;
         for (size_t k = 0; k < 128; ++k) {

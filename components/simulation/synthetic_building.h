@@ -34,6 +34,11 @@
 //
 // Frames: world z up, metres; cameras COLMAP (x right, y down, z forward), pinhole f = 500 px,
 // 640 x 480, 1.6 m above the floor.
+//
+// Query walks come in two forms from the same draws: per frame the filter's inputs as the
+// evaluation used to assemble them (increment, observation: `emloc_eval scale`, A2 / A3), and the
+// raw inputs a device's sensors publish (a PDR step, a WiFi scan, magnetometer samples: what a
+// replay feeds the shipped loop, components/replay).
 
 #include <cstdint>
 #include <filesystem>
@@ -46,6 +51,8 @@
 #include "components/core/camera.h"
 #include "components/core/geometry.h"
 #include "components/core/map.h"
+#include "components/core/sensor_trace.h"
+#include "components/localizer/device_localizer.h"
 #include "components/localizer/localizer.h"
 #include "components/localizer/svm_ranking.h"
 #include "components/matcher/features.h"
@@ -77,9 +84,13 @@ struct QueryWalkOptions {
   double step_sigma_m = 0.05;          // PDR step length noise
   double heading_sigma_rad = 0.03;     // PDR heading change noise per step
   double absolute_heading_sigma_rad = 0.15;  // noise of the step's absolute map heading
+  // Raw steps (QueryFrame::step) carry heading = truth + e, e an AR(1) error of stationary sigma
+  // absolute_heading_sigma_rad whose step-to-step change has sigma heading_sigma_rad (a PDR
+  // heading: gyro-smooth, compass-bounded); white when heading_sigma_rad >= sqrt 2 x the absolute.
   double room_visit_probability = 0.3; // chance of a detour into each passed room
   double rssi_noise_db = 3.0;          // per scan and AP
   double magnetic_noise_ut = 0.3;      // per magnetometer sample
+  uint32_t magnetic_samples_per_step = 7;  // magnetometer samples per frame interval (>= 1; 10 per m at 0.7 m)
   double detection_probability = 0.85; // a visible point becomes a keypoint
   double pixel_noise_px = 1.0;         // keypoint position noise (sigma)
   int query_descriptor_noise = 10;     // descriptor noise of the query (uniform +-)
@@ -89,8 +100,18 @@ struct QueryWalkOptions {
 
 // One frame of a query walk.
 struct QueryFrame {
+  int64_t stamp_ns = 0;                      // the frame's (and its step's and scan's) stamp
   odometry::MotionIncrement increment;       // from the previous frame (zero for frame 0)
   localizer::SideChannelObservation observation;
+  // Raw inputs (the same draws as increment / observation): the PDR step that ended at this frame
+  // (length = the PDR distance of `increment`; frame 0: the step before the walk's first frame,
+  // the walker was already walking; heading: map heading in world x-y, see QueryWalkOptions),
+  // the WiFi scan whose RSSIs are observation.wifi's, and the magnetometer samples since the
+  // previous frame (frame 0: one) whose magnitudes make observation.magnetic's track (field
+  // along world z; only |B| is used).
+  localizer::StepInput step;
+  core::WifiScan wifi_scan;
+  std::vector<core::MagneticSample> magnetic;
   matcher::QueryFeatures features;           // projected keypoints (no extraction)
   core::Rigid3d world_from_camera;           // ground truth
   Eigen::Vector2d planar_position_m = Eigen::Vector2d::Zero();  // ground truth, filter plane
