@@ -64,11 +64,11 @@ emloc_add_test(eval/eval_bowcal_test SOURCES eval_bowcal_test.cc LIBS emloc::eva
 # memory vs map size. Scenario (b): the synthetic building (SIMULATED,
 # components/simulation/synthetic_building.h); scenario (a): real images with a COLMAP reference
 # and SIMULATED side channels (real_images_scenario.cc).
-target_sources(emloc_eval_cli PRIVATE eval_policy.cc eval_scale.cc real_images_scenario.cc)
-target_link_libraries(emloc_eval_cli PRIVATE emloc::localizer emloc::matcher emloc::simulation
-  emloc::synthetic_building emloc::mapping)
+target_sources(emloc_eval_cli PRIVATE eval_policy.cc eval_scale.cc policy_scenario.cc real_images_scenario.cc)
+target_link_libraries(emloc_eval_cli PRIVATE emloc::localizer emloc::matcher emloc::replay emloc::server
+  emloc::simulation emloc::synthetic_building emloc::mapping)
 emloc_add_test(eval/eval_policy_test SOURCES eval_policy_test.cc
-  LIBS emloc::eval_cli emloc::localizer emloc::matcher emloc::synthetic_building)
+  LIBS emloc::eval_cli emloc::localizer emloc::matcher emloc::replay emloc::synthetic_building)
 if(TARGET eval_eval_policy_test)
   add_dependencies(eval_eval_policy_test emloc_eval)
 endif()

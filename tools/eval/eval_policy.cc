@@ -8,8 +8,11 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <map>
 #include <memory>
+#include <optional>
 #include <random>
 #include <sstream>
 #include <stdexcept>
@@ -17,16 +20,17 @@
 #include <unordered_map>
 #include <vector>
 
-#include <opencv2/imgcodecs.hpp>
-
 #include "components/core/file_util.h"
 #include "components/core/format.h"
 #include "components/core/statistics.h"
 #include "components/core/time.h"
+#include "components/localizer/device_localizer.h"
 #include "components/localizer/localizer.h"
 #include "components/localizer/product_ranking.h"
 #include "components/localizer/svm_ranking.h"
 #include "components/matcher/localize.h"
+#include "components/replay/replay.h"
+#include "components/server/match_service.h"
 #include "tools/common/cli.h"
 #include "tools/common/json.h"
 #include "tools/eval/eval_plot.h"
@@ -46,6 +50,12 @@ using tools::Json;
 using tools::Real;
 
 const std::vector<size_t> kKs = {1, 5, 10};
+const char* const kLoopDriver =
+    "replay::Replay: the walk's raw streams through localizer::DeviceLocalizer (the localizer component's library) "
+    "and server::MatchService (the pose_matcher's)";
+const char* const kLatencyModel =
+    "measured: an answer is applied at sent + its extract + match + RANSAC time + 5 ms (replay::ReplayOptions "
+    "defaults)";
 const std::vector<std::string> kMethods = {"emloc", "A1", "A2", "A3", "exhaustive"};
 constexpr double kPi = 3.14159265358979323846;
 
@@ -59,109 +69,142 @@ struct FrameRecord {
 
 using Records = std::vector<FrameRecord>;  // one per frame
 
+// What the shipped loop did for EM-LOC at one k (replay::ReplayLog, summed).
+struct LoopStats {
+  size_t requests = 0, fixes_applied = 0, answers_without_pose = 0, answers_refused = 0, refused_inputs = 0;
+  size_t events = 0;               // inputs, image offers and answers the device handled
+  std::vector<double> latency_ms;  // request sent -> answer applied, replay clock
+};
+
 struct PolicyRun {
   std::map<std::string, std::map<size_t, Records>> records;  // method -> k -> frames
+  std::map<size_t, LoopStats> loop;                           // EM-LOC: k -> the replay's counts
   bool has_extraction = false;
   bool a3_available = true;
   std::string a3_note;
   size_t frames = 0;
 };
 
-// What every method shares: the scenario's frames with their query features, one matcher (its
-// kd-tree cache fills once) and the pose estimator's options.
+// What every method shares: the scenario's frames, one MatchService on the scenario's map (the
+// pose_matcher's library: every method's matching; its kd-tree cache fills once), the query
+// features of every frame (given, or extracted once by the service's own decode + SIFT) and, for
+// --exhaustive-global, one kd-tree over all points (the service has no global index).
 struct Bench {
-  explicit Bench(const PolicyScenario& s)
-      : scenario(s), map(s.Map()), camera(map.cameras.front()), matcher(map, matcher::NodeMatcherOptions{}) {
-    for (size_t i = 0; i < map.nodes.size(); ++i) node_index[map.nodes[i].node_id] = i;
+  Bench(const PolicyScenario& s, bool exhaustive_global)
+      : scenario(s), map(s.Map()), service(map, ServiceOptions(s)) {
+    if (exhaustive_global) global.emplace(map, matcher::NodeMatcherOptions{});
   }
-  // A record of frame f before any attempt (its extraction time counted).
-  FrameRecord Fresh(size_t f) const {
-    FrameRecord r;
-    r.extraction_ms = extraction_ms[f];
-    return r;
+  static server::MatchServiceOptions ServiceOptions(const PolicyScenario& s) {
+    server::MatchServiceOptions o;  // the component's defaults: 4096 features, EPnP RANSAC, >= 8 inliers
+    o.map_id = s.DeviceMap().map_id;
+    return o;
   }
 
   const PolicyScenario& scenario;
   const core::Map& map;
-  const core::Camera& camera;
-  matcher::NodeMatcher matcher;
-  const matcher::PoseEstimatorOptions pnp;  // EPnP RANSAC, success at >= 8 inliers (the paper)
-  std::unordered_map<uint32_t, size_t> node_index;  // node id -> index in map.nodes
+  server::MatchService service;
+  std::optional<matcher::NodeMatcher> global;
   std::vector<ScenarioFrame> frames;
-  std::vector<matcher::QueryFeatures> features;  // per frame: given, or SIFT of its image
+  std::vector<matcher::QueryFeatures> features;  // per frame: given, or extracted from its image file
   std::vector<double> extraction_ms;             // per frame: 0 when the features were given
 };
 
-void Score(const PolicyScenario& scenario, const ScenarioFrame& frame, const matcher::LocalizationResult& r,
-           FrameRecord* rec) {
+void Score(const PolicyScenario& scenario, const ScenarioFrame& frame, const server::MatchAnswer& a, FrameRecord* rec) {
   rec->attempted = true;
-  rec->success = r.pose.success;
-  rec->inliers = r.pose.num_inliers;
-  rec->correspondences = static_cast<int>(r.match.correspondences);
-  rec->matching_ms += r.match_ms;
-  rec->ransac_ms += r.ransac_ms;
-  if (!r.pose.success) return;
-  const core::Rigid3d& est = r.pose.world_from_camera;
+  rec->success = a.success;
+  rec->inliers = static_cast<int>(a.num_inliers);
+  rec->correspondences = static_cast<int>(a.num_matches);
+  rec->matching_ms += a.match_ms;
+  rec->ransac_ms += a.ransac_ms;
+  rec->extraction_ms += a.extract_ms;
+  if (!a.success) return;
+  const core::Rigid3d& est = a.world_from_camera;
   rec->translation_error = (est.translation - frame.world_from_camera.translation).norm();
   rec->rotation_error_deg = est.rotation.angularDistance(frame.world_from_camera.rotation) * 180.0 / kPi;
   rec->correct = rec->translation_error <= scenario.MaxTranslationError() &&
                  rec->rotation_error_deg <= scenario.MaxRotationErrorDeg();
 }
 
-// The fix of a successful pose at the proposed node nearest its camera centre (EM-LOC feedback).
-void FeedBack(const core::Map& map, const std::unordered_map<uint32_t, size_t>& node_index,
-              const std::vector<lc::NodeBelief>& proposal, const matcher::PoseEstimate& pose, lc::Localizer* filter) {
-  const Eigen::Vector3d centre = pose.world_from_camera.translation;
-  uint32_t best = proposal.front().node;
-  double best_d = 1e300;
-  for (const auto& b : proposal) {
-    const double d = (map.nodes[node_index.at(b.node)].world_from_camera.translation - centre).norm();
-    if (d < best_d) best_d = d, best = b.node;
+// A refusal of the query itself (not a failed match) means the experiment's inputs are broken.
+void ThrowIfRefused(const server::MatchAnswer& a, size_t frame) {
+  if (!a.success && (a.failure.rfind("features:", 0) == 0 || a.failure.rfind("camera_info", 0) == 0 ||
+                     a.failure.rfind("image:", 0) == 0 || a.failure.rfind("map '", 0) == 0)) {
+    throw std::runtime_error("the matcher refused frame " + std::to_string(frame) + ": " + a.failure);
   }
-  const Eigen::Vector3d node_centre = map.nodes[node_index.at(best)].world_from_camera.translation;
-  // Device body: x forward (camera z), y left (camera -x), z up (camera -y).
-  Eigen::Matrix3d camera_from_body;
-  camera_from_body << 0, -1, 0, 0, 0, -1, 1, 0, 0;
-  const Eigen::Quaterniond node_from_device(pose.world_from_camera.rotation.toRotationMatrix() * camera_from_body);
-  Eigen::Matrix<double, 6, 6> cov = Eigen::Matrix<double, 6, 6>::Zero();
-  cov.diagonal() << 0.01, 0.01, 0.01, 4e-4, 4e-4, 1e-3;
-  odometry::Pose2 fix;
-  Eigen::Matrix3d planar;
-  lc::ProjectFix(centre - node_centre, node_from_device.normalized(), cov, &fix, &planar);
-  filter->ApplyFix(best, fix, planar);
 }
 
-// The scenario's frames and their query features (SIFT, timed, where the scenario gives images).
+// One attempt of a baseline at frame f against `nodes`, through the MatchService with the
+// frame's features; the frame's extraction time counts where it is matched.
+void Attempt(Bench& bench, size_t f, const std::vector<uint32_t>& nodes, FrameRecord* rec) {
+  server::MatchQuery q;
+  q.map_id = bench.scenario.DeviceMap().map_id;
+  q.node_ids = nodes;
+  q.features = bench.features[f];
+  q.camera = bench.scenario.Streams().images[f].camera;
+  q.min_inliers = 8;  // the paper's success rule
+  const server::MatchAnswer a = bench.service.Process(q);
+  ThrowIfRefused(a, f);
+  Score(bench.scenario, bench.frames[f], a, rec);
+  rec->extraction_ms += bench.extraction_ms[f];
+}
+
+// The scenario's frames and their query features (the service's SIFT, timed, where the scenario
+// gives image files).
 void LoadFrames(Bench* bench, PolicyRun* run) {
   run->frames = bench->scenario.NumFrames();
+  const std::vector<replay::ReplayImage>& images = bench->scenario.Streams().images;
+  if (images.size() != run->frames) throw std::logic_error("policy: the scenario gives one image per frame");
   for (size_t f = 0; f < run->frames; ++f) {
     bench->frames.push_back(bench->scenario.Frame(f));
-    const ScenarioFrame& frame = bench->frames.back();
-    if (frame.features) {
-      bench->features.push_back(*frame.features);
+    const replay::ReplayImage& image = images[f];
+    if (image.stamp_ns != bench->frames.back().stamp_ns) throw std::logic_error("policy: image and frame stamps differ");
+    if (image.features) {
+      bench->features.push_back(*image.features);
       bench->extraction_ms.push_back(0.0);
-    } else {
-      run->has_extraction = true;
-      const auto t0 = Clock::now();
-      const cv::Mat gray = cv::imread(frame.image.string(), cv::IMREAD_GRAYSCALE);
-      if (gray.empty()) throw std::runtime_error("cannot read image " + frame.image.string());
-      bench->features.push_back(matcher::ExtractFeatures(gray, matcher::FeatureExtractorOptions{}));
-      bench->extraction_ms.push_back(MsSince(t0));
+      continue;
     }
+    run->has_extraction = true;
+    std::ifstream in(image.path, std::ios::binary);
+    const std::vector<uint8_t> data((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    if (!in.good() && !in.eof()) throw std::runtime_error("cannot read image " + image.path.string());
+    std::string error;
+    const auto t0 = Clock::now();
+    std::optional<matcher::QueryFeatures> features = bench->service.ExtractFeatures(data, &error);
+    bench->extraction_ms.push_back(MsSince(t0));
+    if (!features) throw std::runtime_error(image.path.string() + ": " + error);
+    bench->features.push_back(std::move(*features));
   }
 }
 
-// Exhaustive: every node (or the global kd-tree) at every frame.
-Records RunExhaustive(Bench& bench, bool global, std::ostream& err) {
+// Exhaustive: every node (through the service) or the global kd-tree (matcher::LocalizeGlobal
+// with the service's camera conversion and pose options) at every frame.
+Records RunExhaustive(Bench& bench, std::ostream& err) {
   const std::vector<uint32_t> all_nodes = matcher::AllNodeIds(bench.map);
   const size_t frames = bench.frames.size();
   Records recs;
   for (size_t f = 0; f < frames; ++f) {
-    FrameRecord rec = bench.Fresh(f);
-    const auto r = global ? matcher::LocalizeGlobal(bench.matcher, bench.features[f], bench.camera, bench.pnp)
-                          : matcher::LocalizeAgainstNodes(bench.matcher, bench.features[f], all_nodes, bench.camera,
-                                                          bench.pnp);
-    Score(bench.scenario, bench.frames[f], r, &rec);
+    FrameRecord rec;
+    if (bench.global) {
+      const matcher::QueryFeatures& q = bench.features[f];
+      std::string error;
+      const std::optional<core::Camera> camera =
+          server::CameraFromRos(bench.scenario.Streams().images[f].camera, static_cast<uint32_t>(q.image_width),
+                                static_cast<uint32_t>(q.image_height), &error);
+      if (!camera) throw std::runtime_error("frame " + std::to_string(f) + ": " + error);
+      const matcher::LocalizationResult r =
+          matcher::LocalizeGlobal(*bench.global, q, *camera, Bench::ServiceOptions(bench.scenario).pose);
+      server::MatchAnswer a;
+      a.success = r.pose.success;
+      a.num_matches = static_cast<uint32_t>(r.pose.num_correspondences);
+      a.num_inliers = static_cast<uint32_t>(r.pose.num_inliers);
+      a.world_from_camera = r.pose.world_from_camera;
+      a.match_ms = r.match_ms;
+      a.ransac_ms = r.ransac_ms;
+      Score(bench.scenario, bench.frames[f], a, &rec);
+      rec.extraction_ms += bench.extraction_ms[f];
+    } else {
+      Attempt(bench, f, all_nodes, &rec);
+    }
     recs.push_back(rec);
     if ((f + 1) % 25 == 0 || f + 1 == frames) err << "policy: exhaustive frame " << f + 1 << "/" << frames << "\n";
   }
@@ -173,10 +216,8 @@ Records RunRandom(Bench& bench, size_t k, uint64_t seed) {
   std::mt19937_64 rng(seed * 1000 + k);
   Records recs;
   for (size_t f = 0; f < bench.frames.size(); ++f) {
-    FrameRecord rec = bench.Fresh(f);
-    const std::vector<uint32_t> nodes = matcher::RandomNodeIds(bench.map, k, &rng);
-    Score(bench.scenario, bench.frames[f],
-          matcher::LocalizeAgainstNodes(bench.matcher, bench.features[f], nodes, bench.camera, bench.pnp), &rec);
+    FrameRecord rec;
+    Attempt(bench, f, matcher::RandomNodeIds(bench.map, k, &rng), &rec);
     recs.push_back(rec);
   }
   return recs;
@@ -212,13 +253,12 @@ void RunRankings(Bench& bench, PolicyRun* run, std::ostream& err) {
     for (size_t k : kKs) {
       Records recs;
       for (size_t f = 0; f < frames; ++f) {
-        FrameRecord rec = bench.Fresh(f);
+        FrameRecord rec;
         rec.sidechannel_ms = rank_ms[f];
         if (!ranks[f].empty()) {
-          const std::vector<uint32_t> nodes(ranks[f].begin(), ranks[f].begin() + std::min(k, ranks[f].size()));
-          Score(bench.scenario, bench.frames[f],
-                matcher::LocalizeAgainstNodes(bench.matcher, bench.features[f], nodes, bench.camera, bench.pnp),
-                &rec);
+          std::vector<uint32_t> nodes;
+          for (size_t i = 0; i < std::min(k, ranks[f].size()); ++i) nodes.push_back(lmap.MapNodeId(ranks[f][i]));
+          Attempt(bench, f, nodes, &rec);
         }
         recs.push_back(rec);
       }
@@ -228,51 +268,68 @@ void RunRankings(Bench& bench, PolicyRun* run, std::ostream& err) {
   }
 }
 
-// EM-LOC at one k: its own filter (fixes feed back, so the runs at different k differ).
-Records RunEmloc(Bench& bench, size_t k, int particles, uint64_t seed) {
-  lc::LocalizerOptions options;
-  options.num_particles = particles;
-  options.seed = static_cast<uint32_t>(seed * 7 + k);
-  lc::Localizer filter(bench.scenario.LocalizerMap(), options);
-  Records recs;
-  for (size_t f = 0; f < bench.frames.size(); ++f) {
-    const ScenarioFrame& frame = bench.frames[f];
-    FrameRecord rec = bench.Fresh(f);
-    const auto t0 = Clock::now();
-    if (f == 0) {
-      filter.InitFromObservation(frame.observation, frame.increment.heading_map_rad);
-    } else {
-      filter.Predict(frame.increment);
-      filter.Update(frame.observation);
+// EM-LOC at one k: the shipped loop. replay::Replay feeds the scenario's raw streams through a
+// DeviceLocalizer (the localizer component's library: the online filter, match request planning,
+// fix attachment) and answers its requests with the bench's MatchService at sent + the measured
+// latency (the request's extract + match + RANSAC + 5 ms). Per frame: an attempt when a request
+// was planned for its image, scored by the answer; side-channel time = the device's time for the
+// inputs between this frame's stamp and the next (frame 0 also those before it).
+Records RunEmloc(Bench& bench, size_t k, int particles, uint64_t seed, LoopStats* stats) {
+  lc::DeviceLocalizerOptions options;
+  options.online.filter.num_particles = particles;
+  options.online.filter.seed = static_cast<uint32_t>(seed * 7 + k);
+  options.propose_k = static_cast<int>(k);
+  lc::DeviceLocalizer device(bench.scenario.DeviceMap(), options);
+  replay::ReplayOptions replay_options;  // measured latency
+  replay_options.record_device_times = true;
+  const replay::ReplayLog log = replay::Replay(bench.scenario.Streams(), &device, &bench.service,
+                                               bench.scenario.DeviceMap().map_id, replay_options);
+  const size_t frames = bench.frames.size();
+  std::vector<int64_t> stamps;
+  for (const ScenarioFrame& f : bench.frames) stamps.push_back(f.stamp_ns);
+  auto frame_at = [&](int64_t stamp_ns) {  // the frame whose interval holds stamp_ns
+    const auto it = std::upper_bound(stamps.begin(), stamps.end(), stamp_ns);
+    return it == stamps.begin() ? size_t{0} : static_cast<size_t>(it - stamps.begin()) - 1;
+  };
+  Records recs(frames);
+  for (const auto& t : log.device_times) recs[frame_at(t.stamp_ns)].sidechannel_ms += t.ms;
+  std::unordered_map<uint64_t, const replay::ReplayLog::Answer*> answer_of;
+  for (const auto& a : log.answers) answer_of[a.request_id] = &a;
+  for (const auto& r : log.requests) {
+    const size_t f = frame_at(r.plan.image_stamp_ns);
+    if (stamps[f] != r.plan.image_stamp_ns) throw std::logic_error("policy: a request for an unknown image");
+    const auto it = answer_of.find(r.plan.request_id);
+    if (it == answer_of.end()) throw std::logic_error("policy: a request without answer");
+    ThrowIfRefused(it->second->answer, f);
+    Score(bench.scenario, bench.frames[f], it->second->answer, &recs[f]);
+    stats->latency_ms.push_back((it->second->arrival_ns - r.sent_ns) * 1e-6);
+    switch (it->second->outcome) {
+      case lc::DeviceLocalizer::MatchOutcome::kApplied: ++stats->fixes_applied; break;
+      case lc::DeviceLocalizer::MatchOutcome::kNoPose: ++stats->answers_without_pose; break;
+      case lc::DeviceLocalizer::MatchOutcome::kRefused: ++stats->answers_refused; break;
     }
-    const std::vector<lc::NodeBelief> proposal = filter.Propose(k);
-    rec.sidechannel_ms = MsSince(t0);
-    if (!proposal.empty()) {
-      std::vector<uint32_t> nodes;
-      for (const auto& b : proposal) nodes.push_back(b.node);
-      const auto r = matcher::LocalizeAgainstNodes(bench.matcher, bench.features[f], nodes, bench.camera, bench.pnp);
-      Score(bench.scenario, frame, r, &rec);
-      if (r.pose.success) FeedBack(bench.map, bench.node_index, proposal, r.pose, &filter);
-    }
-    recs.push_back(rec);
   }
+  stats->requests = log.requests.size();
+  stats->events = log.device_times.size();
+  stats->refused_inputs = log.refused_inputs;
   return recs;
 }
 
 // Every method over the scenario, in the order the header gives (exhaustive first).
 PolicyRun RunPolicy(const PolicyScenario& scenario, int particles, bool exhaustive_global, uint64_t seed,
                     std::ostream& err) {
-  Bench bench(scenario);
+  Bench bench(scenario, exhaustive_global);
   PolicyRun run;
   LoadFrames(&bench, &run);
-  const Records exhaustive = RunExhaustive(bench, exhaustive_global, err);
+  const Records exhaustive = RunExhaustive(bench, err);
   for (size_t k : kKs) run.records["exhaustive"][k] = exhaustive;
   for (size_t k : kKs) run.records["A1"][k] = RunRandom(bench, k, seed);
   err << "policy: A1 done\n";
   RunRankings(bench, &run, err);
   for (size_t k : kKs) {
-    run.records["emloc"][k] = RunEmloc(bench, k, particles, seed);
-    err << "policy: emloc k=" << k << " done\n";
+    run.records["emloc"][k] = RunEmloc(bench, k, particles, seed, &run.loop[k]);
+    err << "policy: emloc k=" << k << " done (" << run.loop[k].requests << " requests, " << run.loop[k].fixes_applied
+        << " fixes applied)\n";
   }
   return run;
 }
@@ -371,6 +428,17 @@ Json ReportJson(const PolicyRun& run, const Summaries& sums, const Json& inputs,
                 {"extraction", run.has_extraction ? Stats(s.extraction) : Json(nullptr)},
                 {"total", Stats(s.total)}};
   });
+  Json loop = Json::object();
+  for (const auto& [k, l] : run.loop) {
+    loop[std::to_string(k)] = {{"requests", l.requests},
+                               {"fixes_applied", l.fixes_applied},
+                               {"answers_without_pose", l.answers_without_pose},
+                               {"answers_refused", l.answers_refused},
+                               {"refused_inputs", l.refused_inputs},
+                               {"device_events", l.events},
+                               {"latency_ms", Stats(l.latency_ms)}};
+  }
+  j["emloc_loop"] = {{"driver", kLoopDriver}, {"latency", kLatencyModel}, {"by_k", loop}};
   j["notes"] = "exhaustive does not depend on k (one run fills every column); A3 " +
                (run.a3_available ? std::string("trained") : "unavailable: " + run.a3_note);
   return j;
@@ -385,7 +453,36 @@ std::string Report(const PolicyRun& run, const Summaries& sums, const PolicyScen
   r << "**Inputs:** " << scenario.InputsNote() << ".\n\n" << description << "\n\n";
   r << "Success = >= 8 RANSAC inliers (the paper); correct = success and rotation error <= "
     << scenario.MaxRotationErrorDeg() << " deg and position error <= " << scenario.MaxTranslationError()
-    << " " << scenario.DistanceUnit() << ". Efficiency and correct-rate are per attempt; EM-LOC attempts only when the N_eff of its last side-channel update (before resampling) > tau_eff * N.\n\n";
+    << " " << scenario.DistanceUnit() << ". Efficiency and correct-rate are per attempt.\n\n";
+  r << "**EM-LOC runs the shipped loop:** " << kLoopDriver
+    << ", on a replay clock; the matcher's answer is " << kLatencyModel
+    << ". An attempt is a match request the device planned for a frame's image (the policy: the N_eff of the "
+       "last side-channel update, before resampling, > tau_eff * N, at most one request outstanding); a "
+       "successful answer is attached to the filter by the device itself (FixInNodeFrame, node attachment). "
+       "Side-channel time = the device's time for the inputs of the frame (filter predict / update, pose, "
+       "request planning, fix). A1, A2, A3 and exhaustive keep their per-frame decisions and match through the "
+       "same MatchService (exhaustive through the global kd-tree uses matcher::LocalizeGlobal with the service's "
+       "camera conversion and pose options: the service has no global index). Extraction counts at a method's "
+       "attempts only.\n\n";
+  r << "| EM-LOC loop | k = 10 | k = 5 | k = 1 |\n|---|---|---|---|\n";
+  auto loop_row = [&](const std::string& title, auto value) {
+    r << "| " << title;
+    for (size_t k : {10, 5, 1}) {
+      const auto it = run.loop.find(k);
+      r << " | " << (it == run.loop.end() ? std::string("-") : value(it->second));
+    }
+    r << " |\n";
+  };
+  loop_row("requests / fixes applied", [](const LoopStats& l) {
+    return std::to_string(l.requests) + " / " + std::to_string(l.fixes_applied);
+  });
+  loop_row("answer latency median / p95 (ms)",
+           [](const LoopStats& l) { return Text(Med(l.latency_ms), 1) + " / " + Text(P95(l.latency_ms), 1); });
+  loop_row("device events (inputs, image offers, answers) per frame", [&](const LoopStats& l) {
+    return Text(double(l.events) / double(std::max<size_t>(run.frames, 1)), 1);
+  });
+  loop_row("inputs refused by the device", [](const LoopStats& l) { return std::to_string(l.refused_inputs); });
+  r << "\n";
   auto table = [&](const std::string& title, auto value) {
     r << "### " << title << "\n\n| Method | k = 10 | k = 5 | k = 1 |\n|---|---|---|---|\n";
     for (const std::string& m : kMethods) {

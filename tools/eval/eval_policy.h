@@ -3,28 +3,39 @@
 // emloc_eval policy: the paper's experiment (Clark et al., efficiency table, timing breakdown,
 // error CDFs) over one scenario (policy_scenario.h): EM-LOC (particle filter + Propose top-k),
 // A1 (k random nodes), A2 (product ranking of the current instant), A3 (SVM over WiFi) and the
-// exhaustive baseline, at k = 1, 5, 10, every method through the same matcher and pose estimator.
-// Scenarios: (b) the synthetic building (--synthetic NODES; SIMULATED) and (a) real images with a
-// COLMAP reference and SIMULATED side channels (--images DIR, real_images_scenario.h).
+// exhaustive baseline, at k = 1, 5, 10, every method through the same matcher (server::MatchService,
+// the pose_matcher component's library). Scenarios: (b) the synthetic building (--synthetic NODES;
+// SIMULATED) and (a) real images with a COLMAP reference and SIMULATED side channels (--images DIR,
+// real_images_scenario.h).
+//
+// EM-LOC is the shipped loop, not a copy of it: replay::Replay feeds the scenario's raw streams
+// (motion, WiFi, magnetometer, one image per frame) through localizer::DeviceLocalizer (what the
+// localizer component runs: the online filter, the policy, request planning, fix attachment) and
+// answers its match requests with the MatchService, applied at sent + the measured latency
+// (extract + match + RANSAC + 5 ms, replay::ReplayOptions' defaults). One DeviceLocalizer per k
+// (fixes feed back, so the runs at different k differ), seeded seed * 7 + k.
 //
 // Definitions (DESIGN.md, Evaluation protocol):
-//  - attempt: one match + PnP RANSAC over the method's nodes at a frame. EM-LOC attempts only when
-//    its policy says so (update N_eff > tau_eff * N, Propose non-empty); A1, A2, A3 and exhaustive at every
-//    frame where they have nodes (A2 / A3 need side-channel data).
+//  - attempt: one match + PnP RANSAC over the method's nodes at a frame. EM-LOC attempts when its
+//    device planned a request for the frame's image (update N_eff > tau_eff * N, Propose non-empty,
+//    no request outstanding); A1, A2, A3 and exhaustive at every frame where they have nodes (A2 /
+//    A3 need side-channel data).
 //  - success: >= 8 RANSAC inliers (the paper); efficiency = successes / attempts.
 //  - correct: success and rotation error <= 2 deg and camera-centre error <= 0.25 m (metric map;
 //    real images: 1 % of the reference walk's extent in map units);
 //    correct_rate = correct / attempts.
 //  - errors: of successful attempts, against the ground-truth camera pose.
-//  - time per frame (ms, mean over all frames, frames without an attempt count as their
-//    side-channel cost only), per stage median / p95 over frames: side-channel update (filter
-//    predict + update + propose, or the ranking), matching (index builds + searches), RANSAC
-//    (PnP RANSAC + refinement); extraction (SIFT) only when the scenario gives images.
-//  - EM-LOC feeds each successful fix back into its filter (ApplyFix at the proposed node nearest
-//    the estimated camera centre).
+//  - time per frame (ms, mean over all frames), per stage median / p95 over frames: side channel
+//    (EM-LOC: the device's time for the inputs from this frame's stamp to the next, from
+//    ReplayLog::device_times; A2 / A3: the ranking), matching (index builds + searches), RANSAC
+//    (PnP RANSAC + refinement), extraction (decode + SIFT, only when the scenario gives image
+//    files, counted at a method's attempts; EM-LOC's by the service per request, the baselines'
+//    once per frame by MatchService::ExtractFeatures).
 //  - Exhaustive does not depend on k: it runs once and fills every k column. It runs first, over
-//    the same matcher, so every node's kd-tree is built (and counted) there and the other methods
-//    find them cached (the cache holds the whole map at the sizes `policy` is meant for).
+//    the same MatchService, so every node's kd-tree is built (and counted) there and the other
+//    methods find them cached (the cache holds the whole map at the sizes `policy` is meant for).
+//    With --exhaustive-global it matches one kd-tree over all points instead (matcher::LocalizeGlobal
+//    with the service's camera conversion and pose options; the service has no global index).
 
 #include <cstdint>
 #include <filesystem>

@@ -2,7 +2,9 @@
 // `emloc_eval scale`.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
+#include <map>
 #include <sstream>
 
 #include "components/core/map_io.h"
@@ -11,6 +13,9 @@
 #include "components/simulation/synthetic_building.h"
 #include "components/matcher/node_matcher.h"
 #include "components/matcher/pose_estimator.h"
+#include "components/odometry/motion.h"
+#include "components/replay/replay.h"
+#include "tools/eval/policy_scenario.h"
 #include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
 
@@ -18,6 +23,7 @@ namespace emloc::eval {
 namespace {
 
 namespace fs = std::filesystem;
+namespace lc = emloc::localizer;
 using tools::Json;
 
 int RunEval(const std::string& command, const std::vector<std::string>& args, std::string* out, std::string* err) {
@@ -71,6 +77,23 @@ void ExpectMethodTables(const Json& j) {
   }
 }
 
+// EM-LOC ran through the replay of the shipped loop: every attempt is one of its device's
+// requests, every applied fix one of the successes; no input was refused.
+void ExpectShippedLoop(const Json& j) {
+  ASSERT_TRUE(j.contains("emloc_loop")) << j.dump(2);
+  EXPECT_NE(j["emloc_loop"]["driver"].get<std::string>().find("DeviceLocalizer"), std::string::npos);
+  EXPECT_NE(j["emloc_loop"]["latency"].get<std::string>().find("measured"), std::string::npos);
+  for (const std::string k : {"1", "5", "10"}) {
+    const Json& l = j["emloc_loop"]["by_k"][k];
+    EXPECT_EQ(l["requests"].get<int>(), j["attempts"]["emloc"][k].get<int>()) << k;
+    EXPECT_LE(l["fixes_applied"].get<int>(), j["successes"]["emloc"][k].get<int>()) << k;
+    EXPECT_EQ(l["fixes_applied"].get<int>() + l["answers_without_pose"].get<int>() + l["answers_refused"].get<int>(),
+              l["requests"].get<int>())
+        << k;
+    EXPECT_EQ(l["refused_inputs"].get<int>(), 0) << k;
+  }
+}
+
 TEST(SyntheticBuildingTest, IsDeterministicPerSeed) {
   simulation::SyntheticBuildingOptions o;
   o.num_nodes = 300;
@@ -103,6 +126,78 @@ TEST(SyntheticBuildingTest, IsDeterministicPerSeed) {
   EXPECT_TRUE(*read == small.MakeMap());
   std::string why;
   EXPECT_TRUE(read->Validate(&why)) << why;
+}
+
+// The walk's raw inputs, replayed through the shipped device loop (no matcher), assemble the
+// observations the building computes for the walk: the same WiFi readings and, once the walk is
+// longer than a segment, the same magnetic segments (the magnetometer samples are dense enough
+// for the online loop's 0.5 m resampling). Steps: the PDR distance of each increment, and a
+// smooth heading (its error changes by about heading_sigma_rad per step, not by the absolute
+// error's 0.15 rad).
+TEST(SyntheticBuildingTest, RawInputsAssembleToTheWalksObservations) {
+  simulation::SyntheticBuildingOptions o;
+  o.num_nodes = 300;
+  simulation::QueryWalkOptions w;
+  w.num_frames = 40;
+  const SyntheticPolicyScenario scenario(o, w);
+  const simulation::SyntheticBuilding& b = scenario.building();
+  const auto frames = b.MakeWalk(w);
+  ASSERT_EQ(frames.size(), 40u);
+  const replay::DeviceStreams& streams = scenario.Streams();
+  ASSERT_EQ(streams.steps.size(), frames.size());
+  ASSERT_EQ(streams.images.size(), frames.size());
+  ASSERT_EQ(streams.magnetic.size(), 1 + (frames.size() - 1) * w.magnetic_samples_per_step);
+  double turn_error_sum = 0.0;
+  for (size_t f = 0; f < frames.size(); ++f) {
+    EXPECT_EQ(streams.images[f].stamp_ns, frames[f].stamp_ns);
+    ASSERT_TRUE(streams.images[f].features);
+    EXPECT_EQ(streams.images[f].features->keypoints, frames[f].features.keypoints);
+    const Eigen::Vector3d forward = frames[f].world_from_camera.rotation * Eigen::Vector3d::UnitZ();
+    const double yaw = std::atan2(forward.y(), forward.x());
+    const double error = odometry::WrapAngleRad(frames[f].step.heading_rad - yaw);
+    EXPECT_LT(std::abs(error), 0.75) << f;  // 5 sigma of the absolute error
+    if (f == 0) continue;
+    EXPECT_EQ(frames[f].step.length_m, frames[f].increment.delta_position_m.norm());
+    const Eigen::Vector3d prev_forward = frames[f - 1].world_from_camera.rotation * Eigen::Vector3d::UnitZ();
+    const double prev_error =
+        odometry::WrapAngleRad(frames[f - 1].step.heading_rad - std::atan2(prev_forward.y(), prev_forward.x()));
+    turn_error_sum += std::abs(odometry::WrapAngleRad(error - prev_error));
+  }
+  EXPECT_LT(turn_error_sum / (frames.size() - 1), 0.08);  // white 0.15 rad noise: about 0.17
+
+  lc::DeviceLocalizer device(scenario.DeviceMap(), lc::DeviceLocalizerOptions{});
+  std::map<int64_t, lc::SideChannelObservation> assembled;
+  device.SetObservationHook(
+      [&](const lc::SideChannelObservation& obs, const lc::Localizer&) { assembled.emplace(obs.stamp_ns, obs); });
+  const replay::ReplayLog log = replay::Replay(streams, &device, nullptr, "", replay::ReplayOptions{});
+  EXPECT_EQ(log.refused_inputs, 0u);
+  ASSERT_EQ(assembled.size(), frames.size());
+  size_t compared_segments = 0;
+  for (size_t f = 0; f < frames.size(); ++f) {
+    const auto it = assembled.find(frames[f].stamp_ns);
+    ASSERT_NE(it, assembled.end()) << f;
+    const lc::SideChannelObservation& got = it->second;
+    const lc::SideChannelObservation& want = frames[f].observation;
+    ASSERT_TRUE(got.wifi && want.wifi) << f;
+    ASSERT_EQ(got.wifi->aps.size(), want.wifi->aps.size()) << f;
+    for (size_t a = 0; a < got.wifi->aps.size(); ++a) {
+      EXPECT_EQ(got.wifi->aps[a].bssid, want.wifi->aps[a].bssid);
+      EXPECT_EQ(got.wifi->aps[a].mean_dbm, want.wifi->aps[a].mean_dbm);
+    }
+    // Segments that start after the walk's first sample (frame 0's sample sits before the
+    // first step's distance in the online loop, so the first 10 m differ in that sample only).
+    // The online loop applies a scan once the walk is half a spacing past it, so its last bin
+    // also averages the samples just after the scan: the bins before it agree up to the
+    // segment's mean, which the last bin moves.
+    if (f * w.step_m < 11.0) continue;
+    ASSERT_EQ(got.magnetic.size(), want.magnetic.size()) << f;
+    ASSERT_EQ(got.magnetic.size(), 21u);  // 10 m every 0.5 m
+    for (size_t i = 1; i + 1 < got.magnetic.size(); ++i) {
+      EXPECT_NEAR(got.magnetic[i] - got.magnetic[0], want.magnetic[i] - want.magnetic[0], 1e-3) << f << " " << i;
+    }
+    ++compared_segments;
+  }
+  EXPECT_GE(compared_segments, 20u);
 }
 
 TEST(SyntheticBuildingTest, LookAlikeNodeMatchesWithManyInliersAtTheWrongPlace) {
@@ -156,6 +251,8 @@ TEST(EvalPolicyTest, WritesJsonReportAndPlotsForATinyBuilding) {
   // more often than once a frame.
   EXPECT_GT(j["efficiency"]["exhaustive"]["1"].get<double>(), 0.25);
   EXPECT_LE(j["attempts"]["emloc"]["1"].get<int>(), 8);
+  ExpectShippedLoop(j);
+  EXPECT_EQ(j["extraction"], "absent (projected keypoints)");
   const std::string report = testing::ReadFile(out_dir / "report.md");
   EXPECT_NE(report.find("| Method | k = 10 | k = 5 | k = 1 |"), std::string::npos);
   EXPECT_NE(report.find("SIMULATED"), std::string::npos);
@@ -240,6 +337,10 @@ TEST(EvalPolicyRealTest, RunsOnRealImagesWithSimulatedSideChannels) {
   EXPECT_LE(j["attempts"]["emloc"]["1"].get<int>(), frames);
   EXPECT_EQ(j["attempts"]["exhaustive"]["1"].get<int>(), frames);
   EXPECT_EQ(j["attempts"]["A1"]["1"].get<int>(), frames);
+  ExpectShippedLoop(j);
+  // The device's requests ran the service's extraction on the JPEGs: EM-LOC fixes the robot.
+  EXPECT_GT(j["attempts"]["emloc"]["1"].get<int>(), 0);
+  EXPECT_GT(j["emloc_loop"]["by_k"]["1"]["fixes_applied"].get<int>(), 0);
   // Real SIFT was extracted from the JPEGs: a positive extraction median.
   ASSERT_TRUE(j["stage_ms"]["emloc"]["1"]["extraction"]["median"].is_number()) << j["stage_ms"].dump(2);
   EXPECT_GT(j["stage_ms"]["emloc"]["1"]["extraction"]["median"].get<double>(), 0.0);

@@ -1,14 +1,18 @@
 #pragma once
 
-// One scenario of the policy experiment (issue 8): a map, the side-channel graph the filter runs
-// on, A3's training scans, and a query walk whose frames carry motion, side channels, either
-// query features (projected keypoints, simulated) or an image to extract them from, and the
-// ground-truth camera pose. `emloc_eval policy` runs every method over any scenario; scenario (b)
-// (SyntheticPolicyScenario, below) is one implementation, scenario (a) (real images + COLMAP
-// reference) plugs in the same way.
+// One scenario of the policy experiment: a map; what a device runs on it, exactly as the live
+// system gets it (the DeviceMap the localizer component makes of the map, and the raw input
+// streams of a query walk: motion as PDR steps or wheel odometry, WiFi scans, magnetometer
+// samples and one camera image per frame, by file or by precomputed features); the ground-truth
+// camera pose of every frame; and what the baselines need (A2 / A3's side-channel graph, their
+// per-frame observations, A3's training scans). `emloc_eval policy` replays the streams through
+// the shipped loop for EM-LOC (components/replay) and matches every method through the shipped
+// matcher (server::MatchService). Scenario (b) (SyntheticPolicyScenario, below) and scenario (a)
+// (real images + COLMAP reference, real_images_scenario.h) are its two implementations.
 //
-// Contract: localizer node index i is map node id i (the LocalizerMap is built over the map's
-// nodes in id order), and ground truth is in the map frame (already aligned for real data).
+// Contract: Streams().images[i] is frame i (same stamp as Frame(i)); LocalizerMap() node index i is
+// map node id i (the graph is built over the map's nodes in id order); ground truth is in the map
+// frame (already aligned for real data).
 
 #include <filesystem>
 #include <memory>
@@ -17,19 +21,17 @@
 #include <vector>
 
 #include "components/core/map.h"
-#include "components/simulation/synthetic_building.h"
+#include "components/localizer/device_localizer.h"
 #include "components/localizer/localizer.h"
 #include "components/localizer/svm_ranking.h"
-#include "components/matcher/features.h"
-#include "components/odometry/motion.h"
+#include "components/replay/replay.h"
+#include "components/simulation/synthetic_building.h"
 
 namespace emloc::eval {
 
 struct ScenarioFrame {
-  odometry::MotionIncrement increment;  // from the previous frame (ignored for frame 0)
-  localizer::SideChannelObservation observation;
-  std::optional<matcher::QueryFeatures> features;  // given features (no extraction)...
-  std::filesystem::path image;                     // ...or an image to run SIFT on
+  int64_t stamp_ns = 0;                            // the frame's image stamp (Streams().images[i])
+  localizer::SideChannelObservation observation;   // A2 / A3's input at this frame (empty: no ranking)
   core::Rigid3d world_from_camera;                 // ground truth, map frame
 };
 
@@ -41,6 +43,11 @@ class PolicyScenario {
   virtual std::string InputsNote() const = 0;
   virtual bool Simulated() const = 0;
   virtual const core::Map& Map() const = 0;
+  // EM-LOC's map as the localizer component makes it (localizer::MakeCameraMap of Map()).
+  virtual const localizer::DeviceMap& DeviceMap() const = 0;
+  // EM-LOC's input: the query walk's raw streams; images[i] is frame i.
+  virtual const replay::DeviceStreams& Streams() const = 0;
+  // A2 and A3 rank the nodes of this graph.
   virtual const localizer::LocalizerMap& LocalizerMap() const = 0;
   virtual std::vector<localizer::SvmTrainingSample> SvmSamples() const = 0;
   virtual size_t NumFrames() const = 0;
@@ -52,35 +59,33 @@ class PolicyScenario {
   virtual std::string DistanceUnit() const { return "m"; }
 };
 
-// Scenario (b): the synthetic building (SIMULATED map, side channels and walk).
+// Scenario (b): the synthetic building (SIMULATED map, side channels and walk). EM-LOC's streams
+// are the walk's raw inputs (simulation::QueryFrame: a PDR step, a WiFi scan and magnetometer
+// samples per frame, the frame's projected keypoints as its image's features), its map the
+// building's map through localizer::MakeCameraMap (1 m per unit; the floors share one plane, as
+// for any camera map). Step headings are turned from the building's x-y into that map's floor
+// frame (the device's compass is aligned with the map). A2 and A3 rank the building's own
+// side-channel graph (floors side by side in the plane) with the walk's per-frame observations.
+// Throws std::runtime_error when the map gives no DeviceMap.
 class SyntheticPolicyScenario : public PolicyScenario {
  public:
-  SyntheticPolicyScenario(const simulation::SyntheticBuildingOptions& building, const simulation::QueryWalkOptions& walk)
-      : building_(building),
-        map_(building_.MakeMap()),
-        localizer_map_(building_.MakeLocalizerMap()),
-        frames_(building_.MakeWalk(walk)) {}
+  SyntheticPolicyScenario(const simulation::SyntheticBuildingOptions& building, const simulation::QueryWalkOptions& walk);
   std::string Name() const override { return "synthetic_building"; }
   std::string InputsNote() const override {
     return "all inputs SIMULATED: synthetic building map (points, descriptors, look-alike sections), WiFi / "
-           "magnetic fields, PDR walk and projected keypoints; no images, so no feature extraction";
+           "magnetic fields, a walker's raw PDR steps, WiFi scans and magnetometer samples, and projected "
+           "keypoints; no images, so no feature extraction";
   }
   bool Simulated() const override { return true; }
   const core::Map& Map() const override { return map_; }
+  const localizer::DeviceMap& DeviceMap() const override { return *device_map_; }
+  const replay::DeviceStreams& Streams() const override { return streams_; }
   const localizer::LocalizerMap& LocalizerMap() const override { return localizer_map_; }
   std::vector<localizer::SvmTrainingSample> SvmSamples() const override {
     return building_.MakeSvmSamples(2, building_.options().seed + 1);
   }
   size_t NumFrames() const override { return frames_.size(); }
-  ScenarioFrame Frame(size_t index) const override {
-    const simulation::QueryFrame& q = frames_.at(index);
-    ScenarioFrame f;
-    f.increment = q.increment;
-    f.observation = q.observation;
-    f.features = q.features;
-    f.world_from_camera = q.world_from_camera;
-    return f;
-  }
+  ScenarioFrame Frame(size_t index) const override;
   const simulation::SyntheticBuilding& building() const { return building_; }
 
  private:
@@ -88,6 +93,8 @@ class SyntheticPolicyScenario : public PolicyScenario {
   core::Map map_;
   localizer::LocalizerMap localizer_map_;
   std::vector<simulation::QueryFrame> frames_;
+  std::optional<localizer::DeviceMap> device_map_;
+  replay::DeviceStreams streams_;
 };
 
 }  // namespace emloc::eval

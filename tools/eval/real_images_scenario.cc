@@ -8,8 +8,9 @@
 #include <unordered_map>
 
 #include "components/core/map_io.h"
-#include "components/localizer/online_localizer.h"
-#include "components/odometry/motion.h"
+#include "components/core/camera.h"
+#include "components/localizer/device_localizer.h"
+#include "components/replay/replay.h"
 #include "components/sidechannel/wifi.h"
 #include "components/simulation/sensor_model.h"
 #include "components/simulation/simulate.h"
@@ -91,51 +92,16 @@ core::WifiScan ScanAt(const simulation::SimulatedWorld& world, const Eigen::Vect
   return scan;
 }
 
-odometry::OdometryPose OdometryPoseOf(const core::OdometrySample& s) {
-  odometry::OdometryPose p;
-  p.stamp_ns = s.stamp_ns;
-  p.position_m = Eigen::Vector3d(s.position_m.x(), s.position_m.y(), 0.0);
-  p.odom_from_base = Eigen::Quaterniond(Eigen::AngleAxisd(s.yaw_rad, Eigen::Vector3d::UnitZ()));
-  return p;
-}
-
-// Wheel odometry increment between two samples, with a per-metre noise model.
-odometry::MotionIncrement OdometryIncrement(const core::OdometrySample& a, const core::OdometrySample& b) {
-  const double d = (b.position_m - a.position_m).norm();
-  const double sp = 0.05 * d + 0.01, sy = 0.05 * d + 0.005;
-  return odometry::IncrementFromOdometry(OdometryPoseOf(a), OdometryPoseOf(b),
-                                         Eigen::Vector3d(sp * sp, sp * sp, sy * sy).asDiagonal());
-}
-
-// The newest odometry sample at or before a stamp (the first one before them all).
-const core::OdometrySample& OdometryAt(const std::vector<core::OdometrySample>& odom, int64_t stamp_ns) {
-  auto it = std::upper_bound(odom.begin(), odom.end(), stamp_ns,
-                             [](int64_t t, const core::OdometrySample& s) { return t < s.stamp_ns; });
-  return it == odom.begin() ? odom.front() : *std::prev(it);
-}
-
-// The side-channel observations of a trace as the online loop assembles them (one per WiFi scan).
-std::vector<lc::SideChannelObservation> Observations(const lc::LocalizerMap& lmap, const core::SensorTrace& trace) {
-  lc::OnlineLocalizer online(lmap, lc::OnlineLocalizerOptions{});
+// The side-channel observations the device assembles from `streams` (a replay without a matcher:
+// the shipped loop's WiFi fingerprints and magnetic segments over the odometry's walked distance),
+// in stamp order.
+std::vector<lc::SideChannelObservation> Observations(const lc::DeviceMap& map, const replay::DeviceStreams& streams) {
+  lc::DeviceLocalizer device(map, lc::DeviceLocalizerOptions{});
   std::vector<lc::SideChannelObservation> out;
-  online.SetObservationHook([&](const lc::SideChannelObservation& o, const lc::Localizer&) { out.push_back(o); });
-  // Inputs in stamp order: 0 motion, 1 scan, 2 magnetic.
-  std::vector<std::pair<int64_t, std::pair<int, size_t>>> events;
-  for (size_t i = 1; i < trace.odometry.size(); ++i) events.push_back({trace.odometry[i].stamp_ns, {0, i}});
-  for (size_t i = 0; i < trace.wifi.size(); ++i) events.push_back({trace.wifi[i].stamp_ns, {1, i}});
-  for (size_t i = 0; i < trace.magnetic.size(); ++i) events.push_back({trace.magnetic[i].stamp_ns, {2, i}});
-  std::stable_sort(events.begin(), events.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
-  std::string why;
-  for (const auto& [stamp, e] : events) {
-    if (e.first == 0) {
-      online.AddMotion(OdometryIncrement(trace.odometry[e.second - 1], trace.odometry[e.second]), &why);
-    } else if (e.first == 1) {
-      online.AddWifiScan(trace.wifi[e.second], &why);
-    } else {
-      online.AddMagnetic(trace.magnetic[e.second], &why);
-    }
-  }
-  online.Flush();
+  device.SetObservationHook([&](const lc::SideChannelObservation& o, const lc::Localizer&) { out.push_back(o); });
+  replay::ReplayOptions options;
+  options.record_poses = false;
+  replay::Replay(streams, &device, nullptr, map.map_id, options);
   // In stamp order, through an index: sorting the observations themselves swaps their
   // optional<WifiFingerprint>, which GCC 12 wrongly reports as maybe-uninitialized.
   std::vector<size_t> order(out.size());
@@ -145,6 +111,13 @@ std::vector<lc::SideChannelObservation> Observations(const lc::LocalizerMap& lma
   sorted.reserve(out.size());
   for (size_t i : order) sorted.push_back(std::move(out[i]));
   return sorted;
+}
+
+// True when two floor frames agree (the fingerprints were placed in one, the device runs in the other).
+bool SameFrame(const core::HorizontalFrame& a, const core::HorizontalFrame& b) {
+  return (a.floor_from_world_rotation - b.floor_from_world_rotation).norm() < 1e-9 &&
+         (a.origin_in_world - b.origin_in_world).norm() < 1e-9 * (1.0 + a.origin_in_world.norm()) &&
+         std::abs(a.metres_per_unit - b.metres_per_unit) < 1e-12;
 }
 
 }  // namespace
@@ -194,7 +167,14 @@ std::unique_ptr<RealImagesPolicyScenario> RealImagesPolicyScenario::Create(const
   const simulation::SensorModel model;  // calibrated on ILC site1/F3 (simcal)
   simulation::FingerprintStats fp;
   if (!simulation::AttachSimulatedFingerprints(&s->map_, frame, model, options.seed, &fp, error)) return nullptr;
-  s->localizer_map_.emplace(lc::LocalizerMap::FromMap(s->map_, frame));
+  // The map as the localizer component makes it (what EM-LOC runs on; A2 / A3 rank its graph).
+  s->device_map_ = lc::MakeCameraMap(s->map_, options.metres_per_unit, sidechannel::WifiFingerprintOptions{},
+                                     options.map_path.stem().string(), error);
+  if (!s->device_map_) return nullptr;
+  if (!SameFrame(s->device_map_->frame, frame)) {
+    Fail(error, "the device map's floor frame differs from the one the simulated fingerprints were placed in");
+    return nullptr;
+  }
   log << "policy: map " << s->map_.nodes.size() << " nodes, " << s->map_.points.size() << " points; SIMULATED fingerprints on "
       << fp.nodes << " nodes (" << fp.mean_aps_per_node << " APs per node)\n";
 
@@ -238,7 +218,9 @@ std::unique_ptr<RealImagesPolicyScenario> RealImagesPolicyScenario::Create(const
   const simulation::Trajectory walk(query, reference->frame(), reference->source(), reference->scale_note(),
                                     reference->cameras());
 
-  // SIMULATED robot trace along the query walk, in the world the fingerprints came from.
+  // SIMULATED robot trace along the query walk, in the world the fingerprints came from; the
+  // device's streams are its wheel odometry, WiFi scans and magnetometer as the localizer
+  // component receives them, plus the query frames' image files.
   const simulation::SimulatedWorld world(model, options.seed);
   const core::SensorTrace trace =
       simulation::SimulateTrace(walk, world, options.seed + 17, simulation::DeviceKind::kRobot);
@@ -246,17 +228,18 @@ std::unique_ptr<RealImagesPolicyScenario> RealImagesPolicyScenario::Create(const
     Fail(error, "the simulated trace has no odometry");
     return nullptr;
   }
-  const std::vector<lc::SideChannelObservation> observations = Observations(*s->localizer_map_, trace);
+  s->streams_ = replay::StreamsFromTrace(trace, simulation::SimulatedOdometryCovariance());
+  // A2 / A3's observations: what the device assembles from those streams.
+  const std::vector<lc::SideChannelObservation> observations = Observations(*s->device_map_, s->streams_);
   if (observations.empty()) {
     Fail(error, "the simulated walk gives no side-channel observation (too short for a WiFi scan)");
     return nullptr;
   }
 
   // Frames: the walk from the first frame at or after the first observation; each frame takes the
-  // newest observation since the previous one (none: no side-channel update) and the odometry
-  // increment since the previous frame.
+  // newest observation since the previous one (none: no side-channel update for A2 / A3).
+  const core::RosCamera camera = core::ToRosCamera(s->map_.cameras.front());
   size_t next_obs = 0;
-  int64_t prev_stamp = 0;
   bool started = false;
   for (const simulation::TrajectoryPose& p : walk.poses()) {
     const int64_t stamp = simulation::kSimulationEpochNs + static_cast<int64_t>(std::llround(p.time_s * 1e9));
@@ -264,16 +247,17 @@ std::unique_ptr<RealImagesPolicyScenario> RealImagesPolicyScenario::Create(const
     while (next_obs < observations.size() && observations[next_obs].stamp_ns <= stamp) obs = next_obs++;
     if (!started && !obs) continue;
     ScenarioFrame f;
-    if (started) f.increment = OdometryIncrement(OdometryAt(trace.odometry, prev_stamp), OdometryAt(trace.odometry, stamp));
-    f.increment.stamp_ns = stamp;
-    f.increment.prev_stamp_ns = started ? prev_stamp : stamp;
+    f.stamp_ns = stamp;
     f.observation.stamp_ns = stamp;
     if (obs) f.observation = observations[*obs];
-    f.image = options.images_dir / FileName(p.image_name);
     f.world_from_camera = map_from_model.TransformPose(model_pose.at(FileName(p.image_name)));
     s->frames_.push_back(std::move(f));
+    replay::ReplayImage image;
+    image.stamp_ns = stamp;
+    image.path = options.images_dir / FileName(p.image_name);
+    image.camera = camera;
+    s->streams_.images.push_back(std::move(image));
     started = true;
-    prev_stamp = stamp;
   }
   if (s->frames_.size() < 2) {
     Fail(error, "fewer than 2 query frames after the first simulated WiFi scan; use more frames");
@@ -282,13 +266,13 @@ std::unique_ptr<RealImagesPolicyScenario> RealImagesPolicyScenario::Create(const
 
   // A3's training: SIMULATED scans at every map node (2 per node).
   sidechannel::WifiFingerprintOptions wifi_options;
-  for (uint32_t i = 0; i < s->localizer_map_->NumNodes(); ++i) {
+  for (uint32_t i = 0; i < s->device_map_->graph.NumNodes(); ++i) {
     for (uint64_t r = 0; r < 2; ++r) {
       const core::WifiScan scan =
-          ScanAt(world, s->localizer_map_->Position(i), (options.seed << 20) ^ (uint64_t{i} * 4 + r + 1), 0);
+          ScanAt(world, s->device_map_->graph.Position(i), (options.seed << 20) ^ (uint64_t{i} * 4 + r + 1), 0);
       lc::SvmTrainingSample sample;
       sample.wifi = sidechannel::BuildWifiFingerprint({scan}, 0, 0, wifi_options);
-      sample.position_m = s->localizer_map_->Position(i);
+      sample.position_m = s->device_map_->graph.Position(i);
       s->svm_samples_.push_back(std::move(sample));
     }
   }

@@ -6,8 +6,12 @@
 // all frames, aligned to the map on the images both hold (simulation::TrajectoryFromColmapModelInMap).
 // The data has no WiFi / magnetic / odometry, so they are simulated from one SimulatedWorld:
 // the map's node fingerprints (simulation::AttachSimulatedFingerprints), a robot's trace along the
-// query walk (simulation::SimulateTrace: wheel odometry, WiFi scans, magnetometer) assembled into
-// per-frame observations by localizer::OnlineLocalizer, and A3's training scans at the map's nodes.
+// query walk (simulation::SimulateTrace: wheel odometry, WiFi scans, magnetometer), and A3's
+// training scans at the map's nodes. EM-LOC's streams are that trace as the localizer component
+// receives it (replay::StreamsFromTrace with simulation::SimulatedOdometryCovariance) plus the
+// query frames' image files; its map is localizer::MakeCameraMap of the map with the fingerprints
+// (the floor frame the fingerprints were placed in, checked). A2 / A3 rank that map's graph with
+// the observations the device assembles from the same streams (a replay without a matcher).
 // Map node ids are renumbered 0..n-1 in id order (the PolicyScenario contract).
 
 #include <cstdint>
@@ -44,7 +48,9 @@ class RealImagesPolicyScenario : public PolicyScenario {
   std::string InputsNote() const override;
   bool Simulated() const override { return false; }
   const core::Map& Map() const override { return map_; }
-  const localizer::LocalizerMap& LocalizerMap() const override { return *localizer_map_; }
+  const localizer::DeviceMap& DeviceMap() const override { return *device_map_; }
+  const replay::DeviceStreams& Streams() const override { return streams_; }
+  const localizer::LocalizerMap& LocalizerMap() const override { return device_map_->graph; }
   std::vector<localizer::SvmTrainingSample> SvmSamples() const override { return svm_samples_; }
   size_t NumFrames() const override { return frames_.size(); }
   ScenarioFrame Frame(size_t index) const override { return frames_.at(index); }
@@ -59,7 +65,8 @@ class RealImagesPolicyScenario : public PolicyScenario {
  private:
   RealImagesPolicyScenario() = default;
   core::Map map_;
-  std::optional<localizer::LocalizerMap> localizer_map_;
+  std::optional<localizer::DeviceMap> device_map_;  // over map_ (after renumbering and fingerprints)
+  replay::DeviceStreams streams_;
   std::vector<localizer::SvmTrainingSample> svm_samples_;
   std::vector<ScenarioFrame> frames_;
   double max_translation_error_ = 0.0;
