@@ -847,18 +847,4 @@ LocalizerEstimate Localizer::Estimate(size_t top_k) const {
   return e;
 }
 
-void ProjectFix(const Eigen::Vector3d& position_in_node_m, const Eigen::Quaterniond& node_from_device,
-                const Eigen::Matrix<double, 6, 6>& covariance, odometry::Pose2* pose, Eigen::Matrix3d* planar_cov) {
-  if (!position_in_node_m.allFinite() || !node_from_device.coeffs().allFinite() || !covariance.allFinite()) {
-    throw std::invalid_argument("ProjectFix: non-finite input");
-  }
-  if (std::abs(node_from_device.norm() - 1.0) > 1e-3) throw std::invalid_argument("ProjectFix: quaternion not unit");
-  pose->position_m = position_in_node_m.head<2>();
-  pose->yaw_rad = odometry::YawFromQuaternion(node_from_device);
-  const int idx[3] = {0, 1, 5};
-  for (int r = 0; r < 3; ++r) {
-    for (int c = 0; c < 3; ++c) (*planar_cov)(r, c) = covariance(idx[r], idx[c]);
-  }
-}
-
 }  // namespace emloc::localizer

@@ -9,9 +9,9 @@
 // the MAP axes (radio-graph nodes carry the identity rotation, so the node frame is the map frame
 // moved to the node), and the yaw of the device's walking direction, counter-clockwise from the
 // map's +x. The discrete part (which node) is sampled; the continuous part is carried in closed
-// form by each particle's EKF. A 6-DoF fix (camera pose of the device relative to a node) projects
-// onto this state by keeping x, y and the yaw of the body's +x about +z, and the matching 3x3
-// block (indices 0, 1, 5 of a 6x6 covariance over x, y, z, roll, pitch, yaw): ProjectFix().
+// form by each particle's EKF. A 6-DoF fix (the matcher's camera pose) enters as a planar
+// measurement relative to a node: FixInNodeFrame (online_localizer.h) keeps the camera centre's
+// floor position, the viewing direction's yaw and their covariance block.
 //
 // Models.
 //  - Motion: the increment (previous body frame, odometry/motion.h) is composed with each
@@ -237,7 +237,7 @@ class Localizer {
   // Policy (paper Alg. 1): the k most probable nodes when update_n_eff() > tau_eff * N, else empty.
   std::vector<NodeBelief> Propose(size_t k) const;
   bool ShouldPropose() const;  // update_n_eff() > tau_eff * N
-  // A 6-DoF fix from the pose matcher at `node`, already projected (ProjectFix). Updates the
+  // A 6-DoF fix from the pose matcher at `node`, already planar (FixInNodeFrame). Updates the
   // EKFs of all particles of that node. Returns false when no particle is at that node.
   // Throws std::invalid_argument on a bad node id, non-finite pose or non-PD covariance.
   bool ApplyFix(uint32_t node, const odometry::Pose2& node_from_device, const Eigen::Matrix3d& covariance);
@@ -321,10 +321,5 @@ class Localizer {
   std::vector<const float*> segments_;  // the occupied nodes' magnetic segments
   std::vector<size_t> segment_lengths_;
 };
-
-// Projects a 6-DoF fix (node_from_device as position + quaternion, covariance 6x6 over x, y, z,
-// roll, pitch, yaw) onto the filter's planar state (file comment).
-void ProjectFix(const Eigen::Vector3d& position_in_node_m, const Eigen::Quaterniond& node_from_device,
-                const Eigen::Matrix<double, 6, 6>& covariance, odometry::Pose2* pose, Eigen::Matrix3d* planar_cov);
 
 }  // namespace emloc::localizer

@@ -343,21 +343,6 @@ TEST(LocalizerTest, ParticleWifiLikelihoodMatchesTheSidechannelDivergence) {
   EXPECT_NEAR(std::log(ps[0].weight / ps[1].weight), -o.temper * (d0 - d1) / o.wifi_scale, 1e-4);
 }
 
-TEST(LocalizerTest, ProjectsA6DofFixOntoThePlanarState) {
-  Eigen::Matrix<double, 6, 6> cov = Eigen::Matrix<double, 6, 6>::Zero();
-  for (int i = 0; i < 6; ++i) cov(i, i) = i + 1;
-  odometry::Pose2 pose;
-  Eigen::Matrix3d planar;
-  const Eigen::Quaterniond q(Eigen::AngleAxisd(0.7, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(0.1, Eigen::Vector3d::UnitX()));
-  ProjectFix({1.0, 2.0, 1.5}, q, cov, &pose, &planar);
-  EXPECT_DOUBLE_EQ(pose.position_m.x(), 1.0);
-  EXPECT_DOUBLE_EQ(pose.position_m.y(), 2.0);
-  EXPECT_NEAR(pose.yaw_rad, 0.7, 1e-9);
-  EXPECT_DOUBLE_EQ(planar(2, 2), 6.0);
-  EXPECT_DOUBLE_EQ(planar(1, 1), 2.0);
-  EXPECT_THROW(ProjectFix({kNan, 0, 0}, q, cov, &pose, &planar), std::invalid_argument);
-}
-
 TEST(LocalizerTest, RecoversAfterAKidnapping) {
   const SyntheticFloor floor = MakeSyntheticFloor({});
   const LocalizerMap map = floor.MakeMap();
