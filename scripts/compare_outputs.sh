@@ -14,7 +14,7 @@ compare() {  # compare FILE [IGNORE_REGEX]
   python3 "$HERE/compare_json.py" "$OLD/$file" "$NEW/$file" ${ignore:+--ignore "$ignore"} | tail -1 || status=1
   python3 "$HERE/compare_json.py" "$OLD/$file" "$NEW/$file" ${ignore:+--ignore "$ignore"} > /dev/null || status=1
 }
-POLICY_TIMES='^/ms_per_frame/|^/stage_ms/[^/]+/[^/]+/[^/]+/(median|p95)$'
+POLICY_TIMES='^/ms_per_frame/|^/stage_ms/[^/]+/[^/]+/[^/]+/(median|p95)$|^/emloc_loop/by_k/[^/]+/latency_ms/(median|p95)$'
 compare map_info.out
 compare pdr.json
 compare pdr.out
