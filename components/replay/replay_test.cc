@@ -62,7 +62,10 @@ TEST_F(CorridorRobot, RealImagesFixTheRobotThroughTheShippedLoop) {
   ASSERT_EQ(streams_.images.size(), 20u);
   ASSERT_GT(streams_.odometry.size(), 10u);
   ASSERT_GT(streams_.wifi.size(), 3u);
-  ReplayOptions options;  // measured latency
+  ReplayOptions options;
+  // Fixed, so that what is asserted does not depend on the host's load (a measured latency grows
+  // with it, and fewer requests fit the walk); MeasuredLatencyIsTheAnswersStageTimes checks that mode.
+  options.fixed_latency_s = 0.3;
   double error_m = 0.0;
   DeviceLocalizer* device = nullptr;
   const ReplayLog log = Run(options, &error_m, &device);
@@ -88,6 +91,25 @@ TEST_F(CorridorRobot, RealImagesFixTheRobotThroughTheShippedLoop) {
   EXPECT_LT(error_m, 1.0) << "final error " << error_m << " m";
   std::cout << "replay: " << log.requests.size() << " requests, " << applied << " fixes, " << log.poses.size()
             << " poses, final error " << error_m << " m\n";
+}
+
+// The default mode: each answer arrives at its request's replay time + the service's measured
+// stage times x latency_scale + latency_overhead_s (asserted per answer; how many requests fit the
+// walk depends on the host's speed, so only that some were made).
+TEST_F(CorridorRobot, MeasuredLatencyIsTheAnswersStageTimes) {
+  ReplayOptions options;
+  options.latency_scale = 2.0;
+  options.latency_overhead_s = 0.01;
+  double error_m = 0.0;
+  const ReplayLog log = Run(options, &error_m);
+  ASSERT_GE(log.requests.size(), 1u);
+  ASSERT_EQ(log.answers.size(), log.requests.size());
+  for (size_t i = 0; i < log.requests.size(); ++i) {
+    const server::MatchAnswer& a = log.answers[i].answer;
+    EXPECT_GT(a.extract_ms, 0.0);
+    const double latency_s = (a.extract_ms + a.match_ms + a.ransac_ms) * 1e-3 * 2.0 + 0.01;
+    EXPECT_EQ(log.answers[i].arrival_ns - log.requests[i].sent_ns, std::llround(latency_s * 1e9)) << "request " << i;
+  }
 }
 
 TEST_F(CorridorRobot, FixedLatencyGivesTheSameRunTwice) {

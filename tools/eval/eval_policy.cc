@@ -646,6 +646,8 @@ Setup MakeRealScenario(const PolicyEvalOptions& options, std::ostream& err) {
                   {"reference", options.reference.string()},
                   {"reference_images", r->NumReferenceImages()},
                   {"common_images", r->NumCommonImages()},
+                  {"alignment_inliers", r->NumAlignmentInliers()},
+                  {"alignment_outliers", r->NumAlignmentOutliers()},
                   {"map_nodes", r->Map().nodes.size()},
                   {"metres_per_unit_assumed", Real(options.metres_per_unit)},
                   {"walk_speed_mps_assumed", Real(o.walk_speed_mps)},

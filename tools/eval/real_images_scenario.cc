@@ -180,9 +180,12 @@ std::unique_ptr<RealImagesPolicyScenario> RealImagesPolicyScenario::Create(const
 
   // Ground truth: the reference aligned to the map, walked in the map's floor frame.
   core::Sim3d map_from_model;
-  const std::optional<simulation::Trajectory> reference =
-      simulation::TrajectoryFromColmapModelInMap(options.reference_dir, s->map_, topt, error, &map_from_model);
+  core::RobustAlignment alignment;
+  const std::optional<simulation::Trajectory> reference = simulation::TrajectoryFromColmapModelInMap(
+      options.reference_dir, s->map_, topt, error, &map_from_model, &alignment);
   if (!reference) return nullptr;
+  s->alignment_inliers_ = alignment.num_inliers;
+  s->alignment_outliers_ = alignment.inliers.size() - alignment.num_inliers;
   const std::optional<mapping::ColmapModel> colmap = mapping::ReadColmapModel(ModelFolder(options.reference_dir), error);
   if (!colmap) return nullptr;
   std::unordered_map<std::string, core::Rigid3d> model_pose;
@@ -281,7 +284,8 @@ std::unique_ptr<RealImagesPolicyScenario> RealImagesPolicyScenario::Create(const
   d << "Real images: " << options.images_dir.string() << " (" << images.size() << " images); map "
     << options.map_path.string() << " (" << s->map_.nodes.size() << " nodes, " << s->map_.points.size()
     << " points); reference " << options.reference_dir.string() << " (" << s->reference_images_ << " images, "
-    << s->common_images_ << " shared with the map, aligned by a 7-DoF similarity, scale " << map_from_model.scale
+    << s->common_images_ << " shared with the map, aligned by a robust 7-DoF similarity on "
+    << s->alignment_inliers_ << " inliers and " << s->alignment_outliers_ << " outliers, scale " << map_from_model.scale
     << "); " << s->frames_.size() << " query frames (every " << options.every << " of the non-map frames"
     << (options.max_frames ? ", at most " + std::to_string(options.max_frames) : std::string()) << "), "
     << observations.size() << " simulated WiFi observations; walk extent " << extent * map_from_model.scale

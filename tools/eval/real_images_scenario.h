@@ -61,6 +61,9 @@ class RealImagesPolicyScenario : public PolicyScenario {
   const std::string& Description() const { return description_; }
   size_t NumReferenceImages() const { return reference_images_; }
   size_t NumCommonImages() const { return common_images_; }
+  // The robust map-from-reference fit (core::AlignCameraPosesRobust) over the shared images.
+  size_t NumAlignmentInliers() const { return alignment_inliers_; }
+  size_t NumAlignmentOutliers() const { return alignment_outliers_; }
 
  private:
   RealImagesPolicyScenario() = default;
@@ -71,7 +74,7 @@ class RealImagesPolicyScenario : public PolicyScenario {
   std::vector<ScenarioFrame> frames_;
   double max_translation_error_ = 0.0;
   double metres_per_unit_ = 0.0;
-  size_t reference_images_ = 0, common_images_ = 0;
+  size_t reference_images_ = 0, common_images_ = 0, alignment_inliers_ = 0, alignment_outliers_ = 0;
   std::string description_;
 };
 
