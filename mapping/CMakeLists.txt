@@ -8,7 +8,7 @@ find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc calib3d)
 emloc_add_library(mapping
   SOURCES colmap_model.cc colmap_database.cc colmap_driver.cc graph_builder.cc
           mapping_pipeline.cc dense_stereo.cc visibility.cc model_merger.cc
-          reference_poses.cc map_from_model.cc
+          reference_poses.cc map_from_model.cc camera_checks.cc
   PUBLIC_LIBS emloc::core ${OpenCV_LIBS}
   PRIVATE_LIBS SQLite::SQLite3)
 # dense_stereo.h exposes cv::Mat (depth maps).
@@ -26,6 +26,10 @@ emloc_add_test(mapping/colmap_database_test SOURCES colmap_database_test.cc
   LIBS emloc::mapping SQLite::SQLite3 LABELS unit)
 emloc_add_test(mapping/model_merger_test SOURCES model_merger_test.cc
   LIBS emloc::mapping SQLite::SQLite3 LABELS unit)
+# Camera self-checks on synthetic walks, the bundled corridor reference model and (when present)
+# the shared 500-frame reference model.
+emloc_add_test(mapping/camera_checks_test SOURCES camera_checks_test.cc LIBS emloc::mapping
+  LABELS unit)
 emloc_add_test(mapping/colmap_driver_test SOURCES colmap_driver_test.cc LIBS emloc::mapping
   LABELS unit)
 # Two COLMAP sub-models of 19 templeRing views joined by the merger (real colmap, about a minute).
