@@ -128,9 +128,16 @@ MapLookup::MapLookup(const Map& map) {
 }
 
 bool ValidateMetadata(const MapMetadata& metadata, std::string* error) {
-  if (metadata.format_version != kMapFormatVersion) {
+  if (metadata.format_version < kMinMapFormatVersion ||
+      metadata.format_version > kMapFormatVersion) {
     return Fail(error, "metadata: format version " + std::to_string(metadata.format_version) +
-                           " (expected " + std::to_string(kMapFormatVersion) + ")");
+                           " (expected " + std::to_string(kMinMapFormatVersion) + " to " +
+                           std::to_string(kMapFormatVersion) + ")");
+  }
+  for (size_t i = 0; i < metadata.provenance.dropped_cameras.size(); ++i) {
+    if (metadata.provenance.dropped_cameras[i].image_name.empty()) {
+      return Fail(error, "metadata: dropped camera " + std::to_string(i) + " has no image name");
+    }
   }
   if (metadata.units != "m" && metadata.units != "unknown") {
     return Fail(error,

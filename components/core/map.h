@@ -28,8 +28,11 @@ namespace emloc::core {
 
 constexpr uint32_t kInvalidId = 0xFFFFFFFFu;
 constexpr size_t kSiftDescriptorSize = 128;
-// Format version written by this build (the major version of the file layout).
-constexpr uint32_t kMapFormatVersion = 1;
+// Format version written by this build (the major version of the file layout). Version 2 added
+// Provenance::dropped_cameras; version-1 files read with that list empty.
+constexpr uint32_t kMapFormatVersion = 2;
+// The oldest format version this build reads.
+constexpr uint32_t kMinMapFormatVersion = 1;
 
 using SiftDescriptor = std::array<uint8_t, kSiftDescriptorSize>;
 
@@ -44,19 +47,32 @@ enum class ScaleSource : int {
 std::string ScaleSourceName(ScaleSource source);
 std::optional<ScaleSource> ScaleSourceFromName(const std::string& name);
 
+// A registered camera the map builder left out (mapping/camera_checks.h): no node, no observations.
+struct DroppedCamera {
+  std::string image_name;  // as the SfM model named it, "trace/frame.jpg"
+  std::string reason;      // one line, e.g. "chain jump: 1.71 and 1.69 from ... (median step ...)"
+  bool operator==(const DroppedCamera& o) const {
+    return image_name == o.image_name && reason == o.reason;
+  }
+};
+
 struct Provenance {
   std::string tool;                        // e.g. "emloc_map"
   std::string tool_version;                // e.g. "0.1.0"
   std::string command;                     // the command line that produced the map
   Timestamp created;                       // wall-clock creation time
   std::vector<std::string> source_traces;  // paths or names of the input traces
+  std::vector<DroppedCamera> dropped_cameras;  // format version >= 2; empty in version-1 files
   bool operator==(const Provenance& o) const {
     return tool == o.tool && tool_version == o.tool_version && command == o.command &&
-           created == o.created && source_traces == o.source_traces;
+           created == o.created && source_traces == o.source_traces &&
+           dropped_cameras == o.dropped_cameras;
   }
 };
 
 struct MapMetadata {
+  // The version of the file the map was read from (kMinMapFormatVersion..kMapFormatVersion), or
+  // kMapFormatVersion for a map made in memory. Writers always write kMapFormatVersion.
   uint32_t format_version = kMapFormatVersion;
   std::string units = "unknown";  // "m" or "unknown"
   // Free text stating the world frame, e.g. "world: z up, gravity aligned; camera: COLMAP".

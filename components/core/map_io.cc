@@ -97,8 +97,8 @@ std::string ChunkContext(const std::string& name, size_t chunk_index, uint32_t t
          std::to_string(offset) + ": ";
 }
 
-// Checks magic and version (the first 12 bytes).
-bool ReadFileHeader(ByteSource* source, std::string* error) {
+// Checks magic and version (the first 12 bytes); *version gets the file's format version.
+bool ReadFileHeader(ByteSource* source, uint32_t* version, std::string* error) {
   const std::string& name = source->name();
   if (source->size() == 0) return Fail(error, name + ": empty file (0 bytes)");
   const size_t available =
@@ -113,12 +113,28 @@ bool ReadFileHeader(ByteSource* source, std::string* error) {
     return Fail(error, name + ": truncated file header (" + std::to_string(available) + " of " +
                            std::to_string(kMapFileHeaderSize) + " bytes)");
   }
-  const uint32_t version = DecodeU32(bytes.data() + kMapMagic.size());
-  if (version != kMapFormatVersion) {
-    return Fail(error, name + ": unsupported format version " + std::to_string(version) +
-                           " (this build reads version " + std::to_string(kMapFormatVersion) + ")");
+  *version = DecodeU32(bytes.data() + kMapMagic.size());
+  const std::string readable = "this build reads versions " +
+                               std::to_string(kMinMapFormatVersion) + " to " +
+                               std::to_string(kMapFormatVersion);
+  if (*version > kMapFormatVersion) {
+    return Fail(error, name + ": unsupported format version " + std::to_string(*version) +
+                           ": written by a newer EM-LOC build (" + readable + ")");
+  }
+  if (*version < kMinMapFormatVersion) {
+    return Fail(error, name + ": unsupported format version " + std::to_string(*version) + " (" +
+                           readable + ")");
   }
   return true;
+}
+
+// The Header chunk's metadata must carry the version of the file header.
+bool CheckHeaderVersion(const MapHeaderData& header, uint32_t file_version,
+                        const std::string& context, std::string* error) {
+  if (header.metadata.format_version == file_version) return true;
+  return Fail(error, context + "metadata format version " +
+                         std::to_string(header.metadata.format_version) +
+                         " differs from the file header's " + std::to_string(file_version));
 }
 
 struct RawChunk {
@@ -271,7 +287,8 @@ struct Origin {
 
 std::optional<Map> ReadMapFromSource(ByteSource* source, std::string* error) {
   const std::string& name = source->name();
-  if (!ReadFileHeader(source, error)) return std::nullopt;
+  uint32_t file_version = 0;
+  if (!ReadFileHeader(source, &file_version, error)) return std::nullopt;
 
   Map map;
   MapHeaderData header;
@@ -311,6 +328,7 @@ std::optional<Map> ReadMapFromSource(ByteSource* source, std::string* error) {
         if (!FromProto(message, &header, &reason) || !ValidateHeader(header, &reason)) {
           return Fail(error, context + reason), std::nullopt;
         }
+        if (!CheckHeaderVersion(header, file_version, context, error)) return std::nullopt;
         map.metadata = header.metadata;
         map.cameras = header.cameras;
         map.traces = header.traces;
@@ -1019,9 +1037,13 @@ std::optional<NodeShard> ParseNodeShard(const std::string& bytes, std::string* e
   try {
     proto::NodeShard message;
     if (!ParsePayload(bytes, &message, "node shard: ", error)) return std::nullopt;
-    if (message.format_version() != kMapFormatVersion) {
+    // A node and its points are the same in every readable version.
+    if (message.format_version() < kMinMapFormatVersion ||
+        message.format_version() > kMapFormatVersion) {
       return Fail(error, "node shard: unsupported format version " +
-                             std::to_string(message.format_version())),
+                             std::to_string(message.format_version()) + " (this build reads " +
+                             std::to_string(kMinMapFormatVersion) + " to " +
+                             std::to_string(kMapFormatVersion) + ")"),
              std::nullopt;
     }
     std::string reason;
@@ -1079,7 +1101,8 @@ struct MapReader::Impl {
   // Reads and checks footer, index and header; false with *error otherwise.
   bool OpenSource(const std::string& name, std::string* error) {
     ByteSource* source = this->source.get();
-    if (!source->Init(error) || !ReadFileHeader(source, error)) return false;
+    uint32_t file_version = 0;
+    if (!source->Init(error) || !ReadFileHeader(source, &file_version, error)) return false;
     const uint64_t size = source->size();
     if (size < kMapFileHeaderSize + kFooterChunkSize) {
       return Fail(error,
@@ -1129,6 +1152,7 @@ struct MapReader::Impl {
     if (!FromProto(header_message, &header, &reason) || !ValidateHeader(header, &reason)) {
       return Fail(error, header_context + reason);
     }
+    if (!CheckHeaderVersion(header, file_version, header_context, error)) return false;
     if (!CheckCounts(header, index, index_context, error)) {
       return false;
     }

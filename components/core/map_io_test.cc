@@ -42,6 +42,9 @@ Map TestMap() {
   map.traces.push_back(Trace{7, "radio_only", false, true, true, true});
   map.metadata.provenance.command = "emloc_map build --traces a b";
   map.metadata.provenance.source_traces.push_back("/data/radio_only");
+  map.metadata.provenance.dropped_cameras = {
+      {"walk/frame00056.jpg", "chain jump: 1.71 and 1.69 from frame00055.jpg and frame00057.jpg"},
+      {"walk/frame00090.jpg", "too few observations: 9 registered 3D points observed (minimum 15)"}};
   map.metadata.scale_factor = 0.37;
   map.metadata.scale_source = ScaleSource::kPdr;
   return map;
@@ -212,7 +215,7 @@ TEST(MapIo, PointsAreStoredInIdOrder) {
 TEST(MapIo, LayoutMatchesTheDocumentation) {
   const std::string bytes = WriteToString(TestMap());
   EXPECT_EQ(bytes.substr(0, 8), "EMLOCMAP");
-  EXPECT_EQ(DecodeU32(bytes.data() + 8), 1u);
+  EXPECT_EQ(DecodeU32(bytes.data() + 8), 2u);
   const std::vector<ChunkInfo> chunks = Chunks(bytes);
   ASSERT_GE(chunks.size(), 4u);
   EXPECT_EQ(chunks.front().type, uint32_t(ChunkType::kHeader));
@@ -231,6 +234,47 @@ TEST(MapIo, LayoutMatchesTheDocumentation) {
   }
   EXPECT_EQ(nodes, 12u);  // one chunk per node
   EXPECT_EQ(blocks, 6u);  // 2600 points in blocks of 500
+}
+
+TEST(MapIo, DroppedCamerasRoundTripAndAreChecked) {
+  Map map = TestMap();
+  ASSERT_EQ(map.metadata.provenance.dropped_cameras.size(), 2u);
+  std::string error;
+  const std::optional<Map> read = ReadBytes(WriteToString(map), &error);
+  ASSERT_TRUE(read.has_value()) << error;
+  EXPECT_EQ(read->metadata.format_version, kMapFormatVersion);
+  EXPECT_TRUE(read->metadata.provenance.dropped_cameras == map.metadata.provenance.dropped_cameras);
+  map.metadata.provenance.dropped_cameras[1].image_name.clear();
+  EXPECT_FALSE(map.Validate(&error));
+  EXPECT_EQ(error, "metadata: dropped camera 1 has no image name");
+}
+
+// data/sample/corridor_floor1/corridor_map.emloc was written by a version-1 build (before the
+// dropped-camera list): it still reads, fully and lazily, with an empty list, and written again
+// it becomes a version-2 file with the same content.
+TEST(MapIo, BundledVersion1MapReads) {
+  const fs::path path = testing::SourceDir() / "data/sample/corridor_floor1/corridor_map.emloc";
+  const std::string bytes = ReadFileBytes(path);
+  ASSERT_GT(bytes.size(), 12u) << path;
+  ASSERT_EQ(DecodeU32(bytes.data() + 8), 1u);
+  std::string error;
+  const std::optional<Map> map = ReadMap(path, &error);
+  ASSERT_TRUE(map.has_value()) << error;
+  EXPECT_EQ(map->metadata.format_version, 1u);
+  EXPECT_TRUE(map->metadata.provenance.dropped_cameras.empty());
+  EXPECT_EQ(map->nodes.size(), 250u);
+  EXPECT_TRUE(map->Validate(&error)) << error;
+  MapReader reader;
+  ASSERT_TRUE(reader.Open(path, &error)) << error;
+  EXPECT_EQ(reader.Summary().format_version, 1u);
+  EXPECT_TRUE(reader.metadata().provenance.dropped_cameras.empty());
+
+  const std::optional<Map> again = ReadBytes(WriteToString(*map), &error);
+  ASSERT_TRUE(again.has_value()) << error;
+  EXPECT_EQ(again->metadata.format_version, kMapFormatVersion);
+  Map expected = *map;
+  expected.metadata.format_version = kMapFormatVersion;
+  EXPECT_TRUE(expected == *again);
 }
 
 TEST(MapIo, TruncationAtEveryBoundaryAndInside) {
@@ -354,10 +398,31 @@ TEST(MapIo, FileLevelErrors) {
   EXPECT_TRUE(Contains(error, "bad magic")) << error;
 
   std::string version = bytes;
-  version[8] = 2;
+  version[8] = 3;
   EXPECT_FALSE(ReadBytes(version, &error).has_value());
-  EXPECT_EQ(error,
-            std::string(kName) + ": unsupported format version 2 (this build reads version 1)");
+  EXPECT_EQ(error, std::string(kName) +
+                       ": unsupported format version 3: written by a newer EM-LOC build (this "
+                       "build reads versions 1 to 2)");
+  version[8] = 0;
+  EXPECT_FALSE(ReadBytes(version, &error).has_value());
+  EXPECT_EQ(error, std::string(kName) +
+                       ": unsupported format version 0 (this build reads versions 1 to 2)");
+  // A version-1 file header over a version-2 Header chunk.
+  version[8] = 1;
+  EXPECT_FALSE(ReadBytes(version, &error).has_value());
+  EXPECT_TRUE(Contains(error, "chunk 0 (Header) at byte 12: metadata format version 2 differs "
+                              "from the file header's 1"))
+      << error;
+  {
+    MapReader reader;
+    auto stream = std::make_unique<std::istringstream>(version);
+    EXPECT_FALSE(reader.Open(std::move(stream), kName, &error));
+    EXPECT_TRUE(Contains(error, "differs from the file header's 1")) << error;
+    version[8] = 3;
+    stream = std::make_unique<std::istringstream>(version);
+    EXPECT_FALSE(reader.Open(std::move(stream), kName, &error));
+    EXPECT_TRUE(Contains(error, "written by a newer EM-LOC build")) << error;
+  }
 
   EXPECT_FALSE(ReadBytes("EMLOC", &error).has_value());
   EXPECT_TRUE(Contains(error, "truncated file header")) << error;

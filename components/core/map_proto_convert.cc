@@ -41,6 +41,11 @@ void ToProto(const MapMetadata& m, proto::Metadata* out) {
   p->set_command(m.provenance.command);
   p->set_created_unix_ns(m.provenance.created.nanoseconds());
   for (const std::string& trace : m.provenance.source_traces) p->add_source_traces(trace);
+  for (const DroppedCamera& d : m.provenance.dropped_cameras) {
+    proto::DroppedCamera* pd = p->add_dropped_cameras();
+    pd->set_image_name(d.image_name);
+    pd->set_reason(d.reason);
+  }
 }
 
 MapMetadata FromProto(const proto::Metadata& m) {
@@ -56,6 +61,9 @@ MapMetadata FromProto(const proto::Metadata& m) {
   out.provenance.created = Timestamp(m.provenance().created_unix_ns());
   out.provenance.source_traces.assign(m.provenance().source_traces().begin(),
                                       m.provenance().source_traces().end());
+  for (const proto::DroppedCamera& d : m.provenance().dropped_cameras()) {
+    out.provenance.dropped_cameras.push_back({d.image_name(), d.reason()});
+  }
   return out;
 }
 
