@@ -30,6 +30,9 @@ emloc_add_test(mapping/model_merger_test SOURCES model_merger_test.cc
 # the shared 500-frame reference model.
 emloc_add_test(mapping/camera_checks_test SOURCES camera_checks_test.cc LIBS emloc::mapping
   LABELS unit)
+# The pipeline's check stage through a fake colmap binary (no COLMAP run).
+emloc_add_test(mapping/mapping_pipeline_test SOURCES mapping_pipeline_test.cc
+  LIBS emloc::mapping SQLite::SQLite3 LABELS unit)
 emloc_add_test(mapping/colmap_driver_test SOURCES colmap_driver_test.cc LIBS emloc::mapping
   LABELS unit)
 # Two COLMAP sub-models of 19 templeRing views joined by the merger (real colmap, about a minute).

@@ -74,6 +74,7 @@ bool MappingPipelineOptions::Check(std::string* error) const {
   if (!colmap.Check(error)) return false;
   if (!stereo.Check(error) || !visibility.Check(error)) return false;
   if (merge_models && !merge.Check(error)) return false;
+  if (check_cameras && !camera_checks.Check(error)) return false;
   return graph.Check(error);
 }
 
@@ -347,12 +348,44 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
                             std::to_string(result.registered_images) + "/" +
                                 std::to_string(result.input_images) + " registered"});
 
+  // --- check --------------------------------------------------------------------------------
+  if (options.check_cameras) {
+    start = Clock::now();
+    result.camera_checks = CheckCameras(input.models, options.camera_checks);
+    const CameraCheckResult& checks = result.camera_checks;
+    for (const DroppedCamera& d : checks.dropped) say("check", "dropped " + d.image_name + ": " + d.detail);
+    const std::string check_detail = CameraCheckSummary(checks);
+    say("check", check_detail + " (" + std::to_string(checks.chains) + " chain(s) checked)");
+    if (!checks.dropped.empty()) {
+      std::vector<std::string> named;
+      for (const DroppedCamera& d : checks.dropped) {
+        named.push_back(d.image_name + " (" + CameraDropReasonName(d.reason) + ")");
+      }
+      warn(std::to_string(checks.dropped.size()) +
+           " registered camera(s) failed the camera checks and are not in the map: " +
+           JoinNames(named, 10));
+      const std::vector<size_t> emptied = DropCameras(checks.dropped, &input.models);
+      for (auto k = emptied.rbegin(); k != emptied.rend(); ++k) {
+        input.descriptors.erase(input.descriptors.begin() + static_cast<std::ptrdiff_t>(*k));
+      }
+      if (input.models.empty()) {
+        return fail("check: every registered camera failed the camera checks (" + check_detail + ")");
+      }
+    }
+    result.timings.push_back({"check", Since(start), check_detail});
+  } else {
+    say("check", "skipped (--no-camera-checks)");
+  }
+
   // --- graph --------------------------------------------------------------------------------
   start = Clock::now();
   GraphBuilderOptions graph_options = options.graph;
   for (const auto& dir : options.image_dirs) graph_options.source_traces.push_back(dir.string());
   auto map = BuildGraph(input, graph_options, &error, &result.graph);
   if (!map) return fail("graph: " + error);
+  for (const DroppedCamera& d : result.camera_checks.dropped) {
+    map->metadata.provenance.dropped_cameras.push_back({d.image_name, d.detail});
+  }
   for (const std::string& w : result.graph.warnings) warn(w);
   const std::string graph_detail =
       std::to_string(result.graph.nodes) + " nodes, " + std::to_string(result.graph.points) +

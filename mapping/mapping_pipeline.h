@@ -6,8 +6,13 @@
 //             (unreadable/corrupt ones are skipped with a warning naming them; fewer than 2 left
 //             is an error), link them into WS/images/<trace>/ (one sub-folder per trace)
 //   feature_extractor, matcher, mapper   COLMAP (ColmapDriver), logs in WS/logs/
-//   import    read every sub-model WS/sparse/<k> and the track-medoid descriptors from the
-//             database
+//   import    read every sub-model WS/sparse/<k> (merged, model_merger.h) and the track-medoid
+//             descriptors from the database
+//   check     CheckCameras (camera_checks.h) on every registered camera: chain jumps (a camera,
+//             or a run of up to 3, far from both its chain neighbours that are close to each
+//             other), too few observed points, points behind the camera. Each dropped camera is
+//             named with its reason, they leave the models before the graph (no node, no
+//             observations), one warning counts them, and the map's provenance lists them
 //   graph     BuildGraph (nodes, odometry edges, points, SfM visibility, scale)
 //   dense     depth maps per node (dense_stereo.h; CPU SGBM; colmap's patch_match_stereo is probed
 //             and, lacking CUDA in Debian's build, not used), kept in memory only
@@ -23,6 +28,7 @@
 
 #include <functional>
 
+#include "mapping/camera_checks.h"
 #include "mapping/colmap_driver.h"
 #include "mapping/dense_stereo.h"
 #include "mapping/graph_builder.h"
@@ -45,6 +51,9 @@ struct MappingPipelineOptions {
   // align stay separate models.
   bool merge_models = true;
   ModelMergeOptions merge;
+  // Drop registered cameras that fail the self-checks (camera_checks.h) before the graph.
+  bool check_cameras = true;
+  CameraCheckOptions camera_checks;
   GraphBuilderOptions graph;
   // Dense stereo + ray-casting visibility after the graph (false: SfM visibility only).
   bool dense = true;
@@ -69,6 +78,7 @@ struct MappingPipelineResult {
   size_t input_images = 0;                  // after --every and the readability check
   size_t registered_images = 0;             // over all sub-models
   std::vector<ModelMergeStep> merges;       // sub-models joined into another's frame
+  CameraCheckResult camera_checks;          // the dropped cameras and why (stage `check`)
   GraphBuildStats graph;
   bool dense_done = false;
   DenseStereoStats stereo;
