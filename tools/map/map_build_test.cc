@@ -45,6 +45,9 @@ TEST(MappingBuild, TempleRingSubsetEndToEnd) {
   ASSERT_EQ(result.exit_code, 0) << result.output;
   EXPECT_NE(result.output.find("[feature_extractor]"), std::string::npos);
   EXPECT_NE(result.output.find("total"), std::string::npos);  // the timing table
+  // The camera checks ran; eight well-spaced views of a ring pass them.
+  EXPECT_NE(result.output.find("\ncheck "), std::string::npos) << result.output;
+  EXPECT_NE(result.output.find(" kept, 0 dropped"), std::string::npos) << result.output;
   for (const char* log : {"feature_extractor.log", "matcher.log", "mapper.log"}) {
     EXPECT_TRUE(std::filesystem::file_size(ws / "logs" / log) > 0) << log;
   }

@@ -59,7 +59,8 @@ void BindInfo(CLI::App& app, MapInfoOptions& o) {
                "mean_visible_points_per_node, scale_source, ...)");
   app.footer(
       "Prints the map's format version, units, scale source and the numbers of nodes, points, edges, "
-      "traces and models, the file size in bytes and the mean number of visible points per node. Reads "
+      "traces and models, the file size in bytes, the mean number of visible points per node and the "
+      "cameras the build dropped (name: reason). Reads "
       "only the header and index (fast on maps of any size); use `verify` to check every chunk.");
 }
 
@@ -155,6 +156,8 @@ void BindBuild(CLI::App& app, MapBuildOptions& o) {
       ->check(CLI::Range(0, 100000))
       ->type_name("N");
   app.add_flag("--no-merge{false}", p.merge_models, "keep COLMAP's sub-models apart (each its own frame)");
+  app.add_flag("--no-camera-checks{false}", p.check_cameras,
+               "keep every registered camera (no chain-jump, observation or depth checks)");
   app.footer(
       "Builds a map from image folders (one folder = one trace, images in file-name order) with the "
       "colmap binary (CPU): feature extraction, matching, incremental mapping; then the graph (node per "
@@ -166,6 +169,11 @@ void BindBuild(CLI::App& app, MapBuildOptions& o) {
       "7-DoF similarity fitted (RANSAC) to the 3D points its verified cross matches link, the linked "
       "points are fused and the joined model is bundle-adjusted once; a sub-model with too few "
       "agreeing links stays a separate model.\n"
+      "Before the graph every registered camera is checked (stage `check`): a camera, or a run of up to "
+      "3, more than 10 median steps of its trace's chain from both neighbours that are close to each "
+      "other (chain jump), fewer than 15 observed 3D points, or more than 10 % of its observed points "
+      "behind it is dropped, named with its reason in the output and in the map's provenance "
+      "(`emloc_map info`).\n"
       "COLMAP's database, models and full logs stay in WS (logs in WS/logs/). The map is written "
       "atomically: on failure no map file is left.");
 }
@@ -311,7 +319,14 @@ tools::Json SummaryToJson(const core::MapSummary& s, const core::MapMetadata* me
   j["units"] = s.units;
   j["cameras"] = s.num_cameras;
   j["fingerprints"] = s.num_fingerprints;
-  if (metadata) j["made_by"] = metadata->provenance.tool + " " + metadata->provenance.tool_version;
+  if (metadata) {
+    j["made_by"] = metadata->provenance.tool + " " + metadata->provenance.tool_version;
+    tools::Json dropped = tools::Json::array();
+    for (const core::DroppedCamera& d : metadata->provenance.dropped_cameras) {
+      dropped.push_back({{"image", d.image_name}, {"reason", d.reason}});
+    }
+    j["dropped_cameras"] = dropped;
+  }
   return j;
 }
 
@@ -329,6 +344,9 @@ int RunMapInfo(const MapInfoOptions& o, std::ostream& out, std::ostream&) {
   PrintSummary(summary, out);
   out << "made by:                      " << reader.metadata().provenance.tool << " "
       << reader.metadata().provenance.tool_version << "\n";
+  const auto& dropped = reader.metadata().provenance.dropped_cameras;
+  out << "dropped cameras:              " << dropped.size() << "\n";
+  for (const core::DroppedCamera& d : dropped) out << "  " << d.image_name << ": " << d.reason << "\n";
   return kExitSuccess;
 }
 

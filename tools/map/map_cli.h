@@ -33,7 +33,8 @@ int RunMapCli(const std::vector<std::string>& args, std::ostream& out, std::ostr
 // The `info --json` object: keys nodes, points, edges, traces, models, bytes,
 // mean_visible_points_per_node, scale_source, plus format_version, units, cameras,
 // fingerprints, scale_factor; with `metadata`, made_by (tool and version, which states the
-// visibility used and, after ray-casting, the SfM-only vs ray-cast mean visible points per node).
+// visibility used and, after ray-casting, the SfM-only vs ray-cast mean visible points per node)
+// and dropped_cameras ([{image, reason}], the cameras the build's checks left out).
 tools::Json SummaryToJson(const core::MapSummary& summary, const core::MapMetadata* metadata = nullptr);
 
 struct MapInfoOptions {

@@ -83,10 +83,49 @@ TEST(MapCli, InfoTextAndVerify) {
   EXPECT_NE(r.out.find("nodes:                        5\n"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("points:                       300\n"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("scale source:                 ground_truth"), std::string::npos);
-  EXPECT_NE(r.out.find("format version:               1\n"), std::string::npos);
+  EXPECT_NE(r.out.find("format version:               2\n"), std::string::npos);
+  EXPECT_NE(r.out.find("dropped cameras:              0\n"), std::string::npos) << r.out;
   r = RunCli({"verify", path.string()});
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_EQ(r.out.rfind("ok: ", 0), 0u) << r.out;
+}
+
+TEST(MapCli, InfoListsTheDroppedCameras) {
+  testing::TempDir dir;
+  core::SyntheticMapOptions options;
+  options.num_nodes = 6;
+  options.num_points = 200;
+  core::Map map = core::MakeSyntheticMap(options);
+  map.metadata.provenance.dropped_cameras = {
+      {"walk/frame00056.jpg", "chain jump: 1.72 and 1.69 from frame00055.jpg and frame00057.jpg"},
+      {"walk/frame00090.jpg", "too few observations: 9 registered 3D points observed (minimum 15)"}};
+  const fs::path path = dir.path() / "map.emloc";
+  std::string error;
+  ASSERT_TRUE(core::WriteMap(map, path, &error)) << error;
+  Result r = RunCli({"info", path.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("dropped cameras:              2\n"
+                       "  walk/frame00056.jpg: chain jump: 1.72 and 1.69 from frame00055.jpg and "
+                       "frame00057.jpg\n"
+                       "  walk/frame00090.jpg: too few observations: 9 registered 3D points observed "
+                       "(minimum 15)\n"),
+            std::string::npos)
+      << r.out;
+  r = RunCli({"info", path.string(), "--json"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("\"dropped_cameras\":[{\"image\":\"walk/frame00056.jpg\",\"reason\":\"chain "
+                       "jump: 1.72"),
+            std::string::npos)
+      << r.out;
+}
+
+TEST(MapCli, InfoReadsTheBundledVersion1Map) {
+  const fs::path path = testing::SourceDir() / "data/sample/corridor_floor1/corridor_map.emloc";
+  const Result r = RunCli({"info", path.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("format version:               1\n"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("nodes:                        250\n"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("dropped cameras:              0\n"), std::string::npos) << r.out;
 }
 
 TEST(MapCli, SynthWritesAReadableSyntheticMap) {
