@@ -322,6 +322,21 @@ TEST(CameraChecksOnStoredModels, SharedCorridorReferenceWithTwoDisplacedCameras)
   EXPECT_EQ(clean.checked, 500u);
   EXPECT_TRUE(clean.dropped.empty()) << clean.dropped.front().image_name << ": "
                                      << clean.dropped.front().detail;
+  // How far the real cameras are from the observation and depth limits.
+  size_t fewest = SIZE_MAX;
+  double most_behind = 0.0;
+  for (const auto& [id, image] : models->front().images) {
+    size_t observed = 0, behind = 0;
+    for (const ColmapPoint2D& p : image.points2d) {
+      if (p.point3d_id == kColmapInvalidPoint3dId) continue;
+      ++observed;
+      if (!((image.cam_from_world * models->front().points3d.at(p.point3d_id).xyz).z() > 0)) ++behind;
+    }
+    fewest = std::min(fewest, observed);
+    if (observed) most_behind = std::max(most_behind, double(behind) / double(observed));
+  }
+  std::cout << "shared reference: fewest observations " << fewest << ", largest share behind "
+            << most_behind << "\n";
   ExpectDisplacedPairFlagged(models->front(), {}, "frame00056.jpg", "frame00058.jpg");
 }
 
