@@ -10,15 +10,19 @@
 
 namespace emloc::matcher {
 
-namespace {
-
-}  // namespace
-
 struct NodeMatcher::Index {
-  std::vector<uint32_t> point_ids;  // row -> point id
-  cv::Mat descriptors;              // rows x 128 float (FLANN keeps a pointer to it)
+  std::vector<uint32_t> point_ids;                // row -> point id
+  std::vector<Eigen::Vector3d> points_in_world;   // row -> position (empty: row = map point, global index)
+  std::vector<float> rows;                        // while filling: the descriptors, row-major
+  cv::Mat descriptors;                            // rows x 128 float (FLANN keeps a pointer to it)
   std::unique_ptr<cv::flann::Index> kdtree;
-  uint64_t bytes = 0;               // estimate: descriptors, ids and the trees' node arrays
+  uint64_t bytes = 0;  // estimate: descriptors, ids, positions and the trees' node arrays
+
+  void Add(const core::Point& p) {
+    point_ids.push_back(p.point_id);
+    points_in_world.push_back(p.point_in_world);
+    rows.insert(rows.end(), p.descriptor.begin(), p.descriptor.end());
+  }
 };
 
 bool NodeMatcherOptions::Check(std::string* error) const {
@@ -33,31 +37,44 @@ bool NodeMatcherOptions::Check(std::string* error) const {
   return true;
 }
 
-NodeMatcher::NodeMatcher(const core::Map& map, const NodeMatcherOptions& options)
-    : map_(map), options_(options) {
-  std::string why;
-  if (!options.Check(&why)) throw std::invalid_argument("NodeMatcherOptions: " + why);
+MapNodeSource::MapNodeSource(const core::Map& map) : map_(map) {
   for (size_t i = 0; i < map.nodes.size(); ++i) node_position_[map.nodes[i].node_id] = i;
   for (size_t i = 0; i < map.points.size(); ++i) point_position_[map.points[i].point_id] = i;
 }
 
+bool MapNodeSource::VisitPoints(uint32_t node_id, const std::function<void(const core::Point&)>& visit,
+                                std::string* error) {
+  const auto node = node_position_.find(node_id);
+  if (node == node_position_.end()) {
+    if (error) *error = "node " + std::to_string(node_id) + " is not in the map";
+    return false;
+  }
+  for (uint32_t id : map_.nodes[node->second].visible_point_ids) {
+    const auto it = point_position_.find(id);
+    if (it != point_position_.end()) visit(map_.points[it->second]);
+  }
+  return true;
+}
+
+NodeMatcher::NodeMatcher(const core::Map& map, const NodeMatcherOptions& options)
+    : map_(&map), map_source_(std::make_unique<MapNodeSource>(map)), source_(map_source_.get()), options_(options) {
+  std::string why;
+  if (!options.Check(&why)) throw std::invalid_argument("NodeMatcherOptions: " + why);
+}
+
+NodeMatcher::NodeMatcher(NodeSource* source, const NodeMatcherOptions& options)
+    : source_(source), options_(options) {
+  if (source == nullptr) throw std::invalid_argument("NodeMatcher: no node source");
+  std::string why;
+  if (!options.Check(&why)) throw std::invalid_argument("NodeMatcherOptions: " + why);
+}
+
 NodeMatcher::~NodeMatcher() = default;
 
-std::shared_ptr<NodeMatcher::Index> NodeMatcher::BuildIndex(
-    const std::vector<uint32_t>& point_ids) const {
-  auto index = std::make_shared<Index>();
-  index->point_ids.reserve(point_ids.size());
-  index->descriptors.create(static_cast<int>(point_ids.size()), 128, CV_32F);
-  int row = 0;
-  for (uint32_t id : point_ids) {
-    const auto it = point_position_.find(id);
-    if (it == point_position_.end()) continue;  // a validated map has none
-    const core::SiftDescriptor& d = map_.points[it->second].descriptor;
-    float* out = index->descriptors.ptr<float>(row++);
-    for (size_t k = 0; k < core::kSiftDescriptorSize; ++k) out[k] = d[k];
-    index->point_ids.push_back(id);
-  }
-  index->descriptors = index->descriptors.rowRange(0, row);
+void NodeMatcher::FinishIndex(Index* index) const {
+  const int row = static_cast<int>(index->point_ids.size());
+  index->descriptors = row > 0 ? cv::Mat(row, 128, CV_32F, index->rows.data()).clone() : cv::Mat(0, 128, CV_32F);
+  std::vector<float>().swap(index->rows);
   if (row >= 2) {
     // The randomised kd-trees draw from the thread's cv::theRNG(): seeded from the points, so a
     // node's index (and every match against it) is the same in any process and after any other
@@ -72,8 +89,8 @@ std::shared_ptr<NodeMatcher::Index> NodeMatcher::BuildIndex(
     cv::theRNG() = caller_rng;
   }
   index->bytes = uint64_t(row) * (128 * sizeof(float) + sizeof(uint32_t)) +
+                 uint64_t(index->points_in_world.size()) * sizeof(Eigen::Vector3d) +
                  uint64_t(row) * options_.kdtree_trees * 32 + 256;
-  return index;
 }
 
 std::shared_ptr<NodeMatcher::Index> NodeMatcher::NodeIndex(uint32_t node_id, MatchStats* stats) {
@@ -81,22 +98,33 @@ std::shared_ptr<NodeMatcher::Index> NodeMatcher::NodeIndex(uint32_t node_id, Mat
   if (cached != cache_.end()) {
     lru_.splice(lru_.begin(), lru_, cached->second.position);
     ++stats->cache_hits;
+    ++counters_.cache_hits;
     return cached->second.index;
   }
-  const auto node = node_position_.find(node_id);
-  if (node == node_position_.end()) {
+  if (!source_->HasNode(node_id)) {
     throw std::invalid_argument("NodeMatcher: node " + std::to_string(node_id) +
                                 " is not in the map");
   }
   const auto start = std::chrono::steady_clock::now();
-  std::shared_ptr<Index> index = BuildIndex(map_.nodes[node->second].visible_point_ids);
+  auto index = std::make_shared<Index>();
+  std::string error;
+  if (!source_->VisitPoints(node_id, [&index](const core::Point& p) { index->Add(p); }, &error)) {
+    ++counters_.load_failures;
+    throw NodeSourceError(error);
+  }
+  stats->load_ms += core::MsSince(start);
+  FinishIndex(index.get());
   stats->build_ms += core::MsSince(start);
   ++stats->cache_misses;
+  ++counters_.cache_misses;
   lru_.push_front(node_id);
   cache_[node_id] = CacheEntry{index, lru_.begin()};
   cached_bytes_ += index->bytes;
   // Evict the least recently used nodes, never the one just built (the caller holds it anyway).
-  while (cached_bytes_ > options_.cache_bytes && lru_.size() > 1) {
+  const auto over = [&] {
+    return cached_bytes_ > options_.cache_bytes || (options_.cache_nodes > 0 && lru_.size() > options_.cache_nodes);
+  };
+  while (over() && lru_.size() > 1) {
     const uint32_t victim = lru_.back();
     lru_.pop_back();
     cached_bytes_ -= cache_[victim].index->bytes;
@@ -132,7 +160,8 @@ void NodeMatcher::Search(const QueryFeatures& query, const Index& index,
     c.point_id = point_id;
     c.keypoint_index = static_cast<uint32_t>(i);
     c.point_in_image = query.keypoints[i];
-    c.point_in_world = map_.points[point_position_.at(point_id)].point_in_world;
+    c.point_in_world = index.points_in_world.empty() ? map_->points[static_cast<size_t>(first)].point_in_world
+                                                     : index.points_in_world[static_cast<size_t>(first)];
     c.distance = distance;
   }
   stats->points_searched += index.point_ids.size();
@@ -174,18 +203,25 @@ std::vector<Correspondence> NodeMatcher::MatchGlobal(const QueryFeatures& query,
   MatchStats local;
   MatchStats* s = stats ? stats : &local;
   *s = MatchStats{};
+  if (map_ == nullptr) throw std::logic_error("NodeMatcher::MatchGlobal needs the map in memory");
   if (!global_) {
     const auto start = std::chrono::steady_clock::now();
-    std::vector<uint32_t> ids;
-    ids.reserve(map_.points.size());
-    for (const core::Point& p : map_.points) ids.push_back(p.point_id);
-    global_ = BuildIndex(ids);
+    auto index = std::make_shared<Index>();
+    // Row i is map point i: positions are read from the map (not copied, the map is in memory).
+    index->point_ids.reserve(map_->points.size());
+    index->rows.reserve(map_->points.size() * core::kSiftDescriptorSize);
+    for (const core::Point& p : map_->points) {
+      index->point_ids.push_back(p.point_id);
+      index->rows.insert(index->rows.end(), p.descriptor.begin(), p.descriptor.end());
+    }
+    FinishIndex(index.get());
+    global_ = std::move(index);
     s->build_ms += core::MsSince(start);
     ++s->cache_misses;
   } else {
     ++s->cache_hits;
   }
-  s->nodes = map_.nodes.size();
+  s->nodes = map_->nodes.size();
   std::unordered_map<uint32_t, Correspondence> best;
   Search(query, *global_, &best, s);
   std::vector<Correspondence> out;

@@ -8,11 +8,21 @@
 // kept in both cases). The exhaustive
 // baseline is either every node through the same path or one global kd-tree over all points.
 //
-// The matcher borrows the map (it must outlive the matcher) and is not thread-safe (the cache).
+// A node's points come from a NodeSource: the map in memory (MapNodeSource, what the constructor
+// taking a core::Map uses), or a source that reads them on demand (server::ShardNodeSource: the
+// node shards of a map file), so a device-scale server never holds the whole visual map. The
+// index of a node is built from the same points in the same order either way, so the matches do
+// not depend on the source. A cached index holds everything matching needs (descriptors, point
+// ids and positions); the source is only asked again after the node was evicted.
+//
+// The matcher borrows the map or the source (it must outlive the matcher) and is not thread-safe
+// (the cache).
 
 #include <cstdint>
+#include <functional>
 #include <list>
 #include <memory>
+#include <stdexcept>
 #include <string>
 #include <unordered_map>
 #include <vector>
@@ -37,6 +47,9 @@ struct NodeMatcherOptions {
   int checks = 64;
   // Memory bound of the per-node index cache (bytes); least recently used nodes are evicted.
   uint64_t cache_bytes = 512ull << 20;
+  // Also at most this many nodes in the cache (0: no bound but the bytes). A matcher over map
+  // shards bounds its cache in nodes, as a device that fetches shards does.
+  uint32_t cache_nodes = 0;
 
   bool Check(std::string* error) const;
 };
@@ -55,42 +68,91 @@ struct MatchStats {
   size_t ratio_accepted = 0;   // matches passing the ratio test, before deduplication
   size_t correspondences = 0;  // after deduplication by point id and keypoint
   size_t cache_hits = 0;
-  size_t cache_misses = 0;     // indices built
-  double build_ms = 0.0;       // building indices (cache misses)
+  size_t cache_misses = 0;     // indices built (each reads its node from the source)
+  double load_ms = 0.0;        // reading the missed nodes' points from the source
+  double build_ms = 0.0;       // building indices (cache misses), load_ms included
   double search_ms = 0.0;      // kd-tree searches and the ratio test
+};
+
+// Counts over a matcher's life (every Match / MatchGlobal call, failed ones included).
+struct NodeMatcherCounters {
+  uint64_t cache_hits = 0;
+  uint64_t cache_misses = 0;   // nodes read from the source and indexed
+  uint64_t load_failures = 0;  // nodes the source could not give (nothing cached)
+};
+
+// Where a NodeMatcher reads a node's visible points.
+class NodeSource {
+ public:
+  virtual ~NodeSource() = default;
+  virtual bool HasNode(uint32_t node_id) const = 0;
+  // Calls `visit` once per visible point of node `node_id`, in the node's visible_point_ids order
+  // (the point is valid during the call only). False with a one-line *error when the node's points
+  // cannot be read (an unreadable or corrupt file); `visit` may have been called for some points.
+  virtual bool VisitPoints(uint32_t node_id, const std::function<void(const core::Point&)>& visit,
+                           std::string* error) = 0;
+};
+
+// The map in memory. Borrows the map (it must outlive the source).
+class MapNodeSource : public NodeSource {
+ public:
+  explicit MapNodeSource(const core::Map& map);
+  bool HasNode(uint32_t node_id) const override { return node_position_.count(node_id) > 0; }
+  // Visible point ids the map does not have are skipped (a validated map has none).
+  bool VisitPoints(uint32_t node_id, const std::function<void(const core::Point&)>& visit,
+                   std::string* error) override;
+
+ private:
+  const core::Map& map_;
+  std::unordered_map<uint32_t, size_t> node_position_;   // node id -> index in map_.nodes
+  std::unordered_map<uint32_t, size_t> point_position_;  // point id -> index in map_.points
+};
+
+// A NodeSource failed to give a node's points (NodeSource::VisitPoints returned false); what()
+// is its one-line error.
+class NodeSourceError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
 };
 
 class NodeMatcher {
  public:
-  // Throws std::invalid_argument when the options fail Check().
+  // Over the map in memory (a MapNodeSource). Throws std::invalid_argument when the options fail
+  // Check().
   NodeMatcher(const core::Map& map, const NodeMatcherOptions& options);
+  // Over `source` (borrowed; not null). MatchGlobal is not available (it needs every point).
+  NodeMatcher(NodeSource* source, const NodeMatcherOptions& options);
   ~NodeMatcher();
   NodeMatcher(const NodeMatcher&) = delete;
   NodeMatcher& operator=(const NodeMatcher&) = delete;
 
   // Matches against the visible points of each node in `node_ids` (duplicates ignored); at most
   // one correspondence per point and per query keypoint. Throws
-  // std::invalid_argument for a node id the map does not have.
+  // std::invalid_argument for a node id the source does not have, NodeSourceError when the source
+  // cannot give a node's points.
   std::vector<Correspondence> Match(const QueryFeatures& query, const std::vector<uint32_t>& node_ids,
                                     MatchStats* stats = nullptr);
   // Matches against one kd-tree over every point of the map (built on first use, outside the
-  // cache bound).
+  // cache bound). Throws std::logic_error for a matcher over a NodeSource.
   std::vector<Correspondence> MatchGlobal(const QueryFeatures& query, MatchStats* stats = nullptr);
 
   uint64_t cached_bytes() const { return cached_bytes_; }
   size_t cached_nodes() const { return cache_.size(); }
+  const NodeMatcherCounters& counters() const { return counters_; }
 
  private:
   struct Index;
-  std::shared_ptr<Index> BuildIndex(const std::vector<uint32_t>& point_ids) const;
+  // The kd-trees over the index's rows (seeded by its point ids) and its byte estimate.
+  void FinishIndex(Index* index) const;
   std::shared_ptr<Index> NodeIndex(uint32_t node_id, MatchStats* stats);
   void Search(const QueryFeatures& query, const Index& index,
               std::unordered_map<uint32_t, Correspondence>* best, MatchStats* stats) const;
 
-  const core::Map& map_;
+  const core::Map* map_ = nullptr;             // the in-memory map (MatchGlobal), or none
+  std::unique_ptr<MapNodeSource> map_source_;  // its source
+  NodeSource* source_ = nullptr;
   NodeMatcherOptions options_;
-  std::unordered_map<uint32_t, size_t> node_position_;   // node id -> index in map_.nodes
-  std::unordered_map<uint32_t, size_t> point_position_;  // point id -> index in map_.points
+  NodeMatcherCounters counters_;
   // LRU: front = most recently used.
   std::list<uint32_t> lru_;
   struct CacheEntry {

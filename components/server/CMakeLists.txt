@@ -4,7 +4,7 @@
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 
 emloc_add_library(server
-  SOURCES match_service.cc
+  SOURCES match_service.cc shard_node_source.cc
   PUBLIC_LIBS emloc::matcher)
 
 emloc_add_component(map_server SOURCES map_server_component.cc LIBS emloc::core)

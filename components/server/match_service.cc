@@ -115,13 +115,43 @@ bool MatchServiceOptions::Check(std::string* error) const {
 }
 
 MatchService::MatchService(const core::Map& map, const MatchServiceOptions& options)
-    : map_(map), options_(options), matcher_(map, options.matcher) {
+    : options_(options), matcher_(map, options.matcher) {
   std::string error;
   if (!options_.Check(&error)) throw std::invalid_argument("MatchServiceOptions: " + error);
   for (const core::Node& node : map.nodes) node_ids_.insert(node.node_id);
 }
 
+MatchService::MatchService(std::unique_ptr<ShardNodeSource> shards, const MatchServiceOptions& options)
+    : options_(options),
+      shards_(std::move(shards)),
+      matcher_(shards_.get(), options.matcher) {  // throws std::invalid_argument for a null source
+  std::string error;
+  if (!options_.Check(&error)) throw std::invalid_argument("MatchServiceOptions: " + error);
+  for (uint32_t id : shards_->reader().NodeIds()) node_ids_.insert(id);
+}
+
+std::unique_ptr<MatchService> MatchService::OpenShards(const std::filesystem::path& path,
+                                                       const MatchServiceOptions& options, std::string* error) {
+  std::unique_ptr<ShardNodeSource> shards = ShardNodeSource::Open(path, error);
+  if (!shards) return nullptr;
+  return std::make_unique<MatchService>(std::move(shards), options);
+}
+
+MatchServiceStats MatchService::stats() const {
+  MatchServiceStats s;
+  s.requests = requests_;
+  s.successes = successes_;
+  s.cache_hits = matcher_.counters().cache_hits;
+  s.cache_misses = matcher_.counters().cache_misses;
+  if (shards_) {
+    s.shard_loads = shards_->stats().loads;
+    s.shard_failures = shards_->stats().failures;
+  }
+  return s;
+}
+
 MatchAnswer MatchService::Process(const MatchQuery& query) {
+  ++requests_;
   MatchAnswer answer;
   if (!query.map_id.empty() && query.map_id != options_.map_id) {
     return Fail(answer, "map '" + query.map_id + "' is not served here (map '" + options_.map_id + "')");
@@ -178,8 +208,14 @@ MatchAnswer MatchService::Process(const MatchQuery& query) {
 
   matcher::PoseEstimatorOptions pose_options = options_.pose;
   if (query.min_inliers > 0) pose_options.min_inliers = static_cast<int>(query.min_inliers);
-  const matcher::LocalizationResult result =
-      matcher::LocalizeAgainstNodes(matcher_, features, answer.node_ids, *camera, pose_options);
+  matcher::LocalizationResult result;
+  const auto match_start = std::chrono::steady_clock::now();
+  try {
+    result = matcher::LocalizeAgainstNodes(matcher_, features, answer.node_ids, *camera, pose_options);
+  } catch (const matcher::NodeSourceError& e) {
+    answer.match_ms = core::MsSince(match_start);
+    return Fail(answer, std::string("map: ") + e.what());
+  }
   answer.match_ms = result.match_ms;
   answer.ransac_ms = result.ransac_ms;
   answer.num_matches = static_cast<uint32_t>(result.pose.num_correspondences);
@@ -188,6 +224,7 @@ MatchAnswer MatchService::Process(const MatchQuery& query) {
     return Fail(answer, result.pose.failure.empty() ? "no pose" : result.pose.failure);
   }
   answer.success = true;
+  ++successes_;
   answer.world_from_camera = result.pose.world_from_camera;
   answer.covariance = result.pose.covariance;
   return answer;

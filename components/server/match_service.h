@@ -24,10 +24,20 @@
 //    the image size is camera_info's, else the features' own (both zero: rejected; both set and
 //    different: rejected).
 //
+// Node sources: the whole map in memory (borrowed, const, must outlive the service), or a map
+// file's node shards read on demand (ShardNodeSource, owned): the file's header and index are
+// read when the service is made, a node's points when a request first names it, into the
+// NodeMatcher's LRU cache of per-node indices (options.matcher.cache_nodes, cache_bytes). Both
+// give the same answers to the same requests (the same points in the same order per node, the
+// same matching and deduplication); in shard mode a shard that cannot be read fails the request
+// ("map: node 12: <the reader's error>"), and the next request naming it tries again.
+//
 // Threading: a MatchService owns a NodeMatcher (its index cache) and is not thread-safe; use one
-// per worker thread. The map is borrowed (const) and must outlive the service.
+// per worker thread.
 
 #include <cstdint>
+#include <filesystem>
+#include <memory>
 #include <string>
 #include <optional>
 #include <unordered_set>
@@ -40,6 +50,7 @@
 #include "components/matcher/image_input.h"
 #include "components/matcher/node_matcher.h"
 #include "components/matcher/pose_estimator.h"
+#include "components/server/shard_node_source.h"
 
 namespace emloc::server {
 
@@ -75,8 +86,18 @@ struct MatchAnswer {
   core::Rigid3d world_from_camera;    // meaningful when success
   core::Matrix6d covariance = core::Matrix6d::Zero();  // rotation xyz [rad], centre xyz (pose_estimator.h)
   double extract_ms = 0.0;            // decode + SIFT (0 for precomputed features)
-  double match_ms = 0.0;
+  double match_ms = 0.0;              // matching, including index builds (shard mode: and shard reads)
   double ransac_ms = 0.0;
+};
+
+// Counts over a service's life.
+struct MatchServiceStats {
+  uint64_t requests = 0;       // Process calls
+  uint64_t successes = 0;
+  uint64_t cache_hits = 0;     // requested nodes whose index was cached
+  uint64_t cache_misses = 0;   // indices built (shard mode: one shard read each)
+  uint64_t shard_loads = 0;    // shards read (0 in memory)
+  uint64_t shard_failures = 0; // shards that could not be read (each failed its request)
 };
 
 struct MatchServiceOptions {
@@ -96,8 +117,14 @@ struct MatchServiceOptions {
 
 class MatchService {
  public:
-  // Throws std::invalid_argument when the options fail Check().
+  // Over the map in memory (borrowed). Throws std::invalid_argument when the options fail Check().
   MatchService(const core::Map& map, const MatchServiceOptions& options);
+  // Over a map file's node shards (`shards` is owned; not null). Throws std::invalid_argument when
+  // the options fail Check().
+  MatchService(std::unique_ptr<ShardNodeSource> shards, const MatchServiceOptions& options);
+  // Shard mode on the file at `path`: nullptr with a one-line *error when it cannot be opened.
+  static std::unique_ptr<MatchService> OpenShards(const std::filesystem::path& path,
+                                                  const MatchServiceOptions& options, std::string* error);
 
   // Never throws on request contents.
   MatchAnswer Process(const MatchQuery& query);
@@ -107,12 +134,16 @@ class MatchService {
   std::optional<matcher::QueryFeatures> ExtractFeatures(const std::vector<uint8_t>& image, std::string* error) const;
 
   const matcher::NodeMatcher& node_matcher() const { return matcher_; }
+  MatchServiceStats stats() const;
+  bool shard_mode() const { return shards_ != nullptr; }
+  size_t num_nodes() const { return node_ids_.size(); }
 
  private:
-  const core::Map& map_;
   MatchServiceOptions options_;
+  std::unique_ptr<ShardNodeSource> shards_;  // shard mode; before matcher_, which borrows it
   matcher::NodeMatcher matcher_;
   std::unordered_set<uint32_t> node_ids_;  // of the map
+  uint64_t requests_ = 0, successes_ = 0;
 };
 
 // Precomputed query features as Process accepts them (the rules above) for an image of width x

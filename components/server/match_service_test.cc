@@ -7,9 +7,11 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <functional>
 #include <iterator>
+#include <set>
 #include <thread>
 
 #include "components/core/map_io.h"
@@ -270,6 +272,131 @@ TEST_F(CorridorQueryTest, BadFeaturesAreRefusedWithOneLine) {
     EXPECT_EQ(a.failure.find('\n'), std::string::npos) << a.failure;
     EXPECT_EQ(a.extract_ms, 0.0);
   }
+}
+
+// Shard mode: the same requests against the bundled corridor map (REAL frames and map) in memory
+// and through its node shards give the same answers, with a cache of 4 nodes so that nodes are
+// evicted and read again.
+TEST_F(CorridorQueryTest, ShardModeGivesTheAnswersOfTheMapInMemory) {
+  const auto dir = testing::SourceDir() / "data/sample/corridor_floor1";
+  MatchServiceOptions options;
+  options.map_id = "corridor";
+  options.matcher.cache_nodes = 4;
+  std::string error;
+  std::unique_ptr<MatchService> shards = MatchService::OpenShards(dir / "corridor_map.emloc", options, &error);
+  ASSERT_TRUE(shards) << error;
+  EXPECT_TRUE(shards->shard_mode());
+  EXPECT_EQ(shards->num_nodes(), map_.nodes.size());
+  MatchServiceOptions unbounded = options;  // in memory: every index stays cached
+  unbounded.matcher.cache_nodes = 0;
+  MatchService memory(map_, unbounded);
+
+  // Per query frame (even frames; the map holds the odd ones): its two neighbours, the neighbours
+  // among others, and a spread of 10 nodes across the map.
+  const auto node_of = [&](int frame) {
+    char name[32];
+    std::snprintf(name, sizeof name, "frame%05d.jpg", frame);
+    for (const core::Node& n : map_.nodes) {
+      if (std::filesystem::path(n.image_name).filename() == name) return n.node_id;
+    }
+    ADD_FAILURE() << name << " is not in the map";
+    return uint32_t{0};
+  };
+  std::vector<uint32_t> spread;
+  for (size_t i = 0; i < map_.nodes.size(); i += map_.nodes.size() / 10) spread.push_back(map_.nodes[i].node_id);
+  std::set<uint32_t> distinct;
+  size_t successes = 0, compared = 0;
+  for (const int frame : {2, 10, 24, 38}) {
+    char name[32];
+    std::snprintf(name, sizeof name, "frame%05d.jpg", frame);
+    const std::optional<matcher::QueryFeatures> features = memory.ExtractFeatures(ReadBytes(dir / name), &error);
+    ASSERT_TRUE(features) << name << ": " << error;
+    const uint32_t before = node_of(frame - 1), after = node_of(frame + 1);
+    std::vector<uint32_t> with_spread = spread;
+    with_spread.push_back(after);
+    const std::vector<std::vector<uint32_t>> node_sets = {
+        {before, after}, {spread[3], before, spread[1], after, spread[7]}, with_spread};
+    for (const std::vector<uint32_t>& nodes : node_sets) {
+      distinct.insert(nodes.begin(), nodes.end());
+      MatchQuery q = WithFeatures(*features);
+      q.node_ids = nodes;
+      const MatchAnswer a = memory.Process(q);
+      const MatchAnswer b = shards->Process(q);
+      ++compared;
+      EXPECT_EQ(a.success, b.success) << name << ": " << a.failure << " / " << b.failure;
+      EXPECT_EQ(a.failure, b.failure) << name;
+      EXPECT_EQ(a.node_ids, b.node_ids) << name;
+      EXPECT_EQ(a.num_matches, b.num_matches) << name;
+      EXPECT_EQ(a.num_inliers, b.num_inliers) << name;
+      if (!a.success || !b.success) continue;
+      ++successes;
+      EXPECT_LT((a.world_from_camera.translation - b.world_from_camera.translation).norm(), 1e-9) << name;
+      EXPECT_LT(a.world_from_camera.rotation.angularDistance(b.world_from_camera.rotation), 1e-9) << name;
+      EXPECT_LT((a.covariance - b.covariance).cwiseAbs().maxCoeff(), 1e-9) << name;
+    }
+  }
+  EXPECT_GE(successes, 4u) << "of " << compared;  // the frames localise against their neighbours
+  const MatchServiceStats in_memory = memory.stats(), sharded = shards->stats();
+  EXPECT_EQ(sharded.requests, compared);
+  EXPECT_EQ(sharded.successes, in_memory.successes);
+  EXPECT_EQ(in_memory.shard_loads, 0u);
+  EXPECT_EQ(sharded.shard_failures, 0u);
+  // Every index built in shard mode read one shard; the 4-node cache evicts, so it reads more
+  // than the in-memory service (unbounded cache) builds, and still hits for repeated nodes.
+  EXPECT_EQ(sharded.shard_loads, sharded.cache_misses);
+  EXPECT_GT(sharded.shard_loads, in_memory.cache_misses);
+  EXPECT_EQ(in_memory.cache_misses, distinct.size());
+  EXPECT_GT(sharded.cache_hits, 0u);
+  EXPECT_LE(shards->node_matcher().cached_nodes(), 4u);
+}
+
+// A map file whose point data is damaged still opens (header, index and footer are intact), and
+// a request naming a node whose shard cannot be read fails with one line; a truncated file does
+// not open at all.
+TEST_F(CorridorQueryTest, CorruptShardsFailTheRequestWithOneLine) {
+  const auto dir = testing::SourceDir() / "data/sample/corridor_floor1";
+  testing::TempDir tmp;
+  std::vector<uint8_t> bytes = ReadBytes(dir / "corridor_map.emloc");
+  ASSERT_GT(bytes.size(), 100000u);
+  MatchServiceOptions options;
+  options.map_id = "corridor";
+
+  std::vector<uint8_t> truncated(bytes.begin(), bytes.begin() + static_cast<long>(bytes.size() / 2));
+  const auto truncated_path = tmp.path() / "truncated.emloc";
+  std::ofstream(truncated_path, std::ios::binary).write(reinterpret_cast<const char*>(truncated.data()),
+                                                        static_cast<std::streamsize>(truncated.size()));
+  std::string error;
+  EXPECT_FALSE(MatchService::OpenShards(truncated_path, options, &error));
+  EXPECT_FALSE(error.empty());
+  EXPECT_EQ(error.find('\n'), std::string::npos) << error;
+
+  // Flip bytes in some node chunks (the file: header, one point block to ~50 %, node chunks to
+  // ~97 %, edges, index, footer).
+  for (size_t i = bytes.size() * 6 / 10; i < bytes.size() * 7 / 10; i += 4096) bytes[i] ^= 0x5a;
+  const auto corrupt_path = tmp.path() / "corrupt.emloc";
+  std::ofstream(corrupt_path, std::ios::binary).write(reinterpret_cast<const char*>(bytes.data()),
+                                                      static_cast<std::streamsize>(bytes.size()));
+  std::unique_ptr<MatchService> shards = MatchService::OpenShards(corrupt_path, options, &error);
+  ASSERT_TRUE(shards) << error;
+  std::optional<matcher::QueryFeatures> features = shards->ExtractFeatures(query_.image, &error);
+  ASSERT_TRUE(features) << error;
+  size_t failed = 0, asked = 0;
+  for (size_t i = 0; i < map_.nodes.size(); i += 5) {  // every 5th node: each read parses the point block
+    ++asked;
+    MatchQuery q = WithFeatures(*features);
+    q.node_ids = {map_.nodes[i].node_id};
+    MatchAnswer a;
+    ASSERT_NO_THROW(a = shards->Process(q));
+    if (a.failure.rfind("map: node ", 0) != 0) continue;
+    ++failed;
+    EXPECT_FALSE(a.success);
+    EXPECT_NE(a.failure.find("corrupt.emloc"), std::string::npos) << a.failure;
+    EXPECT_EQ(a.failure.find('\n'), std::string::npos) << a.failure;
+  }
+  EXPECT_GT(failed, 0u);
+  EXPECT_LT(failed, asked);
+  EXPECT_EQ(shards->stats().shard_failures, failed);
+  EXPECT_EQ(shards->node_matcher().cached_nodes(), asked - failed);
 }
 
 TEST(CovarianceToRosTest, PositionBlockComesFirst) {
