@@ -49,9 +49,33 @@ std::optional<DeviceMap> MakeCameraMap(const core::Map& map, double metres_per_u
 
 std::optional<DeviceMap> LoadCameraMap(const fs::path& path, double metres_per_unit,
                                        const sidechannel::WifiFingerprintOptions& wifi, std::string* error) {
-  const std::optional<core::Map> map = core::ReadMap(path, error);
-  if (!map) return std::nullopt;
-  std::optional<DeviceMap> out = MakeCameraMap(*map, metres_per_unit, wifi, path.stem().string(), error);
+  // MakeCameraMap reads the nodes' poses, the edges and the fingerprints: read just those chunks
+  // (each CRC-checked), never the point blocks, so the device's memory holds none of the visual map.
+  core::MapReader reader;
+  if (!reader.Open(path, error)) return std::nullopt;
+  core::Map map;
+  const std::vector<uint32_t> ids = reader.NodeIds();
+  map.nodes.reserve(ids.size());
+  for (uint32_t id : ids) {
+    std::optional<core::Node> node = reader.LoadNode(id, error);
+    if (!node) return std::nullopt;
+    std::vector<uint32_t>().swap(node->visible_point_ids);  // the matcher's business, not the filter's
+    map.nodes.push_back(std::move(*node));
+  }
+  std::optional<std::vector<core::Edge>> edges = reader.LoadEdges(error);
+  if (!edges) return std::nullopt;
+  map.edges = std::move(*edges);
+  std::optional<std::vector<core::Fingerprint>> fingerprints = reader.LoadFingerprints(error);
+  if (!fingerprints) return std::nullopt;
+  map.fingerprints = std::move(*fingerprints);
+  std::optional<DeviceMap> out;
+  try {
+    // The lazy reader checks each chunk, not the references across them (ReadMap does): an edge
+    // naming a missing node is refused here (LocalizerMap::FromMap).
+    out = MakeCameraMap(map, metres_per_unit, wifi, path.stem().string(), error);
+  } catch (const std::invalid_argument& e) {
+    *error = e.what();
+  }
   if (!out) {
     *error = path.string() + ": " + *error;
     return std::nullopt;

@@ -63,8 +63,11 @@ std::optional<DeviceMap> MakeCameraMap(const core::Map& map, double metres_per_u
                                        const sidechannel::WifiFingerprintOptions& wifi, const std::string& map_id,
                                        std::string* error);
 
-// A camera map file (.emloc / .emap): core::ReadMap + MakeCameraMap with map_id = the file's stem.
-// nullopt with *error for an unreadable map.
+// A camera map file (.emloc / .emap): MakeCameraMap of its nodes, edges and fingerprints, with
+// map_id = the file's stem. Read through core::MapReader, chunk by chunk, without the point blocks
+// (the visual map is the pose matcher's): the same DeviceMap as MakeCameraMap(core::ReadMap(path)),
+// in a fraction of the memory for a large map. nullopt with *error for an unreadable map (a bad
+// header, index, node, edge or fingerprint chunk, an edge naming a missing node).
 std::optional<DeviceMap> LoadCameraMap(const std::filesystem::path& path, double metres_per_unit,
                                        const sidechannel::WifiFingerprintOptions& wifi, std::string* error);
 

@@ -1,6 +1,7 @@
 #include "components/localizer/device_localizer.h"
 
 #include <cmath>
+#include <fstream>
 #include <limits>
 #include <random>
 
@@ -143,6 +144,76 @@ TEST(MakeCameraMapTest, TheMapInMemoryGivesWhatItsFileGives) {
   core::Map empty;
   EXPECT_FALSE(MakeCameraMap(empty, 1.0, {}, "empty", &error));
   EXPECT_NE(error.find("no nodes"), std::string::npos) << error;
+}
+
+// Field by field: two DeviceMaps of the same map.
+void ExpectSameDeviceMap(const DeviceMap& a, const DeviceMap& b) {
+  ASSERT_EQ(a.graph.NumNodes(), b.graph.NumNodes());
+  for (uint32_t i = 0; i < a.graph.NumNodes(); ++i) {
+    EXPECT_EQ(a.graph.MapNodeId(i), b.graph.MapNodeId(i));
+    EXPECT_LT((a.graph.Position(i) - b.graph.Position(i)).norm(), 1e-9) << i;
+    EXPECT_EQ(a.graph.Neighbours(i), b.graph.Neighbours(i)) << i;
+    EXPECT_EQ(a.graph.Magnetic(i), b.graph.Magnetic(i)) << i;
+    const auto& wa = a.graph.Wifi(i).aps;
+    const auto& wb = b.graph.Wifi(i).aps;
+    ASSERT_EQ(wa.size(), wb.size()) << i;
+    for (size_t k = 0; k < wa.size(); ++k) {
+      EXPECT_EQ(wa[k].bssid, wb[k].bssid);
+      EXPECT_EQ(wa[k].mean_dbm, wb[k].mean_dbm);
+      EXPECT_EQ(wa[k].variance_db2, wb[k].variance_db2);
+      EXPECT_EQ(wa[k].count, wb[k].count);
+    }
+  }
+  EXPECT_EQ(a.node_height_m, b.node_height_m);
+  EXPECT_LT((a.frame.floor_from_world_rotation - b.frame.floor_from_world_rotation).norm(), 1e-12);
+  EXPECT_EQ(a.frame.metres_per_unit, b.frame.metres_per_unit);
+  EXPECT_EQ(a.neutral_missing_fingerprint, b.neutral_missing_fingerprint);
+  EXPECT_EQ(a.wifi.has_value(), b.wifi.has_value());
+  EXPECT_EQ(a.magnetic.has_value(), b.magnetic.has_value());
+}
+
+// The bundled corridor map (REAL, COLMAP-built): LoadCameraMap, which reads the file chunk by
+// chunk without the point blocks, gives what MakeCameraMap gives for the whole map in memory;
+// with its point blocks damaged, ReadMap refuses the file and LoadCameraMap still gives the same
+// map (it never reads them), while a damaged node chunk is refused with one line.
+TEST(LoadCameraMapTest, BundledMapWithoutItsPointsGivesTheMapOfTheWholeFile) {
+  const fs::path path = testing::SourceDir() / "data/sample/corridor_floor1/corridor_map.emloc";
+  std::string error;
+  const std::optional<core::Map> whole = core::ReadMap(path, &error);
+  ASSERT_TRUE(whole) << error;
+  ASSERT_GT(whole->points.size(), 1000u);
+  const auto made = MakeCameraMap(*whole, 0.5, {}, "corridor_map", &error);
+  ASSERT_TRUE(made) << error;
+  const auto loaded = LoadCameraMap(path, 0.5, {}, &error);
+  ASSERT_TRUE(loaded) << error;
+  EXPECT_EQ(loaded->map_id, "corridor_map");
+  ExpectSameDeviceMap(*made, *loaded);
+
+  // This file: the header, one point block to ~50 %, node chunks to ~97 %, edges, index, footer.
+  // Damage the point block's middle.
+  std::string bytes = testing::ReadFile(path);
+  ASSERT_FALSE(bytes.empty());
+  testing::TempDir tmp;
+  const auto write = [&](const std::string& name, const std::string& content) {
+    const fs::path out = tmp.path() / name;
+    std::ofstream(out, std::ios::binary).write(content.data(), static_cast<std::streamsize>(content.size()));
+    return out;
+  };
+  std::string damaged = bytes;
+  for (size_t i = damaged.size() / 4; i < damaged.size() / 2; i += 997) damaged[i] = static_cast<char>(damaged[i] ^ 0x3c);
+  const fs::path damaged_path = write("corridor_map.emloc", damaged);
+  EXPECT_FALSE(core::ReadMap(damaged_path, &error));
+  EXPECT_NE(error.find("PointBlock"), std::string::npos) << error;
+  const auto without_points = LoadCameraMap(damaged_path, 0.5, {}, &error);
+  ASSERT_TRUE(without_points) << error;
+  ExpectSameDeviceMap(*made, *without_points);
+
+  // Damage node chunks (they follow the point blocks: ~50 % to ~97 % of this file).
+  std::string nodes_damaged = bytes;
+  for (size_t i = nodes_damaged.size() * 6 / 10; i < nodes_damaged.size() * 7 / 10; i += 4096) nodes_damaged[i] = static_cast<char>(nodes_damaged[i] ^ 0x3c);
+  EXPECT_FALSE(LoadCameraMap(write("nodes_damaged.emloc", nodes_damaged), 0.5, {}, &error));
+  EXPECT_NE(error.find("Node"), std::string::npos) << error;
+  EXPECT_EQ(error.find('\n'), std::string::npos) << error;
 }
 
 TEST(LoadRadioFloorTest, BundledWalksGiveTheRadioGraph) {
