@@ -11,18 +11,11 @@
 namespace emloc::matcher {
 
 struct NodeMatcher::Index {
-  std::vector<uint32_t> point_ids;                // row -> point id
-  std::vector<Eigen::Vector3d> points_in_world;   // row -> position (empty: row = map point, global index)
-  std::vector<float> rows;                        // while filling: the descriptors, row-major
-  cv::Mat descriptors;                            // rows x 128 float (FLANN keeps a pointer to it)
+  std::vector<uint32_t> point_ids;               // row -> point id
+  std::vector<Eigen::Vector3d> points_in_world;  // row -> position (empty over a map in memory: read there)
+  cv::Mat descriptors;                           // rows x 128 float (FLANN keeps a pointer to it)
   std::unique_ptr<cv::flann::Index> kdtree;
   uint64_t bytes = 0;  // estimate: descriptors, ids, positions and the trees' node arrays
-
-  void Add(const core::Point& p) {
-    point_ids.push_back(p.point_id);
-    points_in_world.push_back(p.point_in_world);
-    rows.insert(rows.end(), p.descriptor.begin(), p.descriptor.end());
-  }
 };
 
 bool NodeMatcherOptions::Check(std::string* error) const {
@@ -42,18 +35,26 @@ MapNodeSource::MapNodeSource(const core::Map& map) : map_(map) {
   for (size_t i = 0; i < map.points.size(); ++i) point_position_[map.points[i].point_id] = i;
 }
 
-bool MapNodeSource::VisitPoints(uint32_t node_id, const std::function<void(const core::Point&)>& visit,
-                                std::string* error) {
+bool MapNodeSource::VisitPoints(uint32_t node_id, const PointsVisitor& visit, std::string* error) {
   const auto node = node_position_.find(node_id);
   if (node == node_position_.end()) {
     if (error) *error = "node " + std::to_string(node_id) + " is not in the map";
     return false;
   }
-  for (uint32_t id : map_.nodes[node->second].visible_point_ids) {
+  const std::vector<uint32_t>& ids = map_.nodes[node->second].visible_point_ids;
+  std::vector<const core::Point*> points;
+  points.reserve(ids.size());
+  for (uint32_t id : ids) {
     const auto it = point_position_.find(id);
-    if (it != point_position_.end()) visit(map_.points[it->second]);
+    if (it != point_position_.end()) points.push_back(&map_.points[it->second]);
   }
+  visit(points);
   return true;
+}
+
+const core::Point* MapNodeSource::FindPoint(uint32_t point_id) const {
+  const auto it = point_position_.find(point_id);
+  return it == point_position_.end() ? nullptr : &map_.points[it->second];
 }
 
 NodeMatcher::NodeMatcher(const core::Map& map, const NodeMatcherOptions& options)
@@ -71,10 +72,20 @@ NodeMatcher::NodeMatcher(NodeSource* source, const NodeMatcherOptions& options)
 
 NodeMatcher::~NodeMatcher() = default;
 
-void NodeMatcher::FinishIndex(Index* index) const {
-  const int row = static_cast<int>(index->point_ids.size());
-  index->descriptors = row > 0 ? cv::Mat(row, 128, CV_32F, index->rows.data()).clone() : cv::Mat(0, 128, CV_32F);
-  std::vector<float>().swap(index->rows);
+std::shared_ptr<NodeMatcher::Index> NodeMatcher::BuildIndex(const std::vector<const core::Point*>& points,
+                                                            bool with_positions) const {
+  auto index = std::make_shared<Index>();
+  const int row = static_cast<int>(points.size());
+  index->point_ids.reserve(points.size());
+  if (with_positions) index->points_in_world.reserve(points.size());
+  index->descriptors.create(row, 128, CV_32F);
+  for (int r = 0; r < row; ++r) {
+    const core::Point& p = *points[static_cast<size_t>(r)];
+    float* out = index->descriptors.ptr<float>(r);
+    for (size_t k = 0; k < core::kSiftDescriptorSize; ++k) out[k] = p.descriptor[k];
+    index->point_ids.push_back(p.point_id);
+    if (with_positions) index->points_in_world.push_back(p.point_in_world);
+  }
   if (row >= 2) {
     // The randomised kd-trees draw from the thread's cv::theRNG(): seeded from the points, so a
     // node's index (and every match against it) is the same in any process and after any other
@@ -91,6 +102,7 @@ void NodeMatcher::FinishIndex(Index* index) const {
   index->bytes = uint64_t(row) * (128 * sizeof(float) + sizeof(uint32_t)) +
                  uint64_t(index->points_in_world.size()) * sizeof(Eigen::Vector3d) +
                  uint64_t(row) * options_.kdtree_trees * 32 + 256;
+  return index;
 }
 
 std::shared_ptr<NodeMatcher::Index> NodeMatcher::NodeIndex(uint32_t node_id, MatchStats* stats) {
@@ -106,14 +118,21 @@ std::shared_ptr<NodeMatcher::Index> NodeMatcher::NodeIndex(uint32_t node_id, Mat
                                 " is not in the map");
   }
   const auto start = std::chrono::steady_clock::now();
-  auto index = std::make_shared<Index>();
+  std::shared_ptr<Index> index;
+  double load_ms = 0.0;
   std::string error;
-  if (!source_->VisitPoints(node_id, [&index](const core::Point& p) { index->Add(p); }, &error)) {
+  const bool read = source_->VisitPoints(
+      node_id,
+      [&](const std::vector<const core::Point*>& points) {
+        load_ms = core::MsSince(start);
+        index = BuildIndex(points, map_ == nullptr);
+      },
+      &error);
+  if (!read || !index) {
     ++counters_.load_failures;
-    throw NodeSourceError(error);
+    throw NodeSourceError(read ? "node " + std::to_string(node_id) + ": the source gave no points" : error);
   }
-  stats->load_ms += core::MsSince(start);
-  FinishIndex(index.get());
+  stats->load_ms += load_ms;
   stats->build_ms += core::MsSince(start);
   ++stats->cache_misses;
   ++counters_.cache_misses;
@@ -160,7 +179,7 @@ void NodeMatcher::Search(const QueryFeatures& query, const Index& index,
     c.point_id = point_id;
     c.keypoint_index = static_cast<uint32_t>(i);
     c.point_in_image = query.keypoints[i];
-    c.point_in_world = index.points_in_world.empty() ? map_->points[static_cast<size_t>(first)].point_in_world
+    c.point_in_world = index.points_in_world.empty() ? map_source_->FindPoint(point_id)->point_in_world
                                                      : index.points_in_world[static_cast<size_t>(first)];
     c.distance = distance;
   }
@@ -206,16 +225,10 @@ std::vector<Correspondence> NodeMatcher::MatchGlobal(const QueryFeatures& query,
   if (map_ == nullptr) throw std::logic_error("NodeMatcher::MatchGlobal needs the map in memory");
   if (!global_) {
     const auto start = std::chrono::steady_clock::now();
-    auto index = std::make_shared<Index>();
-    // Row i is map point i: positions are read from the map (not copied, the map is in memory).
-    index->point_ids.reserve(map_->points.size());
-    index->rows.reserve(map_->points.size() * core::kSiftDescriptorSize);
-    for (const core::Point& p : map_->points) {
-      index->point_ids.push_back(p.point_id);
-      index->rows.insert(index->rows.end(), p.descriptor.begin(), p.descriptor.end());
-    }
-    FinishIndex(index.get());
-    global_ = std::move(index);
+    std::vector<const core::Point*> points;
+    points.reserve(map_->points.size());
+    for (const core::Point& p : map_->points) points.push_back(&p);
+    global_ = BuildIndex(points, false);
     s->build_ms += core::MsSince(start);
     ++s->cache_misses;
   } else {

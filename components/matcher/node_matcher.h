@@ -86,11 +86,12 @@ class NodeSource {
  public:
   virtual ~NodeSource() = default;
   virtual bool HasNode(uint32_t node_id) const = 0;
-  // Calls `visit` once per visible point of node `node_id`, in the node's visible_point_ids order
-  // (the point is valid during the call only). False with a one-line *error when the node's points
-  // cannot be read (an unreadable or corrupt file); `visit` may have been called for some points.
-  virtual bool VisitPoints(uint32_t node_id, const std::function<void(const core::Point&)>& visit,
-                           std::string* error) = 0;
+  // The visible points of node `node_id`, in its visible_point_ids order, all at once (so the
+  // index is sized once): calls `visit` one time; the points are valid during the call only.
+  // False with a one-line *error (and no call) when they cannot be read (an unreadable or corrupt
+  // file).
+  using PointsVisitor = std::function<void(const std::vector<const core::Point*>&)>;
+  virtual bool VisitPoints(uint32_t node_id, const PointsVisitor& visit, std::string* error) = 0;
 };
 
 // The map in memory. Borrows the map (it must outlive the source).
@@ -99,8 +100,9 @@ class MapNodeSource : public NodeSource {
   explicit MapNodeSource(const core::Map& map);
   bool HasNode(uint32_t node_id) const override { return node_position_.count(node_id) > 0; }
   // Visible point ids the map does not have are skipped (a validated map has none).
-  bool VisitPoints(uint32_t node_id, const std::function<void(const core::Point&)>& visit,
-                   std::string* error) override;
+  bool VisitPoints(uint32_t node_id, const PointsVisitor& visit, std::string* error) override;
+  // The map's point `point_id`, nullptr when absent.
+  const core::Point* FindPoint(uint32_t point_id) const;
 
  private:
   const core::Map& map_;
@@ -142,8 +144,9 @@ class NodeMatcher {
 
  private:
   struct Index;
-  // The kd-trees over the index's rows (seeded by its point ids) and its byte estimate.
-  void FinishIndex(Index* index) const;
+  // An index over `points` (positions kept when `with_positions`; over a map in memory they are
+  // read from the map): descriptors, kd-trees seeded by the point ids, byte estimate.
+  std::shared_ptr<Index> BuildIndex(const std::vector<const core::Point*>& points, bool with_positions) const;
   std::shared_ptr<Index> NodeIndex(uint32_t node_id, MatchStats* stats);
   void Search(const QueryFeatures& query, const Index& index,
               std::unordered_map<uint32_t, Correspondence>* best, MatchStats* stats) const;

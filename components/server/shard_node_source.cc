@@ -17,8 +17,7 @@ ShardNodeSource::ShardNodeSource(core::MapReader reader) : reader_(std::move(rea
   for (uint32_t id : reader_.NodeIds()) node_ids_.insert(id);
 }
 
-bool ShardNodeSource::VisitPoints(uint32_t node_id, const std::function<void(const core::Point&)>& visit,
-                                  std::string* error) {
+bool ShardNodeSource::VisitPoints(uint32_t node_id, const PointsVisitor& visit, std::string* error) {
   std::string why;
   const std::optional<core::NodeShard> shard = reader_.LoadNodeShard(node_id, &why);
   if (!shard) {
@@ -28,8 +27,11 @@ bool ShardNodeSource::VisitPoints(uint32_t node_id, const std::function<void(con
   }
   ++stats_.loads;
   // LoadNodeShard gives the points in visible_point_ids order (the in-memory source's order).
-  for (const core::Point& p : shard->points) visit(p);
-  stats_.points += shard->points.size();
+  std::vector<const core::Point*> points;
+  points.reserve(shard->points.size());
+  for (const core::Point& p : shard->points) points.push_back(&p);
+  visit(points);
+  stats_.points += points.size();
   return true;
 }
 

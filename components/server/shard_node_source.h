@@ -40,8 +40,7 @@ class ShardNodeSource : public matcher::NodeSource {
   explicit ShardNodeSource(core::MapReader reader);
 
   bool HasNode(uint32_t node_id) const override { return node_ids_.count(node_id) > 0; }
-  bool VisitPoints(uint32_t node_id, const std::function<void(const core::Point&)>& visit,
-                   std::string* error) override;
+  bool VisitPoints(uint32_t node_id, const PointsVisitor& visit, std::string* error) override;
 
   const core::MapReader& reader() const { return reader_; }
   const ShardSourceStats& stats() const { return stats_; }
