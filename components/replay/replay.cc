@@ -33,6 +33,26 @@ struct Event {
   }
 };
 
+// Wall and process CPU time of a span of calls, ms.
+struct Spent {
+  double ms = 0.0, cpu_ms = 0.0;
+  Spent& operator+=(const Spent& o) {
+    ms += o.ms;
+    cpu_ms += o.cpu_ms;
+    return *this;
+  }
+};
+
+class Stopwatch {
+ public:
+  Stopwatch() : wall_(Clock::now()), cpu_(core::ProcessCpuMs()) {}
+  Spent Elapsed() const { return {MsSince(wall_), core::ProcessCpuMs() - cpu_}; }
+
+ private:
+  Clock::time_point wall_;
+  double cpu_;
+};
+
 bool ReadFile(const std::filesystem::path& path, std::vector<uint8_t>* bytes) {
   std::ifstream in(path, std::ios::binary);
   if (!in) return false;
@@ -72,7 +92,7 @@ class Driver {
   }
 
   void Apply(const Event& e) {
-    const auto start = Clock::now();
+    const Stopwatch start;
     std::string why;
     bool accepted = false;
     switch (e.kind) {
@@ -98,29 +118,29 @@ class Driver {
     }
     if (!accepted) {
       ++log_.refused_inputs;
-      RecordDeviceTime(e.stamp_ns, MsSince(start));
+      RecordDeviceTime(e.stamp_ns, start.Elapsed());
       return;
     }
     // As the component's AfterInput.
     if (device_->TakeNewEstimate() && options_.record_poses) log_.poses.push_back(device_->Pose());
-    double device_ms = MsSince(start);
+    Spent device = start.Elapsed();
     if (hook_) hook_(*device_);
-    device_ms += MaybeRequest(e.stamp_ns);
-    RecordDeviceTime(e.stamp_ns, device_ms);
+    device += MaybeRequest(e.stamp_ns);
+    RecordDeviceTime(e.stamp_ns, device);
   }
 
-  void RecordDeviceTime(int64_t stamp_ns, double ms) {
-    if (options_.record_device_times) log_.device_times.push_back({stamp_ns, ms});
+  void RecordDeviceTime(int64_t stamp_ns, const Spent& spent) {
+    if (options_.record_device_times) log_.device_times.push_back({stamp_ns, spent.ms, spent.cpu_ms});
   }
 
   // Offers the newest image to the policy; returns the device's time (PlanMatch), not the matcher's.
-  double MaybeRequest(int64_t now_ns) {
-    if (!matcher_ || newest_image_ == kNoImage) return 0.0;
+  Spent MaybeRequest(int64_t now_ns) {
+    if (!matcher_ || newest_image_ == kNoImage) return {};
     const ReplayImage& image = streams_.images[newest_image_];
-    const auto start = Clock::now();
+    const Stopwatch start;
     const std::optional<localizer::MatchRequestPlan> plan = device_->PlanMatch(image.stamp_ns, now_ns);
-    const double device_ms = MsSince(start);
-    if (!plan) return device_ms;
+    const Spent device = start.Elapsed();
+    if (!plan) return device;
     log_.requests.push_back({*plan, now_ns});
     server::MatchQuery query;
     query.request_id = plan->request_id;
@@ -136,7 +156,11 @@ class Driver {
       ++log_.unreadable_images;
       query.image.clear();  // the service refuses it like any bad image
     }
+    const Stopwatch process;
     answer.answer = matcher_->Process(query);
+    const Spent spent = process.Elapsed();
+    answer.process_ms = spent.ms;
+    answer.process_cpu_ms = spent.cpu_ms;
     const server::MatchAnswer& a = answer.answer;
     const double latency_s = options_.fixed_latency_s >= 0.0
                                  ? options_.fixed_latency_s
@@ -145,23 +169,23 @@ class Driver {
     answer.arrival_ns = now_ns + static_cast<int64_t>(std::llround(latency_s * 1e9));
     pending_.push_back(std::move(answer));
     Push(pending_.back().arrival_ns, kAnswer, 0, pending_.size() - 1);
-    return device_ms;
+    return device;
   }
 
   // Applies a matcher answer; returns the device's time (AddMatchResult).
-  double ApplyAnswer(size_t index) {
+  Spent ApplyAnswer(size_t index) {
     ReplayLog::Answer answer = std::move(pending_[index]);
     const server::MatchAnswer& a = answer.answer;
-    const auto start = Clock::now();
+    const Stopwatch start;
     answer.outcome = device_->AddMatchResult(answer.request_id, a.success, a.world_from_camera, a.covariance, &answer.why);
-    const double device_ms = MsSince(start);
+    const Spent device = start.Elapsed();
     if (answer.outcome == DeviceLocalizer::MatchOutcome::kApplied) {
       answer.why.clear();
       if (options_.record_poses) log_.poses.push_back(*device_->last_fix_pose());
       if (hook_) hook_(*device_);
     }
     log_.answers.push_back(std::move(answer));
-    return device_ms;
+    return device;
   }
 
   static constexpr size_t kNoImage = static_cast<size_t>(-1);

@@ -80,15 +80,19 @@ struct ReplayLog {
     server::MatchAnswer answer;
     localizer::DeviceLocalizer::MatchOutcome outcome = localizer::DeviceLocalizer::MatchOutcome::kRefused;
     std::string why;  // why it was not applied
+    // The MatchService::Process call that gave the answer (the image file read excluded): wall and
+    // process CPU time, ms.
+    double process_ms = 0.0, process_cpu_ms = 0.0;
   };
   std::vector<Request> requests;
   std::vector<Answer> answers;
   // With ReplayOptions::record_device_times: per event (input, image offer, answer) its replay
   // clock and the wall time of the device's calls for it (the Add* call, the pose when the filter
-  // moved, PlanMatch, AddMatchResult; not the matcher, not the hook).
+  // moved, PlanMatch, AddMatchResult; not the matcher, not the hook), wall and CPU.
   struct DeviceTime {
     int64_t stamp_ns = 0;
     double ms = 0.0;
+    double cpu_ms = 0.0;  // process CPU time of the same calls
   };
   std::vector<DeviceTime> device_times;
   size_t refused_inputs = 0;     // inputs the device refused
