@@ -407,6 +407,14 @@ TEST(EvalScaleTest, MeasuresEachSizeInChildProcessesAndReusesMapFiles) {
     EXPECT_TRUE(j["emloc"][n]["ms_per_frame"].is_number()) << j.dump(2);
     EXPECT_GT(j["emloc"][n]["rss_mb"].get<double>(), 0.0);
     EXPECT_EQ(j["emloc"][n]["frames_timed"].get<int>(), 3);
+    // The shipped loop over node shards: every attempt is a request, and the shards it read are
+    // at most the requests' nodes (k = 1).
+    const Json& e = j["emloc"][n];
+    EXPECT_LE(e["attempts"].get<int>(), 3) << e.dump();
+    EXPECT_LE(e["successes"].get<int>(), e["attempts"].get<int>());
+    EXPECT_LE(e["shard_loads"].get<int>(), e["attempts"].get<int>()) << e.dump();
+    EXPECT_EQ(e["shard_cache_nodes"].get<int>(), 256);
+    EXPECT_TRUE(e["loop_ms_per_frame"].is_number()) << e.dump();
   }
   ASSERT_EQ(Keys(j["exhaustive"]), (std::vector<std::string>{"60", "120"}));
   EXPECT_TRUE(j["exhaustive"]["60"]["ms_per_frame"].is_number());

@@ -14,7 +14,6 @@
 #include <ctime>
 #include <filesystem>
 #include <fstream>
-#include <list>
 #include <map>
 #include <memory>
 #include <optional>
@@ -23,16 +22,19 @@
 #include <unordered_map>
 #include <vector>
 
+#include "components/core/camera.h"
 #include "components/core/map_io.h"
 #include "components/core/statistics.h"
 #include "components/core/time.h"
-#include "components/localizer/localizer.h"
+#include "components/localizer/device_localizer.h"
 #include "components/matcher/localize.h"
 #include "components/matcher/node_matcher.h"
-#include "components/matcher/pose_estimator.h"
+#include "components/replay/replay.h"
+#include "components/server/match_service.h"
 #include "components/simulation/synthetic_building.h"
 #include "tools/common/cli.h"
 #include "tools/common/json.h"
+#include "tools/eval/policy_scenario.h"
 
 namespace emloc::eval {
 
@@ -58,148 +60,144 @@ double StatusMb(const std::string& key) {
   return std::nan("");
 }
 
-// Per-node matching over shards read on demand from a map file (LRU of `capacity` nodes).
-class LazyNodeMatcher {
- public:
-  LazyNodeMatcher(core::MapReader* reader, size_t capacity) : reader_(reader), capacity_(capacity) {}
-
-  // Correspondences against the nodes, deduplicated by query keypoint (closest kept).
-  std::vector<matcher::Correspondence> Match(const matcher::QueryFeatures& query, const std::vector<uint32_t>& nodes) {
-    std::unordered_map<uint32_t, matcher::Correspondence> by_keypoint;
-    for (uint32_t node : nodes) {
-      Entry& e = Get(node);
-      for (const auto& c : e.matcher->Match(query, {node})) {
-        auto it = by_keypoint.find(c.keypoint_index);
-        if (it == by_keypoint.end() || c.distance < it->second.distance) by_keypoint[c.keypoint_index] = c;
-      }
-    }
-    std::vector<matcher::Correspondence> out;
-    for (auto& [k, c] : by_keypoint) out.push_back(c);
-    std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.keypoint_index < b.keypoint_index; });
-    return out;
-  }
-  size_t loads() const { return loads_; }
-
- private:
-  struct Entry {
-    std::unique_ptr<core::Map> map;  // one node and its points (the matcher borrows it)
-    std::unique_ptr<matcher::NodeMatcher> matcher;
-    std::list<uint32_t>::iterator position;
-  };
-  Entry& Get(uint32_t node) {
-    auto it = cache_.find(node);
-    if (it != cache_.end()) {
-      lru_.splice(lru_.begin(), lru_, it->second.position);
-      return it->second;
-    }
-    std::string error;
-    std::optional<core::NodeShard> shard = reader_->LoadNodeShard(node, &error);
-    if (!shard) throw std::runtime_error(error);
-    ++loads_;
-    Entry e;
-    e.map = std::make_unique<core::Map>();
-    e.map->cameras = reader_->header().cameras;
-    e.map->nodes.push_back(std::move(shard->node));
-    e.map->points = std::move(shard->points);
-    e.matcher = std::make_unique<matcher::NodeMatcher>(*e.map, matcher::NodeMatcherOptions{});
-    if (cache_.size() >= capacity_) {
-      cache_.erase(lru_.back());
-      lru_.pop_back();
-    }
-    lru_.push_front(node);
-    e.position = lru_.begin();
-    return cache_.emplace(node, std::move(e)).first->second;
-  }
-
-  core::MapReader* reader_;
-  size_t capacity_;
-  std::list<uint32_t> lru_;
-  std::unordered_map<uint32_t, Entry> cache_;
-  size_t loads_ = 0;
-};
-
-// CPU time of the process (all its threads: the exhaustive matcher may use several) in ms: on a
-// shared machine a frame's wall time also counts the waits for a core; its CPU time does not.
-double ProcessCpuMs() {
-  timespec ts{};
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-  return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
-}
-
 // What a child measured.
 struct ChildTimes {
   std::vector<double> per_frame, cpu_per_frame;  // ms per timed frame: wall, CPU
   size_t attempts = 0, successes = 0;
-  double setup_s = 0.0, filter_ms = 0.0, match_ms = 0.0;  // EM-LOC: totals of its two parts
+  double setup_s = 0.0, filter_ms = 0.0, match_ms = 0.0;  // EM-LOC: totals of the device and the service
+  Json extra = Json::object();                            // method-specific counters
 };
 
-// EM-LOC at k = 1 over the lazily loaded map (every frame timed, its first included).
-ChildTimes MeasureEmloc(const ScaleEvalOptions& options, const simulation::SyntheticBuilding& building,
-                        const std::vector<simulation::QueryFrame>& frames) {
+// EM-LOC at k = 1, the shipped loop: replay::Replay feeds the walk's raw streams (PDR steps, WiFi
+// scans, magnetometer samples, each frame's projected keypoints as its image's features; the
+// same streams as `emloc_eval policy`'s synthetic scenario) through a localizer::DeviceLocalizer
+// on the map file's DeviceMap (LoadCameraMap: nodes, edges and fingerprints, never the points)
+// and answers its requests with a server::MatchService over the file's node shards (an LRU of
+// kShardCacheNodes per-node indices). A frame's time: the device's calls for the events of its
+// interval of the replay clock (ReplayLog::device_times) plus the MatchService::Process calls of
+// the requests sent in it (ReplayLog::Answer::process_ms), wall and process CPU.
+constexpr uint32_t kShardCacheNodes = 256;
+
+ChildTimes MeasureEmloc(const ScaleEvalOptions& options, const std::vector<simulation::QueryFrame>& frames) {
   const auto t_setup = Clock::now();
-  const core::Camera camera = simulation::SyntheticBuilding::Camera();
-  const matcher::PoseEstimatorOptions pnp;
-  const lc::LocalizerMap lmap = building.MakeLocalizerMap();
   std::string error;
-  core::MapReader reader;
-  if (!reader.Open(options.map, &error)) throw std::runtime_error(error);
-  LazyNodeMatcher lazy(&reader, 256);
-  lc::LocalizerOptions localizer_options;
-  localizer_options.seed = uint32_t(options.seed);
-  localizer_options.recovery.check_every = options.recovery_check_every;
-  lc::Localizer filter(lmap, localizer_options);
+  const std::optional<lc::DeviceMap> device_map =
+      lc::LoadCameraMap(options.map, 1.0, sidechannel::WifiFingerprintOptions{}, &error);
+  if (!device_map) throw std::runtime_error(error);
+  server::MatchServiceOptions service_options;  // the pose_matcher's defaults
+  service_options.map_id = device_map->map_id;
+  service_options.matcher.cache_nodes = kShardCacheNodes;
+  const std::unique_ptr<server::MatchService> service =
+      server::MatchService::OpenShards(options.map, service_options, &error);
+  if (!service) throw std::runtime_error(error);
+  lc::DeviceLocalizerOptions device_options;  // the localizer component's defaults, but k = 1
+  device_options.online.filter.seed = static_cast<uint32_t>(options.seed);
+  device_options.online.filter.recovery.check_every = options.recovery_check_every;
+  device_options.propose_k = 1;
+  lc::DeviceLocalizer device(*device_map, device_options);
   ChildTimes t;
   t.setup_s = MsSince(t_setup) / 1000.0;
-  for (size_t f = 0; f < frames.size(); ++f) {
-    const auto t0 = Clock::now();
-    const double c0 = ProcessCpuMs();
-    if (f == 0) {
-      filter.InitFromObservation(frames[f].observation, frames[f].increment.heading_map_rad);
-    } else {
-      filter.Predict(frames[f].increment);
-      filter.Update(frames[f].observation);
-    }
-    const auto proposal = filter.Propose(1);
-    const auto t1 = Clock::now();
-    t.filter_ms += std::chrono::duration<double, std::milli>(t1 - t0).count();
-    if (!proposal.empty()) {
-      ++t.attempts;
-      const auto corr = lazy.Match(frames[f].features, {proposal.front().node});
-      const matcher::PoseEstimate pose = matcher::EstimatePose(corr, camera, pnp);
-      if (pose.success) ++t.successes;
-    }
-    t.match_ms += MsSince(t1);
-    t.per_frame.push_back(MsSince(t0));
-    t.cpu_per_frame.push_back(ProcessCpuMs() - c0);
+
+  const replay::DeviceStreams streams =
+      BuildingWalkStreams(frames, *device_map, simulation::SyntheticBuilding::Camera());
+  replay::ReplayOptions replay_options;  // measured latency, as `emloc_eval policy`
+  replay_options.record_device_times = true;
+  const auto t_loop = Clock::now();
+  const double c_loop = core::ProcessCpuMs();
+  const replay::ReplayLog log = replay::Replay(streams, &device, service.get(), device_map->map_id, replay_options);
+  const double loop_ms = MsSince(t_loop), loop_cpu_ms = core::ProcessCpuMs() - c_loop;
+
+  std::vector<int64_t> stamps;
+  for (const simulation::QueryFrame& f : frames) stamps.push_back(f.stamp_ns);
+  const auto frame_at = [&](int64_t stamp_ns) {  // the frame whose interval holds stamp_ns
+    const auto it = std::upper_bound(stamps.begin(), stamps.end(), stamp_ns);
+    return it == stamps.begin() ? size_t{0} : static_cast<size_t>(it - stamps.begin()) - 1;
+  };
+  t.per_frame.assign(frames.size(), 0.0);
+  t.cpu_per_frame.assign(frames.size(), 0.0);
+  for (const replay::ReplayLog::DeviceTime& d : log.device_times) {
+    t.per_frame[frame_at(d.stamp_ns)] += d.ms;
+    t.cpu_per_frame[frame_at(d.stamp_ns)] += d.cpu_ms;
+    t.filter_ms += d.ms;
   }
+  std::unordered_map<uint64_t, const replay::ReplayLog::Answer*> answer_of;
+  for (const replay::ReplayLog::Answer& a : log.answers) answer_of[a.request_id] = &a;
+  size_t applied = 0;
+  for (const replay::ReplayLog::Request& r : log.requests) {
+    const auto it = answer_of.find(r.plan.request_id);
+    if (it == answer_of.end()) throw std::logic_error("scale: a request without answer");
+    const replay::ReplayLog::Answer& a = *it->second;
+    // A refusal of the query itself means the experiment's inputs are broken.
+    if (a.answer.failure.rfind("features:", 0) == 0 || a.answer.failure.rfind("camera_info", 0) == 0 ||
+        a.answer.failure.rfind("map", 0) == 0) {
+      throw std::runtime_error("scale: the matcher refused a request: " + a.answer.failure);
+    }
+    ++t.attempts;
+    if (a.answer.success) ++t.successes;
+    if (a.outcome == lc::DeviceLocalizer::MatchOutcome::kApplied) ++applied;
+    t.per_frame[frame_at(r.sent_ns)] += a.process_ms;
+    t.cpu_per_frame[frame_at(r.sent_ns)] += a.process_cpu_ms;
+    t.match_ms += a.process_ms;
+  }
+  const server::MatchServiceStats stats = service->stats();
+  t.extra["fixes_applied"] = applied;
+  t.extra["refused_inputs"] = log.refused_inputs;
+  t.extra["device_events"] = log.device_times.size();
+  t.extra["shard_loads"] = stats.shard_loads;
+  t.extra["shard_cache_hits"] = stats.cache_hits;
+  t.extra["shard_cache_nodes"] = kShardCacheNodes;
+  // The whole Replay call over the frames: the loop's own bookkeeping (event queue, pose log)
+  // included, which the per-frame sums leave out.
+  t.extra["loop_ms_per_frame"] = Real(loop_ms / static_cast<double>(std::max<size_t>(1, frames.size())));
+  t.extra["loop_cpu_ms_per_frame"] = Real(loop_cpu_ms / static_cast<double>(std::max<size_t>(1, frames.size())));
   return t;
 }
 
-// Exhaustive over the whole map in memory; the first frame (index builds) counts as setup.
+// Exhaustive over the whole map in memory; the first frame (index builds) counts as setup. Every
+// node: the pose matcher's MatchService (in memory) with every node id in the request; the global
+// kd-tree (which the service does not have): matcher::LocalizeGlobal with the service's defaults.
 ChildTimes MeasureExhaustive(const ScaleEvalOptions& options, const std::vector<simulation::QueryFrame>& frames,
                              std::ostream& err) {
   const auto t_setup = Clock::now();
   const core::Camera camera = simulation::SyntheticBuilding::Camera();
-  const matcher::PoseEstimatorOptions pnp;
   const bool global = options.child == "exhaustive-global";
   std::string error;
   std::optional<core::Map> map = core::ReadMap(options.map, &error);
   if (!map) throw std::runtime_error(error);
-  matcher::NodeMatcher matcher(*map, matcher::NodeMatcherOptions{});
-  const std::vector<uint32_t> all = matcher::AllNodeIds(*map);
+  server::MatchServiceOptions service_options;
+  service_options.map_id = options.map.stem().string();
+  std::optional<server::MatchService> service;
+  std::optional<matcher::NodeMatcher> global_matcher;
+  if (global) {
+    global_matcher.emplace(*map, service_options.matcher);
+  } else {
+    service.emplace(*map, service_options);
+  }
+  server::MatchQuery query;
+  query.node_ids = matcher::AllNodeIds(*map);
+  query.camera = core::ToRosCamera(camera);
   ChildTimes t;
   for (size_t f = 0; f < frames.size(); ++f) {
     const auto t0 = Clock::now();
-    const double c0 = ProcessCpuMs();
-    const auto r = global ? matcher::LocalizeGlobal(matcher, frames[f].features, camera, pnp)
-                          : matcher::LocalizeAgainstNodes(matcher, frames[f].features, all, camera, pnp);
+    const double c0 = core::ProcessCpuMs();
+    bool success = false;
+    if (global) {
+      success = matcher::LocalizeGlobal(*global_matcher, frames[f].features, camera, service_options.pose).pose.success;
+    } else {
+      query.features = frames[f].features;
+      const server::MatchAnswer a = service->Process(query);
+      if (a.failure.rfind("features:", 0) == 0 || a.failure.rfind("camera_info", 0) == 0) {
+        throw std::runtime_error("scale: the matcher refused frame " + std::to_string(f) + ": " + a.failure);
+      }
+      success = a.success;
+    }
     ++t.attempts;
-    if (r.pose.success) ++t.successes;
+    if (success) ++t.successes;
     if (f == 0) {
       t.setup_s = MsSince(t_setup) / 1000.0;  // map read + index builds
     } else {
       t.per_frame.push_back(MsSince(t0));
-      t.cpu_per_frame.push_back(ProcessCpuMs() - c0);
+      t.cpu_per_frame.push_back(core::ProcessCpuMs() - c0);
     }
     err << "scale: exhaustive frame " << f + 1 << "/" << frames.size() << "\n";
   }
@@ -237,6 +235,7 @@ Json ChildRecord(const ChildTimes& t, bool emloc) {
   j["frames_timed"] = per_frame.size();
   j["attempts"] = t.attempts;
   j["successes"] = t.successes;
+  for (const auto& [key, value] : t.extra.items()) j[key] = value;
   return j;
 }
 
@@ -252,7 +251,7 @@ int RunChild(const ScaleEvalOptions& options, std::ostream& out, std::ostream& e
   wo.seed = options.seed + 1000;
   const std::vector<simulation::QueryFrame> frames = building.MakeWalk(wo);
   const bool emloc = options.child == "emloc";
-  const ChildTimes t = emloc ? MeasureEmloc(options, building, frames) : MeasureExhaustive(options, frames, err);
+  const ChildTimes t = emloc ? MeasureEmloc(options, frames) : MeasureExhaustive(options, frames, err);
   out << ChildRecord(t, emloc).dump() << "\n";
   return 0;
 }
@@ -373,7 +372,9 @@ Json ReportJson(const ScaleEvalOptions& options, const ScaleResults& results) {
   j["exhaustive_global"] = by_size(results.exhaustive_global);
   j["notes"] =
       "SIMULATED synthetic building; rss_mb = peak resident set (VmHWM) of the child process; "
-      "emloc per-frame time includes cold shard loads; exhaustive excludes its first frame (index builds, in setup_s); "
+      "emloc runs the shipped loop (replay::Replay over localizer::DeviceLocalizer + server::MatchService on node "
+      "shards): a frame's time = the device's calls for its events + the MatchService::Process calls of the requests "
+      "sent in it, cold shard loads included; attempts = the requests the policy made; exhaustive excludes its first frame (index builds, in setup_s); "
       "cpu_ms_* = the child process's CPU time over the frame (CLOCK_PROCESS_CPUTIME_ID, all threads), without the "
       "waits for a core of a shared machine";
   return j;
@@ -444,8 +445,9 @@ void BindScaleEvalOptions(CLI::App& app, ScaleEvalOptions& o) {
   app.add_option("--child", o.child, "internal: one measurement of METHOD in this process")->group("");
   app.add_option("--map", o.map, "internal, with --child: the map file")->group("");
   app.footer(
-      "Time per frame and resident memory vs map size on the SIMULATED synthetic building, for EM-LOC (k = 1, lazy "
-      "node loading through MapReader + an LRU of per-node indices) and exhaustive (whole map in memory; every "
+      "Time per frame and resident memory vs map size on the SIMULATED synthetic building, for EM-LOC (k = 1, the "
+      "shipped loop: replay::Replay over a DeviceLocalizer on the map file without its points and a MatchService "
+      "over its node shards, an LRU of 256 node indices) and exhaustive (whole map in memory; every "
       "node, or one global kd-tree above --global-above nodes). Each method and size runs in its own child process "
       "(peak RSS from /proc/self/status). Map files are cached in the work directory. Definitions: the header of "
       "tools/eval/eval_scale.h.");

@@ -8,17 +8,26 @@
 // process (this executable re-run with the hidden `--child METHOD --map FILE` options), so
 // resident memories do not mix; the child prints one JSON line, its record, and reports its peak
 // resident set (VmHWM of /proc/self/status) and its current one (VmRSS).
-//  - EM-LOC: the side-channel graph (node positions, WiFi / magnetic fingerprints: the same values
-//    the file's fingerprints hold, generated from the building) and the particle filter in memory;
-//    the visual map is NOT loaded: MapReader opens the file (header + index only) and the shards of
-//    proposed nodes are read on demand into an LRU cache of per-node FLANN indices (256 nodes).
+//  - EM-LOC: the shipped loop, as `emloc_eval policy` runs it: replay::Replay feeds the query
+//    walk's raw streams (a PDR step, a WiFi scan and magnetometer samples per frame, the frame's
+//    projected keypoints as its image's features: eval::BuildingWalkStreams) through a
+//    localizer::DeviceLocalizer (k = 1, the component's defaults otherwise) on the DeviceMap of the
+//    map file (localizer::LoadCameraMap: nodes, edges, fingerprints; the point blocks are never
+//    read), and its requests are answered by a server::MatchService over the file's node shards
+//    (ShardNodeSource: MapReader opens header + index, a node's shard is read when a request
+//    first names it, into an LRU of 256 per-node FLANN indices). The visual map is NOT loaded.
 //    The files use point blocks of 1024 points (WriteBuildingMap): the reader parses a whole block
 //    per shard, and 65536-point blocks made every cold shard load parse ~10 MB.
-//    Time per frame = filter predict + update + propose + (when proposed) shard loads, index builds,
-//    matching and PnP RANSAC, averaged over every frame, cold cache misses included.
+//    Time per frame = the device's calls for the events in the frame's interval of the replay
+//    clock (ReplayLog::device_times: steps, scans, magnetometer samples, the pose, PlanMatch,
+//    AddMatchResult) + MatchService::Process of the requests sent in it (shard loads, index
+//    builds, matching and PnP RANSAC), wall and CPU, averaged over every frame, cold cache misses
+//    included. Attempts are the requests the policy made (N_eff above its threshold, one
+//    outstanding request at a time), successes the answers with a pose.
 //  - exhaustive: the whole map read into memory (ReadMap) and matched against every node through
-//    the per-node kd-trees of matcher::NodeMatcher, or, above --global-above nodes (default 20000),
-//    against one global kd-tree over all points (NodeMatcher::MatchGlobal). The first frame builds
+//    the pose matcher's server::MatchService (in memory, every node id in the request), or, above
+//    --global-above nodes (default 20000), against one global kd-tree over all points
+//    (matcher::LocalizeGlobal, which the service does not offer). The first frame builds
 //    the indices; it is reported as setup, and the time per frame is over the remaining frames.
 //    `exhaustive` holds the mode the size uses; `exhaustive_global` the global kd-tree at every size.
 // No images: the query keypoints are projected map points, so there is no extraction time.
@@ -57,7 +66,8 @@ struct ScaleEvalOptions {
 void BindScaleEvalOptions(CLI::App& app, ScaleEvalOptions& options);
 
 // Writes the JSON report (inputs, exhaustive_mode, and per method and size the child's record:
-// ms_per_frame, rss_mb, ...) to options.json and one line on `out`; progress on `err`. With
+// ms_per_frame, rss_mb, ...; EM-LOC's also shard_loads, shard_cache_hits, fixes_applied and
+// loop_ms_per_frame, the whole Replay call per frame) to options.json and one line on `out`; progress on `err`. With
 // options.child set, runs that one measurement and prints its record on `out` instead. Throws
 // std::runtime_error when a map cannot be written or read or a child fails.
 int RunScaleEval(const ScaleEvalOptions& options, std::ostream& out, std::ostream& err);

@@ -8,6 +8,28 @@
 
 namespace emloc::eval {
 
+replay::DeviceStreams BuildingWalkStreams(const std::vector<simulation::QueryFrame>& frames,
+                                          const localizer::DeviceMap& device_map, const core::Camera& camera) {
+  // World x-y heading -> the DeviceMap's floor heading (its floor z is world z: cameras upright).
+  const Eigen::Matrix3d& r = device_map.frame.floor_from_world_rotation;
+  const double world_to_floor_rad = std::atan2(r(1, 0), r(0, 0));
+  const core::RosCamera ros_camera = core::ToRosCamera(camera);
+  replay::DeviceStreams streams;
+  for (const simulation::QueryFrame& f : frames) {
+    localizer::StepInput step = f.step;
+    step.heading_rad = odometry::WrapAngleRad(step.heading_rad + world_to_floor_rad);
+    streams.steps.push_back(step);
+    if (!f.wifi_scan.observations.empty()) streams.wifi.push_back(f.wifi_scan);
+    streams.magnetic.insert(streams.magnetic.end(), f.magnetic.begin(), f.magnetic.end());
+    replay::ReplayImage image;
+    image.stamp_ns = f.stamp_ns;
+    image.features = f.features;
+    image.camera = ros_camera;
+    streams.images.push_back(std::move(image));
+  }
+  return streams;
+}
+
 SyntheticPolicyScenario::SyntheticPolicyScenario(const simulation::SyntheticBuildingOptions& building,
                                                  const simulation::QueryWalkOptions& walk)
     : building_(building),
@@ -17,22 +39,7 @@ SyntheticPolicyScenario::SyntheticPolicyScenario(const simulation::SyntheticBuil
   std::string error;
   device_map_ = localizer::MakeCameraMap(map_, 1.0, sidechannel::WifiFingerprintOptions{}, "synthetic_building", &error);
   if (!device_map_) throw std::runtime_error("synthetic building: " + error);
-  // World x-y heading -> the DeviceMap's floor heading (its floor z is world z: cameras upright).
-  const Eigen::Matrix3d& r = device_map_->frame.floor_from_world_rotation;
-  const double world_to_floor_rad = std::atan2(r(1, 0), r(0, 0));
-  const core::RosCamera camera = core::ToRosCamera(map_.cameras.front());
-  for (const simulation::QueryFrame& f : frames_) {
-    localizer::StepInput step = f.step;
-    step.heading_rad = odometry::WrapAngleRad(step.heading_rad + world_to_floor_rad);
-    streams_.steps.push_back(step);
-    if (!f.wifi_scan.observations.empty()) streams_.wifi.push_back(f.wifi_scan);
-    streams_.magnetic.insert(streams_.magnetic.end(), f.magnetic.begin(), f.magnetic.end());
-    replay::ReplayImage image;
-    image.stamp_ns = f.stamp_ns;
-    image.features = f.features;
-    image.camera = camera;
-    streams_.images.push_back(std::move(image));
-  }
+  streams_ = BuildingWalkStreams(frames_, *device_map_, map_.cameras.front());
 }
 
 ScenarioFrame SyntheticPolicyScenario::Frame(size_t index) const {

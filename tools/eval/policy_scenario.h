@@ -59,6 +59,14 @@ class PolicyScenario {
   virtual std::string DistanceUnit() const { return "m"; }
 };
 
+// EM-LOC's input for a walk of the synthetic building, as a device's sensors publish it: per frame
+// the raw PDR step (its heading turned from the building's world x-y into `device_map`'s floor
+// frame: the device's compass is aligned with the map), the WiFi scan (when it heard an AP), the
+// magnetometer samples, and the frame's projected keypoints as its image's features, taken with
+// `camera` (the building's). `emloc_eval policy` (scenario (b)) and `emloc_eval scale` replay it.
+replay::DeviceStreams BuildingWalkStreams(const std::vector<simulation::QueryFrame>& frames,
+                                          const localizer::DeviceMap& device_map, const core::Camera& camera);
+
 // Scenario (b): the synthetic building (SIMULATED map, side channels and walk). EM-LOC's streams
 // are the walk's raw inputs (simulation::QueryFrame: a PDR step, a WiFi scan and magnetometer
 // samples per frame, the frame's projected keypoints as its image's features), its map the
