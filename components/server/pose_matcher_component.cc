@@ -10,6 +10,8 @@
 //   min_inliers           success threshold for requests that carry 0 (default 8, the paper's)
 //   max_queue_per_device  pending requests kept per device (default 1: the newest wins)
 //   cache_mb              per-node index cache of each worker, MiB (default 512)
+//   shard_cache_nodes     0 (default): the whole map in memory; N > 0: node shards read from the
+//                         file on demand (MatchService::OpenShards), at most N cached per worker
 //   summary_period_s      period of the info-level summary line, 0 = off (default 10)
 //   topic_prefix          default "emloc" (components/runtime/topic_names.h)
 //
@@ -61,6 +63,7 @@ struct PoseMatcherOptions {
   int min_inliers = 8;                               // default success threshold
   int max_queue_per_device = 1;                      // pending requests per device
   double cache_mb = 512.0;                           // index cache per worker (MiB)
+  int shard_cache_nodes = 0;                         // > 0: shard mode, nodes cached per worker
   double summary_period_s = 10.0;                    // info summary period, 0 = off
   std::string topic_prefix = runtime::kDefaultTopicPrefix;  // topic namespace
 
@@ -73,6 +76,7 @@ struct PoseMatcherOptions {
       return Fail(error, "max_queue_per_device must be in [1, 1000]");
     }
     if (!(cache_mb >= 1.0)) return Fail(error, "cache_mb must be >= 1");
+    if (shard_cache_nodes < 0) return Fail(error, "shard_cache_nodes must be >= 0 (0: the map in memory)");
     if (!(summary_period_s >= 0.0)) return Fail(error, "summary_period_s must be >= 0");
     if (topic_prefix.empty()) return Fail(error, "topic_prefix must not be empty");
     return true;
@@ -103,6 +107,7 @@ class PoseMatcher : public runtime::Component {
     p.Get("min_inliers", &options_.min_inliers);
     p.Get("max_queue_per_device", &options_.max_queue_per_device);
     p.Get("cache_mb", &options_.cache_mb);
+    p.Get("shard_cache_nodes", &options_.shard_cache_nodes);
     p.Get("summary_period_s", &options_.summary_period_s);
     p.Get("topic_prefix", &options_.topic_prefix);
     if (!p.status().ok()) return p.status();
@@ -112,26 +117,37 @@ class PoseMatcher : public runtime::Component {
     const fs::path path = ResolveFile(options_.map);
     if (options_.map_id.empty()) options_.map_id = path.stem().string();
     const auto start = Clock::now();
-    std::optional<core::Map> map = core::ReadMap(path, &error);
-    if (!map) return Status::Error("pose_matcher '" + name() + "': " + error);
-    map_ = std::make_unique<core::Map>(std::move(*map));
-
     MatchServiceOptions service;
     service.map_id = options_.map_id;
     service.features.max_num_features = options_.max_features;
     service.pose.min_inliers = options_.min_inliers;
     service.matcher.cache_bytes = static_cast<uint64_t>(options_.cache_mb * 1024.0 * 1024.0);
+    service.matcher.cache_nodes = static_cast<uint32_t>(options_.shard_cache_nodes);
     if (!service.Check(&error)) return Status::Error("pose_matcher '" + name() + "': " + error);
-    for (int i = 0; i < options_.threads; ++i) {
-      services_.push_back(std::make_unique<MatchService>(*map_, service));
+    std::string what;
+    if (options_.shard_cache_nodes > 0) {
+      // Each worker reads its own shards (a MapReader has one file position).
+      for (int i = 0; i < options_.threads; ++i) {
+        std::unique_ptr<MatchService> s = MatchService::OpenShards(path, service, &error);
+        if (!s) return Status::Error("pose_matcher '" + name() + "': " + error);
+        services_.push_back(std::move(s));
+      }
+      what = std::to_string(services_.front()->num_nodes()) + " nodes, shards read on demand (at most " +
+             std::to_string(options_.shard_cache_nodes) + " cached per worker)";
+    } else {
+      std::optional<core::Map> map = core::ReadMap(path, &error);
+      if (!map) return Status::Error("pose_matcher '" + name() + "': " + error);
+      map_ = std::make_unique<core::Map>(std::move(*map));
+      for (int i = 0; i < options_.threads; ++i) {
+        services_.push_back(std::make_unique<MatchService>(*map_, service));
+      }
+      what = std::to_string(map_->nodes.size()) + " nodes, " + std::to_string(map_->points.size()) + " points";
     }
     result_writer_.emplace(participant(),
                            runtime::RosTopicName(runtime::MatchResultTopic(options_.topic_prefix)),
                            runtime::QosProfile::State(runtime::kStateDepth));
-    LogInfo("map '" + options_.map_id + "' (" + path.filename().string() + "): " +
-            std::to_string(map_->nodes.size()) + " nodes, " + std::to_string(map_->points.size()) +
-            " points, loaded in " + Ms(std::chrono::duration<double, std::milli>(Clock::now() - start).count()) +
-            "; " + std::to_string(options_.threads) + " worker(s), max " +
+    LogInfo("map '" + options_.map_id + "' (" + path.filename().string() + "): " + what + ", loaded in " +
+            Ms(std::chrono::duration<double, std::milli>(Clock::now() - start).count()) + "; " + std::to_string(options_.threads) + " worker(s), max " +
             std::to_string(options_.max_queue_per_device) + " pending request(s) per device");
     return Status::Ok();
   }

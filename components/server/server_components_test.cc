@@ -253,6 +253,13 @@ TEST_F(ServerComponentsTest, MissingOrCorruptMapFailsConfigureInOneLine) {
   EXPECT_FALSE(b.ok());
   EXPECT_NE(b.message().find("cut.emloc"), std::string::npos) << b.message();
   EXPECT_EQ(b.message().find('\n'), std::string::npos) << b.message();
+  // Shard mode opens the file's footer and index: the cut file fails as well.
+  auto sharded = MakeComponent("pose_matcher", "", participant_, "map: " + cut.string() + "\nshard_cache_nodes: 4\n");
+  ASSERT_TRUE(sharded);
+  const runtime::Status c = sharded->Configure();
+  EXPECT_FALSE(c.ok());
+  EXPECT_NE(c.message().find("cut.emloc"), std::string::npos) << c.message();
+  EXPECT_EQ(c.message().find('\n'), std::string::npos) << c.message();
 }
 
 // --- pose_matcher -----------------------------------------------------------------------------
@@ -341,6 +348,32 @@ TEST_F(ServerComponentsTest, BadRequestsAreAnsweredOrDroppedAndServingContinues)
   EXPECT_GT(g->extract_ms, 0.0f);
   EXPECT_EQ(g->node_ids, (std::vector<uint32_t>{map_.nodes[0].node_id, map_.nodes[1].node_id}));
   for (const ResultCopy& r : results) EXPECT_FALSE(r.success) << r.device_id;
+  EXPECT_TRUE(matcher->Shutdown().ok());
+}
+
+// shard_cache_nodes > 0: the same component over the file's node shards answers a request with
+// the nodes it used (random map descriptors: a real attempt that finds no pose).
+TEST_F(ServerComponentsTest, ShardModeServesRequests) {
+  auto matcher = StartPoseMatcher("shard_cache_nodes: 2\n");
+  ASSERT_TRUE(matcher);
+  runtime::Participant device(kDomain);
+  Requester requester(device, prefix_);
+  ASSERT_TRUE(requester.WaitMatched());
+  RequestData unknown = CorridorRequest("unknown", 1);
+  unknown.node_ids = {424242};
+  ASSERT_TRUE(requester.SendChecked(unknown));
+  ASSERT_TRUE(HasResult(requester.results, "unknown", 1));
+  RequestData good = CorridorRequest("good", 1);
+  good.node_ids = {map_.nodes[0].node_id, map_.nodes[1].node_id, map_.nodes[2].node_id};
+  ASSERT_TRUE(requester.SendChecked(good));
+  ASSERT_TRUE(HasResult(requester.results, "good", 1));
+  const std::vector<ResultCopy> results = requester.results.items();
+  EXPECT_NE(testing::Find(results, "unknown", 1)->failure.find("none of the 1 requested nodes"), std::string::npos);
+  const ResultCopy* g = testing::Find(results, "good", 1);
+  EXPECT_FALSE(g->success);
+  EXPECT_EQ(g->failure.find("map: "), std::string::npos) << g->failure;  // the shards were read
+  EXPECT_EQ(g->node_ids, good.node_ids);
+  EXPECT_GT(g->extract_ms, 0.0f);
   EXPECT_TRUE(matcher->Shutdown().ok());
 }
 
