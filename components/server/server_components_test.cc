@@ -237,29 +237,22 @@ TEST_F(ServerComponentsTest, ShardRequestReturnsTheNodesPoints) {
 }
 
 TEST_F(ServerComponentsTest, MissingOrCorruptMapFailsConfigureInOneLine) {
-  auto missing = MakeComponent("map_server", "", participant_,
-                               "map: " + (dir_.path() / "absent.emloc").string() + "\n");
-  ASSERT_TRUE(missing);
-  const runtime::Status a = missing->Configure();
-  EXPECT_FALSE(a.ok());
-  EXPECT_NE(a.message().find("absent.emloc"), std::string::npos) << a.message();
-  EXPECT_EQ(a.message().find('\n'), std::string::npos) << a.message();
+  // Configure fails with one line naming the file.
+  auto fails_naming = [&](const std::string& type, const std::string& parameters, const std::string& file) {
+    auto component = MakeComponent(type, "", participant_, parameters);
+    ASSERT_TRUE(component) << type;
+    const runtime::Status status = component->Configure();
+    EXPECT_FALSE(status.ok()) << type << " " << parameters;
+    EXPECT_NE(status.message().find(file), std::string::npos) << status.message();
+    EXPECT_EQ(status.message().find('\n'), std::string::npos) << status.message();
+  };
+  fails_naming("map_server", "map: " + (dir_.path() / "absent.emloc").string() + "\n", "absent.emloc");
   const fs::path cut = dir_.path() / "cut.emloc";
   fs::copy_file(map_path_, cut);
   fs::resize_file(cut, fs::file_size(map_path_) / 2);
-  auto matcher = MakeComponent("pose_matcher", "", participant_, "map: " + cut.string() + "\n");
-  ASSERT_TRUE(matcher);
-  const runtime::Status b = matcher->Configure();
-  EXPECT_FALSE(b.ok());
-  EXPECT_NE(b.message().find("cut.emloc"), std::string::npos) << b.message();
-  EXPECT_EQ(b.message().find('\n'), std::string::npos) << b.message();
+  fails_naming("pose_matcher", "map: " + cut.string() + "\n", "cut.emloc");
   // Shard mode opens the file's footer and index: the cut file fails as well.
-  auto sharded = MakeComponent("pose_matcher", "", participant_, "map: " + cut.string() + "\nshard_cache_nodes: 4\n");
-  ASSERT_TRUE(sharded);
-  const runtime::Status c = sharded->Configure();
-  EXPECT_FALSE(c.ok());
-  EXPECT_NE(c.message().find("cut.emloc"), std::string::npos) << c.message();
-  EXPECT_EQ(c.message().find('\n'), std::string::npos) << c.message();
+  fails_naming("pose_matcher", "map: " + cut.string() + "\nshard_cache_nodes: 4\n", "cut.emloc");
 }
 
 // --- pose_matcher -----------------------------------------------------------------------------

@@ -65,10 +65,12 @@ void MapSeeds(const fs::path& out) {
     const char* name;
     uint32_t nodes, points, traces;
     bool fingerprints;
+    bool dropped_cameras = false;  // a build report's dropped-camera list (format version 2)
   };
   for (const Variant& v : {Variant{"synthetic_3n_20p.emloc", 3, 20, 2, true},
                            Variant{"synthetic_3n_20p_no_fingerprints.emloc", 3, 20, 2, false},
-                           Variant{"synthetic_2n_4p.emloc", 2, 4, 1, true}}) {
+                           Variant{"synthetic_2n_4p.emloc", 2, 4, 1, true},
+                           Variant{"synthetic_3n_20p_dropped_cameras.emloc", 3, 20, 2, true, true}}) {
     emloc::core::SyntheticMapOptions options;
     options.num_nodes = v.nodes;
     options.num_points = v.points;
@@ -78,7 +80,12 @@ void MapSeeds(const fs::path& out) {
     options.magnetic_samples_per_edge = 4;
     options.vocabulary_size = 20;
     options.bow_words_per_node = 3;
-    const emloc::core::Map map = emloc::core::MakeSyntheticMap(options);
+    emloc::core::Map map = emloc::core::MakeSyntheticMap(options);
+    if (v.dropped_cameras) {
+      map.metadata.provenance.dropped_cameras = {
+          {"walk/frame00056.png", "chain jump: 1.72 and 1.69 from frame00055.png and frame00057.png"},
+          {"walk/frame00058.png", "too few observations: 9 (at least 15)"}};
+    }
     emloc::core::MapWriteOptions write;
     write.points_per_block = 8;  // several PointBlock chunks
     write.edges_per_block = 1;
