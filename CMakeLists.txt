@@ -47,6 +47,20 @@ if(EMLOC_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)
 endif()
 
+include(GNUInstallDirs)
+# Installed executables find the installed libemloc_runtime.so next to them.
+set(CMAKE_INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
+
+# The include root of the build tree: build/include/emloc/<module> links to the module's folder,
+# so sources include "emloc/<module>/x.h" exactly as a user of the installed headers does.
+set(EMLOC_INCLUDE_ROOT ${PROJECT_BINARY_DIR}/include)
+file(MAKE_DIRECTORY ${EMLOC_INCLUDE_ROOT}/emloc)
+foreach(_module core runtime sidechannel odometry localizer matcher simulation sensing server replay)
+  file(CREATE_LINK ${PROJECT_SOURCE_DIR}/components/${_module} ${EMLOC_INCLUDE_ROOT}/emloc/${_module}
+       SYMBOLIC)
+endforeach()
+file(CREATE_LINK ${PROJECT_SOURCE_DIR}/mapping ${EMLOC_INCLUDE_ROOT}/emloc/mapping SYMBOLIC)
+
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(EmlocHelpers)
 
@@ -63,3 +77,14 @@ if(EMLOC_BUILD_TESTS)
 elseif(EMLOC_FUZZ)
   add_subdirectory(tests/fuzz)
 endif()
+
+# find_package(emloc CONFIG): every exported library as emloc::<module> (cmake/emlocConfig.cmake.in).
+include(CMakePackageConfigHelpers)
+configure_package_config_file(cmake/emlocConfig.cmake.in ${PROJECT_BINARY_DIR}/emlocConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/emloc)
+write_basic_package_version_file(${PROJECT_BINARY_DIR}/emlocConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion)
+install(EXPORT emlocTargets NAMESPACE emloc:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/emloc
+  COMPONENT dev)
+install(FILES ${PROJECT_BINARY_DIR}/emlocConfig.cmake ${PROJECT_BINARY_DIR}/emlocConfigVersion.cmake
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/emloc COMPONENT dev)

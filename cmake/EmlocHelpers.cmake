@@ -5,11 +5,17 @@ function(emloc_set_warnings target)
   target_compile_options(${target} PRIVATE -Wall -Wextra)
 endfunction()
 
-# emloc_add_library(<module> SOURCES ... [PUBLIC_LIBS ...] [PRIVATE_LIBS ...] [SHARED])
-# Creates emloc_<module> with the alias emloc::<module>; headers are included as
-# "components/<module>/x.h" style paths relative to the project root.
+# emloc_add_library(<module> SOURCES ... [PUBLIC_LIBS ...] [PRIVATE_LIBS ...] [SHARED]
+#                   [INSTALL] [PRIVATE_HEADERS ...])
+# Creates emloc_<module> with the alias emloc::<module>. Headers are included as
+# "emloc/<module>/x.h": in the build tree through build/include/emloc/<module>, a link to the
+# module's folder (top-level CMakeLists.txt), installed under include/emloc/<module>/.
+# INSTALL: the library is part of the installed package (exported as emloc::<module> in
+# emlocTargets) and the folder's headers are installed, except *_testing.h, *_test_util.h and the
+# PRIVATE_HEADERS (file names of headers only the library's own sources include). Libraries
+# without INSTALL (the tools' command-line libraries) also see the source root, for "tools/...".
 function(emloc_add_library module)
-  cmake_parse_arguments(ARG "SHARED" "" "SOURCES;PUBLIC_LIBS;PRIVATE_LIBS" ${ARGN})
+  cmake_parse_arguments(ARG "SHARED;INSTALL" "" "SOURCES;PUBLIC_LIBS;PRIVATE_LIBS;PRIVATE_HEADERS" ${ARGN})
   if(ARG_SHARED)
     add_library(emloc_${module} SHARED ${ARG_SOURCES})
   else()
@@ -17,10 +23,44 @@ function(emloc_add_library module)
   endif()
   add_library(emloc::${module} ALIAS emloc_${module})
   target_include_directories(emloc_${module} PUBLIC
-    $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>
-    $<BUILD_INTERFACE:${PROJECT_BINARY_DIR}>)
+    $<BUILD_INTERFACE:${EMLOC_INCLUDE_ROOT}>
+    $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+  if(NOT ARG_INSTALL)
+    target_include_directories(emloc_${module} PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>)
+  endif()
   target_link_libraries(emloc_${module} PUBLIC ${ARG_PUBLIC_LIBS} PRIVATE ${ARG_PRIVATE_LIBS})
   emloc_set_warnings(emloc_${module})
+  if(ARG_INSTALL)
+    emloc_install_library(emloc_${module} ${module})
+    emloc_install_headers(${CMAKE_CURRENT_SOURCE_DIR} ${ARG_PRIVATE_HEADERS})
+  endif()
+endfunction()
+
+# emloc_install_library(<target> <export name>): installs a library into the dev package and
+# exports it as emloc::<export name>.
+function(emloc_install_library target export_name)
+  set_target_properties(${target} PROPERTIES EXPORT_NAME ${export_name})
+  install(TARGETS ${target} EXPORT emlocTargets
+    ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT dev
+    LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT libs
+    RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT libs)
+endfunction()
+
+# emloc_install_headers(<folder> [private header file names...]): the folder's public headers to
+# include/emloc/<folder name>/ (once per folder; two libraries may share one).
+function(emloc_install_headers folder)
+  get_filename_component(module ${folder} NAME)
+  get_property(done GLOBAL PROPERTY EMLOC_HEADERS_INSTALLED_${module})
+  if(done)
+    return()
+  endif()
+  set_property(GLOBAL PROPERTY EMLOC_HEADERS_INSTALLED_${module} TRUE)
+  set(excludes PATTERN "*_testing.h" EXCLUDE PATTERN "*_test_util.h" EXCLUDE)
+  foreach(h ${ARGN})
+    list(APPEND excludes PATTERN "${h}" EXCLUDE)
+  endforeach()
+  install(DIRECTORY ${folder}/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/emloc/${module} COMPONENT dev
+    FILES_MATCHING PATTERN "*.h" ${excludes})
 endfunction()
 
 # DDS tests talk over loopback only (no multicast, no other interface).
@@ -41,6 +81,8 @@ function(emloc_add_test name)
   string(REPLACE "/" "_" exe ${name})
   add_executable(${exe} ${ARG_SOURCES})
   set_target_properties(${exe} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin/tests)
+  # Tests include "tests/...", "tools/..." beside the libraries' "emloc/<module>/...".
+  target_include_directories(${exe} PRIVATE ${PROJECT_SOURCE_DIR})
   if(ARG_NO_GTEST_MAIN)
     target_link_libraries(${exe} PRIVATE ${ARG_LIBS})
   else()

@@ -5,7 +5,7 @@ find_package(SQLite3 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc calib3d)
 
 # COLMAP import, driver and the graph builder (no DDS).
-emloc_add_library(mapping
+emloc_add_library(mapping INSTALL
   SOURCES colmap_model.cc colmap_database.cc colmap_driver.cc graph_builder.cc
           mapping_pipeline.cc dense_stereo.cc visibility.cc model_merger.cc
           reference_poses.cc map_from_model.cc camera_checks.cc

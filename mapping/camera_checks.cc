@@ -1,4 +1,4 @@
-#include "mapping/camera_checks.h"
+#include "emloc/mapping/camera_checks.h"
 
 #include <algorithm>
 #include <cmath>
@@ -6,7 +6,7 @@
 #include <unordered_map>
 #include <utility>
 
-#include "components/core/format.h"
+#include "emloc/core/format.h"
 
 namespace emloc::mapping {
 namespace {

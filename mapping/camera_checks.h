@@ -43,7 +43,7 @@
 #include <string>
 #include <vector>
 
-#include "mapping/colmap_model.h"
+#include "emloc/mapping/colmap_model.h"
 
 namespace emloc::mapping {
 

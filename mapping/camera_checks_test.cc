@@ -2,7 +2,7 @@
 // bundled corridor reference model (data/sample) and the shared 500-frame reference model, each
 // with two cameras displaced one frame apart.
 
-#include "mapping/camera_checks.h"
+#include "emloc/mapping/camera_checks.h"
 
 #include <gtest/gtest.h>
 
@@ -12,7 +12,7 @@
 #include <iostream>
 #include <set>
 
-#include "mapping/camera_checks_testing.h"
+#include "emloc/mapping/camera_checks_testing.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::mapping {

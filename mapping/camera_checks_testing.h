@@ -10,7 +10,7 @@
 #include <utility>
 #include <vector>
 
-#include "mapping/colmap_model.h"
+#include "emloc/mapping/colmap_model.h"
 
 namespace emloc::mapping::testing_walk {
 

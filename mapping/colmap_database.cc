@@ -1,4 +1,4 @@
-#include "mapping/colmap_database.h"
+#include "emloc/mapping/colmap_database.h"
 
 #include <sqlite3.h>
 

@@ -1,12 +1,12 @@
 // ColmapDatabase::ReadVerifiedPartnerCounts on a hand-made database with COLMAP's table layout
 // (the real one is exercised by map_build_test (tools/map)'s no-overlap case, which runs colmap).
 
-#include "mapping/colmap_database.h"
+#include "emloc/mapping/colmap_database.h"
 
 #include <gtest/gtest.h>
 #include <sqlite3.h>
 
-#include "mapping/colmap_database_testing.h"
+#include "emloc/mapping/colmap_database_testing.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::mapping {

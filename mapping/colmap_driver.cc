@@ -1,4 +1,4 @@
-#include "mapping/colmap_driver.h"
+#include "emloc/mapping/colmap_driver.h"
 
 #include <fcntl.h>
 #include <spawn.h>
@@ -16,8 +16,8 @@
 #include <sstream>
 #include <stdexcept>
 
-#include "mapping/colmap_model.h"
-#include "components/core/format.h"
+#include "emloc/mapping/colmap_model.h"
+#include "emloc/core/format.h"
 
 extern char** environ;
 

@@ -1,4 +1,4 @@
-#include "mapping/colmap_driver.h"
+#include "emloc/mapping/colmap_driver.h"
 
 #include <gtest/gtest.h>
 

@@ -1,4 +1,4 @@
-#include "mapping/colmap_model.h"
+#include "emloc/mapping/colmap_model.h"
 
 #include <algorithm>
 #include <cmath>
@@ -9,7 +9,7 @@
 #include <set>
 #include <sstream>
 
-#include "components/core/file_util.h"
+#include "emloc/core/file_util.h"
 
 namespace emloc::mapping {
 namespace {

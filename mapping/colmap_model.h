@@ -27,7 +27,7 @@
 #include <string>
 #include <vector>
 
-#include "components/core/geometry.h"
+#include "emloc/core/geometry.h"
 
 namespace emloc::mapping {
 

@@ -1,4 +1,4 @@
-#include "mapping/colmap_model.h"
+#include "emloc/mapping/colmap_model.h"
 
 #include <gtest/gtest.h>
 

@@ -1,4 +1,4 @@
-#include "mapping/dense_stereo.h"
+#include "emloc/mapping/dense_stereo.h"
 
 #include <algorithm>
 #include <chrono>
@@ -15,7 +15,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "mapping/colmap_driver.h"
+#include "emloc/mapping/colmap_driver.h"
 
 namespace emloc::mapping {
 namespace {

@@ -39,7 +39,7 @@
 
 #include <opencv2/core.hpp>
 
-#include "components/core/map.h"
+#include "emloc/core/map.h"
 
 namespace emloc::mapping {
 

@@ -1,7 +1,7 @@
 // Dense stereo on rendered images of a textured slanted plane (exact depth known), for
 // horizontal and vertical baselines, plus neighbour selection and input checks.
 
-#include "mapping/dense_stereo.h"
+#include "emloc/mapping/dense_stereo.h"
 
 #include <gtest/gtest.h>
 
@@ -12,10 +12,10 @@
 #include <sstream>
 #include <random>
 
-#include "components/core/map_io.h"
-#include "components/core/statistics.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/statistics.h"
 #include "tools/map/map_cli.h"
-#include "mapping/mapping_pipeline.h"
+#include "emloc/mapping/mapping_pipeline.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::mapping {

@@ -1,4 +1,4 @@
-#include "mapping/graph_builder.h"
+#include "emloc/mapping/graph_builder.h"
 
 #include <algorithm>
 #include <chrono>

@@ -23,8 +23,8 @@
 #include <string>
 #include <vector>
 
-#include "components/core/map.h"
-#include "mapping/colmap_model.h"
+#include "emloc/core/map.h"
+#include "emloc/mapping/colmap_model.h"
 
 namespace emloc::mapping {
 

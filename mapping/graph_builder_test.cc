@@ -1,4 +1,4 @@
-#include "mapping/graph_builder.h"
+#include "emloc/mapping/graph_builder.h"
 
 #include <gtest/gtest.h>
 
@@ -6,8 +6,8 @@
 #include <set>
 #include <unordered_set>
 
-#include "components/core/map_io.h"
-#include "mapping/colmap_database.h"
+#include "emloc/core/map_io.h"
+#include "emloc/mapping/colmap_database.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::mapping {

@@ -1,4 +1,4 @@
-#include "mapping/map_from_model.h"
+#include "emloc/mapping/map_from_model.h"
 
 #include <algorithm>
 #include <map>
@@ -6,8 +6,8 @@
 #include <utility>
 #include <vector>
 
-#include "mapping/colmap_database.h"
-#include "mapping/graph_builder.h"
+#include "emloc/mapping/colmap_database.h"
+#include "emloc/mapping/graph_builder.h"
 
 namespace emloc::mapping {
 

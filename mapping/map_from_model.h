@@ -17,8 +17,8 @@
 #include <optional>
 #include <string>
 
-#include "components/core/map.h"
-#include "mapping/colmap_model.h"
+#include "emloc/core/map.h"
+#include "emloc/mapping/colmap_model.h"
 
 namespace emloc::mapping {
 

@@ -1,4 +1,4 @@
-#include "mapping/mapping_pipeline.h"
+#include "emloc/mapping/mapping_pipeline.h"
 
 #include <algorithm>
 #include <chrono>
@@ -7,9 +7,9 @@
 
 #include <opencv2/imgcodecs.hpp>
 
-#include "components/core/map_io.h"
-#include "mapping/colmap_database.h"
-#include "mapping/colmap_model.h"
+#include "emloc/core/map_io.h"
+#include "emloc/mapping/colmap_database.h"
+#include "emloc/mapping/colmap_model.h"
 
 namespace emloc::mapping {
 namespace {

@@ -28,12 +28,12 @@
 
 #include <functional>
 
-#include "mapping/camera_checks.h"
-#include "mapping/colmap_driver.h"
-#include "mapping/dense_stereo.h"
-#include "mapping/graph_builder.h"
-#include "mapping/model_merger.h"
-#include "mapping/visibility.h"
+#include "emloc/mapping/camera_checks.h"
+#include "emloc/mapping/colmap_driver.h"
+#include "emloc/mapping/dense_stereo.h"
+#include "emloc/mapping/graph_builder.h"
+#include "emloc/mapping/model_merger.h"
+#include "emloc/mapping/visibility.h"
 
 namespace emloc::mapping {
 

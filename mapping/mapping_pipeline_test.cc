@@ -2,7 +2,7 @@
 // pipeline a prepared model of a 100-frame walk (two cameras displaced, one good frame between
 // them) and its database; the map must leave the two out and say so.
 
-#include "mapping/mapping_pipeline.h"
+#include "emloc/mapping/mapping_pipeline.h"
 
 #include <gtest/gtest.h>
 #include <sqlite3.h>
@@ -14,10 +14,10 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
-#include "components/core/map_io.h"
-#include "mapping/camera_checks_testing.h"
-#include "mapping/colmap_database_testing.h"
-#include "mapping/colmap_model.h"
+#include "emloc/core/map_io.h"
+#include "emloc/mapping/camera_checks_testing.h"
+#include "emloc/mapping/colmap_database_testing.h"
+#include "emloc/mapping/colmap_model.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::mapping {

@@ -1,4 +1,4 @@
-#include "mapping/model_merger.h"
+#include "emloc/mapping/model_merger.h"
 
 #include <algorithm>
 #include <cmath>

@@ -25,10 +25,10 @@
 
 #include <Eigen/Core>
 
-#include "components/core/geometry.h"
-#include "mapping/colmap_database.h"
-#include "mapping/colmap_driver.h"
-#include "mapping/colmap_model.h"
+#include "emloc/core/geometry.h"
+#include "emloc/mapping/colmap_database.h"
+#include "emloc/mapping/colmap_driver.h"
+#include "emloc/mapping/colmap_model.h"
 
 namespace emloc::mapping {
 

@@ -11,12 +11,12 @@
 #include <algorithm>
 #include <fstream>
 
-#include "components/core/geometry.h"
-#include "mapping/reference_poses.h"
-#include "mapping/colmap_database.h"
-#include "mapping/colmap_driver.h"
-#include "mapping/colmap_model.h"
-#include "mapping/model_merger.h"
+#include "emloc/core/geometry.h"
+#include "emloc/mapping/reference_poses.h"
+#include "emloc/mapping/colmap_database.h"
+#include "emloc/mapping/colmap_driver.h"
+#include "emloc/mapping/colmap_model.h"
+#include "emloc/mapping/model_merger.h"
 #include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
 

@@ -1,14 +1,14 @@
 // Sub-model merging on hand-made models and a hand-made COLMAP database (the layout of COLMAP
 // 3.8's two_view_geometries); model_merger_colmap_test runs it on real COLMAP output.
 
-#include "mapping/model_merger.h"
+#include "emloc/mapping/model_merger.h"
 
 #include <gtest/gtest.h>
 #include <sqlite3.h>
 
 #include <random>
 
-#include "mapping/colmap_database_testing.h"
+#include "emloc/mapping/colmap_database_testing.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::mapping {

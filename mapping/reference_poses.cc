@@ -1,4 +1,4 @@
-#include "mapping/reference_poses.h"
+#include "emloc/mapping/reference_poses.h"
 
 #include <cmath>
 #include <cstdlib>
@@ -6,7 +6,7 @@
 #include <sstream>
 #include <vector>
 
-#include "mapping/colmap_model.h"
+#include "emloc/mapping/colmap_model.h"
 
 namespace emloc::mapping {
 

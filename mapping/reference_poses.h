@@ -8,7 +8,7 @@
 #include <optional>
 #include <string>
 
-#include "components/core/geometry.h"
+#include "emloc/core/geometry.h"
 
 namespace emloc::mapping {
 

@@ -1,4 +1,4 @@
-#include "mapping/visibility.h"
+#include "emloc/mapping/visibility.h"
 
 #include <algorithm>
 #include <chrono>

@@ -22,8 +22,8 @@
 #include <string>
 #include <vector>
 
-#include "components/core/map.h"
-#include "mapping/dense_stereo.h"
+#include "emloc/core/map.h"
+#include "emloc/mapping/dense_stereo.h"
 
 namespace emloc::mapping {
 

@@ -1,7 +1,7 @@
 // Ray-casting visibility on a synthetic scene with an occluding wall, depth maps rendered
 // analytically (no stereo involved): the occlusion rule alone is under test.
 
-#include "mapping/visibility.h"
+#include "emloc/mapping/visibility.h"
 
 #include <gtest/gtest.h>
 

@@ -31,3 +31,4 @@ add_test(NAME tests/layering COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.
 set_tests_properties(tests/layering PROPERTIES LABELS unit)
 emloc_add_test(tests/sensing_components_test SOURCES sensing_components_test.cc
   LIBS emloc::runtime LABELS dds)
+

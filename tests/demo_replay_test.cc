@@ -12,7 +12,7 @@
 #include <regex>
 #include <sstream>
 
-#include "components/sensing/ilc_reader.h"
+#include "emloc/sensing/ilc_reader.h"
 #include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
 

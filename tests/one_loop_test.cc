@@ -14,14 +14,14 @@
 
 #include <gtest/gtest.h>
 
-#include "components/core/map_io.h"
-#include "components/localizer/device_localizer.h"
-#include "components/replay/replay.h"
-#include "components/runtime/dds.h"
-#include "components/runtime/qos.h"
-#include "components/runtime/stamp.h"
-#include "components/runtime/topic_names.h"
-#include "components/server/match_service.h"
+#include "emloc/core/map_io.h"
+#include "emloc/localizer/device_localizer.h"
+#include "emloc/replay/replay.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/qos.h"
+#include "emloc/runtime/stamp.h"
+#include "emloc/runtime/topic_names.h"
+#include "emloc/server/match_service.h"
 #include "emloc.h"
 #include "geometry_msgs.h"
 #include "tests/testing/child_process.h"

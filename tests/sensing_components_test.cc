@@ -16,9 +16,9 @@
 #include <regex>
 #include <thread>
 
-#include "components/runtime/dds.h"
-#include "components/runtime/qos.h"
-#include "components/runtime/stamp.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/qos.h"
+#include "emloc/runtime/stamp.h"
 #include "sensor_msgs.h"
 #include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"

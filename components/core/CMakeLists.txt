@@ -1,6 +1,6 @@
 # emloc::core: geometry, time, camera models, sensor traces, the map model and the map file I/O.
 # Depends on Eigen, nlohmann-json, Protobuf (through emloc::map_proto) and zlib; never on Cyclone DDS.
-emloc_add_library(core
+emloc_add_library(core INSTALL PRIVATE_HEADERS map_proto_convert.h
   SOURCES
     camera.cc
     file_util.cc

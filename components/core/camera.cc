@@ -1,4 +1,4 @@
-#include "components/core/camera.h"
+#include "emloc/core/camera.h"
 
 #include <Eigen/Dense>
 #include <algorithm>

@@ -1,4 +1,4 @@
-#include "components/core/file_util.h"
+#include "emloc/core/file_util.h"
 
 #include <fstream>
 #include <system_error>

@@ -1,4 +1,4 @@
-#include "components/core/format.h"
+#include "emloc/core/format.h"
 
 #include <cmath>
 #include <cstdio>

@@ -1,4 +1,4 @@
-#include "components/core/geometry.h"
+#include "emloc/core/geometry.h"
 
 #include <algorithm>
 #include <array>

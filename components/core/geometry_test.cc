@@ -1,11 +1,11 @@
-#include "components/core/geometry.h"
+#include "emloc/core/geometry.h"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <random>
 
-#include "components/core/time.h"
+#include "emloc/core/time.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::core {

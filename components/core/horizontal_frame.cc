@@ -1,4 +1,4 @@
-#include "components/core/horizontal_frame.h"
+#include "emloc/core/horizontal_frame.h"
 
 #include <cmath>
 

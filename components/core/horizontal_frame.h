@@ -23,8 +23,8 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
-#include "components/core/geometry.h"
-#include "components/core/map.h"
+#include "emloc/core/geometry.h"
+#include "emloc/core/map.h"
 
 namespace emloc::core {
 

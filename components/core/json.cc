@@ -1,11 +1,11 @@
-#include "components/core/json.h"
+#include "emloc/core/json.h"
 
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 
-#include "components/core/file_util.h"
+#include "emloc/core/file_util.h"
 
 namespace emloc::core {
 

@@ -1,4 +1,4 @@
-#include "components/core/json.h"
+#include "emloc/core/json.h"
 
 #include <cmath>
 #include <filesystem>

@@ -1,4 +1,4 @@
-#include "components/core/map.h"
+#include "emloc/core/map.h"
 
 #include <algorithm>
 #include <cmath>

@@ -20,9 +20,9 @@
 #include <unordered_map>
 #include <vector>
 
-#include "components/core/camera.h"
-#include "components/core/geometry.h"
-#include "components/core/time.h"
+#include "emloc/core/camera.h"
+#include "emloc/core/geometry.h"
+#include "emloc/core/time.h"
 
 namespace emloc::core {
 

@@ -1,4 +1,4 @@
-#include "components/core/map_format.h"
+#include "emloc/core/map_format.h"
 
 #include <zlib.h>
 

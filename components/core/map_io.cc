@@ -1,4 +1,4 @@
-#include "components/core/map_io.h"
+#include "emloc/core/map_io.h"
 
 #include <fcntl.h>
 #include <unistd.h>
@@ -15,7 +15,7 @@
 #include <sstream>
 #include <unordered_set>
 
-#include "components/core/map_proto_convert.h"
+#include "emloc/core/map_proto_convert.h"
 #include "idl/map/emloc_map.pb.h"
 
 namespace emloc::core {

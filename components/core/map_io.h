@@ -21,8 +21,8 @@
 #include <string>
 #include <vector>
 
-#include "components/core/map.h"
-#include "components/core/map_format.h"
+#include "emloc/core/map.h"
+#include "emloc/core/map_format.h"
 
 namespace emloc::core {
 

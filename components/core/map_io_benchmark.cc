@@ -7,8 +7,8 @@
 
 #include <sstream>
 
-#include "components/core/map_io.h"
-#include "components/core/synthetic_map.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/synthetic_map.h"
 
 namespace emloc::core {
 namespace {

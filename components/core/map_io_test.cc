@@ -1,4 +1,4 @@
-#include "components/core/map_io.h"
+#include "emloc/core/map_io.h"
 
 #include <fcntl.h>
 #include <gtest/gtest.h>
@@ -12,7 +12,7 @@
 #include <random>
 #include <sstream>
 
-#include "components/core/synthetic_map.h"
+#include "emloc/core/synthetic_map.h"
 #include "idl/map/emloc_map.pb.h"
 #include "tests/testing/test_env.h"
 

@@ -1,4 +1,4 @@
-#include "components/core/map_proto_convert.h"
+#include "emloc/core/map_proto_convert.h"
 
 #include <algorithm>
 #include <climits>

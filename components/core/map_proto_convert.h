@@ -8,8 +8,8 @@
 #include <cstddef>
 #include <string>
 
-#include "components/core/map.h"
-#include "components/core/map_io.h"
+#include "emloc/core/map.h"
+#include "emloc/core/map_io.h"
 #include "idl/map/emloc_map.pb.h"
 
 namespace emloc::core {

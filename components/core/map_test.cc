@@ -1,10 +1,10 @@
-#include "components/core/map.h"
+#include "emloc/core/map.h"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 
-#include "components/core/synthetic_map.h"
+#include "emloc/core/synthetic_map.h"
 
 namespace emloc::core {
 namespace {

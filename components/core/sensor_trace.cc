@@ -1,4 +1,4 @@
-#include "components/core/sensor_trace.h"
+#include "emloc/core/sensor_trace.h"
 
 #include <algorithm>
 #include <limits>

@@ -1,4 +1,4 @@
-#include "components/core/statistics.h"
+#include "emloc/core/statistics.h"
 
 #include <cmath>
 

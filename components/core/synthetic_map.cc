@@ -1,4 +1,4 @@
-#include "components/core/synthetic_map.h"
+#include "emloc/core/synthetic_map.h"
 
 #include <algorithm>
 #include <cmath>

@@ -14,8 +14,8 @@
 #include <filesystem>
 #include <string>
 
-#include "components/core/map.h"
-#include "components/core/map_io.h"
+#include "emloc/core/map.h"
+#include "emloc/core/map_io.h"
 
 namespace emloc::core {
 

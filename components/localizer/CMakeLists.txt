@@ -3,7 +3,7 @@
 # match requests, 6-DoF pose) and the baselines A2 (product ranking) and A3 (SVM).
 find_package(OpenCV REQUIRED COMPONENTS core ml)
 
-emloc_add_library(localizer
+emloc_add_library(localizer INSTALL
   SOURCES localizer.cc localizer_map.cc online_localizer.cc device_localizer.cc product_ranking.cc svm_ranking.cc
           synthetic_floor.cc
   PUBLIC_LIBS emloc::sidechannel emloc::odometry Eigen3::Eigen

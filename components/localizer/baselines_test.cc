@@ -3,9 +3,9 @@
 
 #include <gtest/gtest.h>
 
-#include "components/localizer/product_ranking.h"
-#include "components/localizer/svm_ranking.h"
-#include "components/localizer/synthetic_floor.h"
+#include "emloc/localizer/product_ranking.h"
+#include "emloc/localizer/svm_ranking.h"
+#include "emloc/localizer/synthetic_floor.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::localizer {

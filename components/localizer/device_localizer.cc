@@ -1,4 +1,4 @@
-#include "components/localizer/device_localizer.h"
+#include "emloc/localizer/device_localizer.h"
 
 #include <algorithm>
 #include <cmath>
@@ -6,11 +6,11 @@
 #include <set>
 #include <stdexcept>
 
-#include "components/core/map_io.h"
-#include "components/odometry/pdr.h"
-#include "components/sensing/ilc_reader.h"
-#include "components/sidechannel/floor_protocol.h"
-#include "components/sidechannel/radio_graph.h"
+#include "emloc/core/map_io.h"
+#include "emloc/odometry/pdr.h"
+#include "emloc/sensing/ilc_reader.h"
+#include "emloc/sidechannel/floor_protocol.h"
+#include "emloc/sidechannel/radio_graph.h"
 
 namespace emloc::localizer {
 

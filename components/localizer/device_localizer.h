@@ -29,13 +29,13 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
-#include "components/core/geometry.h"
-#include "components/core/horizontal_frame.h"
-#include "components/core/map.h"
-#include "components/core/sensor_trace.h"
-#include "components/localizer/localizer.h"
-#include "components/localizer/online_localizer.h"
-#include "components/odometry/motion.h"
+#include "emloc/core/geometry.h"
+#include "emloc/core/horizontal_frame.h"
+#include "emloc/core/map.h"
+#include "emloc/core/sensor_trace.h"
+#include "emloc/localizer/localizer.h"
+#include "emloc/localizer/online_localizer.h"
+#include "emloc/odometry/motion.h"
 
 namespace emloc::localizer {
 

@@ -1,4 +1,4 @@
-#include "components/localizer/device_localizer.h"
+#include "emloc/localizer/device_localizer.h"
 
 #include <cmath>
 #include <fstream>
@@ -7,10 +7,10 @@
 
 #include <gtest/gtest.h>
 
-#include "components/core/map_io.h"
-#include "components/core/synthetic_map.h"
-#include "components/odometry/pdr.h"
-#include "components/sensing/ilc_reader.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/synthetic_map.h"
+#include "emloc/odometry/pdr.h"
+#include "emloc/sensing/ilc_reader.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::localizer {

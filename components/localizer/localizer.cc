@@ -1,4 +1,4 @@
-#include "components/localizer/localizer.h"
+#include "emloc/localizer/localizer.h"
 
 #include <algorithm>
 #include <cmath>

@@ -48,12 +48,12 @@
 
 #include <Eigen/Core>
 
-#include "components/core/horizontal_frame.h"
-#include "components/core/map.h"
-#include "components/odometry/motion.h"
-#include "components/sidechannel/magnetic.h"
-#include "components/sidechannel/radio_graph.h"
-#include "components/sidechannel/wifi.h"
+#include "emloc/core/horizontal_frame.h"
+#include "emloc/core/map.h"
+#include "emloc/odometry/motion.h"
+#include "emloc/sidechannel/magnetic.h"
+#include "emloc/sidechannel/radio_graph.h"
+#include "emloc/sidechannel/wifi.h"
 
 namespace emloc::localizer {
 

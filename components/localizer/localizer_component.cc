@@ -57,14 +57,14 @@
 #include <mutex>
 #include <optional>
 
-#include "components/localizer/device_localizer.h"
-#include "components/runtime/component.h"
-#include "components/runtime/dds.h"
-#include "components/runtime/qos.h"
-#include "components/runtime/registry.h"
-#include "components/runtime/stamp.h"
-#include "components/runtime/topic_names.h"
-#include "components/runtime/topic_types.h"
+#include "emloc/localizer/device_localizer.h"
+#include "emloc/runtime/component.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/qos.h"
+#include "emloc/runtime/registry.h"
+#include "emloc/runtime/stamp.h"
+#include "emloc/runtime/topic_names.h"
+#include "emloc/runtime/topic_types.h"
 #include "emloc.h"
 #include "geometry_msgs.h"
 #include "nav_msgs.h"

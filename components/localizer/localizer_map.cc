@@ -7,8 +7,8 @@
 
 #include <Eigen/Eigenvalues>
 
-#include "components/localizer/localizer.h"
-#include "components/localizer/online_localizer.h"
+#include "emloc/localizer/localizer.h"
+#include "emloc/localizer/online_localizer.h"
 
 namespace emloc::localizer {
 

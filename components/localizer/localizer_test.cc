@@ -1,6 +1,6 @@
 // The EM-LOC particle filter on a SIMULATED floor (synthetic_floor.h): a 40 x 20 m corridor loop
 // with a cross corridor, 40 simulated access points, noisy PDR-like steps.
-#include "components/localizer/localizer.h"
+#include "emloc/localizer/localizer.h"
 
 #include <algorithm>
 #include <cmath>
@@ -9,7 +9,7 @@
 
 #include <gtest/gtest.h>
 
-#include "components/localizer/synthetic_floor.h"
+#include "emloc/localizer/synthetic_floor.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::localizer {

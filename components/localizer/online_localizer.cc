@@ -1,4 +1,4 @@
-#include "components/localizer/online_localizer.h"
+#include "emloc/localizer/online_localizer.h"
 
 #include <algorithm>
 #include <cmath>

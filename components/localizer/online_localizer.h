@@ -31,13 +31,13 @@
 #include <string>
 #include <vector>
 
-#include "components/core/geometry.h"
-#include "components/core/horizontal_frame.h"
-#include "components/localizer/localizer.h"
-#include "components/odometry/motion.h"
-#include "components/core/sensor_trace.h"
-#include "components/sidechannel/magnetic.h"
-#include "components/sidechannel/wifi.h"
+#include "emloc/core/geometry.h"
+#include "emloc/core/horizontal_frame.h"
+#include "emloc/localizer/localizer.h"
+#include "emloc/odometry/motion.h"
+#include "emloc/core/sensor_trace.h"
+#include "emloc/sidechannel/magnetic.h"
+#include "emloc/sidechannel/wifi.h"
 
 namespace emloc::localizer {
 

@@ -1,6 +1,6 @@
 // LocalizerMap::FromMap, the 6-DoF fix conversion and OnlineLocalizer, on SIMULATED maps
 // (core/synthetic_map.h: a corridor walk with WiFi / magnetic fingerprints, world z up, metres).
-#include "components/localizer/online_localizer.h"
+#include "emloc/localizer/online_localizer.h"
 
 #include <algorithm>
 #include <cmath>
@@ -8,7 +8,7 @@
 
 #include <gtest/gtest.h>
 
-#include "components/core/synthetic_map.h"
+#include "emloc/core/synthetic_map.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::localizer {

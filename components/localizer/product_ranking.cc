@@ -1,10 +1,10 @@
-#include "components/localizer/product_ranking.h"
+#include "emloc/localizer/product_ranking.h"
 
 #include <cmath>
 #include <limits>
 #include <stdexcept>
 
-#include "components/sidechannel/ranking.h"
+#include "emloc/sidechannel/ranking.h"
 
 namespace emloc::localizer {
 

@@ -9,9 +9,9 @@
 #include <string>
 #include <vector>
 
-#include "components/localizer/localizer.h"
-#include "components/sidechannel/magnetic.h"
-#include "components/sidechannel/wifi.h"
+#include "emloc/localizer/localizer.h"
+#include "emloc/sidechannel/magnetic.h"
+#include "emloc/sidechannel/wifi.h"
 
 namespace emloc::localizer {
 

@@ -1,4 +1,4 @@
-#include "components/localizer/svm_ranking.h"
+#include "emloc/localizer/svm_ranking.h"
 
 #include <algorithm>
 #include <cmath>

@@ -20,8 +20,8 @@
 
 #include <Eigen/Core>
 
-#include "components/localizer/localizer.h"
-#include "components/sidechannel/wifi.h"
+#include "emloc/localizer/localizer.h"
+#include "emloc/sidechannel/wifi.h"
 
 namespace cv::ml {
 class SVM;

@@ -1,4 +1,4 @@
-#include "components/localizer/synthetic_floor.h"
+#include "emloc/localizer/synthetic_floor.h"
 
 #include <cmath>
 #include <random>

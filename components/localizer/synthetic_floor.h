@@ -11,8 +11,8 @@
 
 #include <Eigen/Core>
 
-#include "components/localizer/localizer.h"
-#include "components/odometry/motion.h"
+#include "emloc/localizer/localizer.h"
+#include "emloc/odometry/motion.h"
 
 namespace emloc::localizer {
 

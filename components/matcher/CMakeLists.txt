@@ -3,7 +3,7 @@
 # the node-selection baselines (issue 6). OpenCV (features2d, flann, calib3d), Eigen; no DDS.
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs features2d flann calib3d)
 
-emloc_add_library(matcher
+emloc_add_library(matcher INSTALL
   SOURCES features.cc image_input.cc localize.cc node_matcher.cc pose_estimator.cc
   PUBLIC_LIBS emloc::core ${OpenCV_LIBS})
 target_include_directories(emloc_matcher SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})

@@ -1,4 +1,4 @@
-#include "components/matcher/features.h"
+#include "emloc/matcher/features.h"
 
 #include <algorithm>
 #include <cmath>

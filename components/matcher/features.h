@@ -23,7 +23,7 @@
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
 
-#include "components/core/map.h"
+#include "emloc/core/map.h"
 
 namespace emloc::matcher {
 

@@ -2,7 +2,7 @@
 // convention against descriptors that the real colmap binary extracted from the same templeRing
 // views (a small workspace made by the test).
 
-#include "components/matcher/features.h"
+#include "emloc/matcher/features.h"
 
 #include <algorithm>
 #include <iostream>
@@ -13,9 +13,9 @@
 #include <opencv2/flann.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "components/core/statistics.h"
-#include "components/matcher/image_input.h"
-#include "mapping/colmap_database.h"
+#include "emloc/core/statistics.h"
+#include "emloc/matcher/image_input.h"
+#include "emloc/mapping/colmap_database.h"
 #include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
 

@@ -1,4 +1,4 @@
-#include "components/matcher/image_input.h"
+#include "emloc/matcher/image_input.h"
 
 #include <random>
 

@@ -1,5 +1,5 @@
-#include "components/matcher/localize.h"
-#include "components/core/time.h"
+#include "emloc/matcher/localize.h"
+#include "emloc/core/time.h"
 
 #include <algorithm>
 #include <chrono>

@@ -9,11 +9,11 @@
 #include <random>
 #include <vector>
 
-#include "components/core/camera.h"
-#include "components/core/map.h"
-#include "components/matcher/features.h"
-#include "components/matcher/node_matcher.h"
-#include "components/matcher/pose_estimator.h"
+#include "emloc/core/camera.h"
+#include "emloc/core/map.h"
+#include "emloc/matcher/features.h"
+#include "emloc/matcher/node_matcher.h"
+#include "emloc/matcher/pose_estimator.h"
 
 namespace emloc::matcher {
 

@@ -1,5 +1,5 @@
-#include "components/matcher/node_matcher.h"
-#include "components/core/time.h"
+#include "emloc/matcher/node_matcher.h"
+#include "emloc/core/time.h"
 
 #include <algorithm>
 #include <chrono>

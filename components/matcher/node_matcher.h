@@ -29,8 +29,8 @@
 
 #include <Eigen/Core>
 
-#include "components/core/map.h"
-#include "components/matcher/features.h"
+#include "emloc/core/map.h"
+#include "emloc/matcher/features.h"
 
 namespace cv::flann {
 class Index;

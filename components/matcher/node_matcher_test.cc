@@ -1,12 +1,12 @@
-#include "components/matcher/node_matcher.h"
+#include "emloc/matcher/node_matcher.h"
 
 #include <random>
 #include <set>
 
 #include <gtest/gtest.h>
 
-#include "components/core/synthetic_map.h"
-#include "components/matcher/localize.h"
+#include "emloc/core/synthetic_map.h"
+#include "emloc/matcher/localize.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::matcher {

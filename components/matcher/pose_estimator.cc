@@ -1,5 +1,5 @@
-#include "components/matcher/pose_estimator.h"
-#include "components/core/time.h"
+#include "emloc/matcher/pose_estimator.h"
+#include "emloc/core/time.h"
 
 #include <chrono>
 #include <cmath>

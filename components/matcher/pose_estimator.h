@@ -17,9 +17,9 @@
 #include <string>
 #include <vector>
 
-#include "components/core/camera.h"
-#include "components/core/geometry.h"
-#include "components/matcher/node_matcher.h"
+#include "emloc/core/camera.h"
+#include "emloc/core/geometry.h"
+#include "emloc/matcher/node_matcher.h"
 
 namespace emloc::matcher {
 

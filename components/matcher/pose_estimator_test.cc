@@ -1,4 +1,4 @@
-#include "components/matcher/pose_estimator.h"
+#include "emloc/matcher/pose_estimator.h"
 
 #include <random>
 

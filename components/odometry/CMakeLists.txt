@@ -1,6 +1,6 @@
 # emloc::odometry -- the filter's motion input (no DDS): pedestrian dead
 # reckoning (step detection, step length, heading) and odometry increments.
-emloc_add_library(odometry
+emloc_add_library(odometry INSTALL
   SOURCES motion.cc step_detector.cc step_length.cc heading.cc pdr.cc synthetic_walk.cc
   PUBLIC_LIBS emloc::core Eigen3::Eigen)
 

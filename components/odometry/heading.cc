@@ -1,10 +1,10 @@
-#include "components/odometry/heading.h"
+#include "emloc/odometry/heading.h"
 
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
 
-#include "components/odometry/motion.h"
+#include "emloc/odometry/motion.h"
 
 namespace emloc::odometry {
 

@@ -30,7 +30,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
-#include "components/core/sensor_trace.h"
+#include "emloc/core/sensor_trace.h"
 
 namespace emloc::odometry {
 

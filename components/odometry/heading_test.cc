@@ -1,12 +1,12 @@
-#include "components/odometry/heading.h"
+#include "emloc/odometry/heading.h"
 
 #include <cmath>
 #include <random>
 
 #include <gtest/gtest.h>
 
-#include "components/odometry/motion.h"
-#include "components/odometry/synthetic_walk.h"
+#include "emloc/odometry/motion.h"
+#include "emloc/odometry/synthetic_walk.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::odometry {

@@ -1,4 +1,4 @@
-#include "components/odometry/motion.h"
+#include "emloc/odometry/motion.h"
 
 #include <cmath>
 #include <random>

@@ -1,4 +1,4 @@
-#include "components/odometry/pdr.h"
+#include "emloc/odometry/pdr.h"
 
 #include <algorithm>
 #include <cmath>

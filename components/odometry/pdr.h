@@ -17,11 +17,11 @@
 
 #include <Eigen/Core>
 
-#include "components/odometry/heading.h"
-#include "components/odometry/motion.h"
-#include "components/odometry/step_detector.h"
-#include "components/odometry/step_length.h"
-#include "components/core/sensor_trace.h"
+#include "emloc/odometry/heading.h"
+#include "emloc/odometry/motion.h"
+#include "emloc/odometry/step_detector.h"
+#include "emloc/odometry/step_length.h"
+#include "emloc/core/sensor_trace.h"
 
 namespace emloc::odometry {
 

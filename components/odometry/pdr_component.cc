@@ -22,16 +22,16 @@
 #include <mutex>
 #include <optional>
 
-#include "components/odometry/pdr.h"
-#include "components/runtime/component.h"
-#include "components/runtime/dds.h"
-#include "components/runtime/qos.h"
-#include "components/runtime/registry.h"
-#include "components/runtime/stamp.h"
-#include "components/runtime/topic_names.h"
-#include "components/runtime/topic_types.h"
-#include "components/sensing/ilc_reader.h"
-#include "components/sidechannel/floor_protocol.h"
+#include "emloc/odometry/pdr.h"
+#include "emloc/runtime/component.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/qos.h"
+#include "emloc/runtime/registry.h"
+#include "emloc/runtime/stamp.h"
+#include "emloc/runtime/topic_names.h"
+#include "emloc/runtime/topic_types.h"
+#include "emloc/sensing/ilc_reader.h"
+#include "emloc/sidechannel/floor_protocol.h"
 #include "emloc.h"
 #include "sensor_msgs.h"
 

@@ -1,4 +1,4 @@
-#include "components/odometry/pdr.h"
+#include "emloc/odometry/pdr.h"
 
 #include <algorithm>
 #include <cmath>
@@ -8,8 +8,8 @@
 #include <Eigen/Eigenvalues>
 #include <gtest/gtest.h>
 
-#include "components/odometry/synthetic_walk.h"
-#include "components/sensing/ilc_reader.h"
+#include "emloc/odometry/synthetic_walk.h"
+#include "emloc/sensing/ilc_reader.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::odometry {

@@ -1,4 +1,4 @@
-#include "components/odometry/step_detector.h"
+#include "emloc/odometry/step_detector.h"
 
 #include <algorithm>
 #include <cmath>

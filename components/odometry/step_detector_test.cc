@@ -1,4 +1,4 @@
-#include "components/odometry/step_detector.h"
+#include "emloc/odometry/step_detector.h"
 
 #include <algorithm>
 #include <cmath>
@@ -8,7 +8,7 @@
 
 #include <gtest/gtest.h>
 
-#include "components/odometry/synthetic_walk.h"
+#include "emloc/odometry/synthetic_walk.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::odometry {

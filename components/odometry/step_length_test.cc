@@ -1,4 +1,4 @@
-#include "components/odometry/step_length.h"
+#include "emloc/odometry/step_length.h"
 
 #include <cmath>
 #include <random>

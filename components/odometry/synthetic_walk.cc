@@ -1,4 +1,4 @@
-#include "components/odometry/synthetic_walk.h"
+#include "emloc/odometry/synthetic_walk.h"
 
 #include <cmath>
 #include <random>

@@ -1,7 +1,7 @@
 # emloc::replay (no DDS) -- the one localisation loop offline: a device's timestamped streams
 # through localizer::DeviceLocalizer and server::MatchService on a replay clock (replay.h). Every
 # filter and policy figure of the evaluation comes from here.
-emloc_add_library(replay
+emloc_add_library(replay INSTALL
   SOURCES replay.cc
   PUBLIC_LIBS emloc::localizer emloc::server emloc::core)
 

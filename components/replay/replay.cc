@@ -1,4 +1,4 @@
-#include "components/replay/replay.h"
+#include "emloc/replay/replay.h"
 
 #include <chrono>
 #include <cmath>
@@ -7,7 +7,7 @@
 #include <queue>
 #include <stdexcept>
 
-#include "components/core/time.h"
+#include "emloc/core/time.h"
 
 namespace emloc::replay {
 

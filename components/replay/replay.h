@@ -27,10 +27,10 @@
 #include <string>
 #include <vector>
 
-#include "components/core/sensor_trace.h"
-#include "components/localizer/device_localizer.h"
-#include "components/matcher/features.h"
-#include "components/server/match_service.h"
+#include "emloc/core/sensor_trace.h"
+#include "emloc/localizer/device_localizer.h"
+#include "emloc/matcher/features.h"
+#include "emloc/server/match_service.h"
 
 namespace emloc::replay {
 

@@ -1,4 +1,4 @@
-#include "components/replay/replay.h"
+#include "emloc/replay/replay.h"
 
 #include <cmath>
 #include <fstream>
@@ -6,8 +6,8 @@
 
 #include <gtest/gtest.h>
 
-#include "components/core/map_io.h"
-#include "components/sidechannel/floor_protocol.h"
+#include "emloc/core/map_io.h"
+#include "emloc/sidechannel/floor_protocol.h"
 #include "tests/testing/corridor_robot.h"
 #include "tests/testing/test_env.h"
 

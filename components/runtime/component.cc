@@ -1,4 +1,4 @@
-#include "components/runtime/component.h"
+#include "emloc/runtime/component.h"
 
 #include <condition_variable>
 #include <exception>

@@ -53,6 +53,7 @@ function(emloc_add_launcher)
   # so the static registrations survive.
   target_link_libraries(emloc_launch PRIVATE emloc::launch_cli ${components})
   emloc_set_warnings(emloc_launch)
+  install(TARGETS emloc_launch RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT tools)
   # The launch test runs build/bin/emloc_launch.
   if(TARGET runtime_launch_test)
     add_dependencies(runtime_launch_test emloc_launch)

@@ -38,9 +38,9 @@
 #include <thread>
 #include <vector>
 
-#include "components/runtime/lifecycle.h"
-#include "components/runtime/log.h"
-#include "components/runtime/parameters.h"
+#include "emloc/runtime/lifecycle.h"
+#include "emloc/runtime/log.h"
+#include "emloc/runtime/parameters.h"
 
 namespace emloc::runtime {
 

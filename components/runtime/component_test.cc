@@ -1,4 +1,4 @@
-#include "components/runtime/component.h"
+#include "emloc/runtime/component.h"
 
 #include <atomic>
 #include <chrono>
@@ -7,7 +7,7 @@
 
 #include <gtest/gtest.h>
 
-#include "components/runtime/registry.h"
+#include "emloc/runtime/registry.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::runtime {

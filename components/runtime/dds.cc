@@ -1,4 +1,4 @@
-#include "components/runtime/dds.h"
+#include "emloc/runtime/dds.h"
 
 #include <cstdlib>
 #include <thread>

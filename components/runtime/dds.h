@@ -47,9 +47,9 @@
 #include <thread>
 #include <utility>
 
-#include "components/runtime/log.h"
-#include "components/runtime/qos.h"
-#include "components/runtime/topic_types.h"
+#include "emloc/runtime/log.h"
+#include "emloc/runtime/qos.h"
+#include "emloc/runtime/topic_types.h"
 
 namespace emloc::runtime {
 

@@ -2,7 +2,7 @@
 // own topic names (pid + counter), so concurrently running ctest processes on
 // the same domain never see each other's samples.
 
-#include "components/runtime/dds.h"
+#include "emloc/runtime/dds.h"
 
 #include <unistd.h>
 

@@ -24,7 +24,7 @@
 
 #include <gtest/gtest.h>
 
-#include "components/runtime/dds.h"
+#include "emloc/runtime/dds.h"
 #include "tests/testing/child_process.h"
 #include "tests/testing/inbox.h"
 #include "tests/testing/test_env.h"

@@ -1,4 +1,4 @@
-#include "components/runtime/launch_config.h"
+#include "emloc/runtime/launch_config.h"
 
 #include <fstream>
 #include <set>
@@ -6,7 +6,7 @@
 
 #include <yaml-cpp/yaml.h>
 
-#include "components/runtime/registry.h"
+#include "emloc/runtime/registry.h"
 
 namespace emloc::runtime {
 namespace {

@@ -35,8 +35,8 @@
 #include <string>
 #include <vector>
 
-#include "components/runtime/lifecycle.h"
-#include "components/runtime/parameters.h"
+#include "emloc/runtime/lifecycle.h"
+#include "emloc/runtime/parameters.h"
 
 namespace emloc::runtime {
 

@@ -1,11 +1,11 @@
-#include "components/runtime/launch_config.h"
+#include "emloc/runtime/launch_config.h"
 
 #include <fstream>
 #include <string>
 
 #include <gtest/gtest.h>
 
-#include "components/runtime/registry.h"
+#include "emloc/runtime/registry.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::runtime {

@@ -1,4 +1,4 @@
-#include "components/runtime/launcher.h"
+#include "emloc/runtime/launcher.h"
 
 #include <pthread.h>
 #include <signal.h>
@@ -22,9 +22,9 @@
 #include <sstream>
 #include <thread>
 
-#include "components/runtime/dds.h"
-#include "components/runtime/registry.h"
-#include "components/runtime/security.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/registry.h"
+#include "emloc/runtime/security.h"
 
 extern char** environ;
 

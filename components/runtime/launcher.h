@@ -26,7 +26,7 @@
 #include <string>
 #include <vector>
 
-#include "components/runtime/launch_config.h"
+#include "emloc/runtime/launch_config.h"
 
 namespace emloc::runtime {
 

@@ -1,4 +1,4 @@
-#include "components/runtime/lifecycle.h"
+#include "emloc/runtime/lifecycle.h"
 
 #include <exception>
 

@@ -1,4 +1,4 @@
-#include "components/runtime/lifecycle.h"
+#include "emloc/runtime/lifecycle.h"
 
 #include <stdexcept>
 #include <string>
@@ -6,7 +6,7 @@
 
 #include <gtest/gtest.h>
 
-#include "components/runtime/component.h"
+#include "emloc/runtime/component.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::runtime {

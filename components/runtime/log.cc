@@ -1,4 +1,4 @@
-#include "components/runtime/log.h"
+#include "emloc/runtime/log.h"
 
 #include <algorithm>
 #include <atomic>

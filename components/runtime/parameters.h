@@ -16,7 +16,7 @@
 #include <string>
 #include <vector>
 
-#include "components/runtime/lifecycle.h"
+#include "emloc/runtime/lifecycle.h"
 
 namespace YAML {
 class Node;

@@ -1,4 +1,4 @@
-#include "components/runtime/parameters.h"
+#include "emloc/runtime/parameters.h"
 
 #include <cstdint>
 #include <string>

@@ -1,4 +1,4 @@
-#include "components/runtime/qos.h"
+#include "emloc/runtime/qos.h"
 
 #include <new>
 

@@ -1,4 +1,4 @@
-#include "components/runtime/registry.h"
+#include "emloc/runtime/registry.h"
 
 #include <exception>
 

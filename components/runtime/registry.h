@@ -21,7 +21,7 @@
 #include <string>
 #include <vector>
 
-#include "components/runtime/component.h"
+#include "emloc/runtime/component.h"
 
 namespace emloc::runtime {
 

@@ -1,4 +1,4 @@
-#include "components/runtime/security.h"
+#include "emloc/runtime/security.h"
 
 #include <cstdlib>
 #include <filesystem>

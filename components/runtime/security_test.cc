@@ -2,7 +2,7 @@
 // an authorised participant receives the pose topic; a participant without credentials and one
 // with credentials from another CA receive nothing. Real participants in separate processes on
 // loopback (one DDS Security configuration per domain and process).
-#include "components/runtime/security.h"
+#include "emloc/runtime/security.h"
 
 #include <unistd.h>
 
@@ -11,8 +11,8 @@
 #include <string>
 #include <thread>
 
-#include "components/runtime/dds.h"
-#include "components/runtime/qos.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/qos.h"
 #include "geometry_msgs.h"
 #include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"

@@ -18,8 +18,8 @@
 #include <thread>
 #include <vector>
 
-#include "components/runtime/dds.h"
-#include "components/runtime/registry.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/registry.h"
 #include "std_msgs.h"
 
 namespace emloc::runtime {

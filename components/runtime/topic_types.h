@@ -12,7 +12,7 @@
 
 #include <string>
 
-#include "components/runtime/validate.h"
+#include "emloc/runtime/validate.h"
 
 namespace emloc::runtime {
 

@@ -1,5 +1,5 @@
-#include "components/runtime/validate.h"
-#include "components/core/format.h"
+#include "emloc/runtime/validate.h"
+#include "emloc/core/format.h"
 
 #include <algorithm>
 #include <cctype>

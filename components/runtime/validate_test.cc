@@ -1,4 +1,4 @@
-#include "components/runtime/validate.h"
+#include "emloc/runtime/validate.h"
 
 #include <cmath>
 #include <cstring>

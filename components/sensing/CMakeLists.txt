@@ -1,6 +1,6 @@
 # emloc::sensing -- readers and the player of sensor traces (core/sensor_trace.h; no DDS), and
 # the components that publish them (sensor_replay, camera) or watch them (sensor_monitor).
-emloc_add_library(sensing
+emloc_add_library(sensing INSTALL
   SOURCES ilc_reader.cc trace_format.cc trace_player.cc
   PUBLIC_LIBS emloc::core Eigen3::Eigen
   PRIVATE_LIBS ZLIB::ZLIB)

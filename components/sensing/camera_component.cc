@@ -30,13 +30,13 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
-#include "components/runtime/component.h"
-#include "components/runtime/dds.h"
-#include "components/runtime/qos.h"
-#include "components/runtime/registry.h"
-#include "components/runtime/stamp.h"
-#include "components/runtime/topic_names.h"
-#include "components/runtime/topic_types.h"
+#include "emloc/runtime/component.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/qos.h"
+#include "emloc/runtime/registry.h"
+#include "emloc/runtime/stamp.h"
+#include "emloc/runtime/topic_names.h"
+#include "emloc/runtime/topic_types.h"
 #include "sensor_msgs.h"
 
 namespace emloc::sensing {

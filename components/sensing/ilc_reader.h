@@ -11,7 +11,7 @@
 #include <istream>
 #include <string>
 
-#include "components/core/sensor_trace.h"
+#include "emloc/core/sensor_trace.h"
 
 namespace emloc::sensing {
 

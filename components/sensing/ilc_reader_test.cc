@@ -1,4 +1,4 @@
-#include "components/sensing/ilc_reader.h"
+#include "emloc/sensing/ilc_reader.h"
 
 #include <zlib.h>
 

@@ -8,9 +8,9 @@
 #include <string>
 #include <vector>
 
-#include "components/runtime/stamp.h"
-#include "components/runtime/topic_types.h"
-#include "components/core/sensor_trace.h"
+#include "emloc/runtime/stamp.h"
+#include "emloc/runtime/topic_types.h"
+#include "emloc/core/sensor_trace.h"
 #include "emloc.h"
 #include "sensor_msgs.h"
 

@@ -19,13 +19,13 @@
 #include <optional>
 #include <sstream>
 
-#include "components/runtime/component.h"
-#include "components/runtime/dds.h"
-#include "components/runtime/qos.h"
-#include "components/runtime/registry.h"
-#include "components/runtime/stamp.h"
-#include "components/runtime/topic_types.h"
-#include "components/sensing/sensor_topics.h"
+#include "emloc/runtime/component.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/qos.h"
+#include "emloc/runtime/registry.h"
+#include "emloc/runtime/stamp.h"
+#include "emloc/runtime/topic_types.h"
+#include "emloc/sensing/sensor_topics.h"
 #include "emloc.h"
 #include "geometry_msgs.h"
 #include "sensor_msgs.h"

@@ -3,7 +3,7 @@
 // The sensing streams' topic names; all topic names live in
 // components/runtime/topic_names.h.
 
-#include "components/runtime/topic_names.h"
+#include "emloc/runtime/topic_names.h"
 
 namespace emloc::sensing {
 

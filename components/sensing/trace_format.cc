@@ -1,5 +1,5 @@
-#include "components/sensing/trace_format.h"
-#include "components/core/format.h"
+#include "emloc/sensing/trace_format.h"
+#include "emloc/core/format.h"
 
 #include <algorithm>
 #include <cerrno>

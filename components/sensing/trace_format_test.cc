@@ -1,4 +1,4 @@
-#include "components/sensing/trace_format.h"
+#include "emloc/sensing/trace_format.h"
 
 #include <cmath>
 #include <fstream>

@@ -1,4 +1,4 @@
-#include "components/sensing/trace_player.h"
+#include "emloc/sensing/trace_player.h"
 
 #include "tests/testing/test_env.h"
 

@@ -3,7 +3,7 @@
 # components/matcher. The camera component is in components/sensing.
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 
-emloc_add_library(server
+emloc_add_library(server INSTALL
   SOURCES match_service.cc shard_node_source.cc
   PUBLIC_LIBS emloc::matcher)
 

@@ -22,14 +22,14 @@
 #include <unordered_map>
 #include <vector>
 
-#include "components/core/map_io.h"
-#include "components/runtime/component.h"
-#include "components/runtime/dds.h"
-#include "components/runtime/qos.h"
-#include "components/runtime/registry.h"
-#include "components/runtime/stamp.h"
-#include "components/runtime/topic_names.h"
-#include "components/runtime/topic_types.h"
+#include "emloc/core/map_io.h"
+#include "emloc/runtime/component.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/qos.h"
+#include "emloc/runtime/registry.h"
+#include "emloc/runtime/stamp.h"
+#include "emloc/runtime/topic_names.h"
+#include "emloc/runtime/topic_types.h"
 #include "emloc.h"
 
 namespace emloc::server {

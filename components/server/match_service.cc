@@ -1,4 +1,4 @@
-#include "components/server/match_service.h"
+#include "emloc/server/match_service.h"
 
 #include <algorithm>
 #include <chrono>
@@ -7,9 +7,9 @@
 #include <stdexcept>
 #include <unordered_set>
 
-#include "components/matcher/localize.h"
-#include "components/core/time.h"
-#include "components/core/format.h"
+#include "emloc/matcher/localize.h"
+#include "emloc/core/time.h"
+#include "emloc/core/format.h"
 
 namespace emloc::server {
 namespace {

@@ -43,14 +43,14 @@
 #include <unordered_set>
 #include <vector>
 
-#include "components/core/camera.h"
-#include "components/core/geometry.h"
-#include "components/core/map.h"
-#include "components/matcher/features.h"
-#include "components/matcher/image_input.h"
-#include "components/matcher/node_matcher.h"
-#include "components/matcher/pose_estimator.h"
-#include "components/server/shard_node_source.h"
+#include "emloc/core/camera.h"
+#include "emloc/core/geometry.h"
+#include "emloc/core/map.h"
+#include "emloc/matcher/features.h"
+#include "emloc/matcher/image_input.h"
+#include "emloc/matcher/node_matcher.h"
+#include "emloc/matcher/pose_estimator.h"
+#include "emloc/server/shard_node_source.h"
 
 namespace emloc::server {
 

@@ -2,7 +2,7 @@
 // never an exception), the ROS -> COLMAP camera conversion, and the queue's per-device bound and
 // round-robin order.
 
-#include "components/server/match_service.h"
+#include "emloc/server/match_service.h"
 
 #include <gtest/gtest.h>
 
@@ -14,9 +14,9 @@
 #include <set>
 #include <thread>
 
-#include "components/core/map_io.h"
-#include "components/core/synthetic_map.h"
-#include "components/server/request_queue.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/synthetic_map.h"
+#include "emloc/server/request_queue.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::server {

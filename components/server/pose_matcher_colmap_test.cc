@@ -16,11 +16,11 @@
 
 #include <opencv2/imgcodecs.hpp>
 
-#include "components/core/map_io.h"
-#include "components/core/statistics.h"
-#include "components/runtime/qos.h"
-#include "components/runtime/topic_names.h"
-#include "components/server/server_test_util.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/statistics.h"
+#include "emloc/runtime/qos.h"
+#include "emloc/runtime/topic_names.h"
+#include "emloc/server/server_test_util.h"
 #include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
 

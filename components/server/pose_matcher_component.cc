@@ -35,17 +35,17 @@
 #include <thread>
 #include <vector>
 
-#include "components/core/map_io.h"
-#include "components/core/statistics.h"
-#include "components/runtime/component.h"
-#include "components/runtime/dds.h"
-#include "components/runtime/qos.h"
-#include "components/runtime/registry.h"
-#include "components/runtime/stamp.h"
-#include "components/runtime/topic_names.h"
-#include "components/runtime/topic_types.h"
-#include "components/server/match_service.h"
-#include "components/server/request_queue.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/statistics.h"
+#include "emloc/runtime/component.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/qos.h"
+#include "emloc/runtime/registry.h"
+#include "emloc/runtime/stamp.h"
+#include "emloc/runtime/topic_names.h"
+#include "emloc/runtime/topic_types.h"
+#include "emloc/server/match_service.h"
+#include "emloc/server/request_queue.h"
 #include "emloc.h"
 
 namespace emloc::server {

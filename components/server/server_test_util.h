@@ -17,11 +17,11 @@
 #include <string>
 #include <vector>
 
-#include "components/runtime/component.h"
-#include "components/runtime/dds.h"
-#include "components/runtime/parameters.h"
-#include "components/runtime/registry.h"
-#include "components/runtime/stamp.h"
+#include "emloc/runtime/component.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/parameters.h"
+#include "emloc/runtime/registry.h"
+#include "emloc/runtime/stamp.h"
 #include "emloc.h"
 
 namespace emloc::server::testing {

@@ -1,4 +1,4 @@
-#include "components/server/shard_node_source.h"
+#include "emloc/server/shard_node_source.h"
 
 #include <optional>
 #include <stdexcept>

@@ -20,8 +20,8 @@
 #include <string>
 #include <unordered_set>
 
-#include "components/core/map_io.h"
-#include "components/matcher/node_matcher.h"
+#include "emloc/core/map_io.h"
+#include "emloc/matcher/node_matcher.h"
 
 namespace emloc::server {
 

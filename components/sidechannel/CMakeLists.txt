@@ -5,7 +5,7 @@
 # (switchable constraints, Ceres kept private).
 find_package(Ceres REQUIRED)
 
-emloc_add_library(sidechannel
+emloc_add_library(sidechannel INSTALL
   SOURCES floor_protocol.cc wifi.cc magnetic.cc radio_graph.cc ranking.cc pose_graph.cc
           colocation.cc bow.cc wifi_knn.cc
   PUBLIC_LIBS emloc::core Eigen3::Eigen

@@ -1,4 +1,4 @@
-#include "components/sidechannel/bow.h"
+#include "emloc/sidechannel/bow.h"
 
 #include <algorithm>
 #include <cmath>
@@ -10,8 +10,8 @@
 #include <random>
 #include <stdexcept>
 
-#include "components/core/file_util.h"
-#include "components/core/map_format.h"
+#include "emloc/core/file_util.h"
+#include "emloc/core/map_format.h"
 
 namespace emloc::sidechannel {
 

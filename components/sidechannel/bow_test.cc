@@ -2,7 +2,7 @@
 // separated clusters, assignment, the vocabulary file, input validation, the likelihood on
 // synthetic places, the normalisation, batch vs one by one; and a run on the real corridor frames.
 
-#include "components/sidechannel/bow.h"
+#include "emloc/sidechannel/bow.h"
 
 #include <algorithm>
 #include <cmath>
@@ -17,8 +17,8 @@
 
 #include <gtest/gtest.h>
 
-#include "components/matcher/features.h"
-#include "components/matcher/image_input.h"
+#include "emloc/matcher/features.h"
+#include "emloc/matcher/image_input.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::sidechannel {

@@ -1,4 +1,4 @@
-#include "components/sidechannel/colocation.h"
+#include "emloc/sidechannel/colocation.h"
 
 #include <algorithm>
 #include <cmath>
@@ -9,10 +9,10 @@
 #include <stdexcept>
 #include <utility>
 
-#include "components/core/statistics.h"
-#include "components/sidechannel/magnetic.h"
-#include "components/sidechannel/pose_graph.h"
-#include "components/sidechannel/wifi.h"
+#include "emloc/core/statistics.h"
+#include "emloc/sidechannel/magnetic.h"
+#include "emloc/sidechannel/pose_graph.h"
+#include "emloc/sidechannel/wifi.h"
 
 namespace emloc::sidechannel {
 

@@ -26,7 +26,7 @@
 
 #include <Eigen/Core>
 
-#include "components/sidechannel/radio_graph.h"
+#include "emloc/sidechannel/radio_graph.h"
 
 namespace emloc::sidechannel {
 

@@ -1,4 +1,4 @@
-#include "components/sidechannel/colocation.h"
+#include "emloc/sidechannel/colocation.h"
 
 #include <algorithm>
 #include <cmath>

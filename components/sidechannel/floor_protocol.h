@@ -13,7 +13,7 @@
 
 #include <Eigen/Core>
 
-#include "components/core/sensor_trace.h"
+#include "emloc/core/sensor_trace.h"
 
 namespace emloc::sidechannel {
 

@@ -1,4 +1,4 @@
-#include "components/sidechannel/floor_protocol.h"
+#include "emloc/sidechannel/floor_protocol.h"
 
 #include <fstream>
 

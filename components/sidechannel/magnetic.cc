@@ -1,4 +1,4 @@
-#include "components/sidechannel/magnetic.h"
+#include "emloc/sidechannel/magnetic.h"
 
 #include <algorithm>
 #include <cmath>
@@ -7,7 +7,7 @@
 #include <limits>
 #include <stdexcept>
 
-#include "components/sidechannel/floor_protocol.h"
+#include "emloc/sidechannel/floor_protocol.h"
 
 namespace emloc::sidechannel {
 

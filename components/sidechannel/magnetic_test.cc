@@ -1,4 +1,4 @@
-#include "components/sidechannel/magnetic.h"
+#include "emloc/sidechannel/magnetic.h"
 
 #include <cmath>
 #include <limits>

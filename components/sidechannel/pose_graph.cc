@@ -1,4 +1,4 @@
-#include "components/sidechannel/pose_graph.h"
+#include "emloc/sidechannel/pose_graph.h"
 
 #include <array>
 #include <cmath>

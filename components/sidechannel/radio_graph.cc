@@ -1,4 +1,4 @@
-#include "components/sidechannel/radio_graph.h"
+#include "emloc/sidechannel/radio_graph.h"
 
 #include <algorithm>
 #include <cmath>

@@ -18,10 +18,10 @@
 
 #include <Eigen/Core>
 
-#include "components/core/map.h"
-#include "components/core/sensor_trace.h"
-#include "components/sidechannel/magnetic.h"
-#include "components/sidechannel/wifi.h"
+#include "emloc/core/map.h"
+#include "emloc/core/sensor_trace.h"
+#include "emloc/sidechannel/magnetic.h"
+#include "emloc/sidechannel/wifi.h"
 
 namespace emloc::sidechannel {
 

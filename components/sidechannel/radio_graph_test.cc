@@ -1,11 +1,11 @@
-#include "components/sidechannel/radio_graph.h"
+#include "emloc/sidechannel/radio_graph.h"
 
 #include <cmath>
 #include <iostream>
 #include <stdexcept>
 
-#include "components/sensing/ilc_reader.h"
-#include "components/sidechannel/ranking.h"
+#include "emloc/sensing/ilc_reader.h"
+#include "emloc/sidechannel/ranking.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::sidechannel {

@@ -1,4 +1,4 @@
-#include "components/sidechannel/ranking.h"
+#include "emloc/sidechannel/ranking.h"
 
 #include <algorithm>
 #include <chrono>

@@ -14,13 +14,13 @@
 #include <string>
 #include <vector>
 
-#include "components/core/statistics.h"
+#include "emloc/core/statistics.h"
 
-#include "components/core/sensor_trace.h"
-#include "components/sidechannel/floor_protocol.h"
-#include "components/sidechannel/magnetic.h"
-#include "components/sidechannel/radio_graph.h"
-#include "components/sidechannel/wifi.h"
+#include "emloc/core/sensor_trace.h"
+#include "emloc/sidechannel/floor_protocol.h"
+#include "emloc/sidechannel/magnetic.h"
+#include "emloc/sidechannel/radio_graph.h"
+#include "emloc/sidechannel/wifi.h"
 
 namespace emloc::sidechannel {
 

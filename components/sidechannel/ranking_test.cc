@@ -1,9 +1,9 @@
-#include "components/sidechannel/ranking.h"
+#include "emloc/sidechannel/ranking.h"
 
 #include <cmath>
 #include <limits>
 
-#include "components/sensing/ilc_reader.h"
+#include "emloc/sensing/ilc_reader.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::sidechannel {

@@ -25,7 +25,7 @@
 #include <string>
 #include <vector>
 
-#include "components/core/sensor_trace.h"
+#include "emloc/core/sensor_trace.h"
 
 namespace emloc::sidechannel {
 

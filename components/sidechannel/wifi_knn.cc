@@ -1,4 +1,4 @@
-#include "components/sidechannel/wifi_knn.h"
+#include "emloc/sidechannel/wifi_knn.h"
 
 #include <algorithm>
 #include <cmath>

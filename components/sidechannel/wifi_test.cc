@@ -1,4 +1,4 @@
-#include "components/sidechannel/wifi.h"
+#include "emloc/sidechannel/wifi.h"
 
 #include <cmath>
 #include <random>

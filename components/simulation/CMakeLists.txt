@@ -2,7 +2,7 @@
 # and field models calibrated on the real ILC data (emloc_eval simcal), trajectories from camera
 # maps and COLMAP models, simulated traces and map fingerprints. The sensor_sim DDS component is
 # in component.cmake (included after the runtime).
-emloc_add_library(simulation
+emloc_add_library(simulation INSTALL
   SOURCES sensor_model.cc trajectory.cc simulate.cc calibration.cc
   PUBLIC_LIBS emloc::core Eigen3::Eigen
   PRIVATE_LIBS emloc::odometry emloc::sidechannel emloc::mapping)
@@ -19,7 +19,7 @@ emloc_add_test(simulation/simulate_test SOURCES simulate_test.cc
 # (emloc_eval policy --synthetic, emloc_eval scale): corridors, rooms, look-alike sections, WiFi
 # and magnetic fields, query walks with projected keypoints. Its own library, since it builds the
 # localizer's and matcher's inputs and the simulation library is below both.
-emloc_add_library(synthetic_building
+emloc_add_library(synthetic_building INSTALL
   SOURCES synthetic_building.cc
   PUBLIC_LIBS emloc::core emloc::localizer emloc::matcher emloc::odometry
   PRIVATE_LIBS emloc::sidechannel)

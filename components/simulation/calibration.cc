@@ -1,14 +1,14 @@
-#include "components/simulation/calibration.h"
+#include "emloc/simulation/calibration.h"
 
 #include <algorithm>
 #include <cmath>
 #include <map>
 #include <unordered_map>
 
-#include "components/core/statistics.h"
-#include "components/odometry/pdr.h"
-#include "components/sidechannel/floor_protocol.h"
-#include "components/sidechannel/magnetic.h"
+#include "emloc/core/statistics.h"
+#include "emloc/odometry/pdr.h"
+#include "emloc/sidechannel/floor_protocol.h"
+#include "emloc/sidechannel/magnetic.h"
 
 namespace emloc::simulation {
 

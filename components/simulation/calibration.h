@@ -24,8 +24,8 @@
 #include <string>
 #include <vector>
 
-#include "components/core/sensor_trace.h"
-#include "components/simulation/sensor_model.h"
+#include "emloc/core/sensor_trace.h"
+#include "emloc/simulation/sensor_model.h"
 
 namespace emloc::simulation {
 

@@ -1,11 +1,11 @@
-#include "components/simulation/sensor_model.h"
+#include "emloc/simulation/sensor_model.h"
 
 #include <algorithm>
 #include <cmath>
 #include <random>
 #include <stdexcept>
 
-#include "components/odometry/synthetic_walk.h"
+#include "emloc/odometry/synthetic_walk.h"
 
 namespace emloc::simulation {
 

@@ -8,8 +8,8 @@
 
 #include <gtest/gtest.h>
 
-#include "components/simulation/calibration.h"
-#include "components/simulation/sensor_model.h"
+#include "emloc/simulation/calibration.h"
+#include "emloc/simulation/sensor_model.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::simulation {

@@ -1,4 +1,4 @@
-#include "components/simulation/simulate.h"
+#include "emloc/simulation/simulate.h"
 
 #include <algorithm>
 #include <cmath>
@@ -6,8 +6,8 @@
 #include <random>
 #include <stdexcept>
 
-#include "components/odometry/motion.h"
-#include "components/sidechannel/magnetic.h"
+#include "emloc/odometry/motion.h"
+#include "emloc/sidechannel/magnetic.h"
 
 namespace emloc::simulation {
 

@@ -20,11 +20,11 @@
 #include <optional>
 #include <string>
 
-#include "components/core/horizontal_frame.h"
-#include "components/core/map.h"
-#include "components/core/sensor_trace.h"
-#include "components/simulation/sensor_model.h"
-#include "components/simulation/trajectory.h"
+#include "emloc/core/horizontal_frame.h"
+#include "emloc/core/map.h"
+#include "emloc/core/sensor_trace.h"
+#include "emloc/simulation/sensor_model.h"
+#include "emloc/simulation/trajectory.h"
 
 namespace emloc::simulation {
 

@@ -8,12 +8,12 @@
 
 #include <gtest/gtest.h>
 
-#include "components/odometry/motion.h"
-#include "components/odometry/pdr.h"
-#include "components/sidechannel/magnetic.h"
-#include "components/sidechannel/wifi.h"
-#include "components/simulation/simulate.h"
-#include "components/simulation/test_maps.h"
+#include "emloc/odometry/motion.h"
+#include "emloc/odometry/pdr.h"
+#include "emloc/sidechannel/magnetic.h"
+#include "emloc/sidechannel/wifi.h"
+#include "emloc/simulation/simulate.h"
+#include "emloc/simulation/test_maps.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::simulation {

@@ -1,12 +1,12 @@
-#include "components/simulation/synthetic_building.h"
+#include "emloc/simulation/synthetic_building.h"
 
 #include <algorithm>
 #include <cmath>
 #include <random>
 #include <stdexcept>
 
-#include "components/core/map_io.h"
-#include "components/sidechannel/magnetic.h"
+#include "emloc/core/map_io.h"
+#include "emloc/sidechannel/magnetic.h"
 
 namespace emloc::simulation {
 namespace {

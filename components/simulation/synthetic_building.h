@@ -48,15 +48,15 @@
 
 #include <Eigen/Core>
 
-#include "components/core/camera.h"
-#include "components/core/geometry.h"
-#include "components/core/map.h"
-#include "components/core/sensor_trace.h"
-#include "components/localizer/device_localizer.h"
-#include "components/localizer/localizer.h"
-#include "components/localizer/svm_ranking.h"
-#include "components/matcher/features.h"
-#include "components/odometry/motion.h"
+#include "emloc/core/camera.h"
+#include "emloc/core/geometry.h"
+#include "emloc/core/map.h"
+#include "emloc/core/sensor_trace.h"
+#include "emloc/localizer/device_localizer.h"
+#include "emloc/localizer/localizer.h"
+#include "emloc/localizer/svm_ranking.h"
+#include "emloc/matcher/features.h"
+#include "emloc/odometry/motion.h"
 
 namespace emloc::simulation {
 

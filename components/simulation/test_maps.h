@@ -10,7 +10,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
-#include "components/core/map.h"
+#include "emloc/core/map.h"
 
 namespace emloc::simulation::testing_maps {
 

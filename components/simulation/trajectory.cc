@@ -1,4 +1,4 @@
-#include "components/simulation/trajectory.h"
+#include "emloc/simulation/trajectory.h"
 
 #include <algorithm>
 #include <cmath>
@@ -6,8 +6,8 @@
 #include <sstream>
 #include <stdexcept>
 
-#include "components/odometry/motion.h"
-#include "mapping/colmap_model.h"
+#include "emloc/odometry/motion.h"
+#include "emloc/mapping/colmap_model.h"
 
 namespace emloc::simulation {
 

@@ -19,9 +19,9 @@
 
 #include <Eigen/Core>
 
-#include "components/core/camera.h"
-#include "components/core/horizontal_frame.h"
-#include "components/core/map.h"
+#include "emloc/core/camera.h"
+#include "emloc/core/horizontal_frame.h"
+#include "emloc/core/map.h"
 
 namespace emloc::simulation {
 

@@ -9,10 +9,10 @@
 
 #include <gtest/gtest.h>
 
-#include "components/core/map_io.h"
-#include "components/core/synthetic_map.h"
-#include "components/simulation/test_maps.h"
-#include "components/simulation/trajectory.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/synthetic_map.h"
+#include "emloc/simulation/test_maps.h"
+#include "emloc/simulation/trajectory.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::simulation {

@@ -10,3 +10,6 @@ protobuf_generate(
   PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
 target_include_directories(emloc_map_proto PUBLIC $<BUILD_INTERFACE:${PROJECT_BINARY_DIR}>)
 target_link_libraries(emloc_map_proto PUBLIC protobuf::libprotobuf)
+# Installed only because the static emloc::core links it; its header is private to core.
+emloc_install_library(emloc_map_proto map_proto)
+install(FILES emloc_map.proto DESTINATION ${CMAKE_INSTALL_DATADIR}/emloc/idl/map COMPONENT dev)

@@ -18,5 +18,13 @@ get_target_property(_emloc_msg_sources emloc_msg_idl INTERFACE_SOURCES)
 add_library(emloc_msg STATIC ${_emloc_msg_sources})
 add_library(emloc::msg ALIAS emloc_msg)
 add_dependencies(emloc_msg emloc_msg_idl_generate)
-target_include_directories(emloc_msg PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
+target_include_directories(emloc_msg PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/emloc/msg>)
 target_link_libraries(emloc_msg PUBLIC CycloneDDS::ddsc)
+# Installed: the library, the generated C headers (included by file name, as here) and the IDL
+# itself, for other DDS participants that speak these topics.
+emloc_install_library(emloc_msg msg)
+install(DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/emloc/msg
+  COMPONENT dev FILES_MATCHING PATTERN "*.h" PATTERN "CMakeFiles" EXCLUDE)
+install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/ DESTINATION ${CMAKE_INSTALL_DATADIR}/emloc/idl
+  COMPONENT dev FILES_MATCHING PATTERN "*.idl")

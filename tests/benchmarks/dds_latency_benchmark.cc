@@ -41,7 +41,7 @@
 
 #include <benchmark/benchmark.h>
 
-#include "components/runtime/dds.h"
+#include "emloc/runtime/dds.h"
 #include "tests/testing/child_process.h"
 
 

@@ -12,9 +12,9 @@
 
 #include <benchmark/benchmark.h>
 
-#include "components/localizer/localizer.h"
-#include "components/localizer/online_localizer.h"
-#include "components/localizer/synthetic_floor.h"
+#include "emloc/localizer/localizer.h"
+#include "emloc/localizer/online_localizer.h"
+#include "emloc/localizer/synthetic_floor.h"
 
 namespace emloc::localizer {
 namespace {

@@ -4,8 +4,8 @@
 
 #include <benchmark/benchmark.h>
 
-#include "components/odometry/pdr.h"
-#include "components/odometry/synthetic_walk.h"
+#include "emloc/odometry/pdr.h"
+#include "emloc/odometry/synthetic_walk.h"
 
 namespace {
 

@@ -10,9 +10,9 @@
 
 #include <benchmark/benchmark.h>
 
-#include "components/sidechannel/bow.h"
-#include "components/sidechannel/magnetic.h"
-#include "components/sidechannel/wifi.h"
+#include "emloc/sidechannel/bow.h"
+#include "emloc/sidechannel/magnetic.h"
+#include "emloc/sidechannel/wifi.h"
 
 namespace emloc::sidechannel {
 namespace {

@@ -10,7 +10,7 @@
 #include <filesystem>
 #include <string>
 
-#include "mapping/colmap_database.h"
+#include "emloc/mapping/colmap_database.h"
 #include "tests/fuzz/fuzz_support.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {

@@ -12,7 +12,7 @@
 #include <sstream>
 #include <string>
 
-#include "mapping/colmap_model.h"
+#include "emloc/mapping/colmap_model.h"
 #include "tests/fuzz/fuzz_support.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {

@@ -10,7 +10,7 @@
 #include <cstdlib>
 #include <string>
 
-#include "components/runtime/validate.h"
+#include "emloc/runtime/validate.h"
 #include "tests/fuzz/dds_sample_cdr.h"
 #include "tests/fuzz/dds_sample_types.h"
 

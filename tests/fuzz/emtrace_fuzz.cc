@@ -11,7 +11,7 @@
 #include <stdexcept>
 #include <string>
 
-#include "components/sensing/trace_format.h"
+#include "emloc/sensing/trace_format.h"
 #include "tests/fuzz/fuzz_support.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {

@@ -8,7 +8,7 @@
 #include <sstream>
 #include <string>
 
-#include "components/sensing/ilc_reader.h"
+#include "emloc/sensing/ilc_reader.h"
 #include "tests/fuzz/fuzz_support.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {

@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-#include "components/matcher/image_input.h"
+#include "emloc/matcher/image_input.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::vector<uint8_t> bytes(data, data + size);

@@ -11,8 +11,8 @@
 #include <string>
 #include <vector>
 
-#include "components/runtime/launch_config.h"
-#include "components/runtime/parameters.h"
+#include "emloc/runtime/launch_config.h"
+#include "emloc/runtime/parameters.h"
 
 namespace {
 

@@ -29,11 +29,11 @@
 
 #include <opencv2/imgcodecs.hpp>
 
-#include "components/core/map_io.h"
-#include "components/core/synthetic_map.h"
-#include "components/runtime/validate.h"
-#include "components/sensing/trace_format.h"
-#include "mapping/colmap_model.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/synthetic_map.h"
+#include "emloc/runtime/validate.h"
+#include "emloc/sensing/trace_format.h"
+#include "emloc/mapping/colmap_model.h"
 #include "tests/fuzz/dds_sample_cdr.h"
 #include "tests/fuzz/dds_sample_types.h"
 

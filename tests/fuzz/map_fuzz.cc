@@ -15,8 +15,8 @@
 #include <sstream>
 #include <string>
 
-#include "components/core/map_format.h"
-#include "components/core/map_io.h"
+#include "emloc/core/map_format.h"
+#include "emloc/core/map_io.h"
 
 namespace {
 

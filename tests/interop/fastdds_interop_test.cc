@@ -10,8 +10,8 @@
 #include <string>
 #include <thread>
 
-#include "components/runtime/dds.h"
-#include "components/runtime/qos.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/qos.h"
 #include "geometry_msgs.h"
 #include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"

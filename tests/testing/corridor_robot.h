@@ -11,10 +11,10 @@
 #include <optional>
 #include <string>
 
-#include "components/core/map_io.h"
-#include "components/replay/replay.h"
-#include "components/simulation/simulate.h"
-#include "components/simulation/trajectory.h"
+#include "emloc/core/map_io.h"
+#include "emloc/replay/replay.h"
+#include "emloc/simulation/simulate.h"
+#include "emloc/simulation/trajectory.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::testing {

@@ -3,7 +3,7 @@
 // The tools write JSON with the core's helpers (components/core/json.h); the names in this
 // namespace are the same functions.
 
-#include "components/core/json.h"
+#include "emloc/core/json.h"
 
 namespace emloc::tools {
 

@@ -34,8 +34,8 @@
 
 #include <CLI/CLI.hpp>
 
-#include "components/runtime/dds.h"
-#include "components/runtime/security.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/security.h"
 #include "tools/common/cli.h"
 
 namespace {

@@ -12,6 +12,7 @@ target_include_directories(emloc_eval_cli SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 add_executable(emloc_eval emloc_eval_main.cc)
 target_link_libraries(emloc_eval PRIVATE emloc::eval_cli)
 emloc_set_warnings(emloc_eval)
+install(TARGETS emloc_eval RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT tools)
 
 emloc_add_test(eval/eval_cli_test SOURCES eval_cli_test.cc LIBS emloc::eval_cli LABELS unit)
 emloc_add_test(eval/eval_plot_test SOURCES eval_plot_test.cc LIBS emloc::eval_cli LABELS unit)

@@ -16,12 +16,12 @@
 #include <string>
 #include <vector>
 
-#include "components/core/statistics.h"
-#include "components/core/time.h"
-#include "components/matcher/features.h"
-#include "components/matcher/image_input.h"
-#include "components/sidechannel/bow.h"
-#include "mapping/mapping_pipeline.h"
+#include "emloc/core/statistics.h"
+#include "emloc/core/time.h"
+#include "emloc/matcher/features.h"
+#include "emloc/matcher/image_input.h"
+#include "emloc/sidechannel/bow.h"
+#include "emloc/mapping/mapping_pipeline.h"
 #include "tools/common/json.h"
 
 namespace emloc::eval {

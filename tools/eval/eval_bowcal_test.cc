@@ -9,7 +9,7 @@
 #include <gtest/gtest.h>
 
 #include "tools/eval/eval_cli.h"
-#include "components/sidechannel/bow.h"
+#include "emloc/sidechannel/bow.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::eval {

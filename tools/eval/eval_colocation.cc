@@ -17,10 +17,10 @@
 #include <utility>
 #include <vector>
 
-#include "components/core/statistics.h"
-#include "components/odometry/pdr.h"
-#include "components/sidechannel/floor_protocol.h"
-#include "components/sidechannel/radio_graph.h"
+#include "emloc/core/statistics.h"
+#include "emloc/odometry/pdr.h"
+#include "emloc/sidechannel/floor_protocol.h"
+#include "emloc/sidechannel/radio_graph.h"
 #include "tools/common/cli.h"
 #include "tools/common/json.h"
 #include "tools/eval/eval_floor.h"

@@ -31,7 +31,7 @@
 #include <ostream>
 #include <string>
 
-#include "components/sidechannel/colocation.h"
+#include "emloc/sidechannel/colocation.h"
 
 namespace CLI {
 class App;

@@ -4,7 +4,7 @@
 
 #include "tools/common/cli.h"
 
-#include "components/sensing/ilc_reader.h"
+#include "emloc/sensing/ilc_reader.h"
 
 namespace emloc::eval {
 

@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "components/core/sensor_trace.h"
+#include "emloc/core/sensor_trace.h"
 
 namespace CLI {
 class App;

@@ -15,11 +15,11 @@
 #include <string>
 #include <vector>
 
-#include "components/core/map_io.h"
-#include "components/core/statistics.h"
-#include "mapping/mapping_pipeline.h"
-#include "mapping/model_merger.h"
-#include "mapping/reference_poses.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/statistics.h"
+#include "emloc/mapping/mapping_pipeline.h"
+#include "emloc/mapping/model_merger.h"
+#include "emloc/mapping/reference_poses.h"
 #include "tools/common/json.h"
 
 namespace emloc::eval {

@@ -7,7 +7,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "components/core/map_io.h"
+#include "emloc/core/map_io.h"
 #include "tools/eval/eval_cli.h"
 #include "tests/testing/test_env.h"
 

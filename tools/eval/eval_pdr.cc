@@ -12,13 +12,13 @@
 #include <string>
 #include <vector>
 
-#include "components/core/statistics.h"
-#include "components/odometry/heading.h"
-#include "components/odometry/motion.h"
-#include "components/odometry/pdr.h"
-#include "components/odometry/step_length.h"
-#include "components/sensing/ilc_reader.h"
-#include "components/sidechannel/floor_protocol.h"
+#include "emloc/core/statistics.h"
+#include "emloc/odometry/heading.h"
+#include "emloc/odometry/motion.h"
+#include "emloc/odometry/pdr.h"
+#include "emloc/odometry/step_length.h"
+#include "emloc/sensing/ilc_reader.h"
+#include "emloc/sidechannel/floor_protocol.h"
 #include "tools/common/cli.h"
 #include "tools/common/json.h"
 #include "tools/eval/eval_floor.h"

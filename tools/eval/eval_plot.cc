@@ -8,7 +8,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "components/core/file_util.h"
+#include "emloc/core/file_util.h"
 
 namespace emloc::eval {
 

@@ -7,14 +7,14 @@
 #include <map>
 #include <sstream>
 
-#include "components/core/map_io.h"
+#include "emloc/core/map_io.h"
 #include "tools/common/json.h"
 #include "tools/eval/eval_cli.h"
-#include "components/simulation/synthetic_building.h"
-#include "components/matcher/node_matcher.h"
-#include "components/matcher/pose_estimator.h"
-#include "components/odometry/motion.h"
-#include "components/replay/replay.h"
+#include "emloc/simulation/synthetic_building.h"
+#include "emloc/matcher/node_matcher.h"
+#include "emloc/matcher/pose_estimator.h"
+#include "emloc/odometry/motion.h"
+#include "emloc/replay/replay.h"
 #include "tools/eval/policy_scenario.h"
 #include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"

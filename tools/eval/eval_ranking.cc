@@ -11,9 +11,9 @@
 #include <string>
 #include <vector>
 
-#include "components/sidechannel/floor_protocol.h"
-#include "components/sidechannel/radio_graph.h"
-#include "components/sidechannel/ranking.h"
+#include "emloc/sidechannel/floor_protocol.h"
+#include "emloc/sidechannel/radio_graph.h"
+#include "emloc/sidechannel/ranking.h"
 #include "tools/common/cli.h"
 #include "tools/common/json.h"
 #include "tools/eval/eval_floor.h"

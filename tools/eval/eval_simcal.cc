@@ -11,8 +11,8 @@
 #include <string>
 #include <vector>
 
-#include "components/sidechannel/floor_protocol.h"
-#include "components/simulation/calibration.h"
+#include "emloc/sidechannel/floor_protocol.h"
+#include "emloc/simulation/calibration.h"
 #include "tools/common/cli.h"
 #include "tools/common/json.h"
 #include "tools/eval/eval_floor.h"

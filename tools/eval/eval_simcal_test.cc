@@ -11,7 +11,7 @@
 #include <gtest/gtest.h>
 
 #include "tools/eval/eval_cli.h"
-#include "components/simulation/sensor_model.h"
+#include "emloc/simulation/sensor_model.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::eval {

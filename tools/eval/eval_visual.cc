@@ -17,17 +17,17 @@
 #include <unordered_set>
 #include <vector>
 
-#include "components/core/format.h"
-#include "components/core/geometry.h"
-#include "components/core/map_io.h"
-#include "components/core/statistics.h"
-#include "components/core/time.h"
-#include "components/matcher/image_input.h"
-#include "components/matcher/localize.h"
-#include "mapping/colmap_driver.h"
-#include "mapping/colmap_model.h"
-#include "mapping/map_from_model.h"
-#include "mapping/reference_poses.h"
+#include "emloc/core/format.h"
+#include "emloc/core/geometry.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/statistics.h"
+#include "emloc/core/time.h"
+#include "emloc/matcher/image_input.h"
+#include "emloc/matcher/localize.h"
+#include "emloc/mapping/colmap_driver.h"
+#include "emloc/mapping/colmap_model.h"
+#include "emloc/mapping/map_from_model.h"
+#include "emloc/mapping/reference_poses.h"
 #include "tools/common/cli.h"
 #include "tools/common/json.h"
 

@@ -24,8 +24,8 @@
 #include <ostream>
 #include <string>
 
-#include "components/matcher/features.h"
-#include "components/matcher/pose_estimator.h"
+#include "emloc/matcher/features.h"
+#include "emloc/matcher/pose_estimator.h"
 
 namespace CLI {
 class App;

@@ -3,8 +3,8 @@
 
 #include <gtest/gtest.h>
 
-#include "components/core/map_io.h"
-#include "components/core/synthetic_map.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/synthetic_map.h"
 #include "tools/eval/eval_cli.h"
 #include "tests/testing/test_env.h"
 

@@ -3,8 +3,8 @@
 #include <cmath>
 #include <stdexcept>
 
-#include "components/core/camera.h"
-#include "components/odometry/motion.h"
+#include "emloc/core/camera.h"
+#include "emloc/odometry/motion.h"
 
 namespace emloc::eval {
 

@@ -20,12 +20,12 @@
 #include <string>
 #include <vector>
 
-#include "components/core/map.h"
-#include "components/localizer/device_localizer.h"
-#include "components/localizer/localizer.h"
-#include "components/localizer/svm_ranking.h"
-#include "components/replay/replay.h"
-#include "components/simulation/synthetic_building.h"
+#include "emloc/core/map.h"
+#include "emloc/localizer/device_localizer.h"
+#include "emloc/localizer/localizer.h"
+#include "emloc/localizer/svm_ranking.h"
+#include "emloc/replay/replay.h"
+#include "emloc/simulation/synthetic_building.h"
 
 namespace emloc::eval {
 

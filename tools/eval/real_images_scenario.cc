@@ -7,15 +7,15 @@
 #include <stdexcept>
 #include <unordered_map>
 
-#include "components/core/map_io.h"
-#include "components/core/camera.h"
-#include "components/localizer/device_localizer.h"
-#include "components/replay/replay.h"
-#include "components/sidechannel/wifi.h"
-#include "components/simulation/sensor_model.h"
-#include "components/simulation/simulate.h"
-#include "components/simulation/trajectory.h"
-#include "mapping/colmap_model.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/camera.h"
+#include "emloc/localizer/device_localizer.h"
+#include "emloc/replay/replay.h"
+#include "emloc/sidechannel/wifi.h"
+#include "emloc/simulation/sensor_model.h"
+#include "emloc/simulation/simulate.h"
+#include "emloc/simulation/trajectory.h"
+#include "emloc/mapping/colmap_model.h"
 
 namespace emloc::eval {
 

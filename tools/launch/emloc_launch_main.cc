@@ -2,7 +2,7 @@
 // components/runtime/launcher.h). Linked with every registered component.
 #include <iostream>
 
-#include "components/runtime/registry.h"
+#include "emloc/runtime/registry.h"
 #include "tools/common/cli.h"
 #include "tools/launch/launch_cli.h"
 

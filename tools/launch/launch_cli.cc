@@ -2,7 +2,7 @@
 
 #include <CLI/CLI.hpp>
 
-#include "components/runtime/registry.h"
+#include "emloc/runtime/registry.h"
 #include "tools/common/cli.h"
 
 namespace emloc::runtime {

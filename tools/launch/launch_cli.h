@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "components/runtime/launcher.h"
+#include "emloc/runtime/launcher.h"
 
 namespace CLI {
 class App;

@@ -5,7 +5,7 @@
 
 #include <gtest/gtest.h>
 
-#include "components/runtime/registry.h"
+#include "emloc/runtime/registry.h"
 
 namespace emloc::runtime {
 namespace {

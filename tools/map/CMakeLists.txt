@@ -9,6 +9,7 @@ emloc_add_library(map_cli
 add_executable(emloc_map emloc_map_main.cc)
 target_link_libraries(emloc_map PRIVATE emloc::map_cli)
 emloc_set_warnings(emloc_map)
+install(TARGETS emloc_map RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT tools)
 
 emloc_add_test(map/map_cli_test SOURCES map_cli_test.cc LIBS emloc::map_cli LABELS unit)
 # emloc_map simulate-sidechannels on a map of real camera poses.

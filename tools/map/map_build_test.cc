@@ -10,10 +10,10 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "components/core/map_io.h"
-#include "mapping/colmap_database.h"
-#include "mapping/colmap_model.h"
-#include "mapping/mapping_pipeline.h"
+#include "emloc/core/map_io.h"
+#include "emloc/mapping/colmap_database.h"
+#include "emloc/mapping/colmap_model.h"
+#include "emloc/mapping/mapping_pipeline.h"
 #include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
 

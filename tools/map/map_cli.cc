@@ -10,12 +10,12 @@
 #include <string>
 #include <vector>
 
-#include "components/core/format.h"
-#include "components/core/map_io.h"
-#include "components/core/synthetic_map.h"
-#include "components/simulation/simulate.h"
-#include "components/simulation/trajectory.h"
-#include "mapping/mapping_pipeline.h"
+#include "emloc/core/format.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/synthetic_map.h"
+#include "emloc/simulation/simulate.h"
+#include "emloc/simulation/trajectory.h"
+#include "emloc/mapping/mapping_pipeline.h"
 #include "tools/common/cli.h"
 
 namespace emloc::mapping {

@@ -19,9 +19,9 @@
 #include <string>
 #include <vector>
 
-#include "components/core/map.h"
-#include "components/core/synthetic_map.h"
-#include "mapping/mapping_pipeline.h"
+#include "emloc/core/map.h"
+#include "emloc/core/synthetic_map.h"
+#include "emloc/mapping/mapping_pipeline.h"
 #include "tools/common/json.h"
 
 namespace emloc::mapping {

@@ -7,8 +7,8 @@
 #include <string>
 #include <vector>
 
-#include "components/core/map_io.h"
-#include "components/core/synthetic_map.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/synthetic_map.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::mapping {

@@ -8,8 +8,8 @@
 
 #include <gtest/gtest.h>
 
-#include "components/core/map_io.h"
-#include "components/simulation/test_maps.h"
+#include "emloc/core/map_io.h"
+#include "emloc/simulation/test_maps.h"
 #include "tools/map/map_cli.h"
 #include "tests/testing/test_env.h"
 
