@@ -32,3 +32,9 @@ set_tests_properties(tests/layering PROPERTIES LABELS unit)
 emloc_add_test(tests/sensing_components_test SOURCES sensing_components_test.cc
   LIBS emloc::runtime LABELS dds)
 
+# The installed package: cmake --install into a scratch prefix, every installed header compiled,
+# an out-of-tree project using find_package(emloc) localising a bundled walk, the installed tools
+# (tests/install/install_test.sh; about a minute on 2 cores).
+add_test(NAME tests/install COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/install/install_test.sh
+  ${CMAKE_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+set_tests_properties(tests/install PROPERTIES LABELS install TIMEOUT 900)
