@@ -88,3 +88,6 @@ install(EXPORT emlocTargets NAMESPACE emloc:: DESTINATION ${CMAKE_INSTALL_LIBDIR
   COMPONENT dev)
 install(FILES ${PROJECT_BINARY_DIR}/emlocConfig.cmake ${PROJECT_BINARY_DIR}/emlocConfigVersion.cmake
   DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/emloc COMPONENT dev)
+
+# Debian packages (cpack -G DEB; scripts/package.sh): after every install rule.
+include(EmlocPackaging)

@@ -1,10 +1,36 @@
 #!/usr/bin/env bash
 # The main job on the bundled sample (called by `scripts/setup.sh demo` after the
 # build). It grows with every capability of the system.
+#
+# Installed (the emloc-data package: <prefix>/bin/emloc_demo), it runs the same steps with the
+# installed tools, configs and sample, in a scratch folder laid out like the source tree (its
+# launch_configs/ copied, data/ linked to <prefix>/share/emloc/data, build/demo/ for the map it
+# writes), so the configs' relative paths hold. EMLOC_DEMO_DIR names that folder (kept); default:
+# a temporary one, removed at the end.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-cd "$ROOT"
-BIN=build/bin
+CLEANUP=()
+trap 'rm -rf "${CLEANUP[@]}"' EXIT
+if [ -d "$ROOT/share/emloc/launch_configs" ]; then
+  BIN="$ROOT/bin"
+  SHARE="$ROOT/share/emloc"
+  if [ -n "${EMLOC_DEMO_DIR:-}" ]; then
+    WORK="$EMLOC_DEMO_DIR"
+    mkdir -p "$WORK"
+  else
+    WORK="$(mktemp -d)"
+    CLEANUP+=("$WORK")
+  fi
+  rm -rf "$WORK/launch_configs" "$WORK/data"
+  cp -r "$SHARE/launch_configs" "$WORK/launch_configs"
+  ln -s "$SHARE/data" "$WORK/data"
+  echo "== installed EM-LOC: tools in $BIN, configs and sample from $SHARE, work folder $WORK"
+  ROOT="$WORK"
+  cd "$ROOT"
+else
+  cd "$ROOT"
+  BIN=build/bin
+fi
 # The demo stays on this machine: Cyclone DDS on loopback only.
 export CYCLONEDDS_URI="${CYCLONEDDS_URI:-file://$ROOT/launch_configs/cyclonedds_loopback.xml}"
 
@@ -16,7 +42,7 @@ echo
 echo "== 2. The map file: a SYNTHETIC map (random points and descriptors, no real data),"
 echo "==    written with checksummed chunks, then summarised (real maps: emloc_map build, step 3)."
 TMP="$(mktemp -d)"
-trap 'rm -rf "$TMP"' EXIT
+CLEANUP+=("$TMP")
 "$BIN/emloc_map" synth --nodes 200 --points 20000 "$TMP/synthetic.emloc"
 "$BIN/emloc_map" info "$TMP/synthetic.emloc"
 

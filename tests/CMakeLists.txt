@@ -38,3 +38,8 @@ emloc_add_test(tests/sensing_components_test SOURCES sensing_components_test.cc
 add_test(NAME tests/install COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/install/install_test.sh
   ${CMAKE_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(tests/install PROPERTIES LABELS install TIMEOUT 900)
+# The Debian packages (cpack -G DEB), extracted into a scratch root: control fields, emloc_map
+# info and the whole demo from the installed paths (tests/install/package_test.sh; a few minutes).
+add_test(NAME tests/package COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/install/package_test.sh
+  ${CMAKE_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+set_tests_properties(tests/package PROPERTIES LABELS install TIMEOUT 1200)
