@@ -89,5 +89,5 @@ install(EXPORT emlocTargets NAMESPACE emloc:: DESTINATION ${CMAKE_INSTALL_LIBDIR
 install(FILES ${PROJECT_BINARY_DIR}/emlocConfig.cmake ${PROJECT_BINARY_DIR}/emlocConfigVersion.cmake
   DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/emloc COMPONENT dev)
 
-# Debian packages (cpack -G DEB; scripts/package.sh): after every install rule.
+# Debian packages (cd build && cpack -G DEB): after every install rule.
 include(EmlocPackaging)

@@ -1,6 +1,6 @@
-# Debian packages with CPack (`cpack -G DEB` in the build folder, or `scripts/package.sh`). One
+# Debian packages with CPack (`cd build && cpack -G DEB`). One
 # package per install component:
-#   libemloc-runtime  lib/<multiarch>/libemloc_runtime.so (the one shared library)
+#   libemloc-runtime  usr/lib/libemloc_runtime.so (the one shared library)
 #   libemloc-dev      the static libraries, include/emloc/<module>/, the IDL, the CMake package
 #   emloc-tools       emloc_map, emloc_eval, emloc_launch
 #   emloc-data        share/emloc: launch configs, the bundled sample and the demo (emloc_demo)
