@@ -1,7 +1,8 @@
 #include "emloc/mapping/colmap_driver.h"
 
 #include <fcntl.h>
-#include <spawn.h>
+#include <signal.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -187,26 +188,76 @@ int RunLoggedProcess(const std::vector<std::string>& args,
   for (std::string& a : args_copy) argv.push_back(a.data());
   argv.push_back(nullptr);
 
+  // The program as execvp would find it (searched in the PATH of this process), resolved here so
+  // the child only makes async-signal-safe calls between fork and exec.
+  std::string program = args[0];
+  if (program.find('/') == std::string::npos) {
+    const char* path_env = std::getenv("PATH");
+    std::stringstream dirs(path_env ? path_env : "/usr/local/bin:/usr/bin:/bin");
+    std::string dir;
+    while (std::getline(dirs, dir, ':')) {
+      const std::string candidate = (dir.empty() ? std::string(".") : dir) + "/" + args[0];
+      if (access(candidate.c_str(), X_OK) == 0) {
+        program = candidate;
+        break;
+      }
+    }
+  }
+  auto cannot_start = [&](int err) {
+    const std::string message = "cannot start " + args[0] + ": " + std::strerror(err);
+    log_file << message << "\n";
+    SetError(error, message);
+    return 127;
+  };
+
   int pipe_fds[2];
   if (pipe2(pipe_fds, O_CLOEXEC) != 0) {
     SetError(error, std::string("pipe: ") + std::strerror(errno));
     return 127;
   }
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_addopen(&actions, 0, "/dev/null", O_RDONLY, 0);
-  posix_spawn_file_actions_adddup2(&actions, pipe_fds[1], 1);
-  posix_spawn_file_actions_adddup2(&actions, pipe_fds[1], 2);
-  pid_t pid = -1;
-  const int rc = posix_spawnp(&pid, argv[0], &actions, nullptr, argv.data(), envp.data());
-  posix_spawn_file_actions_destroy(&actions);
-  close(pipe_fds[1]);
-  if (rc != 0) {
+  // A failed exec reports its errno through this pipe; a successful one closes it (O_CLOEXEC).
+  int exec_fds[2];
+  if (pipe2(exec_fds, O_CLOEXEC) != 0) {
     close(pipe_fds[0]);
-    const std::string message = "cannot start " + args[0] + ": " + std::strerror(rc);
-    log_file << message << "\n";
-    SetError(error, message);
+    close(pipe_fds[1]);
+    SetError(error, std::string("pipe: ") + std::strerror(errno));
     return 127;
+  }
+  const pid_t parent = getpid();
+  const pid_t pid = fork();
+  if (pid < 0) {
+    const int err = errno;
+    for (int fd : {pipe_fds[0], pipe_fds[1], exec_fds[0], exec_fds[1]}) close(fd);
+    return cannot_start(err);
+  }
+  if (pid == 0) {
+    // The child: killed when the process that started it dies (even by SIGKILL), so an
+    // interrupted build never leaves a colmap writing into its workspace.
+    prctl(PR_SET_PDEATHSIG, SIGKILL);
+    if (getppid() != parent) _exit(127);
+    const int in = open("/dev/null", O_RDONLY);
+    if (in >= 0) dup2(in, 0);
+    dup2(pipe_fds[1], 1);
+    dup2(pipe_fds[1], 2);
+    execve(program.c_str(), argv.data(), envp.data());
+    const int err = errno;
+    ssize_t ignored = write(exec_fds[1], &err, sizeof(err));
+    (void)ignored;
+    _exit(127);
+  }
+  close(pipe_fds[1]);
+  close(exec_fds[1]);
+  int exec_errno = 0;
+  ssize_t got;
+  do {
+    got = read(exec_fds[0], &exec_errno, sizeof(exec_errno));
+  } while (got < 0 && errno == EINTR);
+  close(exec_fds[0]);
+  if (got == static_cast<ssize_t>(sizeof(exec_errno))) {
+    close(pipe_fds[0]);
+    while (waitpid(pid, nullptr, 0) < 0 && errno == EINTR) {
+    }
+    return cannot_start(exec_errno);
   }
   std::string pending;
   char buffer[65536];

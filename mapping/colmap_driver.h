@@ -172,7 +172,9 @@ class ColmapDriver {
 // Runs `args` (args[0] looked up in PATH) with `env_overrides` ("NAME=value") added to the
 // environment, writing stdout+stderr to `log` (after a header line with the command) and passing
 // each output line to `on_line`. Returns the exit code (-signal when killed, 127 when it cannot
-// start). Used by the driver; public for tests.
+// start). The child is SIGKILLed when this process dies (PR_SET_PDEATHSIG), so a killed build
+// leaves no colmap behind, even one that prints nothing for a while. Used by the driver; public
+// for tests.
 int RunLoggedProcess(const std::vector<std::string>& args,
                      const std::vector<std::string>& env_overrides,
                      const std::filesystem::path& log,

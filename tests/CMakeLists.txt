@@ -43,3 +43,10 @@ set_tests_properties(tests/install PROPERTIES LABELS install TIMEOUT 900)
 add_test(NAME tests/package COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/install/package_test.sh
   ${CMAKE_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(tests/package PROPERTIES LABELS install TIMEOUT 1200)
+# Fault drills of map creation: a file-size limit and a full disk while writing a map, SIGINT and
+# SIGKILL during emloc_map build (real colmap, and a silent fake one), then a rerun
+# (tests/faults/map_faults_test.sh; about 40 s).
+add_test(NAME faults/map_faults COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/faults/map_faults_test.sh
+  ${CMAKE_BINARY_DIR}/bin ${PROJECT_SOURCE_DIR})
+set_tests_properties(faults/map_faults PROPERTIES LABELS "faults;colmap" TIMEOUT 300
+  SKIP_REGULAR_EXPRESSION "EMLOC_ALL_SKIPPED")
