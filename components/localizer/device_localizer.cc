@@ -1,6 +1,7 @@
 #include "emloc/localizer/device_localizer.h"
 
 #include <algorithm>
+#include <cstdio>
 #include <cmath>
 #include <map>
 #include <set>
@@ -131,6 +132,11 @@ bool DeviceLocalizerOptions::Check(std::string* error) const {
   if (odom_heading_offset_rad && !std::isfinite(*odom_heading_offset_rad)) {
     return Fail(error, "odom_heading_offset must be finite");
   }
+  if (!(clock_jump_s > online.max_scan_wait_s) || !std::isfinite(clock_jump_s)) {
+    return Fail(error, "clock_jump_s must be finite and exceed max_scan_wait_s");
+  }
+  if (clock_jump_confirm < 1) return Fail(error, "clock_jump_confirm must be >= 1");
+  if (!(stream_silence_s > 0.0)) return Fail(error, "stream_silence_s must be positive");
   return online.Check(error);
 }
 
@@ -163,10 +169,70 @@ bool DeviceLocalizer::Refuse(std::string* why, const std::string& what) {
   return false;
 }
 
-bool DeviceLocalizer::AddStep(const StepInput& step, std::string* why) {
-  if (!(step.length_m >= 0.0 && step.length_m < 5.0)) {
-    return Refuse(why, "length " + std::to_string(step.length_m) + " m");
+namespace {
+
+constexpr const char* kStreamNames[] = {"motion", "wifi", "magnetometer", "images"};
+
+std::string Seconds(int64_t ns) {
+  char text[32];
+  std::snprintf(text, sizeof(text), "%.1f s", static_cast<double>(ns) * 1e-9);
+  return text;
+}
+
+}  // namespace
+
+bool DeviceLocalizer::Timeline(Stream stream, int64_t device_ns, int64_t* timeline_ns, std::string* why) {
+  int64_t t = device_ns + clock_offset_ns_;
+  const auto jump_ns = static_cast<int64_t>(options_.clock_jump_s * 1e9);
+  if (newest_ns_ > 0 && t < newest_ns_ - jump_ns) {
+    // Further behind than any late input can be: a device clock that jumped back, once a run of
+    // such inputs (in order among themselves) confirms it; one stale input alone is dropped.
+    if (jump_run_ > 0 && device_ns == jump_last_device_ns_) {
+      return Refuse(why, std::string(kStreamNames[stream]) + " stamp " + Seconds(newest_ns_ - t) +
+                             " behind the newest input (clock jump back?)");
+    }
+    if (jump_run_ > 0 && device_ns > jump_last_device_ns_) {
+      ++jump_run_;
+    } else {
+      jump_run_ = 1;
+      jump_first_device_ns_ = device_ns;
+    }
+    jump_last_device_ns_ = device_ns;
+    if (jump_run_ < options_.clock_jump_confirm) {
+      return Refuse(why, std::string(kStreamNames[stream]) + " stamp " + Seconds(newest_ns_ - t) +
+                             " behind the newest input (clock jump back? " + std::to_string(jump_run_) + "/" +
+                             std::to_string(options_.clock_jump_confirm) + ")");
+    }
+    // Re-based: the first input of the run lands just after the newest one.
+    const int64_t offset = newest_ns_ + 1 - jump_first_device_ns_;
+    ++stats_.clock_jumps;
+    stats_.last_jump_ns = offset - clock_offset_ns_;
+    clock_offset_ns_ = offset;
+    jump_run_ = 0;
+    t = device_ns + clock_offset_ns_;
+  } else {
+    jump_run_ = 0;
   }
+  if (t < stream_newest_ns_[stream]) {
+    ++stats_.out_of_order;
+    return Refuse(why, std::string(kStreamNames[stream]) + " stamp " + Seconds(stream_newest_ns_[stream] - t) +
+                           " older than the previous " + kStreamNames[stream] + " input (out of order)");
+  }
+  *timeline_ns = t;
+  return true;
+}
+
+void DeviceLocalizer::Seen(Stream stream, int64_t timeline_ns) {
+  stream_newest_ns_[stream] = std::max(stream_newest_ns_[stream], timeline_ns);
+  newest_ns_ = std::max(newest_ns_, timeline_ns);
+}
+
+bool DeviceLocalizer::AddStep(const StepInput& device_step, std::string* why) {
+  if (!(device_step.length_m >= 0.0 && device_step.length_m < 5.0)) {
+    return Refuse(why, "length " + std::to_string(device_step.length_m) + " m");
+  }
+  StepInput step = device_step;
+  if (!Timeline(kMotion, device_step.stamp_ns, &step.stamp_ns, why)) return false;
   odometry::PdrOptions sigmas;
   if (step.length_variance > 0.0) sigmas.step_length_sigma_m = std::sqrt(step.length_variance);
   if (step.heading_variance > 0.0) sigmas.heading_sigma_rad = std::sqrt(step.heading_variance);
@@ -174,14 +240,18 @@ bool DeviceLocalizer::AddStep(const StepInput& step, std::string* why) {
   const odometry::MotionIncrement inc = odometry::IncrementFromStep(
       step.stamp_ns, prev_step_ns_.value_or(step.stamp_ns), step.length_m, step.heading_rad, prev_heading_, sigmas);
   if (!online_.AddMotion(inc, why)) return false;
+  Seen(kMotion, step.stamp_ns);
   prev_step_ns_ = step.stamp_ns;
   prev_heading_ = step.heading_rad;
   return true;
 }
 
-bool DeviceLocalizer::AddOdometry(const OdometryInput& odometry, std::string* why) {
+bool DeviceLocalizer::AddOdometry(const OdometryInput& device_odometry, std::string* why) {
+  OdometryInput odometry = device_odometry;
+  if (!Timeline(kMotion, device_odometry.pose.stamp_ns, &odometry.pose.stamp_ns, why)) return false;
   if (!prev_odom_) {
     prev_odom_ = odometry;
+    Seen(kMotion, odometry.pose.stamp_ns);
     return true;
   }
   const odometry::OdometryPose& prev = prev_odom_->pose;
@@ -208,22 +278,57 @@ bool DeviceLocalizer::AddOdometry(const OdometryInput& odometry, std::string* wh
     inc.heading_variance_rad2 = 0.1 * 0.1;
   }
   prev_odom_ = odometry;
-  return online_.AddMotion(inc, why);
+  if (!online_.AddMotion(inc, why)) return false;
+  Seen(kMotion, odometry.pose.stamp_ns);
+  return true;
 }
 
-bool DeviceLocalizer::AddWifiScan(const core::WifiScan& scan, std::string* why) {
-  return online_.AddWifiScan(scan, why);
+bool DeviceLocalizer::AddWifiScan(const core::WifiScan& device_scan, std::string* why) {
+  int64_t t = 0;
+  if (!Timeline(kWifi, device_scan.stamp_ns, &t, why)) return false;
+  const int64_t shift = t - device_scan.stamp_ns;
+  bool ok = false;
+  if (shift == 0) {
+    ok = online_.AddWifiScan(device_scan, why);
+  } else {
+    core::WifiScan scan = device_scan;
+    scan.stamp_ns = t;
+    for (auto& o : scan.observations) {
+      if (o.last_seen_ns != 0) o.last_seen_ns += shift;
+    }
+    ok = online_.AddWifiScan(scan, why);
+  }
+  if (ok) Seen(kWifi, t);
+  return ok;
 }
 
-bool DeviceLocalizer::AddMagnetic(const core::MagneticSample& sample, std::string* why) {
-  return online_.AddMagnetic(sample, why);
+bool DeviceLocalizer::AddMagnetic(const core::MagneticSample& device_sample, std::string* why) {
+  core::MagneticSample sample = device_sample;
+  if (!Timeline(kMagnetic, device_sample.stamp_ns, &sample.stamp_ns, why)) return false;
+  if (!online_.AddMagnetic(sample, why)) return false;
+  Seen(kMagnetic, sample.stamp_ns);
+  return true;
 }
 
-bool DeviceLocalizer::AddScanWithoutWifi(int64_t stamp_ns, std::string* why) {
-  return online_.AddScanWithoutWifi(stamp_ns, why);
+bool DeviceLocalizer::AddScanWithoutWifi(int64_t device_ns, std::string* why) {
+  int64_t t = 0;
+  if (!Timeline(kWifi, device_ns, &t, why)) return false;
+  if (!online_.AddScanWithoutWifi(t, why)) return false;
+  Seen(kWifi, t);
+  return true;
 }
 
-std::optional<MatchRequestPlan> DeviceLocalizer::PlanMatch(int64_t image_stamp_ns, int64_t now_ns) {
+std::optional<MatchRequestPlan> DeviceLocalizer::PlanMatch(int64_t device_image_ns, int64_t now_ns) {
+  // Callers offer their newest image after every input: each image is placed on the timeline
+  // (and counted) once.
+  if (device_image_ns != image_device_ns_) {
+    image_device_ns_ = device_image_ns;
+    std::string why;
+    image_on_timeline_ = Timeline(kImages, device_image_ns, &image_timeline_ns_, &why);
+    if (image_on_timeline_) Seen(kImages, image_timeline_ns_);
+  }
+  if (!image_on_timeline_) return std::nullopt;
+  const int64_t image_stamp_ns = image_timeline_ns_;
   if (image_stamp_ns <= requested_image_ns_) return std::nullopt;
   const int64_t timeout_ns = static_cast<int64_t>(options_.match_timeout_s * 1e9);
   if (outstanding_ && now_ns - outstanding_->sent_ns < timeout_ns) return std::nullopt;
@@ -233,8 +338,10 @@ std::optional<MatchRequestPlan> DeviceLocalizer::PlanMatch(int64_t image_stamp_n
   r.id = ++next_request_id_;
   r.sent_ns = now_ns;
   r.image_stamp_ns = image_stamp_ns;
+  r.image_device_ns = device_image_ns;
   for (const auto& b : proposal) r.map_node_ids.push_back(map_.graph.MapNodeId(b.node));
-  MatchRequestPlan plan{r.id, image_stamp_ns, r.map_node_ids, options_.min_inliers};
+  // The matcher finds the image by the device's own stamp.
+  MatchRequestPlan plan{r.id, device_image_ns, r.map_node_ids, options_.min_inliers};
   requested_image_ns_ = image_stamp_ns;
   outstanding_ = std::move(r);
   ++stats_.requests;
@@ -278,7 +385,7 @@ DeviceLocalizer::MatchOutcome DeviceLocalizer::AddMatchResult(uint64_t request_i
     if (online_.AddFix(request.image_stamp_ns, node, fix, why)) {
       ++stats_.successes;
       DevicePose pose;
-      pose.stamp_ns = request.image_stamp_ns;
+      pose.stamp_ns = request.image_device_ns;
       pose.position = world_from_camera.translation;
       pose.rotation = world_from_camera.rotation.normalized();
       pose.covariance_ros = core::CovarianceToRosOrder(covariance);
@@ -304,7 +411,7 @@ DevicePose DeviceLocalizer::Pose() const {
   const Eigen::Matrix3d world_from_floor = frame.floor_from_world_rotation.transpose();
   const double height_m = map_.node_height_m.empty() ? 0.0 : map_.node_height_m[map_.graph.NearestNode(e.position_m)];
   DevicePose pose;
-  pose.stamp_ns = stamp_ns;
+  pose.stamp_ns = stamp_ns - clock_offset_ns_;  // the device's clock
   pose.position = frame.ToWorld(Eigen::Vector3d(e.position_m.x(), e.position_m.y(), height_m));
   pose.rotation =
       Eigen::Quaterniond(world_from_floor * Eigen::AngleAxisd(e.yaw_rad, Eigen::Vector3d::UnitZ()).toRotationMatrix())
@@ -325,7 +432,7 @@ DevicePose DeviceLocalizer::Pose() const {
 DeviceBelief DeviceLocalizer::Belief() const {
   const LocalizerEstimate e = online_.Estimate(static_cast<size_t>(options_.propose_k));
   DeviceBelief belief;
-  belief.stamp_ns = online_.applied_stamp_ns();
+  belief.stamp_ns = online_.applied_stamp_ns() - clock_offset_ns_;
   double sum = 0.0;
   for (const auto& b : e.top_nodes) {
     const double p = std::clamp(b.probability, 0.0, 1.0);
@@ -344,15 +451,28 @@ int64_t DeviceLocalizer::Now() const { return std::max(online_.applied_stamp_ns(
 DeviceStatusReport DeviceLocalizer::Status() const {
   const int64_t now = Now();
   DeviceStatusReport r;
-  r.stamp_ns = std::max<int64_t>(now, 0);
+  r.stamp_ns = std::max<int64_t>(now - clock_offset_ns_, 0);
   r.status = online_.Status(now);
   r.n_eff = online_.started() ? online_.filter().NEff() : 0.0;
   r.policy_n_eff = online_.started() ? online_.filter().update_n_eff() : 0.0;
   r.match_attempts = stats_.requests;
   r.match_successes = stats_.successes;
-  r.last_fix_ns = online_.last_fix_ns().value_or(0);
+  r.last_fix_ns = online_.last_fix_ns() ? *online_.last_fix_ns() - clock_offset_ns_ : 0;
   r.message = std::string(DeviceStatusName(r.status)) + "; filter " +
               (online_.started() ? StatusName(online_.Estimate(1).status) : "not started");
+  // Streams that stopped while others went on.
+  const auto silence_ns = static_cast<int64_t>(options_.stream_silence_s * 1e9);
+  for (int i = 0; i < kNumStreams; ++i) {
+    const int64_t last = stream_newest_ns_[i];
+    if (last > 0 && newest_ns_ - last > silence_ns) {
+      r.message += std::string("; no ") + kStreamNames[i] + " for " + Seconds(newest_ns_ - last);
+    }
+  }
+  if (stats_.out_of_order > 0) r.message += "; " + std::to_string(stats_.out_of_order) + " out-of-order inputs dropped";
+  if (stats_.clock_jumps > 0) {
+    r.message += "; device clock jumped back " + Seconds(stats_.last_jump_ns) + ", re-based (" +
+                 std::to_string(stats_.clock_jumps) + "x)";
+  }
   return r;
 }
 

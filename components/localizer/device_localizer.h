@@ -90,6 +90,16 @@ struct DeviceLocalizerOptions {
   // When set, map heading = odometry yaw + this (an odom frame aligned with the map); otherwise the
   // odometry's heading is unknown to the filter.
   std::optional<double> odom_heading_offset_rad;
+  // The device clock. An input older than the newest one by more than clock_jump_s is not late
+  // but from a clock that jumped back: after clock_jump_confirm such inputs in a row (in order
+  // among themselves) the stream is re-based onto the filter's timeline (every later stamp shifted
+  // by the jump), so later samples are used again; the first ones of the new timeline are dropped.
+  // Must exceed online.max_scan_wait_s (the window in which a late input is still merged in).
+  double clock_jump_s = 10.0;
+  int clock_jump_confirm = 3;
+  // A stream (motion, WiFi, magnetometer, images) seen before and silent this long, while the
+  // newest input of any stream advanced, is named in the status ("no wifi for 12 s").
+  double stream_silence_s = 10.0;
   bool Check(std::string* error) const;
 };
 
@@ -140,11 +150,17 @@ struct DeviceStatusReport {
   double n_eff = 0.0, policy_n_eff = 0.0;
   uint64_t match_attempts = 0, match_successes = 0;
   int64_t last_fix_ns = 0;
-  std::string message;  // "<status>; filter <filter status>"
+  // "<status>; filter <filter status>", then what is wrong with the inputs: "; no wifi for 12.0 s"
+  // per silent stream, "; N out-of-order inputs dropped", "; device clock jumped back X s,
+  // re-based (Nx)".
+  std::string message;
 };
 
 struct DeviceStats {
   uint64_t refused = 0;       // inputs the loop refused (bad values, unknown answers, ...)
+  uint64_t out_of_order = 0;  // of them: older than the previous input of the same stream
+  uint64_t clock_jumps = 0;   // times the device clock jumped back and the stream was re-based
+  int64_t last_jump_ns = 0;   // size of the last jump back (positive)
   uint64_t requests = 0;      // match requests planned
   uint64_t successes = 0;     // answers whose fix was applied
 };
@@ -154,8 +170,12 @@ class DeviceLocalizer {
   // `map` must outlive this object. Throws std::invalid_argument when options.Check() fails.
   DeviceLocalizer(const DeviceMap& map, DeviceLocalizerOptions options);
 
-  // Inputs. Each returns false with *why (one line) when refused; a refusal changes nothing but
-  // the refused count.
+  // Inputs, stamped by the device's clock. Each returns false with *why (one line) when refused;
+  // a refusal changes nothing but the refused count. Refused too: an input older than the previous
+  // one of its stream (motion, WiFi, magnetometer, images; counted in out_of_order), and one far
+  // behind the newest input (clock_jump_s), until clock_jump_confirm of them in a row re-base the
+  // device clock (DeviceLocalizerOptions). Outputs (pose, belief, status, fix pose) carry the
+  // device's clock of the time.
   bool AddStep(const StepInput& step, std::string* why);
   // The first message only sets the reference (no increment, returns true).
   bool AddOdometry(const OdometryInput& odometry, std::string* why);
@@ -200,11 +220,20 @@ class DeviceLocalizer {
   const DeviceMap& map() const { return map_; }
   const DeviceLocalizerOptions& options() const { return options_; }
   const DeviceStats& stats() const { return stats_; }
-  // Sensor time of the newest input (for the status).
+  // Sensor time of the newest input (for the status), on the filter's timeline.
   int64_t Now() const;
+  // Filter timeline = device stamp + this (0 until the device clock jumps back).
+  int64_t clock_offset_ns() const { return clock_offset_ns_; }
 
  private:
+  enum Stream { kMotion, kWifi, kMagnetic, kImages, kNumStreams };
   bool Refuse(std::string* why, const std::string& what);
+  // The device stamp of an input of `stream` on the filter's timeline; false (refused, *why)
+  // when it is out of order within its stream or part of a backwards clock jump (re-basing once
+  // the jump is confirmed).
+  bool Timeline(Stream stream, int64_t device_ns, int64_t* timeline_ns, std::string* why);
+  // An accepted input of `stream` at `timeline_ns`.
+  void Seen(Stream stream, int64_t timeline_ns);
 
   const DeviceMap& map_;
   DeviceLocalizerOptions options_;
@@ -217,13 +246,23 @@ class DeviceLocalizer {
   struct Outstanding {
     uint64_t id = 0;
     int64_t sent_ns = 0;  // caller's clock
-    int64_t image_stamp_ns = 0;
+    int64_t image_stamp_ns = 0;   // filter timeline
+    int64_t image_device_ns = 0;  // the device's stamp (the request's, the fix pose's)
     std::vector<uint32_t> map_node_ids;
   };
   std::optional<Outstanding> outstanding_;
   uint64_t next_request_id_ = 0;
   int64_t requested_image_ns_ = 0;
   std::optional<DevicePose> last_fix_pose_;
+  // The device clock (Timeline): offset, newest timeline stamp, per-stream newest stamps, and the
+  // run of inputs behind a suspected backwards jump.
+  int64_t clock_offset_ns_ = 0;
+  int64_t newest_ns_ = 0;
+  int64_t stream_newest_ns_[kNumStreams] = {0, 0, 0, 0};
+  int jump_run_ = 0;
+  int64_t image_device_ns_ = -1, image_timeline_ns_ = 0;  // the image PlanMatch was last offered
+  bool image_on_timeline_ = false;
+  int64_t jump_first_device_ns_ = 0, jump_last_device_ns_ = 0;
 };
 
 }  // namespace emloc::localizer

@@ -373,6 +373,103 @@ TEST_F(DeviceLocalizerTest, RequestsTimeOutAndFixesAttachToARequestedNode) {
   EXPECT_EQ(device.stats().requests, 3u);
 }
 
+// A walk of `seconds` from `t0` (device clock): a 0.5 m step every 0.5 s, a scan at node 10 every
+// second, an image every second offered to PlanMatch.
+void Walk(DeviceLocalizer& device, const core::Map& map, int64_t t0, int seconds, bool wifi = true,
+          bool images = true) {
+  std::string why;
+  for (int i = 0; i < 2 * seconds; ++i) {
+    const int64_t t = t0 + i * kS / 2;
+    StepInput step;
+    step.stamp_ns = t;
+    step.length_m = 0.5;
+    ASSERT_TRUE(device.AddStep(step, &why)) << why << " at step " << i;
+    if (i % 2 == 0 && wifi) {
+      ASSERT_TRUE(device.AddWifiScan(ScanAt(map, 10, t), &why)) << why << " at step " << i;
+    }
+    if (i % 2 == 0 && images) device.PlanMatch(t, t);
+  }
+}
+
+TEST_F(DeviceLocalizerTest, OutOfOrderInputsAreCountedAndDropped) {
+  DeviceLocalizer device(*map_, options_);
+  Walk(device, file_.map, kT0, 5);
+  ASSERT_TRUE(device.started());
+  std::string why;
+  // Older than the previous input of its own stream (but within the merge window of others).
+  EXPECT_FALSE(device.AddWifiScan(ScanAt(file_.map, 10, kT0 + 3 * kS), &why));
+  EXPECT_NE(why.find("out of order"), std::string::npos) << why;
+  StepInput step;
+  step.stamp_ns = kT0 + 4 * kS;
+  step.length_m = 0.5;
+  EXPECT_FALSE(device.AddStep(step, &why));
+  core::MagneticSample mag;
+  mag.stamp_ns = kT0 + 5 * kS;
+  mag.field_ut = Eigen::Vector3d(20.0, 0.0, -40.0);
+  ASSERT_TRUE(device.AddMagnetic(mag, &why)) << why;
+  mag.stamp_ns = kT0 + 4 * kS;
+  EXPECT_FALSE(device.AddMagnetic(mag, &why));
+  EXPECT_FALSE(device.PlanMatch(kT0 + 2 * kS, kT0 + 6 * kS));  // an older image
+  EXPECT_FALSE(device.PlanMatch(kT0 + 2 * kS, kT0 + 7 * kS));  // offered again: counted once
+  EXPECT_EQ(device.stats().out_of_order, 4u);
+  EXPECT_EQ(device.stats().clock_jumps, 0u);
+  EXPECT_NE(device.Status().message.find("4 out-of-order inputs dropped"), std::string::npos) << device.Status().message;
+  // In-order input goes on being used.
+  step.stamp_ns = kT0 + 6 * kS;
+  EXPECT_TRUE(device.AddStep(step, &why)) << why;
+}
+
+TEST_F(DeviceLocalizerTest, ABackwardsClockJumpIsRebasedAndLaterInputIsUsed) {
+  DeviceLocalizer device(*map_, options_);
+  Walk(device, file_.map, kT0, 20);
+  std::string why;
+  // One stale sample far behind (a straggler), then the walk goes on: no re-basing.
+  StepInput stale;
+  stale.stamp_ns = kT0 - 3600 * kS;
+  stale.length_m = 0.5;
+  EXPECT_FALSE(device.AddStep(stale, &why));
+  EXPECT_NE(why.find("clock jump back? 1/3"), std::string::npos) << why;
+  Walk(device, file_.map, kT0 + 20 * kS, 1);
+  EXPECT_EQ(device.stats().clock_jumps, 0u);
+  // The device clock jumps back an hour: three inputs confirm it, later ones are used again.
+  const int64_t jumped = kT0 - 3600 * kS;
+  const uint64_t motions = device.online().stats().motions;
+  StepInput step;
+  step.length_m = 0.5;
+  for (int i = 0; i < 3; ++i) {
+    step.stamp_ns = jumped + i * kS / 2;
+    const bool used = device.AddStep(step, &why);
+    EXPECT_EQ(used, i == 2) << i << ": " << why;
+  }
+  EXPECT_EQ(device.stats().clock_jumps, 1u);
+  EXPECT_NEAR(static_cast<double>(device.stats().last_jump_ns) * 1e-9, 3600.0 + 21.0 - 0.5, 1.0);
+  Walk(device, file_.map, jumped + 2 * kS, 10);
+  EXPECT_EQ(device.online().stats().motions, motions + 1 + 20);
+  EXPECT_EQ(device.stats().clock_jumps, 1u);
+  // Outputs carry the device's (new) clock; the status says what happened.
+  EXPECT_NEAR(static_cast<double>(device.Pose().stamp_ns - jumped) * 1e-9, 11.5, 3.1);
+  const DeviceStatusReport status = device.Status();
+  EXPECT_NE(status.message.find("device clock jumped back"), std::string::npos) << status.message;
+  EXPECT_NE(status.message.find("re-based (1x)"), std::string::npos) << status.message;
+  EXPECT_GT(status.stamp_ns, jumped);
+  EXPECT_LT(status.stamp_ns, kT0);
+}
+
+TEST_F(DeviceLocalizerTest, StreamsThatStopAreNamedInTheStatus) {
+  DeviceLocalizer device(*map_, options_);
+  Walk(device, file_.map, kT0, 5);
+  EXPECT_EQ(device.Status().message.find("; no "), std::string::npos) << device.Status().message;
+  // WiFi off (and the camera), the steps go on: 15 s later the status names both.
+  Walk(device, file_.map, kT0 + 5 * kS, 15, /*wifi=*/false, /*images=*/false);
+  const std::string message = device.Status().message;
+  EXPECT_NE(message.find("; no wifi for 15."), std::string::npos) << message;
+  EXPECT_NE(message.find("; no images for 15."), std::string::npos) << message;
+  EXPECT_EQ(message.find("no motion"), std::string::npos) << message;
+  // Back on: no longer named.
+  Walk(device, file_.map, kT0 + 20 * kS, 1);
+  EXPECT_EQ(device.Status().message.find("; no "), std::string::npos) << device.Status().message;
+}
+
 TEST(CovarianceOrderTest, RosAndEstimatorOrdersSwapHalves) {
   core::Matrix6d m;
   for (int i = 0; i < 36; ++i) m(i / 6, i % 6) = i;
