@@ -20,7 +20,10 @@ emloc_add_test(tests/matcher_restart_test SOURCES matcher_restart_test.cc LABELS
 # The demo's robot through the components over DDS and through the replay driver: one loop.
 emloc_add_test(tests/one_loop_test SOURCES one_loop_test.cc
   LIBS emloc::replay emloc::simulation emloc::runtime LABELS dds TIMEOUT 300)
-foreach(t tests_demo_live_test tests_matcher_restart_test tests_one_loop_test)
+# Fault drills over DDS: the device's localizer process and the map_server process SIGKILLed
+# during a run and restarted (the pose_matcher's drill is matcher_restart_test).
+emloc_add_test(faults/process_kill_test SOURCES faults/process_kill_test.cc LABELS faults dds TIMEOUT 300)
+foreach(t tests_demo_live_test tests_matcher_restart_test tests_one_loop_test faults_process_kill_test)
   if(TARGET ${t})
     add_dependencies(${t} emloc_launch emloc_map)
   endif()

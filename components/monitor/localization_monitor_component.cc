@@ -26,6 +26,9 @@
 //   shutdown_when_idle_s end the launch when every device sent poses and then went
 //                        quiet this long (default 0 = never)
 //   camera               also subscribe the devices' images for the latency (default true)
+//   silent_after_s       a device whose last pose arrived longer ago than this is reported
+//                        as "silent" (its localiser is down or stuck), not by its last status
+//                        (default 3.0)
 
 #include <algorithm>
 #include <chrono>
@@ -72,6 +75,7 @@ struct LocalizationMonitorOptions {
   std::string summary_json;
   double shutdown_when_idle_s = 0.0;
   bool camera = true;
+  double silent_after_s = 3.0;
 
   bool Check(std::string* error) const {
     if (devices.empty()) {
@@ -88,6 +92,10 @@ struct LocalizationMonitorOptions {
     }
     if (!(gt_max_gap_s > 0.0) || !std::isfinite(gt_max_gap_s)) {
       *error = "gt_max_gap_s must be positive";
+      return false;
+    }
+    if (!(silent_after_s > 0.0) || !std::isfinite(silent_after_s)) {
+      *error = "silent_after_s must be positive";
       return false;
     }
     if (!std::isfinite(shutdown_when_idle_s) || shutdown_when_idle_s < 0.0) {
@@ -167,6 +175,7 @@ class LocalizationMonitor : public runtime::Component {
     p.Get("summary_json", &options_.summary_json);
     p.Get("shutdown_when_idle_s", &options_.shutdown_when_idle_s);
     p.Get("camera", &options_.camera);
+    p.Get("silent_after_s", &options_.silent_after_s);
     if (!p.status().ok()) return p.status();
     std::string error;
     if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
@@ -335,12 +344,18 @@ class LocalizationMonitor : public runtime::Component {
     char head[32];
     std::snprintf(head, sizeof(head), "t=%5.1fs", t);
     line << head;
+    const auto now = Clock::now();
     for (const auto& [dev, r] : records_) {
-      char buf[200];
+      const double since_pose_s =
+          r.last_pose_arrival ? std::chrono::duration<double>(now - *r.last_pose_arrival).count() : 0.0;
+      const bool silent = r.last_pose_arrival && since_pose_s > options_.silent_after_s;
+      char buf[240];
       std::snprintf(buf, sizeof(buf), " | %s %s (%.2f, %.2f, %.2f) err %s m, fixes %llu/%llu", dev.c_str(),
-                    r.have_status ? StatusName(r.status) : "-", r.x, r.y, r.z, core::NumFixed(r.last_error_m, 2).c_str(),
-                    static_cast<unsigned long long>(r.successes), static_cast<unsigned long long>(r.results));
+                    silent ? "silent" : (r.have_status ? StatusName(r.status) : "-"), r.x, r.y, r.z,
+                    core::NumFixed(r.last_error_m, 2).c_str(), static_cast<unsigned long long>(r.successes),
+                    static_cast<unsigned long long>(r.results));
       line << buf;
+      if (silent) line << ", no pose for " << core::NumFixed(since_pose_s, 1) << " s";
     }
     LogInfo(line.str());
   }

@@ -140,7 +140,7 @@ TEST(LocalizationMonitorTest, ErrorsByStatusLatencyAndMalformedSamples) {
 
 TEST(LocalizationMonitorTest, RejectsBadParameters) {
   auto participant = std::make_shared<runtime::Participant>(runtime::DomainFromEnvironment());
-  for (const char* yaml : {"devices: []\n", "devices: [a]\nmetres_per_unit: -1\n", "devices: [a]\ngt_max_gap_s: 0\n",
+  for (const char* yaml : {"devices: []\n", "devices: [a]\nmetres_per_unit: -1\n", "devices: [a]\ngt_max_gap_s: 0\n", "devices: [a]\nsilent_after_s: 0\n",
                            "devices: [a]\nunknown_key: 1\n"}) {
     runtime::ComponentContext context;
     context.name = "monitor";

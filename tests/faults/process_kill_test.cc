@@ -1,0 +1,167 @@
+// Fault drills of the live system (issue: hardened): the demo's robot (sensor_sim: REAL corridor
+// frames, SIMULATED odometry and WiFi) with its localiser, the map_server, the pose_matcher and a
+// monitor, each group in its own emloc_launch process, over real DDS on private topics. One
+// process is SIGKILLed while the robot is localised, the others must keep running, and after the
+// restart of the killed one the robot must be localised again. Times from the restart are
+// printed, never asserted (the issue's target is 5 s).
+//   - the device's localizer process: while it is down the monitor reports the robot "silent";
+//     restarted, it loads its map again and the robot is localised again (within one map unit);
+//   - the map_server process: the robot stays localised while it is down (devices read the map
+//     file today, not the server), and the restarted server announces the map again.
+// (The pose_matcher's drill is tests/matcher_restart_test.cc.)
+
+#include <signal.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdlib>
+#include <cstdio>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <optional>
+
+#include "tests/testing/child_process.h"
+#include "tests/testing/test_env.h"
+
+namespace emloc {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+using namespace std::chrono_literals;
+
+std::optional<size_t> WaitFor(testing::ChildProcess& child, const std::string& needle, size_t from,
+                              std::chrono::milliseconds timeout) {
+  const auto end = Clock::now() + timeout;
+  while (true) {
+    const size_t at = child.output().find(needle, from);
+    if (at != std::string::npos) return at + needle.size();
+    if (Clock::now() > end) return std::nullopt;
+    child.DrainOutput(100ms);
+  }
+}
+
+class ProcessKillTest : public ::testing::Test {
+ protected:
+  // The processes: "devices" (sensor_sim + monitor), "localizer", "map", "matcher".
+  void SetUp() override {
+    const fs::path source = testing::SourceDir();
+    map_ = dir_.path() / "corridor_sim.emloc";
+    const testing::CommandResult sim = testing::RunCommand(
+        (testing::BinDir() / "emloc_map").string() + " simulate-sidechannels --map " +
+        (source / "data/sample/corridor_floor1/corridor_map.emloc").string() + " --out " + map_.string() +
+        " --metres-per-unit 5 --seed 7");
+    ASSERT_EQ(sim.exit_code, 0) << sim.output;
+    const std::string prefix = "emloc_kill_test_" + std::to_string(::getpid()) + "_" +
+                               ::testing::UnitTest::GetInstance()->current_test_info()->name();
+    const std::string sample = (source / "data/sample/corridor_floor1").string();
+    config_ = dir_.path() / "kill.yaml";
+    std::ofstream(config_) << "launch:\n  shutdown_timeout_s: 3\ncomponents:\n"
+                           << "  map_server: {type: map_server, process: map, parameters: {map: " << map_.string()
+                           << ", topic_prefix: " << prefix << "}}\n"
+                           << "  pose_matcher: {type: pose_matcher, process: matcher, parameters: {map: "
+                           << map_.string() << ", threads: 1, topic_prefix: " << prefix << "}}\n"
+                           << "  robot1_sim:\n    type: sensor_sim\n    device_id: robot1\n    process: devices\n"
+                           << "    parameters: {colmap_model: " << sample << "/reference, align_to_map: "
+                           << map_.string() << ", metres_per_unit: 5.0, kind: robot, walk_speed_mps: 0.2, seed: 7,"
+                           << " image_dir: " << sample << ", images_every: 2, image_offset: 1,"
+                           << " ground_truth_frame: world, start_delay_ms: 2000, topic_prefix: " << prefix << "}\n"
+                           << "  robot1_localizer:\n    type: localizer\n    device_id: robot1\n    process: localizer\n"
+                           << "    parameters: {map: " << map_.string() << ", metres_per_unit: 5.0, camera: true,"
+                           << " propose_k: 5, fix_valid_s: 2.0, match_timeout_s: 1.5, topic_prefix: " << prefix
+                           << "}\n"
+                           << "  monitor:\n    type: localization_monitor\n    process: devices\n"
+                           << "    parameters: {devices: [robot1], metres_per_unit: 5.0, report_period_ms: 250,"
+                           << " topic_prefix: " << prefix << "}\n";
+    for (const char* process : {"map", "matcher", "localizer", "devices"}) Start(process);
+  }
+
+  void Start(const std::string& process) {
+    processes_[process] = std::make_unique<testing::ChildProcess>(
+        std::vector<std::string>{(testing::BinDir() / "emloc_launch").string(), config_.string(), "--process",
+                                 process},
+        true);
+  }
+
+  std::string Outputs() {
+    std::string all;
+    for (auto& [name, p] : processes_) all += "\n--- " + name + "\n" + p->output();
+    return all;
+  }
+
+  // Every process but `except` still runs.
+  void ExpectOthersRunning(const std::string& except) {
+    for (auto& [name, p] : processes_) {
+      if (name == except) continue;
+      EXPECT_FALSE(p->Wait(0ms)) << name << " exited" << Outputs();
+    }
+  }
+
+  void TearDown() override {
+    for (auto& [name, p] : processes_) p->Stop(3s);
+  }
+
+  testing::ChildProcess& devices() { return *processes_.at("devices"); }
+
+  testing::TempDir dir_;
+  fs::path map_, config_;
+  std::map<std::string, std::unique_ptr<testing::ChildProcess>> processes_;
+};
+
+TEST_F(ProcessKillTest, TheDevicesLocalizerIsKilledAndRestarted) {
+  const auto localized = WaitFor(devices(), "robot1 localized (", 0, 60s);
+  ASSERT_TRUE(localized) << Outputs();
+  processes_.at("localizer")->Signal(SIGKILL);
+  ASSERT_TRUE(processes_.at("localizer")->Wait(5s));
+  // The monitor goes on reporting, and says the robot's poses stopped.
+  const size_t killed_at = devices().output().size();
+  const auto silent = WaitFor(devices(), "robot1 silent (", killed_at, 10s);
+  ASSERT_TRUE(silent) << Outputs();
+  ExpectOthersRunning("localizer");
+
+  const auto restarted = Clock::now();
+  const size_t restart_at = std::max(*silent, devices().output().size());
+  Start("localizer");
+  ASSERT_TRUE(WaitFor(*processes_.at("localizer"), "map 'corridor_sim'", 0, 30s)) << Outputs();
+  const auto again = WaitFor(devices(), "robot1 localized (", restart_at, 60s);
+  ASSERT_TRUE(again) << Outputs();
+  const double back_s = std::chrono::duration<double>(Clock::now() - restarted).count();
+  ExpectOthersRunning("");
+  // Its estimate is sound again: the monitor's error of that report is finite and small.
+  const std::string report = devices().output().substr(*again, 200);
+  const size_t err = report.find("err ");
+  ASSERT_NE(err, std::string::npos) << report;
+  const double error_m = std::atof(report.c_str() + err + 4);
+  EXPECT_LT(error_m, 5.0) << report << Outputs();  // within one map unit (5 m)
+  std::printf("localizer process SIGKILLed while robot1 was localized; the others kept running; restarted, robot1 "
+              "was localized again after %.2f s (error %.2f m)\n",
+              back_s, error_m);
+}
+
+TEST_F(ProcessKillTest, TheMapServerIsKilledAndRestarted) {
+  const auto localized = WaitFor(devices(), "robot1 localized (", 0, 60s);
+  ASSERT_TRUE(localized) << Outputs();
+  processes_.at("map")->Signal(SIGKILL);
+  ASSERT_TRUE(processes_.at("map")->Wait(5s));
+  // Devices and the matcher do not depend on the server's process: still localised, with fixes.
+  const size_t killed_at = devices().output().size();
+  const auto still = WaitFor(devices(), "robot1 localized (", killed_at, 15s);
+  ASSERT_TRUE(still) << Outputs();
+  ExpectOthersRunning("map");
+
+  const auto restarted = Clock::now();
+  Start("map");
+  ASSERT_TRUE(WaitFor(*processes_.at("map"), "map 'corridor_sim'", 0, 30s)) << Outputs();
+  const double back_s = std::chrono::duration<double>(Clock::now() - restarted).count();
+  const auto after = WaitFor(devices(), "robot1 localized (", devices().output().size(), 15s);
+  EXPECT_TRUE(after) << Outputs();
+  ExpectOthersRunning("");
+  std::printf("map_server process SIGKILLed: robot1 stayed localized, the others kept running; restarted, it "
+              "announced the map after %.2f s\n",
+              back_s);
+}
+
+}  // namespace
+}  // namespace emloc
