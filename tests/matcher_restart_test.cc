@@ -23,19 +23,6 @@ namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
 
-// Reads the child's output until `needle` appears after `from` or the timeout passes; returns
-// the position just after it.
-std::optional<size_t> WaitFor(testing::ChildProcess& child, const std::string& needle, size_t from,
-                              std::chrono::milliseconds timeout) {
-  const auto end = Clock::now() + timeout;
-  while (true) {
-    const size_t at = child.output().find(needle, from);
-    if (at != std::string::npos) return at + needle.size();
-    if (Clock::now() > end) return std::nullopt;
-    child.DrainOutput(100ms);
-  }
-}
-
 TEST(MatcherRestartTest, DevicesStayCoarseWhileTheMatcherIsDownAndRecoverAfterItsRestart) {
   const fs::path source = testing::SourceDir();
   testing::TempDir dir;
@@ -70,24 +57,24 @@ TEST(MatcherRestartTest, DevicesStayCoarseWhileTheMatcherIsDownAndRecoverAfterIt
   auto server = std::make_unique<testing::ChildProcess>(
       std::vector<std::string>{launch, config.string(), "--process", "server"}, true);
 
-  const auto localized = WaitFor(devices, "robot1 localized (", 0, 60s);
+  const auto localized = testing::WaitForOutput(devices, "robot1 localized (", 0, 60s);
   ASSERT_TRUE(localized) << devices.output() << "\n--- server\n" << server->output();
 
   // SIGKILL: no clean shutdown, as a crash.
   server->Signal(SIGKILL);
   server->Wait(5s);
-  const auto coarse = WaitFor(devices, "robot1 coarse (", *localized, 30s);
+  const auto coarse = testing::WaitForOutput(devices, "robot1 coarse (", *localized, 30s);
   ASSERT_TRUE(coarse) << devices.output();
   // Coarse side-channel positions keep coming while the matcher is down: two more coarse reports
   // with a finite position.
-  const auto coarse2 = WaitFor(devices, "robot1 coarse (", *coarse, 10s);
+  const auto coarse2 = testing::WaitForOutput(devices, "robot1 coarse (", *coarse, 10s);
   ASSERT_TRUE(coarse2) << devices.output();
   EXPECT_NE(devices.output().substr(*coarse, 4), "nan,") << devices.output();
 
   const auto restarted = Clock::now();
   server = std::make_unique<testing::ChildProcess>(
       std::vector<std::string>{launch, config.string(), "--process", "server"}, true);
-  const auto again = WaitFor(devices, "robot1 localized (", *coarse2, 60s);
+  const auto again = testing::WaitForOutput(devices, "robot1 localized (", *coarse2, 60s);
   ASSERT_TRUE(again) << devices.output() << "\n--- server\n" << server->output();
   const double back_s = std::chrono::duration<double>(Clock::now() - restarted).count();
   std::printf("pose_matcher killed while robot1 was localized; robot1 went coarse and kept publishing; after the "

@@ -32,17 +32,6 @@ namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
 
-std::optional<size_t> WaitFor(testing::ChildProcess& child, const std::string& needle, size_t from,
-                              std::chrono::milliseconds timeout) {
-  const auto end = Clock::now() + timeout;
-  while (true) {
-    const size_t at = child.output().find(needle, from);
-    if (at != std::string::npos) return at + needle.size();
-    if (Clock::now() > end) return std::nullopt;
-    child.DrainOutput(100ms);
-  }
-}
-
 class ProcessKillTest : public ::testing::Test {
  protected:
   // The processes: "devices" (sensor_sim + monitor), "localizer", "map", "matcher".
@@ -111,21 +100,21 @@ class ProcessKillTest : public ::testing::Test {
 };
 
 TEST_F(ProcessKillTest, TheDevicesLocalizerIsKilledAndRestarted) {
-  const auto localized = WaitFor(devices(), "robot1 localized (", 0, 60s);
+  const auto localized = testing::WaitForOutput(devices(), "robot1 localized (", 0, 60s);
   ASSERT_TRUE(localized) << Outputs();
   processes_.at("localizer")->Signal(SIGKILL);
   ASSERT_TRUE(processes_.at("localizer")->Wait(5s));
   // The monitor goes on reporting, and says the robot's poses stopped.
   const size_t killed_at = devices().output().size();
-  const auto silent = WaitFor(devices(), "robot1 silent (", killed_at, 10s);
+  const auto silent = testing::WaitForOutput(devices(), "robot1 silent (", killed_at, 10s);
   ASSERT_TRUE(silent) << Outputs();
   ExpectOthersRunning("localizer");
 
   const auto restarted = Clock::now();
   const size_t restart_at = std::max(*silent, devices().output().size());
   Start("localizer");
-  ASSERT_TRUE(WaitFor(*processes_.at("localizer"), "map 'corridor_sim'", 0, 30s)) << Outputs();
-  const auto again = WaitFor(devices(), "robot1 localized (", restart_at, 60s);
+  ASSERT_TRUE(testing::WaitForOutput(*processes_.at("localizer"), "map 'corridor_sim'", 0, 30s)) << Outputs();
+  const auto again = testing::WaitForOutput(devices(), "robot1 localized (", restart_at, 60s);
   ASSERT_TRUE(again) << Outputs();
   const double back_s = std::chrono::duration<double>(Clock::now() - restarted).count();
   ExpectOthersRunning("");
@@ -141,21 +130,21 @@ TEST_F(ProcessKillTest, TheDevicesLocalizerIsKilledAndRestarted) {
 }
 
 TEST_F(ProcessKillTest, TheMapServerIsKilledAndRestarted) {
-  const auto localized = WaitFor(devices(), "robot1 localized (", 0, 60s);
+  const auto localized = testing::WaitForOutput(devices(), "robot1 localized (", 0, 60s);
   ASSERT_TRUE(localized) << Outputs();
   processes_.at("map")->Signal(SIGKILL);
   ASSERT_TRUE(processes_.at("map")->Wait(5s));
   // Devices and the matcher do not depend on the server's process: still localised, with fixes.
   const size_t killed_at = devices().output().size();
-  const auto still = WaitFor(devices(), "robot1 localized (", killed_at, 15s);
+  const auto still = testing::WaitForOutput(devices(), "robot1 localized (", killed_at, 15s);
   ASSERT_TRUE(still) << Outputs();
   ExpectOthersRunning("map");
 
   const auto restarted = Clock::now();
   Start("map");
-  ASSERT_TRUE(WaitFor(*processes_.at("map"), "map 'corridor_sim'", 0, 30s)) << Outputs();
+  ASSERT_TRUE(testing::WaitForOutput(*processes_.at("map"), "map 'corridor_sim'", 0, 30s)) << Outputs();
   const double back_s = std::chrono::duration<double>(Clock::now() - restarted).count();
-  const auto after = WaitFor(devices(), "robot1 localized (", devices().output().size(), 15s);
+  const auto after = testing::WaitForOutput(devices(), "robot1 localized (", devices().output().size(), 15s);
   EXPECT_TRUE(after) << Outputs();
   ExpectOthersRunning("");
   std::printf("map_server process SIGKILLed: robot1 stayed localized, the others kept running; restarted, it "

@@ -124,4 +124,15 @@ CommandResult RunCommand(const std::string& command) {
   return result;
 }
 
+std::optional<size_t> WaitForOutput(ChildProcess& child, const std::string& needle, size_t from,
+                                    std::chrono::milliseconds timeout) {
+  const auto end = std::chrono::steady_clock::now() + timeout;
+  while (true) {
+    const size_t at = child.output().find(needle, from);
+    if (at != std::string::npos) return at + needle.size();
+    if (std::chrono::steady_clock::now() > end) return std::nullopt;
+    child.DrainOutput(std::chrono::milliseconds(100));
+  }
+}
+
 }  // namespace emloc::testing

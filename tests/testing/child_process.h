@@ -48,6 +48,11 @@ class ChildProcess {
   std::optional<int> exit_status_;
 };
 
+// Reads the child's output until `needle` appears at or after `from` or the timeout passes;
+// returns the position just after it.
+std::optional<size_t> WaitForOutput(ChildProcess& child, const std::string& needle, size_t from,
+                                    std::chrono::milliseconds timeout);
+
 struct CommandResult {
   int exit_code = -1;   // -1 when the command did not exit normally
   std::string output;   // stdout and stderr together
