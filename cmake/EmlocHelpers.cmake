@@ -1,8 +1,54 @@
 # Helpers shared by every module's CMakeLists.txt.
 
-# Warnings for project targets only (never global).
+# EMLOC_SANITIZE: sanitizers for every project target (compile and link), empty by default.
+# "address,undefined" (ASan + UBSan, UBSan reports abort) or "thread" (TSan); any list of
+# address / undefined / thread / leak, but thread goes with neither address nor leak.
+# scripts/setup.sh test-asan / test-tsan configure build-asan/ and build-tsan/ with it.
+set(EMLOC_SANITIZE "" CACHE STRING "Sanitizers for project targets: address,undefined or thread")
+if(EMLOC_SANITIZE)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+    message(FATAL_ERROR "EMLOC_SANITIZE needs GCC or clang, not ${CMAKE_CXX_COMPILER_ID}")
+  endif()
+  string(REPLACE "," ";" _emloc_sanitizers "${EMLOC_SANITIZE}")
+  foreach(s IN LISTS _emloc_sanitizers)
+    if(NOT s MATCHES "^(address|undefined|thread|leak)$")
+      message(FATAL_ERROR "EMLOC_SANITIZE: unknown sanitizer '${s}' (address, undefined, thread, leak)")
+    endif()
+  endforeach()
+  if("thread" IN_LIST _emloc_sanitizers AND ("address" IN_LIST _emloc_sanitizers OR
+                                             "leak" IN_LIST _emloc_sanitizers))
+    message(FATAL_ERROR "EMLOC_SANITIZE=${EMLOC_SANITIZE}: thread excludes address and leak")
+  endif()
+  if(EMLOC_FUZZ AND "thread" IN_LIST _emloc_sanitizers)
+    message(FATAL_ERROR "EMLOC_FUZZ builds with address,undefined; it cannot take EMLOC_SANITIZE=thread")
+  endif()
+  set(EMLOC_SANITIZE_FLAGS -fsanitize=${EMLOC_SANITIZE} -fno-omit-frame-pointer)
+  if("undefined" IN_LIST _emloc_sanitizers)
+    # A UBSan report is a failure, not a line in a log nobody reads.
+    list(APPEND EMLOC_SANITIZE_FLAGS -fno-sanitize-recover=undefined)
+  endif()
+  message(STATUS "EMLOC_SANITIZE=${EMLOC_SANITIZE}: ${EMLOC_SANITIZE_FLAGS}")
+endif()
+
+# The EMLOC_SANITIZE flags on one target: compile options, and link options where the target
+# links (executables, shared and module libraries; a static or object library's code reaches
+# the sanitizer runtime through the executable it ends up in). Called by emloc_set_warnings,
+# and directly for the generated-code libraries (idl/msg, idl/map), which get no warnings.
+function(emloc_set_sanitizers target)
+  if(NOT EMLOC_SANITIZE)
+    return()
+  endif()
+  target_compile_options(${target} PRIVATE ${EMLOC_SANITIZE_FLAGS})
+  get_target_property(type ${target} TYPE)
+  if(type MATCHES "EXECUTABLE|SHARED_LIBRARY|MODULE_LIBRARY")
+    target_link_options(${target} PRIVATE -fsanitize=${EMLOC_SANITIZE})
+  endif()
+endfunction()
+
+# Warnings (and the EMLOC_SANITIZE flags) for project targets only (never global).
 function(emloc_set_warnings target)
   target_compile_options(${target} PRIVATE -Wall -Wextra)
+  emloc_set_sanitizers(${target})
 endfunction()
 
 # emloc_add_library(<module> SOURCES ... [PUBLIC_LIBS ...] [PRIVATE_LIBS ...] [SHARED])

@@ -10,3 +10,5 @@ protobuf_generate(
   PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
 target_include_directories(emloc_map_proto PUBLIC $<BUILD_INTERFACE:${PROJECT_BINARY_DIR}>)
 target_link_libraries(emloc_map_proto PUBLIC protobuf::libprotobuf)
+# Generated code, so no warnings; but instrumented in a sanitizer build like the code using it.
+emloc_set_sanitizers(emloc_map_proto)

@@ -20,3 +20,5 @@ add_library(emloc::msg ALIAS emloc_msg)
 add_dependencies(emloc_msg emloc_msg_idl_generate)
 target_include_directories(emloc_msg PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
 target_link_libraries(emloc_msg PUBLIC CycloneDDS::ddsc)
+# Generated code, so no warnings; but instrumented in a sanitizer build like the code using it.
+emloc_set_sanitizers(emloc_msg)
