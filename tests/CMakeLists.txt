@@ -27,7 +27,8 @@ foreach(t tests_demo_live_test tests_matcher_restart_test tests_one_loop_test)
 endforeach()
 
 # The algorithm libraries must not link Cyclone DDS (checked on the built binaries).
-add_test(NAME tests/layering COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.sh ${CMAKE_BINARY_DIR}/bin)
+add_test(NAME tests/layering COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.sh ${CMAKE_BINARY_DIR}/bin
+  $<$<NOT:$<BOOL:${EMLOC_BUILD_BENCHMARKS}>>:no-benchmarks>)
 set_tests_properties(tests/layering PROPERTIES LABELS unit)
 emloc_add_test(tests/sensing_components_test SOURCES sensing_components_test.cc
   LIBS emloc::runtime LABELS dds)

@@ -2,9 +2,11 @@
 # Layering check (DESIGN.md): the algorithm libraries and their tests build and
 # run without Cyclone DDS. Fails when a DDS-free binary links libddsc, or when
 # the runtime does not (so the check itself is known to bite).
-#   check_layering.sh BIN_DIR
+#   check_layering.sh BIN_DIR [no-benchmarks]
+# no-benchmarks: the build has no benchmark programs (EMLOC_BUILD_BENCHMARKS=OFF, e.g. the
+# sanitizer builds of scripts/setup.sh), so the DDS-free benchmark is not looked for.
 set -euo pipefail
-BIN="${1:?usage: check_layering.sh BIN_DIR}"
+BIN="${1:?usage: check_layering.sh BIN_DIR [no-benchmarks]}"
 LIB="$BIN/../lib"
 status=0
 
@@ -27,10 +29,10 @@ dds_free=(
   "$BIN/tests/simulation_simulate_test"
   "$BIN/tests/map_simulate_sidechannels_test"
   "$BIN/tests/tools_common_test"
-  "$BIN/emloc_localizer_benchmark"
   "$BIN/emloc_map"
   "$BIN/emloc_eval"
 )
+if [ "${2:-}" != "no-benchmarks" ]; then dds_free+=("$BIN/emloc_localizer_benchmark"); fi
 for exe in "${dds_free[@]}"; do
   if [ ! -x "$exe" ]; then
     echo "FAIL missing binary: $exe"; status=1; continue
