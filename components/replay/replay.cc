@@ -1,16 +1,21 @@
 #include "components/replay/replay.h"
 
+#include <chrono>
 #include <cmath>
 #include <fstream>
 #include <iterator>
 #include <queue>
 #include <stdexcept>
 
+#include "components/core/time.h"
+
 namespace emloc::replay {
 
 namespace {
 
 using localizer::DeviceLocalizer;
+using Clock = std::chrono::steady_clock;
+using core::MsSince;
 
 // Kinds in their order at equal stamps.
 enum Kind : int { kMagnetic = 0, kMotion = 1, kScan = 2, kImage = 3, kAnswer = 4 };
@@ -26,6 +31,26 @@ struct Event {
     if (kind != o.kind) return kind > o.kind;
     return seq > o.seq;
   }
+};
+
+// Wall and process CPU time of a span of calls, ms.
+struct Spent {
+  double ms = 0.0, cpu_ms = 0.0;
+  Spent& operator+=(const Spent& o) {
+    ms += o.ms;
+    cpu_ms += o.cpu_ms;
+    return *this;
+  }
+};
+
+class Stopwatch {
+ public:
+  Stopwatch() : wall_(Clock::now()), cpu_(core::ProcessCpuMs()) {}
+  Spent Elapsed() const { return {MsSince(wall_), core::ProcessCpuMs() - cpu_}; }
+
+ private:
+  Clock::time_point wall_;
+  double cpu_;
 };
 
 bool ReadFile(const std::filesystem::path& path, std::vector<uint8_t>* bytes) {
@@ -67,6 +92,7 @@ class Driver {
   }
 
   void Apply(const Event& e) {
+    const Stopwatch start;
     std::string why;
     bool accepted = false;
     switch (e.kind) {
@@ -84,27 +110,37 @@ class Driver {
       case kImage:
         // As the component's OnImage: the newest image is offered to the policy.
         newest_image_ = e.index;
-        MaybeRequest(e.stamp_ns);
+        RecordDeviceTime(e.stamp_ns, MaybeRequest(e.stamp_ns));
         return;
       case kAnswer:
-        ApplyAnswer(e.index);
+        RecordDeviceTime(e.stamp_ns, ApplyAnswer(e.index));
         return;
     }
     if (!accepted) {
       ++log_.refused_inputs;
+      RecordDeviceTime(e.stamp_ns, start.Elapsed());
       return;
     }
     // As the component's AfterInput.
     if (device_->TakeNewEstimate() && options_.record_poses) log_.poses.push_back(device_->Pose());
+    Spent device = start.Elapsed();
     if (hook_) hook_(*device_);
-    MaybeRequest(e.stamp_ns);
+    device += MaybeRequest(e.stamp_ns);
+    RecordDeviceTime(e.stamp_ns, device);
   }
 
-  void MaybeRequest(int64_t now_ns) {
-    if (!matcher_ || newest_image_ == kNoImage) return;
+  void RecordDeviceTime(int64_t stamp_ns, const Spent& spent) {
+    if (options_.record_device_times) log_.device_times.push_back({stamp_ns, spent.ms, spent.cpu_ms});
+  }
+
+  // Offers the newest image to the policy; returns the device's time (PlanMatch), not the matcher's.
+  Spent MaybeRequest(int64_t now_ns) {
+    if (!matcher_ || newest_image_ == kNoImage) return {};
     const ReplayImage& image = streams_.images[newest_image_];
+    const Stopwatch start;
     const std::optional<localizer::MatchRequestPlan> plan = device_->PlanMatch(image.stamp_ns, now_ns);
-    if (!plan) return;
+    const Spent device = start.Elapsed();
+    if (!plan) return device;
     log_.requests.push_back({*plan, now_ns});
     server::MatchQuery query;
     query.request_id = plan->request_id;
@@ -114,11 +150,17 @@ class Driver {
     query.min_inliers = static_cast<uint32_t>(plan->min_inliers);
     ReplayLog::Answer answer;
     answer.request_id = plan->request_id;
-    if (!ReadFile(image.path, &query.image)) {
+    if (image.features) {
+      query.features = image.features;
+    } else if (!ReadFile(image.path, &query.image)) {
       ++log_.unreadable_images;
       query.image.clear();  // the service refuses it like any bad image
     }
+    const Stopwatch process;
     answer.answer = matcher_->Process(query);
+    const Spent spent = process.Elapsed();
+    answer.process_ms = spent.ms;
+    answer.process_cpu_ms = spent.cpu_ms;
     const server::MatchAnswer& a = answer.answer;
     const double latency_s = options_.fixed_latency_s >= 0.0
                                  ? options_.fixed_latency_s
@@ -127,18 +169,23 @@ class Driver {
     answer.arrival_ns = now_ns + static_cast<int64_t>(std::llround(latency_s * 1e9));
     pending_.push_back(std::move(answer));
     Push(pending_.back().arrival_ns, kAnswer, 0, pending_.size() - 1);
+    return device;
   }
 
-  void ApplyAnswer(size_t index) {
+  // Applies a matcher answer; returns the device's time (AddMatchResult).
+  Spent ApplyAnswer(size_t index) {
     ReplayLog::Answer answer = std::move(pending_[index]);
     const server::MatchAnswer& a = answer.answer;
+    const Stopwatch start;
     answer.outcome = device_->AddMatchResult(answer.request_id, a.success, a.world_from_camera, a.covariance, &answer.why);
+    const Spent device = start.Elapsed();
     if (answer.outcome == DeviceLocalizer::MatchOutcome::kApplied) {
       answer.why.clear();
       if (options_.record_poses) log_.poses.push_back(*device_->last_fix_pose());
       if (hook_) hook_(*device_);
     }
     log_.answers.push_back(std::move(answer));
+    return device;
   }
 
   static constexpr size_t kNoImage = static_cast<size_t>(-1);

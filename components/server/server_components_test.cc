@@ -237,22 +237,22 @@ TEST_F(ServerComponentsTest, ShardRequestReturnsTheNodesPoints) {
 }
 
 TEST_F(ServerComponentsTest, MissingOrCorruptMapFailsConfigureInOneLine) {
-  auto missing = MakeComponent("map_server", "", participant_,
-                               "map: " + (dir_.path() / "absent.emloc").string() + "\n");
-  ASSERT_TRUE(missing);
-  const runtime::Status a = missing->Configure();
-  EXPECT_FALSE(a.ok());
-  EXPECT_NE(a.message().find("absent.emloc"), std::string::npos) << a.message();
-  EXPECT_EQ(a.message().find('\n'), std::string::npos) << a.message();
+  // Configure fails with one line naming the file.
+  auto fails_naming = [&](const std::string& type, const std::string& parameters, const std::string& file) {
+    auto component = MakeComponent(type, "", participant_, parameters);
+    ASSERT_TRUE(component) << type;
+    const runtime::Status status = component->Configure();
+    EXPECT_FALSE(status.ok()) << type << " " << parameters;
+    EXPECT_NE(status.message().find(file), std::string::npos) << status.message();
+    EXPECT_EQ(status.message().find('\n'), std::string::npos) << status.message();
+  };
+  fails_naming("map_server", "map: " + (dir_.path() / "absent.emloc").string() + "\n", "absent.emloc");
   const fs::path cut = dir_.path() / "cut.emloc";
   fs::copy_file(map_path_, cut);
   fs::resize_file(cut, fs::file_size(map_path_) / 2);
-  auto matcher = MakeComponent("pose_matcher", "", participant_, "map: " + cut.string() + "\n");
-  ASSERT_TRUE(matcher);
-  const runtime::Status b = matcher->Configure();
-  EXPECT_FALSE(b.ok());
-  EXPECT_NE(b.message().find("cut.emloc"), std::string::npos) << b.message();
-  EXPECT_EQ(b.message().find('\n'), std::string::npos) << b.message();
+  fails_naming("pose_matcher", "map: " + cut.string() + "\n", "cut.emloc");
+  // Shard mode opens the file's footer and index: the cut file fails as well.
+  fails_naming("pose_matcher", "map: " + cut.string() + "\nshard_cache_nodes: 4\n", "cut.emloc");
 }
 
 // --- pose_matcher -----------------------------------------------------------------------------
@@ -341,6 +341,32 @@ TEST_F(ServerComponentsTest, BadRequestsAreAnsweredOrDroppedAndServingContinues)
   EXPECT_GT(g->extract_ms, 0.0f);
   EXPECT_EQ(g->node_ids, (std::vector<uint32_t>{map_.nodes[0].node_id, map_.nodes[1].node_id}));
   for (const ResultCopy& r : results) EXPECT_FALSE(r.success) << r.device_id;
+  EXPECT_TRUE(matcher->Shutdown().ok());
+}
+
+// shard_cache_nodes > 0: the same component over the file's node shards answers a request with
+// the nodes it used (random map descriptors: a real attempt that finds no pose).
+TEST_F(ServerComponentsTest, ShardModeServesRequests) {
+  auto matcher = StartPoseMatcher("shard_cache_nodes: 2\n");
+  ASSERT_TRUE(matcher);
+  runtime::Participant device(kDomain);
+  Requester requester(device, prefix_);
+  ASSERT_TRUE(requester.WaitMatched());
+  RequestData unknown = CorridorRequest("unknown", 1);
+  unknown.node_ids = {424242};
+  ASSERT_TRUE(requester.SendChecked(unknown));
+  ASSERT_TRUE(HasResult(requester.results, "unknown", 1));
+  RequestData good = CorridorRequest("good", 1);
+  good.node_ids = {map_.nodes[0].node_id, map_.nodes[1].node_id, map_.nodes[2].node_id};
+  ASSERT_TRUE(requester.SendChecked(good));
+  ASSERT_TRUE(HasResult(requester.results, "good", 1));
+  const std::vector<ResultCopy> results = requester.results.items();
+  EXPECT_NE(testing::Find(results, "unknown", 1)->failure.find("none of the 1 requested nodes"), std::string::npos);
+  const ResultCopy* g = testing::Find(results, "good", 1);
+  EXPECT_FALSE(g->success);
+  EXPECT_EQ(g->failure.find("map: "), std::string::npos) << g->failure;  // the shards were read
+  EXPECT_EQ(g->node_ids, good.node_ids);
+  EXPECT_GT(g->extract_ms, 0.0f);
   EXPECT_TRUE(matcher->Shutdown().ok());
 }
 
