@@ -71,7 +71,10 @@ LocalizerMap::LocalizerMap(std::vector<Eigen::Vector2d> positions_m,
     auto cell_of = [&](const Eigen::Vector2d& p) {
       return std::make_pair(static_cast<int64_t>(std::floor(p.x() / r)), static_cast<int64_t>(std::floor(p.y() / r)));
     };
-    auto key = [](int64_t cx, int64_t cy) { return (cx << 32) ^ (cy & 0xffffffff); };
+    // Unsigned shift: shifting a negative cell index is undefined before C++20 (UBSan).
+    auto key = [](int64_t cx, int64_t cy) {
+      return static_cast<int64_t>((static_cast<uint64_t>(cx) << 32) ^ (static_cast<uint64_t>(cy) & 0xffffffffu));
+    };
     std::unordered_map<int64_t, std::vector<uint32_t>> grid;
     for (uint32_t i = 0; i < n; ++i) {
       const auto [cx, cy] = cell_of(positions_m_[i]);

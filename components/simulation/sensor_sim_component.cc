@@ -216,8 +216,10 @@ class SensorSim : public runtime::Component {
     if (!trajectory) return Status::Error("sensor_sim '" + name() + "': " + error);
     if (options_.max_poses > 0 && static_cast<size_t>(options_.max_poses) < trajectory->poses().size()) {
       std::vector<TrajectoryPose> first(trajectory->poses().begin(), trajectory->poses().begin() + options_.max_poses);
-      trajectory.emplace(std::move(first), trajectory->frame(), trajectory->source(), trajectory->scale_note(),
-                         trajectory->cameras());
+      // Built apart first: emplace would destroy *trajectory before reading its frame and cameras.
+      Trajectory cut(std::move(first), trajectory->frame(), trajectory->source(), trajectory->scale_note(),
+                     trajectory->cameras());
+      trajectory = std::move(cut);
     }
     LogInfo("SIMULATED " + options_.kind + " along " + trajectory->source() + ": " +
             std::to_string(trajectory->poses().size()) + " poses, " + Fixed(trajectory->LengthM()) + " m, " +
