@@ -19,6 +19,14 @@ emloc_add_test(server/server_components_test SOURCES server_components_test.cc
   LABELS dds TIMEOUT 240)
 if(TARGET server_server_components_test)
   target_include_directories(server_server_components_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+  # ASan build only: the camera case that opens index 97 makes OpenCV probe libgphoto2, whose
+  # usb1 port library leaks (tests/sanitizers/lsan.supp). That library has no frame pointers and
+  # is unloaded before the leak check, so only the slow unwinder records the libgphoto2_port
+  # frames the suppressions name.
+  if(EMLOC_SANITIZE MATCHES "(^|,)address(,|$)")
+    set_property(TEST server/server_components_test APPEND PROPERTY
+      ENVIRONMENT_MODIFICATION "ASAN_OPTIONS=string_append::fast_unwind_on_malloc=0")
+  endif()
 endif()
 # Builds a map of 7 bundled templeRing views with the real colmap binary (about a minute on 2
 # cores), then localises the held-out view through the pose_matcher over DDS.
