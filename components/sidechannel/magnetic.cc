@@ -184,7 +184,18 @@ constexpr size_t kLanes = 4 * kHalves;
 constexpr size_t kLaneStack = 128;
 using Lane4 = double __attribute__((vector_size(4 * sizeof(double))));
 using Mask4 = int64_t __attribute__((vector_size(4 * sizeof(double))));
-#if defined(__x86_64__) && defined(__GNUC__)
+// Not under TSan: the ifunc resolver GCC generates for target_clones is instrumented too and
+// runs during relocation, before the TSan runtime is initialised (every executable linking
+// this file crashed at load). The TSan build takes the baseline variant only.
+#if defined(__has_feature)
+#if __has_feature(thread_sanitizer)
+#define EMLOC_NO_TARGET_CLONES 1
+#endif
+#endif
+#if defined(__SANITIZE_THREAD__)
+#define EMLOC_NO_TARGET_CLONES 1
+#endif
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(EMLOC_NO_TARGET_CLONES)
 #define EMLOC_DTW_TARGETS __attribute__((target_clones("avx2", "default")))
 #else
 #define EMLOC_DTW_TARGETS
