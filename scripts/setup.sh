@@ -129,7 +129,7 @@ run_sanitized() {
   if [ "$reports" -gt 0 ]; then
     log "$name reports in the test output (grep -n 'Sanitizer\|runtime error' $log):"
     grep -nE '^WARNING: ThreadSanitizer:|^==[0-9]+==ERROR: (Address|Leak)Sanitizer:|: runtime error: |^SUMMARY: ' \
-      "$log" | head -40
+      "$log" | head -40 || true  # head closes the pipe early: not a failure (pipefail)
     [ "$rc" -ne 0 ] || rc=1
   fi
   log "$name: $run tests run, $passed passed, $failed failed; $reports sanitizer reports," \
@@ -177,7 +177,12 @@ case "$MODE" in
     # the interop test (colmap and slow left out as in test-asan).
     install_packages "${SANITIZER_PACKAGES[@]}"
     build_sanitized build-tsan thread
-    export TSAN_OPTIONS="${TSAN_OPTIONS:-halt_on_error=1:second_deadlock_stack=1:print_suppressions=1:suppressions=$SUPP/tsan.supp}"
+    # ignore_noninstrumented_modules=1: the libc calls (memcpy, free, sendmsg, mutexes...) that
+    # uninstrumented libraries make (Cyclone DDS, OpenCV and its TBB pool, GDAL, Fast DDS) do
+    # not count as accesses and report nothing, while their locks and threads still order
+    # EM-LOC's code; TSan cannot see those libraries' own atomics, so every report from them
+    # was a false one (tests/sanitizers/README.md). EM-LOC's accesses are all still checked.
+    export TSAN_OPTIONS="${TSAN_OPTIONS:-halt_on_error=1:ignore_noninstrumented_modules=1:second_deadlock_stack=1:print_suppressions=1:suppressions=$SUPP/tsan.supp}"
     run_sanitized TSan build-tsan -R '^(runtime|server|localizer|monitor|sensing|simulation|tests|interop)/' \
       -LE 'colmap|slow'
     ;;
