@@ -13,3 +13,5 @@ target_link_libraries(emloc_map_proto PUBLIC protobuf::libprotobuf)
 # Installed only because the static emloc::core links it; its header is private to core.
 emloc_install_library(emloc_map_proto map_proto)
 install(FILES emloc_map.proto DESTINATION ${CMAKE_INSTALL_DATADIR}/emloc/idl/map COMPONENT dev)
+# Generated code, so no warnings; but instrumented in a sanitizer build like the code using it.
+emloc_set_sanitizers(emloc_map_proto)

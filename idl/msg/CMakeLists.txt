@@ -28,3 +28,5 @@ install(DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/ DESTINATION ${CMAKE_INSTALL_INCLU
   COMPONENT dev FILES_MATCHING PATTERN "*.h" PATTERN "CMakeFiles" EXCLUDE)
 install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/ DESTINATION ${CMAKE_INSTALL_DATADIR}/emloc/idl
   COMPONENT dev FILES_MATCHING PATTERN "*.idl")
+# Generated code, so no warnings; but instrumented in a sanitizer build like the code using it.
+emloc_set_sanitizers(emloc_msg)
