@@ -5,8 +5,8 @@
 # Installed (the emloc-data package: <prefix>/bin/emloc_demo), it runs the same steps with the
 # installed tools, configs and sample, in a scratch folder laid out like the source tree (its
 # launch_configs/ copied, data/ linked to <prefix>/share/emloc/data, build/demo/ for the map it
-# writes), so the configs' relative paths hold. EMLOC_DEMO_DIR names that folder (kept); default:
-# a temporary one, removed at the end.
+# writes), so the configs' relative paths hold. EMLOC_DEMO_DIR names that folder (kept; it must
+# be empty or made by an earlier demo); default: a temporary one, removed at the end.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 CLEANUP=()
@@ -16,11 +16,18 @@ if [ -d "$ROOT/share/emloc/launch_configs" ]; then
   SHARE="$ROOT/share/emloc"
   if [ -n "${EMLOC_DEMO_DIR:-}" ]; then
     WORK="$EMLOC_DEMO_DIR"
+    # Only an empty folder or one an earlier demo made: the demo replaces its launch_configs/
+    # and data link, and never touches anything else of a user's.
+    if [ -e "$WORK" ] && [ -n "$(ls -A "$WORK" 2>/dev/null)" ] && [ ! -f "$WORK/.emloc_demo" ]; then
+      echo "emloc_demo: error: EMLOC_DEMO_DIR=$WORK is not empty and was not made by emloc_demo" >&2
+      exit 2
+    fi
     mkdir -p "$WORK"
   else
     WORK="$(mktemp -d)"
     CLEANUP+=("$WORK")
   fi
+  touch "$WORK/.emloc_demo"
   rm -rf "$WORK/launch_configs" "$WORK/data"
   cp -r "$SHARE/launch_configs" "$WORK/launch_configs"
   ln -s "$SHARE/data" "$WORK/data"

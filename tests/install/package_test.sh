@@ -66,6 +66,15 @@ echo "== emloc_map info (installed)"
   | tee "$SCRATCH/info.log"
 grep -q "nodes" "$SCRATCH/info.log" || fail "emloc_map info printed no node count"
 
+echo "== emloc_demo refuses a work folder it did not make"
+mkdir -p "$SCRATCH/users_folder/data"
+echo "keep me" > "$SCRATCH/users_folder/data/notes.txt"
+rc=0
+EMLOC_DEMO_DIR="$SCRATCH/users_folder" "$USR/bin/emloc_demo" > "$SCRATCH/refused.log" 2>&1 || rc=$?
+[ "$rc" -eq 2 ] || { cat "$SCRATCH/refused.log"; fail "emloc_demo took a user's folder (exit $rc)"; }
+grep -q "is not empty and was not made by emloc_demo" "$SCRATCH/refused.log" || fail "no clear refusal"
+[ "$(cat "$SCRATCH/users_folder/data/notes.txt")" = "keep me" ] || fail "emloc_demo touched a user's file"
+
 echo "== emloc_demo (installed)"
 # The installed loopback config on a DDS domain of its own (the demo's topics have their public
 # names, and other tests may run beside this one).
