@@ -36,17 +36,16 @@ for m in core sensing odometry sidechannel localizer matcher server mapping runt
 done
 [ -f "$PREFIX/share/emloc/idl/emloc.idl" ] || fail "missing share/emloc/idl/emloc.idl"
 for t in emloc_map emloc_eval emloc_launch; do [ -x "$PREFIX/bin/$t" ] || fail "missing bin/$t"; done
-if find "$PREFIX/include" -name '*_testing.h' -o -name '*_test_util.h' | grep -q .; then
-  fail "test-only headers installed: $(find "$PREFIX/include" -name '*_testing.h' -o -name '*_test_util.h')"
-fi
+# (Results kept in variables: `grep -q` on a pipe under pipefail can hide a match.)
+test_headers="$(find "$PREFIX/include" -name '*_testing.h' -o -name '*_test_util.h')"
+[ -z "$test_headers" ] || fail "test-only headers installed: $test_headers"
 # (idlc's banner comment in the generated headers names the files it was made from: not a path
 # anything reads.)
 tree_refs="$(grep -rnF -e "$BUILD" -e "$SRC" "$PREFIX/$LIBDIR" "$PREFIX/include" \
   | grep -vE '^[^:]+:[0-9]+:  (File name|Source): ' || true)"
 [ -z "$tree_refs" ] || fail "installed files point into the build or source tree: $(echo "$tree_refs" | head -3)"
-if grep -rn '#include "components/\|#include "mapping/\|#include "tools/\|#include "tests/' "$PREFIX/include" | grep -q .; then
-  fail "installed headers include files that are not installed: $(grep -rn '#include "components/\|#include "mapping/\|#include "tools/\|#include "tests/' "$PREFIX/include" | head -3)"
-fi
+tree_includes="$(grep -rn '#include "components/\|#include "mapping/\|#include "tools/\|#include "tests/' "$PREFIX/include" || true)"
+[ -z "$tree_includes" ] || fail "installed headers include files that are not installed: $(echo "$tree_includes" | head -3)"
 
 echo "== 2. + 3. the consumer project (find_package(emloc)), every installed header in one unit"
 cp -r "$SRC/tests/install/consumer" "$SCRATCH/consumer"

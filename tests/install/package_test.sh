@@ -33,15 +33,20 @@ DATA="$(deb_of emloc-data)"
 for d in "$RUNTIME" "$DEV" "$TOOLS" "$DATA"; do
   echo "$(control "$d" Package) $(control "$d" Version) $(control "$d" Architecture): $(control "$d" Depends)"
 done
-# Shared-library dependencies found by dpkg-shlibdeps, the declared ones present.
-control "$RUNTIME" Depends | grep -q "libddsc0debian" || fail "libemloc-runtime does not depend on Cyclone DDS"
-control "$TOOLS" Depends | grep -q "libopencv" || fail "emloc-tools has no OpenCV dependency (dpkg-shlibdeps)"
-control "$TOOLS" Depends | grep -q "libemloc-runtime (= " || fail "emloc-tools does not depend on libemloc-runtime"
-control "$TOOLS" Depends | grep -q "colmap" || fail "emloc-tools does not depend on colmap"
+# Shared-library dependencies found by dpkg-shlibdeps, the declared ones present. (Fields and
+# listings are kept in variables and files: `grep -q` on a pipe under pipefail can lose a match.)
+RUNTIME_DEPS="$(control "$RUNTIME" Depends)"
+TOOLS_DEPS="$(control "$TOOLS" Depends)"
+DEV_DEPS="$(control "$DEV" Depends)"
+DATA_DEPS="$(control "$DATA" Depends)"
+grep -q -- "libddsc0debian" <<< "$RUNTIME_DEPS" || fail "libemloc-runtime does not depend on Cyclone DDS"
+grep -q -- "libopencv" <<< "$TOOLS_DEPS" || fail "emloc-tools has no OpenCV dependency (dpkg-shlibdeps)"
+grep -q -- "libemloc-runtime (= " <<< "$TOOLS_DEPS" || fail "emloc-tools does not depend on libemloc-runtime"
+grep -q -- "colmap" <<< "$TOOLS_DEPS" || fail "emloc-tools does not depend on colmap"
 for dep in libeigen3-dev libopencv-dev libceres-dev cyclonedds-dev libprotobuf-dev; do
-  control "$DEV" Depends | grep -q "$dep" || fail "libemloc-dev does not depend on $dep"
+  grep -q -- "$dep" <<< "$DEV_DEPS" || fail "libemloc-dev does not depend on $dep"
 done
-control "$DATA" Depends | grep -q "emloc-tools" || fail "emloc-data does not depend on emloc-tools"
+grep -q -- "emloc-tools" <<< "$DATA_DEPS" || fail "emloc-data does not depend on emloc-tools"
 # What goes where (listings kept in files: grep -q on a pipe would cut dpkg-deb off).
 for d in "$RUNTIME" "$DEV" "$TOOLS" "$DATA"; do dpkg-deb -c "$d" > "$d.list"; done
 grep -q "usr/include/emloc/localizer/device_localizer.h" "$DEV.list" || fail "libemloc-dev lacks the headers"
@@ -59,7 +64,8 @@ USR="$SCRATCH/root/usr"
 # Only the extracted files: no build tree on PATH, the source tree moved out of reach of any
 # relative path (the demo runs from its own scratch folder).
 export PATH="$USR/bin:/usr/bin:/bin"
-if readelf -S "$USR/bin/emloc_map" | grep -q '\.debug_info'; then fail "emloc_map keeps its debug info"; fi
+sections="$(readelf -S "$USR/bin/emloc_map")"
+if grep -q '\.debug_info' <<< "$sections"; then fail "emloc_map keeps its debug info"; fi
 
 echo "== emloc_map info (installed)"
 "$USR/bin/emloc_map" info "$USR/share/emloc/data/sample/corridor_floor1/corridor_map.emloc" \
