@@ -1,6 +1,6 @@
 #include "emloc/sensing/ilc_reader.h"
 
-#include <zlib.h>
+#include "emloc/sensing/compressed_input.h"
 
 #include <algorithm>
 #include <cerrno>
@@ -203,31 +203,9 @@ void ParseIlcPathText(std::istream& in, const std::string& source_name, core::Se
 }
 
 bool ReadIlcPathFile(const std::filesystem::path& path, core::SensorTrace* trace, std::string* error) {
-  // gzread passes plain files through unchanged, so one path reads both forms.
-  gzFile file = gzopen(path.c_str(), "rb");
-  if (file == nullptr) {
-    *error = path.string() + ": cannot open (" + std::strerror(errno) + ")";
-    return false;
-  }
-  std::string text;
-  char buffer[1 << 16];
-  while (true) {
-    const int n = gzread(file, buffer, sizeof(buffer));
-    if (n < 0) {
-      int code = 0;
-      const char* message = gzerror(file, &code);
-      *error = path.string() + ": corrupt compressed data (" + (message ? message : "?") + ")";
-      gzclose(file);
-      return false;
-    }
-    if (n == 0) break;
-    text.append(buffer, static_cast<size_t>(n));
-  }
-  int code = Z_OK;
-  gzerror(file, &code);
-  gzclose(file);
-  if (code != Z_OK && code != Z_STREAM_END) {
-    *error = path.string() + ": truncated compressed data";
+  CompressedInput input(path);
+  if (!input.is_open()) {
+    *error = path.string() + ": cannot open (" + input.open_error() + ")";
     return false;
   }
   core::SensorTrace parsed;
@@ -238,8 +216,11 @@ bool ReadIlcPathFile(const std::filesystem::path& path, core::SensorTrace* trace
       parsed.name.resize(parsed.name.size() - suffix.size());
     }
   }
-  std::istringstream in(text);
-  ParseIlcPathText(in, path.string(), &parsed);
+  ParseIlcPathText(input.stream(), path.string(), &parsed);
+  if (const std::string why = input.read_error(); !why.empty()) {
+    *error = path.string() + ": " + why;
+    return false;
+  }
   *trace = std::move(parsed);
   return true;
 }

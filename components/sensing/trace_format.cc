@@ -1,5 +1,6 @@
 #include "emloc/sensing/trace_format.h"
 #include "emloc/core/format.h"
+#include "emloc/sensing/compressed_input.h"
 
 #include <algorithm>
 #include <cerrno>
@@ -206,12 +207,19 @@ bool ParseTraceText(std::istream& in, const std::string& source_name, core::Sens
 }
 
 bool ReadTraceFile(const std::filesystem::path& path, core::SensorTrace* trace, std::string* error) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) {
-    if (error) *error = path.string() + ": cannot open";
+  CompressedInput input(path);
+  if (!input.is_open()) {
+    if (error) *error = path.string() + ": cannot open (" + input.open_error() + ")";
     return false;
   }
-  return ParseTraceText(in, path.string(), trace, error);
+  core::SensorTrace parsed;
+  if (!ParseTraceText(input.stream(), path.string(), &parsed, error)) return false;
+  if (const std::string why = input.read_error(); !why.empty()) {
+    if (error) *error = path.string() + ": " + why;
+    return false;
+  }
+  *trace = std::move(parsed);
+  return true;
 }
 
 void WriteTraceText(const core::SensorTrace& trace, std::ostream& out) {

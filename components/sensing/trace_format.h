@@ -19,8 +19,10 @@ namespace emloc::sensing {
 
 constexpr int kTraceFormatVersion = 1;
 
-// Reads a trace file. False with a one-line `error` when the file cannot be opened, lacks the
-// header or has an unsupported version; problems with single lines land in trace->stats.
+// Reads a trace file, plain or gzip-compressed (told from the bytes: `x.emtrace.gz` or any
+// name). False with a one-line `error` (and *trace unchanged) when the file cannot be opened,
+// lacks the header, has an unsupported version or holds corrupt or truncated compressed data;
+// problems with single lines land in trace->stats.
 bool ReadTraceFile(const std::filesystem::path& path, core::SensorTrace* trace, std::string* error);
 
 // Parses trace text; `source_name` names the source in problems and errors.

@@ -1,5 +1,7 @@
 #include "emloc/sensing/trace_format.h"
 
+#include <zlib.h>
+
 #include <cmath>
 #include <fstream>
 #include <sstream>
@@ -131,6 +133,62 @@ TEST(TraceFormatTest, WriteIsAtomicAndRejectsUnrepresentableValues) {
   bad.images[0].path = "a\nb";
   EXPECT_FALSE(WriteTraceFile(bad, path, &error));
   EXPECT_FALSE(WriteTraceFile(MakeTrace(), tmp.path() / "no/such/dir/x.emtrace", &error));
+}
+
+// `text` gzip-compressed into `path` (zlib's own writer).
+void WriteGzip(const fs::path& path, const std::string& text) {
+  gzFile f = gzopen(path.c_str(), "wb");
+  ASSERT_NE(f, nullptr);
+  ASSERT_EQ(gzwrite(f, text.data(), static_cast<unsigned>(text.size())), static_cast<int>(text.size()));
+  ASSERT_EQ(gzclose(f), Z_OK);
+}
+
+TEST(TraceFormatTest, GzipTracesReadAsPlainOnesAndDamagedOnesFailWithOneLine) {
+  testing::TempDir tmp;
+  // Enough records that the compressed stream spans several 64 KiB read blocks.
+  core::SensorTrace t = MakeTrace();
+  for (int i = 0; i < 20000; ++i) {
+    core::ImuSample imu = t.imu.back();
+    imu.stamp_ns += 20'000'000;
+    imu.linear_acceleration_mps2.x() = 0.001 * i;
+    t.imu.push_back(imu);
+  }
+  std::stringstream text;
+  WriteTraceText(t, text);
+  const fs::path plain = tmp.path() / "walk.emtrace";
+  const fs::path packed = tmp.path() / "walk.emtrace.gz";
+  std::ofstream(plain, std::ios::binary) << text.str();
+  WriteGzip(packed, text.str());
+  ASSERT_LT(fs::file_size(packed), fs::file_size(plain));
+  std::string error;
+  core::SensorTrace a, b;
+  ASSERT_TRUE(ReadTraceFile(plain, &a, &error)) << error;
+  ASSERT_TRUE(ReadTraceFile(packed, &b, &error)) << error;
+  EXPECT_EQ(b.stats.records, a.stats.records);
+  EXPECT_EQ(b.stats.malformed, 0u);
+  ASSERT_EQ(b.imu.size(), t.imu.size());
+  EXPECT_EQ(b.imu.back().stamp_ns, t.imu.back().stamp_ns);
+  EXPECT_EQ(b.imu.back().linear_acceleration_mps2, a.imu.back().linear_acceleration_mps2);
+  EXPECT_EQ(b.wifi.size(), 1u);
+
+  // Cut off half way, and with damaged bytes in the middle: false, one line, trace untouched.
+  std::ifstream in(packed, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const fs::path cut = tmp.path() / "cut.emtrace.gz";
+  std::ofstream(cut, std::ios::binary) << bytes.substr(0, bytes.size() / 2);
+  core::SensorTrace untouched = MakeTrace();
+  EXPECT_FALSE(ReadTraceFile(cut, &untouched, &error));
+  EXPECT_NE(error.find("truncated compressed data"), std::string::npos) << error;
+  EXPECT_NE(error.find("cut.emtrace.gz"), std::string::npos) << error;
+  EXPECT_EQ(error.find('\n'), std::string::npos) << error;
+  EXPECT_EQ(untouched.imu.size(), 2u);
+  std::string damaged = bytes;
+  for (size_t i = damaged.size() / 3; i < damaged.size() / 3 + 64; ++i) damaged[i] = static_cast<char>(damaged[i] ^ 0x5a);
+  const fs::path bad = tmp.path() / "bad.emtrace.gz";
+  std::ofstream(bad, std::ios::binary) << damaged;
+  EXPECT_FALSE(ReadTraceFile(bad, &untouched, &error));
+  EXPECT_NE(error.find("compressed data"), std::string::npos) << error;
+  EXPECT_EQ(untouched.imu.size(), 2u);
 }
 
 }  // namespace

@@ -44,7 +44,7 @@ if(EMLOC_BUILD_TESTS)
   add_executable(emloc_fuzz_seeds EXCLUDE_FROM_ALL make_seeds.cc)
   set_target_properties(emloc_fuzz_seeds PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin/tests)
   target_link_libraries(emloc_fuzz_seeds PRIVATE emloc::core emloc::sensing emloc::mapping
-    emloc::runtime SQLite::SQLite3)
+    emloc::runtime SQLite::SQLite3 ZLIB::ZLIB)
   target_include_directories(emloc_fuzz_seeds PRIVATE ${PROJECT_SOURCE_DIR})
   emloc_set_warnings(emloc_fuzz_seeds)
 endif()

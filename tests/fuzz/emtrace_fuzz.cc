@@ -1,7 +1,8 @@
 // Fuzz target: the project's recorded-trace reader (`.emtrace`, components/sensing/trace_format.h).
 //
-// Input: the bytes of a trace file. They are parsed with ParseTraceText and read from a scratch
-// file with ReadTraceFile. A trace that parses is written again with WriteTraceText and parsed
+// Input: the bytes of a trace file, plain or gzip-compressed. They are parsed with
+// ParseTraceText and read from a scratch file with ReadTraceFile (which also decompresses). A
+// trace that parses is written again with WriteTraceText and parsed
 // back: the writer may refuse it (std::invalid_argument for what the format cannot hold), but
 // what it writes must read back as the same records without a malformed line.
 

@@ -6,7 +6,7 @@
 //
 // map/            synthetic maps (every chunk type, several point blocks) and a node shard
 // dds_sample/     one valid and one all-zero sample of every type, CDR with encapsulation header
-// emtrace/        a trace written by WriteTraceText
+// emtrace/        a trace written by WriteTraceText, plain and gzip-compressed
 // image/          small grey and colour JPEG / PNG files
 // colmap_model/   a synthetic model with points (and REFERENCE_MODEL_DIR when given), per file and
 //                 packed whole (colmap_model_fuzz.cc)
@@ -14,6 +14,7 @@
 // The launch config and ILC seeds are copies of real files (README.md).
 
 #include <sqlite3.h>
+#include <zlib.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -389,6 +390,13 @@ void TraceSeeds(const fs::path& out) {
   std::ostringstream text;
   emloc::sensing::WriteTraceText(trace, text);
   Write(out / "seed_walk.emtrace", text.str());
+  // The same trace gzip-compressed (ReadTraceFile tells the two apart by their bytes).
+  const std::string gz = (out / "seed_walk.emtrace.gz").string();
+  gzFile f = gzopen(gz.c_str(), "wb9");
+  if (f == nullptr || gzwrite(f, text.str().data(), static_cast<unsigned>(text.str().size())) <= 0 ||
+      gzclose(f) != Z_OK) {
+    throw std::runtime_error("cannot write " + gz);
+  }
 }
 
 void ImageSeeds(const fs::path& out) {
