@@ -17,6 +17,8 @@ SCRATCH="$(mktemp -d)"
 trap 'rm -rf "$SCRATCH"' EXIT
 PREFIX="$SCRATCH/prefix"
 fail() { echo "install_test: FAIL: $*" >&2; exit 1; }
+# shellcheck source=consumer.sh
+source "$(dirname "${BASH_SOURCE[0]}")/consumer.sh"
 
 echo "== cmake --install into $PREFIX"
 cmake --install "$BUILD" --prefix "$PREFIX" > "$SCRATCH/install.log" || { cat "$SCRATCH/install.log"; fail "cmake --install"; }
@@ -61,18 +63,8 @@ target_link_libraries(all_headers PRIVATE emloc::core emloc::sensing emloc::odom
   emloc::replay emloc::runtime emloc::msg)
 CMAKE
 echo "$(grep -c '#include' "$SCRATCH/consumer/all_headers.cc") headers"
-# Only the prefix: the consumer never sees this build's CMake package registry or tree.
-cmake -S "$SCRATCH/consumer" -B "$SCRATCH/consumer-build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
-  -DCMAKE_PREFIX_PATH="$PREFIX" -DCMAKE_FIND_USE_PACKAGE_REGISTRY=OFF > "$SCRATCH/configure.log" 2>&1 \
-  || { cat "$SCRATCH/configure.log"; fail "configuring the consumer"; }
-grep -q "emloc_DIR:PATH=$PREFIX" "$SCRATCH/consumer-build/CMakeCache.txt" || fail "emloc was not found in the prefix"
-cmake --build "$SCRATCH/consumer-build" -j "${EMLOC_JOBS:-2}" > "$SCRATCH/build.log" 2>&1 \
-  || { tail -60 "$SCRATCH/build.log"; fail "building the consumer"; }
+build_and_run_consumer "$SCRATCH/consumer" "$PREFIX" "$SCRATCH/consumer-build" "$SRC/data/sample" 60
 "$SCRATCH/consumer-build/all_headers" || fail "all_headers"
-"$SCRATCH/consumer-build/localize_one_walk" "$SRC/data/sample/ilc/site1_F3_map" \
-  "$SRC/data/sample/ilc/site1_F3/5ddba028c5b77e0006b179f6.txt.gz" 60 | tee "$SCRATCH/walk.log" \
-  || fail "localize_one_walk"
-grep -q "^scan " "$SCRATCH/walk.log" || fail "localize_one_walk localised no scan"
 
 echo "== 4. the installed tools"
 "$PREFIX/bin/emloc_map" synth --nodes 20 --points 500 "$SCRATCH/synthetic.emloc" > /dev/null || fail "emloc_map synth"

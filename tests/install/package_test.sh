@@ -13,6 +13,8 @@ SRC="$(cd "$2" && pwd)"
 SCRATCH="$(mktemp -d)"
 trap 'rm -rf "$SCRATCH"' EXIT
 fail() { echo "package_test: FAIL: $*" >&2; exit 1; }
+# shellcheck source=consumer.sh
+source "$(dirname "${BASH_SOURCE[0]}")/consumer.sh"
 
 echo "== cpack -G DEB"
 (cd "$SCRATCH" && cpack -G DEB --config "$BUILD/CPackConfig.cmake" -B "$SCRATCH/packages") \
@@ -96,13 +98,6 @@ grep -q "^== installed EM-LOC: tools in $USR/bin" "$SCRATCH/demo.log" || fail "t
 grep -q "robot1 localized" "$SCRATCH/demo.log" || fail "the installed demo never localised robot1"
 
 echo "== the consumer project against the extracted libemloc-dev"
-cmake -S "$SRC/tests/install/consumer" -B "$SCRATCH/consumer-build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
-  -DCMAKE_PREFIX_PATH="$USR" -DCMAKE_FIND_USE_PACKAGE_REGISTRY=OFF > "$SCRATCH/consumer.log" 2>&1 \
-  || { cat "$SCRATCH/consumer.log"; fail "configuring the consumer against the package"; }
-grep -q "emloc_DIR:PATH=$USR/" "$SCRATCH/consumer-build/CMakeCache.txt" || fail "emloc was not found in the extracted root"
-cmake --build "$SCRATCH/consumer-build" > "$SCRATCH/consumer.log" 2>&1 \
-  || { tail -40 "$SCRATCH/consumer.log"; fail "building the consumer against the package"; }
-"$SCRATCH/consumer-build/localize_one_walk" "$USR/share/emloc/data/sample/ilc/site1_F3_map" \
-  "$USR/share/emloc/data/sample/ilc/site1_F3/5ddba028c5b77e0006b179f6.txt.gz" 30 | tail -2 \
-  || fail "localize_one_walk against the package"
+build_and_run_consumer "$SRC/tests/install/consumer" "$USR" "$SCRATCH/consumer-build" \
+  "$USR/share/emloc/data/sample" 30
 echo "package_test: OK"
