@@ -11,6 +11,7 @@
 #include <fstream>
 #include <limits>
 #include <map>
+#include <memory>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -221,17 +222,19 @@ std::vector<std::pair<core::WifiScan, Eigen::Vector2d>> KnnReferences(const std:
 
 // Everything the replays share. Not movable: A2, A3 and the replays hold references to `map`.
 struct FloorModels {
-  FloorModels(const FloorTraces& traces, const FilterSetup& setup, std::ostream& err)
+  // with_a3 false: no A3 (the calibration's replays score the filter alone).
+  FloorModels(const FloorTraces& traces, const FilterSetup& setup, std::ostream& err, bool with_a3 = true)
       : pdr(CalibratePdr(traces.map, err)),
         graph(BuildGraph(traces.map, setup.graph)),
         device_map{lc::LocalizerMap::FromRadioGraph(graph), core::HorizontalFrame{}, {}, std::nullopt, std::nullopt,
                    false, "", "radio graph"},
         map(device_map.graph),
         a2(map, A2Options(setup.online.filter)),
-        a3(map, A3Training(traces.map, graph, setup.graph, err), setup.svm),
         coverage(Walks(traces.map), traces.protocol.coverage_radius_m),
         knn(KnnReferences(traces.map), sc::WifiKnnOptions{}) {
-    err << "sidechannel: A3 has " << a3.NumCells() << " cells\n";
+    if (!with_a3) return;
+    a3.emplace(map, A3Training(traces.map, graph, setup.graph, err), setup.svm);
+    err << "sidechannel: A3 has " << a3->NumCells() << " cells\n";
   }
   FloorModels(const FloorModels&) = delete;
   FloorModels& operator=(const FloorModels&) = delete;
@@ -243,7 +246,7 @@ struct FloorModels {
   lc::DeviceMap device_map;
   const lc::LocalizerMap& map;
   lc::ProductRanking a2;
-  lc::SvmRanking a3;
+  std::optional<lc::SvmRanking> a3;  // unset when built without A3
   sc::Coverage coverage;
   sc::WifiKnn knn;  // the static k-NN baseline over the mapping walks' scans
 };
@@ -449,7 +452,7 @@ MainScores ReplayTestPaths(const FloorModels& models, const lc::OnlineLocalizerO
   MainScores s;
   for (const char* m : {"emloc", "A2", "A3", "all_emloc", "all_A2", "all_A3"}) s.hits[m].assign(kKs.size(), 0);
   for (size_t p = 0; p < prepared.size(); ++p) {
-    s.records.push_back(Replay(models, online, prepared[p], &models.a2, &models.a3, 0, 0, &models.knn));
+    s.records.push_back(Replay(models, online, prepared[p], &models.a2, models.a3 ? &*models.a3 : nullptr, 0, 0, &models.knn));
     for (const Event& e : prepared[p].events) {
       if (e.is_step || !e.truth) continue;
       const auto at = models.knn.Locate(e.scan);
@@ -647,6 +650,213 @@ OutageScores WifiOutage(const FloorModels& models, const lc::OnlineLocalizerOpti
   return o;
 }
 
+// ---- Calibration from the mapping walks alone (--calibrate).
+//
+// K-fold over the floor's mapping walks (fold f: the walks with index % K == f). Each fold's
+// walks are replayed through the shipped loop (the Replay above) on the models of the other
+// mapping walks (their PDR calibration, radio graph and coverage), and the filter's parameters
+// are chosen one after the other, each over a fixed grid, by a criterion on those held-out
+// replays. No test path is read. The grids and criteria are the same for every floor.
+
+constexpr size_t kCalibrationFolds = 4;
+// The policy threshold's target: at its decisions the filter's top-1 proposal is within 3 m at
+// least this many times as often as A2's top-1 at the same scans (the instantaneous ranking the
+// policy is there to beat; the factor the project's evaluation asks for).
+constexpr double kPolicyGainOverA2 = 1.5;
+// Every grid value is replayed with these filter seeds and their scans pooled: one seed's
+// p75 moves by about as much as neighbouring grid values differ.
+const std::vector<uint32_t> kCalibrationSeeds = {1, 2};
+
+enum class Criterion {
+  // p75 of |mean - truth| over covered scans after the walk first reports "localised", as the
+  // report scores the test paths (lower is better).
+  kP75Error,
+  // The most policy decisions among the grid values whose decisions' top-1 hit rate is at least
+  // kPolicyGainOverA2 times A2's at the same scans; when none is, the highest ratio.
+  kPolicyGain,
+  kConsistency,  // |share of localised scans with truth inside the 2-sigma ellipse - 0.865| (lower)
+};
+
+const char* CriterionName(Criterion c) {
+  switch (c) {
+    case Criterion::kP75Error: return "p75_error_m";
+    case Criterion::kPolicyGain: return "decisions_with_hit1_gain_over_A2";
+    case Criterion::kConsistency: return "consistency_gap_to_0.865";
+  }
+  return "";
+}
+
+struct CalibrationStep {
+  const char* key;  // a --set key
+  std::vector<double> grid;
+  Criterion criterion;
+};
+
+// In order: the filter's map constraint and likelihood sharpness by error, then the policy
+// threshold (as many match attempts as keep the proposals clearly better than A2's), then the published covariance floor by consistency (it changes the
+// published covariance only, so it comes last).
+const std::vector<CalibrationStep>& CalibrationSteps() {
+  static const std::vector<CalibrationStep> steps = {
+      {"distance_scale_m", {1.0, 1.5, 2.0, 3.0, 4.0}, Criterion::kP75Error},
+      {"temper", {0.3, 0.4, 0.5, 0.65, 0.8}, Criterion::kP75Error},
+      {"attach_sigma_m", {2.0, 3.0, 4.5, 6.0}, Criterion::kP75Error},
+      {"tau_eff", {0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7}, Criterion::kPolicyGain},
+      {"coarse_sigma_floor_m", {0.0, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0}, Criterion::kConsistency},
+  };
+  return steps;
+}
+
+struct CalibrationFold {
+  std::unique_ptr<FloorModels> models;  // of the other mapping walks
+  std::vector<PreparedPath> held_out;
+};
+
+struct HeldOutScores {
+  std::vector<double> errors;
+  size_t decisions = 0, hits = 0, a2_hits = 0, localised = 0, inside = 0;
+};
+
+void ScoreHeldOut(const lc::LocalizerMap& map, const std::vector<ScanRecord>& rs, HeldOutScores* s) {
+  if (rs.empty()) return;
+  bool converged = false;
+  for (const ScanRecord& r : rs) {
+    converged |= r.estimate.status == lc::LocalizerStatus::kLocalised;
+    if (!r.has_truth || !r.covered) continue;
+    if (!r.proposal.empty()) {
+      ++s->decisions;
+      s->hits += Hit(map, Nodes(r.proposal), 1, r.truth);
+      s->a2_hits += Hit(map, r.a2, 1, r.truth);
+    }
+    if (!converged) continue;
+    s->errors.push_back(r.error_m);
+    if (r.estimate.status != lc::LocalizerStatus::kLocalised) continue;
+    const Eigen::Vector2d d = r.estimate.position_m - r.truth;
+    const Eigen::LDLT<Eigen::Matrix2d> ldlt(r.published_covariance.topLeftCorner<2, 2>().eval());
+    if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) continue;
+    ++s->localised;
+    s->inside += d.dot(ldlt.solve(d)) <= 4.0;
+  }
+}
+
+// Lower is better.
+double Cost(Criterion c, const HeldOutScores& s) {
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  switch (c) {
+    case Criterion::kP75Error: return s.errors.empty() ? kInf : Quantile(s.errors, 0.75);
+    case Criterion::kPolicyGain: {
+      if (s.hits >= kPolicyGainOverA2 * double(s.a2_hits) && s.hits > 0) return -double(s.decisions);
+      return s.a2_hits ? 1e9 - double(s.hits) / double(s.a2_hits) : kInf;  // after every admissible value
+    }
+    case Criterion::kConsistency:
+      return s.localised ? std::abs(double(s.inside) / double(s.localised) - (1.0 - std::exp(-2.0))) : kInf;
+  }
+  return kInf;
+}
+
+void ReplayFolds(const std::vector<CalibrationFold>& folds, const lc::OnlineLocalizerOptions& online,
+                 HeldOutScores* s) {
+  for (const CalibrationFold& f : folds) {
+    for (const PreparedPath& p : f.held_out) {
+      ScoreHeldOut(f.models->map, Replay(*f.models, online, p, &f.models->a2, nullptr), s);
+    }
+  }
+}
+
+std::string PolicyText(const HeldOutScores& s) {
+  return std::to_string(s.decisions) + " decisions, hit@1 " + std::to_string(s.hits) + " vs A2 " +
+         std::to_string(s.a2_hits);
+}
+
+Json HeldOutJson(const HeldOutScores& s) {
+  Json j;
+  j["scans"] = s.errors.size();
+  j["median_error_m"] = Real(s.errors.empty() ? std::nan("") : Quantile(s.errors, 0.5));
+  j["p75_error_m"] = Real(s.errors.empty() ? std::nan("") : Quantile(s.errors, 0.75));
+  j["decisions"] = s.decisions;
+  j["decision_hits"] = s.hits;
+  j["decision_A2_hits"] = s.a2_hits;
+  j["localised_scans"] = s.localised;
+  j["consistency_localised"] = Real(s.localised ? double(s.inside) / double(s.localised) : std::nan(""));
+  return j;
+}
+
+// Fits the keys of CalibrationSteps() that --set does not give, into *setup; returns the
+// report's "calibration" object.
+Json Calibrate(const SidechannelEvalOptions& o, const FloorTraces& traces, FilterSetup* setup, std::ostream& err) {
+  const auto start = std::chrono::steady_clock::now();
+  std::vector<Setting> given;
+  std::string error;
+  ParseSettings(o.settings, &given, &error);  // already checked by ResolveSetup
+  std::vector<CalibrationFold> folds;
+  for (size_t f = 0; f < kCalibrationFolds; ++f) {
+    FloorTraces fold;
+    fold.protocol = traces.protocol;
+    for (size_t i = 0; i < traces.map.size(); ++i) (i % kCalibrationFolds == f ? fold.test : fold.map).push_back(traces.map[i]);
+    if (fold.test.empty() || fold.map.empty()) continue;
+    err << "sidechannel: calibration fold " << (f + 1) << "/" << kCalibrationFolds << ": " << fold.test.size()
+        << " held-out mapping walks on the other " << fold.map.size() << "\n";
+    CalibrationFold c;
+    c.models = std::make_unique<FloorModels>(fold, *setup, err, /*with_a3=*/false);
+    for (const auto& t : fold.test) {
+      c.held_out.push_back(Prepare(t, c.models->pdr, c.models->coverage, setup->online.use_magnetic));
+    }
+    folds.push_back(std::move(c));
+  }
+  if (folds.empty()) throw std::runtime_error("--calibrate needs at least 2 mapping paths");
+  Json steps = Json::array();
+  Json fitted = Json::object();
+  for (const CalibrationStep& step : CalibrationSteps()) {
+    Json j;
+    j["key"] = step.key;
+    j["criterion"] = CriterionName(step.criterion);
+    if (std::any_of(given.begin(), given.end(), [&](const Setting& s) { return s.key == step.key; })) {
+      j["given_by_set"] = true;
+      steps.push_back(j);
+      continue;
+    }
+    Json grid = Json::array(), costs = Json::array(), details = Json::array();
+    double best_cost = std::numeric_limits<double>::infinity();
+    std::optional<double> best;
+    for (const double v : step.grid) {
+      FilterSetup trial = *setup;
+      if (!ApplySetting(Setting{step.key, "", v}, &trial, &error)) throw std::logic_error(error);
+      HeldOutScores scores;
+      for (const uint32_t seed : kCalibrationSeeds) {
+        trial.online.filter.seed = seed;
+        ReplayFolds(folds, trial.online, &scores);
+      }
+      const double cost = Cost(step.criterion, scores);
+      details.push_back(HeldOutJson(scores));
+      grid.push_back(Real(v));
+      costs.push_back(Real(cost));
+      err << "sidechannel: calibration " << step.key << " " << v << ": " << CriterionName(step.criterion) << " "
+          << (step.criterion == Criterion::kPolicyGain ? PolicyText(scores) : std::to_string(cost)) << "\n";
+      if (cost < best_cost) best_cost = cost, best = v;
+    }
+    j["grid"] = grid;
+    j["cost"] = costs;  // lower is better (kPolicyGain: minus the decisions when admissible)
+    j["held_out"] = details;
+    if (best) {
+      if (!ApplySetting(Setting{step.key, "", *best}, setup, &error)) throw std::logic_error(error);
+      j["chosen"] = Real(*best);
+      fitted[step.key] = Real(*best);
+      err << "sidechannel: calibration chose " << step.key << " = " << *best << "\n";
+    }
+    steps.push_back(j);
+  }
+  Json out;
+  out["method"] = std::to_string(kCalibrationFolds) +
+                  "-fold over the mapping walks (index % folds); each fold replayed on the other walks' models; "
+                  "no test path read";
+  out["folds"] = folds.size();
+  out["policy_gain_over_A2"] = Real(kPolicyGainOverA2);
+  out["seeds"] = kCalibrationSeeds;
+  out["steps"] = steps;
+  out["fitted"] = fitted;
+  out["runtime_s"] = Real(core::MsSince(start) * 1e-3, 3);
+  return out;
+}
+
 // ---- Report.
 
 double MaxOrNan(const std::vector<double>& v) {
@@ -715,6 +925,7 @@ struct Results {
   MainScores main;
   KidnapScores kidnapping;
   OutageScores outage;
+  Json calibration;  // null without --calibrate
 };
 
 // Static WiFi k-NN (sidechannel/wifi_knn.h: Euclidean RSSI over the mapping walks' APs, missing =
@@ -775,6 +986,7 @@ Json Report(const SidechannelEvalOptions& o, const FilterSetup& setup, const Flo
   j["hit_all_scans"] = HitsJson(s, {{"emloc", "all_emloc"}, {"A2", "all_A2"}, {"A3", "all_A3"}}, s.all_covered);
   j["kidnapping"] = KidnapJson(r.kidnapping);
   j["wifi_outage"] = OutageJson(r.outage);
+  if (!r.calibration.is_null()) j["calibration"] = r.calibration;
   return j;
 }
 
@@ -890,6 +1102,9 @@ void BindSidechannelEvalOptions(CLI::App& app, SidechannelEvalOptions& o) {
       ->type_name("KEY=VALUE")
       ->take_all()
       ->allow_extra_args(false);  // one key=value per --set
+  app.add_flag("--calibrate", o.calibrate,
+               "fit tau_eff, temper, distance_scale_m, attach_sigma_m and coarse_sigma_floor_m on the mapping walks "
+               "alone (4-fold) and run the test paths with them; --set keys are kept as given");
   app.footer(
       "Replays the floor's test paths (sorted path files, index % 4 == 3) through PDR and the EM-LOC particle "
       "filter on the radio-only graph of its mapping paths, and scores A2 (product ranking) and A3 (SVM) at "
@@ -909,11 +1124,12 @@ int RunSidechannelEval(const SidechannelEvalOptions& options, std::ostream& /*ou
   std::string error;
   if (!ResolveSetup(options, &setup, &error)) throw tools::UsageError(error);
   const FloorTraces traces = ReadFloor(options, err);
+  Results r;
+  if (options.calibrate) r.calibration = Calibrate(options, traces, &setup, err);
   const FloorModels models(traces, setup, err);
 
   std::vector<PreparedPath> prepared;
   for (const auto& t : traces.test) prepared.push_back(Prepare(t, models.pdr, models.coverage, setup.online.use_magnetic));
-  Results r;
   r.main = ReplayTestPaths(models, setup.online, prepared, err);
   r.kidnapping = Kidnapping(models, setup.online, prepared, err);
   r.outage = WifiOutage(models, setup.online, prepared, err);

@@ -3,10 +3,12 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <optional>
 #include <sstream>
 
 #include <gtest/gtest.h>
 
+#include "tools/common/json.h"
 #include "tools/eval/eval_cli.h"
 #include "tests/testing/test_env.h"
 
@@ -102,6 +104,64 @@ TEST(EvalSidechannelTest, ReplaysRealTestPathsAndWritesTheReport) {
   EXPECT_GT(NumberAfter(j, "runtime_s"), 0.0);
   EXPECT_TRUE(fs::file_size(plots / "error_cdf.png") > 1000);
   EXPECT_TRUE(fs::file_size(plots / "path.png") > 1000);
+}
+
+// A floor folder of the first 16 path files of site1/F3 (12 mapping walks, 4 test paths: the
+// files with index % 4 == 3). With `test_from` set, every test path's file holds the content of
+// that mapping walk instead (same name, so the split is the same).
+fs::path SmallFloor(const fs::path& dir, std::optional<size_t> test_from = std::nullopt) {
+  const fs::path source = testing::SharedDataDir() / "ilc/site1/F3/path_data_files";
+  std::vector<fs::path> files;
+  for (const auto& e : fs::directory_iterator(source)) files.push_back(e.path());
+  std::sort(files.begin(), files.end());
+  files.resize(std::min<size_t>(files.size(), 16));
+  fs::create_directories(dir / "path_data_files");
+  for (size_t i = 0; i < files.size(); ++i) {
+    const fs::path& from = test_from && i % 4 == 3 ? files[*test_from] : files[i];
+    fs::create_symlink(from, dir / "path_data_files" / files[i].filename());
+  }
+  return dir;
+}
+
+tools::Json ReadJson(const fs::path& file) {
+  std::ifstream in(file);
+  return tools::Json::parse(in, nullptr, /*allow_exceptions=*/false);
+}
+
+// --calibrate fits from the mapping walks alone: replacing every test path leaves the fitted
+// values and every held-out score unchanged (while the test-path report changes), and a key
+// given with --set is kept as given.
+TEST(EvalSidechannelTest, CalibrationReadsNoTestPath) {
+  EMLOC_REQUIRE_SHARED_DATA("ilc/site1/F3");
+  testing::TempDir tmp;
+  const fs::path real = SmallFloor(tmp.path() / "real"), swapped = SmallFloor(tmp.path() / "swapped", 0);
+  std::string out, err;
+  auto run = [&](const fs::path& floor, const fs::path& json, std::vector<std::string> extra) {
+    std::vector<std::string> args = {"--floor", floor.string(), "--json", json.string(), "--particles", "300",
+                                     "--calibrate"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    return RunSidechannel(args, &out, &err);
+  };
+  ASSERT_EQ(run(real, tmp.path() / "real.json", {"--set", "temper=0.5"}), 0) << err;
+  EXPECT_NE(err.find("sidechannel: calibration chose distance_scale_m = "), std::string::npos) << err;
+  ASSERT_EQ(run(swapped, tmp.path() / "swapped.json", {"--set", "temper=0.5"}), 0) << err;
+  tools::Json a = ReadJson(tmp.path() / "real.json"), b = ReadJson(tmp.path() / "swapped.json");
+  ASSERT_TRUE(a.contains("calibration")) << a.dump();
+  ASSERT_TRUE(b.contains("calibration")) << b.dump();
+  tools::Json ca = a["calibration"], cb = b["calibration"];
+  EXPECT_EQ(ca["folds"], 4);
+  for (const char* key : {"distance_scale_m", "attach_sigma_m", "tau_eff", "coarse_sigma_floor_m"}) {
+    ASSERT_TRUE(ca["fitted"].contains(key)) << key << " " << ca.dump();
+  }
+  EXPECT_FALSE(ca["fitted"].contains("temper"));  // given by --set
+  ca.erase("runtime_s");
+  cb.erase("runtime_s");
+  EXPECT_EQ(ca.dump(), cb.dump());
+  // The test paths themselves did change, so the reports differ outside the calibration.
+  for (tools::Json* j : {&a, &b}) {
+    for (const char* key : {"calibration", "runtime_s", "floor"}) j->erase(key);
+  }
+  EXPECT_NE(a.dump(), b.dump());
 }
 
 TEST(EvalSidechannelTest, UsageErrorsAreOneLineWithExitCode2) {
