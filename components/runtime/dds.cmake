@@ -22,3 +22,6 @@ endif()
 # DDS Security: credentials from scripts/make_security.sh (needs openssl), real plugins.
 emloc_add_test(runtime/security_test SOURCES ${CMAKE_CURRENT_LIST_DIR}/security_test.cc
   LIBS emloc::runtime LABELS dds TIMEOUT 120)
+if(TARGET runtime_security_test)
+  add_dependencies(runtime_security_test emloc_dds_peer)
+endif()
