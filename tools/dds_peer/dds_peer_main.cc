@@ -14,6 +14,14 @@
 //   emloc_dds_peer listen <topic> <lifetime_ms>
 //       prints "received x=<x>" for every PoseWithCovarianceStamped on topic
 //       (state QoS) until SIGTERM/SIGINT or the lifetime ends.
+//   emloc_dds_peer publish <first_x> <period_ms> <lifetime_ms> <topic>...
+//       one writer (state QoS) per topic; a writer that cannot be created
+//       (e.g. DDS Security permissions deny the topic) prints "refused <topic>"
+//       and the others go on. Then "ready", and every period_ms one
+//       PoseWithCovarianceStamped with x = first_x, first_x + 1, ... on every
+//       writer, matched or not, until SIGTERM/SIGINT or the lifetime ends.
+//       Writing without waiting for a match is the point: a peer that is not
+//       authorised never matches, and its samples must still not arrive.
 // The domain is EMLOC_DDS_DOMAIN when set, else the default one, as in the
 // parent (the environment is inherited). With EMLOC_SECURITY_DIR and
 // EMLOC_SECURITY_IDENTITY set the participant uses DDS Security with those
@@ -95,6 +103,14 @@ struct EchoOptions {
   bool Check(std::string*) const { return true; }
 };
 
+struct PublishOptions {
+  double first_x = 0.0;  // the x of the first sample; each period adds 1
+  long period_ms = 0;
+  long lifetime_ms = 0;
+  std::vector<std::string> topics;
+  bool Check(std::string*) const { return true; }
+};
+
 struct ListenOptions {
   std::string topic;
   long lifetime_ms = 0;
@@ -121,6 +137,13 @@ void BindEcho(CLI::App& app, EchoOptions& o) {
   app.add_option("ping_topic", o.ping_topic)->required();
   app.add_option("pong_topic", o.pong_topic)->required();
   app.add_option("lifetime_ms", o.lifetime_ms)->required()->check(emloc::tools::kNonNegative);
+}
+
+void BindPublish(CLI::App& app, PublishOptions& o) {
+  app.add_option("first_x", o.first_x)->required();
+  app.add_option("period_ms", o.period_ms)->required()->check(CLI::PositiveNumber);
+  app.add_option("lifetime_ms", o.lifetime_ms)->required()->check(emloc::tools::kNonNegative);
+  app.add_option("topic", o.topics)->required();
 }
 
 void BindListen(CLI::App& app, ListenOptions& o) {
@@ -185,6 +208,33 @@ int RunEcho(const EchoOptions& o, std::ostream&, std::ostream&) {
   return 0;
 }
 
+int RunPublish(const PublishOptions& o, std::ostream&, std::ostream&) {
+  using Pose = geometry_msgs_msg_dds__PoseWithCovarianceStamped_;
+  const auto owned = MakeParticipant();
+  std::vector<std::unique_ptr<Writer<Pose>>> writers;
+  for (const std::string& topic : o.topics) {
+    try {
+      writers.push_back(std::make_unique<Writer<Pose>>(*owned, topic, QosProfile::State()));
+    } catch (const emloc::runtime::DdsError& e) {
+      std::printf("refused %s: %s\n", topic.c_str(), e.what());
+      std::fflush(stdout);
+    }
+  }
+  if (writers.empty()) return 6;
+  Status("ready");
+  const auto start = std::chrono::steady_clock::now();
+  const auto deadline = start + std::chrono::milliseconds(o.lifetime_ms);
+  Pose sample{};
+  sample.header.frame_id = const_cast<char*>("map");
+  sample.pose.pose.orientation.w = 1.0;
+  for (long i = 0; !g_stop && std::chrono::steady_clock::now() < deadline; ++i) {
+    sample.pose.pose.position.x = o.first_x + static_cast<double>(i);
+    for (const auto& writer : writers) writer->Write(sample);
+    std::this_thread::sleep_until(start + std::chrono::milliseconds(o.period_ms * (i + 1)));
+  }
+  return 0;
+}
+
 int RunListen(const ListenOptions& o, std::ostream&, std::ostream&) {
   const auto owned = MakeParticipant();
   Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_> reader(
@@ -214,6 +264,8 @@ int main(int argc, char** argv) {
                     &selected);
   tools::AddCommand(app, "echo", "write back every CompressedImage of ping_topic to pong_topic", BindEcho, RunEcho,
                     &selected);
+  tools::AddCommand(app, "publish", "write a PoseWithCovarianceStamped per period on every topic, matched or not",
+                    BindPublish, RunPublish, &selected);
   tools::AddCommand(app, "listen", "print \"received x=<x>\" for every PoseWithCovarianceStamped", BindListen,
                     RunListen, &selected);
   return tools::ParseAndRun(app, tools::Args(argc, argv), selected, std::cout, std::cerr);
