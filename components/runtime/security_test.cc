@@ -1,15 +1,27 @@
-// DDS Security with Cyclone's builtin plugins and credentials from scripts/make_security.sh:
-// an authorised participant receives the pose topic; a participant without credentials and one
-// with credentials from another CA receive nothing. Real participants in separate processes on
-// loopback (one DDS Security configuration per domain and process).
+// DDS Security with Cyclone's builtin plugins and credentials from scripts/make_security.sh, with
+// real participants in separate processes on loopback. Cyclone takes one DDS Security
+// configuration per domain and process, so every identity runs in its own emloc_dds_peer; this
+// process is the deployment's robot1.
+//   - Outsiders (no credentials, or credentials from another CA) receive nothing from the
+//     deployment, and the deployment takes nothing from them.
+//   - An expired identity certificate, or a governance document changed after signing, is
+//     refused when the participant is created.
+//   - A device whose permissions deny publishing on one topic cannot publish there, while its
+//     other topics arrive.
+// Each "nothing arrived" is checked against an authorised peer whose samples did arrive in the
+// same window, so a setup that delivers nothing at all fails instead of passing.
 #include "emloc/runtime/security.h"
 
 #include <unistd.h>
 
 #include <chrono>
-#include <cmath>
+#include <fstream>
+#include <iterator>
+#include <mutex>
+#include <sstream>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "emloc/runtime/dds.h"
 #include "emloc/runtime/qos.h"
@@ -24,60 +36,289 @@ using namespace std::chrono_literals;
 namespace fs = std::filesystem;
 using PoseStamped = geometry_msgs_msg_dds__PoseWithCovarianceStamped_;
 
-constexpr int kDomain = 17;  // the governance documents name it
+constexpr int kDomain = 17;       // the governance and permissions documents name it
+constexpr auto kStartup = 20s;    // bound for a peer's "ready" and for matching
+constexpr auto kWindow = 2s;      // samples flow this long before the checks
+constexpr auto kPeriod = 100ms;   // one sample per writer and period
+constexpr auto kExitBound = 10s;  // a refused peer must have exited by then
 
-void MakeCredentials(const fs::path& dir, const std::string& devices) {
+// Every source writes x = its base, base + 1, ... (one per period), so a receiver's x values
+// tell who sent them. 1000 periods is far longer than any test.
+constexpr double kFromRobot = 0;          // this process
+constexpr double kFromDevice = 1000;      // an authorised peer
+constexpr double kFromOutsider = 2000;    // a peer that must be locked out
+constexpr double kFromRestricted = 3000;  // the peer whose permissions deny one topic
+
+// Where a participant's credentials are; dir empty: plain DDS, no security at all.
+struct Credentials {
+  fs::path dir;
+  std::string identity;
+};
+
+void MakeCredentials(const fs::path& dir, const std::string& arguments) {
   const auto r = testing::RunCommand("bash " + (testing::SourceDir() / "scripts/make_security.sh").string() + " " +
-                                     dir.string() + " " + devices + " --domain " + std::to_string(kDomain) + " 2>&1");
+                                     dir.string() + " " + arguments + " --domain " + std::to_string(kDomain) + " 2>&1");
   ASSERT_EQ(r.exit_code, 0) << r.output;
 }
 
-std::vector<std::string> Listener(const std::string& topic, const fs::path& dir, const std::string& identity) {
+// A topic of its own for every use, so that runs of this test at the same time (and earlier
+// cases in this process) never share one.
+std::string FreshTopic(const std::string& name) {
+  static int count = 0;
+  return RosTopicName("/emloc/secure" + std::to_string(::getpid()) + "_" + std::to_string(++count) + "/" + name);
+}
+
+std::vector<std::string> Peer(const Credentials& who, const std::vector<std::string>& command) {
   std::vector<std::string> args = {"/usr/bin/env", "EMLOC_DDS_DOMAIN=" + std::to_string(kDomain)};
-  if (!dir.empty()) {
-    args.push_back("EMLOC_SECURITY_DIR=" + dir.string());
-    args.push_back("EMLOC_SECURITY_IDENTITY=" + identity);
+  if (!who.dir.empty()) {
+    args.push_back("EMLOC_SECURITY_DIR=" + who.dir.string());
+    args.push_back("EMLOC_SECURITY_IDENTITY=" + who.identity);
   }
-  for (const std::string& a : {(testing::BinDir() / "emloc_dds_peer").string(), std::string("listen"), topic,
-                               std::string("30000")}) {
-    args.push_back(a);
-  }
+  args.push_back((testing::BinDir() / "emloc_dds_peer").string());
+  args.insert(args.end(), command.begin(), command.end());
   return args;
 }
 
-TEST(SecurityTest, OnlyAuthorisedParticipantsReadThePoseTopic) {
+std::vector<std::string> Listen(const Credentials& who, const std::string& topic) {
+  return Peer(who, {"listen", topic, "60000"});
+}
+
+std::vector<std::string> Publish(const Credentials& who, double first_x, const std::vector<std::string>& topics) {
+  std::vector<std::string> command = {"publish", std::to_string(first_x), std::to_string(kPeriod.count()), "60000"};
+  command.insert(command.end(), topics.begin(), topics.end());
+  return Peer(who, command);
+}
+
+// The x values of the "received x=<x>" lines a listener printed.
+std::vector<double> ReceivedX(const std::string& output) {
+  std::vector<double> xs;
+  std::istringstream lines(output);
+  const std::string prefix = "received x=";
+  for (std::string line; std::getline(lines, line);) {
+    if (line.rfind(prefix, 0) == 0) xs.push_back(std::stod(line.substr(prefix.size())));
+  }
+  return xs;
+}
+
+// How many of xs came from the source writing from `base` on.
+size_t From(const std::vector<double>& xs, double base) {
+  size_t n = 0;
+  for (double x : xs) n += (x >= base && x < base + 1000) ? 1 : 0;
+  return n;
+}
+
+// The x values a reader of this process took; the reader's listener adds from Cyclone's thread.
+class Taken {
+ public:
+  void Add(double x) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    xs_.push_back(x);
+  }
+  std::vector<double> xs() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return xs_;
+  }
+
+ private:
+  mutable std::mutex mutex_;
+  std::vector<double> xs_;
+};
+
+Reader<PoseStamped> ReaderInto(Participant& participant, const std::string& topic, Taken& taken) {
+  return Reader<PoseStamped>(
+      participant, topic, QosProfile::State(),
+      [&taken](const PoseStamped& pose, const dds_sample_info_t&) { taken.Add(pose.pose.pose.position.x); });
+}
+
+// Writes kFromRobot + i every period for the window (the peers write meanwhile).
+void WriteForWindow(Writer<PoseStamped>& writer) {
+  PoseStamped pose{};
+  pose.header.frame_id = const_cast<char*>("map");
+  pose.pose.pose.orientation.w = 1.0;
+  const auto start = std::chrono::steady_clock::now();
+  for (int i = 0; std::chrono::steady_clock::now() - start < kWindow; ++i) {
+    pose.pose.pose.position.x = kFromRobot + i;
+    ASSERT_TRUE(writer.Write(pose));
+    std::this_thread::sleep_until(start + kPeriod * (i + 1));
+  }
+}
+
+std::string ReadFile(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+// A peer refused at participant creation: it exits 1 without "ready", naming `reason`.
+void ExpectRefusedAtCreation(testing::ChildProcess& peer, const std::string& reason) {
+  EXPECT_EQ(peer.Wait(kExitBound), 1) << peer.output();
+  peer.DrainOutput(2s);
+  EXPECT_NE(peer.output().find("dds_create_participant"), std::string::npos) << peer.output();
+  EXPECT_NE(peer.output().find(reason), std::string::npos) << peer.output();
+  EXPECT_EQ(peer.output().find("ready"), std::string::npos) << peer.output();
+}
+
+struct Outsider {
+  const char* name;
+  bool other_ca;  // false: no credentials at all
+};
+
+void PrintTo(const Outsider& outsider, std::ostream* os) { *os << outsider.name; }
+
+class SecurityOutsiderTest : public ::testing::TestWithParam<Outsider> {};
+
+// Two directions: robot1 writes `down` (phone1 and the outsider listen) and reads `up` (phone2
+// and the outsider write).
+TEST_P(SecurityOutsiderTest, NeitherReadsNorIsRead) {
   testing::TempDir tmp;
   const fs::path deploy = tmp.path() / "deploy", other = tmp.path() / "other";
-  MakeCredentials(deploy, "robot1 phone1");
-  MakeCredentials(other, "intruder");  // a valid-looking identity from another CA
-  const std::string topic = RosTopicName("/emloc/secure" + std::to_string(::getpid()) + "/pose");
-
-  testing::ChildProcess authorised(Listener(topic, deploy, "phone1"), true);
-  testing::ChildProcess plain(Listener(topic, "", ""), true);
-  testing::ChildProcess intruder(Listener(topic, other, "intruder"), true);
-  ASSERT_TRUE(authorised.WaitForLine("ready", 20s)) << authorised.output();
-  ASSERT_TRUE(plain.WaitForLine("ready", 20s)) << plain.output();
-  ASSERT_TRUE(intruder.WaitForLine("ready", 20s)) << intruder.output();
-
-  Participant participant(kDomain, SecurityConfig({deploy.string(), "robot1"}));
-  Writer<PoseStamped> writer(participant, topic, QosProfile::State());
-  ASSERT_TRUE(writer.WaitForReaders(1, 20s)) << "the authorised reader was not matched\n" << authorised.output();
-  for (int i = 0; i < 10; ++i) {
-    PoseStamped pose{};
-    pose.header.frame_id = const_cast<char*>("map");
-    pose.pose.pose.position.x = 40.0 + i;
-    pose.pose.pose.orientation.w = 1.0;
-    ASSERT_TRUE(writer.Write(pose));
-    std::this_thread::sleep_for(100ms);
+  MakeCredentials(deploy, "robot1 phone1 phone2");
+  Credentials outsider_reader, outsider_writer;  // plain DDS unless other_ca
+  if (GetParam().other_ca) {
+    MakeCredentials(other, "intruder1 intruder2");  // valid-looking identities, another CA
+    outsider_reader = {other, "intruder1"};
+    outsider_writer = {other, "intruder2"};
   }
-  EXPECT_TRUE(authorised.WaitForLine("received x=49", 10s)) << authorised.output();
-  // Give the others the same time, then check they saw nothing.
-  std::this_thread::sleep_for(1s);
-  plain.Stop(2s);
-  intruder.Stop(2s);
-  EXPECT_EQ(plain.output().find("received"), std::string::npos) << plain.output();
-  EXPECT_EQ(intruder.output().find("received"), std::string::npos) << intruder.output();
+  const std::string down = FreshTopic("down"), up = FreshTopic("up");
+
+  testing::ChildProcess phone1(Listen({deploy, "phone1"}, down), true);
+  testing::ChildProcess phone2(Publish({deploy, "phone2"}, kFromDevice, {up}), true);
+  testing::ChildProcess intruder_reader(Listen(outsider_reader, down), true);
+  // Also on `down`, where the outsider's reader hears it (the two outsiders trust each other):
+  // proof that the outsider's reader works, so its silence about robot1 means something.
+  testing::ChildProcess intruder_writer(Publish(outsider_writer, kFromOutsider, {up, down}), true);
+  for (testing::ChildProcess* peer : {&phone1, &phone2, &intruder_reader, &intruder_writer}) {
+    ASSERT_TRUE(peer->WaitForLine("ready", kStartup)) << peer->output();
+  }
+
+  Participant robot(kDomain, SecurityConfig({deploy.string(), "robot1"}));
+  Taken taken;
+  Reader<PoseStamped> reader = ReaderInto(robot, up, taken);
+  Writer<PoseStamped> writer(robot, down, QosProfile::State());
+  ASSERT_TRUE(writer.WaitForReaders(1, kStartup)) << "phone1 was not matched\n" << phone1.output();
+  ASSERT_TRUE(reader.WaitForWriters(1, kStartup)) << "phone2 was not matched\n" << phone2.output();
+  WriteForWindow(writer);
+  // Not even matched: discovery is authenticated, so the outsider's endpoints stay unknown.
+  // (Counted before the peers stop, which unmatches phone1 and phone2.)
   EXPECT_EQ(writer.MatchedReaders(), 1u);
+  EXPECT_EQ(reader.MatchedWriters(), 1u);
+  for (testing::ChildProcess* peer : {&phone1, &phone2, &intruder_reader, &intruder_writer}) peer->Stop(2s);
+
+  const std::vector<double> at_phone1 = ReceivedX(phone1.output());
+  const std::vector<double> at_intruder = ReceivedX(intruder_reader.output());
+  const std::vector<double> at_robot = taken.xs();
+  EXPECT_GT(From(at_phone1, kFromRobot), 0u) << phone1.output();
+  EXPECT_GT(From(at_intruder, kFromOutsider), 0u) << intruder_reader.output();
+  EXPECT_EQ(From(at_intruder, kFromRobot), 0u) << intruder_reader.output();
+  EXPECT_GT(From(at_robot, kFromDevice), 0u);
+  EXPECT_EQ(From(at_robot, kFromOutsider), 0u);
+}
+
+INSTANTIATE_TEST_SUITE_P(Outsiders, SecurityOutsiderTest,
+                         ::testing::Values(Outsider{"NoCredentials", false}, Outsider{"OtherCa", true}),
+                         [](const ::testing::TestParamInfo<Outsider>& info) { return std::string(info.param.name); });
+
+TEST(SecurityTest, ExpiredCertificateIsRefusedAtCreation) {
+  testing::TempDir tmp;
+  const fs::path deploy = tmp.path() / "deploy";
+  // One CA and governance; stale has its own permissions as the others do, only its certificate
+  // has expired.
+  MakeCredentials(deploy, "robot1 phone1 stale --expired stale");
+  const std::string down = FreshTopic("down"), up = FreshTopic("up");
+
+  // Cyclone 0.10.2 checks its own certificate's validity when the participant is created, so
+  // an expired device never gets on the network: dds_create_participant fails, in either role.
+  // (The check of a remote peer's expired certificate in the handshake is therefore not
+  // reachable with Cyclone on both ends.)
+  testing::ChildProcess stale_reader(Listen({deploy, "stale"}, down), true);
+  testing::ChildProcess stale_writer(Publish({deploy, "stale"}, kFromOutsider, {up}), true);
+  testing::ChildProcess phone1(Listen({deploy, "phone1"}, down), true);
+  ExpectRefusedAtCreation(stale_reader, "certificate has expired");
+  ExpectRefusedAtCreation(stale_writer, "certificate has expired");
+
+  // The control: a valid certificate of the same deployment works in the same time.
+  ASSERT_TRUE(phone1.WaitForLine("ready", kStartup)) << phone1.output();
+  Participant robot(kDomain, SecurityConfig({deploy.string(), "robot1"}));
+  Writer<PoseStamped> writer(robot, down, QosProfile::State());
+  ASSERT_TRUE(writer.WaitForReaders(1, kStartup)) << phone1.output();
+  WriteForWindow(writer);
+  phone1.Stop(2s);
+  EXPECT_GT(From(ReceivedX(phone1.output()), kFromRobot), 0u) << phone1.output();
+}
+
+TEST(SecurityTest, TamperedGovernanceIsRefusedAtCreation) {
+  testing::TempDir tmp;
+  const fs::path deploy = tmp.path() / "deploy", tampered = tmp.path() / "tampered";
+  MakeCredentials(deploy, "robot1 phone1");
+  fs::copy(deploy, tampered, fs::copy_options::recursive);
+  // One letter of a value in the signed text: the file stays well-formed S/MIME and XML, so only
+  // the signature check can refuse it.
+  const std::string signed_text = ReadFile(deploy / "governance.p7s");
+  std::string text = signed_text;
+  const std::string value = "<rtps_protection_kind>ENCRYPT";
+  const size_t at = text.find(value);
+  ASSERT_NE(at, std::string::npos) << text;
+  text[at + value.size() - 1] = 't';
+  {
+    std::ofstream out(tampered / "governance.p7s", std::ios::binary | std::ios::trunc);
+    out << text;
+    ASSERT_TRUE(out.good());
+  }
+  const std::string written = ReadFile(tampered / "governance.p7s");
+  ASSERT_EQ(written.size(), signed_text.size());
+  size_t changed = 0;
+  for (size_t i = 0; i < written.size(); ++i) changed += written[i] != signed_text[i] ? 1 : 0;
+  ASSERT_EQ(changed, 1u);
+
+  const std::string down = FreshTopic("down");
+  testing::ChildProcess tampered_reader(Listen({tampered, "phone1"}, down), true);
+  testing::ChildProcess phone1(Listen({deploy, "phone1"}, down), true);
+  // Cyclone verifies the governance's S/MIME signature against the permissions CA when the
+  // participant is created (OpenSSL's "PKCS7_verify:signature failure").
+  ExpectRefusedAtCreation(tampered_reader, "signature failure");
+
+  // The control: the same identity with the document as signed works.
+  ASSERT_TRUE(phone1.WaitForLine("ready", kStartup)) << phone1.output();
+  Participant robot(kDomain, SecurityConfig({deploy.string(), "robot1"}));
+  Writer<PoseStamped> writer(robot, down, QosProfile::State());
+  ASSERT_TRUE(writer.WaitForReaders(1, kStartup)) << phone1.output();
+  WriteForWindow(writer);
+  phone1.Stop(2s);
+  EXPECT_GT(From(ReceivedX(phone1.output()), kFromRobot), 0u) << phone1.output();
+}
+
+TEST(SecurityTest, PermissionsDenyingOneTopicRefuseOnlyThatTopic) {
+  testing::TempDir tmp;
+  const fs::path deploy = tmp.path() / "deploy";
+  const std::string denied = FreshTopic("denied"), allowed = FreshTopic("allowed");
+  MakeCredentials(deploy, "robot1 phone1 restricted --deny-publish restricted:" + denied);
+
+  testing::ChildProcess restricted(Publish({deploy, "restricted"}, kFromRestricted, {denied, allowed}), true);
+  testing::ChildProcess phone1(Publish({deploy, "phone1"}, kFromDevice, {denied}), true);
+  ASSERT_TRUE(restricted.WaitForLine("ready", kStartup)) << restricted.output();
+  ASSERT_TRUE(phone1.WaitForLine("ready", kStartup)) << phone1.output();
+  // Cyclone 0.10.2 applies the deny rule in the publishing process, already when the topic is
+  // created there (dds_create_topic: Not Allowed By Security), so nothing of it is ever sent.
+  EXPECT_NE(restricted.output().find("refused " + denied + ": dds_create_topic"), std::string::npos)
+      << restricted.output();
+  EXPECT_NE(restricted.output().find("Not Allowed By Security"), std::string::npos) << restricted.output();
+  EXPECT_EQ(restricted.output().find("refused " + allowed), std::string::npos) << restricted.output();
+  EXPECT_EQ(phone1.output().find("refused"), std::string::npos) << phone1.output();
+
+  Participant robot(kDomain, SecurityConfig({deploy.string(), "robot1"}));
+  Taken on_denied, on_allowed;
+  Reader<PoseStamped> denied_reader = ReaderInto(robot, denied, on_denied);
+  Reader<PoseStamped> allowed_reader = ReaderInto(robot, allowed, on_allowed);
+  ASSERT_TRUE(denied_reader.WaitForWriters(1, kStartup)) << phone1.output();
+  ASSERT_TRUE(allowed_reader.WaitForWriters(1, kStartup)) << restricted.output();
+  std::this_thread::sleep_for(kWindow);
+  EXPECT_EQ(denied_reader.MatchedWriters(), 1u);  // phone1 only: restricted has no writer there
+  restricted.Stop(2s);
+  phone1.Stop(2s);
+
+  // The denied topic works for phone1, whose permissions allow it, in the same window.
+  EXPECT_GT(From(on_denied.xs(), kFromDevice), 0u);
+  EXPECT_EQ(From(on_denied.xs(), kFromRestricted), 0u);
+  EXPECT_GT(From(on_allowed.xs(), kFromRestricted), 0u);
 }
 
 TEST(SecurityTest, MissingCredentialsAreAClearError) {
