@@ -4,8 +4,8 @@
 // process is the deployment's robot1.
 //   - Outsiders (no credentials, or credentials from another CA) receive nothing from the
 //     deployment, and the deployment takes nothing from them.
-//   - An expired identity certificate, or a governance document changed after signing, is
-//     refused when the participant is created.
+//   - An expired identity certificate, or a governance or permissions document changed after
+//     signing, is refused when the participant is created.
 //   - A device whose permissions deny publishing on one topic cannot publish there, while its
 //     other topics arrive.
 // Each "nothing arrived" is checked against an authorised peer whose samples did arrive in the
@@ -171,10 +171,10 @@ class SecurityOutsiderTest : public ::testing::TestWithParam<Outsider> {};
 TEST_P(SecurityOutsiderTest, NeitherReadsNorIsRead) {
   testing::TempDir tmp;
   const fs::path deploy = tmp.path() / "deploy", other = tmp.path() / "other";
-  MakeCredentials(deploy, "robot1 phone1 phone2");
+  ASSERT_NO_FATAL_FAILURE(MakeCredentials(deploy, "robot1 phone1 phone2"));
   Credentials outsider_reader, outsider_writer;  // plain DDS unless other_ca
   if (GetParam().other_ca) {
-    MakeCredentials(other, "intruder1 intruder2");  // valid-looking identities, another CA
+    ASSERT_NO_FATAL_FAILURE(MakeCredentials(other, "intruder1 intruder2"));  // valid-looking identities, another CA
     outsider_reader = {other, "intruder1"};
     outsider_writer = {other, "intruder2"};
   }
@@ -222,7 +222,7 @@ TEST(SecurityTest, ExpiredCertificateIsRefusedAtCreation) {
   const fs::path deploy = tmp.path() / "deploy";
   // One CA and governance; stale has its own permissions as the others do, only its certificate
   // has expired.
-  MakeCredentials(deploy, "robot1 phone1 stale --expired stale");
+  ASSERT_NO_FATAL_FAILURE(MakeCredentials(deploy, "robot1 phone1 stale --expired stale"));
   const std::string down = FreshTopic("down"), up = FreshTopic("up");
 
   // Cyclone 0.10.2 checks its own certificate's validity when the participant is created, so
@@ -245,38 +245,49 @@ TEST(SecurityTest, ExpiredCertificateIsRefusedAtCreation) {
   EXPECT_GT(From(ReceivedX(phone1.output()), kFromRobot), 0u) << phone1.output();
 }
 
-TEST(SecurityTest, TamperedGovernanceIsRefusedAtCreation) {
-  testing::TempDir tmp;
-  const fs::path deploy = tmp.path() / "deploy", tampered = tmp.path() / "tampered";
-  MakeCredentials(deploy, "robot1 phone1");
-  fs::copy(deploy, tampered, fs::copy_options::recursive);
-  // One letter of a value in the signed text: the file stays well-formed S/MIME and XML, so only
-  // the signature check can refuse it.
-  const std::string signed_text = ReadFile(deploy / "governance.p7s");
+// Copies the credentials in `from` to `to` with one byte of `file` changed: the last letter of
+// the first `value` becomes `replacement`. A letter of a value in the signed text keeps the file
+// well-formed S/MIME and XML, so only the signature check can refuse it.
+void CopyWithOneByteChanged(const fs::path& from, const fs::path& to, const std::string& file, const std::string& value,
+                            char replacement) {
+  fs::copy(from, to, fs::copy_options::recursive);
+  const std::string signed_text = ReadFile(from / file);
   std::string text = signed_text;
-  const std::string value = "<rtps_protection_kind>ENCRYPT";
   const size_t at = text.find(value);
   ASSERT_NE(at, std::string::npos) << text;
-  text[at + value.size() - 1] = 't';
+  text[at + value.size() - 1] = replacement;
   {
-    std::ofstream out(tampered / "governance.p7s", std::ios::binary | std::ios::trunc);
+    std::ofstream out(to / file, std::ios::binary | std::ios::trunc);
     out << text;
     ASSERT_TRUE(out.good());
   }
-  const std::string written = ReadFile(tampered / "governance.p7s");
+  const std::string written = ReadFile(to / file);
   ASSERT_EQ(written.size(), signed_text.size());
   size_t changed = 0;
   for (size_t i = 0; i < written.size(); ++i) changed += written[i] != signed_text[i] ? 1 : 0;
   ASSERT_EQ(changed, 1u);
+}
+
+TEST(SecurityTest, TamperedGovernanceOrPermissionsAreRefusedAtCreation) {
+  testing::TempDir tmp;
+  const fs::path deploy = tmp.path() / "deploy";
+  const fs::path bad_governance = tmp.path() / "bad_governance", bad_permissions = tmp.path() / "bad_permissions";
+  ASSERT_NO_FATAL_FAILURE(MakeCredentials(deploy, "robot1 phone1"));
+  ASSERT_NO_FATAL_FAILURE(
+      CopyWithOneByteChanged(deploy, bad_governance, "governance.p7s", "<rtps_protection_kind>ENCRYPT", 't'));
+  ASSERT_NO_FATAL_FAILURE(
+      CopyWithOneByteChanged(deploy, bad_permissions, "permissions_phone1.p7s", "<default>DENY", 'X'));
 
   const std::string down = FreshTopic("down");
-  testing::ChildProcess tampered_reader(Listen({tampered, "phone1"}, down), true);
+  testing::ChildProcess governance_reader(Listen({bad_governance, "phone1"}, down), true);
+  testing::ChildProcess permissions_reader(Listen({bad_permissions, "phone1"}, down), true);
   testing::ChildProcess phone1(Listen({deploy, "phone1"}, down), true);
-  // Cyclone verifies the governance's S/MIME signature against the permissions CA when the
+  // Cyclone verifies both documents' S/MIME signatures against the permissions CA when the
   // participant is created (OpenSSL's "PKCS7_verify:signature failure").
-  ExpectRefusedAtCreation(tampered_reader, "signature failure");
+  ExpectRefusedAtCreation(governance_reader, "signature failure");
+  ExpectRefusedAtCreation(permissions_reader, "signature failure");
 
-  // The control: the same identity with the document as signed works.
+  // The control: the same identity with the documents as signed works.
   ASSERT_TRUE(phone1.WaitForLine("ready", kStartup)) << phone1.output();
   Participant robot(kDomain, SecurityConfig({deploy.string(), "robot1"}));
   Writer<PoseStamped> writer(robot, down, QosProfile::State());
@@ -290,7 +301,7 @@ TEST(SecurityTest, PermissionsDenyingOneTopicRefuseOnlyThatTopic) {
   testing::TempDir tmp;
   const fs::path deploy = tmp.path() / "deploy";
   const std::string denied = FreshTopic("denied"), allowed = FreshTopic("allowed");
-  MakeCredentials(deploy, "robot1 phone1 restricted --deny-publish restricted:" + denied);
+  ASSERT_NO_FATAL_FAILURE(MakeCredentials(deploy, "robot1 phone1 restricted --deny-publish restricted:" + denied));
 
   testing::ChildProcess restricted(Publish({deploy, "restricted"}, kFromRestricted, {denied, allowed}), true);
   testing::ChildProcess phone1(Publish({deploy, "phone1"}, kFromDevice, {denied}), true);
@@ -330,7 +341,7 @@ TEST(SecurityTest, MissingCredentialsAreAClearError) {
   EXPECT_NE(error.find("ca.pem"), std::string::npos) << error;
   EXPECT_NE(error.find("make_security.sh"), std::string::npos) << error;
   EXPECT_THROW(SecurityConfig({tmp.path().string(), "phone1"}), std::invalid_argument);
-  MakeCredentials(tmp.path(), "phone1");
+  ASSERT_NO_FATAL_FAILURE(MakeCredentials(tmp.path(), "phone1"));
   EXPECT_TRUE((SecurityOptions{tmp.path().string(), "phone1"}.Check(&error))) << error;
   EXPECT_FALSE((SecurityOptions{tmp.path().string(), "phone2"}.Check(&error)));
   EXPECT_NE(error.find("phone2_cert.pem"), std::string::npos) << error;
