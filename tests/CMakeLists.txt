@@ -23,7 +23,12 @@ emloc_add_test(tests/one_loop_test SOURCES one_loop_test.cc
 # Fault drills over DDS: the device's localizer process and the map_server process SIGKILLed
 # during a run and restarted (the pose_matcher's drill is matcher_restart_test).
 emloc_add_test(faults/process_kill_test SOURCES faults/process_kill_test.cc LABELS faults dds TIMEOUT 300)
-foreach(t tests_demo_live_test tests_matcher_restart_test tests_one_loop_test faults_process_kill_test)
+# Input fault drills over DDS: the device's pdr and localizer processes under an IMU gap, a camera
+# and WiFi that stop, out-of-order stamps and a backwards clock jump, published by the test.
+emloc_add_test(faults/input_drills_test SOURCES faults/input_drills_test.cc
+  LIBS emloc::sensing emloc::runtime LABELS faults dds TIMEOUT 300)
+foreach(t tests_demo_live_test tests_matcher_restart_test tests_one_loop_test faults_process_kill_test
+    faults_input_drills_test)
   if(TARGET ${t})
     add_dependencies(${t} emloc_launch emloc_map)
   endif()
