@@ -16,13 +16,18 @@
 //   step_length_sigma_m, heading_sigma_rad   go into each StepEvent's covariance
 //
 // Samples older than the newest of their stream are dropped with a rate-limited log line (the
-// step detector needs time order); invalid samples are dropped by the Reader (validate.h).
+// step detector needs time order); invalid samples are dropped by the Reader (validate.h). A
+// device clock that jumps back (odometry::SampleOrder: three samples in a row more than 10 s
+// behind) restarts the PDR on the new clock, so steps go on with the device's stamps (the
+// localizer re-bases them with the device's other streams).
 
+#include <cstdio>
 #include <filesystem>
 #include <mutex>
 #include <optional>
 
 #include "emloc/odometry/pdr.h"
+#include "emloc/odometry/sample_order.h"
 #include "emloc/runtime/component.h"
 #include "emloc/runtime/dds.h"
 #include "emloc/runtime/qos.h"
@@ -94,8 +99,9 @@ class PdrComponent : public runtime::Component {
 
   Status OnDeactivate() override {
     std::lock_guard<std::mutex> lock(mutex_);
-    LogInfo("published " + std::to_string(steps_) + " steps (" + std::to_string(pdr_->dropped_steps()) +
-            " dropped before a heading, " + std::to_string(out_of_order_) + " samples out of order)");
+    LogInfo("published " + std::to_string(steps_) + " steps (" + std::to_string(dropped_steps_ + pdr_->dropped_steps()) +
+            " dropped before a heading, " + std::to_string(out_of_order_) + " samples out of order, " +
+            std::to_string(clock_jumps_) + " clock jumps back)");
     return Status::Ok();
   }
 
@@ -135,21 +141,35 @@ class PdrComponent : public runtime::Component {
   }
 
 
-  bool InOrder(int64_t stamp, int64_t* newest, const char* what) {
-    if (stamp < *newest) {
-      ++out_of_order_;
-      log_.Log(runtime::LogLevel::kWarn, what, name(), std::string(what) + " sample older than the previous one dropped");
-      return false;
+  // False when the sample is to be dropped. A confirmed jump back of either stream restarts the
+  // PDR (its filters hold the old clock) and the other stream's order.
+  bool InOrder(int64_t stamp, SampleOrder* order, SampleOrder* other, const char* what) {
+    switch (order->Add(stamp)) {
+      case SampleOrder::Verdict::kInOrder:
+        return true;
+      case SampleOrder::Verdict::kOutOfOrder:
+        ++out_of_order_;
+        log_.Log(runtime::LogLevel::kWarn, what, name(), std::string(what) + " sample older than the previous one dropped");
+        return false;
+      case SampleOrder::Verdict::kClockJump:
+        ++clock_jumps_;
+        dropped_steps_ += pdr_->dropped_steps();
+        pdr_.emplace(options_);
+        other->Reset();
+        char back[32];
+        std::snprintf(back, sizeof(back), "%.1f s", static_cast<double>(order->last_jump_ns()) * 1e-9);
+        log_.Log(runtime::LogLevel::kWarn, "clock_jump", name(),
+                 std::string(what) + " clock jumped back " + back + ": PDR restarted on the new clock");
+        return true;
     }
-    *newest = stamp;
-    return true;
+    return false;
   }
 
   void OnMagnetic(const sensor_msgs_msg_dds__MagneticField_& m) {
     std::lock_guard<std::mutex> lock(mutex_);
     core::MagneticSample s;
     s.stamp_ns = runtime::FromRosTime(m.header.stamp);
-    if (!InOrder(s.stamp_ns, &newest_mag_ns_, "magnetic")) return;
+    if (!InOrder(s.stamp_ns, &mag_order_, &imu_order_, "magnetic")) return;
     s.field_ut = Eigen::Vector3d(m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z) * 1e6;  // tesla -> uT
     pdr_->AddMagnetic(s);
   }
@@ -158,7 +178,7 @@ class PdrComponent : public runtime::Component {
     std::lock_guard<std::mutex> lock(mutex_);
     core::ImuSample s;
     s.stamp_ns = runtime::FromRosTime(m.header.stamp);
-    if (!InOrder(s.stamp_ns, &newest_imu_ns_, "imu")) return;
+    if (!InOrder(s.stamp_ns, &imu_order_, &mag_order_, "imu")) return;
     s.linear_acceleration_mps2 = Eigen::Vector3d(m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z);
     if (m.angular_velocity_covariance[0] != -1.0) {
       s.has_angular_velocity = true;
@@ -193,8 +213,9 @@ class PdrComponent : public runtime::Component {
   std::optional<runtime::Writer<emloc_msg_dds__StepEvent_>> step_writer_;
   std::optional<runtime::Reader<sensor_msgs_msg_dds__Imu_>> imu_reader_;
   std::optional<runtime::Reader<sensor_msgs_msg_dds__MagneticField_>> mag_reader_;
-  int64_t newest_imu_ns_ = 0, newest_mag_ns_ = 0;
-  size_t steps_ = 0, out_of_order_ = 0;
+  SampleOrder imu_order_, mag_order_;
+  size_t steps_ = 0, out_of_order_ = 0, clock_jumps_ = 0;
+  int64_t dropped_steps_ = 0;  // by PDRs before the last restart
   runtime::RateLimitedLog log_;
 };
 

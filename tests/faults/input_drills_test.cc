@@ -461,14 +461,14 @@ TEST_F(InputDrillTest, OutOfOrderStampsAreCountedAndDropped) {
   EXPECT_GT(PosesFrom(Poses(), At(30.0)).count, 0u) << all;
   const std::string log = StopCleanly();
   // The pdr counts the five stale IMU samples (its shutdown line).
-  EXPECT_NE(log.find(", 5 samples out of order)"), std::string::npos) << log;
+  EXPECT_NE(log.find(", 5 samples out of order,"), std::string::npos) << log;
   EXPECT_NE(log.find("(out of order)"), std::string::npos) << log;  // the localizer's refusal, logged
   // Every scan of the walk was used once.
   std::smatch m;
   ASSERT_TRUE(std::regex_search(log, m, std::regex("scans (\\d+),"))) << log;
   EXPECT_EQ(std::stoul(m[1]), walk_.wifi.size()) << log;
   std::printf("out-of-order: \"%s\" in the localizer's status; pdr: %s\n", last.c_str(),
-              log.find(", 5 samples out of order)") != std::string::npos ? "5 IMU samples out of order" : "?");
+              log.find(", 5 samples out of order,") != std::string::npos ? "5 IMU samples out of order" : "?");
 }
 
 }  // namespace
