@@ -9,7 +9,9 @@
 //     the gap ends; afterwards steps, poses and a clean status come back;
 //   - camera off, WiFi off: the status names the stream, poses keep coming;
 //   - out-of-order stamps: stale WiFi scans are counted in the localizer's status, stale IMU
-//     samples in the pdr's shutdown line; both are dropped and the streams go on.
+//     samples in the pdr's shutdown line; both are dropped and the streams go on;
+//   - the device clock jumps back 60 s on every stream: the status says re-based, the pdr keeps
+//     making steps and the poses keep coming on the new clock with advancing stamps.
 // Every drill ends with SIGINT: emloc_launch must still run and exit 0.
 // The walk is played 4x faster than real time: both components run on the samples' stamps (only
 // the match timeout reads the wall clock), so the faults are the same in sensor time.
@@ -469,6 +471,50 @@ TEST_F(InputDrillTest, OutOfOrderStampsAreCountedAndDropped) {
   EXPECT_EQ(std::stoul(m[1]), walk_.wifi.size()) << log;
   std::printf("out-of-order: \"%s\" in the localizer's status; pdr: %s\n", last.c_str(),
               log.find(", 5 samples out of order,") != std::string::npos ? "5 IMU samples out of order" : "?");
+}
+
+TEST_F(InputDrillTest, BackwardsClockJumpIsRebased) {
+  ASSERT_NO_FATAL_FAILURE(Start(false));
+  // From 18 s of the walk on, every stream of the device is stamped 60 s earlier.
+  const int64_t jump_at = At(18.0), jump = 60 * kS;
+  ASSERT_NO_FATAL_FAILURE(Play([&](const Record& r) {
+    return std::vector<int64_t>{r.stamp_ns >= jump_at ? r.stamp_ns - jump : r.stamp_ns};
+  }));
+  const std::string all = Describe(Statuses());
+  const auto named = First("; device clock jumped back ");
+  ASSERT_TRUE(named) << all;
+  EXPECT_GE(named->played_ns, jump_at) << all;
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(named->message, m, std::regex("jumped back ([0-9.]+) s, re-based \\(1x\\)")))
+      << all;
+  EXPECT_NEAR(std::stod(m[1]), 60.0, 1.0) << named->message;
+  // Later samples are used: the pdr steps on the new clock (which ends 24.8 s before the walk's
+  // first stamp), the poses carry it and advance.
+  const std::vector<int64_t> steps = Steps();
+  const int64_t new_clock = jump_at - jump;
+  EXPECT_GE(std::count_if(steps.begin(), steps.end(), [&](int64_t t) { return t >= new_clock && t < t0_; }), 10)
+      << launch_->Log();
+  const std::vector<int64_t> poses = Poses();
+  std::vector<int64_t> rebased;
+  std::copy_if(poses.begin(), poses.end(), std::back_inserter(rebased),
+               [&](int64_t t) { return t >= new_clock && t < t0_; });
+  const PoseRun after = PosesFrom(rebased, new_clock);
+  EXPECT_GE(after.span_s, 10.0) << all;
+  EXPECT_TRUE(after.advancing);
+  const std::string last = LastMessage();
+  EXPECT_EQ(last.find("; no "), std::string::npos) << all;
+  EXPECT_NE(last.find("re-based (1x)"), std::string::npos) << all;
+  EXPECT_LT(Statuses().back().stamp_ns, t0_) << all;  // the status carries the new clock too
+  const std::string log = StopCleanly();
+  // The pdr restarted on the new clock (once per stream at most: the IMU's and the
+  // magnetometer's readers may see the jump one after the other).
+  ASSERT_TRUE(std::regex_search(log, m, std::regex("(imu|magnetic) clock jumped back ([0-9.]+) s: PDR restarted"))) << log;
+  EXPECT_NEAR(std::stod(m[2]), 60.0, 1.0) << log;
+  ASSERT_TRUE(std::regex_search(log, m, std::regex("(\\d+) clock jumps back\\)"))) << log;
+  EXPECT_GE(std::stoi(m[1]), 1) << log;
+  EXPECT_LE(std::stoi(m[1]), 2) << log;
+  std::printf("clock jump back 60 s at 18 s of the walk: \"%s\"; %zu poses on the new clock over %.1f s\n",
+              named->message.c_str(), after.count, after.span_s);
 }
 
 }  // namespace
