@@ -66,33 +66,6 @@ int64_t walk_start_ns() {
   return start;
 }
 
-std::string ReadText(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-// emloc_launch with its output in a file (a pipe nobody reads could fill up and block it).
-class Launch {
- public:
-  Launch(const fs::path& config, const fs::path& log)
-      : log_(log),
-        child_({"/bin/sh", "-c",
-                "exec " + (testing::BinDir() / "emloc_launch").string() + " " + config.string() + " > " + log.string() +
-                    " 2>&1"}) {}
-  std::optional<int> Wait(std::chrono::milliseconds timeout) { return child_.Wait(timeout); }
-  std::optional<int> Stop() {
-    child_.Signal(SIGINT);
-    if (auto code = child_.Wait(10s)) return code;
-    return child_.Stop(2s);
-  }
-  std::string Log() const { return ReadText(log_); }
-
- private:
-  fs::path log_;
-  testing::ChildProcess child_;
-};
 
 struct PoseSample {
   int64_t stamp_ns;
@@ -179,7 +152,7 @@ TEST(LiveLocalizerTest, WearableReplayPdrLocalizerOverDds) {
   Collected got(participant, prefix, "phone");
   runtime::Writer<sensor_msgs_msg_dds__Imu_> imu(participant, runtime::RosTopicName(runtime::ImuTopic(prefix, "phone")),
                                                  runtime::QosProfile::Sensor(runtime::kSensorDepth));
-  Launch launch(config, dir.path() / "launch.log");
+  testing::LaunchProcess launch(testing::BinDir() / "emloc_launch", config, dir.path() / "launch.log");
   if (imu.WaitForReaders(1, 30s)) {
     std::this_thread::sleep_for(300ms);  // asymmetric discovery
     sensor_msgs_msg_dds__Imu_ bad{};  // NaN acceleration: dropped by validation, pdr keeps running
@@ -275,7 +248,7 @@ TEST(LiveLocalizerTest, CameraMapModePublishesWorldPoses) {
   Collected got(participant, prefix, "cam");
   runtime::Writer<emloc_msg_dds__WifiScan_> wifi(participant, runtime::RosTopicName(runtime::WifiTopic(prefix)),
                                                  runtime::QosProfile::State(runtime::kWifiDepth));
-  Launch launch(config, dir.path() / "launch.log");
+  testing::LaunchProcess launch(testing::BinDir() / "emloc_launch", config, dir.path() / "launch.log");
   ASSERT_TRUE(wifi.WaitForReaders(1, 30s)) << launch.Log();
   std::this_thread::sleep_for(500ms);
   const uint32_t target = 25;
@@ -410,7 +383,7 @@ TEST(LiveLocalizerTest, RobotOdometryAndAFakeMatcherOverDds) {
       participant, runtime::RosTopicName(runtime::ImageTopic(prefix, device)), runtime::QosProfile::State(runtime::kImageDepth));
   runtime::Writer<sensor_msgs_msg_dds__CameraInfo_> info(participant, runtime::RosTopicName(runtime::CameraInfoTopic(prefix, device)), state);
 
-  Launch launch(config, dir.path() / "launch.log");
+  testing::LaunchProcess launch(testing::BinDir() / "emloc_launch", config, dir.path() / "launch.log");
   ASSERT_TRUE(odom.WaitForReaders(1, 30s)) << launch.Log();
   ASSERT_TRUE(wifi.WaitForReaders(1, 10s)) << launch.Log();
   ASSERT_TRUE(image.WaitForReaders(1, 10s)) << launch.Log();
@@ -418,7 +391,7 @@ TEST(LiveLocalizerTest, RobotOdometryAndAFakeMatcherOverDds) {
   ASSERT_TRUE(matcher.writer().WaitForReaders(1, 10s)) << launch.Log();
   std::this_thread::sleep_for(500ms);  // asymmetric discovery
 
-  const std::string jpeg = ReadText(testing::SourceDir() / "data/sample/corridor_floor1/frame00001.jpg");
+  const std::string jpeg = testing::ReadFile(testing::SourceDir() / "data/sample/corridor_floor1/frame00001.jpg");
   ASSERT_FALSE(jpeg.empty());
   std::string frame = device + "/camera", format = "jpeg", model = "plumb_bob";
   sensor_msgs_msg_dds__CameraInfo_ ci{};

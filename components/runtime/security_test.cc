@@ -217,6 +217,18 @@ INSTANTIATE_TEST_SUITE_P(Outsiders, SecurityOutsiderTest,
                          ::testing::Values(Outsider{"NoCredentials", false}, Outsider{"OtherCa", true}),
                          [](const ::testing::TestParamInfo<Outsider>& info) { return std::string(info.param.name); });
 
+// The positive control of a refusal case: `listener` (a Listen process of an authorised
+// identity of `deploy` on `topic`) receives what robot1 writes there within the window.
+void ExpectRobotHeardBy(testing::ChildProcess& listener, const fs::path& deploy, const std::string& topic) {
+  ASSERT_TRUE(listener.WaitForLine("ready", kStartup)) << listener.output();
+  Participant robot(kDomain, SecurityConfig({deploy.string(), "robot1"}));
+  Writer<PoseStamped> writer(robot, topic, QosProfile::State());
+  ASSERT_TRUE(writer.WaitForReaders(1, kStartup)) << listener.output();
+  WriteForWindow(writer);
+  listener.Stop(2s);
+  EXPECT_GT(From(ReceivedX(listener.output()), kFromRobot), 0u) << listener.output();
+}
+
 TEST(SecurityTest, ExpiredCertificateIsRefusedAtCreation) {
   testing::TempDir tmp;
   const fs::path deploy = tmp.path() / "deploy";
@@ -236,13 +248,7 @@ TEST(SecurityTest, ExpiredCertificateIsRefusedAtCreation) {
   ExpectRefusedAtCreation(stale_writer, "certificate has expired");
 
   // The control: a valid certificate of the same deployment works in the same time.
-  ASSERT_TRUE(phone1.WaitForLine("ready", kStartup)) << phone1.output();
-  Participant robot(kDomain, SecurityConfig({deploy.string(), "robot1"}));
-  Writer<PoseStamped> writer(robot, down, QosProfile::State());
-  ASSERT_TRUE(writer.WaitForReaders(1, kStartup)) << phone1.output();
-  WriteForWindow(writer);
-  phone1.Stop(2s);
-  EXPECT_GT(From(ReceivedX(phone1.output()), kFromRobot), 0u) << phone1.output();
+  ExpectRobotHeardBy(phone1, deploy, down);
 }
 
 // Copies the credentials in `from` to `to` with one byte of `file` changed: the last letter of
@@ -288,13 +294,7 @@ TEST(SecurityTest, TamperedGovernanceOrPermissionsAreRefusedAtCreation) {
   ExpectRefusedAtCreation(permissions_reader, "signature failure");
 
   // The control: the same identity with the documents as signed works.
-  ASSERT_TRUE(phone1.WaitForLine("ready", kStartup)) << phone1.output();
-  Participant robot(kDomain, SecurityConfig({deploy.string(), "robot1"}));
-  Writer<PoseStamped> writer(robot, down, QosProfile::State());
-  ASSERT_TRUE(writer.WaitForReaders(1, kStartup)) << phone1.output();
-  WriteForWindow(writer);
-  phone1.Stop(2s);
-  EXPECT_GT(From(ReceivedX(phone1.output()), kFromRobot), 0u) << phone1.output();
+  ExpectRobotHeardBy(phone1, deploy, down);
 }
 
 TEST(SecurityTest, PermissionsDenyingOneTopicRefuseOnlyThatTopic) {

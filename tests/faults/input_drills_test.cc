@@ -59,33 +59,6 @@ constexpr double kSpeed = 4.0;
 
 fs::path Sample() { return testing::SourceDir() / "data/sample/ilc"; }
 
-std::string ReadText(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-// emloc_launch with its output in a file (a pipe nobody reads could fill up and block it).
-class Launch {
- public:
-  Launch(const fs::path& config, const fs::path& log)
-      : log_(log),
-        child_({"/bin/sh", "-c",
-                "exec " + (testing::BinDir() / "emloc_launch").string() + " " + config.string() + " > " + log.string() +
-                    " 2>&1"}) {}
-  bool Running() { return !child_.Wait(0ms).has_value(); }
-  std::optional<int> Stop() {
-    child_.Signal(SIGINT);
-    if (auto code = child_.Wait(10s)) return code;
-    return child_.Stop(2s);
-  }
-  std::string Log() const { return ReadText(log_); }
-
- private:
-  fs::path log_;
-  testing::ChildProcess child_;
-};
 
 enum class Kind { kImu, kMagnetic, kWifi, kImage };
 
@@ -172,7 +145,7 @@ class InputDrillTest : public ::testing::Test {
                            std::lock_guard<std::mutex> lock(mutex_);
                            steps_.push_back(runtime::FromRosTime(m.header.stamp));
                          });
-    launch_.emplace(config, dir_.path() / "launch.log");
+    launch_.emplace(testing::BinDir() / "emloc_launch", config, dir_.path() / "launch.log");
     // The pdr and the localizer read the magnetometer; a status means the localizer is active.
     ASSERT_TRUE(imu_->WaitForReaders(1, 30s)) << launch_->Log();
     ASSERT_TRUE(mag_->WaitForReaders(2, 30s)) << launch_->Log();
@@ -311,7 +284,7 @@ class InputDrillTest : public ::testing::Test {
   std::string jpeg_, prefix_;
   bool camera_ = false;
   testing::TempDir dir_;
-  std::optional<Launch> launch_;
+  std::optional<testing::LaunchProcess> launch_;
   std::atomic<int64_t> played_ns_{0};
   std::mutex mutex_;
   std::vector<StatusSample> statuses_;

@@ -8,6 +8,8 @@
 #include <unistd.h>
 
 #include <array>
+#include <sstream>
+#include <fstream>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -133,6 +135,24 @@ std::optional<size_t> WaitForOutput(ChildProcess& child, const std::string& need
     if (std::chrono::steady_clock::now() > end) return std::nullopt;
     child.DrainOutput(std::chrono::milliseconds(100));
   }
+}
+
+LaunchProcess::LaunchProcess(const std::filesystem::path& emloc_launch, const std::filesystem::path& config,
+                             const std::filesystem::path& log)
+    : log_(log),
+      child_({"/bin/sh", "-c", "exec " + emloc_launch.string() + " " + config.string() + " > " + log.string() + " 2>&1"}) {}
+
+std::optional<int> LaunchProcess::Stop() {
+  child_.Signal(SIGINT);
+  if (auto code = child_.Wait(std::chrono::seconds(10))) return code;
+  return child_.Stop(std::chrono::seconds(2));
+}
+
+std::string LaunchProcess::Log() const {
+  std::ifstream in(log_);
+  std::stringstream text;
+  text << in.rdbuf();
+  return text.str();
 }
 
 }  // namespace emloc::testing

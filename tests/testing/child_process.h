@@ -7,6 +7,7 @@
 #include <sys/types.h>
 
 #include <chrono>
+#include <filesystem>
 #include <optional>
 #include <string>
 #include <vector>
@@ -52,6 +53,24 @@ class ChildProcess {
 // returns the position just after it.
 std::optional<size_t> WaitForOutput(ChildProcess& child, const std::string& needle, size_t from,
                                     std::chrono::milliseconds timeout);
+
+// emloc_launch CONFIG as a child with its stdout and stderr in LOG (a pipe nobody reads could
+// fill up and block it). Stopped like ChildProcess when it goes out of scope.
+class LaunchProcess {
+ public:
+  LaunchProcess(const std::filesystem::path& emloc_launch, const std::filesystem::path& config,
+                const std::filesystem::path& log);
+  bool Running() { return !child_.Wait(std::chrono::milliseconds(0)).has_value(); }
+  std::optional<int> Wait(std::chrono::milliseconds timeout) { return child_.Wait(timeout); }
+  // SIGINT (the launcher's clean shutdown), 10 s, then SIGTERM / SIGKILL; the exit code.
+  std::optional<int> Stop();
+  // Everything the launch has written so far.
+  std::string Log() const;
+
+ private:
+  std::filesystem::path log_;
+  ChildProcess child_;
+};
 
 struct CommandResult {
   int exit_code = -1;   // -1 when the command did not exit normally

@@ -652,13 +652,13 @@ OutageScores WifiOutage(const FloorModels& models, const lc::OnlineLocalizerOpti
 
 // ---- Calibration from the mapping walks alone (--calibrate).
 //
-// K-fold over the floor's mapping walks (fold f: the walks with index % K == f). Each fold's
+// K-fold over the floor's mapping walks (fold f: the walks with index % K == f; K is
+// --calibrate-folds, 4 by default, or one fold per walk: leave-one-walk-out). Each fold's
 // walks are replayed through the shipped loop (the Replay above) on the models of the other
 // mapping walks (their PDR calibration, radio graph and coverage), and the filter's parameters
 // are chosen one after the other, each over a fixed grid, by a criterion on those held-out
 // replays. No test path is read. The grids and criteria are the same for every floor.
 
-constexpr size_t kCalibrationFolds = 4;
 // The policy threshold's target: at its decisions the filter's top-1 proposal is within 3 m at
 // least this many times as often as A2's top-1 at the same scans (the instantaneous ranking the
 // policy is there to beat; the factor the project's evaluation asks for).
@@ -787,13 +787,15 @@ Json Calibrate(const SidechannelEvalOptions& o, const FloorTraces& traces, Filte
   std::vector<Setting> given;
   std::string error;
   ParseSettings(o.settings, &given, &error);  // already checked by ResolveSetup
+  // 0: leave-one-walk-out.
+  const size_t k = o.calibrate_folds == 0 ? traces.map.size() : std::min(o.calibrate_folds, traces.map.size());
   std::vector<CalibrationFold> folds;
-  for (size_t f = 0; f < kCalibrationFolds; ++f) {
+  for (size_t f = 0; f < k; ++f) {
     FloorTraces fold;
     fold.protocol = traces.protocol;
-    for (size_t i = 0; i < traces.map.size(); ++i) (i % kCalibrationFolds == f ? fold.test : fold.map).push_back(traces.map[i]);
+    for (size_t i = 0; i < traces.map.size(); ++i) (i % k == f ? fold.test : fold.map).push_back(traces.map[i]);
     if (fold.test.empty() || fold.map.empty()) continue;
-    err << "sidechannel: calibration fold " << (f + 1) << "/" << kCalibrationFolds << ": " << fold.test.size()
+    err << "sidechannel: calibration fold " << (f + 1) << "/" << k << ": " << fold.test.size()
         << " held-out mapping walks on the other " << fold.map.size() << "\n";
     CalibrationFold c;
     c.models = std::make_unique<FloorModels>(fold, *setup, err, /*with_a3=*/false);
@@ -845,9 +847,9 @@ Json Calibrate(const SidechannelEvalOptions& o, const FloorTraces& traces, Filte
     steps.push_back(j);
   }
   Json out;
-  out["method"] = std::to_string(kCalibrationFolds) +
-                  "-fold over the mapping walks (index % folds); each fold replayed on the other walks' models; "
-                  "no test path read";
+  out["method"] = (o.calibrate_folds == 0 ? std::string("leave-one-walk-out")
+                                          : std::to_string(k) + "-fold (walk index % " + std::to_string(k) + ")") +
+                  " over the mapping walks; each fold replayed on the other walks' models; no test path read";
   out["folds"] = folds.size();
   out["policy_gain_over_A2"] = Real(kPolicyGainOverA2);
   out["seeds"] = kCalibrationSeeds;
@@ -1102,9 +1104,14 @@ void BindSidechannelEvalOptions(CLI::App& app, SidechannelEvalOptions& o) {
       ->type_name("KEY=VALUE")
       ->take_all()
       ->allow_extra_args(false);  // one key=value per --set
+  app.add_option("--calibrate-folds", o.calibrate_folds,
+                 "--calibrate: folds of the mapping walks (walk index % N); 0: leave one walk out")
+      ->check(CLI::NonNegativeNumber)
+      ->type_name("N")
+      ->capture_default_str();
   app.add_flag("--calibrate", o.calibrate,
                "fit tau_eff, temper, distance_scale_m, attach_sigma_m and coarse_sigma_floor_m on the mapping walks "
-               "alone (4-fold) and run the test paths with them; --set keys are kept as given");
+               "alone (--calibrate-folds) and run the test paths with them; --set keys are kept as given");
   app.footer(
       "Replays the floor's test paths (sorted path files, index % 4 == 3) through PDR and the EM-LOC particle "
       "filter on the radio-only graph of its mapping paths, and scores A2 (product ranking) and A3 (SVM) at "

@@ -76,6 +76,7 @@ struct SidechannelEvalOptions {
   // alone (4-fold, see "Calibration" in eval_sidechannel.cc) before the test paths are replayed;
   // keys given by --set are kept as given.
   bool calibrate = false;
+  size_t calibrate_folds = 4;  // walk index % N; 0: leave one walk out
 
   bool Check(std::string* error) const;
 };
