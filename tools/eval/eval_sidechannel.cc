@@ -653,7 +653,8 @@ OutageScores WifiOutage(const FloorModels& models, const lc::OnlineLocalizerOpti
 // ---- Calibration from the mapping walks alone (--calibrate).
 //
 // K-fold over the floor's mapping walks (fold f: the walks with index % K == f; K is
-// --calibrate-folds, 4 by default, or one fold per walk: leave-one-walk-out). Each fold's
+// --calibrate-folds, or by default one fold per walk: leave-one-walk-out, whose graphs are the
+// closest to the map the test paths and a deployment run on). Each fold's
 // walks are replayed through the shipped loop (the Replay above) on the models of the other
 // mapping walks (their PDR calibration, radio graph and coverage), and the filter's parameters
 // are chosen one after the other, each over a fixed grid, by a criterion on those held-out

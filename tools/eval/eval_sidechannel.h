@@ -41,9 +41,10 @@
 //    covariance growth over the outage and the error within 20 s after WiFi returns; per_path:
 //    the RMS position sigma (sqrt of half the 2x2 trace) and the error at the last scan before
 //    the outage and at the last scan inside it.
-//  - calibration (--calibrate): the parameters fitted on the mapping walks alone (4-fold: each
-//    quarter of the walks replayed, with filter seeds 1 and 2, on the PDR calibration, radio
-//    graph and coverage of the other three; grids and criteria fixed for every floor), with
+//  - calibration (--calibrate): the parameters fitted on the mapping walks alone (by default
+//    leave-one-walk-out: each walk replayed, with filter seeds 1 and 2, on the PDR calibration,
+//    radio graph and coverage of the other walks; --calibrate-folds N: walk index % N instead;
+//    grids and criteria fixed for every floor), with
 //    every grid value's held-out scores; the test paths then run with them. s_d, temper and
 //    attach_sigma_m by the held-out p75 error (as above), tau_eff as the most decisions whose
 //    hit@1 stays >= 1.5x A2's at the same scans, coarse_sigma_floor_m by the localised
@@ -73,10 +74,10 @@ struct SidechannelEvalOptions {
   // order.
   std::vector<std::string> settings;
   // Fit tau_eff, temper, s_d, attach_sigma_m and coarse_sigma_floor_m from the mapping walks
-  // alone (4-fold, see "Calibration" in eval_sidechannel.cc) before the test paths are replayed;
+  // alone (see "Calibration" in eval_sidechannel.cc) before the test paths are replayed;
   // keys given by --set are kept as given.
   bool calibrate = false;
-  size_t calibrate_folds = 4;  // walk index % N; 0: leave one walk out
+  size_t calibrate_folds = 0;  // walk index % N; 0: leave one walk out
 
   bool Check(std::string* error) const;
 };

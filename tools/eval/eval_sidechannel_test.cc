@@ -137,7 +137,7 @@ TEST(EvalSidechannelTest, CalibrationReadsNoTestPath) {
   const fs::path real = SmallFloor(tmp.path() / "real"), swapped = SmallFloor(tmp.path() / "swapped", 0);
   std::string out, err;
   auto run = [&](const fs::path& floor, const fs::path& json, std::vector<std::string> extra) {
-    std::vector<std::string> args = {"--floor", floor.string(), "--json", json.string(), "--particles", "300",
+    std::vector<std::string> args = {"--floor", floor.string(), "--json", json.string(), "--particles", "200",
                                      "--calibrate"};
     args.insert(args.end(), extra.begin(), extra.end());
     return RunSidechannel(args, &out, &err);
@@ -149,7 +149,8 @@ TEST(EvalSidechannelTest, CalibrationReadsNoTestPath) {
   ASSERT_TRUE(a.contains("calibration")) << a.dump();
   ASSERT_TRUE(b.contains("calibration")) << b.dump();
   tools::Json ca = a["calibration"], cb = b["calibration"];
-  EXPECT_EQ(ca["folds"], 4);
+  EXPECT_EQ(ca["folds"], 12);  // leave-one-walk-out over the 12 mapping walks
+  EXPECT_NE(ca["method"].get<std::string>().find("leave-one-walk-out"), std::string::npos) << ca["method"];
   for (const char* key : {"distance_scale_m", "attach_sigma_m", "tau_eff", "coarse_sigma_floor_m"}) {
     ASSERT_TRUE(ca["fitted"].contains(key)) << key << " " << ca.dump();
   }
@@ -169,7 +170,8 @@ TEST(EvalSidechannelTest, UsageErrorsAreOneLineWithExitCode2) {
   EXPECT_EQ(RunSidechannel({"--help"}, &out, &err), 0);
   EXPECT_NE(out.find("Usage: emloc_eval sidechannel"), std::string::npos) << out;
   for (const char* flag : {"--floor", "--json", "--plots", "--max-test-paths", "--max-map-paths", "--particles",
-                           "--seed", "--set KEY=VALUE", "temper", "coarse_sigma_floor_m"}) {
+                           "--seed", "--set KEY=VALUE", "temper", "coarse_sigma_floor_m", "--calibrate",
+                           "--calibrate-folds"}) {
     EXPECT_NE(out.find(flag), std::string::npos) << flag;
   }
   const std::vector<std::vector<std::string>> bad = {
@@ -184,6 +186,7 @@ TEST(EvalSidechannelTest, UsageErrorsAreOneLineWithExitCode2) {
       {"--floor", "x", "--json", "y", "--set", "temper"},
       {"--floor", "x", "--json", "y", "--set", "temper=0.5", "jitter_scale=1"},  // one key=value per --set
       {"--floor", "x", "--json", "y", "--seed", "-3"},
+      {"--floor", "x", "--json", "y", "--calibrate", "--calibrate-folds", "-1"},
       {"--floor", "x", "--json", "y", "--bogus"},
   };
   for (const auto& args : bad) {
