@@ -654,11 +654,11 @@ OutageScores WifiOutage(const FloorModels& models, const lc::OnlineLocalizerOpti
 //
 // K-fold over the floor's mapping walks (fold f: the walks with index % K == f; K is
 // --calibrate-folds, or by default one fold per walk: leave-one-walk-out, whose graphs are the
-// closest to the map the test paths and a deployment run on). Each fold's
-// walks are replayed through the shipped loop (the Replay above) on the models of the other
-// mapping walks (their PDR calibration, radio graph and coverage), and the filter's parameters
-// are chosen one after the other, each over a fixed grid, by a criterion on those held-out
-// replays. No test path is read. The grids and criteria are the same for every floor.
+// closest to the map the test paths and a deployment run on). Each fold's walks are replayed
+// through the shipped loop (the Replay above) on the models of the other mapping walks (their
+// PDR calibration, radio graph and coverage), and the filter's parameters are chosen one after
+// the other, each over a fixed grid, by a criterion on those held-out replays. No test path is
+// read. The grids and criteria are the same for every floor.
 
 // The policy threshold's target: at its decisions the filter's top-1 proposal is within 3 m at
 // least this many times as often as A2's top-1 at the same scans (the instantaneous ranking the
@@ -694,8 +694,9 @@ struct CalibrationStep {
 };
 
 // In order: the filter's map constraint and likelihood sharpness by error, then the policy
-// threshold (as many match attempts as keep the proposals clearly better than A2's), then the published covariance floor by consistency (it changes the
-// published covariance only, so it comes last).
+// threshold (as many match attempts as keep the proposals clearly better than A2's), then the
+// published covariance floor by consistency (it changes the published covariance only, so it
+// comes last).
 const std::vector<CalibrationStep>& CalibrationSteps() {
   static const std::vector<CalibrationStep> steps = {
       {"distance_scale_m", {1.0, 1.5, 2.0, 3.0, 4.0}, Criterion::kP75Error},
