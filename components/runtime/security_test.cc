@@ -16,7 +16,6 @@
 
 #include <chrono>
 #include <fstream>
-#include <iterator>
 #include <mutex>
 #include <sstream>
 #include <string>
@@ -143,11 +142,6 @@ void WriteForWindow(Writer<PoseStamped>& writer) {
   }
 }
 
-std::string ReadFile(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(in), {});
-}
-
 // A peer refused at participant creation: it exits 1 without "ready", naming `reason`.
 void ExpectRefusedAtCreation(testing::ChildProcess& peer, const std::string& reason) {
   EXPECT_EQ(peer.Wait(kExitBound), 1) << peer.output();
@@ -257,7 +251,7 @@ TEST(SecurityTest, ExpiredCertificateIsRefusedAtCreation) {
 void CopyWithOneByteChanged(const fs::path& from, const fs::path& to, const std::string& file, const std::string& value,
                             char replacement) {
   fs::copy(from, to, fs::copy_options::recursive);
-  const std::string signed_text = ReadFile(from / file);
+  const std::string signed_text = testing::ReadFile(from / file);
   std::string text = signed_text;
   const size_t at = text.find(value);
   ASSERT_NE(at, std::string::npos) << text;
@@ -267,7 +261,7 @@ void CopyWithOneByteChanged(const fs::path& from, const fs::path& to, const std:
     out << text;
     ASSERT_TRUE(out.good());
   }
-  const std::string written = ReadFile(to / file);
+  const std::string written = testing::ReadFile(to / file);
   ASSERT_EQ(written.size(), signed_text.size());
   size_t changed = 0;
   for (size_t i = 0; i < written.size(); ++i) changed += written[i] != signed_text[i] ? 1 : 0;

@@ -148,11 +148,13 @@ std::optional<int> LaunchProcess::Stop() {
   return child_.Stop(std::chrono::seconds(2));
 }
 
-std::string LaunchProcess::Log() const {
-  std::ifstream in(log_);
-  std::stringstream text;
-  text << in.rdbuf();
-  return text.str();
+std::string LaunchProcess::Log() const { return ReadFile(log_); }
+
+std::string ReadFile(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream bytes;
+  bytes << in.rdbuf();
+  return bytes.str();
 }
 
 }  // namespace emloc::testing

@@ -72,6 +72,9 @@ class LaunchProcess {
   ChildProcess child_;
 };
 
+// The whole file as bytes; empty when it cannot be read (test_env.h declares it too).
+std::string ReadFile(const std::filesystem::path& path);
+
 struct CommandResult {
   int exit_code = -1;   // -1 when the command did not exit normally
   std::string output;   // stdout and stderr together

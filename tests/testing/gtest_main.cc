@@ -7,8 +7,6 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cmath>
-#include <fstream>
-#include <sstream>
 #include <random>
 
 #include "tests/testing/test_env.h"
@@ -26,13 +24,6 @@ fs::path SharedDataDir() {
   const fs::path guess = SourceDir() / ".." / "shared" / "data";
   if (fs::is_directory(guess, ec)) return fs::canonical(guess, ec);
   return {};
-}
-
-std::string ReadFile(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream bytes;
-  bytes << in.rdbuf();
-  return bytes.str();
 }
 
 double JsonNumber(const std::string& json, const std::string& key) {

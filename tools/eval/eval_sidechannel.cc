@@ -60,6 +60,8 @@ constexpr double kRecoveredRadiusM = 5.0;
 constexpr double kRecoveryBudgetS = 20.0;
 constexpr double kMinSegmentM = 2.0;
 constexpr int64_t kNsPerS = 1'000'000'000;
+// Share of a calibrated 2-D Gaussian's draws inside its 2-sigma ellipse (Mahalanobis^2 <= 4).
+const double kCalibratedInside = 1.0 - std::exp(-2.0);
 const std::vector<size_t> kKs = {1, 5, 10};
 // A3's RBF width: the best of gamma 0.05 / 0.5 (/ 2) on site1/F3 (top-1 0.122 / 0.154), so the
 // baseline gets its best setting.
@@ -421,6 +423,17 @@ void ScoreHits(const lc::LocalizerMap& map, const ScanRecord& r, MainScores* s) 
   }
 }
 
+// Whether the scan's ground truth lies inside the 2-sigma ellipse of the position block of
+// `covariance` around its estimate; nullopt when that block is not positive definite.
+std::optional<bool> InsideTwoSigma(const ScanRecord& r, const Eigen::Matrix3d& covariance) {
+  const Eigen::Vector2d d = r.estimate.position_m - r.truth;
+  const Eigen::LDLT<Eigen::Matrix2d> ldlt(covariance.topLeftCorner<2, 2>().eval());
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) return std::nullopt;
+  const double maha2 = d.dot(ldlt.solve(d));
+  if (!std::isfinite(maha2)) return std::nullopt;
+  return maha2 <= 4.0;
+}
+
 // Error and covariance consistency of a scan after the path's first convergence.
 void ScoreConverged(const ScanRecord& r, MainScores* s) {
   if (!r.covered) {
@@ -436,14 +449,11 @@ void ScoreConverged(const ScanRecord& r, MainScores* s) {
   }
   // Consistency of the covariance: is the truth inside its 2-sigma ellipse? The published one
   // (with the floor) and the particle mixture's.
-  const Eigen::Vector2d d = r.estimate.position_m - r.truth;
   for (const bool mixture : {false, true}) {
-    const Eigen::Matrix2d c = (mixture ? r.estimate.covariance : r.published_covariance).topLeftCorner<2, 2>();
-    const Eigen::LDLT<Eigen::Matrix2d> ldlt(c);
-    const double maha2 = ldlt.info() == Eigen::Success && ldlt.isPositive() ? d.dot(ldlt.solve(d)) : std::nan("");
-    if (!std::isfinite(maha2)) continue;
+    const auto inside = InsideTwoSigma(r, mixture ? r.estimate.covariance : r.published_covariance);
+    if (!inside) continue;
     s->consistency_scans[{r.estimate.status, mixture}] += 1;
-    s->consistency_inside[{r.estimate.status, mixture}] += maha2 <= 4.0;
+    s->consistency_inside[{r.estimate.status, mixture}] += *inside;
   }
 }
 
@@ -732,11 +742,10 @@ void ScoreHeldOut(const lc::LocalizerMap& map, const std::vector<ScanRecord>& rs
     if (!converged) continue;
     s->errors.push_back(r.error_m);
     if (r.estimate.status != lc::LocalizerStatus::kLocalised) continue;
-    const Eigen::Vector2d d = r.estimate.position_m - r.truth;
-    const Eigen::LDLT<Eigen::Matrix2d> ldlt(r.published_covariance.topLeftCorner<2, 2>().eval());
-    if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) continue;
+    const auto inside = InsideTwoSigma(r, r.published_covariance);
+    if (!inside) continue;
     ++s->localised;
-    s->inside += d.dot(ldlt.solve(d)) <= 4.0;
+    s->inside += *inside;
   }
 }
 
@@ -750,7 +759,7 @@ double Cost(Criterion c, const HeldOutScores& s) {
       return s.a2_hits ? 1e9 - double(s.hits) / double(s.a2_hits) : kInf;  // after every admissible value
     }
     case Criterion::kConsistency:
-      return s.localised ? std::abs(double(s.inside) / double(s.localised) - (1.0 - std::exp(-2.0))) : kInf;
+      return s.localised ? std::abs(double(s.inside) / double(s.localised) - kCalibratedInside) : kInf;
   }
   return kInf;
 }
@@ -881,7 +890,7 @@ Json ConsistencyJson(const MainScores& s, double sigma_floor_m) {
   };
   j["scans_localised"] = scans(LocalizerStatus::kLocalised);
   j["scans_coarse"] = scans(LocalizerStatus::kCoarse);
-  j["calibrated"] = Real(1.0 - std::exp(-2.0));
+  j["calibrated"] = Real(kCalibratedInside);
   return j;
 }
 
