@@ -81,7 +81,9 @@ for t in "${TARGETS[@]}"; do
   mkdir -p "$corpus" "$regressions"
   dict=()
   if [ -f "$FUZZ_DIR/dict/$t.dict" ]; then dict=("-dict=$FUZZ_DIR/dict/$t.dict"); fi
-  before=$(find "$regressions" -type f ! -name '.*' | wc -l)
+  # Findings are the files libFuzzer writes during this run (not those already kept).
+  stamp="$BUILD/.fuzz_$t.start"
+  touch "$stamp"
   out="$BUILD/fuzz_$t.log"
   log "fuzzing $t for ${SECONDS_PER_TARGET}s (log: $out)"
   start=$(date +%s)
@@ -91,13 +93,12 @@ for t in "${TARGETS[@]}"; do
     -malloc_limit_mb=1024 -print_final_stats=1 -artifact_prefix="$regressions/" "${dict[@]}" \
     ${EMLOC_FUZZ_ARGS:-} "$corpus" "$FUZZ_DIR/corpus/$t" > "$out" 2>&1 || rc=$?
   elapsed=$(( $(date +%s) - start ))
-  after=$(find "$regressions" -type f ! -name '.*' | wc -l)
   execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$out" | tail -1)
   rate=$(sed -n 's/^stat::average_exec_per_sec: *//p' "$out" | tail -1)
   added=$(sed -n 's/^stat::new_units_added: *//p' "$out" | tail -1)
   cov_start=$(sed -n 's/.*INITED cov: \([0-9]*\).*/\1/p' "$out" | head -1)
   cov_end=$(sed -n 's/.* cov: \([0-9]*\) ft:.*/\1/p' "$out" | tail -1)
-  found=$((after - before))
+  found=$(find "$regressions" -type f ! -name '.*' -newer "$stamp" | wc -l)
   what=$(grep -m1 -oE "ERROR: (AddressSanitizer|LeakSanitizer|libFuzzer): [^ ]+( [^ ]+)?|runtime error: .*|deadly signal|timeout after [0-9]+ seconds" "$out" || true)
   line=$(printf '%-16s %5ss  execs %-10s %6s exec/s  cov %s -> %s  new units %-5s crashes %s%s' \
     "$t" "$elapsed" "${execs:-?}" "${rate:-?}" "${cov_start:-?}" "${cov_end:-?}" "${added:-?}" "$found" \

@@ -86,6 +86,13 @@ class CdrType {
     // inside an appendable type (whose DHEADER bounds actual_size), as a sample that serialises
     // to more bytes than it was read from.
     if (actual_size > payload - pad) return false;
+    // Cyclone 0.10.2 also lets the members of an appendable struct run past the struct's
+    // DHEADER: normalize then goes on from the DHEADER's end and checks bytes the reader never
+    // sees, while the reader goes on from the members' end with unchecked lengths (README.md,
+    // Known limits). Only payloads whose every DHEADER holds its members are read.
+    if (xcdr_version == CDR_ENC_VERSION_2 && !DelimitedBoundsHold(buffer.data(), actual_size)) {
+      return false;
+    }
     void* sample = std::calloc(1, descriptor_->m_size);
     if (sample == nullptr) return false;
     dds_istream_t is;
@@ -134,6 +141,117 @@ class CdrType {
     dds_ostream_fini(&os);
     return size;
   }
+
+  // Walks a normalized XCDR2 payload the way dds_stream_read_sample does and checks what
+  // Cyclone 0.10.2's normalize does not: the members of every appendable struct end inside its
+  // DHEADER, and the elements of a sequence of structs end exactly at the sequence's DHEADER.
+  // Every length it follows is bounds-checked here as well, since it runs before any read. It
+  // knows the op forms idlc emits for idl/msg (checked by the seeds, which are all accepted);
+  // any other form is refused, as is a walk that ends elsewhere than normalize's actual_size.
+  bool DelimitedBoundsHold(const void* data, uint32_t size) const {
+    Walk walk{static_cast<const uint8_t*>(data), size, 0};
+    return walk.Ops(descriptor_->m_ops) != nullptr && walk.off == size;
+  }
+
+  struct Walk {
+    const uint8_t* data;
+    uint32_t size;
+    uint32_t off;
+
+    bool Skip(uint32_t align, uint64_t bytes) {
+      off = (off + align - 1) & ~(align - 1);
+      if (off > size || bytes > size - off) return false;
+      off += static_cast<uint32_t>(bytes);
+      return true;
+    }
+    bool Get4(uint32_t* value) {
+      if (!Skip(4, 0) || size - off < 4) return false;
+      std::memcpy(value, data + off, 4);
+      off += 4;
+      return true;
+    }
+    // Size of a primitive op type in the payload, 0 for any other type.
+    static uint32_t PrimitiveSize(uint32_t type) {
+      switch (type) {
+        case DDS_OP_VAL_1BY: case DDS_OP_VAL_BLN: return 1;
+        case DDS_OP_VAL_2BY: return 2;
+        case DDS_OP_VAL_4BY: return 4;
+        case DDS_OP_VAL_8BY: return 8;
+        default: return 0;
+      }
+    }
+    bool Primitives(uint32_t type, uint64_t count) {
+      const uint32_t bytes = PrimitiveSize(type);
+      return bytes != 0 && Skip(bytes < 4 ? bytes : 4, count * bytes);  // XCDR2 aligns to <= 4
+    }
+    bool String() {
+      uint32_t length = 0;
+      return Get4(&length) && length >= 1 && Skip(1, length);
+    }
+    // The ops of one struct up to its RTS; returns the RTS, or nullptr.
+    const uint32_t* Ops(const uint32_t* ops) {
+      for (uint32_t insn; (insn = *ops) != DDS_OP_RTS;) {
+        switch (DDS_OP(insn)) {
+          case DDS_OP_ADR: ops = Member(insn, ops); break;
+          case DDS_OP_JSR: ops = Ops(ops + DDS_OP_JUMP(insn)) != nullptr ? ops + 1 : nullptr; break;
+          case DDS_OP_DLC: ops = Delimited(ops); break;
+          default: return nullptr;
+        }
+        if (ops == nullptr) return nullptr;
+      }
+      return ops;
+    }
+    const uint32_t* Delimited(const uint32_t* ops) {
+      uint32_t length = 0;
+      if (!Get4(&length) || length > size - off) return nullptr;
+      const uint32_t end = off + length;
+      ++ops;
+      for (uint32_t insn; (insn = *ops) != DDS_OP_RTS;) {
+        // Every member present: what a writer of this type sends (one that knows fewer members
+        // is refused by this stricter harness, not by Cyclone).
+        if (DDS_OP(insn) != DDS_OP_ADR || off >= end) return nullptr;
+        if ((ops = Member(insn, ops)) == nullptr || off > end) return nullptr;
+      }
+      off = end;
+      return ops;
+    }
+    // One ADR op; returns the next op, or nullptr.
+    const uint32_t* Member(uint32_t insn, const uint32_t* ops) {
+      if ((DDS_OP_FLAGS(insn) & DDS_OP_FLAG_OPT) != 0 || DDS_OP_TYPE_FLAGS(insn) != 0) return nullptr;
+      const uint32_t type = DDS_OP_TYPE(insn);
+      switch (type) {
+        case DDS_OP_VAL_STR: return String() ? ops + 2 : nullptr;
+        case DDS_OP_VAL_BST: return String() ? ops + 3 : nullptr;
+        case DDS_OP_VAL_ARR: return Primitives(DDS_OP_SUBTYPE(insn), ops[2]) ? ops + 3 : nullptr;
+        case DDS_OP_VAL_EXT: {
+          const uint32_t* next = Ops(ops + DDS_OP_ADR_JSR(ops[2]));
+          const uint32_t jump = DDS_OP_ADR_JMP(ops[2]);
+          return next != nullptr ? ops + (jump != 0 ? jump : 3) : nullptr;
+        }
+        case DDS_OP_VAL_SEQ: case DDS_OP_VAL_BSQ: return Sequence(insn, ops, type == DDS_OP_VAL_BSQ ? 1 : 0);
+        default: return Primitives(type, 1) ? ops + 2 : nullptr;
+      }
+    }
+    const uint32_t* Sequence(uint32_t insn, const uint32_t* ops, uint32_t bound_op) {
+      const uint32_t subtype = DDS_OP_SUBTYPE(insn);
+      uint32_t count = 0;
+      if (subtype != DDS_OP_VAL_STU) {
+        return Get4(&count) && Primitives(subtype, count) ? ops + 2 + bound_op : nullptr;
+      }
+      uint32_t length = 0;
+      if (!Get4(&length) || length > size - off) return nullptr;
+      const uint32_t end = off + length;
+      // Each element takes at least its own DHEADER: a count beyond the bytes is refused early.
+      if (!Get4(&count) || count > size - off) return nullptr;
+      const uint32_t link = ops[3 + bound_op];
+      for (uint32_t i = 0; i < count; ++i) {
+        if (Ops(ops + DDS_OP_ADR_JSR(link)) == nullptr) return nullptr;  // from the ADR op
+      }
+      if (off != end) return nullptr;
+      const uint32_t jump = DDS_OP_ADR_JMP(link);
+      return ops + (jump != 0 ? jump : 4 + bound_op);
+    }
+  };
 
   static bool KnownIdentifier(uint16_t id) {
     for (uint16_t known : {CDR_BE, CDR_LE, CDR2_BE, CDR2_LE, D_CDR2_BE, D_CDR2_LE, PL_CDR2_BE,
