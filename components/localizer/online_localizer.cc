@@ -302,6 +302,36 @@ void OnlineLocalizer::Release(bool flush) {
     pending_.pop_front();
     Apply(p);
   }
+  if (options_.trim_history) TrimHistory();
+}
+
+void OnlineLocalizer::TrimHistory() {
+  // WalkedAt is asked only for stamps of queued inputs and of inputs still to come, which Accept
+  // takes no older than max_scan_wait_s before the newest; a scan's segment reaches back one
+  // segment length (and half a spacing for the box filter) from the distance walked at its stamp.
+  // One entry below each bound stays, so every interpolation and nearest-sample lookup, and the
+  // segment's clip at the track's start, read what they read with the whole history.
+  if (walk_t_.empty()) return;
+  int64_t oldest_ns = newest_ns_ - static_cast<int64_t>(options_.max_scan_wait_s * kNsPerS);
+  if (!pending_.empty()) oldest_ns = std::min(oldest_ns, pending_.front().stamp_ns);
+  if (!unplaced_.empty()) oldest_ns = std::min(oldest_ns, unplaced_.front().first);
+  // Erased in batches of at least half the history: amortised constant time per input.
+  const auto worth_erasing = [](size_t n, size_t size) { return n >= 1024 && 2 * n >= size; };
+  if (!track_.axis.empty()) {
+    const double oldest_axis = WalkedAt(oldest_ns) - options_.magnetic.length - options_.magnetic.spacing;
+    const auto below = std::lower_bound(track_.axis.begin(), track_.axis.end(), oldest_axis);
+    const size_t n = below == track_.axis.begin() ? 0 : static_cast<size_t>(below - track_.axis.begin()) - 1;
+    if (worth_erasing(n, track_.axis.size())) {
+      track_.axis.erase(track_.axis.begin(), track_.axis.begin() + static_cast<long>(n));
+      track_.magnitude_ut.erase(track_.magnitude_ut.begin(), track_.magnitude_ut.begin() + static_cast<long>(n));
+    }
+  }
+  const auto below = std::lower_bound(walk_t_.begin(), walk_t_.end(), oldest_ns);
+  const size_t n = below == walk_t_.begin() ? 0 : static_cast<size_t>(below - walk_t_.begin()) - 1;
+  if (worth_erasing(n, walk_t_.size())) {
+    walk_t_.erase(walk_t_.begin(), walk_t_.begin() + static_cast<long>(n));
+    walk_d_.erase(walk_d_.begin(), walk_d_.begin() + static_cast<long>(n));
+  }
 }
 
 void OnlineLocalizer::Apply(const Pending& p) {

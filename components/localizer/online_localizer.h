@@ -72,6 +72,11 @@ struct OnlineLocalizerOptions {
   double coarse_sigma_floor_m = 2.5;
   double max_fix_delay_s = 10.0;                    // older fixes are refused (the motion history kept)
   size_t max_pending = 4096;                        // queued inputs beyond this are applied at once
+  // Forget the walked distance and magnetic samples no input can still reach (older than
+  // max_scan_wait_s before the newest input and than everything queued, and the magnetic track
+  // a segment length behind that), so a device that runs for days holds minutes of history.
+  // The results are the same either way; false keeps everything (tests compare the two).
+  bool trim_history = true;
   bool Check(std::string* error) const;
 };
 
@@ -138,6 +143,8 @@ class OnlineLocalizer {
   int64_t applied_stamp_ns() const { return applied_stamp_ns_; }
   const OnlineStats& stats() const { return stats_; }
   const OnlineLocalizerOptions& options() const { return options_; }
+  // Entries of the walked-distance and magnetic histories held now (bounded with trim_history).
+  size_t history_size() const { return walk_t_.size() + track_.axis.size() + unplaced_.size(); }
 
  private:
   struct Pending {
@@ -153,6 +160,7 @@ class OnlineLocalizer {
   void Apply(const Pending& p);
   double WalkedAt(int64_t stamp_ns) const;  // walked distance, interpolated between increments
   void PlaceMagnetic();                     // gives buffered samples their walked distance
+  void TrimHistory();                       // drops what no later input can reach (trim_history)
 
   const LocalizerMap& map_;
   OnlineLocalizerOptions options_;

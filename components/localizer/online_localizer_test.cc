@@ -425,6 +425,57 @@ TEST_F(OnlineLocalizerTest, CachedEstimateEqualsAFreshOneAfterEveryChange) {
   EXPECT_NE(online.Estimate(1).position_m, before.position_m);  // the fix moved it: not a stale copy
 }
 
+// A long walk back and forth along the node chain: PDR steps at 2 Hz, |B| at 50 Hz, a scan every
+// 2 s. With trim_history the localiser holds a bounded history and feeds the filter the very same
+// observations (magnetic segments included) and estimates as with the whole history.
+TEST_F(OnlineLocalizerTest, TrimmedHistoryIsBoundedAndChangesNoResult) {
+  constexpr int64_t kSteps = 2400;  // 20 min
+  auto run = [&](bool trim, std::vector<SideChannelObservation>* observations,
+                 std::vector<LocalizerEstimate>* estimates, size_t* max_history) {
+    OnlineLocalizerOptions options = options_;
+    options.trim_history = trim;
+    OnlineLocalizer online(lm_, options);
+    online.SetObservationHook([&](const SideChannelObservation& obs, const Localizer&) { observations->push_back(obs); });
+    std::string why;
+    const uint32_t n = static_cast<uint32_t>(lm_.NumNodes());
+    for (int64_t i = 1; i <= kSteps; ++i) {
+      const int64_t stamp = kT0 + i * kS / 2;
+      for (int64_t m = 0; m < 25; ++m) {  // the |B| samples of the half second before the step
+        core::MagneticSample sample;
+        sample.stamp_ns = stamp - kS / 2 + m * (kS / 50);
+        sample.field_ut = Eigen::Vector3d(20.0 + 5.0 * std::sin(0.01 * double(i * 25 + m)), 0.0, 40.0);
+        ASSERT_TRUE(online.AddMagnetic(sample, &why)) << why;
+      }
+      const int64_t leg = (i / (2 * (n - 1))) % 2;  // 0.5 m steps: out along the chain, then back
+      ASSERT_TRUE(online.AddMotion(Step(stamp, 0.5, leg == 0 ? 0.0 : M_PI), &why)) << why;
+      if (i % 4 == 0) {
+        const auto at = static_cast<uint32_t>(std::min<int64_t>(n - 1, (i / 2) % (n - 1)));
+        ASSERT_TRUE(online.AddWifiScan(ScanAt(map_, map_.nodes[at].node_id, stamp + 1), &why)) << why;
+        if (online.started()) estimates->push_back(online.Estimate(3));
+      }
+      *max_history = std::max(*max_history, online.history_size());
+    }
+  };
+  std::vector<SideChannelObservation> all_obs, trimmed_obs;
+  std::vector<LocalizerEstimate> all_est, trimmed_est;
+  size_t all_history = 0, trimmed_history = 0;
+  run(false, &all_obs, &all_est, &all_history);
+  run(true, &trimmed_obs, &trimmed_est, &trimmed_history);
+  EXPECT_GE(all_history, size_t(kSteps * 26));  // every step and sample kept
+  EXPECT_LT(trimmed_history, size_t(5000));       // minutes at most, not the whole walk
+  ASSERT_EQ(all_obs.size(), trimmed_obs.size());
+  ASSERT_GT(all_obs.size(), size_t(500));
+  size_t with_magnetic = 0;
+  for (size_t i = 0; i < all_obs.size(); ++i) {
+    EXPECT_EQ(all_obs[i].stamp_ns, trimmed_obs[i].stamp_ns) << i;
+    EXPECT_EQ(all_obs[i].magnetic, trimmed_obs[i].magnetic) << i;
+    with_magnetic += !all_obs[i].magnetic.empty();
+  }
+  EXPECT_GT(with_magnetic, all_obs.size() / 2);
+  ASSERT_EQ(all_est.size(), trimmed_est.size());
+  for (size_t i = 0; i < all_est.size(); ++i) ExpectSameEstimate(all_est[i], trimmed_est[i], "scan " + std::to_string(i));
+}
+
 TEST(OnlineLocalizerOptionsTest, CheckNamesTheBadField) {
   OnlineLocalizerOptions o;
   std::string error;
