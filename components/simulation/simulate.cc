@@ -5,6 +5,10 @@
 #include <map>
 #include <random>
 #include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
 
 #include "emloc/odometry/motion.h"
 #include "emloc/sidechannel/magnetic.h"
@@ -155,6 +159,44 @@ core::SensorTrace SimulateTrace(const Trajectory& trajectory, const SimulatedWor
       prev = pose;
       if (tc >= t1) break;
     }
+  }
+  return trace;
+}
+
+Trajectory ReversedTrajectory(const Trajectory& trajectory) {
+  const double end_s = trajectory.poses().back().time_s;
+  std::vector<TrajectoryPose> poses(trajectory.poses().rbegin(), trajectory.poses().rend());
+  for (TrajectoryPose& p : poses) p.time_s = end_s - p.time_s;
+  return Trajectory(std::move(poses), trajectory.frame(), trajectory.source() + ", reversed", trajectory.scale_note(),
+                    trajectory.cameras());
+}
+
+BackAndForthWalk::BackAndForthWalk(const Trajectory& trajectory, const SimulatedWorld& world, uint64_t seed,
+                                   DeviceKind kind, int64_t start_ns)
+    : forward_(SimulateTrace(trajectory, world, seed, kind, start_ns)),
+      reversed_(SimulateTrace(ReversedTrajectory(trajectory), world, MixSeed(seed, 0x726576), kind, start_ns)),
+      lap_period_ns_(static_cast<int64_t>(std::llround((trajectory.DurationS() + 1.0 / world.model().imu_rate_hz) * 1e9))) {}
+
+core::SensorTrace BackAndForthWalk::Lap(size_t lap, const core::OdometrySample* previous_odometry) const {
+  core::SensorTrace trace = lap % 2 == 0 ? forward_ : reversed_;
+  const int64_t shift = static_cast<int64_t>(lap) * lap_period_ns_;
+  trace.name += ", lap " + std::to_string(lap);
+  for (core::ImuSample& s : trace.imu) s.stamp_ns += shift;
+  for (core::MagneticSample& s : trace.magnetic) s.stamp_ns += shift;
+  for (core::WifiScan& scan : trace.wifi) {
+    scan.stamp_ns += shift;
+    for (core::WifiObservation& o : scan.observations) o.last_seen_ns += shift;
+  }
+  for (core::Waypoint& w : trace.waypoints) w.stamp_ns += shift;
+  for (core::ImageRef& image : trace.images) image.stamp_ns += shift;
+  // previous_odometry (x) lap pose: the lap's origin is where the previous lap's odometry ended.
+  const Eigen::Vector2d origin = previous_odometry ? previous_odometry->position_m : Eigen::Vector2d::Zero();
+  const double origin_yaw = previous_odometry ? previous_odometry->yaw_rad : 0.0;
+  const Eigen::Rotation2Dd rotation(origin_yaw);
+  for (core::OdometrySample& s : trace.odometry) {
+    s.stamp_ns += shift;
+    s.position_m = origin + rotation * s.position_m;
+    s.yaw_rad = odometry::WrapAngleRad(origin_yaw + s.yaw_rad);
   }
   return trace;
 }

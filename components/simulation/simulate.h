@@ -49,6 +49,40 @@ core::SensorTrace SimulateTrace(const Trajectory& trajectory, const SensorModel&
 core::SensorTrace SimulateTrace(const Trajectory& trajectory, const SimulatedWorld& world, uint64_t seed,
                                    DeviceKind kind, int64_t start_ns = kSimulationEpochNs);
 
+// The trajectory walked from its last pose to its first: pose i of n becomes pose n-1-i at time
+// DurationS() - t. Headings, images and cameras stay those of the forward poses: each real frame
+// is only consistent with the heading it was taken at, so on the way back the device keeps its
+// camera's orientation and moves backwards along the path.
+Trajectory ReversedTrajectory(const Trajectory& trajectory);
+
+// A device walking a trajectory back and forth for as long as it runs: lap 0 forward, lap 1 along
+// ReversedTrajectory, lap 2 forward, ... Each direction is simulated once (SimulateTrace, the
+// reversed one with its own noise seed); lap k is its direction's trace with every stamp shifted
+// by k * lap_period_ns(), so memory stays that of two traces however many laps are walked.
+//   - lap_period_ns() is the trajectory's duration plus one IMU period: a lap's first sample of
+//     every stream comes after the previous lap's last (which is at most at the lap's end), so
+//     stamps increase strictly across laps;
+//   - a lap starts at the pose where the previous one ended, so position and heading never jump;
+//   - robot odometry: each lap's dead-reckoned poses are composed onto the previous lap's last
+//     odometry pose, so the odometry frame continues (and drifts) across laps instead of
+//     resetting to the origin, which a localiser would read as a jump.
+class BackAndForthWalk {
+ public:
+  // Throws like SimulateTrace.
+  BackAndForthWalk(const Trajectory& trajectory, const SimulatedWorld& world, uint64_t seed, DeviceKind kind,
+                   int64_t start_ns = kSimulationEpochNs);
+
+  int64_t lap_period_ns() const { return lap_period_ns_; }
+
+  // The samples of lap `lap` (0-based). `previous_odometry`: the last odometry sample of lap - 1
+  // (nullptr for lap 0 or a person); the lap's odometry continues from its pose.
+  core::SensorTrace Lap(size_t lap, const core::OdometrySample* previous_odometry) const;
+
+ private:
+  core::SensorTrace forward_, reversed_;
+  int64_t lap_period_ns_ = 0;
+};
+
 struct FingerprintStats {
   size_t nodes = 0;             // nodes given a fingerprint
   size_t mean_aps_per_node = 0;

@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <iostream>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -84,6 +85,79 @@ TEST(SimulateTest, RobotOdometryFollowsTheTrajectoryWithDrift) {
   EXPECT_GT((end.position_m - Eigen::Vector2d(10, 10)).norm(), 1e-4);
   // No steps: a robot's IMU has no bounce.
   EXPECT_LT(odometry::RunPdr(trace, {}).size(), 3u);
+}
+
+template <typename Sample>
+bool StrictlyIncreasing(const std::vector<Sample>& a, const std::vector<Sample>& b, const std::vector<Sample>& c) {
+  int64_t last = std::numeric_limits<int64_t>::min();
+  for (const std::vector<Sample>* lap : {&a, &b, &c}) {
+    for (const Sample& s : *lap) {
+      if (s.stamp_ns <= last) return false;
+      last = s.stamp_ns;
+    }
+  }
+  return true;
+}
+
+// A robot walking an L-shaped path (10 m along x, then 6 m along y) back and forth: every stream's
+// stamps increase across laps, the reversed lap walks from the path's end to its start with the
+// frames in reversed order and the camera's heading kept, and the odometry continues from the
+// previous lap's last pose.
+TEST(SimulateTest, BackAndForthWalkTurnsAroundWithoutAJump) {
+  const Trajectory points = TrajectoryFromPoints({{0, 0}, {10, 0}, {10, 6}}, 0.8);
+  std::vector<TrajectoryPose> poses = points.poses();
+  for (size_t i = 0; i < poses.size(); ++i) poses[i].image_name = "frame" + std::to_string(i) + ".jpg";
+  const Trajectory path(poses, points.frame(), "L path");
+  const SensorModel model;
+  const BackAndForthWalk walk(path, SimulatedWorld(model, 3), 3, DeviceKind::kRobot);
+  const core::SensorTrace lap0 = walk.Lap(0, nullptr);
+  const core::SensorTrace lap1 = walk.Lap(1, &lap0.odometry.back());
+  const core::SensorTrace lap2 = walk.Lap(2, &lap1.odometry.back());
+
+  // Lap 0 is the one-way trace.
+  const core::SensorTrace once = SimulateTrace(path, model, 3, DeviceKind::kRobot);
+  ASSERT_EQ(lap0.imu.size(), once.imu.size());
+  EXPECT_EQ(lap0.imu.back().stamp_ns, once.imu.back().stamp_ns);
+  EXPECT_EQ(lap0.odometry.back().position_m, once.odometry.back().position_m);
+
+  EXPECT_TRUE(StrictlyIncreasing(lap0.imu, lap1.imu, lap2.imu));
+  EXPECT_TRUE(StrictlyIncreasing(lap0.magnetic, lap1.magnetic, lap2.magnetic));
+  EXPECT_TRUE(StrictlyIncreasing(lap0.wifi, lap1.wifi, lap2.wifi));
+  EXPECT_TRUE(StrictlyIncreasing(lap0.odometry, lap1.odometry, lap2.odometry));
+  EXPECT_TRUE(StrictlyIncreasing(lap0.waypoints, lap1.waypoints, lap2.waypoints));
+  EXPECT_TRUE(StrictlyIncreasing(lap0.images, lap1.images, lap2.images));
+  EXPECT_GT(lap1.imu.front().stamp_ns, lap0.waypoints.back().stamp_ns);
+
+  // Ground truth: lap 1 starts where lap 0 ended, with its heading, and walks the path backwards
+  // (progress along the L never increases) to the start.
+  auto progress_m = [](const core::Waypoint& w) { return w.position_m.y() < 1e-9 ? w.position_m.x() : 10.0 + w.position_m.y(); };
+  EXPECT_NEAR((lap0.waypoints.back().position_m - Eigen::Vector2d(10, 6)).norm(), 0.0, 1e-9);
+  EXPECT_NEAR((lap1.waypoints.front().position_m - lap0.waypoints.back().position_m).norm(), 0.0, 1e-9);
+  EXPECT_NEAR(*lap1.waypoints.front().heading_rad, *lap0.waypoints.back().heading_rad, 1e-9);
+  EXPECT_NEAR(lap1.waypoints.back().position_m.norm(), 0.0, 1e-9);
+  for (size_t i = 1; i < lap0.waypoints.size(); ++i) {
+    ASSERT_GE(progress_m(lap0.waypoints[i]), progress_m(lap0.waypoints[i - 1]) - 1e-9) << i;
+  }
+  for (size_t i = 1; i < lap1.waypoints.size(); ++i) {
+    ASSERT_LE(progress_m(lap1.waypoints[i]), progress_m(lap1.waypoints[i - 1]) + 1e-9) << i;
+  }
+  EXPECT_GT(progress_m(lap1.waypoints[lap1.waypoints.size() / 2]), 4.0);  // moving, not jumping
+  EXPECT_LT(progress_m(lap1.waypoints[lap1.waypoints.size() / 2]), 12.0);
+
+  // Frames: lap 1 shows them in reversed order; lap 2 is lap 0 again, a period later.
+  ASSERT_EQ(lap1.images.size(), lap0.images.size());
+  for (size_t i = 0; i < lap0.images.size(); ++i) EXPECT_EQ(lap1.images[i].path, lap0.images[lap0.images.size() - 1 - i].path);
+  ASSERT_EQ(lap2.imu.size(), lap0.imu.size());
+  EXPECT_EQ(lap2.imu[5].stamp_ns - lap0.imu[5].stamp_ns, 2 * walk.lap_period_ns());
+  EXPECT_EQ(lap2.imu[5].linear_acceleration_mps2, lap0.imu[5].linear_acceleration_mps2);
+  EXPECT_EQ(lap2.images.front().path, lap0.images.front().path);
+
+  // Odometry continues: lap 1's first pose is lap 0's last, and driving back to the start brings
+  // the odometry back near its origin (in its own frame, up to the increments' noise).
+  EXPECT_EQ(lap1.odometry.front().position_m, lap0.odometry.back().position_m);
+  EXPECT_NEAR(odometry::WrapAngleRad(lap1.odometry.front().yaw_rad - lap0.odometry.back().yaw_rad), 0.0, 1e-12);
+  EXPECT_GT(lap0.odometry.back().position_m.norm(), 10.0);
+  EXPECT_LT(lap1.odometry.back().position_m.norm(), 1.5);
 }
 
 TEST(SimulateTest, BadModelIsRejected) {
