@@ -29,6 +29,22 @@
 //   silent_after_s       a device whose last pose arrived longer ago than this is reported
 //                        as "silent" (its localiser is down or stuck), not by its last status
 //                        (default 3.0)
+//   series_json          write a time series here (default: none): every series_period_s one
+//                        record, the whole file rewritten atomically (temporary + rename), so a
+//                        killed run leaves the last complete period; a last, shorter record at
+//                        deactivation
+//   series_period_s      its period (default 60)
+//   drain_s              at deactivation, wait up to this long until every match request
+//                        received has its result before the summary is taken (default 0). The
+//                        launcher tears a process down in reverse order, so list the monitor
+//                        before the localisers it watches: they stop requesting first, and the
+//                        server's answers to their last requests are still counted
+//
+// Series record (one per period): t_s (seconds since activation), period_s, and per device and
+// over all devices the samples received per stream in the period and since activation (images,
+// wifi, odometry, ground_truth, poses, requests, results), the image -> result latency of the
+// period (count, p50, p95, max in ms; over all devices also the samples, 0.1 ms) and the period's
+// localised share (null without poses).
 
 #include <algorithm>
 #include <chrono>
@@ -40,6 +56,7 @@
 #include <mutex>
 #include <optional>
 #include <sstream>
+#include <thread>
 #include <vector>
 
 #include <Eigen/Core>
@@ -57,6 +74,7 @@
 #include "emloc/runtime/topic_types.h"
 #include "emloc.h"
 #include "geometry_msgs.h"
+#include "nav_msgs.h"
 #include "sensor_msgs.h"
 
 namespace emloc::monitor {
@@ -76,6 +94,9 @@ struct LocalizationMonitorOptions {
   double shutdown_when_idle_s = 0.0;
   bool camera = true;
   double silent_after_s = 3.0;
+  std::string series_json;
+  double series_period_s = 60.0;
+  double drain_s = 0.0;
 
   bool Check(std::string* error) const {
     if (devices.empty()) {
@@ -102,7 +123,54 @@ struct LocalizationMonitorOptions {
       *error = "shutdown_when_idle_s must be >= 0";
       return false;
     }
+    if (!std::isfinite(series_period_s) || series_period_s < 0.1) {
+      *error = "series_period_s must be >= 0.1";
+      return false;
+    }
+    if (!std::isfinite(drain_s) || drain_s < 0.0 || drain_s > 600.0) {
+      *error = "drain_s must be in [0, 600]";
+      return false;
+    }
     return true;
+  }
+};
+
+// What one device's streams delivered up to a moment; a period's counts are the difference of two.
+struct StreamCounts {
+  uint64_t images = 0, wifi = 0, odometry = 0, ground_truth = 0, poses = 0, poses_localized = 0;
+  uint64_t requests = 0, results = 0;
+
+  StreamCounts operator-(const StreamCounts& o) const {
+    return {images - o.images,
+            wifi - o.wifi,
+            odometry - o.odometry,
+            ground_truth - o.ground_truth,
+            poses - o.poses,
+            poses_localized - o.poses_localized,
+            requests - o.requests,
+            results - o.results};
+  }
+  StreamCounts& operator+=(const StreamCounts& o) {
+    images += o.images;
+    wifi += o.wifi;
+    odometry += o.odometry;
+    ground_truth += o.ground_truth;
+    poses += o.poses;
+    poses_localized += o.poses_localized;
+    requests += o.requests;
+    results += o.results;
+    return *this;
+  }
+  core::Json ToJson() const {
+    core::Json j;
+    j["images"] = images;
+    j["wifi"] = wifi;
+    j["odometry"] = odometry;
+    j["ground_truth"] = ground_truth;
+    j["poses"] = poses;
+    j["requests"] = requests;
+    j["results"] = results;
+    return j;
   }
 };
 
@@ -114,7 +182,7 @@ struct GroundTruthSample {
 // What one device produced; guarded by LocalizationMonitor::mutex_.
 struct DeviceRecord {
   uint64_t poses = 0, poses_localized = 0, poses_coarse = 0, poses_lost = 0;
-  uint64_t ground_truth = 0, images = 0, wifi = 0, statuses = 0, beliefs = 0;
+  uint64_t ground_truth = 0, images = 0, wifi = 0, odometry = 0, statuses = 0, beliefs = 0;
   uint64_t requests = 0, results = 0, successes = 0;
   uint8_t status = emloc_msg_dds__kStatusLost;
   bool have_status = false;
@@ -125,6 +193,12 @@ struct DeviceRecord {
   std::map<int64_t, Clock::time_point> image_arrival;  // recent images by stamp
   std::optional<Clock::time_point> last_pose_arrival;
   double last_error_m = NAN;
+  StreamCounts at_series_record;          // Counts() when the last series record was taken
+  std::vector<double> period_latency_ms;  // latencies since then
+
+  StreamCounts Counts() const {
+    return {images, wifi, odometry, ground_truth, poses, poses_localized, requests, results};
+  }
 
   std::optional<Eigen::Vector3d> GroundTruthAt(int64_t stamp_ns, double max_gap_s) const {
     if (gt.empty()) return std::nullopt;
@@ -176,6 +250,9 @@ class LocalizationMonitor : public runtime::Component {
     p.Get("shutdown_when_idle_s", &options_.shutdown_when_idle_s);
     p.Get("camera", &options_.camera);
     p.Get("silent_after_s", &options_.silent_after_s);
+    p.Get("series_json", &options_.series_json);
+    p.Get("series_period_s", &options_.series_period_s);
+    p.Get("drain_s", &options_.drain_s);
     if (!p.status().ok()) return p.status();
     std::string error;
     if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
@@ -191,6 +268,12 @@ class LocalizationMonitor : public runtime::Component {
       gt_readers_.push_back(std::make_unique<runtime::Reader<PoseStamped>>(
           participant, runtime::RosTopicName(runtime::GroundTruthTopic(prefix, dev)), state,
           [this, dev](const PoseStamped& m, const dds_sample_info_t&) { OnGroundTruth(dev, m); }));
+      odometry_readers_.push_back(std::make_unique<runtime::Reader<nav_msgs_msg_dds__Odometry_>>(
+          participant, runtime::RosTopicName(runtime::OdometryTopic(prefix, dev)), state,
+          [this, dev](const nav_msgs_msg_dds__Odometry_&, const dds_sample_info_t&) {
+            std::lock_guard<std::mutex> lock(mutex_);
+            ++records_[dev].odometry;
+          }));
       if (options_.camera) {
         image_readers_.push_back(std::make_unique<runtime::Reader<sensor_msgs_msg_dds__CompressedImage_>>(
             participant, runtime::RosTopicName(runtime::ImageTopic(prefix, dev)),
@@ -250,10 +333,25 @@ class LocalizationMonitor : public runtime::Component {
     if (options_.shutdown_when_idle_s > 0.0) {
       StartTimer(std::chrono::milliseconds(100), [this] { CheckIdle(); });
     }
+    if (!options_.series_json.empty()) {
+      series_ = core::Json::array();
+      last_series_record_ = activated_;
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        for (auto& [dev, r] : records_) {
+          r.at_series_record = r.Counts();
+          r.period_latency_ms.clear();
+        }
+      }
+      StartTimer(std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::duration<double>(options_.series_period_s)),
+                 [this] { AppendSeriesRecord(); });
+    }
     return Status::Ok();
   }
 
   Status OnDeactivate() override {
+    if (options_.drain_s > 0.0) Drain();
+    if (!options_.series_json.empty()) AppendSeriesRecord();
     LogInfo("final summary\n" + Table());
     if (!options_.summary_json.empty()) {
       std::string error;
@@ -265,6 +363,7 @@ class LocalizationMonitor : public runtime::Component {
   Status OnCleanup() override {
     pose_readers_.clear();
     gt_readers_.clear();
+    odometry_readers_.clear();
     image_readers_.clear();
     status_reader_.reset();
     belief_reader_.reset();
@@ -334,6 +433,7 @@ class LocalizationMonitor : public runtime::Component {
     const auto image = r.image_arrival.find(runtime::FromRosTime(m.header.stamp));
     if (image != r.image_arrival.end()) {
       r.latency_ms.push_back(std::chrono::duration<double, std::milli>(now - image->second).count());
+      r.period_latency_ms.push_back(r.latency_ms.back());
     }
   }
 
@@ -373,10 +473,98 @@ class LocalizationMonitor : public runtime::Component {
                     core::NumFixed(options_.shutdown_when_idle_s, 1) + " s");
   }
 
+  // Waits (up to drain_s) for the results of the requests already received: the server still
+  // answers after the devices stopped asking, and a result counted late is not a lost one.
+  void Drain() {
+    const auto start = Clock::now();
+    const auto deadline = start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(options_.drain_s));
+    uint64_t unanswered = 0;
+    for (;;) {
+      unanswered = 0;
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        for (const auto& [dev, r] : records_) unanswered += r.requests > r.results ? r.requests - r.results : 0;
+      }
+      if (unanswered == 0 || Clock::now() >= deadline) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    const double waited_s = std::chrono::duration<double>(Clock::now() - start).count();
+    if (unanswered == 0) {
+      LogInfo("drained: every match request answered after " + core::NumFixed(waited_s, 2) + " s");
+    } else {
+      LogWarn("drain: " + std::to_string(unanswered) + " match requests still without a result after " +
+              core::NumFixed(waited_s, 2) + " s");
+    }
+  }
+
+  static core::Json LatencyJson(std::vector<double> latency_ms) {
+    core::Json j;
+    j["count"] = latency_ms.size();
+    const double max_ms = latency_ms.empty() ? NAN : *std::max_element(latency_ms.begin(), latency_ms.end());
+    j["p50"] = core::Fixed(QuantileOrNan(latency_ms, 0.5), 2);
+    j["p95"] = core::Fixed(QuantileOrNan(std::move(latency_ms), 0.95), 2);
+    j["max"] = core::Fixed(max_ms, 2);
+    return j;
+  }
+
+  static core::Json LocalizedShare(const StreamCounts& period) {
+    return period.poses ? core::Fixed(static_cast<double>(period.poses_localized) / period.poses, 4) : core::Json();
+  }
+
+  // One series record for the time since the previous one, then the whole series written
+  // atomically. Runs on the series timer, or in OnDeactivate after the timers stopped, so
+  // series_ has one user at a time.
+  void AppendSeriesRecord() {
+    const auto now = Clock::now();
+    core::Json record;
+    record["t_s"] = core::Fixed(std::chrono::duration<double>(now - activated_).count(), 3);
+    record["period_s"] = core::Fixed(std::chrono::duration<double>(now - last_series_record_).count(), 3);
+    last_series_record_ = now;
+    core::Json devices = core::Json::object();
+    StreamCounts all_period, all_cumulative;
+    std::vector<double> all_latency;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      for (auto& [dev, r] : records_) {
+        const StreamCounts cumulative = r.Counts();
+        const StreamCounts period = cumulative - r.at_series_record;
+        core::Json d;
+        d["period"] = period.ToJson();
+        d["cumulative"] = cumulative.ToJson();
+        d["latency_ms"] = LatencyJson(r.period_latency_ms);
+        d["localized_share"] = LocalizedShare(period);
+        devices[dev] = std::move(d);
+        all_period += period;
+        all_cumulative += cumulative;
+        all_latency.insert(all_latency.end(), r.period_latency_ms.begin(), r.period_latency_ms.end());
+        r.at_series_record = cumulative;
+        r.period_latency_ms.clear();
+      }
+    }
+    core::Json all;
+    all["period"] = all_period.ToJson();
+    all["cumulative"] = all_cumulative.ToJson();
+    all["latency_ms"] = LatencyJson(all_latency);
+    // The period's latencies themselves, so a p95 over several periods can be computed exactly.
+    core::Json samples = core::Json::array();
+    for (double ms : all_latency) samples.push_back(core::Fixed(ms, 1));
+    all["latency_ms"]["samples"] = std::move(samples);
+    all["localized_share"] = LocalizedShare(all_period);
+    record["devices"] = std::move(devices);
+    record["all"] = std::move(all);
+    series_.push_back(std::move(record));
+    core::Json file;
+    file["series_period_s"] = core::Fixed(options_.series_period_s, 3);
+    file["records"] = series_;
+    std::string error;
+    if (!core::WriteJsonFile(options_.series_json, file, &error)) LogError(error);
+  }
+
   uint64_t InvalidSamples() const {
     uint64_t invalid = 0;
     for (const auto& r : pose_readers_) invalid += r->stats().invalid;
     for (const auto& r : gt_readers_) invalid += r->stats().invalid;
+    for (const auto& r : odometry_readers_) invalid += r->stats().invalid;
     for (const auto& r : image_readers_) invalid += r->stats().invalid;
     if (status_reader_) invalid += status_reader_->stats().invalid;
     if (belief_reader_) invalid += belief_reader_->stats().invalid;
@@ -441,6 +629,7 @@ class LocalizationMonitor : public runtime::Component {
       d["latency_samples"] = r.latency_ms.size();
       d["images"] = r.images;
       d["wifi"] = r.wifi;
+      d["odometry"] = r.odometry;
       d["ground_truth"] = r.ground_truth;
       d["statuses"] = r.statuses;
       d["beliefs"] = r.beliefs;
@@ -449,7 +638,7 @@ class LocalizationMonitor : public runtime::Component {
     j["devices"] = std::move(devices);
     // Over all devices: the latency distribution of every answered request, and totals.
     std::vector<double> latency_all;
-    uint64_t requests = 0, results = 0, successes = 0, images = 0, wifi = 0, poses = 0;
+    uint64_t requests = 0, results = 0, successes = 0, images = 0, wifi = 0, odometry = 0, poses = 0;
     for (const auto& [dev, r] : records_) {
       latency_all.insert(latency_all.end(), r.latency_ms.begin(), r.latency_ms.end());
       requests += r.requests;
@@ -457,6 +646,7 @@ class LocalizationMonitor : public runtime::Component {
       successes += r.successes;
       images += r.images;
       wifi += r.wifi;
+      odometry += r.odometry;
       poses += r.poses;
     }
     core::Json all;
@@ -464,6 +654,7 @@ class LocalizationMonitor : public runtime::Component {
     all["poses"] = poses;
     all["images"] = images;
     all["wifi"] = wifi;
+    all["odometry"] = odometry;
     all["requests"] = requests;
     all["results"] = results;
     all["successes"] = successes;
@@ -481,7 +672,10 @@ class LocalizationMonitor : public runtime::Component {
   std::map<std::string, DeviceRecord> records_;
   bool shutdown_requested_ = false;
   Clock::time_point activated_;
+  Clock::time_point last_series_record_;
+  core::Json series_;  // the records so far (AppendSeriesRecord)
   std::vector<std::unique_ptr<runtime::Reader<PoseStamped>>> pose_readers_, gt_readers_;
+  std::vector<std::unique_ptr<runtime::Reader<nav_msgs_msg_dds__Odometry_>>> odometry_readers_;
   std::vector<std::unique_ptr<runtime::Reader<sensor_msgs_msg_dds__CompressedImage_>>> image_readers_;
   std::unique_ptr<runtime::Reader<emloc_msg_dds__LocalizationStatus_>> status_reader_;
   std::unique_ptr<runtime::Reader<emloc_msg_dds__NodeBelief_>> belief_reader_;

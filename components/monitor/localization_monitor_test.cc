@@ -6,10 +6,12 @@
 
 #include <chrono>
 #include <cmath>
+#include <filesystem>
 #include <thread>
 
 #include <gtest/gtest.h>
 
+#include "emloc/core/json.h"
 #include "emloc/runtime/component.h"
 #include "emloc/runtime/dds.h"
 #include "emloc/runtime/qos.h"
@@ -19,6 +21,7 @@
 #include "emloc/runtime/topic_types.h"
 #include "emloc.h"
 #include "geometry_msgs.h"
+#include "nav_msgs.h"
 #include "sensor_msgs.h"
 #include "tests/testing/test_env.h"
 
@@ -138,9 +141,153 @@ TEST(LocalizationMonitorTest, ErrorsByStatusLatencyAndMalformedSamples) {
   EXPECT_TRUE(monitor->Shutdown().ok());
 }
 
+// The time series: one record per period with the period's and the cumulative counts per
+// stream, the period's latency and localised share, complete on disk after every period; and
+// the drain at deactivation that counts a result the server sends after the devices stopped.
+TEST(LocalizationMonitorTest, WritesATimeSeriesPerPeriodAndDrainsResults) {
+  testing::TempDir dir;
+  const std::string prefix = "emloc_monitor_series_" + std::to_string(::getpid());
+  const std::filesystem::path series_path = dir.path() / "series.json";
+  auto participant = std::make_shared<runtime::Participant>(runtime::DomainFromEnvironment());
+  runtime::ComponentContext context;
+  context.name = "monitor";
+  context.type = "localization_monitor";
+  context.participant = participant;
+  std::string error;
+  ASSERT_TRUE(runtime::Parameters::FromYamlText(
+      "devices: [d1, d2]\ntopic_prefix: " + prefix + "\nreport_period_ms: 0\nseries_period_s: 1.5\ndrain_s: 3.0\n"
+          "series_json: " + series_path.string() + "\nsummary_json: " + (dir.path() / "summary.json").string() + "\n",
+      "test.yaml", "monitor", &context.parameters, &error))
+      << error;
+  auto monitor = runtime::ComponentRegistry::Global().Create("localization_monitor", context, &error);
+  ASSERT_NE(monitor, nullptr) << error;
+  ASSERT_TRUE(monitor->Configure().ok());
+
+  const auto state = runtime::QosProfile::State(runtime::kStateDepth);
+  runtime::Writer<PoseStamped> pose(*participant, runtime::RosTopicName(runtime::PoseTopic(prefix, "d1")), state);
+  runtime::Writer<nav_msgs_msg_dds__Odometry_> odometry(
+      *participant, runtime::RosTopicName(runtime::OdometryTopic(prefix, "d1")), state);
+  runtime::Writer<emloc_msg_dds__LocalizationStatus_> status(
+      *participant, runtime::RosTopicName(runtime::StatusTopic(prefix)), state);
+  runtime::Writer<sensor_msgs_msg_dds__CompressedImage_> image(
+      *participant, runtime::RosTopicName(runtime::ImageTopic(prefix, "d1")),
+      runtime::QosProfile::State(runtime::kImageDepth));
+  runtime::Writer<emloc_msg_dds__MatchRequest_> request(
+      *participant, runtime::RosTopicName(runtime::MatchRequestTopic(prefix)), state);
+  runtime::Writer<emloc_msg_dds__MatchResult_> result(
+      *participant, runtime::RosTopicName(runtime::MatchResultTopic(prefix)), state);
+  std::this_thread::sleep_for(200ms);  // discovery on loopback, before the first period starts
+  ASSERT_TRUE(monitor->Activate().ok());
+
+  char format[] = "jpeg";
+  auto send_image = [&](int64_t stamp_ns) {
+    sensor_msgs_msg_dds__CompressedImage_ m{};
+    m.header.stamp = runtime::ToRosTime(stamp_ns);
+    m.format = format;
+    image.Write(m);
+  };
+  auto send_result = [&](const char* device, int64_t stamp_ns) {
+    emloc_msg_dds__MatchResult_ m{};
+    runtime::CopyBounded(device, m.device_id);
+    m.header.stamp = runtime::ToRosTime(stamp_ns);
+    m.world_from_camera.pose.orientation.w = 1.0;
+    result.Write(m);
+  };
+  auto set_status = [&](uint8_t s) {
+    emloc_msg_dds__LocalizationStatus_ m{};
+    runtime::CopyBounded("d1", m.device_id);
+    m.status = s;
+    status.Write(m);
+    std::this_thread::sleep_for(50ms);
+  };
+  nav_msgs_msg_dds__Odometry_ odom{};
+  odom.pose.pose.orientation.w = 1.0;
+  auto records = [&]() -> core::Json {
+    const std::string text = testing::ReadFile(series_path);
+    return text.empty() ? core::Json::array() : core::Json::parse(text).at("records");
+  };
+
+  // Period 1: coarse, 2 poses, 1 odometry, 3 images of which 2 answered after >= 50 ms.
+  set_status(emloc_msg_dds__kStatusCoarse);
+  pose.Write(Pose(1000000000LL, 1.0, 0.0));
+  pose.Write(Pose(2000000000LL, 2.0, 0.0));
+  odometry.Write(odom);
+  for (int i = 1; i <= 3; ++i) send_image(i * 1000000000LL);
+  std::this_thread::sleep_for(50ms);
+  send_result("d1", 1000000000LL);
+  send_result("d1", 2000000000LL);
+  ASSERT_TRUE(WaitFor([&] { return records().size() >= 1; }));
+
+  // Period 2: localised, 3 poses, 4 odometry, 2 images, 1 answered after >= 100 ms.
+  set_status(emloc_msg_dds__kStatusLocalized);
+  for (int i = 0; i < 3; ++i) pose.Write(Pose(3000000000LL + i, 3.0, 0.0));
+  for (int i = 0; i < 4; ++i) odometry.Write(odom);
+  send_image(4000000000LL);
+  send_image(5000000000LL);
+  std::this_thread::sleep_for(100ms);
+  send_result("d1", 5000000000LL);
+  ASSERT_TRUE(WaitFor([&] { return records().size() >= 2; }));
+
+  // After it: d2 asks, and the server's answer comes 300 ms into the monitor's deactivation.
+  emloc_msg_dds__MatchRequest_ req{};
+  runtime::CopyBounded("d2", req.device_id);
+  req.header.stamp = runtime::ToRosTime(6000000000LL);
+  uint32_t node = 1;
+  uint8_t bytes[4] = {1, 2, 3, 4};
+  req.node_ids._buffer = &node;
+  req.node_ids._length = req.node_ids._maximum = 1;
+  req.image.format = format;
+  req.image.data._buffer = bytes;
+  req.image.data._length = req.image.data._maximum = 4;
+  request.Write(req);
+  std::thread server([&] {
+    std::this_thread::sleep_for(300ms);
+    send_result("d2", 6000000000LL);
+  });
+  const runtime::Status deactivated = monitor->Deactivate();
+  server.join();
+  ASSERT_TRUE(deactivated.ok()) << deactivated.message();
+
+  const core::Json series = records();
+  ASSERT_EQ(series.size(), 3u) << series.dump();  // two periods and the last, shorter one
+  const core::Json& first = series[0]["devices"]["d1"];
+  EXPECT_NEAR(series[0]["t_s"].get<double>(), 1.5, 0.3) << series.dump();
+  EXPECT_EQ(first["period"]["images"], 3) << first.dump();
+  EXPECT_EQ(first["period"]["poses"], 2) << first.dump();
+  EXPECT_EQ(first["period"]["odometry"], 1) << first.dump();
+  EXPECT_EQ(first["period"]["results"], 2) << first.dump();
+  EXPECT_EQ(first["latency_ms"]["count"], 2) << first.dump();
+  EXPECT_GE(first["latency_ms"]["p50"].get<double>(), 45.0) << first.dump();
+  EXPECT_GE(first["latency_ms"]["max"].get<double>(), first["latency_ms"]["p95"].get<double>()) << first.dump();
+  EXPECT_EQ(first["localized_share"], 0.0) << first.dump();
+  EXPECT_EQ(series[0]["all"]["latency_ms"]["samples"].size(), 2u) << series[0].dump();
+  const core::Json& second = series[1]["devices"]["d1"];
+  EXPECT_EQ(second["period"]["images"], 2) << second.dump();
+  EXPECT_EQ(second["cumulative"]["images"], 5) << second.dump();
+  EXPECT_EQ(second["period"]["odometry"], 4) << second.dump();
+  EXPECT_EQ(second["cumulative"]["odometry"], 5) << second.dump();
+  EXPECT_EQ(second["period"]["results"], 1) << second.dump();
+  EXPECT_EQ(second["cumulative"]["results"], 3) << second.dump();
+  EXPECT_EQ(second["latency_ms"]["count"], 1) << second.dump();
+  EXPECT_GE(second["latency_ms"]["p95"].get<double>(), 95.0) << second.dump();
+  EXPECT_EQ(second["localized_share"], 1.0) << second.dump();
+  EXPECT_EQ(series[1]["all"]["period"]["images"], 2) << series[1].dump();
+  EXPECT_EQ(series[1]["all"]["cumulative"]["poses"], 5) << series[1].dump();
+  EXPECT_TRUE(series[1]["devices"]["d2"]["localized_share"].is_null()) << series[1].dump();
+  // The drain waited for d2's answer: the last record and the summary count it.
+  const core::Json& last = series[2]["devices"]["d2"];
+  EXPECT_EQ(last["period"]["requests"], 1) << last.dump();
+  EXPECT_EQ(last["period"]["results"], 1) << last.dump();
+  const core::Json summary = core::Json::parse(testing::ReadFile(dir.path() / "summary.json"));
+  EXPECT_EQ(summary["devices"]["d2"]["results"], 1) << summary.dump();
+  EXPECT_EQ(summary["all"]["odometry"], 5) << summary.dump();
+  EXPECT_TRUE(monitor->Shutdown().ok());
+}
+
 TEST(LocalizationMonitorTest, RejectsBadParameters) {
   auto participant = std::make_shared<runtime::Participant>(runtime::DomainFromEnvironment());
   for (const char* yaml : {"devices: []\n", "devices: [a]\nmetres_per_unit: -1\n", "devices: [a]\ngt_max_gap_s: 0\n", "devices: [a]\nsilent_after_s: 0\n",
+                           "devices: [a]\nseries_period_s: 0\n", "devices: [a]\ndrain_s: -1\n",
                            "devices: [a]\nunknown_key: 1\n"}) {
     runtime::ComponentContext context;
     context.name = "monitor";
