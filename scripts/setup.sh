@@ -35,23 +35,8 @@ SANITIZER_PACKAGES=(libasan8 libubsan1 liblsan0 libtsan2)
 
 log() { printf '[setup] %s\n' "$*"; }
 
-install_packages() {
-  local missing=()
-  for p in "${PACKAGES[@]}" "$@"; do
-    if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
-      missing+=("$p")
-    fi
-  done
-  if [ "${#missing[@]}" -eq 0 ]; then
-    log "all $((${#PACKAGES[@]} + $#)) Debian packages present"
-    return
-  fi
-  log "installing ${#missing[@]} missing packages: ${missing[*]}"
-  local sudo=""
-  if [ "$(id -u)" -ne 0 ]; then sudo="sudo"; fi
-  $sudo apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
-}
+# shellcheck source=scripts/packages.sh
+source scripts/packages.sh
 
 build() {
   log "configuring build/ (RelWithDebInfo)"
@@ -141,12 +126,12 @@ SUPP="$ROOT/tests/sanitizers"
 
 case "$MODE" in
   demo)
-    install_packages
+    install_packages "${PACKAGES[@]}"
     build
     exec bash scripts/demo.sh
     ;;
   test)
-    install_packages
+    install_packages "${PACKAGES[@]}"
     build
     log "running the tests"
     export CYCLONEDDS_URI="${CYCLONEDDS_URI:-file://$ROOT/launch_configs/cyclonedds_loopback.xml}"
@@ -158,13 +143,13 @@ case "$MODE" in
     exit "$rc"
     ;;
   build)
-    install_packages
+    install_packages "${PACKAGES[@]}"
     build
     ;;
   test-asan)
     # ASan + UBSan over the unit and DDS tests; colmap (external COLMAP runs, minutes each) and
     # slow (a multi-GB map) stay out.
-    install_packages "${SANITIZER_PACKAGES[@]}"
+    install_packages "${PACKAGES[@]}" "${SANITIZER_PACKAGES[@]}"
     build_sanitized build-asan address,undefined
     export ASAN_OPTIONS="${ASAN_OPTIONS:-halt_on_error=1:detect_leaks=1:check_initialization_order=1:detect_stack_use_after_return=1:strict_string_checks=1}"
     export UBSAN_OPTIONS="${UBSAN_OPTIONS:-halt_on_error=1:print_stacktrace=1:suppressions=$SUPP/ubsan.supp}"
@@ -175,7 +160,7 @@ case "$MODE" in
     # TSan over what runs threads: the runtime (timers, reader threads, the launcher), the
     # server, localizer, monitor, sensing and simulation components, the end-to-end tests/ and
     # the interop test (colmap, slow and install left out as in test-asan).
-    install_packages "${SANITIZER_PACKAGES[@]}"
+    install_packages "${PACKAGES[@]}" "${SANITIZER_PACKAGES[@]}"
     build_sanitized build-tsan thread
     # ignore_noninstrumented_modules=1: the libc calls (memcpy, free, sendmsg, mutexes...) that
     # uninstrumented libraries make (Cyclone DDS, OpenCV and its TBB pool, GDAL, Fast DDS) do
