@@ -31,7 +31,17 @@
 //                        map's / model's world frame and units), to compare with a localiser's poses
 //   topic_prefix         default "emloc" (components/runtime/topic_names.h)
 //   start_delay_ms       wait before the first sample so subscribers can match (default 500)
-//   shutdown_when_done   end the launch after the last sample (default false)
+//   shutdown_when_done   end the launch after the last sample (default false; not with loop)
+//   loop                 walk the trajectory back and forth until the launch stops (default
+//                        false): forward, then the reversed path, then forward again, ... with
+//                        stamps increasing across laps and the odometry continuing; every lap's
+//                        samples are the trajectory's (simulate.h, BackAndForthWalk), the
+//                        reversed lap's images in reversed order. For soak tests: a localiser
+//                        never sees a teleport, and memory stays that of two simulated laps
+//
+// Logs at the end (Deactivate) what it published, per stream ("published N simulated samples
+// ...: I IMU, ..."), counting only the samples DDS accepted, so a run's published counts can be
+// compared with what subscribers received.
 
 #include <algorithm>
 #include <chrono>
@@ -39,6 +49,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
@@ -87,6 +98,7 @@ struct SensorSimOptions {
   std::string topic_prefix = runtime::kDefaultTopicPrefix;  // ROS 2 namespace
   int64_t start_delay_ms = 500;        // time for subscribers to match first
   bool shutdown_when_done = false;     // end the launch after the last sample
+  bool loop = false;                   // back and forth until the launch stops
 
   bool Check(std::string* error) const {
     if (map.empty() == colmap_model.empty()) {
@@ -119,6 +131,10 @@ struct SensorSimOptions {
     }
     if (ground_truth_frame != "floor" && ground_truth_frame != "world") {
       *error = "ground_truth_frame must be floor or world, not '" + ground_truth_frame + "'";
+      return false;
+    }
+    if (loop && shutdown_when_done) {
+      *error = "loop never finishes: shutdown_when_done needs loop false";
       return false;
     }
     if (max_poses < 0) {
@@ -186,6 +202,7 @@ class SensorSim : public runtime::Component {
     p.Get("topic_prefix", &options_.topic_prefix);
     p.Get("start_delay_ms", &options_.start_delay_ms);
     p.Get("shutdown_when_done", &options_.shutdown_when_done);
+    p.Get("loop", &options_.loop);
     if (!p.status().ok()) return p.status();
     std::string error;
     if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
@@ -226,7 +243,14 @@ class SensorSim : public runtime::Component {
             Fixed(trajectory->DurationS()) + " s; scale: " + trajectory->scale_note());
     SensorModel model;  // calibrated on ILC site1/F3 (README)
     if (options_.wifi_interval_s > 0.0) model.scan_interval_s = options_.wifi_interval_s;
-    trace_ = SimulateTrace(*trajectory, model, static_cast<uint64_t>(options_.seed), *DeviceKindFromName(options_.kind));
+    const uint64_t seed = static_cast<uint64_t>(options_.seed);
+    const DeviceKind kind = *DeviceKindFromName(options_.kind);
+    if (options_.loop) {
+      walk_.emplace(*trajectory, SimulatedWorld(model, seed), seed, kind);
+      trace_ = walk_->Lap(0, nullptr);
+    } else {
+      trace_ = SimulateTrace(*trajectory, model, seed, kind);
+    }
     cameras_ = trajectory->cameras();
     frame_ = trajectory->frame();
     // Which frames to publish, and their cameras.
@@ -235,6 +259,7 @@ class SensorSim : public runtime::Component {
       std::error_code ec;
       if (!fs::is_directory(image_dir_, ec)) return Status::Error("sensor_sim '" + name() + "': image_dir " + image_dir_.string() + " is not a folder");
       // trace_.images are the trajectory's framed poses, in order, with their stamps.
+      image_cameras_.clear();
       size_t frame = 0, missing = 0;
       for (const TrajectoryPose& pose : trajectory->poses()) {
         if (pose.image_name.empty()) continue;
@@ -244,15 +269,16 @@ class SensorSim : public runtime::Component {
           ++missing;
           continue;
         }
-        image_camera_.push_back(pose.camera_id);
-        published_images_.push_back(ref);
+        image_cameras_[ref.path] = pose.camera_id;
       }
-      if (published_images_.empty()) {
+      if (image_cameras_.empty()) {
         return Status::Error("sensor_sim '" + name() + "': none of the trajectory's images is in " + image_dir_.string());
       }
       if (missing > 0) LogWarn(std::to_string(missing) + " frames without an image file in " + image_dir_.string() + " skipped");
     }
+    SelectImages();
     BuildEvents();
+    first_ns_ = events_.empty() ? 0 : events_.front().stamp_ns;
     CreateWriters();
     LogInfo("trace: " + std::to_string(trace_.imu.size()) + " IMU, " + std::to_string(trace_.wifi.size()) +
             " WiFi scans, " + std::to_string(trace_.odometry.size()) + " odometry, " +
@@ -263,14 +289,26 @@ class SensorSim : public runtime::Component {
 
   Status OnActivate() override {
     start_ = std::chrono::steady_clock::now() + std::chrono::milliseconds(options_.start_delay_ms);
+    if (walk_ && lap_ != 0) {  // activated again after a run: from the start of the path
+      trace_ = walk_->Lap(0, nullptr);
+      SelectImages();
+      BuildEvents();
+    }
     next_ = 0;
+    lap_ = 0;
+    published_ = {};
     done_reported_ = false;
     StartTimer(std::chrono::milliseconds(2), [this] { Tick(); });
     return Status::Ok();
   }
 
   Status OnDeactivate() override {
-    LogInfo("published " + std::to_string(next_) + " of " + std::to_string(events_.size()) + " simulated samples");
+    const Published& n = published_;
+    LogInfo("published " + std::to_string(n.imu + n.magnetic + n.wifi + n.odometry + n.images + n.ground_truth) +
+            " simulated samples over " + std::to_string(lap_ + 1) + " lap(s): " + std::to_string(n.imu) + " IMU, " +
+            std::to_string(n.magnetic) + " magnetic, " + std::to_string(n.wifi) + " WiFi scans, " +
+            std::to_string(n.odometry) + " odometry, " + std::to_string(n.images) + " images, " +
+            std::to_string(n.ground_truth) + " ground truth");
     return Status::Ok();
   }
 
@@ -284,6 +322,7 @@ class SensorSim : public runtime::Component {
     gt_writer_.reset();
     events_.clear();
     trace_ = core::SensorTrace{};
+    walk_.reset();
     return Status::Ok();
   }
 
@@ -294,6 +333,32 @@ class SensorSim : public runtime::Component {
     return buf;
   }
 
+  // The frames of the current lap to publish (those picked in Configure), in the lap's order.
+  void SelectImages() {
+    published_images_.clear();
+    image_camera_.clear();
+    for (const core::ImageRef& ref : trace_.images) {
+      const auto it = image_cameras_.find(ref.path);
+      if (it == image_cameras_.end()) continue;
+      published_images_.push_back(ref);
+      image_camera_.push_back(it->second);
+    }
+  }
+
+  // Replaces the finished lap's samples with the next lap's; the odometry continues from the
+  // last pose published.
+  void StartNextLap() {
+    const std::optional<core::OdometrySample> last_odometry =
+        trace_.odometry.empty() ? std::nullopt : std::optional<core::OdometrySample>(trace_.odometry.back());
+    ++lap_;
+    trace_ = walk_->Lap(lap_, last_odometry ? &*last_odometry : nullptr);
+    SelectImages();
+    BuildEvents();
+    next_ = 0;
+    LogInfo("lap " + std::to_string(lap_) + (lap_ % 2 == 0 ? " (forward)" : " (reversed)") + " after " +
+            std::to_string(published_.images) + " images, " + std::to_string(published_.wifi) + " WiFi scans, " +
+            std::to_string(published_.odometry) + " odometry published");
+  }
 
   void BuildEvents() {
     events_.clear();
@@ -306,7 +371,6 @@ class SensorSim : public runtime::Component {
       for (size_t i = 0; i < trace_.waypoints.size(); ++i) events_.push_back({trace_.waypoints[i].stamp_ns, EventKind::kGroundTruth, i});
     }
     std::stable_sort(events_.begin(), events_.end(), [](const Event& a, const Event& b) { return a.stamp_ns < b.stamp_ns; });
-    first_ns_ = events_.empty() ? 0 : events_.front().stamp_ns;
   }
 
   void CreateWriters() {
@@ -331,8 +395,13 @@ class SensorSim : public runtime::Component {
   void Tick() {
     const double now_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
     if (now_s < 0.0) return;
-    while (next_ < events_.size() && (events_[next_].stamp_ns - first_ns_) * 1e-9 / options_.speed <= now_s) {
-      Publish(events_[next_++]);
+    // Stamps are relative to lap 0's first sample, so a later lap is due at its shifted stamps.
+    for (;;) {
+      while (next_ < events_.size() && (events_[next_].stamp_ns - first_ns_) * 1e-9 / options_.speed <= now_s) {
+        Publish(events_[next_++]);
+      }
+      if (next_ < events_.size() || !walk_) break;
+      StartNextLap();
     }
     if (next_ == events_.size() && !done_reported_) {
       done_reported_ = true;
@@ -356,19 +425,19 @@ class SensorSim : public runtime::Component {
 
   void PublishImu(const core::ImuSample& s) {
     const std::string frame = FrameId("imu");
-    imu_writer_->Write(sensing::ImuMessage(s, frame));
+    published_.imu += imu_writer_->Write(sensing::ImuMessage(s, frame));
   }
 
   void PublishMagnetic(const core::MagneticSample& s) {
     const std::string frame = FrameId("magnetometer");
-    mag_writer_->Write(sensing::MagneticMessage(s, frame));
+    published_.magnetic += mag_writer_->Write(sensing::MagneticMessage(s, frame));
   }
 
   void PublishWifi(const core::WifiScan& scan) {
     const std::string frame = FrameId("wifi");
     std::vector<emloc_msg_dds__WifiReading_> readings;
     bool truncated = false;
-    wifi_writer_->Write(sensing::WifiMessage(scan, device_id(), frame, &readings, &truncated));
+    published_.wifi += wifi_writer_->Write(sensing::WifiMessage(scan, device_id(), frame, &readings, &truncated));
   }
 
   void PublishOdometry(const core::OdometrySample& s) {
@@ -383,7 +452,7 @@ class SensorSim : public runtime::Component {
     // Dead-reckoned: unknown absolute accuracy, stated large; planar only.
     const Eigen::Matrix<double, 6, 6> cov = SimulatedOdometryCovariance();
     for (int i = 0; i < 36; ++i) msg.pose.covariance[i] = cov(i / 6, i % 6);
-    odom_writer_->Write(msg);
+    published_.odometry += odom_writer_->Write(msg);
   }
 
   void PublishImage(size_t i) {
@@ -416,7 +485,7 @@ class SensorSim : public runtime::Component {
       FillCameraInfo(*cam, &info, &d);
       info_writer_->Write(info);
     }
-    image_writer_->Write(msg);
+    published_.images += image_writer_->Write(msg);
   }
 
   void PublishGroundTruth(const core::Waypoint& w) {
@@ -440,19 +509,29 @@ class SensorSim : public runtime::Component {
     // Exact (it is the simulated truth): tiny variances; roll/pitch not simulated.
     const double var[6] = {1e-6, 1e-6, 1e6, 1e6, 1e6, w.heading_rad ? 1e-6 : 1e6};
     for (int i = 0; i < 6; ++i) msg.pose.covariance[i * 6 + i] = var[i];
-    gt_writer_->Write(msg);
+    published_.ground_truth += gt_writer_->Write(msg);
   }
 
+  // Samples DDS accepted, per stream, over all laps (Tick's thread only; read after the timers
+  // stopped).
+  struct Published {
+    uint64_t imu = 0, magnetic = 0, wifi = 0, odometry = 0, images = 0, ground_truth = 0;
+  };
+
   SensorSimOptions options_;
-  core::SensorTrace trace_;
+  std::optional<BackAndForthWalk> walk_;  // with loop: both directions, simulated once
+  core::SensorTrace trace_;               // the current lap's samples
   std::vector<core::Camera> cameras_;
   core::HorizontalFrame frame_;  // the trajectory's floor frame (world ground truth)
   fs::path image_dir_;
-  std::vector<core::ImageRef> published_images_;
+  std::map<std::string, uint32_t> image_cameras_;  // frames to publish -> their camera
+  std::vector<core::ImageRef> published_images_;  // the current lap's, in its order
   std::vector<uint32_t> image_camera_;
   std::vector<Event> events_;
   int64_t first_ns_ = 0;
   size_t next_ = 0;
+  size_t lap_ = 0;
+  Published published_;
   std::optional<runtime::Writer<sensor_msgs_msg_dds__Imu_>> imu_writer_;
   std::optional<runtime::Writer<sensor_msgs_msg_dds__MagneticField_>> mag_writer_;
   std::optional<runtime::Writer<emloc_msg_dds__WifiScan_>> wifi_writer_;

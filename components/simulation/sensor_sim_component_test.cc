@@ -1,9 +1,12 @@
 // The sensor_sim component over real DDS (domain 41, in-process): every simulated stream
 // arrives with the counts of the trace the library simulates for the same inputs, marked
-// simulated; the real bundled corridor frames arrive as decodable JPEG with CameraInfo. Bad
-// configurations fail Configure with a clear message.
+// simulated; the real bundled corridor frames arrive as decodable JPEG with CameraInfo; with
+// loop the walk goes back and forth with increasing stamps. Bad configurations fail Configure
+// with a clear message.
 
+#include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <chrono>
 #include <mutex>
 #include <string>
@@ -18,6 +21,7 @@
 #include "emloc/runtime/dds.h"
 #include "emloc/runtime/qos.h"
 #include "emloc/runtime/registry.h"
+#include "emloc/runtime/stamp.h"
 #include "emloc/runtime/topic_names.h"
 #include "emloc/runtime/topic_types.h"
 #include "emloc/simulation/simulate.h"
@@ -175,6 +179,63 @@ TEST(SensorSimComponentTest, PublishesEverySimulatedStreamAndTheRealFrames) {
   EXPECT_EQ(got.not_marked, 0u);
 }
 
+// loop: true keeps walking the corridor back and forth; what arrives has strictly increasing
+// stamps across laps, more frames than one lap holds, and ground truth that turns around at the
+// corridor's end instead of jumping back to its start.
+TEST(SensorSimComponentTest, LoopWalksBackAndForthWithIncreasingStamps) {
+  testing::TempDir dir;
+  const fs::path map_path = dir.path() / "corridor.emap";
+  std::string error;
+  ASSERT_TRUE(core::WriteMap(CorridorMap(), map_path, &error)) << error;
+  auto participant = std::make_shared<runtime::Participant>(kDomain);
+  const std::string prefix = "emloc_sim_loop_" + std::to_string(::getpid());
+  std::mutex mutex;
+  std::vector<int64_t> gt_stamps, image_stamps;
+  std::vector<Eigen::Vector2d> gt_xy;
+  runtime::Reader<geometry_msgs_msg_dds__PoseWithCovarianceStamped_> gt(
+      *participant, runtime::RosTopicName(runtime::GroundTruthTopic(prefix, "dev")), runtime::QosProfile::State(runtime::kStateDepth),
+      [&](const geometry_msgs_msg_dds__PoseWithCovarianceStamped_& m, const dds_sample_info_t&) {
+        std::lock_guard<std::mutex> lock(mutex);
+        gt_stamps.push_back(runtime::FromRosTime(m.header.stamp));
+        gt_xy.emplace_back(m.pose.pose.position.x, m.pose.pose.position.y);
+      });
+  runtime::Reader<sensor_msgs_msg_dds__CompressedImage_> image(
+      *participant, runtime::RosTopicName(runtime::ImageTopic(prefix, "dev")), runtime::QosProfile::State(runtime::kImageDepth),
+      [&](const sensor_msgs_msg_dds__CompressedImage_& m, const dds_sample_info_t&) {
+        std::lock_guard<std::mutex> lock(mutex);
+        image_stamps.push_back(runtime::FromRosTime(m.header.stamp));
+      });
+  std::atomic<bool> done{false};
+  const std::string yaml = "map: " + map_path.string() + "\nkind: robot\nspeed: 40.0\nwalk_speed_mps: 1.0\nloop: true\n"
+                           "image_dir: " + (testing::SourceDir() / "data/sample/corridor_floor1").string() +
+                           "\nimages_every: 2\nimage_offset: 1\nstart_delay_ms: 200\ntopic_prefix: " + prefix + "\n";
+  auto sim = MakeSim(participant, yaml, &done, &error);
+  ASSERT_TRUE(sim) << error;
+  ASSERT_TRUE(sim->Configure().ok());
+  ASSERT_TRUE(sim->Activate().ok());
+  // One lap is 15.6 m at 1 m/s, 0.4 s at speed 40: about three laps.
+  std::this_thread::sleep_for(1500ms);
+  ASSERT_TRUE(sim->Deactivate().ok());
+  EXPECT_FALSE(done) << "a looping simulation never finishes";
+
+  std::lock_guard<std::mutex> lock(mutex);
+  EXPECT_GT(image_stamps.size(), 40u);  // 20 frames per lap
+  EXPECT_TRUE(std::is_sorted(image_stamps.begin(), image_stamps.end()) &&
+              std::adjacent_find(image_stamps.begin(), image_stamps.end()) == image_stamps.end());
+  EXPECT_TRUE(std::is_sorted(gt_stamps.begin(), gt_stamps.end()) &&
+              std::adjacent_find(gt_stamps.begin(), gt_stamps.end()) == gt_stamps.end());
+  // Progress along the straight corridor = distance from the first ground truth: it reaches the
+  // far end (15.6 m), then comes back without a jump (10 Hz at 1 m/s: 0.1 m between samples).
+  ASSERT_GT(gt_xy.size(), 10u);
+  std::vector<double> progress_m;
+  for (const Eigen::Vector2d& p : gt_xy) progress_m.push_back((p - gt_xy.front()).norm());
+  const auto far = std::max_element(progress_m.begin(), progress_m.end());
+  EXPECT_NEAR(*far, 15.6, 0.2);
+  ASSERT_LT(far - progress_m.begin() + 5, static_cast<long>(progress_m.size())) << "no lap after the first";
+  EXPECT_LT(*(far + 5), *far - 0.2);
+  for (size_t i = 1; i < gt_xy.size(); ++i) ASSERT_LT((gt_xy[i] - gt_xy[i - 1]).norm(), 0.25) << i;
+}
+
 // The real corridor reference model (COLMAP, 500 frames, arbitrary scale) cut to the 40 frames
 // bundled with the project: a person walking it, its real frames published.
 TEST(SensorSimComponentTest, WalksTheRealCorridorReferenceWithTheBundledFrames) {
@@ -229,6 +290,7 @@ TEST(SensorSimComponentTest, BadConfigurationsFailWithAClearMessage) {
       {"map: /nonexistent.emap\n", "nonexistent.emap"},
       {"colmap_model: /nonexistent/model\nmetres_per_unit: 1.0\n", "nonexistent"},
       {"map: /nonexistent.emap\nmax_poses: -1\n", "max_poses"},
+      {"map: /nonexistent.emap\nloop: true\nshutdown_when_done: true\n", "loop never finishes"},
   };
   for (const Case& c : cases) {
     auto sim = MakeSim(participant, c.yaml, &done, &error);
