@@ -55,7 +55,7 @@ set(CMAKE_INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
 # so sources include "emloc/<module>/x.h" exactly as a user of the installed headers does.
 set(EMLOC_INCLUDE_ROOT ${PROJECT_BINARY_DIR}/include)
 file(MAKE_DIRECTORY ${EMLOC_INCLUDE_ROOT}/emloc)
-foreach(_module core runtime sidechannel odometry localizer matcher simulation sensing server replay)
+foreach(_module core http runtime sidechannel odometry localizer matcher simulation sensing monitor server replay)
   file(CREATE_LINK ${PROJECT_SOURCE_DIR}/components/${_module} ${EMLOC_INCLUDE_ROOT}/emloc/${_module}
        SYMBOLIC)
 endforeach()

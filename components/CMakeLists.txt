@@ -2,6 +2,7 @@
 # components (odometry: pdr, localizer: localizer; emloc_add_component comes with the runtime).
 # emloc_launch, which links every component, is made in tools/launch.
 add_subdirectory(core)
+add_subdirectory(http)
 add_subdirectory(sidechannel)
 add_subdirectory(matcher)
 add_subdirectory(runtime)
