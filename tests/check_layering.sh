@@ -29,6 +29,8 @@ dds_free=(
   "$BIN/tests/simulation_simulate_test"
   "$BIN/tests/map_simulate_sidechannels_test"
   "$BIN/tests/tools_common_test"
+  "$BIN/tests/http_http_server_test"
+  "$BIN/tests/monitor_live_view_test"
   "$BIN/emloc_map"
   "$BIN/emloc_eval"
 )

@@ -3,6 +3,9 @@
 // the devices' ground truth, pose-matcher time per stage, image -> 6-DoF fix
 // latency, and the counts of every stream it received (to check for loss on the
 // reliable topics). It is the demo's and the load test's eyes; it changes nothing.
+// With `http_port` it also serves a live view (live_view.h): one page on this machine that draws
+// every device's pose, covariance ellipse, status and last fix over the map's nodes and points,
+// polling the monitor's state.
 //
 // Definitions (also in the final table):
 //   localised share  poses received while the device's last LocalizationStatus
@@ -29,6 +32,12 @@
 //   silent_after_s       a device whose last pose arrived longer ago than this is reported
 //                        as "silent" (its localiser is down or stuck), not by its last status
 //                        (default 3.0)
+//   http_port            serve the live view on this TCP port (0 = an ephemeral port, logged;
+//                        default -1 = no view)
+//   http_bind            IPv4 address the view listens on (default 127.0.0.1: this machine only)
+//   map                  map file whose nodes, edges and points the view draws, in the map's floor
+//                        frame (default: none; poses then drawn at their world x, y)
+//   map_points           at most this many map points drawn (default 4000; 0 = none)
 
 #include <algorithm>
 #include <chrono>
@@ -48,6 +57,8 @@
 #include "emloc/core/format.h"
 #include "emloc/core/json.h"
 #include "emloc/core/statistics.h"
+#include "emloc/http/http_server.h"
+#include "emloc/monitor/live_view.h"
 #include "emloc/runtime/component.h"
 #include "emloc/runtime/dds.h"
 #include "emloc/runtime/qos.h"
@@ -76,6 +87,10 @@ struct LocalizationMonitorOptions {
   double shutdown_when_idle_s = 0.0;
   bool camera = true;
   double silent_after_s = 3.0;
+  int64_t http_port = -1;
+  std::string http_bind = "127.0.0.1";
+  std::string map;
+  int64_t map_points = 4000;
 
   bool Check(std::string* error) const {
     if (devices.empty()) {
@@ -102,6 +117,14 @@ struct LocalizationMonitorOptions {
       *error = "shutdown_when_idle_s must be >= 0";
       return false;
     }
+    if (http_port < -1 || http_port > 65535) {
+      *error = "http_port must be -1 (no view), 0 (ephemeral) or a port up to 65535";
+      return false;
+    }
+    if (map_points < 0) {
+      *error = "map_points must be >= 0";
+      return false;
+    }
     return true;
   }
 };
@@ -125,6 +148,17 @@ struct DeviceRecord {
   std::map<int64_t, Clock::time_point> image_arrival;  // recent images by stamp
   std::optional<Clock::time_point> last_pose_arrival;
   double last_error_m = NAN;
+  // For the live view.
+  Eigen::Matrix3d position_covariance = Eigen::Matrix3d::Zero();  // world, map units squared
+  int64_t pose_stamp_ns = 0;
+  double pose_received_s = 0.0;  // wall clock
+  std::string status_message;
+  bool have_fix = false;
+  int64_t fix_stamp_ns = 0;
+  double fix_received_s = 0.0;
+  uint32_t fix_inliers = 0;
+  std::vector<uint32_t> fix_node_ids;
+  Eigen::Vector3d fix_position = Eigen::Vector3d::Constant(NAN);
 
   std::optional<Eigen::Vector3d> GroundTruthAt(int64_t stamp_ns, double max_gap_s) const {
     if (gt.empty()) return std::nullopt;
@@ -157,6 +191,10 @@ const char* StatusName(uint8_t status) {
   }
 }
 
+double WallSeconds() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
 double MedianOrNan(std::vector<double> v) { return v.empty() ? NAN : core::Median(std::move(v)); }
 double QuantileOrNan(std::vector<double> v, double q) { return v.empty() ? NAN : core::Quantile(std::move(v), q); }
 
@@ -176,9 +214,26 @@ class LocalizationMonitor : public runtime::Component {
     p.Get("shutdown_when_idle_s", &options_.shutdown_when_idle_s);
     p.Get("camera", &options_.camera);
     p.Get("silent_after_s", &options_.silent_after_s);
+    p.Get("http_port", &options_.http_port);
+    p.Get("http_bind", &options_.http_bind);
+    p.Get("map", &options_.map);
+    p.Get("map_points", &options_.map_points);
     if (!p.status().ok()) return p.status();
     std::string error;
     if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
+    if (options_.http_port >= 0) {
+      http_options_.bind_address = options_.http_bind;
+      http_options_.port = static_cast<int>(options_.http_port);
+      if (!http_options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
+      std::optional<MapGeometry> geometry = GeometryWithoutMap(options_.metres_per_unit);
+      if (!options_.map.empty()) {
+        geometry = MapGeometryFromFile(ResolveFile(options_.map), options_.metres_per_unit,
+                                       static_cast<size_t>(options_.map_points), &error);
+        if (!geometry) return Status::Error(p.file() + ": component '" + name() + "': map: " + error);
+      }
+      geometry_ = std::move(*geometry);
+      map_json_ = core::Dump(MapJson(geometry_));
+    }
 
     auto& participant = this->participant();
     const std::string& prefix = options_.topic_prefix;
@@ -213,6 +268,8 @@ class LocalizationMonitor : public runtime::Component {
           ++it->second.statuses;
           it->second.status = m.status;
           it->second.have_status = true;
+          it->second.status_message = m.message;
+          ++updates_;
         });
     belief_reader_ = std::make_unique<runtime::Reader<emloc_msg_dds__NodeBelief_>>(
         participant, runtime::RosTopicName(runtime::NodeBeliefTopic(prefix)), state,
@@ -244,6 +301,14 @@ class LocalizationMonitor : public runtime::Component {
 
   Status OnActivate() override {
     activated_ = Clock::now();
+    if (options_.http_port >= 0) {
+      std::string error;
+      if (!http_.Start(http_options_, [this](const http::HttpRequest& r) { return Serve(r); }, &error)) {
+        return Status::Error("component '" + name() + "': live view: " + error);
+      }
+      LogInfo("live view at http://" + options_.http_bind + ":" + std::to_string(http_.port()) + "/ (" +
+              geometry_.source + ")");
+    }
     if (options_.report_period_ms > 0) {
       StartTimer(std::chrono::milliseconds(options_.report_period_ms), [this] { Report(); });
     }
@@ -254,6 +319,7 @@ class LocalizationMonitor : public runtime::Component {
   }
 
   Status OnDeactivate() override {
+    http_.Stop();
     LogInfo("final summary\n" + Table());
     if (!options_.summary_json.empty()) {
       std::string error;
@@ -263,6 +329,7 @@ class LocalizationMonitor : public runtime::Component {
   }
 
   Status OnCleanup() override {
+    http_.Stop();
     pose_readers_.clear();
     gt_readers_.clear();
     image_readers_.clear();
@@ -281,11 +348,17 @@ class LocalizationMonitor : public runtime::Component {
     std::lock_guard<std::mutex> lock(mutex_);
     auto& r = records_[dev];
     ++r.poses;
+    ++updates_;
     r.last_pose_arrival = Clock::now();
     const auto& p = m.pose.pose.position;
     r.x = p.x;
     r.y = p.y;
     r.z = p.z;
+    for (int i = 0; i < 3; ++i) {
+      for (int k = 0; k < 3; ++k) r.position_covariance(i, k) = m.pose.covariance[i * 6 + k];
+    }
+    r.pose_stamp_ns = runtime::FromRosTime(m.header.stamp);
+    r.pose_received_s = WallSeconds();
     const bool localized = r.have_status && r.status == emloc_msg_dds__kStatusLocalized;
     const bool coarse = r.have_status && r.status == emloc_msg_dds__kStatusCoarse;
     if (localized) {
@@ -327,7 +400,17 @@ class LocalizationMonitor : public runtime::Component {
     if (it == records_.end()) return;
     auto& r = it->second;
     ++r.results;
-    if (m.success) ++r.successes;
+    ++updates_;
+    if (m.success) {
+      ++r.successes;
+      r.have_fix = true;
+      r.fix_stamp_ns = runtime::FromRosTime(m.header.stamp);
+      r.fix_received_s = WallSeconds();
+      r.fix_inliers = m.num_inliers;
+      r.fix_node_ids.assign(m.node_ids._buffer, m.node_ids._buffer + m.node_ids._length);
+      const auto& c = m.world_from_camera.pose.position;
+      r.fix_position = Eigen::Vector3d(c.x, c.y, c.z);
+    }
     r.extract_ms.push_back(m.extract_ms);
     r.match_ms.push_back(m.match_ms);
     r.ransac_ms.push_back(m.ransac_ms);
@@ -335,6 +418,49 @@ class LocalizationMonitor : public runtime::Component {
     if (image != r.image_arrival.end()) {
       r.latency_ms.push_back(std::chrono::duration<double, std::milli>(now - image->second).count());
     }
+  }
+
+  // The live view's documents (on the HTTP server's thread).
+  std::optional<http::HttpResponse> Serve(const http::HttpRequest& request) {
+    if (request.path == "/" || request.path == "/index.html") {
+      return http::HttpResponse{200, "text/html; charset=utf-8", LiveViewPage()};
+    }
+    if (request.path == "/map.json") return http::HttpResponse{200, "application/json", map_json_};
+    if (request.path != "/state.json") return std::nullopt;
+    std::vector<DeviceView> views;
+    uint64_t updates = 0;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      const auto now = Clock::now();
+      for (size_t i = 0; i < options_.devices.size(); ++i) {
+        const std::string& dev = options_.devices[i];
+        const auto it = records_.find(dev);
+        if (it == records_.end()) continue;
+        const DeviceRecord& r = it->second;
+        DeviceView v;
+        v.device_id = dev;
+        v.has_pose = r.last_pose_arrival.has_value();
+        v.position_in_world = Eigen::Vector3d(r.x, r.y, r.z);
+        v.position_covariance_world = r.position_covariance;
+        v.pose_stamp_ns = r.pose_stamp_ns;
+        v.pose_received_s = r.pose_received_s;
+        v.poses = r.poses;
+        v.invalid_poses = i < pose_readers_.size() ? pose_readers_[i]->stats().invalid : 0;
+        const bool silent = r.last_pose_arrival &&
+                            std::chrono::duration<double>(now - *r.last_pose_arrival).count() > options_.silent_after_s;
+        v.status = silent ? "silent" : (r.have_status ? StatusName(r.status) : "-");
+        v.status_message = r.status_message;
+        v.has_fix = r.have_fix;
+        v.fix_stamp_ns = r.fix_stamp_ns;
+        v.fix_received_s = r.fix_received_s;
+        v.fix_inliers = r.fix_inliers;
+        v.fix_node_ids = r.fix_node_ids;
+        v.fix_position_in_world = r.fix_position;
+        views.push_back(std::move(v));
+      }
+      updates = updates_;
+    }
+    return http::HttpResponse{200, "application/json", core::Dump(StateJson(views, geometry_, updates, WallSeconds()))};
   }
 
   void Report() {
@@ -477,7 +603,11 @@ class LocalizationMonitor : public runtime::Component {
   }
 
   LocalizationMonitorOptions options_;
+  http::HttpServerOptions http_options_;
+  MapGeometry geometry_;  // set in Configure, read-only after
+  std::string map_json_;
   std::mutex mutex_;
+  uint64_t updates_ = 0;  // samples taken in (poses, statuses, match results); guarded by mutex_
   std::map<std::string, DeviceRecord> records_;
   bool shutdown_requested_ = false;
   Clock::time_point activated_;
@@ -488,6 +618,8 @@ class LocalizationMonitor : public runtime::Component {
   std::unique_ptr<runtime::Reader<emloc_msg_dds__WifiScan_>> wifi_reader_;
   std::unique_ptr<runtime::Reader<emloc_msg_dds__MatchRequest_>> request_reader_;
   std::unique_ptr<runtime::Reader<emloc_msg_dds__MatchResult_>> result_reader_;
+  // Last member: destroyed (stopped) first, before the state its handler reads.
+  http::HttpServer http_;
 };
 
 }  // namespace

@@ -1,7 +1,12 @@
 // The localization_monitor over real DDS (one process, its own topic prefix): it pairs poses with
 // the device's ground truth at the pose's stamp, splits errors by the device's status, times image
-// -> match result, and drops malformed samples.
+// -> match result, and drops malformed samples; its live view serves the state of every device
+// (none yet, valid, dropped as NaN) while a silent client holds a connection open.
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/socket.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -10,6 +15,9 @@
 
 #include <gtest/gtest.h>
 
+#include "emloc/core/horizontal_frame.h"
+#include "emloc/core/json.h"
+#include "emloc/core/synthetic_map.h"
 #include "emloc/runtime/component.h"
 #include "emloc/runtime/dds.h"
 #include "emloc/runtime/qos.h"
@@ -138,10 +146,146 @@ TEST(LocalizationMonitorTest, ErrorsByStatusLatencyAndMalformedSamples) {
   EXPECT_TRUE(monitor->Shutdown().ok());
 }
 
+int Connect(int port) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(static_cast<uint16_t>(port));
+  ::inet_pton(AF_INET, "127.0.0.1", &addr.sin_addr);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) != 0) {
+    ::close(fd);
+    return -1;
+  }
+  return fd;
+}
+
+// A free loopback port (bound and released; the monitor binds it right after).
+int FreePort() {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  ::inet_pton(AF_INET, "127.0.0.1", &addr.sin_addr);
+  ::bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr));
+  socklen_t len = sizeof(addr);
+  ::getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len);
+  ::close(fd);
+  return ntohs(addr.sin_port);
+}
+
+// GET `path`: the status line and the body.
+std::pair<std::string, std::string> Get(int port, const std::string& path) {
+  const int fd = Connect(port);
+  if (fd < 0) return {"connect failed", ""};
+  const std::string request = "GET " + path + " HTTP/1.1\r\nHost: localhost\r\n\r\n";
+  ::send(fd, request.data(), request.size(), MSG_NOSIGNAL);
+  std::string out;
+  for (;;) {
+    pollfd p{fd, POLLIN, 0};
+    if (::poll(&p, 1, 5000) <= 0) break;
+    char buf[8192];
+    const ssize_t got = ::recv(fd, buf, sizeof(buf), 0);
+    if (got <= 0) break;
+    out.append(buf, static_cast<size_t>(got));
+  }
+  ::close(fd);
+  const size_t head = out.find("\r\n\r\n");
+  return {out.substr(0, out.find("\r\n")), head == std::string::npos ? "" : out.substr(head + 4)};
+}
+
+TEST(LocalizationMonitorTest, LiveViewServesEveryDeviceWhileAClientIsSilent) {
+  testing::TempDir dir;
+  core::SyntheticMapOptions map_options;
+  map_options.num_nodes = 12;
+  map_options.num_points = 300;
+  const core::Map map = core::MakeSyntheticMap(map_options);
+  std::string error;
+  ASSERT_TRUE(core::WriteMap(map, dir.path() / "map.emloc", &error)) << error;
+  core::HorizontalFrame frame;
+  ASSERT_TRUE(core::EstimateHorizontalFrame(map.nodes, 2.0, &frame, &error)) << error;
+
+  const std::string prefix = "emloc_monitor_view_test_" + std::to_string(::getpid());
+  auto participant = std::make_shared<runtime::Participant>(runtime::DomainFromEnvironment());
+  runtime::ComponentContext context;
+  context.name = "monitor";
+  context.type = "localization_monitor";
+  context.participant = participant;
+  const int port = FreePort();
+  ASSERT_TRUE(runtime::Parameters::FromYamlText(
+      "devices: [d1, d2, d3]\ntopic_prefix: " + prefix + "\nreport_period_ms: 0\nmetres_per_unit: 2.0\ncamera: false\n" +
+          "http_port: " + std::to_string(port) + "\nmap: " + (dir.path() / "map.emloc").string() + "\n",
+      "test.yaml", "monitor", &context.parameters, &error))
+      << error;
+  auto monitor = runtime::ComponentRegistry::Global().Create("localization_monitor", context, &error);
+  ASSERT_NE(monitor, nullptr) << error;
+  ASSERT_TRUE(monitor->Configure().ok());
+  ASSERT_TRUE(monitor->Activate().ok());
+
+  // A client that connects and sends nothing must not hold up the others.
+  const int silent = Connect(port);
+  ASSERT_GE(silent, 0);
+
+  const auto [page_status, page] = Get(port, "/");
+  EXPECT_EQ(page_status, "HTTP/1.1 200 OK");
+  EXPECT_NE(page.find("<svg"), std::string::npos);
+  const auto [map_status, map_body] = Get(port, "/map.json");
+  ASSERT_EQ(map_status, "HTTP/1.1 200 OK");
+  EXPECT_EQ(core::Json::parse(map_body)["nodes"].size(), map.nodes.size());
+  EXPECT_EQ(Get(port, "/nothing").first, "HTTP/1.1 404 Not Found");
+  const auto [none_status, none_body] = Get(port, "/state.json");
+  ASSERT_EQ(none_status, "HTTP/1.1 200 OK");
+  core::Json state = core::Json::parse(none_body);
+  ASSERT_EQ(state["devices"].size(), 3u);
+  EXPECT_EQ(state["devices"][0]["pose_problem"], "no pose yet");
+
+  const auto qos = runtime::QosProfile::State(runtime::kStateDepth);
+  runtime::Writer<PoseStamped> pose1(*participant, runtime::RosTopicName(runtime::PoseTopic(prefix, "d1")), qos);
+  runtime::Writer<PoseStamped> pose2(*participant, runtime::RosTopicName(runtime::PoseTopic(prefix, "d2")), qos);
+  std::this_thread::sleep_for(200ms);  // discovery on loopback
+  const Eigen::Vector3d at = map.nodes[5].world_from_camera.translation;
+  PoseStamped good = Pose(3000000000LL, at.x(), at.y());
+  good.pose.pose.position.z = at.z();
+  for (int i : {0, 7, 14}) good.pose.covariance[i] = 0.04;
+  pose1.Write(good);
+  PoseStamped bad = Pose(3000000000LL, NAN, 1.0);
+  pose2.Write(bad);  // dropped by validation, counted
+  ASSERT_TRUE(WaitFor([&] {
+    state = core::Json::parse(Get(port, "/state.json").second);
+    return !state["devices"][0]["pose"].is_null();
+  })) << state.dump();
+  const core::Json& d1 = state["devices"][0];
+  const Eigen::Vector2d floor = frame.ToFloor(at);
+  EXPECT_NEAR(d1["pose"]["floor_m"][0].get<double>(), floor.x(), 1e-3) << d1.dump();
+  EXPECT_NEAR(d1["pose"]["floor_m"][1].get<double>(), floor.y(), 1e-3) << d1.dump();
+  EXPECT_EQ(d1["pose"]["stamp_ns"], "3000000000");
+  EXPECT_NEAR(d1["pose"]["ellipse_m"]["major"].get<double>(), 0.4, 1e-3) << d1.dump();  // 0.2 units x 2 m
+  EXPECT_GE(state["updates"].get<double>(), 1.0);
+  // d2's only pose was NaN: not drawn, counted; d3 never sent one.
+  ASSERT_TRUE(WaitFor([&] {
+    state = core::Json::parse(Get(port, "/state.json").second);
+    return state["devices"][1]["invalid_poses"].get<double>() >= 1.0;
+  })) << state.dump();
+  EXPECT_TRUE(state["devices"][1]["pose"].is_null());
+  EXPECT_EQ(state["devices"][2]["pose_problem"], "no pose yet");
+
+  // The silent client is answered 408 and closed; the monitor stops cleanly.
+  char buf[256];
+  pollfd p{silent, POLLIN, 0};
+  ASSERT_EQ(::poll(&p, 1, 5000), 1);
+  const ssize_t got = ::recv(silent, buf, sizeof(buf) - 1, 0);
+  ASSERT_GT(got, 0);
+  EXPECT_EQ(std::string(buf, static_cast<size_t>(got)).rfind("HTTP/1.1 408 Request Timeout", 0), 0u);
+  ::close(silent);
+  ASSERT_TRUE(monitor->Deactivate().ok());
+  EXPECT_EQ(Get(port, "/").first, "connect failed");
+  EXPECT_TRUE(monitor->Shutdown().ok());
+}
+
 TEST(LocalizationMonitorTest, RejectsBadParameters) {
   auto participant = std::make_shared<runtime::Participant>(runtime::DomainFromEnvironment());
   for (const char* yaml : {"devices: []\n", "devices: [a]\nmetres_per_unit: -1\n", "devices: [a]\ngt_max_gap_s: 0\n", "devices: [a]\nsilent_after_s: 0\n",
-                           "devices: [a]\nunknown_key: 1\n"}) {
+                           "devices: [a]\nunknown_key: 1\n", "devices: [a]\nhttp_port: 70000\n",
+                           "devices: [a]\nhttp_port: 0\nhttp_bind: localhost\n",
+                           "devices: [a]\nhttp_port: 0\nmap: /nonexistent/map.emloc\n"}) {
     runtime::ComponentContext context;
     context.name = "monitor";
     context.type = "localization_monitor";

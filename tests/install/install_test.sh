@@ -60,7 +60,7 @@ cat >> "$SCRATCH/consumer/CMakeLists.txt" <<'CMAKE'
 add_executable(all_headers all_headers.cc)
 target_link_libraries(all_headers PRIVATE emloc::core emloc::sensing emloc::odometry emloc::sidechannel
   emloc::localizer emloc::matcher emloc::server emloc::mapping emloc::simulation emloc::synthetic_building
-  emloc::replay emloc::runtime emloc::msg)
+  emloc::replay emloc::http emloc::monitor emloc::runtime emloc::msg)
 CMAKE
 echo "$(grep -c '#include' "$SCRATCH/consumer/all_headers.cc") headers"
 build_and_run_consumer "$SCRATCH/consumer" "$PREFIX" "$SCRATCH/consumer-build" "$SRC/data/sample" 60
