@@ -28,6 +28,7 @@ PACKAGES=(
   libprotobuf-dev protobuf-compiler zlib1g-dev libsqlite3-dev
   libyaml-cpp-dev libgtest-dev libgmock-dev libbenchmark-dev libcli11-dev nlohmann-json3-dev
   libfastrtps-dev libfastcdr-dev openssl time procps
+  chromium
 )
 # The sanitizer runtimes of Debian's g++ 12 (test-asan, test-tsan); libgcc-12-dev, and so
 # build-essential, already depends on them.

@@ -27,8 +27,12 @@ emloc_add_test(faults/process_kill_test SOURCES faults/process_kill_test.cc LABE
 # and WiFi that stop, out-of-order stamps and a backwards clock jump, published by the test.
 emloc_add_test(faults/input_drills_test SOURCES faults/input_drills_test.cc
   LIBS emloc::sensing emloc::runtime LABELS faults dds TIMEOUT 300)
+# The monitor's live view opened in headless Chromium during a small live launch (skipped when
+# chromium is absent; scripts/setup.sh installs it, so CI's default run includes it).
+emloc_add_test(tests/live_view_test SOURCES live_view_test.cc LIBS emloc::runtime emloc::core
+  LABELS "dds;chromium" TIMEOUT 240)
 foreach(t tests_demo_live_test tests_matcher_restart_test tests_one_loop_test faults_process_kill_test
-    faults_input_drills_test)
+    faults_input_drills_test tests_live_view_test)
   if(TARGET ${t})
     add_dependencies(${t} emloc_launch emloc_map)
   endif()
