@@ -43,6 +43,9 @@ TEST(DemoLiveTest, RobotGetsSixDofFixesAndPhoneCoarsePositions) {
                               "devices: [robot1]\n      summary_json: " + (dir.path() / "robot.json").string());
   config = std::regex_replace(config, std::regex("devices: \\[phone1\\]"),
                               "devices: [phone1]\n      summary_json: " + (dir.path() / "phone.json").string());
+  // The live views on ephemeral ports: the demo's fixed ones may be taken on a shared machine.
+  config = std::regex_replace(config, std::regex("http_port: [0-9]+"), "http_port: 0");
+  ASSERT_NE(config.find("http_port: 0"), std::string::npos);
   const fs::path config_path = dir.path() / "demo.yaml";
   std::ofstream(config_path) << config;
 

@@ -90,6 +90,8 @@ sed 's/<Domain Id="any">/<Domain Id="91">/' "$USR/share/emloc/launch_configs/cyc
   > "$SCRATCH/cyclonedds_domain91.xml"
 grep -q 'Domain Id="91"' "$SCRATCH/cyclonedds_domain91.xml" || fail "could not make the domain-91 config"
 export CYCLONEDDS_URI="file://$SCRATCH/cyclonedds_domain91.xml"
+# The monitors' live views on ephemeral ports (the demo's 8088 / 8089 may be taken here).
+sed -i 's/http_port: [0-9]*/http_port: 0/' "$USR/share/emloc/launch_configs/demo.yaml"
 EMLOC_DEMO_DIR="$SCRATCH/demo" "$USR/bin/emloc_demo" > "$SCRATCH/demo.log" 2>&1 \
   || { tail -60 "$SCRATCH/demo.log"; fail "emloc_demo exited $?"; }
 grep -n "^== \|summary\|localised\|fixes" "$SCRATCH/demo.log" | head -40
