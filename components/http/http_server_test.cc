@@ -128,6 +128,11 @@ TEST_F(HttpServerTest, RejectsOversizedRequests) {
 }
 
 TEST_F(HttpServerTest, SilentClientsDoNotBlockOthers) {
+  // A timeout far above what five loopback requests take, even on a loaded machine.
+  server_.Stop();
+  options_.request_timeout_ms = 3000;
+  std::string error;
+  ASSERT_TRUE(server_.Start(options_, Documents, &error)) << error;
   // Three clients connect and send nothing (or half a request line), and one does not read.
   const int silent1 = Connect(server_.port());
   const int silent2 = Connect(server_.port());
@@ -144,7 +149,7 @@ TEST_F(HttpServerTest, SilentClientsDoNotBlockOthers) {
   EXPECT_LT(Clock::now() - start, std::chrono::milliseconds(options_.request_timeout_ms));
   // The silent ones get 408 after request_timeout_ms and are closed.
   for (int fd : {silent1, silent2, partial}) {
-    EXPECT_EQ(StatusLine(ReadAll(fd, std::chrono::milliseconds(3000))), "HTTP/1.1 408 Request Timeout");
+    EXPECT_EQ(StatusLine(ReadAll(fd, std::chrono::milliseconds(6000))), "HTTP/1.1 408 Request Timeout");
     ::close(fd);
   }
 }

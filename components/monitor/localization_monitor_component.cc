@@ -36,7 +36,7 @@
 //                        default -1 = no view)
 //   http_bind            IPv4 address the view listens on (default 127.0.0.1: this machine only)
 //   map                  map file whose nodes, edges and points the view draws, in the map's floor
-//                        frame (default: none; poses then drawn at their world x, y)
+//                        frame; needs http_port (default: none; poses drawn at their world x, y)
 //   map_points           at most this many map points drawn (default 4000; 0 = none)
 
 #include <algorithm>
@@ -123,6 +123,10 @@ struct LocalizationMonitorOptions {
     }
     if (map_points < 0) {
       *error = "map_points must be >= 0";
+      return false;
+    }
+    if (!map.empty() && http_port < 0) {
+      *error = "map is drawn by the live view only: set http_port too";
       return false;
     }
     return true;

@@ -285,7 +285,8 @@ TEST(LocalizationMonitorTest, RejectsBadParameters) {
   for (const char* yaml : {"devices: []\n", "devices: [a]\nmetres_per_unit: -1\n", "devices: [a]\ngt_max_gap_s: 0\n", "devices: [a]\nsilent_after_s: 0\n",
                            "devices: [a]\nunknown_key: 1\n", "devices: [a]\nhttp_port: 70000\n",
                            "devices: [a]\nhttp_port: 0\nhttp_bind: localhost\n",
-                           "devices: [a]\nhttp_port: 0\nmap: /nonexistent/map.emloc\n"}) {
+                           "devices: [a]\nhttp_port: 0\nmap: /nonexistent/map.emloc\n",
+                           "devices: [a]\nmap: some.emloc\n"}) {
     runtime::ComponentContext context;
     context.name = "monitor";
     context.type = "localization_monitor";
