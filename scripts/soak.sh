@@ -127,7 +127,13 @@ for proc in ("server", "devices"):
     l = median_in(proc + "_kb", end - 60 * last_rss_min, end + 1)
     growth[proc] = round(l / b - 1, 4) if b and l else None
 
-records = json.load(open(out + "/series.json"))["records"]
+# JSON Lines: a header, then one record per period (a torn last line of a killed run is skipped).
+records = []
+for line in open(out + "/series.json").read().splitlines()[1:]:
+    try:
+        records.append(json.loads(line))
+    except ValueError:
+        pass
 lat = {"t_s": [r["t_s"] for r in records], "p50_ms": [r["all"]["latency_ms"]["p50"] for r in records],
        "p95_ms": [r["all"]["latency_ms"]["p95"] for r in records], "count": [r["all"]["latency_ms"]["count"] for r in records],
        "localized_share": [r["all"]["localized_share"] for r in records]}

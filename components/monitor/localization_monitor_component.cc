@@ -32,10 +32,11 @@
 //   silent_after_s       a device whose last pose arrived longer ago than this is reported
 //                        as "silent" (its localiser is down or stuck), not by its last status
 //                        (default 3.0)
-//   series_json          write a time series here (default: none): every series_period_s one
-//                        record, the whole file rewritten atomically (temporary + rename), so a
-//                        killed run leaves the last complete period; a last, shorter record at
-//                        deactivation
+//   series_json          write a time series here (default: none), JSON Lines: a first line
+//                        {"series_period_s": P}, then every series_period_s one record per line,
+//                        appended and flushed (nothing is kept in memory, so a soak of days
+//                        costs no memory; a killed run leaves every complete line), and a last,
+//                        shorter record at deactivation
 //   series_period_s      its period (default 60)
 //   drain_s              at deactivation, wait up to this long until every match request
 //                        received has its result before the summary is taken (default 0). The
@@ -60,6 +61,7 @@
 #include <cmath>
 #include <cstdio>
 #include <deque>
+#include <fstream>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -94,6 +96,10 @@ namespace {
 using runtime::Status;
 using Clock = std::chrono::steady_clock;
 using PoseStamped = geometry_msgs_msg_dds__PoseWithCovarianceStamped_;
+
+// Ground truth kept per device (OnGroundTruth): this much sensor time, at most this many samples.
+constexpr int64_t kGroundTruthWindowNs = 120'000'000'000;
+constexpr size_t kMaxGroundTruth = 100000;
 
 struct LocalizationMonitorOptions {
   std::vector<std::string> devices;
@@ -403,7 +409,11 @@ class LocalizationMonitor : public runtime::Component {
       StartTimer(std::chrono::milliseconds(100), [this] { CheckIdle(); });
     }
     if (!options_.series_json.empty()) {
-      series_ = core::Json::array();
+      series_out_.open(options_.series_json, std::ios::out | std::ios::trunc);
+      if (!series_out_) return Status::Error("localization_monitor: cannot write series_json " + options_.series_json);
+      core::Json header;
+      header["series_period_s"] = core::Fixed(options_.series_period_s, 3);
+      series_out_ << header.dump() << '\n' << std::flush;
       last_series_record_ = activated_;
       {
         std::lock_guard<std::mutex> lock(mutex_);
@@ -485,15 +495,21 @@ class LocalizationMonitor : public runtime::Component {
     ++r.ground_truth;
     const auto& p = m.pose.pose.position;
     const GroundTruthSample s{runtime::FromRosTime(m.header.stamp), p.x, p.y, p.z};
+    // Kept: the last kGroundTruthWindowNs of stamps (a pose is far more recent than that when it
+    // arrives), so a device that runs for days costs minutes of samples. A sample older than the
+    // window starts the series again (a replay restarted).
+    if (!r.gt.empty() && s.stamp_ns < r.gt.back().stamp_ns - kGroundTruthWindowNs) r.gt.clear();
     if (!r.gt.empty() && s.stamp_ns <= r.gt.back().stamp_ns) {
-      // Out of order (or a replay restarted): insert in place.
+      // Out of order: insert in place.
       auto at = std::lower_bound(r.gt.begin(), r.gt.end(), s.stamp_ns,
                                  [](const GroundTruthSample& g, int64_t t) { return g.stamp_ns < t; });
       r.gt.insert(at, s);
     } else {
       r.gt.push_back(s);
     }
-    while (r.gt.size() > 100000) r.gt.pop_front();
+    while (r.gt.front().stamp_ns < r.gt.back().stamp_ns - kGroundTruthWindowNs || r.gt.size() > kMaxGroundTruth) {
+      r.gt.pop_front();
+    }
   }
 
   void OnResult(const emloc_msg_dds__MatchResult_& m) {
@@ -641,9 +657,9 @@ class LocalizationMonitor : public runtime::Component {
     return period.poses ? core::Fixed(static_cast<double>(period.poses_localized) / period.poses, 4) : core::Json();
   }
 
-  // One series record for the time since the previous one, then the whole series written
-  // atomically. Runs on the series timer, or in OnDeactivate after the timers stopped, so
-  // series_ has one user at a time.
+  // One series record for the time since the previous one, appended as one line. Runs on the
+  // series timer, or in OnDeactivate after the timers stopped, so series_out_ has one user at a
+  // time.
   void AppendSeriesRecord() {
     const auto now = Clock::now();
     core::Json record;
@@ -682,12 +698,8 @@ class LocalizationMonitor : public runtime::Component {
     all["localized_share"] = LocalizedShare(all_period);
     record["devices"] = std::move(devices);
     record["all"] = std::move(all);
-    series_.push_back(std::move(record));
-    core::Json file;
-    file["series_period_s"] = core::Fixed(options_.series_period_s, 3);
-    file["records"] = series_;
-    std::string error;
-    if (!core::WriteJsonFile(options_.series_json, file, &error)) LogError(error);
+    series_out_ << record.dump() << '\n' << std::flush;
+    if (!series_out_) LogError("cannot append to series_json " + options_.series_json);
   }
 
   uint64_t InvalidSamples() const {
@@ -807,7 +819,7 @@ class LocalizationMonitor : public runtime::Component {
   bool shutdown_requested_ = false;
   Clock::time_point activated_;
   Clock::time_point last_series_record_;
-  core::Json series_;  // the records so far (AppendSeriesRecord)
+  std::ofstream series_out_;  // series_json (AppendSeriesRecord)
   std::vector<std::unique_ptr<runtime::Reader<PoseStamped>>> pose_readers_, gt_readers_;
   std::vector<std::unique_ptr<runtime::Reader<nav_msgs_msg_dds__Odometry_>>> odometry_readers_;
   std::vector<std::unique_ptr<runtime::Reader<sensor_msgs_msg_dds__CompressedImage_>>> image_readers_;

@@ -12,6 +12,7 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <sstream>
 #include <thread>
 
 #include <gtest/gtest.h>
@@ -343,9 +344,15 @@ TEST(LocalizationMonitorTest, WritesATimeSeriesPerPeriodAndDrainsResults) {
   };
   nav_msgs_msg_dds__Odometry_ odom{};
   odom.pose.pose.orientation.w = 1.0;
+  // JSON Lines: the header line, then the records written so far.
   auto records = [&]() -> core::Json {
-    const std::string text = testing::ReadFile(series_path);
-    return text.empty() ? core::Json::array() : core::Json::parse(text).at("records");
+    std::istringstream lines(testing::ReadFile(series_path));
+    core::Json out = core::Json::array();
+    std::string line;
+    if (!std::getline(lines, line)) return out;
+    EXPECT_EQ(core::Json::parse(line).at("series_period_s").get<double>(), 1.5) << line;
+    while (std::getline(lines, line)) out.push_back(core::Json::parse(line));
+    return out;
   };
 
   // Period 1: coarse, 2 poses, 1 odometry, 3 images of which 2 answered after >= 50 ms.
