@@ -25,10 +25,7 @@ TEST(DemoLiveTest, RobotGetsSixDofFixesAndPhoneCoarsePositions) {
   const fs::path source = testing::SourceDir();
   testing::TempDir dir;
   const fs::path map = dir.path() / "corridor_sim.emloc";
-  const testing::CommandResult sim = testing::RunCommand(
-      (testing::BinDir() / "emloc_map").string() + " simulate-sidechannels --map " +
-      (source / "data/sample/corridor_floor1/corridor_map.emloc").string() + " --out " + map.string() +
-      " --metres-per-unit 5 --seed 7");
+  const testing::CommandResult sim = testing::WriteDemoRobotMap(map);
   ASSERT_EQ(sim.exit_code, 0) << sim.output;
 
   std::ifstream in(source / "launch_configs/demo.yaml");

@@ -122,10 +122,7 @@ TEST(LiveViewTest, MarkersFollowPublishedPosesInChromium) {
   const fs::path source = testing::SourceDir();
   testing::TempDir dir;
   const fs::path map = dir.path() / "corridor_sim.emloc";
-  const testing::CommandResult sim = testing::RunCommand(
-      (testing::BinDir() / "emloc_map").string() + " simulate-sidechannels --map " +
-      (source / "data/sample/corridor_floor1/corridor_map.emloc").string() + " --out " + map.string() +
-      " --metres-per-unit 5 --seed 7");
+  const testing::CommandResult sim = testing::WriteDemoRobotMap(map);
   ASSERT_EQ(sim.exit_code, 0) << sim.output;
   const double metres_per_unit = 5.0;  // ASSUMED scale of the monocular map, as in the demo
   std::string error;

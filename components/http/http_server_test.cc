@@ -17,23 +17,12 @@
 
 #include <gtest/gtest.h>
 
+#include "tests/testing/test_env.h"
+
 namespace emloc::http {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-
-int Connect(int port) {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in addr{};
-  addr.sin_family = AF_INET;
-  addr.sin_port = htons(static_cast<uint16_t>(port));
-  ::inet_pton(AF_INET, "127.0.0.1", &addr.sin_addr);
-  if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) != 0) {
-    ::close(fd);
-    return -1;
-  }
-  return fd;
-}
 
 // Everything the server sends until it closes, or until `timeout` passes.
 std::string ReadAll(int fd, std::chrono::milliseconds timeout = std::chrono::milliseconds(5000)) {
@@ -53,7 +42,7 @@ std::string ReadAll(int fd, std::chrono::milliseconds timeout = std::chrono::mil
 }
 
 std::string Request(int port, const std::string& bytes) {
-  const int fd = Connect(port);
+  const int fd = testing::ConnectLoopback(port);
   if (fd < 0) return "connect failed";
   ::send(fd, bytes.data(), bytes.size(), MSG_NOSIGNAL);
   std::string out = ReadAll(fd);
@@ -134,9 +123,9 @@ TEST_F(HttpServerTest, SilentClientsDoNotBlockOthers) {
   std::string error;
   ASSERT_TRUE(server_.Start(options_, Documents, &error)) << error;
   // Three clients connect and send nothing (or half a request line), and one does not read.
-  const int silent1 = Connect(server_.port());
-  const int silent2 = Connect(server_.port());
-  const int partial = Connect(server_.port());
+  const int silent1 = testing::ConnectLoopback(server_.port());
+  const int silent2 = testing::ConnectLoopback(server_.port());
+  const int partial = testing::ConnectLoopback(server_.port());
   ASSERT_GE(silent1, 0);
   ASSERT_GE(silent2, 0);
   ASSERT_GE(partial, 0);

@@ -149,19 +149,6 @@ TEST(LocalizationMonitorTest, ErrorsByStatusLatencyAndMalformedSamples) {
   EXPECT_TRUE(monitor->Shutdown().ok());
 }
 
-int Connect(int port) {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in addr{};
-  addr.sin_family = AF_INET;
-  addr.sin_port = htons(static_cast<uint16_t>(port));
-  ::inet_pton(AF_INET, "127.0.0.1", &addr.sin_addr);
-  if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) != 0) {
-    ::close(fd);
-    return -1;
-  }
-  return fd;
-}
-
 // A free loopback port (bound and released; the monitor binds it right after).
 int FreePort() {
   const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
@@ -177,7 +164,7 @@ int FreePort() {
 
 // GET `path`: the status line and the body.
 std::pair<std::string, std::string> Get(int port, const std::string& path) {
-  const int fd = Connect(port);
+  const int fd = testing::ConnectLoopback(port);
   if (fd < 0) return {"connect failed", ""};
   const std::string request = "GET " + path + " HTTP/1.1\r\nHost: localhost\r\n\r\n";
   ::send(fd, request.data(), request.size(), MSG_NOSIGNAL);
@@ -224,7 +211,7 @@ TEST(LocalizationMonitorTest, LiveViewServesEveryDeviceWhileAClientIsSilent) {
   ASSERT_TRUE(monitor->Activate().ok());
 
   // A client that connects and sends nothing must not hold up the others.
-  const int silent = Connect(port);
+  const int silent = testing::ConnectLoopback(port);
   ASSERT_GE(silent, 0);
 
   const auto [page_status, page] = Get(port, "/");

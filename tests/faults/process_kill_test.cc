@@ -38,10 +38,7 @@ class ProcessKillTest : public ::testing::Test {
   void SetUp() override {
     const fs::path source = testing::SourceDir();
     map_ = dir_.path() / "corridor_sim.emloc";
-    const testing::CommandResult sim = testing::RunCommand(
-        (testing::BinDir() / "emloc_map").string() + " simulate-sidechannels --map " +
-        (source / "data/sample/corridor_floor1/corridor_map.emloc").string() + " --out " + map_.string() +
-        " --metres-per-unit 5 --seed 7");
+    const testing::CommandResult sim = testing::WriteDemoRobotMap(map_);
     ASSERT_EQ(sim.exit_code, 0) << sim.output;
     const std::string prefix = "emloc_kill_test_" + std::to_string(::getpid()) + "_" +
                                ::testing::UnitTest::GetInstance()->current_test_info()->name();

@@ -1,5 +1,8 @@
 // The shared test main: fixes the random seed and reports where the data is.
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -9,6 +12,7 @@
 #include <cmath>
 #include <random>
 
+#include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::testing {
@@ -48,6 +52,26 @@ fs::path BinDir() {
     return env;
   }
   return SourceDir() / "build" / "bin";
+}
+
+CommandResult WriteDemoRobotMap(const fs::path& out) {
+  return RunCommand((BinDir() / "emloc_map").string() + " simulate-sidechannels --map " +
+                    (SourceDir() / "data/sample/corridor_floor1/corridor_map.emloc").string() + " --out " +
+                    out.string() + " --metres-per-unit 5 --seed 7");
+}
+
+int ConnectLoopback(int port) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  if (fd < 0) return -1;
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(static_cast<uint16_t>(port));
+  ::inet_pton(AF_INET, "127.0.0.1", &addr.sin_addr);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) != 0) {
+    ::close(fd);
+    return -1;
+  }
+  return fd;
 }
 
 TempDir::TempDir() {

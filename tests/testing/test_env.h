@@ -30,6 +30,16 @@ std::string ReadFile(const std::filesystem::path& path);
 // The number after the first `"key":` in a JSON text; NaN when absent or not a number (null).
 double JsonNumber(const std::string& json, const std::string& key);
 
+// Writes the demo's robot map to `out`: the bundled corridor map
+// (data/sample/corridor_floor1/corridor_map.emloc) with SIMULATED fingerprints, seed 7, ASSUMED
+// 5 m per map unit (`emloc_map simulate-sidechannels`, as launch_configs/demo.yaml's map is made).
+// Returns the command's exit code and output (for the failure message).
+struct CommandResult;
+CommandResult WriteDemoRobotMap(const std::filesystem::path& out);
+
+// A TCP connection to 127.0.0.1:port (blocking socket), or -1.
+int ConnectLoopback(int port);
+
 // A fresh, empty temporary directory unique to the running test; removed when
 // the returned object goes out of scope.
 class TempDir {
