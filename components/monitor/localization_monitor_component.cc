@@ -43,18 +43,18 @@
 //                        launcher tears a process down in reverse order, so list the monitor
 //                        before the localisers it watches: they stop requesting first, and the
 //                        server's answers to their last requests are still counted
-//
-// Series record (one per period): t_s (seconds since activation), period_s, and per device and
-// over all devices the samples received per stream in the period and since activation (images,
-// wifi, odometry, ground_truth, poses, requests, results), the image -> result latency of the
-// period (count, p50, p95, max in ms; over all devices also the samples, 0.1 ms) and the period's
-// localised share (null without poses).
 //   http_port            serve the live view on this TCP port (0 = an ephemeral port, logged;
 //                        default -1 = no view)
 //   http_bind            IPv4 address the view listens on (default 127.0.0.1: this machine only)
 //   map                  map file whose nodes, edges and points the view draws, in the map's floor
 //                        frame; needs http_port (default: none; poses drawn at their world x, y)
 //   map_points           at most this many map points drawn (default 4000; 0 = none)
+//
+// Series record (one per period): t_s (seconds since activation), period_s, and per device and
+// over all devices the samples received per stream in the period and since activation (images,
+// wifi, odometry, ground_truth, poses, requests, results), the image -> result latency of the
+// period (count, p50, p95, max in ms; over all devices also the samples, 0.1 ms) and the period's
+// localised share (null without poses).
 
 #include <algorithm>
 #include <chrono>
@@ -227,7 +227,7 @@ struct DeviceRecord {
   std::optional<Clock::time_point> last_pose_arrival;
   double last_error_m = NAN;
   StreamCounts at_series_record;          // Counts() when the last series record was taken
-  std::vector<double> period_latency_ms;  // latencies since then
+  std::vector<double> period_latency_ms;  // latencies since then (with series_json only)
 
   StreamCounts Counts() const {
     return {images, wifi, odometry, ground_truth, poses, poses_localized, requests, results};
@@ -536,7 +536,7 @@ class LocalizationMonitor : public runtime::Component {
     const auto image = r.image_arrival.find(runtime::FromRosTime(m.header.stamp));
     if (image != r.image_arrival.end()) {
       r.latency_ms.push_back(std::chrono::duration<double, std::milli>(now - image->second).count());
-      r.period_latency_ms.push_back(r.latency_ms.back());
+      if (!options_.series_json.empty()) r.period_latency_ms.push_back(r.latency_ms.back());
     }
   }
 
