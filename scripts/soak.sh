@@ -4,11 +4,12 @@
 #
 #   bash scripts/soak.sh MINUTES N [--out DIR] [--warmup-min W] [--threads T]
 #
-# Every 10 s: the resident set (VmRSS, /proc/PID/status) of the server and the devices
-# emloc_launch, and a monitor record (counts per stream, image -> result latency, localised
+# Every 10 s: the resident set (VmRSS, /proc/PID/status) and the CPU time used so far (user +
+# system, /proc/PID/stat) of the server and the devices emloc_launch, the machine's busy share of
+# all cores (/proc/stat: whatever else runs shows here), and a monitor record (counts per stream, image -> result latency, localised
 # share). After MINUTES: SIGINT to the devices (the monitor stops last and waits up to 20 s for
 # the answers to the last match requests), then to the server. Writes DIR/soak.json (series,
-# loss, checks), DIR/soak.png (RSS and p95 latency over time; /usr/bin/python3 with Debian's
+# loss, checks), DIR/soak.png (RSS, p50 / p95 latency and CPU over time; /usr/bin/python3 with Debian's
 # python3-matplotlib, installed with apt-get when missing), the monitor's series.json and
 # summary.json, and the logs. DIR defaults to build/soak, W to 5 minutes, T to 2.
 #
@@ -88,13 +89,24 @@ done
 [[ -n "$SERVER_PID" && -n "$DEVICES_PID" ]] || { echo "soak.sh: a process did not start; see $OUT/*.log" >&2; exit 1; }
 
 rss_kb() { awk '/^VmRSS:/ { print $2 }' "/proc/$1/status" 2>/dev/null; }
+# CPU seconds (user + system, all threads) a process has used: /proc/PID/stat fields 14 and 15,
+# in clock ticks; the command name (field 2) may hold spaces, so count from after its ')'.
+TICKS=$(getconf CLK_TCK)
+cpu_s() { sed 's/^.*) //' "/proc/$1/stat" 2>/dev/null | awk -v hz="$TICKS" '{ printf "%.2f", ($12 + $13) / hz }'; }
+# Busy and total jiffies of all cores (/proc/stat "cpu" line; idle + iowait count as idle).
+machine_jiffies() { awk '/^cpu / { t = 0; for (i = 2; i <= NF; i++) t += $i; print t - $5 - $6, t }' /proc/stat; }
 start=$SECONDS
 end=$((start + 60 * MINUTES))
-printf 't_s\tserver_kb\tdevices_kb\n' > "$OUT/rss.tsv"
+printf 't_s\tserver_kb\tdevices_kb\tserver_cpu_s\tdevices_cpu_s\tmachine_busy\n' > "$OUT/rss.tsv"
+read -r busy0 total0 < <(machine_jiffies)
 while (( SECONDS < end )); do
   s=$(rss_kb "$SERVER_PID") d=$(rss_kb "$DEVICES_PID")
-  [[ -n "$s" && -n "$d" ]] || { echo "soak.sh: a process ended early; see $OUT/server.log and $OUT/devices.log" >&2; exit 1; }
-  printf '%d\t%s\t%s\n' $((SECONDS - start)) "$s" "$d" >> "$OUT/rss.tsv"
+  sc=$(cpu_s "$SERVER_PID") dc=$(cpu_s "$DEVICES_PID")
+  [[ -n "$s" && -n "$d" && -n "$sc" && -n "$dc" ]] || { echo "soak.sh: a process ended early; see $OUT/server.log and $OUT/devices.log" >&2; exit 1; }
+  read -r busy total < <(machine_jiffies)
+  share=$(awk -v b=$((busy - busy0)) -v t=$((total - total0)) 'BEGIN { printf "%.3f", (t > 0 ? b / t : 0) }')
+  busy0=$busy total0=$total
+  printf '%d\t%s\t%s\t%s\t%s\t%s\n' $((SECONDS - start)) "$s" "$d" "$sc" "$dc" "$share" >> "$OUT/rss.tsv"
   if (( (SECONDS - start) % 60 < 10 )); then log "$(( (SECONDS - start) / 60 )) min: RSS server $((s / 1024)) MiB, devices $((d / 1024)) MiB"; fi
   sleep 10
 done
@@ -106,7 +118,7 @@ trap - EXIT
 [[ -s "$OUT/summary.json" && -s "$OUT/series.json" ]] || { echo "soak.sh: no monitor output; see $OUT/devices.log" >&2; exit 1; }
 
 "$PYTHON" - "$OUT" "$MINUTES" "$N" "$WARMUP" "$THREADS" <<'EOF'
-import json, re, statistics, sys
+import json, os, re, statistics, sys
 import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -117,7 +129,18 @@ base_min, last_rss_min, lat_min = min(1.0, span / 2), min(5.0, span / 2), min(10
 w0, end = 60.0 * warmup, 60.0 * minutes
 
 rows = [l.split("\t") for l in open(out + "/rss.tsv").read().split("\n")[1:] if l]
-rss = {"t_s": [int(r[0]) for r in rows], "server_kb": [int(r[1]) for r in rows], "devices_kb": [int(r[2]) for r in rows]}
+rss = {"t_s": [int(r[0]) for r in rows], "server_kb": [int(r[1]) for r in rows], "devices_kb": [int(r[2]) for r in rows],
+       "server_cpu_s": [float(r[3]) for r in rows], "devices_cpu_s": [float(r[4]) for r in rows],
+       "machine_busy": [float(r[5]) for r in rows]}
+# CPU use per sampling period, in cores (CPU seconds / wall seconds), per process.
+cpu = {"t_s": rss["t_s"][1:]}
+for proc in ("server", "devices"):
+    c = rss[proc + "_cpu_s"]
+    cpu[proc + "_cores"] = [round((c[i] - c[i - 1]) / max(1, rss["t_s"][i] - rss["t_s"][i - 1]), 3) for i in range(1, len(c))]
+cpu["machine_busy"] = rss["machine_busy"][1:]
+def mean_in(key, lo, hi):
+    v = [x for t, x in zip(cpu["t_s"], cpu[key]) if lo <= t < hi]
+    return round(statistics.mean(v), 3) if v else None
 def median_in(key, lo, hi):
     v = [x for t, x in zip(rss["t_s"], rss[key]) if lo <= t < hi]
     return statistics.median(v) if v else None
@@ -148,6 +171,11 @@ def p95_in(lo, hi):
     return round(v[i] + (v[min(i + 1, len(v) - 1)] - v[i]) * (k - i), 2), len(v)
 first_p95, first_n = p95_in(w0, w0 + 60 * lat_min)
 last_p95, last_n = p95_in(end - 60 * lat_min, end + 60)
+# What each window had of the machine: a latency change with a CPU change beside it points at
+# the load, not at EM-LOC.
+cpu_windows = {}
+for name, lo, hi in (("first", w0, w0 + 60 * lat_min), ("last", end - 60 * lat_min, end + 60)):
+    cpu_windows[name] = {k: mean_in(k, lo, hi) for k in ("server_cores", "devices_cores", "machine_busy")}
 lat_change = round(last_p95 / first_p95 - 1, 4) if first_p95 and last_p95 else None
 
 summary = json.load(open(out + "/summary.json"))
@@ -195,19 +223,27 @@ report = {
     "checks": checks, "loss": loss, "unanswered_at_stop": a["requests"] - a["results"],
     "laps": {dev: p["laps"] for dev, p in published.items()}, "per_device": per_device, "server": server,
     "totals": {k: a[k] for k in ("images", "wifi", "odometry", "requests", "results", "successes")},
-    "rss": rss, "latency": lat,
+    "cpu_windows": cpu_windows, "rss": rss, "cpu": cpu, "latency": lat,
 }
 json.dump(report, open(out + "/soak.json", "w"), indent=2)
 
-fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
+fig, (ax1, ax2, ax3) = plt.subplots(3, 1, sharex=True, figsize=(9, 8))
 for proc in ("server", "devices"):
     ax1.plot([t / 60 for t in rss["t_s"]], [kb / 1024 for kb in rss[proc + "_kb"]], label=proc)
 ax1.set_ylabel("RSS (MiB)")
 ax1.legend()
 ax2.plot([t / 60 for t in lat["t_s"]], lat["p95_ms"], label="p95 per 10 s")
-ax2.set_ylabel("image -> result p95 (ms)")
-ax2.set_xlabel("minutes")
-for ax in (ax1, ax2):
+ax2.plot([t / 60 for t in lat["t_s"]], lat["p50_ms"], label="p50 per 10 s")
+ax2.set_ylabel("image -> result (ms)")
+ax2.legend()
+for proc in ("server", "devices"):
+    ax3.plot([t / 60 for t in cpu["t_s"]], cpu[proc + "_cores"], label=proc)
+cores = os.cpu_count() or 1
+ax3.plot([t / 60 for t in cpu["t_s"]], [b * cores for b in cpu["machine_busy"]], label="whole machine (%d cores)" % cores, linestyle=":")
+ax3.set_ylabel("CPU (cores)")
+ax3.set_xlabel("minutes")
+ax3.legend()
+for ax in (ax1, ax2, ax3):
     ax.axvline(warmup, color="grey", linestyle="--")
 fig.suptitle("soak: %d devices, %d min (warm-up %d min)" % (n, minutes, warmup))
 fig.savefig(out + "/soak.png", dpi=100)
@@ -218,6 +254,10 @@ print("  RSS growth after warm-up: server %s, devices %s (limit 5 %%) -> %s" % (
     fmt(growth["server"], "%+.4f"), fmt(growth["devices"], "%+.4f"), "pass" if checks["rss_growth"]["pass"] else "FAIL"))
 print("  p95 latency: first window %s ms, last window %s ms, change %s (limit +-10 %%) -> %s" % (
     fmt(first_p95, "%.1f"), fmt(last_p95, "%.1f"), fmt(lat_change, "%+.4f"), "pass" if checks["latency_p95"]["pass"] else "FAIL"))
+for name in ("first", "last"):
+    w = cpu_windows[name]
+    print("  %s window CPU: server %s cores, devices %s cores, machine busy %s" % (
+        name, fmt(w["server_cores"], "%.2f"), fmt(w["devices_cores"], "%.2f"), fmt(w["machine_busy"], "%.2f")))
 print("  reliable-topic loss: %s %s -> %s" % (total, loss, "pass" if checks["reliable_loss"]["pass"] else "FAIL"))
 print("  wrote %s/soak.json and %s/soak.png" % (out, out))
 EOF
