@@ -3,7 +3,8 @@
 // localizer <-> pose_matcher, in a child emloc_launch) and once through the replay driver
 // (components/replay) in this process. The localizer runs on the replay clock (clock: sensor) with
 // the matcher's answers applied at a fixed latency (match_latency_s), which the replay driver
-// applies too; sensor_sim plays at half speed so the matcher always answers within that latency.
+// applies too; sensor_sim plays at half speed (slower under a sanitizer) so the matcher always
+// answers within that latency.
 // Both must ask for the same nodes for the same images, get the same answers, and publish the
 // same poses (within 1 mm). Domain 80.
 
@@ -34,7 +35,18 @@ namespace {
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 
-constexpr double kLatencyS = 1.0;
+// A sanitizer slows the matcher down (under TSan one request took 1.5-2.2 s against the 1 s
+// latency, measured), so the fixed latency and the playback grow by the same factor there: the
+// comparison itself is unchanged.
+#if defined(__SANITIZE_THREAD__)
+constexpr double kSlowdown = 3.0;
+#elif defined(__SANITIZE_ADDRESS__)
+constexpr double kSlowdown = 2.0;
+#else
+constexpr double kSlowdown = 1.0;
+#endif
+constexpr double kLatencyS = 1.0 * kSlowdown;
+constexpr double kSimSpeed = 0.5 / kSlowdown;
 constexpr int kDomain = 80;
 
 struct Request {
@@ -111,7 +123,7 @@ TEST(OneLoopTest, ComponentsOverDdsAndTheReplayDriverAgree) {
                         << "      image_dir: " << robot.sample.string() << "\n"
                         << "      images_every: " << testing::CorridorRobot::kImagesEvery << "\n"
                         << "      image_offset: " << testing::CorridorRobot::kImageOffset << "\n"
-                        << "      speed: 0.5\n      start_delay_ms: 3000\n      shutdown_when_done: true\n"
+                        << "      speed: " << kSimSpeed << "\n      start_delay_ms: 3000\n      shutdown_when_done: true\n"
                         << "      topic_prefix: " << prefix << "\n"
                         << "  localizer:\n    type: localizer\n    device_id: robot1\n    parameters:\n"
                         << "      map: " << robot.map_file.string() << "\n"
