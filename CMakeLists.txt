@@ -64,6 +64,22 @@ file(CREATE_LINK ${PROJECT_SOURCE_DIR}/mapping ${EMLOC_INCLUDE_ROOT}/emloc/mappi
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(EmlocHelpers)
 
+# Debug info goes to a .dwo file beside each object (-gsplit-dwarf) instead of being copied into
+# every executable, and what stays in a linked program (line tables, the index GCC adds for
+# split DWARF) is zlib-compressed: about 100 test programs link the static libraries, and with
+# the debug info inside each of them the build tree took 6 GB, more than a CI machine had free
+# (measured on eval_policy_test: 205 MB, 114 MB split, 19 MB split and compressed; its link
+# 10.5 s -> 2.7 s; the whole build tree 6.0 GB -> 1.6 GB). gdb and llvm-symbolizer read the
+# .dwo files from the build tree; binutils' addr2line 2.40 does not resolve split DWARF 5 (use
+# `gdb -batch -ex "info line *ADDR" PROGRAM`). Installed programs carry no full debug info.
+# Sanitizer builds keep their debug info inline, for the sanitizers' symbolizer.
+option(EMLOC_SPLIT_DWARF "Compile with -gsplit-dwarf and compress linked debug info (GCC or clang; not with EMLOC_SANITIZE)" ON)
+if(EMLOC_SPLIT_DWARF AND NOT EMLOC_SANITIZE AND NOT EMLOC_FUZZ AND
+   CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  add_compile_options($<$<CONFIG:RelWithDebInfo,Debug>:-gsplit-dwarf>)
+  add_link_options($<$<CONFIG:RelWithDebInfo,Debug>:LINKER:--compress-debug-sections=zlib>)
+endif()
+
 # Where the shared real data sets live (tests skip themselves when absent).
 set(EMLOC_SHARED_DATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared/data" CACHE PATH
     "Directory of the shared real data sets (ilc/, corridor/, middlebury/)")
