@@ -55,23 +55,33 @@ bool WaitFor(F done) {
   return done();
 }
 
-TEST(LocalizationMonitorTest, ErrorsByStatusLatencyAndMalformedSamples) {
-  testing::TempDir dir;
-  const std::string prefix = "emloc_monitor_test_" + std::to_string(::getpid());
-  auto participant = std::make_shared<runtime::Participant>(runtime::DomainFromEnvironment());
-
+// A localization_monitor on `participant` with the parameters of `yaml`, created but not yet
+// configured; nullptr (and a test failure) when the parameters do not parse or the type is unknown.
+std::unique_ptr<runtime::Component> MakeMonitor(const std::shared_ptr<runtime::Participant>& participant,
+                                                const std::string& yaml) {
   runtime::ComponentContext context;
   context.name = "monitor";
   context.type = "localization_monitor";
   context.participant = participant;
   std::string error;
-  ASSERT_TRUE(runtime::Parameters::FromYamlText(
-      "devices: [d1]\ntopic_prefix: " + prefix + "\nreport_period_ms: 0\nmetres_per_unit: 2.0\nsummary_json: " +
-          (dir.path() / "summary.json").string() + "\n",
-      "test.yaml", "monitor", &context.parameters, &error))
-      << error;
+  if (!runtime::Parameters::FromYamlText(yaml, "test.yaml", "monitor", &context.parameters, &error)) {
+    ADD_FAILURE() << error;
+    return nullptr;
+  }
   auto monitor = runtime::ComponentRegistry::Global().Create("localization_monitor", context, &error);
-  ASSERT_NE(monitor, nullptr) << error;
+  if (monitor == nullptr) ADD_FAILURE() << error;
+  return monitor;
+}
+
+TEST(LocalizationMonitorTest, ErrorsByStatusLatencyAndMalformedSamples) {
+  testing::TempDir dir;
+  const std::string prefix = "emloc_monitor_test_" + std::to_string(::getpid());
+  auto participant = std::make_shared<runtime::Participant>(runtime::DomainFromEnvironment());
+
+  auto monitor = MakeMonitor(participant, "devices: [d1]\ntopic_prefix: " + prefix +
+                                              "\nreport_period_ms: 0\nmetres_per_unit: 2.0\nsummary_json: " +
+                                              (dir.path() / "summary.json").string() + "\n");
+  ASSERT_NE(monitor, nullptr);
   ASSERT_TRUE(monitor->Configure().ok());
   ASSERT_TRUE(monitor->Activate().ok());
 
@@ -195,18 +205,12 @@ TEST(LocalizationMonitorTest, LiveViewServesEveryDeviceWhileAClientIsSilent) {
 
   const std::string prefix = "emloc_monitor_view_test_" + std::to_string(::getpid());
   auto participant = std::make_shared<runtime::Participant>(runtime::DomainFromEnvironment());
-  runtime::ComponentContext context;
-  context.name = "monitor";
-  context.type = "localization_monitor";
-  context.participant = participant;
   const int port = FreePort();
-  ASSERT_TRUE(runtime::Parameters::FromYamlText(
-      "devices: [d1, d2, d3]\ntopic_prefix: " + prefix + "\nreport_period_ms: 0\nmetres_per_unit: 2.0\ncamera: false\n" +
-          "http_port: " + std::to_string(port) + "\nmap: " + (dir.path() / "map.emloc").string() + "\n",
-      "test.yaml", "monitor", &context.parameters, &error))
-      << error;
-  auto monitor = runtime::ComponentRegistry::Global().Create("localization_monitor", context, &error);
-  ASSERT_NE(monitor, nullptr) << error;
+  auto monitor = MakeMonitor(
+      participant, "devices: [d1, d2, d3]\ntopic_prefix: " + prefix +
+                       "\nreport_period_ms: 0\nmetres_per_unit: 2.0\ncamera: false\nhttp_port: " +
+                       std::to_string(port) + "\nmap: " + (dir.path() / "map.emloc").string() + "\n");
+  ASSERT_NE(monitor, nullptr);
   ASSERT_TRUE(monitor->Configure().ok());
   ASSERT_TRUE(monitor->Activate().ok());
 
@@ -278,18 +282,11 @@ TEST(LocalizationMonitorTest, WritesATimeSeriesPerPeriodAndDrainsResults) {
   const std::string prefix = "emloc_monitor_series_" + std::to_string(::getpid());
   const std::filesystem::path series_path = dir.path() / "series.json";
   auto participant = std::make_shared<runtime::Participant>(runtime::DomainFromEnvironment());
-  runtime::ComponentContext context;
-  context.name = "monitor";
-  context.type = "localization_monitor";
-  context.participant = participant;
-  std::string error;
-  ASSERT_TRUE(runtime::Parameters::FromYamlText(
-      "devices: [d1, d2]\ntopic_prefix: " + prefix + "\nreport_period_ms: 0\nseries_period_s: 1.5\ndrain_s: 3.0\n"
-          "series_json: " + series_path.string() + "\nsummary_json: " + (dir.path() / "summary.json").string() + "\n",
-      "test.yaml", "monitor", &context.parameters, &error))
-      << error;
-  auto monitor = runtime::ComponentRegistry::Global().Create("localization_monitor", context, &error);
-  ASSERT_NE(monitor, nullptr) << error;
+  auto monitor = MakeMonitor(participant, "devices: [d1, d2]\ntopic_prefix: " + prefix +
+                                              "\nreport_period_ms: 0\nseries_period_s: 1.5\ndrain_s: 3.0\n"
+                                              "series_json: " + series_path.string() +
+                                              "\nsummary_json: " + (dir.path() / "summary.json").string() + "\n");
+  ASSERT_NE(monitor, nullptr);
   ASSERT_TRUE(monitor->Configure().ok());
 
   const auto state = runtime::QosProfile::State(runtime::kStateDepth);
@@ -427,14 +424,8 @@ TEST(LocalizationMonitorTest, RejectsBadParameters) {
                            "devices: [a]\nhttp_port: 0\nhttp_bind: localhost\n",
                            "devices: [a]\nhttp_port: 0\nmap: /nonexistent/map.emloc\n",
                            "devices: [a]\nmap: some.emloc\n"}) {
-    runtime::ComponentContext context;
-    context.name = "monitor";
-    context.type = "localization_monitor";
-    context.participant = participant;
-    std::string error;
-    ASSERT_TRUE(runtime::Parameters::FromYamlText(yaml, "test.yaml", "monitor", &context.parameters, &error));
-    auto monitor = runtime::ComponentRegistry::Global().Create("localization_monitor", context, &error);
-    ASSERT_NE(monitor, nullptr) << error;
+    auto monitor = MakeMonitor(participant, yaml);
+    ASSERT_NE(monitor, nullptr) << yaml;
     EXPECT_FALSE(monitor->Configure().ok()) << yaml;
   }
 }
