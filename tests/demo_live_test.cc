@@ -21,6 +21,15 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// A sanitizer makes the matcher several times slower (under ASan on a loaded machine the robot got
+// 2 successful fixes against the 3 asked for below): there both walks play at half the demo's
+// speed, so the robot's 20 images get as many answers as in the demo; the checks are unchanged.
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+constexpr bool kSanitized = true;
+#else
+constexpr bool kSanitized = false;
+#endif
+
 TEST(DemoLiveTest, RobotGetsSixDofFixesAndPhoneCoarsePositions) {
   const fs::path source = testing::SourceDir();
   testing::TempDir dir;
@@ -43,6 +52,12 @@ TEST(DemoLiveTest, RobotGetsSixDofFixesAndPhoneCoarsePositions) {
   // The live views on ephemeral ports: the demo's fixed ones may be taken on a shared machine.
   config = std::regex_replace(config, std::regex("http_port: [0-9]+"), "http_port: 0");
   ASSERT_NE(config.find("http_port: 0"), std::string::npos);
+  if (kSanitized) {
+    config = std::regex_replace(config, std::regex("      kind: robot\n"), "      kind: robot\n      speed: 0.5\n");
+    config = std::regex_replace(config, std::regex("      speed: 2\\.0\n"), "      speed: 1.0\n");
+    ASSERT_NE(config.find("speed: 0.5"), std::string::npos) << config;
+    ASSERT_NE(config.find("speed: 1.0"), std::string::npos) << config;
+  }
   const fs::path config_path = dir.path() / "demo.yaml";
   std::ofstream(config_path) << config;
 
