@@ -35,9 +35,10 @@ namespace {
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 
-// A sanitizer slows the matcher down (under TSan one request took 1.5-2.2 s against the 1 s
-// latency, measured), so the fixed latency and the playback grow by the same factor there: the
-// comparison itself is unchanged.
+// A sanitizer slows the matcher down (under TSan one request took 1.5-2.2 s of wall time,
+// measured), so sensor_sim plays slower there: the latency is on the sensor clock, so each second
+// of it gives the matcher 1 / kSimSpeed s of wall time, and the replay (the same latency, the same
+// streams) is unchanged.
 #if defined(__SANITIZE_THREAD__)
 constexpr double kSlowdown = 3.0;
 #elif defined(__SANITIZE_ADDRESS__)
@@ -45,7 +46,7 @@ constexpr double kSlowdown = 2.0;
 #else
 constexpr double kSlowdown = 1.0;
 #endif
-constexpr double kLatencyS = 1.0 * kSlowdown;
+constexpr double kLatencyS = 1.0;  // sensor time
 constexpr double kSimSpeed = 0.5 / kSlowdown;
 constexpr int kDomain = 80;
 
