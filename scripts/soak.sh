@@ -96,6 +96,7 @@ cpu_s() { sed 's/^.*) //' "/proc/$1/stat" 2>/dev/null | awk -v hz="$TICKS" '{ pr
 # Busy and total jiffies of all cores (/proc/stat "cpu" line; idle + iowait count as idle).
 machine_jiffies() { awk '/^cpu / { t = 0; for (i = 2; i <= NF; i++) t += $i; print t - $5 - $6, t }' /proc/stat; }
 start=$SECONDS
+start_real=$EPOCHREALTIME
 end=$((start + 60 * MINUTES))
 printf 't_s\tserver_kb\tdevices_kb\tserver_cpu_s\tdevices_cpu_s\tmachine_busy\n' > "$OUT/rss.tsv"
 read -r busy0 total0 < <(machine_jiffies)
@@ -106,7 +107,10 @@ while (( SECONDS < end )); do
   read -r busy total < <(machine_jiffies)
   share=$(awk -v b=$((busy - busy0)) -v t=$((total - total0)) 'BEGIN { printf "%.3f", (t > 0 ? b / t : 0) }')
   busy0=$busy total0=$total
-  printf '%d\t%s\t%s\t%s\t%s\t%s\n' $((SECONDS - start)) "$s" "$d" "$sc" "$dc" "$share" >> "$OUT/rss.tsv"
+  # The time to a millisecond (bash's EPOCHREALTIME): CPU seconds over whole-second intervals
+  # would dip or jump whenever the 10 s loop slipped a second.
+  t=$(awk -v now="$EPOCHREALTIME" -v t0="$start_real" 'BEGIN { printf "%.3f", now - t0 }')
+  printf '%s\t%s\t%s\t%s\t%s\t%s\n' "$t" "$s" "$d" "$sc" "$dc" "$share" >> "$OUT/rss.tsv"
   if (( (SECONDS - start) % 60 < 10 )); then log "$(( (SECONDS - start) / 60 )) min: RSS server $((s / 1024)) MiB, devices $((d / 1024)) MiB"; fi
   sleep 10
 done
@@ -129,7 +133,7 @@ base_min, last_rss_min, lat_min = min(1.0, span / 2), min(5.0, span / 2), min(10
 w0, end = 60.0 * warmup, 60.0 * minutes
 
 rows = [l.split("\t") for l in open(out + "/rss.tsv").read().split("\n")[1:] if l]
-rss = {"t_s": [int(r[0]) for r in rows], "server_kb": [int(r[1]) for r in rows], "devices_kb": [int(r[2]) for r in rows],
+rss = {"t_s": [float(r[0]) for r in rows], "server_kb": [int(r[1]) for r in rows], "devices_kb": [int(r[2]) for r in rows],
        "server_cpu_s": [float(r[3]) for r in rows], "devices_cpu_s": [float(r[4]) for r in rows],
        "machine_busy": [float(r[5]) for r in rows]}
 # CPU use per sampling period, in cores (CPU seconds / wall seconds), per process.
