@@ -24,11 +24,7 @@ namespace fs = std::filesystem;
 // A sanitizer makes the matcher several times slower (under ASan on a loaded machine the robot got
 // 2 successful fixes against the 3 asked for below): there both walks play at half the demo's
 // speed, so the robot's 20 images get as many answers as in the demo; the checks are unchanged.
-#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
-constexpr bool kSanitized = true;
-#else
-constexpr bool kSanitized = false;
-#endif
+constexpr bool kSanitized = testing::kSanitizerSlowdown > 1.0;
 
 TEST(DemoLiveTest, RobotGetsSixDofFixesAndPhoneCoarsePositions) {
   const fs::path source = testing::SourceDir();

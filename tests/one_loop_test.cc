@@ -35,19 +35,11 @@ namespace {
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 
-// A sanitizer slows the matcher down (under TSan one request took 1.5-2.2 s of wall time,
-// measured), so sensor_sim plays slower there: the latency is on the sensor clock, so each second
-// of it gives the matcher 1 / kSimSpeed s of wall time, and the replay (the same latency, the same
-// streams) is unchanged.
-#if defined(__SANITIZE_THREAD__)
-constexpr double kSlowdown = 3.0;
-#elif defined(__SANITIZE_ADDRESS__)
-constexpr double kSlowdown = 2.0;
-#else
-constexpr double kSlowdown = 1.0;
-#endif
+// Under a sanitizer sensor_sim plays slower (testing::kSanitizerSlowdown): the latency is on the
+// sensor clock, so each second of it gives the matcher 1 / kSimSpeed s of wall time, and the
+// replay (the same latency, the same streams) is unchanged.
 constexpr double kLatencyS = 1.0;  // sensor time
-constexpr double kSimSpeed = 0.5 / kSlowdown;
+constexpr double kSimSpeed = 0.5 / testing::kSanitizerSlowdown;
 constexpr int kDomain = 80;
 
 struct Request {

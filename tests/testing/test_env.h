@@ -15,6 +15,17 @@ namespace emloc::testing {
 // The seed every test should use for its random generators.
 constexpr uint32_t kRandomSeed = 20261213;
 
+// How many times slower this test build runs EM-LOC's code than the default build: 3 under
+// TSan (one match request took 1.5-2.2 s against about 0.3 s), 2 under ASan, 1 otherwise. Tests
+// that race the wall clock slow their inputs down by it, never their checks.
+#if defined(__SANITIZE_THREAD__)
+constexpr double kSanitizerSlowdown = 3.0;
+#elif defined(__SANITIZE_ADDRESS__)
+constexpr double kSanitizerSlowdown = 2.0;
+#else
+constexpr double kSanitizerSlowdown = 1.0;
+#endif
+
 // ../shared/data (or $EMLOC_SHARED_DATA); empty path when it is absent.
 std::filesystem::path SharedDataDir();
 
