@@ -2,7 +2,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <mutex>
 #include <stdexcept>
+
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
@@ -13,6 +18,35 @@ namespace {
 
 // OpenCV SIFT keypoint coordinate -> COLMAP convention, in pixels of the extraction image.
 constexpr double kOpenCvToColmapPx = 0.25;
+
+// OpenCV's SIFT allocates its whole scale space on every call: the 2x upsampled first octave and
+// all later ones, 6 Gaussian and 5 difference images each, in floats, about 240 bytes per pixel of
+// the extraction image (124 MB for 960 x 540), and frees it on return. glibc hands freed memory at
+// the top of the heap back to the kernel once it exceeds M_TRIM_THRESHOLD (by default twice the
+// dynamic mmap threshold, at most 64 MB), so every extraction page-faults its 124 MB in again, and
+// the pages are zeroed by the kernel. Measured with `emloc_eval visual` on the corridor: extraction
+// p50 252 ms with glibc's defaults, 58 ms with this (the same features, the same results). So the
+// first extraction of a size raises the trim threshold to twice its working set and fixes the
+// mmap threshold at glibc's largest (32 MB, which also stops glibc from moving it); the process
+// keeps that much freed memory mapped for the next extraction. Other allocators ignore this.
+constexpr double kSiftBytesPerPixel = 240.0;
+
+void RetainExtractionMemory(const cv::Size& extraction_size) {
+#if defined(__GLIBC__)
+  static std::mutex mutex;
+  static double retained_bytes = 0.0;
+  const double wanted = std::max(64.0 * (1 << 20), 2.0 * kSiftBytesPerPixel * extraction_size.area());
+  std::lock_guard<std::mutex> lock(mutex);
+  if (wanted <= retained_bytes) return;
+  // mallopt wants an int; beyond 1 GiB nothing is gained for any image this extractor accepts.
+  const int trim = static_cast<int>(std::min(wanted, 1024.0 * (1 << 20)));
+  mallopt(M_MMAP_THRESHOLD, 32 << 20);
+  mallopt(M_TRIM_THRESHOLD, trim);
+  retained_bytes = wanted;
+#else
+  (void)extraction_size;
+#endif
+}
 
 }  // namespace
 
@@ -60,6 +94,7 @@ QueryFeatures ExtractFeatures(const cv::Mat& gray, const FeatureExtractorOptions
     features.scale = static_cast<double>(options.max_image_size) / longer;
     cv::resize(gray, image, cv::Size(), features.scale, features.scale, cv::INTER_AREA);
   }
+  RetainExtractionMemory(image.size());
   cv::Ptr<cv::SIFT> sift = cv::SIFT::create(options.max_num_features, 3, options.contrast_threshold,
                                             options.edge_threshold, 1.6);
   std::vector<cv::KeyPoint> keypoints;

@@ -20,6 +20,7 @@
 #include "emloc/core/format.h"
 #include "emloc/core/geometry.h"
 #include "emloc/core/map_io.h"
+#include "emloc/core/process.h"
 #include "emloc/core/statistics.h"
 #include "emloc/core/time.h"
 #include "emloc/matcher/image_input.h"
@@ -67,6 +68,7 @@ struct QueryRecord {
   int features = 0;
   double load_ms = 0.0;
   double extract_ms = 0.0;
+  long extract_page_faults = 0;  // the process's minor page faults during the extraction
   uint32_t nearest_node = 0;
   uint32_t negative_node = 0;
   double negative_distance = 0.0;  // reference units
@@ -427,8 +429,10 @@ std::vector<QueryRecord> LocaliseQueries(const QueryContext& c, const std::vecto
       continue;
     }
     t = Clock::now();
+    const long faults_before = core::MinorPageFaults();
     const matcher::QueryFeatures features = matcher::ExtractFeatures(*image, c.options.features);
     q.extract_ms = core::MsSince(t);
+    q.extract_page_faults = core::MinorPageFaults() - faults_before;
     q.features = static_cast<int>(features.keypoints.size());
     std::vector<std::string> neighbours;
     LocaliseQuery(c, qi, features, &q, &neighbours);
@@ -720,6 +724,8 @@ Json PerQueryJson(const std::vector<QueryRecord>& records) {
     row["name"] = q.name;
     row["rejected"] = q.rejected;
     row["features"] = q.features;
+    row["extract_ms"] = Real(q.extract_ms);
+    row["extract_page_faults"] = q.extract_page_faults;
     row["nearest_node"] = q.nearest_node;
     row["k1_inliers"] = q.k1.inliers;
     row["k1_ratio"] = Real(q.k1.inlier_ratio);
@@ -756,10 +762,11 @@ struct RunFacts {
 };
 
 Json Report(const RunFacts& f, const std::vector<QueryRecord>& records, const ColmapComparison& colmap) {
-  std::vector<double> extract_ms, total_k1_ms;
+  std::vector<double> extract_ms, extract_faults, total_k1_ms;
   for (const QueryRecord& q : records) {
     if (!q.rejected.empty()) continue;
     extract_ms.push_back(q.extract_ms);
+    extract_faults.push_back(static_cast<double>(q.extract_page_faults));
     total_k1_ms.push_back(q.load_ms + q.extract_ms + q.k1.match_ms + q.k1.ransac_ms);
   }
   const Summary k1 = Summarise(records, &QueryRecord::k1);
@@ -796,6 +803,8 @@ Json Report(const RunFacts& f, const std::vector<QueryRecord>& records, const Co
       std::count_if(records.begin(), records.end(), [](const QueryRecord& q) { return !q.rejected.empty(); });
   AddSummary(k1, extract_ms, f.extent, &j);
   j["ms_per_query"] = Real(Median(total_k1_ms));
+  // Pages the kernel had to map in during each extraction (features.cc: SIFT's scale space).
+  j["extract_minor_page_faults"] = Stage(extract_faults);
   j["exhaustive"] = SummaryJson(Summarise(records, &QueryRecord::nodes), extract_ms, f.extent);
   j["exhaustive_global"] = SummaryJson(Summarise(records, &QueryRecord::global), extract_ms, f.extent);
   j["speedup_match_ransac_k1_vs_exhaustive"] = Real(Speedup(records, &QueryRecord::nodes));

@@ -2,6 +2,7 @@
 #include <sstream>
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include "emloc/core/map_io.h"
 #include "emloc/core/synthetic_map.h"
@@ -90,6 +91,38 @@ TEST(EvalVisualTest, CorruptQueryIsRejectedAndCounted) {
   s << in.rdbuf();
   EXPECT_NE(s.str().find("\"rejected_queries\": 1"), std::string::npos) << s.str();
   EXPECT_NE(s.str().find("\"success_rate\": 0"), std::string::npos) << s.str();
+}
+
+// The bundled corridor sample (its map holds the even frames; the odd ones are queries). Every query
+// localises against its nearest node, and SIFT's scale space (124 MB at 960 x 540, features.cc)
+// stays mapped between queries: the first query page-faults it in, the later ones reuse it.
+// Without that retention every later query faulted a growing share of it again (measured on this
+// sample: p50 9,458 faults against 32,363 for the first; extraction p50 136 -> 63 ms).
+TEST(EvalVisualTest, BundledCorridorSampleLocalisesAndReusesExtractionMemory) {
+  const fs::path sample = testing::SourceDir() / "data/sample/corridor_floor1";
+  ASSERT_TRUE(fs::exists(sample / "corridor_map.emloc")) << sample;
+  testing::TempDir tmp;
+  const fs::path json = tmp.path() / "visual.json";
+  std::string out, err;
+  ASSERT_EQ(RunVisual({"--map", (sample / "corridor_map.emloc").string(), "--queries", sample.string(),
+                       "--reference", (sample / "reference").string(), "--json", json.string(),
+                       "--exhaustive", "none"},
+                      &out, &err),
+            0)
+      << err;
+  std::ifstream in(json);
+  const nlohmann::json report = nlohmann::json::parse(in);
+  ASSERT_EQ(report["queries"].get<int>(), 20);
+  EXPECT_GE(report["correct_rate"].get<double>(), 0.9);
+  const nlohmann::json& rows = report["per_query"];
+  ASSERT_EQ(rows.size(), 20u);
+  const long first = rows[0]["extract_page_faults"].get<long>();
+  const double p50 = report["extract_minor_page_faults"]["p50"].get<double>();
+  std::cout << "extraction page faults: first query " << first << ", p50 " << p50 << "\n";
+#if defined(__GLIBC__) && !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
+  EXPECT_GT(first, 10000);
+  EXPECT_LT(p50, first / 4.0);
+#endif
 }
 
 }  // namespace
