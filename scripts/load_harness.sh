@@ -10,6 +10,7 @@
 #     HARNESS_NAME                        config / log stem (default load_test)
 #     HARNESS_SHUTDOWN_TIMEOUT_S          launch shutdown_timeout_s (default 5)
 #     HARNESS_SIM_EXTRA                   extra sensor_sim parameters, e.g. "loop: true"
+#     HARNESS_LOCALIZER_EXTRA             extra localizer parameters, e.g. "match_input: features"
 #     HARNESS_MONITOR_PARAMETERS          the monitor's parameters after devices / metres_per_unit /
 #                                         report_period_ms (default: the load test's)
 #   harness_start_server                  starts the server process in the background (SERVER)
@@ -72,9 +73,18 @@ harness_write_config() {
       echo "    device_id: $d"
       echo "    process: devices"
       echo "    parameters: {map: $MAP, metres_per_unit: 5.0, camera: true, propose_k: 5, fix_valid_s: 3.0,"
-      echo "                 match_timeout_s: 10.0}"
+      echo "                 match_timeout_s: 10.0${HARNESS_LOCALIZER_EXTRA:+, $HARNESS_LOCALIZER_EXTRA}}"
     done
   } > "$CONFIG"
+}
+
+# Features of the bundled corridor frames extracted ahead of the run ($FEATURES), so that devices
+# with `match_input: features` replay them instead of extracting on the server's machine.
+harness_write_features() {
+  FEATURES="$OUT/corridor_features.emfeat"
+  "$BIN/emloc_map" features --images data/sample/corridor_floor1 --out "$FEATURES" --max-features 4096 \
+    > "$OUT/features.log" 2>&1 || { echo "emloc_map features failed; see $OUT/features.log" >&2; exit 1; }
+  export HARNESS_LOCALIZER_EXTRA="match_input: features, features_cache: $FEATURES${HARNESS_LOCALIZER_EXTRA:+, $HARNESS_LOCALIZER_EXTRA}"
 }
 
 harness_start_server() {

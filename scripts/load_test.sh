@@ -5,7 +5,11 @@
 # in one "devices" process; one map_server + pose_matcher in a "server" process. A monitor counts
 # what arrives on the reliable topics and times image -> match result.
 #
-#   bash scripts/load_test.sh [N] [--threads T] [--out DIR]
+#   bash scripts/load_test.sh [N] [--threads T] [--features] [--out DIR]
+#
+# --features: the devices send SIFT features instead of images (MatchRequest.features); the
+# features of the bundled frames are extracted ahead of the run (`emloc_map features`) and
+# replayed, so the devices' extraction does not eat the server's cores.
 #
 # Prints: per device and over all devices the published vs received counts (images, WiFi scans,
 # match requests vs results), image -> result latency p50/p95, localised share and error, and the
@@ -18,12 +22,14 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 N=8
 THREADS=2
+FEATURES_MODE=0
 OUT=build/load_test
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --threads) THREADS="$2"; shift 2 ;;
+    --features) FEATURES_MODE=1; shift ;;
     --out) OUT="$2"; shift 2 ;;
-    -h|--help) sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,19p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     [0-9]*) N="$1"; shift ;;
     *) echo "load_test.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
@@ -34,10 +40,12 @@ fi
 # shellcheck source=scripts/load_harness.sh
 source scripts/load_harness.sh
 harness_prepare load_test.sh
+MODE="images"
+if (( FEATURES_MODE )); then harness_write_features; MODE="features (extracted ahead, replayed)"; fi
 harness_write_config "$N" "$THREADS"
 
 echo "== $N devices (real images ~2 Hz, simulated IMU 50 Hz / odometry / WiFi 1 Hz) against one server"
-echo "== process (map_server + pose_matcher, $THREADS worker threads); config $CONFIG"
+echo "== process (map_server + pose_matcher, $THREADS worker threads); devices send $MODE; config $CONFIG"
 rm -f "$OUT/summary.json"
 harness_start_server
 /usr/bin/time -f "%U %S %e" -o "$OUT/devices.time" "$BIN/emloc_launch" "$CONFIG" --process devices \
@@ -84,4 +92,8 @@ print("  reliable-topic samples missing (images + WiFi published but not receive
 print("  invalid samples dropped by the monitor: %d" % summary["invalid_samples"])
 print("  CPU: server %.1f s over %.1f s wall (%.0f %% of one core), devices %.1f s over %.1f s (%.0f %%); 2 cores = 200 %%" % (
     cs, es, 100 * cs / es if es else float("nan"), cd, ed, 100 * cd / ed if ed else float("nan")))
+# The wall time includes the start (3 s before the first image) and the drain (6 s idle before
+# the monitor stops), so the share above understates the load while requests flow; per request:
+print("  server CPU per answered request: %.1f ms (the whole server process: map_server, pose_matcher, DDS)" % (
+    1000.0 * cs / a["results"] if a["results"] else float("nan")))
 EOF

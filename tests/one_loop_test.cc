@@ -6,7 +6,9 @@
 // applies too; sensor_sim plays at half speed (slower under a sanitizer) so the matcher always
 // answers within that latency.
 // Both must ask for the same nodes for the same images, get the same answers, and publish the
-// same poses (within 1 mm). Domain 80.
+// same poses (within 1 mm). Domain 80. Run twice: the localizer sends the images, or it extracts
+// the features on the device and sends those (match_input: features; MatchRequest.features) while
+// the replay driver's MatchService extracts from the images: the same extractor either way.
 
 #include <chrono>
 #include <fstream>
@@ -46,6 +48,8 @@ struct Request {
   uint64_t id = 0;
   int64_t image_stamp_ns = 0;
   std::vector<uint32_t> nodes;
+  uint32_t image_bytes = 0;
+  uint32_t features = 0;  // keypoints sent instead of the image
 };
 
 struct Pose {
@@ -70,6 +74,8 @@ struct Received {
                              r.id = m.request_id;
                              r.image_stamp_ns = runtime::FromRosTime(m.header.stamp);
                              r.nodes.assign(m.node_ids._buffer, m.node_ids._buffer + m.node_ids._length);
+                             r.image_bytes = m.image.data._length;
+                             r.features = m.features.keypoints._length / 2;
                              requests.push_back(r);
                            });
     result_reader.emplace(participant, runtime::RosTopicName(runtime::MatchResultTopic(prefix)), state,
@@ -95,7 +101,10 @@ std::string ReadText(const fs::path& p) {
   return ss.str();
 }
 
-TEST(OneLoopTest, ComponentsOverDdsAndTheReplayDriverAgree) {
+class OneLoopTest : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(OneLoopTest, ComponentsOverDdsAndTheReplayDriverAgree) {
+  const std::string match_input = GetParam();
   testing::TempDir dir;
   testing::CorridorRobot robot;
   std::string error;
@@ -123,6 +132,7 @@ TEST(OneLoopTest, ComponentsOverDdsAndTheReplayDriverAgree) {
                         << "      metres_per_unit: " << testing::CorridorRobot::kMetresPerUnit << "\n"
                         << "      camera: true\n      propose_k: 5\n      min_inliers: 8\n      fix_valid_s: 3.0\n"
                         << "      clock: sensor\n      match_latency_s: " << kLatencyS << "\n"
+                        << "      match_input: " << match_input << "\n"
                         << "      topic_prefix: " << prefix << "\n";
   runtime::Participant participant(kDomain);
   Received got(participant, prefix);
@@ -135,6 +145,9 @@ TEST(OneLoopTest, ComponentsOverDdsAndTheReplayDriverAgree) {
   ASSERT_TRUE(code.has_value()) << "emloc_launch did not finish\n" << log;
   ASSERT_EQ(*code, 0) << log;
   EXPECT_NE(log.find("late answers 0"), std::string::npos) << "the matcher missed the fixed latency\n" << log;
+  if (match_input == "features") {
+    EXPECT_NE(log.find("features extracted on the device "), std::string::npos) << log;
+  }
   std::this_thread::sleep_for(300ms);
 
   // The same streams through the replay driver, with the components' settings.
@@ -163,6 +176,13 @@ TEST(OneLoopTest, ComponentsOverDdsAndTheReplayDriverAgree) {
   for (size_t i = 0; i < got.requests.size(); ++i) {
     EXPECT_EQ(got.requests[i].image_stamp_ns, replayed.requests[i].plan.image_stamp_ns) << "request " << i;
     EXPECT_EQ(got.requests[i].nodes, replayed.requests[i].plan.map_node_ids) << "request " << i;
+    if (match_input == "features") {
+      EXPECT_EQ(got.requests[i].image_bytes, 0u) << "request " << i;
+      EXPECT_GT(got.requests[i].features, 100u) << "request " << i;
+    } else {
+      EXPECT_GT(got.requests[i].image_bytes, 0u) << "request " << i;
+      EXPECT_EQ(got.requests[i].features, 0u) << "request " << i;
+    }
     ASSERT_TRUE(got.results.count(got.requests[i].id)) << "request " << i << " unanswered";
     EXPECT_EQ(got.results.at(got.requests[i].id), replayed.answers[i].answer.success) << "request " << i;
     fixes += replayed.answers[i].outcome == localizer::DeviceLocalizer::MatchOutcome::kApplied;
@@ -179,9 +199,11 @@ TEST(OneLoopTest, ComponentsOverDdsAndTheReplayDriverAgree) {
   EXPECT_GE(compared + 1, replayed.poses.size());
   EXPECT_GT(compared, 50u);
   EXPECT_LT(worst_m * testing::CorridorRobot::kMetresPerUnit, 1e-3) << "worst difference " << worst_m << " map units";
-  std::cout << "one loop: " << got.requests.size() << " requests, " << fixes << " fixes, " << compared
+  std::cout << "one loop (" << match_input << "): " << got.requests.size() << " requests, " << fixes << " fixes, " << compared
             << " poses compared, worst difference " << worst_m * testing::CorridorRobot::kMetresPerUnit * 1e3 << " mm\n";
 }
+
+INSTANTIATE_TEST_SUITE_P(MatchInput, OneLoopTest, ::testing::Values("image", "features"));
 
 }  // namespace
 }  // namespace emloc

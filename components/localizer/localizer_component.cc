@@ -30,6 +30,18 @@
 //   coarse_sigma_floor_m (2.5)  added in quadrature to the published x / y sigma while no fix is
 //                          valid (OnlineLocalizerOptions)
 //   camera (false)         subscribe images and send match requests (paper Alg. 1)
+//   match_input ("image")  image: the request carries the compressed image; features: the device
+//                          decodes it and extracts the features itself (matcher::ExtractFeatures,
+//                          the pose matcher's extractor and defaults) and sends those instead, so
+//                          the matcher only matches and solves. The extraction runs on the image's
+//                          reader thread when a request is planned (about 50 ms at 960 x 540)
+//   max_features (4096)    match_input: features: at most this many (the pose_matcher refuses
+//                          more than its own max_features)
+//   features_cache         match_input: features: a file of features extracted ahead of the run
+//                          (`emloc_map features`, matcher/feature_cache.h); an image whose bytes
+//                          it holds is sent with those features, any other image is extracted.
+//                          Its extractor options replace max_features. For load tests, where the
+//                          devices share the server's machine
 //   heading_change_sigma_rad (0.1)  step increments (StepEvent carries length and heading sigmas)
 //   odom_sigma_per_m (0.05), odom_yaw_sigma_per_m (0.02)  odometry increment noise when the
 //                          Odometry messages carry no covariance
@@ -58,6 +70,9 @@
 #include <optional>
 
 #include "emloc/localizer/device_localizer.h"
+#include "emloc/matcher/feature_cache.h"
+#include "emloc/matcher/features.h"
+#include "emloc/matcher/image_input.h"
 #include "emloc/runtime/component.h"
 #include "emloc/runtime/dds.h"
 #include "emloc/runtime/qos.h"
@@ -82,6 +97,9 @@ struct LocalizerComponentOptions {
   double metres_per_unit = 1.0;
   DeviceLocalizerOptions device;
   bool camera = false;
+  bool send_features = false;      // match_input: features
+  matcher::FeatureExtractorOptions extractor;
+  std::string features_cache;      // file; empty: extract every image
   int64_t status_period_ms = 1000;
   bool sensor_clock = false;       // clock: sensor
   double match_latency_s = -1.0;   // < 0: answers applied on arrival
@@ -92,6 +110,12 @@ struct LocalizerComponentOptions {
     if (!std::isfinite(match_latency_s)) return Fail(error, "match_latency_s must be finite");
     if (!(metres_per_unit > 0.0 && std::isfinite(metres_per_unit))) return Fail(error, "metres_per_unit must be positive");
     if (status_period_ms < 10) return Fail(error, "status_period_ms must be >= 10");
+    if (send_features && !camera) return Fail(error, "match_input: features needs camera: true");
+    if (!features_cache.empty() && !send_features) return Fail(error, "features_cache needs match_input: features");
+    if (extractor.max_num_features > static_cast<int>(emloc_msg_dds__kMaxQueryFeatures)) {
+      return Fail(error, "max_features must be <= " + std::to_string(emloc_msg_dds__kMaxQueryFeatures));
+    }
+    if (!extractor.Check(error)) return false;
     return device.Check(error);
   }
   static bool Fail(std::string* error, const std::string& what) {
@@ -144,7 +168,16 @@ class LocalizerComponent : public runtime::Component {
     std::string clock = "wall";
     p.Get("clock", &clock);
     p.Get("match_latency_s", &o.match_latency_s);
+    std::string match_input = "image";
+    p.Get("match_input", &match_input);
+    p.Get("max_features", &o.extractor.max_num_features);
+    p.Get("features_cache", &o.features_cache);
     if (!p.status().ok()) return p.status();
+    if (match_input != "image" && match_input != "features") {
+      return Status::Error(p.file() + ": component '" + name() + "': match_input must be image or features, got '" +
+                           match_input + "'");
+    }
+    o.send_features = match_input == "features";
     if (clock != "wall" && clock != "sensor") {
       return Status::Error(p.file() + ": component '" + name() + "': clock must be wall or sensor, got '" + clock + "'");
     }
@@ -157,6 +190,13 @@ class LocalizerComponent : public runtime::Component {
                               : LoadCameraMap(ResolveFile(o.map_file), o.metres_per_unit, d.online.wifi, &error);
     if (!map_) return Status::Error(where + error);
     if (!o.map_id.empty()) map_->map_id = o.map_id;
+    if (!o.features_cache.empty()) {
+      feature_cache_ = matcher::FeatureCache::Read(ResolveFile(o.features_cache), &error);
+      if (!feature_cache_) return Status::Error(where + "features_cache: " + error);
+      o.extractor = feature_cache_->options();
+      LogInfo("features_cache: features of " + std::to_string(feature_cache_->size()) + " images (at most " +
+              std::to_string(o.extractor.max_num_features) + " each)");
+    }
     device_.emplace(*map_, d);
     LogInfo(map_->description);
 
@@ -192,7 +232,8 @@ class LocalizerComponent : public runtime::Component {
                            own);
     }
     LogInfo("map '" + map_->map_id + "': " + std::to_string(map_->graph.NumNodes()) + " nodes, " +
-            std::to_string(f.num_particles) + " particles" + (o.camera ? ", camera on" : ", no camera"));
+            std::to_string(f.num_particles) + " particles" +
+            (o.camera ? (o.send_features ? ", camera on (sends features)" : ", camera on") : ", no camera"));
     return Status::Ok();
   }
 
@@ -211,7 +252,10 @@ class LocalizerComponent : public runtime::Component {
     LogInfo("steps/odometry " + std::to_string(s.motions) + ", scans " + std::to_string(s.scans) + ", observations " +
             std::to_string(s.observations) + ", refused " + std::to_string(s.rejected + d.refused) + ", match requests " +
             std::to_string(d.requests) + ", successes " + std::to_string(d.successes) + ", poses " + std::to_string(poses_) +
-            (options_.match_latency_s >= 0.0 ? ", late answers " + std::to_string(late_answers_) : ""));
+            (options_.match_latency_s >= 0.0 ? ", late answers " + std::to_string(late_answers_) : "") +
+            (options_.send_features ? ", features extracted on the device " + std::to_string(feature_extractions_) +
+                                          ", replayed from features_cache " + std::to_string(features_replayed_)
+                                    : ""));
     return Status::Ok();
   }
 
@@ -405,8 +449,21 @@ class LocalizerComponent : public runtime::Component {
     msg.node_ids._length = msg.node_ids._maximum = static_cast<uint32_t>(plan->map_node_ids.size());
     msg.image.header = msg.header;
     msg.image.format = image_format_.data();
-    msg.image.data._buffer = image_bytes_.data();
-    msg.image.data._length = msg.image.data._maximum = static_cast<uint32_t>(image_bytes_.size());
+    if (options_.send_features) {
+      if (!ExtractImageFeatures()) {
+        device_->CancelMatch(plan->request_id);
+        return;
+      }
+      msg.features.image_width = features_width_;
+      msg.features.image_height = features_height_;
+      msg.features.keypoints._buffer = keypoints_.data();
+      msg.features.keypoints._length = msg.features.keypoints._maximum = static_cast<uint32_t>(keypoints_.size());
+      msg.features.descriptors._buffer = descriptors_.data();
+      msg.features.descriptors._length = msg.features.descriptors._maximum = static_cast<uint32_t>(descriptors_.size());
+    } else {
+      msg.image.data._buffer = image_bytes_.data();
+      msg.image.data._length = msg.image.data._maximum = static_cast<uint32_t>(image_bytes_.size());
+    }
     msg.camera_info = *camera_info_;
     msg.camera_info.header.frame_id = info_frame_.data();
     msg.camera_info.distortion_model = info_model_.data();
@@ -418,6 +475,42 @@ class LocalizerComponent : public runtime::Component {
       return;
     }
     if (options_.match_latency_s >= 0.0) sent_ns_[plan->request_id] = now_ns;
+  }
+
+  // match_input: features: the newest image's features in keypoints_ / descriptors_ (extracted
+  // once per image). False, logged and counted, for an image that does not decode or has none.
+  bool ExtractImageFeatures() {
+    if (features_stamp_ns_ == image_stamp_ns_) return !keypoints_.empty();
+    features_stamp_ns_ = image_stamp_ns_;
+    keypoints_.clear();
+    descriptors_.clear();
+    const matcher::QueryFeatures* cached = feature_cache_ ? feature_cache_->Find(image_bytes_) : nullptr;
+    matcher::QueryFeatures extracted;
+    if (cached == nullptr) {
+      std::string why;
+      const std::optional<cv::Mat> gray = matcher::DecodeQueryImage(image_bytes_, matcher::ImageInputOptions{}, &why);
+      if (!gray) {
+        Refused("image", "no features: " + why);
+        return false;
+      }
+      extracted = matcher::ExtractFeatures(*gray, options_.extractor);
+      ++feature_extractions_;
+    } else {
+      ++features_replayed_;
+    }
+    const matcher::QueryFeatures& f = cached != nullptr ? *cached : extracted;
+    if (f.keypoints.empty()) {
+      Refused("image", "no features: SIFT found no keypoint");
+      return false;
+    }
+    features_width_ = static_cast<uint32_t>(f.image_width);
+    features_height_ = static_cast<uint32_t>(f.image_height);
+    for (const Eigen::Vector2d& k : f.keypoints) {
+      keypoints_.push_back(static_cast<float>(k.x()));
+      keypoints_.push_back(static_cast<float>(k.y()));
+    }
+    descriptors_.assign(f.descriptors.data, f.descriptors.data + f.descriptors.total());
+    return true;
   }
 
   void PublishPose(const DevicePose& pose) {
@@ -475,6 +568,13 @@ class LocalizerComponent : public runtime::Component {
   std::vector<uint8_t> image_bytes_;
   std::string image_format_, image_frame_;
   int64_t image_stamp_ns_ = 0;
+  // match_input: features: the features of the image stamped features_stamp_ns_.
+  int64_t features_stamp_ns_ = -1;
+  uint32_t features_width_ = 0, features_height_ = 0;
+  std::vector<float> keypoints_;
+  std::vector<uint8_t> descriptors_;
+  size_t feature_extractions_ = 0, features_replayed_ = 0;
+  std::optional<matcher::FeatureCache> feature_cache_;
   std::optional<sensor_msgs_msg_dds__CameraInfo_> camera_info_;
   std::string info_frame_, info_model_;
   std::vector<double> info_d_;

@@ -432,14 +432,58 @@ bool Validate(const emloc_msg_dds__NodeBelief_& sample, std::string* why) {
   return true;
 }
 
+// Features sent instead of the image: x/y pairs, one 128-byte descriptor each, at least one and at
+// most kMaxQueryFeatures (the IDL bounds; the deserialiser enforces them for remote samples), a
+// known image size, every keypoint finite and inside the image.
+bool CheckQueryFeatures(const emloc_msg_dds__QueryFeatures_& f, const std::string& path, std::string* why) {
+  const std::string keypoints = Join(path, "keypoints"), descriptors = Join(path, "descriptors");
+  if (!CheckSequence(f.keypoints, keypoints, why) || !CheckSequence(f.descriptors, descriptors, why)) return false;
+  if (f.keypoints._length % 2 != 0) {
+    return Fail(why, keypoints, "length " + std::to_string(f.keypoints._length) + " is odd (x, y pairs)");
+  }
+  const uint32_t n = f.keypoints._length / 2;
+  if (n == 0) return Fail(why, keypoints, "empty (descriptors without keypoints)");
+  if (n > emloc_msg_dds__kMaxQueryFeatures) {
+    return Fail(why, keypoints, std::to_string(n) + " keypoints > kMaxQueryFeatures " +
+                                    std::to_string(emloc_msg_dds__kMaxQueryFeatures));
+  }
+  if (uint64_t{f.descriptors._length} != uint64_t{n} * 128) {
+    return Fail(why, descriptors, "length " + std::to_string(f.descriptors._length) + " != 128 x " +
+                                      std::to_string(n) + " keypoints");
+  }
+  if (f.image_width == 0 || f.image_height == 0) {
+    return Fail(why, Join(path, "image_width"), "image size " + std::to_string(f.image_width) + "x" +
+                                                    std::to_string(f.image_height) + " (must be > 0)");
+  }
+  for (uint32_t i = 0; i < n; ++i) {
+    const float x = f.keypoints._buffer[2 * i], y = f.keypoints._buffer[2 * i + 1];
+    if (!std::isfinite(x) || !std::isfinite(y) || x < 0.0f || y < 0.0f || x > f.image_width ||
+        y > f.image_height) {
+      return Fail(why, Index(keypoints, 2 * i), "keypoint " + std::to_string(i) + " (" + core::Num(x) + ", " +
+                                                    core::Num(y) + ") is not finite or outside the " +
+                                                    std::to_string(f.image_width) + "x" +
+                                                    std::to_string(f.image_height) + " image");
+    }
+  }
+  return true;
+}
+
 bool Validate(const emloc_msg_dds__MatchRequest_& sample, std::string* why) {
   if (!CheckKey(sample.device_id, "device_id", why)) return false;
   if (!CheckHeader(sample.header, "header", why)) return false;
   if (!CheckSequence(sample.node_ids, "node_ids", why)) return false;
   if (sample.node_ids._length == 0) return Fail(why, "node_ids", "empty (no node to match)");
   if (!CheckRequestNodeCount(sample.node_ids._length, why)) return false;
-  return CheckCompressedImage(sample.image, "image", why, true) &&
-         CheckCameraInfo(sample.camera_info, "camera_info", why);
+  // Either the image or its features.
+  const bool features = sample.features.keypoints._length > 0 || sample.features.descriptors._length > 0;
+  if (!CheckCompressedImage(sample.image, "image", why, !features)) return false;
+  if (features) {
+    if (sample.image.data._length > 0) {
+      return Fail(why, "features", "sent together with image data (send one of them)");
+    }
+    if (!CheckQueryFeatures(sample.features, "features", why)) return false;
+  }
+  return CheckCameraInfo(sample.camera_info, "camera_info", why);
 }
 
 bool Validate(const emloc_msg_dds__MatchResult_& sample, std::string* why) {

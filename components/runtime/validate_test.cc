@@ -322,6 +322,72 @@ TEST(ValidateTest, MatchRequestNeedsNodesAndImage) {
   EXPECT_EQ(Why(request), "");
 }
 
+// Features from the device instead of the image (issue 20): sizes, ranges and NaN.
+TEST(ValidateTest, MatchRequestWithFeatures) {
+  uint32_t node_ids[1] = {3};
+  std::vector<float> keypoints = {10.5f, 20.5f, 959.0f, 539.5f, 0.0f, 540.0f};
+  std::vector<uint8_t> descriptors(3 * 128, 7);
+  emloc_msg_dds__MatchRequest_ request{};
+  std::strcpy(request.device_id, "robot1");
+  request.node_ids._buffer = node_ids;
+  request.node_ids._length = request.node_ids._maximum = 1;
+  request.image.format = const_cast<char*>("");
+  request.camera_info.distortion_model = const_cast<char*>("");
+  request.min_inliers = 8;
+  auto& f = request.features;
+  f.image_width = 960;
+  f.image_height = 540;
+  f.keypoints._buffer = keypoints.data();
+  f.keypoints._length = f.keypoints._maximum = static_cast<uint32_t>(keypoints.size());
+  f.descriptors._buffer = descriptors.data();
+  f.descriptors._length = f.descriptors._maximum = static_cast<uint32_t>(descriptors.size());
+  EXPECT_EQ(Why(request), "");  // no image needed
+
+  uint8_t jpeg[4] = {0xFF, 0xD8, 0xFF, 0xD9};
+  request.image.data._buffer = jpeg;
+  request.image.data._length = request.image.data._maximum = 4;
+  EXPECT_EQ(Why(request), "features: sent together with image data (send one of them)");
+  request.image.data._length = 0;
+
+  f.keypoints._length = 5;
+  EXPECT_EQ(Why(request), "features.keypoints: length 5 is odd (x, y pairs)");
+  f.keypoints._length = 4;
+  EXPECT_EQ(Why(request), "features.descriptors: length 384 != 128 x 2 keypoints");
+  f.keypoints._length = 6;
+  f.descriptors._length = 128;
+  EXPECT_EQ(Why(request), "features.descriptors: length 128 != 128 x 3 keypoints");
+  f.keypoints._length = 0;
+  EXPECT_EQ(Why(request), "features.keypoints: empty (descriptors without keypoints)");
+  f.keypoints._length = 6;
+  f.descriptors._length = 384;
+  f.descriptors._buffer = nullptr;
+  EXPECT_EQ(Why(request), "features.descriptors: length 384 without a buffer");
+  f.descriptors._buffer = descriptors.data();
+
+  keypoints[3] = std::nanf("");
+  EXPECT_EQ(Why(request).rfind("features.keypoints[2]: keypoint 1 (", 0), 0u) << Why(request);
+  keypoints[3] = 540.5f;  // below the bottom edge
+  EXPECT_EQ(Why(request), "features.keypoints[2]: keypoint 1 (959, 540.5) is not finite or outside the 960x540 image");
+  keypoints[3] = 539.5f;
+  keypoints[0] = -0.25f;
+  EXPECT_NE(Why(request).find("keypoint 0 (-0.25, 20.5)"), std::string::npos) << Why(request);
+  keypoints[0] = 10.5f;
+  f.image_height = 0;
+  EXPECT_EQ(Why(request), "features.image_width: image size 960x0 (must be > 0)");
+  f.image_height = 540;
+  EXPECT_EQ(Why(request), "");
+
+  // Oversize: more keypoints than kMaxQueryFeatures.
+  const uint32_t too_many = emloc_msg_dds__kMaxQueryFeatures + 1;
+  std::vector<float> many_keypoints(2 * too_many, 1.0f);
+  std::vector<uint8_t> many_descriptors(128 * size_t{too_many}, 1);
+  f.keypoints._buffer = many_keypoints.data();
+  f.keypoints._length = f.keypoints._maximum = 2 * too_many;
+  f.descriptors._buffer = many_descriptors.data();
+  f.descriptors._length = f.descriptors._maximum = 128 * too_many;
+  EXPECT_EQ(Why(request), "features.keypoints: 8193 keypoints > kMaxQueryFeatures 8192");
+}
+
 TEST(ValidateTest, MatchResult) {
   emloc_msg_dds__MatchResult_ result{};
   std::strcpy(result.device_id, "phone1");

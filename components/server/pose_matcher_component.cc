@@ -20,9 +20,12 @@
 // requests pending and sends another, its oldest pending request is answered at once with
 // success = false and failure "superseded by request <id>", so every request gets exactly one
 // MatchResult. Requests the DDS validator rejects (NaN in camera_info, no node ids, more than
-// kMaxRequestNodes, empty image) are dropped and counted without an answer (their contents
-// cannot be trusted, including the key); everything else that is wrong with a request (corrupt
-// image, zero focal length, unknown nodes, another map) gets success = false and a failure text.
+// kMaxRequestNodes, empty image; features with inconsistent keypoint / descriptor counts, NaN or
+// out-of-image keypoints, more than kMaxQueryFeatures, or sent together with an image) are dropped
+// and counted without an answer (their contents cannot be trusted, including the key). A request
+// with features (extracted on the device) skips decoding and extraction. Everything else that is
+// wrong with a request (corrupt image, zero focal length, unknown nodes, another map, more
+// features than max_features) gets success = false and a failure text.
 
 #include <algorithm>
 #include <atomic>
@@ -199,6 +202,17 @@ class PoseMatcher : public runtime::Component {
     return buf;
   }
 
+  static matcher::QueryFeatures FeaturesFromMessage(const emloc_msg_dds__QueryFeatures_& f) {
+    matcher::QueryFeatures features;
+    features.image_width = static_cast<int>(f.image_width);
+    features.image_height = static_cast<int>(f.image_height);
+    const uint32_t n = std::min(f.keypoints._length / 2, f.descriptors._length / 128);
+    features.keypoints.reserve(n);
+    for (uint32_t i = 0; i < n; ++i) features.keypoints.emplace_back(f.keypoints._buffer[2 * i], f.keypoints._buffer[2 * i + 1]);
+    features.descriptors = cv::Mat(static_cast<int>(n), 128, CV_8U, f.descriptors._buffer).clone();
+    return features;
+  }
+
   static MatchAnswer Failed(const std::string& why) {
     MatchAnswer answer;
     answer.failure = why;
@@ -222,6 +236,8 @@ class PoseMatcher : public runtime::Component {
     q.camera.distortion_model = info.distortion_model == nullptr ? "" : info.distortion_model;
     q.camera.d.assign(info.d._buffer, info.d._buffer + info.d._length);
     q.min_inliers = sample.min_inliers;
+    // Features from the device (the validator checked their sizes): the service skips extraction.
+    if (sample.features.keypoints._length > 0) q.features = FeaturesFromMessage(sample.features);
     requests_.fetch_add(1);
     const std::string device = q.device_id;
     const uint64_t id = q.request_id;

@@ -15,6 +15,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <iostream>
 #include <set>
 #include <sstream>
 #include <thread>
@@ -25,6 +26,8 @@
 
 #include "emloc/core/map_io.h"
 #include "emloc/core/synthetic_map.h"
+#include "emloc/matcher/features.h"
+#include "emloc/matcher/image_input.h"
 #include "emloc/runtime/qos.h"
 #include "emloc/runtime/topic_names.h"
 #include "emloc/server/server_test_util.h"
@@ -341,6 +344,111 @@ TEST_F(ServerComponentsTest, BadRequestsAreAnsweredOrDroppedAndServingContinues)
   EXPECT_GT(g->extract_ms, 0.0f);
   EXPECT_EQ(g->node_ids, (std::vector<uint32_t>{map_.nodes[0].node_id, map_.nodes[1].node_id}));
   for (const ResultCopy& r : results) EXPECT_FALSE(r.success) << r.device_id;
+  EXPECT_TRUE(matcher->Shutdown().ok());
+}
+
+// MatchRequest.features (issue 20): features extracted on the device with the matcher's own
+// extractor get the same attempt as the image they come from, without extraction on the server;
+// inconsistent, NaN, out-of-image or oversize features (and features next to an image) are
+// dropped without an answer; more features than the matcher's max_features are answered with the
+// reason; serving continues.
+TEST_F(ServerComponentsTest, FeatureRequestsAreMatchedAndBadOnesDropped) {
+  // The bundled REAL corridor map (the synthetic one matches nothing): frame 1 against nodes of
+  // the walk's start.
+  map_path_ = ::emloc::testing::SourceDir() / "data/sample/corridor_floor1/corridor_map.emloc";
+  std::string error;
+  const auto corridor = core::ReadMap(map_path_, &error);
+  ASSERT_TRUE(corridor) << error;
+  const std::vector<uint32_t> start_nodes = {corridor->nodes[0].node_id, corridor->nodes[1].node_id,
+                                             corridor->nodes[2].node_id};
+  auto matcher = StartPoseMatcher();
+  ASSERT_TRUE(matcher);
+  runtime::Participant device(kDomain);
+  Requester requester(device, prefix_);
+  ASSERT_TRUE(requester.WaitMatched());
+
+  RequestData image = CorridorRequest("image", 1);
+  image.map_id.clear();
+  image.node_ids = start_nodes;
+  const core::RosCamera camera = core::ToRosCamera(corridor->cameras.front());
+  std::copy(camera.k, camera.k + 9, image.k);
+  image.width = camera.width;
+  image.height = camera.height;
+  image.distortion_model = camera.distortion_model;
+  image.d = camera.d;
+  const auto gray = matcher::DecodeQueryImage(image.image, {}, &error);
+  ASSERT_TRUE(gray) << error;
+  matcher::FeatureExtractorOptions extractor;
+  extractor.max_num_features = 500;  // the matcher's max_features (StartPoseMatcher)
+  const matcher::QueryFeatures extracted = matcher::ExtractFeatures(*gray, extractor);
+  ASSERT_GT(extracted.keypoints.size(), 100u);
+  auto with_features = [&](const std::string& device_id, const matcher::QueryFeatures& f) {
+    RequestData r = image;
+    r.device_id = device_id;
+    r.image.clear();
+    r.features_width = static_cast<uint32_t>(f.image_width);
+    r.features_height = static_cast<uint32_t>(f.image_height);
+    for (const Eigen::Vector2d& k : f.keypoints) {
+      r.keypoints.push_back(static_cast<float>(k.x()));
+      r.keypoints.push_back(static_cast<float>(k.y()));
+    }
+    r.descriptors.assign(f.descriptors.data, f.descriptors.data + f.descriptors.total());
+    return r;
+  };
+  RequestData features = with_features("features", extracted);
+
+  RequestData uneven = with_features("uneven", extracted);
+  uneven.descriptors.resize(uneven.descriptors.size() - 128);
+  RequestData nan_keypoint = with_features("nan_keypoint", extracted);
+  nan_keypoint.keypoints[7] = std::nanf("");
+  RequestData outside = with_features("outside", extracted);
+  outside.keypoints[0] = 961.0f;
+  RequestData both = with_features("both", extracted);
+  both.image = image.image;
+  RequestData oversize = with_features("oversize", extracted);
+  oversize.keypoints.assign(2 * size_t{emloc_msg_dds__kMaxQueryFeatures + 1}, 10.0f);
+  oversize.descriptors.assign(128 * size_t{emloc_msg_dds__kMaxQueryFeatures + 1}, 1);
+  // Valid on the wire, but more than the 500 this matcher extracts itself: answered, refused.
+  matcher::FeatureExtractorOptions more_options = extractor;
+  more_options.max_num_features = 1000;
+  more_options.contrast_threshold = 0.01;
+  const matcher::QueryFeatures more = matcher::ExtractFeatures(*gray, more_options);
+  ASSERT_GT(more.keypoints.size(), 500u);
+  RequestData too_many = with_features("too_many", more);
+
+  for (RequestData* r : {&uneven, &nan_keypoint, &outside, &both, &oversize}) {
+    EXPECT_FALSE(requester.SendChecked(*r)) << r->device_id;  // the validator refuses to write these
+    requester.Send(*r);                                       // written as a foreign publisher would
+  }
+  ASSERT_TRUE(requester.SendChecked(too_many));
+  ASSERT_TRUE(requester.SendChecked(image));
+  ASSERT_TRUE(requester.SendChecked(features));
+  ASSERT_TRUE(HasResult(requester.results, "too_many", 1));
+  ASSERT_TRUE(HasResult(requester.results, "image", 1));
+  ASSERT_TRUE(HasResult(requester.results, "features", 1));
+  std::this_thread::sleep_for(200ms);
+
+  const std::vector<ResultCopy> results = requester.results.items();
+  for (const char* dropped : {"uneven", "nan_keypoint", "outside", "both", "oversize"}) {
+    EXPECT_EQ(testing::Find(results, dropped, 1), nullptr) << dropped;
+  }
+  EXPECT_EQ(testing::Find(results, "too_many", 1)->failure,
+            "features: " + std::to_string(more.keypoints.size()) + " keypoints (at most 500)");
+  const ResultCopy* by_image = testing::Find(results, "image", 1);
+  const ResultCopy* by_features = testing::Find(results, "features", 1);
+  EXPECT_GT(by_image->extract_ms, 0.0f);
+  EXPECT_EQ(by_features->extract_ms, 0.0f);  // nothing extracted on the server
+  // The same features, so the same matches, inliers and pose against the same nodes.
+  EXPECT_EQ(by_features->node_ids, by_image->node_ids);
+  EXPECT_TRUE(by_image->success) << by_image->failure;
+  EXPECT_TRUE(by_features->success) << by_features->failure;
+  EXPECT_GT(by_image->num_inliers, 20u);
+  EXPECT_EQ(by_features->num_matches, by_image->num_matches);
+  EXPECT_NEAR(by_features->num_inliers, by_image->num_inliers, 2);
+  for (int i = 0; i < 3; ++i) EXPECT_NEAR(by_features->position[i], by_image->position[i], 1e-3) << i;
+  std::cout << "image: " << by_image->num_inliers << "/" << by_image->num_matches << " inliers, extract "
+            << by_image->extract_ms << " ms; features: " << by_features->num_inliers << "/" << by_features->num_matches
+            << " inliers, extract " << by_features->extract_ms << " ms\n";
   EXPECT_TRUE(matcher->Shutdown().ok());
 }
 

@@ -137,6 +137,10 @@ struct RequestData {
   std::vector<double> d = {0, 0, 0, 0, 0};
   uint32_t min_inliers = 8;
   std::string frame_id = "phone/camera";
+  // Features from the device (MatchRequest.features); empty: none.
+  uint32_t features_width = 0, features_height = 0;
+  std::vector<float> keypoints;  // x, y pairs
+  std::vector<uint8_t> descriptors;
 
   void SetPinhole(double fx, double fy, double cx, double cy, uint32_t w, uint32_t h) {
     std::fill(k, k + 9, 0.0);
@@ -179,6 +183,12 @@ struct RequestData {
     s.camera_info.p[6] = k[5];
     s.camera_info.p[10] = 1.0;
     s.min_inliers = min_inliers;
+    s.features.image_width = features_width;
+    s.features.image_height = features_height;
+    s.features.keypoints._buffer = keypoints.data();
+    s.features.keypoints._length = s.features.keypoints._maximum = static_cast<uint32_t>(keypoints.size());
+    s.features.descriptors._buffer = descriptors.data();
+    s.features.descriptors._length = s.features.descriptors._maximum = static_cast<uint32_t>(descriptors.size());
     return s;
   }
 };

@@ -8,6 +8,7 @@
 // dds_sample/     one valid and one all-zero sample of every type, CDR with encapsulation header
 // emtrace/        a trace written by WriteTraceText, plain and gzip-compressed
 // image/          small grey and colour JPEG / PNG files
+// feature_cache/  a cache of two images' features (synthetic keypoints) and an empty one
 // colmap_model/   a synthetic model with points (and REFERENCE_MODEL_DIR when given), per file and
 //                 packed whole (colmap_model_fuzz.cc)
 // colmap_database/ a COLMAP-layout SQLite file with images, keypoints, descriptors, matches
@@ -32,6 +33,7 @@
 
 #include "emloc/core/map_io.h"
 #include "emloc/core/synthetic_map.h"
+#include "emloc/matcher/feature_cache.h"
 #include "emloc/runtime/validate.h"
 #include "emloc/sensing/trace_format.h"
 #include "emloc/mapping/colmap_model.h"
@@ -158,6 +160,8 @@ std::vector<emloc_msg_dds__WifiReading_> g_readings(2);
 std::vector<emloc_msg_dds__NodeProbability_> g_probabilities(2);
 std::vector<emloc_msg_dds__NodeSummary_> g_summaries(2);
 std::vector<emloc_msg_dds__MapPoint_> g_points(1);
+std::vector<float> g_keypoints = {10.5f, 20.5f, 300.25f, 200.75f};
+std::vector<uint8_t> g_descriptors(2 * 128, 9);
 
 void CameraInfo(sensor_msgs_msg_dds__CameraInfo_* c) {
   Header(&c->header, "camera");
@@ -355,9 +359,29 @@ void DdsSeed(const fs::path& out, uint8_t selector, const dds_topic_descriptor_t
   Write(out / (prefix + label + ".cdr"), std::string(1, static_cast<char>(selector)) + bytes);
 }
 
+// A MatchRequest that carries features from the device instead of the image (issue 20).
+void MatchRequestFeaturesSeed(const fs::path& out, uint8_t selector) {
+  const emloc::fuzz::CdrType type(&emloc_msg_dds__MatchRequest__desc);
+  emloc_msg_dds__MatchRequest_ s{};
+  Fill(&s);
+  s.image.data._length = s.image.data._maximum = 0;
+  s.features.image_width = 640;
+  s.features.image_height = 480;
+  Sequence(&s.features.keypoints, &g_keypoints);
+  Sequence(&s.features.descriptors, &g_descriptors);
+  std::string why;
+  if (!emloc::runtime::Validate(s, &why)) throw std::runtime_error("MatchRequest features seed invalid: " + why);
+  char prefix[8];
+  std::snprintf(prefix, sizeof(prefix), "%02u_", selector);
+  Write(out / (std::string(prefix) + "MatchRequest_features.cdr"),
+        std::string(1, static_cast<char>(selector)) + type.Serialize(&s));
+}
+
 void DdsSeeds(const fs::path& out) {
   uint8_t selector = 0;
-#define EMLOC_FUZZ_DDS_SEED(CType, descriptor) DdsSeed<CType>(out, selector++, descriptor);
+#define EMLOC_FUZZ_DDS_SEED(CType, descriptor)                                               \
+  if (&(descriptor) == &emloc_msg_dds__MatchRequest__desc) MatchRequestFeaturesSeed(out, selector); \
+  DdsSeed<CType>(out, selector++, descriptor);
   EMLOC_FUZZ_DDS_TYPES(EMLOC_FUZZ_DDS_SEED)
 #undef EMLOC_FUZZ_DDS_SEED
 }
@@ -529,6 +553,23 @@ void ColmapDatabaseSeeds(const fs::path& out, const fs::path& scratch) {
 
 }  // namespace
 
+void FeatureCacheSeeds(const fs::path& out) {
+  emloc::matcher::FeatureExtractorOptions options;
+  options.max_num_features = 16;
+  emloc::matcher::FeatureCache empty(options);
+  Write(out / "empty.emfeat", empty.Serialize());
+  emloc::matcher::FeatureCache cache(options);
+  for (int image = 0; image < 2; ++image) {
+    emloc::matcher::QueryFeatures f;
+    f.image_width = 64;
+    f.image_height = 48;
+    f.descriptors = cv::Mat(3, 128, CV_8U, cv::Scalar(image + 1));
+    for (int i = 0; i < 3; ++i) f.keypoints.emplace_back(10.0 + 5 * i + image, 20.5 + i);
+    cache.Add({static_cast<uint8_t>(image), 0xD8}, std::move(f));
+  }
+  Write(out / "two_images.emfeat", cache.Serialize());
+}
+
 int main(int argc, char** argv) {
   if (argc < 2 || argc > 3) {
     std::fprintf(stderr, "usage: %s OUT [REFERENCE_MODEL_DIR]\n", argv[0]);
@@ -543,6 +584,7 @@ int main(int argc, char** argv) {
     DdsSeeds(out / "dds_sample");
     TraceSeeds(out / "emtrace");
     ImageSeeds(out / "image");
+    FeatureCacheSeeds(out / "feature_cache");
     ColmapModelSeeds(out / "colmap_model", scratch, reference);
     ColmapDatabaseSeeds(out / "colmap_database", scratch);
     fs::remove_all(scratch);

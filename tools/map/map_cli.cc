@@ -2,6 +2,8 @@
 
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -13,6 +15,8 @@
 #include "emloc/core/format.h"
 #include "emloc/core/map_io.h"
 #include "emloc/core/synthetic_map.h"
+#include "emloc/matcher/feature_cache.h"
+#include "emloc/matcher/image_input.h"
 #include "emloc/simulation/simulate.h"
 #include "emloc/simulation/trajectory.h"
 #include "emloc/mapping/mapping_pipeline.h"
@@ -224,6 +228,26 @@ void BindSimulate(CLI::App& app, MapSimulateOptions& o) {
       "channels are simulated. OUT is written atomically.");
 }
 
+void BindFeatures(CLI::App& app, MapFeaturesOptions& o) {
+  app.add_option("--images", o.images, "folder of query images (.jpg, .jpeg, .png)")->required()->type_name("DIR");
+  app.add_option("--out", o.out, "feature cache to write")->required()->type_name("FILE");
+  app.add_option("--max-features", o.max_features, "SIFT features per image (the pose_matcher's max_features)")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 8192))
+      ->type_name("N");
+  app.add_option("--max-image-size", o.max_image_size, "images scaled down to at most N pixels per side")
+      ->capture_default_str()
+      ->check(CLI::Range(32, 1 << 20))
+      ->type_name("N");
+  app.footer(
+      "Extracts the query features of every image in DIR exactly as a device with `match_input: features` "
+      "does (matcher::ExtractFeatures, the pose matcher's extractor) and writes them to FILE, keyed by the "
+      "image file's bytes (components/matcher/feature_cache.h). A localizer given the file as "
+      "`features_cache` sends these features for an image with the same bytes instead of extracting it "
+      "(scripts/load_test.sh --features: device extraction ahead of the run, off the server's cores). "
+      "Unreadable images are named and skipped. FILE is written atomically.");
+}
+
 }  // namespace
 
 // --- checks --------------------------------------------------------------------------------------
@@ -292,6 +316,14 @@ bool MapDensifyOptions::Check(std::string* error) const {
 bool MapExportOptions::Check(std::string* error) const {
   if (map.empty() || ply.empty()) *error = "MAP and --ply must not be empty";
   return !map.empty() && !ply.empty();
+}
+
+bool MapFeaturesOptions::Check(std::string* error) const {
+  if (!fs::is_directory(images)) {
+    *error = "--images: not a folder: " + images;
+    return false;
+  }
+  return true;
 }
 
 bool MapSimulateOptions::Check(std::string* error) const {
@@ -488,6 +520,46 @@ int RunMapSimulateSidechannels(const MapSimulateOptions& o, std::ostream& out, s
   return kExitSuccess;
 }
 
+int RunMapFeatures(const MapFeaturesOptions& o, std::ostream& out, std::ostream& err) {
+  matcher::FeatureExtractorOptions options;
+  options.max_num_features = o.max_features;
+  options.max_image_size = o.max_image_size;
+  std::vector<fs::path> images;
+  for (const auto& entry : fs::directory_iterator(o.images)) {
+    std::string ext = entry.path().extension().string();
+    for (char& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    if (entry.is_regular_file() && (ext == ".jpg" || ext == ".jpeg" || ext == ".png")) images.push_back(entry.path());
+  }
+  std::sort(images.begin(), images.end());
+  if (images.empty()) Fail("no .jpg, .jpeg or .png image in " + o.images);
+  matcher::FeatureCache cache(options);
+  const matcher::ImageInputOptions input;
+  size_t skipped = 0, features = 0;
+  const auto start = std::chrono::steady_clock::now();
+  for (size_t i = 0; i < images.size(); ++i) {
+    std::ifstream in(images[i], std::ios::binary);
+    const std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    std::string error;
+    const std::optional<cv::Mat> gray = matcher::DecodeQueryImage(bytes, input, &error);
+    if (!gray) {
+      err << "features: " << images[i].filename().string() << ": skipped: " << error << "\n";
+      ++skipped;
+      continue;
+    }
+    matcher::QueryFeatures f = matcher::ExtractFeatures(*gray, options);
+    features += f.keypoints.size();
+    cache.Add(bytes, std::move(f));
+    if ((i + 1) % 50 == 0 || i + 1 == images.size()) {
+      err << "features: " << i + 1 << "/" << images.size() << " images (" << Num(SecondsSince(start)) << " s)\n";
+    }
+  }
+  std::string error;
+  if (!cache.Write(o.out, &error)) Fail(error);
+  out << "wrote " << o.out << ": features of " << cache.size() << " images (" << features << " in all, at most "
+      << o.max_features << " per image), " << skipped << " skipped\n";
+  return kExitSuccess;
+}
+
 int RunMapCli(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
   CLI::App app("Inspect and create EM-LOC map files. Exit codes: 0 success, 1 runtime error, 2 usage error.",
                "emloc_map");
@@ -518,6 +590,8 @@ int RunMapCli(const std::vector<std::string>& args, std::ostream& out, std::ostr
       RunMapDensify, &selected);
   tools::AddCommand(app, "export", "write points and camera centres as ASCII PLY", BindExport, RunMapExport,
                     &selected);
+  tools::AddCommand(app, "features", "extract query features of images ahead of a run (a device's feature cache)",
+                    BindFeatures, RunMapFeatures, &selected);
   tools::AddCommand(app, "simulate-sidechannels",
                     "attach SIMULATED WiFi / magnetic fingerprints to a map's nodes (image-only maps)",
                     BindSimulate, RunMapSimulateSidechannels, &selected);

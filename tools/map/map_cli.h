@@ -97,8 +97,17 @@ struct MapSimulateOptions {
   bool Check(std::string* error) const;
 };
 
+struct MapFeaturesOptions {
+  std::string images;            // folder of query images (.jpg / .jpeg / .png)
+  std::string out;               // feature cache file (matcher/feature_cache.h)
+  int max_features = 4096;       // as the pose_matcher's max_features
+  int max_image_size = 1600;     // FeatureExtractorOptions::max_image_size
+  bool Check(std::string* error) const;
+};
+
 int RunMapInfo(const MapInfoOptions& options, std::ostream& out, std::ostream& err);
 int RunMapVerify(const MapVerifyOptions& options, std::ostream& out, std::ostream& err);
+int RunMapFeatures(const MapFeaturesOptions& options, std::ostream& out, std::ostream& err);
 int RunMapSynth(const MapSynthOptions& options, std::ostream& out, std::ostream& err);
 int RunMapBuild(const MapBuildOptions& options, std::ostream& out, std::ostream& err);
 int RunMapDensify(const MapDensifyOptions& options, std::ostream& out, std::ostream& err);

@@ -9,6 +9,7 @@
 
 #include "emloc/core/map_io.h"
 #include "emloc/core/synthetic_map.h"
+#include "emloc/matcher/feature_cache.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::mapping {
@@ -181,6 +182,39 @@ TEST(MapCli, CorruptFileGivesExitOneAndOneLine) {
   EXPECT_EQ(missing.code, 1);
   EXPECT_EQ(Lines(missing.err), 1u);
   EXPECT_NE(missing.err.find("cannot open"), std::string::npos) << missing.err;
+}
+
+// `features`: the cache holds every readable image's features, keyed by its bytes; a broken image
+// is named and skipped; a folder without images is a runtime error.
+TEST(MapCli, FeaturesWritesACacheOfTheImages) {
+  testing::TempDir tmp;
+  const fs::path images = tmp.path() / "images";
+  fs::create_directories(images);
+  const fs::path sample = testing::SourceDir() / "data/sample/corridor_floor1";
+  for (const char* name : {"frame00001.jpg", "frame00002.jpg"}) fs::copy_file(sample / name, images / name);
+  std::ofstream(images / "broken.jpg") << "\xFF\xD8\xFF\x12garbage";
+  const fs::path out = tmp.path() / "features.emfeat";
+  const Result r = RunCli({"features", "--images", images.string(), "--out", out.string(), "--max-features", "200"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("features of 2 images"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("1 skipped"), std::string::npos) << r.out;
+  EXPECT_NE(r.err.find("broken.jpg: skipped: "), std::string::npos) << r.err;
+  std::string error;
+  const auto cache = matcher::FeatureCache::Read(out, &error);
+  ASSERT_TRUE(cache) << error;
+  EXPECT_EQ(cache->size(), 2u);
+  EXPECT_EQ(cache->options().max_num_features, 200);
+  std::ifstream in(images / "frame00002.jpg", std::ios::binary);
+  const std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const matcher::QueryFeatures* f = cache->Find(bytes);
+  ASSERT_NE(f, nullptr);
+  EXPECT_EQ(f->keypoints.size(), 200u);
+
+  fs::create_directories(tmp.path() / "empty");
+  const Result none = RunCli({"features", "--images", (tmp.path() / "empty").string(), "--out", out.string()});
+  EXPECT_EQ(none.code, 1);
+  EXPECT_NE(none.err.find("no .jpg, .jpeg or .png image in"), std::string::npos) << none.err;
+  EXPECT_EQ(RunCli({"features", "--images", (tmp.path() / "absent").string(), "--out", out.string()}).code, 2);
 }
 
 TEST(MapCli, UsageErrorsExitTwo) {
