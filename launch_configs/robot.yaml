@@ -36,6 +36,7 @@ components:
       map: ../build/demo/corridor_sim.emloc
       metres_per_unit: 5.0
       camera: true
+      match_input: image          # features: extract SIFT on the robot, send keypoints + descriptors
       odom_sigma_per_m: 0.05      # used when the Odometry messages carry no covariance
       odom_yaw_sigma_per_m: 0.02
       propose_k: 5

@@ -18,7 +18,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 SECONDS_PER_TARGET="${1:-60}"
 shift || true
-ALL_TARGETS=(map launch_config dds_sample ilc emtrace image colmap_model colmap_database)
+ALL_TARGETS=(map launch_config dds_sample ilc emtrace image feature_cache colmap_model colmap_database)
 if [ "$#" -gt 0 ]; then TARGETS=("$@"); else TARGETS=("${ALL_TARGETS[@]}"); fi
 JOBS="${EMLOC_FUZZ_JOBS:-$(nproc)}"
 BUILD="$ROOT/build-fuzz"

@@ -2,7 +2,9 @@
 # Soak test: the load test's N devices against one server (scripts/load_harness.sh) for MINUTES,
 # every sensor_sim walking its path back and forth (`loop: true`) so the load never ends.
 #
-#   bash scripts/soak.sh MINUTES N [--out DIR] [--warmup-min W] [--threads T]
+#   bash scripts/soak.sh MINUTES N [--out DIR] [--warmup-min W] [--threads T] [--features]
+#
+# --features: the devices send features extracted ahead of the run (load_test.sh --features).
 #
 # Every 10 s: the resident set (VmRSS, /proc/PID/status) and the CPU time used so far (user +
 # system, /proc/PID/stat) of the server and the devices emloc_launch, the machine's busy share of
@@ -31,10 +33,12 @@ MINUTES=""
 N=""
 WARMUP=5
 THREADS=2
+FEATURES_MODE=0
 OUT=build/soak
 while [[ $# -gt 0 ]]; do
   case "$1" in
-    -h|--help) sed -n '2,24p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,27p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    --features) FEATURES_MODE=1; shift ;;
     --out|--warmup-min|--threads)
       [[ $# -ge 2 ]] || usage_error "$1 needs a value"
       case "$1" in --out) OUT="$2" ;; --warmup-min) WARMUP="$2" ;; --threads) THREADS="$2" ;; esac
@@ -65,11 +69,12 @@ harness_prepare soak.sh
 HARNESS_NAME=soak
 HARNESS_SHUTDOWN_TIMEOUT_S=30  # the teardown budget holds the monitor's 20 s drain
 HARNESS_SIM_EXTRA="loop: true"
+if (( FEATURES_MODE )); then harness_write_features; fi
 HARNESS_MONITOR_PARAMETERS="summary_json: $OUT/summary.json, series_json: $OUT/series.json, series_period_s: 10, drain_s: 20"
 harness_write_config "$N" "$THREADS"
 rm -f "$OUT/summary.json" "$OUT/series.json" "$OUT/rss.tsv" "$OUT/soak.json" "$OUT/soak.png"
 
-log "$N devices for $MINUTES min (warm-up $WARMUP min) against one server ($THREADS worker threads); config $CONFIG"
+log "$N devices for $MINUTES min (warm-up $WARMUP min) against one server ($THREADS worker threads)$( (( FEATURES_MODE )) && echo ", sending features extracted ahead"); config $CONFIG"
 harness_start_server
 /usr/bin/time -f "%U %S %e" -o "$OUT/devices.time" "$BIN/emloc_launch" "$CONFIG" --process devices \
   > "$OUT/devices.log" 2>&1 &
