@@ -449,7 +449,12 @@ TEST_F(ServerComponentsTest, FeatureRequestsAreMatchedAndBadOnesDropped) {
   std::cout << "image: " << by_image->num_inliers << "/" << by_image->num_matches << " inliers, extract "
             << by_image->extract_ms << " ms; features: " << by_features->num_inliers << "/" << by_features->num_matches
             << " inliers, extract " << by_features->extract_ms << " ms\n";
+  // Counted: the four that reached the matcher (Cyclone refuses to serialise the oversize one,
+  // whose keypoints exceed the IDL bound) are in its summary.
+  ::testing::internal::CaptureStderr();
   EXPECT_TRUE(matcher->Shutdown().ok());
+  const std::string log = ::testing::internal::GetCapturedStderr();
+  EXPECT_NE(log.find("0 superseded, 4 invalid dropped"), std::string::npos) << log;
 }
 
 // shard_cache_nodes > 0: the same component over the file's node shards answers a request with
