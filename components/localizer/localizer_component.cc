@@ -456,10 +456,8 @@ class LocalizerComponent : public runtime::Component {
       }
       msg.features.image_width = features_width_;
       msg.features.image_height = features_height_;
-      msg.features.keypoints._buffer = keypoints_.data();
-      msg.features.keypoints._length = msg.features.keypoints._maximum = static_cast<uint32_t>(keypoints_.size());
-      msg.features.descriptors._buffer = descriptors_.data();
-      msg.features.descriptors._length = msg.features.descriptors._maximum = static_cast<uint32_t>(descriptors_.size());
+      runtime::BorrowSequence(keypoints_, &msg.features.keypoints);
+      runtime::BorrowSequence(descriptors_, &msg.features.descriptors);
     } else {
       msg.image.data._buffer = image_bytes_.data();
       msg.image.data._length = msg.image.data._maximum = static_cast<uint32_t>(image_bytes_.size());

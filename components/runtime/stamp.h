@@ -1,10 +1,12 @@
 #pragma once
 
 // Conversions between nanoseconds since the Unix epoch and the ROS 2
-// builtin_interfaces/Time carried in every std_msgs/Header.
+// builtin_interfaces/Time carried in every std_msgs/Header, and small helpers for filling
+// idlc-generated samples.
 
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include "builtin_interfaces.h"
 
@@ -35,6 +37,15 @@ bool CopyBounded(const std::string& text, char (&out)[N]) {
   text.copy(out, n);
   out[n] = '\0';
   return n == text.size();
+}
+
+// Points an idlc-generated sequence at `values` (no copy): the sample borrows the vector's
+// buffer, which must outlive every use of the sample (a write).
+template <typename Seq, typename T>
+void BorrowSequence(std::vector<T>& values, Seq* seq) {
+  seq->_buffer = values.data();
+  seq->_length = seq->_maximum = static_cast<uint32_t>(values.size());
+  seq->_release = false;
 }
 
 }  // namespace emloc::runtime

@@ -185,10 +185,8 @@ struct RequestData {
     s.min_inliers = min_inliers;
     s.features.image_width = features_width;
     s.features.image_height = features_height;
-    s.features.keypoints._buffer = keypoints.data();
-    s.features.keypoints._length = s.features.keypoints._maximum = static_cast<uint32_t>(keypoints.size());
-    s.features.descriptors._buffer = descriptors.data();
-    s.features.descriptors._length = s.features.descriptors._maximum = static_cast<uint32_t>(descriptors.size());
+    runtime::BorrowSequence(keypoints, &s.features.keypoints);
+    runtime::BorrowSequence(descriptors, &s.features.descriptors);
     return s;
   }
 };
