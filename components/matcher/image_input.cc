@@ -1,5 +1,7 @@
 #include "emloc/matcher/image_input.h"
 
+#include <algorithm>
+#include <cctype>
 #include <fstream>
 #include <stdexcept>
 
@@ -183,6 +185,12 @@ std::optional<cv::Mat> DecodeQueryImage(const std::vector<uint8_t>& bytes,
     return std::nullopt;
   }
   return image;
+}
+
+bool HasQueryImageExtension(const std::filesystem::path& path) {
+  std::string ext = path.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  return ext == ".jpg" || ext == ".jpeg" || ext == ".png";
 }
 
 std::optional<cv::Mat> LoadQueryImage(const std::filesystem::path& path,

@@ -49,6 +49,9 @@ struct ImageInputOptions {
 std::optional<cv::Mat> DecodeQueryImage(const std::vector<uint8_t>& bytes,
                                         const ImageInputOptions& options, std::string* error);
 
+// True for the file names query folders hold: extension .jpg, .jpeg or .png, any case.
+bool HasQueryImageExtension(const std::filesystem::path& path);
+
 // Reads the file (at most options.max_file_bytes) and decodes it as above.
 std::optional<cv::Mat> LoadQueryImage(const std::filesystem::path& path,
                                       const ImageInputOptions& options, std::string* error);

@@ -222,9 +222,7 @@ std::vector<std::string> ListQueries(const VisualEvalOptions& o,
                                      const std::unordered_map<std::string, const core::Node*>& node_by_name) {
   std::vector<std::string> names;
   for (const auto& e : fs::directory_iterator(o.queries)) {
-    std::string ext = e.path().extension().string();
-    std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
-    if (ext != ".jpg" && ext != ".jpeg" && ext != ".png") continue;
+    if (!matcher::HasQueryImageExtension(e.path())) continue;
     const std::string name = e.path().filename().string();
     const bool is_node = node_by_name.count(name) > 0;
     if (o.leave_one_out ? !is_node : is_node) continue;

@@ -10,6 +10,7 @@
 #include "emloc/core/map_io.h"
 #include "emloc/core/camera.h"
 #include "emloc/localizer/device_localizer.h"
+#include "emloc/matcher/image_input.h"
 #include "emloc/replay/replay.h"
 #include "emloc/sidechannel/wifi.h"
 #include "emloc/simulation/sensor_model.h"
@@ -41,9 +42,7 @@ std::vector<std::string> ListImages(const fs::path& dir, std::string* error) {
   }
   for (const auto& entry : fs::directory_iterator(dir, ec)) {
     if (!entry.is_regular_file(ec)) continue;
-    std::string ext = entry.path().extension().string();
-    std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
-    if (ext == ".jpg" || ext == ".jpeg" || ext == ".png") names.push_back(entry.path().filename().string());
+    if (matcher::HasQueryImageExtension(entry.path())) names.push_back(entry.path().filename().string());
   }
   std::sort(names.begin(), names.end());
   if (names.empty()) Fail(error, dir.string() + ": no images (.jpg / .jpeg / .png)");

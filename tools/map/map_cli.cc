@@ -3,7 +3,6 @@
 #include <CLI/CLI.hpp>
 
 #include <algorithm>
-#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -526,9 +525,7 @@ int RunMapFeatures(const MapFeaturesOptions& o, std::ostream& out, std::ostream&
   options.max_image_size = o.max_image_size;
   std::vector<fs::path> images;
   for (const auto& entry : fs::directory_iterator(o.images)) {
-    std::string ext = entry.path().extension().string();
-    for (char& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-    if (entry.is_regular_file() && (ext == ".jpg" || ext == ".jpeg" || ext == ".png")) images.push_back(entry.path());
+    if (entry.is_regular_file() && matcher::HasQueryImageExtension(entry.path())) images.push_back(entry.path());
   }
   std::sort(images.begin(), images.end());
   if (images.empty()) Fail("no .jpg, .jpeg or .png image in " + o.images);
