@@ -46,6 +46,7 @@
 #include <string>
 #include <thread>
 #include <utility>
+#include <vector>
 
 #include "emloc/runtime/log.h"
 #include "emloc/runtime/qos.h"
@@ -427,6 +428,103 @@ class Reader {
   }
 
   std::unique_ptr<State> state_;
+  dds_entity_t reader_ = 0;
+};
+
+// The current state of a keyed topic: a reader without callback that keeps the last sample of
+// every instance and reads (never takes) the alive ones, e.g. who is alive on a presence topic
+// (QosProfile::Presence). An instance is not alive once its writers are gone: unregistered,
+// disposed, or their liveliness lease lapsed because the writing process stopped or died.
+// Threading: ReadAlive() from one thread at a time.
+template <typename T>
+class StateReader {
+ public:
+  using Traits = TopicTraits<T>;
+
+  // Throws DdsError when the topic or the reader cannot be created.
+  StateReader(Participant& participant, const std::string& topic_name, const QosProfile& qos)
+      : core_(std::make_unique<detail::ReaderCore>(topic_name)) {
+    reader_ = detail::CreateReaderEntity(participant, Traits::Descriptor(), topic_name, qos, nullptr);
+  }
+  ~StateReader() {
+    if (reader_ > 0) detail::DeleteEntity(reader_, "reader", core_->topic_name);
+  }
+  StateReader(StateReader&& other) noexcept
+      : core_(std::move(other.core_)), reader_(std::exchange(other.reader_, 0)) {}
+  StateReader& operator=(StateReader&&) = delete;
+  StateReader(const StateReader&) = delete;
+  StateReader& operator=(const StateReader&) = delete;
+
+  // Calls f(sample) for the newest valid sample of every alive instance (the sample is a loan,
+  // valid during the call) and returns how many it called; invalid samples are counted in
+  // stats() and skipped. At most kMaxInstances instances are read. Instances that are no longer
+  // alive are taken out of the reader here, so the reader holds the alive instances plus those
+  // that died since the last call.
+  size_t ReadAlive(const std::function<void(const T&)>& f) {
+    Take(DDS_NOT_ALIVE_DISPOSED_INSTANCE_STATE | DDS_NOT_ALIVE_NO_WRITERS_INSTANCE_STATE);
+    std::vector<void*>& samples = LoanSlots();
+    // dds_read never removes samples; loans of Cyclone's own buffers, returned below.
+    const dds_return_t n = dds_read_mask(reader_, samples.data(), infos_.data(), kMaxInstances, kMaxInstances,
+                                         DDS_ANY_SAMPLE_STATE | DDS_ANY_VIEW_STATE | DDS_ALIVE_INSTANCE_STATE);
+    if (n < 0) {
+      core_->CountTakeError("dds_read_mask", n);
+      return 0;
+    }
+    size_t called = 0;
+    for (int32_t i = 0; i < n; ++i) {
+      if (!infos_[i].valid_data) continue;
+      const T& sample = *static_cast<const T*>(samples[i]);
+      ++core_->received;
+      std::string why;
+      if (!Traits::Validate(sample, &why)) {
+        core_->CountInvalid(why);
+        continue;
+      }
+      f(sample);
+      ++called;
+    }
+    if (n > 0) {
+      const dds_return_t rc = dds_return_loan(reader_, samples.data(), n);
+      if (rc != DDS_RETCODE_OK) core_->CountTakeError("dds_return_loan", rc);
+    }
+    return called;
+  }
+
+  ReaderStats stats() const { return core_->Snapshot(); }
+  uint32_t MatchedWriters() const { return detail::SubscriptionMatched(reader_, core_->topic_name); }
+  dds_entity_t handle() const { return reader_; }
+
+  static constexpr int32_t kMaxInstances = 4096;
+
+ private:
+  // Takes (and drops) every sample of the instances in `instance_states`.
+  void Take(uint32_t instance_states) {
+    for (;;) {
+      std::vector<void*>& samples = LoanSlots();
+      const dds_return_t n = dds_take_mask(reader_, samples.data(), infos_.data(), kMaxInstances, kMaxInstances,
+                                           DDS_ANY_SAMPLE_STATE | DDS_ANY_VIEW_STATE | instance_states);
+      if (n <= 0) {
+        if (n < 0) core_->CountTakeError("dds_take_mask", n);
+        return;
+      }
+      const dds_return_t rc = dds_return_loan(reader_, samples.data(), n);
+      if (rc != DDS_RETCODE_OK) core_->CountTakeError("dds_return_loan", rc);
+      if (n < kMaxInstances) return;
+    }
+  }
+
+  // Null slots for a loan of kMaxInstances samples. Every call on this reader asks for the same
+  // count: Cyclone 0.10 caches its loan buffer per reader and, seen here, fills as many slots as
+  // the largest loan it handed out before, so a smaller array after a larger loan overflows.
+  std::vector<void*>& LoanSlots() {
+    std::fill(samples_.begin(), samples_.end(), nullptr);
+    return samples_;
+  }
+
+  std::vector<void*> samples_ = std::vector<void*>(kMaxInstances, nullptr);
+  std::vector<dds_sample_info_t> infos_ = std::vector<dds_sample_info_t>(kMaxInstances);
+
+  std::unique_ptr<detail::ReaderCore> core_;
   dds_entity_t reader_ = 0;
 };
 

@@ -347,6 +347,75 @@ TEST(DdsTest, MapProfileLateJoinerGetsTheLastSamplePerInstance) {
   EXPECT_EQ(items[1], (std::pair<std::string, uint64_t>{"ilc", 11}));
 }
 
+emloc_msg_dds__MatcherPresence_ MakePresence(const char* id, uint32_t workers) {
+  emloc_msg_dds__MatcherPresence_ p{};
+  std::strcpy(p.matcher_id, id);
+  std::strcpy(p.map_id, "corridor");
+  p.workers = workers;
+  return p;
+}
+
+// The ids of the alive instances, sorted; polled until there are `n` (or 5 s).
+std::vector<std::string> AliveIds(StateReader<emloc_msg_dds__MatcherPresence_>& reader, size_t n) {
+  std::vector<std::string> ids;
+  const auto end = std::chrono::steady_clock::now() + 5s;
+  do {
+    ids.clear();
+    reader.ReadAlive([&](const emloc_msg_dds__MatcherPresence_& p) { ids.push_back(p.matcher_id); });
+    if (ids.size() == n) break;
+    std::this_thread::sleep_for(10ms);
+  } while (std::chrono::steady_clock::now() < end);
+  std::sort(ids.begin(), ids.end());
+  return ids;
+}
+
+TEST(DdsTest, StateReaderReadsTheAliveInstancesOnly) {
+  Participant a(DomainFromEnvironment());
+  Participant b(DomainFromEnvironment());
+  const std::string topic = UniqueTopic("presence");
+  auto writer_a = std::make_unique<Writer<emloc_msg_dds__MatcherPresence_>>(a, topic, QosProfile::Presence(500ms));
+  Writer<emloc_msg_dds__MatcherPresence_> writer_b(b, topic, QosProfile::Presence(500ms));
+  ASSERT_TRUE(writer_a->WriteChecked(MakePresence("a", 1)));
+  ASSERT_TRUE(writer_b.WriteChecked(MakePresence("b", 2)));
+  // A late joiner with no lease of its own (infinite) sees both (transient-local), and reading
+  // does not consume: the same two on every call.
+  Participant watcher(DomainFromEnvironment());
+  StateReader<emloc_msg_dds__MatcherPresence_> reader(watcher, topic, QosProfile::Presence(0ms));
+  EXPECT_EQ(AliveIds(reader, 2), (std::vector<std::string>{"a", "b"}));
+  EXPECT_EQ(AliveIds(reader, 2), (std::vector<std::string>{"a", "b"}));
+  // An invalid sample (workers 0, written unchecked) is skipped and counted; its instance has
+  // no valid sample to report.
+  ASSERT_TRUE(writer_b.Write(MakePresence("broken", 0)));
+  std::this_thread::sleep_for(200ms);
+  EXPECT_EQ(AliveIds(reader, 2), (std::vector<std::string>{"a", "b"}));
+  EXPECT_GE(reader.stats().invalid, 1u);
+  // a's writer goes away: its instance is no longer alive, b's still is.
+  writer_a.reset();
+  EXPECT_EQ(AliveIds(reader, 1), (std::vector<std::string>{"b"}));
+}
+
+TEST(QosProfileTest, PresenceProfileSetsAutomaticLiveliness) {
+  const QosProfile presence = QosProfile::Presence(750ms);
+  EXPECT_TRUE(presence.reliable);
+  EXPECT_TRUE(presence.transient_local);
+  EXPECT_EQ(presence.ToString(),
+            "presence(reliable, transient-local, keep-last 1, durability-service keep-last 1, liveliness lease 750 ms)");
+  const QosPtr qos = presence.CreateOwned();
+  dds_liveliness_kind_t kind;
+  dds_duration_t lease = 0;
+  ASSERT_TRUE(dds_qget_liveliness(qos.get(), &kind, &lease));
+  EXPECT_EQ(kind, DDS_LIVELINESS_AUTOMATIC);
+  EXPECT_EQ(lease, DDS_MSECS(750));
+  // Lease 0: the DDS default (infinite), as every other profile.
+  const QosPtr plain = QosProfile::Presence(0ms).CreateOwned();
+  EXPECT_FALSE(dds_qget_liveliness(plain.get(), &kind, &lease));
+  QosProfile broken = presence;
+  broken.liveliness_lease = -1ms;
+  std::string error;
+  EXPECT_FALSE(broken.Check(&error));
+  EXPECT_EQ(error, "liveliness_lease must be >= 0 (0: infinite)");
+}
+
 TEST(DdsTest, SensorProfileLateJoinerGetsNothingOld) {
   Participant sensor(DomainFromEnvironment());
   const std::string topic = UniqueTopic("imu");

@@ -37,6 +37,13 @@ QosProfile QosProfile::Map(int32_t depth) {
   return profile;
 }
 
+QosProfile QosProfile::Presence(std::chrono::milliseconds lease) {
+  QosProfile profile = Map(1);
+  profile.name = "presence";
+  profile.liveliness_lease = lease;
+  return profile;
+}
+
 std::optional<QosProfile> QosProfile::FromName(const std::string& name, int32_t depth,
                                                std::string* error) {
   std::optional<QosProfile> profile;
@@ -59,6 +66,7 @@ bool QosProfile::Check(std::string* error) const {
   };
   if (!keep_all && depth <= 0) return fail("depth " + std::to_string(depth) + " must be > 0");
   if (max_blocking_time.count() < 0) return fail("max_blocking_time must be >= 0");
+  if (liveliness_lease.count() < 0) return fail("liveliness_lease must be >= 0 (0: infinite)");
   if (transient_local) {
     if (durability_service_depth <= 0) {
       return fail("durability_service_depth " + std::to_string(durability_service_depth) +
@@ -88,6 +96,9 @@ dds_qos_t* QosProfile::Create() const {
                                 durability_service_max_instances,
                                 durability_service_max_samples_per_instance);
   }
+  if (liveliness_lease.count() > 0) {
+    dds_qset_liveliness(qos, DDS_LIVELINESS_AUTOMATIC, DDS_MSECS(liveliness_lease.count()));
+  }
   return qos;
 }
 
@@ -97,6 +108,9 @@ std::string QosProfile::ToString() const {
   text += keep_all ? "keep-all" : "keep-last " + std::to_string(depth);
   if (transient_local) {
     text += ", durability-service keep-last " + std::to_string(durability_service_depth);
+  }
+  if (liveliness_lease.count() > 0) {
+    text += ", liveliness lease " + std::to_string(liveliness_lease.count()) + " ms";
   }
   return text + ")";
 }

@@ -6,6 +6,9 @@
 //   map     reliable, keep-last, transient-local with an explicit durability
 //           service history, so a late-joining reader still gets the last
 //           sample of every instance (MapInfo per map_id, MapNode per node)
+//   presence  map's policies plus automatic liveliness with a finite lease:
+//           an instance loses its writer (NOT_ALIVE_NO_WRITERS) within the
+//           lease when the writing process stops or dies (MatcherPresence)
 // Matching needs compatible QoS on both sides: a reliable reader does not
 // match a best-effort writer, a transient-local reader does not match a
 // volatile writer. Use the same profile for a topic everywhere.
@@ -47,10 +50,14 @@ struct QosProfile {
   int32_t durability_service_max_samples = -1;
   int32_t durability_service_max_instances = -1;
   int32_t durability_service_max_samples_per_instance = -1;
+  // Automatic liveliness lease; 0 is infinite (DDS's default). A reader matches
+  // a writer only when the writer's lease is <= the reader's.
+  std::chrono::milliseconds liveliness_lease{0};
 
   static QosProfile Sensor(int32_t depth = 5);
   static QosProfile State(int32_t depth = 10);
   static QosProfile Map(int32_t depth = 1);
+  static QosProfile Presence(std::chrono::milliseconds lease);
 
   // The profile called `name` ("sensor" | "state" | "map"); depth <= 0 keeps the
   // profile's default depth. std::nullopt and *error set when the name is

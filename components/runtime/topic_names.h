@@ -24,6 +24,7 @@
 //   <prefix>/map_info                   emloc/MapInfo (key map_id)               map (transient-local)
 //   <prefix>/map_shard_request          emloc/MapShardRequest (key device_id)    state
 //   <prefix>/map_node                   emloc/MapNode (key map_id, node_id)      state
+//   <prefix>/matcher_presence           emloc/MatcherPresence (key matcher_id)   presence (liveliness)
 //
 // The default prefix is "emloc".
 
@@ -68,6 +69,7 @@ inline std::string MatchResultTopic(const std::string& prefix) { return prefix +
 inline std::string MapInfoTopic(const std::string& prefix) { return prefix + "/map_info"; }
 inline std::string MapShardRequestTopic(const std::string& prefix) { return prefix + "/map_shard_request"; }
 inline std::string MapNodeTopic(const std::string& prefix) { return prefix + "/map_node"; }
+inline std::string MatcherPresenceTopic(const std::string& prefix) { return prefix + "/matcher_presence"; }
 
 // Queue depths (keep-last, per instance): WiFi scans arrive every 1-2 s and must
 // not be lost; the IMU runs at 50-200 Hz where the newest matters; images at a

@@ -583,4 +583,14 @@ bool Validate(const emloc_msg_dds__MapShardRequest_& sample, std::string* why) {
   return CheckRequestNodeCount(sample.node_ids._length, why);
 }
 
+bool Validate(const emloc_msg_dds__MatcherPresence_& sample, std::string* why) {
+  if (!CheckKey(sample.matcher_id, "matcher_id", why) || !CheckKey(sample.map_id, "map_id", why)) {
+    return false;
+  }
+  if (sample.workers < 1 || sample.workers > 64) {
+    return Fail(why, "workers", std::to_string(sample.workers) + " not in [1, 64]");
+  }
+  return true;
+}
+
 }  // namespace emloc::runtime

@@ -75,5 +75,7 @@ bool Validate(const emloc_msg_dds__LocalizationStatus_& sample, std::string* why
 bool Validate(const emloc_msg_dds__MapInfo_& sample, std::string* why);
 bool Validate(const emloc_msg_dds__MapNode_& sample, std::string* why);
 bool Validate(const emloc_msg_dds__MapShardRequest_& sample, std::string* why);
+// matcher_id and map_id non-empty, workers in [1, 64]; host may be empty.
+bool Validate(const emloc_msg_dds__MatcherPresence_& sample, std::string* why);
 
 }  // namespace emloc::runtime

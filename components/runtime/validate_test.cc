@@ -506,5 +506,23 @@ TEST(ValidateTest, MapShardRequest) {
   EXPECT_EQ(Why(request), "device_id: empty");
 }
 
+TEST(ValidateTest, MatcherPresence) {
+  emloc_msg_dds__MatcherPresence_ presence{};
+  std::strcpy(presence.matcher_id, "pose_matcher@host:12");
+  std::strcpy(presence.map_id, "corridor");
+  presence.workers = 2;
+  EXPECT_EQ(Why(presence), "");  // host may be empty
+  presence.workers = 0;
+  EXPECT_EQ(Why(presence), "workers: 0 not in [1, 64]");
+  presence.workers = 65;
+  EXPECT_EQ(Why(presence), "workers: 65 not in [1, 64]");
+  presence.workers = 1;
+  presence.map_id[0] = '\0';
+  EXPECT_EQ(Why(presence), "map_id: empty");
+  std::strcpy(presence.map_id, "corridor");
+  presence.matcher_id[0] = '\0';
+  EXPECT_EQ(Why(presence), "matcher_id: empty");
+}
+
 }  // namespace
 }  // namespace emloc::runtime

@@ -34,4 +34,5 @@
   X(emloc_msg_dds__LocalizationStatus_, emloc_msg_dds__LocalizationStatus__desc)          \
   X(emloc_msg_dds__MapInfo_, emloc_msg_dds__MapInfo__desc)                                \
   X(emloc_msg_dds__MapNode_, emloc_msg_dds__MapNode__desc)                                \
-  X(emloc_msg_dds__MapShardRequest_, emloc_msg_dds__MapShardRequest__desc)
+  X(emloc_msg_dds__MapShardRequest_, emloc_msg_dds__MapShardRequest__desc)                \
+  X(emloc_msg_dds__MatcherPresence_, emloc_msg_dds__MatcherPresence__desc)

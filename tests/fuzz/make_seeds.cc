@@ -334,6 +334,13 @@ void Fill(emloc_msg_dds__MapShardRequest_* s) {
   std::strcpy(s->map_id, "corridor");
   Sequence(&s->node_ids, &g_node_ids);
 }
+void Fill(emloc_msg_dds__MatcherPresence_* s) {
+  std::strcpy(s->matcher_id, "pose_matcher@server1:4242");
+  std::strcpy(s->map_id, "corridor");
+  s->workers = 2;
+  std::strcpy(s->host, "server1");
+  s->pid = 4242;
+}
 
 template <typename T>
 void DdsSeed(const fs::path& out, uint8_t selector, const dds_topic_descriptor_t& descriptor) {
