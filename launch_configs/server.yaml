@@ -6,7 +6,10 @@
 #   build/bin/emloc_map build --images data/sample/templeRing --workspace build/ws_temple \
 #       --out build/maps/temple.emloc
 # Topics (components/runtime/topic_names.h): emloc/map_info, emloc/map_shard_request, emloc/map_node,
-# emloc/match_request, emloc/match_result. Devices name the map as map_id "temple" (the file stem).
+# emloc/match_request, emloc/match_result, emloc/matcher_presence. Devices name the map as map_id
+# "temple" (the file stem). More matchers: run `--process matcher` of this file on other machines
+# (each with its copy of the map); they split the devices between them and take over a dead one's
+# (components/server/README.md, "Several matchers").
 launch:
   shutdown_timeout_s: 3
 components:

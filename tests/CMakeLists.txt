@@ -23,6 +23,9 @@ emloc_add_test(tests/one_loop_test SOURCES one_loop_test.cc
 # Fault drills over DDS: the device's localizer process and the map_server process SIGKILLed
 # during a run and restarted (the pose_matcher's drill is matcher_restart_test).
 emloc_add_test(faults/process_kill_test SOURCES faults/process_kill_test.cc LABELS faults dds TIMEOUT 300)
+# Two pose_matcher processes share 8 devices; one is SIGKILLed and the other takes over.
+emloc_add_test(faults/matcher_failover_test SOURCES faults/matcher_failover_test.cc
+  LIBS emloc::server emloc::runtime LABELS faults dds TIMEOUT 300)
 # Input fault drills over DDS: the device's pdr and localizer processes under an IMU gap, a camera
 # and WiFi that stop, out-of-order stamps and a backwards clock jump, published by the test.
 emloc_add_test(faults/input_drills_test SOURCES faults/input_drills_test.cc
@@ -32,7 +35,7 @@ emloc_add_test(faults/input_drills_test SOURCES faults/input_drills_test.cc
 emloc_add_test(tests/live_view_test SOURCES live_view_test.cc LIBS emloc::runtime emloc::core
   LABELS "dds;chromium" TIMEOUT 240)
 foreach(t tests_demo_live_test tests_matcher_restart_test tests_one_loop_test faults_process_kill_test
-    faults_input_drills_test tests_live_view_test)
+    faults_input_drills_test faults_matcher_failover_test tests_live_view_test)
   if(TARGET ${t})
     add_dependencies(${t} emloc_launch emloc_map)
   endif()

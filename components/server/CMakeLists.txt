@@ -4,13 +4,14 @@
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 
 emloc_add_library(server INSTALL
-  SOURCES match_service.cc shard_node_source.cc
+  SOURCES match_service.cc request_split.cc shard_node_source.cc
   PUBLIC_LIBS emloc::matcher)
 
 emloc_add_component(map_server SOURCES map_server_component.cc LIBS emloc::core)
 emloc_add_component(pose_matcher SOURCES pose_matcher_component.cc LIBS emloc::server)
 
 emloc_add_test(server/match_service_test SOURCES match_service_test.cc LIBS emloc::server LABELS unit)
+emloc_add_test(server/request_split_test SOURCES request_split_test.cc LIBS emloc::server LABELS unit)
 # Over real DDS with a synthetic map (no request succeeds: random descriptors); links the three
 # components' objects so they register in the test process too.
 emloc_add_test(server/server_components_test SOURCES server_components_test.cc

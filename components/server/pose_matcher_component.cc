@@ -14,6 +14,21 @@
 //                         file on demand (MatchService::OpenShards), at most N cached per worker
 //   summary_period_s      period of the info-level summary line, 0 = off (default 10)
 //   topic_prefix          default "emloc" (components/runtime/topic_names.h)
+//   matcher_id            this matcher among several (default "<component name>@<host>:<pid>")
+//   liveliness_ms         lease of its MatcherPresence: how soon the others notice it died
+//                         (default 1000)
+//   takeover_s            requests of other matchers' devices kept this long, to be answered
+//                         here when their matcher dies before answering (default 3)
+//
+// Several matchers (components/server/README.md, "Several matchers"): every pose_matcher
+// publishes a MatcherPresence (transient-local, automatic liveliness with a lease of
+// liveliness_ms) and reads the others'. Every matcher receives every request and queues only
+// those of the devices it owns (RequestSplit: weighted rendezvous hashing of device_id over the
+// live matchers of the request's map, weight = threads); it keeps the newest request of each
+// other device until it sees that request answered on match_result, or for takeover_s. When a
+// matcher stops or dies, its presence loses its writer within the lease, the others recompute
+// the split and queue the kept, unanswered requests that are now theirs. Alone, a matcher owns
+// every device: the behaviour of a single matcher is unchanged.
 //
 // Queueing (see components/server/README.md): requests are taken from DDS at once and queued
 // per device; workers serve devices round-robin. When a device has max_queue_per_device
@@ -27,11 +42,14 @@
 // wrong with a request (corrupt image, zero focal length, unknown nodes, another map, more
 // features than max_features) gets success = false and a failure text.
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -49,6 +67,7 @@
 #include "emloc/runtime/topic_types.h"
 #include "emloc/server/match_service.h"
 #include "emloc/server/request_queue.h"
+#include "emloc/server/request_split.h"
 #include "emloc.h"
 
 namespace emloc::server {
@@ -69,6 +88,9 @@ struct PoseMatcherOptions {
   int shard_cache_nodes = 0;                         // > 0: shard mode, nodes cached per worker
   double summary_period_s = 10.0;                    // info summary period, 0 = off
   std::string topic_prefix = runtime::kDefaultTopicPrefix;  // topic namespace
+  std::string matcher_id;                            // default: <name>@<host>:<pid>
+  int liveliness_ms = 1000;                          // presence lease
+  double takeover_s = 3.0;                           // others' requests kept this long
 
   bool Check(std::string* error) const {
     if (map.empty()) return Fail(error, "map must name a map file");
@@ -82,6 +104,9 @@ struct PoseMatcherOptions {
     if (shard_cache_nodes < 0) return Fail(error, "shard_cache_nodes must be >= 0 (0: the map in memory)");
     if (!(summary_period_s >= 0.0)) return Fail(error, "summary_period_s must be >= 0");
     if (topic_prefix.empty()) return Fail(error, "topic_prefix must not be empty");
+    if (matcher_id.size() > 64) return Fail(error, "matcher_id must have at most 64 characters");
+    if (liveliness_ms < 100 || liveliness_ms > 60000) return Fail(error, "liveliness_ms must be in [100, 60000]");
+    if (!(takeover_s >= 0.0 && takeover_s <= 60.0)) return Fail(error, "takeover_s must be in [0, 60]");
     return true;
   }
   static bool Fail(std::string* error, const std::string& why) {
@@ -113,9 +138,13 @@ class PoseMatcher : public runtime::Component {
     p.Get("shard_cache_nodes", &options_.shard_cache_nodes);
     p.Get("summary_period_s", &options_.summary_period_s);
     p.Get("topic_prefix", &options_.topic_prefix);
+    p.Get("matcher_id", &options_.matcher_id);
+    p.Get("liveliness_ms", &options_.liveliness_ms);
+    p.Get("takeover_s", &options_.takeover_s);
     if (!p.status().ok()) return p.status();
     std::string error;
     if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
+    if (options_.matcher_id.empty()) options_.matcher_id = DefaultMatcherId();
 
     const fs::path path = ResolveFile(options_.map);
     if (options_.map_id.empty()) options_.map_id = path.stem().string();
@@ -149,9 +178,17 @@ class PoseMatcher : public runtime::Component {
     result_writer_.emplace(participant(),
                            runtime::RosTopicName(runtime::MatchResultTopic(options_.topic_prefix)),
                            runtime::QosProfile::State(runtime::kStateDepth));
+    // The reader asks for no lease (infinite), so it sees matchers with any liveliness_ms; each
+    // writer's own lease decides how soon its death is noticed.
+    presence_reader_.emplace(participant(),
+                             runtime::RosTopicName(runtime::MatcherPresenceTopic(options_.topic_prefix)),
+                             runtime::QosProfile::Presence(std::chrono::milliseconds(0)));
+    self_ = MatcherShare{options_.matcher_id, options_.map_id, static_cast<uint32_t>(options_.threads)};
+    split_ = RequestSplit({self_});
     LogInfo("map '" + options_.map_id + "' (" + path.filename().string() + "): " + what + ", loaded in " +
             Ms(std::chrono::duration<double, std::milli>(Clock::now() - start).count()) + "; " + std::to_string(options_.threads) + " worker(s), max " +
-            std::to_string(options_.max_queue_per_device) + " pending request(s) per device");
+            std::to_string(options_.max_queue_per_device) + " pending request(s) per device; matcher id '" +
+            options_.matcher_id + "'");
     return Status::Ok();
   }
 
@@ -169,6 +206,26 @@ class PoseMatcher : public runtime::Component {
         runtime::QosProfile::State(runtime::kStateDepth),
         [this](const emloc_msg_dds__MatchRequest_& sample, const dds_sample_info_t&) { OnRequest(sample); },
         reader_options);
+    // Answers of the other matchers release the requests kept for a takeover. Own thread: this
+    // matcher's own answers arrive synchronously inside Write(), which runs under split_mutex_.
+    result_reader_.emplace(
+        participant(), runtime::RosTopicName(runtime::MatchResultTopic(options_.topic_prefix)),
+        runtime::QosProfile::State(runtime::kStateDepth),
+        [this](const emloc_msg_dds__MatchResult_& r, const dds_sample_info_t&) { OnAnswer(r); }, reader_options);
+    // Announced once serving: the others hand this matcher its share from now on.
+    presence_writer_.emplace(participant(),
+                             runtime::RosTopicName(runtime::MatcherPresenceTopic(options_.topic_prefix)),
+                             runtime::QosProfile::Presence(std::chrono::milliseconds(options_.liveliness_ms)));
+    emloc_msg_dds__MatcherPresence_ presence{};
+    runtime::CopyBounded(options_.matcher_id, presence.matcher_id);
+    runtime::CopyBounded(options_.map_id, presence.map_id);
+    presence.workers = static_cast<uint32_t>(options_.threads);
+    runtime::CopyBounded(HostName(), presence.host);
+    presence.pid = static_cast<uint32_t>(::getpid());
+    presence_writer_->WriteChecked(presence);
+    RefreshSplit();
+    // A tenth of the lease: a dead matcher's devices move within about 1.1 leases.
+    StartTimer(std::chrono::milliseconds(std::max(10, options_.liveliness_ms / 10)), [this] { RefreshSplit(); });
     if (options_.summary_period_s > 0.0) {
       StartTimer(std::chrono::duration_cast<std::chrono::nanoseconds>(
                      std::chrono::duration<double>(options_.summary_period_s)),
@@ -180,6 +237,13 @@ class PoseMatcher : public runtime::Component {
   Status OnDeactivate() override {
     invalid_at_stop_ = request_reader_->stats().invalid;
     request_reader_.reset();  // no new requests
+    result_reader_.reset();
+    // Unregistered: the other matchers take over this one's devices at once, not after the lease.
+    presence_writer_.reset();
+    {
+      std::lock_guard<std::mutex> lock(split_mutex_);
+      standby_.clear();
+    }
     for (Pending& left : queue_->Close()) Answer(left, Failed("pose matcher shutting down"));
     for (std::thread& t : workers_) t.join();
     workers_.clear();
@@ -188,6 +252,7 @@ class PoseMatcher : public runtime::Component {
   }
 
   Status OnCleanup() override {
+    presence_reader_.reset();
     result_writer_.reset();
     services_.clear();
     map_.reset();
@@ -195,6 +260,64 @@ class PoseMatcher : public runtime::Component {
   }
 
  private:
+
+  static std::string HostName() {
+    char host[256] = {};
+    if (::gethostname(host, sizeof(host) - 1) != 0 || host[0] == '\0') return "unknown-host";
+    return host;
+  }
+
+  // Unique per process and readable: "pose_matcher@server1:4242".
+  std::string DefaultMatcherId() const {
+    std::string id = name() + "@" + HostName() + ":" + std::to_string(::getpid());
+    if (id.size() > 64) id = id.substr(id.size() - 64);  // the pid end is the unique part
+    return id;
+  }
+
+  // Reads the live matchers; when the set changed, queues the kept requests that are now this
+  // matcher's. Also drops kept requests older than takeover_s. Runs on the timer thread.
+  void RefreshSplit() {
+    std::vector<MatcherShare> live{self_};
+    presence_reader_->ReadAlive([&live](const emloc_msg_dds__MatcherPresence_& p) {
+      live.push_back(MatcherShare{p.matcher_id, p.map_id, p.workers});
+    });
+    RequestSplit split(std::move(live));
+    size_t taken = 0;
+    std::string change;
+    {
+      std::lock_guard<std::mutex> lock(split_mutex_);
+      const auto now = Clock::now();
+      const auto keep = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(options_.takeover_s));
+      const bool changed = !split.SameAs(split_);
+      if (changed) {
+        change = std::to_string(split.matchers().size()) + " matcher(s) live:";
+        for (const MatcherShare& m : split.matchers()) change += " " + m.id;
+        split_ = std::move(split);
+      }
+      for (auto it = standby_.begin(); it != standby_.end();) {
+        if (now - it->second.received > keep) {
+          it = standby_.erase(it);
+        } else if (changed && split_.OwnerOf(it->first, it->second.query.map_id) == self_.id) {
+          Queue(std::move(it->second));
+          ++taken;
+          it = standby_.erase(it);
+        } else {
+          ++it;
+        }
+      }
+    }
+    taken_over_.fetch_add(taken);
+    if (!change.empty()) {
+      LogInfo(change + (taken == 0 ? "" : "; took over " + std::to_string(taken) + " pending request(s)"));
+    }
+  }
+
+  // An answer on match_result (any matcher's): the kept copy of that request is not needed.
+  void OnAnswer(const emloc_msg_dds__MatchResult_& r) {
+    std::lock_guard<std::mutex> lock(split_mutex_);
+    const auto it = standby_.find(r.device_id);
+    if (it != standby_.end() && it->second.query.request_id <= r.request_id) standby_.erase(it);
+  }
 
   static std::string Ms(double ms) {
     char buf[32];
@@ -239,8 +362,27 @@ class PoseMatcher : public runtime::Component {
     // Features from the device (the validator checked their sizes): the service skips extraction.
     if (sample.features.keypoints._length > 0) q.features = FeaturesFromMessage(sample.features);
     requests_.fetch_add(1);
-    const std::string device = q.device_id;
-    const uint64_t id = q.request_id;
+    // Under the split's lock, so that a request taken over by RefreshSplit and a newer one of
+    // the same device are queued in their order.
+    std::lock_guard<std::mutex> lock(split_mutex_);
+    if (split_.OwnerOf(q.device_id, q.map_id) != self_.id) {
+      // Another matcher's device: kept (the newest per device) in case that matcher dies.
+      ++not_owned_;
+      if (standby_.size() < kMaxStandbyDevices || standby_.count(q.device_id) > 0) {
+        const std::string device = q.device_id;
+        standby_[device] = std::move(pending);
+      }
+      return;
+    }
+    standby_.erase(q.device_id);  // ours now: an older kept request of it is superseded
+    Queue(std::move(pending));
+  }
+
+  // Queues a request this matcher owns; answers the one it displaces. Call under split_mutex_
+  // (Answer publishes; no reader callback in this process takes that lock).
+  void Queue(Pending pending) {
+    const std::string device = pending.query.device_id;
+    const uint64_t id = pending.query.request_id;
     for (Pending& stale : queue_->Push(device, std::move(pending))) {
       superseded_.fetch_add(1);
       LogDebug("device " + device + ": request " + std::to_string(stale.query.request_id) +
@@ -324,19 +466,40 @@ class PoseMatcher : public runtime::Component {
       successes = successes_;
     }
     const uint64_t invalid = request_reader_ ? request_reader_->stats().invalid : invalid_at_stop_;
+    std::string split;
+    {
+      std::lock_guard<std::mutex> lock(split_mutex_);
+      if (split_.matchers().size() > 1 || not_owned_ > 0 || taken_over_.load() > 0) {
+        split = "; " + std::to_string(split_.matchers().size()) + " matcher(s) live, " + std::to_string(not_owned_) +
+                " left to others, " + std::to_string(taken_over_.load()) + " taken over";
+      }
+    }
     LogInfo("summary: " + std::to_string(requests_.load()) + " requests, " +
             std::to_string(answered) + " answered, " + std::to_string(successes) + " successes, " +
             std::to_string(superseded_.load()) + " superseded, " + std::to_string(invalid) +
             " invalid dropped; p50 latency " +
             (latencies.empty() ? std::string("n/a") : Ms(core::Median(latencies))) + " over the last " +
-            std::to_string(latencies.size()));
+            std::to_string(latencies.size()) + split);
   }
+
+  // Devices whose newest request is kept for a takeover (at most one request each).
+  static constexpr size_t kMaxStandbyDevices = 4096;
 
   PoseMatcherOptions options_;
   std::unique_ptr<core::Map> map_;
   std::vector<std::unique_ptr<MatchService>> services_;  // one per worker
   std::optional<runtime::Writer<emloc_msg_dds__MatchResult_>> result_writer_;
   std::optional<runtime::Reader<emloc_msg_dds__MatchRequest_>> request_reader_;
+  std::optional<runtime::Reader<emloc_msg_dds__MatchResult_>> result_reader_;
+  std::optional<runtime::Writer<emloc_msg_dds__MatcherPresence_>> presence_writer_;
+  std::optional<runtime::StateReader<emloc_msg_dds__MatcherPresence_>> presence_reader_;
+  MatcherShare self_;
+  std::mutex split_mutex_;  // guards split_, standby_, not_owned_; held while queueing
+  RequestSplit split_;
+  // The newest unanswered request of each device another matcher owns.
+  std::map<std::string, Pending> standby_;
+  uint64_t not_owned_ = 0;
+  std::atomic<uint64_t> taken_over_{0};
   std::unique_ptr<FairRequestQueue<Pending>> queue_;
   std::vector<std::thread> workers_;
   std::atomic<uint64_t> requests_{0};

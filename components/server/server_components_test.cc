@@ -2,7 +2,8 @@
 // emloc_launch child): MapInfo reaches a late-joining reader (transient-local); a shard request
 // returns the nodes' points; the pose matcher answers bad requests with a reason or drops
 // invalid samples, and keeps serving; stale requests are superseded; two devices are served in
-// turn; a pose_matcher process killed with SIGKILL serves again after a restart; the camera
+// turn; two pose_matchers split the devices and one takes over when the other stops; a
+// pose_matcher process killed with SIGKILL serves again after a restart; the camera
 // publishes a video file and an image sequence, and a missing source fails in one line.
 // The map is synthetic (random descriptors), so no request here succeeds; the real-image
 // success test is pose_matcher_colmap_test (label colmap).
@@ -16,6 +17,7 @@
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <map>
 #include <set>
 #include <sstream>
 #include <thread>
@@ -30,6 +32,7 @@
 #include "emloc/matcher/image_input.h"
 #include "emloc/runtime/qos.h"
 #include "emloc/runtime/topic_names.h"
+#include "emloc/server/request_split.h"
 #include "emloc/server/server_test_util.h"
 #include "sensor_msgs.h"
 #include "tests/testing/child_process.h"
@@ -265,8 +268,8 @@ class Requester {
   Requester(runtime::Participant& participant, const std::string& prefix)
       : reader_(participant, runtime::RosTopicName(runtime::MatchResultTopic(prefix)),
                 runtime::QosProfile::State(runtime::kStateDepth),
-                [this](const emloc_msg_dds__MatchResult_& r, const dds_sample_info_t&) {
-                  results.Push(testing::Copy(r));
+                [this](const emloc_msg_dds__MatchResult_& r, const dds_sample_info_t& info) {
+                  results.Push(testing::Copy(r, &info));
                 }),
         writer_(participant, runtime::RosTopicName(runtime::MatchRequestTopic(prefix)),
                 runtime::QosProfile::State(runtime::kStateDepth)) {}
@@ -541,6 +544,74 @@ TEST_F(ServerComponentsTest, TwoDevicesAreServedInTurn) {
   for (const ResultCopy& r : results) EXPECT_EQ(r.failure.find("superseded"), std::string::npos) << order.str();
   std::cout << "answer order: " << order.str() << "\n";
   EXPECT_TRUE(matcher->Shutdown().ok());
+}
+
+// How many matchers the presence topic shows alive, polled until it is `n` (false on timeout).
+bool WaitForLiveMatchers(runtime::StateReader<emloc_msg_dds__MatcherPresence_>& presence, size_t n,
+                         std::chrono::milliseconds timeout = 10s) {
+  const auto end = Clock::now() + timeout;
+  do {
+    if (presence.ReadAlive([](const emloc_msg_dds__MatcherPresence_&) {}) == n) return true;
+    std::this_thread::sleep_for(20ms);
+  } while (Clock::now() < end);
+  return false;
+}
+
+TEST_F(ServerComponentsTest, TwoMatchersSplitTheDevicesAndOneTakesOverWhenTheOtherStops) {
+  // liveliness_ms 500: each matcher re-reads the presence topic every 50 ms.
+  auto a = StartPoseMatcher("matcher_id: matcher_a\nliveliness_ms: 500\n");
+  auto b = StartPoseMatcher("matcher_id: matcher_b\nliveliness_ms: 500\n");
+  ASSERT_TRUE(a && b);
+  runtime::Participant device(kDomain);
+  runtime::StateReader<emloc_msg_dds__MatcherPresence_> presence(
+      device, runtime::RosTopicName(runtime::MatcherPresenceTopic(prefix_)),
+      runtime::QosProfile::Presence(0ms));
+  ASSERT_TRUE(WaitForLiveMatchers(presence, 2));
+  std::this_thread::sleep_for(300ms);  // both matchers re-read it (every 50 ms)
+  Requester requester(device, prefix_);
+  ASSERT_TRUE(requester.WaitMatched());
+
+  std::vector<std::string> devices;
+  for (int i = 0; i < 8; ++i) devices.push_back("device" + std::to_string(i));
+  const RequestSplit split({{"matcher_a", "synthetic", 1}, {"matcher_b", "synthetic", 1}});
+  std::vector<RequestData> first;
+  for (const std::string& d : devices) first.push_back(CorridorRequest(d, 1));
+  for (RequestData& r : first) ASSERT_TRUE(requester.SendChecked(r));
+  ASSERT_TRUE(requester.results.WaitForCount(8, 60s));
+  std::this_thread::sleep_for(500ms);  // a duplicate answer would arrive by now
+  std::vector<ResultCopy> results = requester.results.items();
+  ASSERT_EQ(results.size(), 8u);  // one answer per request: each device had one owner
+  // The devices the split gives matcher_a were all answered by one writer, matcher_b's by another.
+  std::map<std::string, std::set<dds_instance_handle_t>> writers_of;
+  for (const std::string& d : devices) {
+    const ResultCopy* r = testing::Find(results, d, 1);
+    ASSERT_NE(r, nullptr) << d;
+    EXPECT_EQ(r->failure.find("superseded"), std::string::npos) << r->failure;
+    writers_of[split.OwnerOf(d, "synthetic")].insert(r->writer);
+  }
+  ASSERT_EQ(writers_of.size(), 2u) << "eight devices, all on one matcher";
+  ASSERT_EQ(writers_of["matcher_a"].size(), 1u);
+  ASSERT_EQ(writers_of["matcher_b"].size(), 1u);
+  const dds_instance_handle_t writer_a = *writers_of["matcher_a"].begin();
+  EXPECT_NE(writer_a, *writers_of["matcher_b"].begin());
+
+  // matcher_b stops (its presence is unregistered): matcher_a answers every device.
+  EXPECT_TRUE(b->Shutdown().ok());
+  ASSERT_TRUE(WaitForLiveMatchers(presence, 1));
+  std::this_thread::sleep_for(300ms);
+  std::vector<RequestData> second;
+  for (const std::string& d : devices) second.push_back(CorridorRequest(d, 2));
+  for (RequestData& r : second) ASSERT_TRUE(requester.SendChecked(r));
+  ASSERT_TRUE(requester.results.WaitForCount(16, 60s));
+  std::this_thread::sleep_for(500ms);
+  results = requester.results.items();
+  EXPECT_EQ(results.size(), 16u);  // b's kept requests were answered already: not taken over again
+  for (const std::string& d : devices) {
+    const ResultCopy* r = testing::Find(results, d, 2);
+    ASSERT_NE(r, nullptr) << d;
+    EXPECT_EQ(r->writer, writer_a) << d;
+  }
+  EXPECT_TRUE(a->Shutdown().ok());
 }
 
 // A pose_matcher in a child emloc_launch, killed with SIGKILL and started again.

@@ -96,9 +96,10 @@ struct ResultCopy {
   double covariance[36] = {};
   float extract_ms = 0, match_ms = 0, ransac_ms = 0;
   Clock::time_point arrived;
+  dds_instance_handle_t writer = 0;  // which matcher answered (the sample info's publication handle)
 };
 
-inline ResultCopy Copy(const emloc_msg_dds__MatchResult_& r) {
+inline ResultCopy Copy(const emloc_msg_dds__MatchResult_& r, const dds_sample_info_t* info = nullptr) {
   ResultCopy c;
   c.device_id = r.device_id;
   c.request_id = r.request_id;
@@ -120,6 +121,7 @@ inline ResultCopy Copy(const emloc_msg_dds__MatchResult_& r) {
   c.match_ms = r.match_ms;
   c.ransac_ms = r.ransac_ms;
   c.arrived = Clock::now();
+  if (info != nullptr) c.writer = info->publication_handle;
   return c;
 }
 
