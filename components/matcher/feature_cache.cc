@@ -7,6 +7,7 @@
 #include <system_error>
 
 #include "emloc/core/file_util.h"
+#include "emloc/core/hash.h"
 #include "emloc/core/map_format.h"
 
 namespace emloc::matcher {
@@ -57,14 +58,7 @@ bool Fail(std::string* error, const std::string& what) {
 
 }  // namespace
 
-uint64_t FeatureCache::Key(const uint8_t* data, size_t size) {
-  uint64_t h = 14695981039346656037ull;
-  for (size_t i = 0; i < size; ++i) {
-    h ^= data[i];
-    h *= 1099511628211ull;
-  }
-  return h;
-}
+uint64_t FeatureCache::Key(const uint8_t* data, size_t size) { return core::Fnv1a64(data, size); }
 
 void FeatureCache::Add(const std::vector<uint8_t>& image_bytes, QueryFeatures features) {
   entries_[Key(image_bytes.data(), image_bytes.size())] = std::move(features);

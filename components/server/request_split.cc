@@ -3,19 +3,14 @@
 #include <algorithm>
 #include <cmath>
 
+#include "emloc/core/hash.h"
+
 namespace emloc::server {
 namespace {
 
 uint64_t Fnv1a(const std::string& a, const std::string& b) {
-  uint64_t h = 1469598103934665603ull;
-  auto add = [&h](unsigned char c) {
-    h ^= c;
-    h *= 1099511628211ull;
-  };
-  for (unsigned char c : a) add(c);
-  add(0);  // "ab" + "c" differs from "a" + "bc"
-  for (unsigned char c : b) add(c);
-  return h;
+  const char separator = '\0';  // "ab" + "c" differs from "a" + "bc"
+  return core::Fnv1a64(b, core::Fnv1a64(&separator, 1, core::Fnv1a64(a)));
 }
 
 uint64_t SplitMix64(uint64_t x) {

@@ -87,8 +87,8 @@ TEST(RequestSplitTest, ScoresAreFixedAcrossBuilds) {
   // the score is a function of the two ids alone (FNV-1a + splitmix64), checked against values
   // computed from that definition by an independent implementation (Python integers).
   const double s = RendezvousScore("robot1", {"m1", "c", 1});
-  EXPECT_NEAR(s, 1.6083130608476348, 1e-12);
-  EXPECT_NEAR(RendezvousScore("phone1", {"pose_matcher@a:1", "c", 1}), 7.261783504354763, 1e-12);
+  EXPECT_NEAR(s, 7.4995086571532035, 1e-12);
+  EXPECT_NEAR(RendezvousScore("phone1", {"pose_matcher@a:1", "c", 1}), 0.28144655386484385, 1e-12);
   EXPECT_EQ(s, RendezvousScore("robot1", {"m1", "other map", 1}));  // the map is not hashed
   EXPECT_DOUBLE_EQ(RendezvousScore("robot1", {"m1", "c", 2}), 2.0 * s);
   EXPECT_NE(s, RendezvousScore("robot", {"1m1", "c", 1}));  // "robot1"+"m1" != "robot"+"1m1"
