@@ -25,6 +25,8 @@
 //   <prefix>/map_shard_request          emloc/MapShardRequest (key device_id)    state
 //   <prefix>/map_node                   emloc/MapNode (key map_id, node_id)      state
 //   <prefix>/matcher_presence           emloc/MatcherPresence (key matcher_id)   presence (liveliness)
+//   <prefix>/map_bytes_request          emloc/MapBytesRequest (key device_id)    state
+//   <prefix>/map_bytes                  emloc/MapBytes (key device_id)           state
 //
 // The default prefix is "emloc".
 
@@ -70,6 +72,8 @@ inline std::string MapInfoTopic(const std::string& prefix) { return prefix + "/m
 inline std::string MapShardRequestTopic(const std::string& prefix) { return prefix + "/map_shard_request"; }
 inline std::string MapNodeTopic(const std::string& prefix) { return prefix + "/map_node"; }
 inline std::string MatcherPresenceTopic(const std::string& prefix) { return prefix + "/matcher_presence"; }
+inline std::string MapBytesRequestTopic(const std::string& prefix) { return prefix + "/map_bytes_request"; }
+inline std::string MapBytesTopic(const std::string& prefix) { return prefix + "/map_bytes"; }
 
 // Queue depths (keep-last, per instance): WiFi scans arrive every 1-2 s and must
 // not be lost; the IMU runs at 50-200 Hz where the newest matters; images at a

@@ -583,6 +583,38 @@ bool Validate(const emloc_msg_dds__MapShardRequest_& sample, std::string* why) {
   return CheckRequestNodeCount(sample.node_ids._length, why);
 }
 
+bool Validate(const emloc_msg_dds__MapBytesRequest_& sample, std::string* why) {
+  if (!CheckKey(sample.device_id, "device_id", why) || !CheckKey(sample.map_id, "map_id", why)) {
+    return false;
+  }
+  if (sample.length == 0 || sample.length > emloc_msg_dds__kMaxMapBytes) {
+    return Fail(why, "length", std::to_string(sample.length) + " not in [1, kMaxMapBytes " +
+                                   std::to_string(emloc_msg_dds__kMaxMapBytes) + "]");
+  }
+  if (sample.offset > (uint64_t{1} << 62)) return Fail(why, "offset", std::to_string(sample.offset) + " > 2^62");
+  return true;
+}
+
+bool Validate(const emloc_msg_dds__MapBytes_& sample, std::string* why) {
+  if (!CheckKey(sample.device_id, "device_id", why) || !CheckKey(sample.map_id, "map_id", why)) {
+    return false;
+  }
+  if (!CheckSequence(sample.data, "data", why)) return false;
+  if (sample.data._length > emloc_msg_dds__kMaxMapBytes) {
+    return Fail(why, "data", "length " + std::to_string(sample.data._length) + " > kMaxMapBytes " +
+                                 std::to_string(emloc_msg_dds__kMaxMapBytes));
+  }
+  if (sample.failure[0] != '\0') {
+    if (sample.data._length > 0) return Fail(why, "data", "bytes with a failure");
+    return true;
+  }
+  if (sample.offset > sample.file_bytes || sample.data._length > sample.file_bytes - sample.offset) {
+    return Fail(why, "data", std::to_string(sample.data._length) + " bytes at offset " + std::to_string(sample.offset) +
+                                 " past file_bytes " + std::to_string(sample.file_bytes));
+  }
+  return true;
+}
+
 bool Validate(const emloc_msg_dds__MatcherPresence_& sample, std::string* why) {
   if (!CheckKey(sample.matcher_id, "matcher_id", why) || !CheckKey(sample.map_id, "map_id", why)) {
     return false;

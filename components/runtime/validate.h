@@ -75,6 +75,11 @@ bool Validate(const emloc_msg_dds__LocalizationStatus_& sample, std::string* why
 bool Validate(const emloc_msg_dds__MapInfo_& sample, std::string* why);
 bool Validate(const emloc_msg_dds__MapNode_& sample, std::string* why);
 bool Validate(const emloc_msg_dds__MapShardRequest_& sample, std::string* why);
+// device_id and map_id non-empty, length in [1, kMaxMapBytes], offset + length without overflow.
+bool Validate(const emloc_msg_dds__MapBytesRequest_& sample, std::string* why);
+// device_id and map_id non-empty, data at most kMaxMapBytes; with a failure no data, without one
+// offset + data within file_bytes.
+bool Validate(const emloc_msg_dds__MapBytes_& sample, std::string* why);
 // matcher_id and map_id non-empty, workers in [1, 64]; host may be empty.
 bool Validate(const emloc_msg_dds__MatcherPresence_& sample, std::string* why);
 

@@ -8,6 +8,8 @@
 
 #include <gtest/gtest.h>
 
+#include "emloc/runtime/stamp.h"
+
 namespace emloc::runtime {
 namespace {
 
@@ -504,6 +506,50 @@ TEST(ValidateTest, MapShardRequest) {
   request.node_ids._length = request.node_ids._maximum = 1;
   request.device_id[0] = '\0';
   EXPECT_EQ(Why(request), "device_id: empty");
+}
+
+TEST(ValidateTest, MapBytesRequestAndMapBytes) {
+  emloc_msg_dds__MapBytesRequest_ request{};
+  std::strcpy(request.device_id, "phone1");
+  std::strcpy(request.map_id, "corridor");
+  request.length = 4096;
+  EXPECT_EQ(Why(request), "");
+  request.length = 0;
+  EXPECT_EQ(Why(request), "length: 0 not in [1, kMaxMapBytes 1048576]");
+  request.length = emloc_msg_dds__kMaxMapBytes + 1;
+  EXPECT_EQ(Why(request), "length: 1048577 not in [1, kMaxMapBytes 1048576]");
+  request.length = 1;
+  request.offset = ~uint64_t{0};
+  EXPECT_EQ(Why(request).rfind("offset: ", 0), 0u) << Why(request);
+  request.offset = 0;
+  request.map_id[0] = '\0';
+  EXPECT_EQ(Why(request), "map_id: empty");
+
+  std::vector<uint8_t> bytes(100, 7);
+  emloc_msg_dds__MapBytes_ answer{};
+  std::strcpy(answer.device_id, "phone1");
+  std::strcpy(answer.map_id, "corridor");
+  answer.offset = 50;
+  answer.file_bytes = 150;
+  BorrowSequence(bytes, &answer.data);
+  EXPECT_EQ(Why(answer), "");
+  answer.file_bytes = 149;
+  EXPECT_EQ(Why(answer), "data: 100 bytes at offset 50 past file_bytes 149");
+  answer.offset = 200;
+  EXPECT_EQ(Why(answer), "data: 100 bytes at offset 200 past file_bytes 149");
+  std::strcpy(answer.failure, "version 5 is not served");
+  EXPECT_EQ(Why(answer), "data: bytes with a failure");
+  answer.data._length = 0;
+  EXPECT_EQ(Why(answer), "");
+  std::vector<uint8_t> huge(emloc_msg_dds__kMaxMapBytes + 1, 1);
+  answer.failure[0] = '\0';
+  answer.offset = 0;
+  answer.file_bytes = huge.size();
+  BorrowSequence(huge, &answer.data);
+  EXPECT_EQ(Why(answer), "data: length 1048577 > kMaxMapBytes 1048576");
+  answer.data._buffer = nullptr;
+  answer.data._length = 3;
+  EXPECT_EQ(Why(answer), "data: length 3 without a buffer");
 }
 
 TEST(ValidateTest, MatcherPresence) {

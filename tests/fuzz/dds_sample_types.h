@@ -35,4 +35,6 @@
   X(emloc_msg_dds__MapInfo_, emloc_msg_dds__MapInfo__desc)                                \
   X(emloc_msg_dds__MapNode_, emloc_msg_dds__MapNode__desc)                                \
   X(emloc_msg_dds__MapShardRequest_, emloc_msg_dds__MapShardRequest__desc)                \
-  X(emloc_msg_dds__MatcherPresence_, emloc_msg_dds__MatcherPresence__desc)
+  X(emloc_msg_dds__MatcherPresence_, emloc_msg_dds__MatcherPresence__desc)                \
+  X(emloc_msg_dds__MapBytesRequest_, emloc_msg_dds__MapBytesRequest__desc)                \
+  X(emloc_msg_dds__MapBytes_, emloc_msg_dds__MapBytes__desc)

@@ -311,6 +311,7 @@ void Fill(emloc_msg_dds__MapInfo_* s) {
   g_summaries[0] = {3, {1.0, 2.0, 0.0}, 10};
   g_summaries[1] = {7, {2.0, 2.5, 0.0}, 12};
   Sequence(&s->nodes, &g_summaries);
+  s->version = 0x1234abcd5678ef00ull;
 }
 void Fill(emloc_msg_dds__MapNode_* s) {
   std::strcpy(s->map_id, "corridor");
@@ -340,6 +341,24 @@ void Fill(emloc_msg_dds__MatcherPresence_* s) {
   s->workers = 2;
   std::strcpy(s->host, "server1");
   s->pid = 4242;
+}
+void Fill(emloc_msg_dds__MapBytesRequest_* s) {
+  std::strcpy(s->device_id, "phone1");
+  s->request_id = 3;
+  std::strcpy(s->map_id, "corridor");
+  s->version = 0x1234abcd5678ef00ull;
+  s->offset = 4096;
+  s->length = 262144;
+}
+std::vector<uint8_t> g_map_bytes = {'E', 'M', 'L', 'O', 'C', 0, 1, 2, 3, 250};
+void Fill(emloc_msg_dds__MapBytes_* s) {
+  std::strcpy(s->device_id, "phone1");
+  s->request_id = 3;
+  std::strcpy(s->map_id, "corridor");
+  s->version = 0x1234abcd5678ef00ull;
+  s->offset = 0;
+  s->file_bytes = 3214470;
+  Sequence(&s->data, &g_map_bytes);
 }
 
 template <typename T>

@@ -15,7 +15,9 @@
 #    IMU and the filter on the radio map of eight other real walks of that floor (site1_F3_map).
 # The monitors print live poses and a final table: localised share, error against ground truth
 # (robot: the reference poses; phone: the walk's surveyed waypoints), pose-matcher stage times and
-# the image -> 6-DoF fix latency.
+# the image -> 6-DoF fix latency, and serve a live view in a browser on this machine: robot1 over
+# the corridor map's nodes and points at http://127.0.0.1:8088/, phone1 (on a radio map with no
+# geometry file) at http://127.0.0.1:8089/. A port in use fails the launch with a clear line.
 launch:
   shutdown_timeout_s: 3
 
@@ -51,7 +53,8 @@ components:
     type: localizer
     device_id: robot1
     parameters:
-      map: ../build/demo/corridor_sim.emloc
+      map_source: server            # the map_server's map, read over DDS: no map file on the device
+      map_id: corridor_sim
       metres_per_unit: 5.0
       camera: true
       use_magnetic: true
@@ -88,6 +91,8 @@ components:
       devices: [robot1]
       metres_per_unit: 5.0
       report_period_ms: 2000
+      http_port: 8088               # live view: http://127.0.0.1:8088/ (this machine only)
+      map: ../build/demo/corridor_sim.emloc
   phone_monitor:
     type: localization_monitor
     parameters:
@@ -95,3 +100,4 @@ components:
       camera: false
       gt_max_gap_s: 30.0            # surveyed waypoints are seconds apart: interpolate between them
       report_period_ms: 2000
+      http_port: 8089               # live view: http://127.0.0.1:8089/ (floor metres, no map drawn)
