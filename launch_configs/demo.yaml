@@ -53,7 +53,8 @@ components:
     type: localizer
     device_id: robot1
     parameters:
-      map: ../build/demo/corridor_sim.emloc
+      map_source: server            # the map_server's map, read over DDS: no map file on the device
+      map_id: corridor_sim
       metres_per_unit: 5.0
       camera: true
       use_magnetic: true

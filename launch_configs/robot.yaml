@@ -33,7 +33,8 @@ components:
     type: localizer
     device_id: robot1
     parameters:
-      map: ../build/demo/corridor_sim.emloc
+      map_source: server          # the map the map_server serves: no map file on the robot
+      map_id: corridor_sim
       metres_per_unit: 5.0
       camera: true
       match_input: image          # features: extract SIFT on the robot, send keypoints + descriptors

@@ -1,7 +1,7 @@
 # A wearable WITH camera (e.g. smart glasses) on the corridor map: the person walks the corridor
 # reference path, PDR runs on the (SIMULATED) IMU, WiFi and magnetometer are SIMULATED, the images
 # are the REAL bundled even frames (the map never saw them). Needs the simulated-fingerprint map
-# and a pose matcher (server.yaml or a pose_matcher block here), see robot.yaml for the commands.
+# and a map_server + pose matcher serving it (server.yaml), see robot.yaml for the commands.
 #   build/bin/emloc_launch launch_configs/wearable_camera.yaml
 launch:
   shutdown_timeout_s: 2
@@ -29,7 +29,8 @@ components:
     type: localizer
     device_id: glasses1
     parameters:
-      map: ../build/demo/corridor_sim.emloc
+      map_source: server          # the map the map_server serves: no map file on the glasses
+      map_id: corridor_sim
       metres_per_unit: 5.0
       camera: true
       propose_k: 5

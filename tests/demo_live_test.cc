@@ -60,6 +60,10 @@ TEST(DemoLiveTest, RobotGetsSixDofFixesAndPhoneCoarsePositions) {
   const testing::CommandResult run =
       testing::RunCommand((testing::BinDir() / "emloc_launch").string() + " " + config_path.string());
   ASSERT_EQ(run.exit_code, 0) << run.output;
+  // robot1's localiser has no map file: it read the map the map_server serves, over DDS.
+  const size_t served = run.output.find("version ");
+  EXPECT_NE(run.output.find("[robot1_localizer] map 'corridor_sim' version "), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find(" from the map_server: ", served), std::string::npos) << run.output;
   const std::string robot = testing::ReadFile(dir.path() / "robot.json");
   const std::string phone = testing::ReadFile(dir.path() / "phone.json");
   ASSERT_FALSE(robot.empty()) << run.output;

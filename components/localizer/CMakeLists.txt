@@ -15,7 +15,7 @@ emloc_add_test(localizer/online_localizer_test SOURCES online_localizer_test.cc 
 emloc_add_test(localizer/device_localizer_test SOURCES device_localizer_test.cc LIBS emloc::localizer emloc::sensing LABELS unit)
 
 # The localizer component (DDS; linked into emloc_launch) and its tests over real DDS (domains 61-64).
-emloc_add_component(localizer SOURCES localizer_component.cc LIBS emloc::localizer emloc::sensing emloc::matcher)
+emloc_add_component(localizer SOURCES localizer_component.cc LIBS emloc::localizer emloc::sensing emloc::matcher emloc::map_client)
 emloc_add_test(localizer/live_localizer_test SOURCES live_localizer_test.cc
   LIBS emloc::runtime emloc::sidechannel emloc::sensing emloc::core LABELS dds TIMEOUT 180)
 if(TARGET localizer_live_localizer_test)

@@ -48,12 +48,13 @@ std::optional<DeviceMap> MakeCameraMap(const core::Map& map, double metres_per_u
   return out;
 }
 
-std::optional<DeviceMap> LoadCameraMap(const fs::path& path, double metres_per_unit,
-                                       const sidechannel::WifiFingerprintOptions& wifi, std::string* error) {
-  // MakeCameraMap reads the nodes' poses, the edges and the fingerprints: read just those chunks
-  // (each CRC-checked), never the point blocks, so the device's memory holds none of the visual map.
-  core::MapReader reader;
-  if (!reader.Open(path, error)) return std::nullopt;
+namespace {
+
+// MakeCameraMap reads the nodes' poses, the edges and the fingerprints: read just those chunks
+// (each CRC-checked), never the point blocks, so the device's memory holds none of the visual map.
+std::optional<DeviceMap> LoadCameraMapFrom(core::MapReader& reader, const std::string& name, const std::string& map_id,
+                                           double metres_per_unit, const sidechannel::WifiFingerprintOptions& wifi,
+                                           std::string* error) {
   core::Map map;
   const std::vector<uint32_t> ids = reader.NodeIds();
   map.nodes.reserve(ids.size());
@@ -73,16 +74,33 @@ std::optional<DeviceMap> LoadCameraMap(const fs::path& path, double metres_per_u
   try {
     // The lazy reader checks each chunk, not the references across them (ReadMap does): an edge
     // naming a missing node is refused here (LocalizerMap::FromMap).
-    out = MakeCameraMap(map, metres_per_unit, wifi, path.stem().string(), error);
+    out = MakeCameraMap(map, metres_per_unit, wifi, map_id, error);
   } catch (const std::invalid_argument& e) {
     *error = e.what();
   }
   if (!out) {
-    *error = path.string() + ": " + *error;
+    *error = name + ": " + *error;
     return std::nullopt;
   }
-  out->description = "camera map " + path.string() + ": " + std::to_string(out->graph.NumNodes()) + " nodes";
+  out->description = "camera map " + name + ": " + std::to_string(out->graph.NumNodes()) + " nodes";
   return out;
+}
+
+}  // namespace
+
+std::optional<DeviceMap> LoadCameraMap(const fs::path& path, double metres_per_unit,
+                                       const sidechannel::WifiFingerprintOptions& wifi, std::string* error) {
+  core::MapReader reader;
+  if (!reader.Open(path, error)) return std::nullopt;
+  return LoadCameraMapFrom(reader, path.string(), path.stem().string(), metres_per_unit, wifi, error);
+}
+
+std::optional<DeviceMap> LoadCameraMap(std::unique_ptr<std::istream> stream, const std::string& name,
+                                       const std::string& map_id, double metres_per_unit,
+                                       const sidechannel::WifiFingerprintOptions& wifi, std::string* error) {
+  core::MapReader reader;
+  if (!reader.Open(std::move(stream), name, error)) return std::nullopt;
+  return LoadCameraMapFrom(reader, name, map_id, metres_per_unit, wifi, error);
 }
 
 std::optional<DeviceMap> LoadRadioFloor(const fs::path& dir, const std::vector<std::string>& exclude_walks,

@@ -22,6 +22,8 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <istream>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -69,6 +71,11 @@ std::optional<DeviceMap> MakeCameraMap(const core::Map& map, double metres_per_u
 // in a fraction of the memory for a large map. nullopt with *error for an unreadable map (a bad
 // header, index, node, edge or fingerprint chunk, an edge naming a missing node).
 std::optional<DeviceMap> LoadCameraMap(const std::filesystem::path& path, double metres_per_unit,
+                                       const sidechannel::WifiFingerprintOptions& wifi, std::string* error);
+// The same from a seekable stream over a map file's bytes (e.g. a map served over DDS,
+// server::RemoteMapFile); `name` labels errors and the description, `map_id` is the map's id.
+std::optional<DeviceMap> LoadCameraMap(std::unique_ptr<std::istream> stream, const std::string& name,
+                                       const std::string& map_id, double metres_per_unit,
                                        const sidechannel::WifiFingerprintOptions& wifi, std::string* error);
 
 // The radio-only graph of an ILC floor (sidechannel::BuildRadioGraph over its mapping walks; the

@@ -16,7 +16,11 @@
 //         <prefix>/localization_status      emloc/LocalizationStatus (the same two N_effs)
 //         <prefix>/match_request            emloc/MatchRequest (camera: true)
 //
-// Parameters (one of map / floor):
+// Parameters (one of map / floor / map_source: server):
+//   map_source ("file")    file: the map or floor below; server: the camera map a map_server
+//                          serves (MapInfo, then the byte ranges LoadCameraMap reads, over DDS:
+//                          server::RemoteMapFile), of map_id (empty: the first one announced),
+//                          waiting up to map_wait_s (30) for the server; no map file on the device
 //   map, metres_per_unit   an .emap with node fingerprints; nodes = camera centres in its
 //                          horizontal floor frame (core::HorizontalFrame); poses are published in
 //                          the map's world frame (map units)
@@ -61,13 +65,16 @@
 // Refused inputs (OnlineLocalizer::Add* false, unknown match results, odometry that does not
 // compose) are counted and logged rate-limited.
 
+#include <atomic>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <deque>
 #include <filesystem>
 #include <map>
 #include <mutex>
 #include <optional>
+#include <thread>
 
 #include "emloc/localizer/device_localizer.h"
 #include "emloc/matcher/feature_cache.h"
@@ -78,6 +85,7 @@
 #include "emloc/runtime/qos.h"
 #include "emloc/runtime/registry.h"
 #include "emloc/runtime/stamp.h"
+#include "emloc/server/map_client.h"
 #include "emloc/runtime/topic_names.h"
 #include "emloc/runtime/topic_types.h"
 #include "emloc.h"
@@ -93,6 +101,8 @@ using runtime::Status;
 
 struct LocalizerComponentOptions {
   std::string map_file, floor_dir, map_id, prefix = runtime::kDefaultTopicPrefix;
+  bool map_from_server = false;    // map_source: server
+  double map_wait_s = 30.0;
   std::vector<std::string> exclude_walks;
   double metres_per_unit = 1.0;
   DeviceLocalizerOptions device;
@@ -105,7 +115,12 @@ struct LocalizerComponentOptions {
   double match_latency_s = -1.0;   // < 0: answers applied on arrival
 
   bool Check(std::string* error) const {
-    if (map_file.empty() == floor_dir.empty()) return Fail(error, "give exactly one of map and floor");
+    if (map_from_server) {
+      if (!map_file.empty() || !floor_dir.empty()) return Fail(error, "map_source: server takes no map or floor");
+      if (!(map_wait_s > 0.0 && map_wait_s <= 3600.0)) return Fail(error, "map_wait_s must be in (0, 3600]");
+    } else if (map_file.empty() == floor_dir.empty()) {
+      return Fail(error, "give exactly one of map and floor (or map_source: server)");
+    }
     if (match_latency_s >= 0.0 && !sensor_clock) return Fail(error, "match_latency_s needs clock: sensor");
     if (!std::isfinite(match_latency_s)) return Fail(error, "match_latency_s must be finite");
     if (!(metres_per_unit > 0.0 && std::isfinite(metres_per_unit))) return Fail(error, "metres_per_unit must be positive");
@@ -141,6 +156,9 @@ class LocalizerComponent : public runtime::Component {
     auto& f = d.online.filter;
     int64_t seed = f.seed;
     double offset_deg = 0.0;
+    std::string map_source = "file";
+    p.Get("map_source", &map_source);
+    p.Get("map_wait_s", &o.map_wait_s);
     p.Get("map", &o.map_file);
     p.Get("metres_per_unit", &o.metres_per_unit);
     p.Get("floor", &o.floor_dir);
@@ -178,6 +196,11 @@ class LocalizerComponent : public runtime::Component {
                            match_input + "'");
     }
     o.send_features = match_input == "features";
+    if (map_source != "file" && map_source != "server") {
+      return Status::Error(p.file() + ": component '" + name() + "': map_source must be file or server, got '" +
+                           map_source + "'");
+    }
+    o.map_from_server = map_source == "server";
     if (clock != "wall" && clock != "sensor") {
       return Status::Error(p.file() + ": component '" + name() + "': clock must be wall or sensor, got '" + clock + "'");
     }
@@ -186,10 +209,12 @@ class LocalizerComponent : public runtime::Component {
     std::string error;
     const std::string where = p.file() + ": component '" + name() + "': ";
     if (!o.Check(&error)) return Status::Error(where + error);
-    map_ = o.map_file.empty() ? LoadRadioFloor(ResolveFile(o.floor_dir), o.exclude_walks, &error)
-                              : LoadCameraMap(ResolveFile(o.map_file), o.metres_per_unit, d.online.wifi, &error);
-    if (!map_) return Status::Error(where + error);
-    if (!o.map_id.empty()) map_->map_id = o.map_id;
+    if (!o.map_from_server) {
+      map_ = o.map_file.empty() ? LoadRadioFloor(ResolveFile(o.floor_dir), o.exclude_walks, &error)
+                                : LoadCameraMap(ResolveFile(o.map_file), o.metres_per_unit, d.online.wifi, &error);
+      if (!map_) return Status::Error(where + error);
+      if (!o.map_id.empty()) map_->map_id = o.map_id;
+    }
     if (!o.features_cache.empty()) {
       feature_cache_ = matcher::FeatureCache::Read(ResolveFile(o.features_cache), &error);
       if (!feature_cache_) return Status::Error(where + "features_cache: " + error);
@@ -197,9 +222,6 @@ class LocalizerComponent : public runtime::Component {
       LogInfo("features_cache: features of " + std::to_string(feature_cache_->size()) + " images (at most " +
               std::to_string(o.extractor.max_num_features) + " each)");
     }
-    device_.emplace(*map_, d);
-    LogInfo(map_->description);
-
     auto& participant = this->participant();
     const std::string& dev = device_id();
     const std::string& prefix = o.prefix;
@@ -207,6 +229,36 @@ class LocalizerComponent : public runtime::Component {
     pose_writer_.emplace(participant, runtime::RosTopicName(runtime::PoseTopic(prefix, dev)), state);
     belief_writer_.emplace(participant, runtime::RosTopicName(runtime::NodeBeliefTopic(prefix)), state);
     status_writer_.emplace(participant, runtime::RosTopicName(runtime::StatusTopic(prefix)), state);
+    if (o.map_from_server) {
+      // The map is read when the component is active (the map_server may come later, and in one
+      // launch it announces its map only once it is active itself); inputs are read from then on.
+      server::RemoteMapOptions remote;
+      remote.topic_prefix = o.prefix;
+      remote.device_id = device_id();
+      remote.map_id = o.map_id;
+      remote.info_timeout = std::chrono::milliseconds(static_cast<int64_t>(o.map_wait_s * 1000.0));
+      std::string bad;
+      if (!remote.Check(&bad)) return Status::Error(where + bad);
+      remote_options_ = remote;
+      LogInfo("map: from the map_server (" + (o.map_id.empty() ? std::string("the first map announced") : "map '" + o.map_id + "'") +
+              "), read once active");
+      return Status::Ok();
+    }
+    Start();
+    return Status::Ok();
+  }
+
+  // With the map in map_: the device's localiser and its input readers. Under mutex_ when the
+  // readers may already deliver (map_source: server).
+  void Start() {
+    auto& o = options_;
+    auto& f = o.device.online.filter;
+    device_.emplace(*map_, o.device);
+    LogInfo(map_->description);
+    auto& participant = this->participant();
+    const std::string& dev = device_id();
+    const std::string& prefix = o.prefix;
+    const auto state = runtime::QosProfile::State(runtime::kStateDepth);
     runtime::ReaderOptions own;
     own.dispatch = runtime::Dispatch::kOwnThread;
     step_reader_.emplace(participant, runtime::RosTopicName(runtime::StepTopic(prefix)), state,
@@ -234,7 +286,51 @@ class LocalizerComponent : public runtime::Component {
     LogInfo("map '" + map_->map_id + "': " + std::to_string(map_->graph.NumNodes()) + " nodes, " +
             std::to_string(f.num_particles) + " particles" +
             (o.camera ? (o.send_features ? ", camera on (sends features)" : ", camera on") : ", no camera"));
-    return Status::Ok();
+  }
+
+  // map_source: server: the map a map_server serves, read over DDS as LoadCameraMap reads a file.
+  bool LoadServedMap(std::string* error) {
+    const auto start = std::chrono::steady_clock::now();
+    const std::optional<server::RemoteMapInfo> info = remote_map_->WaitForInfo(error);
+    if (!info) return false;
+    const auto announced = std::chrono::steady_clock::now();
+    const std::string name = "map '" + info->map_id + "' of the map_server";
+    std::optional<DeviceMap> map = LoadCameraMap(remote_map_->Open(*info), name, info->map_id,
+                                                 options_.metres_per_unit, options_.device.online.wifi, error);
+    if (!map) {
+      const std::string why = remote_map_->last_error();
+      if (!why.empty()) *error += " (" + why + ")";
+      return false;
+    }
+    if (!options_.map_id.empty()) map->map_id = options_.map_id;
+    auto ms = [](std::chrono::steady_clock::duration d) {
+      return std::to_string(static_cast<int64_t>(std::chrono::duration<double, std::milli>(d).count()));
+    };
+    const server::RemoteMapStats stats = remote_map_->stats();
+    char version[32];
+    std::snprintf(version, sizeof(version), "%016llx", static_cast<unsigned long long>(info->version));
+    LogInfo("map '" + info->map_id + "' version " + version + " from the map_server: " +
+            std::to_string(stats.bytes_received) + " of its " + std::to_string(info->bytes) + " bytes in " +
+            std::to_string(stats.requests) + " request(s) (" + std::to_string(stats.retries) + " resent), " +
+            ms(announced - start) + " ms to the announcement + " + ms(std::chrono::steady_clock::now() - announced) +
+            " ms to read");
+    std::lock_guard<std::mutex> lock(mutex_);
+    map_ = std::move(map);
+    Start();
+    return true;
+  }
+
+  // map_source: server: reads the map until it has it or the component stops; a failed attempt
+  // (no server yet, a broken transfer) is logged and tried again.
+  void LoaderLoop() {
+    for (int attempt = 1; !loader_stop_.load(); ++attempt) {
+      std::string error;
+      if (LoadServedMap(&error)) return;
+      if (loader_stop_.load()) return;
+      LogWarn("map from the map_server, attempt " + std::to_string(attempt) + ": " + error + "; trying again");
+      std::unique_lock<std::mutex> lock(loader_mutex_);
+      loader_cv_.wait_for(lock, std::chrono::seconds(1), [this] { return loader_stop_.load(); });
+    }
   }
 
   Status OnActivate() override {
@@ -242,11 +338,26 @@ class LocalizerComponent : public runtime::Component {
       std::lock_guard<std::mutex> lock(mutex_);
       PublishStatus();
     });
+    if (remote_options_ && !device_) {
+      remote_map_.emplace(participant(), *remote_options_);
+      loader_stop_ = false;
+      loader_ = std::thread([this] { LoaderLoop(); });
+    }
     return Status::Ok();
   }
 
   Status OnDeactivate() override {
+    if (loader_.joinable()) {
+      loader_stop_ = true;
+      loader_cv_.notify_all();
+      remote_map_->Cancel();  // ends a wait for the server or a transfer in progress
+      loader_.join();
+    }
     std::lock_guard<std::mutex> lock(mutex_);
+    if (!device_) {
+      LogInfo("stopped before the map arrived from the map_server");
+      return Status::Ok();
+    }
     const OnlineStats& s = device_->online().stats();
     const DeviceStats& d = device_->stats();
     LogInfo("steps/odometry " + std::to_string(s.motions) + ", scans " + std::to_string(s.scans) + ", observations " +
@@ -271,6 +382,7 @@ class LocalizerComponent : public runtime::Component {
     belief_writer_.reset();
     status_writer_.reset();
     request_writer_.reset();
+    remote_map_.reset();
     device_.reset();
     map_.reset();
     return Status::Ok();
@@ -541,7 +653,19 @@ class LocalizerComponent : public runtime::Component {
   }
 
   void PublishStatus() {
-    if (!device_) return;
+    if (!device_) {
+      if (!remote_options_) return;
+      // map_source: server, the map not read yet: say so.
+      emloc_msg_dds__LocalizationStatus_ msg{};
+      runtime::CopyBounded(device_id(), msg.device_id);
+      std::string frame = "map";
+      msg.header.stamp = runtime::ToRosTime(SteadyNowNs());
+      msg.header.frame_id = frame.data();
+      msg.status = emloc_msg_dds__kStatusLost;
+      runtime::CopyBounded(std::string("waiting for the map from the map_server"), msg.message);
+      status_writer_->WriteChecked(msg);
+      return;
+    }
     const DeviceStatusReport r = device_->Status();
     emloc_msg_dds__LocalizationStatus_ msg{};
     runtime::CopyBounded(device_id(), msg.device_id);
@@ -559,6 +683,12 @@ class LocalizerComponent : public runtime::Component {
   }
 
   LocalizerComponentOptions options_;
+  std::optional<server::RemoteMapOptions> remote_options_;  // map_source: server
+  std::optional<server::RemoteMapFile> remote_map_;         // map_source: server, from activation
+  std::thread loader_;                               // map_source: server, until the map is read
+  std::atomic<bool> loader_stop_{false};
+  std::mutex loader_mutex_;
+  std::condition_variable loader_cv_;
   std::optional<DeviceMap> map_;
   std::mutex mutex_;  // every callback and the status timer
   std::optional<DeviceLocalizer> device_;

@@ -7,6 +7,9 @@ emloc_add_library(server INSTALL
   SOURCES match_service.cc request_split.cc shard_node_source.cc
   PUBLIC_LIBS emloc::matcher)
 
+# The device side of map_server (reads a served map file over DDS): links DDS through the runtime.
+emloc_add_library(map_client INSTALL SOURCES map_client.cc PUBLIC_LIBS emloc::runtime PRIVATE_LIBS emloc::core)
+
 emloc_add_component(map_server SOURCES map_server_component.cc LIBS emloc::core)
 emloc_add_component(pose_matcher SOURCES pose_matcher_component.cc LIBS emloc::server)
 
@@ -29,6 +32,10 @@ if(TARGET server_server_components_test)
       ENVIRONMENT_MODIFICATION "ASAN_OPTIONS=string_append::fast_unwind_on_malloc=0")
   endif()
 endif()
+# RemoteMapFile against the map_server component over real DDS: the bundled corridor map, seeks,
+# refused versions, a server restart mid-read, a 10^5-node synthetic map.
+emloc_add_test(server/map_client_test SOURCES map_client_test.cc
+  LIBS emloc::map_client emloc::localizer emloc::core emloc_component_map_server LABELS dds TIMEOUT 240)
 # Builds a map of 7 bundled templeRing views with the real colmap binary (about a minute on 2
 # cores), then localises the held-out view through the pose_matcher over DDS.
 emloc_add_test(server/pose_matcher_colmap_test SOURCES pose_matcher_colmap_test.cc

@@ -3,6 +3,10 @@
 // transient-local, keep-last 1 per map_id), so devices that join later still get it, and answers
 // MapShardRequests (map_shard_request) with one MapNode per requested node (map_node): pose,
 // camera and the visible points with their descriptors. A thin adapter over core::MapReader.
+// It also serves the file's bytes (map_bytes_request -> map_bytes, at most kMaxMapBytes per
+// answer), so that a device without the file reads the map through server::RemoteMapFile as it
+// would read a local file. MapInfo.version is the file's content id (64-bit FNV-1a of its bytes);
+// a byte request naming another version is answered with a failure, never with other bytes.
 //
 // Parameters:
 //   map           map file (.emloc; required; relative paths also tried beside the launch file)
@@ -13,7 +17,17 @@
 // ids are logged and skipped; a request with more than kMaxRequestNodes ids or none is dropped
 // by the DDS validator. Each MapNode names the request it answers (requested_by, request_id);
 // MapNode is reliable but volatile: a device creates its map_node reader before it asks.
+// The file is opened once: the bytes served, the version and the shards all come from that one
+// open file, even if the path is replaced while the server runs.
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cstring>
 #include <filesystem>
 #include <memory>
 #include <mutex>
@@ -22,6 +36,7 @@
 #include <unordered_map>
 #include <vector>
 
+#include "emloc/core/hash.h"
 #include "emloc/core/map_io.h"
 #include "emloc/runtime/component.h"
 #include "emloc/runtime/dds.h"
@@ -116,7 +131,10 @@ class MapServer : public runtime::Component {
     if (options_.map_id.size() > 64) {
       return Status::Error("map_server '" + name() + "': map_id '" + options_.map_id + "' is longer than 64 characters");
     }
-    if (!reader_.Open(path, &error)) return Status::Error("map_server '" + name() + "': " + error);
+    const auto start = std::chrono::steady_clock::now();
+    if (!OpenFile(path, &error)) return Status::Error("map_server '" + name() + "': " + error);
+    const double open_ms =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
     for (const core::Camera& camera : reader_.header().cameras) cameras_[camera.camera_id] = camera;
 
     // MapInfo: the header's counts and one summary per node (the node records, not the points).
@@ -145,6 +163,7 @@ class MapServer : public runtime::Component {
     info_.edge_count = summary.num_edges;
     info_.trace_count = summary.num_traces;
     info_.bytes = summary.num_bytes;
+    info_.version = version_;
     info_.nodes._buffer = node_summaries_.data();
     info_.nodes._length = static_cast<uint32_t>(node_summaries_.size());
     info_.nodes._maximum = info_.nodes._length;
@@ -154,9 +173,14 @@ class MapServer : public runtime::Component {
                          runtime::QosProfile::Map(1));
     node_writer_.emplace(participant(), runtime::RosTopicName(runtime::MapNodeTopic(prefix)),
                          runtime::QosProfile::State(runtime::kStateDepth));
+    bytes_writer_.emplace(participant(), runtime::RosTopicName(runtime::MapBytesTopic(prefix)),
+                          runtime::QosProfile::State(runtime::kStateDepth));
+    char version[32];
+    std::snprintf(version, sizeof(version), "%016llx", static_cast<unsigned long long>(version_));
     LogInfo("map '" + options_.map_id + "' (" + path.filename().string() + "): " +
             std::to_string(summary.num_nodes) + " nodes, " + std::to_string(summary.num_points) +
-            " points, " + std::to_string(summary.num_bytes) + " bytes; points load on request");
+            " points, " + std::to_string(summary.num_bytes) + " bytes, version " + version + " (read in " +
+            std::to_string(static_cast<int>(open_ms)) + " ms); points load on request, bytes served to devices");
     return Status::Ok();
   }
 
@@ -169,19 +193,31 @@ class MapServer : public runtime::Component {
         runtime::QosProfile::State(runtime::kStateDepth),
         [this](const emloc_msg_dds__MapShardRequest_& r, const dds_sample_info_t&) { OnRequest(r); },
         reader_options);
+    bytes_reader_.emplace(
+        participant(), runtime::RosTopicName(runtime::MapBytesRequestTopic(options_.topic_prefix)),
+        runtime::QosProfile::State(runtime::kStateDepth),
+        [this](const emloc_msg_dds__MapBytesRequest_& r, const dds_sample_info_t&) { OnBytesRequest(r); },
+        reader_options);
     return Status::Ok();
   }
 
   Status OnDeactivate() override {
     const runtime::ReaderStats stats = request_reader_->stats();
+    const runtime::ReaderStats bytes_stats = bytes_reader_->stats();
     request_reader_.reset();
+    bytes_reader_.reset();
     LogInfo("served " + std::to_string(shards_sent_) + " shards for " + std::to_string(requests_) +
             " requests (" + std::to_string(unknown_nodes_) + " unknown node ids, " +
-            std::to_string(stats.invalid) + " invalid requests dropped)");
+            std::to_string(stats.invalid) + " invalid requests dropped); " + std::to_string(bytes_served_) +
+            " map bytes for " + std::to_string(bytes_requests_) + " byte requests (" +
+            std::to_string(bytes_refused_) + " refused, " + std::to_string(bytes_stats.invalid) + " invalid dropped)");
     return Status::Ok();
   }
 
   Status OnCleanup() override {
+    bytes_writer_.reset();
+    if (fd_ >= 0) ::close(fd_);
+    fd_ = -1;
     node_writer_.reset();
     info_writer_.reset();
     node_summaries_.clear();
@@ -192,6 +228,85 @@ class MapServer : public runtime::Component {
   }
 
  private:
+
+  // Opens `path` once: fd_ (the bytes served, the version) and reader_ (the shards) read the same
+  // file; a path replaced between the two opens is detected (inode) and refused.
+  bool OpenFile(const fs::path& path, std::string* error) {
+    fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd_ < 0) {
+      *error = path.string() + ": cannot open: " + std::strerror(errno);
+      return false;
+    }
+    struct stat opened {};
+    if (::fstat(fd_, &opened) != 0 || !S_ISREG(opened.st_mode)) {
+      *error = path.string() + ": not a regular file";
+      return false;
+    }
+    file_bytes_ = static_cast<uint64_t>(opened.st_size);
+    std::vector<unsigned char> buffer(1 << 20);
+    uint64_t h = core::kFnv1a64Basis;
+    for (uint64_t offset = 0; offset < file_bytes_;) {
+      const ssize_t n = ::pread(fd_, buffer.data(), buffer.size(), static_cast<off_t>(offset));
+      if (n <= 0) {
+        *error = path.string() + ": read failed at byte " + std::to_string(offset);
+        return false;
+      }
+      h = core::Fnv1a64(buffer.data(), static_cast<size_t>(n), h);
+      offset += static_cast<uint64_t>(n);
+    }
+    version_ = h;
+    if (!reader_.Open(path, error)) return false;
+    struct stat now {};
+    if (::stat(path.c_str(), &now) != 0 || now.st_ino != opened.st_ino || now.st_dev != opened.st_dev) {
+      *error = path.string() + ": the file was replaced while it was opened; start again";
+      return false;
+    }
+    return true;
+  }
+
+  // On the byte reader's own thread; pread keeps no file position, so it needs no lock.
+  void OnBytesRequest(const emloc_msg_dds__MapBytesRequest_& request) {
+    if (options_.map_id != request.map_id) return;  // another server's map
+    ++bytes_requests_;
+    emloc_msg_dds__MapBytes_ answer{};
+    runtime::CopyBounded(std::string(request.device_id), answer.device_id);
+    answer.request_id = request.request_id;
+    runtime::CopyBounded(options_.map_id, answer.map_id);
+    answer.version = version_;
+    answer.offset = request.offset;
+    answer.file_bytes = file_bytes_;
+    std::vector<uint8_t> data;
+    std::string failure;
+    if (request.version != version_) {
+      char text[128];
+      std::snprintf(text, sizeof(text), "version %016llx is not served (serving %016llx)",
+                    static_cast<unsigned long long>(request.version), static_cast<unsigned long long>(version_));
+      failure = text;
+    } else if (request.offset > file_bytes_) {
+      failure = "offset " + std::to_string(request.offset) + " is past the end (" + std::to_string(file_bytes_) +
+                " bytes)";
+    } else {
+      data.resize(static_cast<size_t>(std::min<uint64_t>(request.length, file_bytes_ - request.offset)));
+      size_t done = 0;
+      while (done < data.size()) {
+        const ssize_t n = ::pread(fd_, data.data() + done, data.size() - done,
+                                  static_cast<off_t>(request.offset + done));
+        if (n <= 0) {
+          failure = "read failed at byte " + std::to_string(request.offset + done);
+          break;
+        }
+        done += static_cast<size_t>(n);
+      }
+      if (!failure.empty()) data.clear();
+    }
+    if (!failure.empty()) {
+      ++bytes_refused_;
+      LogWarn("byte request " + std::to_string(request.request_id) + " of " + request.device_id + ": " + failure);
+    }
+    runtime::CopyBounded(failure, answer.failure);
+    runtime::BorrowSequence(data, &answer.data);
+    if (bytes_writer_->WriteChecked(answer)) bytes_served_ += data.size();
+  }
 
   // On the reader's own thread (one at a time), so reader_ needs no lock.
   void OnRequest(const emloc_msg_dds__MapShardRequest_& request) {
@@ -245,6 +360,14 @@ class MapServer : public runtime::Component {
   std::optional<runtime::Writer<emloc_msg_dds__MapInfo_>> info_writer_;
   std::optional<runtime::Writer<emloc_msg_dds__MapNode_>> node_writer_;
   std::optional<runtime::Reader<emloc_msg_dds__MapShardRequest_>> request_reader_;
+  std::optional<runtime::Writer<emloc_msg_dds__MapBytes_>> bytes_writer_;
+  std::optional<runtime::Reader<emloc_msg_dds__MapBytesRequest_>> bytes_reader_;
+  int fd_ = -1;              // the map file, opened once (OpenFile)
+  uint64_t file_bytes_ = 0;
+  uint64_t version_ = 0;     // FNV-1a of the file's bytes
+  uint64_t bytes_requests_ = 0;  // written on the byte reader's thread, read after it stopped
+  uint64_t bytes_served_ = 0;
+  uint64_t bytes_refused_ = 0;
   uint64_t requests_ = 0;  // written on the reader thread, read after it stopped
   uint64_t shards_sent_ = 0;
   uint64_t unknown_nodes_ = 0;

@@ -4,10 +4,14 @@
 // process is SIGKILLed while the robot is localised, the others must keep running, and after the
 // restart of the killed one the robot must be localised again. Times from the restart are
 // printed, never asserted (the target is 5 s).
+// The localiser has no map file: it reads the map the map_server serves (map_source: server).
 //   - the device's localizer process: while it is down the monitor reports the robot "silent";
-//     restarted, it loads its map again and the robot is localised again (within one map unit);
-//   - the map_server process: the robot stays localised while it is down (devices read the map
-//     file today, not the server), and the restarted server announces the map again.
+//     restarted, it reads the map from the server again and the robot is localised again (within
+//     one map unit);
+//   - the map_server process: the robot stays localised while it is down (the localiser holds the
+//     map it read), and the restarted server announces the map again;
+//   - the localizer started before any map_server: it says it waits for the map, and once the
+//     server starts it reads the map and the robot is localised.
 // (The pose_matcher's drill is tests/matcher_restart_test.cc.)
 
 #include <signal.h>
@@ -21,6 +25,7 @@
 #include <map>
 #include <memory>
 #include <optional>
+#include <thread>
 
 #include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
@@ -55,12 +60,16 @@ class ProcessKillTest : public ::testing::Test {
                            << " image_dir: " << sample << ", images_every: 2, image_offset: 1,"
                            << " ground_truth_frame: world, start_delay_ms: 2000, topic_prefix: " << prefix << "}\n"
                            << "  robot1_localizer:\n    type: localizer\n    device_id: robot1\n    process: localizer\n"
-                           << "    parameters: {map: " << map_.string() << ", metres_per_unit: 5.0, camera: true,"
+                           << "    parameters: {map_source: server, map_id: corridor_sim, metres_per_unit: 5.0, camera: true,"
                            << " propose_k: 5, fix_valid_s: 2.0, match_timeout_s: 1.5, topic_prefix: " << prefix
                            << "}\n"
                            << "  monitor:\n    type: localization_monitor\n    process: devices\n"
                            << "    parameters: {devices: [robot1], metres_per_unit: 5.0, report_period_ms: 250,"
                            << " topic_prefix: " << prefix << "}\n";
+    if (::testing::UnitTest::GetInstance()->current_test_info()->name() ==
+        std::string("TheLocalizerStartsBeforeTheMapServer")) {
+      return;  // the test starts them itself
+    }
     for (const char* process : {"map", "matcher", "localizer", "devices"}) Start(process);
   }
 
@@ -126,12 +135,32 @@ TEST_F(ProcessKillTest, TheDevicesLocalizerIsKilledAndRestarted) {
               back_s, error_m);
 }
 
+TEST_F(ProcessKillTest, TheLocalizerStartsBeforeTheMapServer) {
+  Start("localizer");
+  Start("devices");
+  Start("matcher");
+  // No server yet: the localizer waits, and its status says so.
+  ASSERT_TRUE(testing::WaitForOutput(*processes_.at("localizer"), "read once active", 0, 30s)) << Outputs();
+  std::this_thread::sleep_for(3s);
+  EXPECT_EQ(devices().output().find("robot1 localized ("), std::string::npos) << Outputs();
+  const auto started = Clock::now();
+  Start("map");
+  const auto loaded = testing::WaitForOutput(*processes_.at("localizer"), " from the map_server: ", 0, 30s);
+  ASSERT_TRUE(loaded) << Outputs();
+  const double read_s = std::chrono::duration<double>(Clock::now() - started).count();
+  ASSERT_TRUE(testing::WaitForOutput(devices(), "robot1 localized (", 0, 60s)) << Outputs();
+  ExpectOthersRunning("");
+  std::printf("localizer started 3 s before the map_server: it read the served map %.2f s after the server's "
+              "start, and robot1 was localized\n",
+              read_s);
+}
+
 TEST_F(ProcessKillTest, TheMapServerIsKilledAndRestarted) {
   const auto localized = testing::WaitForOutput(devices(), "robot1 localized (", 0, 60s);
   ASSERT_TRUE(localized) << Outputs();
   processes_.at("map")->Signal(SIGKILL);
   ASSERT_TRUE(processes_.at("map")->Wait(5s));
-  // Devices and the matcher do not depend on the server's process: still localised, with fixes.
+  // The localiser holds the map it read and the matcher has its own file: still localised.
   const size_t killed_at = devices().output().size();
   const auto still = testing::WaitForOutput(devices(), "robot1 localized (", killed_at, 15s);
   ASSERT_TRUE(still) << Outputs();
