@@ -22,7 +22,8 @@ emloc_add_test(tests/one_loop_test SOURCES one_loop_test.cc
   LIBS emloc::replay emloc::simulation emloc::runtime LABELS dds TIMEOUT 300)
 # Fault drills over DDS: the device's localizer process and the map_server process SIGKILLed
 # during a run and restarted (the pose_matcher's drill is matcher_restart_test).
-emloc_add_test(faults/process_kill_test SOURCES faults/process_kill_test.cc LABELS faults dds TIMEOUT 300)
+emloc_add_test(faults/process_kill_test SOURCES faults/process_kill_test.cc
+  LIBS emloc::runtime emloc::core LABELS faults dds TIMEOUT 300)
 # Two pose_matcher processes share 8 devices; one is SIGKILLed and the other takes over.
 emloc_add_test(faults/matcher_failover_test SOURCES faults/matcher_failover_test.cc
   LIBS emloc::server emloc::runtime LABELS faults dds TIMEOUT 300)

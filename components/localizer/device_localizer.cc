@@ -3,9 +3,12 @@
 #include <algorithm>
 #include <cstdio>
 #include <cmath>
+#include <iterator>
+#include <limits>
 #include <map>
 #include <set>
 #include <stdexcept>
+#include <unordered_map>
 
 #include "emloc/core/map_io.h"
 #include "emloc/odometry/pdr.h"
@@ -101,6 +104,53 @@ std::optional<DeviceMap> LoadCameraMap(std::unique_ptr<std::istream> stream, con
   core::MapReader reader;
   if (!reader.Open(std::move(stream), name, error)) return std::nullopt;
   return LoadCameraMapFrom(reader, name, map_id, metres_per_unit, wifi, error);
+}
+
+std::vector<Particle> CarryParticles(const DeviceMap& from, const std::vector<Particle>& particles,
+                                     const DeviceMap& to, size_t* moved) {
+  // The angle of `from`'s floor x axis in `to`'s floor frame: turns offsets, yaws, covariances.
+  const Eigen::Vector3d from_x_in_world = from.frame.floor_from_world_rotation.row(0).transpose();
+  const Eigen::Vector3d from_x_in_to = to.frame.floor_from_world_rotation * from_x_in_world;
+  const double turn = std::atan2(from_x_in_to.y(), from_x_in_to.x());
+  const Eigen::Matrix2d r = Eigen::Rotation2Dd(turn).toRotationMatrix();
+  Eigen::Matrix3d t = Eigen::Matrix3d::Identity();
+  t.topLeftCorner<2, 2>() = r;
+  std::unordered_map<uint32_t, uint32_t> to_index;  // map node id -> filter node of `to`
+  for (uint32_t i = 0; i < to.graph.NumNodes(); ++i) to_index[to.graph.MapNodeId(i)] = i;
+  size_t changed = 0;
+  std::vector<Particle> out;
+  out.reserve(particles.size());
+  for (const Particle& p : particles) {
+    Particle q = p;
+    q.mean.head<2>() = r * p.mean.head<2>();
+    q.mean.z() = p.mean.z() + turn;
+    q.covariance = t * p.covariance * t.transpose();
+    const auto kept = to_index.find(from.graph.MapNodeId(p.node));
+    if (kept != to_index.end()) {
+      q.node = kept->second;
+    } else {
+      // Its position in the world, in `to`'s floor frame, at the nearest node of `to`.
+      const Eigen::Vector2d floor_from = from.graph.Position(p.node) + p.mean.head<2>();
+      const double height = from.node_height_m.empty() ? 0.0 : from.node_height_m[p.node];
+      const Eigen::Vector3d world = from.frame.ToWorld(Eigen::Vector3d(floor_from.x(), floor_from.y(), height));
+      const Eigen::Vector2d floor_to = to.frame.ToFloor(world);
+      uint32_t best = 0;
+      double best_d2 = std::numeric_limits<double>::infinity();
+      for (uint32_t i = 0; i < to.graph.NumNodes(); ++i) {
+        const double d2 = (to.graph.Position(i) - floor_to).squaredNorm();
+        if (d2 < best_d2) {
+          best_d2 = d2;
+          best = i;
+        }
+      }
+      q.node = best;
+      q.mean.head<2>() = floor_to - to.graph.Position(best);
+      ++changed;
+    }
+    out.push_back(q);
+  }
+  if (moved != nullptr) *moved = changed;
+  return out;
 }
 
 std::optional<DeviceMap> LoadRadioFloor(const fs::path& dir, const std::vector<std::string>& exclude_walks,
@@ -243,6 +293,27 @@ bool DeviceLocalizer::Timeline(Stream stream, int64_t device_ns, int64_t* timeli
 void DeviceLocalizer::Seen(Stream stream, int64_t timeline_ns) {
   stream_newest_ns_[stream] = std::max(stream_newest_ns_[stream], timeline_ns);
   newest_ns_ = std::max(newest_ns_, timeline_ns);
+}
+
+size_t DeviceLocalizer::CarryFrom(const DeviceLocalizer& old) {
+  // The device's clock and its motion references: stamps and odometry deltas continue.
+  clock_offset_ns_ = old.clock_offset_ns_;
+  newest_ns_ = old.newest_ns_;
+  std::copy(std::begin(old.stream_newest_ns_), std::end(old.stream_newest_ns_), std::begin(stream_newest_ns_));
+  jump_run_ = 0;
+  prev_step_ns_ = old.prev_step_ns_;
+  prev_heading_ = old.prev_heading_;
+  prev_odom_ = old.prev_odom_;
+  published_stamp_ns_ = old.published_stamp_ns_;
+  next_request_id_ = old.next_request_id_;  // ids never repeat: an old request's answer is unknown
+  requested_image_ns_ = old.requested_image_ns_;
+  last_fix_pose_ = old.last_fix_pose_;
+  stats_ = old.stats_;
+  if (!old.online_.started()) return 0;
+  size_t moved = 0;
+  online_.Seed(CarryParticles(old.map_, old.online_.filter().particles(), map_, &moved),
+               old.online_.applied_stamp_ns(), old.online_.last_fix_ns());
+  return moved;
 }
 
 bool DeviceLocalizer::AddStep(const StepInput& device_step, std::string* why) {

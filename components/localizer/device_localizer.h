@@ -78,6 +78,15 @@ std::optional<DeviceMap> LoadCameraMap(std::unique_ptr<std::istream> stream, con
                                        const std::string& map_id, double metres_per_unit,
                                        const sidechannel::WifiFingerprintOptions& wifi, std::string* error);
 
+// Carries particles of a filter on map `from` to another version `to` of that map (a map_server's
+// new file). A particle whose map node (LocalizerMap::MapNodeId) persists in `to` keeps that node
+// and its offset and yaw relative to it; one whose node is gone moves to the node of `to` nearest
+// its position in the world, keeping that position. Offsets, yaws and covariances are turned by
+// the angle between the two maps' floor frames. Weights are kept. *moved (optional): how many
+// particles changed node.
+std::vector<Particle> CarryParticles(const DeviceMap& from, const std::vector<Particle>& particles,
+                                     const DeviceMap& to, size_t* moved = nullptr);
+
 // The radio-only graph of an ILC floor (sidechannel::BuildRadioGraph over its mapping walks; the
 // fixed split of sidechannel::SplitFloor). A folder without path_data_files/ is a folder of walks:
 // all of them are mapping walks. Walks whose file name is in `exclude_walks` are left out.
@@ -221,6 +230,13 @@ class DeviceLocalizer {
   const std::optional<DevicePose>& last_fix_pose() const { return last_fix_pose_; }
   DeviceBelief Belief() const;
   DeviceStatusReport Status() const;
+
+  // Takes over `old`'s estimate (a localiser on the previous version of this map): its particles
+  // (CarryParticles), the stamp it had applied and its newest fix, so the status goes on as it
+  // was; and its device clock, so stamps stay on one timeline. Nothing when `old` had not started.
+  // An outstanding match request of `old` is not carried (its answer is refused as unknown).
+  // Returns how many particles moved to another node (their node is not in this map).
+  size_t CarryFrom(const DeviceLocalizer& old);
 
   bool started() const { return online_.started(); }
   const OnlineLocalizer& online() const { return online_; }

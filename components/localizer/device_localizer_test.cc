@@ -1,9 +1,11 @@
 #include "emloc/localizer/device_localizer.h"
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <limits>
 #include <random>
+#include <set>
 
 #include <gtest/gtest.h>
 
@@ -468,6 +470,117 @@ TEST_F(DeviceLocalizerTest, StreamsThatStopAreNamedInTheStatus) {
   // Back on: no longer named.
   Walk(device, file_.map, kT0 + 20 * kS, 1);
   EXPECT_EQ(device.Status().message.find("; no "), std::string::npos) << device.Status().message;
+}
+
+// The same map without node `gone` (and its edges and fingerprint): the next version of a map.
+core::Map WithoutNode(core::Map map, uint32_t gone) {
+  map.nodes.erase(std::remove_if(map.nodes.begin(), map.nodes.end(),
+                                 [gone](const core::Node& n) { return n.node_id == gone; }),
+                  map.nodes.end());
+  std::set<uint32_t> edges_gone;
+  for (const core::Edge& e : map.edges) {
+    if (e.from_node_id == gone || e.to_node_id == gone) edges_gone.insert(e.edge_id);
+  }
+  map.edges.erase(std::remove_if(map.edges.begin(), map.edges.end(),
+                                 [&](const core::Edge& e) { return edges_gone.count(e.edge_id) > 0; }),
+                  map.edges.end());
+  map.fingerprints.erase(
+      std::remove_if(map.fingerprints.begin(), map.fingerprints.end(),
+                     [&](const core::Fingerprint& f) {
+                       return f.owner == core::FingerprintOwner::kNode ? f.owner_id == gone
+                                                                       : edges_gone.count(f.owner_id) > 0;
+                     }),
+      map.fingerprints.end());
+  return map;
+}
+
+TEST_F(DeviceLocalizerTest, ParticlesAreCarriedToTheNextMapVersionByNodeId) {
+  const uint32_t gone = file_.map.nodes[10].node_id;
+  std::string error;
+  const auto next = MakeCameraMap(WithoutNode(file_.map, gone), 1.0, {}, "corridor", &error);
+  ASSERT_TRUE(next) << error;
+  ASSERT_EQ(next->graph.NumNodes() + 1, map_->graph.NumNodes());
+  auto index_of = [](const DeviceMap& m, uint32_t id) {
+    for (uint32_t i = 0; i < m.graph.NumNodes(); ++i) {
+      if (m.graph.MapNodeId(i) == id) return i;
+    }
+    return UINT32_MAX;
+  };
+  const uint32_t kept_id = file_.map.nodes[20].node_id;
+  Particle kept;
+  kept.node = index_of(*map_, kept_id);
+  kept.mean = Eigen::Vector3d(0.3, -0.2, 0.7);
+  kept.weight = 0.75;
+  Particle lost;
+  lost.node = index_of(*map_, gone);
+  lost.mean = Eigen::Vector3d(0.1, 0.05, -1.0);
+  lost.weight = 0.25;
+  size_t moved = 0;
+  const std::vector<Particle> carried = CarryParticles(*map_, {kept, lost}, *next, &moved);
+  ASSERT_EQ(carried.size(), 2u);
+  EXPECT_EQ(moved, 1u);
+  // Each version estimates its floor frame from its own nodes: without node 10 it turns by a few
+  // 1e-4 rad and its origin moves. Same node id, the offset and yaw turned with the frame (so
+  // within 1e-3 of the old ones), the same weight.
+  EXPECT_EQ(next->graph.MapNodeId(carried[0].node), kept_id);
+  EXPECT_LT((carried[0].mean - kept.mean).norm(), 1e-3);
+  EXPECT_EQ(carried[0].weight, 0.75);
+  // The gone node's particle: at the remaining node nearest to it, at the same place in the world.
+  EXPECT_NE(next->graph.MapNodeId(carried[1].node), gone);
+  const Eigen::Vector2d old_floor = map_->graph.Position(lost.node) + lost.mean.head<2>();
+  const Eigen::Vector3d world =
+      map_->frame.ToWorld(Eigen::Vector3d(old_floor.x(), old_floor.y(), map_->node_height_m[lost.node]));
+  const Eigen::Vector2d before = next->frame.ToFloor(world);
+  const Eigen::Vector2d after = next->graph.Position(carried[1].node) + carried[1].mean.head<2>();
+  EXPECT_LT((before - after).norm(), 1e-9);
+  EXPECT_LT((before - old_floor).norm(), 1.0);  // the two floor frames nearly agree
+  EXPECT_NEAR(carried[1].mean.z(), -1.0, 1e-3);
+  for (uint32_t i = 0; i < next->graph.NumNodes(); ++i) {
+    EXPECT_GE((next->graph.Position(i) - before).norm() + 1e-9,
+              (next->graph.Position(carried[1].node) - before).norm());
+  }
+}
+
+TEST_F(DeviceLocalizerTest, ALocaliserOnTheNextVersionGoesOnWhereTheOldOneWas) {
+  DeviceLocalizer old(*map_, options_);
+  std::string why;
+  ASSERT_TRUE(old.AddWifiScan(ScanAt(file_.map, 10, kT0), &why)) << why;
+  for (int i = 1; i <= 4; ++i) {
+    StepInput step;
+    step.stamp_ns = kT0 + i * kS;
+    step.length_m = 1.0;
+    step.heading_rad = 0.0;
+    ASSERT_TRUE(old.AddStep(step, &why)) << why;
+  }
+  ASSERT_TRUE(old.AddWifiScan(ScanAt(file_.map, 14, kT0 + 4 * kS), &why)) << why;
+  const DevicePose before = old.Pose();
+  std::string error;
+  const auto next = MakeCameraMap(WithoutNode(file_.map, file_.map.nodes[30].node_id), 1.0, {}, "corridor", &error);
+  ASSERT_TRUE(next) << error;
+  DeviceLocalizer carried(*next, options_);
+  EXPECT_FALSE(carried.started());
+  carried.CarryFrom(old);
+  ASSERT_TRUE(carried.started());
+  const DevicePose after = carried.Pose();
+  EXPECT_LT((after.position - before.position).norm(), 1e-6);
+  EXPECT_EQ(carried.Status().status, old.Status().status);
+  EXPECT_EQ(carried.stats().requests, old.stats().requests);
+  // The device clock goes on: an input older than what the old one had seen is out of order.
+  StepInput late;
+  late.stamp_ns = kT0 + 2 * kS;
+  late.length_m = 1.0;
+  late.heading_rad = 0.0;
+  EXPECT_FALSE(carried.AddStep(late, &why));
+  StepInput on;
+  on.stamp_ns = kT0 + 5 * kS;
+  on.length_m = 1.0;
+  on.heading_rad = 0.0;
+  EXPECT_TRUE(carried.AddStep(on, &why)) << why;
+  // A localiser that had not started carries nothing.
+  DeviceLocalizer idle(*map_, options_);
+  DeviceLocalizer fresh(*next, options_);
+  fresh.CarryFrom(idle);
+  EXPECT_FALSE(fresh.started());
 }
 
 TEST(CovarianceOrderTest, RosAndEstimatorOrdersSwapHalves) {

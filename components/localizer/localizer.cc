@@ -346,6 +346,25 @@ void Localizer::InitFromPrior(const std::vector<double>& node_weights, std::opti
   gap_average_ = 0.0;
 }
 
+void Localizer::SetParticles(std::vector<Particle> particles) {
+  if (particles.empty()) throw std::invalid_argument("SetParticles: no particle");
+  double sum = 0.0;
+  for (const Particle& p : particles) {
+    if (p.node >= map_.NumNodes()) throw std::invalid_argument("SetParticles: node " + std::to_string(p.node) + " not in the map");
+    if (!p.mean.allFinite() || !p.covariance.allFinite() || !std::isfinite(p.weight) || p.weight < 0.0) {
+      throw std::invalid_argument("SetParticles: a mean, covariance or weight is not finite (or negative)");
+    }
+    sum += p.weight;
+  }
+  if (!(sum > 0.0)) throw std::invalid_argument("SetParticles: all weights are zero");
+  ++revision_;
+  particles_ = std::move(particles);
+  for (Particle& p : particles_) p.weight /= sum;
+  have_gap_ = false;
+  update_n_eff_ = 0.0;
+  gap_average_ = 0.0;
+}
+
 bool Localizer::InitFromObservation(const SideChannelObservation& observation, std::optional<double> yaw_rad) {
   ++revision_;
   const bool has_wifi = observation.wifi && !observation.wifi->Empty();

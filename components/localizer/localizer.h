@@ -227,6 +227,10 @@ class Localizer {
   // From the side channels alone: nodes drawn by their tempered likelihood for `observation`.
   // Returns false (and initialises uniformly) when the observation holds no data.
   bool InitFromObservation(const SideChannelObservation& observation, std::optional<double> yaw_rad = std::nullopt);
+  // These particles (e.g. carried over from another version of the map, CarryParticles), weights
+  // normalised here. Throws std::invalid_argument when there are none, a node id is not in the
+  // map, or a mean, covariance or weight is not finite (or a weight negative, or all zero).
+  void SetParticles(std::vector<Particle> particles);
 
   // Motion update. Throws std::invalid_argument on a non-finite increment or covariance.
   void Predict(const odometry::MotionIncrement& increment);

@@ -210,10 +210,12 @@ class LocalizerComponent : public runtime::Component {
     const std::string where = p.file() + ": component '" + name() + "': ";
     if (!o.Check(&error)) return Status::Error(where + error);
     if (!o.map_from_server) {
-      map_ = o.map_file.empty() ? LoadRadioFloor(ResolveFile(o.floor_dir), o.exclude_walks, &error)
-                                : LoadCameraMap(ResolveFile(o.map_file), o.metres_per_unit, d.online.wifi, &error);
-      if (!map_) return Status::Error(where + error);
-      if (!o.map_id.empty()) map_->map_id = o.map_id;
+      std::optional<DeviceMap> map = o.map_file.empty()
+                                         ? LoadRadioFloor(ResolveFile(o.floor_dir), o.exclude_walks, &error)
+                                         : LoadCameraMap(ResolveFile(o.map_file), o.metres_per_unit, d.online.wifi, &error);
+      if (!map) return Status::Error(where + error);
+      if (!o.map_id.empty()) map->map_id = o.map_id;
+      map_ = std::make_unique<DeviceMap>(std::move(*map));
     }
     if (!o.features_cache.empty()) {
       feature_cache_ = matcher::FeatureCache::Read(ResolveFile(o.features_cache), &error);
@@ -253,7 +255,7 @@ class LocalizerComponent : public runtime::Component {
   void Start() {
     auto& o = options_;
     auto& f = o.device.online.filter;
-    device_.emplace(*map_, o.device);
+    device_ = std::make_unique<DeviceLocalizer>(*map_, o.device);
     LogInfo(map_->description);
     auto& participant = this->participant();
     const std::string& dev = device_id();
@@ -288,49 +290,101 @@ class LocalizerComponent : public runtime::Component {
             (o.camera ? (o.send_features ? ", camera on (sends features)" : ", camera on") : ", no camera"));
   }
 
-  // map_source: server: the map a map_server serves, read over DDS as LoadCameraMap reads a file.
-  bool LoadServedMap(std::string* error) {
+  // map_source: server: `info`'s version of the served map, read over DDS as LoadCameraMap reads
+  // a file; nullptr with *error.
+  std::unique_ptr<DeviceMap> ReadServedMap(const server::RemoteMapInfo& info, std::string* error) {
     const auto start = std::chrono::steady_clock::now();
-    const std::optional<server::RemoteMapInfo> info = remote_map_->WaitForInfo(error);
-    if (!info) return false;
-    const auto announced = std::chrono::steady_clock::now();
-    const std::string name = "map '" + info->map_id + "' of the map_server";
-    std::optional<DeviceMap> map = LoadCameraMap(remote_map_->Open(*info), name, info->map_id,
+    const server::RemoteMapStats before = remote_map_->stats();
+    const std::string name = "map '" + info.map_id + "' of the map_server";
+    std::optional<DeviceMap> map = LoadCameraMap(remote_map_->Open(info), name, info.map_id,
                                                  options_.metres_per_unit, options_.device.online.wifi, error);
     if (!map) {
       const std::string why = remote_map_->last_error();
       if (!why.empty()) *error += " (" + why + ")";
-      return false;
+      return nullptr;
     }
     if (!options_.map_id.empty()) map->map_id = options_.map_id;
-    auto ms = [](std::chrono::steady_clock::duration d) {
-      return std::to_string(static_cast<int64_t>(std::chrono::duration<double, std::milli>(d).count()));
-    };
     const server::RemoteMapStats stats = remote_map_->stats();
-    char version[32];
-    std::snprintf(version, sizeof(version), "%016llx", static_cast<unsigned long long>(info->version));
-    LogInfo("map '" + info->map_id + "' version " + version + " from the map_server: " +
-            std::to_string(stats.bytes_received) + " of its " + std::to_string(info->bytes) + " bytes in " +
-            std::to_string(stats.requests) + " request(s) (" + std::to_string(stats.retries) + " resent), " +
-            ms(announced - start) + " ms to the announcement + " + ms(std::chrono::steady_clock::now() - announced) +
-            " ms to read");
-    std::lock_guard<std::mutex> lock(mutex_);
-    map_ = std::move(map);
-    Start();
-    return true;
+    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    LogInfo("map '" + info.map_id + "' version " + Hex(info.version) + " from the map_server: " +
+            std::to_string(stats.bytes_received - before.bytes_received) + " of its " + std::to_string(info.bytes) +
+            " bytes in " + std::to_string(stats.requests - before.requests) + " request(s) (" +
+            std::to_string(stats.retries - before.retries) + " resent), read in " +
+            std::to_string(static_cast<int64_t>(ms)) + " ms");
+    return std::make_unique<DeviceMap>(std::move(*map));
   }
 
-  // map_source: server: reads the map until it has it or the component stops; a failed attempt
-  // (no server yet, a broken transfer) is logged and tried again.
+  static std::string Hex(uint64_t v) {
+    char text[32];
+    std::snprintf(text, sizeof(text), "%016llx", static_cast<unsigned long long>(v));
+    return text;
+  }
+
+  // Waits up to 1 s or until the component stops; true when it stops.
+  bool LoaderWait() {
+    std::unique_lock<std::mutex> lock(loader_mutex_);
+    return loader_cv_.wait_for(lock, std::chrono::seconds(1), [this] { return loader_stop_.load(); });
+  }
+
+  // map_source: server, on its own thread while active: reads the map until it has it (a failed
+  // attempt, e.g. no server yet or a broken transfer, is logged and tried again), then follows
+  // the versions the map_server announces: a new one is read beside the current map and the
+  // device's estimate carried over to it (SwitchMap).
   void LoaderLoop() {
     for (int attempt = 1; !loader_stop_.load(); ++attempt) {
       std::string error;
-      if (LoadServedMap(&error)) return;
+      const auto start = std::chrono::steady_clock::now();
+      const std::optional<server::RemoteMapInfo> info = remote_map_->WaitForInfo(&error);
+      if (info) LogInfo("the map_server announced map '" + info->map_id + "' after " +
+                        std::to_string(static_cast<int64_t>(std::chrono::duration<double, std::milli>(
+                                                                std::chrono::steady_clock::now() - start)
+                                                                .count())) +
+                        " ms");
+      std::unique_ptr<DeviceMap> map = info ? ReadServedMap(*info, &error) : nullptr;
+      if (map) {
+        std::lock_guard<std::mutex> lock(mutex_);
+        map_ = std::move(map);
+        map_version_ = info->version;
+        Start();
+        break;
+      }
       if (loader_stop_.load()) return;
       LogWarn("map from the map_server, attempt " + std::to_string(attempt) + ": " + error + "; trying again");
-      std::unique_lock<std::mutex> lock(loader_mutex_);
-      loader_cv_.wait_for(lock, std::chrono::seconds(1), [this] { return loader_stop_.load(); });
+      if (LoaderWait()) return;
     }
+    while (!LoaderWait()) {
+      const std::optional<server::RemoteMapInfo> latest = remote_map_->Latest();
+      if (!latest || latest->version == map_version_) continue;
+      std::string error;
+      std::unique_ptr<DeviceMap> map = ReadServedMap(*latest, &error);
+      if (!map) {
+        if (loader_stop_.load()) return;
+        LogWarn("map version " + Hex(latest->version) + " could not be read, staying on " + Hex(map_version_) + ": " +
+                error);
+        continue;
+      }
+      SwitchMap(std::move(map), latest->version);
+    }
+  }
+
+  // A new version of the served map: a DeviceLocalizer on it takes over the current one's
+  // estimate (DeviceLocalizer::CarryFrom: particles by map node id, the device clock, the last
+  // fix), then replaces it; the readers stay.
+  void SwitchMap(std::unique_ptr<DeviceMap> map, uint64_t version) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto next = std::make_unique<DeviceLocalizer>(*map, options_.device);
+    const size_t particles = device_->online().filter().particles().size();
+    const size_t moved = next->CarryFrom(*device_);
+    const uint64_t was = map_version_;
+    device_ = std::move(next);  // the old localiser goes before its map
+    map_ = std::move(map);
+    map_version_ = version;
+    ++map_switches_;
+    LogInfo("switched to map version " + Hex(version) + " (was " + Hex(was) + "): " +
+            std::to_string(map_->graph.NumNodes()) + " nodes; " + std::to_string(particles - moved) + " of " +
+            std::to_string(particles) + " particles kept their node, " + std::to_string(moved) +
+            " moved to the nearest node of the new version");
+    PublishStatus();
   }
 
   Status OnActivate() override {
@@ -366,7 +420,8 @@ class LocalizerComponent : public runtime::Component {
             (options_.match_latency_s >= 0.0 ? ", late answers " + std::to_string(late_answers_) : "") +
             (options_.send_features ? ", features extracted on the device " + std::to_string(feature_extractions_) +
                                           ", replayed from features_cache " + std::to_string(features_replayed_)
-                                    : ""));
+                                    : "") +
+            (remote_options_ ? ", map versions switched to " + std::to_string(map_switches_) : ""));
     return Status::Ok();
   }
 
@@ -685,13 +740,15 @@ class LocalizerComponent : public runtime::Component {
   LocalizerComponentOptions options_;
   std::optional<server::RemoteMapOptions> remote_options_;  // map_source: server
   std::optional<server::RemoteMapFile> remote_map_;         // map_source: server, from activation
+  uint64_t map_version_ = 0;                                 // map_source: server: the version in map_
+  uint64_t map_switches_ = 0;
   std::thread loader_;                               // map_source: server, until the map is read
   std::atomic<bool> loader_stop_{false};
   std::mutex loader_mutex_;
   std::condition_variable loader_cv_;
-  std::optional<DeviceMap> map_;
-  std::mutex mutex_;  // every callback and the status timer
-  std::optional<DeviceLocalizer> device_;
+  std::unique_ptr<DeviceMap> map_;  // device_ refers to it: replaced only together (SwitchMap)
+  std::mutex mutex_;                // every callback, the status timer, map_ and device_
+  std::unique_ptr<DeviceLocalizer> device_;
   // The newest image and camera info (the request carries them).
   std::vector<uint8_t> image_bytes_;
   std::string image_format_, image_frame_;

@@ -364,4 +364,12 @@ void OnlineLocalizer::Apply(const Pending& p) {
   if (hook_) hook_(obs, filter_);
 }
 
+void OnlineLocalizer::Seed(std::vector<Particle> particles, int64_t applied_stamp_ns,
+                           std::optional<int64_t> last_fix_ns) {
+  filter_.SetParticles(std::move(particles));
+  started_ = true;
+  applied_stamp_ns_ = std::max(applied_stamp_ns_, applied_stamp_ns);
+  last_fix_ns_ = last_fix_ns;
+}
+
 }  // namespace emloc::localizer

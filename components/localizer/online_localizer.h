@@ -120,6 +120,11 @@ class OnlineLocalizer {
   bool AddFix(int64_t stamp_ns, uint32_t node, const PlanarFix& fix, std::string* why);
   // Applies every pending input with what is known now (end of a replay).
   void Flush();
+  // Starts (or restarts) the filter from `particles` as of `applied_stamp_ns`, with the newest fix
+  // at `last_fix_ns` (its status then holds as it did): how a device carries its estimate to a new
+  // version of its map (DeviceLocalizer::CarryFrom, on a fresh OnlineLocalizer over the new map).
+  // Throws std::invalid_argument as Localizer::SetParticles.
+  void Seed(std::vector<Particle> particles, int64_t applied_stamp_ns, std::optional<int64_t> last_fix_ns);
 
   void SetObservationHook(ObservationHook hook) { hook_ = std::move(hook); }
 

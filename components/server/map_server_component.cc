@@ -12,19 +12,21 @@
 //   map           map file (.emloc; required; relative paths also tried beside the launch file)
 //   map_id        the id MapInfo and MapNode carry and requests must name; default: the file stem
 //   topic_prefix  default "emloc" (components/runtime/topic_names.h)
+//   watch_period_s  how often the path is checked for a new file (default 1; 0 = never): a new
+//                 file there (an atomic replace) is served as a new version (MapInfo again, with
+//                 its version); the previous version's bytes stay readable for devices reading it
 //
 // Requests for another map_id are ignored (another server may serve it, debug log). Unknown node
 // ids are logged and skipped; a request with more than kMaxRequestNodes ids or none is dropped
 // by the DDS validator. Each MapNode names the request it answers (requested_by, request_id);
 // MapNode is reliable but volatile: a device creates its map_node reader before it asks.
-// The file is opened once: the bytes served, the version and the shards all come from that one
-// open file, even if the path is replaced while the server runs.
 
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cerrno>
 #include <chrono>
 #include <cstring>
@@ -57,8 +59,13 @@ struct MapServerOptions {
   std::string map;                                          // map file
   std::string map_id;                                       // default: the file stem
   std::string topic_prefix = runtime::kDefaultTopicPrefix;  // topic namespace
+  double watch_period_s = 1.0;                              // 0: the file is read once
 
   bool Check(std::string* error) const {
+    if (!(watch_period_s >= 0.0 && watch_period_s <= 3600.0)) {
+      *error = "watch_period_s must be in [0, 3600] (0: off)";
+      return false;
+    }
     if (map.empty()) {
       *error = "map must name a map file";
       return false;
@@ -113,6 +120,101 @@ void ToMapNode(const core::NodeShard& shard, const core::Camera& camera, const s
   msg->points._maximum = msg->points._length;
 }
 
+// One version of the map file, opened once: the bytes served, the version and the shards all
+// come from this one open file, even when the path is replaced later.
+struct ServedMap {
+  ~ServedMap() {
+    if (fd >= 0) ::close(fd);
+  }
+  int fd = -1;
+  struct stat identity {};  // of the opened file (inode, size, mtime): a replaced path differs
+  uint64_t file_bytes = 0;
+  uint64_t version = 0;     // FNV-1a of the file's bytes
+  core::MapReader reader;   // used by the shard reader's thread only
+  std::unordered_map<uint32_t, core::Camera> cameras;
+  std::set<uint32_t> node_ids;
+  std::vector<emloc_msg_dds__NodeSummary_> node_summaries;
+  std::string units, scale_source;
+  emloc_msg_dds__MapInfo_ info{};  // points into node_summaries
+};
+
+std::string Hex(uint64_t v) {
+  char text[32];
+  std::snprintf(text, sizeof(text), "%016llx", static_cast<unsigned long long>(v));
+  return text;
+}
+
+// Opens `path`: fd (bytes, version) and reader (shards) read the same file; a path replaced
+// between the two opens is detected (inode) and refused. nullptr with *error.
+std::shared_ptr<ServedMap> OpenServedMap(const fs::path& path, const std::string& map_id, std::string* error) {
+  auto m = std::make_shared<ServedMap>();
+  m->fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (m->fd < 0) {
+    *error = path.string() + ": cannot open: " + std::strerror(errno);
+    return nullptr;
+  }
+  if (::fstat(m->fd, &m->identity) != 0 || !S_ISREG(m->identity.st_mode)) {
+    *error = path.string() + ": not a regular file";
+    return nullptr;
+  }
+  m->file_bytes = static_cast<uint64_t>(m->identity.st_size);
+  std::vector<unsigned char> buffer(1 << 20);
+  uint64_t h = core::kFnv1a64Basis;
+  for (uint64_t offset = 0; offset < m->file_bytes;) {
+    const ssize_t n = ::pread(m->fd, buffer.data(), buffer.size(), static_cast<off_t>(offset));
+    if (n <= 0) {
+      *error = path.string() + ": read failed at byte " + std::to_string(offset);
+      return nullptr;
+    }
+    h = core::Fnv1a64(buffer.data(), static_cast<size_t>(n), h);
+    offset += static_cast<uint64_t>(n);
+  }
+  m->version = h;
+  if (!m->reader.Open(path, error)) return nullptr;
+  struct stat now {};
+  if (::stat(path.c_str(), &now) != 0 || now.st_ino != m->identity.st_ino || now.st_dev != m->identity.st_dev) {
+    *error = path.string() + ": the file was replaced while it was opened; try again";
+    return nullptr;
+  }
+  for (const core::Camera& camera : m->reader.header().cameras) m->cameras[camera.camera_id] = camera;
+  // MapInfo: the header's counts and one summary per node (the node records, not the points).
+  const core::MapSummary summary = m->reader.Summary();
+  for (uint32_t id : m->reader.NodeIds()) {
+    std::optional<core::Node> node = m->reader.LoadNode(id, error);
+    if (!node) return nullptr;
+    emloc_msg_dds__NodeSummary_ s{};
+    s.node_id = id;
+    s.position_in_world.x = node->world_from_camera.translation.x();
+    s.position_in_world.y = node->world_from_camera.translation.y();
+    s.position_in_world.z = node->world_from_camera.translation.z();
+    s.visible_points = static_cast<uint32_t>(node->visible_point_ids.size());
+    m->node_summaries.push_back(s);
+    m->node_ids.insert(id);
+  }
+  m->units = summary.units;
+  m->scale_source = core::ScaleSourceName(summary.scale_source);
+  emloc_msg_dds__MapInfo_& info = m->info;
+  runtime::CopyBounded(map_id, info.map_id);
+  info.format_version = summary.format_version;
+  runtime::CopyBounded(m->units, info.units);
+  runtime::CopyBounded(m->scale_source, info.scale_source);
+  info.node_count = summary.num_nodes;
+  info.point_count = summary.num_points;
+  info.edge_count = summary.num_edges;
+  info.trace_count = summary.num_traces;
+  info.bytes = summary.num_bytes;
+  info.version = m->version;
+  info.nodes._buffer = m->node_summaries.data();
+  info.nodes._length = static_cast<uint32_t>(m->node_summaries.size());
+  info.nodes._maximum = info.nodes._length;
+  return m;
+}
+
+bool SameFile(const struct stat& a, const struct stat& b) {
+  return a.st_ino == b.st_ino && a.st_dev == b.st_dev && a.st_size == b.st_size &&
+         a.st_mtim.tv_sec == b.st_mtim.tv_sec && a.st_mtim.tv_nsec == b.st_mtim.tv_nsec;
+}
+
 class MapServer : public runtime::Component {
  public:
   using Component::Component;
@@ -123,50 +225,23 @@ class MapServer : public runtime::Component {
     p.Require("map", &options_.map);
     p.Get("map_id", &options_.map_id);
     p.Get("topic_prefix", &options_.topic_prefix);
+    p.Get("watch_period_s", &options_.watch_period_s);
     if (!p.status().ok()) return p.status();
     std::string error;
     if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
-    const fs::path path = ResolveFile(options_.map);
-    if (options_.map_id.empty()) options_.map_id = path.stem().string();
+    path_ = ResolveFile(options_.map);
+    if (options_.map_id.empty()) options_.map_id = path_.stem().string();
     if (options_.map_id.size() > 64) {
       return Status::Error("map_server '" + name() + "': map_id '" + options_.map_id + "' is longer than 64 characters");
     }
     const auto start = std::chrono::steady_clock::now();
-    if (!OpenFile(path, &error)) return Status::Error("map_server '" + name() + "': " + error);
+    std::shared_ptr<ServedMap> map = OpenServedMap(path_, options_.map_id, &error);
+    if (!map) return Status::Error("map_server '" + name() + "': " + error);
     const double open_ms =
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-    for (const core::Camera& camera : reader_.header().cameras) cameras_[camera.camera_id] = camera;
-
-    // MapInfo: the header's counts and one summary per node (the node records, not the points).
-    const core::MapSummary summary = reader_.Summary();
-    for (uint32_t id : reader_.NodeIds()) {
-      std::optional<core::Node> node = reader_.LoadNode(id, &error);
-      if (!node) return Status::Error("map_server '" + name() + "': " + error);
-      emloc_msg_dds__NodeSummary_ s{};
-      s.node_id = id;
-      s.position_in_world.x = node->world_from_camera.translation.x();
-      s.position_in_world.y = node->world_from_camera.translation.y();
-      s.position_in_world.z = node->world_from_camera.translation.z();
-      s.visible_points = static_cast<uint32_t>(node->visible_point_ids.size());
-      node_summaries_.push_back(s);
-      node_ids_.insert(id);
-    }
-    units_ = summary.units;
-    scale_source_ = core::ScaleSourceName(summary.scale_source);
-    info_ = emloc_msg_dds__MapInfo_{};
-    runtime::CopyBounded(options_.map_id, info_.map_id);
-    info_.format_version = summary.format_version;
-    runtime::CopyBounded(units_, info_.units);
-    runtime::CopyBounded(scale_source_, info_.scale_source);
-    info_.node_count = summary.num_nodes;
-    info_.point_count = summary.num_points;
-    info_.edge_count = summary.num_edges;
-    info_.trace_count = summary.num_traces;
-    info_.bytes = summary.num_bytes;
-    info_.version = version_;
-    info_.nodes._buffer = node_summaries_.data();
-    info_.nodes._length = static_cast<uint32_t>(node_summaries_.size());
-    info_.nodes._maximum = info_.nodes._length;
+    current_ = map;
+    versions_.push_back(map);
+    seen_ = map->identity;
 
     const std::string& prefix = options_.topic_prefix;
     info_writer_.emplace(participant(), runtime::RosTopicName(runtime::MapInfoTopic(prefix)),
@@ -175,17 +250,16 @@ class MapServer : public runtime::Component {
                          runtime::QosProfile::State(runtime::kStateDepth));
     bytes_writer_.emplace(participant(), runtime::RosTopicName(runtime::MapBytesTopic(prefix)),
                           runtime::QosProfile::State(runtime::kStateDepth));
-    char version[32];
-    std::snprintf(version, sizeof(version), "%016llx", static_cast<unsigned long long>(version_));
-    LogInfo("map '" + options_.map_id + "' (" + path.filename().string() + "): " +
-            std::to_string(summary.num_nodes) + " nodes, " + std::to_string(summary.num_points) +
-            " points, " + std::to_string(summary.num_bytes) + " bytes, version " + version + " (read in " +
-            std::to_string(static_cast<int>(open_ms)) + " ms); points load on request, bytes served to devices");
+    LogInfo("map '" + options_.map_id + "' (" + path_.filename().string() + "): " + Describe(*map) + " (read in " +
+            std::to_string(static_cast<int>(open_ms)) + " ms); points load on request, bytes served to devices" +
+            (options_.watch_period_s > 0.0 ? "; a new file at this path is served as a new version" : ""));
     return Status::Ok();
   }
 
   Status OnActivate() override {
-    if (!info_writer_->WriteChecked(info_)) return Status::Error("map_server '" + name() + "': MapInfo not published");
+    if (!info_writer_->WriteChecked(current_->info)) {
+      return Status::Error("map_server '" + name() + "': MapInfo not published");
+    }
     runtime::ReaderOptions reader_options;
     reader_options.dispatch = runtime::Dispatch::kOwnThread;  // loads from disk and publishes
     request_reader_.emplace(
@@ -198,6 +272,11 @@ class MapServer : public runtime::Component {
         runtime::QosProfile::State(runtime::kStateDepth),
         [this](const emloc_msg_dds__MapBytesRequest_& r, const dds_sample_info_t&) { OnBytesRequest(r); },
         reader_options);
+    if (options_.watch_period_s > 0.0) {
+      StartTimer(std::chrono::duration_cast<std::chrono::nanoseconds>(
+                     std::chrono::duration<double>(options_.watch_period_s)),
+                 [this] { Watch(); });
+    }
     return Status::Ok();
   }
 
@@ -210,86 +289,92 @@ class MapServer : public runtime::Component {
             " requests (" + std::to_string(unknown_nodes_) + " unknown node ids, " +
             std::to_string(stats.invalid) + " invalid requests dropped); " + std::to_string(bytes_served_) +
             " map bytes for " + std::to_string(bytes_requests_) + " byte requests (" +
-            std::to_string(bytes_refused_) + " refused, " + std::to_string(bytes_stats.invalid) + " invalid dropped)");
+            std::to_string(bytes_refused_) + " refused, " + std::to_string(bytes_stats.invalid) +
+            " invalid dropped); " + std::to_string(switches_) + " new version(s) served");
     return Status::Ok();
   }
 
   Status OnCleanup() override {
     bytes_writer_.reset();
-    if (fd_ >= 0) ::close(fd_);
-    fd_ = -1;
     node_writer_.reset();
     info_writer_.reset();
-    node_summaries_.clear();
-    node_ids_.clear();
-    cameras_.clear();
-    reader_ = core::MapReader();
+    std::lock_guard<std::mutex> lock(mutex_);
+    versions_.clear();
+    current_.reset();
     return Status::Ok();
   }
 
  private:
+  static std::string Describe(const ServedMap& m) {
+    return std::to_string(m.info.node_count) + " nodes, " + std::to_string(m.info.point_count) + " points, " +
+           std::to_string(m.file_bytes) + " bytes, version " + Hex(m.version);
+  }
 
-  // Opens `path` once: fd_ (the bytes served, the version) and reader_ (the shards) read the same
-  // file; a path replaced between the two opens is detected (inode) and refused.
-  bool OpenFile(const fs::path& path, std::string* error) {
-    fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd_ < 0) {
-      *error = path.string() + ": cannot open: " + std::strerror(errno);
-      return false;
-    }
-    struct stat opened {};
-    if (::fstat(fd_, &opened) != 0 || !S_ISREG(opened.st_mode)) {
-      *error = path.string() + ": not a regular file";
-      return false;
-    }
-    file_bytes_ = static_cast<uint64_t>(opened.st_size);
-    std::vector<unsigned char> buffer(1 << 20);
-    uint64_t h = core::kFnv1a64Basis;
-    for (uint64_t offset = 0; offset < file_bytes_;) {
-      const ssize_t n = ::pread(fd_, buffer.data(), buffer.size(), static_cast<off_t>(offset));
-      if (n <= 0) {
-        *error = path.string() + ": read failed at byte " + std::to_string(offset);
-        return false;
-      }
-      h = core::Fnv1a64(buffer.data(), static_cast<size_t>(n), h);
-      offset += static_cast<uint64_t>(n);
-    }
-    version_ = h;
-    if (!reader_.Open(path, error)) return false;
+  std::shared_ptr<ServedMap> Current() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return current_;
+  }
+
+  // On the timer: when the file at the path changed (an atomic replace, a copy), serve it as the
+  // new version: its MapInfo replaces the old one; the old version's bytes stay readable for the
+  // devices still reading it (the last kKeptVersions versions). A file that does not open is
+  // logged once and the old version kept.
+  void Watch() {
     struct stat now {};
-    if (::stat(path.c_str(), &now) != 0 || now.st_ino != opened.st_ino || now.st_dev != opened.st_dev) {
-      *error = path.string() + ": the file was replaced while it was opened; start again";
-      return false;
+    if (::stat(path_.c_str(), &now) != 0 || SameFile(now, seen_)) return;
+    seen_ = now;
+    std::string error;
+    std::shared_ptr<ServedMap> map = OpenServedMap(path_, options_.map_id, &error);
+    if (!map) {
+      LogWarn("the map file changed but does not open, still serving version " + Hex(Current()->version) + ": " +
+              error);
+      return;
     }
-    return true;
+    seen_ = map->identity;
+    std::shared_ptr<ServedMap> old = Current();
+    if (map->version == old->version) return;  // the same bytes (touched, copied again)
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      current_ = map;
+      versions_.push_back(map);
+      while (versions_.size() > kKeptVersions) versions_.erase(versions_.begin());
+      ++switches_;
+    }
+    info_writer_->WriteChecked(map->info);
+    LogInfo("new version of map '" + options_.map_id + "': " + Describe(*map) + " (was " + Hex(old->version) + ")");
   }
 
   // On the byte reader's own thread; pread keeps no file position, so it needs no lock.
   void OnBytesRequest(const emloc_msg_dds__MapBytesRequest_& request) {
     if (options_.map_id != request.map_id) return;  // another server's map
     ++bytes_requests_;
+    std::shared_ptr<ServedMap> map;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      for (const auto& v : versions_) {
+        if (v->version == request.version) map = v;
+      }
+    }
+    const std::shared_ptr<ServedMap> current = Current();
     emloc_msg_dds__MapBytes_ answer{};
     runtime::CopyBounded(std::string(request.device_id), answer.device_id);
     answer.request_id = request.request_id;
     runtime::CopyBounded(options_.map_id, answer.map_id);
-    answer.version = version_;
+    answer.version = map ? map->version : current->version;
     answer.offset = request.offset;
-    answer.file_bytes = file_bytes_;
+    answer.file_bytes = map ? map->file_bytes : current->file_bytes;
     std::vector<uint8_t> data;
     std::string failure;
-    if (request.version != version_) {
-      char text[128];
-      std::snprintf(text, sizeof(text), "version %016llx is not served (serving %016llx)",
-                    static_cast<unsigned long long>(request.version), static_cast<unsigned long long>(version_));
-      failure = text;
-    } else if (request.offset > file_bytes_) {
-      failure = "offset " + std::to_string(request.offset) + " is past the end (" + std::to_string(file_bytes_) +
+    if (!map) {
+      failure = "version " + Hex(request.version) + " is not served (serving " + Hex(current->version) + ")";
+    } else if (request.offset > map->file_bytes) {
+      failure = "offset " + std::to_string(request.offset) + " is past the end (" + std::to_string(map->file_bytes) +
                 " bytes)";
     } else {
-      data.resize(static_cast<size_t>(std::min<uint64_t>(request.length, file_bytes_ - request.offset)));
+      data.resize(static_cast<size_t>(std::min<uint64_t>(request.length, map->file_bytes - request.offset)));
       size_t done = 0;
       while (done < data.size()) {
-        const ssize_t n = ::pread(fd_, data.data() + done, data.size() - done,
+        const ssize_t n = ::pread(map->fd, data.data() + done, data.size() - done,
                                   static_cast<off_t>(request.offset + done));
         if (n <= 0) {
           failure = "read failed at byte " + std::to_string(request.offset + done);
@@ -308,7 +393,8 @@ class MapServer : public runtime::Component {
     if (bytes_writer_->WriteChecked(answer)) bytes_served_ += data.size();
   }
 
-  // On the reader's own thread (one at a time), so reader_ needs no lock.
+  // On the shard reader's own thread (one at a time): the current version's reader is used by
+  // this thread only.
   void OnRequest(const emloc_msg_dds__MapShardRequest_& request) {
     const std::string device = request.device_id;
     if (options_.map_id != request.map_id) {
@@ -316,24 +402,25 @@ class MapServer : public runtime::Component {
       return;
     }
     ++requests_;
+    const std::shared_ptr<ServedMap> map = Current();
     std::set<uint32_t> done;
     for (uint32_t i = 0; i < request.node_ids._length; ++i) {
       const uint32_t id = request.node_ids._buffer[i];
       if (!done.insert(id).second) continue;
-      if (node_ids_.count(id) == 0) {
+      if (map->node_ids.count(id) == 0) {
         ++unknown_nodes_;
         LogWarn("shard request " + std::to_string(request.request_id) + " of " + device +
                 ": node " + std::to_string(id) + " is not in map '" + options_.map_id + "', skipped");
         continue;
       }
       std::string error;
-      std::optional<core::NodeShard> shard = reader_.LoadNodeShard(id, &error);
+      std::optional<core::NodeShard> shard = map->reader.LoadNodeShard(id, &error);
       if (!shard) {
         LogError("node " + std::to_string(id) + ": " + error);
         continue;
       }
-      auto camera = cameras_.find(shard->node.camera_id);
-      if (camera == cameras_.end()) {
+      auto camera = map->cameras.find(shard->node.camera_id);
+      if (camera == map->cameras.end()) {
         LogError("node " + std::to_string(id) + ": camera " + std::to_string(shard->node.camera_id) + " missing");
         continue;
       }
@@ -349,28 +436,27 @@ class MapServer : public runtime::Component {
              std::to_string(done.size()) + " node(s)");
   }
 
+  static constexpr size_t kKeptVersions = 2;  // the current and the one before
+
   MapServerOptions options_;
-  core::MapReader reader_;
-  std::unordered_map<uint32_t, core::Camera> cameras_;
-  std::set<uint32_t> node_ids_;
-  std::vector<emloc_msg_dds__NodeSummary_> node_summaries_;
-  std::string units_;
-  std::string scale_source_;
-  emloc_msg_dds__MapInfo_ info_{};
+  fs::path path_;
+  struct stat seen_ {};  // the path's file as the watch last saw it
+  std::mutex mutex_;     // guards current_, versions_, switches_
+  std::shared_ptr<ServedMap> current_;
+  std::vector<std::shared_ptr<ServedMap>> versions_;  // oldest first, current last
+  uint64_t switches_ = 0;
   std::optional<runtime::Writer<emloc_msg_dds__MapInfo_>> info_writer_;
   std::optional<runtime::Writer<emloc_msg_dds__MapNode_>> node_writer_;
   std::optional<runtime::Reader<emloc_msg_dds__MapShardRequest_>> request_reader_;
   std::optional<runtime::Writer<emloc_msg_dds__MapBytes_>> bytes_writer_;
   std::optional<runtime::Reader<emloc_msg_dds__MapBytesRequest_>> bytes_reader_;
-  int fd_ = -1;              // the map file, opened once (OpenFile)
-  uint64_t file_bytes_ = 0;
-  uint64_t version_ = 0;     // FNV-1a of the file's bytes
-  uint64_t bytes_requests_ = 0;  // written on the byte reader's thread, read after it stopped
-  uint64_t bytes_served_ = 0;
-  uint64_t bytes_refused_ = 0;
-  uint64_t requests_ = 0;  // written on the reader thread, read after it stopped
+  // Written on the readers' threads, read after they stopped.
+  uint64_t requests_ = 0;
   uint64_t shards_sent_ = 0;
   uint64_t unknown_nodes_ = 0;
+  std::atomic<uint64_t> bytes_requests_{0};
+  std::atomic<uint64_t> bytes_served_{0};
+  std::atomic<uint64_t> bytes_refused_{0};
 };
 
 }  // namespace

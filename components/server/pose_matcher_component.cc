@@ -19,6 +19,9 @@
 //                         (default 1000)
 //   takeover_s            requests of other matchers' devices kept this long, to be answered
 //                         here when their matcher dies before answering (default 3)
+//   watch_period_s        how often the map path is checked for a new file (default 1; 0 = never):
+//                         a new file (an atomic replace, as the map_server serves it as a new
+//                         version) is loaded beside the old one, then requests use it
 //
 // Several matchers (components/server/README.md, "Several matchers"): every pose_matcher
 // publishes a MatcherPresence (transient-local, automatic liveliness with a lease of
@@ -42,6 +45,7 @@
 // wrong with a request (corrupt image, zero focal length, unknown nodes, another map, more
 // features than max_features) gets success = false and a failure text.
 
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -91,6 +95,7 @@ struct PoseMatcherOptions {
   std::string matcher_id;                            // default: <name>@<host>:<pid>
   int liveliness_ms = 1000;                          // presence lease
   double takeover_s = 3.0;                           // others' requests kept this long
+  double watch_period_s = 1.0;                       // map file checked for a new version; 0 = off
 
   bool Check(std::string* error) const {
     if (map.empty()) return Fail(error, "map must name a map file");
@@ -107,6 +112,7 @@ struct PoseMatcherOptions {
     if (matcher_id.size() > 64) return Fail(error, "matcher_id must have at most 64 characters");
     if (liveliness_ms < 100 || liveliness_ms > 60000) return Fail(error, "liveliness_ms must be in [100, 60000]");
     if (!(takeover_s >= 0.0 && takeover_s <= 60.0)) return Fail(error, "takeover_s must be in [0, 60]");
+    if (!(watch_period_s >= 0.0 && watch_period_s <= 3600.0)) return Fail(error, "watch_period_s must be in [0, 3600]");
     return true;
   }
   static bool Fail(std::string* error, const std::string& why) {
@@ -119,6 +125,13 @@ struct Pending {
   MatchQuery query;
   builtin_interfaces_msg_dds__Time_ stamp{};
   Clock::time_point received;
+};
+
+// One version of the map file and its per-worker services (read-only once built).
+struct LoadedMap {
+  std::unique_ptr<core::Map> map;                       // in-memory mode
+  std::vector<std::unique_ptr<MatchService>> services;  // one per worker
+  struct stat identity {};                              // of the file when it was loaded
 };
 
 class PoseMatcher : public runtime::Component {
@@ -141,40 +154,25 @@ class PoseMatcher : public runtime::Component {
     p.Get("matcher_id", &options_.matcher_id);
     p.Get("liveliness_ms", &options_.liveliness_ms);
     p.Get("takeover_s", &options_.takeover_s);
+    p.Get("watch_period_s", &options_.watch_period_s);
     if (!p.status().ok()) return p.status();
     std::string error;
     if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
     if (options_.matcher_id.empty()) options_.matcher_id = DefaultMatcherId();
 
-    const fs::path path = ResolveFile(options_.map);
+    path_ = ResolveFile(options_.map);
+    const fs::path& path = path_;
     if (options_.map_id.empty()) options_.map_id = path.stem().string();
     const auto start = Clock::now();
-    MatchServiceOptions service;
-    service.map_id = options_.map_id;
-    service.features.max_num_features = options_.max_features;
-    service.pose.min_inliers = options_.min_inliers;
-    service.matcher.cache_bytes = static_cast<uint64_t>(options_.cache_mb * 1024.0 * 1024.0);
-    service.matcher.cache_nodes = static_cast<uint32_t>(options_.shard_cache_nodes);
-    if (!service.Check(&error)) return Status::Error("pose_matcher '" + name() + "': " + error);
+    service_options_.map_id = options_.map_id;
+    service_options_.features.max_num_features = options_.max_features;
+    service_options_.pose.min_inliers = options_.min_inliers;
+    service_options_.matcher.cache_bytes = static_cast<uint64_t>(options_.cache_mb * 1024.0 * 1024.0);
+    service_options_.matcher.cache_nodes = static_cast<uint32_t>(options_.shard_cache_nodes);
+    if (!service_options_.Check(&error)) return Status::Error("pose_matcher '" + name() + "': " + error);
     std::string what;
-    if (options_.shard_cache_nodes > 0) {
-      // Each worker reads its own shards (a MapReader has one file position).
-      for (int i = 0; i < options_.threads; ++i) {
-        std::unique_ptr<MatchService> s = MatchService::OpenShards(path, service, &error);
-        if (!s) return Status::Error("pose_matcher '" + name() + "': " + error);
-        services_.push_back(std::move(s));
-      }
-      what = std::to_string(services_.front()->num_nodes()) + " nodes, shards read on demand (at most " +
-             std::to_string(options_.shard_cache_nodes) + " cached per worker)";
-    } else {
-      std::optional<core::Map> map = core::ReadMap(path, &error);
-      if (!map) return Status::Error("pose_matcher '" + name() + "': " + error);
-      map_ = std::make_unique<core::Map>(std::move(*map));
-      for (int i = 0; i < options_.threads; ++i) {
-        services_.push_back(std::make_unique<MatchService>(*map_, service));
-      }
-      what = std::to_string(map_->nodes.size()) + " nodes, " + std::to_string(map_->points.size()) + " points";
-    }
+    loaded_ = Load(&what, &error);
+    if (!loaded_) return Status::Error("pose_matcher '" + name() + "': " + error);
     result_writer_.emplace(participant(),
                            runtime::RosTopicName(runtime::MatchResultTopic(options_.topic_prefix)),
                            runtime::QosProfile::State(runtime::kStateDepth));
@@ -194,8 +192,13 @@ class PoseMatcher : public runtime::Component {
 
   Status OnActivate() override {
     queue_ = std::make_unique<FairRequestQueue<Pending>>(options_.max_queue_per_device);
-    for (size_t i = 0; i < services_.size(); ++i) {
-      workers_.emplace_back([this, i] { WorkerLoop(*services_[i]); });
+    for (int i = 0; i < options_.threads; ++i) {
+      workers_.emplace_back([this, i] { WorkerLoop(static_cast<size_t>(i)); });
+    }
+    if (options_.watch_period_s > 0.0) {
+      StartTimer(std::chrono::duration_cast<std::chrono::nanoseconds>(
+                     std::chrono::duration<double>(options_.watch_period_s)),
+                 [this] { WatchMap(); });
     }
     runtime::ReaderOptions reader_options;
     // Requests are only queued here, but answering a superseded one publishes: keep that off
@@ -254,8 +257,8 @@ class PoseMatcher : public runtime::Component {
   Status OnCleanup() override {
     presence_reader_.reset();
     result_writer_.reset();
-    services_.clear();
-    map_.reset();
+    std::lock_guard<std::mutex> lock(loaded_mutex_);
+    loaded_.reset();
     return Status::Ok();
   }
 
@@ -310,6 +313,68 @@ class PoseMatcher : public runtime::Component {
     if (!change.empty()) {
       LogInfo(change + (taken == 0 ? "" : "; took over " + std::to_string(taken) + " pending request(s)"));
     }
+  }
+
+  // The map file at path_ with one MatchService per worker; nullptr with *error.
+  std::shared_ptr<LoadedMap> Load(std::string* what, std::string* error) {
+    auto loaded = std::make_shared<LoadedMap>();
+    if (::stat(path_.c_str(), &loaded->identity) != 0) {
+      *error = path_.string() + ": cannot stat";
+      return nullptr;
+    }
+    if (options_.shard_cache_nodes > 0) {
+      // Each worker reads its own shards (a MapReader has one file position).
+      for (int i = 0; i < options_.threads; ++i) {
+        std::unique_ptr<MatchService> s = MatchService::OpenShards(path_, service_options_, error);
+        if (!s) return nullptr;
+        loaded->services.push_back(std::move(s));
+      }
+      *what = std::to_string(loaded->services.front()->num_nodes()) + " nodes, shards read on demand (at most " +
+              std::to_string(options_.shard_cache_nodes) + " cached per worker)";
+    } else {
+      std::optional<core::Map> map = core::ReadMap(path_, error);
+      if (!map) return nullptr;
+      loaded->map = std::make_unique<core::Map>(std::move(*map));
+      for (int i = 0; i < options_.threads; ++i) {
+        loaded->services.push_back(std::make_unique<MatchService>(*loaded->map, service_options_));
+      }
+      *what = std::to_string(loaded->map->nodes.size()) + " nodes, " + std::to_string(loaded->map->points.size()) +
+              " points";
+    }
+    return loaded;
+  }
+
+  std::shared_ptr<LoadedMap> Loaded() {
+    std::lock_guard<std::mutex> lock(loaded_mutex_);
+    return loaded_;
+  }
+
+  // On the timer: a new file at the map's path (an atomic replace) is loaded beside the current
+  // one and then replaces it; requests in progress finish on the old one. A file that does not
+  // load is logged and the old map kept.
+  void WatchMap() {
+    struct stat now {};
+    const std::shared_ptr<LoadedMap> current = Loaded();
+    if (::stat(path_.c_str(), &now) != 0) return;
+    const struct stat& was = seen_.st_ino != 0 ? seen_ : current->identity;
+    if (now.st_ino == was.st_ino && now.st_dev == was.st_dev && now.st_size == was.st_size &&
+        now.st_mtim.tv_sec == was.st_mtim.tv_sec && now.st_mtim.tv_nsec == was.st_mtim.tv_nsec) {
+      return;
+    }
+    seen_ = now;
+    const auto start = Clock::now();
+    std::string what, error;
+    std::shared_ptr<LoadedMap> next = Load(&what, &error);
+    if (!next) {
+      LogWarn("the map file changed but does not load, still matching against the old one: " + error);
+      return;
+    }
+    {
+      std::lock_guard<std::mutex> lock(loaded_mutex_);
+      loaded_ = next;
+    }
+    LogInfo("new map file for '" + options_.map_id + "': " + what + ", loaded in " +
+            Ms(std::chrono::duration<double, std::milli>(Clock::now() - start).count()) + "; requests from now on use it");
   }
 
   // An answer on match_result (any matcher's): the kept copy of that request is not needed.
@@ -391,11 +456,13 @@ class PoseMatcher : public runtime::Component {
     }
   }
 
-  void WorkerLoop(MatchService& service) {
+  void WorkerLoop(size_t worker) {
     while (std::optional<Pending> pending = queue_->Pop()) {
       MatchAnswer answer;
+      // The map version of this request (a new one replaces it between requests, WatchMap).
+      const std::shared_ptr<LoadedMap> loaded = Loaded();
       try {
-        answer = service.Process(pending->query);
+        answer = loaded->services[worker]->Process(pending->query);
       } catch (const std::exception& e) {
         // A bug or a broken precondition in the library; the request still gets its answer.
         answer = Failed(std::string("internal error: ") + e.what());
@@ -486,8 +553,11 @@ class PoseMatcher : public runtime::Component {
   static constexpr size_t kMaxStandbyDevices = 4096;
 
   PoseMatcherOptions options_;
-  std::unique_ptr<core::Map> map_;
-  std::vector<std::unique_ptr<MatchService>> services_;  // one per worker
+  fs::path path_;
+  MatchServiceOptions service_options_;
+  std::mutex loaded_mutex_;              // guards loaded_ (the pointer; a LoadedMap is read-only)
+  std::shared_ptr<LoadedMap> loaded_;    // the map version requests are matched against
+  struct stat seen_ {};                  // the map path's file as WatchMap last saw it
   std::optional<runtime::Writer<emloc_msg_dds__MatchResult_>> result_writer_;
   std::optional<runtime::Reader<emloc_msg_dds__MatchRequest_>> request_reader_;
   std::optional<runtime::Reader<emloc_msg_dds__MatchResult_>> result_reader_;

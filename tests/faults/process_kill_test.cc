@@ -11,7 +11,10 @@
 //   - the map_server process: the robot stays localised while it is down (the localiser holds the
 //     map it read), and the restarted server announces the map again;
 //   - the localizer started before any map_server: it says it waits for the map, and once the
-//     server starts it reads the map and the robot is localised.
+//     server starts it reads the map and the robot is localised;
+//   - a new version of the map file (every tenth node gone) replaces the old one during the run:
+//     the map_server serves it, the pose_matcher loads it, the localiser switches to it and
+//     carries its particles over, and robot1's status is never lost.
 // (The pose_matcher's drill is tests/matcher_restart_test.cc.)
 
 #include <signal.h>
@@ -24,9 +27,16 @@
 #include <fstream>
 #include <map>
 #include <memory>
+#include <mutex>
 #include <optional>
+#include <set>
 #include <thread>
+#include <vector>
 
+#include "emloc/core/map_io.h"
+#include "emloc/runtime/dds.h"
+#include "emloc/runtime/stamp.h"
+#include "emloc/runtime/topic_names.h"
 #include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
 
@@ -45,8 +55,9 @@ class ProcessKillTest : public ::testing::Test {
     map_ = dir_.path() / "corridor_sim.emloc";
     const testing::CommandResult sim = testing::WriteDemoRobotMap(map_);
     ASSERT_EQ(sim.exit_code, 0) << sim.output;
-    const std::string prefix = "emloc_kill_test_" + std::to_string(::getpid()) + "_" +
-                               ::testing::UnitTest::GetInstance()->current_test_info()->name();
+    prefix_ = "emloc_kill_test_" + std::to_string(::getpid()) + "_" +
+              ::testing::UnitTest::GetInstance()->current_test_info()->name();
+    const std::string& prefix = prefix_;
     const std::string sample = (source / "data/sample/corridor_floor1").string();
     config_ = dir_.path() / "kill.yaml";
     std::ofstream(config_) << "launch:\n  shutdown_timeout_s: 3\ncomponents:\n"
@@ -61,7 +72,7 @@ class ProcessKillTest : public ::testing::Test {
                            << " ground_truth_frame: world, start_delay_ms: 2000, topic_prefix: " << prefix << "}\n"
                            << "  robot1_localizer:\n    type: localizer\n    device_id: robot1\n    process: localizer\n"
                            << "    parameters: {map_source: server, map_id: corridor_sim, metres_per_unit: 5.0, camera: true,"
-                           << " propose_k: 5, fix_valid_s: 2.0, match_timeout_s: 1.5, topic_prefix: " << prefix
+                           << " propose_k: 5, fix_valid_s: 2.0, match_timeout_s: 1.5, status_period_ms: 250, topic_prefix: " << prefix
                            << "}\n"
                            << "  monitor:\n    type: localization_monitor\n    process: devices\n"
                            << "    parameters: {devices: [robot1], metres_per_unit: 5.0, report_period_ms: 250,"
@@ -101,6 +112,7 @@ class ProcessKillTest : public ::testing::Test {
   testing::ChildProcess& devices() { return *processes_.at("devices"); }
 
   testing::TempDir dir_;
+  std::string prefix_;
   fs::path map_, config_;
   std::map<std::string, std::unique_ptr<testing::ChildProcess>> processes_;
 };
@@ -153,6 +165,109 @@ TEST_F(ProcessKillTest, TheLocalizerStartsBeforeTheMapServer) {
   std::printf("localizer started 3 s before the map_server: it read the served map %.2f s after the server's "
               "start, and robot1 was localized\n",
               read_s);
+}
+
+TEST_F(ProcessKillTest, ANewMapVersionDuringTheRunKeepsTheRobotLocalized) {
+  runtime::Participant participant(runtime::DomainFromEnvironment());
+  std::mutex mutex;
+  struct StatusAt {
+    Clock::time_point arrived;
+    int64_t stamp_ns;  // the device's sensor time
+    uint8_t status;
+  };
+  std::vector<StatusAt> statuses;
+  runtime::Reader<emloc_msg_dds__LocalizationStatus_> status_reader(
+      participant, runtime::RosTopicName(runtime::StatusTopic(prefix_)), runtime::QosProfile::State(runtime::kStateDepth),
+      [&](const emloc_msg_dds__LocalizationStatus_& m, const dds_sample_info_t&) {
+        if (std::string(m.device_id) != "robot1") return;
+        std::lock_guard<std::mutex> lock(mutex);
+        statuses.push_back({Clock::now(), runtime::FromRosTime(m.header.stamp), m.status});
+      });
+  ASSERT_TRUE(testing::WaitForOutput(devices(), "robot1 localized (", 0, 60s)) << Outputs();
+  std::this_thread::sleep_for(6s);  // a stretch of normal running to compare with
+
+  // The next version: every tenth node (with its edges and fingerprints) gone; written atomically
+  // over the served file, as `emloc_map` writes maps.
+  std::string error;
+  std::optional<core::Map> map = core::ReadMap(map_, &error);
+  ASSERT_TRUE(map) << error;
+  const size_t nodes_before = map->nodes.size();
+  std::set<uint32_t> gone, edges_gone;
+  for (size_t i = 5; i < map->nodes.size(); i += 10) gone.insert(map->nodes[i].node_id);
+  map->nodes.erase(std::remove_if(map->nodes.begin(), map->nodes.end(),
+                                  [&](const core::Node& n) { return gone.count(n.node_id) > 0; }),
+                   map->nodes.end());
+  for (const core::Edge& e : map->edges) {
+    if (gone.count(e.from_node_id) || gone.count(e.to_node_id)) edges_gone.insert(e.edge_id);
+  }
+  map->edges.erase(std::remove_if(map->edges.begin(), map->edges.end(),
+                                  [&](const core::Edge& e) { return edges_gone.count(e.edge_id) > 0; }),
+                   map->edges.end());
+  map->fingerprints.erase(std::remove_if(map->fingerprints.begin(), map->fingerprints.end(),
+                                         [&](const core::Fingerprint& f) {
+                                           return f.owner == core::FingerprintOwner::kNode
+                                                      ? gone.count(f.owner_id) > 0
+                                                      : edges_gone.count(f.owner_id) > 0;
+                                         }),
+                          map->fingerprints.end());
+  const size_t server_at = processes_.at("map")->output().size();
+  const size_t matcher_at = processes_.at("matcher")->output().size();
+  const size_t localizer_at = processes_.at("localizer")->output().size();
+  const size_t devices_at = devices().output().size();
+  const auto replaced = Clock::now();
+  ASSERT_TRUE(core::WriteMap(*map, map_, &error)) << error;
+
+  ASSERT_TRUE(testing::WaitForOutput(*processes_.at("map"), "new version of map 'corridor_sim'", server_at, 15s))
+      << Outputs();
+  ASSERT_TRUE(testing::WaitForOutput(*processes_.at("matcher"), "new map file for 'corridor_sim'", matcher_at, 15s))
+      << Outputs();
+  const auto switched = testing::WaitForOutput(*processes_.at("localizer"), "switched to map version ", localizer_at, 15s);
+  ASSERT_TRUE(switched) << Outputs();
+  const double switch_s = std::chrono::duration<double>(Clock::now() - replaced).count();
+  const std::string line = processes_.at("localizer")->output().substr(*switched, 200);
+  EXPECT_NE(line.find(std::to_string(nodes_before - gone.size()) + " nodes"), std::string::npos) << line;
+  // Localised again on the new version: a fix after the switch.
+  const size_t after_switch = devices().output().size();
+  ASSERT_TRUE(testing::WaitForOutput(devices(), "robot1 localized (", std::max(after_switch, devices_at), 30s))
+      << Outputs();
+  std::this_thread::sleep_for(2s);
+  ExpectOthersRunning("");
+  // The longest stretch of sensor time robot1 reported `lost`, before and after the replacement
+  // (from its first localised report on).
+  size_t total = 0;
+  double longest_lost_before_s = 0.0, longest_lost_after_s = 0.0;
+  std::string timeline;
+  {
+    std::lock_guard<std::mutex> lock(mutex);
+    bool localized_once = false;
+    std::optional<int64_t> lost_since;
+    for (const StatusAt& s : statuses) {
+      const bool after = s.arrived >= replaced;
+      char entry[32];
+      std::snprintf(entry, sizeof(entry), " %+.2f:%u", std::chrono::duration<double>(s.arrived - replaced).count(),
+                    s.status);
+      timeline += entry;
+      if (after) ++total;
+      localized_once |= s.status == emloc_msg_dds__kStatusLocalized;
+      if (!localized_once) continue;
+      if (s.status == emloc_msg_dds__kStatusLost) {
+        if (!lost_since) lost_since = s.stamp_ns;
+        double& longest = after ? longest_lost_after_s : longest_lost_before_s;
+        longest = std::max(longest, static_cast<double>(s.stamp_ns - *lost_since) * 1e-9);
+      } else {
+        lost_since.reset();
+      }
+    }
+  }
+  std::printf("robot1 statuses (s from the replacement : 0 lost, 1 coarse, 2 localized):%s\n", timeline.c_str());
+  std::printf("longest lost stretch of robot1 (sensor time): %.2f s before the replacement, %.2f s after\n",
+              longest_lost_before_s, longest_lost_after_s);
+  EXPECT_GT(total, 10u);
+  // The bound: never lost for more than 2 s (of the device's sensor time) after a switch.
+  EXPECT_LE(longest_lost_after_s, 2.0) << timeline;
+  std::printf("map replaced by a version without %zu of its %zu nodes: the localizer switched %.2f s later "
+              "(%s); localized again on the new version\n",
+              gone.size(), nodes_before, switch_s, line.substr(0, line.find('\n')).c_str());
 }
 
 TEST_F(ProcessKillTest, TheMapServerIsKilledAndRestarted) {
