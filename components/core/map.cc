@@ -352,6 +352,28 @@ const Point* Map::FindPoint(uint32_t point_id) const {
   return nullptr;
 }
 
+size_t RemoveNodes(Map* map, const std::unordered_set<uint32_t>& node_ids) {
+  const size_t before = map->nodes.size();
+  map->nodes.erase(std::remove_if(map->nodes.begin(), map->nodes.end(),
+                                  [&](const Node& n) { return node_ids.count(n.node_id) > 0; }),
+                   map->nodes.end());
+  std::unordered_set<uint32_t> edges;
+  for (const Edge& e : map->edges) {
+    if (node_ids.count(e.from_node_id) > 0 || node_ids.count(e.to_node_id) > 0) edges.insert(e.edge_id);
+  }
+  map->edges.erase(std::remove_if(map->edges.begin(), map->edges.end(),
+                                  [&](const Edge& e) { return edges.count(e.edge_id) > 0; }),
+                   map->edges.end());
+  map->fingerprints.erase(
+      std::remove_if(map->fingerprints.begin(), map->fingerprints.end(),
+                     [&](const Fingerprint& f) {
+                       return f.owner == FingerprintOwner::kNode ? node_ids.count(f.owner_id) > 0
+                                                                 : edges.count(f.owner_id) > 0;
+                     }),
+      map->fingerprints.end());
+  return before - map->nodes.size();
+}
+
 MapSummary Summarize(const Map& map) {
   MapSummary summary;
   summary.format_version = map.metadata.format_version;

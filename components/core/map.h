@@ -18,6 +18,7 @@
 #include <optional>
 #include <string>
 #include <unordered_map>
+#include <unordered_set>
 #include <vector>
 
 #include "emloc/core/camera.h"
@@ -285,5 +286,10 @@ struct MapSummary {
 };
 
 MapSummary Summarize(const Map& map);
+
+// Removes the nodes whose ids are in `node_ids`, with the edges that touch them and the
+// fingerprints of those nodes and edges (points stay: other nodes may see them). A map that was
+// valid stays valid. Returns how many nodes were removed.
+size_t RemoveNodes(Map* map, const std::unordered_set<uint32_t>& node_ids);
 
 }  // namespace emloc::core

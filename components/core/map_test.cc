@@ -110,6 +110,29 @@ TEST(Map, SummaryCounts) {
   EXPECT_GT(summary.mean_visible_points_per_node, 50.0);
 }
 
+TEST(Map, RemoveNodesTakesTheirEdgesAndFingerprintsAndKeepsTheMapValid) {
+  Map map = MakeSyntheticMap(SmallOptions());
+  const size_t edges = map.edges.size(), fingerprints = map.fingerprints.size(), points = map.points.size();
+  const uint32_t gone = map.nodes[4].node_id;
+  size_t touching = 0;
+  for (const Edge& e : map.edges) touching += (e.from_node_id == gone || e.to_node_id == gone) ? 1 : 0;
+  ASSERT_GT(touching, 0u);
+  EXPECT_EQ(RemoveNodes(&map, {gone, 999999}), 1u);  // an absent id is ignored
+  EXPECT_EQ(map.nodes.size(), 9u);
+  EXPECT_EQ(map.FindNode(gone), nullptr);
+  EXPECT_EQ(map.edges.size(), edges - touching);
+  EXPECT_LT(map.fingerprints.size(), fingerprints);  // the node's and its edges'
+  EXPECT_EQ(map.points.size(), points);
+  for (const Fingerprint& f : map.fingerprints) {
+    if (f.owner == FingerprintOwner::kNode) {
+      EXPECT_NE(f.owner_id, gone);
+    }
+  }
+  std::string error;
+  EXPECT_TRUE(map.Validate(&error)) << error;
+  EXPECT_EQ(RemoveNodes(&map, {}), 0u);
+}
+
 TEST(Map, NamesAndMacs) {
   EXPECT_EQ(ScaleSourceName(ScaleSource::kPdr), "pdr");
   EXPECT_EQ(*ScaleSourceFromName("known_distance"), ScaleSource::kKnownDistance);

@@ -1,11 +1,9 @@
 #include "emloc/localizer/device_localizer.h"
 
-#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <limits>
 #include <random>
-#include <set>
 
 #include <gtest/gtest.h>
 
@@ -235,6 +233,15 @@ TEST(LoadRadioFloorTest, BundledWalksGiveTheRadioGraph) {
   EXPECT_FALSE(LoadRadioFloor(testing::SourceDir() / "data/sample/absent", {}, &error));
 }
 
+// A 1 m step east at kT0 + i s.
+StepInput StepAt(int i) {
+  StepInput step;
+  step.stamp_ns = kT0 + i * kS;
+  step.length_m = 1.0;
+  step.heading_rad = 0.0;
+  return step;
+}
+
 class DeviceLocalizerTest : public ::testing::Test {
  protected:
   DeviceLocalizerTest() {
@@ -289,13 +296,7 @@ TEST_F(DeviceLocalizerTest, PoseBeliefAndStatusOfAWalk) {
   ASSERT_TRUE(device.started());
   EXPECT_TRUE(device.TakeNewEstimate());
   EXPECT_FALSE(device.TakeNewEstimate());  // once per new input
-  for (int i = 1; i <= 4; ++i) {
-    StepInput step;
-    step.stamp_ns = kT0 + i * kS;
-    step.length_m = 1.0;
-    step.heading_rad = 0.0;
-    ASSERT_TRUE(device.AddStep(step, &why)) << why;
-  }
+  for (int i = 1; i <= 4; ++i) ASSERT_TRUE(device.AddStep(StepAt(i), &why)) << why;
   ASSERT_TRUE(device.AddWifiScan(ScanAt(file_.map, 14, kT0 + 4 * kS), &why)) << why;
   const DevicePose pose = device.Pose();
   EXPECT_FALSE(pose.from_fix);
@@ -474,23 +475,9 @@ TEST_F(DeviceLocalizerTest, StreamsThatStopAreNamedInTheStatus) {
 
 // The same map without node `gone` (and its edges and fingerprint): the next version of a map.
 core::Map WithoutNode(core::Map map, uint32_t gone) {
-  map.nodes.erase(std::remove_if(map.nodes.begin(), map.nodes.end(),
-                                 [gone](const core::Node& n) { return n.node_id == gone; }),
-                  map.nodes.end());
-  std::set<uint32_t> edges_gone;
-  for (const core::Edge& e : map.edges) {
-    if (e.from_node_id == gone || e.to_node_id == gone) edges_gone.insert(e.edge_id);
-  }
-  map.edges.erase(std::remove_if(map.edges.begin(), map.edges.end(),
-                                 [&](const core::Edge& e) { return edges_gone.count(e.edge_id) > 0; }),
-                  map.edges.end());
-  map.fingerprints.erase(
-      std::remove_if(map.fingerprints.begin(), map.fingerprints.end(),
-                     [&](const core::Fingerprint& f) {
-                       return f.owner == core::FingerprintOwner::kNode ? f.owner_id == gone
-                                                                       : edges_gone.count(f.owner_id) > 0;
-                     }),
-      map.fingerprints.end());
+  EXPECT_EQ(core::RemoveNodes(&map, {gone}), 1u);
+  std::string error;
+  EXPECT_TRUE(map.Validate(&error)) << error;
   return map;
 }
 
@@ -545,13 +532,7 @@ TEST_F(DeviceLocalizerTest, ALocaliserOnTheNextVersionGoesOnWhereTheOldOneWas) {
   DeviceLocalizer old(*map_, options_);
   std::string why;
   ASSERT_TRUE(old.AddWifiScan(ScanAt(file_.map, 10, kT0), &why)) << why;
-  for (int i = 1; i <= 4; ++i) {
-    StepInput step;
-    step.stamp_ns = kT0 + i * kS;
-    step.length_m = 1.0;
-    step.heading_rad = 0.0;
-    ASSERT_TRUE(old.AddStep(step, &why)) << why;
-  }
+  for (int i = 1; i <= 4; ++i) ASSERT_TRUE(old.AddStep(StepAt(i), &why)) << why;
   ASSERT_TRUE(old.AddWifiScan(ScanAt(file_.map, 14, kT0 + 4 * kS), &why)) << why;
   const DevicePose before = old.Pose();
   std::string error;
@@ -566,16 +547,8 @@ TEST_F(DeviceLocalizerTest, ALocaliserOnTheNextVersionGoesOnWhereTheOldOneWas) {
   EXPECT_EQ(carried.Status().status, old.Status().status);
   EXPECT_EQ(carried.stats().requests, old.stats().requests);
   // The device clock goes on: an input older than what the old one had seen is out of order.
-  StepInput late;
-  late.stamp_ns = kT0 + 2 * kS;
-  late.length_m = 1.0;
-  late.heading_rad = 0.0;
-  EXPECT_FALSE(carried.AddStep(late, &why));
-  StepInput on;
-  on.stamp_ns = kT0 + 5 * kS;
-  on.length_m = 1.0;
-  on.heading_rad = 0.0;
-  EXPECT_TRUE(carried.AddStep(on, &why)) << why;
+  EXPECT_FALSE(carried.AddStep(StepAt(2), &why));
+  EXPECT_TRUE(carried.AddStep(StepAt(5), &why)) << why;
   // A localiser that had not started carries nothing.
   DeviceLocalizer idle(*map_, options_);
   DeviceLocalizer fresh(*next, options_);

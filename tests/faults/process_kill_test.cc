@@ -29,8 +29,8 @@
 #include <memory>
 #include <mutex>
 #include <optional>
-#include <set>
 #include <thread>
+#include <unordered_set>
 #include <vector>
 
 #include "emloc/core/map_io.h"
@@ -192,24 +192,10 @@ TEST_F(ProcessKillTest, ANewMapVersionDuringTheRunKeepsTheRobotLocalized) {
   std::optional<core::Map> map = core::ReadMap(map_, &error);
   ASSERT_TRUE(map) << error;
   const size_t nodes_before = map->nodes.size();
-  std::set<uint32_t> gone, edges_gone;
+  std::unordered_set<uint32_t> gone;
   for (size_t i = 5; i < map->nodes.size(); i += 10) gone.insert(map->nodes[i].node_id);
-  map->nodes.erase(std::remove_if(map->nodes.begin(), map->nodes.end(),
-                                  [&](const core::Node& n) { return gone.count(n.node_id) > 0; }),
-                   map->nodes.end());
-  for (const core::Edge& e : map->edges) {
-    if (gone.count(e.from_node_id) || gone.count(e.to_node_id)) edges_gone.insert(e.edge_id);
-  }
-  map->edges.erase(std::remove_if(map->edges.begin(), map->edges.end(),
-                                  [&](const core::Edge& e) { return edges_gone.count(e.edge_id) > 0; }),
-                   map->edges.end());
-  map->fingerprints.erase(std::remove_if(map->fingerprints.begin(), map->fingerprints.end(),
-                                         [&](const core::Fingerprint& f) {
-                                           return f.owner == core::FingerprintOwner::kNode
-                                                      ? gone.count(f.owner_id) > 0
-                                                      : edges_gone.count(f.owner_id) > 0;
-                                         }),
-                          map->fingerprints.end());
+  ASSERT_EQ(core::RemoveNodes(&*map, gone), gone.size());
+  ASSERT_TRUE(map->Validate(&error)) << error;
   const size_t server_at = processes_.at("map")->output().size();
   const size_t matcher_at = processes_.at("matcher")->output().size();
   const size_t localizer_at = processes_.at("localizer")->output().size();
