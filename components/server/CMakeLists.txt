@@ -35,7 +35,7 @@ endif()
 # RemoteMapFile against the map_server component over real DDS: the bundled corridor map, seeks,
 # refused versions, a server restart mid-read, a 10^5-node synthetic map.
 emloc_add_test(server/map_client_test SOURCES map_client_test.cc
-  LIBS emloc::map_client emloc::localizer emloc::core emloc_component_map_server LABELS dds TIMEOUT 240)
+  LIBS emloc::map_client emloc::server emloc::localizer emloc::core emloc_component_map_server LABELS dds TIMEOUT 240)
 # Builds a map of 7 bundled templeRing views with the real colmap binary (about a minute on 2
 # cores), then localises the held-out view through the pose_matcher over DDS.
 emloc_add_test(server/pose_matcher_colmap_test SOURCES pose_matcher_colmap_test.cc

@@ -68,6 +68,18 @@ class MapClientTest : public ::testing::Test {
 
 std::string FileBytes(const fs::path& path) { return ::emloc::testing::ReadFile(path); }
 
+// A synthetic map of `nodes` nodes and `points` points written to dir/name.emloc.
+fs::path WriteSynthetic(const ::emloc::testing::TempDir& dir, const std::string& name, uint32_t nodes,
+                        uint32_t points) {
+  core::SyntheticMapOptions options;
+  options.num_nodes = nodes;
+  options.num_points = points;
+  const fs::path path = dir.path() / (name + ".emloc");
+  std::string error;
+  EXPECT_TRUE(core::WriteMap(core::MakeSyntheticMap(options), path, &error)) << error;
+  return path;
+}
+
 void ExpectSameGraph(const localizer::DeviceMap& a, const localizer::DeviceMap& b) {
   ASSERT_EQ(a.graph.NumNodes(), b.graph.NumNodes());
   for (uint32_t i = 0; i < a.graph.NumNodes(); ++i) {
@@ -154,13 +166,9 @@ TEST_F(MapClientTest, TheStreamSeeksAndReadsEveryByteAsTheFileHoldsIt) {
 }
 
 TEST_F(MapClientTest, AnotherVersionIsRefusedWithTheReason) {
-  core::SyntheticMapOptions small;
-  small.num_nodes = 6;
-  small.num_points = 300;
   ::emloc::testing::TempDir dir;
-  const fs::path path = dir.path() / "small.emloc";
+  const fs::path path = WriteSynthetic(dir, "small", 6, 300);
   std::string error;
-  ASSERT_TRUE(core::WriteMap(core::MakeSyntheticMap(small), path, &error)) << error;
   auto server = StartServer(path);
   ASSERT_TRUE(server);
   runtime::Participant device(kDomain);
@@ -182,13 +190,9 @@ TEST_F(MapClientTest, AnotherVersionIsRefusedWithTheReason) {
 }
 
 TEST_F(MapClientTest, AMapServerRestartedDuringTheReadIsCoveredByResends) {
-  core::SyntheticMapOptions small;
-  small.num_nodes = 40;
-  small.num_points = 3000;
   ::emloc::testing::TempDir dir;
-  const fs::path path = dir.path() / "restart.emloc";
+  const fs::path path = WriteSynthetic(dir, "restart", 40, 3000);
   std::string error;
-  ASSERT_TRUE(core::WriteMap(core::MakeSyntheticMap(small), path, &error)) << error;
   const std::string bytes = FileBytes(path);
   auto server = StartServer(path);
   ASSERT_TRUE(server);

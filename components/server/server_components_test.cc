@@ -388,14 +388,7 @@ TEST_F(ServerComponentsTest, FeatureRequestsAreMatchedAndBadOnesDropped) {
   auto with_features = [&](const std::string& device_id, const matcher::QueryFeatures& f) {
     RequestData r = image;
     r.device_id = device_id;
-    r.image.clear();
-    r.features_width = static_cast<uint32_t>(f.image_width);
-    r.features_height = static_cast<uint32_t>(f.image_height);
-    for (const Eigen::Vector2d& k : f.keypoints) {
-      r.keypoints.push_back(static_cast<float>(k.x()));
-      r.keypoints.push_back(static_cast<float>(k.y()));
-    }
-    r.descriptors.assign(f.descriptors.data, f.descriptors.data + f.descriptors.total());
+    r.SetFeatures(f);
     return r;
   };
   RequestData features = with_features("features", extracted);

@@ -17,6 +17,7 @@
 #include <string>
 #include <vector>
 
+#include "emloc/matcher/features.h"
 #include "emloc/runtime/component.h"
 #include "emloc/runtime/dds.h"
 #include "emloc/runtime/parameters.h"
@@ -143,6 +144,19 @@ struct RequestData {
   uint32_t features_width = 0, features_height = 0;
   std::vector<float> keypoints;  // x, y pairs
   std::vector<uint8_t> descriptors;
+
+  // Sends these features (extracted here, as a device would) instead of the image.
+  void SetFeatures(const matcher::QueryFeatures& f) {
+    image.clear();
+    features_width = static_cast<uint32_t>(f.image_width);
+    features_height = static_cast<uint32_t>(f.image_height);
+    keypoints.clear();
+    for (const Eigen::Vector2d& k : f.keypoints) {
+      keypoints.push_back(static_cast<float>(k.x()));
+      keypoints.push_back(static_cast<float>(k.y()));
+    }
+    descriptors.assign(f.descriptors.data, f.descriptors.data + f.descriptors.total());
+  }
 
   void SetPinhole(double fx, double fy, double cx, double cy, uint32_t w, uint32_t h) {
     std::fill(k, k + 9, 0.0);

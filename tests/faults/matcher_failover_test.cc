@@ -71,14 +71,7 @@ TEST(MatcherFailoverTest, TwoMatchersShareEightDevicesAndTheSurvivorTakesOverAft
   ASSERT_TRUE(gray) << error;
   matcher::FeatureExtractorOptions extractor;
   extractor.max_num_features = 1000;
-  const matcher::QueryFeatures features = matcher::ExtractFeatures(*gray, extractor);
-  base.features_width = static_cast<uint32_t>(features.image_width);
-  base.features_height = static_cast<uint32_t>(features.image_height);
-  for (const Eigen::Vector2d& k : features.keypoints) {
-    base.keypoints.push_back(static_cast<float>(k.x()));
-    base.keypoints.push_back(static_cast<float>(k.y()));
-  }
-  base.descriptors.assign(features.descriptors.data, features.descriptors.data + features.descriptors.total());
+  base.SetFeatures(matcher::ExtractFeatures(*gray, extractor));
 
   testing::TempDir dir;
   const std::string prefix = "emloc_failover_test_" + std::to_string(::getpid());
