@@ -13,8 +13,13 @@
 #     HARNESS_LOCALIZER_EXTRA             extra localizer parameters, e.g. "match_input: features"
 #     HARNESS_MONITOR_PARAMETERS          the monitor's parameters after devices / metres_per_unit /
 #                                         report_period_ms (default: the load test's)
-#   harness_start_server                  starts the server process in the background (SERVER)
-#   harness_stop_server                   SIGINT to it, waits for its end
+#     HARNESS_MATCHERS                    pose_matcher processes (default 1): the first in the
+#                                         server process, the others alone in processes matcher2..M,
+#                                         THREADS workers each; they split the devices (MatcherPresence)
+#   harness_start_server                  starts the server process (SERVER) and the other matcher
+#                                         processes (MATCHER_PIDS) in the background, each under
+#                                         /usr/bin/time (OUT/server.time, OUT/matcherK.time)
+#   harness_stop_server                   SIGINT to them, waits for their end
 #   harness_child_pid TIME_PID            the emloc_launch that /usr/bin/time TIME_PID runs
 #
 # Every device walks the same path with the same simulated world (seed 7, the map's fingerprints;
@@ -53,6 +58,12 @@ harness_write_config() {
     echo "    type: pose_matcher"
     echo "    process: server"
     echo "    parameters: {map: $MAP, threads: $threads, max_features: 4096, summary_period_s: 5}"
+    for i in $(seq 2 "${HARNESS_MATCHERS:-1}"); do
+      echo "  pose_matcher$i:"
+      echo "    type: pose_matcher"
+      echo "    process: matcher$i"
+      echo "    parameters: {map: $MAP, threads: $threads, max_features: 4096, summary_period_s: 5}"
+    done
     echo "  monitor:"
     echo "    type: localization_monitor"
     echo "    process: devices"
@@ -91,16 +102,27 @@ harness_start_server() {
   /usr/bin/time -f "%U %S %e" -o "$OUT/server.time" "$BIN/emloc_launch" "$CONFIG" --process server \
     > "$OUT/server.log" 2>&1 &
   SERVER=$!
+  MATCHER_PIDS=()
+  local i
+  for i in $(seq 2 "${HARNESS_MATCHERS:-1}"); do
+    /usr/bin/time -f "%U %S %e" -o "$OUT/matcher$i.time" "$BIN/emloc_launch" "$CONFIG" --process "matcher$i" \
+      > "$OUT/matcher$i.log" 2>&1 &
+    MATCHER_PIDS+=($!)
+  done
   trap harness_signal_server EXIT
   sleep 2
 }
 
 # /usr/bin/time does not forward signals: signal the emloc_launch it runs.
-harness_signal_server() { pkill -INT -P "$SERVER" 2>/dev/null || true; }
+harness_signal_server() {
+  local p
+  for p in "$SERVER" "${MATCHER_PIDS[@]}"; do pkill -INT -P "$p" 2>/dev/null || true; done
+}
 
 harness_stop_server() {
   harness_signal_server
-  wait "$SERVER" 2>/dev/null || true
+  local p
+  for p in "$SERVER" "${MATCHER_PIDS[@]}"; do wait "$p" 2>/dev/null || true; done
   trap - EXIT
 }
 

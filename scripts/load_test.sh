@@ -5,8 +5,10 @@
 # in one "devices" process; one map_server + pose_matcher in a "server" process. A monitor counts
 # what arrives on the reliable topics and times image -> match result.
 #
-#   bash scripts/load_test.sh [N] [--threads T] [--features] [--out DIR]
+#   bash scripts/load_test.sh [N] [--threads T] [--matchers M] [--features] [--out DIR]
 #
+# --matchers M: M pose_matcher processes with T workers each (default 1), splitting the devices
+# between them over DDS (MatcherPresence; components/server/README.md "Several matchers").
 # --features: the devices send SIFT features instead of images (MatchRequest.features); the
 # features of the bundled frames are extracted ahead of the run (`emloc_map features`) and
 # replayed, so the devices' extraction does not eat the server's cores.
@@ -22,12 +24,14 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 N=8
 THREADS=2
+MATCHERS=1
 FEATURES_MODE=0
 OUT=build/load_test
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --threads) THREADS="$2"; shift 2 ;;
     --features) FEATURES_MODE=1; shift ;;
+    --matchers) MATCHERS="$2"; shift 2 ;;
     --out) OUT="$2"; shift 2 ;;
     -h|--help) sed -n '2,19p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     [0-9]*) N="$1"; shift ;;
@@ -37,6 +41,10 @@ done
 if ! [[ "$N" =~ ^[0-9]+$ ]] || (( N < 1 || N > 64 )); then
   echo "load_test.sh: N must be 1..64, not '$N'" >&2; exit 2
 fi
+if ! [[ "$MATCHERS" =~ ^[0-9]+$ ]] || (( MATCHERS < 1 || MATCHERS > 16 )); then
+  echo "load_test.sh: --matchers must be 1..16, not '$MATCHERS'" >&2; exit 2
+fi
+export HARNESS_MATCHERS="$MATCHERS"
 # shellcheck source=scripts/load_harness.sh
 source scripts/load_harness.sh
 harness_prepare load_test.sh
@@ -45,7 +53,12 @@ if (( FEATURES_MODE )); then harness_write_features; MODE="features (extracted a
 harness_write_config "$N" "$THREADS"
 
 echo "== $N devices (real images ~2 Hz, simulated IMU 50 Hz / odometry / WiFi 1 Hz) against one server"
-echo "== process (map_server + pose_matcher, $THREADS worker threads); devices send $MODE; config $CONFIG"
+if (( MATCHERS > 1 )); then
+  echo "== process (map_server + pose_matcher) and $((MATCHERS - 1)) more pose_matcher process(es), $THREADS worker"
+  echo "== thread(s) each, splitting the devices; devices send $MODE; config $CONFIG"
+else
+  echo "== process (map_server + pose_matcher, $THREADS worker threads); devices send $MODE; config $CONFIG"
+fi
 rm -f "$OUT/summary.json"
 harness_start_server
 /usr/bin/time -f "%U %S %e" -o "$OUT/devices.time" "$BIN/emloc_launch" "$CONFIG" --process devices \
@@ -56,9 +69,9 @@ harness_stop_server
 # Published counts from the simulators' "trace:" lines; received from the monitor's JSON.
 python_bin=$(command -v python3 || true)
 [[ -n "$python_bin" ]] || { cat "$OUT/summary.json"; exit 0; }
-"$python_bin" - "$OUT" "$N" <<'EOF'
+"$python_bin" - "$OUT" "$N" "$MATCHERS" <<'EOF'
 import json, re, sys
-out, n = sys.argv[1], int(sys.argv[2])
+out, n, matchers = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 summary = json.load(open(out + "/summary.json"))
 published = {}
 for line in open(out + "/devices.log", errors="replace"):
@@ -83,6 +96,19 @@ for dev in sorted(summary["devices"], key=lambda d: int(d[5:])):
         r["successes"], r["latency_ms_p50"], r["latency_ms_p95"], loc, r["median_error_localized_m"]))
 a = summary["all"]
 cs, es = cpu("server")
+# Every matcher's last summary line: how many requests it answered (the split between them).
+answered = {}
+for k in range(1, matchers + 1):
+    log = out + ("/server.log" if k == 1 else "/matcher%d.log" % k)
+    for line in open(log, errors="replace"):
+        m = re.search(r"summary: (\d+) requests, (\d+) answered", line)
+        if m:
+            answered[k] = int(m.group(2))
+extra = []
+for k in range(2, matchers + 1):
+    c, e = cpu("matcher%d" % k)
+    extra.append((k, c, e))
+    cs += c
 cd, ed = cpu("devices")
 print("  all: %d devices, %d images, %d WiFi scans, %d requests, %d results, %d fixes" % (
     a["devices"], a["images"], a["wifi"], a["requests"], a["results"], a["successes"]))
@@ -90,8 +116,13 @@ print("  image -> match result latency over all devices: p50 %s ms, p95 %s ms (%
     a["latency_ms_p50"], a["latency_ms_p95"], a["latency_samples"]))
 print("  reliable-topic samples missing (images + WiFi published but not received, requests without result): %d" % lost)
 print("  invalid samples dropped by the monitor: %d" % summary["invalid_samples"])
-print("  CPU: server %.1f s over %.1f s wall (%.0f %% of one core), devices %.1f s over %.1f s (%.0f %%); 2 cores = 200 %%" % (
+print("  CPU: server%s %.1f s over %.1f s wall (%.0f %% of one core), devices %.1f s over %.1f s (%.0f %%); 2 cores = 200 %%" % (
+    " + %d matcher processes" % (matchers - 1) if matchers > 1 else "",
     cs, es, 100 * cs / es if es else float("nan"), cd, ed, 100 * cd / ed if ed else float("nan")))
+if matchers > 1:
+    print("  answered per matcher (its last summary): " + ", ".join(
+        "matcher%d %s" % (k, answered.get(k, "?")) for k in range(1, matchers + 1)) +
+        "; CPU of the extra processes: " + ", ".join("matcher%d %.1f s" % (k, c) for k, c, e in extra))
 # The wall time includes the start (3 s before the first image) and the drain (6 s idle before
 # the monitor stops), so the share above understates the load while requests flow; per request:
 print("  server CPU per answered request: %.1f ms (the whole server process: map_server, pose_matcher, DDS)" % (
