@@ -33,7 +33,7 @@ while [[ $# -gt 0 ]]; do
     --features) FEATURES_MODE=1; shift ;;
     --matchers) MATCHERS="$2"; shift 2 ;;
     --out) OUT="$2"; shift 2 ;;
-    -h|--help) sed -n '2,19p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     [0-9]*) N="$1"; shift ;;
     *) echo "load_test.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac

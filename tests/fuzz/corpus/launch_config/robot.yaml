@@ -1,5 +1,6 @@
-# A robot with a camera and wheel odometry on the corridor map, against a pose matcher on the
-# same machine or the shared server (server.yaml, same DDS domain and topic prefix).
+# A robot with a camera and wheel odometry on the corridor map, against the shared server
+# (server.yaml, same DDS domain and topic prefix): its map_server serves the map the robot reads
+# over DDS (map_source: server, no map file here) and its pose matcher answers the images.
 # Inputs here come from sensor_sim along the corridor reference walk: REAL images (the bundled
 # even frames, which the map never saw) with SIMULATED wheel odometry (nav_msgs/Odometry on
 # emloc/robot1/odom) and WiFi; the map's fingerprints must be simulated with the same seed, and
