@@ -14,6 +14,7 @@ emloc_add_test(matcher/pose_estimator_test SOURCES pose_estimator_test.cc LIBS e
   LABELS unit)
 emloc_add_test(matcher/node_matcher_test SOURCES node_matcher_test.cc LIBS emloc::matcher
   LABELS unit)
+emloc_add_test(matcher/features_memory_test SOURCES features_memory_test.cc LIBS emloc::matcher LABELS unit)
 # Runs the real colmap binary on 2 templeRing views (a few seconds) and reads its database.
 emloc_add_test(matcher/features_test SOURCES features_test.cc LIBS emloc::matcher emloc::mapping
   LABELS colmap TIMEOUT 300)

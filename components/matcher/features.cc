@@ -42,6 +42,11 @@ void RetainExtractionMemory(const cv::Size& extraction_size) {
   const int trim = static_cast<int>(std::min(wanted, 1024.0 * (1 << 20)));
   mallopt(M_MMAP_THRESHOLD, 32 << 20);
   mallopt(M_TRIM_THRESHOLD, trim);
+  // The arenas of other threads (the pose_matcher's workers) are 64 MB heaps that glibc deletes
+  // once empty and shrinks with MADV_DONTNEED, checking M_TOP_PAD rather than the trim threshold:
+  // a pad above the heap size keeps them (measured: 5,000-8,000 faults per extraction on a worker
+  // thread without it, see features_test).
+  mallopt(M_TOP_PAD, trim);
   retained_bytes = wanted;
 #else
   (void)extraction_size;
