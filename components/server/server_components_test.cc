@@ -373,12 +373,7 @@ TEST_F(ServerComponentsTest, FeatureRequestsAreMatchedAndBadOnesDropped) {
   RequestData image = CorridorRequest("image", 1);
   image.map_id.clear();
   image.node_ids = start_nodes;
-  const core::RosCamera camera = core::ToRosCamera(corridor->cameras.front());
-  std::copy(camera.k, camera.k + 9, image.k);
-  image.width = camera.width;
-  image.height = camera.height;
-  image.distortion_model = camera.distortion_model;
-  image.d = camera.d;
+  image.SetCamera(core::ToRosCamera(corridor->cameras.front()));
   const auto gray = matcher::DecodeQueryImage(image.image, {}, &error);
   ASSERT_TRUE(gray) << error;
   matcher::FeatureExtractorOptions extractor;

@@ -6,6 +6,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
 #include <condition_variable>
 #include <cstring>
@@ -17,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "emloc/core/camera.h"
 #include "emloc/matcher/features.h"
 #include "emloc/runtime/component.h"
 #include "emloc/runtime/dds.h"
@@ -144,6 +146,15 @@ struct RequestData {
   uint32_t features_width = 0, features_height = 0;
   std::vector<float> keypoints;  // x, y pairs
   std::vector<uint8_t> descriptors;
+
+  // The camera of a map (core::ToRosCamera) as the request's CameraInfo.
+  void SetCamera(const core::RosCamera& camera) {
+    std::copy(camera.k, camera.k + 9, k);
+    width = camera.width;
+    height = camera.height;
+    distortion_model = camera.distortion_model;
+    d = camera.d;
+  }
 
   // Sends these features (extracted here, as a device would) instead of the image.
   void SetFeatures(const matcher::QueryFeatures& f) {

@@ -59,12 +59,7 @@ TEST(MatcherFailoverTest, TwoMatchersShareEightDevicesAndTheSurvivorTakesOverAft
   // One real request: frame 1's features against the nodes of the walk's start.
   RequestData base;
   base.node_ids = {map->nodes[0].node_id, map->nodes[1].node_id, map->nodes[2].node_id};
-  const core::RosCamera camera = core::ToRosCamera(map->cameras.front());
-  std::copy(camera.k, camera.k + 9, base.k);
-  base.width = camera.width;
-  base.height = camera.height;
-  base.distortion_model = camera.distortion_model;
-  base.d = camera.d;
+  base.SetCamera(core::ToRosCamera(map->cameras.front()));
   const std::vector<uint8_t> jpeg =
       server::testing::ReadBytes(source / "data/sample/corridor_floor1/frame00001.jpg");
   const auto gray = matcher::DecodeQueryImage(jpeg, {}, &error);
