@@ -18,7 +18,8 @@
 #                                         THREADS workers each; they split the devices (MatcherPresence)
 #   harness_start_server                  starts the server process (SERVER) and the other matcher
 #                                         processes (MATCHER_PIDS) in the background, each under
-#                                         /usr/bin/time (OUT/server.time, OUT/matcherK.time)
+#                                         /usr/bin/time (OUT/server.time, OUT/matcherK.time: user,
+#                                         system, wall seconds and minor page faults)
 #   harness_stop_server                   SIGINT to them, waits for their end
 #   harness_child_pid TIME_PID            the emloc_launch that /usr/bin/time TIME_PID runs
 #
@@ -99,13 +100,13 @@ harness_write_features() {
 }
 
 harness_start_server() {
-  /usr/bin/time -f "%U %S %e" -o "$OUT/server.time" "$BIN/emloc_launch" "$CONFIG" --process server \
+  /usr/bin/time -f "%U %S %e %R" -o "$OUT/server.time" "$BIN/emloc_launch" "$CONFIG" --process server \
     > "$OUT/server.log" 2>&1 &
   SERVER=$!
   MATCHER_PIDS=()
   local i
   for i in $(seq 2 "${HARNESS_MATCHERS:-1}"); do
-    /usr/bin/time -f "%U %S %e" -o "$OUT/matcher$i.time" "$BIN/emloc_launch" "$CONFIG" --process "matcher$i" \
+    /usr/bin/time -f "%U %S %e %R" -o "$OUT/matcher$i.time" "$BIN/emloc_launch" "$CONFIG" --process "matcher$i" \
       > "$OUT/matcher$i.log" 2>&1 &
     MATCHER_PIDS+=($!)
   done

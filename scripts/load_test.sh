@@ -79,11 +79,20 @@ for line in open(out + "/devices.log", errors="replace"):
     if m:
         published[m.group(1)] = {"imu": int(m.group(2)), "wifi": int(m.group(3)), "images": int(m.group(5))}
 def cpu(name):
+    # /usr/bin/time's last line: user s, system s, wall s [, minor page faults].
     try:
-        u, s, e = map(float, open(out + "/" + name + ".time").read().split()[-3:])
-        return u + s, e
+        fields = open(out + "/" + name + ".time").read().split("\n")
+        values = [float(v) for v in [f for f in fields if f.strip()][-1].split()]
+        return values[0] + values[1], values[2]
     except Exception:
         return float("nan"), float("nan")
+def faults(name):
+    try:
+        fields = [f for f in open(out + "/" + name + ".time").read().split("\n") if f.strip()]
+        values = fields[-1].split()
+        return int(values[3]) if len(values) > 3 else 0
+    except Exception:
+        return 0
 lost = 0
 print("  %-8s %9s %9s %11s %8s %8s %8s %8s %9s" % ("device", "images", "wifi", "req/res", "fixes", "lat_p50", "lat_p95", "loc%", "err_loc_m"))
 for dev in sorted(summary["devices"], key=lambda d: int(d[5:])):
@@ -105,10 +114,12 @@ for k in range(1, matchers + 1):
         if m:
             answered[k] = int(m.group(2))
 extra = []
+server_faults = faults("server")
 for k in range(2, matchers + 1):
     c, e = cpu("matcher%d" % k)
     extra.append((k, c, e))
     cs += c
+    server_faults += faults("matcher%d" % k)
 cd, ed = cpu("devices")
 print("  all: %d devices, %d images, %d WiFi scans, %d requests, %d results, %d fixes" % (
     a["devices"], a["images"], a["wifi"], a["requests"], a["results"], a["successes"]))
@@ -127,4 +138,6 @@ if matchers > 1:
 # the monitor stops), so the share above understates the load while requests flow; per request:
 print("  server CPU per answered request: %.1f ms (the whole server process: map_server, pose_matcher, DDS)" % (
     1000.0 * cs / a["results"] if a["results"] else float("nan")))
+print("  server minor page faults per answered request: %.0f (%d in all)" % (
+    server_faults / a["results"] if a["results"] else float("nan"), server_faults))
 EOF
