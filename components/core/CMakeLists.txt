@@ -22,6 +22,7 @@ emloc_add_test(core/geometry_test SOURCES geometry_test.cc LIBS emloc::core LABE
 emloc_add_test(core/horizontal_frame_test SOURCES horizontal_frame_test.cc LIBS emloc::core LABELS unit)
 emloc_add_test(core/camera_test SOURCES camera_test.cc LIBS emloc::core LABELS unit)
 emloc_add_test(core/map_test SOURCES map_test.cc LIBS emloc::core LABELS unit)
+emloc_add_test(core/file_util_test SOURCES file_util_test.cc LIBS emloc::core LABELS unit)
 emloc_add_test(core/map_io_test SOURCES map_io_test.cc
   LIBS emloc::core emloc::map_proto LABELS unit)
 emloc_add_test(core/map_io_large_test SOURCES map_io_large_test.cc

@@ -1,5 +1,7 @@
 #include "emloc/core/file_util.h"
 
+#include <sys/stat.h>
+
 #include <fstream>
 #include <system_error>
 
@@ -26,6 +28,31 @@ bool WriteFileAtomically(const fs::path& path, const std::string& text, std::str
     return false;
   }
   return true;
+}
+
+namespace {
+
+FileIdentity FromStat(const struct stat& st) {
+  FileIdentity id;
+  id.device = static_cast<uint64_t>(st.st_dev);
+  id.inode = static_cast<uint64_t>(st.st_ino);
+  id.size = static_cast<uint64_t>(st.st_size);
+  id.modified_ns = static_cast<int64_t>(st.st_mtim.tv_sec) * 1000000000 + st.st_mtim.tv_nsec;
+  return id;
+}
+
+}  // namespace
+
+std::optional<FileIdentity> FileIdentity::Of(const fs::path& path) {
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) return std::nullopt;
+  return FromStat(st);
+}
+
+std::optional<FileIdentity> FileIdentity::OfDescriptor(int fd) {
+  struct stat st {};
+  if (::fstat(fd, &st) != 0) return std::nullopt;
+  return FromStat(st);
 }
 
 }  // namespace emloc::core

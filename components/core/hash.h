@@ -5,6 +5,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <cstdio>
 #include <string>
 
 namespace emloc::core {
@@ -23,6 +24,13 @@ inline uint64_t Fnv1a64(const void* data, size_t size, uint64_t h = kFnv1a64Basi
 
 inline uint64_t Fnv1a64(const std::string& text, uint64_t h = kFnv1a64Basis) {
   return Fnv1a64(text.data(), text.size(), h);
+}
+
+// A 64-bit id as 16 hex digits, as logs show content ids (e.g. a map version).
+inline std::string HexId(uint64_t id) {
+  char text[20];
+  std::snprintf(text, sizeof(text), "%016llx", static_cast<unsigned long long>(id));
+  return text;
 }
 
 }  // namespace emloc::core

@@ -76,6 +76,7 @@
 #include <optional>
 #include <thread>
 
+#include "emloc/core/hash.h"
 #include "emloc/localizer/device_localizer.h"
 #include "emloc/matcher/feature_cache.h"
 #include "emloc/matcher/features.h"
@@ -306,18 +307,12 @@ class LocalizerComponent : public runtime::Component {
     if (!options_.map_id.empty()) map->map_id = options_.map_id;
     const server::RemoteMapStats stats = remote_map_->stats();
     const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-    LogInfo("map '" + info.map_id + "' version " + Hex(info.version) + " from the map_server: " +
+    LogInfo("map '" + info.map_id + "' version " + core::HexId(info.version) + " from the map_server: " +
             std::to_string(stats.bytes_received - before.bytes_received) + " of its " + std::to_string(info.bytes) +
             " bytes in " + std::to_string(stats.requests - before.requests) + " request(s) (" +
             std::to_string(stats.retries - before.retries) + " resent), read in " +
             std::to_string(static_cast<int64_t>(ms)) + " ms");
     return std::make_unique<DeviceMap>(std::move(*map));
-  }
-
-  static std::string Hex(uint64_t v) {
-    char text[32];
-    std::snprintf(text, sizeof(text), "%016llx", static_cast<unsigned long long>(v));
-    return text;
   }
 
   // Waits up to 1 s or until the component stops; true when it stops.
@@ -359,7 +354,7 @@ class LocalizerComponent : public runtime::Component {
       std::unique_ptr<DeviceMap> map = ReadServedMap(*latest, &error);
       if (!map) {
         if (loader_stop_.load()) return;
-        LogWarn("map version " + Hex(latest->version) + " could not be read, staying on " + Hex(map_version_) + ": " +
+        LogWarn("map version " + core::HexId(latest->version) + " could not be read, staying on " + core::HexId(map_version_) + ": " +
                 error);
         continue;
       }
@@ -380,7 +375,7 @@ class LocalizerComponent : public runtime::Component {
     map_ = std::move(map);
     map_version_ = version;
     ++map_switches_;
-    LogInfo("switched to map version " + Hex(version) + " (was " + Hex(was) + "): " +
+    LogInfo("switched to map version " + core::HexId(version) + " (was " + core::HexId(was) + "): " +
             std::to_string(map_->graph.NumNodes()) + " nodes; " + std::to_string(particles - moved) + " of " +
             std::to_string(particles) + " particles kept their node, " + std::to_string(moved) +
             " moved to the nearest node of the new version");
@@ -421,7 +416,7 @@ class LocalizerComponent : public runtime::Component {
             (options_.send_features ? ", features extracted on the device " + std::to_string(feature_extractions_) +
                                           ", replayed from features_cache " + std::to_string(features_replayed_)
                                     : "") +
-            (remote_options_ ? ", map versions switched to " + std::to_string(map_switches_) : ""));
+            (remote_options_ ? ", map version switches " + std::to_string(map_switches_) : ""));
     return Status::Ok();
   }
 
@@ -708,20 +703,16 @@ class LocalizerComponent : public runtime::Component {
   }
 
   void PublishStatus() {
-    if (!device_) {
-      if (!remote_options_) return;
-      // map_source: server, the map not read yet: say so.
-      emloc_msg_dds__LocalizationStatus_ msg{};
-      runtime::CopyBounded(device_id(), msg.device_id);
-      std::string frame = "map";
-      msg.header.stamp = runtime::ToRosTime(SteadyNowNs());
-      msg.header.frame_id = frame.data();
-      msg.status = emloc_msg_dds__kStatusLost;
-      runtime::CopyBounded(std::string("waiting for the map from the map_server"), msg.message);
-      status_writer_->WriteChecked(msg);
+    DeviceStatusReport r;
+    if (device_) {
+      r = device_->Status();
+    } else if (remote_options_) {
+      // map_source: server, the map not read yet: lost, and why.
+      r.stamp_ns = SteadyNowNs();
+      r.message = "waiting for the map from the map_server";
+    } else {
       return;
     }
-    const DeviceStatusReport r = device_->Status();
     emloc_msg_dds__LocalizationStatus_ msg{};
     runtime::CopyBounded(device_id(), msg.device_id);
     std::string frame = "map";
@@ -742,7 +733,7 @@ class LocalizerComponent : public runtime::Component {
   std::optional<server::RemoteMapFile> remote_map_;         // map_source: server, from activation
   uint64_t map_version_ = 0;                                 // map_source: server: the version in map_
   uint64_t map_switches_ = 0;
-  std::thread loader_;                               // map_source: server, until the map is read
+  std::thread loader_;                               // map_source: server, while active: map and versions
   std::atomic<bool> loader_stop_{false};
   std::mutex loader_mutex_;
   std::condition_variable loader_cv_;

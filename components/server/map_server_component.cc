@@ -38,6 +38,7 @@
 #include <unordered_map>
 #include <vector>
 
+#include "emloc/core/file_util.h"
 #include "emloc/core/hash.h"
 #include "emloc/core/map_io.h"
 #include "emloc/runtime/component.h"
@@ -127,7 +128,7 @@ struct ServedMap {
     if (fd >= 0) ::close(fd);
   }
   int fd = -1;
-  struct stat identity {};  // of the opened file (inode, size, mtime): a replaced path differs
+  core::FileIdentity identity;  // of the opened file: a replaced or rewritten path differs
   uint64_t file_bytes = 0;
   uint64_t version = 0;     // FNV-1a of the file's bytes
   core::MapReader reader;   // used by the shard reader's thread only
@@ -138,14 +139,8 @@ struct ServedMap {
   emloc_msg_dds__MapInfo_ info{};  // points into node_summaries
 };
 
-std::string Hex(uint64_t v) {
-  char text[32];
-  std::snprintf(text, sizeof(text), "%016llx", static_cast<unsigned long long>(v));
-  return text;
-}
-
 // Opens `path`: fd (bytes, version) and reader (shards) read the same file; a path replaced
-// between the two opens is detected (inode) and refused. nullptr with *error.
+// or rewritten between the two opens is detected (FileIdentity) and refused. nullptr with *error.
 std::shared_ptr<ServedMap> OpenServedMap(const fs::path& path, const std::string& map_id, std::string* error) {
   auto m = std::make_shared<ServedMap>();
   m->fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
@@ -153,11 +148,14 @@ std::shared_ptr<ServedMap> OpenServedMap(const fs::path& path, const std::string
     *error = path.string() + ": cannot open: " + std::strerror(errno);
     return nullptr;
   }
-  if (::fstat(m->fd, &m->identity) != 0 || !S_ISREG(m->identity.st_mode)) {
+  struct stat opened {};
+  const std::optional<core::FileIdentity> identity = core::FileIdentity::OfDescriptor(m->fd);
+  if (::fstat(m->fd, &opened) != 0 || !S_ISREG(opened.st_mode) || !identity) {
     *error = path.string() + ": not a regular file";
     return nullptr;
   }
-  m->file_bytes = static_cast<uint64_t>(m->identity.st_size);
+  m->identity = *identity;
+  m->file_bytes = m->identity.size;
   std::vector<unsigned char> buffer(1 << 20);
   uint64_t h = core::kFnv1a64Basis;
   for (uint64_t offset = 0; offset < m->file_bytes;) {
@@ -171,8 +169,7 @@ std::shared_ptr<ServedMap> OpenServedMap(const fs::path& path, const std::string
   }
   m->version = h;
   if (!m->reader.Open(path, error)) return nullptr;
-  struct stat now {};
-  if (::stat(path.c_str(), &now) != 0 || now.st_ino != m->identity.st_ino || now.st_dev != m->identity.st_dev) {
+  if (core::FileIdentity::Of(path) != m->identity) {
     *error = path.string() + ": the file was replaced while it was opened; try again";
     return nullptr;
   }
@@ -208,11 +205,6 @@ std::shared_ptr<ServedMap> OpenServedMap(const fs::path& path, const std::string
   info.nodes._length = static_cast<uint32_t>(m->node_summaries.size());
   info.nodes._maximum = info.nodes._length;
   return m;
-}
-
-bool SameFile(const struct stat& a, const struct stat& b) {
-  return a.st_ino == b.st_ino && a.st_dev == b.st_dev && a.st_size == b.st_size &&
-         a.st_mtim.tv_sec == b.st_mtim.tv_sec && a.st_mtim.tv_nsec == b.st_mtim.tv_nsec;
 }
 
 class MapServer : public runtime::Component {
@@ -307,7 +299,7 @@ class MapServer : public runtime::Component {
  private:
   static std::string Describe(const ServedMap& m) {
     return std::to_string(m.info.node_count) + " nodes, " + std::to_string(m.info.point_count) + " points, " +
-           std::to_string(m.file_bytes) + " bytes, version " + Hex(m.version);
+           std::to_string(m.file_bytes) + " bytes, version " + core::HexId(m.version);
   }
 
   std::shared_ptr<ServedMap> Current() {
@@ -320,13 +312,13 @@ class MapServer : public runtime::Component {
   // devices still reading it (the last kKeptVersions versions). A file that does not open is
   // logged once and the old version kept.
   void Watch() {
-    struct stat now {};
-    if (::stat(path_.c_str(), &now) != 0 || SameFile(now, seen_)) return;
-    seen_ = now;
+    const std::optional<core::FileIdentity> now = core::FileIdentity::Of(path_);
+    if (!now || *now == seen_) return;
+    seen_ = *now;
     std::string error;
     std::shared_ptr<ServedMap> map = OpenServedMap(path_, options_.map_id, &error);
     if (!map) {
-      LogWarn("the map file changed but does not open, still serving version " + Hex(Current()->version) + ": " +
+      LogWarn("the map file changed but does not open, still serving version " + core::HexId(Current()->version) + ": " +
               error);
       return;
     }
@@ -341,7 +333,7 @@ class MapServer : public runtime::Component {
       ++switches_;
     }
     info_writer_->WriteChecked(map->info);
-    LogInfo("new version of map '" + options_.map_id + "': " + Describe(*map) + " (was " + Hex(old->version) + ")");
+    LogInfo("new version of map '" + options_.map_id + "': " + Describe(*map) + " (was " + core::HexId(old->version) + ")");
   }
 
   // On the byte reader's own thread; pread keeps no file position, so it needs no lock.
@@ -366,7 +358,7 @@ class MapServer : public runtime::Component {
     std::vector<uint8_t> data;
     std::string failure;
     if (!map) {
-      failure = "version " + Hex(request.version) + " is not served (serving " + Hex(current->version) + ")";
+      failure = "version " + core::HexId(request.version) + " is not served (serving " + core::HexId(current->version) + ")";
     } else if (request.offset > map->file_bytes) {
       failure = "offset " + std::to_string(request.offset) + " is past the end (" + std::to_string(map->file_bytes) +
                 " bytes)";
@@ -440,7 +432,7 @@ class MapServer : public runtime::Component {
 
   MapServerOptions options_;
   fs::path path_;
-  struct stat seen_ {};  // the path's file as the watch last saw it
+  core::FileIdentity seen_;  // the path's file as the watch last saw it
   std::mutex mutex_;     // guards current_, versions_, switches_
   std::shared_ptr<ServedMap> current_;
   std::vector<std::shared_ptr<ServedMap>> versions_;  // oldest first, current last

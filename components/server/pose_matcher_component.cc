@@ -45,7 +45,6 @@
 // wrong with a request (corrupt image, zero focal length, unknown nodes, another map, more
 // features than max_features) gets success = false and a failure text.
 
-#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -60,6 +59,7 @@
 #include <thread>
 #include <vector>
 
+#include "emloc/core/file_util.h"
 #include "emloc/core/map_io.h"
 #include "emloc/core/statistics.h"
 #include "emloc/runtime/component.h"
@@ -131,7 +131,6 @@ struct Pending {
 struct LoadedMap {
   std::unique_ptr<core::Map> map;                       // in-memory mode
   std::vector<std::unique_ptr<MatchService>> services;  // one per worker
-  struct stat identity {};                              // of the file when it was loaded
 };
 
 class PoseMatcher : public runtime::Component {
@@ -171,6 +170,8 @@ class PoseMatcher : public runtime::Component {
     service_options_.matcher.cache_nodes = static_cast<uint32_t>(options_.shard_cache_nodes);
     if (!service_options_.Check(&error)) return Status::Error("pose_matcher '" + name() + "': " + error);
     std::string what;
+    // Before the read: a file replaced while it is read is another identity, loaded by WatchMap.
+    seen_ = core::FileIdentity::Of(path_).value_or(core::FileIdentity{});
     loaded_ = Load(&what, &error);
     if (!loaded_) return Status::Error("pose_matcher '" + name() + "': " + error);
     result_writer_.emplace(participant(),
@@ -318,10 +319,6 @@ class PoseMatcher : public runtime::Component {
   // The map file at path_ with one MatchService per worker; nullptr with *error.
   std::shared_ptr<LoadedMap> Load(std::string* what, std::string* error) {
     auto loaded = std::make_shared<LoadedMap>();
-    if (::stat(path_.c_str(), &loaded->identity) != 0) {
-      *error = path_.string() + ": cannot stat";
-      return nullptr;
-    }
     if (options_.shard_cache_nodes > 0) {
       // Each worker reads its own shards (a MapReader has one file position).
       for (int i = 0; i < options_.threads; ++i) {
@@ -353,15 +350,9 @@ class PoseMatcher : public runtime::Component {
   // one and then replaces it; requests in progress finish on the old one. A file that does not
   // load is logged and the old map kept.
   void WatchMap() {
-    struct stat now {};
-    const std::shared_ptr<LoadedMap> current = Loaded();
-    if (::stat(path_.c_str(), &now) != 0) return;
-    const struct stat& was = seen_.st_ino != 0 ? seen_ : current->identity;
-    if (now.st_ino == was.st_ino && now.st_dev == was.st_dev && now.st_size == was.st_size &&
-        now.st_mtim.tv_sec == was.st_mtim.tv_sec && now.st_mtim.tv_nsec == was.st_mtim.tv_nsec) {
-      return;
-    }
-    seen_ = now;
+    const std::optional<core::FileIdentity> now = core::FileIdentity::Of(path_);
+    if (!now || *now == seen_) return;
+    seen_ = *now;
     const auto start = Clock::now();
     std::string what, error;
     std::shared_ptr<LoadedMap> next = Load(&what, &error);
@@ -557,7 +548,7 @@ class PoseMatcher : public runtime::Component {
   MatchServiceOptions service_options_;
   std::mutex loaded_mutex_;              // guards loaded_ (the pointer; a LoadedMap is read-only)
   std::shared_ptr<LoadedMap> loaded_;    // the map version requests are matched against
-  struct stat seen_ {};                  // the map path's file as WatchMap last saw it
+  core::FileIdentity seen_;              // the map path's file as WatchMap last saw it (timer thread)
   std::optional<runtime::Writer<emloc_msg_dds__MatchResult_>> result_writer_;
   std::optional<runtime::Reader<emloc_msg_dds__MatchRequest_>> request_reader_;
   std::optional<runtime::Reader<emloc_msg_dds__MatchResult_>> result_reader_;
