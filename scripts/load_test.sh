@@ -78,21 +78,15 @@ for line in open(out + "/devices.log", errors="replace"):
     m = re.search(r"(robot\d+)_sim.*trace: (\d+) IMU, (\d+) WiFi scans, (\d+) odometry, (\d+) images", line)
     if m:
         published[m.group(1)] = {"imu": int(m.group(2)), "wifi": int(m.group(3)), "images": int(m.group(5))}
-def cpu(name):
+def timing(name):
     # /usr/bin/time's last line: user s, system s, wall s [, minor page faults].
+    # Returns (CPU s, wall s, minor page faults); NaN, NaN, 0 when the file is missing.
     try:
-        fields = open(out + "/" + name + ".time").read().split("\n")
-        values = [float(v) for v in [f for f in fields if f.strip()][-1].split()]
-        return values[0] + values[1], values[2]
+        lines = [f for f in open(out + "/" + name + ".time").read().split("\n") if f.strip()]
+        values = lines[-1].split()
+        return float(values[0]) + float(values[1]), float(values[2]), int(values[3]) if len(values) > 3 else 0
     except Exception:
-        return float("nan"), float("nan")
-def faults(name):
-    try:
-        fields = [f for f in open(out + "/" + name + ".time").read().split("\n") if f.strip()]
-        values = fields[-1].split()
-        return int(values[3]) if len(values) > 3 else 0
-    except Exception:
-        return 0
+        return float("nan"), float("nan"), 0
 lost = 0
 print("  %-8s %9s %9s %11s %8s %8s %8s %8s %9s" % ("device", "images", "wifi", "req/res", "fixes", "lat_p50", "lat_p95", "loc%", "err_loc_m"))
 for dev in sorted(summary["devices"], key=lambda d: int(d[5:])):
@@ -104,7 +98,7 @@ for dev in sorted(summary["devices"], key=lambda d: int(d[5:])):
         dev, r["images"], p.get("images", -1), r["wifi"], p.get("wifi", -1), r["requests"], r["results"],
         r["successes"], r["latency_ms_p50"], r["latency_ms_p95"], loc, r["median_error_localized_m"]))
 a = summary["all"]
-cs, es = cpu("server")
+cs, es, server_faults = timing("server")
 # Every matcher's last summary line: how many requests it answered (the split between them).
 answered = {}
 for k in range(1, matchers + 1):
@@ -114,13 +108,12 @@ for k in range(1, matchers + 1):
         if m:
             answered[k] = int(m.group(2))
 extra = []
-server_faults = faults("server")
 for k in range(2, matchers + 1):
-    c, e = cpu("matcher%d" % k)
+    c, e, f = timing("matcher%d" % k)
     extra.append((k, c, e))
     cs += c
-    server_faults += faults("matcher%d" % k)
-cd, ed = cpu("devices")
+    server_faults += f
+cd, ed, _ = timing("devices")
 print("  all: %d devices, %d images, %d WiFi scans, %d requests, %d results, %d fixes" % (
     a["devices"], a["images"], a["wifi"], a["requests"], a["results"], a["successes"]))
 print("  image -> match result latency over all devices: p50 %s ms, p95 %s ms (%d requests)" % (

@@ -25,7 +25,6 @@ using Clock = std::chrono::steady_clock;
 struct BytesAnswer {
   std::vector<char> data;
   std::string failure;
-  uint64_t file_bytes = 0;
 };
 
 }  // namespace
@@ -57,7 +56,10 @@ struct RemoteMapFile::Shared {
       uint64_t id = 0;
       {
         std::lock_guard<std::mutex> lock(mutex);
-        if (closed) break;
+        if (closed) {
+          *error = "cancelled";
+          return false;
+        }
         id = next_request_id++;
         waiting.insert(id);
         ++stats.requests;
@@ -75,7 +77,13 @@ struct RemoteMapFile::Shared {
       cv.wait_for(lock, options.request_timeout, [&] { return closed || answers.count(id) > 0; });
       waiting.erase(id);
       const auto it = answers.find(id);
-      if (it == answers.end()) continue;  // lost or the server is away: ask again
+      if (it == answers.end()) {
+        if (closed) {
+          *error = "cancelled";
+          return false;
+        }
+        continue;  // lost or the server is away: ask again
+      }
       BytesAnswer answer = std::move(it->second);
       answers.erase(it);
       if (!answer.failure.empty()) {
@@ -89,10 +97,6 @@ struct RemoteMapFile::Shared {
       *out = std::move(answer.data);
       stats.bytes_received += out->size();
       return true;
-    }
-    if (closed_now()) {
-      *error = "cancelled";
-      return false;
     }
     *error = "no answer from the map_server for bytes " + std::to_string(offset) + ".." +
              std::to_string(offset + length) + " of map '" + map_id + "' after " +
@@ -112,7 +116,6 @@ struct RemoteMapFile::Shared {
     a.data.assign(reinterpret_cast<const char*>(sample.data._buffer),
                   reinterpret_cast<const char*>(sample.data._buffer) + sample.data._length);
     a.failure = sample.failure;
-    a.file_bytes = sample.file_bytes;
     cv.notify_all();
   }
 
@@ -128,11 +131,6 @@ struct RemoteMapFile::Shared {
     // Without a map_id the first map announced is the one followed.
     if (!latest || latest->map_id == info.map_id) latest = info;
     cv.notify_all();
-  }
-
-  bool closed_now() {
-    std::lock_guard<std::mutex> lock(mutex);
-    return closed;
   }
 
   void SetError(const std::string& e) {

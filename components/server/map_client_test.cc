@@ -19,6 +19,7 @@
 #include "emloc/core/map_io.h"
 #include "emloc/core/synthetic_map.h"
 #include "emloc/localizer/device_localizer.h"
+#include "emloc/localizer/device_map_testing.h"
 #include "emloc/server/server_test_util.h"
 #include "tests/testing/test_env.h"
 
@@ -80,16 +81,9 @@ fs::path WriteSynthetic(const ::emloc::testing::TempDir& dir, const std::string&
   return path;
 }
 
+// The served map gives exactly the DeviceMap of the file (same bytes, same computation).
 void ExpectSameGraph(const localizer::DeviceMap& a, const localizer::DeviceMap& b) {
-  ASSERT_EQ(a.graph.NumNodes(), b.graph.NumNodes());
-  for (uint32_t i = 0; i < a.graph.NumNodes(); ++i) {
-    ASSERT_EQ(a.graph.MapNodeId(i), b.graph.MapNodeId(i));
-    ASSERT_LT((a.graph.Position(i) - b.graph.Position(i)).norm(), 1e-12) << i;
-    ASSERT_EQ(a.graph.Neighbours(i), b.graph.Neighbours(i)) << i;
-    ASSERT_EQ(a.graph.Wifi(i).aps.size(), b.graph.Wifi(i).aps.size()) << i;
-    ASSERT_EQ(a.graph.Magnetic(i), b.graph.Magnetic(i)) << i;
-  }
-  EXPECT_EQ(a.node_height_m, b.node_height_m);
+  localizer::ExpectSameDeviceMap(a, b, 1e-12);
   EXPECT_EQ(a.map_id, b.map_id);
 }
 
