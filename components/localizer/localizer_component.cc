@@ -37,8 +37,9 @@
 //   match_input ("image")  image: the request carries the compressed image; features: the device
 //                          decodes it and extracts the features itself (matcher::ExtractFeatures,
 //                          the pose matcher's extractor and defaults) and sends those instead, so
-//                          the matcher only matches and solves. The extraction runs on the image's
-//                          reader thread when a request is planned (about 50 ms at 960 x 540)
+//                          the matcher only matches and solves. The extraction runs on the
+//                          component's extraction thread once a request is planned (about 50 ms
+//                          at 960 x 540), so the inputs keep flowing in their order meanwhile
 //   max_features (4096)    match_input: features: at most this many (the pose_matcher refuses
 //                          more than its own max_features)
 //   features_cache         match_input: features: a file of features extracted ahead of the run
@@ -72,6 +73,7 @@
 #include <deque>
 #include <filesystem>
 #include <map>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <thread>
@@ -148,6 +150,7 @@ int64_t SteadyNowNs() {
 class LocalizerComponent : public runtime::Component {
  public:
   using Component::Component;
+  ~LocalizerComponent() override { StopExtraction(); }
 
  protected:
   Status OnConfigure() override {
@@ -286,6 +289,7 @@ class LocalizerComponent : public runtime::Component {
                            [this](const sensor_msgs_msg_dds__CameraInfo_& m, const dds_sample_info_t&) { OnCameraInfo(m); },
                            own);
     }
+    if (o.send_features && !extract_thread_.joinable()) extract_thread_ = std::thread([this] { ExtractLoop(); });
     LogInfo("map '" + map_->map_id + "': " + std::to_string(map_->graph.NumNodes()) + " nodes, " +
             std::to_string(f.num_particles) + " particles" +
             (o.camera ? (o.send_features ? ", camera on (sends features)" : ", camera on") : ", no camera"));
@@ -413,8 +417,8 @@ class LocalizerComponent : public runtime::Component {
             std::to_string(s.observations) + ", refused " + std::to_string(s.rejected + d.refused) + ", match requests " +
             std::to_string(d.requests) + ", successes " + std::to_string(d.successes) + ", poses " + std::to_string(poses_) +
             (options_.match_latency_s >= 0.0 ? ", late answers " + std::to_string(late_answers_) : "") +
-            (options_.send_features ? ", features extracted on the device " + std::to_string(feature_extractions_) +
-                                          ", replayed from features_cache " + std::to_string(features_replayed_)
+            (options_.send_features ? ", features extracted on the device " + std::to_string(feature_extractions_.load()) +
+                                          ", replayed from features_cache " + std::to_string(features_replayed_.load())
                                     : "") +
             (remote_options_ ? ", map version switches " + std::to_string(map_switches_) : ""));
     return Status::Ok();
@@ -428,6 +432,7 @@ class LocalizerComponent : public runtime::Component {
     result_reader_.reset();
     image_reader_.reset();
     info_reader_.reset();
+    StopExtraction();  // after the readers: none plans a request any more
     pose_writer_.reset();
     belief_writer_.reset();
     status_writer_.reset();
@@ -510,7 +515,7 @@ class LocalizerComponent : public runtime::Component {
     image_stamp_ns_ = runtime::FromRosTime(m.header.stamp);
     BeforeInput(image_stamp_ns_);
     image_format_ = m.format ? m.format : "";
-    image_bytes_.assign(m.data._buffer, m.data._buffer + m.data._length);
+    image_bytes_ = std::make_shared<const std::vector<uint8_t>>(m.data._buffer, m.data._buffer + m.data._length);
     image_frame_ = m.header.frame_id ? m.header.frame_id : "";
     MaybeRequest(image_stamp_ns_);
   }
@@ -594,65 +599,125 @@ class LocalizerComponent : public runtime::Component {
     MaybeRequest(stamp_ns);
   }
 
+  // A planned request and everything its message carries, copied: with match_input: features
+  // the extraction thread builds the message after the lock is released.
+  struct RequestJob {
+    MatchRequestPlan plan;
+    std::shared_ptr<const std::vector<uint8_t>> image;
+    std::string image_format, image_frame, map_id, info_frame, info_model;
+    std::vector<double> info_d;
+    sensor_msgs_msg_dds__CameraInfo_ camera_info{};  // its strings and sequence: the fields above
+  };
+
+  // The features a request carries instead of the image (match_input: features).
+  struct RequestFeatures {
+    uint32_t width = 0, height = 0;
+    std::vector<float> keypoints;      // x0, y0, x1, y1, ...
+    std::vector<uint8_t> descriptors;  // 128 per keypoint
+  };
+
   // `input_stamp_ns`: the stamp of the input being handled (the clock: sensor).
   void MaybeRequest(int64_t input_stamp_ns) {
-    if (!options_.camera || !camera_info_ || image_bytes_.empty()) return;
+    if (!options_.camera || !camera_info_ || !image_bytes_ || image_bytes_->empty()) return;
     const int64_t now_ns = options_.sensor_clock ? input_stamp_ns : SteadyNowNs();
     std::optional<MatchRequestPlan> plan = device_->PlanMatch(image_stamp_ns_, now_ns);
     if (!plan) return;
-    emloc_msg_dds__MatchRequest_ msg{};
-    runtime::CopyBounded(device_id(), msg.device_id);
-    msg.request_id = plan->request_id;
-    std::string frame = image_frame_;
-    msg.header.stamp = runtime::ToRosTime(plan->image_stamp_ns);
-    msg.header.frame_id = frame.data();
-    runtime::CopyBounded(map_->map_id, msg.map_id);
-    msg.node_ids._buffer = plan->map_node_ids.data();
-    msg.node_ids._length = msg.node_ids._maximum = static_cast<uint32_t>(plan->map_node_ids.size());
-    msg.image.header = msg.header;
-    msg.image.format = image_format_.data();
+    if (options_.match_latency_s >= 0.0) sent_ns_[plan->request_id] = now_ns;
+    RequestJob job{*plan, image_bytes_, image_format_, image_frame_, map_->map_id, info_frame_, info_model_, info_d_, *camera_info_};
     if (options_.send_features) {
-      if (!ExtractImageFeatures()) {
-        device_->CancelMatch(plan->request_id);
-        return;
-      }
-      msg.features.image_width = features_width_;
-      msg.features.image_height = features_height_;
-      runtime::BorrowSequence(keypoints_, &msg.features.keypoints);
-      runtime::BorrowSequence(descriptors_, &msg.features.descriptors);
-    } else {
-      msg.image.data._buffer = image_bytes_.data();
-      msg.image.data._length = msg.image.data._maximum = static_cast<uint32_t>(image_bytes_.size());
-    }
-    msg.camera_info = *camera_info_;
-    msg.camera_info.header.frame_id = info_frame_.data();
-    msg.camera_info.distortion_model = info_model_.data();
-    msg.camera_info.d._buffer = info_d_.data();
-    msg.camera_info.d._length = msg.camera_info.d._maximum = static_cast<uint32_t>(info_d_.size());
-    msg.min_inliers = static_cast<uint32_t>(plan->min_inliers);
-    if (!request_writer_->Write(msg)) {
-      device_->CancelMatch(plan->request_id);
+      // Extracted and sent on the extraction thread: the readers go on meanwhile, so the inputs
+      // reach the filter in the order they arrive, as in a run that sends the image.
+      std::lock_guard<std::mutex> lock(extract_mutex_);
+      extract_queue_.push_back(std::move(job));
+      extract_cv_.notify_one();
       return;
     }
-    if (options_.match_latency_s >= 0.0) sent_ns_[plan->request_id] = now_ns;
+    if (!WriteRequest(job, nullptr)) ForgetRequest(plan->request_id);
   }
 
-  // match_input: features: the newest image's features in keypoints_ / descriptors_ (extracted
-  // once per image). False, logged and counted, for an image that does not decode or has none.
-  bool ExtractImageFeatures() {
-    if (features_stamp_ns_ == image_stamp_ns_) return !keypoints_.empty();
-    features_stamp_ns_ = image_stamp_ns_;
-    keypoints_.clear();
-    descriptors_.clear();
-    const matcher::QueryFeatures* cached = feature_cache_ ? feature_cache_->Find(image_bytes_) : nullptr;
+  // A request that was not sent: the device plans the next image.
+  void ForgetRequest(uint64_t request_id) {
+    device_->CancelMatch(request_id);
+    sent_ns_.erase(request_id);
+  }
+
+  // The request's message, with the image or with `features`; false when the write failed.
+  bool WriteRequest(const RequestJob& job, const RequestFeatures* features) {
+    emloc_msg_dds__MatchRequest_ msg{};
+    runtime::CopyBounded(device_id(), msg.device_id);
+    msg.request_id = job.plan.request_id;
+    std::string frame = job.image_frame;
+    msg.header.stamp = runtime::ToRosTime(job.plan.image_stamp_ns);
+    msg.header.frame_id = frame.data();
+    runtime::CopyBounded(job.map_id, msg.map_id);
+    runtime::BorrowSequence(job.plan.map_node_ids, &msg.node_ids);
+    msg.image.header = msg.header;
+    std::string format = job.image_format;
+    msg.image.format = format.data();
+    if (features != nullptr) {
+      msg.features.image_width = features->width;
+      msg.features.image_height = features->height;
+      runtime::BorrowSequence(features->keypoints, &msg.features.keypoints);
+      runtime::BorrowSequence(features->descriptors, &msg.features.descriptors);
+    } else {
+      runtime::BorrowSequence(*job.image, &msg.image.data);
+    }
+    std::string info_frame = job.info_frame, info_model = job.info_model;
+    msg.camera_info = job.camera_info;
+    msg.camera_info.header.frame_id = info_frame.data();
+    msg.camera_info.distortion_model = info_model.data();
+    runtime::BorrowSequence(job.info_d, &msg.camera_info.d);
+    msg.min_inliers = static_cast<uint32_t>(job.plan.min_inliers);
+    return request_writer_->Write(msg);
+  }
+
+  // match_input: features, on its own thread while the component runs: extracts the features of
+  // each planned request's image (once per image) and sends the request; a request whose image
+  // gives none, or whose write fails, is forgotten under the lock.
+  void ExtractLoop() {
+    std::unique_lock<std::mutex> lock(extract_mutex_);
+    for (;;) {
+      extract_cv_.wait(lock, [this] { return extract_stop_ || !extract_queue_.empty(); });
+      if (extract_stop_) return;
+      const RequestJob job = std::move(extract_queue_.front());
+      extract_queue_.pop_front();
+      lock.unlock();
+      std::string why;
+      const bool sent = ExtractImageFeatures(job, &why) && WriteRequest(job, &features_);
+      if (!sent) {
+        std::lock_guard<std::mutex> device_lock(mutex_);
+        if (!why.empty()) Refused("image", "no features: " + why);
+        ForgetRequest(job.plan.request_id);
+      }
+      lock.lock();
+    }
+  }
+
+  // Ends the extraction thread (a queued request is dropped: the component stops).
+  void StopExtraction() {
+    if (!extract_thread_.joinable()) return;
+    {
+      std::lock_guard<std::mutex> lock(extract_mutex_);
+      extract_stop_ = true;
+    }
+    extract_cv_.notify_all();
+    extract_thread_.join();
+  }
+
+  // The features of the job's image in features_ (extracted once per image, or replayed from
+  // features_cache). False with *why for an image that does not decode or has none.
+  bool ExtractImageFeatures(const RequestJob& job, std::string* why) {
+    if (features_stamp_ns_ == job.plan.image_stamp_ns) {
+      if (features_.keypoints.empty()) *why = "SIFT found no keypoint";
+      return !features_.keypoints.empty();
+    }
+    features_stamp_ns_ = job.plan.image_stamp_ns;
+    features_ = {};
+    const matcher::QueryFeatures* cached = feature_cache_ ? feature_cache_->Find(*job.image) : nullptr;
     matcher::QueryFeatures extracted;
     if (cached == nullptr) {
-      std::string why;
-      const std::optional<cv::Mat> gray = matcher::DecodeQueryImage(image_bytes_, matcher::ImageInputOptions{}, &why);
-      if (!gray) {
-        Refused("image", "no features: " + why);
-        return false;
-      }
+      const std::optional<cv::Mat> gray = matcher::DecodeQueryImage(*job.image, matcher::ImageInputOptions{}, why);
+      if (!gray) return false;
       extracted = matcher::ExtractFeatures(*gray, options_.extractor);
       ++feature_extractions_;
     } else {
@@ -660,16 +725,16 @@ class LocalizerComponent : public runtime::Component {
     }
     const matcher::QueryFeatures& f = cached != nullptr ? *cached : extracted;
     if (f.keypoints.empty()) {
-      Refused("image", "no features: SIFT found no keypoint");
+      *why = "SIFT found no keypoint";
       return false;
     }
-    features_width_ = static_cast<uint32_t>(f.image_width);
-    features_height_ = static_cast<uint32_t>(f.image_height);
+    features_.width = static_cast<uint32_t>(f.image_width);
+    features_.height = static_cast<uint32_t>(f.image_height);
     for (const Eigen::Vector2d& k : f.keypoints) {
-      keypoints_.push_back(static_cast<float>(k.x()));
-      keypoints_.push_back(static_cast<float>(k.y()));
+      features_.keypoints.push_back(static_cast<float>(k.x()));
+      features_.keypoints.push_back(static_cast<float>(k.y()));
     }
-    descriptors_.assign(f.descriptors.data, f.descriptors.data + f.descriptors.total());
+    features_.descriptors.assign(f.descriptors.data, f.descriptors.data + f.descriptors.total());
     return true;
   }
 
@@ -741,15 +806,19 @@ class LocalizerComponent : public runtime::Component {
   std::mutex mutex_;                // every callback, the status timer, map_ and device_
   std::unique_ptr<DeviceLocalizer> device_;
   // The newest image and camera info (the request carries them).
-  std::vector<uint8_t> image_bytes_;
+  std::shared_ptr<const std::vector<uint8_t>> image_bytes_;
   std::string image_format_, image_frame_;
   int64_t image_stamp_ns_ = 0;
-  // match_input: features: the features of the image stamped features_stamp_ns_.
+  // match_input: features: the extraction thread, its queue of planned requests, and (its own)
+  // the features of the image stamped features_stamp_ns_.
+  std::thread extract_thread_;
+  std::mutex extract_mutex_;
+  std::condition_variable extract_cv_;
+  std::deque<RequestJob> extract_queue_;
+  bool extract_stop_ = false;
   int64_t features_stamp_ns_ = -1;
-  uint32_t features_width_ = 0, features_height_ = 0;
-  std::vector<float> keypoints_;
-  std::vector<uint8_t> descriptors_;
-  size_t feature_extractions_ = 0, features_replayed_ = 0;
+  RequestFeatures features_;
+  std::atomic<size_t> feature_extractions_{0}, features_replayed_{0};
   std::optional<matcher::FeatureCache> feature_cache_;
   std::optional<sensor_msgs_msg_dds__CameraInfo_> camera_info_;
   std::string info_frame_, info_model_;

@@ -47,5 +47,10 @@ void BorrowSequence(std::vector<T>& values, Seq* seq) {
   seq->_length = seq->_maximum = static_cast<uint32_t>(values.size());
   seq->_release = false;
 }
+// The same for a sample that is only written (the writer reads the buffer, never changes it).
+template <typename T, typename Seq>
+void BorrowSequence(const std::vector<T>& values, Seq* seq) {
+  BorrowSequence(const_cast<std::vector<T>&>(values), seq);
+}
 
 }  // namespace emloc::runtime
