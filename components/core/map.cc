@@ -153,7 +153,30 @@ bool ValidateMetadata(const MapMetadata& metadata, std::string* error) {
   if (metadata.units == "m" && metadata.scale_source == ScaleSource::kNone) {
     return Fail(error, "metadata: units \"m\" need a scale source other than none");
   }
+  if (metadata.kind != MapKind::kCamera && metadata.kind != MapKind::kRadio) {
+    return Fail(error, "metadata: invalid map kind " + std::to_string(static_cast<int>(metadata.kind)));
+  }
+  if (metadata.kind == MapKind::kRadio && metadata.units != "m") {
+    return Fail(error, "metadata: a radio map is in metres (units \"m\")");
+  }
+  if (const auto& f = metadata.fingerprint_settings) {
+    if (!(f->wifi_max_staleness_ns >= 0) || !(f->wifi_min_variance_db2 > 0.0) || !std::isfinite(f->wifi_min_variance_db2) ||
+        !std::isfinite(f->wifi_min_rssi_dbm) || !(f->magnetic_length > 0.0) || !std::isfinite(f->magnetic_length) ||
+        !(f->magnetic_spacing > 0.0) || !std::isfinite(f->magnetic_spacing)) {
+      return Fail(error, "metadata: fingerprint settings must be finite, with positive variance floor, length and spacing");
+    }
+  }
   return true;
+}
+
+std::string MapKindName(MapKind kind) {
+  switch (kind) {
+    case MapKind::kCamera:
+      return "camera";
+    case MapKind::kRadio:
+      return "radio";
+  }
+  return "unknown";
 }
 
 bool ValidateNodeLocal(const Node& node, std::string* error) {
@@ -377,6 +400,7 @@ size_t RemoveNodes(Map* map, const std::unordered_set<uint32_t>& node_ids) {
 MapSummary Summarize(const Map& map) {
   MapSummary summary;
   summary.format_version = map.metadata.format_version;
+  summary.kind = map.metadata.kind;
   summary.units = map.metadata.units;
   summary.scale_source = map.metadata.scale_source;
   summary.scale_factor = map.metadata.scale_factor;

@@ -30,8 +30,9 @@ namespace emloc::core {
 constexpr uint32_t kInvalidId = 0xFFFFFFFFu;
 constexpr size_t kSiftDescriptorSize = 128;
 // Format version written by this build (the major version of the file layout). Version 2 added
-// Provenance::dropped_cameras; version-1 files read with that list empty.
-constexpr uint32_t kMapFormatVersion = 2;
+// Provenance::dropped_cameras; version-1 files read with that list empty. Version 3 added
+// MapMetadata::kind and fingerprint_settings; older files read as camera maps without settings.
+constexpr uint32_t kMapFormatVersion = 3;
 // The oldest format version this build reads.
 constexpr uint32_t kMinMapFormatVersion = 1;
 
@@ -71,6 +72,35 @@ struct Provenance {
   }
 };
 
+// What a map's nodes are (format version >= 3; older files are camera maps).
+enum class MapKind : int {
+  kCamera = 0,  // registered camera frames (SfM): node poses are camera poses, points to match
+  // Radio-only (sidechannel::ToCoreMap): nodes along surveyed walks at (x, y, 0) in floor metres,
+  // identity rotation, no image and no point; one placeholder camera. For devices without camera.
+  kRadio = 1,
+};
+// "camera", "radio".
+std::string MapKindName(MapKind kind);
+
+// The settings a map's fingerprints were made with (format version >= 3), which a device must use
+// for its own scans and segments to compare with them (sidechannel::WifiFingerprintOptions and
+// MagneticSegmentOptions; core holds the numbers only).
+struct FingerprintSettings {
+  int64_t wifi_max_staleness_ns = 0;  // older scan entries are dropped
+  double wifi_min_variance_db2 = 0.0;  // variance floor, > 0
+  double wifi_min_rssi_dbm = 0.0;      // weaker readings are ignored
+  double magnetic_length = 0.0;        // segment length (m), > 0
+  double magnetic_spacing = 0.0;       // resampling step (m), > 0
+  uint32_t magnetic_min_samples = 0;   // shorter segments are empty
+  bool magnetic_subtract_mean = false;
+  bool operator==(const FingerprintSettings& o) const {
+    return wifi_max_staleness_ns == o.wifi_max_staleness_ns && wifi_min_variance_db2 == o.wifi_min_variance_db2 &&
+           wifi_min_rssi_dbm == o.wifi_min_rssi_dbm && magnetic_length == o.magnetic_length &&
+           magnetic_spacing == o.magnetic_spacing && magnetic_min_samples == o.magnetic_min_samples &&
+           magnetic_subtract_mean == o.magnetic_subtract_mean;
+  }
+};
+
 struct MapMetadata {
   // The version of the file the map was read from (kMinMapFormatVersion..kMapFormatVersion), or
   // kMapFormatVersion for a map made in memory. Writers always write kMapFormatVersion.
@@ -82,10 +112,13 @@ struct MapMetadata {
   // Map units per SfM unit applied when the scale was fixed (1 when none was applied).
   double scale_factor = 1.0;
   Provenance provenance;
+  MapKind kind = MapKind::kCamera;                         // format version >= 3
+  std::optional<FingerprintSettings> fingerprint_settings;  // format version >= 3; unset: not recorded
   bool operator==(const MapMetadata& o) const {
     return format_version == o.format_version && units == o.units &&
            frame_conventions == o.frame_conventions && scale_source == o.scale_source &&
-           scale_factor == o.scale_factor && provenance == o.provenance;
+           scale_factor == o.scale_factor && provenance == o.provenance && kind == o.kind &&
+           fingerprint_settings == o.fingerprint_settings;
   }
 };
 
@@ -271,6 +304,7 @@ bool ValidateFingerprintReferences(const Fingerprint& fingerprint, const MapLook
 // Counts and statistics of a map (from memory, or from a file's header and index).
 struct MapSummary {
   uint32_t format_version = kMapFormatVersion;
+  MapKind kind = MapKind::kCamera;
   std::string units;
   ScaleSource scale_source = ScaleSource::kNone;
   double scale_factor = 1.0;

@@ -1224,6 +1224,7 @@ MapSummary MapReader::Summary() const {
   const MapHeaderData& h = impl_->header;
   MapSummary s;
   s.format_version = h.metadata.format_version;
+  s.kind = h.metadata.kind;
   s.units = h.metadata.units;
   s.scale_source = h.metadata.scale_source;
   s.scale_factor = h.metadata.scale_factor;

@@ -215,7 +215,7 @@ TEST(MapIo, PointsAreStoredInIdOrder) {
 TEST(MapIo, LayoutMatchesTheDocumentation) {
   const std::string bytes = WriteToString(TestMap());
   EXPECT_EQ(bytes.substr(0, 8), "EMLOCMAP");
-  EXPECT_EQ(DecodeU32(bytes.data() + 8), 2u);
+  EXPECT_EQ(DecodeU32(bytes.data() + 8), kMapFormatVersion);
   const std::vector<ChunkInfo> chunks = Chunks(bytes);
   ASSERT_GE(chunks.size(), 4u);
   EXPECT_EQ(chunks.front().type, uint32_t(ChunkType::kHeader));
@@ -249,9 +249,41 @@ TEST(MapIo, DroppedCamerasRoundTripAndAreChecked) {
   EXPECT_EQ(error, "metadata: dropped camera 1 has no image name");
 }
 
+TEST(MapIo, KindAndFingerprintSettingsRoundTripAndAreChecked) {
+  Map map = TestMap();
+  map.metadata.units = "m";
+  map.metadata.scale_source = ScaleSource::kGroundTruth;
+  map.metadata.kind = MapKind::kRadio;
+  map.metadata.fingerprint_settings = FingerprintSettings{3'000'000'000, 16.0, -100.0, 10.0, 0.5, 6, true};
+  std::string error;
+  const std::optional<Map> read = ReadBytes(WriteToString(map), &error);
+  ASSERT_TRUE(read.has_value()) << error;
+  EXPECT_EQ(read->metadata.kind, MapKind::kRadio);
+  ASSERT_TRUE(read->metadata.fingerprint_settings.has_value());
+  EXPECT_TRUE(*read->metadata.fingerprint_settings == *map.metadata.fingerprint_settings);
+  EXPECT_TRUE(*read == map);
+  MapReader reader;
+  ASSERT_TRUE(reader.Open(std::make_unique<std::istringstream>(WriteToString(map)), kName, &error)) << error;
+  EXPECT_EQ(reader.Summary().kind, MapKind::kRadio);
+
+  Map bad = map;
+  bad.metadata.units = "unknown";
+  bad.metadata.scale_source = ScaleSource::kNone;
+  EXPECT_FALSE(bad.Validate(&error));
+  EXPECT_EQ(error, "metadata: a radio map is in metres (units \"m\")");
+  bad = map;
+  bad.metadata.kind = static_cast<MapKind>(7);
+  EXPECT_FALSE(bad.Validate(&error));
+  EXPECT_EQ(error, "metadata: invalid map kind 7");
+  bad = map;
+  bad.metadata.fingerprint_settings->magnetic_spacing = std::nan("");
+  EXPECT_FALSE(bad.Validate(&error));
+  EXPECT_NE(error.find("fingerprint settings must be finite"), std::string::npos) << error;
+}
+
 // data/sample/corridor_floor1/corridor_map.emloc was written by a version-1 build (before the
 // dropped-camera list): it still reads, fully and lazily, with an empty list, and written again
-// it becomes a version-2 file with the same content.
+// it becomes a file of the current version with the same content.
 TEST(MapIo, BundledVersion1MapReads) {
   const fs::path path = testing::SourceDir() / "data/sample/corridor_floor1/corridor_map.emloc";
   const std::string bytes = ReadFileBytes(path);
@@ -262,6 +294,8 @@ TEST(MapIo, BundledVersion1MapReads) {
   ASSERT_TRUE(map.has_value()) << error;
   EXPECT_EQ(map->metadata.format_version, 1u);
   EXPECT_TRUE(map->metadata.provenance.dropped_cameras.empty());
+  EXPECT_EQ(map->metadata.kind, MapKind::kCamera);  // format version 3's fields, absent
+  EXPECT_FALSE(map->metadata.fingerprint_settings.has_value());
   EXPECT_EQ(map->nodes.size(), 250u);
   EXPECT_TRUE(map->Validate(&error)) << error;
   MapReader reader;
@@ -324,7 +358,9 @@ TEST(MapIo, EverySampledBitFlipIsDetected) {
     if (offset < 8) {
       EXPECT_TRUE(Contains(error, "bad magic")) << error;
     } else if (offset < kMapFileHeaderSize) {
-      EXPECT_TRUE(Contains(error, "unsupported format version")) << error;
+      // An unknown version, or another known one than the Header chunk's.
+      EXPECT_TRUE(Contains(error, "unsupported format version") || Contains(error, "differs from the file header's"))
+          << error;
     } else {
       EXPECT_TRUE(Contains(error, "chunk")) << "flip at byte " << offset << ": " << error;
     }
@@ -398,19 +434,19 @@ TEST(MapIo, FileLevelErrors) {
   EXPECT_TRUE(Contains(error, "bad magic")) << error;
 
   std::string version = bytes;
-  version[8] = 3;
+  version[8] = 4;
   EXPECT_FALSE(ReadBytes(version, &error).has_value());
   EXPECT_EQ(error, std::string(kName) +
-                       ": unsupported format version 3: written by a newer EM-LOC build (this "
-                       "build reads versions 1 to 2)");
+                       ": unsupported format version 4: written by a newer EM-LOC build (this "
+                       "build reads versions 1 to 3)");
   version[8] = 0;
   EXPECT_FALSE(ReadBytes(version, &error).has_value());
   EXPECT_EQ(error, std::string(kName) +
-                       ": unsupported format version 0 (this build reads versions 1 to 2)");
-  // A version-1 file header over a version-2 Header chunk.
+                       ": unsupported format version 0 (this build reads versions 1 to 3)");
+  // A version-1 file header over a version-3 Header chunk.
   version[8] = 1;
   EXPECT_FALSE(ReadBytes(version, &error).has_value());
-  EXPECT_TRUE(Contains(error, "chunk 0 (Header) at byte 12: metadata format version 2 differs "
+  EXPECT_TRUE(Contains(error, "chunk 0 (Header) at byte 12: metadata format version 3 differs "
                               "from the file header's 1"))
       << error;
   {
@@ -418,7 +454,7 @@ TEST(MapIo, FileLevelErrors) {
     auto stream = std::make_unique<std::istringstream>(version);
     EXPECT_FALSE(reader.Open(std::move(stream), kName, &error));
     EXPECT_TRUE(Contains(error, "differs from the file header's 1")) << error;
-    version[8] = 3;
+    version[8] = 4;
     stream = std::make_unique<std::istringstream>(version);
     EXPECT_FALSE(reader.Open(std::move(stream), kName, &error));
     EXPECT_TRUE(Contains(error, "written by a newer EM-LOC build")) << error;

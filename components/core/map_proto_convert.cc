@@ -46,6 +46,17 @@ void ToProto(const MapMetadata& m, proto::Metadata* out) {
     pd->set_image_name(d.image_name);
     pd->set_reason(d.reason);
   }
+  out->set_kind(static_cast<proto::MapKind>(m.kind));
+  if (const auto& f = m.fingerprint_settings) {
+    proto::FingerprintSettings* pf = out->mutable_fingerprint_settings();
+    pf->set_wifi_max_staleness_ns(f->wifi_max_staleness_ns);
+    pf->set_wifi_min_variance_db2(f->wifi_min_variance_db2);
+    pf->set_wifi_min_rssi_dbm(f->wifi_min_rssi_dbm);
+    pf->set_magnetic_length(f->magnetic_length);
+    pf->set_magnetic_spacing(f->magnetic_spacing);
+    pf->set_magnetic_min_samples(f->magnetic_min_samples);
+    pf->set_magnetic_subtract_mean(f->magnetic_subtract_mean);
+  }
 }
 
 MapMetadata FromProto(const proto::Metadata& m) {
@@ -63,6 +74,14 @@ MapMetadata FromProto(const proto::Metadata& m) {
                                       m.provenance().source_traces().end());
   for (const proto::DroppedCamera& d : m.provenance().dropped_cameras()) {
     out.provenance.dropped_cameras.push_back({d.image_name(), d.reason()});
+  }
+  out.kind = static_cast<MapKind>(m.kind());  // ValidateMetadata refuses an unknown kind
+  if (m.has_fingerprint_settings()) {
+    const proto::FingerprintSettings& pf = m.fingerprint_settings();
+    out.fingerprint_settings = FingerprintSettings{pf.wifi_max_staleness_ns(), pf.wifi_min_variance_db2(),
+                                                   pf.wifi_min_rssi_dbm(),     pf.magnetic_length(),
+                                                   pf.magnetic_spacing(),      pf.magnetic_min_samples(),
+                                                   pf.magnetic_subtract_mean()};
   }
   return out;
 }

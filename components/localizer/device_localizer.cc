@@ -51,14 +51,56 @@ std::optional<DeviceMap> MakeCameraMap(const core::Map& map, double metres_per_u
   return out;
 }
 
+std::optional<DeviceMap> MakeRadioMap(const core::Map& map, const std::string& map_id, std::string* error) {
+  if (map.metadata.kind != core::MapKind::kRadio) {
+    *error = "not a radio map (kind " + core::MapKindName(map.metadata.kind) + ")";
+    return std::nullopt;
+  }
+  if (map.nodes.empty()) {
+    *error = "the radio map has no nodes";
+    return std::nullopt;
+  }
+  // The settings its fingerprints were made with; a map without them was made with the defaults
+  // LoadRadioFloor uses.
+  const sidechannel::RadioGraphOptions defaults;
+  sidechannel::WifiFingerprintOptions wifi = defaults.wifi;
+  sidechannel::MagneticSegmentOptions magnetic = defaults.magnetic;
+  if (const auto& f = map.metadata.fingerprint_settings) {
+    wifi.max_staleness_ns = f->wifi_max_staleness_ns;
+    wifi.min_variance_db2 = f->wifi_min_variance_db2;
+    wifi.min_rssi_dbm = f->wifi_min_rssi_dbm;
+    magnetic.length = f->magnetic_length;
+    magnetic.spacing = f->magnetic_spacing;
+    magnetic.min_samples = f->magnetic_min_samples;
+    magnetic.subtract_mean = f->magnetic_subtract_mean;
+  }
+  // Nodes at (x, y, 0) floor metres: the identity frame keeps them where they are.
+  const core::HorizontalFrame floor;
+  DeviceMap out{LocalizerMap::FromMap(map, floor, {}, wifi), floor, {}, wifi, magnetic, false, map_id, ""};
+  out.kind = core::MapKind::kRadio;
+  out.description = "radio map " + map_id + ": " + std::to_string(out.graph.NumNodes()) + " nodes";
+  return out;
+}
+
 namespace {
 
-// MakeCameraMap reads the nodes' poses, the edges and the fingerprints: read just those chunks
-// (each CRC-checked), never the point blocks, so the device's memory holds none of the visual map.
-std::optional<DeviceMap> LoadCameraMapFrom(core::MapReader& reader, const std::string& name, const std::string& map_id,
-                                           double metres_per_unit, const sidechannel::WifiFingerprintOptions& wifi,
-                                           std::string* error) {
+// MakeCameraMap (MakeRadioMap) reads the nodes' poses, the edges and the fingerprints: read just
+// those chunks (each CRC-checked), never the point blocks, so the device's memory holds none of the
+// visual map. `any_kind`: a radio map too (its metres_per_unit must be 1).
+std::optional<DeviceMap> LoadMapFrom(core::MapReader& reader, const std::string& name, const std::string& map_id,
+                                     double metres_per_unit, const sidechannel::WifiFingerprintOptions& wifi,
+                                     bool any_kind, std::string* error) {
+  const bool radio = reader.metadata().kind == core::MapKind::kRadio;
+  if (radio && !any_kind) {
+    *error = name + ": a radio map (no camera poses): not a camera map";
+    return std::nullopt;
+  }
+  if (radio && metres_per_unit != 1.0) {
+    *error = name + ": a radio map is in metres: metres_per_unit must be 1";
+    return std::nullopt;
+  }
   core::Map map;
+  map.metadata = reader.metadata();
   const std::vector<uint32_t> ids = reader.NodeIds();
   map.nodes.reserve(ids.size());
   for (uint32_t id : ids) {
@@ -77,7 +119,7 @@ std::optional<DeviceMap> LoadCameraMapFrom(core::MapReader& reader, const std::s
   try {
     // The lazy reader checks each chunk, not the references across them (ReadMap does): an edge
     // naming a missing node is refused here (LocalizerMap::FromMap).
-    out = MakeCameraMap(map, metres_per_unit, wifi, map_id, error);
+    out = radio ? MakeRadioMap(map, map_id, error) : MakeCameraMap(map, metres_per_unit, wifi, map_id, error);
   } catch (const std::invalid_argument& e) {
     *error = e.what();
   }
@@ -85,7 +127,7 @@ std::optional<DeviceMap> LoadCameraMapFrom(core::MapReader& reader, const std::s
     *error = name + ": " + *error;
     return std::nullopt;
   }
-  out->description = "camera map " + name + ": " + std::to_string(out->graph.NumNodes()) + " nodes";
+  out->description = (radio ? "radio map " : "camera map ") + name + ": " + std::to_string(out->graph.NumNodes()) + " nodes";
   return out;
 }
 
@@ -95,7 +137,7 @@ std::optional<DeviceMap> LoadCameraMap(const fs::path& path, double metres_per_u
                                        const sidechannel::WifiFingerprintOptions& wifi, std::string* error) {
   core::MapReader reader;
   if (!reader.Open(path, error)) return std::nullopt;
-  return LoadCameraMapFrom(reader, path.string(), path.stem().string(), metres_per_unit, wifi, error);
+  return LoadMapFrom(reader, path.string(), path.stem().string(), metres_per_unit, wifi, false, error);
 }
 
 std::optional<DeviceMap> LoadCameraMap(std::unique_ptr<std::istream> stream, const std::string& name,
@@ -103,7 +145,22 @@ std::optional<DeviceMap> LoadCameraMap(std::unique_ptr<std::istream> stream, con
                                        const sidechannel::WifiFingerprintOptions& wifi, std::string* error) {
   core::MapReader reader;
   if (!reader.Open(std::move(stream), name, error)) return std::nullopt;
-  return LoadCameraMapFrom(reader, name, map_id, metres_per_unit, wifi, error);
+  return LoadMapFrom(reader, name, map_id, metres_per_unit, wifi, false, error);
+}
+
+std::optional<DeviceMap> LoadDeviceMap(const fs::path& path, double metres_per_unit,
+                                       const sidechannel::WifiFingerprintOptions& wifi, std::string* error) {
+  core::MapReader reader;
+  if (!reader.Open(path, error)) return std::nullopt;
+  return LoadMapFrom(reader, path.string(), path.stem().string(), metres_per_unit, wifi, true, error);
+}
+
+std::optional<DeviceMap> LoadDeviceMap(std::unique_ptr<std::istream> stream, const std::string& name,
+                                       const std::string& map_id, double metres_per_unit,
+                                       const sidechannel::WifiFingerprintOptions& wifi, std::string* error) {
+  core::MapReader reader;
+  if (!reader.Open(std::move(stream), name, error)) return std::nullopt;
+  return LoadMapFrom(reader, name, map_id, metres_per_unit, wifi, true, error);
 }
 
 std::vector<Particle> CarryParticles(const DeviceMap& from, const std::vector<Particle>& particles,
@@ -153,8 +210,8 @@ std::vector<Particle> CarryParticles(const DeviceMap& from, const std::vector<Pa
   return out;
 }
 
-std::optional<DeviceMap> LoadRadioFloor(const fs::path& dir, const std::vector<std::string>& exclude_walks,
-                                        std::string* error) {
+std::optional<sidechannel::RadioGraph> BuildFloorRadioGraph(const fs::path& dir, const std::vector<std::string>& exclude_walks,
+                                                            size_t* walks_used, std::string* error) {
   const auto split = sidechannel::SplitFloor(dir, sidechannel::FloorProtocolOptions{}, error);
   if (!split) return std::nullopt;
   const std::set<std::string> excluded(exclude_walks.begin(), exclude_walks.end());
@@ -177,16 +234,26 @@ std::optional<DeviceMap> LoadRadioFloor(const fs::path& dir, const std::vector<s
     *error = dir.string() + ": no mapping walk left";
     return std::nullopt;
   }
-  const sidechannel::RadioGraphOptions graph_options;
-  const sidechannel::RadioGraph graph = sidechannel::BuildRadioGraph(walks, graph_options);
+  sidechannel::RadioGraph graph = sidechannel::BuildRadioGraph(walks, sidechannel::RadioGraphOptions{});
   if (graph.nodes.empty()) {
     *error = dir.string() + ": the mapping walks give no node (no ground-truth waypoints?)";
     return std::nullopt;
   }
-  DeviceMap out{LocalizerMap::FromRadioGraph(graph), core::HorizontalFrame{}, {}, graph_options.wifi,
+  if (walks_used != nullptr) *walks_used = walks.size();
+  return graph;
+}
+
+std::optional<DeviceMap> LoadRadioFloor(const fs::path& dir, const std::vector<std::string>& exclude_walks,
+                                        std::string* error) {
+  size_t walks = 0;
+  const std::optional<sidechannel::RadioGraph> graph = BuildFloorRadioGraph(dir, exclude_walks, &walks, error);
+  if (!graph) return std::nullopt;
+  const sidechannel::RadioGraphOptions graph_options;
+  DeviceMap out{LocalizerMap::FromRadioGraph(*graph), core::HorizontalFrame{}, {}, graph_options.wifi,
                 graph_options.magnetic, false, dir.filename().string(), ""};
-  out.description = "radio graph of " + std::to_string(walks.size()) + " mapping walks: " +
-                    std::to_string(graph.nodes.size()) + " nodes";
+  out.kind = core::MapKind::kRadio;
+  out.description = "radio graph of " + std::to_string(walks) + " mapping walks: " +
+                    std::to_string(graph->nodes.size()) + " nodes";
   return out;
 }
 

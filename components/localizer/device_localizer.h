@@ -54,6 +54,7 @@ struct DeviceMap {
   bool neutral_missing_fingerprint = false;
   std::string map_id;                  // MapInfo / MatchRequest id
   std::string description;             // one line for the log: what was loaded
+  core::MapKind kind = core::MapKind::kCamera;  // kRadio: no camera poses (nothing to match against)
 };
 
 // A camera map in memory: nodes = camera centres in the horizontal floor frame of the map's
@@ -65,8 +66,14 @@ std::optional<DeviceMap> MakeCameraMap(const core::Map& map, double metres_per_u
                                        const sidechannel::WifiFingerprintOptions& wifi, const std::string& map_id,
                                        std::string* error);
 
+// A radio map in memory (core::MapKind::kRadio, sidechannel::ToCoreMap): nodes at their (x, y)
+// floor metres in the identity frame, no node heights, fingerprints as the map holds them, and the
+// map's fingerprint settings (RadioGraphOptions' defaults when it records none): the DeviceMap
+// LoadRadioFloor makes of the same walks. nullopt with *error for another kind or no nodes.
+std::optional<DeviceMap> MakeRadioMap(const core::Map& map, const std::string& map_id, std::string* error);
+
 // A camera map file (.emloc / .emap): MakeCameraMap of its nodes, edges and fingerprints, with
-// map_id = the file's stem. Read through core::MapReader, chunk by chunk, without the point blocks
+// map_id = the file's stem (a radio map is refused: see LoadDeviceMap). Read through core::MapReader, chunk by chunk, without the point blocks
 // (the visual map is the pose matcher's): the same DeviceMap as MakeCameraMap(core::ReadMap(path)),
 // in a fraction of the memory for a large map. nullopt with *error for an unreadable map (a bad
 // header, index, node, edge or fingerprint chunk, an edge naming a missing node).
@@ -75,6 +82,14 @@ std::optional<DeviceMap> LoadCameraMap(const std::filesystem::path& path, double
 // The same from a seekable stream over a map file's bytes (e.g. a map served over DDS,
 // server::RemoteMapFile); `name` labels errors and the description, `map_id` is the map's id.
 std::optional<DeviceMap> LoadCameraMap(std::unique_ptr<std::istream> stream, const std::string& name,
+                                       const std::string& map_id, double metres_per_unit,
+                                       const sidechannel::WifiFingerprintOptions& wifi, std::string* error);
+// A map file of either kind: a camera map as LoadCameraMap reads it, a radio map (emloc_map
+// radio) as MakeRadioMap makes it (metres_per_unit must then be 1: it is in metres; `wifi` is
+// replaced by the map's settings). What a localizer reads from a file or from the map_server.
+std::optional<DeviceMap> LoadDeviceMap(const std::filesystem::path& path, double metres_per_unit,
+                                       const sidechannel::WifiFingerprintOptions& wifi, std::string* error);
+std::optional<DeviceMap> LoadDeviceMap(std::unique_ptr<std::istream> stream, const std::string& name,
                                        const std::string& map_id, double metres_per_unit,
                                        const sidechannel::WifiFingerprintOptions& wifi, std::string* error);
 
@@ -93,6 +108,11 @@ std::vector<Particle> CarryParticles(const DeviceMap& from, const std::vector<Pa
 // map_id = the folder name. nullopt with *error when no walk is left or none gives a node.
 std::optional<DeviceMap> LoadRadioFloor(const std::filesystem::path& dir, const std::vector<std::string>& exclude_walks,
                                         std::string* error);
+// The radio graph LoadRadioFloor runs on (default RadioGraphOptions), e.g. to write it as a radio
+// map file (sidechannel::ToCoreMap, emloc_map radio). *walks_used (optional): walks it was made of.
+std::optional<sidechannel::RadioGraph> BuildFloorRadioGraph(const std::filesystem::path& dir,
+                                                            const std::vector<std::string>& exclude_walks,
+                                                            size_t* walks_used, std::string* error);
 
 struct DeviceLocalizerOptions {
   OnlineLocalizerOptions online;        // the filter loop (its wifi / magnetic settings may be

@@ -209,6 +209,44 @@ TEST(LoadRadioFloorTest, BundledWalksGiveTheRadioGraph) {
   EXPECT_FALSE(LoadRadioFloor(testing::SourceDir() / "data/sample/absent", {}, &error));
 }
 
+// emloc_map radio's file: the radio graph of the bundled walks written as a map of kind radio,
+// read back by LoadDeviceMap (what a phone's localizer reads from the map_server), is the map
+// LoadRadioFloor builds from the walks themselves; LoadCameraMap refuses it, and a camera map
+// reads through LoadDeviceMap as through LoadCameraMap.
+TEST(LoadDeviceMapTest, ARadioMapFileGivesTheRadioFloorsMap) {
+  const fs::path dir = testing::SourceDir() / "data/sample/ilc/site1_F3_map";
+  std::string error;
+  size_t walks = 0;
+  const auto graph = BuildFloorRadioGraph(dir, {}, &walks, &error);
+  ASSERT_TRUE(graph) << error;
+  EXPECT_EQ(walks, 8u);
+  testing::TempDir tmp;
+  const fs::path path = tmp.path() / "site1_F3_map.emloc";
+  ASSERT_TRUE(core::WriteMap(sidechannel::ToCoreMap(*graph, {}), path, &error)) << error;
+  const auto floor = LoadRadioFloor(dir, {}, &error);
+  ASSERT_TRUE(floor) << error;
+  const auto file = LoadDeviceMap(path, 1.0, {}, &error);
+  ASSERT_TRUE(file) << error;
+  EXPECT_EQ(file->kind, core::MapKind::kRadio);
+  EXPECT_EQ(file->map_id, "site1_F3_map");
+  EXPECT_FALSE(file->neutral_missing_fingerprint);
+  ExpectSameDeviceMap(*floor, *file, 1e-12, 1e-6);
+  EXPECT_NE(file->description.find("radio map"), std::string::npos) << file->description;
+
+  EXPECT_FALSE(LoadCameraMap(path, 1.0, {}, &error));
+  EXPECT_NE(error.find("a radio map"), std::string::npos) << error;
+  EXPECT_FALSE(LoadDeviceMap(path, 5.0, {}, &error));
+  EXPECT_NE(error.find("metres_per_unit must be 1"), std::string::npos) << error;
+
+  const fs::path camera = testing::SourceDir() / "data/sample/corridor_floor1/corridor_map.emloc";
+  const auto as_device = LoadDeviceMap(camera, 0.5, {}, &error);
+  ASSERT_TRUE(as_device) << error;
+  const auto as_camera = LoadCameraMap(camera, 0.5, {}, &error);
+  ASSERT_TRUE(as_camera) << error;
+  EXPECT_EQ(as_device->kind, core::MapKind::kCamera);
+  ExpectSameDeviceMap(*as_camera, *as_device);
+}
+
 // A 1 m step east at kT0 + i s.
 StepInput StepAt(int i) {
   StepInput step;

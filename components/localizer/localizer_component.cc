@@ -17,13 +17,14 @@
 //         <prefix>/match_request            emloc/MatchRequest (camera: true)
 //
 // Parameters (one of map / floor / map_source: server):
-//   map_source ("file")    file: the map or floor below; server: the camera map a map_server
-//                          serves (MapInfo, then the byte ranges LoadCameraMap reads, over DDS:
+//   map_source ("file")    file: the map or floor below; server: the map a map_server serves
+//                          (MapInfo, then the byte ranges LoadDeviceMap reads, over DDS:
 //                          server::RemoteMapFile), of map_id (empty: the first one announced),
 //                          waiting up to map_wait_s (30) for the server; no map file on the device
-//   map, metres_per_unit   an .emap with node fingerprints; nodes = camera centres in its
+//   map, metres_per_unit   a camera map with node fingerprints; nodes = camera centres in its
 //                          horizontal floor frame (core::HorizontalFrame); poses are published in
-//                          the map's world frame (map units)
+//                          the map's world frame (map units). Or a radio map (emloc_map radio: the
+//                          floor below written as a file; metres_per_unit 1, camera: false)
 //   floor, exclude_walks   an ILC floor folder: the radio-only graph of its mapping paths
 //                          (sidechannel::SplitFloor, as emloc_eval sidechannel); a folder without
 //                          path_data_files/ is a folder of walks, all mapping walks except the file
@@ -216,8 +217,9 @@ class LocalizerComponent : public runtime::Component {
     if (!o.map_from_server) {
       std::optional<DeviceMap> map = o.map_file.empty()
                                          ? LoadRadioFloor(ResolveFile(o.floor_dir), o.exclude_walks, &error)
-                                         : LoadCameraMap(ResolveFile(o.map_file), o.metres_per_unit, d.online.wifi, &error);
+                                         : LoadDeviceMap(ResolveFile(o.map_file), o.metres_per_unit, d.online.wifi, &error);
       if (!map) return Status::Error(where + error);
+      if (!CameraFits(*map, &error)) return Status::Error(where + error);
       if (!o.map_id.empty()) map->map_id = o.map_id;
       map_ = std::make_unique<DeviceMap>(std::move(*map));
     }
@@ -295,19 +297,27 @@ class LocalizerComponent : public runtime::Component {
             (o.camera ? (o.send_features ? ", camera on (sends features)" : ", camera on") : ", no camera"));
   }
 
-  // map_source: server: `info`'s version of the served map, read over DDS as LoadCameraMap reads
+  // camera: true needs camera poses to match against: not a radio map.
+  bool CameraFits(const DeviceMap& map, std::string* error) const {
+    if (!options_.camera || map.kind != core::MapKind::kRadio) return true;
+    *error = map.description + ": a radio map, but camera: true needs a camera map";
+    return false;
+  }
+
+  // map_source: server: `info`'s version of the served map, read over DDS as LoadDeviceMap reads
   // a file; nullptr with *error.
   std::unique_ptr<DeviceMap> ReadServedMap(const server::RemoteMapInfo& info, std::string* error) {
     const auto start = std::chrono::steady_clock::now();
     const server::RemoteMapStats before = remote_map_->stats();
     const std::string name = "map '" + info.map_id + "' of the map_server";
-    std::optional<DeviceMap> map = LoadCameraMap(remote_map_->Open(info), name, info.map_id,
+    std::optional<DeviceMap> map = LoadDeviceMap(remote_map_->Open(info), name, info.map_id,
                                                  options_.metres_per_unit, options_.device.online.wifi, error);
     if (!map) {
       const std::string why = remote_map_->last_error();
       if (!why.empty()) *error += " (" + why + ")";
       return nullptr;
     }
+    if (!CameraFits(*map, error)) return nullptr;
     if (!options_.map_id.empty()) map->map_id = options_.map_id;
     const server::RemoteMapStats stats = remote_map_->stats();
     const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();

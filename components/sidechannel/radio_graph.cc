@@ -121,6 +121,11 @@ core::Map ToCoreMap(const RadioGraph& graph, const RadioGraphOptions& options) {
   map.metadata.frame_conventions =
       "world: ILC floor metres, x right, y up on the floor plan, z up; radio-only nodes";
   map.metadata.provenance.tool = "emloc_sidechannel";
+  map.metadata.kind = core::MapKind::kRadio;
+  map.metadata.fingerprint_settings = core::FingerprintSettings{
+      options.wifi.max_staleness_ns,    options.wifi.min_variance_db2,          options.wifi.min_rssi_dbm,
+      options.magnetic.length,          options.magnetic.spacing,               static_cast<uint32_t>(options.magnetic.min_samples),
+      options.magnetic.subtract_mean};
   for (const std::string& name : graph.trace_names) {
     map.metadata.provenance.source_traces.push_back(name);
   }

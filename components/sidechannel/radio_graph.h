@@ -78,7 +78,8 @@ RadioGraph BuildRadioGraph(const std::vector<core::SensorTrace>& traces,
                            const RadioGraphOptions& options,
                            const std::vector<PositionTrack>* tracks = nullptr);
 
-// The graph as a core::Map (units "m", scale from ground truth): a node per RadioNode (identity
+// The graph as a core::Map of kind kRadio (units "m", scale from ground truth, the options' WiFi
+// and magnetic settings as its fingerprint settings): a node per RadioNode (identity
 // rotation, position (x, y, 0), no image; one placeholder camera since core nodes name one), an
 // odometry edge per RadioEdge with the relative translation, and a node fingerprint holding
 // the WiFi distributions and the magnetic sequence.

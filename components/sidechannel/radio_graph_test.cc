@@ -84,6 +84,11 @@ TEST(RadioGraphTest, NodesEveryMetreWithEdgesAndFingerprints) {
   EXPECT_TRUE(map.Validate(&error)) << error;
   EXPECT_EQ(map.nodes.size(), graph.nodes.size());
   EXPECT_EQ(map.fingerprints[7].wifi.size(), 3u);
+  EXPECT_EQ(map.metadata.kind, core::MapKind::kRadio);
+  ASSERT_TRUE(map.metadata.fingerprint_settings.has_value());
+  EXPECT_EQ(map.metadata.fingerprint_settings->wifi_min_variance_db2, options.wifi.min_variance_db2);
+  EXPECT_EQ(map.metadata.fingerprint_settings->magnetic_spacing, options.magnetic.spacing);
+  EXPECT_EQ(map.metadata.fingerprint_settings->magnetic_min_samples, options.magnetic.min_samples);
 }
 
 TEST(RadioGraphTest, TraceWithoutGroundTruthFollowsItsTrackUnsurveyed) {

@@ -3,7 +3,7 @@ find_package(SQLite3 REQUIRED)
 
 emloc_add_library(map_cli
   SOURCES map_cli.cc
-  PUBLIC_LIBS emloc::core emloc::mapping emloc::matcher emloc::tool_common
+  PUBLIC_LIBS emloc::core emloc::mapping emloc::matcher emloc::localizer emloc::tool_common
   PRIVATE_LIBS emloc::simulation)
 
 add_executable(emloc_map emloc_map_main.cc)

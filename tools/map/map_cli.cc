@@ -14,6 +14,7 @@
 #include "emloc/core/format.h"
 #include "emloc/core/map_io.h"
 #include "emloc/core/synthetic_map.h"
+#include "emloc/localizer/device_localizer.h"
 #include "emloc/matcher/feature_cache.h"
 #include "emloc/matcher/image_input.h"
 #include "emloc/simulation/simulate.h"
@@ -35,6 +36,7 @@ constexpr uint64_t kMaxCount = 0xFFFFFFFEull;  // node, point and trace ids are 
 
 void PrintSummary(const core::MapSummary& s, std::ostream& out) {
   out << "format version:               " << s.format_version << "\n"
+      << "kind:                         " << core::MapKindName(s.kind) << "\n"
       << "units:                        " << s.units << "\n"
       << "scale source:                 " << core::ScaleSourceName(s.scale_source) << " (factor "
       << Num(s.scale_factor) << ")\n"
@@ -247,6 +249,22 @@ void BindFeatures(CLI::App& app, MapFeaturesOptions& o) {
       "Unreadable images are named and skipped. FILE is written atomically.");
 }
 
+void BindRadio(CLI::App& app, MapRadioOptions& o) {
+  app.add_option("--floor", o.floor, "an ILC floor folder (path_data_files/ ...) or a folder of walks")
+      ->required()
+      ->type_name("DIR");
+  app.add_option("--out", o.out, "the radio map to write")->required()->type_name("FILE");
+  app.add_option("--exclude", o.exclude_walks, "walk file names to leave out (e.g. the walk a test replays)")
+      ->type_name("NAME");
+  app.footer(
+      "Builds the radio-only graph of the floor's mapping walks (nodes every metre along the surveyed "
+      "walks, WiFi fingerprints and magnetic segments; the protocol's mapping paths of an ILC floor, every "
+      "walk of a plain folder) exactly as a localizer given `floor: DIR` builds it, and writes it as a map "
+      "file of kind radio (floor metres, no camera poses, no points). A map_server serves it to devices "
+      "without a camera (`map_source: server`); a localizer may also read it as `map:`. OUT is written "
+      "atomically.");
+}
+
 }  // namespace
 
 // --- checks --------------------------------------------------------------------------------------
@@ -317,6 +335,14 @@ bool MapExportOptions::Check(std::string* error) const {
   return !map.empty() && !ply.empty();
 }
 
+bool MapRadioOptions::Check(std::string* error) const {
+  if (!fs::is_directory(floor)) {
+    *error = "--floor: not a folder: " + floor;
+    return false;
+  }
+  return true;
+}
+
 bool MapFeaturesOptions::Check(std::string* error) const {
   if (!fs::is_directory(images)) {
     *error = "--images: not a folder: " + images;
@@ -347,6 +373,7 @@ tools::Json SummaryToJson(const core::MapSummary& s, const core::MapMetadata* me
   j["scale_source"] = core::ScaleSourceName(s.scale_source);
   j["scale_factor"] = tools::Real(s.scale_factor);
   j["format_version"] = s.format_version;
+  j["kind"] = core::MapKindName(s.kind);
   j["units"] = s.units;
   j["cameras"] = s.num_cameras;
   j["fingerprints"] = s.num_fingerprints;
@@ -519,6 +546,29 @@ int RunMapSimulateSidechannels(const MapSimulateOptions& o, std::ostream& out, s
   return kExitSuccess;
 }
 
+int RunMapRadio(const MapRadioOptions& o, std::ostream& out, std::ostream& err) {
+  std::string error;
+  size_t walks = 0;
+  err << "radio: reading the mapping walks of " << o.floor << "\n";
+  const auto start = std::chrono::steady_clock::now();
+  const std::optional<sidechannel::RadioGraph> graph =
+      localizer::BuildFloorRadioGraph(o.floor, o.exclude_walks, &walks, &error);
+  if (!graph) Fail(error);
+  core::Map map = sidechannel::ToCoreMap(*graph, sidechannel::RadioGraphOptions{});
+  map.metadata.provenance.tool = "emloc_map";
+  map.metadata.provenance.tool_version = "0.1.0 (radio graph of surveyed mapping walks)";
+  map.metadata.provenance.command = o.command_line;
+  map.metadata.provenance.created = core::Timestamp::FromNanoseconds(
+      std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count());
+  if (!map.Validate(&error)) Fail(error);
+  if (!core::WriteMap(map, o.out, &error)) Fail(error);
+  size_t with_wifi = 0;
+  for (const sidechannel::RadioNode& n : graph->nodes) with_wifi += !n.wifi.aps.empty();
+  out << "wrote " << o.out << ": radio map of " << walks << " mapping walks, " << graph->nodes.size() << " nodes ("
+      << with_wifi << " with WiFi), " << graph->edges.size() << " edges, in " << Num(SecondsSince(start)) << " s\n";
+  return kExitSuccess;
+}
+
 int RunMapFeatures(const MapFeaturesOptions& o, std::ostream& out, std::ostream& err) {
   matcher::FeatureExtractorOptions options;
   options.max_num_features = o.max_features;
@@ -589,6 +639,13 @@ int RunMapCli(const std::vector<std::string>& args, std::ostream& out, std::ostr
                     &selected);
   tools::AddCommand(app, "features", "extract query features of images ahead of a run (a device's feature cache)",
                     BindFeatures, RunMapFeatures, &selected);
+  tools::AddCommand<MapRadioOptions>(
+      app, "radio", "write the radio-only map of a floor's mapping walks (devices without a camera)",
+      [&](CLI::App& a, MapRadioOptions& o) {
+        BindRadio(a, o);
+        o.command_line = command_line;
+      },
+      RunMapRadio, &selected);
   tools::AddCommand(app, "simulate-sidechannels",
                     "attach SIMULATED WiFi / magnetic fingerprints to a map's nodes (image-only maps)",
                     BindSimulate, RunMapSimulateSidechannels, &selected);

@@ -8,6 +8,7 @@
 //   emloc_map densify --map IN --workspace WS --out OUT   dense depth + ray-cast visibility
 //   emloc_map export MAP --ply OUT.ply          points + camera centres as ASCII PLY
 //   emloc_map simulate-sidechannels --map IN --out OUT   SIMULATED WiFi / magnetic fingerprints
+//   emloc_map radio --floor DIR --out OUT       the radio-only map of a floor's mapping walks
 // Each command is an options struct with Check(), bound to its flags by CLI11, and a Run function.
 // Exit codes: 0 success, 1 runtime error (bad file, I/O), 2 usage error. Errors are one line on
 // `err`: "emloc_map: error: <command>: <message>" (tools/common/cli.h).
@@ -105,7 +106,19 @@ struct MapFeaturesOptions {
   bool Check(std::string* error) const;
 };
 
+// A radio map file (core::MapKind::kRadio) of an ILC floor's mapping walks: the graph a localizer
+// given `floor:` builds (localizer::BuildFloorRadioGraph), written so a map_server can serve it to
+// devices without a camera (LoadDeviceMap reads it back as the same DeviceMap).
+struct MapRadioOptions {
+  std::string floor;                       // an ILC floor folder, or a folder of walks
+  std::vector<std::string> exclude_walks;  // walk file names left out
+  std::string out;                         // the map file to write
+  std::string command_line;                // recorded in the map's provenance
+  bool Check(std::string* error) const;
+};
+
 int RunMapInfo(const MapInfoOptions& options, std::ostream& out, std::ostream& err);
+int RunMapRadio(const MapRadioOptions& options, std::ostream& out, std::ostream& err);
 int RunMapVerify(const MapVerifyOptions& options, std::ostream& out, std::ostream& err);
 int RunMapFeatures(const MapFeaturesOptions& options, std::ostream& out, std::ostream& err);
 int RunMapSynth(const MapSynthOptions& options, std::ostream& out, std::ostream& err);

@@ -84,7 +84,7 @@ TEST(MapCli, InfoTextAndVerify) {
   EXPECT_NE(r.out.find("nodes:                        5\n"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("points:                       300\n"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("scale source:                 ground_truth"), std::string::npos);
-  EXPECT_NE(r.out.find("format version:               2\n"), std::string::npos);
+  EXPECT_NE(r.out.find("format version:               " + std::to_string(core::kMapFormatVersion) + "\n"), std::string::npos);
   EXPECT_NE(r.out.find("dropped cameras:              0\n"), std::string::npos) << r.out;
   r = RunCli({"verify", path.string()});
   ASSERT_EQ(r.code, 0) << r.err;
@@ -215,6 +215,39 @@ TEST(MapCli, FeaturesWritesACacheOfTheImages) {
   EXPECT_EQ(none.code, 1);
   EXPECT_NE(none.err.find("no .jpg, .jpeg or .png image in"), std::string::npos) << none.err;
   EXPECT_EQ(RunCli({"features", "--images", (tmp.path() / "absent").string(), "--out", out.string()}).code, 2);
+}
+
+// radio: the bundled floor's eight mapping walks as a map of kind radio; a folder without walks
+// is a one-line runtime error, a missing one a usage error; the file is written only on success.
+TEST(MapCli, RadioWritesTheRadioMapOfAFloor) {
+  testing::TempDir tmp;
+  const fs::path out = tmp.path() / "site1_F3_map.emloc";
+  const fs::path floor = testing::SourceDir() / "data/sample/ilc/site1_F3_map";
+  Result r = RunCli({"radio", "--floor", floor.string(), "--out", out.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("radio map of 8 mapping walks"), std::string::npos) << r.out;
+  std::string error;
+  const auto map = core::ReadMap(out, &error);
+  ASSERT_TRUE(map) << error;
+  EXPECT_EQ(map->metadata.kind, core::MapKind::kRadio);
+  EXPECT_TRUE(map->metadata.fingerprint_settings.has_value());
+  EXPECT_TRUE(map->points.empty());
+  EXPECT_GT(map->nodes.size(), 50u);
+  EXPECT_EQ(map->metadata.provenance.command.rfind("emloc_map radio --floor", 0), 0u) << map->metadata.provenance.command;
+  r = RunCli({"info", out.string()});
+  EXPECT_NE(r.out.find("kind:                         radio\n"), std::string::npos) << r.out;
+  r = RunCli({"radio", "--floor", floor.string(), "--exclude", "5ddba02ac5b77e0006b179f8.txt.gz", "--out", out.string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("radio map of 7 mapping walks"), std::string::npos) << r.out;
+
+  fs::create_directories(tmp.path() / "empty");
+  const fs::path none = tmp.path() / "none.emloc";
+  r = RunCli({"radio", "--floor", (tmp.path() / "empty").string(), "--out", none.string()});
+  EXPECT_EQ(r.code, 1);
+  EXPECT_EQ(Lines(r.err), 2u) << r.err;  // the progress line and the error
+  EXPECT_NE(r.err.find("emloc_map: error: "), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(none));
+  EXPECT_EQ(RunCli({"radio", "--floor", (tmp.path() / "absent").string(), "--out", none.string()}).code, 2);
 }
 
 TEST(MapCli, UsageErrorsExitTwo) {
