@@ -3,7 +3,8 @@
 #
 #   build/bin/emloc_launch launch_configs/demo.yaml
 #
-# Two devices share one map server and one pose matcher:
+# Two devices, neither with a map file: each localizer reads its map from a map_server over DDS
+# (map_source: server), and one pose matcher answers robot1's images:
 #  - robot1, a robot with a camera on the corridor map (data/sample/corridor_floor1/corridor_map.emloc,
 #    made by emloc_map build from the odd frames of the real 500-frame walk). Its REAL images are the
 #    even frames 2..40 (the map never saw them), published at 2 Hz along the walk of the reference
@@ -12,7 +13,9 @@
 #    radio), and so are the map's fingerprints (emloc_map simulate-sidechannels, same seed). The
 #    scale is ASSUMED: 5 m per map unit (a 64 m corridor).
 #  - phone1, a phone without camera: a REAL ILC walk (data/sample/ilc/site1_F3) with PDR on its real
-#    IMU and the filter on the radio map of eight other real walks of that floor (site1_F3_map).
+#    IMU and the filter on the radio map of eight other real walks of that floor
+#    (build/demo/site1_F3_map.emloc: `emloc_map radio --floor data/sample/ilc/site1_F3_map`, made by
+#    scripts/demo.sh step 4), served by its own map_server.
 # The monitors print live poses and a final table: localised share, error against ground truth
 # (robot: the reference poses; phone: the walk's surveyed waypoints), pose-matcher stage times and
 # the image -> 6-DoF fix latency, and serve a live view in a browser on this machine: robot1 over
@@ -26,6 +29,10 @@ components:
     type: map_server
     parameters:
       map: ../build/demo/corridor_sim.emloc
+  phone_map_server:                 # the radio map (map_id site1_F3_map, the file stem)
+    type: map_server
+    parameters:
+      map: ../build/demo/site1_F3_map.emloc
   pose_matcher:
     type: pose_matcher
     parameters:
@@ -82,7 +89,8 @@ components:
     type: localizer
     device_id: phone1
     parameters:
-      floor: ../data/sample/ilc/site1_F3_map
+      map_source: server            # the radio map, read over DDS: no map file on the phone
+      map_id: site1_F3_map
       camera: false
 
   robot_monitor:

@@ -67,11 +67,13 @@ echo "== 4. Live localisation over DDS, every component in one process (launch_c
 echo "==    robot1: REAL corridor frames 2,4,..,40 at 2 Hz against the bundled corridor map (odd"
 echo "==    frames of the 500-frame walk), with SIMULATED wheel odometry and WiFi (the corridor data"
 echo "==    has no radio; map fingerprints simulated with the same seed; ASSUMED 5 m per map unit);"
-echo "==    phone1: a REAL ILC walk, PDR on its IMU, the filter on a radio map of 8 other real walks."
-echo "==    One map_server and one pose_matcher serve both; monitors print poses and a summary."
+echo "==    phone1: a REAL ILC walk, PDR on its IMU, the filter on a radio map of 8 other real walks"
+echo "==    (emloc_map radio). Neither device has a map file: two map_servers serve the corridor map"
+echo "==    and the radio map over DDS; one pose_matcher serves robot1; monitors print poses and a summary."
 echo "==    Live view while it runs: http://127.0.0.1:8088/ (robot1 on the corridor map) and"
 echo "==    http://127.0.0.1:8089/ (phone1); served by the monitors, on this machine only."
 mkdir -p build/demo
 "$BIN/emloc_map" simulate-sidechannels --map data/sample/corridor_floor1/corridor_map.emloc \
   --out build/demo/corridor_sim.emloc --metres-per-unit 5 --seed 7
+"$BIN/emloc_map" radio --floor data/sample/ilc/site1_F3_map --out build/demo/site1_F3_map.emloc
 "$BIN/emloc_launch" launch_configs/demo.yaml

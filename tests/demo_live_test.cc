@@ -32,6 +32,9 @@ TEST(DemoLiveTest, RobotGetsSixDofFixesAndPhoneCoarsePositions) {
   const fs::path map = dir.path() / "corridor_sim.emloc";
   const testing::CommandResult sim = testing::WriteDemoRobotMap(map);
   ASSERT_EQ(sim.exit_code, 0) << sim.output;
+  const fs::path radio = dir.path() / "site1_F3_map.emloc";
+  const testing::CommandResult radio_map = testing::WriteDemoPhoneMap(radio);
+  ASSERT_EQ(radio_map.exit_code, 0) << radio_map.output;
 
   std::ifstream in(source / "launch_configs/demo.yaml");
   std::stringstream text;
@@ -39,6 +42,9 @@ TEST(DemoLiveTest, RobotGetsSixDofFixesAndPhoneCoarsePositions) {
   std::string config = text.str();
   const std::string prefix = "emloc_demo_test_" + std::to_string(::getpid());
   config = std::regex_replace(config, std::regex("\\.\\./build/demo/corridor_sim\\.emloc"), map.string());
+  config = std::regex_replace(config, std::regex("\\.\\./build/demo/site1_F3_map\\.emloc"), radio.string());
+  ASSERT_EQ(config.find("../build/"), std::string::npos) << config;
+  ASSERT_EQ(config.find("floor:"), std::string::npos) << "a localizer builds its own map";
   config = std::regex_replace(config, std::regex("\\.\\./data/sample"), (source / "data/sample").string());
   config = std::regex_replace(config, std::regex("    parameters:\n"), "    parameters:\n      topic_prefix: " + prefix + "\n");
   config = std::regex_replace(config, std::regex("devices: \\[robot1\\]"),
@@ -60,10 +66,14 @@ TEST(DemoLiveTest, RobotGetsSixDofFixesAndPhoneCoarsePositions) {
   const testing::CommandResult run =
       testing::RunCommand((testing::BinDir() / "emloc_launch").string() + " " + config_path.string());
   ASSERT_EQ(run.exit_code, 0) << run.output;
-  // robot1's localiser has no map file: it read the map the map_server serves, over DDS.
-  const size_t served = run.output.find("version ");
-  EXPECT_NE(run.output.find("[robot1_localizer] map 'corridor_sim' version "), std::string::npos) << run.output;
-  EXPECT_NE(run.output.find(" from the map_server: ", served), std::string::npos) << run.output;
+  // Neither localiser has a map file: each read the map its map_server serves, over DDS.
+  for (const std::string read : {"[robot1_localizer] map 'corridor_sim' version ", "[phone1_localizer] map 'site1_F3_map' version "}) {
+    const size_t at = run.output.find(read);
+    ASSERT_NE(at, std::string::npos) << read << "\n" << run.output;
+    const size_t after_version = run.output.find(' ', at + read.size());
+    EXPECT_EQ(run.output.substr(after_version, 21), " from the map_server:") << run.output;
+  }
+  EXPECT_NE(run.output.find("radio map map 'site1_F3_map' of the map_server"), std::string::npos) << run.output;
   const std::string robot = testing::ReadFile(dir.path() / "robot.json");
   const std::string phone = testing::ReadFile(dir.path() / "phone.json");
   ASSERT_FALSE(robot.empty()) << run.output;

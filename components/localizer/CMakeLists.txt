@@ -19,7 +19,7 @@ emloc_add_component(localizer SOURCES localizer_component.cc LIBS emloc::localiz
 emloc_add_test(localizer/live_localizer_test SOURCES live_localizer_test.cc
   LIBS emloc::runtime emloc::sidechannel emloc::sensing emloc::core LABELS dds TIMEOUT 180)
 if(TARGET localizer_live_localizer_test)
-  add_dependencies(localizer_live_localizer_test emloc_launch)
+  add_dependencies(localizer_live_localizer_test emloc_launch emloc_map)
 endif()
 
 # One filter update with 2,000 particles on a 10,000-node graph; reported, never asserted.

@@ -17,6 +17,7 @@
 #include <fstream>
 #include <limits>
 #include <mutex>
+#include <regex>
 #include <thread>
 
 #include <gtest/gtest.h>
@@ -209,17 +210,30 @@ TEST(LiveLocalizerTest, WearableReplayPdrLocalizerOverDds) {
   EXPECT_NE(log.find("published"), std::string::npos) << log;
 }
 
-// The shipped launch_configs/wearable.yaml (bundled data only, so it runs on a fresh clone):
-// replay + pdr + localizer + monitor configure, run for 4 s and stop cleanly. Domain 64.
+// The shipped launch_configs/wearable.yaml (bundled data only, so it runs on a fresh clone), with
+// its map (emloc_map radio, as scripts/demo.sh writes it) in a scratch folder: map_server + replay +
+// pdr + localizer + monitor configure, the phone reads the radio map from the map_server, and all
+// run for 6 s and stop cleanly. Domain 64.
 TEST(LiveLocalizerTest, ShippedWearableConfigRuns) {
+  testing::TempDir dir;
+  const fs::path map = dir.path() / "site1_F3_map.emloc";
+  const testing::CommandResult made = testing::WriteDemoPhoneMap(map);
+  ASSERT_EQ(made.exit_code, 0) << made.output;
+  std::string config = testing::ReadFile(testing::SourceDir() / "launch_configs/wearable.yaml");
+  ASSERT_NE(config.find("../build/demo/site1_F3_map.emloc"), std::string::npos) << config;
+  config = std::regex_replace(config, std::regex("\\.\\./build/demo/site1_F3_map\\.emloc"), map.string());
+  config = std::regex_replace(config, std::regex("\\.\\./data/sample"), (testing::SourceDir() / "data/sample").string());
+  const fs::path config_path = dir.path() / "wearable.yaml";
+  std::ofstream(config_path) << config;
   const std::string cmd = "CYCLONEDDS_URI='<CycloneDDS><Domain Id=\"64\"/></CycloneDDS>' " +
-                          (testing::BinDir() / "emloc_launch").string() + " " +
-                          (testing::SourceDir() / "launch_configs/wearable.yaml").string() + " --duration 4 2>&1";
+                          (testing::BinDir() / "emloc_launch").string() + " " + config_path.string() + " --duration 6 2>&1";
   const testing::CommandResult run = testing::RunCommand(cmd);
   EXPECT_EQ(run.exit_code, 0) << run.output;
   EXPECT_NE(run.output.find("calibrated on 3 walks"), std::string::npos) << run.output;
-  EXPECT_NE(run.output.find("radio graph of 8 mapping walks"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("[phone1_localizer] map 'site1_F3_map' version "), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("radio map map 'site1_F3_map' of the map_server"), std::string::npos) << run.output;
   EXPECT_NE(run.output.find("[phone1_localizer] steps/odometry"), std::string::npos) << run.output;
+  EXPECT_EQ(run.output.find("steps/odometry 0,"), std::string::npos) << "no step reached the filter\n" << run.output;
   EXPECT_EQ(run.output.find("[error]"), std::string::npos) << run.output;
   EXPECT_EQ(run.output.find("emloc_launch: error"), std::string::npos) << run.output;
   EXPECT_NE(run.output.find("[monitor] final summary"), std::string::npos) << run.output;

@@ -97,6 +97,9 @@ EMLOC_DEMO_DIR="$SCRATCH/demo" "$USR/bin/emloc_demo" > "$SCRATCH/demo.log" 2>&1 
 grep -n "^== \|summary\|localised\|fixes" "$SCRATCH/demo.log" | head -40
 grep -q "^== installed EM-LOC: tools in $USR/bin" "$SCRATCH/demo.log" || fail "the demo did not run in installed mode"
 [ -f "$SCRATCH/demo/build/demo/corridor_sim.emloc" ] || fail "the demo wrote no map in its work folder"
+[ -f "$SCRATCH/demo/build/demo/site1_F3_map.emloc" ] || fail "the demo wrote no radio map in its work folder"
+grep -q "\[phone1_localizer\] map 'site1_F3_map' version .* from the map_server" "$SCRATCH/demo.log" \
+  || fail "the installed demo's phone did not read its map from the map_server"
 grep -q "robot1 localized" "$SCRATCH/demo.log" || fail "the installed demo never localised robot1"
 
 echo "== the consumer project against the extracted libemloc-dev"

@@ -60,6 +60,11 @@ CommandResult WriteDemoRobotMap(const fs::path& out) {
                     out.string() + " --metres-per-unit 5 --seed 7");
 }
 
+CommandResult WriteDemoPhoneMap(const fs::path& out) {
+  return RunCommand((BinDir() / "emloc_map").string() + " radio --floor " +
+                    (SourceDir() / "data/sample/ilc/site1_F3_map").string() + " --out " + out.string() + " 2>&1");
+}
+
 int ConnectLoopback(int port) {
   const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
   if (fd < 0) return -1;

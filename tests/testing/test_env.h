@@ -47,6 +47,10 @@ double JsonNumber(const std::string& json, const std::string& key);
 // Returns the command's exit code and output (for the failure message).
 struct CommandResult;
 CommandResult WriteDemoRobotMap(const std::filesystem::path& out);
+// Writes the demo's phone map to `out`: the radio map of the bundled eight real mapping walks
+// (data/sample/ilc/site1_F3_map, `emloc_map radio`, as scripts/demo.sh makes it for demo.yaml and
+// wearable.yaml).
+CommandResult WriteDemoPhoneMap(const std::filesystem::path& out);
 
 // A TCP connection to 127.0.0.1:port (blocking socket), or -1.
 int ConnectLoopback(int port);
