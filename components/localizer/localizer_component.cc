@@ -219,7 +219,7 @@ class LocalizerComponent : public runtime::Component {
                                          ? LoadRadioFloor(ResolveFile(o.floor_dir), o.exclude_walks, &error)
                                          : LoadDeviceMap(ResolveFile(o.map_file), o.metres_per_unit, d.online.wifi, &error);
       if (!map) return Status::Error(where + error);
-      if (!CameraFits(*map, &error)) return Status::Error(where + error);
+      WarnIfNoCameraPoses(*map);
       if (!o.map_id.empty()) map->map_id = o.map_id;
       map_ = std::make_unique<DeviceMap>(std::move(*map));
     }
@@ -297,11 +297,12 @@ class LocalizerComponent : public runtime::Component {
             (o.camera ? (o.send_features ? ", camera on (sends features)" : ", camera on") : ", no camera"));
   }
 
-  // camera: true needs camera poses to match against: not a radio map.
-  bool CameraFits(const DeviceMap& map, std::string* error) const {
-    if (!options_.camera || map.kind != core::MapKind::kRadio) return true;
-    *error = map.description + ": a radio map, but camera: true needs a camera map";
-    return false;
+  // camera: true on a radio map: its requests name radio nodes, which no pose matcher's camera map
+  // holds (allowed: e.g. a drill of the camera stream without a matcher).
+  void WarnIfNoCameraPoses(const DeviceMap& map) {
+    if (!options_.camera || map.kind != core::MapKind::kRadio) return;
+    LogWarn(map.description + ": a radio map, no camera poses: camera: true sends match requests for its nodes, "
+            "which a pose matcher's camera map does not hold");
   }
 
   // map_source: server: `info`'s version of the served map, read over DDS as LoadDeviceMap reads
@@ -317,7 +318,7 @@ class LocalizerComponent : public runtime::Component {
       if (!why.empty()) *error += " (" + why + ")";
       return nullptr;
     }
-    if (!CameraFits(*map, error)) return nullptr;
+    WarnIfNoCameraPoses(*map);
     if (!options_.map_id.empty()) map->map_id = options_.map_id;
     const server::RemoteMapStats stats = remote_map_->stats();
     const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
