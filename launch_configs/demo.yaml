@@ -19,8 +19,9 @@
 # The monitors print live poses and a final table: localised share, error against ground truth
 # (robot: the reference poses; phone: the walk's surveyed waypoints), pose-matcher stage times and
 # the image -> 6-DoF fix latency, and serve a live view in a browser on this machine: robot1 over
-# the corridor map's nodes and points at http://127.0.0.1:8088/, phone1 (on a radio map with no
-# geometry file) at http://127.0.0.1:8089/. A port in use fails the launch with a clear line.
+# the corridor map's nodes and points at http://127.0.0.1:8088/, phone1 over the radio map's nodes
+# at http://127.0.0.1:8089/, both as the map_servers serve them. A port in use fails the launch
+# with a clear line.
 launch:
   shutdown_timeout_s: 3
 
@@ -100,7 +101,8 @@ components:
       metres_per_unit: 5.0
       report_period_ms: 2000
       http_port: 8088               # live view: http://127.0.0.1:8088/ (this machine only)
-      map: ../build/demo/corridor_sim.emloc
+      map_source: server            # draws the map the map_server serves
+      map_id: corridor_sim
   phone_monitor:
     type: localization_monitor
     parameters:
@@ -108,4 +110,6 @@ components:
       camera: false
       gt_max_gap_s: 30.0            # surveyed waypoints are seconds apart: interpolate between them
       report_period_ms: 2000
-      http_port: 8089               # live view: http://127.0.0.1:8089/ (floor metres, no map drawn)
+      http_port: 8089               # live view: http://127.0.0.1:8089/ (floor metres)
+      map_source: server            # draws the radio map its map_server serves
+      map_id: site1_F3_map

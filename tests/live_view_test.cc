@@ -1,7 +1,7 @@
 // The monitor's live view in a browser, over real DDS: a small live launch (map_server +
 // pose_matcher, robot1 with real corridor images and simulated odometry / WiFi as in the demo,
 // robot2 without camera on the map's own camera path, both localised; one localization_monitor
-// with http_port 0 and the map), its page opened in headless Chromium (Debian's `chromium`,
+// with http_port 0 drawing the map the map_server serves), its page opened in headless Chromium (Debian's `chromium`,
 // --dump-dom) twice, 2 s apart. The test subscribes the devices' pose topics itself and checks
 // that every device's marker is drawn within 1 m of its last published pose (both projected to
 // the map's floor frame, in metres), that the marker carries the stamp of a pose that was
@@ -156,7 +156,7 @@ TEST(LiveViewTest, MarkersFollowPublishedPosesInChromium) {
          << prefix << "\n      map: " << map.string() << "\n      metres_per_unit: 5.0\n      camera: false\n"
          << "  monitor:\n    type: localization_monitor\n    parameters:\n      topic_prefix: " << prefix
          << "\n      devices: [robot1, robot2]\n      metres_per_unit: 5.0\n      report_period_ms: 2000\n"
-         << "      http_port: 0\n      map: " << map.string() << "\n";
+         << "      http_port: 0\n      map_source: server\n      map_id: corridor_sim\n";
   const fs::path config_path = dir.path() / "live_view.yaml";
   std::ofstream(config_path) << config.str();
 
@@ -217,6 +217,9 @@ TEST(LiveViewTest, MarkersFollowPublishedPosesInChromium) {
     seen->now_s = std::atof(Attribute(tag, "data-now-s").c_str());
     // The page polled by itself more than once within the 1.5 s budget.
     EXPECT_GE(seen->polls, 2.0) << tag;
+    // It drew the map the map_server serves (the monitor has no map file).
+    EXPECT_EQ(Attribute(tag, "data-map-nodes"), std::to_string(loaded->nodes.size())) << tag;
+    EXPECT_NE(dom.find("map: map 'corridor_sim' of the map_server ("), std::string::npos) << dom.substr(0, 2000);
     for (const std::string& dev : devices) {
       const std::string marker = TagWith(dom, "id=\"dev-" + dev + "\"");
       ASSERT_FALSE(marker.empty()) << dev << " has no marker:\n" << dom.substr(0, 4000);

@@ -30,7 +30,11 @@ MapGeometry GeometryWithoutMap(double metres_per_unit) {
 std::optional<MapGeometry> GeometryOfMap(const core::Map& map, double metres_per_unit, size_t max_points,
                                          std::string* error) {
   MapGeometry g;
-  if (!core::EstimateHorizontalFrame(map.nodes, metres_per_unit, &g.frame, error)) return std::nullopt;
+  if (map.metadata.kind == core::MapKind::kRadio) {
+    g.frame.metres_per_unit = metres_per_unit;  // floor metres already: x, y as they are
+  } else if (!core::EstimateHorizontalFrame(map.nodes, metres_per_unit, &g.frame, error)) {
+    return std::nullopt;
+  }
   std::map<uint32_t, uint32_t> index_of;
   for (const core::Node& node : map.nodes) {
     index_of[node.node_id] = static_cast<uint32_t>(g.nodes_m.size());
@@ -49,18 +53,33 @@ std::optional<MapGeometry> GeometryOfMap(const core::Map& map, double metres_per
   return g;
 }
 
-std::optional<MapGeometry> MapGeometryFromFile(const std::filesystem::path& path, double metres_per_unit,
-                                               size_t max_points, std::string* error) {
-  const std::optional<core::Map> map = core::ReadMap(path, error);
+namespace {
+
+// GeometryOfMap of a map read from `name`, which also labels the errors and the source line.
+std::optional<MapGeometry> GeometryOfMapFrom(const std::optional<core::Map>& map, const std::string& name,
+                                             double metres_per_unit, size_t max_points, std::string* error) {
   if (!map) return std::nullopt;
   std::optional<MapGeometry> g = GeometryOfMap(*map, metres_per_unit, max_points, error);
   if (!g) {
-    *error = path.string() + ": " + *error;
+    *error = name + ": " + *error;
     return std::nullopt;
   }
-  g->source = "map file " + path.filename().string() + " (" + std::to_string(map->nodes.size()) + " nodes, " +
-              std::to_string(map->points.size()) + " points)";
+  g->source = name + " (" + std::to_string(map->nodes.size()) + " nodes, " + std::to_string(map->points.size()) +
+              " points" + (map->metadata.kind == core::MapKind::kRadio ? ", radio map" : "") + ")";
   return g;
+}
+
+}  // namespace
+
+std::optional<MapGeometry> MapGeometryFromStream(std::istream& stream, const std::string& name, double metres_per_unit,
+                                                 size_t max_points, std::string* error) {
+  return GeometryOfMapFrom(core::ReadMap(stream, error, name), name, metres_per_unit, max_points, error);
+}
+
+std::optional<MapGeometry> MapGeometryFromFile(const std::filesystem::path& path, double metres_per_unit,
+                                               size_t max_points, std::string* error) {
+  return GeometryOfMapFrom(core::ReadMap(path, error), "map file " + path.filename().string(), metres_per_unit,
+                           max_points, error);
 }
 
 std::optional<FloorEllipse> FloorEllipseOf(const core::HorizontalFrame& frame,
@@ -89,6 +108,7 @@ Json StateJson(const std::vector<DeviceView>& devices, const MapGeometry& geomet
   j["updates"] = updates;
   j["now_s"] = Fixed(now_s, 3);
   j["metres_per_unit"] = Fixed(geometry.frame.metres_per_unit, 6);
+  j["map_revision"] = geometry.revision;  // the page fetches /map.json again when it changes
   Json list = Json::array();
   for (const DeviceView& d : devices) {
     Json v;
@@ -154,6 +174,7 @@ Json StateJson(const std::vector<DeviceView>& devices, const MapGeometry& geomet
 Json MapJson(const MapGeometry& geometry) {
   Json j;
   j["source"] = geometry.source;
+  j["revision"] = geometry.revision;
   j["metres_per_unit"] = Fixed(geometry.frame.metres_per_unit, 6);
   Json nodes = Json::array();
   for (size_t i = 0; i < geometry.nodes_m.size(); ++i) {

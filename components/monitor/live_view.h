@@ -14,12 +14,17 @@
 //              floor covariance ellipse, status, last 6-DoF fix, stamps, and an update counter
 //   /map.json  MapJson(): node positions, graph edges and a subsample of the points, floor metres
 //
-// The map geometry comes from MapGeometryFromFile() only: today the map file the monitor is
-// given. When the map_server serves the graph over DDS, that function is the one to replace.
+// The map geometry comes from a map file's bytes (MapGeometryFromStream): the file the monitor is
+// given (MapGeometryFromFile), or the map a map_server serves, read over DDS through
+// server::RemoteMapFile (the component's map_source: server). A radio map (core::MapKind::kRadio)
+// is in floor metres already: its frame is the identity. Each geometry the monitor takes gets a new
+// revision, which state.json carries, so the page fetches /map.json again when the map changes
+// (the map_server's map arrives after the page opened, or a new version of it).
 
 #include <cmath>
 #include <cstdint>
 #include <filesystem>
+#include <istream>
 #include <optional>
 #include <string>
 #include <utility>
@@ -41,18 +46,23 @@ struct MapGeometry {
   std::vector<Eigen::Vector2d> nodes_m;   // camera centres, same order as node_ids
   std::vector<std::pair<uint32_t, uint32_t>> edges;  // indices into nodes_m
   std::vector<Eigen::Vector2d> points_m;  // a subsample of the map's points
+  uint64_t revision = 0;                  // 0: no map yet; set by the monitor, one per geometry taken
 };
 
 // No map: the floor frame is the world frame scaled by metres_per_unit; nothing drawn underneath.
 MapGeometry GeometryWithoutMap(double metres_per_unit);
 
-// The nodes, edges and at most `max_points` points (every n-th) of `map` in its floor frame.
-// False with *error when the floor frame cannot be estimated (core::EstimateHorizontalFrame).
+// The nodes, edges and at most `max_points` points (every n-th) of `map` in its floor frame (the
+// identity frame, scaled by metres_per_unit, for a radio map). False with *error when the floor
+// frame cannot be estimated (core::EstimateHorizontalFrame).
 std::optional<MapGeometry> GeometryOfMap(const core::Map& map, double metres_per_unit, size_t max_points,
                                          std::string* error);
 
-// The geometry of the map file at `path` (core::ReadMap, then GeometryOfMap). The one source of
-// the view's map; *error names the file on failure.
+// The geometry of a map file's bytes in `stream` (core::ReadMap, then GeometryOfMap); `name` says
+// where they come from (errors, and `source`: "<name> (N nodes, M points)").
+std::optional<MapGeometry> MapGeometryFromStream(std::istream& stream, const std::string& name, double metres_per_unit,
+                                                 size_t max_points, std::string* error);
+// The same for the map file at `path` (name "map file <file name>").
 std::optional<MapGeometry> MapGeometryFromFile(const std::filesystem::path& path, double metres_per_unit,
                                                size_t max_points, std::string* error);
 

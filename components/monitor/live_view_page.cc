@@ -33,7 +33,7 @@ td, th { padding: 2px 8px; text-align: left; border-bottom: 1px solid #ddd; }
 "use strict";
 const colours = ["#1565c0", "#c2185b", "#2e7d32", "#6a1b9a", "#ef6c00", "#00838f", "#5d4037", "#283593"];
 const ns = "http://www.w3.org/2000/svg";
-let bounds = null, unit = 0.5, lastGood = 0;
+let bounds = null, unit = 0.5, lastGood = 0, mapRevision = -1;
 function grow(x, y) {
   if (!bounds) bounds = { x0: x, x1: x, y0: y, y1: y };
   bounds.x0 = Math.min(bounds.x0, x); bounds.x1 = Math.max(bounds.x1, x);
@@ -65,6 +65,9 @@ function fmt(v, d) { return v === null || v === undefined ? "-" : Number(v).toFi
 async function loadMap() {
   try {
     const m = await (await fetch("map.json", { cache: "no-store" })).json();
+    mapRevision = m.revision;
+    document.body.setAttribute("data-map-revision", m.revision);
+    document.body.setAttribute("data-map-nodes", m.nodes.length);
     document.getElementById("source").textContent = "map: " + m.source;
     for (const n of m.nodes) grow(n.xy_m[0], n.xy_m[1]);
     for (const p of m.points_m) grow(p[0], p[1]);
@@ -79,6 +82,7 @@ async function loadMap() {
     }).join(""));
     document.getElementById("edges").setAttribute("stroke-width", unit * 0.25);
     const g = document.getElementById("nodes");
+    while (g.firstChild) g.removeChild(g.firstChild);  // a new revision replaces the old nodes
     for (const n of m.nodes) {
       el("circle", { cx: n.xy_m[0], cy: -n.xy_m[1], r: unit * 0.5, fill: "#7a8fa3", "data-node": n.id }, g);
     }
@@ -152,6 +156,8 @@ function drawDevices(s) {
 async function poll() {
   try {
     const s = await (await fetch("state.json", { cache: "no-store" })).json();
+    // The monitor took another map (the map_server's arrived, or a new version of it).
+    if (s.map_revision !== mapRevision) await loadMap();
     drawDevices(s);
     const b = document.body;
     b.setAttribute("data-polls", Number(b.getAttribute("data-polls")) + 1);

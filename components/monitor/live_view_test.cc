@@ -8,6 +8,8 @@
 #include <fstream>
 #include <regex>
 
+#include <sstream>
+
 #include <gtest/gtest.h>
 
 #include "emloc/core/map_io.h"
@@ -50,6 +52,38 @@ TEST(LiveViewTest, MapGeometryInTheFloorFrame) {
   std::ofstream(dir.path() / "bad.emloc") << "not a map";
   EXPECT_FALSE(MapGeometryFromFile(dir.path() / "bad.emloc", 1.0, 10, &error));
   EXPECT_NE(error.find("bad.emloc"), std::string::npos) << error;
+}
+
+// A radio map is in floor metres: drawn where its nodes are (the identity frame), whatever its
+// node rotations; read from a stream of its bytes (what a map_server serves) as from its file;
+// the revision travels in both documents.
+TEST(LiveViewTest, RadioMapFromAStreamIsDrawnWhereItsNodesAre) {
+  core::SyntheticMapOptions options;
+  options.num_nodes = 12;
+  options.num_points = 40;
+  core::Map map = core::MakeSyntheticMap(options);
+  map.metadata.kind = core::MapKind::kRadio;
+  map.metadata.units = "m";
+  map.metadata.scale_source = core::ScaleSource::kGroundTruth;
+  std::string error;
+  std::ostringstream bytes;
+  ASSERT_TRUE(core::WriteMap(map, bytes, &error)) << error;
+  std::istringstream in(bytes.str());
+  std::optional<MapGeometry> g = MapGeometryFromStream(in, "map 'r' of the map_server", 1.0, 10, &error);
+  ASSERT_TRUE(g) << error;
+  EXPECT_EQ(g->source, "map 'r' of the map_server (12 nodes, 40 points, radio map)");
+  ASSERT_EQ(g->nodes_m.size(), 12u);
+  for (size_t i = 0; i < map.nodes.size(); ++i) {
+    const Eigen::Vector3d& t = map.nodes[i].world_from_camera.translation;
+    EXPECT_LT((g->nodes_m[i] - t.head<2>()).norm(), 1e-12) << i;
+  }
+  EXPECT_TRUE(g->frame.floor_from_world_rotation.isIdentity(0.0));
+  g->revision = 7;
+  EXPECT_EQ(MapJson(*g)["revision"], 7);
+  EXPECT_EQ(StateJson({}, *g, 0, 1.0)["map_revision"], 7);
+  std::istringstream broken(bytes.str().substr(0, 100));
+  EXPECT_FALSE(MapGeometryFromStream(broken, "map 'r' of the map_server", 1.0, 10, &error));
+  EXPECT_NE(error.find("map 'r' of the map_server"), std::string::npos) << error;
 }
 
 TEST(LiveViewTest, FloorEllipses) {

@@ -48,6 +48,11 @@
 //   http_bind            IPv4 address the view listens on (default 127.0.0.1: this machine only)
 //   map                  map file whose nodes, edges and points the view draws, in the map's floor
 //                        frame; needs http_port (default: none; poses drawn at their world x, y)
+//   map_source ("file")  file: `map` above; server: the map a map_server serves (map_id: its id,
+//                        empty: the first announced), read over DDS once active
+//                        (server::RemoteMapFile) and again for every new version it announces; the
+//                        page draws it when it arrives (state.json's map_revision). Needs http_port
+//   map_wait_s (30)      map_source: server: one wait for the map_server, then tried again
 //   map_points           at most this many map points drawn (default 4000; 0 = none)
 //
 // Series record (one per period): t_s (seconds since activation), period_s, and per device and
@@ -57,11 +62,14 @@
 // localised share (null without poses).
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
 #include <deque>
 #include <fstream>
+#include <istream>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -74,6 +82,7 @@
 
 #include "emloc/core/file_util.h"
 #include "emloc/core/format.h"
+#include "emloc/core/hash.h"
 #include "emloc/core/json.h"
 #include "emloc/core/statistics.h"
 #include "emloc/http/http_server.h"
@@ -85,6 +94,7 @@
 #include "emloc/runtime/stamp.h"
 #include "emloc/runtime/topic_names.h"
 #include "emloc/runtime/topic_types.h"
+#include "emloc/server/map_client.h"
 #include "emloc.h"
 #include "geometry_msgs.h"
 #include "nav_msgs.h"
@@ -118,6 +128,9 @@ struct LocalizationMonitorOptions {
   std::string http_bind = "127.0.0.1";
   std::string map;
   int64_t map_points = 4000;
+  bool map_from_server = false;  // map_source: server
+  std::string map_id;            // map_source: server; empty: the first announced
+  double map_wait_s = 30.0;
 
   bool Check(std::string* error) const {
     if (devices.empty()) {
@@ -162,6 +175,14 @@ struct LocalizationMonitorOptions {
     }
     if (!map.empty() && http_port < 0) {
       *error = "map is drawn by the live view only: set http_port too";
+      return false;
+    }
+    if (map_from_server && (!map.empty() || http_port < 0)) {
+      *error = "map_source: server takes no map, and needs http_port (the live view draws it)";
+      return false;
+    }
+    if (!(map_wait_s > 0.0) || !std::isfinite(map_wait_s) || map_wait_s > 3600.0) {
+      *error = "map_wait_s must be in (0, 3600]";
       return false;
     }
     return true;
@@ -285,6 +306,7 @@ double QuantileOrNan(std::vector<double> v, double q) { return v.empty() ? NAN :
 class LocalizationMonitor : public runtime::Component {
  public:
   using Component::Component;
+  ~LocalizationMonitor() override { StopLoader(); }
 
  protected:
   Status OnConfigure() override {
@@ -305,7 +327,16 @@ class LocalizationMonitor : public runtime::Component {
     p.Get("http_bind", &options_.http_bind);
     p.Get("map", &options_.map);
     p.Get("map_points", &options_.map_points);
+    std::string map_source = "file";
+    p.Get("map_source", &map_source);
+    p.Get("map_id", &options_.map_id);
+    p.Get("map_wait_s", &options_.map_wait_s);
     if (!p.status().ok()) return p.status();
+    if (map_source != "file" && map_source != "server") {
+      return Status::Error(p.file() + ": component '" + name() + "': map_source must be file or server, got '" +
+                           map_source + "'");
+    }
+    options_.map_from_server = map_source == "server";
     std::string error;
     if (!options_.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
     if (options_.http_port >= 0) {
@@ -318,8 +349,17 @@ class LocalizationMonitor : public runtime::Component {
                                        static_cast<size_t>(options_.map_points), &error);
         if (!geometry) return Status::Error(p.file() + ": component '" + name() + "': map: " + error);
       }
-      geometry_ = std::move(*geometry);
-      map_json_ = core::Dump(MapJson(geometry_));
+      if (options_.map_from_server) {
+        geometry->source = "waiting for " + ServedMapName(options_.map_id) + " (poses drawn at their world x, y)";
+        server::RemoteMapOptions remote;
+        remote.topic_prefix = options_.topic_prefix;
+        remote.device_id = "monitor:" + name();
+        remote.map_id = options_.map_id;
+        remote.info_timeout = std::chrono::milliseconds(static_cast<int64_t>(options_.map_wait_s * 1000.0));
+        if (!remote.Check(&error)) return Status::Error(p.file() + ": component '" + name() + "': " + error);
+        remote_options_ = remote;
+      }
+      SetGeometry(std::move(*geometry));
     }
 
     auto& participant = this->participant();
@@ -400,7 +440,12 @@ class LocalizationMonitor : public runtime::Component {
         return Status::Error("component '" + name() + "': live view: " + error);
       }
       LogInfo("live view at http://" + options_.http_bind + ":" + std::to_string(http_.port()) + "/ (" +
-              geometry_.source + ")");
+              Geometry()->source + ")");
+    }
+    if (remote_options_) {
+      remote_map_.emplace(participant(), *remote_options_);
+      loader_stop_ = false;
+      loader_ = std::thread([this] { LoaderLoop(); });
     }
     if (options_.report_period_ms > 0) {
       StartTimer(std::chrono::milliseconds(options_.report_period_ms), [this] { Report(); });
@@ -429,6 +474,7 @@ class LocalizationMonitor : public runtime::Component {
   }
 
   Status OnDeactivate() override {
+    StopLoader();
     if (options_.drain_s > 0.0) Drain();
     if (!options_.series_json.empty()) AppendSeriesRecord();
     http_.Stop();
@@ -442,6 +488,8 @@ class LocalizationMonitor : public runtime::Component {
 
   Status OnCleanup() override {
     http_.Stop();
+    StopLoader();
+    remote_map_.reset();
     pose_readers_.clear();
     gt_readers_.clear();
     odometry_readers_.clear();
@@ -540,12 +588,89 @@ class LocalizationMonitor : public runtime::Component {
     }
   }
 
+  static std::string ServedMapName(const std::string& map_id) {
+    return (map_id.empty() ? std::string("the first map announced") : "map '" + map_id + "'") + " of the map_server";
+  }
+
+  // The view's map from now on, with the next revision (the page fetches it again).
+  void SetGeometry(MapGeometry geometry) {
+    std::lock_guard<std::mutex> lock(geometry_mutex_);
+    geometry.revision = ++geometry_revisions_;
+    auto shared = std::make_shared<const MapGeometry>(std::move(geometry));
+    map_json_ = std::make_shared<const std::string>(core::Dump(MapJson(*shared)));
+    geometry_ = std::move(shared);
+  }
+
+  std::shared_ptr<const MapGeometry> Geometry() const {
+    std::lock_guard<std::mutex> lock(geometry_mutex_);
+    return geometry_;
+  }
+
+  // Waits up to 1 s or until the loader is stopped; true when it is.
+  bool LoaderWait() {
+    std::unique_lock<std::mutex> lock(loader_mutex_);
+    return loader_cv_.wait_for(lock, std::chrono::seconds(1), [this] { return loader_stop_.load(); });
+  }
+
+  void StopLoader() {
+    if (!loader_.joinable()) return;
+    {
+      std::lock_guard<std::mutex> lock(loader_mutex_);
+      loader_stop_ = true;
+    }
+    loader_cv_.notify_all();
+    remote_map_->Cancel();  // ends a wait for the server or a transfer in progress
+    loader_.join();
+  }
+
+  // map_source: server, on its own thread while active: reads the served map's geometry (a failed
+  // attempt is logged and tried again), then every new version the map_server announces.
+  void LoaderLoop() {
+    uint64_t version = 0;
+    bool have = false;
+    for (int attempt = 1; !loader_stop_.load(); ++attempt) {
+      std::string error;
+      std::optional<server::RemoteMapInfo> info = have ? remote_map_->Latest() : remote_map_->WaitForInfo(&error);
+      if (have && (!info || info->version == version)) {
+        if (LoaderWait()) return;
+        continue;
+      }
+      if (info) {
+        const auto start = std::chrono::steady_clock::now();
+        const std::string name = "map '" + info->map_id + "' of the map_server";
+        std::unique_ptr<std::istream> stream = remote_map_->Open(*info);
+        std::optional<MapGeometry> g = MapGeometryFromStream(*stream, name, options_.metres_per_unit,
+                                                             static_cast<size_t>(options_.map_points), &error);
+        if (g) {
+          const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+          LogInfo("live view: " + g->source + ", version " + core::HexId(info->version) + ", read in " +
+                  std::to_string(static_cast<int64_t>(ms)) + " ms");
+          SetGeometry(std::move(*g));
+          version = info->version;
+          have = true;
+          attempt = 0;
+          continue;
+        }
+        const std::string why = remote_map_->last_error();
+        if (!why.empty()) error += " (" + why + ")";
+      }
+      if (loader_stop_.load()) return;
+      LogWarn("live view: " + ServedMapName(options_.map_id) + ", attempt " + std::to_string(attempt) + ": " + error +
+              (have ? "; keeping the version drawn" : "; trying again"));
+      if (have) version = info->version;  // a version that does not read is not tried again
+      if (LoaderWait()) return;
+    }
+  }
+
   // The live view's documents (on the HTTP server's thread).
   std::optional<http::HttpResponse> Serve(const http::HttpRequest& request) {
     if (request.path == "/" || request.path == "/index.html") {
       return http::HttpResponse{200, "text/html; charset=utf-8", LiveViewPage()};
     }
-    if (request.path == "/map.json") return http::HttpResponse{200, "application/json", map_json_};
+    if (request.path == "/map.json") {
+      std::lock_guard<std::mutex> lock(geometry_mutex_);
+      return http::HttpResponse{200, "application/json", *map_json_};
+    }
     if (request.path != "/state.json") return std::nullopt;
     std::vector<DeviceView> views;
     uint64_t updates = 0;
@@ -580,7 +705,7 @@ class LocalizationMonitor : public runtime::Component {
       }
       updates = updates_;
     }
-    return http::HttpResponse{200, "application/json", core::Dump(StateJson(views, geometry_, updates, WallSeconds()))};
+    return http::HttpResponse{200, "application/json", core::Dump(StateJson(views, *Geometry(), updates, WallSeconds()))};
   }
 
   void Report() {
@@ -811,8 +936,19 @@ class LocalizationMonitor : public runtime::Component {
 
   LocalizationMonitorOptions options_;
   http::HttpServerOptions http_options_;
-  MapGeometry geometry_;  // set in Configure, read-only after
-  std::string map_json_;
+  // The view's map: set in Configure, replaced by the loader (map_source: server); a reader takes
+  // the shared pointers under geometry_mutex_ and uses them without it.
+  mutable std::mutex geometry_mutex_;
+  std::shared_ptr<const MapGeometry> geometry_;
+  std::shared_ptr<const std::string> map_json_;
+  uint64_t geometry_revisions_ = 0;
+  // map_source: server: the served map, read by the loader thread while active.
+  std::optional<server::RemoteMapOptions> remote_options_;
+  std::optional<server::RemoteMapFile> remote_map_;
+  std::thread loader_;
+  std::atomic<bool> loader_stop_{false};
+  std::mutex loader_mutex_;
+  std::condition_variable loader_cv_;
   std::mutex mutex_;
   uint64_t updates_ = 0;  // samples taken in (poses, statuses, match results); guarded by mutex_
   std::map<std::string, DeviceRecord> records_;

@@ -19,6 +19,7 @@
 
 #include "emloc/core/horizontal_frame.h"
 #include "emloc/core/json.h"
+#include "emloc/core/map_io.h"
 #include "emloc/core/synthetic_map.h"
 #include "emloc/runtime/component.h"
 #include "emloc/runtime/dds.h"
@@ -37,6 +38,7 @@ namespace emloc::monitor {
 namespace {
 
 using namespace std::chrono_literals;
+namespace fs = std::filesystem;
 using PoseStamped = geometry_msgs_msg_dds__PoseWithCovarianceStamped_;
 
 PoseStamped Pose(int64_t stamp_ns, double x, double y) {
@@ -274,6 +276,80 @@ TEST(LocalizationMonitorTest, LiveViewServesEveryDeviceWhileAClientIsSilent) {
   EXPECT_TRUE(monitor->Shutdown().ok());
 }
 
+// map_source: server: the view draws the map a map_server serves, read over DDS once active. The
+// monitor starts first (the page says it waits, revision 1); the map_server's radio map arrives
+// (revision 2: the page fetches /map.json again), drawn in floor metres; a new version the server
+// announces replaces it (revision 3).
+TEST(LocalizationMonitorTest, LiveViewDrawsTheMapTheMapServerServes) {
+  testing::TempDir dir;
+  core::SyntheticMapOptions map_options;
+  map_options.num_nodes = 12;
+  map_options.num_points = 100;
+  core::Map map = core::MakeSyntheticMap(map_options);
+  map.metadata.kind = core::MapKind::kRadio;
+  map.metadata.units = "m";
+  map.metadata.scale_source = core::ScaleSource::kGroundTruth;
+  const fs::path path = dir.path() / "radio_test.emloc";
+  std::string error;
+  ASSERT_TRUE(core::WriteMap(map, path, &error)) << error;
+
+  const std::string prefix = "emloc_monitor_served_test_" + std::to_string(::getpid());
+  auto participant = std::make_shared<runtime::Participant>(runtime::DomainFromEnvironment());
+  const int port = FreePort();
+  auto monitor = MakeMonitor(participant, "devices: [d1]\ntopic_prefix: " + prefix +
+                                              "\nreport_period_ms: 0\ncamera: false\nhttp_port: " + std::to_string(port) +
+                                              "\nmap_source: server\nmap_id: radio_test\nmap_wait_s: 20\n");
+  ASSERT_NE(monitor, nullptr);
+  ASSERT_TRUE(monitor->Configure().ok());
+  ASSERT_TRUE(monitor->Activate().ok());
+  core::Json state = core::Json::parse(Get(port, "/state.json").second);
+  EXPECT_EQ(state["map_revision"], 1) << state.dump();
+  core::Json drawn = core::Json::parse(Get(port, "/map.json").second);
+  EXPECT_TRUE(drawn["nodes"].empty());
+  EXPECT_NE(drawn["source"].get<std::string>().find("waiting for map 'radio_test' of the map_server"), std::string::npos)
+      << drawn.dump();
+
+  runtime::ComponentContext context;
+  context.name = "map_server";
+  context.type = "map_server";
+  context.participant = participant;
+  ASSERT_TRUE(runtime::Parameters::FromYamlText("map: " + path.string() + "\ntopic_prefix: " + prefix +
+                                                    "\nwatch_period_s: 0.2\n",
+                                                "test.yaml", "map_server", &context.parameters, &error))
+      << error;
+  auto server = runtime::ComponentRegistry::Global().Create("map_server", context, &error);
+  ASSERT_NE(server, nullptr) << error;
+  ASSERT_TRUE(server->Configure().ok());
+  ASSERT_TRUE(server->Activate().ok());
+  ASSERT_TRUE(WaitFor([&] {
+    state = core::Json::parse(Get(port, "/state.json").second);
+    return state["map_revision"] == 2;
+  })) << state.dump();
+  drawn = core::Json::parse(Get(port, "/map.json").second);
+  EXPECT_EQ(drawn["revision"], 2);
+  EXPECT_EQ(drawn["source"], "map 'radio_test' of the map_server (12 nodes, 100 points, radio map)");
+  ASSERT_EQ(drawn["nodes"].size(), 12u);
+  for (size_t i = 0; i < 12; ++i) {
+    const Eigen::Vector3d& t = map.nodes[i].world_from_camera.translation;
+    EXPECT_NEAR(drawn["nodes"][i]["xy_m"][0].get<double>(), t.x(), 1e-3) << i;
+    EXPECT_NEAR(drawn["nodes"][i]["xy_m"][1].get<double>(), t.y(), 1e-3) << i;
+  }
+
+  map_options.num_nodes = 13;
+  core::Map next = core::MakeSyntheticMap(map_options);
+  next.metadata = map.metadata;
+  ASSERT_TRUE(core::WriteMap(next, path, &error)) << error;  // an atomic replace
+  ASSERT_TRUE(WaitFor([&] {
+    state = core::Json::parse(Get(port, "/state.json").second);
+    return state["map_revision"] == 3;
+  })) << state.dump();
+  EXPECT_EQ(core::Json::parse(Get(port, "/map.json").second)["nodes"].size(), 13u);
+  ASSERT_TRUE(monitor->Deactivate().ok());
+  EXPECT_TRUE(monitor->Shutdown().ok());
+  ASSERT_TRUE(server->Deactivate().ok());
+  EXPECT_TRUE(server->Shutdown().ok());
+}
+
 // The time series: one record per period with the period's and the cumulative counts per
 // stream, the period's latency and localised share, complete on disk after every period; and
 // the drain at deactivation that counts a result the server sends after the devices stopped.
@@ -423,7 +499,10 @@ TEST(LocalizationMonitorTest, RejectsBadParameters) {
                            "devices: [a]\nunknown_key: 1\n", "devices: [a]\nhttp_port: 70000\n",
                            "devices: [a]\nhttp_port: 0\nhttp_bind: localhost\n",
                            "devices: [a]\nhttp_port: 0\nmap: /nonexistent/map.emloc\n",
-                           "devices: [a]\nmap: some.emloc\n"}) {
+                           "devices: [a]\nmap: some.emloc\n", "devices: [a]\nmap_source: server\n",
+                           "devices: [a]\nhttp_port: 0\nmap_source: server\nmap: some.emloc\n",
+                           "devices: [a]\nhttp_port: 0\nmap_source: elsewhere\n",
+                           "devices: [a]\nhttp_port: 0\nmap_source: server\nmap_wait_s: 0\n"}) {
     auto monitor = MakeMonitor(participant, yaml);
     ASSERT_NE(monitor, nullptr) << yaml;
     EXPECT_FALSE(monitor->Configure().ok()) << yaml;
