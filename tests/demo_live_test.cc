@@ -73,7 +73,7 @@ TEST(DemoLiveTest, RobotGetsSixDofFixesAndPhoneCoarsePositions) {
     const size_t after_version = run.output.find(' ', at + read.size());
     EXPECT_EQ(run.output.substr(after_version, 21), " from the map_server:") << run.output;
   }
-  EXPECT_NE(run.output.find("radio map map 'site1_F3_map' of the map_server"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("map 'site1_F3_map' of the map_server: radio map, 388 nodes"), std::string::npos) << run.output;
   const std::string robot = testing::ReadFile(dir.path() / "robot.json");
   const std::string phone = testing::ReadFile(dir.path() / "phone.json");
   ASSERT_FALSE(robot.empty()) << run.output;

@@ -127,7 +127,7 @@ std::optional<DeviceMap> LoadMapFrom(core::MapReader& reader, const std::string&
     *error = name + ": " + *error;
     return std::nullopt;
   }
-  out->description = (radio ? "radio map " : "camera map ") + name + ": " + std::to_string(out->graph.NumNodes()) + " nodes";
+  out->description = name + ": " + (radio ? "radio" : "camera") + " map, " + std::to_string(out->graph.NumNodes()) + " nodes";
   return out;
 }
 

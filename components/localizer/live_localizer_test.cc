@@ -231,7 +231,7 @@ TEST(LiveLocalizerTest, ShippedWearableConfigRuns) {
   EXPECT_EQ(run.exit_code, 0) << run.output;
   EXPECT_NE(run.output.find("calibrated on 3 walks"), std::string::npos) << run.output;
   EXPECT_NE(run.output.find("[phone1_localizer] map 'site1_F3_map' version "), std::string::npos) << run.output;
-  EXPECT_NE(run.output.find("radio map map 'site1_F3_map' of the map_server"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("map 'site1_F3_map' of the map_server: radio map, 388 nodes"), std::string::npos) << run.output;
   EXPECT_NE(run.output.find("[phone1_localizer] steps/odometry"), std::string::npos) << run.output;
   EXPECT_EQ(run.output.find("steps/odometry 0,"), std::string::npos) << "no step reached the filter\n" << run.output;
   EXPECT_EQ(run.output.find("[error]"), std::string::npos) << run.output;

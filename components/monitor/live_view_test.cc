@@ -62,9 +62,7 @@ TEST(LiveViewTest, RadioMapFromAStreamIsDrawnWhereItsNodesAre) {
   options.num_nodes = 12;
   options.num_points = 40;
   core::Map map = core::MakeSyntheticMap(options);
-  map.metadata.kind = core::MapKind::kRadio;
-  map.metadata.units = "m";
-  map.metadata.scale_source = core::ScaleSource::kGroundTruth;
+  map.metadata.kind = core::MapKind::kRadio;  // a synthetic map is in metres already
   std::string error;
   std::ostringstream bytes;
   ASSERT_TRUE(core::WriteMap(map, bytes, &error)) << error;

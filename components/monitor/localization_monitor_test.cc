@@ -286,9 +286,7 @@ TEST(LocalizationMonitorTest, LiveViewDrawsTheMapTheMapServerServes) {
   map_options.num_nodes = 12;
   map_options.num_points = 100;
   core::Map map = core::MakeSyntheticMap(map_options);
-  map.metadata.kind = core::MapKind::kRadio;
-  map.metadata.units = "m";
-  map.metadata.scale_source = core::ScaleSource::kGroundTruth;
+  map.metadata.kind = core::MapKind::kRadio;  // a synthetic map is in metres already
   const fs::path path = dir.path() / "radio_test.emloc";
   std::string error;
   ASSERT_TRUE(core::WriteMap(map, path, &error)) << error;
