@@ -4,9 +4,10 @@
 // integers little-endian.
 //
 //   offset 0   8 bytes   magic "EMLOCMAP"
-//   offset 8   u32       format version (major; this build writes 2 and reads 1 and 2: version 2
+//   offset 8   u32       format version (major; this build writes 3 and reads 1 to 3: version 2
 //                        added Provenance.dropped_cameras to the Header, which a version-1 file
-//                        lacks; the Header's Metadata.format_version repeats this number)
+//                        lacks, version 3 Metadata.kind and fingerprint_settings; the Header's
+//                        Metadata.format_version repeats this number)
 //   offset 12  chunks, back to back, each:
 //                u32 chunk type | u64 payload length | u32 CRC-32 (zlib crc32) of the payload
 //                payload (length bytes; a protobuf message of idl/map/emloc_map.proto)

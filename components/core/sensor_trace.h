@@ -69,6 +69,8 @@ struct OdometrySample {
   int64_t stamp_ns = 0;
   Eigen::Vector2d position_m = Eigen::Vector2d::Zero();  // in the odometry frame
   double yaw_rad = 0.0;                                  // counter-clockwise
+  // Covariance of (x, y, yaw) in m^2, m rad, rad^2; all zero: not given.
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
 };
 
 // What a reader saw: counts per record kind and the first few problems, each

@@ -109,9 +109,9 @@ bool ParseTraceText(std::istream& in, const std::string& source_name, core::Sens
                             " " + std::to_string(kTraceFormatVersion) + "' header)";
         return false;
       }
-      if (version != kTraceFormatVersion) {
+      if (version < kMinTraceFormatVersion || version > kTraceFormatVersion) {
         if (error) *error = source_name + ": trace format version " + std::to_string(version) + " (this build reads " +
-                            std::to_string(kTraceFormatVersion) + ")";
+                            std::to_string(kMinTraceFormatVersion) + " to " + std::to_string(kTraceFormatVersion) + ")";
         return false;
       }
       header = true;
@@ -179,6 +179,27 @@ bool ParseTraceText(std::istream& in, const std::string& source_name, core::Sens
         continue;
       }
       t.images.push_back({stamp, path});
+    } else if (kind == "ODOM") {
+      // ODOM stamp x_m y_m yaw_rad [9 covariance values of (x, y, yaw), row-major]
+      double c[9];
+      if ((f.size() != 5 && f.size() != 14) || !Doubles(f, 2, 3, v) || (f.size() == 14 && !Doubles(f, 5, 9, c))) {
+        Problem(&stats, source_name, stats.lines, "ODOM needs x, y, yaw (+ optional 9 covariance values), finite");
+        continue;
+      }
+      core::OdometrySample o;
+      o.stamp_ns = stamp;
+      o.position_m = {v[0], v[1]};
+      o.yaw_rad = v[2];
+      if (f.size() == 14) {
+        o.covariance = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(c);
+        const double scale = std::max(1.0, o.covariance.cwiseAbs().maxCoeff());
+        if ((o.covariance - o.covariance.transpose()).cwiseAbs().maxCoeff() > 1e-9 * scale ||
+            (o.covariance.diagonal().array() < 0.0).any()) {
+          Problem(&stats, source_name, stats.lines, "ODOM covariance must be symmetric with a diagonal >= 0");
+          continue;
+        }
+      }
+      t.odometry.push_back(o);
     } else if (kind == "GT") {
       if (f.size() != 4 || !Doubles(f, 2, 2, v)) {
         Problem(&stats, source_name, stats.lines, "GT needs 2 finite values");
@@ -201,6 +222,7 @@ bool ParseTraceText(std::istream& in, const std::string& source_name, core::Sens
   std::stable_sort(t.wifi.begin(), t.wifi.end(), by_stamp);
   std::stable_sort(t.images.begin(), t.images.end(), by_stamp);
   std::stable_sort(t.waypoints.begin(), t.waypoints.end(), by_stamp);
+  std::stable_sort(t.odometry.begin(), t.odometry.end(), by_stamp);
   t.name = trace->name.empty() ? source_name : trace->name;
   *trace = std::move(t);
   return true;
@@ -261,6 +283,14 @@ void WriteTraceText(const core::SensorTrace& trace, std::ostream& out) {
   }
   for (const core::Waypoint& w : trace.waypoints) {
     o << "GT " << w.stamp_ns << " " << Number(w.position_m.x()) << " " << Number(w.position_m.y()) << "\n";
+  }
+  for (const core::OdometrySample& d : trace.odometry) {
+    o << "ODOM " << d.stamp_ns << " " << Number(d.position_m.x()) << " " << Number(d.position_m.y()) << " "
+      << Number(d.yaw_rad);
+    if (!d.covariance.isZero(0.0)) {
+      for (int i = 0; i < 9; ++i) o << " " << Number(d.covariance(i / 3, i % 3));
+    }
+    o << "\n";
   }
   out << o.str();
 }

@@ -97,6 +97,51 @@ TEST(TraceFormatTest, MalformedLinesAreReportedWithLineNumbersAndSkipped) {
   EXPECT_EQ(r.waypoints[0].stamp_ns, 50);
 }
 
+// Version 2's ODOM record: a robot's planar odometry, with or without its covariance, round trips
+// exactly; a version-1 file (no ODOM records) still reads; bad ODOM lines are counted, never fatal.
+TEST(TraceFormatTest, OdometryRecordsRoundTripAndVersion1StillReads) {
+  core::SensorTrace t = MakeTrace();
+  core::OdometrySample o;
+  o.stamp_ns = 1'600'000'000'200'000'000;
+  o.position_m = {1.0 / 3.0, -2.5};
+  o.yaw_rad = 0.7;
+  t.odometry.push_back(o);  // no covariance
+  o.stamp_ns -= 100'000'000;  // written out of order: read back sorted
+  o.covariance << 0.01, 1e-4, 0.0, 1e-4, 0.02, -3e-5, 0.0, -3e-5, 1e-3;
+  t.odometry.push_back(o);
+  std::stringstream text;
+  WriteTraceText(t, text);
+  EXPECT_EQ(text.str().rfind("emloc-trace 2\n", 0), 0u) << text.str();
+  core::SensorTrace r;
+  std::string error;
+  ASSERT_TRUE(ParseTraceText(text, "mem", &r, &error)) << error;
+  EXPECT_EQ(r.stats.malformed, 0u) << (r.stats.problems.empty() ? "" : r.stats.problems[0]);
+  ASSERT_EQ(r.odometry.size(), 2u);
+  EXPECT_EQ(r.odometry[0].stamp_ns, o.stamp_ns);
+  EXPECT_EQ(r.odometry[0].position_m, o.position_m);
+  EXPECT_EQ(r.odometry[0].yaw_rad, o.yaw_rad);
+  EXPECT_EQ(r.odometry[0].covariance, o.covariance);
+  EXPECT_TRUE(r.odometry[1].covariance.isZero(0.0));
+
+  std::stringstream v1("emloc-trace 1\nIMU 5 0 0 9.8 0 0 0\nGT 5 1 2\n");
+  ASSERT_TRUE(ParseTraceText(v1, "v1", &r, &error)) << error;
+  EXPECT_EQ(r.imu.size(), 1u);
+  EXPECT_TRUE(r.odometry.empty());
+
+  std::stringstream bad("emloc-trace 2\nODOM 1 0 0\nODOM 2 0 0 nan\nODOM 3 0 0 0 1 0 0 0 1 0 0 0\n"
+                        "ODOM 4 0 0 0 1 0.5 0 0 1 0 0 0 1\nODOM 5 0 0 0 -1 0 0 0 1 0 0 0 1\nODOM 6 1 2 3\n");
+  ASSERT_TRUE(ParseTraceText(bad, "bad", &r, &error)) << error;
+  EXPECT_EQ(r.stats.malformed, 5u);
+  ASSERT_EQ(r.odometry.size(), 1u);
+  EXPECT_EQ(r.odometry[0].stamp_ns, 6);
+  ASSERT_EQ(r.stats.problems.size(), 5u);
+  EXPECT_EQ(r.stats.problems[3], "bad:5: ODOM covariance must be symmetric with a diagonal >= 0");
+
+  t.odometry[0].yaw_rad = std::nan("");
+  std::stringstream out;
+  EXPECT_THROW(WriteTraceText(t, out), std::invalid_argument);
+}
+
 TEST(TraceFormatTest, HeaderVersionAndMissingFilesFailWithOneLine) {
   std::string error;
   core::SensorTrace r;
@@ -106,9 +151,11 @@ TEST(TraceFormatTest, HeaderVersionAndMissingFilesFailWithOneLine) {
   std::stringstream wrong("timestamp\tTYPE_ACCELEROMETER 1 2 3\n");
   EXPECT_FALSE(ParseTraceText(wrong, "ilc.txt", &r, &error));
   EXPECT_NE(error.find("not an emloc trace"), std::string::npos) << error;
-  std::stringstream future("emloc-trace 2\nIMU 1 0 0 0 0 0 0\n");
-  EXPECT_FALSE(ParseTraceText(future, "v2", &r, &error));
-  EXPECT_NE(error.find("version 2"), std::string::npos) << error;
+  std::stringstream future("emloc-trace 3\nIMU 1 0 0 0 0 0 0\n");
+  EXPECT_FALSE(ParseTraceText(future, "v3", &r, &error));
+  EXPECT_EQ(error, "v3: trace format version 3 (this build reads 1 to 2)");
+  std::stringstream zero("emloc-trace 0\n");
+  EXPECT_FALSE(ParseTraceText(zero, "v0", &r, &error));
   EXPECT_FALSE(ReadTraceFile("/nonexistent/x.emtrace", &r, &error));
   EXPECT_NE(error.find("cannot open"), std::string::npos);
 }

@@ -437,6 +437,14 @@ void TraceSeeds(const fs::path& out) {
   trace.images.push_back({t0 + 15000000, "frames/frame 00001.jpg"});
   trace.waypoints.push_back({t0, {1.5, -2.25}});
   trace.waypoints.push_back({t0 + 20000000, {1.75, -2.0}});
+  emloc::core::OdometrySample odom;  // version 2's ODOM, with and without a covariance
+  odom.stamp_ns = t0;
+  trace.odometry.push_back(odom);
+  odom.stamp_ns = t0 + 20000000;
+  odom.position_m = {0.25, 0.01};
+  odom.yaw_rad = 0.05;
+  odom.covariance = Eigen::Vector3d(1e-4, 1e-4, 1e-5).asDiagonal();
+  trace.odometry.push_back(odom);
   std::ostringstream text;
   emloc::sensing::WriteTraceText(trace, text);
   Write(out / "seed_walk.emtrace", text.str());
