@@ -151,7 +151,10 @@ int64_t SteadyNowNs() {
 class LocalizerComponent : public runtime::Component {
  public:
   using Component::Component;
-  ~LocalizerComponent() override { StopExtraction(); }
+  ~LocalizerComponent() override {
+    map_follower_.reset();  // its thread uses the members below
+    StopExtraction();
+  }
 
  protected:
   Status OnConfigure() override {
@@ -305,22 +308,19 @@ class LocalizerComponent : public runtime::Component {
             "which a pose matcher's camera map does not hold");
   }
 
-  // map_source: server: `info`'s version of the served map, read over DDS as LoadDeviceMap reads
-  // a file; nullptr with *error.
-  std::unique_ptr<DeviceMap> ReadServedMap(const server::RemoteMapInfo& info, std::string* error) {
+  // map_source: server: `info`'s version of the served map, read over DDS through `file` as
+  // LoadDeviceMap reads a file; nullptr with *error.
+  std::unique_ptr<DeviceMap> ReadServedMap(server::RemoteMapFile& file, const server::RemoteMapInfo& info,
+                                           std::string* error) {
     const auto start = std::chrono::steady_clock::now();
-    const server::RemoteMapStats before = remote_map_->stats();
+    const server::RemoteMapStats before = file.stats();
     const std::string name = "map '" + info.map_id + "' of the map_server";
-    std::optional<DeviceMap> map = LoadDeviceMap(remote_map_->Open(info), name, info.map_id,
-                                                 options_.metres_per_unit, options_.device.online.wifi, error);
-    if (!map) {
-      const std::string why = remote_map_->last_error();
-      if (!why.empty()) *error += " (" + why + ")";
-      return nullptr;
-    }
+    std::optional<DeviceMap> map =
+        LoadDeviceMap(file.Open(info), name, info.map_id, options_.metres_per_unit, options_.device.online.wifi, error);
+    if (!map) return nullptr;
     WarnIfNoCameraPoses(*map);
     if (!options_.map_id.empty()) map->map_id = options_.map_id;
-    const server::RemoteMapStats stats = remote_map_->stats();
+    const server::RemoteMapStats stats = file.stats();
     const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
     LogInfo("map '" + info.map_id + "' version " + core::HexId(info.version) + " from the map_server: " +
             std::to_string(stats.bytes_received - before.bytes_received) + " of its " + std::to_string(info.bytes) +
@@ -330,51 +330,22 @@ class LocalizerComponent : public runtime::Component {
     return std::make_unique<DeviceMap>(std::move(*map));
   }
 
-  // Waits up to 1 s or until the component stops; true when it stops.
-  bool LoaderWait() {
-    std::unique_lock<std::mutex> lock(loader_mutex_);
-    return loader_cv_.wait_for(lock, std::chrono::seconds(1), [this] { return loader_stop_.load(); });
-  }
-
-  // map_source: server, on its own thread while active: reads the map until it has it (a failed
-  // attempt, e.g. no server yet or a broken transfer, is logged and tried again), then follows
-  // the versions the map_server announces: a new one is read beside the current map and the
-  // device's estimate carried over to it (SwitchMap).
-  void LoaderLoop() {
-    for (int attempt = 1; !loader_stop_.load(); ++attempt) {
-      std::string error;
-      const auto start = std::chrono::steady_clock::now();
-      const std::optional<server::RemoteMapInfo> info = remote_map_->WaitForInfo(&error);
-      if (info) LogInfo("the map_server announced map '" + info->map_id + "' after " +
-                        std::to_string(static_cast<int64_t>(std::chrono::duration<double, std::milli>(
-                                                                std::chrono::steady_clock::now() - start)
-                                                                .count())) +
-                        " ms");
-      std::unique_ptr<DeviceMap> map = info ? ReadServedMap(*info, &error) : nullptr;
-      if (map) {
-        std::lock_guard<std::mutex> lock(mutex_);
-        map_ = std::move(map);
-        map_version_ = info->version;
-        Start();
-        break;
-      }
-      if (loader_stop_.load()) return;
-      LogWarn("map from the map_server, attempt " + std::to_string(attempt) + ": " + error + "; trying again");
-      if (LoaderWait()) return;
+  // map_source: server, on the MapFollower's thread while active: the first version read becomes
+  // the map the device starts on; a later one is read beside the current map and the device's
+  // estimate carried over to it (SwitchMap).
+  bool TakeServedMap(server::RemoteMapFile& file, const server::RemoteMapInfo& info, std::string* error) {
+    std::unique_ptr<DeviceMap> map = ReadServedMap(file, info, error);
+    if (!map) return false;
+    std::unique_lock<std::mutex> lock(mutex_);
+    if (!device_) {
+      map_ = std::move(map);
+      map_version_ = info.version;
+      Start();
+      return true;
     }
-    while (!LoaderWait()) {
-      const std::optional<server::RemoteMapInfo> latest = remote_map_->Latest();
-      if (!latest || latest->version == map_version_) continue;
-      std::string error;
-      std::unique_ptr<DeviceMap> map = ReadServedMap(*latest, &error);
-      if (!map) {
-        if (loader_stop_.load()) return;
-        LogWarn("map version " + core::HexId(latest->version) + " could not be read, staying on " + core::HexId(map_version_) + ": " +
-                error);
-        continue;
-      }
-      SwitchMap(std::move(map), latest->version);
-    }
+    lock.unlock();
+    SwitchMap(std::move(map), info.version);
+    return true;
   }
 
   // A new version of the served map: a DeviceLocalizer on it takes over the current one's
@@ -403,20 +374,19 @@ class LocalizerComponent : public runtime::Component {
       PublishStatus();
     });
     if (remote_options_ && !device_) {
-      remote_map_.emplace(participant(), *remote_options_);
-      loader_stop_ = false;
-      loader_ = std::thread([this] { LoaderLoop(); });
+      server::MapFollower::Callbacks callbacks;
+      callbacks.read = [this](server::RemoteMapFile& file, const server::RemoteMapInfo& info, std::string* error) {
+        return TakeServedMap(file, info, error);
+      };
+      callbacks.info = [this](const std::string& line) { LogInfo(line); };
+      callbacks.warn = [this](const std::string& line) { LogWarn(line); };
+      map_follower_.emplace(participant(), *remote_options_, "map from the map_server", std::move(callbacks));
     }
     return Status::Ok();
   }
 
   Status OnDeactivate() override {
-    if (loader_.joinable()) {
-      loader_stop_ = true;
-      loader_cv_.notify_all();
-      remote_map_->Cancel();  // ends a wait for the server or a transfer in progress
-      loader_.join();
-    }
+    map_follower_.reset();  // ends a wait for the server or a transfer in progress
     std::lock_guard<std::mutex> lock(mutex_);
     if (!device_) {
       LogInfo("stopped before the map arrived from the map_server");
@@ -448,7 +418,6 @@ class LocalizerComponent : public runtime::Component {
     belief_writer_.reset();
     status_writer_.reset();
     request_writer_.reset();
-    remote_map_.reset();
     device_.reset();
     map_.reset();
     return Status::Ok();
@@ -806,13 +775,9 @@ class LocalizerComponent : public runtime::Component {
 
   LocalizerComponentOptions options_;
   std::optional<server::RemoteMapOptions> remote_options_;  // map_source: server
-  std::optional<server::RemoteMapFile> remote_map_;         // map_source: server, from activation
+  std::optional<server::MapFollower> map_follower_;          // map_source: server, while active
   uint64_t map_version_ = 0;                                 // map_source: server: the version in map_
   uint64_t map_switches_ = 0;
-  std::thread loader_;                               // map_source: server, while active: map and versions
-  std::atomic<bool> loader_stop_{false};
-  std::mutex loader_mutex_;
-  std::condition_variable loader_cv_;
   std::unique_ptr<DeviceMap> map_;  // device_ refers to it: replaced only together (SwitchMap)
   std::mutex mutex_;                // every callback, the status timer, map_ and device_
   std::unique_ptr<DeviceLocalizer> device_;

@@ -62,10 +62,8 @@
 // localised share (null without poses).
 
 #include <algorithm>
-#include <atomic>
 #include <chrono>
 #include <cmath>
-#include <condition_variable>
 #include <cstdio>
 #include <deque>
 #include <fstream>
@@ -306,7 +304,7 @@ double QuantileOrNan(std::vector<double> v, double q) { return v.empty() ? NAN :
 class LocalizationMonitor : public runtime::Component {
  public:
   using Component::Component;
-  ~LocalizationMonitor() override { StopLoader(); }
+  ~LocalizationMonitor() override { map_follower_.reset(); }
 
  protected:
   Status OnConfigure() override {
@@ -443,9 +441,14 @@ class LocalizationMonitor : public runtime::Component {
               Geometry()->source + ")");
     }
     if (remote_options_) {
-      remote_map_.emplace(participant(), *remote_options_);
-      loader_stop_ = false;
-      loader_ = std::thread([this] { LoaderLoop(); });
+      server::MapFollower::Callbacks callbacks;
+      callbacks.read = [this](server::RemoteMapFile& file, const server::RemoteMapInfo& info, std::string* error) {
+        return TakeServedMap(file, info, error);
+      };
+      callbacks.info = [this](const std::string& line) { LogInfo("live view: " + line); };
+      callbacks.warn = [this](const std::string& line) { LogWarn(line); };
+      map_follower_.emplace(participant(), *remote_options_, "live view: " + ServedMapName(options_.map_id),
+                            std::move(callbacks));
     }
     if (options_.report_period_ms > 0) {
       StartTimer(std::chrono::milliseconds(options_.report_period_ms), [this] { Report(); });
@@ -474,7 +477,7 @@ class LocalizationMonitor : public runtime::Component {
   }
 
   Status OnDeactivate() override {
-    StopLoader();
+    map_follower_.reset();  // ends a wait for the server or a transfer in progress
     if (options_.drain_s > 0.0) Drain();
     if (!options_.series_json.empty()) AppendSeriesRecord();
     http_.Stop();
@@ -488,8 +491,7 @@ class LocalizationMonitor : public runtime::Component {
 
   Status OnCleanup() override {
     http_.Stop();
-    StopLoader();
-    remote_map_.reset();
+    map_follower_.reset();
     pose_readers_.clear();
     gt_readers_.clear();
     odometry_readers_.clear();
@@ -606,60 +608,20 @@ class LocalizationMonitor : public runtime::Component {
     return geometry_;
   }
 
-  // Waits up to 1 s or until the loader is stopped; true when it is.
-  bool LoaderWait() {
-    std::unique_lock<std::mutex> lock(loader_mutex_);
-    return loader_cv_.wait_for(lock, std::chrono::seconds(1), [this] { return loader_stop_.load(); });
-  }
-
-  void StopLoader() {
-    if (!loader_.joinable()) return;
-    {
-      std::lock_guard<std::mutex> lock(loader_mutex_);
-      loader_stop_ = true;
-    }
-    loader_cv_.notify_all();
-    remote_map_->Cancel();  // ends a wait for the server or a transfer in progress
-    loader_.join();
-  }
-
-  // map_source: server, on its own thread while active: reads the served map's geometry (a failed
-  // attempt is logged and tried again), then every new version the map_server announces.
-  void LoaderLoop() {
-    uint64_t version = 0;
-    bool have = false;
-    for (int attempt = 1; !loader_stop_.load(); ++attempt) {
-      std::string error;
-      std::optional<server::RemoteMapInfo> info = have ? remote_map_->Latest() : remote_map_->WaitForInfo(&error);
-      if (have && (!info || info->version == version)) {
-        if (LoaderWait()) return;
-        continue;
-      }
-      if (info) {
-        const auto start = std::chrono::steady_clock::now();
-        const std::string name = "map '" + info->map_id + "' of the map_server";
-        std::unique_ptr<std::istream> stream = remote_map_->Open(*info);
-        std::optional<MapGeometry> g = MapGeometryFromStream(*stream, name, options_.metres_per_unit,
-                                                             static_cast<size_t>(options_.map_points), &error);
-        if (g) {
-          const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-          LogInfo("live view: " + g->source + ", version " + core::HexId(info->version) + ", read in " +
-                  std::to_string(static_cast<int64_t>(ms)) + " ms");
-          SetGeometry(std::move(*g));
-          version = info->version;
-          have = true;
-          attempt = 0;
-          continue;
-        }
-        const std::string why = remote_map_->last_error();
-        if (!why.empty()) error += " (" + why + ")";
-      }
-      if (loader_stop_.load()) return;
-      LogWarn("live view: " + ServedMapName(options_.map_id) + ", attempt " + std::to_string(attempt) + ": " + error +
-              (have ? "; keeping the version drawn" : "; trying again"));
-      if (have) version = info->version;  // a version that does not read is not tried again
-      if (LoaderWait()) return;
-    }
+  // map_source: server, on the MapFollower's thread: `info`'s version of the served map becomes
+  // the view's; false with *error when it does not read.
+  bool TakeServedMap(server::RemoteMapFile& file, const server::RemoteMapInfo& info, std::string* error) {
+    const auto start = std::chrono::steady_clock::now();
+    std::unique_ptr<std::istream> stream = file.Open(info);
+    std::optional<MapGeometry> g = MapGeometryFromStream(*stream, "map '" + info.map_id + "' of the map_server",
+                                                         options_.metres_per_unit,
+                                                         static_cast<size_t>(options_.map_points), error);
+    if (!g) return false;
+    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    LogInfo("live view: " + g->source + ", version " + core::HexId(info.version) + ", read in " +
+            std::to_string(static_cast<int64_t>(ms)) + " ms");
+    SetGeometry(std::move(*g));
+    return true;
   }
 
   // The live view's documents (on the HTTP server's thread).
@@ -936,19 +898,15 @@ class LocalizationMonitor : public runtime::Component {
 
   LocalizationMonitorOptions options_;
   http::HttpServerOptions http_options_;
-  // The view's map: set in Configure, replaced by the loader (map_source: server); a reader takes
+  // The view's map: set in Configure, replaced by the MapFollower (map_source: server); a reader takes
   // the shared pointers under geometry_mutex_ and uses them without it.
   mutable std::mutex geometry_mutex_;
   std::shared_ptr<const MapGeometry> geometry_;
   std::shared_ptr<const std::string> map_json_;
   uint64_t geometry_revisions_ = 0;
-  // map_source: server: the served map, read by the loader thread while active.
+  // map_source: server: the served map, followed while active.
   std::optional<server::RemoteMapOptions> remote_options_;
-  std::optional<server::RemoteMapFile> remote_map_;
-  std::thread loader_;
-  std::atomic<bool> loader_stop_{false};
-  std::mutex loader_mutex_;
-  std::condition_variable loader_cv_;
+  std::optional<server::MapFollower> map_follower_;
   std::mutex mutex_;
   uint64_t updates_ = 0;  // samples taken in (poses, statuses, match results); guarded by mutex_
   std::map<std::string, DeviceRecord> records_;

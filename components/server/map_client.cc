@@ -1,6 +1,7 @@
 #include "emloc/server/map_client.h"
 
 #include <algorithm>
+#include <chrono>
 #include <condition_variable>
 #include <list>
 #include <map>
@@ -11,6 +12,7 @@
 #include <utility>
 #include <vector>
 
+#include "emloc/core/hash.h"
 #include "emloc/runtime/qos.h"
 #include "emloc/runtime/stamp.h"
 #include "emloc/runtime/topic_names.h"
@@ -328,6 +330,73 @@ std::string RemoteMapFile::last_error() const {
 RemoteMapStats RemoteMapFile::stats() const {
   std::lock_guard<std::mutex> lock(shared_->mutex);
   return shared_->stats;
+}
+
+MapFollower::MapFollower(runtime::Participant& participant, RemoteMapOptions options, std::string what,
+                         Callbacks callbacks)
+    : file_(participant, std::move(options)), what_(std::move(what)), callbacks_(std::move(callbacks)) {
+  thread_ = std::thread([this] { Loop(); });
+}
+
+MapFollower::~MapFollower() { Stop(); }
+
+void MapFollower::Stop() {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stop_ = true;
+  }
+  cv_.notify_all();
+  file_.Cancel();  // ends a wait for the server or a transfer in progress
+  if (thread_.joinable()) thread_.join();
+}
+
+bool MapFollower::Wait() {
+  std::unique_lock<std::mutex> lock(mutex_);
+  return cv_.wait_for(lock, std::chrono::seconds(1), [this] { return stop_; });
+}
+
+bool MapFollower::Read(const RemoteMapInfo& info, std::string* error) {
+  if (callbacks_.read(file_, info, error)) return true;
+  const std::string why = file_.last_error();
+  if (!why.empty()) *error += " (" + why + ")";
+  return false;
+}
+
+void MapFollower::Loop() {
+  auto stopped = [this] {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return stop_;
+  };
+  uint64_t version = 0;
+  for (int attempt = 1;; ++attempt) {
+    if (stopped()) return;
+    std::string error;
+    const auto start = std::chrono::steady_clock::now();
+    const std::optional<RemoteMapInfo> info = file_.WaitForInfo(&error);
+    if (info) {
+      const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - start);
+      callbacks_.info("the map_server announced map '" + info->map_id + "' after " + std::to_string(ms.count()) + " ms");
+      if (Read(*info, &error)) {
+        version = info->version;
+        break;
+      }
+    }
+    if (stopped()) return;
+    callbacks_.warn(what_ + ", attempt " + std::to_string(attempt) + ": " + error + "; trying again");
+    if (Wait()) return;
+  }
+  while (!Wait()) {
+    const std::optional<RemoteMapInfo> latest = file_.Latest();
+    if (!latest || latest->version == version) continue;
+    std::string error;
+    if (Read(*latest, &error)) {
+      version = latest->version;
+      continue;
+    }
+    if (stopped()) return;
+    callbacks_.warn("map '" + latest->map_id + "' version " + core::HexId(latest->version) +
+                    " could not be read, staying on " + core::HexId(version) + ": " + error);
+  }
 }
 
 }  // namespace emloc::server

@@ -12,15 +12,19 @@
 // sets the stream's failbit, which MapReader reports as a short read; callers add last_error().
 //
 // This library links DDS (through emloc::runtime); it is the device side of map_server, used by
-// the localizer component. Threading: RemoteMapFile and its streams may be used from any one
+// the localizer and localization_monitor components (MapFollower below). Threading: RemoteMapFile and its streams may be used from any one
 // thread at a time each; the DDS callbacks only hand answers over under a lock.
 
 #include <chrono>
+#include <condition_variable>
 #include <cstdint>
+#include <functional>
 #include <istream>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
+#include <thread>
 
 #include "emloc/runtime/dds.h"
 
@@ -89,6 +93,44 @@ class RemoteMapFile {
 
  private:
   std::shared_ptr<Shared> shared_;
+};
+
+// Follows the map a map_server serves, on its own thread: waits for its MapInfo and reads that
+// version with `read` (a failure, e.g. no server yet or a broken transfer, is passed to `warn` and
+// tried again every second), then reads every new version the server announces (one that does not
+// read is passed to `warn` and tried again while it is the newest). What a localizer does with its
+// map and a localization_monitor with its view (map_source: server).
+class MapFollower {
+ public:
+  struct Callbacks {
+    // Reads `info`'s version through file.Open(info) and takes it; false with *error (the
+    // follower adds the file's last_error()).
+    std::function<bool(RemoteMapFile& file, const RemoteMapInfo& info, std::string* error)> read;
+    std::function<void(const std::string&)> info;  // one log line
+    std::function<void(const std::string&)> warn;  // one log line
+  };
+  // `what` names the map in warnings ("map from the map_server"). Starts the thread. Throws as
+  // RemoteMapFile does.
+  MapFollower(runtime::Participant& participant, RemoteMapOptions options, std::string what, Callbacks callbacks);
+  ~MapFollower();  // Stop()
+  MapFollower(const MapFollower&) = delete;
+  MapFollower& operator=(const MapFollower&) = delete;
+
+  // Ends a wait or a transfer in progress and joins the thread; not from a callback.
+  void Stop();
+
+ private:
+  void Loop();
+  bool Read(const RemoteMapInfo& info, std::string* error);
+  bool Wait();  // up to 1 s; true once stopped
+
+  RemoteMapFile file_;
+  const std::string what_;
+  const Callbacks callbacks_;
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  bool stop_ = false;  // under mutex_
+  std::thread thread_;  // last: started once the rest exists
 };
 
 }  // namespace emloc::server
