@@ -13,6 +13,7 @@ int64_t SensorTrace::StartNs() const {
   if (!waypoints.empty()) start = std::min(start, waypoints.front().stamp_ns);
   if (!images.empty()) start = std::min(start, images.front().stamp_ns);
   if (!odometry.empty()) start = std::min(start, odometry.front().stamp_ns);
+  if (!camera_info.empty()) start = std::min(start, camera_info.front().stamp_ns);
   return start == std::numeric_limits<int64_t>::max() ? 0 : start;
 }
 
@@ -24,7 +25,19 @@ int64_t SensorTrace::EndNs() const {
   if (!waypoints.empty()) end = std::max(end, waypoints.back().stamp_ns);
   if (!images.empty()) end = std::max(end, images.back().stamp_ns);
   if (!odometry.empty()) end = std::max(end, odometry.back().stamp_ns);
+  if (!camera_info.empty()) end = std::max(end, camera_info.back().stamp_ns);
   return end;
+}
+
+Eigen::Matrix<double, 6, 6> OdometrySample::RosPoseCovariance() const {
+  Eigen::Matrix<double, 6, 6> ros = Eigen::Matrix<double, 6, 6>::Zero();
+  if (covariance.isZero(0.0)) return ros;
+  const int index[3] = {0, 1, 5};  // x, y, yaw
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) ros(index[r], index[c]) = covariance(r, c);
+  }
+  ros(2, 2) = ros(3, 3) = ros(4, 4) = kUnknownVariance;
+  return ros;
 }
 
 std::optional<uint64_t> ParseMacAddress(const std::string& text) {

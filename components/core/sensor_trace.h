@@ -1,7 +1,7 @@
 #pragma once
 
 // In-memory sensor trace of one device's walk: timestamped IMU, magnetometer,
-// WiFi scans and ground-truth waypoints. Times are nanoseconds since the Unix
+// WiFi scans, images, camera intrinsics, wheel odometry and ground-truth waypoints. Times are nanoseconds since the Unix
 // epoch; positions are floor metres in the trace's map frame (x right, y up on
 // the floor plan). No DDS here: readers fill it, the replay component publishes it.
 
@@ -12,6 +12,8 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+
+#include "emloc/core/camera.h"
 
 namespace emloc::core {
 
@@ -71,6 +73,20 @@ struct OdometrySample {
   double yaw_rad = 0.0;                                  // counter-clockwise
   // Covariance of (x, y, yaw) in m^2, m rad, rad^2; all zero: not given.
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+
+  // As nav_msgs/Odometry's pose covariance (ROS order x y z roll pitch yaw, row-major): the
+  // (x, y, yaw) block, with z, roll and pitch unknown (variance kUnknownVariance); all zero (ROS:
+  // unknown) when the sample has none.
+  Eigen::Matrix<double, 6, 6> RosPoseCovariance() const;
+  static constexpr double kUnknownVariance = 1e6;
+};
+
+// A camera's intrinsics as its driver published them (sensor_msgs/CameraInfo's fields a matcher
+// uses: ROS conventions, K row-major, pixel centres at integers), stamped like the image it
+// belongs to.
+struct CameraInfoSample {
+  int64_t stamp_ns = 0;
+  RosCamera camera;
 };
 
 // What a reader saw: counts per record kind and the first few problems, each
@@ -92,6 +108,7 @@ struct SensorTrace {
   std::vector<Waypoint> waypoints;
   std::vector<ImageRef> images;
   std::vector<OdometrySample> odometry;  // robots only
+  std::vector<CameraInfoSample> camera_info;  // with images, when the camera published them
   // True when the records come from the sensor simulator (components/simulation), not a sensor.
   bool simulated = false;
   TraceReadStats stats;
@@ -101,7 +118,7 @@ struct SensorTrace {
   int64_t EndNs() const;
   bool Empty() const {
     return imu.empty() && magnetic.empty() && wifi.empty() && waypoints.empty() && images.empty() &&
-           odometry.empty();
+           odometry.empty() && camera_info.empty();
   }
 };
 

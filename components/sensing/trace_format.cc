@@ -2,10 +2,15 @@
 #include "emloc/core/format.h"
 #include "emloc/sensing/compressed_input.h"
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <cerrno>
 #include <cinttypes>
 #include <cmath>
+#include <cstring>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -20,6 +25,8 @@ namespace emloc::sensing {
 namespace {
 
 constexpr const char* kMagic = "emloc-trace";
+// CAMINFO's distortion model field when the camera gave none.
+constexpr const char* kNoDistortionModel = "-";
 
 void Problem(core::TraceReadStats* stats, const std::string& source, size_t line, const std::string& what) {
   ++stats->malformed;
@@ -99,8 +106,16 @@ bool ParseTraceText(std::istream& in, const std::string& source_name, core::Sens
   std::map<int64_t, size_t> scan_of_stamp;  // WIFI lines with one stamp form one scan
   while (std::getline(in, line)) {
     ++stats.lines;
+    // getline stops at the end of the input without a newline only on the last line: a record
+    // there may have been cut off mid-number by a crash while it was appended (a shorter number
+    // still parses), so it is skipped.
+    const bool unterminated = in.eof();
     if (!line.empty() && line.back() == '\r') line.pop_back();
     if (line.empty() || line[0] == '#') continue;
+    if (unterminated && header) {
+      Problem(&stats, source_name, stats.lines, "the last line has no newline (cut off?); skipped");
+      continue;
+    }
     if (!header) {
       const auto f = Split(line);
       int64_t version = 0;
@@ -200,6 +215,23 @@ bool ParseTraceText(std::istream& in, const std::string& source_name, core::Sens
         }
       }
       t.odometry.push_back(o);
+    } else if (kind == "CAMINFO") {
+      // CAMINFO stamp width height k0..k8 distortion_model [d...]
+      int64_t width = 0, height = 0;
+      core::CameraInfoSample c;
+      c.stamp_ns = stamp;
+      c.camera.d.resize(f.size() >= 14 ? f.size() - 14 : 0);
+      if (f.size() < 14 || !ParseInt64(f[2], &width) || !ParseInt64(f[3], &height) || width < 0 ||
+          height < 0 || width > UINT32_MAX || height > UINT32_MAX || !Doubles(f, 4, 9, c.camera.k) ||
+          f[13].empty() || !Doubles(f, 14, c.camera.d.size(), c.camera.d.data())) {
+        Problem(&stats, source_name, stats.lines,
+                "CAMINFO needs width, height, 9 finite K values, a distortion model and finite coefficients");
+        continue;
+      }
+      c.camera.width = static_cast<uint32_t>(width);
+      c.camera.height = static_cast<uint32_t>(height);
+      c.camera.distortion_model = f[13] == kNoDistortionModel ? "" : f[13];
+      t.camera_info.push_back(std::move(c));
     } else if (kind == "GT") {
       if (f.size() != 4 || !Doubles(f, 2, 2, v)) {
         Problem(&stats, source_name, stats.lines, "GT needs 2 finite values");
@@ -223,6 +255,7 @@ bool ParseTraceText(std::istream& in, const std::string& source_name, core::Sens
   std::stable_sort(t.images.begin(), t.images.end(), by_stamp);
   std::stable_sort(t.waypoints.begin(), t.waypoints.end(), by_stamp);
   std::stable_sort(t.odometry.begin(), t.odometry.end(), by_stamp);
+  std::stable_sort(t.camera_info.begin(), t.camera_info.end(), by_stamp);
   t.name = trace->name.empty() ? source_name : trace->name;
   *trace = std::move(t);
   return true;
@@ -244,55 +277,93 @@ bool ReadTraceFile(const std::filesystem::path& path, core::SensorTrace* trace, 
   return true;
 }
 
+namespace {
+
+// One record (a scan: one line per access point) as text lines appended to *o. Throws
+// std::invalid_argument for a value the format cannot hold.
+void AppendLines(const core::ImuSample& s, std::string* o) {
+  std::string line = "IMU " + std::to_string(s.stamp_ns);
+  for (int i = 0; i < 3; ++i) line += " " + Number(s.linear_acceleration_mps2[i]);
+  for (int i = 0; i < 3; ++i) line += " " + Number(s.has_angular_velocity ? s.angular_velocity_radps[i] : 0.0);
+  if (s.world_from_device) {
+    const Eigen::Quaterniond& q = *s.world_from_device;
+    line += " " + Number(q.w()) + " " + Number(q.x()) + " " + Number(q.y()) + " " + Number(q.z());
+  }
+  *o += line + "\n";
+}
+
+void AppendLines(const core::MagneticSample& s, std::string* o) {
+  std::string line = "MAG " + std::to_string(s.stamp_ns);
+  for (int i = 0; i < 3; ++i) line += " " + Number(s.field_ut[i]);
+  *o += line + "\n";
+}
+
+void AppendLines(const core::WifiScan& scan, std::string* o) {
+  std::string lines;
+  for (const core::WifiObservation& w : scan.observations) {
+    if (w.ssid.find('\n') != std::string::npos) throw std::invalid_argument("trace format: SSID with a newline");
+    lines += "WIFI " + std::to_string(scan.stamp_ns) + " " + Mac(w.bssid) + " " + Number(w.rssi_dbm) + " " +
+             std::to_string(w.frequency_mhz) + " " + std::to_string(w.last_seen_ns);
+    if (!w.ssid.empty()) lines += " " + w.ssid;
+    lines += "\n";
+  }
+  *o += lines;
+}
+
+void AppendLines(const core::ImageRef& im, std::string* o) {
+  if (im.path.empty() || im.path.find('\n') != std::string::npos) {
+    throw std::invalid_argument("trace format: empty image path or one with a newline");
+  }
+  *o += "IMAGE " + std::to_string(im.stamp_ns) + " " + im.path + "\n";
+}
+
+void AppendLines(const core::Waypoint& w, std::string* o) {
+  *o += "GT " + std::to_string(w.stamp_ns) + " " + Number(w.position_m.x()) + " " + Number(w.position_m.y()) + "\n";
+}
+
+void AppendLines(const core::OdometrySample& d, std::string* o) {
+  std::string line = "ODOM " + std::to_string(d.stamp_ns) + " " + Number(d.position_m.x()) + " " +
+                     Number(d.position_m.y()) + " " + Number(d.yaw_rad);
+  if (!d.covariance.isZero(0.0)) {
+    for (int i = 0; i < 9; ++i) line += " " + Number(d.covariance(i / 3, i % 3));
+  }
+  *o += line + "\n";
+}
+
+void AppendLines(const core::CameraInfoSample& c, std::string* o) {
+  const std::string& model = c.camera.distortion_model;
+  if (model.find_first_of(" \n\r\t") != std::string::npos || model == kNoDistortionModel) {
+    throw std::invalid_argument("trace format: a distortion model name with white space, or '-'");
+  }
+  std::string line = "CAMINFO " + std::to_string(c.stamp_ns) + " " + std::to_string(c.camera.width) + " " +
+                     std::to_string(c.camera.height);
+  for (double k : c.camera.k) line += " " + Number(k);
+  line += " " + (model.empty() ? std::string(kNoDistortionModel) : model);
+  for (double d : c.camera.d) line += " " + Number(d);
+  *o += line + "\n";
+}
+
+template <typename Record>
+void AppendAll(const std::vector<Record>& records, std::string* o) {
+  for (const Record& r : records) AppendLines(r, o);
+}
+
+}  // namespace
+
 void WriteTraceText(const core::SensorTrace& trace, std::ostream& out) {
-  std::ostringstream o;
-  o << kMagic << " " << kTraceFormatVersion << "\n";
+  std::string o = std::string(kMagic) + " " + std::to_string(kTraceFormatVersion) + "\n";
   if (!trace.name.empty()) {
     if (trace.name.find('\n') != std::string::npos) throw std::invalid_argument("trace format: name with a newline");
-    o << "# name " << trace.name << "\n";
+    o += "# name " + trace.name + "\n";
   }
-  for (const core::ImuSample& s : trace.imu) {
-    o << "IMU " << s.stamp_ns;
-    for (int i = 0; i < 3; ++i) o << " " << Number(s.linear_acceleration_mps2[i]);
-    for (int i = 0; i < 3; ++i) o << " " << Number(s.has_angular_velocity ? s.angular_velocity_radps[i] : 0.0);
-    if (s.world_from_device) {
-      const Eigen::Quaterniond& q = *s.world_from_device;
-      o << " " << Number(q.w()) << " " << Number(q.x()) << " " << Number(q.y()) << " " << Number(q.z());
-    }
-    o << "\n";
-  }
-  for (const core::MagneticSample& s : trace.magnetic) {
-    o << "MAG " << s.stamp_ns;
-    for (int i = 0; i < 3; ++i) o << " " << Number(s.field_ut[i]);
-    o << "\n";
-  }
-  for (const core::WifiScan& scan : trace.wifi) {
-    for (const core::WifiObservation& w : scan.observations) {
-      if (w.ssid.find('\n') != std::string::npos) throw std::invalid_argument("trace format: SSID with a newline");
-      o << "WIFI " << scan.stamp_ns << " " << Mac(w.bssid) << " " << Number(w.rssi_dbm) << " " << w.frequency_mhz
-        << " " << w.last_seen_ns;
-      if (!w.ssid.empty()) o << " " << w.ssid;
-      o << "\n";
-    }
-  }
-  for (const core::ImageRef& im : trace.images) {
-    if (im.path.empty() || im.path.find('\n') != std::string::npos) {
-      throw std::invalid_argument("trace format: empty image path or one with a newline");
-    }
-    o << "IMAGE " << im.stamp_ns << " " << im.path << "\n";
-  }
-  for (const core::Waypoint& w : trace.waypoints) {
-    o << "GT " << w.stamp_ns << " " << Number(w.position_m.x()) << " " << Number(w.position_m.y()) << "\n";
-  }
-  for (const core::OdometrySample& d : trace.odometry) {
-    o << "ODOM " << d.stamp_ns << " " << Number(d.position_m.x()) << " " << Number(d.position_m.y()) << " "
-      << Number(d.yaw_rad);
-    if (!d.covariance.isZero(0.0)) {
-      for (int i = 0; i < 9; ++i) o << " " << Number(d.covariance(i / 3, i % 3));
-    }
-    o << "\n";
-  }
-  out << o.str();
+  AppendAll(trace.imu, &o);
+  AppendAll(trace.magnetic, &o);
+  AppendAll(trace.wifi, &o);
+  AppendAll(trace.images, &o);
+  AppendAll(trace.waypoints, &o);
+  AppendAll(trace.odometry, &o);
+  AppendAll(trace.camera_info, &o);
+  out << o;
 }
 
 bool WriteTraceFile(const core::SensorTrace& trace, const std::filesystem::path& path, std::string* error) {
@@ -324,6 +395,89 @@ bool WriteTraceFile(const core::SensorTrace& trace, const std::filesystem::path&
     return false;
   }
   return true;
+}
+
+std::unique_ptr<TraceAppender> TraceAppender::Create(const std::filesystem::path& path, const std::string& name,
+                                                    std::string* error) {
+  if (name.find('\n') != std::string::npos) {
+    if (error) *error = path.string() + ": a trace name with a newline";
+    return nullptr;
+  }
+  // O_EXCL: never append to, or truncate, a file that exists (an earlier session).
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_APPEND | O_CLOEXEC, 0644);
+  if (fd < 0) {
+    if (error) *error = path.string() + ": cannot create (" + std::strerror(errno) + ")";
+    return nullptr;
+  }
+  std::unique_ptr<TraceAppender> appender(new TraceAppender(path, fd));
+  appender->buffer_ = std::string(kMagic) + " " + std::to_string(kTraceFormatVersion) + "\n";
+  if (!name.empty()) appender->buffer_ += "# name " + name + "\n";
+  if (!appender->Flush(error)) return nullptr;
+  return appender;
+}
+
+TraceAppender::~TraceAppender() {
+  std::string ignored;
+  Close(&ignored);
+}
+
+template <typename Record>
+bool TraceAppender::AddRecord(const Record& record) {
+  const size_t before = buffer_.size();
+  try {
+    AppendLines(record, &buffer_);
+  } catch (const std::invalid_argument&) {
+    buffer_.resize(before);  // nothing of the record
+    ++rejected_;
+    return false;
+  }
+  ++buffered_records_;
+  return true;
+}
+
+bool TraceAppender::Add(const core::ImuSample& s) { return AddRecord(s); }
+bool TraceAppender::Add(const core::MagneticSample& s) { return AddRecord(s); }
+bool TraceAppender::Add(const core::WifiScan& s) { return AddRecord(s); }
+bool TraceAppender::Add(const core::ImageRef& s) { return AddRecord(s); }
+bool TraceAppender::Add(const core::Waypoint& s) { return AddRecord(s); }
+bool TraceAppender::Add(const core::OdometrySample& s) { return AddRecord(s); }
+bool TraceAppender::Add(const core::CameraInfoSample& s) { return AddRecord(s); }
+
+bool TraceAppender::Flush(std::string* error) {
+  if (fd_ < 0) {
+    if (error) *error = path_.string() + ": closed";
+    return false;
+  }
+  size_t written = 0;
+  while (written < buffer_.size()) {
+    const ssize_t n = ::write(fd_, buffer_.data() + written, buffer_.size() - written);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      // What was written stays (whole lines end up in the file only with their newline; a cut
+      // line is the reader's "no newline" case); the rest stays buffered for the next try.
+      buffer_.erase(0, written);
+      if (error) *error = path_.string() + ": cannot write (" + std::strerror(errno) + ")";
+      return false;
+    }
+    written += static_cast<size_t>(n);
+  }
+  buffer_.clear();
+  flushed_records_ += buffered_records_;
+  buffered_records_ = 0;
+  if (::fdatasync(fd_) != 0) {
+    if (error) *error = path_.string() + ": cannot sync (" + std::strerror(errno) + ")";
+    return false;
+  }
+  return true;
+}
+
+bool TraceAppender::Close(std::string* error) {
+  if (fd_ < 0) return true;
+  const bool flushed = Flush(error);
+  const bool closed = ::close(fd_) == 0;
+  fd_ = -1;
+  if (!closed && flushed && error) *error = path_.string() + ": cannot close";
+  return flushed && closed;
 }
 
 }  // namespace emloc::sensing

@@ -3,6 +3,7 @@
 #include <zlib.h>
 
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <sstream>
 
@@ -140,6 +141,145 @@ TEST(TraceFormatTest, OdometryRecordsRoundTripAndVersion1StillReads) {
   t.odometry[0].yaw_rad = std::nan("");
   std::stringstream out;
   EXPECT_THROW(WriteTraceText(t, out), std::invalid_argument);
+}
+
+// CAMINFO (version 2): a camera's intrinsics round trip exactly, with and without distortion
+// coefficients and with an empty distortion model; bad CAMINFO lines are counted, never fatal.
+TEST(TraceFormatTest, CameraInfoRecordsRoundTrip) {
+  core::SensorTrace t = MakeTrace();
+  core::CameraInfoSample c;
+  c.stamp_ns = 1'600'000'000'300'000'000;
+  c.camera.width = 960;
+  c.camera.height = 540;
+  const double k[9] = {700.25, 0, 479.5, 0, 701.0 / 3.0, 269.5, 0, 0, 1};
+  std::copy(k, k + 9, c.camera.k);
+  c.camera.distortion_model = "plumb_bob";
+  c.camera.d = {0.01, -1e-3, 0, 0, 0};
+  t.camera_info.push_back(c);
+  c.stamp_ns -= 1;
+  c.camera.distortion_model = "";
+  c.camera.d.clear();
+  t.camera_info.push_back(c);
+  std::stringstream text;
+  WriteTraceText(t, text);
+  core::SensorTrace r;
+  std::string error;
+  ASSERT_TRUE(ParseTraceText(text, "mem", &r, &error)) << error;
+  EXPECT_EQ(r.stats.malformed, 0u) << (r.stats.problems.empty() ? "" : r.stats.problems[0]);
+  ASSERT_EQ(r.camera_info.size(), 2u);
+  EXPECT_EQ(r.camera_info[0].stamp_ns, c.stamp_ns);  // sorted
+  EXPECT_EQ(r.camera_info[0].camera.distortion_model, "");
+  EXPECT_TRUE(r.camera_info[0].camera.d.empty());
+  const core::RosCamera& b = r.camera_info[1].camera;
+  EXPECT_EQ(b.width, 960u);
+  EXPECT_EQ(b.height, 540u);
+  for (int i = 0; i < 9; ++i) EXPECT_EQ(b.k[i], k[i]) << i;
+  EXPECT_EQ(b.distortion_model, "plumb_bob");
+  EXPECT_EQ(b.d, t.camera_info[0].camera.d);
+  EXPECT_EQ(r.EndNs(), std::max(t.EndNs(), t.camera_info[0].stamp_ns));
+
+  std::stringstream bad("emloc-trace 2\nCAMINFO 1 960 540 1 0 0 0 1 0 0 0\n"
+                        "CAMINFO 2 -5 540 1 0 0 0 1 0 0 0 1 plumb_bob\n"
+                        "CAMINFO 3 960 540 1 0 0 0 1 0 0 0 1 plumb_bob 0.1 nan\n"
+                        "CAMINFO 4 960 540 1 0 0 0 1 0 0 0 1 plumb_bob 0.1\n");
+  ASSERT_TRUE(ParseTraceText(bad, "bad", &r, &error)) << error;
+  EXPECT_EQ(r.stats.malformed, 3u);
+  ASSERT_EQ(r.camera_info.size(), 1u);
+  EXPECT_EQ(r.camera_info[0].stamp_ns, 4);
+  EXPECT_EQ(r.camera_info[0].camera.d, std::vector<double>{0.1});
+
+  t.camera_info[0].camera.distortion_model = "plumb bob";
+  std::stringstream out;
+  EXPECT_THROW(WriteTraceText(t, out), std::invalid_argument);
+}
+
+// A last line without its newline may be a record cut off by a crash (a shorter number still
+// parses), so it is skipped and counted; the same line with its newline reads.
+TEST(TraceFormatTest, ALastLineWithoutNewlineIsSkipped) {
+  core::SensorTrace r;
+  std::string error;
+  std::stringstream cut("emloc-trace 2\nMAG 1 1 2 3\nMAG 2 1 2 3");
+  ASSERT_TRUE(ParseTraceText(cut, "cut", &r, &error)) << error;
+  ASSERT_EQ(r.magnetic.size(), 1u);
+  EXPECT_EQ(r.stats.malformed, 1u);
+  ASSERT_EQ(r.stats.problems.size(), 1u);
+  EXPECT_EQ(r.stats.problems[0], "cut:3: the last line has no newline (cut off?); skipped");
+  std::stringstream whole("emloc-trace 2\nMAG 1 1 2 3\nMAG 2 1 2 3\n");
+  ASSERT_TRUE(ParseTraceText(whole, "whole", &r, &error)) << error;
+  EXPECT_EQ(r.magnetic.size(), 2u);
+  EXPECT_EQ(r.stats.malformed, 0u);
+  std::stringstream header_only("emloc-trace 2");
+  EXPECT_TRUE(ParseTraceText(header_only, "h", &r, &error)) << error;
+  EXPECT_TRUE(r.Empty());
+}
+
+// The appender (the recorder's writer): a file that is read while records are still being
+// added holds exactly the flushed ones, in a valid trace; a closed file holds them all and reads
+// like WriteTraceText's; an existing file is never touched; unrepresentable values are refused
+// one record at a time.
+TEST(TraceFormatTest, AppenderFilesReadUpToTheLastFlush) {
+  testing::TempDir tmp;
+  const fs::path path = tmp.path() / "session.emtrace";
+  std::string error;
+  auto appender = TraceAppender::Create(path, "session one", &error);
+  ASSERT_TRUE(appender) << error;
+  const core::SensorTrace t = MakeTrace();
+  for (const auto& s : t.imu) EXPECT_TRUE(appender->Add(s));
+  EXPECT_TRUE(appender->Add(t.wifi[0]));
+  ASSERT_TRUE(appender->Flush(&error)) << error;
+  EXPECT_EQ(appender->flushed_records(), 3u);
+  EXPECT_TRUE(appender->Add(t.magnetic[0]));
+  EXPECT_TRUE(appender->Add(t.images[0]));
+  EXPECT_EQ(appender->buffered_records(), 2u);
+  EXPECT_GT(appender->buffered_bytes(), 0u);
+
+  // As a crash would leave it: the flushed records only.
+  core::SensorTrace mid;
+  ASSERT_TRUE(ReadTraceFile(path, &mid, &error)) << error;
+  EXPECT_EQ(mid.imu.size(), 2u);
+  ASSERT_EQ(mid.wifi.size(), 1u);
+  EXPECT_EQ(mid.wifi[0].observations.size(), 2u);
+  EXPECT_TRUE(mid.magnetic.empty());
+  EXPECT_EQ(mid.stats.malformed, 0u);
+
+  core::ImuSample bad = t.imu[0];
+  bad.linear_acceleration_mps2.y() = std::nan("");
+  EXPECT_FALSE(appender->Add(bad));
+  core::ImageRef bad_path{5, "a\nb"};
+  EXPECT_FALSE(appender->Add(bad_path));
+  EXPECT_EQ(appender->rejected(), 2u);
+  EXPECT_EQ(appender->buffered_records(), 2u);
+  for (const auto& s : t.waypoints) EXPECT_TRUE(appender->Add(s));
+  ASSERT_TRUE(appender->Close(&error)) << error;
+  EXPECT_TRUE(appender->Close(&error));
+  EXPECT_FALSE(appender->Flush(&error));
+
+  core::SensorTrace all, expected;
+  ASSERT_TRUE(ReadTraceFile(path, &all, &error)) << error;
+  std::stringstream text;
+  WriteTraceText(t, text);
+  ASSERT_TRUE(ParseTraceText(text, "mem", &expected, &error)) << error;
+  EXPECT_EQ(all.stats.malformed, 0u);
+  EXPECT_EQ(all.stats.records, expected.stats.records);
+  EXPECT_EQ(all.imu.size(), 2u);
+  EXPECT_EQ(all.magnetic[0].field_ut, expected.magnetic[0].field_ut);
+  EXPECT_EQ(all.images[0].path, expected.images[0].path);
+  EXPECT_EQ(all.waypoints[0].position_m, expected.waypoints[0].position_m);
+  std::ifstream in(path);
+  std::string first, second;
+  std::getline(in, first);
+  std::getline(in, second);
+  EXPECT_EQ(first, "emloc-trace 2");
+  EXPECT_EQ(second, "# name session one");
+
+  // An existing session is refused, and left as it was.
+  const auto size = fs::file_size(path);
+  EXPECT_EQ(TraceAppender::Create(path, "again", &error), nullptr);
+  EXPECT_NE(error.find("cannot create"), std::string::npos) << error;
+  EXPECT_EQ(fs::file_size(path), size);
+  EXPECT_EQ(TraceAppender::Create(tmp.path() / "no/such/dir/x.emtrace", "", &error), nullptr);
+  EXPECT_EQ(TraceAppender::Create(tmp.path() / "y.emtrace", "two\nlines", &error), nullptr);
+  EXPECT_FALSE(fs::exists(tmp.path() / "y.emtrace"));
 }
 
 TEST(TraceFormatTest, HeaderVersionAndMissingFilesFailWithOneLine) {

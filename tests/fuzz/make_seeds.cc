@@ -14,6 +14,7 @@
 // colmap_database/ a COLMAP-layout SQLite file with images, keypoints, descriptors, matches
 // The launch config and ILC seeds are copies of real files (README.md).
 
+#include <algorithm>
 #include <sqlite3.h>
 #include <zlib.h>
 #include <unistd.h>
@@ -455,6 +456,24 @@ void TraceSeeds(const fs::path& out) {
       gzclose(f) != Z_OK) {
     throw std::runtime_error("cannot write " + gz);
   }
+  // A recorded session's trace (the sensor_recorder's): version 2's CAMINFO records, with and
+  // without distortion, and a last line cut off by a crash (no newline).
+  emloc::core::CameraInfoSample info;
+  info.stamp_ns = t0 + 15000000;
+  info.camera.width = 960;
+  info.camera.height = 540;
+  const double k[9] = {700, 0, 479.5, 0, 700, 269.5, 0, 0, 1};
+  std::copy(k, k + 9, info.camera.k);
+  info.camera.distortion_model = "plumb_bob";
+  info.camera.d = {0.01, 0, 0, 0, 0};
+  trace.camera_info.push_back(info);
+  info.stamp_ns += 10000000;
+  info.camera.distortion_model.clear();
+  info.camera.d.clear();
+  trace.camera_info.push_back(info);
+  std::ostringstream session;
+  emloc::sensing::WriteTraceText(trace, session);
+  Write(out / "seed_session.emtrace", session.str() + "MAG 1700000000050000000 20 -5 4");
 }
 
 void ImageSeeds(const fs::path& out) {
