@@ -48,6 +48,14 @@ add_test(NAME tests/layering COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.
 set_tests_properties(tests/layering PROPERTIES LABELS unit)
 emloc_add_test(tests/sensing_components_test SOURCES sensing_components_test.cc
   LIBS emloc::runtime LABELS dds)
+# A session recorded over DDS: sensor_sim -> sensor_recorder in one process (every sample, exact
+# stamps) and in two (the recorder SIGKILLed mid-walk leaves a readable prefix).
+emloc_add_test(tests/session_recording_test SOURCES session_recording_test.cc
+  LIBS emloc_component_sensor_recorder emloc_component_sensor_replay emloc_component_sensor_sim emloc::simulation emloc::sensing emloc::runtime
+  LABELS dds TIMEOUT 180)
+if(TARGET tests_session_recording_test)
+  add_dependencies(tests_session_recording_test emloc_launch)
+endif()
 
 # The installed package: cmake --install into a scratch prefix, every installed header compiled,
 # an out-of-tree project using find_package(emloc) localising a bundled walk, the installed tools

@@ -121,7 +121,8 @@ TEST(SensorReplayBadInputTest, MalformedLinesAreSkippedAndReported) {
 }
 
 // The project's own trace format replays too (.emtrace, TRACE_FORMAT.md); a bad line is reported
-// with file and line number and skipped, image references are announced as not replayed.
+// with file and line number and skipped, an image reference without its file is announced and
+// skipped.
 TEST(SensorReplayBadInputTest, ProjectTraceFormatReplays) {
   testing::TempDir dir;
   const fs::path walk = dir.path() / "walk.emtrace";
@@ -137,8 +138,9 @@ TEST(SensorReplayBadInputTest, ProjectTraceFormatReplays) {
   const testing::CommandResult run = RunCommand(Launch(config));
   EXPECT_EQ(run.exit_code, 0) << run.output;
   EXPECT_NE(run.output.find("walk.emtrace:4"), std::string::npos) << run.output;
-  EXPECT_NE(run.output.find("1 image references are not replayed"), std::string::npos) << run.output;
-  EXPECT_NE(run.output.find("published 4 of 4 samples"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("1 of 1 image files are missing; they are skipped"), std::string::npos) << run.output;
+  EXPECT_NE(run.output.find("published 4 of 5 samples (1 image files missing or unreadable)"), std::string::npos)
+      << run.output;
 }
 
 // A monitor in a child emloc_launch; this process publishes good and malformed

@@ -92,6 +92,7 @@
 #include "emloc/server/map_client.h"
 #include "emloc/runtime/topic_names.h"
 #include "emloc/runtime/topic_types.h"
+#include "emloc/sensing/sensor_messages.h"
 #include "emloc.h"
 #include "geometry_msgs.h"
 #include "nav_msgs.h"
@@ -462,18 +463,8 @@ class LocalizerComponent : public runtime::Component {
   void OnWifi(const emloc_msg_dds__WifiScan_& m) {
     if (!Mine(m.device_id)) return;
     std::lock_guard<std::mutex> lock(mutex_);
-    core::WifiScan scan;
-    scan.stamp_ns = runtime::FromRosTime(m.header.stamp);
+    const core::WifiScan scan = sensing::WifiScanFrom(m);
     BeforeInput(scan.stamp_ns);
-    for (uint32_t i = 0; i < m.readings._length; ++i) {
-      const auto& r = m.readings._buffer[i];
-      core::WifiObservation o;
-      o.bssid = r.bssid;
-      o.rssi_dbm = r.rssi_dbm;
-      o.frequency_mhz = r.frequency_mhz;
-      o.last_seen_ns = r.last_seen_ns;
-      scan.observations.push_back(o);
-    }
     std::string why;
     if (!device_->AddWifiScan(scan, &why)) return Refused("wifi_scan", why);
     AfterInput(scan.stamp_ns);
@@ -481,10 +472,8 @@ class LocalizerComponent : public runtime::Component {
 
   void OnMagnetic(const sensor_msgs_msg_dds__MagneticField_& m) {
     std::lock_guard<std::mutex> lock(mutex_);
-    core::MagneticSample s;
-    s.stamp_ns = runtime::FromRosTime(m.header.stamp);
+    const core::MagneticSample s = sensing::MagneticSampleFrom(m);
     BeforeInput(s.stamp_ns);
-    s.field_ut = Eigen::Vector3d(m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z) * 1e6;  // T -> uT
     std::string why;
     if (!device_->AddMagnetic(s, &why)) return Refused("magnetic_field", why);
     AfterInput(s.stamp_ns);

@@ -36,6 +36,7 @@
 #include "emloc/runtime/topic_names.h"
 #include "emloc/runtime/topic_types.h"
 #include "emloc/sensing/ilc_reader.h"
+#include "emloc/sensing/sensor_messages.h"
 #include "emloc/sidechannel/floor_protocol.h"
 #include "emloc.h"
 #include "sensor_msgs.h"
@@ -167,27 +168,15 @@ class PdrComponent : public runtime::Component {
 
   void OnMagnetic(const sensor_msgs_msg_dds__MagneticField_& m) {
     std::lock_guard<std::mutex> lock(mutex_);
-    core::MagneticSample s;
-    s.stamp_ns = runtime::FromRosTime(m.header.stamp);
+    const core::MagneticSample s = sensing::MagneticSampleFrom(m);
     if (!InOrder(s.stamp_ns, &mag_order_, &imu_order_, "magnetic")) return;
-    s.field_ut = Eigen::Vector3d(m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z) * 1e6;  // tesla -> uT
     pdr_->AddMagnetic(s);
   }
 
   void OnImu(const sensor_msgs_msg_dds__Imu_& m) {
     std::lock_guard<std::mutex> lock(mutex_);
-    core::ImuSample s;
-    s.stamp_ns = runtime::FromRosTime(m.header.stamp);
+    const core::ImuSample s = sensing::ImuSampleFrom(m);
     if (!InOrder(s.stamp_ns, &imu_order_, &mag_order_, "imu")) return;
-    s.linear_acceleration_mps2 = Eigen::Vector3d(m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z);
-    if (m.angular_velocity_covariance[0] != -1.0) {
-      s.has_angular_velocity = true;
-      s.angular_velocity_radps = Eigen::Vector3d(m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z);
-    }
-    if (m.orientation_covariance[0] != -1.0) {
-      const Eigen::Quaterniond q(m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z);
-      if (q.norm() > 0.5) s.world_from_device = q.normalized();
-    }
     const std::optional<PdrStep> step = pdr_->AddImu(s);
     if (!step) return;
     emloc_msg_dds__StepEvent_ msg{};

@@ -224,7 +224,7 @@ DeviceStreams StreamsFromTrace(const core::SensorTrace& trace, const core::Matri
     input.pose.stamp_ns = o.stamp_ns;
     input.pose.position_m = Eigen::Vector3d(o.position_m.x(), o.position_m.y(), 0.0);
     input.pose.odom_from_base = Eigen::Quaterniond(Eigen::AngleAxisd(o.yaw_rad, Eigen::Vector3d::UnitZ()));
-    input.covariance = odometry_covariance;
+    input.covariance = o.covariance.isZero(0.0) ? odometry_covariance : o.RosPoseCovariance();
     streams.odometry.push_back(input);
   }
   streams.wifi = trace.wifi;

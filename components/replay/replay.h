@@ -100,7 +100,9 @@ struct ReplayLog {
 };
 
 // The streams a localizer component receives for `trace` (a recorded or simulated walk): its
-// wheel odometry with `odometry_covariance` (ROS order; zero: the per-metre model), WiFi scans
+// wheel odometry with each sample's own covariance (OdometrySample::RosPoseCovariance, as
+// sensor_replay publishes it), or `odometry_covariance` for a sample without one (ROS order;
+// zero: the per-metre model), WiFi scans
 // and magnetometer samples as they are; no steps (a person's steps come from PDR).
 // Images are added by the caller (their files and cameras).
 DeviceStreams StreamsFromTrace(const core::SensorTrace& trace, const core::Matrix6d& odometry_covariance);

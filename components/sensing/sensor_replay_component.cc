@@ -7,13 +7,19 @@
 //                      tried against the working directory, then the launch file's)
 //   speed              replay speed, 1 = real time (default 1)
 //   topic_prefix       default "emloc" (topics in components/runtime/topic_names.h)
-//   imu, magnetic, wifi, ground_truth   streams to publish (default all true)
+//   imu, magnetic, wifi, ground_truth, odometry, images
+//                      streams to publish (default all true); images: a .emtrace's IMAGE records
+//                      as sensor_msgs/CompressedImage (the file's bytes, JPEG or PNG; paths
+//                      relative to the trace's folder) with its CAMINFO records as CameraInfo, so
+//                      a session the sensor_recorder wrote replays as it was recorded
 //   start_delay_ms     wait before the first sample so subscribers can match (default 500)
 //   shutdown_when_done end the launch after the last sample (default false)
 
 #include <atomic>
 #include <chrono>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -23,6 +29,7 @@
 #include "emloc/runtime/qos.h"
 #include "emloc/runtime/registry.h"
 #include "emloc/runtime/stamp.h"
+#include "emloc/runtime/topic_names.h"
 #include "emloc/runtime/topic_types.h"
 #include "emloc/sensing/ilc_reader.h"
 #include "emloc/sensing/sensor_messages.h"
@@ -31,6 +38,7 @@
 #include "emloc/sensing/trace_player.h"
 #include "emloc.h"
 #include "geometry_msgs.h"
+#include "nav_msgs.h"
 #include "sensor_msgs.h"
 
 namespace emloc::sensing {
@@ -73,6 +81,8 @@ class SensorReplay : public runtime::Component {
     p.Get("magnetic", &options_.player.magnetic);
     p.Get("wifi", &options_.player.wifi);
     p.Get("ground_truth", &options_.player.waypoints);
+    p.Get("odometry", &options_.player.odometry);
+    p.Get("images", &options_.player.images);
     p.Get("start_delay_ms", &options_.start_delay_ms);
     p.Get("shutdown_when_done", &options_.shutdown_when_done);
     if (!p.status().ok()) return p.status();
@@ -86,10 +96,15 @@ class SensorReplay : public runtime::Component {
     if (!(emtrace ? ReadTraceFile(path, &trace_, &error) : ReadIlcPathFile(path, &trace_, &error))) {
       return Status::Error(error);
     }
-    if (!trace_.images.empty()) {
-      LogWarn(std::to_string(trace_.images.size()) +
-              " image references are not replayed here: publish images with the camera component "
-              "(source: the image folder's pattern) or sensor_sim (image_dir)");
+    trace_dir_ = path.parent_path();
+    if (options_.player.images) {
+      size_t missing = 0;
+      std::error_code ec;
+      for (const core::ImageRef& image : trace_.images) missing += !fs::exists(ImagePath(image), ec);
+      if (missing > 0) {
+        LogWarn(std::to_string(missing) + " of " + std::to_string(trace_.images.size()) +
+                " image files are missing; they are skipped");
+      }
     }
     if (trace_.Empty()) return Status::Error(path.string() + ": no usable records");
     for (const auto& problem : trace_.stats.problems) LogWarn(problem);
@@ -106,10 +121,22 @@ class SensorReplay : public runtime::Component {
                        runtime::QosProfile::State(10));
     wifi_writer_.emplace(participant, runtime::RosTopicName(WifiTopic(prefix)),
                          runtime::QosProfile::State(kWifiDepth));
+    if (options_.player.odometry && !trace_.odometry.empty()) {
+      odom_writer_.emplace(participant, runtime::RosTopicName(runtime::OdometryTopic(prefix, dev)),
+                           runtime::QosProfile::State(runtime::kStateDepth));
+    }
+    if (options_.player.images && !trace_.images.empty()) {
+      image_writer_.emplace(participant, runtime::RosTopicName(runtime::ImageTopic(prefix, dev)),
+                            runtime::QosProfile::State(runtime::kImageDepth));
+      info_writer_.emplace(participant, runtime::RosTopicName(runtime::CameraInfoTopic(prefix, dev)),
+                           runtime::QosProfile::State(runtime::kStateDepth));
+    }
     LogInfo("loaded " + path.filename().string() + ": " + std::to_string(trace_.imu.size()) +
             " IMU, " + std::to_string(trace_.magnetic.size()) + " magnetometer, " +
             std::to_string(trace_.wifi.size()) + " WiFi scans, " +
-            std::to_string(trace_.waypoints.size()) + " waypoints; " +
+            std::to_string(trace_.waypoints.size()) + " waypoints, " +
+            std::to_string(trace_.odometry.size()) + " odometry, " + std::to_string(trace_.images.size()) +
+            " images; " +
             FormatSeconds(player_->DurationSeconds()) + " at speed " +
             FormatSeconds(options_.player.speed).substr(0, 4));
     return Status::Ok();
@@ -118,13 +145,15 @@ class SensorReplay : public runtime::Component {
   Status OnActivate() override {
     start_ = std::chrono::steady_clock::now() + std::chrono::milliseconds(options_.start_delay_ms);
     done_reported_ = false;
+    images_skipped_ = 0;
     StartTimer(std::chrono::milliseconds(2), [this] { Tick(); });
     return Status::Ok();
   }
 
   Status OnDeactivate() override {
-    LogInfo("published " + std::to_string(player_->Played()) + " of " +
-            std::to_string(player_->events().size()) + " samples");
+    LogInfo("published " + std::to_string(player_->Played() - images_skipped_) + " of " +
+            std::to_string(player_->events().size()) + " samples" +
+            (images_skipped_ ? " (" + std::to_string(images_skipped_) + " image files missing or unreadable)" : ""));
     return Status::Ok();
   }
 
@@ -133,6 +162,9 @@ class SensorReplay : public runtime::Component {
     mag_writer_.reset();
     gt_writer_.reset();
     wifi_writer_.reset();
+    odom_writer_.reset();
+    image_writer_.reset();
+    info_writer_.reset();
     player_.reset();
     trace_ = core::SensorTrace{};
     return Status::Ok();
@@ -167,7 +199,48 @@ class SensorReplay : public runtime::Component {
       case TraceEventKind::kMagnetic: return PublishMagnetic(trace_.magnetic[event.index]);
       case TraceEventKind::kWifi: return PublishWifi(trace_.wifi[event.index]);
       case TraceEventKind::kWaypoint: return PublishWaypoint(trace_.waypoints[event.index]);
+      case TraceEventKind::kOdometry: return PublishOdometry(trace_.odometry[event.index]);
+      case TraceEventKind::kCameraInfo: return PublishCameraInfo(trace_.camera_info[event.index]);
+      case TraceEventKind::kImage: return PublishImage(trace_.images[event.index]);
     }
+  }
+
+  fs::path ImagePath(const core::ImageRef& image) const {
+    const fs::path p(image.path);
+    return p.is_absolute() ? p : trace_dir_ / p;
+  }
+
+  void PublishOdometry(const core::OdometrySample& s) {
+    const std::string frame = FrameId("odom");
+    const std::string child = device_id() + "/base_link";
+    odom_writer_->Write(OdometryMessage(s, frame, child));
+  }
+
+  void PublishCameraInfo(const core::CameraInfoSample& s) {
+    const std::string frame = FrameId("camera");
+    info_writer_->Write(CameraInfoMessage(s.stamp_ns, s.camera, frame));
+  }
+
+  // The frame's bytes as they are stored; a missing or unreadable file is skipped (counted in
+  // the configure warning).
+  void PublishImage(const core::ImageRef& image) {
+    std::ifstream file(ImagePath(image), std::ios::binary);
+    std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(file)), std::istreambuf_iterator<char>());
+    if (bytes.empty()) {
+      ++images_skipped_;
+      return;
+    }
+    const bool png = bytes.size() >= 4 && bytes[0] == 0x89 && bytes[1] == 'P' && bytes[2] == 'N' && bytes[3] == 'G';
+    std::string format = png ? "png" : "jpeg";
+    const std::string frame = FrameId("camera");
+    sensor_msgs_msg_dds__CompressedImage_ msg{};
+    msg.header.stamp = runtime::ToRosTime(image.stamp_ns);
+    msg.header.frame_id = const_cast<char*>(frame.c_str());
+    msg.format = format.data();
+    msg.data._length = msg.data._maximum = static_cast<uint32_t>(bytes.size());
+    msg.data._buffer = bytes.data();
+    msg.data._release = false;
+    image_writer_->Write(msg);
   }
 
   void PublishImu(const core::ImuSample& s) {
@@ -212,6 +285,11 @@ class SensorReplay : public runtime::Component {
   std::optional<runtime::Writer<sensor_msgs_msg_dds__MagneticField_>> mag_writer_;
   std::optional<runtime::Writer<geometry_msgs_msg_dds__PoseWithCovarianceStamped_>> gt_writer_;
   std::optional<runtime::Writer<emloc_msg_dds__WifiScan_>> wifi_writer_;
+  std::optional<runtime::Writer<nav_msgs_msg_dds__Odometry_>> odom_writer_;
+  std::optional<runtime::Writer<sensor_msgs_msg_dds__CompressedImage_>> image_writer_;
+  std::optional<runtime::Writer<sensor_msgs_msg_dds__CameraInfo_>> info_writer_;
+  fs::path trace_dir_;  // image paths are relative to it
+  size_t images_skipped_ = 0;  // the timer thread's; read after it stopped
   std::chrono::steady_clock::time_point start_;
   bool done_reported_ = false;
 };

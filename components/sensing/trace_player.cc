@@ -11,6 +11,9 @@ const char* TraceEventKindName(TraceEventKind kind) {
     case TraceEventKind::kMagnetic: return "magnetic";
     case TraceEventKind::kWifi: return "wifi";
     case TraceEventKind::kWaypoint: return "waypoint";
+    case TraceEventKind::kOdometry: return "odometry";
+    case TraceEventKind::kCameraInfo: return "camera_info";
+    case TraceEventKind::kImage: return "image";
   }
   return "?";
 }
@@ -20,8 +23,8 @@ bool TracePlayerOptions::Check(std::string* error) const {
     *error = "speed must be a finite number > 0, got " + std::to_string(speed);
     return false;
   }
-  if (!imu && !magnetic && !wifi && !waypoints) {
-    *error = "no stream selected (imu, magnetic, wifi and waypoints are all off)";
+  if (!imu && !magnetic && !wifi && !waypoints && !odometry && !images) {
+    *error = "no stream selected (imu, magnetic, wifi, waypoints, odometry and images are all off)";
     return false;
   }
   return true;
@@ -39,7 +42,11 @@ TracePlayer::TracePlayer(const core::SensorTrace& trace, const TracePlayerOption
   add(TraceEventKind::kMagnetic, trace_.magnetic, options_.magnetic);
   add(TraceEventKind::kWifi, trace_.wifi, options_.wifi);
   add(TraceEventKind::kWaypoint, trace_.waypoints, options_.waypoints);
-  // Stable: records of one stamp keep their kind order (IMU before WiFi).
+  add(TraceEventKind::kOdometry, trace_.odometry, options_.odometry);
+  add(TraceEventKind::kCameraInfo, trace_.camera_info, options_.images);
+  add(TraceEventKind::kImage, trace_.images, options_.images);
+  // Stable: records of one stamp keep their kind order (IMU before WiFi, a frame's camera info
+  // before the frame).
   std::stable_sort(events_.begin(), events_.end(),
                    [](const TraceEvent& a, const TraceEvent& b) { return a.stamp_ns < b.stamp_ns; });
   start_ns_ = events_.empty() ? 0 : events_.front().stamp_ns;

@@ -13,7 +13,7 @@
 
 namespace emloc::sensing {
 
-enum class TraceEventKind { kImu, kMagnetic, kWifi, kWaypoint };
+enum class TraceEventKind { kImu, kMagnetic, kWifi, kWaypoint, kOdometry, kCameraInfo, kImage };
 
 const char* TraceEventKindName(TraceEventKind kind);
 
@@ -31,6 +31,8 @@ struct TracePlayerOptions {
   bool magnetic = true;
   bool wifi = true;
   bool waypoints = true;
+  bool odometry = true;
+  bool images = true;  // the IMAGE records and the CAMINFO records (each before its frame)
 
   bool Check(std::string* error) const;
 };

@@ -68,7 +68,26 @@ TEST(TracePlayerTest, StreamSelectionAndOptionChecks) {
   EXPECT_NE(error.find("speed"), std::string::npos);
   options.speed = 1.0;
   options.magnetic = options.wifi = false;
+  EXPECT_TRUE(options.Check(&error));  // odometry and images are still on
+  options.odometry = options.images = false;
   EXPECT_FALSE(options.Check(&error));
+}
+
+// Odometry, frames and their camera info play too; a frame's camera info comes before it.
+TEST(TracePlayerTest, OdometryFramesAndCameraInfoPlayInOrder) {
+  core::SensorTrace trace;
+  trace.images.push_back({200, "a.jpg"});
+  trace.camera_info.push_back({200, {}});
+  trace.odometry.push_back({});
+  trace.odometry.back().stamp_ns = 100;
+  TracePlayer player(trace, TracePlayerOptions{});
+  ASSERT_EQ(player.events().size(), 3u);
+  EXPECT_EQ(player.events()[0].kind, TraceEventKind::kOdometry);
+  EXPECT_EQ(player.events()[1].kind, TraceEventKind::kCameraInfo);
+  EXPECT_EQ(player.events()[2].kind, TraceEventKind::kImage);
+  TracePlayerOptions no_images;
+  no_images.images = false;
+  EXPECT_EQ(TracePlayer(trace, no_images).events().size(), 1u);
 }
 
 TEST(TracePlayerTest, EmptyTrace) {

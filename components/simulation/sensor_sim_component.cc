@@ -159,24 +159,6 @@ struct Event {
   size_t index;
 };
 
-// CameraInfo of a COLMAP-convention camera (core::ToRosCamera: principal point shifted by half a
-// pixel, ROS puts pixel centres at integers); `d` keeps the distortion's storage.
-void FillCameraInfo(const core::Camera& c, sensor_msgs_msg_dds__CameraInfo_* info, std::vector<double>* d) {
-  const core::RosCamera ros = core::ToRosCamera(c);
-  *d = ros.d;
-  info->width = ros.width;
-  info->height = ros.height;
-  const double fx = ros.k[0], cx = ros.k[2], fy = ros.k[4], cy = ros.k[5];
-  const double r[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-  const double pm[12] = {fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0};
-  std::copy(ros.k, ros.k + 9, info->k);
-  std::copy(r, r + 9, info->r);
-  std::copy(pm, pm + 12, info->p);
-  info->d._length = info->d._maximum = static_cast<uint32_t>(d->size());
-  info->d._buffer = d->data();
-  info->d._release = false;
-}
-
 class SensorSim : public runtime::Component {
  public:
   using Component::Component;
@@ -441,14 +423,9 @@ class SensorSim : public runtime::Component {
   }
 
   void PublishOdometry(const core::OdometrySample& s) {
-    nav_msgs_msg_dds__Odometry_ msg{};
     const std::string frame = device_id() + "/odom/simulated";
     const std::string child = device_id() + "/base_link";
-    msg.header.stamp = runtime::ToRosTime(s.stamp_ns);
-    msg.header.frame_id = const_cast<char*>(frame.c_str());
-    msg.child_frame_id = const_cast<char*>(child.c_str());
-    msg.pose.pose.position = {s.position_m.x(), s.position_m.y(), 0.0};
-    msg.pose.pose.orientation = {0.0, 0.0, std::sin(0.5 * s.yaw_rad), std::cos(0.5 * s.yaw_rad)};
+    nav_msgs_msg_dds__Odometry_ msg = sensing::OdometryMessage(s, frame, child);
     // Dead-reckoned: unknown absolute accuracy, stated large; planar only.
     const Eigen::Matrix<double, 6, 6> cov = SimulatedOdometryCovariance();
     for (int i = 0; i < 36; ++i) msg.pose.covariance[i] = cov(i / 6, i % 6);
@@ -477,13 +454,9 @@ class SensorSim : public runtime::Component {
     const uint32_t camera_id = image_camera_[i];
     const auto cam = std::find_if(cameras_.begin(), cameras_.end(), [&](const core::Camera& c) { return c.camera_id == camera_id; });
     if (cam != cameras_.end()) {
-      sensor_msgs_msg_dds__CameraInfo_ info{};
-      std::vector<double> d;
-      std::string model = "plumb_bob";
-      info.header = msg.header;
-      info.distortion_model = model.data();
-      FillCameraInfo(*cam, &info, &d);
-      info_writer_->Write(info);
+      // COLMAP's pixel centres at 0.5 become ROS's at 0 (core::ToRosCamera).
+      const core::RosCamera ros = core::ToRosCamera(*cam);
+      info_writer_->Write(sensing::CameraInfoMessage(ref.stamp_ns, ros, frame));
     }
     published_.images += image_writer_->Write(msg);
   }
