@@ -71,6 +71,9 @@ bool SensorModel::Check(std::string* error) const {
   if (!Positive(odometry_rate_hz) || odometry_rate_hz > 1000.0) return Fail(error, "odometry_rate_hz must be in (0, 1000]");
   if (!NonNegative(odometry_translation_sigma_per_m)) return Fail(error, "odometry_translation_sigma_per_m must be >= 0");
   if (!NonNegative(odometry_rotation_sigma_per_rad)) return Fail(error, "odometry_rotation_sigma_per_rad must be >= 0");
+  if (!std::isfinite(odometry_scale_error) || std::abs(odometry_scale_error) >= 0.5) {
+    return Fail(error, "odometry_scale_error must be in (-0.5, 0.5)");
+  }
   if (!Positive(ground_truth_rate_hz) || ground_truth_rate_hz > 1000.0) {
     return Fail(error, "ground_truth_rate_hz must be in (0, 1000]");
   }

@@ -84,6 +84,10 @@ struct SensorModel {
   double odometry_rate_hz = 20.0;               // nav_msgs/Odometry rate
   double odometry_translation_sigma_per_m = 0.02;  // std of a translation per metre driven
   double odometry_rotation_sigma_per_rad = 0.05;   // std of a rotation per radian turned
+  // Systematic relative error of every translation the odometry reports, as a wrong wheel radius
+  // gives (0.01: the odometry reads 1 % more distance than driven). The heading is left exact (a
+  // gyro-aided yaw, or a wheel base calibrated with the same radius). 0: none.
+  double odometry_scale_error = 0.0;
 
   // --- ground truth ---
   double ground_truth_rate_hz = 10.0;      // waypoints of the simulated trace

@@ -30,6 +30,14 @@ TEST(SensorModelTest, DefaultsPassCheckAndBadValuesAreRejected) {
   m.detection_floor_dbm = m.tx_power_dbm + 1.0;
   EXPECT_FALSE(m.Check(&error));
   m = SensorModel{};
+  m.odometry_scale_error = 0.5;
+  EXPECT_FALSE(m.Check(&error));
+  EXPECT_NE(error.find("odometry_scale_error"), std::string::npos);
+  m.odometry_scale_error = std::nan("");
+  EXPECT_FALSE(m.Check(&error));
+  m.odometry_scale_error = -0.01;
+  EXPECT_TRUE(m.Check(&error)) << error;
+  m = SensorModel{};
   m.magnetic_correlation_m = -1.0;
   EXPECT_THROW(SimulatedWorld(m, 1), std::invalid_argument);
 }

@@ -149,7 +149,8 @@ core::SensorTrace SimulateTrace(const Trajectory& trajectory, const SimulatedWor
       const double sigma_t = model.odometry_translation_sigma_per_m * d_body.norm();
       const double sigma_r = model.odometry_rotation_sigma_per_rad * std::abs(dtheta) +
                              0.1 * model.odometry_rotation_sigma_per_rad * d_body.norm();
-      const Eigen::Vector2d noisy_body = d_body + Eigen::Vector2d(unit(rng), unit(rng)) * sigma_t;
+      const Eigen::Vector2d noisy_body =
+          (1.0 + model.odometry_scale_error) * d_body + Eigen::Vector2d(unit(rng), unit(rng)) * sigma_t;
       const double noisy_dtheta = dtheta + unit(rng) * sigma_r;
       const double oc = std::cos(odom.yaw_rad), os = std::sin(odom.yaw_rad);
       odom.position_m += Eigen::Vector2d(oc * noisy_body.x() - os * noisy_body.y(), os * noisy_body.x() + oc * noisy_body.y());

@@ -12,7 +12,9 @@
 //           rotation vector = the heading (+ noise), all with white noise;
 //   robot:  no bounce; plus wheel odometry at odometry_rate_hz whose increments carry
 //           translation noise ~ sigma_t |d| and rotation noise ~ sigma_r |dtheta| (+ a small
-//           floor), integrated into an odometry-frame pose that drifts like real odometry.
+//           floor) and, when odometry_scale_error is set, translations scaled by (1 + it), as a
+//           wrong wheel radius does, integrated into an odometry-frame pose that drifts like real
+//           odometry.
 // WiFi scans every scan_interval_s (first after a random phase), ground-truth waypoints (with
 // heading) at ground_truth_rate_hz, and the trajectory's image names at their pose times.
 

@@ -87,6 +87,40 @@ TEST(SimulateTest, RobotOdometryFollowsTheTrajectoryWithDrift) {
   EXPECT_LT(odometry::RunPdr(trace, {}).size(), 3u);
 }
 
+// Sum of the distances between consecutive odometry positions.
+double OdometryPathLengthM(const std::vector<core::OdometrySample>& odometry) {
+  double length = 0.0;
+  for (size_t i = 1; i < odometry.size(); ++i) length += (odometry[i].position_m - odometry[i - 1].position_m).norm();
+  return length;
+}
+
+// A wheel-radius error scales every translation the odometry reports and leaves its heading:
+// without noise the odometry's end is exactly (1 + e) times the true one, with the default noise
+// its path is (1 + e) times longer than the same seed's without the error.
+TEST(SimulateTest, OdometryScaleErrorLengthensTheOdometryByItsFraction) {
+  const Trajectory path = TrajectoryFromPoints({{0, 0}, {20, 0}, {20, 10}}, 0.8);
+  SensorModel exact;
+  exact.odometry_translation_sigma_per_m = 0.0;
+  exact.odometry_rotation_sigma_per_rad = 0.0;
+  exact.odometry_scale_error = 0.01;
+  const core::SensorTrace clean = SimulateTrace(path, exact, 4, DeviceKind::kRobot);
+  ASSERT_GT(clean.odometry.size(), 10u);
+  EXPECT_NEAR(clean.odometry.back().position_m.x(), 20.2, 1e-6);
+  EXPECT_NEAR(clean.odometry.back().position_m.y(), 10.1, 1e-6);
+  EXPECT_NEAR(odometry::WrapAngleRad(clean.odometry.back().yaw_rad - M_PI / 2), 0.0, 1e-9);
+  EXPECT_NEAR(OdometryPathLengthM(clean.odometry), 1.01 * path.LengthM(), 1e-6);
+
+  SensorModel noisy;
+  const double without = OdometryPathLengthM(SimulateTrace(path, noisy, 4, DeviceKind::kRobot).odometry);
+  noisy.odometry_scale_error = 0.01;
+  const double with = OdometryPathLengthM(SimulateTrace(path, noisy, 4, DeviceKind::kRobot).odometry);
+  std::cout << "odometry path: " << without << " m without, " << with << " m with a 1 % scale error ("
+            << path.LengthM() << " m driven)\n";
+  EXPECT_NEAR(with / without, 1.01, 1e-3);
+  // The default model has no scale error: its odometry path stays within its noise of the truth.
+  EXPECT_NEAR(without / path.LengthM(), 1.0, 0.005);
+}
+
 template <typename Sample>
 bool StrictlyIncreasing(const std::vector<Sample>& a, const std::vector<Sample>& b, const std::vector<Sample>& c) {
   int64_t last = std::numeric_limits<int64_t>::min();
