@@ -1,5 +1,6 @@
 # emloc::mapping (no DDS): the COLMAP driver and model/database import, dense stereo, visibility,
-# the model merger, the graph builder, reference poses, and the build pipeline. The emloc_map
+# the model merger, the graph builder, reference poses, the build pipeline and the metric scale
+# of a session from its odometry or PDR steps (session_scale.h, over emloc::odometry). The emloc_map
 # command line over it is in tools/map.
 find_package(SQLite3 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc calib3d)
@@ -8,8 +9,8 @@ find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc calib3d)
 emloc_add_library(mapping INSTALL
   SOURCES colmap_model.cc colmap_database.cc colmap_driver.cc graph_builder.cc
           mapping_pipeline.cc dense_stereo.cc visibility.cc model_merger.cc
-          reference_poses.cc map_from_model.cc camera_checks.cc
-  PUBLIC_LIBS emloc::core ${OpenCV_LIBS}
+          reference_poses.cc map_from_model.cc camera_checks.cc session_scale.cc
+  PUBLIC_LIBS emloc::core emloc::odometry ${OpenCV_LIBS}
   PRIVATE_LIBS SQLite::SQLite3)
 # dense_stereo.h exposes cv::Mat (depth maps).
 target_include_directories(emloc_mapping SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
@@ -38,3 +39,6 @@ emloc_add_test(mapping/colmap_driver_test SOURCES colmap_driver_test.cc LIBS eml
 # Two COLMAP sub-models of 19 templeRing views joined by the merger (real colmap, about a minute).
 emloc_add_test(mapping/model_merger_colmap_test SOURCES model_merger_colmap_test.cc
   LIBS emloc::mapping LABELS colmap TIMEOUT 600)
+# The session scale fit on synthetic sessions.
+emloc_add_test(mapping/session_scale_test SOURCES session_scale_test.cc
+  LIBS emloc::mapping emloc::odometry LABELS unit)
