@@ -39,6 +39,7 @@ emloc_add_test(mapping/colmap_driver_test SOURCES colmap_driver_test.cc LIBS eml
 # Two COLMAP sub-models of 19 templeRing views joined by the merger (real colmap, about a minute).
 emloc_add_test(mapping/model_merger_colmap_test SOURCES model_merger_colmap_test.cc
   LIBS emloc::mapping LABELS colmap TIMEOUT 600)
-# The session scale fit on synthetic sessions.
+# The session scale fit on synthetic sessions, and on SIMULATED robot and walking sessions along the
+# bundled corridor map's cameras (and the shared 500-frame reference when present).
 emloc_add_test(mapping/session_scale_test SOURCES session_scale_test.cc
-  LIBS emloc::mapping emloc::odometry LABELS unit)
+  LIBS emloc::mapping emloc::odometry emloc::simulation emloc::sensing LABELS unit)

@@ -1,8 +1,13 @@
 // The metric scale of a session: exact on noiseless synthetic sessions, an outlier window
-// rejected, a standard error that covers the truth as often as it says, every bad input an error.
+// rejected, a standard error that covers the truth as often as it says, every bad input an error;
+// then SIMULATED robot and walking sessions along real corridor camera paths (the bundled map's
+// 250 cameras; the shared 500-frame reference when present): scale error <= 3 % (robot, odometry
+// with noise and a 1 % wheel-radius error) and <= 5 % (walking, PDR with the ILC-calibrated step
+// length) for seeds 1-3.
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <iostream>
 #include <limits>
 #include <random>
@@ -12,8 +17,12 @@
 #include <Eigen/Geometry>
 #include <gtest/gtest.h>
 
+#include "emloc/core/map_io.h"
 #include "emloc/mapping/session_scale.h"
 #include "emloc/odometry/pdr.h"
+#include "emloc/sensing/ilc_reader.h"
+#include "emloc/simulation/simulate.h"
+#include "emloc/simulation/trajectory.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::mapping {
@@ -354,6 +363,144 @@ TEST(SessionScaleTest, EveryBadInputIsAnError) {
   options.window_length_m = std::nan("");
   EXPECT_FALSE(options.Check(&error));
   EXPECT_TRUE(SessionScaleOptions{}.Check(&error)) << error;
+}
+
+// ---- SIMULATED sessions along real corridor camera paths ----
+
+// ASSUMED metres per model unit of the corridor reconstruction (the demo's: the 500-frame
+// reference spans 12.8 units, a 64 m walk); the simulated sensors measure this world.
+constexpr double kTrueMetresPerUnit = 5.0;
+// The demo robot's speed along the corridor (tests/testing/corridor_robot.h).
+constexpr double kRobotSpeedMps = 0.8;
+// The walker's least time between poses (CorridorWalk).
+constexpr double kWalkerMinIntervalS = 0.001;
+
+// The PDR as the demo's pdr component runs it: the step-length model and heading offset
+// calibrated (odometry::CalibratePdr) on the three REAL ILC site1/F3 mapping walks its launch
+// configs list (launch_configs/demo.yaml, wearable.yaml); nothing is fitted to the simulation.
+const odometry::PdrOptions& IlcCalibratedPdr() {
+  static const odometry::PdrOptions options = [] {
+    std::vector<core::SensorTrace> walks;
+    for (const char* name : {"5ddba02ac5b77e0006b179f8", "5dda74a19191710006b574de", "5dda749d9191710006b574dc"}) {
+      core::SensorTrace trace;
+      std::string error;
+      const auto path = testing::SourceDir() / "data/sample/ilc/site1_F3_map" / (std::string(name) + ".txt.gz");
+      if (!sensing::ReadIlcPathFile(path, &trace, &error)) throw std::runtime_error(error);
+      walks.push_back(std::move(trace));
+    }
+    const odometry::PdrCalibration c = odometry::CalibratePdr(walks, odometry::PdrOptions{});
+    if (!c.step_length_calibrated) throw std::runtime_error("step-length calibration on the ILC walks failed");
+    return c.options;
+  }();
+  return options;
+}
+
+// A walker whose steps the calibrated model describes: at the simulator's cadence f, the walk
+// speed is f * l(f), as simulate_test's MatchedWalkSpeed does for the default model.
+double MatchedWalkSpeedMps() {
+  const double f = simulation::SensorModel{}.step_frequency_hz;
+  return f * IlcCalibratedPdr().step_length.LengthM(f);
+}
+
+struct SimulatedSession {
+  std::vector<StampedCameraCentre> cameras;  // the trajectory's frames, model units, SIMULATED stamps
+  core::SensorTrace trace;
+  Eigen::Vector3d up_in_model = Eigen::Vector3d::UnitZ();
+};
+
+// The real cameras (model units) walked at `speed_mps` with kTrueMetresPerUnit, in the floor frame
+// the simulator estimates from them. `min_interval_s`: the least time between two poses; the
+// simulator's default (0.05 s, for a standing camera) slows a walker down wherever frames lie
+// closer than speed * 0.05 s, and its steps keep their cadence, so each step is shorter than the
+// model says: on the 500-frame reference, whose consecutive frames alternate near-duplicates and
+// full steps (half its intervals are shorter than 6.75 cm), the walk takes 50.2 s instead of
+// 47.6 s and the PDR reads 5.4 % long. The person therefore walks with a floor of 1 ms (constant
+// speed); the robot keeps the default (its odometry measures whatever it drives).
+std::optional<simulation::Trajectory> CorridorWalk(const std::string& which, double speed_mps, double min_interval_s,
+                                                   std::string* error) {
+  simulation::TrajectoryOptions options;
+  options.metres_per_unit = kTrueMetresPerUnit;
+  options.walk_speed_mps = speed_mps;
+  options.min_interval_s = min_interval_s;
+  if (which == "bundled") {
+    const auto map = core::ReadMap(testing::SourceDir() / "data/sample/corridor_floor1/corridor_map.emloc", error);
+    if (!map) return std::nullopt;
+    return simulation::TrajectoryFromMap(*map, options, error);
+  }
+  return simulation::TrajectoryFromColmapModel(testing::SharedDataDir() / "corridor/floor1_reference/sparse", options,
+                                               error);
+}
+
+SimulatedSession Simulate(const simulation::Trajectory& walk, simulation::DeviceKind kind, uint64_t seed,
+                          const simulation::SensorModel& model) {
+  SimulatedSession s;
+  s.trace = simulation::SimulateTrace(walk, model, seed, kind);
+  // The camera centres back in model units (the frame's inverse), at the trace's frame stamps.
+  size_t image = 0;
+  for (const simulation::TrajectoryPose& pose : walk.poses()) {
+    if (pose.image_name.empty()) continue;
+    s.cameras.push_back({s.trace.images.at(image++).stamp_ns, walk.frame().ToWorld(pose.position_m)});
+  }
+  // The simulator's floor is horizontal in its frame: distances in that plane are what its
+  // odometry and steps measure.
+  s.up_in_model = walk.frame().up_in_world();
+  return s;
+}
+
+void Report(const char* what, uint64_t seed, const SessionScale& fit) {
+  const double error_pct = (fit.metres_per_unit / kTrueMetresPerUnit - 1.0) * 100.0;
+  std::printf("%-28s seed %llu: %.4f +- %.4f m/unit (true %.1f), error %+.2f %%, windows %zu/%zu, spread %.2f %%\n",
+              what, static_cast<unsigned long long>(seed), fit.metres_per_unit, fit.sigma, kTrueMetresPerUnit,
+              error_pct, fit.windows_used, fit.windows_total, fit.inlier_spread * 100.0);
+}
+
+void RunCorridorSessions(const std::string& which) {
+  std::string error;
+  const auto robot_walk = CorridorWalk(which, kRobotSpeedMps, simulation::TrajectoryOptions{}.min_interval_s, &error);
+  ASSERT_TRUE(robot_walk) << error;
+  const auto person_walk = CorridorWalk(which, MatchedWalkSpeedMps(), kWalkerMinIntervalS, &error);
+  ASSERT_TRUE(person_walk) << error;
+  std::printf("%s corridor: %zu frames, %.1f m at %.1f m/unit; PDR alpha %.3f m/Hz, b %.3f m (ILC site1/F3), "
+              "walker %.2f m/s\n",
+              which.c_str(), robot_walk->poses().size(), robot_walk->LengthM(), kTrueMetresPerUnit,
+              IlcCalibratedPdr().step_length.alpha_m_per_hz, IlcCalibratedPdr().step_length.b_m, MatchedWalkSpeedMps());
+  simulation::SensorModel robot_model;
+  robot_model.odometry_scale_error = 0.01;  // the wheel radius 1 % off, on top of the noise
+  for (uint64_t seed = 1; seed <= 3; ++seed) {
+    SessionScaleOptions options;
+    const SimulatedSession robot = Simulate(*robot_walk, simulation::DeviceKind::kRobot, seed, robot_model);
+    options.up_in_model = robot.up_in_model;
+    const auto odometry_fit = FitScaleToOdometry(robot.cameras, robot.trace.odometry, options, &error);
+    ASSERT_TRUE(odometry_fit) << error;
+    Report("robot (odometry, +1 % wheel)", seed, *odometry_fit);
+    EXPECT_LE(std::abs(odometry_fit->metres_per_unit / kTrueMetresPerUnit - 1.0), 0.03) << "seed " << seed;
+
+    const SimulatedSession person = Simulate(*person_walk, simulation::DeviceKind::kPerson, seed, {});
+    options.up_in_model = person.up_in_model;
+    const std::vector<odometry::PdrStep> steps = odometry::RunPdr(person.trace, IlcCalibratedPdr());
+    const auto steps_fit = FitScaleToSteps(person.cameras, steps, options, &error);
+    ASSERT_TRUE(steps_fit) << error << " (" << steps.size() << " steps)";
+    Report("walking (PDR steps)", seed, *steps_fit);
+    EXPECT_LE(std::abs(steps_fit->metres_per_unit / kTrueMetresPerUnit - 1.0), 0.05) << "seed " << seed;
+  }
+  // Not asserted, to show what the fit cannot see: sensor_sim's default person (1.2 m/s at
+  // 1.92 Hz: 0.625 m steps) is a walker the ILC model (0.70 m at 1.92 Hz) does not describe, and
+  // that bias goes into the scale whole.
+  const auto default_walk = CorridorWalk(which, simulation::TrajectoryOptions{}.walk_speed_mps, kWalkerMinIntervalS, &error);
+  ASSERT_TRUE(default_walk) << error;
+  const SimulatedSession person = Simulate(*default_walk, simulation::DeviceKind::kPerson, 1, {});
+  SessionScaleOptions options;
+  options.up_in_model = person.up_in_model;
+  const auto fit = FitScaleToSteps(person.cameras, odometry::RunPdr(person.trace, IlcCalibratedPdr()), options, &error);
+  ASSERT_TRUE(fit) << error;
+  Report("walking at 1.2 m/s (info)", 1, *fit);
+}
+
+TEST(SessionScaleCorridorTest, BundledCorridorMapCameras) { RunCorridorSessions("bundled"); }
+
+TEST(SessionScaleCorridorTest, SharedCorridorReferenceCameras) {
+  EMLOC_REQUIRE_SHARED_DATA("corridor/floor1_reference/sparse");
+  RunCorridorSessions("shared floor1_reference");
 }
 
 }  // namespace
