@@ -1,7 +1,8 @@
 # emloc::mapping (no DDS): the COLMAP driver and model/database import, dense stereo, visibility,
-# the model merger, the graph builder, reference poses, the build pipeline and the metric scale
-# of a session from its odometry or PDR steps (session_scale.h, over emloc::odometry). The emloc_map
-# command line over it is in tools/map.
+# the model merger, the graph builder, reference poses, the build pipeline, the metric scale
+# of a session from its odometry or PDR steps (session_scale.h, over emloc::odometry) and the
+# session's measured WiFi and magnetic fingerprints (session_fingerprints.h, over
+# emloc::sidechannel). The emloc_map command line over it is in tools/map.
 find_package(SQLite3 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc calib3d)
 
@@ -10,7 +11,8 @@ emloc_add_library(mapping INSTALL
   SOURCES colmap_model.cc colmap_database.cc colmap_driver.cc graph_builder.cc
           mapping_pipeline.cc dense_stereo.cc visibility.cc model_merger.cc
           reference_poses.cc map_from_model.cc camera_checks.cc session_scale.cc
-  PUBLIC_LIBS emloc::core emloc::odometry ${OpenCV_LIBS}
+          session_fingerprints.cc
+  PUBLIC_LIBS emloc::core emloc::odometry emloc::sidechannel ${OpenCV_LIBS}
   PRIVATE_LIBS SQLite::SQLite3)
 # dense_stereo.h exposes cv::Mat (depth maps).
 target_include_directories(emloc_mapping SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
@@ -43,3 +45,6 @@ emloc_add_test(mapping/model_merger_colmap_test SOURCES model_merger_colmap_test
 # bundled corridor map's cameras (and the shared 500-frame reference when present).
 emloc_add_test(mapping/session_scale_test SOURCES session_scale_test.cc
   LIBS emloc::mapping emloc::odometry emloc::simulation emloc::sensing LABELS unit)
+# Session fingerprints on synthetic walks.
+emloc_add_test(mapping/session_fingerprints_test SOURCES session_fingerprints_test.cc
+  LIBS emloc::mapping emloc::sidechannel LABELS unit)
