@@ -45,6 +45,7 @@ emloc_add_test(mapping/model_merger_colmap_test SOURCES model_merger_colmap_test
 # bundled corridor map's cameras (and the shared 500-frame reference when present).
 emloc_add_test(mapping/session_scale_test SOURCES session_scale_test.cc
   LIBS emloc::mapping emloc::odometry emloc::simulation emloc::sensing LABELS unit)
-# Session fingerprints on synthetic walks.
+# Session fingerprints on synthetic walks, and the placement of SIMULATED robot scans along the
+# bundled corridor map's cameras (and the shared 500-frame reference when present).
 emloc_add_test(mapping/session_fingerprints_test SOURCES session_fingerprints_test.cc
-  LIBS emloc::mapping emloc::sidechannel LABELS unit)
+  LIBS emloc::mapping emloc::simulation emloc::sidechannel LABELS unit)

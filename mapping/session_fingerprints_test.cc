@@ -1,10 +1,16 @@
 // Session fingerprints: exact placement and attachment on synthetic straight walks (interpolation,
 // a registration hole not bridged, stale and weak readings dropped as a query drops them, |B|
-// along the walked distance, every bad input an error).
+// along the walked distance, every bad input an error); then SIMULATED robot sessions along real
+// corridor camera paths (the bundled map's 250 cameras; the shared 500-frame reference when
+// present) with every 2nd frame registered: the placed scans against the simulator's ground truth
+// (median <= 0.5 m, seeds 1-3), and the attached WiFi against the simulated fingerprints of the
+// same nodes (reported).
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
+#include <map>
 #include <random>
 #include <set>
 #include <stdexcept>
@@ -14,8 +20,13 @@
 #include <Eigen/Geometry>
 #include <gtest/gtest.h>
 
+#include "emloc/core/map_io.h"
+#include "emloc/core/statistics.h"
+#include "emloc/mapping/colmap_model.h"
 #include "emloc/mapping/session_fingerprints.h"
 #include "emloc/sidechannel/wifi.h"
+#include "emloc/simulation/simulate.h"
+#include "emloc/simulation/trajectory.h"
 #include "tests/testing/test_env.h"
 
 namespace emloc::mapping {
@@ -471,6 +482,197 @@ TEST(SessionFingerprintsTest, SettingsAreTheQuerysDefaults) {
   EXPECT_EQ(s.magnetic_spacing, magnetic.spacing);
   EXPECT_EQ(s.magnetic_min_samples, magnetic.min_samples);
   EXPECT_EQ(s.magnetic_subtract_mean, magnetic.subtract_mean);
+}
+
+// --- SIMULATED sessions along real corridor camera paths ---
+
+// The corridor's scale is unknown (monocular); the simulation ASSUMES 5 m per model unit, as
+// session_scale_test does, and drives a robot at 0.8 m/s.
+constexpr double kMetresPerUnit = 5.0;
+constexpr double kRobotSpeedMps = 0.8;
+
+// The walk's cameras in walking order (frame_index = position in it), node id = image id.
+std::optional<std::vector<core::Node>> CorridorCameras(const std::string& which, std::string* error) {
+  std::vector<core::Node> nodes;
+  if (which == "bundled") {
+    const auto map = core::ReadMap(testing::SourceDir() / "data/sample/corridor_floor1/corridor_map.emloc", error);
+    if (!map) return std::nullopt;
+    nodes = map->nodes;
+    std::stable_sort(nodes.begin(), nodes.end(), [](const core::Node& a, const core::Node& b) {
+      return a.trace_id != b.trace_id ? a.trace_id < b.trace_id : a.frame_index < b.frame_index;
+    });
+  } else {
+    const auto model = ReadColmapModel(testing::SharedDataDir() / "corridor/floor1_reference/sparse", error);
+    if (!model) return std::nullopt;
+    for (const auto& [id, image] : model->images) {
+      core::Node n;
+      n.node_id = id;
+      n.image_name = image.name;
+      n.camera_id = image.camera_id;
+      n.world_from_camera = image.world_from_camera;
+      nodes.push_back(std::move(n));
+    }
+    std::sort(nodes.begin(), nodes.end(), [](const core::Node& a, const core::Node& b) { return a.image_name < b.image_name; });
+  }
+  for (size_t i = 0; i < nodes.size(); ++i) nodes[i].frame_index = static_cast<uint32_t>(i);
+  return nodes;
+}
+
+// Ground truth at a stamp: the waypoints (10 Hz) interpolated linearly.
+Eigen::Vector2d TruthAt(const std::vector<core::Waypoint>& waypoints, int64_t stamp_ns) {
+  const auto it = std::upper_bound(waypoints.begin(), waypoints.end(), stamp_ns,
+                                   [](int64_t t, const core::Waypoint& w) { return t < w.stamp_ns; });
+  if (it == waypoints.begin()) return waypoints.front().position_m;
+  if (it == waypoints.end()) return waypoints.back().position_m;
+  const core::Waypoint& a = *(it - 1);
+  const core::Waypoint& b = *it;
+  const double u = static_cast<double>(stamp_ns - a.stamp_ns) / static_cast<double>(b.stamp_ns - a.stamp_ns);
+  return a.position_m + u * (b.position_m - a.position_m);
+}
+
+sidechannel::WifiFingerprint ToSidechannel(const core::Fingerprint& fp) {
+  const sidechannel::WifiFingerprintOptions query;
+  sidechannel::WifiFingerprint out;
+  for (const core::WifiMeasurement& m : fp.wifi) {
+    out.aps.push_back({m.mac, m.mean_rssi_dbm,
+                       static_cast<float>(std::max<double>(m.std_rssi_dbm * m.std_rssi_dbm, query.min_variance_db2)),
+                       m.count});
+  }
+  std::sort(out.aps.begin(), out.aps.end(), [](const auto& a, const auto& b) { return a.bssid < b.bssid; });
+  return out;
+}
+
+double Correlation(const std::vector<float>& a, const std::vector<float>& b) {
+  double ma = 0.0, mb = 0.0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    ma += a[i];
+    mb += b[i];
+  }
+  ma /= static_cast<double>(a.size());
+  mb /= static_cast<double>(b.size());
+  double sab = 0, saa = 0, sbb = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    sab += (a[i] - ma) * (b[i] - mb);
+    saa += (a[i] - ma) * (a[i] - ma);
+    sbb += (b[i] - mb) * (b[i] - mb);
+  }
+  return sab / std::sqrt(saa * sbb);
+}
+
+void RunCorridorSessions(const std::string& which) {
+  std::string error;
+  const auto cameras = CorridorCameras(which, &error);
+  ASSERT_TRUE(cameras) << error;
+  core::HorizontalFrame frame;
+  ASSERT_TRUE(core::EstimateHorizontalFrame(*cameras, kMetresPerUnit, &frame, &error)) << error;
+  simulation::TrajectoryOptions walk_options;
+  walk_options.metres_per_unit = kMetresPerUnit;
+  walk_options.walk_speed_mps = kRobotSpeedMps;
+  const auto walk =
+      simulation::TrajectoryFromCameraPoses(*cameras, frame, walk_options, which, "assumed 5 m per unit", {}, &error);
+  ASSERT_TRUE(walk) << error;
+  // The SfM result: every 2nd frame of the walk registered (as a map from every 2nd image is;
+  // on the bundled map, itself made from every 2nd image, that is every 4th), with the poses the
+  // walk was simulated along. The floor frame is the simulator's own and the scale the true one,
+  // so placed positions and ground truth are in one frame already: no alignment is needed (a
+  // real session would first be aligned to its truth by a similarity keeping the fitted scale).
+  core::Map registered;
+  registered.metadata.units = "unknown";
+  for (size_t i = 0; i < cameras->size(); i += 2) registered.nodes.push_back((*cameras)[i]);
+  std::printf("%s corridor: %zu frames, %zu registered (every 2nd), %.1f m at %.1f m/unit, robot %.1f m/s, %.1f s\n",
+              which.c_str(), cameras->size(), registered.nodes.size(), walk->LengthM(), kMetresPerUnit,
+              kRobotSpeedMps, walk->DurationS());
+  // How far apart the registered frames are (seed-independent: the walk's timing is fixed).
+  std::vector<double> interval_s, interval_m;
+  for (size_t i = 2; i < walk->poses().size(); i += 2) {
+    interval_s.push_back(walk->poses()[i].time_s - walk->poses()[i - 2].time_s);
+    interval_m.push_back(walk->DistanceOfPose(i) - walk->DistanceOfPose(i - 2));
+  }
+  std::printf("  registered frames apart: median %.2f s (%.2f m), p90 %.2f s, max %.2f s (%.2f m); %zu of %zu over the "
+              "default max_interpolation_gap_s %.1f s\n",
+              core::Median(interval_s), core::Median(interval_m), core::Quantile(interval_s, 0.9),
+              *std::max_element(interval_s.begin(), interval_s.end()),
+              *std::max_element(interval_m.begin(), interval_m.end()),
+              static_cast<size_t>(std::count_if(interval_s.begin(), interval_s.end(), [](double t) {
+                return t > SessionFingerprintOptions{}.max_interpolation_gap_s;
+              })),
+              interval_s.size(), SessionFingerprintOptions{}.max_interpolation_gap_s);
+  std::printf("  seed  scans placed attached  median   p90     max   | nodes wifi mag | APs shared  |dRSSI| div own/far  "
+              "mag corr\n");
+  for (uint64_t seed = 1; seed <= 3; ++seed) {
+    const simulation::SensorModel model;
+    const core::SensorTrace trace = simulation::SimulateTrace(*walk, model, seed, simulation::DeviceKind::kRobot);
+    std::map<std::string, int64_t> stamp_of_image;
+    for (const core::ImageRef& image : trace.images) stamp_of_image[image.path] = image.stamp_ns;
+    std::vector<NodeStamp> frames;
+    for (const core::Node& n : registered.nodes) frames.push_back({n.node_id, stamp_of_image.at(n.image_name)});
+
+    const auto result = FingerprintsFromSession(registered, frame, frames, trace, {}, &error);
+    ASSERT_TRUE(result) << error;
+    ExpectCountsAddUp(result->stats);
+    std::vector<double> errors;
+    for (const PlacedScan& p : result->placed_scans) errors.push_back((p.position_m - TruthAt(trace.waypoints, p.stamp_ns)).norm());
+    ASSERT_FALSE(errors.empty());
+    const double median = core::Median(errors);
+    const double p90 = core::Quantile(errors, 0.9);
+    const double max = *std::max_element(errors.begin(), errors.end());
+
+    // The same nodes' SIMULATED fingerprints (same world: same model and seed).
+    core::Map simulated = registered;
+    simulation::FingerprintStats sim_stats;
+    ASSERT_TRUE(simulation::AttachSimulatedFingerprints(&simulated, frame, model, seed, &sim_stats, &error)) << error;
+    std::map<uint32_t, const core::Fingerprint*> sim_of_node;
+    for (const core::Fingerprint& f : simulated.fingerprints) sim_of_node[f.owner_id] = &f;
+    std::map<uint32_t, Eigen::Vector2d> position_of_node;
+    for (const core::Node& n : registered.nodes) position_of_node[n.node_id] = frame.CameraPosition(n.world_from_camera);
+    std::vector<double> shared_fraction, rssi_diff, own_divergence, far_divergence, magnetic_correlation;
+    for (const core::Fingerprint& measured : result->fingerprints) {
+      const core::Fingerprint& sim = *sim_of_node.at(measured.owner_id);
+      if (!measured.wifi.empty()) {
+        std::map<uint64_t, float> sim_mean;
+        for (const auto& m : sim.wifi) sim_mean[m.mac] = m.mean_rssi_dbm;
+        size_t shared = 0;
+        for (const auto& m : measured.wifi) {
+          const auto it = sim_mean.find(m.mac);
+          if (it == sim_mean.end()) continue;
+          ++shared;
+          rssi_diff.push_back(std::abs(m.mean_rssi_dbm - it->second));
+        }
+        const size_t union_size = measured.wifi.size() + sim.wifi.size() - shared;
+        shared_fraction.push_back(static_cast<double>(shared) / static_cast<double>(union_size));
+        const sidechannel::WifiFingerprint q = ToSidechannel(measured);
+        own_divergence.push_back(sidechannel::WifiDivergence(q, ToSidechannel(sim), {}));
+        for (const auto& [id, other] : sim_of_node) {
+          if ((position_of_node.at(id) - position_of_node.at(measured.owner_id)).norm() < 10.0) continue;
+          far_divergence.push_back(sidechannel::WifiDivergence(q, ToSidechannel(*other), {}));
+        }
+      }
+      const auto& a = measured.magnetic.magnitudes_ut;
+      const auto& b = sim.magnetic.magnitudes_ut;
+      if (!a.empty() && a.size() == b.size()) magnetic_correlation.push_back(Correlation(a, b));
+    }
+    const SessionFingerprintStats& st = result->stats;
+    std::printf("  %4llu  %5zu %6zu %8zu  %.3f m %.3f m %.3f m | %4zu %4zu %3zu | %.2f (%zu) %.2f dB  %.2f / %.2f  %.2f (%zu)\n",
+                static_cast<unsigned long long>(seed), st.scans, st.scans_placed, st.scans_attached, median, p90, max,
+                registered.nodes.size(), st.nodes_with_wifi, st.nodes_with_magnetic, core::Median(shared_fraction),
+                shared_fraction.size(), core::Median(rssi_diff), core::Median(own_divergence),
+                core::Median(far_divergence), core::Median(magnetic_correlation), magnetic_correlation.size());
+    std::printf("        not placed: %zu outside the registered span, %zu in holes (%zu holes); %zu too far\n",
+                st.scans_outside_span, st.scans_in_hole, st.holes, st.scans_too_far);
+    EXPECT_LE(median, 0.5) << "seed " << seed;
+    EXPECT_GT(st.nodes_with_wifi, 0u);
+    EXPECT_GT(st.nodes_with_magnetic, 0u);
+    // Not a tuned number: a scan attached at its own place resembles that place's simulated
+    // fingerprint more than those of nodes 10 m or more away.
+    EXPECT_LT(core::Median(own_divergence), core::Median(far_divergence)) << "seed " << seed;
+  }
+}
+
+TEST(SessionFingerprintsCorridorTest, BundledCorridorMapCameras) { RunCorridorSessions("bundled"); }
+
+TEST(SessionFingerprintsCorridorTest, SharedCorridorReferenceCameras) {
+  EMLOC_REQUIRE_SHARED_DATA("corridor/floor1_reference/sparse");
+  RunCorridorSessions("shared floor1_reference");
 }
 
 }  // namespace
