@@ -54,16 +54,30 @@ std::string ScaleSourceName(ScaleSource source) {
       return "pdr";
     case ScaleSource::kGroundTruth:
       return "ground_truth";
+    case ScaleSource::kOdometry:
+      return "odometry";
   }
   return "invalid(" + std::to_string(static_cast<int>(source)) + ")";
 }
 
 std::optional<ScaleSource> ScaleSourceFromName(const std::string& name) {
   for (ScaleSource s : {ScaleSource::kNone, ScaleSource::kKnownDistance, ScaleSource::kPdr,
-                        ScaleSource::kGroundTruth}) {
+                        ScaleSource::kGroundTruth, ScaleSource::kOdometry}) {
     if (ScaleSourceName(s) == name) return s;
   }
   return std::nullopt;
+}
+
+std::string FingerprintSourceName(FingerprintSource source) {
+  switch (source) {
+    case FingerprintSource::kUnknown:
+      return "unknown";
+    case FingerprintSource::kSimulated:
+      return "simulated";
+    case FingerprintSource::kMeasured:
+      return "measured";
+  }
+  return "invalid(" + std::to_string(static_cast<int>(source)) + ")";
 }
 
 std::string EdgeKindName(EdgeKind kind) {
@@ -144,11 +158,14 @@ bool ValidateMetadata(const MapMetadata& metadata, std::string* error) {
                 "metadata: units must be \"m\" or \"unknown\", got \"" + metadata.units + "\"");
   }
   const int source = static_cast<int>(metadata.scale_source);
-  if (source < 0 || source > static_cast<int>(ScaleSource::kGroundTruth)) {
+  if (source < 0 || source > static_cast<int>(ScaleSource::kOdometry)) {
     return Fail(error, "metadata: invalid scale source " + std::to_string(source));
   }
   if (!std::isfinite(metadata.scale_factor) || !(metadata.scale_factor > 0.0)) {
     return Fail(error, "metadata: scale factor must be finite and positive");
+  }
+  if (!std::isfinite(metadata.scale_sigma) || metadata.scale_sigma < 0.0) {
+    return Fail(error, "metadata: scale sigma must be finite and >= 0");
   }
   if (metadata.units == "m" && metadata.scale_source == ScaleSource::kNone) {
     return Fail(error, "metadata: units \"m\" need a scale source other than none");
@@ -232,6 +249,10 @@ bool ValidateFingerprintLocal(const Fingerprint& f, std::string* error) {
   const int owner = static_cast<int>(f.owner);
   if (owner < 0 || owner > static_cast<int>(FingerprintOwner::kEdge)) {
     return Fail(error, "fingerprint: invalid owner kind " + std::to_string(owner));
+  }
+  const int source = static_cast<int>(f.source);
+  if (source < 0 || source > static_cast<int>(FingerprintSource::kMeasured)) {
+    return Fail(error, FingerprintName(f) + ": invalid source " + std::to_string(source));
   }
   std::unordered_set<uint64_t> macs;
   for (const WifiMeasurement& w : f.wifi) {
@@ -397,6 +418,15 @@ size_t RemoveNodes(Map* map, const std::unordered_set<uint32_t>& node_ids) {
   return before - map->nodes.size();
 }
 
+std::array<uint64_t, 3> CountFingerprintSources(const std::vector<Fingerprint>& fingerprints) {
+  std::array<uint64_t, 3> counts{};
+  for (const Fingerprint& f : fingerprints) {
+    const int source = static_cast<int>(f.source);
+    if (source >= 0 && source < 3) ++counts[static_cast<size_t>(source)];
+  }
+  return counts;
+}
+
 MapSummary Summarize(const Map& map) {
   MapSummary summary;
   summary.format_version = map.metadata.format_version;
@@ -404,11 +434,13 @@ MapSummary Summarize(const Map& map) {
   summary.units = map.metadata.units;
   summary.scale_source = map.metadata.scale_source;
   summary.scale_factor = map.metadata.scale_factor;
+  summary.scale_sigma = map.metadata.scale_sigma;
   summary.num_cameras = map.cameras.size();
   summary.num_nodes = map.nodes.size();
   summary.num_points = map.points.size();
   summary.num_edges = map.edges.size();
   summary.num_fingerprints = map.fingerprints.size();
+  summary.fingerprints_by_source = CountFingerprintSources(map.fingerprints);
   summary.num_traces = map.traces.size();
   summary.num_models = map.models.size();
   uint64_t visible = 0;

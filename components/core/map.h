@@ -32,7 +32,9 @@ constexpr size_t kSiftDescriptorSize = 128;
 // Format version written by this build (the major version of the file layout). Version 2 added
 // Provenance::dropped_cameras; version-1 files read with that list empty. Version 3 added
 // MapMetadata::kind and fingerprint_settings; older files read as camera maps without settings.
-constexpr uint32_t kMapFormatVersion = 3;
+// Version 4 added Fingerprint::source (measured or simulated), MapMetadata::scale_sigma and the
+// odometry scale source; older files read with sources unknown and no scale uncertainty.
+constexpr uint32_t kMapFormatVersion = 4;
 // The oldest format version this build reads.
 constexpr uint32_t kMinMapFormatVersion = 1;
 
@@ -43,9 +45,10 @@ enum class ScaleSource : int {
   kKnownDistance = 1,  // a measured distance between two map points/frames
   kPdr = 2,            // pedestrian dead-reckoning step lengths
   kGroundTruth = 3,    // an external metric reference
+  kOdometry = 4,       // a robot's wheel odometry over a recorded session (format version >= 4)
 };
 
-// "none", "known_distance", "pdr", "ground_truth".
+// "none", "known_distance", "pdr", "ground_truth", "odometry".
 std::string ScaleSourceName(ScaleSource source);
 std::optional<ScaleSource> ScaleSourceFromName(const std::string& name);
 
@@ -111,13 +114,16 @@ struct MapMetadata {
   ScaleSource scale_source = ScaleSource::kNone;
   // Map units per SfM unit applied when the scale was fixed (1 when none was applied).
   double scale_factor = 1.0;
+  // One standard deviation of scale_factor, same units, when the scale was estimated (a session's
+  // odometry or steps; format version >= 4); 0: not estimated (exact, known or absent).
+  double scale_sigma = 0.0;
   Provenance provenance;
   MapKind kind = MapKind::kCamera;                         // format version >= 3
   std::optional<FingerprintSettings> fingerprint_settings;  // format version >= 3; unset: not recorded
   bool operator==(const MapMetadata& o) const {
     return format_version == o.format_version && units == o.units &&
            frame_conventions == o.frame_conventions && scale_source == o.scale_source &&
-           scale_factor == o.scale_factor && provenance == o.provenance && kind == o.kind &&
+           scale_factor == o.scale_factor && scale_sigma == o.scale_sigma && provenance == o.provenance && kind == o.kind &&
            fingerprint_settings == o.fingerprint_settings;
   }
 };
@@ -238,6 +244,16 @@ struct BowEntry {
 
 enum class FingerprintOwner : int { kNode = 0, kEdge = 1 };
 
+// Where a fingerprint's WiFi and magnetic parts come from (format version >= 4; older files:
+// unknown).
+enum class FingerprintSource : int {
+  kUnknown = 0,
+  kSimulated = 1,  // emloc::simulation's SIMULATED side channels
+  kMeasured = 2,   // a recorded session's scans and magnetometer samples, placed on the cameras
+};
+// "unknown", "simulated", "measured".
+std::string FingerprintSourceName(FingerprintSource source);
+
 // The side channels observed at one node or along one edge.
 struct Fingerprint {
   FingerprintOwner owner = FingerprintOwner::kNode;
@@ -245,9 +261,10 @@ struct Fingerprint {
   std::vector<WifiMeasurement> wifi;  // unique MACs
   MagneticSequence magnetic;
   std::vector<BowEntry> bow;  // sparse histogram, strictly increasing word ids
+  FingerprintSource source = FingerprintSource::kUnknown;  // of wifi and magnetic
   bool operator==(const Fingerprint& o) const {
     return owner == o.owner && owner_id == o.owner_id && wifi == o.wifi && magnetic == o.magnetic &&
-           bow == o.bow;
+           bow == o.bow && source == o.source;
   }
 };
 
@@ -308,11 +325,15 @@ struct MapSummary {
   std::string units;
   ScaleSource scale_source = ScaleSource::kNone;
   double scale_factor = 1.0;
+  double scale_sigma = 0.0;
   uint64_t num_cameras = 0;
   uint64_t num_nodes = 0;
   uint64_t num_points = 0;
   uint64_t num_edges = 0;
   uint64_t num_fingerprints = 0;
+  // Fingerprints per FingerprintSource (unknown, simulated, measured); unset when only the header
+  // was read (MapReader::Summary: the counts need the fingerprint chunks).
+  std::optional<std::array<uint64_t, 3>> fingerprints_by_source;
   uint64_t num_traces = 0;
   uint64_t num_models = 0;
   uint64_t num_bytes = 0;  // file size; 0 for a map summarised in memory
@@ -320,6 +341,8 @@ struct MapSummary {
 };
 
 MapSummary Summarize(const Map& map);
+// Fingerprints per FingerprintSource, as MapSummary::fingerprints_by_source.
+std::array<uint64_t, 3> CountFingerprintSources(const std::vector<Fingerprint>& fingerprints);
 
 // Removes the nodes whose ids are in `node_ids`, with the edges that touch them and the
 // fingerprints of those nodes and edges (points stay: other nodes may see them). A map that was

@@ -1,12 +1,13 @@
 #pragma once
 
-// Byte-level framing of the EM-LOC map file (format versions 1 and 2, the same framing). All
+// Byte-level framing of the EM-LOC map file (format versions 1 to 4, the same framing). All
 // integers little-endian.
 //
 //   offset 0   8 bytes   magic "EMLOCMAP"
-//   offset 8   u32       format version (major; this build writes 3 and reads 1 to 3: version 2
+//   offset 8   u32       format version (major; this build writes 4 and reads 1 to 4: version 2
 //                        added Provenance.dropped_cameras to the Header, which a version-1 file
-//                        lacks, version 3 Metadata.kind and fingerprint_settings; the Header's
+//                        lacks, version 3 Metadata.kind and fingerprint_settings, version 4
+//                        Fingerprint.source and Metadata.scale_sigma; the Header's
 //                        Metadata.format_version repeats this number)
 //   offset 12  chunks, back to back, each:
 //                u32 chunk type | u64 payload length | u32 CRC-32 (zlib crc32) of the payload
@@ -26,7 +27,7 @@
 //                       -> chunk, point id range -> block; directly before the Footer
 //   7 Footer            fixed 16-byte payload above; a lazy reader seeks to end - 32
 // Unknown chunk types with a valid CRC are skipped (a newer writer may add chunks; it lists them
-// in the Index); a format version outside 1..2 is an error (a newer one names the newer build). The writer emits Header, PointBlocks,
+// in the Index); a format version outside 1..4 is an error (a newer one names the newer build). The writer emits Header, PointBlocks,
 // Nodes, EdgeBlocks, FingerprintBlocks, Index, Footer; a reader only relies on Header first and
 // Index + Footer last.
 

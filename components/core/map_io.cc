@@ -1228,6 +1228,7 @@ MapSummary MapReader::Summary() const {
   s.units = h.metadata.units;
   s.scale_source = h.metadata.scale_source;
   s.scale_factor = h.metadata.scale_factor;
+  s.scale_sigma = h.metadata.scale_sigma;
   s.num_cameras = h.cameras.size();
   s.num_nodes = h.num_nodes;
   s.num_points = h.num_points;

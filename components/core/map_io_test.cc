@@ -281,6 +281,55 @@ TEST(MapIo, KindAndFingerprintSettingsRoundTripAndAreChecked) {
   EXPECT_NE(error.find("fingerprint settings must be finite"), std::string::npos) << error;
 }
 
+// Format version 4: a fingerprint's source (measured or simulated) and the scale's uncertainty
+// round trip and are checked; the stored version-2 and version-3 seeds read with sources unknown
+// and no uncertainty.
+TEST(MapIo, FingerprintSourcesAndScaleSigmaRoundTripAndOlderFilesRead) {
+  Map map = TestMap();
+  ASSERT_GE(map.fingerprints.size(), 2u);
+  map.metadata.units = "m";
+  map.metadata.scale_source = ScaleSource::kOdometry;
+  map.metadata.scale_factor = 5.05;
+  map.metadata.scale_sigma = 0.0125;
+  map.fingerprints[0].source = FingerprintSource::kMeasured;
+  map.fingerprints[1].source = FingerprintSource::kSimulated;
+  std::string error;
+  const std::optional<Map> read = ReadBytes(WriteToString(map), &error);
+  ASSERT_TRUE(read.has_value()) << error;
+  EXPECT_EQ(read->metadata.scale_source, ScaleSource::kOdometry);
+  EXPECT_EQ(read->metadata.scale_sigma, 0.0125);
+  EXPECT_EQ(read->fingerprints[0].source, FingerprintSource::kMeasured);
+  EXPECT_EQ(read->fingerprints[1].source, FingerprintSource::kSimulated);
+  EXPECT_TRUE(*read == map);
+  const MapSummary summary = Summarize(*read);
+  ASSERT_TRUE(summary.fingerprints_by_source.has_value());
+  EXPECT_EQ((*summary.fingerprints_by_source)[2], 1u);
+  EXPECT_EQ((*summary.fingerprints_by_source)[1], map.fingerprints.size() - 1);  // synthetic: simulated
+  EXPECT_EQ(ScaleSourceName(ScaleSource::kOdometry), "odometry");
+  EXPECT_EQ(ScaleSourceFromName("odometry"), ScaleSource::kOdometry);
+
+  Map bad = map;
+  bad.metadata.scale_sigma = -1.0;
+  EXPECT_FALSE(bad.Validate(&error));
+  EXPECT_EQ(error, "metadata: scale sigma must be finite and >= 0");
+  bad = map;
+  bad.fingerprints[0].source = static_cast<FingerprintSource>(9);
+  EXPECT_FALSE(bad.Validate(&error));
+  EXPECT_NE(error.find("invalid source 9"), std::string::npos) << error;
+
+  for (const auto& [name, version] : {std::pair<const char*, uint32_t>{"synthetic_3n_20p_v2.emloc", 2u},
+                                      {"synthetic_3n_20p_v3.emloc", 3u}}) {
+    const fs::path path = testing::SourceDir() / "tests/fuzz/corpus/map" / name;
+    const std::optional<Map> old = ReadMap(path, &error);
+    ASSERT_TRUE(old.has_value()) << error;
+    EXPECT_EQ(old->metadata.format_version, version) << name;
+    EXPECT_EQ(old->metadata.scale_sigma, 0.0) << name;
+    ASSERT_FALSE(old->fingerprints.empty()) << name;
+    for (const Fingerprint& f : old->fingerprints) EXPECT_EQ(f.source, FingerprintSource::kUnknown) << name;
+    EXPECT_EQ(old->metadata.kind, MapKind::kCamera) << name;
+  }
+}
+
 // data/sample/corridor_floor1/corridor_map.emloc was written by a version-1 build (before the
 // dropped-camera list): it still reads, fully and lazily, with an empty list, and written again
 // it becomes a file of the current version with the same content.
@@ -434,27 +483,27 @@ TEST(MapIo, FileLevelErrors) {
   EXPECT_TRUE(Contains(error, "bad magic")) << error;
 
   std::string version = bytes;
-  version[8] = 4;
+  version[8] = 5;
   EXPECT_FALSE(ReadBytes(version, &error).has_value());
   EXPECT_EQ(error, std::string(kName) +
-                       ": unsupported format version 4: written by a newer EM-LOC build (this "
-                       "build reads versions 1 to 3)");
+                       ": unsupported format version 5: written by a newer EM-LOC build (this "
+                       "build reads versions 1 to 4)");
   version[8] = 0;
   EXPECT_FALSE(ReadBytes(version, &error).has_value());
   EXPECT_EQ(error, std::string(kName) +
-                       ": unsupported format version 0 (this build reads versions 1 to 3)");
-  // A version-1 file header over a version-3 Header chunk.
+                       ": unsupported format version 0 (this build reads versions 1 to 4)");
+  // A version-1 file header over a current-version Header chunk.
   version[8] = 1;
   EXPECT_FALSE(ReadBytes(version, &error).has_value());
-  EXPECT_TRUE(Contains(error, "chunk 0 (Header) at byte 12: metadata format version 3 differs "
-                              "from the file header's 1"))
+  EXPECT_TRUE(Contains(error, "chunk 0 (Header) at byte 12: metadata format version " +
+                              std::to_string(kMapFormatVersion) + " differs from the file header's 1"))
       << error;
   {
     MapReader reader;
     auto stream = std::make_unique<std::istringstream>(version);
     EXPECT_FALSE(reader.Open(std::move(stream), kName, &error));
     EXPECT_TRUE(Contains(error, "differs from the file header's 1")) << error;
-    version[8] = 4;
+    version[8] = static_cast<char>(kMapFormatVersion + 1);
     stream = std::make_unique<std::istringstream>(version);
     EXPECT_FALSE(reader.Open(std::move(stream), kName, &error));
     EXPECT_TRUE(Contains(error, "written by a newer EM-LOC build")) << error;

@@ -35,6 +35,7 @@ void ToProto(const MapMetadata& m, proto::Metadata* out) {
   out->set_frame_conventions(m.frame_conventions);
   out->set_scale_source(static_cast<proto::ScaleSource>(m.scale_source));
   out->set_scale_factor(m.scale_factor);
+  out->set_scale_sigma(m.scale_sigma);
   proto::Provenance* p = out->mutable_provenance();
   p->set_tool(m.provenance.tool);
   p->set_tool_version(m.provenance.tool_version);
@@ -66,6 +67,7 @@ MapMetadata FromProto(const proto::Metadata& m) {
   out.frame_conventions = m.frame_conventions();
   out.scale_source = static_cast<ScaleSource>(m.scale_source());
   out.scale_factor = m.scale_factor();
+  out.scale_sigma = m.scale_sigma();  // 0 in older files
   out.provenance.tool = m.provenance().tool();
   out.provenance.tool_version = m.provenance().tool_version();
   out.provenance.command = m.provenance().command();
@@ -310,11 +312,18 @@ void ToProto(const Fingerprint& f, proto::Fingerprint* out) {
     out->add_bow_word_ids(b.word_id);
     out->add_bow_weights(b.weight);
   }
+  out->set_source(static_cast<proto::FingerprintSource>(f.source));
 }
 
 bool FromProto(const proto::Fingerprint& f, Fingerprint* out, std::string* error) {
   out->owner = static_cast<FingerprintOwner>(f.owner());
   out->owner_id = f.owner_id();
+  const int source = static_cast<int>(f.source());  // unknown in older files
+  if (source < 0 || source > static_cast<int>(FingerprintSource::kMeasured)) {
+    return Fail(error, "fingerprint of owner " + std::to_string(f.owner_id()) + ": invalid source " +
+                           std::to_string(source));
+  }
+  out->source = static_cast<FingerprintSource>(source);
   out->wifi.clear();
   for (const proto::WifiMeasurement& w : f.wifi()) {
     out->wifi.push_back(WifiMeasurement{w.mac(), w.mean_rssi_dbm(), w.std_rssi_dbm(), w.count()});

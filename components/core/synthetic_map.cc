@@ -202,6 +202,7 @@ Map BuildMap(const SyntheticMapOptions& o, bool with_points) {
     for (uint32_t k = 0; k < o.num_nodes; ++k) {
       Fingerprint f;
       f.owner = FingerprintOwner::kNode;
+      f.source = FingerprintSource::kSimulated;
       f.owner_id = k;
       const Eigen::Vector3d position = PathPosition(o, k);
       f.wifi = WifiAt(o, position, 2 * uint64_t{k});
@@ -219,6 +220,7 @@ Map BuildMap(const SyntheticMapOptions& o, bool with_points) {
     for (const Edge& edge : map.edges) {
       Fingerprint f;
       f.owner = FingerprintOwner::kEdge;
+      f.source = FingerprintSource::kSimulated;
       f.owner_id = edge.edge_id;
       const Eigen::Vector3d from = PathPosition(o, edge.from_node_id);
       const Eigen::Vector3d to = PathPosition(o, edge.to_node_id);

@@ -254,6 +254,7 @@ bool AttachSimulatedFingerprints(core::Map* map, const core::HorizontalFrame& fr
     }
     for (size_t i = 0; i < nodes.size(); ++i) {
       core::Fingerprint fp;
+      fp.source = core::FingerprintSource::kSimulated;
       fp.owner = core::FingerprintOwner::kNode;
       fp.owner_id = nodes[i]->node_id;
       // WiFi: a few scans at the node.
@@ -290,6 +291,7 @@ bool AttachSimulatedFingerprints(core::Map* map, const core::HorizontalFrame& fr
     if (it == result.end()) continue;
     existing.wifi = std::move(it->second.wifi);
     existing.magnetic = std::move(it->second.magnetic);
+    existing.source = core::FingerprintSource::kSimulated;
     result.erase(it);
   }
   for (auto& [id, fp] : result) map->fingerprints.push_back(std::move(fp));

@@ -308,6 +308,7 @@ std::vector<sidechannel::ApDistribution> SyntheticBuilding::WifiAt(uint32_t floo
 core::Fingerprint SyntheticBuilding::MakeFingerprint(uint32_t node) const {
   const Slot slot = SlotOf(node);
   core::Fingerprint f;
+  f.source = core::FingerprintSource::kSimulated;
   f.owner = core::FingerprintOwner::kNode;
   f.owner_id = node;
   for (const auto& ap : WifiAt(slot.floor, slot.xy, 0.0, 0)) {
