@@ -2,7 +2,8 @@
 # the model merger, the graph builder, reference poses, the build pipeline, the metric scale
 # of a session from its odometry or PDR steps (session_scale.h, over emloc::odometry) and the
 # session's measured WiFi and magnetic fingerprints (session_fingerprints.h, over
-# emloc::sidechannel). The emloc_map command line over it is in tools/map.
+# emloc::sidechannel), and a recorded session as build input (session_build.h, reading its trace
+# with emloc::sensing). The emloc_map command line over it is in tools/map.
 find_package(SQLite3 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc calib3d)
 
@@ -11,9 +12,9 @@ emloc_add_library(mapping INSTALL
   SOURCES colmap_model.cc colmap_database.cc colmap_driver.cc graph_builder.cc
           mapping_pipeline.cc dense_stereo.cc visibility.cc model_merger.cc
           reference_poses.cc map_from_model.cc camera_checks.cc session_scale.cc
-          session_fingerprints.cc
+          session_fingerprints.cc session_build.cc
   PUBLIC_LIBS emloc::core emloc::odometry emloc::sidechannel ${OpenCV_LIBS}
-  PRIVATE_LIBS SQLite::SQLite3)
+  PRIVATE_LIBS SQLite::SQLite3 emloc::sensing)
 # dense_stereo.h exposes cv::Mat (depth maps).
 target_include_directories(emloc_mapping SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 
@@ -49,3 +50,7 @@ emloc_add_test(mapping/session_scale_test SOURCES session_scale_test.cc
 # bundled corridor map's cameras (and the shared 500-frame reference when present).
 emloc_add_test(mapping/session_fingerprints_test SOURCES session_fingerprints_test.cc
   LIBS emloc::mapping emloc::simulation emloc::sidechannel LABELS unit)
+# A recorded session as build input (no COLMAP): its folder, the scale from its odometry, its
+# scans as measured fingerprints.
+emloc_add_test(mapping/session_build_test SOURCES session_build_test.cc LIBS emloc::mapping emloc::sensing
+  LABELS unit)

@@ -100,10 +100,14 @@ bool GraphBuilderOptions::Check(std::string* error) const {
   if (!(translation_sigma_fraction > 0.0) || !std::isfinite(translation_sigma_fraction)) {
     return SetError(error, "translation_sigma_fraction must be positive");
   }
-  if (scale.source != core::ScaleSource::kNone &&
-      scale.source != core::ScaleSource::kKnownDistance) {
+  const bool fitted = scale.source == core::ScaleSource::kOdometry || scale.source == core::ScaleSource::kPdr;
+  if (scale.source != core::ScaleSource::kNone && scale.source != core::ScaleSource::kKnownDistance && !fitted) {
     return SetError(error, "scale source " + core::ScaleSourceName(scale.source) +
-                               " is not supported by the graph builder yet");
+                               " is not supported by the graph builder");
+  }
+  if (fitted && (!(scale.fitted_metres_per_unit > 0.0) || !std::isfinite(scale.fitted_metres_per_unit) ||
+                 !(scale.fitted_sigma >= 0.0) || !std::isfinite(scale.fitted_sigma))) {
+    return SetError(error, "a fitted scale needs metres per unit > 0 and a sigma >= 0");
   }
   if (scale.source == core::ScaleSource::kKnownDistance && !(scale.metres > 0.0)) {
     return SetError(error, "known-distance scale needs metres > 0");
@@ -210,6 +214,12 @@ std::optional<core::Map> BuildGraph(const GraphBuildInput& input, const GraphBui
           " only in truth; the other sub-models are scaled by the same factor but their scale is "
           "unrelated until they are merged");
     }
+  } else if (options.scale.source == core::ScaleSource::kOdometry || options.scale.source == core::ScaleSource::kPdr) {
+    scale = options.scale.fitted_metres_per_unit;
+    if (input.models.size() > 1) {
+      local.warnings.push_back("the session's scale was fitted on one sub-model's frames; the other "
+                               "sub-models are scaled by the same factor but their scale is unrelated");
+    }
   } else {
     local.warnings.push_back(
         "no metric scale (--scale none): map units are \"unknown\" (arbitrary SfM units)");
@@ -219,6 +229,10 @@ std::optional<core::Map> BuildGraph(const GraphBuildInput& input, const GraphBui
   map.metadata.units = options.scale.source == core::ScaleSource::kNone ? "unknown" : "m";
   map.metadata.scale_source = options.scale.source;
   map.metadata.scale_factor = scale;
+  map.metadata.scale_sigma = options.scale.source == core::ScaleSource::kOdometry ||
+                                     options.scale.source == core::ScaleSource::kPdr
+                                 ? options.scale.fitted_sigma
+                                 : 0.0;
   map.metadata.frame_conventions =
       "world: one COLMAP sub-model frame per model id (arbitrary orientation, not gravity "
       "aligned); camera: COLMAP (x right, y down, z forward)";

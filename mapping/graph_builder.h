@@ -35,6 +35,10 @@ struct ScaleSpec {
   // COLMAP's image names ("trace/frame.jpg") or leaf names when unique.
   std::string image_a, image_b;
   double metres = 0.0;
+  // kOdometry or kPdr: metres per SfM unit already fitted from a recorded session
+  // (session_scale.h), with its 1-sigma uncertainty (MapMetadata::scale_sigma).
+  double fitted_metres_per_unit = 0.0;
+  double fitted_sigma = 0.0;
 };
 
 // "none" or "known:IMG_A,IMG_B,METRES" (METRES > 0). nullopt with *error otherwise. ("pdr" needs

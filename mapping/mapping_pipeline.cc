@@ -67,7 +67,7 @@ std::string IsolatedImages(const std::filesystem::path& database_path) {
 }  // namespace
 
 bool MappingPipelineOptions::Check(std::string* error) const {
-  if (image_dirs.empty()) return SetError(error, "no --images folder given");
+  if (image_dirs.empty() && session_dirs.empty()) return SetError(error, "no --images folder or --session given");
   if (workspace.empty()) return SetError(error, "no --workspace given");
   if (output.empty()) return SetError(error, "no --out map given");
   if (every < 1) return SetError(error, "--every must be >= 1");
@@ -75,6 +75,7 @@ bool MappingPipelineOptions::Check(std::string* error) const {
   if (!stereo.Check(error) || !visibility.Check(error)) return false;
   if (merge_models && !merge.Check(error)) return false;
   if (check_cameras && !camera_checks.Check(error)) return false;
+  if (!session_dirs.empty() && !session_fingerprints.Check(error)) return false;
   return graph.Check(error);
 }
 
@@ -200,7 +201,34 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
 
   // --- scan ---------------------------------------------------------------------------------
   Clock::time_point start = Clock::now();
-  say("scan", "checking images in " + std::to_string(options.image_dirs.size()) + " folder(s)");
+  // Sessions first: a bad one fails before any image is linked.
+  std::vector<SessionInput> sessions;
+  for (const std::filesystem::path& dir : options.session_dirs) {
+    SessionInput session;
+    std::string error;
+    if (!LoadSession(dir, &session, &error)) return fail("scan: " + error);
+    const core::TraceReadStats& stats = session.trace.stats;
+    say("scan", dir.string() + ": session of " + std::to_string(stats.records) + " records, " +
+                    std::to_string(session.trace.images.size()) + " frames, " +
+                    std::to_string(session.trace.wifi.size()) + " WiFi scans, " +
+                    std::to_string(session.trace.odometry.size()) + " odometry, " +
+                    std::to_string(session.trace.imu.size()) + " IMU");
+    if (stats.malformed > 0) {
+      warn(dir.string() + ": " + std::to_string(stats.malformed) + " malformed trace line(s) skipped" +
+           (stats.problems.empty() ? "" : " (first: " + stats.problems.front() + ")"));
+    }
+    if (session.images_missing > 0) {
+      warn(dir.string() + ": " + std::to_string(session.images_missing) + " IMAGE record(s) without their file skipped");
+    }
+    sessions.push_back(std::move(session));
+  }
+  // Every input folder: the image folders, then the sessions' images (named after the session).
+  std::vector<std::pair<std::filesystem::path, std::string>> folders;
+  for (const std::filesystem::path& dir : options.image_dirs) folders.push_back({dir, ""});
+  for (const SessionInput& s : sessions) {
+    folders.push_back({SessionImageDir(s.dir), std::filesystem::absolute(s.dir).lexically_normal().filename().string()});
+  }
+  say("scan", "checking images in " + std::to_string(folders.size()) + " folder(s)");
   const std::filesystem::path image_root = options.workspace / "images";
   std::error_code ec;
   std::filesystem::create_directories(options.workspace, ec);
@@ -209,19 +237,23 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
   std::filesystem::remove_all(image_root, ec);
   std::vector<TraceInput> traces;
   std::set<std::string> folder_names;
-  for (const std::filesystem::path& dir : options.image_dirs) {
+  for (size_t f = 0; f < folders.size(); ++f) {
+    const std::filesystem::path& dir = folders[f].first;
     std::string error;
     const std::vector<std::string> files = ListImageFiles(dir, &error);
     if (!error.empty()) return fail("scan: " + error);
     if (files.empty()) return fail("scan: " + dir.string() + ": no images (jpg, png, ...) in it");
     TraceInput trace;
     // The trace's folder name under WS/images: the input folder's name, made unique.
-    std::string folder = std::filesystem::absolute(dir).lexically_normal().filename().string();
+    std::string folder = folders[f].second.empty()
+                             ? std::filesystem::absolute(dir).lexically_normal().filename().string()
+                             : folders[f].second;
     if (folder.empty()) folder = std::filesystem::absolute(dir).parent_path().filename().string();
     if (folder.empty()) folder = "trace";
     const std::string base = folder;
     for (int k = 1; folder_names.count(folder); ++k) folder = base + "_" + std::to_string(k);
     folder_names.insert(folder);
+    if (f >= options.image_dirs.size()) sessions[f - options.image_dirs.size()].folder = folder;
     trace.folder = folder;
     trace.name = folder;
     trace.frame_names = files;
@@ -377,10 +409,27 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
     say("check", "skipped (--no-camera-checks)");
   }
 
+  // --- scale (sessions) ----------------------------------------------------------------------
+  GraphBuilderOptions graph_options = options.graph;
+  if (!sessions.empty()) {
+    start = Clock::now();
+    if (graph_options.scale.source != core::ScaleSource::kNone) {
+      say("scale", "from --scale (" + core::ScaleSourceName(graph_options.scale.source) + "), not from the sessions");
+    } else if (auto fit = FitSessionScale(input.models, sessions, options.session_scale, &error)) {
+      graph_options.scale = fit->spec;
+      result.session_scale = fit->detail;
+      say("scale", fit->detail);
+      result.timings.push_back({"scale", Since(start), core::ScaleSourceName(fit->spec.source)});
+    } else {
+      warn("scale: " + error + "; the map has no metric scale and no measured fingerprints");
+      result.timings.push_back({"scale", Since(start), "none"});
+    }
+  }
+
   // --- graph --------------------------------------------------------------------------------
   start = Clock::now();
-  GraphBuilderOptions graph_options = options.graph;
   for (const auto& dir : options.image_dirs) graph_options.source_traces.push_back(dir.string());
+  for (const auto& dir : options.session_dirs) graph_options.source_traces.push_back("session " + dir.string());
   auto map = BuildGraph(input, graph_options, &error, &result.graph);
   if (!map) return fail("graph: " + error);
   for (const DroppedCamera& d : result.camera_checks.dropped) {
@@ -395,6 +444,18 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
   say("graph", graph_detail + "; visibility from SfM observations, mean " +
                    std::to_string(mean_visible) + " points per node");
   result.timings.push_back({"graph", Since(start), graph_detail});
+
+  // --- fingerprints (sessions) ---------------------------------------------------------------
+  if (!sessions.empty() && map->metadata.units == "m") {
+    start = Clock::now();
+    if (!AttachSessionFingerprints(&*map, sessions, options.session_fingerprints, &result.session_fingerprints,
+                                   &error)) {
+      return fail("fingerprints: " + error);
+    }
+    say("fingerprints", result.session_fingerprints.detail);
+    result.timings.push_back({"fingerprints", Since(start),
+                              std::to_string(result.session_fingerprints.nodes_with_wifi) + " nodes with WiFi"});
+  }
 
   // --- dense + visibility -------------------------------------------------------------------
   if (options.dense) {

@@ -13,7 +13,11 @@
 //             other), too few observed points, points behind the camera. Each dropped camera is
 //             named with its reason, they leave the models before the graph (no node, no
 //             observations), one warning counts them, and the map's provenance lists them
+//   scale     with sessions and no --scale: metres per SfM unit fitted to each session's wheel
+//             odometry or PDR steps over its registered frames (session_build.h)
 //   graph     BuildGraph (nodes, odometry edges, points, SfM visibility, scale)
+//   fingerprints  with sessions: their WiFi scans and magnetometer samples placed on their
+//             registered frames by stamp, attached to the nodes as MEASURED fingerprints
 //   dense     depth maps per node (dense_stereo.h; CPU SGBM; colmap's patch_match_stereo is probed
 //             and, lacking CUDA in Debian's build, not used), kept in memory only
 //   visibility  ray-casting against the depth maps (visibility.h); the SfM-only and ray-cast mean
@@ -33,13 +37,19 @@
 #include "emloc/mapping/dense_stereo.h"
 #include "emloc/mapping/graph_builder.h"
 #include "emloc/mapping/model_merger.h"
+#include "emloc/mapping/session_build.h"
 #include "emloc/mapping/visibility.h"
 
 namespace emloc::mapping {
 
 struct MappingPipelineOptions {
-  // One folder per trace (an ordered walk); at least one.
+  // One folder per trace (an ordered walk); at least one folder or session in all.
   std::vector<std::filesystem::path> image_dirs;
+  // Recorded sessions (the sensor_recorder's folders): each is a trace of its images/, and gives
+  // the scale (when graph.scale is none) and measured fingerprints.
+  std::vector<std::filesystem::path> session_dirs;
+  SessionScaleOptions session_scale;
+  SessionFingerprintOptions session_fingerprints;
   // Work folder (created); COLMAP's database, models and logs live here.
   std::filesystem::path workspace;
   // The map file to write.
@@ -80,6 +90,8 @@ struct MappingPipelineResult {
   std::vector<ModelMergeStep> merges;       // sub-models joined into another's frame
   CameraCheckResult camera_checks;          // the dropped cameras and why (stage `check`)
   GraphBuildStats graph;
+  std::string session_scale;         // the fitted scale, one line (empty: none fitted)
+  SessionFingerprintSummary session_fingerprints;
   bool dense_done = false;
   DenseStereoStats stereo;
   VisibilityStats visibility;

@@ -26,6 +26,8 @@
 //                        both hold and walked in the map's frame (e.g. a reference reconstruction of
 //                        all frames of a walk whose every 2nd frame made the map)
 //   wifi_interval_s      WiFi scan interval (default: the calibrated 2.12 s of ILC site1/F3)
+//   odometry_scale_error a systematic error on every odometry translation, as a wrong wheel
+//                        radius gives (default 0; 0.01: 1 % long; SensorModel::odometry_scale_error)
 //   ground_truth         publish ground truth (default true)
 //   ground_truth_frame   floor (default: floor metres, z = 0) or world (the camera centre in the
 //                        map's / model's world frame and units), to compare with a localiser's poses
@@ -85,6 +87,7 @@ struct SensorSimOptions {
   std::string align_to_map;            // with colmap_model: walk it in this map's frame
   std::string ground_truth_frame = "floor";  // floor | world
   double wifi_interval_s = 0.0;        // 0: the model's calibrated interval
+  double odometry_scale_error = 0.0;   // SensorModel::odometry_scale_error
   double metres_per_unit = 0.0;        // 0: from the map's units
   double speed = 1.0;                  // replay speed
   double walk_speed_mps = 1.2;         // along the camera path
@@ -171,6 +174,7 @@ class SensorSim : public runtime::Component {
     p.Get("align_to_map", &options_.align_to_map);
     p.Get("ground_truth_frame", &options_.ground_truth_frame);
     p.Get("wifi_interval_s", &options_.wifi_interval_s);
+    p.Get("odometry_scale_error", &options_.odometry_scale_error);
     p.Get("metres_per_unit", &options_.metres_per_unit);
     p.Get("speed", &options_.speed);
     p.Get("walk_speed_mps", &options_.walk_speed_mps);
@@ -225,6 +229,8 @@ class SensorSim : public runtime::Component {
             Fixed(trajectory->DurationS()) + " s; scale: " + trajectory->scale_note());
     SensorModel model;  // calibrated on ILC site1/F3 (README)
     if (options_.wifi_interval_s > 0.0) model.scan_interval_s = options_.wifi_interval_s;
+    model.odometry_scale_error = options_.odometry_scale_error;
+    if (std::string why; !model.Check(&why)) return Status::Error("sensor_sim '" + name() + "': " + why);
     const uint64_t seed = static_cast<uint64_t>(options_.seed);
     const DeviceKind kind = *DeviceKindFromName(options_.kind);
     if (options_.loop) {

@@ -73,3 +73,9 @@ emloc_add_test(eval/eval_policy_test SOURCES eval_policy_test.cc
 if(TARGET eval_eval_policy_test)
   add_dependencies(eval_eval_policy_test emloc_eval)
 endif()
+
+# session: a map built from a recorded session against the session's ground truth (scale error,
+# placement of the measured fingerprints).
+target_sources(emloc_eval_cli PRIVATE eval_session.cc)
+target_link_libraries(emloc_eval_cli PRIVATE emloc::mapping)
+emloc_add_test(eval/eval_session_test SOURCES eval_session_test.cc LIBS emloc::eval_cli emloc::sensing LABELS unit)

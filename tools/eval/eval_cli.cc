@@ -10,6 +10,7 @@
 #include "tools/eval/eval_policy.h"
 #include "tools/eval/eval_ranking.h"
 #include "tools/eval/eval_scale.h"
+#include "tools/eval/eval_session.h"
 #include "tools/eval/eval_sidechannel.h"
 #include "tools/eval/eval_simcal.h"
 #include "tools/eval/eval_visual.h"
@@ -45,6 +46,10 @@ int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ost
                     BindPolicyEvalOptions, RunPolicyEval, &selected);
   tools::AddCommand(app, "scale", "time per frame and memory vs map size, EM-LOC (lazy) vs exhaustive (synthetic)",
                     BindScaleEvalOptions, RunScaleEval, &selected);
+  tools::AddCommand(app, "session",
+                    "a map built from a recorded session vs the session's ground truth: scale error, "
+                    "placement of the measured fingerprints",
+                    BindSessionEvalOptions, RunSessionEval, &selected);
   return tools::ParseAndRun(app, args, selected, out, err);
 }
 

@@ -39,11 +39,15 @@ void PrintSummary(const core::MapSummary& s, std::ostream& out) {
       << "kind:                         " << core::MapKindName(s.kind) << "\n"
       << "units:                        " << s.units << "\n"
       << "scale source:                 " << core::ScaleSourceName(s.scale_source) << " (factor "
-      << Num(s.scale_factor) << ")\n"
+      << Num(s.scale_factor) << (s.scale_sigma > 0.0 ? " +- " + Num(s.scale_sigma) + " (1 sigma)" : std::string()) << ")\n"
       << "nodes:                        " << s.num_nodes << "\n"
       << "points:                       " << s.num_points << "\n"
       << "edges:                        " << s.num_edges << "\n"
-      << "fingerprints:                 " << s.num_fingerprints << "\n"
+      << "fingerprints:                 " << s.num_fingerprints;
+  if (const auto& by = s.fingerprints_by_source) {
+    out << " (measured " << (*by)[2] << ", simulated " << (*by)[1] << ", source unknown " << (*by)[0] << ")";
+  }
+  out << "\n"
       << "traces:                       " << s.num_traces << "\n"
       << "models:                       " << s.num_models << "\n"
       << "cameras:                      " << s.num_cameras << "\n"
@@ -63,10 +67,11 @@ void BindInfo(CLI::App& app, MapInfoOptions& o) {
                "print one JSON object (keys nodes, points, edges, traces, models, bytes, "
                "mean_visible_points_per_node, scale_source, ...)");
   app.footer(
-      "Prints the map's format version, units, scale source and the numbers of nodes, points, edges, "
-      "traces and models, the file size in bytes, the mean number of visible points per node and the "
+      "Prints the map's format version, units, scale source (with its uncertainty when estimated) and the "
+      "numbers of nodes, points, edges, fingerprints (measured, simulated or of unknown source), traces "
+      "and models, the file size in bytes, the mean number of visible points per node and the "
       "cameras the build dropped (name: reason). Reads "
-      "only the header and index (fast on maps of any size); use `verify` to check every chunk.");
+      "only the header, index and fingerprints (fast on maps of any size); use `verify` to check every chunk.");
 }
 
 void BindVerify(CLI::App& app, MapVerifyOptions& o) {
@@ -100,13 +105,17 @@ void BindBuild(CLI::App& app, MapBuildOptions& o) {
   MappingPipelineOptions& p = o.pipeline;
   ColmapDriverOptions& c = p.colmap;
   app.add_option("--images", p.image_dirs, "a trace folder (repeatable; images in file-name order)")
-      ->required()
+      ->type_name("DIR");
+  app.add_option("--session", p.session_dirs,
+                 "a recorded session (the sensor_recorder's folder: trace.emtrace + images/; "
+                 "repeatable): its images are a trace, its odometry or steps give the scale, its WiFi "
+                 "and magnetometer the nodes' MEASURED fingerprints")
       ->type_name("DIR");
   app.add_option("--workspace", p.workspace, "work folder (created)")->required()->type_name("WS");
   app.add_option("--out", p.output, "map file to write")->required()->type_name("MAP");
   app.add_option("--scale", o.scale,
-                 "none (units unknown) or known:IMG_A,IMG_B,METRES (the two camera centres are METRES "
-                 "apart)")
+                 "none (units unknown; with --session: fitted to the session's odometry or steps) or "
+                 "known:IMG_A,IMG_B,METRES (the two camera centres are METRES apart)")
       ->capture_default_str();
   app.add_option("--every", p.every, "use every N-th image of each folder")
       ->capture_default_str()
@@ -179,6 +188,12 @@ void BindBuild(CLI::App& app, MapBuildOptions& o) {
       "other (chain jump), fewer than 15 observed 3D points, or more than 10 % of its observed points "
       "behind it is dropped, named with its reason in the output and in the map's provenance "
       "(`emloc_map info`).\n"
+      "A --session (a folder the sensor_recorder wrote) is a trace of its images/ too; then, unless "
+      "--scale is given, the metres per SfM unit are fitted to the session's wheel odometry (or to the "
+      "PDR steps of its IMU) over its registered frames, robustly, and stored with their uncertainty "
+      "(stage `scale`); and its WiFi scans and magnetometer samples are placed on the registered frames "
+      "by their stamps and attached to the nodes as MEASURED fingerprints (stage `fingerprints`; "
+      "`emloc_map info` counts them).\n"
       "COLMAP's database, models and full logs stay in WS (logs in WS/logs/). The map is written "
       "atomically: on failure no map file is left.");
 }
@@ -372,11 +387,15 @@ tools::Json SummaryToJson(const core::MapSummary& s, const core::MapMetadata* me
   j["mean_visible_points_per_node"] = tools::Real(s.mean_visible_points_per_node);
   j["scale_source"] = core::ScaleSourceName(s.scale_source);
   j["scale_factor"] = tools::Real(s.scale_factor);
+  j["scale_sigma"] = tools::Real(s.scale_sigma);
   j["format_version"] = s.format_version;
   j["kind"] = core::MapKindName(s.kind);
   j["units"] = s.units;
   j["cameras"] = s.num_cameras;
   j["fingerprints"] = s.num_fingerprints;
+  if (const auto& by = s.fingerprints_by_source) {
+    j["fingerprint_sources"] = {{"measured", (*by)[2]}, {"simulated", (*by)[1]}, {"unknown", (*by)[0]}};
+  }
   if (metadata) {
     j["made_by"] = metadata->provenance.tool + " " + metadata->provenance.tool_version;
     tools::Json dropped = tools::Json::array();
@@ -392,7 +411,10 @@ int RunMapInfo(const MapInfoOptions& o, std::ostream& out, std::ostream&) {
   core::MapReader reader;
   std::string error;
   if (!reader.Open(o.map, &error)) Fail(error);
-  const core::MapSummary summary = reader.Summary();
+  core::MapSummary summary = reader.Summary();
+  const std::optional<std::vector<core::Fingerprint>> fingerprints = reader.LoadFingerprints(&error);
+  if (!fingerprints) Fail(error);
+  summary.fingerprints_by_source = core::CountFingerprintSources(*fingerprints);
   if (o.json) {
     out << SummaryToJson(summary, &reader.metadata()).dump(-1, ' ', false, tools::Json::error_handler_t::replace)
         << "\n";
@@ -443,6 +465,8 @@ int RunMapBuild(const MapBuildOptions& o, std::ostream& out, std::ostream&) {
       << " model(s)";
   if (result.dense_done) out << "; " << VisibilitySummary(result.visibility);
   out << "\n";
+  if (!result.session_scale.empty()) out << "scale: " << result.session_scale << "\n";
+  if (!result.session_fingerprints.detail.empty()) out << "fingerprints: " << result.session_fingerprints.detail << "\n";
   return kExitSuccess;
 }
 
@@ -555,6 +579,8 @@ int RunMapRadio(const MapRadioOptions& o, std::ostream& out, std::ostream& err) 
       localizer::BuildFloorRadioGraph(o.floor, o.exclude_walks, &walks, &error);
   if (!graph) Fail(error);
   core::Map map = sidechannel::ToCoreMap(*graph, sidechannel::RadioGraphOptions{});
+  // The surveyed walks' own scans and magnetometer samples at their ground-truth waypoints.
+  for (core::Fingerprint& f : map.fingerprints) f.source = core::FingerprintSource::kMeasured;
   map.metadata.provenance.tool = "emloc_map";
   map.metadata.provenance.tool_version = "0.1.0 (radio graph of surveyed mapping walks)";
   map.metadata.provenance.command = o.command_line;

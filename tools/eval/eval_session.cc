@@ -1,0 +1,264 @@
+#include "tools/eval/eval_session.h"
+
+#include <algorithm>
+#include <cmath>
+#include <complex>
+#include <map>
+#include <random>
+#include <stdexcept>
+#include <vector>
+
+#include "emloc/core/format.h"
+#include "emloc/core/horizontal_frame.h"
+#include "emloc/core/map_io.h"
+#include "emloc/core/statistics.h"
+#include "emloc/mapping/session_build.h"
+#include "tools/common/cli.h"
+#include "tools/common/json.h"
+
+namespace emloc::eval {
+
+namespace {
+
+using Point = std::complex<double>;  // floor (x, y)
+using tools::Json;
+using tools::Real;
+
+// A 2D similarity (or rigid transform when scale is fixed to 1): target = s e^{i theta} p + t,
+// as a complex a = s e^{i theta}.
+struct Similarity2d {
+  Point a{1.0, 0.0};
+  Point t{0.0, 0.0};
+  Point operator()(Point p) const { return a * p + t; }
+};
+
+// Least squares (Umeyama in 2D) on the pairs flagged in `use`; rigid keeps |a| = 1.
+Similarity2d Fit(const std::vector<Point>& source, const std::vector<Point>& target, const std::vector<bool>& use,
+                 bool rigid) {
+  Point ms{0, 0}, mt{0, 0};
+  double n = 0;
+  for (size_t i = 0; i < source.size(); ++i) {
+    if (!use[i]) continue;
+    ms += source[i];
+    mt += target[i];
+    n += 1;
+  }
+  ms /= n;
+  mt /= n;
+  Point cross{0, 0};
+  double var = 0.0;
+  for (size_t i = 0; i < source.size(); ++i) {
+    if (!use[i]) continue;
+    cross += (target[i] - mt) * std::conj(source[i] - ms);
+    var += std::norm(source[i] - ms);
+  }
+  Similarity2d f;
+  f.a = rigid ? cross / std::abs(cross) : cross / var;
+  f.t = mt - f.a * ms;
+  return f;
+}
+
+struct RobustFit {
+  Similarity2d transform;
+  std::vector<bool> inliers;
+  size_t num_inliers = 0;
+  double bound_m = 0.0;
+  double rms_inliers_m = 0.0;
+};
+
+// RANSAC over pairs (every pair when few, else 2000 seeded samples), an inlier within `bound`,
+// then least squares on the inliers until they are stable.
+RobustFit FitRobust(const std::vector<Point>& source, const std::vector<Point>& target, double bound, bool rigid) {
+  const size_t n = source.size();
+  std::mt19937 rng(1);
+  std::uniform_int_distribution<size_t> pick(0, n - 1);
+  size_t best = 0;
+  std::vector<bool> best_inliers(n, false);
+  const auto count = [&](const Similarity2d& f, std::vector<bool>* in) {
+    size_t k = 0;
+    for (size_t i = 0; i < n; ++i) {
+      (*in)[i] = std::abs(f(source[i]) - target[i]) <= bound;
+      k += (*in)[i];
+    }
+    return k;
+  };
+  std::vector<std::pair<size_t, size_t>> pairs;
+  if (n * (n - 1) / 2 <= 2000) {
+    for (size_t i = 0; i < n; ++i) {
+      for (size_t j = i + 1; j < n; ++j) pairs.emplace_back(i, j);
+    }
+  } else {
+    while (pairs.size() < 2000) {
+      const size_t i = pick(rng), j = pick(rng);
+      if (i != j) pairs.emplace_back(i, j);
+    }
+  }
+  for (const auto& [a, b] : pairs) {
+    if (std::abs(source[a] - source[b]) < 1e-9) continue;
+    std::vector<bool> pair(n, false);
+    pair[a] = pair[b] = true;
+    const Similarity2d f = Fit(source, target, pair, rigid);
+    std::vector<bool> in(n);
+    const size_t k = count(f, &in);
+    if (k > best) {
+      best = k;
+      best_inliers = in;
+    }
+  }
+  RobustFit r;
+  r.bound_m = bound;
+  r.inliers = best_inliers;
+  for (int iteration = 0; iteration < 10 && best >= 2; ++iteration) {
+    r.transform = Fit(source, target, r.inliers, rigid);
+    std::vector<bool> in(n);
+    const size_t k = count(r.transform, &in);
+    if (in == r.inliers || k < 2) break;
+    r.inliers = in;
+  }
+  double sum = 0.0;
+  for (size_t i = 0; i < n; ++i) {
+    if (!r.inliers[i]) continue;
+    ++r.num_inliers;
+    sum += std::norm(r.transform(source[i]) - target[i]);
+  }
+  r.rms_inliers_m = r.num_inliers ? std::sqrt(sum / static_cast<double>(r.num_inliers)) : NAN;
+  return r;
+}
+
+// The ground truth at `stamp`, linearly between the waypoints around it; nullopt outside them.
+std::optional<Point> TruthAt(const std::vector<core::Waypoint>& gt, int64_t stamp) {
+  if (gt.empty() || stamp < gt.front().stamp_ns || stamp > gt.back().stamp_ns) return std::nullopt;
+  const auto it = std::lower_bound(gt.begin(), gt.end(), stamp,
+                                   [](const core::Waypoint& w, int64_t s) { return w.stamp_ns < s; });
+  if (it->stamp_ns == stamp || it == gt.begin()) return Point(it->position_m.x(), it->position_m.y());
+  const core::Waypoint& b = *it;
+  const core::Waypoint& a = *(it - 1);
+  const double u = static_cast<double>(stamp - a.stamp_ns) / static_cast<double>(b.stamp_ns - a.stamp_ns);
+  const Eigen::Vector2d p = a.position_m + u * (b.position_m - a.position_m);
+  return Point(p.x(), p.y());
+}
+
+Json FitJson(const RobustFit& f, size_t pairs) {
+  Json j;
+  j["method"] = "RANSAC over pairs, least squares on the inliers (2D, floor plane)";
+  j["pairs"] = pairs;
+  j["inliers"] = f.num_inliers;
+  j["inlier_bound_m"] = Real(f.bound_m);
+  j["rms_inliers_m"] = Real(f.rms_inliers_m);
+  return j;
+}
+
+}  // namespace
+
+bool SessionEvalOptions::Check(std::string* error) const {
+  if (map.empty() || session.empty()) {
+    *error = "--map and --session are required";
+    return false;
+  }
+  return true;
+}
+
+void BindSessionEvalOptions(CLI::App& app, SessionEvalOptions& o) {
+  app.add_option("--map", o.map, "a map built with emloc_map build --session")->required()->type_name("MAP");
+  app.add_option("--session", o.session, "the recorded session it was built from")->required()->type_name("DIR");
+  app.add_option("--json", o.json, "write the report here too")->type_name("FILE");
+  app.footer(
+      "Scores a session-built map against the session's ground truth (GT records): the scale (a robust "
+      "2D similarity of the frames' floor positions to the truth at their stamps: its scale is the map's "
+      "scale error) and the placement of the measured fingerprints (the scans placed on the frames by "
+      "the build's code, against the truth at their stamps after a robust 2D rigid fit that keeps the "
+      "map's scale). With a session recorded from sensor_sim the truth is SIMULATED (the simulator's "
+      "trajectory, at its assumed metres per unit).");
+}
+
+int RunSessionEval(const SessionEvalOptions& options, std::ostream& out, std::ostream& err) {
+  std::string error;
+  const std::optional<core::Map> map = core::ReadMap(options.map, &error);
+  if (!map) throw std::runtime_error(error);
+  mapping::SessionInput session;
+  if (!mapping::LoadSession(options.session, &session, &error)) throw std::runtime_error(error);
+  const std::vector<core::Waypoint>& gt = session.trace.waypoints;
+  if (gt.size() < 2) throw std::runtime_error(options.session.string() + ": no ground truth (GT records) to score against");
+
+  // The session's frames in the map: nodes whose image has an IMAGE record.
+  std::vector<core::Node> nodes;
+  std::vector<mapping::NodeStamp> frames;
+  for (const core::Node& node : map->nodes) {
+    const auto it = session.stamp_of_image.find(std::filesystem::path(node.image_name).filename().string());
+    if (it == session.stamp_of_image.end()) continue;
+    nodes.push_back(node);
+    frames.push_back({node.node_id, it->second});
+  }
+  core::HorizontalFrame frame;
+  if (nodes.size() < 3 || !core::EstimateHorizontalFrame(nodes, 1.0, &frame, &error)) {
+    throw std::runtime_error("fewer than 3 of the session's frames are in the map" + (error.empty() ? "" : ": " + error));
+  }
+  std::vector<Point> source, target;
+  for (size_t i = 0; i < nodes.size(); ++i) {
+    const auto truth = TruthAt(gt, frames[i].stamp_ns);
+    if (!truth) continue;
+    const Eigen::Vector2d p = frame.CameraPosition(nodes[i].world_from_camera);
+    source.emplace_back(p.x(), p.y());
+    target.push_back(*truth);
+  }
+  if (source.size() < 3) throw std::runtime_error("fewer than 3 frames within the ground truth's time span");
+  double extent = 0.0;
+  for (size_t i = 0; i < target.size(); ++i) {
+    for (size_t j = i + 1; j < target.size(); ++j) extent = std::max(extent, std::abs(target[i] - target[j]));
+  }
+  const double bound = 0.02 * extent;
+  const RobustFit similarity = FitRobust(source, target, bound, false);
+  const RobustFit rigid = FitRobust(source, target, bound, true);
+  const double scale = std::abs(similarity.transform.a);
+
+  Json report;
+  report["map"] = options.map.string();
+  report["session"] = options.session.string();
+  report["map_units"] = map->metadata.units;
+  report["map_scale_source"] = core::ScaleSourceName(map->metadata.scale_source);
+  report["map_scale_factor"] = Real(map->metadata.scale_factor);
+  report["map_scale_sigma"] = Real(map->metadata.scale_sigma);
+  report["frames"] = source.size();
+  report["truth_extent_m"] = Real(extent);
+  Json s = FitJson(similarity, source.size());
+  s["truth_metres_per_map_metre"] = Real(scale);
+  s["scale_error_rel"] = Real(scale - 1.0);
+  report["scale"] = s;
+
+  // Fingerprint placement, with the build's code and defaults.
+  const auto fps = mapping::FingerprintsFromSession(*map, frame, frames, session.trace, mapping::SessionFingerprintOptions{},
+                                                    &error);
+  if (!fps) throw std::runtime_error(error);
+  std::vector<double> errors;
+  for (const mapping::PlacedScan& scan : fps->placed_scans) {
+    const auto truth = TruthAt(gt, scan.stamp_ns);
+    if (!truth) continue;
+    errors.push_back(std::abs(rigid.transform(Point(scan.position_m.x(), scan.position_m.y())) - *truth));
+  }
+  Json f = FitJson(rigid, source.size());
+  f["alignment"] = "rigid (the map's scale kept)";
+  f["scans"] = fps->stats.scans;
+  f["scans_placed"] = fps->placed_scans.size();
+  f["scored"] = errors.size();
+  f["median_error_m"] = Real(core::Median(errors));
+  f["p90_error_m"] = Real(core::Quantile(errors, 0.9));
+  f["max_error_m"] = Real(errors.empty() ? NAN : *std::max_element(errors.begin(), errors.end()));
+  report["fingerprints"] = f;
+
+  out << "session " << options.session.string() << " vs its ground truth: " << source.size() << " frames, extent "
+      << core::Num(extent) << " m\n"
+      << "  scale: map " << core::ScaleSourceName(map->metadata.scale_source) << " " << core::Num(map->metadata.scale_factor)
+      << " +- " << core::Num(map->metadata.scale_sigma) << "; truth / map metres " << core::Num(scale) << " (error "
+      << core::Num(100.0 * (scale - 1.0)) << " %), " << similarity.num_inliers << "/" << source.size()
+      << " inliers within " << core::Num(bound) << " m, rms " << core::Num(similarity.rms_inliers_m) << " m\n"
+      << "  fingerprints: " << errors.size() << " placed scans scored, median " << core::Num(core::Median(errors))
+      << " m, p90 " << core::Num(core::Quantile(errors, 0.9)) << " m (rigid fit " << rigid.num_inliers << "/"
+      << source.size() << " inliers, rms " << core::Num(rigid.rms_inliers_m) << " m)\n";
+  if (!options.json.empty()) {
+    if (!tools::WriteJsonFile(options.json, report, &error)) throw std::runtime_error(error);
+    err << "session: wrote " << options.json.string() << "\n";
+  }
+  return 0;
+}
+
+}  // namespace emloc::eval
