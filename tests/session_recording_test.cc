@@ -41,16 +41,7 @@ using namespace std::chrono_literals;
 constexpr dds_domainid_t kDomain = 55;
 constexpr uint64_t kSeed = 5;
 
-// 40 cameras 0.4 m apart, named like the bundled corridor frames, with their camera's size.
-core::Map CorridorMap() {
-  core::Map map = simulation::testing_maps::StraightWalkMap(40, 0.4, "m", 1.2);
-  core::Camera& camera = map.cameras[0];
-  camera.model = core::CameraModelId::kSimpleRadial;
-  camera.width = 960;
-  camera.height = 540;
-  camera.params = {700.0, 480.0, 270.0, 0.01};
-  return map;
-}
+core::Map CorridorMap() { return simulation::testing_maps::BundledCorridorFramesMap(); }
 
 // What sensor_sim publishes for CorridorMap (walk_speed_mps 1, robot, kSeed): the library's
 // trace for the same inputs.

@@ -40,17 +40,7 @@ using namespace std::chrono_literals;
 
 constexpr dds_domainid_t kDomain = 41;
 
-// 40 cameras 0.4 m apart along a corridor, named like the bundled frames (frame00001.jpg ...),
-// with one SIMPLE_RADIAL camera of the bundled images' size.
-core::Map CorridorMap() {
-  core::Map map = testing_maps::StraightWalkMap(40, 0.4, "m", 1.2);
-  core::Camera& camera = map.cameras[0];
-  camera.model = core::CameraModelId::kSimpleRadial;
-  camera.width = 960;
-  camera.height = 540;
-  camera.params = {700.0, 480.0, 270.0, 0.01};
-  return map;
-}
+core::Map CorridorMap() { return testing_maps::BundledCorridorFramesMap(); }
 
 struct Received {
   std::mutex mutex;

@@ -55,4 +55,16 @@ inline core::Map StraightWalkMap(int count, double spacing, const std::string& u
   return CameraWalkMap(centres, std::vector<double>(count, 0.0), units);
 }
 
+// 40 cameras 0.4 m apart along a corridor (metres), named like the bundled corridor frames
+// (data/sample/corridor_floor1/frame00001.jpg ...), with one SIMPLE_RADIAL camera of their size.
+inline core::Map BundledCorridorFramesMap() {
+  core::Map map = StraightWalkMap(40, 0.4, "m", 1.2);
+  core::Camera& camera = map.cameras[0];
+  camera.model = core::CameraModelId::kSimpleRadial;
+  camera.width = 960;
+  camera.height = 540;
+  camera.params = {700.0, 480.0, 270.0, 0.01};
+  return map;
+}
+
 }  // namespace emloc::simulation::testing_maps
