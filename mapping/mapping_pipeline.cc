@@ -415,7 +415,7 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
     start = Clock::now();
     if (graph_options.scale.source != core::ScaleSource::kNone) {
       say("scale", "from --scale (" + core::ScaleSourceName(graph_options.scale.source) + "), not from the sessions");
-    } else if (auto fit = FitSessionScale(input.models, sessions, options.session_scale, &error)) {
+    } else if (auto fit = FitSessionScale(input.models, sessions, options.session_scale, options.session_pdr, &error)) {
       graph_options.scale = fit->spec;
       result.session_scale = fit->detail;
       say("scale", fit->detail);

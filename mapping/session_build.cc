@@ -63,7 +63,8 @@ bool LoadSession(const fs::path& dir, SessionInput* session, std::string* error)
 
 std::optional<SessionScaleResult> FitSessionScale(const std::vector<ColmapModel>& models,
                                                   const std::vector<SessionInput>& sessions,
-                                                  const SessionScaleOptions& options, std::string* error) {
+                                                  const SessionScaleOptions& options, const odometry::PdrOptions& pdr,
+                                                  std::string* error) {
   // The fit is over one frame of reference: the model holding most session frames (the merged
   // model when the build joined them).
   double weight_sum = 0.0, weighted = 0.0;
@@ -97,7 +98,7 @@ std::optional<SessionScaleResult> FitSessionScale(const std::vector<ColmapModel>
       fit = FitScaleToOdometry(cameras, session.trace.odometry, options, &why);
       any_odometry = any_odometry || fit.has_value();
     } else if (!session.trace.imu.empty()) {
-      fit = FitScaleToSteps(cameras, odometry::RunPdr(session.trace, odometry::PdrOptions{}), options, &why);
+      fit = FitScaleToSteps(cameras, odometry::RunPdr(session.trace, pdr), options, &why);
       any_pdr = any_pdr || fit.has_value();
     } else {
       why = "no odometry and no IMU";

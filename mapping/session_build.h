@@ -26,6 +26,7 @@
 #include "emloc/mapping/graph_builder.h"
 #include "emloc/mapping/session_fingerprints.h"
 #include "emloc/mapping/session_scale.h"
+#include "emloc/odometry/pdr.h"
 
 namespace emloc::mapping {
 
@@ -51,12 +52,14 @@ struct SessionScaleResult {
 
 // The scale of `models` from the sessions' registered frames (image names "<folder>/<file>"):
 // each session with odometry fits to it, one without but with an IMU to its PDR steps
-// (odometry::RunPdr with the default, ILC-calibrated step-length model); several sessions are
+// (odometry::RunPdr with `pdr`, e.g. the step-length model calibrated on ILC,
+// odometry::IlcSite1F3StepLength); several sessions are
 // combined by inverse-variance weighting. nullopt with `error` when no session gives a fit (no
 // odometry or IMU, too few registered frames or windows).
 std::optional<SessionScaleResult> FitSessionScale(const std::vector<ColmapModel>& models,
                                                   const std::vector<SessionInput>& sessions,
-                                                  const SessionScaleOptions& options, std::string* error);
+                                                  const SessionScaleOptions& options, const odometry::PdrOptions& pdr,
+                                                  std::string* error);
 
 struct SessionFingerprintSummary {
   size_t nodes = 0;              // nodes of the sessions' traces

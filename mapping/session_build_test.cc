@@ -85,7 +85,7 @@ TEST(SessionBuildTest, TheScaleFitsToTheOdometryOverTheRegisteredFrames) {
   other.name = "walk/frame00001.jpg";
   model.images[other.image_id] = other;
   std::string error;
-  const auto fit = FitSessionScale({model}, {session}, SessionScaleOptions{}, &error);
+  const auto fit = FitSessionScale({model}, {session}, SessionScaleOptions{}, odometry::PdrOptions{}, &error);
   ASSERT_TRUE(fit.has_value()) << error;
   EXPECT_EQ(fit->spec.source, core::ScaleSource::kOdometry);
   EXPECT_NEAR(fit->spec.fitted_metres_per_unit, kMetresPerUnit, 1e-3);
@@ -94,11 +94,11 @@ TEST(SessionBuildTest, TheScaleFitsToTheOdometryOverTheRegisteredFrames) {
 
   SessionInput no_motion = session;
   no_motion.trace.odometry.clear();
-  EXPECT_FALSE(FitSessionScale({model}, {no_motion}, SessionScaleOptions{}, &error).has_value());
+  EXPECT_FALSE(FitSessionScale({model}, {no_motion}, SessionScaleOptions{}, odometry::PdrOptions{}, &error).has_value());
   EXPECT_NE(error.find("no odometry and no IMU"), std::string::npos) << error;
   SessionInput elsewhere = session;
   elsewhere.folder = "robot2";
-  EXPECT_FALSE(FitSessionScale({model}, {elsewhere}, SessionScaleOptions{}, &error).has_value());
+  EXPECT_FALSE(FitSessionScale({model}, {elsewhere}, SessionScaleOptions{}, odometry::PdrOptions{}, &error).has_value());
   EXPECT_NE(error.find("no registered frame"), std::string::npos) << error;
 }
 

@@ -8,6 +8,13 @@
 
 namespace emloc::odometry {
 
+StepLengthModel IlcSite1F3StepLength() {
+  StepLengthModel model;
+  model.alpha_m_per_hz = -0.224;
+  model.b_m = 1.131;
+  return model;
+}
+
 double StepLengthModel::LengthM(double frequency_hz) const {
   if (!std::isfinite(frequency_hz)) return min_length_m;
   return std::clamp(alpha_m_per_hz * frequency_hz + b_m, min_length_m, max_length_m);

@@ -29,6 +29,12 @@ struct StepLengthModel {
   bool Check(std::string* error) const;
 };
 
+// The model `emloc_eval pdr` calibrated on the map paths of ILC site1/F3 (components/odometry/
+// README.md: alpha -0.224 m/Hz, b 1.131 m, 0.70 m at the floor's 1.92 Hz median cadence): a
+// walker's model when none of their own walks calibrates one (the defaults above are not
+// calibrated).
+StepLengthModel IlcSite1F3StepLength();
+
 // One ground-truth segment: the straight distance between two consecutive
 // waypoints and the frequencies of the steps detected between them.
 struct StepLengthSegment {

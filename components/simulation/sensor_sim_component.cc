@@ -13,6 +13,9 @@
 //   metres_per_unit      metres per map unit (required unless the map's units are metres)
 //   speed                replay speed, 1 = real time (default 1)
 //   walk_speed_mps       speed assigned along the camera path (default 1.2)
+//   min_pose_interval_s  at least this long between consecutive poses (default 0.05, as
+//                        TrajectoryOptions): near-duplicate frames then slow the device down,
+//                        while a person's simulated cadence stays; 0.001 keeps the speed
 //   kind                 person | robot (default person)
 //   seed                 world and noise seed (default 1); the same seed as the map's
 //                        `emloc_map simulate-sidechannels --seed` gives the same APs and fields
@@ -91,6 +94,7 @@ struct SensorSimOptions {
   double metres_per_unit = 0.0;        // 0: from the map's units
   double speed = 1.0;                  // replay speed
   double walk_speed_mps = 1.2;         // along the camera path
+  double min_pose_interval_s = 0.05;   // TrajectoryOptions::min_interval_s
   std::string kind = "person";         // person | robot
   int64_t seed = 1;                    // world and noise seed
   std::string image_dir;               // images of the trajectory (optional)
@@ -178,6 +182,7 @@ class SensorSim : public runtime::Component {
     p.Get("metres_per_unit", &options_.metres_per_unit);
     p.Get("speed", &options_.speed);
     p.Get("walk_speed_mps", &options_.walk_speed_mps);
+    p.Get("min_pose_interval_s", &options_.min_pose_interval_s);
     p.Get("kind", &options_.kind);
     p.Get("seed", &options_.seed);
     p.Get("image_dir", &options_.image_dir);
@@ -197,6 +202,7 @@ class SensorSim : public runtime::Component {
     TrajectoryOptions topts;
     topts.metres_per_unit = options_.metres_per_unit;
     topts.walk_speed_mps = options_.walk_speed_mps;
+    topts.min_interval_s = options_.min_pose_interval_s;
     std::optional<Trajectory> trajectory;
     if (!options_.map.empty()) {
       const fs::path path = ResolveFile(options_.map);

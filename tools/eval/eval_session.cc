@@ -13,6 +13,7 @@
 #include "emloc/core/map_io.h"
 #include "emloc/core/statistics.h"
 #include "emloc/mapping/session_build.h"
+#include "emloc/odometry/pdr.h"
 #include "tools/common/cli.h"
 #include "tools/common/json.h"
 
@@ -148,6 +149,13 @@ Json FitJson(const RobustFit& f, size_t pairs) {
   return j;
 }
 
+// The walking session's PDR as emloc_map build --session's default: the ILC-calibrated steps.
+odometry::PdrOptions IlcPdr() {
+  odometry::PdrOptions o;
+  o.step_length = odometry::IlcSite1F3StepLength();
+  return o;
+}
+
 }  // namespace
 
 bool SessionEvalOptions::Check(std::string* error) const {
@@ -162,6 +170,9 @@ void BindSessionEvalOptions(CLI::App& app, SessionEvalOptions& o) {
   app.add_option("--map", o.map, "a map built with emloc_map build --session")->required()->type_name("MAP");
   app.add_option("--session", o.session, "the recorded session it was built from")->required()->type_name("DIR");
   app.add_option("--json", o.json, "write the report here too")->type_name("FILE");
+  app.add_flag("--refit-scale", o.refit_scale,
+               "fit the scale again from this session (odometry, else PDR steps) on the map's frames: the "
+               "scale a build from another recording of the same walk would get");
   app.footer(
       "Scores a session-built map against the session's ground truth (GT records): the scale (a robust "
       "2D similarity of the frames' floor positions to the truth at their stamps: its scale is the map's "
@@ -222,8 +233,29 @@ int RunSessionEval(const SessionEvalOptions& options, std::ostream& out, std::os
   report["truth_extent_m"] = Real(extent);
   Json s = FitJson(similarity, source.size());
   s["truth_metres_per_map_metre"] = Real(scale);
-  s["scale_error_rel"] = Real(scale - 1.0);
+  s["scale_error_rel"] = Real(1.0 / scale - 1.0);
   report["scale"] = s;
+  std::string refit_line;
+  if (options.refit_scale) {
+    const auto centres = mapping::SessionCameraCentres(*map, frames, &error);
+    if (!centres) throw std::runtime_error(error);
+    const bool odometry = !session.trace.odometry.empty();
+    const auto fit = odometry ? mapping::FitScaleToOdometry(*centres, session.trace.odometry, mapping::SessionScaleOptions{}, &error)
+                              : mapping::FitScaleToSteps(*centres, odometry::RunPdr(session.trace, IlcPdr()),
+                                                         mapping::SessionScaleOptions{}, &error);
+    if (!fit) throw std::runtime_error("refit: " + error);
+    // The fit's metres per map metre against the truth's.
+    Json r;
+    r["source"] = fit->source;
+    r["metres_per_map_metre"] = Real(fit->metres_per_unit);
+    r["sigma"] = Real(fit->sigma);
+    r["windows"] = std::to_string(fit->windows_used) + "/" + std::to_string(fit->windows_total);
+    r["scale_error_rel"] = Real(fit->metres_per_unit / scale - 1.0);
+    report["refit"] = r;
+    refit_line = "  refit from this session: " + fit->source + " " + core::Num(fit->metres_per_unit) + " +- " +
+                 core::Num(fit->sigma) + " per map metre, error " + core::Num(100.0 * (fit->metres_per_unit / scale - 1.0)) +
+                 " % against the truth\n";
+  }
 
   // Fingerprint placement, with the build's code and defaults.
   const auto fps = mapping::FingerprintsFromSession(*map, frame, frames, session.trace, mapping::SessionFingerprintOptions{},
@@ -249,11 +281,12 @@ int RunSessionEval(const SessionEvalOptions& options, std::ostream& out, std::os
       << core::Num(extent) << " m\n"
       << "  scale: map " << core::ScaleSourceName(map->metadata.scale_source) << " " << core::Num(map->metadata.scale_factor)
       << " +- " << core::Num(map->metadata.scale_sigma) << "; truth / map metres " << core::Num(scale) << " (error "
-      << core::Num(100.0 * (scale - 1.0)) << " %), " << similarity.num_inliers << "/" << source.size()
+      << core::Num(100.0 * (1.0 / scale - 1.0)) << " %), " << similarity.num_inliers << "/" << source.size()
       << " inliers within " << core::Num(bound) << " m, rms " << core::Num(similarity.rms_inliers_m) << " m\n"
       << "  fingerprints: " << errors.size() << " placed scans scored, median " << core::Num(core::Median(errors))
       << " m, p90 " << core::Num(core::Quantile(errors, 0.9)) << " m (rigid fit " << rigid.num_inliers << "/"
-      << source.size() << " inliers, rms " << core::Num(rigid.rms_inliers_m) << " m)\n";
+      << source.size() << " inliers, rms " << core::Num(rigid.rms_inliers_m) << " m)\n"
+      << refit_line;
   if (!options.json.empty()) {
     if (!tools::WriteJsonFile(options.json, report, &error)) throw std::runtime_error(error);
     err << "session: wrote " << options.json.string() << "\n";

@@ -7,7 +7,13 @@
 //                 the ground truth at the frames' stamps (linear interpolation): a 2D similarity
 //                 fitted robustly (RANSAC over pairs, an inlier within 2 % of the ground truth's
 //                 extent, then least squares on the inliers; inliers and outliers reported). Its
-//                 scale is the map's scale error: 1 when the map's metres are the truth's.
+//                 scale s (truth metres per map metre) gives the map's scale error 1/s - 1
+//                 (positive: the map's metres are too long).
+//   refit         with --refit-scale: the scale fitted again from this session (its odometry, else
+//                 its PDR steps) on the map's registered frames with the build's code
+//                 (mapping/session_scale.h): for another recording of the same walk (another
+//                 seed's side channels, the same frames and stamps) this is the scale a build from
+//                 it would get, without running SfM again; its error against the truth likewise.
 //   fingerprints  the session's WiFi scans placed on the map's frames by their stamps (the code
 //                 the build runs, mapping/session_fingerprints.h) against the ground truth at the
 //                 scans' stamps, after a 2D rigid fit of the frames (robust as above) that keeps
@@ -29,6 +35,7 @@ struct SessionEvalOptions {
   std::filesystem::path map;      // built from the session
   std::filesystem::path session;  // the recorded session folder (trace.emtrace + images/)
   std::filesystem::path json;     // the report (optional)
+  bool refit_scale = false;       // fit the scale again from this session on the map's frames
   bool Check(std::string* error) const;
 };
 

@@ -72,7 +72,7 @@ TEST(EvalSessionTest, ScaleErrorAndFingerprintPlacementAgainstTheSessionsTruth) 
   const auto report = nlohmann::json::parse(in);
   EXPECT_EQ(report["frames"], 41);
   EXPECT_NEAR(report["scale"]["truth_metres_per_map_metre"].get<double>(), 1.0 / 1.02, 1e-4) << out;
-  EXPECT_NEAR(report["scale"]["scale_error_rel"].get<double>(), 1.0 / 1.02 - 1.0, 1e-4);
+  EXPECT_NEAR(report["scale"]["scale_error_rel"].get<double>(), 0.02, 1e-4);
   EXPECT_EQ(report["scale"]["inliers"], 40);  // frame 7 is the outlier
   // Rigid with the map's 2 % too large a scale: each placed scan is off by 2 % of its distance
   // from the walk's centre of rotation, at most about 0.2 m here.

@@ -113,6 +113,14 @@ void BindBuild(CLI::App& app, MapBuildOptions& o) {
       ->type_name("DIR");
   app.add_option("--workspace", p.workspace, "work folder (created)")->required()->type_name("WS");
   app.add_option("--out", p.output, "map file to write")->required()->type_name("MAP");
+  app.add_option("--step-alpha", p.session_pdr.step_length.alpha_m_per_hz,
+                 "a walking session's step-length model l = alpha f + b: alpha, m/Hz (default: calibrated on "
+                 "ILC site1/F3's map paths)")
+      ->capture_default_str()
+      ->type_name("A");
+  app.add_option("--step-b", p.session_pdr.step_length.b_m, "the model's b, metres (default: ILC site1/F3)")
+      ->capture_default_str()
+      ->type_name("B");
   app.add_option("--scale", o.scale,
                  "none (units unknown; with --session: fitted to the session's odometry or steps) or "
                  "known:IMG_A,IMG_B,METRES (the two camera centres are METRES apart)")
