@@ -29,6 +29,23 @@ std::pair<std::string, std::string> Split(const std::string& name) {
   return {name.substr(0, slash), name.substr(slash + 1)};
 }
 
+// The trace with the second and later magnetometer samples and WiFi scans of one stamp dropped
+// (a driver with a coarse clock can stamp two alike; FingerprintsFromSession needs strictly
+// increasing stamps). The reader has sorted them; *dropped counts what went.
+core::SensorTrace WithUniqueStamps(const core::SensorTrace& trace, size_t* dropped) {
+  core::SensorTrace t = trace;
+  const auto unique = [dropped](auto* records) {
+    const size_t before = records->size();
+    records->erase(std::unique(records->begin(), records->end(),
+                               [](const auto& a, const auto& b) { return a.stamp_ns == b.stamp_ns; }),
+                   records->end());
+    *dropped += before - records->size();
+  };
+  unique(&t.magnetic);
+  unique(&t.wifi);
+  return t;
+}
+
 }  // namespace
 
 fs::path SessionImageDir(const fs::path& dir) { return dir / sensing::kSessionImageDir; }
@@ -169,8 +186,10 @@ bool AttachSessionFingerprints(core::Map* map, const std::vector<SessionInput>& 
     if (!core::EstimateHorizontalFrame(nodes, 1.0, &frame, &why)) {
       return SetError(error, session.dir.string() + ": floor frame: " + why);
     }
-    const std::optional<SessionFingerprints> fps =
-        FingerprintsFromSession(*map, frame, frames, session.trace, options, &why);
+    size_t duplicates = 0;
+    const core::SensorTrace trace = WithUniqueStamps(session.trace, &duplicates);
+    total.duplicate_stamps += duplicates;
+    const std::optional<SessionFingerprints> fps = FingerprintsFromSession(*map, frame, frames, trace, options, &why);
     if (!fps) return SetError(error, session.dir.string() + ": " + why);
     for (const core::Fingerprint& f : fps->fingerprints) measured[f.owner_id] = f;
     const SessionFingerprintStats& s = fps->stats;
@@ -182,7 +201,8 @@ bool AttachSessionFingerprints(core::Map* map, const std::vector<SessionInput>& 
                     std::to_string(s.scans) + " WiFi scans attached (" + std::to_string(s.scans_outside_span) +
                     " outside the registered frames, " + std::to_string(s.scans_in_hole) + " in holes), " +
                     std::to_string(s.magnetic_placed) + "/" + std::to_string(s.magnetic_samples) +
-                    " magnetometer samples placed");
+                    " magnetometer samples placed" +
+                    (duplicates ? ", " + std::to_string(duplicates) + " samples with a repeated stamp skipped" : ""));
   }
   // Replace the WiFi and magnetic parts of existing node fingerprints (keep their BoW).
   for (core::Fingerprint& existing : map->fingerprints) {

@@ -66,6 +66,7 @@ struct SessionFingerprintSummary {
   size_t nodes_without_stamp = 0;
   size_t nodes_with_wifi = 0, nodes_with_magnetic = 0;
   size_t scans = 0, scans_attached = 0;
+  size_t duplicate_stamps = 0;   // magnetometer samples and scans with a stamp seen before: skipped
   std::string detail;            // one line for the build's progress and the map's provenance
 };
 

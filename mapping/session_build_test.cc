@@ -166,6 +166,17 @@ TEST(SessionBuildTest, ScansBecomeMeasuredFingerprintsOfTheSessionsNodes) {
     }
   }
 
+  // A magnetometer sample and a scan stamped twice (a coarse clock) are skipped, not fatal.
+  SessionInput repeated = session;
+  repeated.trace.magnetic.insert(repeated.trace.magnetic.begin() + 10, repeated.trace.magnetic[10]);
+  repeated.trace.wifi.insert(repeated.trace.wifi.begin() + 2, repeated.trace.wifi[2]);
+  core::Map again = map;
+  SessionFingerprintSummary repeated_summary;
+  ASSERT_TRUE(AttachSessionFingerprints(&again, {repeated}, SessionFingerprintOptions{}, &repeated_summary, &error))
+      << error;
+  EXPECT_EQ(repeated_summary.duplicate_stamps, 2u);
+  EXPECT_EQ(repeated_summary.scans, 9u);
+
   core::Map unscaled = map;
   unscaled.metadata.units = "unknown";
   EXPECT_FALSE(AttachSessionFingerprints(&unscaled, {session}, SessionFingerprintOptions{}, nullptr, &error));
