@@ -24,11 +24,16 @@
 #include "emloc/core/map_io.h"
 #include "emloc/runtime/component.h"
 #include "emloc/runtime/dds.h"
+#include "emloc/runtime/qos.h"
 #include "emloc/runtime/registry.h"
+#include "emloc/runtime/stamp.h"
+#include "emloc/runtime/topic_names.h"
+#include "emloc/runtime/topic_types.h"
 #include "emloc/sensing/session_writer.h"
 #include "emloc/sensing/trace_format.h"
 #include "emloc/simulation/simulate.h"
 #include "emloc/simulation/test_maps.h"
+#include "sensor_msgs.h"
 #include "tests/testing/child_process.h"
 #include "tests/testing/test_env.h"
 
@@ -241,6 +246,55 @@ TEST(SessionRecordingTest, ARecordedSessionReplaysAsItWasRecorded) {
   for (size_t i = 0; i < b.images.size(); ++i) {
     EXPECT_EQ(testing::ReadFile(second / b.images[i].path), testing::ReadFile(first / a.images[i].path)) << i;
   }
+}
+
+// Malformed samples (a NaN, a quaternion that is not unit, an out-of-range nanosec field) are
+// dropped by the runtime's validation before the recorder and counted as invalid in its
+// summary; the good ones are all in the trace.
+TEST(SessionRecordingTest, MalformedSamplesAreCountedInvalidAndKeptOut) {
+  testing::TempDir dir;
+  const fs::path session = dir.path() / "session";
+  const std::string prefix = "emloc_rec_bad_" + std::to_string(::getpid());
+  auto participant = std::make_shared<runtime::Participant>(kDomain);
+  std::string error;
+  std::atomic<bool> done{false};
+  auto recorder = Make("sensor_recorder", participant,
+                       "out_dir: " + session.string() + "\nreport_period_ms: 0\ntopic_prefix: " + prefix + "\n", &done,
+                       &error);
+  ASSERT_TRUE(recorder) << error;
+  ASSERT_TRUE(recorder->Configure().ok());
+  ASSERT_TRUE(recorder->Activate().ok());
+  runtime::Writer<sensor_msgs_msg_dds__Imu_> writer(*participant, runtime::RosTopicName(runtime::ImuTopic(prefix, "robot1")),
+                                                    runtime::QosProfile::Sensor(50));
+  ASSERT_TRUE(writer.WaitForReaders(1, std::chrono::seconds(20)));
+  std::string frame = "robot1/imu";
+  size_t good = 0;
+  for (int i = 0; i < 20; ++i) {
+    sensor_msgs_msg_dds__Imu_ msg{};
+    msg.header.stamp = runtime::ToRosTime(1'700'000'000'000'000'000 + i * 20'000'000LL);
+    msg.header.frame_id = frame.data();
+    msg.orientation.w = 1.0;
+    msg.linear_acceleration.z = 9.81;
+    if (i == 5) msg.linear_acceleration.x = std::nan("");
+    if (i == 9) msg.orientation.w = 0.5;
+    if (i == 13) msg.header.stamp.nanosec = 2000000000u;
+    good += i != 5 && i != 9 && i != 13;
+    writer.Write(msg);
+    std::this_thread::sleep_for(5ms);
+  }
+  std::this_thread::sleep_for(500ms);
+  const runtime::Status finished = recorder->Deactivate();
+  ASSERT_TRUE(finished.ok()) << finished.message();
+  core::SensorTrace got;
+  ASSERT_TRUE(sensing::ReadTraceFile(session / sensing::kSessionTraceFile, &got, &error)) << error;
+  EXPECT_EQ(got.imu.size(), good);
+  EXPECT_EQ(got.stats.malformed, 0u);
+  for (const core::ImuSample& s : got.imu) EXPECT_TRUE(s.linear_acceleration_mps2.allFinite());
+  std::ifstream in(session / sensing::kSessionSummaryFile);
+  const core::Json summary = core::Json::parse(in);
+  EXPECT_EQ(summary["streams"]["imu"]["recorded"], good);
+  EXPECT_EQ(summary["streams"]["imu"]["invalid"], 3);
+  EXPECT_EQ(summary["invalid"], 3);
 }
 
 TEST(SessionRecordingTest, ARecorderKilledMidWalkLeavesAReadablePrefix) {

@@ -19,6 +19,7 @@
 //
 // The device is the component's device_id; WiFi scans of other devices are ignored.
 
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -130,6 +131,7 @@ class SensorRecorder : public runtime::Component {
   // The session starts here: the readers come up with it and go with it in OnDeactivate, so
   // nothing arrives after the summary.
   Status OnActivate() override {
+    invalid_ = {};
     SessionWriterOptions writer_options;
     writer_options.max_buffer_bytes = static_cast<size_t>(options_.max_buffer_kib) * 1024;
     std::string error;
@@ -154,16 +156,9 @@ class SensorRecorder : public runtime::Component {
 
   Status OnDeactivate() override {
     StopTimers();
-    DestroyReaders();  // joins the reader threads: no Add after this
+    DestroyReaders();  // joins the reader threads (no Add after this), keeping their counts
     if (!writer_) return Status::Ok();
-    const auto count = [](const auto& reader) { return reader ? reader->stats().invalid : 0; };
-    writer_->SetInvalid(SessionStream::kImu, count(imu_reader_));
-    writer_->SetInvalid(SessionStream::kMagnetic, count(mag_reader_));
-    writer_->SetInvalid(SessionStream::kWifi, count(wifi_reader_));
-    writer_->SetInvalid(SessionStream::kImage, count(image_reader_));
-    writer_->SetInvalid(SessionStream::kCameraInfo, count(info_reader_));
-    writer_->SetInvalid(SessionStream::kOdometry, count(odom_reader_));
-    writer_->SetInvalid(SessionStream::kGroundTruth, count(gt_reader_));
+    for (size_t i = 0; i < kNumSessionStreams; ++i) writer_->SetInvalid(static_cast<SessionStream>(i), invalid_[i]);
     core::Json extra;
     extra["device_id"] = device_id();
     extra["topic_prefix"] = options_.topic_prefix;
@@ -254,7 +249,18 @@ class SensorRecorder : public runtime::Component {
     }
   }
 
+  // Each reader's samples dropped by the runtime's validation, kept in invalid_ before it goes.
   void DestroyReaders() {
+    const auto keep = [this](SessionStream stream, const auto& reader) {
+      if (reader) invalid_[static_cast<size_t>(stream)] = reader->stats().invalid;
+    };
+    keep(SessionStream::kImu, imu_reader_);
+    keep(SessionStream::kMagnetic, mag_reader_);
+    keep(SessionStream::kWifi, wifi_reader_);
+    keep(SessionStream::kImage, image_reader_);
+    keep(SessionStream::kCameraInfo, info_reader_);
+    keep(SessionStream::kOdometry, odom_reader_);
+    keep(SessionStream::kGroundTruth, gt_reader_);
     imu_reader_.reset();
     mag_reader_.reset();
     wifi_reader_.reset();
@@ -304,6 +310,7 @@ class SensorRecorder : public runtime::Component {
   SensorRecorderOptions options_;
   fs::path out_dir_;
   std::unique_ptr<SessionWriter> writer_;  // thread-safe; set before the readers, reset after
+  std::array<uint64_t, kNumSessionStreams> invalid_{};  // DestroyReaders' copy of the readers' counts
   std::atomic<int64_t> last_arrival_ns_{0};
   std::atomic<uint64_t> simulated_samples_{0};
   bool shutdown_requested_ = false;  // CheckIdle's timer thread only
