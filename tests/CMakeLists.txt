@@ -20,6 +20,10 @@ emloc_add_test(tests/matcher_restart_test SOURCES matcher_restart_test.cc LABELS
 # The demo's robot through the components over DDS and through the replay driver: one loop.
 emloc_add_test(tests/one_loop_test SOURCES one_loop_test.cc
   LIBS emloc::replay emloc::simulation emloc::runtime LABELS dds TIMEOUT 300)
+# It compares the components with the replay driver on the sensor clock, assuming the matcher
+# answers within the fixed latency (2 s of wall time); beside a COLMAP test on 2 cores its
+# features case once missed that and planned a request one frame early. It runs alone.
+set_tests_properties(tests/one_loop_test PROPERTIES RUN_SERIAL TRUE)
 # Fault drills over DDS: the device's localizer process and the map_server process SIGKILLed
 # during a run and restarted (the pose_matcher's drill is matcher_restart_test).
 emloc_add_test(faults/process_kill_test SOURCES faults/process_kill_test.cc
