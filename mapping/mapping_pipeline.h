@@ -51,11 +51,7 @@ struct MappingPipelineOptions {
   SessionScaleOptions session_scale;
   // A walking session's PDR (its steps give the scale): the step-length model calibrated on ILC
   // unless the caller has the walker's own.
-  odometry::PdrOptions session_pdr = [] {
-    odometry::PdrOptions o;
-    o.step_length = odometry::IlcSite1F3StepLength();
-    return o;
-  }();
+  odometry::PdrOptions session_pdr = DefaultSessionPdr();
   SessionFingerprintOptions session_fingerprints;
   // Work folder (created); COLMAP's database, models and logs live here.
   std::filesystem::path workspace;

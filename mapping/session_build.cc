@@ -50,6 +50,25 @@ core::SensorTrace WithUniqueStamps(const core::SensorTrace& trace, size_t* dropp
 
 fs::path SessionImageDir(const fs::path& dir) { return dir / sensing::kSessionImageDir; }
 
+SessionFrames FramesOfSession(const core::Map& map, const SessionInput& session, uint32_t trace_id) {
+  SessionFrames frames;
+  for (const core::Node& node : map.nodes) {
+    if (trace_id != core::kInvalidId && node.trace_id != trace_id) continue;
+    ++frames.nodes_of_trace;
+    const auto it = session.stamp_of_image.find(fs::path(node.image_name).filename().string());
+    if (it == session.stamp_of_image.end()) continue;
+    frames.nodes.push_back(node);
+    frames.stamps.push_back({node.node_id, it->second});
+  }
+  return frames;
+}
+
+odometry::PdrOptions DefaultSessionPdr() {
+  odometry::PdrOptions pdr;
+  pdr.step_length = odometry::IlcSite1F3StepLength();
+  return pdr;
+}
+
 bool LoadSession(const fs::path& dir, SessionInput* session, std::string* error) {
   SessionInput s;
   s.dir = dir;
@@ -164,26 +183,17 @@ bool AttachSessionFingerprints(core::Map* map, const std::vector<SessionInput>& 
       if (t.name == session.folder) trace_id = t.trace_id;
     }
     if (trace_id == core::kInvalidId) continue;  // nothing of it registered
-    std::vector<core::Node> nodes;
-    std::vector<NodeStamp> frames;
-    for (const core::Node& node : map->nodes) {
-      if (node.trace_id != trace_id) continue;
-      ++total.nodes;
-      const auto it = session.stamp_of_image.find(fs::path(node.image_name).filename().string());
-      if (it == session.stamp_of_image.end()) {
-        ++total.nodes_without_stamp;
-        continue;
-      }
-      nodes.push_back(node);
-      frames.push_back({node.node_id, it->second});
-    }
+    const SessionFrames of = FramesOfSession(*map, session, trace_id);
+    total.nodes += of.nodes_of_trace;
+    total.nodes_without_stamp += of.nodes_of_trace - of.nodes.size();
+    const std::vector<NodeStamp>& frames = of.stamps;
     if (frames.empty()) {
-      return SetError(error, session.dir.string() + ": none of its " + std::to_string(total.nodes) +
+      return SetError(error, session.dir.string() + ": none of its " + std::to_string(of.nodes_of_trace) +
                                  " registered frames has an IMAGE record: its scans cannot be placed");
     }
     core::HorizontalFrame frame;
     std::string why;
-    if (!core::EstimateHorizontalFrame(nodes, 1.0, &frame, &why)) {
+    if (!core::EstimateHorizontalFrame(of.nodes, 1.0, &frame, &why)) {
       return SetError(error, session.dir.string() + ": floor frame: " + why);
     }
     size_t duplicates = 0;

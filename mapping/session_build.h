@@ -45,6 +45,19 @@ bool LoadSession(const std::filesystem::path& dir, SessionInput* session, std::s
 // The session's image folder.
 std::filesystem::path SessionImageDir(const std::filesystem::path& dir);
 
+// A walking session's PDR when the walker has no model of their own: the step-length model
+// calibrated on ILC (odometry::IlcSite1F3StepLength); the build's default and emloc_eval session's.
+odometry::PdrOptions DefaultSessionPdr();
+
+// The map's nodes of `session` (of trace `trace_id`; kInvalidId: of any trace) whose image has an
+// IMAGE record, with those stamps, in the map's order; the others are counted.
+struct SessionFrames {
+  std::vector<core::Node> nodes;
+  std::vector<NodeStamp> stamps;  // per node
+  size_t nodes_of_trace = 0;      // stamped or not
+};
+SessionFrames FramesOfSession(const core::Map& map, const SessionInput& session, uint32_t trace_id);
+
 struct SessionScaleResult {
   ScaleSpec spec;           // kOdometry or kPdr with the fitted metres per unit and sigma
   std::string detail;       // one line: source, value, sigma, windows, frames

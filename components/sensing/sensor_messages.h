@@ -78,6 +78,21 @@ inline emloc_msg_dds__WifiScan_ WifiMessage(const core::WifiScan& scan, const st
   return msg;
 }
 
+// A stored frame's encoded bytes as CompressedImage: format "png" when the bytes say PNG, else
+// "jpeg". Points into `bytes` and `frame_id`.
+inline sensor_msgs_msg_dds__CompressedImage_ CompressedImageMessage(int64_t stamp_ns, const std::vector<uint8_t>& bytes,
+                                                                    const std::string& frame_id) {
+  const bool png = bytes.size() >= 4 && bytes[0] == 0x89 && bytes[1] == 'P' && bytes[2] == 'N' && bytes[3] == 'G';
+  sensor_msgs_msg_dds__CompressedImage_ msg{};
+  msg.header.stamp = runtime::ToRosTime(stamp_ns);
+  msg.header.frame_id = const_cast<char*>(frame_id.c_str());
+  msg.format = const_cast<char*>(png ? "png" : "jpeg");
+  msg.data._length = msg.data._maximum = static_cast<uint32_t>(bytes.size());
+  msg.data._buffer = const_cast<uint8_t*>(bytes.data());
+  msg.data._release = false;
+  return msg;
+}
+
 // A planar odometry pose as nav_msgs/Odometry (z 0, yaw about z, OdometrySample::RosPoseCovariance).
 inline nav_msgs_msg_dds__Odometry_ OdometryMessage(const core::OdometrySample& s, const std::string& frame_id,
                                                    const std::string& child_frame_id) {

@@ -230,17 +230,8 @@ class SensorReplay : public runtime::Component {
       ++images_skipped_;
       return;
     }
-    const bool png = bytes.size() >= 4 && bytes[0] == 0x89 && bytes[1] == 'P' && bytes[2] == 'N' && bytes[3] == 'G';
-    std::string format = png ? "png" : "jpeg";
     const std::string frame = FrameId("camera");
-    sensor_msgs_msg_dds__CompressedImage_ msg{};
-    msg.header.stamp = runtime::ToRosTime(image.stamp_ns);
-    msg.header.frame_id = const_cast<char*>(frame.c_str());
-    msg.format = format.data();
-    msg.data._length = msg.data._maximum = static_cast<uint32_t>(bytes.size());
-    msg.data._buffer = bytes.data();
-    msg.data._release = false;
-    image_writer_->Write(msg);
+    image_writer_->Write(CompressedImageMessage(image.stamp_ns, bytes, frame));
   }
 
   void PublishImu(const core::ImuSample& s) {

@@ -452,16 +452,8 @@ class SensorSim : public runtime::Component {
       LogWarn("cannot read image " + (image_dir_ / ref.path).string() + "; skipped");
       return;
     }
-    const bool png = bytes.size() >= 4 && bytes[0] == 0x89 && bytes[1] == 'P' && bytes[2] == 'N' && bytes[3] == 'G';
-    std::string format = png ? "png" : "jpeg";
     const std::string frame = FrameId("camera");
-    sensor_msgs_msg_dds__CompressedImage_ msg{};
-    msg.header.stamp = runtime::ToRosTime(ref.stamp_ns);
-    msg.header.frame_id = const_cast<char*>(frame.c_str());
-    msg.format = format.data();
-    msg.data._length = msg.data._maximum = static_cast<uint32_t>(bytes.size());
-    msg.data._buffer = bytes.data();
-    msg.data._release = false;
+    const sensor_msgs_msg_dds__CompressedImage_ msg = sensing::CompressedImageMessage(ref.stamp_ns, bytes, frame);
     // CameraInfo first, so a subscriber has the intrinsics when the frame arrives.
     const uint32_t camera_id = image_camera_[i];
     const auto cam = std::find_if(cameras_.begin(), cameras_.end(), [&](const core::Camera& c) { return c.camera_id == camera_id; });

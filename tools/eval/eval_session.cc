@@ -149,13 +149,6 @@ Json FitJson(const RobustFit& f, size_t pairs) {
   return j;
 }
 
-// The walking session's PDR as emloc_map build --session's default: the ILC-calibrated steps.
-odometry::PdrOptions IlcPdr() {
-  odometry::PdrOptions o;
-  o.step_length = odometry::IlcSite1F3StepLength();
-  return o;
-}
-
 }  // namespace
 
 bool SessionEvalOptions::Check(std::string* error) const {
@@ -192,14 +185,9 @@ int RunSessionEval(const SessionEvalOptions& options, std::ostream& out, std::os
   if (gt.size() < 2) throw std::runtime_error(options.session.string() + ": no ground truth (GT records) to score against");
 
   // The session's frames in the map: nodes whose image has an IMAGE record.
-  std::vector<core::Node> nodes;
-  std::vector<mapping::NodeStamp> frames;
-  for (const core::Node& node : map->nodes) {
-    const auto it = session.stamp_of_image.find(std::filesystem::path(node.image_name).filename().string());
-    if (it == session.stamp_of_image.end()) continue;
-    nodes.push_back(node);
-    frames.push_back({node.node_id, it->second});
-  }
+  const mapping::SessionFrames of = mapping::FramesOfSession(*map, session, core::kInvalidId);
+  const std::vector<core::Node>& nodes = of.nodes;
+  const std::vector<mapping::NodeStamp>& frames = of.stamps;
   core::HorizontalFrame frame;
   if (nodes.size() < 3 || !core::EstimateHorizontalFrame(nodes, 1.0, &frame, &error)) {
     throw std::runtime_error("fewer than 3 of the session's frames are in the map" + (error.empty() ? "" : ": " + error));
@@ -241,7 +229,7 @@ int RunSessionEval(const SessionEvalOptions& options, std::ostream& out, std::os
     if (!centres) throw std::runtime_error(error);
     const bool odometry = !session.trace.odometry.empty();
     const auto fit = odometry ? mapping::FitScaleToOdometry(*centres, session.trace.odometry, mapping::SessionScaleOptions{}, &error)
-                              : mapping::FitScaleToSteps(*centres, odometry::RunPdr(session.trace, IlcPdr()),
+                              : mapping::FitScaleToSteps(*centres, odometry::RunPdr(session.trace, mapping::DefaultSessionPdr()),
                                                          mapping::SessionScaleOptions{}, &error);
     if (!fit) throw std::runtime_error("refit: " + error);
     // The fit's metres per map metre against the truth's.
