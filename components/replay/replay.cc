@@ -1,5 +1,6 @@
 #include "emloc/replay/replay.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <fstream>
@@ -230,6 +231,34 @@ DeviceStreams StreamsFromTrace(const core::SensorTrace& trace, const core::Matri
   streams.wifi = trace.wifi;
   streams.magnetic = trace.magnetic;
   return streams;
+}
+
+std::vector<ReplayImage> ImagesFromTrace(const core::SensorTrace& trace, const std::filesystem::path& trace_dir,
+                                         size_t* without_camera) {
+  std::vector<const core::CameraInfoSample*> infos;
+  for (const core::CameraInfoSample& c : trace.camera_info) infos.push_back(&c);
+  std::stable_sort(infos.begin(), infos.end(),
+                   [](const core::CameraInfoSample* a, const core::CameraInfoSample* b) { return a->stamp_ns < b->stamp_ns; });
+  std::vector<ReplayImage> images;
+  size_t missing = 0;
+  for (const core::ImageRef& ref : trace.images) {
+    const auto after = std::upper_bound(infos.begin(), infos.end(), ref.stamp_ns,
+                                        [](int64_t stamp, const core::CameraInfoSample* c) { return stamp < c->stamp_ns; });
+    if (after == infos.begin()) {
+      ++missing;
+      continue;
+    }
+    ReplayImage image;
+    image.stamp_ns = ref.stamp_ns;
+    const std::filesystem::path path(ref.path);
+    image.path = path.is_absolute() ? path : trace_dir / path;
+    image.camera = (*(after - 1))->camera;
+    images.push_back(std::move(image));
+  }
+  std::stable_sort(images.begin(), images.end(),
+                   [](const ReplayImage& a, const ReplayImage& b) { return a.stamp_ns < b.stamp_ns; });
+  if (without_camera) *without_camera = missing;
+  return images;
 }
 
 ReplayLog Replay(const DeviceStreams& streams, localizer::DeviceLocalizer* device, server::MatchService* matcher,

@@ -107,6 +107,13 @@ struct ReplayLog {
 // Images are added by the caller (their files and cameras).
 DeviceStreams StreamsFromTrace(const core::SensorTrace& trace, const core::Matrix6d& odometry_covariance);
 
+// The camera frames of a recorded trace (its IMAGE records, paths relative to `trace_dir` unless
+// absolute), each with the camera of the newest CAMINFO record at or before its stamp, in stamp
+// order: what sensor_replay publishes of a session. A frame with no CameraInfo before it is left
+// out and counted in *without_camera (may be null).
+std::vector<ReplayImage> ImagesFromTrace(const core::SensorTrace& trace, const std::filesystem::path& trace_dir,
+                                         size_t* without_camera);
+
 // Called after every input the device accepted (the evaluation reads the device's state here).
 using AfterInputHook = std::function<void(const localizer::DeviceLocalizer&)>;
 

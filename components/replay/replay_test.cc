@@ -197,5 +197,30 @@ TEST_F(CorridorRobot, MissingImagesAndNoMatcherDoNotBreakTheRun) {
   EXPECT_THROW(Replay(streams_, &*device_, nullptr, "", options), std::invalid_argument);
 }
 
+// A recorded trace's frames: relative paths resolved against the trace's folder, absolute ones
+// kept, each with the newest CameraInfo at or before it (in stamp order whatever the records'),
+// a frame before any CameraInfo left out and counted.
+TEST(ImagesFromTraceTest, FramesGetTheirFolderAndTheNewestCameraInfo) {
+  core::SensorTrace trace;
+  core::CameraInfoSample a, b;
+  a.stamp_ns = 100;
+  a.camera.width = 640;
+  b.stamp_ns = 300;
+  b.camera.width = 960;
+  trace.camera_info = {b, a};
+  trace.images = {{400, "images/400.jpg"}, {50, "images/50.jpg"}, {100, "/abs/100.jpg"}, {250, "images/250.jpg"}};
+  size_t without = 0;
+  const std::vector<ReplayImage> images = ImagesFromTrace(trace, "/sessions/robot1", &without);
+  EXPECT_EQ(without, 1u);
+  ASSERT_EQ(images.size(), 3u);
+  EXPECT_EQ(images[0].stamp_ns, 100);
+  EXPECT_EQ(images[0].path, std::filesystem::path("/abs/100.jpg"));
+  EXPECT_EQ(images[0].camera.width, 640u);
+  EXPECT_EQ(images[1].path, std::filesystem::path("/sessions/robot1/images/250.jpg"));
+  EXPECT_EQ(images[1].camera.width, 640u);
+  EXPECT_EQ(images[2].stamp_ns, 400);
+  EXPECT_EQ(images[2].camera.width, 960u);
+}
+
 }  // namespace
 }  // namespace emloc::replay

@@ -19,6 +19,9 @@
 //   kind                 person | robot (default person)
 //   seed                 world and noise seed (default 1); the same seed as the map's
 //                        `emloc_map simulate-sidechannels --seed` gives the same APs and fields
+//   noise_seed           the sensors' noise alone (default -1: `seed`): two walks of one world
+//                        (the same APs and fields) with independent noise, e.g. a mapping
+//                        session and a query walk
 //   image_dir            folder of the trajectory's images (optional: no images without it)
 //   images_every         publish every N-th frame of the trajectory (default 1)
 //   image_offset         start at frame index image_offset of the N (default 0)
@@ -97,6 +100,7 @@ struct SensorSimOptions {
   double min_pose_interval_s = 0.05;   // TrajectoryOptions::min_interval_s
   std::string kind = "person";         // person | robot
   int64_t seed = 1;                    // world and noise seed
+  int64_t noise_seed = -1;             // < 0: seed
   std::string image_dir;               // images of the trajectory (optional)
   int64_t images_every = 1;            // every N-th frame
   int64_t image_offset = 0;            // first frame index (mod images_every)
@@ -185,6 +189,7 @@ class SensorSim : public runtime::Component {
     p.Get("min_pose_interval_s", &options_.min_pose_interval_s);
     p.Get("kind", &options_.kind);
     p.Get("seed", &options_.seed);
+    p.Get("noise_seed", &options_.noise_seed);
     p.Get("image_dir", &options_.image_dir);
     p.Get("images_every", &options_.images_every);
     p.Get("image_offset", &options_.image_offset);
@@ -238,12 +243,14 @@ class SensorSim : public runtime::Component {
     model.odometry_scale_error = options_.odometry_scale_error;
     if (std::string why; !model.Check(&why)) return Status::Error("sensor_sim '" + name() + "': " + why);
     const uint64_t seed = static_cast<uint64_t>(options_.seed);
+    const uint64_t noise_seed = options_.noise_seed < 0 ? seed : static_cast<uint64_t>(options_.noise_seed);
     const DeviceKind kind = *DeviceKindFromName(options_.kind);
+    const SimulatedWorld world(model, seed);
     if (options_.loop) {
-      walk_.emplace(*trajectory, SimulatedWorld(model, seed), seed, kind);
+      walk_.emplace(*trajectory, world, noise_seed, kind);
       trace_ = walk_->Lap(0, nullptr);
     } else {
-      trace_ = SimulateTrace(*trajectory, model, seed, kind);
+      trace_ = SimulateTrace(*trajectory, world, noise_seed, kind);
     }
     cameras_ = trajectory->cameras();
     frame_ = trajectory->frame();

@@ -47,6 +47,7 @@ struct Received {
   size_t imu = 0, magnetic = 0, wifi = 0, odom = 0, images = 0, decoded = 0, camera_info = 0, ground_truth = 0;
   size_t not_marked = 0;   // frame_id without "simulated"
   size_t wifi_readings = 0;
+  double wifi_rssi_sum = 0.0;
   double fx = 0.0;
 };
 
@@ -96,6 +97,7 @@ TEST(SensorSimComponentTest, PublishesEverySimulatedStreamAndTheRealFrames) {
         std::lock_guard<std::mutex> lock(got.mutex);
         ++got.wifi;
         got.wifi_readings += m.readings._length;
+        for (uint32_t i = 0; i < m.readings._length; ++i) got.wifi_rssi_sum += m.readings._buffer[i].rssi_dbm;
         got.not_marked += !Marked(m.header.frame_id);
       });
   runtime::Reader<nav_msgs_msg_dds__Odometry_> odom(
@@ -132,7 +134,7 @@ TEST(SensorSimComponentTest, PublishesEverySimulatedStreamAndTheRealFrames) {
       });
 
   std::atomic<bool> done{false};
-  const std::string yaml = "map: " + map_path.string() + "\nkind: robot\nseed: 5\nspeed: 20.0\n"
+  const std::string yaml = "map: " + map_path.string() + "\nkind: robot\nseed: 5\nnoise_seed: 9\nspeed: 20.0\n"
                            "walk_speed_mps: 1.0\nimage_dir: " + images.string() +
                            "\nimages_every: 2\nimage_offset: 1\nstart_delay_ms: 200\nshutdown_when_done: true\n"
                            "topic_prefix: " + prefix + "\n";
@@ -151,7 +153,9 @@ TEST(SensorSimComponentTest, PublishesEverySimulatedStreamAndTheRealFrames) {
   options.walk_speed_mps = 1.0;
   const auto trajectory = TrajectoryFromMap(map, options, &error);
   ASSERT_TRUE(trajectory) << error;
-  const core::SensorTrace trace = SimulateTrace(*trajectory, SensorModel{}, 5, DeviceKind::kRobot);
+  // World seed 5 (its APs and fields), the sensors' noise of seed 9 (noise_seed).
+  const core::SensorTrace trace = SimulateTrace(*trajectory, SimulatedWorld(SensorModel{}, 5), 9, DeviceKind::kRobot);
+  const core::SensorTrace seed5 = SimulateTrace(*trajectory, SensorModel{}, 5, DeviceKind::kRobot);
   std::lock_guard<std::mutex> lock(got.mutex);
   EXPECT_EQ(got.imu, trace.imu.size());
   EXPECT_EQ(got.magnetic, trace.magnetic.size());
@@ -165,6 +169,15 @@ TEST(SensorSimComponentTest, PublishesEverySimulatedStreamAndTheRealFrames) {
   size_t readings = 0;
   for (const auto& s : trace.wifi) readings += s.observations.size();
   EXPECT_EQ(got.wifi_readings, readings);
+  double rssi_sum = 0.0, seed5_sum = 0.0;
+  for (const auto& scan : trace.wifi) {
+    for (const auto& o : scan.observations) rssi_sum += o.rssi_dbm;
+  }
+  for (const auto& scan : seed5.wifi) {
+    for (const auto& o : scan.observations) seed5_sum += o.rssi_dbm;
+  }
+  EXPECT_NEAR(got.wifi_rssi_sum, rssi_sum, 1e-3);
+  EXPECT_GT(std::abs(got.wifi_rssi_sum - seed5_sum), 1.0);  // other noise than seed 5's
   EXPECT_GT(got.imu, 500u);
   EXPECT_EQ(got.not_marked, 0u);
 }

@@ -204,13 +204,21 @@ core::SensorTrace BackAndForthWalk::Lap(size_t lap, const core::OdometrySample* 
 
 bool AttachSimulatedFingerprints(core::Map* map, const core::HorizontalFrame& frame, const SensorModel& model,
                                  uint64_t seed, FingerprintStats* stats, std::string* error) {
+  return AttachSimulatedFingerprintsAt(
+      map, [&frame](const core::Node& n) { return frame.CameraPosition(n.world_from_camera); }, frame.metres_per_unit,
+      model, seed, stats, error);
+}
+
+bool AttachSimulatedFingerprintsAt(core::Map* map, const NodeFloorPosition& floor_position, double metres_per_unit,
+                                   const SensorModel& model, uint64_t seed, FingerprintStats* stats,
+                                   std::string* error) {
   if (map == nullptr) throw std::invalid_argument("AttachSimulatedFingerprints: null map");
   const SimulatedWorld world(model, seed);  // throws on a bad model
   if (map->nodes.empty()) {
     if (error) *error = "map has no nodes";
     return false;
   }
-  if (!std::isfinite(frame.metres_per_unit) || frame.metres_per_unit <= 0.0) {
+  if (!std::isfinite(metres_per_unit) || metres_per_unit <= 0.0) {
     if (error) *error = "floor frame: metres_per_unit must be > 0";
     return false;
   }
@@ -234,7 +242,11 @@ bool AttachSimulatedFingerprints(core::Map* map, const core::HorizontalFrame& fr
     std::vector<Eigen::Vector2d> positions;
     std::vector<double> distance(nodes.size(), 0.0);
     for (size_t i = 0; i < nodes.size(); ++i) {
-      positions.push_back(frame.CameraPosition(nodes[i]->world_from_camera));
+      positions.push_back(floor_position(*nodes[i]));
+      if (!positions.back().allFinite()) {
+        if (error) *error = "node " + std::to_string(nodes[i]->node_id) + ": floor position is not finite";
+        return false;
+      }
       if (i > 0) distance[i] = distance[i - 1] + (positions[i] - positions[i - 1]).norm();
     }
     // The magnitude along the walk every 0.1 m, with the magnetometer's noise on |B|.
@@ -278,7 +290,7 @@ bool AttachSimulatedFingerprints(core::Map* map, const core::HorizontalFrame& fr
       const std::vector<float> magnetic = sidechannel::ExtractMagneticSegment(track, distance[i], segment);
       if (!magnetic.empty()) {
         fp.magnetic.magnitudes_ut = magnetic;
-        fp.magnetic.sample_spacing = segment.spacing / frame.metres_per_unit;
+        fp.magnetic.sample_spacing = segment.spacing / metres_per_unit;
         ++sequences;
       }
       result[fp.owner_id] = std::move(fp);
@@ -301,7 +313,7 @@ bool AttachSimulatedFingerprints(core::Map* map, const core::HorizontalFrame& fr
   }
   map->metadata.provenance.source_traces.push_back(
       "SIMULATED side channels (WiFi, magnetic) by emloc::simulation, seed " + std::to_string(seed) +
-      ", model calibrated on ILC site1/F3, " + std::to_string(frame.metres_per_unit) + " metres per map unit");
+      ", model calibrated on ILC site1/F3, " + std::to_string(metres_per_unit) + " metres per map unit");
   if (stats) {
     stats->nodes = map->nodes.size();
     stats->mean_aps_per_node = map->nodes.empty() ? 0 : total_aps / map->nodes.size();

@@ -19,6 +19,7 @@
 // heading) at ground_truth_rate_hz, and the trajectory's image names at their pose times.
 
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <string>
 
@@ -101,5 +102,14 @@ struct FingerprintStats {
 // nodes or a non-finite pose.
 bool AttachSimulatedFingerprints(core::Map* map, const core::HorizontalFrame& frame, const SensorModel& model,
                                  uint64_t seed, FingerprintStats* stats, std::string* error);
+
+// The same with each node's floor position (metres) given by `floor_position` instead of a
+// floor frame, and `metres_per_unit` for the magnetic sequences' spacing: e.g. the simulated
+// fingerprints a map's nodes would get where a robust alignment puts them in the world of a
+// recorded simulated session. False with *error also for a non-finite position.
+using NodeFloorPosition = std::function<Eigen::Vector2d(const core::Node&)>;
+bool AttachSimulatedFingerprintsAt(core::Map* map, const NodeFloorPosition& floor_position, double metres_per_unit,
+                                   const SensorModel& model, uint64_t seed, FingerprintStats* stats,
+                                   std::string* error);
 
 }  // namespace emloc::simulation

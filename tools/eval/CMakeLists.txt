@@ -75,7 +75,7 @@ if(TARGET eval_eval_policy_test)
 endif()
 
 # session: a map built from a recorded session against the session's ground truth (scale error,
-# placement of the measured fingerprints).
+# placement of the measured fingerprints, localisation through the shipped loop).
 target_sources(emloc_eval_cli PRIVATE eval_session.cc)
-target_link_libraries(emloc_eval_cli PRIVATE emloc::mapping)
-emloc_add_test(eval/eval_session_test SOURCES eval_session_test.cc LIBS emloc::eval_cli emloc::sensing LABELS unit)
+target_link_libraries(emloc_eval_cli PRIVATE emloc::mapping emloc::localizer emloc::replay emloc::server emloc::simulation)
+emloc_add_test(eval/eval_session_test SOURCES eval_session_test.cc LIBS emloc::eval_cli emloc::sensing emloc::simulation LABELS unit)

@@ -1,6 +1,7 @@
 #include "tools/eval/eval_session.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <complex>
 #include <map>
@@ -12,8 +13,12 @@
 #include "emloc/core/horizontal_frame.h"
 #include "emloc/core/map_io.h"
 #include "emloc/core/statistics.h"
+#include "emloc/localizer/device_localizer.h"
 #include "emloc/mapping/session_build.h"
 #include "emloc/odometry/pdr.h"
+#include "emloc/replay/replay.h"
+#include "emloc/server/match_service.h"
+#include "emloc/simulation/simulate.h"
 #include "tools/common/cli.h"
 #include "tools/common/json.h"
 
@@ -149,11 +154,117 @@ Json FitJson(const RobustFit& f, size_t pairs) {
   return j;
 }
 
+// The map with its node fingerprints' WiFi and magnetic parts replaced by those `session`
+// gives with the build's code (the map's trace that holds the session's stamped frames).
+core::Map WithSessionFingerprints(const core::Map& map, const mapping::SessionInput& session,
+                                  const mapping::SessionFrames& frames, mapping::SessionFingerprintSummary* summary) {
+  core::Map m = map;
+  for (core::Fingerprint& f : m.fingerprints) {
+    if (f.owner != core::FingerprintOwner::kNode) continue;
+    f.wifi.clear();
+    f.magnetic = {};
+    f.source = core::FingerprintSource::kUnknown;
+  }
+  mapping::SessionInput input = session;
+  for (const core::Trace& t : m.traces) {
+    if (!frames.nodes.empty() && t.trace_id == frames.nodes.front().trace_id) input.folder = t.name;
+  }
+  std::string error;
+  if (!mapping::AttachSessionFingerprints(&m, {input}, mapping::SessionFingerprintOptions{}, summary, &error)) {
+    throw std::runtime_error("measured fingerprints: " + error);
+  }
+  return m;
+}
+
+struct LocalizationScore {
+  size_t poses = 0, scored = 0, localised = 0;
+  size_t requests = 0, successes = 0, fixes = 0;
+  std::vector<double> errors, localised_errors;  // metres, of the scored poses
+  double loop_s = 0.0;
+};
+
+// `streams` through the shipped loop on `map` (in memory, metres), the demo robot's settings;
+// every pose in the truth's floor frame by `truth_from_floor` against `gt`.
+LocalizationScore Localize(const core::Map& map, const core::HorizontalFrame& frame, const replay::DeviceStreams& streams,
+                           const std::vector<core::Waypoint>& gt, const Similarity2d& truth_from_floor, uint32_t seed) {
+  namespace lc = localizer;
+  std::string error;
+  const std::optional<lc::DeviceMap> device_map = lc::MakeCameraMap(map, 1.0, {}, "session_eval", &error);
+  if (!device_map) throw std::runtime_error("localize: " + error);
+  lc::DeviceLocalizerOptions options;  // launch_configs/demo.yaml robot1_localizer
+  options.propose_k = 5;
+  options.min_inliers = 8;
+  options.online.fix_valid_s = 3.0;
+  options.online.filter.seed = seed;
+  lc::DeviceLocalizer device(*device_map, options);
+  server::MatchServiceOptions service_options;  // the pose_matcher's, 4096 features
+  service_options.map_id = device_map->map_id;
+  service_options.features.max_num_features = 4096;
+  server::MatchService service(map, service_options);
+  std::vector<std::pair<int64_t, lc::DeviceStatus>> statuses;
+  const auto t0 = std::chrono::steady_clock::now();
+  const replay::ReplayLog log = replay::Replay(streams, &device, &service, device_map->map_id, replay::ReplayOptions{},
+                                               [&statuses](const lc::DeviceLocalizer& d) {
+                                                 const lc::DeviceStatusReport r = d.Status();
+                                                 statuses.emplace_back(r.stamp_ns, r.status);
+                                               });
+  LocalizationScore score;
+  score.loop_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  std::stable_sort(statuses.begin(), statuses.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  score.requests = log.requests.size();
+  for (const replay::ReplayLog::Answer& a : log.answers) {
+    score.successes += a.answer.success;
+    score.fixes += a.outcome == lc::DeviceLocalizer::MatchOutcome::kApplied;
+  }
+  for (const lc::DevicePose& pose : log.poses) {
+    ++score.poses;
+    const auto after = std::upper_bound(statuses.begin(), statuses.end(), pose.stamp_ns,
+                                        [](int64_t stamp, const auto& s) { return stamp < s.first; });
+    const bool localised = after != statuses.begin() && (after - 1)->second == lc::DeviceStatus::kLocalized;
+    score.localised += localised;
+    const auto truth = TruthAt(gt, pose.stamp_ns);
+    if (!truth || !pose.position.allFinite()) continue;
+    const Eigen::Vector2d floor = frame.ToFloor(pose.position);
+    const double e = std::abs(truth_from_floor(Point(floor.x(), floor.y())) - *truth);
+    ++score.scored;
+    score.errors.push_back(e);
+    if (localised) score.localised_errors.push_back(e);
+  }
+  return score;
+}
+
+Json ScoreJson(const LocalizationScore& s) {
+  Json j;
+  j["poses"] = s.poses;
+  j["scored"] = s.scored;
+  j["localised_share"] = Real(s.poses ? static_cast<double>(s.localised) / static_cast<double>(s.poses) : NAN);
+  j["median_error_m"] = Real(core::Median(s.errors));
+  j["p75_error_m"] = Real(core::Quantile(s.errors, 0.75));
+  j["median_localised_error_m"] = Real(core::Median(s.localised_errors));
+  j["requests"] = s.requests;
+  j["successes"] = s.successes;
+  j["fixes_applied"] = s.fixes;
+  j["loop_s"] = Real(s.loop_s);
+  return j;
+}
+
+std::string ScoreLine(const std::string& name, const LocalizationScore& s) {
+  return "    " + name + ": " + std::to_string(s.poses) + " poses, localised " +
+         core::Num(s.poses ? 100.0 * static_cast<double>(s.localised) / static_cast<double>(s.poses) : NAN) +
+         " %, median error " + core::Num(core::Median(s.errors)) + " m (p75 " + core::Num(core::Quantile(s.errors, 0.75)) +
+         " m, localised " + core::Num(core::Median(s.localised_errors)) + " m), " + std::to_string(s.fixes) + " fixes of " +
+         std::to_string(s.requests) + " requests\n";
+}
+
 }  // namespace
 
 bool SessionEvalOptions::Check(std::string* error) const {
   if (map.empty() || session.empty()) {
     *error = "--map and --session are required";
+    return false;
+  }
+  if (!localize.empty() && world_seed < 0) {
+    *error = "--localize needs --world-seed (the simulator's seed of the sessions, for the simulated fingerprints)";
     return false;
   }
   return true;
@@ -166,6 +277,13 @@ void BindSessionEvalOptions(CLI::App& app, SessionEvalOptions& o) {
   app.add_flag("--refit-scale", o.refit_scale,
                "fit the scale again from this session (odometry, else PDR steps) on the map's frames: the "
                "scale a build from another recording of the same walk would get");
+  app.add_option("--localize", o.localize,
+                 "another recorded session of the same place: localise it through the shipped loop on the map with "
+                 "--session's measured fingerprints and on the same map with SIMULATED ones, side by side")
+      ->type_name("DIR");
+  app.add_option("--world-seed", o.world_seed, "with --localize: the simulator's world seed (sensor_sim's seed)")
+      ->check(tools::kNonNegative);
+  app.add_option("--seed", o.filter_seed, "with --localize: the particle filter's seed")->capture_default_str();
   app.footer(
       "Scores a session-built map against the session's ground truth (GT records): the scale (a robust "
       "2D similarity of the frames' floor positions to the truth at their stamps: its scale is the map's "
@@ -265,6 +383,55 @@ int RunSessionEval(const SessionEvalOptions& options, std::ostream& out, std::os
   f["max_error_m"] = Real(errors.empty() ? NAN : *std::max_element(errors.begin(), errors.end()));
   report["fingerprints"] = f;
 
+  std::string localize_lines;
+  if (!options.localize.empty()) {
+    mapping::SessionInput query;
+    if (!mapping::LoadSession(options.localize, &query, &error)) throw std::runtime_error(error);
+    if (query.trace.waypoints.size() < 2) {
+      throw std::runtime_error(options.localize.string() + ": no ground truth (GT records) to score against");
+    }
+    replay::DeviceStreams streams = replay::StreamsFromTrace(query.trace, simulation::SimulatedOdometryCovariance());
+    size_t without_camera = 0;
+    streams.images = replay::ImagesFromTrace(query.trace, options.localize, &without_camera);
+    mapping::SessionFingerprintSummary attached;
+    const core::Map measured = WithSessionFingerprints(*map, session, of, &attached);
+    core::Map simulated = *map;
+    simulation::FingerprintStats stats;
+    const auto at_truth = [&](const core::Node& n) {
+      const Eigen::Vector2d p = frame.CameraPosition(n.world_from_camera);
+      const Point q = similarity.transform(Point(p.x(), p.y()));
+      return Eigen::Vector2d(q.real(), q.imag());
+    };
+    if (!simulation::AttachSimulatedFingerprintsAt(&simulated, at_truth, scale, simulation::SensorModel{},
+                                                   static_cast<uint64_t>(options.world_seed), &stats, &error)) {
+      throw std::runtime_error("simulated fingerprints: " + error);
+    }
+    const std::vector<core::Waypoint>& query_gt = query.trace.waypoints;
+    const LocalizationScore m = Localize(measured, frame, streams, query_gt, rigid.transform, options.filter_seed);
+    const LocalizationScore sim = Localize(simulated, frame, streams, query_gt, rigid.transform, options.filter_seed);
+    Json l;
+    l["query_session"] = options.localize.string();
+    l["inputs"] = "REAL images; side channels as recorded (SIMULATED when the sessions come from sensor_sim)";
+    l["loop"] = "replay::Replay over localizer::DeviceLocalizer and server::MatchService (measured matcher latency)";
+    l["query_images"] = streams.images.size();
+    l["query_images_without_camera_info"] = without_camera;
+    l["world_seed"] = options.world_seed;
+    l["filter_seed"] = options.filter_seed;
+    l["measured_fingerprints"] = attached.detail;
+    l["measured_fingerprint_nodes"] = attached.nodes_with_wifi;
+    l["simulated_fingerprint_nodes"] = stats.nodes;
+    l["measured"] = ScoreJson(m);
+    l["simulated"] = ScoreJson(sim);
+    const auto ratio = [](double a, double b) { return Real(b > 0.0 ? a / b : NAN); };
+    l["ratio_median_error"] = ratio(core::Median(m.errors), core::Median(sim.errors));
+    l["ratio_localised_share"] = ratio(static_cast<double>(m.localised) / std::max<size_t>(m.poses, 1),
+                                       static_cast<double>(sim.localised) / std::max<size_t>(sim.poses, 1));
+    report["localization"] = l;
+    localize_lines = "  localisation of " + options.localize.string() + " (" + std::to_string(streams.images.size()) +
+                     " frames, filter seed " + std::to_string(options.filter_seed) + "):\n" +
+                     ScoreLine("measured fingerprints ", m) + ScoreLine("simulated fingerprints", sim);
+  }
+
   out << "session " << options.session.string() << " vs its ground truth: " << source.size() << " frames, extent "
       << core::Num(extent) << " m\n"
       << "  scale: map " << core::ScaleSourceName(map->metadata.scale_source) << " " << core::Num(map->metadata.scale_factor)
@@ -274,7 +441,7 @@ int RunSessionEval(const SessionEvalOptions& options, std::ostream& out, std::os
       << "  fingerprints: " << errors.size() << " placed scans scored, median " << core::Num(core::Median(errors))
       << " m, p90 " << core::Num(core::Quantile(errors, 0.9)) << " m (rigid fit " << rigid.num_inliers << "/"
       << source.size() << " inliers, rms " << core::Num(rigid.rms_inliers_m) << " m)\n"
-      << refit_line;
+      << refit_line << localize_lines;
   if (!options.json.empty()) {
     if (!tools::WriteJsonFile(options.json, report, &error)) throw std::runtime_error(error);
     err << "session: wrote " << options.json.string() << "\n";
