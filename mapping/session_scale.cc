@@ -297,8 +297,12 @@ bool SessionScaleOptions::Check(std::string* error) const {
   if (!std::isfinite(window_length_m) || window_length_m <= 0.0) {
     return Fail(error, "SessionScaleOptions: window_length_m must be finite and > 0");
   }
-  if (!std::isfinite(knot_spacing_m) || knot_spacing_m <= 0.0 || knot_spacing_m > window_length_m) {
-    return Fail(error, "SessionScaleOptions: knot_spacing_m must be in (0, window_length_m]");
+  if (!std::isfinite(odometry_window_length_m) || odometry_window_length_m <= 0.0) {
+    return Fail(error, "SessionScaleOptions: odometry_window_length_m must be finite and > 0");
+  }
+  if (!std::isfinite(knot_spacing_m) || knot_spacing_m <= 0.0 ||
+      knot_spacing_m > std::min(window_length_m, odometry_window_length_m)) {
+    return Fail(error, "SessionScaleOptions: knot_spacing_m must be in (0, both window lengths]");
   }
   if (!std::isfinite(max_frame_gap_m) || max_frame_gap_m <= 0.0) {
     return Fail(error, "SessionScaleOptions: max_frame_gap_m must be finite and > 0");
@@ -320,7 +324,9 @@ std::optional<SessionScale> FitScaleToOdometry(const std::vector<StampedCameraCe
   CheckOrThrow(options);
   const std::optional<ReferenceTrack> track = TrackFromOdometry(odometry, error);
   if (!track) return std::nullopt;
-  return Fit(cameras, *track, options, error);
+  SessionScaleOptions odometry_options = options;
+  odometry_options.window_length_m = options.odometry_window_length_m;
+  return Fit(cameras, *track, odometry_options, error);
 }
 
 std::optional<SessionScale> FitScaleToSteps(const std::vector<StampedCameraCentre>& cameras,

@@ -75,11 +75,17 @@ struct StampedCameraCentre {
 };
 
 struct SessionScaleOptions {
-  // A window closes when the reference has moved this far (metres). 2 m is about three steps of a
+  // A window of PDR steps closes when the reference has moved this far (metres). 2 m is about three steps of a
   // walker (0.7 m each), so a window's ends fall at arbitrary phases of a step and its length error
   // from step quantisation is a fraction of one step; SfM jitter of the two end centres is divided
   // by 2 m; and a 60 m corridor still gives about 30 windows for the median and MAD.
   double window_length_m = 2.0;
+  // The same for wheel odometry (FitScaleToOdometry), which has no step quantisation: two knot
+  // spacings, the shortest window whose polyline still has a bend to follow. The estimate is the
+  // inliers' total-distance ratio whatever the window length (step 3); the window sets how many
+  // ratios the outlier gate and sigma see, so a short robot session (the bundled 7.8 m corridor
+  // walk: 7 windows, against 3 of 2 m) still gets a robust fit.
+  double odometry_window_length_m = 1.0;
   // Knots of a window's polylines every this far of reference distance (metres). SfM noise sigma on
   // each centre lengthens a polyline of segments d by about 2 (sigma / d)^2: at a frame spacing of
   // 0.13 m (a corridor walk) 1 cm of jitter would add 1.2 %, at 0.5 m 0.08 %; a chord of 0.5 m

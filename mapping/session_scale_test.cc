@@ -121,15 +121,15 @@ TEST(SessionScaleTest, RecoversTheExactScaleFromNoiselessOdometry) {
   EXPECT_NEAR(fit->metres_per_unit, 5.0, 1e-9);
   EXPECT_NEAR(fit->sigma, 0.0, 1e-9);
   EXPECT_EQ(fit->source, "wheel_odometry");
-  EXPECT_GE(fit->windows_total, 27u);  // 60 m in windows of 2 m (2.0 or 2.1 m at 0.1 m per frame)
-  EXPECT_LE(fit->windows_total, 30u);
+  EXPECT_GE(fit->windows_total, 54u);  // 60 m in odometry windows of 1 m (1.0 or 1.1 m at 0.1 m per frame)
+  EXPECT_LE(fit->windows_total, 60u);
   EXPECT_EQ(fit->windows_used, fit->windows_total);
   EXPECT_EQ(fit->frames, 601u);
   EXPECT_EQ(fit->frames_outside_reference, 0u);
   EXPECT_NEAR(fit->inlier_spread, 0.0, 1e-9);
   for (const ScaleWindow& w : fit->windows) {
     EXPECT_TRUE(w.inlier);
-    EXPECT_GE(w.reference_distance_m, 1.9);  // chords through 0.5 m knots, corners cut alike
+    EXPECT_GE(w.reference_distance_m, 0.9);  // 1 m windows: chords through 0.5 m knots, corners cut alike
     EXPECT_LT(w.start_ns, w.end_ns);
   }
 }
@@ -324,10 +324,15 @@ TEST(SessionScaleTest, EveryBadInputIsAnError) {
   // The odometry moves, the cameras do not (SfM put every frame at one place).
   bad = cameras;
   for (StampedCameraCentre& c : bad) c.centre_in_model = cameras.front().centre_in_model;
-  expect_error(FitScaleToOdometry(bad, odometry, {}, &error), "0 windows of 2 m with camera motion");
-  // Too short a session: 7 m gives 3 windows.
-  const Route short_walk({{0, 0}, {7, 0}}, 1.0);
+  expect_error(FitScaleToOdometry(bad, odometry, {}, &error), "0 windows of 1 m with camera motion");
+  // Too short a session: 4 m gives 3 odometry windows of 1 m (and 7 m 3 of the steps' 2 m).
+  const Route short_walk({{0, 0}, {4, 0}}, 1.0);
   expect_error(FitScaleToOdometry(Cameras(short_walk, model), Odometry(short_walk), {}, &error),
+               "3 windows of 1 m with camera motion (3 complete");
+  const Route seven_metres({{0, 0}, {7, 0}}, 1.0);
+  SessionScaleOptions two_metres;
+  two_metres.odometry_window_length_m = 2.0;
+  expect_error(FitScaleToOdometry(Cameras(seven_metres, model), Odometry(seven_metres), two_metres, &error),
                "3 windows of 2 m with camera motion (3 complete");
 
   std::vector<odometry::PdrStep> st = steps;
