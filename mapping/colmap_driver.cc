@@ -515,16 +515,27 @@ ColmapRunResult ColmapDriver::Run(const ColmapRunRequest& request,
   using Intrinsics = ColmapDriverOptions::Intrinsics;
   const Intrinsics mode = options_.mapper_intrinsics;
   std::optional<MapperRun> kept;
+  std::string first_failure;  // kAuto: why the first run failed outright, when it did
   if (mode != Intrinsics::kFixedThenRefine) {
     kept = run_mapper(kStageMapper, false, result.sparse_dir);
-    if (!kept) return result;
-    result.intrinsics_used = IntrinsicsName(Intrinsics::kRefine);
+    if (!kept) {
+      // COLMAP's mapper exits 1 when its last attempt finds no initial pair, even after it
+      // registered part of the images (a corridor walk, nondeterministically): in kAuto the
+      // fixed-intrinsics run is the retry, as for a small model.
+      if (mode != Intrinsics::kAuto) return result;
+      first_failure = result.error;
+      result.error.clear();
+    } else {
+      result.intrinsics_used = IntrinsicsName(Intrinsics::kRefine);
+    }
   }
   const bool retry = mode == Intrinsics::kAuto &&
-                     static_cast<double>(kept->registered) <
-                         options_.retry_below_fraction * static_cast<double>(request.num_images);
+                     (!kept || static_cast<double>(kept->registered) <
+                                   options_.retry_below_fraction * static_cast<double>(request.num_images));
   if (mode == Intrinsics::kFixedThenRefine || retry) {
-    if (retry) {
+    if (!first_failure.empty()) {
+      report(kStageMapperFixed, "the first mapper run failed (" + first_failure + "); mapping again with the intrinsics fixed");
+    } else if (retry) {
       report(kStageMapperFixed, "the largest model holds " + std::to_string(kept->registered) + "/" +
                                     std::to_string(request.num_images) +
                                     " images; mapping again with the intrinsics fixed");
@@ -537,7 +548,10 @@ ColmapRunResult ColmapDriver::Run(const ColmapRunRequest& request,
       return result;
     }
     const auto fixed = run_mapper(kStageMapperFixed, true, fixed_dir);
-    if (!fixed) return result;
+    if (!fixed) {
+      if (!first_failure.empty()) result.error = first_failure + "; then " + result.error;
+      return result;
+    }
     if (!kept || fixed->registered > kept->registered) {
       if (fixed->any_model && !adjust_models(fixed_dir)) return result;
       std::filesystem::remove_all(result.sparse_dir, ec);

@@ -164,7 +164,9 @@ TEST(ColmapDriver, NoInitialPairIsDetected) {
 
 // A fake colmap: the mapper registers `refine` images of 12 when the intrinsics are refined and
 // `fixed` when they are held (it writes a model whose images.bin says which run made it);
-// bundle_adjuster appends "adjusted" to the model's images.bin.
+// bundle_adjuster appends "adjusted" to the model's images.bin. refine < 0: the refining run
+// registers some images, finds no initial pair for the rest and exits 1 without a model, as
+// COLMAP 3.8's mapper does on a hard corridor.
 std::filesystem::path FakeMapperColmap(const std::filesystem::path& dir, int refine, int fixed) {
   const auto fake = dir / "colmap";
   std::ofstream f(fake);
@@ -181,6 +183,7 @@ while [ $# -gt 0 ]; do
 done
 if [ "$cmd" = mapper ]; then
   if [ $fixed = 1 ]; then n=)SH" << fixed << "; tag=fixed; else n=" << refine << R"SH(; tag=refine; fi
+  if [ $n -lt 0 ]; then echo "Registering image #1 (5)"; echo 'No good initial image pair found.'; echo 'ERROR: failed to create sparse model'; exit 1; fi
   mkdir -p "$out/0"; echo $tag > "$out/0/images.bin"
   echo "Registering image #1 ($n)"
 fi
@@ -190,6 +193,45 @@ exit 0
   f.close();
   std::filesystem::permissions(fake, std::filesystem::perms::owner_all);
   return fake;
+}
+
+TEST(ColmapDriver, AutoIntrinsicsRetriesWhenTheFirstMapperRunFails) {
+  testing::TempDir dir;
+  ColmapDriverOptions o;
+  o.colmap_binary = FakeMapperColmap(dir.path(), /*refine=*/-1, /*fixed=*/12).string();
+  const ColmapRunRequest r = RequestIn(dir.path(), 12);
+  std::vector<std::string> messages;
+  const ColmapRunResult result =
+      ColmapDriver(o).Run(r, [&](const std::string& stage, const std::string& m) { messages.push_back(stage + ": " + m); });
+  ASSERT_TRUE(result.ok) << result.error;
+  EXPECT_EQ(result.intrinsics_used, "fixed-then-refine");
+  EXPECT_EQ(result.max_registered_images, 12u);
+  // Every attempt is in the stage table: the failed run, the fixed run, its adjustment.
+  ASSERT_EQ(result.stages.size(), 5u);
+  EXPECT_EQ(result.stages[2].stage, kStageMapper);
+  EXPECT_EQ(result.stages[2].exit_code, 1);
+  EXPECT_EQ(result.stages[3].stage, kStageMapperFixed);
+  EXPECT_EQ(testing::ReadFile(r.workspace / "sparse" / "0" / "images.bin"), "fixed\nadjusted\n");
+  const bool said = std::any_of(messages.begin(), messages.end(), [](const std::string& m) {
+    return m.find("the first mapper run failed (mapper failed (exit code 1)") != std::string::npos;
+  });
+  EXPECT_TRUE(said);
+
+  // With the intrinsics refined only, the failure is the build's, naming the log.
+  o.mapper_intrinsics = ColmapDriverOptions::Intrinsics::kRefine;
+  testing::TempDir dir2;
+  const ColmapRunResult refine_only = ColmapDriver(o).Run(RequestIn(dir2.path(), 12));
+  EXPECT_FALSE(refine_only.ok);
+  EXPECT_NE(refine_only.error.find("mapper failed (exit code 1)"), std::string::npos) << refine_only.error;
+
+  // Both runs failing: one error naming both.
+  testing::TempDir dir3;
+  ColmapDriverOptions both;
+  both.colmap_binary = FakeMapperColmap(dir3.path(), -1, -1).string();
+  const ColmapRunResult failed = ColmapDriver(both).Run(RequestIn(dir3.path(), 12));
+  EXPECT_FALSE(failed.ok);
+  EXPECT_NE(failed.error.find("mapper failed (exit code 1)"), std::string::npos) << failed.error;
+  EXPECT_NE(failed.error.find("; then mapper_fixed_intrinsics failed (exit code 1)"), std::string::npos) << failed.error;
 }
 
 TEST(ColmapDriver, AutoIntrinsicsRetriesWithFixedIntrinsicsAndKeepsTheLargerRun) {
