@@ -1,11 +1,13 @@
 # Record a mapping session of robot1 over DDS: sensor_sim drives a SIMULATED robot along the
-# bundled corridor walk (its COLMAP reference model; REAL frames, every one of the 40; SIMULATED
-# IMU, magnetometer, WiFi and wheel odometry, ground truth in floor metres; the scale is ASSUMED,
+# bundled corridor walk (its COLMAP reference model; REAL frames 1, 3, .., 39; SIMULATED IMU,
+# magnetometer, WiFi and wheel odometry, ground truth in floor metres; the scale is ASSUMED,
 # 5 m per model unit), and sensor_recorder writes what robot1 publishes into a session folder:
 #   build/sessions/robot1/trace.emtrace   the records (components/sensing/TRACE_FORMAT.md),
 #                                         flushed every 2 s
 #   build/sessions/robot1/images/         the frames as received
 #   build/sessions/robot1/summary.json    counts, gaps and dropped samples, at the end
+# Then `emloc_map build --session build/sessions/robot1 ...` makes a metric map from it
+# (scripts/demo.sh step 5), and record_query.yaml records a second walk to localise on it.
 # Run from the repository root (out_dir is relative to the working directory; a folder that
 # already holds a session is refused):
 #   build/bin/emloc_launch launch_configs/record_session.yaml
@@ -26,6 +28,8 @@ components:
       speed: 4.0
       image_dir: ../data/sample/corridor_floor1
       max_poses: 40
+      images_every: 2               # frames 1, 3, ..., 39: the map's
+      image_offset: 0
       start_delay_ms: 1000
       shutdown_when_done: true
   robot1_recorder:

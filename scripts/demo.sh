@@ -77,3 +77,24 @@ mkdir -p build/demo
   --out build/demo/corridor_sim.emloc --metres-per-unit 5 --seed 7
 "$BIN/emloc_map" radio --floor data/sample/ilc/site1_F3_map --out build/demo/site1_F3_map.emloc
 "$BIN/emloc_launch" launch_configs/demo.yaml
+
+echo
+echo "== 5. A map from a recorded session (launch_configs/record_session.yaml): sensor_sim drives robot1"
+echo "==    along the bundled corridor (REAL frames 1,3,..,39; SIMULATED wheel odometry, IMU,"
+echo "==    magnetometer and WiFi: the corridor data has no sensors) and sensor_recorder writes what it"
+echo "==    publishes over DDS into a session folder. emloc_map build --session runs SfM on its frames,"
+echo "==    fits the metric scale to the recorded odometry and attaches the recorded WiFi and magnetometer"
+echo "==    readings to the nodes as MEASURED fingerprints. A second recorded walk (record_query.yaml:"
+echo "==    frames 2,4,..,40, other sensor noise, the same simulated world) then localises on it through"
+echo "==    the shipped loop (replay of the localizer's and pose_matcher's libraries), beside the same map"
+echo "==    with SIMULATED fingerprints; the truth is the simulator's (ASSUMED 5 m per reference unit)."
+echo "==    20 frames over 7.6 m are little for SfM: the scale error and inliers printed say how good it is."
+rm -rf build/sessions/robot1 build/sessions/robot1_query
+"$BIN/emloc_launch" launch_configs/record_session.yaml
+"$BIN/emloc_launch" launch_configs/record_query.yaml
+rm -rf build/demo/session_ws
+"$BIN/emloc_map" build --session build/sessions/robot1 --workspace build/demo/session_ws \
+  --out build/demo/session_map.emloc --no-dense
+"$BIN/emloc_map" info build/demo/session_map.emloc
+"$BIN/emloc_eval" session --map build/demo/session_map.emloc --session build/sessions/robot1 \
+  --localize build/sessions/robot1_query --world-seed 7

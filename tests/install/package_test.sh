@@ -3,7 +3,8 @@
 # fields (name, Depends from dpkg-shlibdeps and the declared -dev dependencies), then the four
 # packages extracted into a scratch root with dpkg-deb -x (no root rights, nothing installed on
 # the machine) and, from the installed paths only, `emloc_map info` on the bundled map and the
-# demo (emloc_demo: sensing, map file, COLMAP mapping, live localisation over DDS), and the
+# demo (emloc_demo: sensing, map file, COLMAP mapping, live localisation over DDS, a map from a
+# recorded session), and the
 # consumer project (tests/install/consumer) built against the extracted libemloc-dev.
 #
 #   package_test.sh <build dir> <source dir>
@@ -101,6 +102,9 @@ grep -q "^== installed EM-LOC: tools in $USR/bin" "$SCRATCH/demo.log" || fail "t
 grep -q "\[phone1_localizer\] map 'site1_F3_map' version .* from the map_server" "$SCRATCH/demo.log" \
   || fail "the installed demo's phone did not read its map from the map_server"
 grep -q "robot1 localized" "$SCRATCH/demo.log" || fail "the installed demo never localised robot1"
+[ -f "$SCRATCH/demo/build/demo/session_map.emloc" ] || fail "the demo built no map from its recorded session"
+grep -q "measured fingerprints : .* poses, localised" "$SCRATCH/demo.log" \
+  || fail "the installed demo did not localise on its session map"
 
 echo "== the consumer project against the extracted libemloc-dev"
 build_and_run_consumer "$SRC/tests/install/consumer" "$USR" "$SCRATCH/consumer-build" \
