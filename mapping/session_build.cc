@@ -1,6 +1,7 @@
 #include "emloc/mapping/session_build.h"
 
 #include <algorithm>
+#include <charconv>
 #include <cmath>
 #include <system_error>
 
@@ -49,6 +50,79 @@ core::SensorTrace WithUniqueStamps(const core::SensorTrace& trace, size_t* dropp
 }  // namespace
 
 fs::path SessionImageDir(const fs::path& dir) { return dir / sensing::kSessionImageDir; }
+
+std::optional<SessionCamera> SessionColmapCamera(const std::vector<SessionInput>& sessions, std::string* why) {
+  const core::RosCamera* first = nullptr;
+  for (const SessionInput& s : sessions) {
+    if (s.trace.camera_info.empty()) {
+      SetError(why, s.dir.string() + " recorded no CameraInfo");
+      return std::nullopt;
+    }
+    for (const core::CameraInfoSample& c : s.trace.camera_info) {
+      if (first == nullptr) first = &c.camera;
+      const core::RosCamera& a = *first;
+      const core::RosCamera& b = c.camera;
+      if (a.width != b.width || a.height != b.height || !std::equal(a.k, a.k + 9, b.k) ||
+          a.distortion_model != b.distortion_model || a.d != b.d) {
+        SetError(why, s.dir.string() + ": CameraInfo changes at " + std::to_string(c.stamp_ns) + " (size, K or distortion)");
+        return std::nullopt;
+      }
+    }
+  }
+  if (first == nullptr) {
+    SetError(why, "no session");
+    return std::nullopt;
+  }
+  const core::RosCamera& c = *first;
+  const double fx = c.k[0], fy = c.k[4], cx = c.k[2] + 0.5, cy = c.k[5] + 0.5;
+  if (!std::isfinite(fx) || !std::isfinite(fy) || !std::isfinite(cx) || !std::isfinite(cy) || fx <= 0.0 || fy <= 0.0) {
+    SetError(why, "CameraInfo K is not a camera (fx " + Num(fx) + ", fy " + Num(fy) + ")");
+    return std::nullopt;
+  }
+  std::vector<double> d = c.d;
+  for (double v : d) {
+    if (!std::isfinite(v)) {
+      SetError(why, "CameraInfo distortion is not finite");
+      return std::nullopt;
+    }
+  }
+  while (!d.empty() && d.back() == 0.0) d.pop_back();
+  const auto list = [](const std::vector<double>& values) {
+    std::string out;
+    for (double v : values) {
+      char text[32];  // the shortest text that reads back as v
+      const auto end = std::to_chars(text, text + sizeof(text), v).ptr;
+      out += (out.empty() ? "" : ",") + std::string(text, end);
+    }
+    return out;
+  };
+  SessionCamera camera;
+  const bool square = fx == fy;
+  if (!d.empty() && c.distortion_model != "plumb_bob") {
+    SetError(why, "CameraInfo distortion model '" + c.distortion_model + "' has no COLMAP camera model here");
+    return std::nullopt;
+  }
+  if (d.empty()) {
+    camera.model = square ? "SIMPLE_PINHOLE" : "PINHOLE";
+    camera.params = square ? list({fx, cx, cy}) : list({fx, fy, cx, cy});
+  } else if (d.size() == 1 && square) {
+    camera.model = "SIMPLE_RADIAL";
+    camera.params = list({fx, cx, cy, d[0]});
+  } else if (d.size() == 2 && square) {
+    camera.model = "RADIAL";
+    camera.params = list({fx, cx, cy, d[0], d[1]});
+  } else if (d.size() <= 4) {
+    d.resize(4, 0.0);
+    camera.model = "OPENCV";
+    camera.params = list({fx, fy, cx, cy, d[0], d[1], d[2], d[3]});
+  } else {
+    SetError(why, "CameraInfo plumb_bob k3 = " + Num(d[4]) + " has no COLMAP camera model here");
+    return std::nullopt;
+  }
+  camera.detail = "the sessions' recorded CameraInfo, " + std::to_string(c.width) + "x" + std::to_string(c.height) +
+                  ": " + camera.model + " " + camera.params;
+  return camera;
+}
 
 SessionFrames FramesOfSession(const core::Map& map, const SessionInput& session, uint32_t trace_id) {
   SessionFrames frames;
@@ -209,7 +283,9 @@ bool AttachSessionFingerprints(core::Map* map, const std::vector<SessionInput>& 
     total.scans_attached += s.scans_attached;
     parts.push_back(session.dir.filename().string() + ": " + std::to_string(s.scans_attached) + "/" +
                     std::to_string(s.scans) + " WiFi scans attached (" + std::to_string(s.scans_outside_span) +
-                    " outside the registered frames, " + std::to_string(s.scans_in_hole) + " in holes), " +
+                    " outside the registered frames, " + std::to_string(s.scans_in_hole) + " in holes, " +
+                    std::to_string(s.scans_bridged) + " placed on " + std::to_string(s.holes_bridged) +
+                    " holes bridged along the odometry), " +
                     std::to_string(s.magnetic_placed) + "/" + std::to_string(s.magnetic_samples) +
                     " magnetometer samples placed" +
                     (duplicates ? ", " + std::to_string(duplicates) + " samples with a repeated stamp skipped" : ""));

@@ -11,6 +11,8 @@
 #include <unordered_set>
 #include <utility>
 
+#include <Eigen/Geometry>
+
 namespace emloc::mapping {
 
 namespace {
@@ -28,6 +30,48 @@ struct TrajectoryFrame {
   Eigen::Vector2d position_m = Eigen::Vector2d::Zero();  // floor
   double distance_m = 0.0;                               // along the walk
   size_t stretch = 0;  // index of the registered stretch (frames between holes) it belongs to
+  // The hole to the next frame bridged along the odometry (file comment, step 2): floor position
+  // = position_m + bridge_rotation_scale * (odometry(t) - bridge_origin).
+  bool bridged = false;
+  Eigen::Matrix2d bridge_rotation_scale = Eigen::Matrix2d::Identity();
+  Eigen::Vector2d bridge_origin = Eigen::Vector2d::Zero();
+  double bridge_scale = 1.0;
+  double bridge_length_origin = 0.0;  // the odometry's path length at this frame
+};
+
+// The session's wheel odometry as a 2D path over time (positions in its own frame), for bridging
+// holes; empty when the trace has none or its stamps do not strictly increase.
+class OdometryPath {
+ public:
+  explicit OdometryPath(const std::vector<core::OdometrySample>& odometry) {
+    for (const core::OdometrySample& o : odometry) {
+      if (!o.position_m.allFinite() || (!stamps_.empty() && o.stamp_ns <= stamps_.back())) {
+        stamps_.clear();
+        return;
+      }
+      length_.push_back(positions_.empty() ? 0.0 : length_.back() + (o.position_m - positions_.back()).norm());
+      stamps_.push_back(o.stamp_ns);
+      positions_.push_back(o.position_m);
+    }
+  }
+  bool Covers(int64_t a, int64_t b) const { return !stamps_.empty() && a >= stamps_.front() && b <= stamps_.back(); }
+  // Linear between samples; `t` within the path's span.
+  Eigen::Vector2d PositionAt(int64_t t) const { return Lerp(t, positions_); }
+  double LengthAt(int64_t t) const { return Lerp(t, length_); }
+
+ private:
+  template <typename T>
+  T Lerp(int64_t t, const std::vector<T>& values) const {
+    const auto it = std::lower_bound(stamps_.begin(), stamps_.end(), t);
+    const size_t j = static_cast<size_t>(it - stamps_.begin());
+    if (j == 0 || (j < stamps_.size() && stamps_[j] == t)) return values[std::min(j, values.size() - 1)];
+    if (j >= stamps_.size()) return values.back();
+    const double u = static_cast<double>(t - stamps_[j - 1]) / static_cast<double>(stamps_[j] - stamps_[j - 1]);
+    return values[j - 1] + u * (values[j] - values[j - 1]);
+  }
+  std::vector<int64_t> stamps_;
+  std::vector<Eigen::Vector2d> positions_;
+  std::vector<double> length_;
 };
 
 // The frames sorted by stamp with their centres; nullopt with *error for bad data.
@@ -102,9 +146,11 @@ struct Placement {
   Eigen::Vector2d position_m = Eigen::Vector2d::Zero();
   double distance_m = 0.0;
   size_t stretch = 0;
+  bool bridged = false;
 };
 
-Placement Place(const std::vector<TrajectoryFrame>& frames, int64_t stamp_ns, int64_t max_gap_ns) {
+Placement Place(const std::vector<TrajectoryFrame>& frames, int64_t stamp_ns, int64_t max_gap_ns,
+                const OdometryPath& odometry) {
   Placement p;
   if (stamp_ns < frames.front().stamp_ns || stamp_ns > frames.back().stamp_ns) return p;
   // j: the first frame after the stamp; i = j - 1 has t_i <= t < t_j (or t = t_last).
@@ -120,6 +166,14 @@ Placement Place(const std::vector<TrajectoryFrame>& frames, int64_t stamp_ns, in
     return p;
   }
   const TrajectoryFrame& b = frames[i + 1];  // exists: stamp < last stamp here
+  if (a.bridged) {
+    p.kind = Placement::Kind::kPlaced;
+    p.bridged = true;
+    p.position_m = a.position_m + a.bridge_rotation_scale * (odometry.PositionAt(stamp_ns) - a.bridge_origin);
+    p.distance_m = a.distance_m + a.bridge_scale * (odometry.LengthAt(stamp_ns) - a.bridge_length_origin);
+    p.stretch = a.stretch;
+    return p;
+  }
   if (b.stamp_ns - a.stamp_ns > max_gap_ns) {
     p.kind = Placement::Kind::kInHole;
     return p;
@@ -176,6 +230,12 @@ bool SessionFingerprintOptions::Check(std::string* error) const {
   if (!(max_interpolation_gap_s > 0.0) || !std::isfinite(max_interpolation_gap_s) || max_interpolation_gap_s > 1e9) {
     return Fail(error, "max_interpolation_gap_s must be positive and finite");
   }
+  if (!(max_bridged_gap_s >= 0.0) || !std::isfinite(max_bridged_gap_s) || max_bridged_gap_s > 1e9) {
+    return Fail(error, "max_bridged_gap_s must be >= 0 and finite");
+  }
+  if (!(bridge_length_tolerance >= 0.0) || !std::isfinite(bridge_length_tolerance)) {
+    return Fail(error, "bridge_length_tolerance must be >= 0 and finite");
+  }
   if (!(attach_radius_m >= 0.0) || !std::isfinite(attach_radius_m)) {
     return Fail(error, "attach_radius_m must be >= 0 and finite");
   }
@@ -217,6 +277,8 @@ std::optional<SessionFingerprints> FingerprintsFromSession(const core::Map& map,
     return std::nullopt;
   }
   const int64_t max_gap_ns = static_cast<int64_t>(std::llround(options.max_interpolation_gap_s * 1e9));
+  const int64_t max_bridge_ns = static_cast<int64_t>(std::llround(options.max_bridged_gap_s * 1e9));
+  const OdometryPath odometry(trace.odometry);
 
   SessionFingerprints result;
   SessionFingerprintStats& stats = result.stats;
@@ -226,9 +288,27 @@ std::optional<SessionFingerprints> FingerprintsFromSession(const core::Map& map,
     TrajectoryFrame& f = trajectory[i];
     f.position_m = frame.ToFloor(f.centre_in_world);
     if (i == 0) continue;
-    const TrajectoryFrame& prev = trajectory[i - 1];
+    TrajectoryFrame& prev = trajectory[i - 1];
+    const int64_t gap = f.stamp_ns - prev.stamp_ns;
     f.distance_m = prev.distance_m + (f.position_m - prev.position_m).norm();
-    const bool hole = f.stamp_ns - prev.stamp_ns > max_gap_ns;
+    bool hole = gap > max_gap_ns;
+    if (hole && gap <= max_bridge_ns && odometry.Covers(prev.stamp_ns, f.stamp_ns)) {
+      // The similarity taking the odometry's chord onto the frames' (file comment, step 2).
+      const Eigen::Vector2d from = odometry.PositionAt(prev.stamp_ns), to = odometry.PositionAt(f.stamp_ns);
+      const Eigen::Vector2d odometry_chord = to - from, frame_chord = f.position_m - prev.position_m;
+      const double ratio = frame_chord.norm() / std::max(odometry_chord.norm(), 1e-12);
+      if (odometry_chord.norm() > 1e-3 && std::abs(ratio - 1.0) <= options.bridge_length_tolerance) {
+        const double angle = std::atan2(frame_chord.y(), frame_chord.x()) - std::atan2(odometry_chord.y(), odometry_chord.x());
+        prev.bridged = true;
+        prev.bridge_scale = ratio;
+        prev.bridge_rotation_scale = ratio * Eigen::Rotation2Dd(angle).toRotationMatrix();
+        prev.bridge_origin = from;
+        prev.bridge_length_origin = odometry.LengthAt(prev.stamp_ns);
+        f.distance_m = prev.distance_m + ratio * (odometry.LengthAt(f.stamp_ns) - prev.bridge_length_origin);
+        hole = false;
+        ++stats.holes_bridged;
+      }
+    }
     stats.holes += hole ? 1 : 0;
     f.stretch = prev.stretch + (hole ? 1 : 0);
   }
@@ -237,7 +317,7 @@ std::optional<SessionFingerprints> FingerprintsFromSession(const core::Map& map,
   std::map<uint32_t, std::map<uint64_t, std::vector<double>>> rssi_of_node;  // node -> AP -> readings
   stats.scans = trace.wifi.size();
   for (const core::WifiScan& scan : trace.wifi) {
-    const Placement p = Place(trajectory, scan.stamp_ns, max_gap_ns);
+    const Placement p = Place(trajectory, scan.stamp_ns, max_gap_ns, odometry);
     if (p.kind == Placement::Kind::kOutsideSpan) {
       ++stats.scans_outside_span;
       continue;
@@ -247,6 +327,7 @@ std::optional<SessionFingerprints> FingerprintsFromSession(const core::Map& map,
       continue;
     }
     ++stats.scans_placed;
+    stats.scans_bridged += p.bridged ? 1 : 0;
     PlacedScan placed;
     placed.stamp_ns = scan.stamp_ns;
     placed.position_m = p.position_m;
@@ -308,7 +389,7 @@ std::optional<SessionFingerprints> FingerprintsFromSession(const core::Map& map,
       ++stats.magnetic_not_finite;
       continue;
     }
-    const Placement p = Place(trajectory, s.stamp_ns, max_gap_ns);
+    const Placement p = Place(trajectory, s.stamp_ns, max_gap_ns, odometry);
     if (p.kind == Placement::Kind::kOutsideSpan) {
       ++stats.magnetic_outside_span;
       continue;

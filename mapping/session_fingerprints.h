@@ -20,7 +20,11 @@
 //     u = (t - t_i) / (t_{i+1} - t_i); exactly at a frame's stamp it is at that frame. It is not
 //     placed (counted by reason) before the first or after the last frame, or when t_{i+1} - t_i
 //     exceeds max_interpolation_gap_s: SfM did not register the stretch between (a hole), and
-//     the chord across it may cut a corner the device walked round.
+//     the chord across it may cut a corner the device walked round. A hole of at most
+//     max_bridged_gap_s is bridged when the trace has wheel odometry covering it: the odometry
+//     positions between t_i and t_{i+1}, by the 2D similarity that takes the odometry's positions
+//     at t_i and t_{i+1} onto the two frames, place the stamp, and the distance grows by the
+//     odometry's path length times that similarity's scale (counted: holes_bridged).
 //  3. WiFi: a reading is kept when it is finite, >= wifi.min_rssi_dbm and fresh (last_seen_ns no
 //     more than wifi.max_staleness_ns before its scan: older ones are the phone's cached entries),
 //     the same rules sidechannel::BuildWifiFingerprint applies to a query. A placed scan with
@@ -91,6 +95,19 @@ struct SessionFingerprintOptions {
   // shorter than it: within one magnetic resampling step (0.5 m) and a third of the attach
   // radius.
   double max_interpolation_gap_s = 1.0;
+  // A longer hole is bridged along the session's own wheel odometry when the trace has it
+  // (a robot): the odometry path between the hole's two frames, moved, rotated and scaled so that
+  // its ends land on them, places what lies between (the walked shape, corners included, instead
+  // of the chord). Up to this long: over 10 s the odometry's heading drifts by a few degrees
+  // (the simulator's robot: 0.02 rad per metre at 0.8 m/s), and the end fit removes the offset,
+  // the rotation and the scale, so the bridge stays within a few centimetres of the walked path.
+  // A robot's frames in a stretch SfM did not register are the common case (18 of 38 scans of
+  // a corridor session fell in holes of 1-4 s before bridging). 0: no bridging.
+  double max_bridged_gap_s = 10.0;
+  // A bridge needs the odometry's and the frames' chords across the hole to agree within this
+  // fraction (the map is scaled to the odometry, so they should): otherwise one of the two frames
+  // or the odometry is off, and the stretch stays a hole.
+  double bridge_length_tolerance = 0.25;
   // A scan goes to every node within this distance of its place (floor metres). Scans come every
   // ~2.1 s (ILC's median), 2.1-3 m apart at 1-1.4 m/s: half of the longer spacing reaches every
   // node of a walked pass from its nearest scan, and within 1.5 m of an AP 10 m away the mean
@@ -126,7 +143,9 @@ struct PlacedScan {
 
 struct SessionFingerprintStats {
   size_t frames = 0;  // registered frames given
-  size_t holes = 0;   // consecutive frame pairs more than max_interpolation_gap_s apart
+  size_t holes = 0;   // consecutive frame pairs more than max_interpolation_gap_s apart, not bridged
+  size_t holes_bridged = 0;  // such pairs bridged along the odometry
+  size_t scans_bridged = 0;  // scans placed on a bridge (counted in scans_placed too)
   // WiFi scans: scans = placed + outside_span + in_hole; placed = attached + too_far + no_reading.
   size_t scans = 0;
   size_t scans_placed = 0;
