@@ -97,6 +97,8 @@ std::string IntrinsicsName(ColmapDriverOptions::Intrinsics intrinsics) {
       return "fixed-then-refine";
     case ColmapDriverOptions::Intrinsics::kAuto:
       return "auto";
+    case ColmapDriverOptions::Intrinsics::kFixed:
+      return "fixed";
   }
   return "unknown";
 }
@@ -105,6 +107,7 @@ std::optional<ColmapDriverOptions::Intrinsics> IntrinsicsFromName(const std::str
   if (name == "refine") return ColmapDriverOptions::Intrinsics::kRefine;
   if (name == "fixed-then-refine") return ColmapDriverOptions::Intrinsics::kFixedThenRefine;
   if (name == "auto") return ColmapDriverOptions::Intrinsics::kAuto;
+  if (name == "fixed") return ColmapDriverOptions::Intrinsics::kFixed;
   return std::nullopt;
 }
 
@@ -133,6 +136,9 @@ bool ColmapDriverOptions::Check(std::string* error) const {
   if (min_model_size < 2) return SetError(error, "min_model_size must be >= 2");
   if (!(retry_below_fraction > 0.0) || !(retry_below_fraction <= 1.0)) {
     return SetError(error, "retry_below_fraction must be in (0, 1], got " + core::Num(retry_below_fraction, 17));
+  }
+  if (mapper_intrinsics == Intrinsics::kFixed && camera_params.empty()) {
+    return SetError(error, "intrinsics fixed needs camera_params (the camera's calibration)");
   }
   if (!camera_params.empty()) {
     // Comma-separated finite numbers; COLMAP checks the count against the model.
@@ -516,7 +522,11 @@ ColmapRunResult ColmapDriver::Run(const ColmapRunRequest& request,
   const Intrinsics mode = options_.mapper_intrinsics;
   std::optional<MapperRun> kept;
   std::string first_failure;  // kAuto: why the first run failed outright, when it did
-  if (mode != Intrinsics::kFixedThenRefine) {
+  if (mode == Intrinsics::kFixed) {
+    kept = run_mapper(kStageMapperFixed, true, result.sparse_dir);
+    if (!kept) return result;
+    result.intrinsics_used = IntrinsicsName(Intrinsics::kFixed);
+  } else if (mode != Intrinsics::kFixedThenRefine) {
     kept = run_mapper(kStageMapper, false, result.sparse_dir);
     if (!kept) {
       // COLMAP's mapper exits 1 when its last attempt finds no initial pair, even after it

@@ -79,9 +79,12 @@ struct ColmapDriverOptions {
   //   kFixedThenRefine  held fixed while the models grow, then refined once per model by
   //                     `colmap bundle_adjuster`.
   //   kAuto             kRefine; when its largest model holds fewer than retry_below_fraction of
-  //                     the images, the mapper runs again with kFixedThenRefine and the result
-  //                     with more registered images is kept.
-  enum class Intrinsics { kRefine, kFixedThenRefine, kAuto };
+  //                     the images (or its run fails outright), the mapper runs again with
+  //                     kFixedThenRefine and the result with more registered images is kept.
+  //   kFixed            camera_params (required) held throughout, never refined: a calibrated
+  //                     camera (a recorded session's CameraInfo), so that the map's 3D points
+  //                     agree with the intrinsics the device sends with its queries.
+  enum class Intrinsics { kRefine, kFixedThenRefine, kAuto, kFixed };
   Intrinsics mapper_intrinsics = Intrinsics::kAuto;
   // In (0, 1].
   double retry_below_fraction = 0.9;

@@ -91,12 +91,19 @@ TEST(ColmapDriver, StageArguments) {
 
 TEST(ColmapDriverOptions, IntrinsicsNamesAndCameraParams) {
   for (auto i : {ColmapDriverOptions::Intrinsics::kRefine, ColmapDriverOptions::Intrinsics::kFixedThenRefine,
-                 ColmapDriverOptions::Intrinsics::kAuto}) {
+                 ColmapDriverOptions::Intrinsics::kAuto, ColmapDriverOptions::Intrinsics::kFixed}) {
     EXPECT_EQ(IntrinsicsFromName(IntrinsicsName(i)), i);
   }
-  EXPECT_FALSE(IntrinsicsFromName("fixed").has_value());
+  EXPECT_FALSE(IntrinsicsFromName("fixed-forever").has_value());
   std::string error;
   ColmapDriverOptions o;
+  // Held fixed needs the calibration to hold.
+  o.mapper_intrinsics = ColmapDriverOptions::Intrinsics::kFixed;
+  EXPECT_FALSE(o.Check(&error));
+  EXPECT_NE(error.find("needs camera_params"), std::string::npos) << error;
+  o.camera_params = "1306.5,480,270,-0.01";
+  EXPECT_TRUE(o.Check(&error)) << error;
+  o = {};
   for (const char* bad : {"1306,,270", "f,cx", "1306,480,", "nan,1,2"}) {
     o.camera_params = bad;
     EXPECT_FALSE(o.Check(&error)) << bad;
@@ -193,6 +200,22 @@ exit 0
   f.close();
   std::filesystem::permissions(fake, std::filesystem::perms::owner_all);
   return fake;
+}
+
+TEST(ColmapDriver, FixedIntrinsicsRunOnceAndAreNeverRefined) {
+  testing::TempDir dir;
+  ColmapDriverOptions o;
+  o.colmap_binary = FakeMapperColmap(dir.path(), /*refine=*/12, /*fixed=*/11).string();
+  o.mapper_intrinsics = ColmapDriverOptions::Intrinsics::kFixed;
+  o.camera_params = "1306.5,480,270,-0.33";
+  const ColmapRunRequest r = RequestIn(dir.path(), 12);
+  const ColmapRunResult result = ColmapDriver(o).Run(r);
+  ASSERT_TRUE(result.ok) << result.error;
+  EXPECT_EQ(result.intrinsics_used, "fixed");
+  EXPECT_EQ(result.max_registered_images, 11u);
+  ASSERT_EQ(result.stages.size(), 3u);  // features, matching, the fixed mapper: no bundle_adjuster
+  EXPECT_EQ(result.stages[2].stage, kStageMapperFixed);
+  EXPECT_EQ(testing::ReadFile(r.workspace / "sparse" / "0" / "images.bin"), "fixed\n");
 }
 
 TEST(ColmapDriver, AutoIntrinsicsRetriesWhenTheFirstMapperRunFails) {

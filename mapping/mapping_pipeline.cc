@@ -296,7 +296,21 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
   result.timings.push_back({"scan", Since(start), std::to_string(result.input_images) + " images"});
 
   // --- COLMAP -------------------------------------------------------------------------------
-  ColmapDriver driver(options.colmap);
+  ColmapDriverOptions colmap_options = options.colmap;
+  // A session's camera publishes its calibration: the map keeps it (mapping_pipeline.h).
+  if (!sessions.empty() && options.image_dirs.empty() && colmap_options.camera_params.empty() &&
+      !options.ignore_session_camera) {
+    std::string why;
+    if (const std::optional<SessionCamera> camera = SessionColmapCamera(sessions, &why)) {
+      colmap_options.camera_model = camera->model;
+      colmap_options.camera_params = camera->params;
+      colmap_options.mapper_intrinsics = ColmapDriverOptions::Intrinsics::kFixed;
+      say("scan", "camera: " + camera->detail + ", held fixed (--no-session-camera: COLMAP calibrates it)");
+    } else {
+      say("scan", "camera: COLMAP calibrates it (" + why + ")");
+    }
+  }
+  ColmapDriver driver(colmap_options);
   ColmapRunRequest request;
   request.image_root = image_root;
   request.num_images = result.input_images;

@@ -53,6 +53,11 @@ struct MappingPipelineOptions {
   // unless the caller has the walker's own.
   odometry::PdrOptions session_pdr = DefaultSessionPdr();
   SessionFingerprintOptions session_fingerprints;
+  // Sessions only, without camera_params: the sessions' recorded CameraInfo (all alike) becomes
+  // the known intrinsics, held fixed (ColmapDriverOptions::Intrinsics::kFixed), so that the map's
+  // points agree with the intrinsics the device sends with its queries (SessionColmapCamera).
+  // true: COLMAP calibrates the camera as for an image folder.
+  bool ignore_session_camera = false;
   // Work folder (created); COLMAP's database, models and logs live here.
   std::filesystem::path workspace;
   // The map file to write.

@@ -58,6 +58,18 @@ struct SessionFrames {
 };
 SessionFrames FramesOfSession(const core::Map& map, const SessionInput& session, uint32_t trace_id);
 
+// The sessions' camera in COLMAP's terms, from their CameraInfo records (ROS pixel centres
+// moved by +0.5 to COLMAP's): no distortion -> SIMPLE_PINHOLE (fx = fy) or PINHOLE; plumb_bob
+// with k1 only -> SIMPLE_RADIAL, k1 and k2 -> RADIAL (both with fx = fy), k1, k2, p1, p2 ->
+// OPENCV. nullopt with *why when a session has none, the records disagree (size, K,
+// distortion), or the model has no COLMAP equivalent (k3, another distortion model).
+struct SessionCamera {
+  std::string model;   // COLMAP's name
+  std::string params;  // in COLMAP's order, comma-separated
+  std::string detail;  // one line for the build's progress
+};
+std::optional<SessionCamera> SessionColmapCamera(const std::vector<SessionInput>& sessions, std::string* why);
+
 struct SessionScaleResult {
   ScaleSpec spec;           // kOdometry or kPdr with the fitted metres per unit and sigma
   std::string detail;       // one line: source, value, sigma, windows, frames

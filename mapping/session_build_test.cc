@@ -218,5 +218,60 @@ TEST(SessionBuildTest, ASessionFolderLoadsOrFailsWithOneLine) {
   EXPECT_NE(error.find("not an emloc trace"), std::string::npos) << error;
 }
 
+// The sessions' CameraInfo in COLMAP's terms (pixel centres +0.5), or a reason why not.
+TEST(SessionBuildTest, TheSessionsCameraInfoBecomesTheColmapCamera) {
+  SessionInput session;
+  session.dir = "robot1";
+  core::CameraInfoSample c;
+  c.stamp_ns = kT0;
+  c.camera.width = 960;
+  c.camera.height = 540;
+  const double k[9] = {1306.5, 0, 479.5, 0, 1306.5, 269.5, 0, 0, 1};
+  std::copy(k, k + 9, c.camera.k);
+  c.camera.distortion_model = "plumb_bob";
+  c.camera.d = {-0.33, 0, 0, 0, 0};
+  session.trace.camera_info = {c, c};
+  std::string why;
+  auto camera = SessionColmapCamera({session}, &why);
+  ASSERT_TRUE(camera) << why;
+  EXPECT_EQ(camera->model, "SIMPLE_RADIAL");
+  EXPECT_EQ(camera->params, "1306.5,480,270,-0.33");
+  // Tangential terms: OPENCV, fx and fy apart.
+  for (auto& r : session.trace.camera_info) r.camera.d = {-0.33, 0.1, 0.001, 0, 0};
+  camera = SessionColmapCamera({session}, &why);
+  ASSERT_TRUE(camera) << why;
+  EXPECT_EQ(camera->model, "OPENCV");
+  EXPECT_EQ(camera->params, "1306.5,1306.5,480,270,-0.33,0.1,0.001,0");
+  // No distortion: a pinhole.
+  for (auto& r : session.trace.camera_info) r.camera.d = {};
+  camera = SessionColmapCamera({session}, &why);
+  ASSERT_TRUE(camera) << why;
+  EXPECT_EQ(camera->model, "SIMPLE_PINHOLE");
+  // The records disagree, k3, another model, none at all, a bad K: no camera, one line each.
+  SessionInput changed = session;
+  changed.trace.camera_info[1].camera.k[0] = 1400.0;
+  EXPECT_FALSE(SessionColmapCamera({changed}, &why));
+  EXPECT_NE(why.find("CameraInfo changes at"), std::string::npos) << why;
+  SessionInput k3 = session;
+  for (auto& r : k3.trace.camera_info) r.camera.d = {-0.33, 0, 0, 0, 0.01};
+  EXPECT_FALSE(SessionColmapCamera({k3}, &why));
+  EXPECT_NE(why.find("k3"), std::string::npos) << why;
+  SessionInput fisheye = session;
+  for (auto& r : fisheye.trace.camera_info) {
+    r.camera.distortion_model = "equidistant";
+    r.camera.d = {0.1, 0, 0, 0};
+  }
+  EXPECT_FALSE(SessionColmapCamera({fisheye}, &why));
+  EXPECT_NE(why.find("equidistant"), std::string::npos) << why;
+  SessionInput none = session;
+  none.trace.camera_info.clear();
+  EXPECT_FALSE(SessionColmapCamera({none}, &why));
+  EXPECT_NE(why.find("recorded no CameraInfo"), std::string::npos) << why;
+  SessionInput bad = session;
+  for (auto& r : bad.trace.camera_info) r.camera.k[0] = -1.0;
+  EXPECT_FALSE(SessionColmapCamera({bad}, &why));
+  EXPECT_NE(why.find("not a camera"), std::string::npos) << why;
+}
+
 }  // namespace
 }  // namespace emloc::mapping

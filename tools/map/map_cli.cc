@@ -157,11 +157,15 @@ void BindBuild(CLI::App& app, MapBuildOptions& o) {
                  "known intrinsics in COLMAP's order for the model, e.g. SIMPLE_RADIAL f,cx,cy,k "
                  "(default: unknown, COLMAP guesses)")
       ->type_name("LIST");
+  app.add_flag("--no-session-camera", o.pipeline.ignore_session_camera,
+               "with --session: let COLMAP calibrate the camera instead of holding the sessions' recorded "
+               "CameraInfo fixed");
   app.add_option("--intrinsics", o.intrinsics,
                  "refine: COLMAP refines them from the first pair on; fixed-then-refine: fixed while "
                  "mapping, refined once at the end (steadier on forward-moving walks); auto: refine, and "
-                 "when < 90 % of the images register, fixed-then-refine too, keeping the run with more "
-                 "images")
+                 "when < 90 % of the images register (or the run fails), fixed-then-refine too, keeping the run "
+                 "with more images; fixed: --camera-params held, never refined (a calibrated camera; a "
+                 "session's recorded CameraInfo is used so by default)")
       ->capture_default_str()
       ->check(CLI::IsMember({"auto", "refine", "fixed-then-refine"}));
   app.add_option("--threads", c.num_threads, "threads per COLMAP stage")
@@ -337,7 +341,7 @@ bool MapBuildOptions::Check(std::string* error) const {
     return false;
   }
   if (!IntrinsicsFromName(intrinsics)) {
-    *error = "--intrinsics must be auto, refine or fixed-then-refine";
+    *error = "--intrinsics must be auto, refine, fixed-then-refine or fixed";
     return false;
   }
   if (!ParseScaleSpec(scale, error)) return false;
