@@ -675,5 +675,59 @@ TEST(SessionFingerprintsCorridorTest, SharedCorridorReferenceCameras) {
   RunCorridorSessions("shared floor1_reference");
 }
 
+// A 4 s hole across a right-angle corner (frames every 0.25 s along x to (4, 0), none while the
+// robot turns, then along y from (4, 4)): with wheel odometry the scan in the hole is placed
+// where the odometry says, at the corner, not on the chord; without, it is in the hole. The
+// odometry's own frame is rotated, offset and 1 % long: the end fit takes all of that out.
+TEST(SessionFingerprintsTest, AHoleIsBridgedAlongTheOdometry) {
+  const auto walked = [](double t) -> Eigen::Vector2d {
+    return t <= 4.0 ? Eigen::Vector2d(t, 0.0) : Eigen::Vector2d(4.0, t - 4.0);
+  };
+  std::vector<double> times = Times(0.0, 2.0, 0.25);
+  for (double t : Times(6.0, 8.0, 0.25)) times.push_back(t);
+  Session s = MakeSession(times, walked);
+  const Eigen::Rotation2Dd odom_from_floor(0.6);
+  for (double t : Times(0.0, 8.0, 0.05)) {
+    core::OdometrySample o;
+    o.stamp_ns = Stamp(t);
+    o.position_m = Eigen::Vector2d(10.0, -3.0) + 1.01 * (odom_from_floor * walked(t));
+    s.trace.odometry.push_back(o);
+  }
+  s.trace.wifi = {Scan(4.0, {{0x020000000001ull, -50.0f}})};  // at the corner
+  std::string error;
+  const auto bridged = FingerprintsFromSession(s.map, s.frame, s.frames, s.trace, {}, &error);
+  ASSERT_TRUE(bridged) << error;
+  EXPECT_EQ(bridged->stats.holes, 0u);
+  EXPECT_EQ(bridged->stats.holes_bridged, 1u);
+  EXPECT_EQ(bridged->stats.scans_bridged, 1u);
+  ASSERT_EQ(bridged->placed_scans.size(), 1u);
+  EXPECT_NEAR((bridged->placed_scans[0].position_m - Eigen::Vector2d(4.0, 0.0)).norm(), 0.0, 1e-6);
+  // The distance along the walk is the walked one (2 m to the hole, 4 m round the corner).
+  EXPECT_NEAR(bridged->placed_scans[0].distance_m, 4.0, 1e-6);
+  ExpectCountsAddUp(bridged->stats);
+
+  // No odometry, or bridging off: the hole stays one.
+  SessionFingerprintOptions off;
+  off.max_bridged_gap_s = 0.0;
+  for (const auto& [trace_odometry, options] :
+       {std::pair{true, off}, std::pair{false, SessionFingerprintOptions{}}}) {
+    Session t = s;
+    if (!trace_odometry) t.trace.odometry.clear();
+    const auto r = FingerprintsFromSession(t.map, t.frame, t.frames, t.trace, options, &error);
+    ASSERT_TRUE(r) << error;
+    EXPECT_EQ(r->stats.holes, 1u);
+    EXPECT_EQ(r->stats.holes_bridged, 0u);
+    EXPECT_EQ(r->stats.scans_in_hole, 1u);
+  }
+  // An odometry that disagrees with the frames' chord by more than the tolerance (one of the two
+  // frames is off): no bridge.
+  Session wrong = s;
+  for (core::OdometrySample& o : wrong.trace.odometry) o.position_m *= 1.5;
+  const auto r = FingerprintsFromSession(wrong.map, wrong.frame, wrong.frames, wrong.trace, {}, &error);
+  ASSERT_TRUE(r) << error;
+  EXPECT_EQ(r->stats.holes_bridged, 0u);
+  EXPECT_EQ(r->stats.scans_in_hole, 1u);
+}
+
 }  // namespace
 }  // namespace emloc::mapping
