@@ -233,6 +233,22 @@ DeviceStreams StreamsFromTrace(const core::SensorTrace& trace, const core::Matri
   return streams;
 }
 
+std::vector<localizer::StepInput> StepsFromPdr(const std::vector<odometry::PdrStep>& steps,
+                                               const odometry::PdrOptions& pdr) {
+  std::vector<localizer::StepInput> out;
+  out.reserve(steps.size());
+  for (const odometry::PdrStep& s : steps) {
+    localizer::StepInput step;
+    step.stamp_ns = s.increment.stamp_ns;
+    step.length_m = s.length_m;
+    step.heading_rad = s.heading_map_rad;
+    step.length_variance = pdr.step_length_sigma_m * pdr.step_length_sigma_m;
+    step.heading_variance = pdr.heading_sigma_rad * pdr.heading_sigma_rad;
+    out.push_back(step);
+  }
+  return out;
+}
+
 std::vector<ReplayImage> ImagesFromTrace(const core::SensorTrace& trace, const std::filesystem::path& trace_dir,
                                          size_t* without_camera) {
   std::vector<const core::CameraInfoSample*> infos;

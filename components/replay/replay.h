@@ -30,6 +30,7 @@
 #include "emloc/core/sensor_trace.h"
 #include "emloc/localizer/device_localizer.h"
 #include "emloc/matcher/features.h"
+#include "emloc/odometry/pdr.h"
 #include "emloc/server/match_service.h"
 
 namespace emloc::replay {
@@ -106,6 +107,11 @@ struct ReplayLog {
 // and magnetometer samples as they are; no steps (a person's steps come from PDR).
 // Images are added by the caller (their files and cameras).
 DeviceStreams StreamsFromTrace(const core::SensorTrace& trace, const core::Matrix6d& odometry_covariance);
+
+// PDR steps (odometry::RunPdr with `pdr`) as the pdr component publishes them: stamp, length,
+// map heading, and the options' step-length and heading sigmas as variances.
+std::vector<localizer::StepInput> StepsFromPdr(const std::vector<odometry::PdrStep>& steps,
+                                               const odometry::PdrOptions& pdr);
 
 // The camera frames of a recorded trace (its IMAGE records, paths relative to `trace_dir` unless
 // absolute), each with the camera of the newest CAMINFO record at or before its stamp, in stamp

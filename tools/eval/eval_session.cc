@@ -391,6 +391,13 @@ int RunSessionEval(const SessionEvalOptions& options, std::ostream& out, std::os
       throw std::runtime_error(options.localize.string() + ": no ground truth (GT records) to score against");
     }
     replay::DeviceStreams streams = replay::StreamsFromTrace(query.trace, simulation::SimulatedOdometryCovariance());
+    if (streams.odometry.empty()) {  // a walker: steps from the PDR on its IMU, as the pdr component
+      const odometry::PdrOptions pdr = mapping::DefaultSessionPdr();
+      streams.steps = replay::StepsFromPdr(odometry::RunPdr(query.trace, pdr), pdr);
+    }
+    if (streams.odometry.empty() && streams.steps.empty()) {
+      throw std::runtime_error(options.localize.string() + ": no odometry and no steps (IMU) to localise with");
+    }
     size_t without_camera = 0;
     streams.images = replay::ImagesFromTrace(query.trace, options.localize, &without_camera);
     mapping::SessionFingerprintSummary attached;
@@ -413,6 +420,7 @@ int RunSessionEval(const SessionEvalOptions& options, std::ostream& out, std::os
     l["query_session"] = options.localize.string();
     l["inputs"] = "REAL images; side channels as recorded (SIMULATED when the sessions come from sensor_sim)";
     l["loop"] = "replay::Replay over localizer::DeviceLocalizer and server::MatchService (measured matcher latency)";
+    l["query_motion"] = streams.odometry.empty() ? "pdr_steps" : "wheel_odometry";
     l["query_images"] = streams.images.size();
     l["query_images_without_camera_info"] = without_camera;
     l["world_seed"] = options.world_seed;

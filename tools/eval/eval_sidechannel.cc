@@ -277,16 +277,11 @@ PreparedPath Prepare(const core::SensorTrace& trace, const odometry::PdrOptions&
                      bool use_magnetic) {
   PreparedPath out;
   out.name = trace.name;
-  for (const auto& s : odometry::RunPdr(trace, pdr)) {
+  for (const lc::StepInput& step : replay::StepsFromPdr(odometry::RunPdr(trace, pdr), pdr)) {
     Event e;
-    e.stamp_ns = s.increment.stamp_ns;
+    e.stamp_ns = step.stamp_ns;
     e.is_step = true;
-    // The pdr component's StepEvent: length, map heading, and its options' sigmas as variances.
-    e.step.stamp_ns = s.increment.stamp_ns;
-    e.step.length_m = s.length_m;
-    e.step.heading_rad = s.heading_map_rad;
-    e.step.length_variance = pdr.step_length_sigma_m * pdr.step_length_sigma_m;
-    e.step.heading_variance = pdr.heading_sigma_rad * pdr.heading_sigma_rad;
+    e.step = step;  // the pdr component's StepEvent
     out.events.push_back(e);
   }
   for (const auto& scan : trace.wifi) {
