@@ -202,6 +202,13 @@ exit 0
   return fake;
 }
 
+// The driver's run with its progress messages kept as "stage: message".
+ColmapRunResult RunKeepingMessages(const ColmapDriverOptions& o, const ColmapRunRequest& r,
+                                   std::vector<std::string>* messages) {
+  return ColmapDriver(o).Run(
+      r, [messages](const std::string& stage, const std::string& m) { messages->push_back(stage + ": " + m); });
+}
+
 TEST(ColmapDriver, FixedIntrinsicsRunOnceAndAreNeverRefined) {
   testing::TempDir dir;
   ColmapDriverOptions o;
@@ -218,68 +225,56 @@ TEST(ColmapDriver, FixedIntrinsicsRunOnceAndAreNeverRefined) {
   EXPECT_EQ(testing::ReadFile(r.workspace / "sparse" / "0" / "images.bin"), "fixed\n");
 }
 
-TEST(ColmapDriver, AutoIntrinsicsRetriesWhenTheFirstMapperRunFails) {
+// kAuto retries with the intrinsics fixed when the first run's model is small (3 of 12) or when
+// the first run fails outright (exit 1, no model), and keeps the larger run; every attempt is in
+// the stage table.
+TEST(ColmapDriver, AutoIntrinsicsRetriesWithFixedIntrinsicsAndKeepsTheLargerRun) {
+  for (const auto& [refine, message] :
+       {std::pair{3, "3/12 images; mapping again with the intrinsics fixed"},
+        std::pair{-1, "the first mapper run failed (mapper failed (exit code 1)"}}) {
+    SCOPED_TRACE(message);
+    testing::TempDir dir;
+    ColmapDriverOptions o;
+    o.colmap_binary = FakeMapperColmap(dir.path(), refine, /*fixed=*/12).string();
+    const ColmapRunRequest r = RequestIn(dir.path(), 12);
+    std::vector<std::string> messages;
+    const ColmapRunResult result = RunKeepingMessages(o, r, &messages);
+    ASSERT_TRUE(result.ok) << result.error;
+    EXPECT_EQ(result.intrinsics_used, "fixed-then-refine");
+    EXPECT_EQ(result.max_registered_images, 12u);
+    ASSERT_EQ(result.stages.size(), 5u);
+    EXPECT_EQ(result.stages[2].stage, kStageMapper);
+    EXPECT_EQ(result.stages[2].exit_code, refine < 0 ? 1 : 0);
+    EXPECT_EQ(result.stages[3].stage, kStageMapperFixed);
+    EXPECT_EQ(result.stages[4].stage, kStageBundleAdjuster);
+    EXPECT_EQ(result.stages[4].log.filename(), "bundle_adjuster_0.log");
+    // The fixed run's model, adjusted, replaced the first run's.
+    EXPECT_EQ(testing::ReadFile(r.workspace / "sparse" / "0" / "images.bin"), "fixed\nadjusted\n");
+    EXPECT_FALSE(std::filesystem::exists(r.workspace / "sparse_fixed"));
+    const bool said = std::any_of(messages.begin(), messages.end(),
+                                  [m = std::string(message)](const std::string& line) { return line.find(m) != std::string::npos; });
+    EXPECT_TRUE(said);
+  }
+}
+
+// A failing first run: with the intrinsics refined only, the build's failure naming the log; with
+// both runs failing, one error naming both.
+TEST(ColmapDriver, AFailedMapperRunIsTheBuildsErrorWhenNothingIsLeftToTry) {
   testing::TempDir dir;
   ColmapDriverOptions o;
   o.colmap_binary = FakeMapperColmap(dir.path(), /*refine=*/-1, /*fixed=*/12).string();
-  const ColmapRunRequest r = RequestIn(dir.path(), 12);
-  std::vector<std::string> messages;
-  const ColmapRunResult result =
-      ColmapDriver(o).Run(r, [&](const std::string& stage, const std::string& m) { messages.push_back(stage + ": " + m); });
-  ASSERT_TRUE(result.ok) << result.error;
-  EXPECT_EQ(result.intrinsics_used, "fixed-then-refine");
-  EXPECT_EQ(result.max_registered_images, 12u);
-  // Every attempt is in the stage table: the failed run, the fixed run, its adjustment.
-  ASSERT_EQ(result.stages.size(), 5u);
-  EXPECT_EQ(result.stages[2].stage, kStageMapper);
-  EXPECT_EQ(result.stages[2].exit_code, 1);
-  EXPECT_EQ(result.stages[3].stage, kStageMapperFixed);
-  EXPECT_EQ(testing::ReadFile(r.workspace / "sparse" / "0" / "images.bin"), "fixed\nadjusted\n");
-  const bool said = std::any_of(messages.begin(), messages.end(), [](const std::string& m) {
-    return m.find("the first mapper run failed (mapper failed (exit code 1)") != std::string::npos;
-  });
-  EXPECT_TRUE(said);
-
-  // With the intrinsics refined only, the failure is the build's, naming the log.
   o.mapper_intrinsics = ColmapDriverOptions::Intrinsics::kRefine;
-  testing::TempDir dir2;
-  const ColmapRunResult refine_only = ColmapDriver(o).Run(RequestIn(dir2.path(), 12));
+  const ColmapRunResult refine_only = ColmapDriver(o).Run(RequestIn(dir.path(), 12));
   EXPECT_FALSE(refine_only.ok);
   EXPECT_NE(refine_only.error.find("mapper failed (exit code 1)"), std::string::npos) << refine_only.error;
 
-  // Both runs failing: one error naming both.
-  testing::TempDir dir3;
+  testing::TempDir dir2;
   ColmapDriverOptions both;
-  both.colmap_binary = FakeMapperColmap(dir3.path(), -1, -1).string();
-  const ColmapRunResult failed = ColmapDriver(both).Run(RequestIn(dir3.path(), 12));
+  both.colmap_binary = FakeMapperColmap(dir2.path(), -1, -1).string();
+  const ColmapRunResult failed = ColmapDriver(both).Run(RequestIn(dir2.path(), 12));
   EXPECT_FALSE(failed.ok);
   EXPECT_NE(failed.error.find("mapper failed (exit code 1)"), std::string::npos) << failed.error;
   EXPECT_NE(failed.error.find("; then mapper_fixed_intrinsics failed (exit code 1)"), std::string::npos) << failed.error;
-}
-
-TEST(ColmapDriver, AutoIntrinsicsRetriesWithFixedIntrinsicsAndKeepsTheLargerRun) {
-  testing::TempDir dir;
-  ColmapDriverOptions o;
-  o.colmap_binary = FakeMapperColmap(dir.path(), /*refine=*/3, /*fixed=*/12).string();
-  const ColmapRunRequest r = RequestIn(dir.path(), 12);
-  std::vector<std::string> messages;
-  const ColmapRunResult result =
-      ColmapDriver(o).Run(r, [&](const std::string& stage, const std::string& m) { messages.push_back(stage + ": " + m); });
-  ASSERT_TRUE(result.ok) << result.error;
-  EXPECT_EQ(result.intrinsics_used, "fixed-then-refine");
-  EXPECT_EQ(result.max_registered_images, 12u);
-  ASSERT_EQ(result.stages.size(), 5u);
-  EXPECT_EQ(result.stages[2].stage, kStageMapper);
-  EXPECT_EQ(result.stages[3].stage, kStageMapperFixed);
-  EXPECT_EQ(result.stages[4].stage, kStageBundleAdjuster);
-  EXPECT_EQ(result.stages[4].log.filename(), "bundle_adjuster_0.log");
-  // The fixed run's model, adjusted, replaced the first run's.
-  EXPECT_EQ(testing::ReadFile(r.workspace / "sparse" / "0" / "images.bin"), "fixed\nadjusted\n");
-  EXPECT_FALSE(std::filesystem::exists(r.workspace / "sparse_fixed"));
-  const bool said = std::any_of(messages.begin(), messages.end(), [](const std::string& m) {
-    return m.find("3/12 images; mapping again with the intrinsics fixed") != std::string::npos;
-  });
-  EXPECT_TRUE(said);
 }
 
 TEST(ColmapDriver, AutoIntrinsicsKeepsTheFirstRunWhenTheRetryIsNotLarger) {
