@@ -167,7 +167,7 @@ void BindBuild(CLI::App& app, MapBuildOptions& o) {
                  "with more images; fixed: --camera-params held, never refined (a calibrated camera; a "
                  "session's recorded CameraInfo is used so by default)")
       ->capture_default_str()
-      ->check(CLI::IsMember({"auto", "refine", "fixed-then-refine"}));
+      ->check(CLI::IsMember({"auto", "refine", "fixed-then-refine", "fixed"}));
   app.add_option("--threads", c.num_threads, "threads per COLMAP stage")
       ->capture_default_str()
       ->check(CLI::Range(0, 1024))

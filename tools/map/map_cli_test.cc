@@ -267,6 +267,10 @@ TEST(MapCli, UsageErrorsExitTwo) {
   EXPECT_EQ(none.code, 2);
   EXPECT_EQ(none.err, "emloc_map: error: missing command (see emloc_map --help)\n");
   EXPECT_EQ(RunCli({"frobnicate"}).err, "emloc_map: error: unknown command 'frobnicate' (see emloc_map --help)\n");
+  // Intrinsics held fixed need the calibration to hold.
+  const Result fixed = RunCli({"build", "--intrinsics", "fixed", "--images", "imgs", "--workspace", "ws", "--out", "m"});
+  EXPECT_EQ(fixed.code, 2);
+  EXPECT_NE(fixed.err.find("intrinsics fixed needs camera_params"), std::string::npos) << fixed.err;
 }
 
 TEST(MapCli, HelpPrintsUsage) {
