@@ -462,7 +462,9 @@ MappingPipelineResult RunMappingPipeline(const MappingPipelineOptions& options,
   // --- fingerprints (sessions) ---------------------------------------------------------------
   if (!sessions.empty() && map->metadata.units == "m") {
     start = Clock::now();
-    if (!AttachSessionFingerprints(&*map, sessions, options.session_fingerprints, &result.session_fingerprints,
+    SessionFingerprintOptions fingerprint_options = options.session_fingerprints;
+    if (!fingerprint_options.bridge_pdr) fingerprint_options.bridge_pdr = options.session_pdr;
+    if (!AttachSessionFingerprints(&*map, sessions, fingerprint_options, &result.session_fingerprints,
                                    &error)) {
       return fail("fingerprints: " + error);
     }

@@ -285,7 +285,7 @@ bool AttachSessionFingerprints(core::Map* map, const std::vector<SessionInput>& 
                     std::to_string(s.scans) + " WiFi scans attached (" + std::to_string(s.scans_outside_span) +
                     " outside the registered frames, " + std::to_string(s.scans_in_hole) + " in holes, " +
                     std::to_string(s.scans_bridged) + " placed on " + std::to_string(s.holes_bridged) +
-                    " holes bridged along the odometry), " +
+                    " holes bridged along its odometry or PDR), " +
                     std::to_string(s.magnetic_placed) + "/" + std::to_string(s.magnetic_samples) +
                     " magnetometer samples placed" +
                     (duplicates ? ", " + std::to_string(duplicates) + " samples with a repeated stamp skipped" : ""));

@@ -140,6 +140,21 @@ bool StrictlyIncreasing(const std::vector<T>& items, Stamp stamp, const char* wh
   return true;
 }
 
+// A walker's dead-reckoned track: the cumulative PDR step displacements at the steps' stamps, as
+// odometry samples (the PDR's own frame; a hole's end fit takes its offset, rotation and scale out).
+std::vector<core::OdometrySample> PdrTrack(const core::SensorTrace& trace, const odometry::PdrOptions& pdr) {
+  std::vector<core::OdometrySample> track;
+  Eigen::Vector2d position = Eigen::Vector2d::Zero();
+  for (const odometry::PdrStep& step : odometry::RunPdr(trace, pdr)) {
+    position += step.displacement_map_m;
+    core::OdometrySample o;
+    o.stamp_ns = step.increment.stamp_ns;
+    o.position_m = position;
+    track.push_back(o);
+  }
+  return track;
+}
+
 // Where a stamp lies on the trajectory.
 struct Placement {
   enum class Kind { kPlaced, kOutsideSpan, kInHole } kind = Kind::kOutsideSpan;
@@ -278,7 +293,8 @@ std::optional<SessionFingerprints> FingerprintsFromSession(const core::Map& map,
   }
   const int64_t max_gap_ns = static_cast<int64_t>(std::llround(options.max_interpolation_gap_s * 1e9));
   const int64_t max_bridge_ns = static_cast<int64_t>(std::llround(options.max_bridged_gap_s * 1e9));
-  const OdometryPath odometry(trace.odometry);
+  const OdometryPath odometry(trace.odometry.empty() && options.bridge_pdr ? PdrTrack(trace, *options.bridge_pdr)
+                                                                          : trace.odometry);
 
   SessionFingerprints result;
   SessionFingerprintStats& stats = result.stats;

@@ -24,7 +24,8 @@
 //     max_bridged_gap_s is bridged when the trace has wheel odometry covering it: the odometry
 //     positions between t_i and t_{i+1}, by the 2D similarity that takes the odometry's positions
 //     at t_i and t_{i+1} onto the two frames, place the stamp, and the distance grows by the
-//     odometry's path length times that similarity's scale (counted: holes_bridged).
+//     odometry's path length times that similarity's scale (counted: holes_bridged). A trace
+//     without odometry is bridged the same way along its PDR track when bridge_pdr is set.
 //  3. WiFi: a reading is kept when it is finite, >= wifi.min_rssi_dbm and fresh (last_seen_ns no
 //     more than wifi.max_staleness_ns before its scan: older ones are the phone's cached entries),
 //     the same rules sidechannel::BuildWifiFingerprint applies to a query. A placed scan with
@@ -60,6 +61,7 @@
 #include "emloc/core/map.h"
 #include "emloc/core/sensor_trace.h"
 #include "emloc/mapping/session_scale.h"
+#include "emloc/odometry/pdr.h"
 #include "emloc/sidechannel/magnetic.h"
 #include "emloc/sidechannel/wifi.h"
 
@@ -108,6 +110,11 @@ struct SessionFingerprintOptions {
   // fraction (the map is scaled to the odometry, so they should): otherwise one of the two frames
   // or the odometry is off, and the stretch stays a hole.
   double bridge_length_tolerance = 0.25;
+  // A walker (a trace without wheel odometry) is bridged along its PDR track instead: the
+  // cumulative step displacements of odometry::RunPdr with these options on the trace's IMU, at
+  // the steps' stamps. Unset: a walker's holes are not bridged. The build sets the session's PDR
+  // (MappingPipelineOptions::session_pdr, the step-length model calibrated on ILC by default).
+  std::optional<odometry::PdrOptions> bridge_pdr;
   // A scan goes to every node within this distance of its place (floor metres). Scans come every
   // ~2.1 s (ILC's median), 2.1-3 m apart at 1-1.4 m/s: half of the longer spacing reaches every
   // node of a walked pass from its nearest scan, and within 1.5 m of an AP 10 m away the mean

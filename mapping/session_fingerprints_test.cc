@@ -729,5 +729,55 @@ TEST(SessionFingerprintsTest, AHoleIsBridgedAlongTheOdometry) {
   EXPECT_EQ(r->stats.scans_in_hole, 1u);
 }
 
+// A walker (no wheel odometry) along the bundled corridor cameras with a 4 s registration hole:
+// with bridge_pdr the hole's scans are placed along its PDR track, close to where it walked;
+// without, they are in the hole.
+TEST(SessionFingerprintsTest, AWalkersHoleIsBridgedAlongItsPdrTrack) {
+  std::string error;
+  const auto cameras = CorridorCameras("bundled", &error);
+  ASSERT_TRUE(cameras) << error;
+  core::HorizontalFrame frame;
+  ASSERT_TRUE(core::EstimateHorizontalFrame(*cameras, kMetresPerUnit, &frame, &error)) << error;
+  simulation::TrajectoryOptions walk_options;
+  walk_options.metres_per_unit = kMetresPerUnit;
+  walk_options.walk_speed_mps = 1.2;
+  walk_options.min_interval_s = 0.001;
+  const auto walk = simulation::TrajectoryFromCameraPoses(*cameras, frame, walk_options, "bundled", "assumed", {}, &error);
+  ASSERT_TRUE(walk) << error;
+  const core::SensorTrace trace = simulation::SimulateTrace(*walk, simulation::SensorModel{}, 1, simulation::DeviceKind::kPerson);
+  ASSERT_TRUE(trace.odometry.empty());
+  std::map<std::string, int64_t> stamp_of_image;
+  for (const core::ImageRef& image : trace.images) stamp_of_image[image.path] = image.stamp_ns;
+  // Every 2nd frame registered, except those between 20 s and 24 s of the walk.
+  core::Map registered;
+  std::vector<NodeStamp> frames;
+  const int64_t hole_from = trace.images.front().stamp_ns + 20'000'000'000, hole_to = hole_from + 4'000'000'000;
+  for (size_t i = 0; i < cameras->size(); i += 2) {
+    const int64_t stamp = stamp_of_image.at((*cameras)[i].image_name);
+    if (stamp > hole_from && stamp < hole_to) continue;
+    registered.nodes.push_back((*cameras)[i]);
+    frames.push_back({(*cameras)[i].node_id, stamp});
+  }
+  SessionFingerprintOptions options;
+  options.bridge_pdr = odometry::PdrOptions{};
+  const auto bridged = FingerprintsFromSession(registered, frame, frames, trace, options, &error);
+  ASSERT_TRUE(bridged) << error;
+  const auto unbridged = FingerprintsFromSession(registered, frame, frames, trace, {}, &error);
+  ASSERT_TRUE(unbridged) << error;
+  EXPECT_GE(bridged->stats.holes_bridged, 1u);
+  EXPECT_GE(bridged->stats.scans_bridged, 1u);
+  EXPECT_EQ(bridged->stats.scans_in_hole + bridged->stats.scans_bridged, unbridged->stats.scans_in_hole);
+  EXPECT_GT(unbridged->stats.scans_in_hole, 0u);
+  ExpectCountsAddUp(bridged->stats);
+  std::printf("walker hole: %zu of %zu holes bridged, %zu scans placed on them\n", bridged->stats.holes_bridged,
+              bridged->stats.holes_bridged + bridged->stats.holes, bridged->stats.scans_bridged);
+  for (const PlacedScan& p : bridged->placed_scans) {
+    if (p.stamp_ns <= hole_from || p.stamp_ns >= hole_to) continue;
+    std::printf("  bridged scan %.2f m from the truth\n", (p.position_m - TruthAt(trace.waypoints, p.stamp_ns)).norm());
+    // Steps of ~0.7 m, the track interpolated between their peaks: within a step of the truth.
+    EXPECT_LT((p.position_m - TruthAt(trace.waypoints, p.stamp_ns)).norm(), 0.7) << p.stamp_ns;
+  }
+}
+
 }  // namespace
 }  // namespace emloc::mapping

@@ -170,7 +170,9 @@ core::Map WithSessionFingerprints(const core::Map& map, const mapping::SessionIn
     if (!frames.nodes.empty() && t.trace_id == frames.nodes.front().trace_id) input.folder = t.name;
   }
   std::string error;
-  if (!mapping::AttachSessionFingerprints(&m, {input}, mapping::SessionFingerprintOptions{}, summary, &error)) {
+  mapping::SessionFingerprintOptions options;  // the build's defaults, its walker's PDR included
+  options.bridge_pdr = mapping::DefaultSessionPdr();
+  if (!mapping::AttachSessionFingerprints(&m, {input}, options, summary, &error)) {
     throw std::runtime_error("measured fingerprints: " + error);
   }
   return m;
@@ -364,8 +366,9 @@ int RunSessionEval(const SessionEvalOptions& options, std::ostream& out, std::os
   }
 
   // Fingerprint placement, with the build's code and defaults.
-  const auto fps = mapping::FingerprintsFromSession(*map, frame, frames, session.trace, mapping::SessionFingerprintOptions{},
-                                                    &error);
+  mapping::SessionFingerprintOptions fingerprint_options;
+  fingerprint_options.bridge_pdr = mapping::DefaultSessionPdr();
+  const auto fps = mapping::FingerprintsFromSession(*map, frame, frames, session.trace, fingerprint_options, &error);
   if (!fps) throw std::runtime_error(error);
   std::vector<double> errors;
   for (const mapping::PlacedScan& scan : fps->placed_scans) {
