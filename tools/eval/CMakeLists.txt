@@ -78,4 +78,7 @@ endif()
 # placement of the measured fingerprints, localisation through the shipped loop).
 target_sources(emloc_eval_cli PRIVATE eval_session.cc)
 target_link_libraries(emloc_eval_cli PRIVATE emloc::mapping emloc::localizer emloc::replay emloc::server emloc::simulation)
+# reference: a map's cameras vs a reference reconstruction, robustly aligned.
+target_sources(emloc_eval_cli PRIVATE eval_reference.cc)
+emloc_add_test(eval/eval_reference_test SOURCES eval_reference_test.cc LIBS emloc::eval_cli emloc::simulation LABELS unit)
 emloc_add_test(eval/eval_session_test SOURCES eval_session_test.cc LIBS emloc::eval_cli emloc::sensing emloc::simulation LABELS unit)

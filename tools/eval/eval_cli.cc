@@ -10,6 +10,7 @@
 #include "tools/eval/eval_policy.h"
 #include "tools/eval/eval_ranking.h"
 #include "tools/eval/eval_scale.h"
+#include "tools/eval/eval_reference.h"
 #include "tools/eval/eval_session.h"
 #include "tools/eval/eval_sidechannel.h"
 #include "tools/eval/eval_simcal.h"
@@ -50,6 +51,10 @@ int RunEvalCli(const std::vector<std::string>& args, std::ostream& out, std::ost
                     "a map built from a recorded session vs the session's ground truth: scale error, "
                     "placement of the measured fingerprints",
                     BindSessionEvalOptions, RunSessionEval, &selected);
+  tools::AddCommand(app, "reference",
+                    "a map's cameras vs a reference reconstruction of the same images, robustly aligned: inliers, "
+                    "outliers, every camera's error / extent",
+                    BindReferenceEvalOptions, RunReferenceEval, &selected);
   return tools::ParseAndRun(app, args, selected, out, err);
 }
 
