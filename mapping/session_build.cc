@@ -143,6 +143,12 @@ odometry::PdrOptions DefaultSessionPdr() {
   return pdr;
 }
 
+SessionFingerprintOptions DefaultSessionFingerprints() {
+  SessionFingerprintOptions options;
+  options.bridge_pdr = DefaultSessionPdr();
+  return options;
+}
+
 bool LoadSession(const fs::path& dir, SessionInput* session, std::string* error) {
   SessionInput s;
   s.dir = dir;

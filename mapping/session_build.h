@@ -49,6 +49,10 @@ std::filesystem::path SessionImageDir(const std::filesystem::path& dir);
 // calibrated on ILC (odometry::IlcSite1F3StepLength); the build's default and emloc_eval session's.
 odometry::PdrOptions DefaultSessionPdr();
 
+// The build's fingerprint options when the walker has no model of their own: the defaults, with
+// a walker's holes bridged along DefaultSessionPdr() (what the pipeline sets from its session_pdr).
+SessionFingerprintOptions DefaultSessionFingerprints();
+
 // The map's nodes of `session` (of trace `trace_id`; kInvalidId: of any trace) whose image has an
 // IMAGE record, with those stamps, in the map's order; the others are counted.
 struct SessionFrames {

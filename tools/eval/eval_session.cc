@@ -157,7 +157,8 @@ Json FitJson(const RobustFit& f, size_t pairs) {
 // The map with its node fingerprints' WiFi and magnetic parts replaced by those `session`
 // gives with the build's code (the map's trace that holds the session's stamped frames).
 core::Map WithSessionFingerprints(const core::Map& map, const mapping::SessionInput& session,
-                                  const mapping::SessionFrames& frames, mapping::SessionFingerprintSummary* summary) {
+                                  const mapping::SessionFrames& frames, const mapping::SessionFingerprintOptions& options,
+                                  mapping::SessionFingerprintSummary* summary) {
   core::Map m = map;
   for (core::Fingerprint& f : m.fingerprints) {
     if (f.owner != core::FingerprintOwner::kNode) continue;
@@ -170,8 +171,6 @@ core::Map WithSessionFingerprints(const core::Map& map, const mapping::SessionIn
     if (!frames.nodes.empty() && t.trace_id == frames.nodes.front().trace_id) input.folder = t.name;
   }
   std::string error;
-  mapping::SessionFingerprintOptions options;  // the build's defaults, its walker's PDR included
-  options.bridge_pdr = mapping::DefaultSessionPdr();
   if (!mapping::AttachSessionFingerprints(&m, {input}, options, summary, &error)) {
     throw std::runtime_error("measured fingerprints: " + error);
   }
@@ -366,8 +365,7 @@ int RunSessionEval(const SessionEvalOptions& options, std::ostream& out, std::os
   }
 
   // Fingerprint placement, with the build's code and defaults.
-  mapping::SessionFingerprintOptions fingerprint_options;
-  fingerprint_options.bridge_pdr = mapping::DefaultSessionPdr();
+  const mapping::SessionFingerprintOptions fingerprint_options = mapping::DefaultSessionFingerprints();
   const auto fps = mapping::FingerprintsFromSession(*map, frame, frames, session.trace, fingerprint_options, &error);
   if (!fps) throw std::runtime_error(error);
   std::vector<double> errors;
@@ -404,7 +402,7 @@ int RunSessionEval(const SessionEvalOptions& options, std::ostream& out, std::os
     size_t without_camera = 0;
     streams.images = replay::ImagesFromTrace(query.trace, options.localize, &without_camera);
     mapping::SessionFingerprintSummary attached;
-    const core::Map measured = WithSessionFingerprints(*map, session, of, &attached);
+    const core::Map measured = WithSessionFingerprints(*map, session, of, fingerprint_options, &attached);
     core::Map simulated = *map;
     simulation::FingerprintStats stats;
     const auto at_truth = [&](const core::Node& n) {
